@@ -1,0 +1,28 @@
+"""Exception hierarchy: every error darcgen raises on purpose is a DarcgenError.
+
+The CLI turns a DarcgenError into one ``error: ...`` line and exit code 2; anything else is a bug.
+"""
+
+
+class DarcgenError(Exception):
+    """Root of all deliberate darcgen errors."""
+
+
+class ShapeError(DarcgenError, ValueError):
+    """An impossible design shape (n, rho, k, p, l)."""
+
+
+class ParameterError(DarcgenError, ValueError):
+    """A numeric parameter vector or value that violates a rule of method.md."""
+
+
+class CaseError(DarcgenError, ValueError):
+    """A malformed or inconsistent case file (names the file, key and rule)."""
+
+
+class OutputError(DarcgenError, OSError):
+    """An output that cannot be written."""
+
+
+class CompilerError(DarcgenError, RuntimeError):
+    """A C compiler that is missing or rejected generated code."""

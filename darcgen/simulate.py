@@ -1,0 +1,813 @@
+"""Closed-loop simulation of a generated controller against a linear SISO plant.
+
+The question a simulation answers is "does the controller as generated (the NumPy module, or the
+C that goes to firmware) track and stay stable on this plant?", so the simulator drives the
+generated code itself through a small :class:`Controller` protocol and adds as little of its
+own as possible:
+
+* ``mode="continuous"``: plant and controller integrated jointly by fixed-step classical RK4
+  (the continuous-time design of method.md, e.g. to check its certificates numerically);
+* ``mode="sampled"``: the plant is discretised exactly (zero-order hold at Ts) and the
+  controller is advanced by its own ``step``, the function firmware calls from its sampling
+  interrupt (the implementation that actually runs).
+
+Whenever the controller is a :class:`~darcgen.cbuild.CController` with the harness linked in,
+the whole loop runs in C (one call); otherwise an equivalent Python loop drives the controller's
+methods.  Both engines consume the same :class:`~darcgen.cbuild.HarnessInput`.
+
+Numerical trouble is an outcome, not an error: a run that diverges (NaN, inf, or a signal beyond
+``max_abs``) or whose algebraic loop cannot be resolved returns a :class:`SimulationResult` with
+``stable=False``; exceptions are reserved for invalid inputs.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+import importlib.util
+import logging
+import os
+import types
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+import scipy.linalg
+from numpy.typing import ArrayLike
+
+from .cbuild import (
+    STATUS_DIVERGED,
+    STATUS_LOOP,
+    STATUS_OK,
+    STATUS_TEXT,
+    CController,
+    HarnessInput,
+    HarnessRun,
+    find_compiler,
+)
+from .exceptions import CompilerError, ParameterError, ShapeError
+from .shape import Shape
+
+__all__ = [
+    "Controller",
+    "NumpyController",
+    "SimulationResult",
+    "load_controller",
+    "simulate",
+]
+
+log = logging.getLogger(__name__)
+
+MODES = ("continuous", "sampled")
+ENGINES = ("auto", "c", "python")
+
+Signal = Callable[[Any], ArrayLike]
+
+
+# -- controllers --------------------------------------------------------------------------------
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """What the simulator needs from a controller (contract.md, one plant at a time).
+
+    ``rhs(x, y, yr, q, P) -> (xdot, u, z)``, ``law(...) -> u^(k)``,
+    ``init_chain(...) -> x`` as in the contract, and ``step(x, y, yr, q, P, dt) -> (x_next, u)``
+    with the semantics of ``<name>_step``: u is the plant input for the coming interval at the
+    current (x, y); x_next is x after one RK4 step of rhs at held y, yr, q, with theta_hat
+    clamped into its box.  ``step`` must not modify x.  ``q`` is ignored when NQ = 0.
+    An optional ``dtype`` attribute (default float64) names the controller's real type; it sets
+    the tolerance of the algebraic-loop solver.
+    """
+
+    @property
+    def shape(self) -> Shape: ...
+
+    def rhs(
+        self, x: ArrayLike, y: float, yr: ArrayLike, q: ArrayLike | None, P: ArrayLike
+    ) -> tuple[np.ndarray, float, np.ndarray]: ...
+
+    def law(
+        self, x: ArrayLike, y: float, yr: ArrayLike, q: ArrayLike | None, P: ArrayLike
+    ) -> float: ...
+
+    def init_chain(
+        self, x: ArrayLike, y: float, yr: ArrayLike, q: ArrayLike | None, P: ArrayLike
+    ) -> np.ndarray: ...
+
+    def step(
+        self, x: ArrayLike, y: float, yr: ArrayLike, q: ArrayLike | None, P: ArrayLike, dt: float
+    ) -> tuple[np.ndarray, float]: ...
+
+
+_MODULE_SIZES = ("NX", "NTHETA", "NYR", "NQ", "NSTEPS", "NP")
+
+
+class NumpyController:
+    """A generated NumPy module (contract form (a)) as a :class:`Controller`.
+
+    The module provides rhs, law and init_chain; this class adds ``step``, the discrete-time
+    implementation the C code has as ``<name>_step`` (classical RK4 of rhs over dt at held
+    inputs, then theta_hat clamped into [theta_min, theta_max]), so both forms can be run in
+    sampled mode.  All methods broadcast over a trailing batch axis like the module does.
+
+    Parameters
+    ----------
+    module
+        The module object (or anything with its attributes).
+
+    Raises
+    ------
+    ShapeError
+        The module's size constants or slices disagree with its SHAPE.
+    """
+
+    dtype = np.dtype(np.float64)
+
+    def __init__(self, module: Any) -> None:
+        try:
+            shape = Shape(**dict(module.SHAPE))
+        except AttributeError as exc:
+            raise ShapeError(f"{module!r} is not a darcgen NumPy controller: {exc}") from exc
+        expected = dict(zip(_MODULE_SIZES, (shape.nx, shape.ntheta, shape.nyr, shape.nq,
+                                            shape.nsteps, shape.np), strict=True))  # fmt: skip
+        for const, want in expected.items():
+            got = getattr(module, const, None)
+            if got != want:
+                raise ShapeError(
+                    f"module constant {const} = {got!r}; SHAPE {shape.tag} needs {want}"
+                )
+        for const, want_slices in (("STATE_SLICES", shape.state_slices),
+                                   ("PARAM_SLICES", shape.param_slices)):  # fmt: skip
+            got_slices = dict(getattr(module, const, {}))
+            if got_slices != want_slices:
+                raise ShapeError(f"module {const} = {got_slices!r}; SHAPE needs {want_slices!r}")
+        self.module = module
+        self._shape = shape
+        self._q0 = np.zeros(0)
+        psl = shape.param_slices
+        self._th, self._tmin, self._tmax = (
+            shape.state_slices["theta_hat"],
+            psl["theta_min"],
+            psl["theta_max"],
+        )
+
+    @property
+    def shape(self) -> Shape:
+        return self._shape
+
+    def _q(self, q: ArrayLike | None) -> ArrayLike:
+        return self._q0 if q is None else q
+
+    def rhs(
+        self, x: ArrayLike, y: float, yr: ArrayLike, q: ArrayLike | None, P: ArrayLike
+    ) -> tuple[np.ndarray, Any, np.ndarray]:
+        """The module's ``rhs``."""
+        xdot, u, z = self.module.rhs(x, y, yr, self._q(q), P)
+        return np.asarray(xdot), u, np.asarray(z)
+
+    def law(self, x: ArrayLike, y: float, yr: ArrayLike, q: ArrayLike | None, P: ArrayLike) -> Any:
+        """The module's ``law``."""
+        return self.module.law(x, y, yr, self._q(q), P)
+
+    def init_chain(
+        self, x: ArrayLike, y: float, yr: ArrayLike, q: ArrayLike | None, P: ArrayLike
+    ) -> np.ndarray:
+        """The module's ``init_chain``."""
+        return np.asarray(self.module.init_chain(x, y, yr, self._q(q), P))
+
+    def step(
+        self, x: ArrayLike, y: float, yr: ArrayLike, q: ArrayLike | None, P: ArrayLike, dt: float
+    ) -> tuple[np.ndarray, Any]:
+        """One sample of the discrete-time controller, as ``<name>_step`` (x is not modified)."""
+        x = np.asarray(x, dtype=float)
+        P = np.asarray(P, dtype=float)
+        q = self._q(q)
+        h2, h6 = 0.5 * dt, dt / 6.0
+        k1, u, _ = self.rhs(x, y, yr, q, P)
+        k2, _, _ = self.rhs(x + h2 * k1, y, yr, q, P)
+        k3, _, _ = self.rhs(x + h2 * k2, y, yr, q, P)
+        k4, _, _ = self.rhs(x + dt * k3, y, yr, q, P)
+        x_next = x + h6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        bshape = (-1,) + (1,) * (x.ndim - 1)
+        x_next[self._th] = np.clip(
+            x_next[self._th], P[self._tmin].reshape(bshape), P[self._tmax].reshape(bshape)
+        )
+        return x_next, u
+
+
+def _load_module(spec: Any) -> Any:
+    if isinstance(spec, str | os.PathLike) and (
+        str(spec).endswith(".py") or os.sep in str(spec) or Path(spec).exists()
+    ):
+        path = Path(spec)
+        mspec = importlib.util.spec_from_file_location(path.stem, path)
+        if mspec is None or mspec.loader is None:
+            raise ParameterError(f"cannot load a NumPy controller from {path}")
+        module = importlib.util.module_from_spec(mspec)
+        mspec.loader.exec_module(module)
+        return module
+    if isinstance(spec, str):
+        return importlib.import_module(spec)
+    return spec
+
+
+def load_controller(
+    numpy_module: types.ModuleType | str | os.PathLike[str] | None = None,
+    c_sources: Mapping[str, str] | Iterable[str | os.PathLike[str]] | None = None,
+    *,
+    shape: Shape | None = None,
+    name: str | None = None,
+    prefer: str = "c",
+    cc: str | None = None,
+    float_build: bool = False,
+    cache: str | os.PathLike[str] | None = None,
+) -> Controller:
+    """Load a design's controller, compiled C when possible, NumPy otherwise.
+
+    Parameters
+    ----------
+    numpy_module
+        The generated NumPy module: a module object, an importable name, or a ``.py`` path.
+    c_sources
+        The generated ``<name>.h/.c`` as ``{filename: text}`` or paths.
+    shape
+        Needed only when no NumPy module is given (its SHAPE is used otherwise).
+    name
+        C prefix; default the ``.h`` file's stem.
+    prefer
+        ``"c"`` (default): compile the C when a compiler exists, else fall back to the NumPy
+        module; ``"numpy"``: use the NumPy module when given.
+    cc, float_build, cache
+        Passed to :func:`darcgen.cbuild.compile_shared`.
+
+    Returns
+    -------
+    Controller
+        A :class:`~darcgen.cbuild.CController` or a :class:`NumpyController`.
+
+    Raises
+    ------
+    CompilerError
+        C is needed but there is no compiler, or the compiler rejects the code (a compile error
+        is a bug in the design or the emitter and never falls back silently).
+    ParameterError
+        Nothing to load, or no shape for C-only loading.
+    """
+    if prefer not in ("c", "numpy"):
+        raise ParameterError(f"prefer must be 'c' or 'numpy', got {prefer!r}")
+    if numpy_module is None and c_sources is None:
+        raise ParameterError("load_controller needs numpy_module, c_sources or both")
+    npc = NumpyController(_load_module(numpy_module)) if numpy_module is not None else None
+    if npc is not None:
+        if shape is not None and shape != npc.shape:
+            raise ShapeError(f"shape {shape} differs from the module's SHAPE {npc.shape}")
+        shape = npc.shape
+    if npc is not None and (c_sources is None or prefer == "numpy"):
+        return npc
+    if shape is None:
+        raise ParameterError("a C-only controller needs shape=")
+    compiler = cc or find_compiler()
+    if compiler is None:
+        if npc is not None:
+            log.info("no C compiler found; using the NumPy controller")
+            return npc
+        raise CompilerError("no C compiler found (set CC or install gcc/clang) and no NumPy module")
+    return CController.from_sources(
+        c_sources, shape, name, cc=compiler, float_build=float_build, cache=cache
+    )
+
+
+# -- result -------------------------------------------------------------------------------------
+
+
+@dataclass
+class SimulationResult:
+    """Traces of one closed-loop run; every array has time as its last axis.
+
+    Attributes
+    ----------
+    time : (T,)
+        Recorded instants (every ``record_every``-th step; truncated at a divergence).
+    y : (T,)
+        Measured output, the value the controller saw: ``C x + D u + w``.
+    u : (T,)
+        Plant input (sampled mode: the value held over the following interval).
+    yr : (T,)
+        Reference y_r (the derivatives are not kept).
+    e : (T,)
+        Tracking error ``y - yr`` of the measured output.
+    z : (NSTEPS, T)
+        Error variables z_1..z_N.
+    theta_hat : (NTHETA, T)
+        Parameter estimates.
+    x : (NX, T) or None
+        Controller state, when ``record_x`` was requested.
+    stable : bool
+        False when the run stopped early (divergence or an unresolved algebraic loop).
+    diverged_at : float or None
+        Time at which the run stopped, None when it completed.
+    mode, dt, engine : str, float, str
+        ``"continuous"``/``"sampled"``, RK4 step or sampling period, ``"c"``/``"python"``.
+    message : str
+        Why the run stopped.
+    x_final, xp_final : ndarray
+        Controller and plant states at the last step reached.
+    """
+
+    time: np.ndarray
+    y: np.ndarray
+    u: np.ndarray
+    yr: np.ndarray
+    e: np.ndarray
+    z: np.ndarray
+    theta_hat: np.ndarray
+    x: np.ndarray | None
+    stable: bool
+    diverged_at: float | None
+    mode: str
+    dt: float
+    engine: str = "python"
+    message: str = STATUS_TEXT[STATUS_OK]
+    x_final: np.ndarray | None = None
+    xp_final: np.ndarray | None = None
+
+    def plot(self, ax: Any = None) -> Any:
+        """Plot y with y_r, e and u against time (matplotlib, imported only here).
+
+        Parameters
+        ----------
+        ax
+            None (a new figure with three stacked axes), a sequence of three axes, or a single
+            axes (y and y_r only).
+
+        Returns
+        -------
+        list of matplotlib.axes.Axes
+        """
+        if ax is None:
+            import matplotlib.pyplot as plt
+
+            _, ax = plt.subplots(3, 1, sharex=True, figsize=(7, 6))
+        axes = list(np.atleast_1d(np.asarray(ax, dtype=object)).ravel())
+        axes[0].plot(self.time, self.y, label="y")
+        axes[0].plot(self.time, self.yr, "--", label="y_r")
+        axes[0].set_ylabel("output")
+        axes[0].legend(loc="best")
+        if len(axes) >= 3:
+            axes[1].plot(self.time, self.e)
+            axes[1].set_ylabel("e = y - y_r")
+            axes[2].plot(self.time, self.u)
+            axes[2].set_ylabel("u")
+        axes[-1].set_xlabel("t")
+        if not self.stable and self.diverged_at is not None:
+            for a in axes:
+                a.axvline(self.diverged_at, color="r", lw=0.8)
+            axes[0].set_title(f"{self.mode}: {self.message} at t = {self.diverged_at:g}")
+        return axes
+
+
+# -- inputs -------------------------------------------------------------------------------------
+
+
+def _plant(sys: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """(A, B, C, D) of a continuous-time SISO python-control model, B and C as 1-D arrays."""
+    import control
+
+    if not isinstance(sys, control.StateSpace):
+        if not isinstance(sys, control.LTI):
+            raise ParameterError(f"plant must be a python-control LTI system, got {type(sys)}")
+        sys = control.ss(sys)
+    if sys.ninputs != 1 or sys.noutputs != 1:
+        raise ParameterError(
+            f"plant has {sys.ninputs} inputs and {sys.noutputs} outputs; expected a SISO system"
+        )
+    if not sys.isctime():
+        raise ParameterError(f"plant must be continuous-time (dt = 0), got dt = {sys.dt}")
+    a = np.asarray(sys.A, dtype=float)
+    b = np.asarray(sys.B, dtype=float).reshape(-1)
+    c = np.asarray(sys.C, dtype=float).reshape(-1)
+    d = float(np.asarray(sys.D, dtype=float).reshape(()))
+    return a, b, c, d
+
+
+def _zoh(a: np.ndarray, b: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretisation via the exponential of the augmented matrix.
+
+    Cached (read-only results): sweeps over controller parameters reuse one plant and Ts, and
+    the expm can cost more than the whole C run.
+    """
+    a = np.ascontiguousarray(a, dtype=float)
+    b = np.ascontiguousarray(b, dtype=float)
+    return _zoh_cached(a.tobytes(), b.tobytes(), a.shape[0], float(ts))
+
+
+@functools.lru_cache(maxsize=16)
+def _zoh_cached(a: bytes, b: bytes, n: int, ts: float) -> tuple[np.ndarray, np.ndarray]:
+    m = np.zeros((n + 1, n + 1))
+    m[:n, :n] = np.frombuffer(a).reshape(n, n)
+    m[:n, n] = np.frombuffer(b)
+    e = scipy.linalg.expm(m * ts)
+    ad, bd = e[:n, :n].copy(), e[:n, n].copy()
+    ad.setflags(write=False)
+    bd.setflags(write=False)
+    return ad, bd
+
+
+def _sample(fn: Signal | None, t: np.ndarray, size: int | None, what: str) -> np.ndarray:
+    """Evaluate a signal on a time grid: (size, len(t)), or (len(t),) for a scalar signal.
+
+    The function is first called once with the whole array (fast for NumPy expressions); when
+    that fails or gives the wrong shape, it is called per time point.
+    """
+    want = (len(t),) if size is None else (size, len(t))
+    if fn is None or size == 0:
+        return np.zeros(want)
+    try:
+        v = np.asarray(fn(t), dtype=float)
+        if v.shape == want:
+            return v
+        if size is None and v.ndim == 0:  # a constant
+            return np.full(want, float(v))
+    except (TypeError, ValueError):
+        pass
+    one = () if size is None else (size,)
+    vals = []
+    for ti in t:
+        v = np.asarray(fn(float(ti)), dtype=float)
+        if v.shape != one and not (size is None and v.size == 1):
+            raise ParameterError(f"{what}(t) has shape {v.shape}; expected {one}")
+        vals.append(v.reshape(one))
+    return np.stack(vals, axis=-1) if vals else np.zeros(want)
+
+
+def _solve_output(
+    law_of_y: Callable[[float], float], c0: float, d: float, u_guess: float, tol: float, maxit: int
+) -> float | None:
+    """Solve y = c0 + d * law(y); mirror of the harness's dg_output (same iterates).
+
+    One fixed-point step y1 = c0 + d law(y0) from y0 = c0 + d u_guess, then secant steps on the
+    residual g(y) = y - c0 - d law(y), which are exact after one step when the law is affine in
+    y and converge superlinearly otherwise; plain fixed-point iteration would need
+    |d dlaw/dy| < 1, which a high-gain law rarely satisfies.  None when it does not converge.
+    """
+    y0 = c0 + d * u_guess
+    du = d * law_of_y(y0)
+    g0 = y0 - c0 - du
+    if abs(g0) <= tol * (abs(y0) + abs(c0) + abs(du)):
+        return y0
+    y1 = y0 - g0
+    for _ in range(maxit):
+        du = d * law_of_y(y1)
+        g1 = y1 - c0 - du
+        if not np.isfinite(g1):
+            return None
+        if abs(g1) <= tol * (abs(y1) + abs(c0) + abs(du)):
+            return y1
+        if g1 == g0:
+            return None
+        y0, g0, y1 = y1, g1, y1 - g1 * (y1 - y0) / (g1 - g0)
+    return None
+
+
+# -- the Python engine (mirror of the C harness) ------------------------------------------------
+
+
+def _run_python(ctl: Controller, spec: HarnessInput) -> HarnessRun:
+    """Run ``spec`` by calling the controller's methods; same semantics as the C harness."""
+    s = ctl.shape
+    dtype = np.dtype(getattr(ctl, "dtype", np.float64))
+    tol = 64.0 * float(np.finfo(dtype).eps)
+    P = np.asarray(spec.P, dtype=dtype)
+    x = np.array(spec.x0, dtype=dtype)
+    xp = np.array(spec.xp0, dtype=float).reshape(-1)
+    a, b, c, d = spec.a, spec.b, spec.c, float(spec.d)
+    th = s.state_slices["theta_hat"]
+    i_u = s.state_slices["u_chain"].start if s.k else -1
+    yr = np.asarray(spec.yr, dtype=dtype)
+    q = np.asarray(spec.q, dtype=dtype) if s.nq else None
+    w = np.asarray(spec.w, dtype=float)
+    lim, rec = spec.max_abs, max(int(spec.record_every), 1)
+    tmin, tmax = P[s.param_slices["theta_min"]], P[s.param_slices["theta_max"]]
+    out: dict[str, list] = {"y": [], "u": [], "z": [], "th": [], "x": []}
+
+    def state_ok(x: np.ndarray, xp: np.ndarray) -> bool:
+        return bool(np.all(np.isfinite(x)) and np.all(np.isfinite(xp)))
+
+    def value_ok(v: float) -> bool:
+        return bool(np.isfinite(v) and abs(v) <= lim)
+
+    def record(y: float, u: float, z: np.ndarray, x: np.ndarray) -> None:
+        out["y"].append(y)
+        out["u"].append(u)
+        out["z"].append(np.array(z, dtype=float))
+        out["th"].append(np.array(x[th], dtype=float))
+        if spec.record_x:
+            out["x"].append(np.array(x, dtype=float))
+
+    def q_at(i: int) -> np.ndarray | None:
+        return None if q is None else q[:, i]
+
+    status, j = STATUS_OK, 0
+    if spec.mode == "sampled":
+        u_prev = spec.u_prev
+        for j in range(spec.steps + 1):
+            if not state_ok(x, xp):
+                status = STATUS_DIVERGED
+                break
+            y = float(c @ xp + d * u_prev + w[j])
+            _, u, z = ctl.rhs(x, y, yr[:, j], q_at(j), P)
+            x_next = x
+            if j < spec.steps:
+                x_next, u = ctl.step(x, y, yr[:, j], q_at(j), P, spec.dt)
+            u = float(u)
+            if not (value_ok(y) and value_ok(u)):
+                status = STATUS_DIVERGED
+                break
+            if j % rec == 0:
+                record(y, u, z, x)
+            if j == spec.steps:
+                break
+            x = np.asarray(x_next, dtype=dtype)
+            xp = a @ xp + b * u
+            u_prev = u
+    else:
+        h, h2, h6 = spec.dt, 0.5 * spec.dt, spec.dt / 6.0
+        ug = [spec.u_prev]
+
+        def deriv(x: np.ndarray, xp: np.ndarray, i: int):
+            c0 = float(c @ xp + w[i])
+            if i_u >= 0:
+                y = c0 + d * float(x[i_u])
+            elif d == 0.0:
+                y = c0
+            else:
+                y = _solve_output(
+                    lambda yy: float(ctl.law(x, yy, yr[:, i], q_at(i), P)),
+                    c0, d, ug[0], tol, spec.maxit,
+                )  # fmt: skip
+                if y is None:
+                    return None
+            xdot, u, z = ctl.rhs(x, y, yr[:, i], q_at(i), P)
+            u = float(u)
+            ug[0] = u
+            return np.asarray(xdot, dtype=dtype), a @ xp + b * u, y, u, z
+
+        for j in range(spec.steps + 1):
+            if not state_ok(x, xp):
+                status = STATUS_DIVERGED
+                break
+            r1 = deriv(x, xp, 2 * j)
+            if r1 is None:
+                status = STATUS_LOOP
+                break
+            k1, p1, y, u, z = r1
+            if not (value_ok(y) and value_ok(u)):
+                status = STATUS_DIVERGED
+                break
+            if j % rec == 0:
+                record(y, u, z, x)
+            if j == spec.steps:
+                break
+            r2 = deriv(x + h2 * k1, xp + h2 * p1, 2 * j + 1)
+            r3 = r2 and deriv(x + h2 * r2[0], xp + h2 * r2[1], 2 * j + 1)
+            r4 = r3 and deriv(x + h * r3[0], xp + h * r3[1], 2 * j + 2)
+            if r4 is None:
+                status = STATUS_LOOP
+                break
+            (k2, p2, *_), (k3, p3, *_), (k4, p4, *_) = r2, r3, r4
+            x = x + h6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            xp = xp + h6 * (p1 + 2 * p2 + 2 * p3 + p4)
+            x[th] = np.clip(x[th], tmin, tmax)
+            ug[0] = u
+
+    def stack(key: str, rows: int) -> np.ndarray:
+        return np.array(out[key], dtype=float).reshape(-1, rows).T
+
+    return HarnessRun(
+        status=status,
+        fail_step=j,
+        y=np.array(out["y"], dtype=float),
+        u=np.array(out["u"], dtype=float),
+        z=stack("z", s.nsteps),
+        theta_hat=stack("th", s.ntheta),
+        x=stack("x", s.nx) if spec.record_x else None,
+        x_final=x,
+        xp_final=xp,
+    )
+
+
+# -- the entry point ----------------------------------------------------------------------------
+
+
+def simulate(
+    sys: Any,
+    controller: Controller,
+    P: ArrayLike,
+    t_final: float,
+    dt: float,
+    *,
+    mode: str = "sampled",
+    reference: Signal | None = None,
+    disturbance: Signal | None = None,
+    output_disturbance: Signal | None = None,
+    x0: ArrayLike | None = None,
+    xp0: ArrayLike | None = None,
+    u_prev: float = 0.0,
+    record_every: int = 1,
+    record_x: bool = False,
+    max_abs: float = 1e12,
+    maxit: int = 50,
+    engine: str = "auto",
+) -> SimulationResult:
+    r"""Simulate the closed loop of a SISO plant and a generated controller.
+
+    .. math::
+
+        \dot x_p = A x_p + B u, \qquad y = C x_p + D u + w(t)
+
+    with the controller seeing y, ``y_r(t)`` (NYR derivatives) and ``q(t)``.
+
+    Parameters
+    ----------
+    sys
+        The plant: a continuous-time SISO python-control system (StateSpace, or anything
+        :func:`control.ss` converts).  Biproper plants (D != 0) are allowed.
+    controller
+        A :class:`Controller` (:class:`NumpyController`, :class:`~darcgen.cbuild.CController`).
+    P
+        Flat parameter vector (contract.md layout, length NP).
+    t_final, dt
+        Horizon, and the RK4 step (continuous) or sampling period Ts (sampled).  The horizon is
+        rounded to a whole number of steps.
+    mode
+        ``"continuous"``: plant and controller integrated jointly by classical RK4 at dt,
+        theta_hat clamped into its box after each step.  For k >= 1 the plant input u is the
+        controller state u-chain[0], so y is explicit even when D != 0.  For k = 0 and D != 0,
+        ``y = C x_p + D law(y) + w`` is an algebraic loop, solved at every RK4 stage by one
+        fixed-point step followed by secant steps (exact in one step when the law is affine in
+        y); if it does not converge within ``maxit`` iterations (no or no unique solution) the
+        run stops with ``stable=False`` and ``message`` saying so.  Signals are evaluated at the
+        RK4 stage times.
+
+        ``"sampled"`` (default): the plant is discretised exactly with a zero-order hold at Ts
+        and the controller advanced by its ``step``.  At ``t_j = j Ts`` the measurement is
+        ``y_j = C x_j + D u_{j-1} + w(t_j)``: a sampler reads the output just before the new
+        input is applied, so the feedthrough carries the input held over the previous interval
+        (``u_{-1} = u_prev``) and no algebraic loop exists; ``u_j`` is computed from
+        ``(x_j, y_j, y_r(t_j), q(t_j))`` and held over ``[t_j, t_{j+1})``.
+    reference
+        ``t -> y_r, y_r', ..., y_r^(N)`` (NYR values); default zero.  Signals are first called
+        with the whole time array (return shape (NYR, len(t))) and per point if that fails.
+    disturbance
+        ``t -> q(t)`` (NQ values), the disturbance basis the controller is told about.
+    output_disturbance
+        ``t -> w(t)``, added to the measured output (e.g. runout).
+    x0
+        Controller state at t = 0; default zero with theta_hat at the centre of its box.
+        For k >= 1 the u-chain is then set by ``init_chain`` at t = 0 (in continuous mode with
+        D != 0, together with y(0) = C x_p(0) + D u(0) + w(0), by the loop solver).
+    xp0
+        Plant state at t = 0; default zero.
+    u_prev
+        Sampled mode: the input held before t = 0; continuous mode: first guess of the loop.
+    record_every, record_x
+        Keep every ``record_every``-th point; keep the controller state trace too.
+    max_abs
+        Divergence threshold on |y| and |u|.  States are only required to stay finite: their
+        sizes depend on the plant realization and the units (u-chain derivatives scale with
+        bandwidth^j), and the K-filter states are bounded whenever y and u are.  NaN or inf
+        anywhere counts as divergence.
+    maxit
+        Iteration limit of the algebraic-loop solver.
+    engine
+        ``"auto"``: the C harness when the controller has it, else the Python loop; ``"c"``
+        requires the harness; ``"python"`` always loops in Python (slow, for cross-checks).
+
+    Returns
+    -------
+    SimulationResult
+        ``stable=False`` and ``diverged_at`` when the run stopped early; never raises for that.
+
+    Raises
+    ------
+    ParameterError
+        Invalid plant, sizes, mode, engine or step.
+
+    Examples
+    --------
+    >>> ctl = load_controller(numpy_module=mod, c_sources=sources)  # doctest: +SKIP
+    >>> res = simulate(plant, ctl, P, 0.02, 25e-6, reference=smart_seek)  # doctest: +SKIP
+    >>> res.stable, abs(res.e).max()  # doctest: +SKIP
+    """
+    if mode not in MODES:
+        raise ParameterError(f"mode must be one of {MODES}, got {mode!r}")
+    if engine not in ENGINES:
+        raise ParameterError(f"engine must be one of {ENGINES}, got {engine!r}")
+    if not isinstance(controller, Controller):
+        raise ParameterError(f"{type(controller).__name__} does not implement the Controller API")
+    if not (np.isfinite(dt) and dt > 0 and np.isfinite(t_final) and t_final >= 0):
+        raise ParameterError(f"need dt > 0 and t_final >= 0, got dt = {dt}, t_final = {t_final}")
+    if int(record_every) < 1:
+        raise ParameterError(f"record_every must be >= 1, got {record_every}")
+    s = controller.shape
+    a, b, c, d = _plant(sys)
+    n = a.shape[0]
+    steps = int(round(t_final / dt))
+
+    P = np.asarray(P, dtype=float).reshape(-1)
+    if P.shape != (s.np,):
+        raise ParameterError(f"P has {P.size} entries; shape {s.tag} needs NP = {s.np}")
+    th = s.state_slices["theta_hat"]
+    if x0 is None:
+        psl = s.param_slices
+        x0 = np.zeros(s.nx)
+        x0[th] = 0.5 * (P[psl["theta_min"]] + P[psl["theta_max"]])
+    x0 = np.array(x0, dtype=float).reshape(-1)
+    if x0.shape != (s.nx,):
+        raise ParameterError(f"x0 has {x0.size} entries; shape {s.tag} needs NX = {s.nx}")
+    xp0 = np.zeros(n) if xp0 is None else np.array(xp0, dtype=float).reshape(-1)
+    if xp0.shape != (n,):
+        raise ParameterError(f"xp0 has {xp0.size} entries; the plant has order {n}")
+
+    grid = np.arange(steps + 1) * dt if mode == "sampled" else np.arange(2 * steps + 1) * dt / 2
+    yr = _sample(reference, grid, s.nyr, "reference")
+    q = _sample(disturbance, grid, s.nq, "disturbance")
+    w = _sample(output_disturbance, grid, None, "output_disturbance")
+
+    use_c = isinstance(controller, CController) and controller.has_harness
+    if engine == "c" and not use_c:
+        raise ParameterError("engine='c' needs a CController compiled with the harness")
+    if engine == "python":
+        use_c = False
+    tag = "c" if use_c else "python"
+
+    # t = 0: initialise the u-chain (k >= 1) at the initial measurement.
+    q0 = q[:, 0] if s.nq else None
+    status = STATUS_OK
+    if s.k:
+        c0 = float(c @ xp0 + w[0])
+        if mode == "sampled" or d == 0.0:
+            x0 = np.asarray(controller.init_chain(x0, c0 + d * u_prev, yr[:, 0], q0, P), float)
+        else:
+            i_u = s.state_slices["u_chain"].start
+            dtype = np.dtype(getattr(controller, "dtype", np.float64))
+            y0 = _solve_output(
+                lambda y: float(controller.init_chain(x0, y, yr[:, 0], q0, P)[i_u]),
+                c0, d, u_prev, 64.0 * float(np.finfo(dtype).eps), maxit,
+            )  # fmt: skip
+            if y0 is None:
+                status = STATUS_LOOP
+            else:
+                x0 = np.asarray(controller.init_chain(x0, y0, yr[:, 0], q0, P), float)
+
+    if mode == "sampled":
+        ad, bd = _zoh(a, b, dt)
+    else:
+        ad, bd = a, b
+    spec = HarnessInput(
+        mode=mode, P=P, x0=x0, xp0=xp0, a=ad, b=bd, c=c, d=d, dt=float(dt), steps=steps,
+        yr=yr, q=q, w=w, u_prev=float(u_prev), max_abs=float(max_abs),
+        record_every=int(record_every), record_x=bool(record_x), maxit=int(maxit),
+    )  # fmt: skip
+    if status != STATUS_OK:
+        run = HarnessRun(status, 0, np.zeros(0), np.zeros(0), np.zeros((s.nsteps, 0)),
+                         np.zeros((s.ntheta, 0)), np.zeros((s.nx, 0)) if record_x else None,
+                         x0, xp0)  # fmt: skip
+    elif use_c:
+        assert isinstance(controller, CController)
+        run = controller.run_harness(spec)
+    else:
+        with np.errstate(over="ignore", invalid="ignore"):  # divergence is detected, not warned
+            run = _run_python(controller, spec)
+    return _result(run, spec, yr, tag)
+
+
+def _result(run: HarnessRun, spec: HarnessInput, yr: np.ndarray, engine: str) -> SimulationResult:
+    rec = max(spec.record_every, 1)
+    k = run.y.size
+    idx = np.arange(0, spec.steps + 1, rec)[:k]
+    time = idx * spec.dt
+    stride = 1 if spec.mode == "sampled" else 2
+    yr0 = np.asarray(yr[0, idx * stride], dtype=float)
+    ok = run.status == STATUS_OK
+    return SimulationResult(
+        time=time,
+        y=run.y,
+        u=run.u,
+        yr=yr0,
+        e=run.y - yr0,
+        z=run.z,
+        theta_hat=run.theta_hat,
+        x=run.x,
+        stable=ok,
+        diverged_at=None if ok else run.fail_step * spec.dt,
+        mode=spec.mode,
+        dt=spec.dt,
+        engine=engine,
+        message=run.message,
+        x_final=run.x_final,
+        xp_final=run.xp_final,
+    )

@@ -1,0 +1,40 @@
+"""Shared test configuration: test helpers on sys.path, optional-tool fixtures, a private cache."""
+
+import shutil
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+
+# -- optional tools: request the fixture, get the tool or a skip that says why ----------------
+
+
+@pytest.fixture(scope="session")
+def requires_cc() -> str:
+    """The C compiler command (darcgen.cbuild.find_compiler), or skip the test."""
+    from darcgen.cbuild import find_compiler
+
+    cc = find_compiler()
+    if cc is None:
+        pytest.skip("no C compiler found (set CC or install gcc/clang)")
+    return cc
+
+
+@pytest.fixture(scope="session")
+def requires_clang() -> str:
+    """Path of clang, or skip the test."""
+    path = shutil.which("clang")
+    if path is None:
+        pytest.skip("clang is not installed")
+    return path
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _darcgen_cache(tmp_path_factory: pytest.TempPathFactory):
+    """Keep compiled libraries of the test run out of the user's ~/.cache/darcgen."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("DARCGEN_CACHE", str(tmp_path_factory.mktemp("darcgen-cache")))
+        yield
