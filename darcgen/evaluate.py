@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from .design import Design
-from .graph import ADD, CONST, DIV, MUL, NEG, PROJ, SELECT, SUB, SYM, Graph
+from .graph import ADD, CONST, DIV, MUL, NEG, PROJ, SELECT, SUB, SYM, Graph, Node
 
 _BINARY = {ADD: "+", SUB: "-", MUL: "*", DIV: "/"}
 
@@ -55,11 +55,17 @@ def _source(g: Graph, leaves: dict[int, str], outputs: dict[str, list[int]]) -> 
 
 def compile_function(design: Design, function: str) -> Callable[..., dict[str, list[Any]]]:
     """A Python callable ``f(x, y, yr, q, P) -> {output name: list of values}``."""
+    return compile_nodes(design, design.outputs[function])
+
+
+def compile_nodes(design: Design, outputs: dict[str, list[Node]]
+                  ) -> Callable[..., dict[str, list[Any]]]:
+    """Like :func:`compile_function` for any named groups of nodes (e.g. a step's phi_i)."""
     leaves: dict[int, str] = {}
     for group, nodes in design.inputs.groups().items():
         for j, node in enumerate(nodes):
             leaves[node.i] = "y" if group == "y" else f"{group}[{j}]"
-    outputs = {key: [n.i for n in group] for key, group in design.outputs[function].items()}
+    outputs = {key: [n.i for n in group] for key, group in outputs.items()}
     namespace: dict[str, Any] = {"_where": np.where}
     exec(_source(design.graph, leaves, outputs), namespace)  # noqa: S102 - our own program
     return namespace["f"]
