@@ -283,9 +283,9 @@ class _Builder:
                            definition=rf"\partial \alpha_{{{i - 1}}} / \partial y")
                 self._name(step, "dalpha_dtheta", f"dalpha_{i - 1}_dtheta",
                            rf"\partial \alpha_{{{i - 1}}} / \partial \hat\theta", grad_theta,
-                           definition="gradient of alpha_{i-1} in theta_hat")
+                           definition=f"gradient of alpha_{i - 1} in theta_hat")
                 self._name(step, "beta", f"beta_{i}", rf"\beta_{{{i}}}", [beta_i],
-                           definition="known part of d alpha_{i-1}/dt (method.md §3)")
+                           definition=f"known part of d alpha_{i - 1}/dt (method.md §3)")
                 phi_i = [-D_i * om for om in self.omega]
                 if i == 2:
                     phi_i[ib] = phi_i[ib] + z[1]
