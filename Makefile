@@ -1,4 +1,5 @@
 PYTHON ?= python3
+CC ?= cc
 PIP := $(PYTHON) -m pip install -q --disable-pip-version-check
 
 .PHONY: install test bench lint vcm
@@ -13,7 +14,9 @@ bench: install
 	$(PYTHON) bench/run.py
 
 lint: install
-	$(PYTHON) -m ruff check darcgen tests bench
+	$(PYTHON) -m ruff check darcgen tests bench examples
 
 vcm: install
 	$(PYTHON) -m darcgen vcm
+
+include mk/emit.mk

@@ -32,6 +32,17 @@ def requires_clang() -> str:
     return path
 
 
+@pytest.fixture(scope="session")
+def requires_arm() -> tuple[str, str]:
+    """(arm-none-eabi-gcc, arm-none-eabi-size), or skip the test."""
+    from darcgen.emit.cross import find_arm
+
+    tools = find_arm()
+    if tools is None:
+        pytest.skip("arm-none-eabi-gcc/-size not installed (Debian: gcc-arm-none-eabi)")
+    return tools
+
+
 @pytest.fixture(scope="session", autouse=True)
 def _darcgen_cache(tmp_path_factory: pytest.TempPathFactory):
     """Keep compiled libraries of the test run out of the user's ~/.cache/darcgen."""

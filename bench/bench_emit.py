@@ -1,0 +1,113 @@
+"""Emission benchmark: what the generated code costs where it runs.
+
+* ns per ``<name>_rhs`` call of the C pair, double and float, from a timing loop in C
+  (``darcgen.emit.driver``, -O2, median of its rounds): the controller's cost per RK4 stage;
+* ns per call of the NumPy module's ``rhs`` on one plant, and per plant in a batch of 1000
+  (the broadcast path Monte-Carlo runs use), with the batch's gain over scalar calls;
+* Cortex-M4F footprint of the float C: .text and the stack of a ``<name>_step`` call
+  (``-fstack-usage``), when arm-none-eabi-gcc is installed.
+
+Run through bench/run.py, or as a script.
+"""
+
+from __future__ import annotations
+
+import statistics
+import tempfile
+import time
+import types
+from pathlib import Path
+
+import numpy as np
+
+from darcgen.cbuild import find_compiler
+from darcgen.design import derive
+from darcgen.emit import build_programs, render
+from darcgen.emit.cross import cross_compile, find_arm
+from darcgen.emit.driver import FLOAT_FLAGS, STRICT_FLAGS, build_driver, sample_inputs, time_rhs
+from darcgen.shape import Shape
+
+SHAPES = [Shape(4, 1, 1), Shape(4, 1, 3)]
+C_CALLS = 20_000  # per timing round (the driver runs 7 rounds)
+NUMPY_SECONDS = 0.5  # of scalar calls per measurement
+BATCH = 1000
+
+
+def _numpy_module(files: dict[str, str], name: str) -> types.ModuleType:
+    mod = types.ModuleType(name)
+    exec(compile(files[f"{name}.py"], f"{name}.py", "exec"), mod.__dict__)
+    return mod
+
+
+def _per_call(fn, min_seconds: float) -> float:
+    """Seconds per call of ``fn()``: the best of 3 runs of at least ``min_seconds`` each."""
+    best = float("inf")
+    for _ in range(3):
+        calls, start = 0, time.perf_counter()
+        while (elapsed := time.perf_counter() - start) < min_seconds:
+            fn()
+            calls += 1
+        best = min(best, elapsed / calls)
+    return best
+
+
+def _numpy_ns(mod: types.ModuleType, P: np.ndarray, cases: list) -> tuple[float, float]:
+    """(ns per scalar rhs call, ns per plant of a batched call)."""
+    c = cases[0]
+    scalar = _per_call(lambda: mod.rhs(c.x, c.y, c.yr, c.q, P), NUMPY_SECONDS / 3)
+    pick = [cases[i % len(cases)] for i in range(BATCH)]
+    x = np.stack([k.x for k in pick], axis=1)
+    y = np.array([k.y for k in pick])
+    yr = np.stack([k.yr for k in pick], axis=1)
+    q = np.stack([k.q for k in pick], axis=1)
+    batch = _per_call(lambda: mod.rhs(x, y, yr, q, P), NUMPY_SECONDS / 3) / BATCH
+    return scalar * 1e9, batch * 1e9
+
+
+def _c_ns(files: dict[str, str], name: str, float_build: bool, P, cases, cc: str,
+          work: Path) -> float:  # fmt: skip
+    flags = [*STRICT_FLAGS, "-O2", *(FLOAT_FLAGS if float_build else ())]
+    c_files = {f: t for f, t in files.items() if f.endswith((".h", ".c"))}
+    exe = build_driver(c_files, name, work / name, cc, flags, float_build)
+    return statistics.median(time_rhs(exe, P, cases, C_CALLS))
+
+
+def run() -> None:
+    cc = find_compiler()
+    arm = find_arm()
+    print("== emitted code: cost per rhs call, and the float C on a Cortex-M4F ==")
+    print(f"{'(n,rho,k)':>10} {'rhs ops':>8} {'design':>8} {'C double':>9} {'C float':>9} "
+          f"{'NumPy 1':>9} {'NumPy/plant':>12} {'gain':>6} {'M4 .text':>9} {'M4 stack':>9}")
+    with tempfile.TemporaryDirectory(prefix="bench_emit-") as tmp:
+        work = Path(tmp)
+        for shape in SHAPES:
+            design = derive(shape)
+            program = build_programs(design)["rhs"]
+            name = f"b_{shape.tag}"
+            files = render(design, name, ("numpy", "c"))
+            float_files = render(design, f"{name}_f", "c", float_build=True)
+            mod = _numpy_module(files, name)
+            P, cases = sample_inputs(shape, 16, 0, mod.rhs)
+            scalar, per_plant = _numpy_ns(mod, P, cases)
+            if cc is None:
+                c_double = c_float = "no cc"
+            else:
+                c_double = f"{_c_ns(files, name, False, P, cases, cc, work):.0f} ns"
+                c_float = f"{_c_ns(float_files, f'{name}_f', True, P, cases, cc, work):.0f} ns"
+            if arm is None:
+                text = stack = "no arm-gcc"
+            else:
+                fp = cross_compile(float_files, f"{name}_f", work / f"{name}_arm")
+                text, stack = f"{fp.text} B", f"{fp.chain(f'{name}_f')} B"
+            dims = str((shape.n, shape.rho, shape.k))
+            print(f"{dims:>10} "
+                  f"{program.op_count:8d} {program.design_op_count:8d} {c_double:>9} "
+                  f"{c_float:>9} {scalar / 1e3:7.1f} us {per_plant:9.0f} ns "
+                  f"{scalar / per_plant:5.0f}x {text:>9} {stack:>9}")
+    print(f"C: {cc or '-'} -O2, {C_CALLS} calls per round, median of 7 rounds. NumPy: best of 3, "
+          f"batch B = {BATCH}, gain = scalar / per plant. M4: -O2 float build, stack = frames of "
+          "<name>_step + <name>_rhs (-fstack-usage).")
+
+
+if __name__ == "__main__":
+    run()

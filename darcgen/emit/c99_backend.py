@@ -1,0 +1,147 @@
+"""C99 backend: the design as ``<name>.h`` and ``<name>.c`` (contract.md, "C").
+
+Firmware code: no heap, no globals, no recursion, no VLAs, no library calls at all (the law is
+pure arithmetic, so not even <math.h> is needed). The real type is ``double``, or ``float`` for a
+float build, where every literal carries an ``F`` suffix so that nothing is promoted to double.
+"""
+
+from __future__ import annotations
+
+from fractions import Fraction
+
+import numpy as np
+import sympy
+from sympy.printing.c import C99CodePrinter
+
+from .core import PARAM_DOCS, Backend, EmitContext, Leaf, render_template
+from .printing import GraphOrderMixin, choice_parts, leaf_access, print_program
+
+#: Where each output of a contract function goes; None: the function returns it.
+TARGETS: dict[str, dict[str, str | None]] = {
+    "rhs": {"xdot": "xdot[{j}]", "u": "*u", "z": "z[{j}]"},
+    "law": {"u_k": None},
+    "init_chain": {"x_out": "x_out[{j}]"},
+}
+
+#: Output arguments of each function, after the common (P, x, y, yr, q).
+OUT_ARGS = {"rhs": ["{T} *xdot", "{T} *u", "{T} *z"], "law": [], "init_chain": ["{T} *x_out"]}
+
+DOCS = {
+    "rhs": "xdot: controller state derivative (theta_hat projected, last u-chain entry u^(k));\n"
+           " * *u: the plant input now; z: z_1 .. z_N.",
+    "law": "u^(k), the highest input derivative, as the law gives it (no projection).",
+    "init_chain": "x_out: a copy of x with the u-chain set so that z_{rho+1} .. z_N = 0.",
+    "step": "One sample: *u = the plant input for the coming interval (at the current x, y); then\n"
+            " * x advances by dt (classical RK4 of rhs, y, yr, q held) and theta_hat is clamped\n"
+            " * into [theta_min, theta_max]. The firmware's sampling-interrupt entry point.",
+}  # fmt: skip
+
+#: Line length the signatures are wrapped to.
+WIDTH = 100
+
+
+class CPrinter(GraphOrderMixin, C99CodePrinter):
+    """C99 printer: literals of the build's real type, PROJ/SELECT as one-line ternaries."""
+
+    def __init__(self, leaf_access: dict[sympy.Symbol, str], float_build: bool) -> None:
+        super().__init__(leaf_access)
+        self.float_build = float_build
+
+    def literal(self, value: Fraction) -> str:
+        if self.float_build:
+            return f"{np.float32(float(value))}F"
+        return repr(float(value))
+
+    def _print_Piecewise(self, expr: sympy.Piecewise) -> str:
+        cond, value, other = choice_parts(expr)
+        return f"({self._print(cond)} ? {self._print(value)} : {self._print(other)})"
+
+    def _print_And(self, expr: sympy.Basic) -> str:
+        return "(" + " && ".join(self._print(a) for a in expr.args) + ")"
+
+    def _print_Or(self, expr: sympy.Basic) -> str:
+        return "(" + " || ".join(self._print(a) for a in expr.args) + ")"
+
+
+def _spell(leaf: Leaf) -> str:
+    if leaf.group == "y":
+        return "y"
+    if leaf.group == "P":
+        return "P->delta" if leaf.field == "delta" else f"P->{leaf.field}[{leaf.offset}]"
+    return f"{leaf.group}[{leaf.index}]"
+
+
+def signature(ret: str, name: str, args: list[str]) -> str:
+    """``ret name(args)``, wrapped to :data:`WIDTH` with continuation lines under the '('."""
+    head = f"{ret} {name}("
+    lines, line = [], head
+    for i, arg in enumerate(args):
+        piece = arg + (", " if i + 1 < len(args) else ")")
+        if len(line) + len(piece.rstrip()) > WIDTH and line.strip() != head.strip():
+            lines.append(line.rstrip())
+            line = " " * len(head)
+        line += piece
+    lines.append(line)
+    return "\n".join(lines)
+
+
+def render(ctx: EmitContext) -> dict[str, str]:
+    """``{<name>.h: text, <name>.c: text}``."""
+    s, name = ctx.shape, ctx.name
+    real = "float" if ctx.float_build else "double"
+    printer = CPrinter(leaf_access(ctx.programs, _spell), ctx.float_build)
+    common = [f"const {name}_params *P", "const {T} *x", "{T} y", "const {T} *yr", "const {T} *q"]
+    functions = []
+    for fn, program in ctx.programs.items():
+        printed = print_program(program, printer)
+        outputs = []
+        for key, codes in printed.outputs.items():
+            target = TARGETS[fn][key]
+            outputs += [(None if target is None else target.format(j=j), code)
+                        for j, code in enumerate(codes)]  # fmt: skip
+        args = [a.format(T=real) for a in common + OUT_ARGS[fn]]
+        functions.append({
+            "name": fn,
+            "doc": DOCS[fn],
+            "signature": signature("void" if fn != "law" else real, f"{name}_{fn}", args),
+            "unused": [a for a in ("P", "x", "y", "yr", "q") if a not in printed.groups_used],
+            "assignments": printed.assignments,
+            "outputs": outputs,
+            "op_count": printed.op_count,
+        })  # fmt: skip
+    step_args = [a.format(T=real) for a in
+                 [common[0], "{T} *x", *common[2:], "{T} dt", "{T} *u"]]  # fmt: skip
+    step = {"doc": DOCS["step"], "signature": signature("void", f"{name}_step", step_args)}
+    context = {
+        "name": name,
+        "NAME": name.upper(),
+        "real": real,
+        "preamble": ctx.preamble,
+        "sizes": {"NX": s.nx, "NP": s.np, "NYR": s.nyr, "NQ": s.nq, "NSTEPS": s.nsteps,
+                  "NTHETA": s.ntheta},  # fmt: skip
+        "state_offsets": [(key.upper(), sl.start) for key, sl in s.state_slices.items()],
+        "fields": [_field(key, sl) for key, sl in s.param_slices.items()],
+        "functions": functions,
+        "step": step,
+        "theta_start": s.state_slices["theta_hat"].start,
+        "literal": {"half": printer.literal(Fraction(1, 2)), "two": printer.literal(Fraction(2)),
+                    "six": printer.literal(Fraction(6))},  # fmt: skip
+    }
+    return {
+        f"{name}.h": render_template("c99/controller.h.jinja", **context),
+        f"{name}.c": render_template("c99/controller.c.jinja", **context),
+    }
+
+
+def _field(key: str, sl: slice) -> dict[str, str]:
+    size = sl.stop - sl.start
+    decl = key if key == "delta" else f"{key}[{size}]"
+    return {"decl": decl, "doc": f"P[{sl.start}:{sl.stop}]: {PARAM_DOCS[key]}"}
+
+
+BACKEND = Backend(
+    lang="c",
+    summary="NAME.h and NAME.c, C99 for firmware",
+    render=render,
+    files=lambda name: [f"{name}.h", f"{name}.c"],
+)

@@ -1,0 +1,95 @@
+"""Cross-compiling a generated float C pair for a Cortex-M4F and reading its footprint.
+
+The float build exists for microcontrollers with a single-precision FPU; compiling it with
+``arm-none-eabi-gcc`` proves it builds there (no double promotion, no library calls) and gives
+the two numbers firmware budgets care about: code size (.text) and stack depth, from
+``-fstack-usage`` (per function) along the only call chain, ``<name>_step`` -> ``<name>_rhs``.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..exceptions import CompilerError
+
+ARM_CC = "arm-none-eabi-gcc"
+ARM_SIZE = "arm-none-eabi-size"
+ARM_FLAGS: tuple[str, ...] = (
+    "-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-O2",
+    "-fstack-usage", "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror",
+    "-Wdouble-promotion",
+)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Footprint:
+    """Sizes of one cross-compiled object file.
+
+    Attributes
+    ----------
+    text, data, bss
+        Section sizes in bytes (``arm-none-eabi-size``).
+    stack
+        Function -> bytes of its own frame (``-fstack-usage``).
+    """
+
+    text: int
+    data: int
+    bss: int
+    stack: dict[str, int]
+
+    def chain(self, name: str) -> int:
+        """Worst stack depth of a ``<name>_step`` call: its frame plus ``<name>_rhs``'s."""
+        return self.stack[f"{name}_step"] + self.stack[f"{name}_rhs"]
+
+
+def find_arm() -> tuple[str, str] | None:
+    """(compiler, size tool) paths, or None when the ARM toolchain is not installed."""
+    cc, size = shutil.which(ARM_CC), shutil.which(ARM_SIZE)
+    return (cc, size) if cc and size else None
+
+
+def cross_compile(files: Mapping[str, str], name: str,
+                  workdir: str | os.PathLike[str]) -> Footprint:  # fmt: skip
+    """Compile ``<name>.c`` of ``files`` for a Cortex-M4F (-O2) and measure it.
+
+    Raises
+    ------
+    CompilerError
+        The toolchain is missing or rejected the code.
+    """
+    tools = find_arm()
+    if tools is None:
+        raise CompilerError(f"{ARM_CC} and {ARM_SIZE} are needed (Debian: gcc-arm-none-eabi)")
+    cc, size = tools
+    work = Path(workdir)
+    work.mkdir(parents=True, exist_ok=True)
+    for fname, text in files.items():
+        (work / fname).write_text(text)
+    obj = f"{name}.o"
+    _run([cc, *ARM_FLAGS, "-c", f"{name}.c", "-o", obj], work)
+    text, data, bss = (int(v) for v in _run([size, obj], work).splitlines()[1].split()[:3])
+    return Footprint(text, data, bss, parse_stack_usage((work / f"{name}.su").read_text()))
+
+
+def parse_stack_usage(su: str) -> dict[str, int]:
+    """``file.c:12:6:fn<TAB>bytes<TAB>static`` lines -> {fn: bytes}."""
+    out = {}
+    for line in su.splitlines():
+        if line.strip():
+            where, nbytes, _kind = line.split("\t")
+            out[where.rsplit(":", 1)[1]] = int(nbytes)
+    return out
+
+
+def _run(cmd: list[str], cwd: Path) -> str:
+    proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        head = "\n".join(proc.stderr.splitlines()[:5])
+        raise CompilerError(f"{' '.join(cmd)} failed:\n{head}")
+    return proc.stdout

@@ -1,0 +1,86 @@
+"""Shared, cached work of the emitter tests: each shape is derived, rendered, imported and
+compiled once per test process, however many tests use it."""
+
+from __future__ import annotations
+
+import functools
+import types
+
+import numpy as np
+
+from darcgen.cbuild import CController
+from darcgen.design import Design, derive
+from darcgen.emit import render
+from darcgen.emit.driver import FLOAT_FLAGS, STRICT_FLAGS, Case, sample_inputs
+from darcgen.shape import Shape
+from darcgen.simulate import NumpyController
+
+#: The shapes every conformance test covers (method.md §6 sizes up to (4,1,3)).
+SHAPES = [Shape(2, 1, 1), Shape(3, 2, 1), Shape(4, 1, 0), Shape(4, 1, 1), Shape(4, 1, 3)]
+#: A shape with a disturbance model, so that Psi, q and d_lambda are exercised too.
+DISTURBED = Shape(3, 1, 1, p=1, l=1)
+IDS = [s.tag for s in SHAPES]
+
+
+def name_of(shape: Shape, float_build: bool = False) -> str:
+    return f"t_{shape.tag}" + ("_f" if float_build else "")
+
+
+@functools.cache
+def design(shape: Shape) -> Design:
+    return derive(shape)
+
+
+@functools.cache
+def rendered(shape: Shape, float_build: bool = False) -> dict[str, str]:
+    return render(design(shape), name_of(shape, float_build), float_build=float_build)
+
+
+def c_files(shape: Shape, float_build: bool = False) -> dict[str, str]:
+    name = name_of(shape, float_build)
+    files = rendered(shape, float_build)
+    return {f: files[f] for f in (f"{name}.h", f"{name}.c")}
+
+
+@functools.cache
+def module(shape: Shape) -> types.ModuleType:
+    """The emitted NumPy module, imported from its text."""
+    name = name_of(shape)
+    mod = types.ModuleType(name)
+    exec(compile(rendered(shape)[f"{name}.py"], f"{name}.py", "exec"), mod.__dict__)
+    return mod
+
+
+@functools.cache
+def inputs(shape: Shape, ncases: int = 6, seed: int = 7) -> tuple[np.ndarray, list[Case]]:
+    """Well-scaled inputs (darcgen.emit.driver.sample_inputs), dt scaled by the module's rhs."""
+    return sample_inputs(shape, ncases, seed, module(shape).rhs)
+
+
+@functools.cache
+def c_controller(shape: Shape, cc: str, float_build: bool = False) -> CController:
+    """The C pair compiled with the strict flags of the C backend's contract, loaded."""
+    flags = (*STRICT_FLAGS, "-O2", *(FLOAT_FLAGS if float_build else ()))
+    return CController.from_sources(c_files(shape, float_build), shape, name_of(shape, float_build),
+                                    cc=cc, flags=flags, float_build=float_build, harness=False)
+
+
+def reference(shape: Shape, case: Case, P: np.ndarray) -> dict[str, np.ndarray]:
+    """Every contract function of the NumPy module at one case, keyed like the C driver's
+    output (xdot, u, z, law, init_chain, step_u, step_x)."""
+    mod = module(shape)
+    args = (case.x, case.y, case.yr, case.q, P)
+    xdot, u, z = mod.rhs(*args)
+    x_next, u_step = NumpyController(mod).step(*args, case.dt)
+    return {
+        "xdot": xdot, "u": np.atleast_1d(u), "z": z, "law": np.atleast_1d(mod.law(*args)),
+        "init_chain": mod.init_chain(*args), "step_u": np.atleast_1d(u_step), "step_x": x_next,
+    }  # fmt: skip
+
+
+def relative_error(got: np.ndarray, want: np.ndarray) -> float:
+    """max |got - want| / max |want| (norm-wise, so an entry near zero does not dominate)."""
+    got, want = np.asarray(got, dtype=float), np.asarray(want, dtype=float)
+    assert got.shape == want.shape, (got.shape, want.shape)
+    scale = float(np.max(np.abs(want), initial=0.0))
+    return float(np.max(np.abs(got - want), initial=0.0)) / (scale if scale > 0 else 1.0)

@@ -1,0 +1,175 @@
+"""The emitted C99 pair: its API and text, compiled with gcc and clang, against the NumPy module
+(double to 1e-12, float to 1e-4), and run under AddressSanitizer/UBSan in a separate driver."""
+
+from __future__ import annotations
+
+import re
+import shutil
+
+import numpy as np
+import pytest
+from emit_support import (
+    DISTURBED,
+    IDS,
+    SHAPES,
+    c_controller,
+    c_files,
+    inputs,
+    name_of,
+    reference,
+    relative_error,
+)
+
+from darcgen.cbuild import CController
+from darcgen.emit.driver import (
+    FLOAT_FLAGS,
+    SANITIZE_FLAGS,
+    STRICT_FLAGS,
+    build_driver,
+    run_cases,
+)
+from darcgen.exceptions import CompilerError
+from darcgen.shape import Shape
+
+ALL = [*SHAPES, DISTURBED]
+ALL_IDS = [*IDS, DISTURBED.tag]
+
+
+@pytest.fixture(scope="module", params=["gcc", "clang"])
+def cc(request) -> str:
+    path = shutil.which(request.param)
+    if path is None:
+        pytest.skip(f"{request.param} is not installed")
+    return path
+
+
+def _compare(shape: Shape, ctl: CController, tol: float) -> None:
+    P, cases = inputs(shape)
+    for c in cases:
+        want = reference(shape, c, P)
+        xdot, u, z = ctl.rhs(c.x, c.y, c.yr, c.q, P)
+        x_next, u_step = ctl.step(c.x, c.y, c.yr, c.q, P, c.dt)
+        got = {"xdot": xdot, "u": [u], "z": z, "law": [ctl.law(c.x, c.y, c.yr, c.q, P)],
+               "init_chain": ctl.init_chain(c.x, c.y, c.yr, c.q, P), "step_u": [u_step],
+               "step_x": x_next}  # fmt: skip
+        for key, value in want.items():
+            err = relative_error(got[key], value)
+            assert err <= tol, f"{key}: relative error {err:.2e} > {tol:.0e}"
+
+
+@pytest.mark.parametrize("shape", ALL, ids=ALL_IDS)
+def test_double_c_equals_numpy(shape, cc):
+    _compare(shape, c_controller(shape, cc), 1e-12)
+
+
+@pytest.mark.parametrize("shape", SHAPES, ids=IDS)
+def test_float_c_is_close_to_numpy(shape, cc):
+    ctl = c_controller(shape, cc, float_build=True)
+    assert ctl.dtype == np.float32
+    _compare(shape, ctl, 1e-4)
+
+
+@pytest.mark.parametrize(
+    ("shape", "float_build"),
+    [*((s, False) for s in ALL), (Shape(4, 1, 1), True)],
+    ids=[*ALL_IDS, "n4r1k1_float"],
+)
+def test_sanitized_driver_runs_clean(shape, float_build, requires_cc, tmp_path):
+    """ASan + UBSan (any report aborts); the driver's outputs still match the NumPy module."""
+    flags = [*STRICT_FLAGS, *SANITIZE_FLAGS, *(FLOAT_FLAGS if float_build else ())]
+    name = name_of(shape, float_build)
+    try:
+        exe = build_driver(c_files(shape, float_build), name, tmp_path, requires_cc, flags,
+                           float_build)  # fmt: skip
+    except CompilerError as exc:
+        if "sanitize" in str(exc) or "asan" in str(exc).lower():
+            pytest.skip(f"the compiler cannot build sanitizer binaries: {exc}")
+        raise
+    P, cases = inputs(shape)
+    results = run_cases(exe, P, cases, env={"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=1"})
+    assert len(results) == len(cases)
+    tol = 1e-4 if float_build else 1e-12
+    for c, got in zip(cases, results, strict=True):
+        for key, want in reference(shape, c, P).items():
+            assert relative_error(got[key], want) <= tol, key
+
+
+def test_harness_of_cbuild_links_against_the_emitted_pair(requires_cc):
+    """cbuild's closed-loop harness (DEFAULT_FLAGS) uses only the contract's API and macros."""
+    shape = Shape(4, 1, 1)
+    ctl = CController.from_sources(c_files(shape), shape, name_of(shape), cc=requires_cc)
+    assert ctl.has_harness  # the harness checked NX, NP, NYR, NQ, NSTEPS against the shape
+
+
+# -- the text -------------------------------------------------------------------------------------
+
+
+def _api(name: str, T: str) -> list[str]:
+    common = f"const {name}_params *P, const {T} *x, {T} y, const {T} *yr, const {T} *q"
+    return [
+        f"void {name}_rhs({common}, {T} *xdot, {T} *u, {T} *z);",
+        f"{T} {name}_law({common});",
+        f"void {name}_init_chain({common}, {T} *x_out);",
+        f"void {name}_step(const {name}_params *P, {T} *x, {T} y, const {T} *yr, const {T} *q, "
+        f"{T} dt, {T} *u);",
+    ]
+
+
+@pytest.mark.parametrize(("shape", "float_build"),
+                         [(Shape(2, 1, 1), False), (DISTURBED, True)], ids=["double", "float"])
+def test_header_declares_exactly_the_contract_api(shape, float_build):
+    name = name_of(shape, float_build)
+    NAME, T = name.upper(), "float" if float_build else "double"
+    header = c_files(shape, float_build)[f"{name}.h"]
+    flat = " ".join(header.split())
+    for prototype in _api(name, T):
+        assert prototype in flat, prototype
+    assert len(re.findall(rf"\b{name}_\w+\(", header)) == 4
+    sizes = {"NX": shape.nx, "NP": shape.np, "NYR": shape.nyr, "NQ": shape.nq,
+             "NSTEPS": shape.nsteps, "NTHETA": shape.ntheta}  # fmt: skip
+    for key, value in sizes.items():
+        assert f"#define {NAME}_{key} {value}\n" in header
+    fields = re.findall(rf"^    {T} (\w+)(?:\[(\d+)\])?;", header, flags=re.M)
+    layout = [(key, sl.stop - sl.start) for key, sl in shape.param_slices.items()]
+    assert [(f, int(n or 1)) for f, n in fields] == layout
+    assert ("d_lambda" in dict(layout)) == (shape.p > 0)
+    assert f"#ifndef {NAME}_H\n#define {NAME}_H" in header
+    assert 'extern "C" {' in header and "#include" not in header
+
+
+@pytest.mark.parametrize("float_build", [False, True], ids=["double", "float"])
+def test_source_has_no_heap_globals_recursion_or_library_calls(float_build):
+    shape = Shape(4, 1, 3)
+    name = name_of(shape, float_build)
+    source = c_files(shape, float_build)[f"{name}.c"]
+    assert re.findall(r"#include .*", source) == [f'#include "{name}.h"']
+    assert not re.search(r"\b(malloc|calloc|realloc|free|static|extern)\b", source)
+    calls = re.findall(r"\b(\w+)\(", source)
+    allowed = {f"{name}_{fn}" for fn in ("rhs", "law", "init_chain", "step")} | {"sizeof"}
+    assert set(calls) <= allowed  # pure arithmetic: no math library, no other functions
+    body_of = dict(re.findall(r"\n\w[^\n]* (\w+)\([^{]*\{\n(.*?)\n\}", source, flags=re.S))
+    assert all(fn not in body for fn, body in body_of.items())  # no recursion
+    assert f"{name}_rhs(" in body_of[f"{name}_step"]
+    # arrays have constant sizes only (no VLA)
+    declared = re.findall(r"^ +(?:float|double) ([^=;(]*);", source, flags=re.M)
+    dims = {d for decl in declared for d in re.findall(r"\[(\w+)\]", decl)}
+    assert dims == {f"{name.upper()}_{key}" for key in ("NX", "NSTEPS")}
+
+
+def test_float_build_has_no_double_anywhere():
+    shape = Shape(4, 1, 3)
+    name = name_of(shape, True)
+    files = c_files(shape, True)
+    assert not any("double" in text for text in files.values())
+    code = re.sub(r"/\*.*?\*/", "", files[f"{name}.c"], flags=re.S)
+    literals = re.findall(r"(?<![\w.])(\d+\.\d*(?:e[-+]?\d+)?F?)", code)
+    assert literals and all(lit.endswith("F") for lit in literals)
+
+
+def test_unused_parameters_are_voided_not_warned():
+    source = c_files(Shape(4, 1, 0))[f"{name_of(Shape(4, 1, 0))}.c"]
+    init = source[source.index("_init_chain(const"):]
+    init = init[:init.index("\n}")]
+    for arg in ("P", "y", "yr", "q"):  # k = 0: init_chain is a copy of x
+        assert f"(void){arg};" in init
+    assert "(void)x;" not in init

@@ -1,0 +1,100 @@
+"""The emitted NumPy module: contract constants, agreement with darcgen.evaluate, batching."""
+
+from __future__ import annotations
+
+import ast
+
+import numpy as np
+import pytest
+from emit_support import DISTURBED, IDS, SHAPES, design, inputs, module, name_of, rendered
+
+from darcgen.evaluate import Evaluator
+from darcgen.shape import Shape
+from darcgen.simulate import NumpyController
+
+ALL = [*SHAPES, DISTURBED]
+ALL_IDS = [*IDS, DISTURBED.tag]
+
+
+@pytest.mark.parametrize("shape", ALL, ids=ALL_IDS)
+def test_module_constants_follow_the_contract(shape):
+    mod = module(shape)
+    assert mod.SHAPE == shape.as_dict()
+    sizes = (mod.NX, mod.NTHETA, mod.NYR, mod.NQ, mod.NSTEPS, mod.NP)
+    assert sizes == (shape.nx, shape.ntheta, shape.nyr, shape.nq, shape.nsteps, shape.np)
+    assert mod.STATE_SLICES == shape.state_slices
+    assert mod.PARAM_SLICES == shape.param_slices
+    NumpyController(mod)  # the simulator's own check of a generated module
+
+
+def test_module_is_pure_numpy():
+    tree = ast.parse(rendered(Shape(4, 1, 3))[f"{name_of(Shape(4, 1, 3))}.py"])
+    imports = [node for node in ast.walk(tree) if isinstance(node, ast.Import | ast.ImportFrom)]
+    imported = {alias.name for node in imports for alias in node.names}
+    assert imported == {"numpy"}
+
+
+@pytest.mark.parametrize("shape", ALL, ids=ALL_IDS)
+def test_emitted_numpy_equals_the_reference_evaluator(shape):
+    """Two independent paths from the same graph (darcgen.evaluate execs the raw graph)."""
+    mod, ref = module(shape), Evaluator(design(shape))
+    P, cases = inputs(shape)
+    for c in cases:
+        args = (c.x, c.y, c.yr, c.q, P)
+        for got, want in zip(mod.rhs(*args), ref.rhs(*args), strict=True):
+            np.testing.assert_allclose(got, want, rtol=1e-13, atol=0)
+        np.testing.assert_allclose(mod.law(*args), ref.law(*args), rtol=1e-13, atol=0)
+        np.testing.assert_allclose(mod.init_chain(*args), ref.init_chain(*args), rtol=1e-13)
+
+
+@pytest.mark.parametrize("shape", [Shape(4, 1, 1), DISTURBED], ids=["n4r1k1", DISTURBED.tag])
+@pytest.mark.parametrize("batched_params", [False, True], ids=["P", "P_batch"])
+def test_batch_of_1000_equals_scalar_calls(shape, batched_params):
+    mod = module(shape)
+    P0, cases = inputs(shape)
+    rng = np.random.default_rng(3)
+    batch = 1000
+    pick = rng.integers(0, len(cases), batch)
+    x = np.stack([cases[i].x for i in pick], axis=1)
+    y = np.array([cases[i].y for i in pick])
+    yr = np.stack([cases[i].yr for i in pick], axis=1)
+    q = np.stack([cases[i].q for i in pick], axis=1)
+    P = P0[:, None] * rng.uniform(0.9, 1.1, (shape.np, batch)) if batched_params else P0
+    xdot, u, z = mod.rhs(x, y, yr, q, P)
+    law, x_init = mod.law(x, y, yr, q, P), mod.init_chain(x, y, yr, q, P)
+    assert xdot.shape == (shape.nx, batch) and z.shape == (shape.nsteps, batch)
+    assert u.shape == law.shape == (batch,) and x_init.shape == (shape.nx, batch)
+    for b in range(0, batch, 7):
+        pb = P[:, b] if batched_params else P
+        args = (x[:, b], y[b], yr[:, b], q[:, b], pb)
+        s_xdot, s_u, s_z = mod.rhs(*args)
+        np.testing.assert_array_equal(xdot[:, b], s_xdot)
+        np.testing.assert_array_equal(u[b], s_u)
+        np.testing.assert_array_equal(z[:, b], s_z)
+        np.testing.assert_array_equal(law[b], mod.law(*args))
+        np.testing.assert_array_equal(x_init[:, b], mod.init_chain(*args))
+
+
+def test_scalar_calls_return_arrays():
+    shape = Shape(4, 1, 0)
+    mod = module(shape)
+    P, cases = inputs(shape)
+    c = cases[0]
+    xdot, u, z = mod.rhs(c.x, c.y, c.yr, c.q, P)
+    assert isinstance(xdot, np.ndarray) and xdot.shape == (shape.nx,)
+    assert isinstance(z, np.ndarray) and z.shape == (1,)
+    assert np.ndim(u) == 0 and u == mod.law(c.x, c.y, c.yr, c.q, P)  # k = 0: u is the law
+    x_init = mod.init_chain(c.x, c.y, c.yr, c.q, P)
+    np.testing.assert_array_equal(x_init, c.x)  # no u-chain to set
+    assert x_init is not c.x
+
+
+def test_init_chain_zeroes_the_dynamic_errors():
+    shape = Shape(4, 1, 3)
+    mod = module(shape)
+    P, cases = inputs(shape)
+    for c in cases:
+        x0 = mod.init_chain(c.x, c.y, c.yr, c.q, P)
+        _, _, z = mod.rhs(x0, c.y, c.yr, c.q, P)
+        scale = np.max(np.abs(mod.rhs(c.x, c.y, c.yr, c.q, P)[2]))
+        assert np.all(np.abs(z[shape.rho:]) <= 1e-9 * scale)
