@@ -20,7 +20,7 @@ SHAPES = [(2, 1, 1), (4, 1, 1), (4, 1, 3), (6, 2, 4), (8, 2, 6)]
 CASADI_LAW_OPS = {(4, 1, 1): 433, (4, 1, 2): 1529, (4, 1, 3): 6586, (6, 2, 4): 226_696}
 TIME_TARGET_S = {(4, 1, 3): 5.0, (6, 2, 4): 60.0}
 NAIVE_SHAPES = [(4, 1, 1), (4, 1, 2)]
-BASELINE_CAP_S = 120.0
+BASELINE_CAP_S = 90.0
 
 
 def _whole_process(shape: Shape) -> tuple[float, float, object]:
