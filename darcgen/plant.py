@@ -59,7 +59,7 @@ _MARKOV_RTOL = 1e-10
 
 
 # -- input checking ----------------------------------------------------------------------------
-def _as_statespace(sys: Any, what: str) -> control.StateSpace:
+def as_statespace(sys: Any, what: str) -> control.StateSpace:
     """Return ``sys`` as a continuous-time StateSpace, or raise ParameterError.
 
     Centralised so that every public function rejects the same inputs with the same words.
@@ -577,7 +577,7 @@ def scale_time(sys: Any, time_unit_s: float) -> Any:
     t = _finite_nonzero(time_unit_s, "time_unit_s")
     if t < 0:
         raise ParameterError(f"time_unit_s must be positive, got {t}")
-    ss = _as_statespace(sys, "scale_time")
+    ss = as_statespace(sys, "scale_time")
     return _same_type(sys, control.ss(ss.A * t, ss.B * t, ss.C, ss.D), ss)
 
 
@@ -594,7 +594,7 @@ def scale_output(sys: Any, factor: float) -> Any:
         If ``factor`` is zero or not finite.
     """
     f = _finite_nonzero(factor, "output factor")
-    ss = _as_statespace(sys, "scale_output")
+    ss = as_statespace(sys, "scale_output")
     return _same_type(sys, control.ss(ss.A, ss.B, ss.C * f, ss.D * f), ss)
 
 
@@ -611,7 +611,7 @@ def scale_input(sys: Any, factor: float) -> Any:
         If ``factor`` is zero or not finite.
     """
     f = _finite_nonzero(factor, "input factor")
-    ss = _as_statespace(sys, "scale_input")
+    ss = as_statespace(sys, "scale_input")
     return _same_type(sys, control.ss(ss.A, ss.B / f, ss.C, ss.D / f), ss)
 
 
@@ -663,7 +663,7 @@ def canonical_coefficients(sys: Any) -> tuple[NDArray[np.float64], NDArray[np.fl
     >>> np.round(a, 12), np.round(b, 12)
     (array([3., 2.]), array([2., 6.]))
     """
-    ss = _as_statespace(sys, "canonical_coefficients")
+    ss = as_statespace(sys, "canonical_coefficients")
     if ss.ninputs != 1 or ss.noutputs != 1:
         raise ParameterError(
             f"canonical_coefficients needs a SISO model, got {ss.noutputs} outputs and "

@@ -35,6 +35,7 @@ import scipy.optimize
 from numpy.typing import NDArray
 
 from .exceptions import ParameterError
+from .plant import as_statespace
 
 __all__ = [
     "balanced_realization",
@@ -59,20 +60,6 @@ MULTIPLICITY_RTOL = 1e-8
 
 
 # -- input checking and internal scaling -------------------------------------------------------
-def _as_statespace(sys: Any, what: str) -> control.StateSpace:
-    """Return ``sys`` as a continuous-time StateSpace, or raise ParameterError."""
-    if isinstance(sys, control.TransferFunction):
-        sys = control.ss(sys)
-    if not isinstance(sys, control.StateSpace):
-        raise ParameterError(
-            f"{what} needs a control.StateSpace or control.TransferFunction, "
-            f"got {type(sys).__name__}"
-        )
-    if not control.isctime(sys):
-        raise ParameterError(f"{what} needs a continuous-time model, got dt = {sys.dt}")
-    return sys
-
-
 @dataclass(frozen=True)
 class _Scaled:
     """A stable system in internal units, and how to map realizations back.
@@ -97,7 +84,7 @@ class _Scaled:
 
 def _scaled(sys: Any, what: str) -> _Scaled:
     """Validate ``sys`` (continuous, stable, order >= 1) and rescale it internally."""
-    ss = _as_statespace(sys, what)
+    ss = as_statespace(sys, what)
     a = np.asarray(ss.A, dtype=float)
     b = np.asarray(ss.B, dtype=float)
     c = np.asarray(ss.C, dtype=float)
@@ -511,7 +498,7 @@ def reduce(
     unknown = sorted(set(options) - allowed[method])
     if unknown:
         raise ParameterError(f"reduce: method {method!r} has no option {unknown[0]!r}")
-    ss = _as_statespace(sys, "reduce")
+    ss = as_statespace(sys, "reduce")
     _check_order(order, ss.nstates, "reduce")
     if method == "hankel":
         return hankel_norm_approx(ss, order, **options)
@@ -584,7 +571,7 @@ def hinf_norm(sys: Any, rtol: float = 1e-10) -> float:
     >>> round(hinf_norm(control.tf([1.0], [1.0, 0.2, 1.0])), 9)  # 1 / (2 zeta sqrt(1 - zeta^2))
     5.025189076
     """
-    ss = _as_statespace(sys, "hinf_norm")
+    ss = as_statespace(sys, "hinf_norm")
     d0 = np.asarray(ss.D, dtype=float)
     if ss.nstates == 0:
         return float(np.linalg.norm(d0, 2))
