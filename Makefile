@@ -17,6 +17,6 @@ lint: install
 	$(PYTHON) -m ruff check darcgen tests bench examples
 
 vcm: install
-	$(PYTHON) -m darcgen vcm
+	$(PYTHON) -m darcgen vcm --out out/vcm
 
 include mk/emit.mk

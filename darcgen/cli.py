@@ -216,3 +216,22 @@ register(DEFAULT_COMMAND, "Derive a D-ARC controller and write it as NumPy, C99 
          _configure_generate, _run_generate)  # fmt: skip
 register("show", "Print a design's equations (text, or LaTeX with --latex).",
          _configure_show, _run_show)  # fmt: skip
+
+
+def _configure_vcm(parser: argparse.ArgumentParser) -> None:
+    from .study import configure_parser
+
+    configure_parser(parser)
+
+
+def _run_vcm(options: argparse.Namespace) -> int:
+    from .study import main as run_study
+
+    return run_study(options)
+
+
+register("vcm", "Run the seed paper's VCM study: reduction, comparison, Monte Carlo, report.",
+         _configure_vcm, _run_vcm)  # fmt: skip
+
+# Commands of later pipeline stages register themselves on import.
+from . import case_cli  # noqa: E402,F401 - design, simulate, montecarlo

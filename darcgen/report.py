@@ -1,0 +1,439 @@
+"""Figures and ``report.md`` of a study (the last stage of the pipeline).
+
+Plain data in, files out: the study hands over its results dictionary (the content of
+``results.json``), the two plant models and a few traces in report units (s, um, V); nothing
+here simulates or designs. Figures are PNGs drawn with matplotlib's Agg backend (headless), and
+every file is written atomically (a temporary file in the target directory, then
+``os.replace``), so an interrupted run never leaves a half-written report behind.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import control
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["Trace", "figures", "markdown", "write_markdown"]
+
+Array = NDArray[np.float64]
+
+#: Frequency grid of the Bode plot (Hz): the paper's Fig. 2 spans the VCM's resonances.
+BODE_HZ = np.logspace(1, 4.5, 800)
+
+
+@dataclass(frozen=True)
+class Trace:
+    """One run's signals in report units (time in s, position in um, input in V).
+
+    ``theta_ratio`` holds theta_hat_j(t) / theta_j of the design model, one row per entry.
+    """
+
+    time_s: Array
+    y_um: Array
+    yr_um: Array
+    u_V: Array
+    e_um: Array
+    w_um: Array
+    theta_ratio: Array
+    t_on_s: float
+
+
+def _atomic(path: Path, write: Callable[[Path], None]) -> None:
+    """Call ``write(tmp)`` on a temporary file next to ``path``, then move it into place."""
+    fd, name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+# -- figures ------------------------------------------------------------------------------------
+
+
+def _response(sys: control.StateSpace, time_unit_s: float) -> tuple[Array, Array]:
+    """Magnitude (dB) and unwrapped phase (deg) on :data:`BODE_HZ` of a model in scaled time."""
+    s = 2j * np.pi * BODE_HZ * time_unit_s
+    a, b, c, d = (np.asarray(m, dtype=float) for m in (sys.A, sys.B, sys.C, sys.D))
+    eye = np.eye(a.shape[0])
+    g = np.array([(c @ np.linalg.solve(si * eye - a, b))[0, 0] + d[0, 0] for si in s])
+    return 20 * np.log10(np.abs(g)), np.degrees(np.unwrap(np.angle(g)))
+
+
+def figures(
+    out_dir: str | os.PathLike[str],
+    full: control.StateSpace,
+    reduced: control.StateSpace,
+    traces: dict[str, Trace],
+    theta_names: Sequence[str],
+    *,
+    main: str = "D-ARC k=1",
+    time_unit_s: float = 1e-3,
+) -> dict[str, str]:
+    """Draw the paper's Figs. 2-5 and a comparison of all controllers.
+
+    Parameters
+    ----------
+    out_dir : path
+        Existing directory for the PNGs.
+    full, reduced : control.StateSpace
+        12th-order and design models, with time in units of ``time_unit_s``.
+    traces : dict
+        Controller name -> its run on the 12th-order model.
+    theta_names : sequence of str
+        Labels of the theta entries (legend of the adaptation figure).
+    main : str
+        The controller of Figs. 3-5.
+    time_unit_s : float
+        Time unit of the models, in seconds.
+
+    Returns
+    -------
+    dict
+        Figure key -> file name (relative to ``out_dir``).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out_dir)
+    names: dict[str, str] = {}
+
+    def save(fig: Any, key: str) -> None:
+        fig.tight_layout()
+        names[key] = f"fig_{key}.png"
+        _atomic(out / names[key], lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
+        plt.close(fig)
+
+    fig, (ax_m, ax_p) = plt.subplots(2, 1, sharex=True, figsize=(7, 5.5))
+    for sys, style, label in ((full, "-", "12th-order model"), (reduced, "--", "reduced (4th)")):
+        mag, phase = _response(sys, time_unit_s)
+        ax_m.semilogx(BODE_HZ, mag, style, label=label)
+        ax_p.semilogx(BODE_HZ, phase, style)
+    ax_m.set_ylabel("|G| (dB re 1 um/V)")
+    ax_m.legend()
+    ax_p.set_ylabel("phase (deg)")
+    ax_p.set_xlabel("frequency (Hz)")
+    ax_m.set_title("Fig. 2: VCM frequency response, full and reduced model")
+    save(fig, "bode")
+
+    tr = traces[main]
+    ms = tr.time_s * 1e3
+    fig, (ax_u, ax_y) = plt.subplots(2, 1, sharex=True, figsize=(7, 5.5))
+    ax_u.plot(ms, tr.u_V)
+    ax_u.set_ylabel("u (V)")
+    ax_u.set_title(f"Fig. 3: {main} on the 12th-order model")
+    ax_y.plot(ms, tr.y_um, label="y (measured)")
+    ax_y.plot(ms, tr.yr_um, "--", label="y_r")
+    ax_y.set_ylabel("position (um)")
+    ax_y.set_xlabel("t (ms)")
+    ax_y.legend()
+    save(fig, "tracking")
+
+    fig, (ax_e, ax_w) = plt.subplots(2, 1, figsize=(7, 5.5))
+    ax_e.plot(ms, tr.e_um)
+    ax_e.set_ylabel("e = y - y_r (um)")
+    ax_e.set_xlabel("t (ms)")
+    ax_e.set_title(f"Fig. 4: {main}, tracking error and runout")
+    late = tr.time_s >= tr.t_on_s - 1e-3
+    ax_w.plot(ms[late], tr.e_um[late], label="e")
+    ax_w.plot(ms[late], tr.w_um[late], ":", label="runout w")
+    ax_w.set_ylabel("um")
+    ax_w.set_xlabel("t (ms)")
+    ax_w.legend()
+    save(fig, "error")
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for row, label in zip(tr.theta_ratio, theta_names, strict=True):
+        ax.plot(ms, row, label=label)
+    ax.set_ylabel("theta_hat / theta (design model)")
+    ax.set_xlabel("t (ms)")
+    ax.set_title(f"Fig. 5: {main}, parameter adaptation")
+    ax.legend(ncol=4, fontsize="small")
+    save(fig, "adaptation")
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for label, trace in traces.items():
+        ax.plot(trace.time_s * 1e3, trace.e_um, label=label)
+    ax.set_ylabel("e (um)")
+    ax.set_xlabel("t (ms)")
+    ax.set_title("Tracking error on the 12th-order model, every controller")
+    ax.legend()
+    save(fig, "compare")
+    return names
+
+
+# -- report.md ----------------------------------------------------------------------------------
+
+
+def _num(value: Any, digits: int = 3) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "-"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, int):
+        return str(value)
+    return (
+        f"{value:.{digits}g}" if abs(value) >= 1e4 or abs(value) < 1e-3 else f"{value:.{digits}f}"
+    )
+
+
+def _sig(value: float) -> str:
+    """A gain with 4 significant digits (they are data, so print them as stored)."""
+    return f"{value:.4g}"
+
+
+def _gains_table(gains: dict[str, dict[str, Any]], fields: Sequence[str]) -> str:
+    def cell(value: Any) -> str:
+        if isinstance(value, list | tuple):
+            return ", ".join(_sig(v) for v in value)
+        return _sig(value)
+
+    return _table(("controller", *fields), [[n, *(cell(g[f]) for f in fields)]
+                                            for n, g in gains.items()])  # fmt: skip
+
+
+def _table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(c if isinstance(c, str) else _num(c) for c in row) + " |"
+              for row in rows]  # fmt: skip
+    return "\n".join(lines)
+
+
+def _run_rows(runs: Sequence[dict[str, Any]], extra: Sequence[str] = ()) -> list[list[Any]]:
+    rows = []
+    for r in runs:
+        status = "stable" if r["stable"] else f"diverged at {_num(r['diverged_at_s'] * 1e3)} ms"
+        settle = r["settling_time_s"]
+        rows.append(
+            [
+                r["controller"],
+                *(r[key] for key in extra),
+                r["plant"],
+                status,
+                r["e_M_um"],
+                r["L2_e_um"],
+                r["L2_u_V"],
+                r["e_F_um"],
+                r["chattering"],
+                "-" if settle is None else _num(settle * 1e3),
+                r["runout_attenuation"],
+            ]
+        )
+    return rows
+
+
+def _run_header(extra: Sequence[str] = ()) -> tuple[str, ...]:
+    return ("controller", *extra, "plant", "outcome", "e_M (um)", "L2[e] (um)", "L2[u] (V)",
+            "e_F (um)", "c_u", "settling (ms)", "runout att.")  # fmt: skip
+
+
+def _mc_table(controllers: dict[str, Any]) -> str:
+    """Monte Carlo summaries per controller, both families together and each apart."""
+    rows = []
+    for name, entry in controllers.items():
+        for family, summary in (("both", entry), *entry["by_family"].items()):
+            typical, worst = summary["typical"], summary["worst"]
+            rows.append(
+                [
+                    name,
+                    family,
+                    summary["unstable"],
+                    *(typical[key] for key in _MC_KEYS),
+                    *(worst[key] for key in _MC_KEYS),
+                ]
+            )
+    header = ("controller", "family", "unstable", "typ. e_M", "typ. L2[e]", "typ. L2[u]",
+              "worst e_M", "worst L2[e]", "worst L2[u]")  # fmt: skip
+    return _table(header, rows)
+
+
+_MC_KEYS = ("e_M_um", "L2_e_um", "L2_u_V")
+
+
+def _roots_text(roots: Sequence[Sequence[float]]) -> str:
+    out = []
+    for re, im in roots:
+        if im < 0:
+            continue
+        out.append(f"{re:.2f} +- {im:.2f}j" if im > 0 else f"{re:.2f}")
+    return ", ".join(out)
+
+
+def markdown(results: dict[str, Any], procedure: str = "") -> str:
+    """The text of report.md for a results dictionary (see :func:`darcgen.study.vcm.run`)."""
+    red = results["reduced"]
+    paper = results["paper_results"]
+    mc = results["monte_carlo"]
+    headline = next(r for r in results["runs"] if r["k"] == 1 and r["plant"] == "full")
+    parts = [
+        "# The seed paper's VCM study, reproduced by darcgen",
+        "",
+        "Internal units: ms, um, V (every coefficient O(1)..O(1e2)); reported in s, um, V. "
+        f"Table runs: continuous time, RK4 at {results['simulation']['dt_continuous'] * 1e3:g} us;"
+        f" sampled-data runs: ZOH at Ts = {results['simulation']['ts_sampled'] * 1e3:g} us. "
+        f"Computed in {results['elapsed_s']:.1f} s.",
+        "",
+        "## Headline: first-order D-ARC on the 12th-order model vs the paper's Table 5",
+        "",
+        _table(
+            ("", "e_M (um)", "L2[e] (um)", "L2[u] (V)"),
+            [
+                [
+                    "paper, Set 1",
+                    paper["set1"]["e_M_um"],
+                    paper["set1"]["L2_e_um"],
+                    paper["set1"]["L2_u_V"],
+                ],
+                [
+                    "darcgen, 12th-order model",
+                    headline["e_M_um"],
+                    headline["L2_e_um"],
+                    headline["L2_u_V"],
+                ],
+                [
+                    "paper, worst case",
+                    paper["worst"]["e_M_um"],
+                    paper["worst"]["L2_e_um"],
+                    paper["worst"]["L2_u_V"],
+                ],
+                [
+                    f"darcgen, Monte Carlo worst ({mc['samples']} plants, {mc['unstable']} "
+                    "unstable)",
+                    mc["worst"]["e_M_um"],
+                    mc["worst"]["L2_e_um"],
+                    mc["worst"]["L2_u_V"],
+                ],
+                [
+                    "darcgen, Monte Carlo median",
+                    mc["typical"]["e_M_um"],
+                    mc["typical"]["L2_e_um"],
+                    mc["typical"]["L2_u_V"],
+                ],
+            ],
+        ),
+        "",
+        "Least input RMS of *any* input (open loop, non-causal, exact plant knowledge) that "
+        f"reaches L2[e] = {results['input_floor_V']['at_L2_e_um']} um: "
+        f"{_num(results['input_floor_V']['full_septic'])} V on the 12th-order model "
+        f"({_num(results['input_floor_V']['full_quintic'])} V with the quintic), "
+        f"{_num(results['input_floor_V']['reduced_septic'])} V on the reduced model. "
+        f"The paper's L2[u] = {paper['set1']['L2_u_V']} V lies below the 12th-order model's "
+        "floor: no controller meets it on that plant (its static gain is "
+        f"{100 * (1 - red['full_dc_gain_um_per_V'] / red['dc_gain_um_per_V']):.1f} % below the "
+        "reduced model's, and holding y_f after the seek dominates L2[u]). The Monte Carlo "
+        "plant with the largest L2[u] has a floor of "
+        f"{_num(results['input_floor_V']['mc_worst_L2_u_plant'])} V.",
+        "",
+        "## Model reduction (paper Tables 2 and 3)",
+        "",
+        _table(
+            ("mode", *(str(i + 1) for i in range(len(results["hankel_singular_values"])))),
+            [
+                ["darcgen", *results["hankel_singular_values"]],
+                ["paper", *results["paper_hankel_singular_values"]],
+            ],
+        ),
+        "",
+        f"Reduced model ({red['method']}): poles {_roots_text(red['poles'])} rad/s; zeros "
+        f"{_roots_text(red['zeros'])} rad/s. Hankel norm of the error {red['hankel_error']:.3f}"
+        f" (sigma_5 = {red['sigma_5']:.3f}), H-infinity norm {red['hinf_error']:.3f} um/V; "
+        f"static gain {red['dc_gain_um_per_V']:.2f} um/V against "
+        f"{red['full_dc_gain_um_per_V']:.2f} um/V for the 12th-order model. The paper's "
+        "Table 3 zeros do not reproduce from its Table 1.",
+        "",
+        "## Comparison (continuous time)",
+        "",
+        "'reduced' is a plant of the design model's structure with theta drawn in the box "
+        "('Set 1'); 'full' is the 12th-order model.",
+        "",
+        _table(_run_header(), _run_rows(results["runs"])),
+        "",
+        "## The same runs in sampled data (ZOH, emitted `_step`)",
+        "",
+        _table(_run_header(["gains"]), _run_rows(results["sampled_runs"], ["gains"])),
+        "",
+        "## The paper's quintic reference instead of the septic (12th-order model)",
+        "",
+        "Peak acceleration of the seek: "
+        f"{results['scenario']['peak_acceleration_um_per_ms2']['septic'] * 1e6:.3g} um/s^2 "
+        "(septic) against "
+        f"{results['scenario']['peak_acceleration_um_per_ms2']['quintic'] * 1e6:.3g} um/s^2 "
+        "(quintic). The quintic's jerk steps at both ends of the seek excite the closed loop; "
+        "k = 3 is not run on it (y_r^(4) has impulses).",
+        "",
+        _table(_run_header(), _run_rows(results["variants"])),
+        "",
+        f"## Monte Carlo ({mc['samples_per_family']} plants per family, seed {mc['seed']})",
+        "",
+        f"'reduced': theta uniform in the +-{mc['box'] * 100:g} % box; 'full': every resonance "
+        f"frequency and damping of the 12th-order model scaled by a factor in "
+        f"[{1 - mc['modal_fraction']:g}, {1 + mc['modal_fraction']:g}] (modal constants fixed). "
+        "Typical = median, worst = maximum of each index over the stable runs.",
+        "",
+        _mc_table(mc["controllers"]),
+        "",
+        "## The other side of the Lemma-1 trade-off",
+        "",
+        "Alternative gain sets: first-order D-ARC searched without the Lemma-1 condition, "
+        "k = 2 and k = 3 searched with it (continuous time; certificates met listed).",
+        "",
+        _table(
+            (*_run_header(), "certificates met"),
+            [
+                [*row, ", ".join(r["certificates"])]
+                for row, r in zip(
+                    _run_rows(results["alternative_runs"]), results["alternative_runs"], strict=True
+                )
+            ],
+        ),
+        "",
+        _mc_table(mc["alternatives"]),
+        "",
+        "## Gains",
+        "",
+        procedure,
+        "",
+        _gains_table(results["gains"], ("observer_poles", "f", "r", "w_scale", "gamma")),
+        "",
+        _gains_table(results["gains"], ("g", "kappa", "d", "delta")),
+        "",
+        "## Certificates (method.md section 4)",
+        "",
+        _table(
+            ("controller", *next(iter(results["certificates"].values()))),
+            [
+                [name, *("certified" if c["certified"] else "not certified" for c in cert.values())]
+                for name, cert in results["certificates"].items()
+            ],
+        ),
+        "",
+    ]
+    for name, cert in results["certificates"].items():
+        parts += [f"- {name}: " + "; ".join(f"{c['name']}: {c['detail']}" for c in cert.values())]
+    parts += ["", "## Figures", ""]
+    parts += [f"![{key}]({file})" for key, file in results.get("figures", {}).items()]
+    parts += ["", "Reproduce: `darcgen vcm --out DIR` (or `darcgen.study.vcm.run(DIR)`).", ""]
+    return "\n".join(parts)
+
+
+def write_markdown(
+    out_dir: str | os.PathLike[str], results: dict[str, Any], procedure: str = ""
+) -> Path:
+    """Write ``report.md`` (atomically) and return its path."""
+    path = Path(out_dir) / "report.md"
+    text = markdown(results, procedure)
+    _atomic(path, lambda tmp: tmp.write_text(text))
+    return path

@@ -1,0 +1,163 @@
+"""Design constants of the VCM controllers, kept as data, and their parameter vectors P.
+
+The paper's Table 4 does not carry over: it is written for its non-smooth robust terms, in
+seconds, and violates its own Lemma 1 (method.md section 4). darcgen's gains, in ms/um/V, were
+chosen by the procedure in :mod:`darcgen.study.vcm` (module docstring, repeated in
+``report.md``) and live in ``darcgen/data/vcm_gains.toml``: one table per gain set and dynamic
+order k, read into :data:`DEFAULT_GAINS` (continuous time, the comparison),
+:data:`SAMPLED_GAINS` (first-order D-ARC tuned for the 25 us sampled-data loop) and
+:data:`ALTERNATIVE_GAINS` (the other side of the Lemma-1 trade-off).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..exceptions import CaseError, ParameterError
+from ..shape import Shape
+from .plants import theta_box
+
+__all__ = [
+    "ALTERNATIVE_GAINS",
+    "DEFAULT_GAINS",
+    "GAINS_PATH",
+    "SAMPLED_GAINS",
+    "Gains",
+    "load_gains",
+]
+
+#: The study's gain sets, shipped inside the package.
+GAINS_PATH: Path = Path(__file__).resolve().parent.parent / "data" / "vcm_gains.toml"
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Gains:
+    """The runtime constants of one design (method.md section 3), in ms/um/V.
+
+    Attributes
+    ----------
+    observer_poles : tuple of float
+        Roots of det(sI - A0) (rad/ms); k_obs are the coefficients of their polynomial.
+    gamma : tuple of float
+        Diagonal of Gamma, in theta's order (method.md section 1).
+    w_scale : float
+        Robust weights as a multiple of the certified ones,
+        ``W_j = w_scale sqrt(n_theta) (theta_max_j - theta_min_j)``; 1 meets the robust
+        condition exactly, 0 switches the robust terms off.
+    delta : float
+        Bound of the lumped disturbance in the y' channel (um/ms).
+    f, g, kappa, d, r : tuple of float
+        Per-step constants, N = rho + k of each (kappa_1 is unused by the law).
+    """
+
+    observer_poles: tuple[float, ...]
+    gamma: tuple[float, ...]
+    w_scale: float
+    delta: float
+    f: tuple[float, ...]
+    g: tuple[float, ...]
+    kappa: tuple[float, ...]
+    d: tuple[float, ...]
+    r: tuple[float, ...]
+
+    def parameters(self, shape: Shape, theta: ArrayLike, box: float) -> Array:
+        """The flat parameter vector P (contract.md layout) for the box ``theta -+ box |theta|``.
+
+        Raises
+        ------
+        ParameterError
+            A per-step tuple whose length is not N, or a theta/gamma/pole count that does not
+            fit the shape.
+        """
+        th = np.asarray(theta, dtype=float)
+        if th.shape != (shape.ntheta,) or len(self.gamma) != shape.ntheta:
+            raise ParameterError(
+                f"shape {shape.tag} needs {shape.ntheta} theta and gamma entries, got "
+                f"{th.size} and {len(self.gamma)}"
+            )
+        if len(self.observer_poles) != shape.n:
+            raise ParameterError(
+                f"shape {shape.tag} needs {shape.n} observer poles, got {len(self.observer_poles)}"
+            )
+        lo, hi = theta_box(th, box)
+        values: dict[str, ArrayLike] = {
+            "k_obs": np.real(np.poly(self.observer_poles))[1:],
+            "theta_min": lo,
+            "theta_max": hi,
+            "gamma": self.gamma,
+            "w": self.w_scale * math.sqrt(shape.ntheta) * (hi - lo),
+            "delta": self.delta,
+        }
+        for name in ("f", "g", "kappa", "d", "r"):
+            per_step = getattr(self, name)
+            if len(per_step) != shape.nsteps:
+                raise ParameterError(
+                    f"gains {name} has {len(per_step)} entries; shape {shape.tag} has "
+                    f"N = {shape.nsteps} steps"
+                )
+            values[name] = per_step
+        P = np.zeros(shape.np)
+        for name, sl in shape.param_slices.items():
+            P[sl] = values[name]
+        return P
+
+    def as_dict(self) -> dict[str, object]:
+        return asdict(self)
+
+    def with_(self, **changes: object) -> Gains:
+        """A copy with some fields replaced (for studies of one constant)."""
+        return replace(self, **changes)  # type: ignore[arg-type]
+
+
+def load_gains(path: str | Path = GAINS_PATH) -> dict[str, dict[int, Gains]]:
+    """Read gain sets from TOML: ``[<set>.k<k>]`` tables with the fields of :class:`Gains`.
+
+    Raises
+    ------
+    CaseError
+        Missing or invalid file, a table name that is not ``k<integer>``, or fields that are
+        missing, unknown or of the wrong kind.
+    """
+    path = Path(path)
+    try:
+        with path.open("rb") as fh:
+            data = tomllib.load(fh)
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise CaseError(f"{path}: cannot read gain sets ({exc})") from None
+    names = {f.name for f in fields(Gains)}
+    out: dict[str, dict[int, Gains]] = {}
+    for set_name, tables in data.items():
+        out[set_name] = {}
+        for key, table in tables.items():
+            where = f"{path}: [{set_name}.{key}]"
+            if not (key.startswith("k") and key[1:].isdigit()):
+                raise CaseError(f"{where}: gain tables are named k<dynamic order>, e.g. k1")
+            if set(table) != names:
+                raise CaseError(f"{where}: needs exactly the fields {sorted(names)}, "
+                                f"got {sorted(table)}")  # fmt: skip
+            try:
+                values = {n: float(v) if n in ("w_scale", "delta") else tuple(map(float, v))
+                          for n, v in table.items()}  # fmt: skip
+            except (TypeError, ValueError) as exc:
+                raise CaseError(f"{where}: {exc}") from None
+            out[set_name][int(key[1:])] = Gains(**values)
+    return out
+
+
+_SETS = load_gains()
+#: The chosen constants per dynamic order k (0 = conventional ARC), continuous time.
+DEFAULT_GAINS: dict[int, Gains] = _SETS["continuous"]
+#: First-order D-ARC tuned by the same procedure for the sampled-data loop (Ts = 25 us, ZOH,
+#: the emitted ``_step``); the continuous-time sets lose stability when sampled.
+SAMPLED_GAINS: dict[int, Gains] = _SETS["sampled"]
+#: The other side of the Lemma-1 trade-off (continuous time): k = 1 searched without the
+#: condition, k = 2 and k = 3 with it.
+ALTERNATIVE_GAINS: dict[int, Gains] = _SETS["alternative"]

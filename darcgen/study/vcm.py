@@ -1,0 +1,798 @@
+"""The seed paper's VCM study end to end: reduce, derive, emit, simulate, compare, report.
+
+:func:`run` (``darcgen vcm``) reduces the 12th-order VCM model to the order-4 design model,
+derives and emits conventional ARC (k = 0) and D-ARC k = 1, 2, 3 for it, compiles the emitted
+C (:func:`build_controller`, the one place controllers are made; the emitted NumPy module when
+there is no compiler), runs the seek-and-follow scenario of :mod:`darcgen.study.scenario` on a
+reduced-model plant with sampled parameters and on the 12th-order model, runs the Monte Carlo
+over both uncertain plant families in parallel, and writes ``results.json``, the figures and
+``report.md``. Units: ms, um, V inside (every coefficient O(1)..O(1e2)); s, um, V in reports.
+
+Gain selection
+--------------
+Table 4 of the paper does not carry over (it is written for non-smooth robust terms, in
+seconds, and violates its own Lemma 1), so every controller got its gains from one procedure,
+a small search over the simulator (everything in ms/um/V):
+
+1. Structure. Parameter box: the design model's theta +-10 % (B(s) is then Hurwitz over the
+   whole box by Kharitonov, and b_m > 0). Observer poles p (1, 1 + s, 1 + 2 s, 1 + 3 s), so A0
+   is Hurwitz. Robust weights W = w_scale times the certified sqrt(n_theta) (theta_max -
+   theta_min). delta = d_i = 0.
+2. Tuning set, disjoint from the Monte Carlo (its own seed): the nominal 12th-order model, 24
+   12th-order models with every resonance frequency and damping perturbed by up to +-12 %
+   (wider than the Monte Carlo's +-10 %, as a margin), four corners (first resonance +-10 %,
+   the three upper resonances -10 %, their dampings x1 or x0.9) and six reduced-family plants.
+   Objective: the worst over the set of max(e_M / 2.41 um, L2[e] / 1.82 um), the paper's
+   Set 1; infinite when any run diverges. Continuous time, the table's setting.
+3. Stage 1: 300 to 1000 random draws of (p, s, f_i, r_i; w_scale in {0, 1} for k >= 2)
+   without adaptation.
+4. Stage 2: Gamma_j = g_0 / max_t |phi_ij|^2 (maximum over the steps i, from a non-adaptive
+   run on the design model), which lets every parameter adapt at a comparable rate whatever
+   the size of its regressor; g_0 on a grid 0.03..3 for the four best of stage 1.
+5. Stage 3: about 1500 random multiplicative steps around the best, each kept if it lowers the
+   objective, then 4 significant digits. For k >= 1 stage 3 was run a second time with the
+   Lemma-1 condition imposed (kappa_j searched, g_i = 1.001 (N/4) sum_j 1/kappa_j).
+6. Validation: the Monte Carlo below, on plants the search never saw.
+
+What the search found:
+
+- The certified robust weights are usable only with large r_i (1e5 .. 1e13): h_i^2 / (4 r_i)
+  then adds a moderate gain; the robust condition holds, but the bound it guarantees through
+  r_i is loose. For k = 3 no stable setting with the certified W was found (w_scale = 0).
+- Lemma 1 (g_i >= (N/4) sum_(j>=2) 1/kappa_j) makes g_i ||Gamma o phi_i||^2 and
+  kappa_j ||d alpha_(j-1) / d theta_hat||^2 large together unless Gamma is small, and the loop
+  on the 12th-order model tolerates little extra gain (a 18.6 krad/s resonance and a
+  25.9 krad/s right-half-plane zero). For k = 1 the search with the condition imposed lost
+  little (worst tuning objective 0.75 against 0.65), so the default first-order D-ARC meets all
+  five certificates. For k = 2 and 3 it had to shrink Gamma by four or more decades
+  (adaptation practically off) and the objective rose to 2.70 and 1.35, so their defaults give
+  Lemma 1 up; the certified sets are reported as alternatives.
+- More steps do not help on this plant: phi_i and D_i grow by more than an order of magnitude
+  per step, so later steps are high-gain paths to the unmodelled resonances; the best worst-case
+  objectives were 0.71, 0.75, 1.20 and 0.98 for k = 0..3. Conventional ARC does as well as
+  first-order D-ARC here, although the paper says it "can not possibly stabilize this system".
+
+Simulation mode
+---------------
+The comparison is simulated in continuous time, as the paper's design is stated and judged:
+plant and controller integrated jointly by RK4 at :data:`DT_CONTINUOUS` (5 us; halving it
+changes e_M by under 0.005 um). For k = 0 on the biproper 12th-order model the law is static in
+y, so y = C x + D u(y) is an algebraic loop; the simulator solves it at every RK4 stage and
+would report a failure to converge as an unstable run. For k >= 1 the input is a controller
+state and there is no loop. The same runs are repeated in sampled data (ZOH at Ts = 25 us,
+the emitted ``_step``, y_j = C x_j + D u_{j-1}, the firmware setting): the continuous-time gains
+lose stability there, and a set tuned by the same procedure for the sampled loop
+(:data:`~darcgen.study.gains.SAMPLED_GAINS`) reaches about twice the paper's e_M, so Table 5
+presupposes a continuous-time (or much faster) implementation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import math
+import os
+import sys
+import tempfile
+import time
+import types
+from collections.abc import Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import control
+import numpy as np
+
+from ..certificates import certify
+from ..design import derive
+from ..emit import render
+from ..exceptions import ParameterError
+from ..plant import vcm_data
+from ..shape import Shape
+from ..simulate import Controller, SimulationResult, load_controller, simulate
+from .gains import ALTERNATIVE_GAINS, DEFAULT_GAINS, SAMPLED_GAINS, Gains
+from .plants import (
+    DESIGN_ORDER,
+    DesignModel,
+    design_model,
+    full_model,
+    input_floor,
+    perturb_full,
+    sample_reduced,
+)
+from .scenario import TIME_UNIT_S, Metrics, Scenario, tracking_metrics
+
+__all__ = [
+    "CONTROLLERS",
+    "Study",
+    "build_controller",
+    "configure_parser",
+    "main",
+    "monte_carlo",
+    "run",
+    "simulate_case",
+]
+
+#: Dynamic orders compared, with their names in tables (k = 0 is conventional ARC).
+CONTROLLERS: dict[int, str] = {0: "ARC", 1: "D-ARC k=1", 2: "D-ARC k=2", 3: "D-ARC k=3"}
+#: RK4 step of the continuous-time runs of the comparison (ms).
+DT_CONTINUOUS = 0.005
+#: Sampling period of the sampled-data runs (ms): 25 us, a realistic HDD servo rate.
+TS_SAMPLED = 0.025
+#: Relative perturbation of the full model's resonance frequencies and dampings.
+MODAL_FRACTION = 0.1
+#: Monte Carlo samples per plant family, and the seed of every random draw of the study.
+DEFAULT_SAMPLES = 400
+DEFAULT_SEED = 5
+#: Relative half-width of the parameter box around the design model's theta (all controllers,
+#: and the reduced Monte Carlo family).
+BOX = 0.1
+#: Index of the "Set 1" reduced plant (the table's reduced-model row) in the reduced family.
+SET1 = 0
+_FAMILIES = ("reduced", "full")
+_RECORD_METRICS = ("e_M_um", "L2_e_um", "L2_u_V")
+#: The paper's Table 5 ("Set 1") RMS tracking error, at which the input floor is evaluated.
+PAPER_L2E_UM = float(vcm_data()["paper_results"]["set1"]["L2_e_um"])
+
+
+# -- controllers --------------------------------------------------------------------------------
+
+
+@functools.cache
+def build_controller(k: int, prefer: str = "c") -> Controller:
+    """The emitted controller of dynamic order ``k`` for the 4th-order design model.
+
+    The one place where the study's controllers are made: derive, render NumPy and C99,
+    compile the C with the closed-loop harness (content-addressed cache, so each design is
+    compiled once per machine) and load it; without a C compiler the emitted NumPy module is
+    used. Cached per process.
+
+    Parameters
+    ----------
+    k : int
+        Dynamic order, 0..3.
+    prefer : {"c", "numpy"}
+        "numpy" uses the emitted NumPy module even when a compiler exists (for comparisons).
+
+    Returns
+    -------
+    Controller
+        A :class:`~darcgen.cbuild.CController` with the harness, or a
+        :class:`~darcgen.simulate.NumpyController`.
+
+    Raises
+    ------
+    CompilerError
+        The compiler rejects the emitted C (a bug, never hidden by a fallback).
+    """
+    shape = Shape(DESIGN_ORDER, 1, k)
+    name = f"vcm_k{k}"
+    files = render(derive(shape), name, langs=("numpy", "c"))
+    module = types.ModuleType(name)
+    exec(compile(files[f"{name}.py"], f"{name}.py", "exec"), module.__dict__)  # noqa: S102
+    c_sources = {f: text for f, text in files.items() if f.endswith((".c", ".h"))}
+    return load_controller(numpy_module=module, c_sources=c_sources, prefer=prefer)
+
+
+# -- the study's fixed data ---------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Study:
+    """Plants, scenario and gains of the study (everything a run needs besides the mode)."""
+
+    full: control.StateSpace
+    design: DesignModel
+    scenario: Scenario
+    gains: dict[int, Gains] = field(default_factory=lambda: dict(DEFAULT_GAINS))
+    box: float = BOX
+
+    @classmethod
+    def default(cls, profile_order: int = 4) -> Study:
+        """The study of ``vcm.toml`` with :data:`DEFAULT_GAINS`."""
+        full = full_model()
+        return cls(full, design_model(full), Scenario.from_case(vcm_data(), profile_order))
+
+    def shape(self, k: int) -> Shape:
+        """Shape of the order-k design (n = 4, rho = 1)."""
+        return Shape(self.design.a.size, 1, k)
+
+    def parameters(self, k: int) -> np.ndarray:
+        """The parameter vector P of the order-k controller."""
+        return self.gains[k].parameters(self.shape(k), self.design.theta, self.box)
+
+    def x0(self, k: int) -> np.ndarray:
+        """Controller state at t = 0: filters at rest, theta_hat at the design model's theta."""
+        shape = self.shape(k)
+        x0 = np.zeros(shape.nx)
+        x0[shape.state_slices["theta_hat"]] = self.design.theta
+        return x0
+
+    def plant(self, family: str, index: int, seed: int) -> control.StateSpace:
+        """Member ``index`` of a Monte Carlo family, the same for every worker count."""
+        rng = np.random.default_rng([seed, _FAMILIES.index(family), index])
+        if family == "reduced":
+            return sample_reduced(self.design.theta, self.box, rng)
+        return perturb_full(self.full, MODAL_FRACTION, rng)
+
+
+# -- one run ------------------------------------------------------------------------------------
+
+
+@dataclass
+class Case:
+    """One closed-loop run and the numbers that reproduce it.
+
+    ``x0`` is the controller state handed to the simulator; for k >= 1 the simulator sets the
+    u-chain from it with ``init_chain`` at t = 0, so the record reproduces the run exactly.
+    """
+
+    k: int
+    plant: str
+    mode: str
+    dt: float
+    P: np.ndarray
+    x0: np.ndarray
+    result: SimulationResult
+    metrics: Metrics | None
+
+    def record(self, scenario: Scenario) -> dict[str, Any]:
+        """The ``runs`` entry of results.json (numbers in um, V, s)."""
+        res = self.result
+        out: dict[str, Any] = {
+            "controller": CONTROLLERS[self.k],
+            "k": self.k,
+            "plant": self.plant,
+            "mode": self.mode,
+            "stable": bool(res.stable),
+            "diverged_at_s": None if res.stable else _seconds(res.diverged_at),
+            "message": res.message,
+        }
+        values = self.metrics.as_dict() if self.metrics else {}
+        for key in ("e_M_um", "L2_e_um", "L2_u_V", "e_F_um", "chattering", "settling_time_s",
+                    "runout_attenuation", "u_max_V"):  # fmt: skip
+            out[key] = values.get(key)
+        out.update(
+            time_unit_s=TIME_UNIT_S,
+            dt=self.dt,
+            profile_order=scenario.profile_order,
+            P=self.P.tolist(),
+            x0=self.x0.tolist(),
+        )
+        return out
+
+
+def _seconds(t: float | None) -> float | None:
+    return None if t is None else float(t) * TIME_UNIT_S
+
+
+def simulate_case(
+    study: Study,
+    k: int,
+    plant: control.StateSpace,
+    *,
+    label: str = "full",
+    mode: str = "continuous",
+    gains: Gains | None = None,
+    record_x: bool = False,
+) -> Case:
+    """Run the scenario once: controller ``k`` on ``plant``.
+
+    Parameters
+    ----------
+    study : Study
+    k : int
+        Dynamic order (a key of :data:`CONTROLLERS`).
+    plant : control.StateSpace
+        Truth plant (internal units).
+    label : str
+        Plant name for the record ("full" or "reduced").
+    mode : {"continuous", "sampled"}
+        Continuous: RK4 at :data:`DT_CONTINUOUS` (for k = 0 and the biproper plant the
+        simulator solves the algebraic loop at every stage). Sampled: ZOH plant at
+        :data:`TS_SAMPLED`, the controller's emitted ``_step``, ``y_j = C x_j + D u_{j-1}``.
+    gains : Gains, optional
+        Instead of the study's gains for k.
+    record_x : bool
+        Keep the controller state trace.
+
+    Returns
+    -------
+    Case
+        Metrics are None when the run diverged (it is reported, never raised).
+    """
+    shape = study.shape(k)
+    P = (gains or study.gains[k]).parameters(shape, study.design.theta, study.box)
+    x0 = study.x0(k)
+    dt = DT_CONTINUOUS if mode == "continuous" else TS_SAMPLED
+    sc = study.scenario
+    res = simulate(
+        plant,
+        build_controller(k),
+        P,
+        sc.horizon,
+        dt,
+        mode=mode,
+        reference=sc.reference(shape.nyr),
+        output_disturbance=sc.runout,
+        x0=x0,
+        record_x=record_x,
+    )
+    metrics = tracking_metrics(res.time, res.e, res.u, sc) if res.stable else None
+    return Case(k, label, mode, dt, P, x0, res, metrics)
+
+
+# -- Monte Carlo --------------------------------------------------------------------------------
+
+
+class _Progress:
+    """A one-line progress bar on stderr (``[#####.....] 12/64 runs``); silent when disabled."""
+
+    def __init__(self, total: int, label: str, enabled: bool = True, width: int = 30) -> None:
+        self.total, self.label, self.enabled, self.width = max(total, 1), label, enabled, width
+        self.done = 0
+        self._draw()
+
+    def advance(self, n: int = 1) -> None:
+        self.done += n
+        self._draw()
+        if self.done >= self.total and self.enabled:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+
+    def _draw(self) -> None:
+        if not self.enabled:
+            return
+        filled = self.width * self.done // self.total
+        bar = "#" * filled + "." * (self.width - filled)
+        sys.stderr.write(f"\r{self.label} [{bar}] {self.done}/{self.total}")
+        sys.stderr.flush()
+
+
+@functools.cache
+def _worker_study(gains: tuple[tuple[int, Gains], ...], box: float, profile_order: int) -> Study:
+    base = Study.default(profile_order)
+    return Study(base.full, base.design, base.scenario, dict(gains), box)
+
+
+def _mc_task(
+    spec: tuple[tuple[tuple[int, Gains], ...], float, int],
+    ks: tuple[int, ...],
+    family: str,
+    indices: tuple[int, ...],
+    seed: int,
+) -> list[dict[str, Any]]:
+    """Run every controller in ``ks`` on members ``indices`` of one family (a worker's job).
+
+    Top level and fed with plain data so that it pickles: the worker rebuilds the study and
+    loads its controllers from the disk cache of compiled designs.
+    """
+    study = _worker_study(*spec)
+    rows = []
+    for index in indices:
+        plant = study.plant(family, index, seed)
+        for k in ks:
+            case = simulate_case(study, k, plant, label=family)
+            row: dict[str, Any] = {"k": k, "family": family, "index": index,
+                                   "stable": case.result.stable}  # fmt: skip
+            if case.metrics is not None:
+                row.update({key: getattr(case.metrics, key) for key in _RECORD_METRICS})
+            else:
+                row["diverged_at_s"] = _seconds(case.result.diverged_at)
+            rows.append(row)
+    return rows
+
+
+def _summary(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Median ("typical") and per-metric maximum ("worst", with the [family, index] of the plant
+    where it occurs) over the stable rows."""
+    stable = [r for r in rows if r["stable"]]
+    out: dict[str, Any] = {"samples": len(rows), "unstable": len(rows) - len(stable)}
+    out["typical"] = {key: float(np.median([r[key] for r in stable])) if stable else None
+                      for key in _RECORD_METRICS}  # fmt: skip
+    worst = {key: max(stable, key=lambda r, key=key: r[key]) if stable else None
+             for key in _RECORD_METRICS}  # fmt: skip
+    out["worst"] = {key: r[key] if r else None for key, r in worst.items()}
+    out["worst_at"] = {key: [r["family"], r["index"]] if r else None for key, r in worst.items()}
+    return out
+
+
+def monte_carlo(
+    study: Study,
+    samples: int = DEFAULT_SAMPLES,
+    *,
+    workers: int | None = None,
+    seed: int = DEFAULT_SEED,
+    ks: Iterable[int] | None = None,
+    progress: bool = True,
+    title: str = "monte carlo",
+) -> dict[str, Any]:
+    """Every controller on ``samples`` members of each uncertain plant family.
+
+    Families: "reduced" (the design model's structure, theta uniform in the box) and "full"
+    (the 12th-order model, resonance frequencies and dampings perturbed by
+    +-:data:`MODAL_FRACTION`). Member i of a family depends only on (seed, family, i), so
+    results do not depend on the worker count.
+
+    Parameters
+    ----------
+    study : Study
+        Only its gains, box and reference profile are used: every process (this one included,
+        so that the worker count cannot change a result) rebuilds the plants from the case
+        data, as :meth:`Study.default` does, because python-control models do not pickle.
+    samples : int
+        Members per family (>= 1).
+    workers : int, optional
+        Processes (default: the machine's cores); 1 runs serially in this process.
+    seed : int
+    ks : iterable of int, optional
+        Dynamic orders to run (default: every one the study has gains for).
+    progress : bool
+        Draw a progress bar on stderr.
+    title : str
+        Its label.
+
+    Returns
+    -------
+    dict
+        ``{"samples", "seed", "modal_fraction", "box", "controllers": {name: {"k", "samples",
+        "unstable", "typical", "worst", "worst_at", "by_family": {family: summary}}}}``;
+        "typical" is the median and "worst" the maximum of each metric over the stable runs of
+        both families (unstable runs are counted, not averaged), "worst_at" the
+        ``[family, index]`` of the plant where each maximum occurs.
+    """
+    if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
+        raise ParameterError(f"Monte Carlo needs samples >= 1, got {samples!r}")
+    ks = tuple(study.gains if ks is None else ks)
+    workers = (os.cpu_count() or 1) if workers is None else int(workers)
+    if workers < 1:
+        raise ParameterError(f"workers must be >= 1, got {workers}")
+    spec = (tuple(sorted(study.gains.items())), study.box, study.scenario.profile_order)
+    chunk = max(1, math.ceil(samples / (4 * workers)))
+    jobs = [(family, tuple(range(i, min(i + chunk, samples))))
+            for family in _FAMILIES for i in range(0, samples, chunk)]  # fmt: skip
+    bar = _Progress(2 * samples, title, progress)
+    rows: list[dict[str, Any]] = []
+    if workers == 1:
+        for family, indices in jobs:
+            rows += _mc_task(spec, ks, family, indices, seed)
+            bar.advance(len(indices))
+    else:
+        for k in ks:  # compile once here, so the workers only load from the disk cache
+            build_controller(k)
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = {pool.submit(_mc_task, spec, ks, family, indices, seed): len(indices)
+                       for family, indices in jobs}  # fmt: skip
+            for future in as_completed(futures):
+                rows += future.result()
+                bar.advance(futures[future])
+    controllers = {}
+    for k in ks:
+        mine = [r for r in rows if r["k"] == k]
+        entry = {"k": k, **_summary(mine)}
+        entry["by_family"] = {f: _summary([r for r in mine if r["family"] == f]) for f in _FAMILIES}
+        controllers[CONTROLLERS[k]] = entry
+    return {"samples": samples, "seed": seed, "modal_fraction": MODAL_FRACTION,
+            "box": study.box, "controllers": controllers}  # fmt: skip
+
+
+# -- the whole study ----------------------------------------------------------------------------
+
+
+def _roots(values: Iterable[complex]) -> list[list[float]]:
+    return [[float(np.real(v)), float(np.imag(v))] for v in values]
+
+
+def _reduction_summary(study: Study) -> dict[str, Any]:
+    """Table 2 and Table 3 of the paper, recomputed (rates in rad/s, gains in um/V)."""
+    dm = study.design
+    poles, zeros = dm.poles_zeros()
+    return {
+        "order": int(dm.a.size),
+        "method": "optimal Hankel-norm approximation, no feedthrough",
+        "poles": _roots(poles),
+        "zeros": _roots(zeros),
+        "hankel_error": dm.hankel_error,
+        "sigma_5": float(dm.hsv[dm.a.size]),
+        "hinf_error": dm.hinf_error,
+        "dc_gain_um_per_V": float(control.dcgain(dm.sys)),
+        "full_dc_gain_um_per_V": float(control.dcgain(study.full)),
+        "a_ms": dm.a.tolist(),
+        "b_ms": dm.b.tolist(),
+        "theta_ms": dm.theta.tolist(),
+    }
+
+
+def _plant_theta(plant: control.StateSpace) -> list[float]:
+    """theta of a reduced-family plant (its observer form holds it: -a in column 0, b in B)."""
+    a_col = -np.asarray(plant.A, dtype=float)[:, 0]
+    return np.concatenate([-a_col, np.asarray(plant.B, dtype=float)[:, 0]]).tolist()
+
+
+def comparison(
+    study: Study,
+    mode: str = "continuous",
+    label: str = "continuous-tuned",
+    seed: int = DEFAULT_SEED,
+) -> tuple[list[dict[str, Any]], dict[tuple[int, str], Case]]:
+    """Every controller of ``study.gains`` on the "Set 1" reduced plant and the 12th-order model.
+
+    Returns the records (results.json ``runs``; ``label`` names the gain set) and the cases
+    themselves, keyed by ``(k, plant)``, for the figures. "Set 1" is member :data:`SET1` of the
+    reduced family drawn with ``seed``.
+    """
+    set1 = study.plant("reduced", SET1, seed)
+    records, cases = [], {}
+    for k in study.gains:
+        for name, plant in (("reduced", set1), ("full", study.full)):
+            case = simulate_case(study, k, plant, label=name, mode=mode)
+            record = case.record(study.scenario) | {"gains": label}
+            if name == "reduced":
+                record["plant_theta"] = _plant_theta(plant)
+            records.append(record)
+            cases[(k, name)] = case
+    return records, cases
+
+
+def _certified(study: Study, k: int) -> list[str]:
+    """Names of the method.md section 4 checks that ``study``'s gains for k pass."""
+    report = certify(study.shape(k), study.parameters(k))
+    return [check.name for check in report.checks if check.certified]
+
+
+def _plain(value: Any) -> Any:
+    """``value`` with NumPy scalars and arrays as Python numbers and lists, and non-finite
+    floats (e.g. an unmeetable certificate bound) as None, which strict JSON requires."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple | np.ndarray):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def _write_json(path: Path, data: Any) -> None:
+    """Write JSON atomically (a temporary file in the same directory, then os.replace)."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(_plain(data), fh, indent=1, allow_nan=False)
+            fh.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def run(
+    out_dir: str | os.PathLike[str],
+    samples: int = DEFAULT_SAMPLES,
+    workers: int | None = None,
+    *,
+    seed: int = DEFAULT_SEED,
+    figures: bool = True,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """The whole VCM study: reduction, comparison table, Monte Carlo, figures and report.
+
+    Parameters
+    ----------
+    out_dir : path
+        Created if needed; receives ``results.json``, ``report.md`` and the PNG figures.
+    samples : int
+        Monte Carlo members per plant family.
+    workers : int, optional
+        Processes for the Monte Carlo (default: all cores; 1 = serial).
+    seed : int
+        Seed of every random draw.
+    figures : bool
+        Write the figures and report.md (False: results.json only).
+    progress : bool
+        Progress bar on stderr.
+
+    Returns
+    -------
+    dict
+        The content of results.json.
+    """
+    from .. import report  # matplotlib is only needed here
+
+    start = time.perf_counter()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    study = Study.default()
+    results, cases = _tables(study, seed)
+    mc = monte_carlo(study, samples, workers=workers, seed=seed, progress=progress)
+    other = _with_gains(study, ALTERNATIVE_GAINS)
+    mc_other = monte_carlo(
+        other, samples, workers=workers, seed=seed, progress=progress, title="alternatives"
+    )
+    headline = mc["controllers"][CONTROLLERS[1]]
+    results["monte_carlo"] = {
+        "controller": CONTROLLERS[1],
+        "samples": headline["samples"],
+        "samples_per_family": samples,
+        "typical": headline["typical"],
+        "worst": headline["worst"],
+        "unstable": headline["unstable"],
+        **{key: mc[key] for key in ("seed", "modal_fraction", "box", "controllers")},
+        "alternatives": mc_other["controllers"],
+    }
+    family, index = headline["worst_at"]["L2_u_V"]
+    results["input_floor_V"] = _floors(study, study.plant(family, index, seed))
+    if figures:
+        traces = {label: _trace(cases[(k, "full")], study) for k, label in CONTROLLERS.items()}
+        results["figures"] = report.figures(
+            out, study.full, study.design.sys, traces, study.shape(1).theta_names()
+        )
+    results["elapsed_s"] = time.perf_counter() - start
+    if figures:
+        report.write_markdown(out, results, procedure_text())
+    _write_json(out / "results.json", results)
+    return results
+
+
+def _with_gains(study: Study, gains: dict[int, Gains], profile_order: int | None = None) -> Study:
+    """``study`` with other gain sets (and, optionally, another reference profile)."""
+    scenario = study.scenario
+    if profile_order is not None:
+        scenario = Scenario.from_case(vcm_data(), profile_order)
+    return Study(study.full, study.design, scenario, dict(gains), study.box)
+
+
+def _tables(study: Study, seed: int) -> tuple[dict[str, Any], dict[tuple[int, str], Case]]:
+    """Everything of results.json but the Monte Carlo: reduction, gains, certificates, the
+    comparison in continuous time and in sampled data, the quintic and the alternatives."""
+    runs, cases = comparison(study, seed=seed)
+    sampled = comparison(study, "sampled", seed=seed)[0]
+    sampled += comparison(_with_gains(study, SAMPLED_GAINS), "sampled", "sampled-tuned", seed)[0]
+    quintic = _with_gains(study, study.gains, profile_order=3)
+    variants = [  # the paper's quintic: impulses in y_r^(4), so only for N = k + 1 <= 3
+        simulate_case(quintic, k, study.full).record(quintic.scenario) | {"variant": "quintic"}
+        for k in study.gains
+        if k + 1 <= quintic.scenario.profile_order
+    ]
+    other = _with_gains(study, ALTERNATIVE_GAINS)
+    alternatives = comparison(other, label="alternative", seed=seed)[0]
+    for record in alternatives:
+        record["certificates"] = _certified(other, record["k"])
+    case = vcm_data()
+    results = {
+        "hankel_singular_values": study.design.hsv.tolist(),
+        "paper_hankel_singular_values": case["hankel_singular_values"]["values"],
+        "reduced": _reduction_summary(study),
+        "scenario": study.scenario.as_dict()
+        | {
+            "time_unit_s": TIME_UNIT_S,
+            "peak_acceleration_um_per_ms2": {
+                "septic": study.scenario.profile.peak(2),
+                "quintic": quintic.scenario.profile.peak(2),
+            },
+        },
+        "simulation": {
+            "table_mode": "continuous",
+            "dt_continuous": DT_CONTINUOUS,
+            "ts_sampled": TS_SAMPLED,
+            "integrator": "RK4",
+        },
+        "gains": {CONTROLLERS[k]: g.as_dict() for k, g in study.gains.items()},
+        "certificates": {
+            CONTROLLERS[k]: certify(study.shape(k), study.parameters(k)).as_dict()
+            for k in study.gains
+        },
+        "runs": runs,
+        "sampled_runs": sampled,
+        "variants": variants,
+        "alternative_runs": alternatives,
+        "paper_results": case["paper_results"],
+        "elapsed_s": 0.0,
+    }
+    return results, cases
+
+
+def _floors(study: Study, worst_l2u_plant: control.StateSpace) -> dict[str, float]:
+    """:func:`input_floor` at the paper's L2[e] for the table's plants, both profiles, and the
+    Monte Carlo plant with the largest L2[u]."""
+    sc, quintic = study.scenario, _with_gains(study, {}, profile_order=3).scenario
+    floors = {
+        f"{label}_{name}": input_floor(plant, ref.reference(1), ref.horizon, PAPER_L2E_UM)
+        for label, plant in (("full", study.full), ("reduced", study.design.sys))
+        for name, ref in (("septic", sc), ("quintic", quintic))
+    }
+    floors["mc_worst_L2_u_plant"] = input_floor(
+        worst_l2u_plant, sc.reference(1), sc.horizon, PAPER_L2E_UM
+    )
+    return floors | {"at_L2_e_um": PAPER_L2E_UM}
+
+
+def _trace(case: Case, study: Study) -> Any:
+    """A run's signals in report units, for :mod:`darcgen.report`."""
+    from ..report import Trace
+
+    res = case.result
+    return Trace(
+        time_s=res.time * TIME_UNIT_S,
+        y_um=res.y,
+        yr_um=res.yr,
+        u_V=res.u,
+        e_um=res.e,
+        w_um=study.scenario.runout(res.time),
+        theta_ratio=res.theta_hat / study.design.theta[:, None],
+        t_on_s=study.scenario.runout.t_on * TIME_UNIT_S,
+    )
+
+
+def procedure_text() -> str:
+    """The "Gain selection" section of this module's docstring (reused by report.md)."""
+    doc = __doc__ or ""
+    start = doc.index("Gain selection")
+    end = doc.index("Simulation mode", start)
+    lines = doc[start:end].strip().splitlines()[2:]  # drop the title and its underline
+    return "\n".join(lines).strip()
+
+
+# -- command line -------------------------------------------------------------------------------
+
+
+def configure_parser(parser: argparse.ArgumentParser) -> None:
+    """Add the flags of ``darcgen vcm`` to ``parser``."""
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=Path("vcm-study"),
+        metavar="DIR",
+        help="output directory (default ./vcm-study)",
+    )
+    parser.add_argument(
+        "--samples",
+        type=int,
+        default=DEFAULT_SAMPLES,
+        metavar="N",
+        help=f"Monte Carlo plants per family (default {DEFAULT_SAMPLES})",
+    )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        metavar="N",
+        help="Monte Carlo processes (default: all cores; 1 = serial)",
+    )
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=DEFAULT_SEED,
+        help=f"seed of every random draw (default {DEFAULT_SEED})",
+    )
+    parser.add_argument(
+        "--no-figures",
+        action="store_true",
+        help="write results.json only (no figures, no report.md)",
+    )
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def main(args: argparse.Namespace) -> int:
+    """Run ``darcgen vcm`` with parsed ``args``; print the comparison table; return 0."""
+    results = run(args.out, args.samples, args.workers, seed=args.seed,
+                  figures=not args.no_figures, progress=not args.quiet)  # fmt: skip
+    print(f"{'controller':<10} {'plant':<8} {'e_M um':>8} {'L2[e] um':>9} {'L2[u] V':>8}")
+    for r in results["runs"]:
+        if r["stable"]:
+            values = f"{r['e_M_um']:8.3f} {r['L2_e_um']:9.3f} {r['L2_u_V']:8.2f}"
+        else:
+            values = f"diverged at {r['diverged_at_s'] * 1e3:.2f} ms"
+        print(f"{r['controller']:<10} {r['plant']:<8} {values}")
+    mc = results["monte_carlo"]
+    for name in ("typical", "worst"):
+        m = mc[name]
+        print(f"Monte Carlo {mc['controller']} {name:<7} ({mc['samples']} plants, "
+              f"{mc['unstable']} unstable): e_M {m['e_M_um']:.3f} um, L2[e] {m['L2_e_um']:.3f} "
+              f"um, L2[u] {m['L2_u_V']:.2f} V")  # fmt: skip
+    print(f"wrote {Path(args.out) / 'results.json'} in {results['elapsed_s']:.1f} s")
+    return 0

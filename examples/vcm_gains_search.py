@@ -1,0 +1,155 @@
+"""Reproduce the gain search of the VCM study ("Gain selection" in darcgen.study.vcm).
+
+    python examples/vcm_gains_search.py K [--mode sampled] [--lemma1] [--start TABLE.toml]
+
+Runs stages 1-3 for dynamic order K (stage 3 only with --start, from the [set.kK] table of that
+file) and prints the result as a TOML table for darcgen/data/vcm_gains.toml. With --lemma1,
+stage 3 keeps the Lemma-1 condition met (g_i = 1.001 (N/4) sum_j 1/kappa_j). A few minutes per
+K on one core; the numbers in the shipped file came from runs of this search (stage 3 was
+repeated from its own result until it stopped improving).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+
+import numpy as np
+
+from darcgen.design import derive
+from darcgen.evaluate import compile_function
+from darcgen.study.gains import Gains, load_gains
+from darcgen.study.plants import perturb_full, scale_modes
+from darcgen.study.vcm import Study, simulate_case
+
+TUNE_SEED = 99  # not the Monte Carlo's seed: the validation plants stay unseen
+TARGET = (2.41, 1.82)  # the paper's Set 1: e_M, L2[e] (um)
+
+
+def tuning_set(study: Study) -> list[tuple[str, object]]:
+    rng = np.random.default_rng(TUNE_SEED)
+    plants = [("full", study.full)]
+    plants += [("full", perturb_full(study.full, 0.12, rng)) for _ in range(24)]
+    plants += [("reduced", study.plant("reduced", i, TUNE_SEED)) for i in range(6)]
+    for first in (0.9, 1.1):
+        for zeta in (0.9, 1.0):
+            upper = scale_modes(
+                study.full, [first, 1, 1, 0.9, 0.9, 0.9], [1, 1, 1, zeta, zeta, zeta]
+            )
+            plants.append(("full", upper))
+    return plants
+
+
+def objective(study: Study, k: int, gains: Gains, plants: list, mode: str) -> float:
+    worst = 0.0
+    for label, plant in plants:
+        m = simulate_case(study, k, plant, label=label, gains=gains, mode=mode).metrics
+        if m is None:
+            return math.inf
+        worst = max(worst, m.e_M_um / TARGET[0], m.L2_e_um / TARGET[1])
+    return worst
+
+
+def make(p: float, s: float, f, r, w_scale: float, gamma, n_steps: int) -> Gains:
+    zero = (0.0,) * n_steps
+    return Gains(tuple(-p * (1 + s * np.arange(4))), tuple(gamma), w_scale, 0.0, tuple(f), zero,
+                 zero, zero, tuple(r))  # fmt: skip
+
+
+def regressor_scale(study: Study, k: int, gains: Gains) -> np.ndarray:
+    """max_t |phi_ij| over the steps i, on the design model without adaptation."""
+    shape = study.shape(k)
+    design = derive(shape)
+    design.outputs["probe"] = {
+        f"phi{i}": design.named[f"phi_{i}"].nodes for i in range(1, shape.nsteps + 1)
+    }
+    probe = compile_function(design, "probe")
+    case = simulate_case(study, k, study.design.sys, gains=gains, record_x=True)
+    res = case.result
+    phis = probe(res.x, res.y, study.scenario.reference(shape.nyr)(res.time), [], case.P)
+    return np.max(
+        [[np.max(np.abs(np.broadcast_to(v, res.y.shape))) for v in phi] for phi in phis.values()],
+        axis=0,
+    )
+
+
+def search(study: Study, k: int, mode: str, lemma1: bool, start: Gains | None,
+           n1: int, n3: int) -> tuple[float, Gains]:  # fmt: skip
+    rng = np.random.default_rng(k)
+    n_steps, plants = k + 1, tuning_set(study)
+    score = lambda g: objective(study, k, g, plants, mode)  # noqa: E731
+    if start is None:
+        draws = []
+        for _ in range(n1):  # stage 1: no adaptation
+            g = make(
+                rng.uniform(1.5, 6.0),
+                rng.uniform(0.0, 0.5),
+                np.exp(rng.uniform(math.log(0.01), math.log(10), n_steps)),
+                np.exp(rng.uniform(math.log(1e3), math.log(1e12), n_steps)),
+                float(rng.choice([0.0, 1.0])) if k >= 2 else 1.0,
+                np.zeros(8),
+                n_steps,
+            )
+            draws.append((score(g), g))
+        draws.sort(key=lambda d: d[0])
+        best = (math.inf, draws[0][1])
+        for value, g in draws[:4]:  # stage 2: normalised adaptation
+            if math.isfinite(value):
+                scale = regressor_scale(study, k, g)
+                for g0 in (0.03, 0.1, 0.3, 1.0, 3.0):
+                    trial = g.with_(gamma=tuple(g0 / scale**2))
+                    best = min(best, (score(trial), trial), key=lambda d: d[0])
+        value, gains = best
+    else:
+        value, gains = score(start), start
+    for _ in range(n3):  # stage 3: local multiplicative steps
+        poles = np.asarray(gains.observer_poles)
+        p = float(np.clip(-poles[0] * math.exp(0.09 * rng.normal()), 1.0, 15.0))
+        s = float(np.clip(poles[1] / poles[0] - 1 + 0.03 * rng.normal(), 0.0, 0.8))
+        trial = gains.with_(
+            observer_poles=tuple(-p * (1 + s * np.arange(4))),
+            f=tuple(np.asarray(gains.f) * np.exp(0.3 * rng.normal(size=n_steps))),
+            r=tuple(np.asarray(gains.r) * np.exp(0.6 * rng.normal(size=n_steps))),
+            gamma=tuple(np.asarray(gains.gamma) * math.exp(0.3 * rng.normal())),
+        )
+        if lemma1:
+            kappa = np.asarray(gains.kappa[1:]) * np.exp(0.3 * rng.normal(size=k))
+            g_i = 1.001 * n_steps / 4 * float(np.sum(1.0 / kappa))
+            trial = trial.with_(kappa=(0.0, *kappa), g=(g_i,) * n_steps)
+        trial_value = score(trial)
+        if trial_value < value:
+            value, gains = trial_value, trial
+    return value, gains
+
+
+def toml_table(name: str, gains: Gains) -> str:
+    lines = [f"[{name}]"]
+    for key, value in gains.as_dict().items():
+        if isinstance(value, tuple):
+            value = "[" + ", ".join(f"{float(v):.5g}" for v in value) + "]"
+        lines.append(f"{key} = {value}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("k", type=int)
+    parser.add_argument("--mode", choices=("continuous", "sampled"), default="continuous")
+    parser.add_argument("--lemma1", action="store_true")
+    parser.add_argument("--start", help="a TOML file with a [<set>.k<K>] table to refine")
+    parser.add_argument("--stage1", type=int, default=400)
+    parser.add_argument("--stage3", type=int, default=600)
+    args = parser.parse_args(argv)
+    study = Study.default()
+    start = None
+    if args.start:
+        start = next(sets[args.k] for sets in load_gains(args.start).values() if args.k in sets)
+    value, gains = search(study, args.k, args.mode, args.lemma1, start, args.stage1, args.stage3)
+    print(f"# worst tuning-set objective {value:.4f}")
+    print(toml_table(f"{args.mode}.k{args.k}", gains))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

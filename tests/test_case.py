@@ -1,0 +1,458 @@
+"""Case files (darcgen.case): one test per validation rule, units, references, the VCM case."""
+
+from __future__ import annotations
+
+import math
+import re
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from darcgen.case import CASES_DIR, load, parse
+from darcgen.exceptions import CaseError
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "cases"
+
+#: A small valid case: 2nd-order plant (n = 2, rho = 2), k = 0, conventional ARC.
+BASE = """\
+[units]
+time = "s"
+output = "um"
+input = "V"
+
+[plant]
+poles = [[-1.0, 2.0]]
+gain = 5.0
+
+[design]
+k = 0
+
+[box]
+relative = 0.2
+
+[gains]
+observer_poles = [-4.0, -5.0]
+gamma = [0.01, 0.01, 0.01]
+w_scale = 1.0
+delta = 0.1
+f = [1.0, 2.0]
+g = [0.0, 0.0]
+kappa = [0.0, 0.0]
+d = [0.0, 0.0]
+r = [10.0, 10.0]
+
+[reference]
+kind = "min_jerk"
+height = 1.0
+time = 2.0
+
+[simulation]
+horizon = 5.0
+dt = 0.01
+"""
+
+
+def case_text(replace: dict[str, str] | None = None, append: str = "") -> str:
+    """BASE with some lines replaced (old -> new) and text appended."""
+    text = BASE
+    for old, new in (replace or {}).items():
+        assert old in text, old
+        text = text.replace(old, new)
+    return text + append
+
+
+def error_of(text: str) -> str:
+    with pytest.raises(CaseError) as info:
+        parse(text, "t.toml").build()
+    message = str(info.value)
+    assert "\n" not in message and message.startswith("t.toml: ")
+    return message
+
+
+def test_base_case_is_valid() -> None:
+    model = parse(BASE, "t.toml").build()
+    assert model.shape.tag == "n2r2k0"
+    assert model.report()["A0 Hurwitz"].certified
+
+
+RULES = [
+    # (what, replacements, appended text, expected message fragment)
+    (
+        "unknown key, did-you-mean",
+        {"kappa = [0.0, 0.0]": "kapa = [0.0, 0.0]"},
+        "",
+        "[gains].kapa: unknown key (did you mean 'kappa'?)",
+    ),
+    (
+        "unknown table",
+        {},
+        "[reduce]\norder = 1\n",
+        "reduce: unknown key (did you mean 'reduction'?)",
+    ),
+    ("missing table", {"[design]\nk = 0\n": ""}, "", "[design]: table is required"),
+    ("missing key", {"gain = 5.0\n": ""}, "", "[plant].gain: is required"),
+    ("wrong type", {"k = 0": 'k = "zero"'}, "", "[design].k: must be an integer, got string"),
+    (
+        "boolean is no number",
+        {"delta = 0.1": "delta = true"},
+        "",
+        "[gains].delta: must be a number",
+    ),
+    ("nan", {"height = 1.0": "height = nan"}, "", "[reference].height: must be finite, got nan"),
+    ("inf", {"gain = 5.0": "gain = inf"}, "", "[plant].gain: must be finite"),
+    ("negative gain", {"d = [0.0, 0.0]": "d = [0.0, -1.0]"}, "", "[gains].d[1]: must be >= 0"),
+    ("f must be positive", {"f = [1.0, 2.0]": "f = [0.0, 2.0]"}, "", "[gains].f[0]: must be > 0"),
+    (
+        "per-step length",
+        {"r = [10.0, 10.0]": "r = [10.0, 10.0, 10.0]"},
+        "",
+        "[gains].r: must have N = 2 entries, got 3",
+    ),
+    (
+        "theta length",
+        {"gamma = [0.01, 0.01, 0.01]": "gamma = [0.01]"},
+        "",
+        "[gains].gamma: must have n_theta = 3 entries, got 1",
+    ),
+    (
+        "observer poles",
+        {"observer_poles = [-4.0, -5.0]": "observer_poles = [-4.0]"},
+        "",
+        "[gains].observer_poles: must have n = 2 poles",
+    ),
+    (
+        "one of two",
+        {"w_scale = 1.0": "w_scale = 1.0\nw = [1.0, 1.0, 1.0]"},
+        "",
+        "[gains].w: give exactly one of w and w_scale",
+    ),
+    (
+        "improper zpk",
+        {"gain = 5.0": "gain = 5.0\nzeros = [[-1.0, 1.0], -3.0]"},
+        "",
+        "[plant].zeros: improper plant: 3 zeros but only 2 poles",
+    ),
+    (
+        "improper tf",
+        {"poles = [[-1.0, 2.0]]\ngain = 5.0": "num = [1.0, 0.0, 1.0]\nden = [1.0, 1.0]"},
+        "",
+        "[plant].num: improper plant",
+    ),
+    (
+        "two plant forms",
+        {"gain = 5.0": "gain = 5.0\nnum = [1.0]"},
+        "",
+        "[plant]: give exactly one of",
+    ),
+    (
+        "unstable model where reduction needs stability",
+        {"poles = [[-1.0, 2.0]]": "poles = [[1.0, 2.0], -3.0]"},
+        "[reduction]\norder = 2\n",
+        "[reduction]: model reduction needs a stable plant",
+    ),
+    (
+        "reduction order",
+        {"poles = [[-1.0, 2.0]]": "poles = [[-1.0, 2.0], -3.0]"},
+        "[reduction]\norder = 3\n",
+        "[reduction].order: must be in 1..2",
+    ),
+    (
+        "impossible order (ShapeError)",
+        {"k = 0": "k = 1"},
+        "",
+        "[design].k: dynamic order k must be in 0..n - rho = 0, got k = 1",
+    ),
+    ("p unsupported", {"k = 0": "k = 0\np = 1"}, "", "[design].p: disturbance basis models"),
+    (
+        "box without the nominal model",
+        {"relative = 0.2": "theta_min = [-1.5, -6.0, 4.0]\ntheta_max = [-1.0, -4.0, 6.0]"},
+        "",
+        "[box]: the box must contain the nominal model: theta[0] (-a_1) = -2 is outside",
+    ),
+    (
+        "b_m interval with 0",
+        {"relative = 0.2": "theta_min = [-3.0, -6.0, -1.0]\ntheta_max = [-1.0, -4.0, 6.0]"},
+        "",
+        "[box]: the b_m interval [-1, 6] contains 0",
+    ),
+    (
+        "empty box entry",
+        {"relative = 0.2": "theta_min = [1.0]\ntheta_max = [0.0]"},
+        "",
+        "[box].theta_max[0]: must be > theta_min[0]",
+    ),
+    ("relative box range", {"relative = 0.2": "relative = 1.5"}, "", "[box].relative: must be < 1"),
+    (
+        "non-minimum-phase design model",
+        {"gain = 5.0": "gain = 5.0\nzeros = [2.0]", "k = 0": "k = 0"},
+        "",
+        "[plant]: the design model is not minimum phase (zero at 2 rad/s)",
+    ),
+    (
+        "biproper design model",
+        {"gain = 5.0": "gain = 5.0\nzeros = [-2.0, -3.0]"},
+        "",
+        "[plant]: the plant is biproper",
+    ),
+    (
+        "reference too rough for N",
+        {
+            "poles = [[-1.0, 2.0]]": "poles = [[-1.0, 2.0], [-2.0, 3.0]]",
+            "observer_poles = [-4.0, -5.0]": "observer_poles = [-4.0, -5.0, -6.0, -7.0]",
+            "gamma = [0.01, 0.01, 0.01]": "gamma = [0.01, 0.01, 0.01, 0.01, 0.01]",
+            "f = [1.0, 2.0]": "f = [1.0, 2.0, 3.0, 4.0]",
+            "g = [0.0, 0.0]": "g = [0.0, 0.0, 0.0, 0.0]",
+            "kappa = [0.0, 0.0]": "kappa = [0.0, 0.0, 0.0, 0.0]",
+            "d = [0.0, 0.0]": "d = [0.0, 0.0, 0.0, 0.0]",
+            "r = [10.0, 10.0]": "r = [1.0, 1.0, 1.0, 1.0]",
+        },
+        "",
+        "[reference].kind: min_jerk keeps only y_r .. y_r^(3) bounded; the law needs y_r^(N) "
+        "with N = 4",
+    ),
+    (
+        "prefilter order",
+        {
+            'kind = "min_jerk"': 'kind = "step"',
+            "time = 2.0": "prefilter_order = 1\nbandwidth = 3.0",
+        },
+        "",
+        "[reference].prefilter_order: step keeps only y_r .. y_r^(1) bounded",
+    ),
+    (
+        "choice with did-you-mean",
+        {'kind = "min_jerk"': 'kind = "septik"'},
+        "",
+        "[reference].kind: unknown value 'septik' (did you mean 'septic'?)",
+    ),
+    (
+        "unit family",
+        {'input = "V"': 'input = "V"\ninternal_input = "mA"'},
+        "",
+        "[units].internal_input: 'mA' measures current, but input 'V' measures voltage",
+    ),
+    ("time unit", {'time = "s"': 'time = "um"'}, "", "[units].time: 'um' is not a time unit"),
+    (
+        "sampled needs ts",
+        {"dt = 0.01": 'dt = 0.01\nmode = "sampled"'},
+        "",
+        "[simulation].ts: is required with mode = 'sampled'",
+    ),
+    ("step longer than horizon", {"dt = 0.01": "dt = 7.0"}, "", "[simulation].dt: must be < 5"),
+    ("C name", {}, '[case]\nname = "9lives"\n', "[case].name:"),
+    ("TOML syntax error with line", {"k = 0": "k = = 0"}, "", "TOML syntax error: "),
+]
+
+
+@pytest.mark.parametrize(
+    ("what", "replace", "append", "expected"), RULES, ids=[r[0] for r in RULES]
+)
+def test_validation_rule(what: str, replace: dict[str, str], append: str, expected: str) -> None:
+    message = error_of(case_text(replace, append))
+    assert expected in message
+
+
+def test_toml_syntax_error_names_the_line() -> None:
+    assert re.search(r"\(at line \d+, column \d+\)", error_of(case_text({"k = 0": "k = = 0"})))
+
+
+def test_relative_box_on_a_zero_coefficient() -> None:
+    text = (EXAMPLES / "stage.toml").read_text()
+    text = re.sub(r"theta_min = .*\ntheta_max = .*\n", "relative = 0.1\n", text)
+    assert "[box].relative: theta[2] (-a_1) of the design model is 0" in error_of(text)
+
+
+def test_unreadable_and_non_utf8_files(tmp_path: Path) -> None:
+    with pytest.raises(CaseError, match=r"missing.toml: cannot read"):
+        load(tmp_path / "missing.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_bytes(b'[units]\ntime = "\xff"\n')
+    with pytest.raises(CaseError, match=r"bad.toml: not UTF-8"):
+        load(bad)
+
+
+# -- units ---------------------------------------------------------------------------------------
+
+
+def test_units_convert_every_time_and_length() -> None:
+    model = load(CASES_DIR / "vcm.toml").build()
+    assert (model.units.internal_time, model.units.internal_output) == ("ms", "um")
+    sim = model.simulation()
+    assert sim.horizon == pytest.approx(20.0) and sim.ts == pytest.approx(0.025)
+    w = model.disturbance()
+    assert w is not None and w.t_on == pytest.approx(10.0)
+    assert w.cos_terms[0][1] == pytest.approx(110 * math.pi * 1e-3)  # 55 Hz in rad/ms
+    assert model.reference().time == pytest.approx(5.0)
+
+
+def test_auto_units_pick_well_scaled_ones() -> None:
+    text = (CASES_DIR / "vcm.toml").read_text()
+    text = text.replace('internal_time = "ms"', 'internal_time = "auto"')
+    text = text.replace('internal_output = "um"', 'internal_output = "auto"')
+    model = parse(text, "vcm.toml").build()
+    assert (model.units.internal_time, model.units.internal_output) == ("ms", "mm")
+
+
+def _stage_in(time: str, output: str) -> str:
+    """examples/cases/stage.toml with its physical quantities rewritten in other units."""
+    t_scale = {"s": 1.0, "ms": 1e3}[time]
+    y_scale = {"mm": 1.0, "um": 1e3, "nm": 1e6}[output]
+    text = (EXAMPLES / "stage.toml").read_text()
+    text = text.replace('time = "s"', f'time = "{time}"').replace(
+        'output = "mm"', f'output = "{output}"'
+    )
+    # modal constants: output per input per time^2; frequencies per time
+    text = text.replace(
+        "residues = [2.0e4, -4.0e3]",
+        f"residues = [{2.0e4 * y_scale / t_scale**2!r}, {-4.0e3 * y_scale / t_scale**2!r}]",
+    )
+    text = text.replace("omegas = [0.0, 1885.0]", f"omegas = [0.0, {1885.0 / t_scale!r}]")
+    for key, value in (("horizon", "0.050"), ("dt", "1e-5"), ("time", "0.020"), ("t_on", "0.030")):
+        old = f"\n{key} = {value}\n"
+        assert old in text, old
+        text = text.replace(old, f"\n{key} = {float(value) * t_scale!r}\n")
+    text = text.replace("height = 1.0", f"height = {y_scale!r}")
+    text = text.replace("constant = 0.002", f"constant = {0.002 * y_scale!r}")
+    return text.replace(
+        "sin_terms = [[0.001, 50.0]]", f"sin_terms = [[{0.001 * y_scale!r}, {50.0 / t_scale!r}]]"
+    )
+
+
+def test_same_plant_in_other_units_gives_the_same_physical_response() -> None:
+    from darcgen import case_cli
+
+    a = parse(_stage_in("s", "um"), "a.toml").build()
+    b = parse(_stage_in("ms", "nm"), "b.toml").build()
+    np.testing.assert_allclose(b.P, a.P, rtol=1e-9, atol=1e-12)
+    ma = case_cli.metrics(a, case_cli.run(a))
+    mb = case_cli.metrics(b, case_cli.run(b))
+    assert ma["e_M"] is not None
+    for key, unit in case_cli.METRICS.items():
+        factor = 1e3 if unit == "output" else 1.0  # um -> nm
+        scale = ma["e_M"] * 1e3 if unit == "output" else abs(ma[key])
+        assert mb[key] == pytest.approx(ma[key] * factor, rel=1e-6, abs=1e-6 * scale), key
+
+
+# -- references ----------------------------------------------------------------------------------
+
+
+def test_step_reference_derivatives_are_consistent() -> None:
+    model = parse(case_text({'kind = "min_jerk"': 'kind = "step"',
+                             "time = 2.0": "at = 0.5\nprefilter_order = 3\nbandwidth = 4.0"}),
+                  "t.toml").build()  # fmt: skip
+    signal = model.reference().signal(4)
+    t = np.linspace(0.0, 5.0, 20001)
+    y = signal(t)
+    assert y[0, -1] == pytest.approx(1.0, abs=1e-4) and np.all(y[:, t < 0.5] == 0.0)
+    for j in range(3):
+        np.testing.assert_allclose(np.gradient(y[j], t)[t > 0.6], y[j + 1][t > 0.6], atol=2e-3)
+
+
+# -- the shipped cases ---------------------------------------------------------------------------
+
+
+def test_vcm_case_is_the_study() -> None:
+    from darcgen.study.plants import design_model
+
+    model = load(CASES_DIR / "vcm.toml").build()
+    assert model.shape.tag == "n4r1k1" and model.truth.nstates == 12
+    np.testing.assert_allclose(model.theta, design_model().theta, rtol=1e-8)
+    report = model.report()
+    assert report["minimum phase over box"].certified and report["A0 Hurwitz"].certified
+
+
+def test_vcm_case_matches_study_gains() -> None:
+    """The case file's gains are the study's DEFAULT_GAINS[1] (kept in sync by hand)."""
+    from darcgen.study.gains import DEFAULT_GAINS
+    from darcgen.study.vcm import BOX
+
+    if 1 not in DEFAULT_GAINS:
+        pytest.skip("darcgen.study.gains.DEFAULT_GAINS has no k = 1 entry yet")
+    gains = DEFAULT_GAINS[1]
+    case = load(CASES_DIR / "vcm.toml")
+    written = dict(case.gains)
+    assert case.box == (BOX,)
+    assert written["observer_poles"] == tuple(complex(p) for p in gains.observer_poles)
+    assert written["w_scale"] == gains.w_scale
+    for key in ("gamma", "delta", "f", "g", "kappa", "d", "r"):
+        assert written[key] == getattr(gains, key), key
+
+
+def test_example_case_builds() -> None:
+    model = load(EXAMPLES / "stage.toml").build()
+    assert model.shape.tag == "n4r2k1"
+
+
+# -- float firmware ------------------------------------------------------------------------------
+
+
+#: Gains for the VCM's sampled-data loop at Ts = 25 us with slow adaptation. With the study's
+#: SAMPLED_GAINS[1] (gamma up to 0.5) the float build's e_M is 1.4 % off the double one: theta_hat
+#: increments of dt * Gamma tau fall below float resolution of theta_hat (~1e-5 of 87).
+SAMPLED_GAINS = """[gains]
+observer_poles = [-5.0, -5.0, -5.0, -5.0]
+gamma = [1e-3, 1e-3, 1e-3, 1e-3, 1e-3, 1e-3, 1e-3, 1e-3]
+w_scale = 0.0
+delta = 0.0
+f = [1.0, 5.0]
+g = [0.0, 0.0]
+kappa = [0.0, 0.0]
+d = [0.0, 0.0]
+r = [10.0, 10.0]
+
+"""
+
+
+def test_float_step_matches_double_in_scaled_units(requires_cc: str) -> None:
+    """The VCM case through the float C _step (Ts = 25 us) is within 1 % of the double build."""
+    from darcgen import case_cli
+
+    # the shipped case is tuned for continuous time; firmware runs sampled
+    text = (CASES_DIR / "vcm.toml").read_text().replace('mode = "continuous"', 'mode = "sampled"')
+    text = text[: text.index("[gains]")] + SAMPLED_GAINS + text[text.index("[reference]") :]
+    model = parse(text, "vcm.toml").build()
+    assert model.simulation().mode == "sampled" and model.simulation().ts == pytest.approx(0.025)
+    double = case_cli.metrics(model, case_cli.run(model))
+    single_ctl = case_cli.controller(model.shape, model.case.name, float_build=True)
+    single = case_cli.metrics(model, case_cli.run(model, ctl=single_ctl))
+    for key in ("e_M", "L2_e", "L2_u"):
+        assert double[key] is not None and single[key] is not None
+        assert single[key] == pytest.approx(double[key], rel=0.01), key
+
+
+def test_params_header_compiles_and_round_trips(requires_cc: str, tmp_path: Path) -> None:
+    from darcgen import case_cli
+
+    model = parse(BASE, "t.toml").build()
+    files = case_cli.design_files(model, model.report())
+    for name, text in files.items():
+        (tmp_path / name).write_text(text)
+    name = model.case.name
+    main = tmp_path / "main.c"
+    main.write_text(
+        f'#include <stdio.h>\n#include "{name}_params.h"\n#include "{name}_float_params.h"\n'
+        f"int main(void) {{ const double *p = (const double *)&{name.upper()}_PARAMS;\n"
+        f'  for (int i = 0; i < {name.upper()}_NP; ++i) printf("%.17g\\n", p[i]);\n'
+        f"  return (int)({name.upper()}_FLOAT_PARAMS.r[0] != 10.0F); }}\n"
+    )
+    exe = tmp_path / "main"
+    subprocess.run([requires_cc, "-std=c99", "-Wall", "-Werror", "-o", str(exe), str(main)],
+                   check=True, cwd=tmp_path)  # fmt: skip
+    out = subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout
+    assert [float(v) for v in out.split()] == model.P.tolist()
+
+
+def test_vcm_case_reproduces_the_study() -> None:
+    """The shipped case file and `darcgen vcm` are two paths to the same first-order D-ARC run
+    on the 12th-order plant: the same metrics."""
+    from darcgen import case_cli
+    from darcgen.study import vcm
+
+    model = load(CASES_DIR / "vcm.toml").build()
+    from_case = case_cli.metrics(model, case_cli.run(model))
+    study = vcm.Study.default()
+    m = vcm.simulate_case(study, 1, study.full, label="full").metrics
+    for key, value in (("e_M", m.e_M_um), ("L2_e", m.L2_e_um), ("L2_u", m.L2_u_V)):
+        assert from_case[key] == pytest.approx(value, rel=1e-6), key

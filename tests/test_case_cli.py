@@ -1,0 +1,79 @@
+"""The case-file commands (darcgen.case_cli) through darcgen.cli.main."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from test_case import BASE, EXAMPLES, case_text
+
+import darcgen.case_cli  # noqa: F401 - registers design, simulate, montecarlo
+from darcgen.cli import main
+
+
+def write(tmp_path: Path, text: str, name: str = "t.toml") -> str:
+    path = tmp_path / name
+    path.write_text(text)
+    return str(path)
+
+
+def test_design_writes_code_parameters_and_certificates(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "out"
+    assert main(["design", write(tmp_path, BASE), "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "A0 Hurwitz" in printed and "minimum phase over box" in printed
+    names = sorted(p.name for p in out.iterdir())
+    assert names == sorted(darcgen.case_cli._design_names("t"))
+    record = json.loads((out / "t_params.json").read_text())
+    assert record["shape"]["n"] == 2 and record["units"]["time"] == "s"
+    assert "static const t_params T_PARAMS" in (out / "t_params.h").read_text()
+    assert "static const t_float_params T_FLOAT_PARAMS" in (out / "t_float_params.h").read_text()
+
+
+def test_invalid_case_writes_nothing(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "out"
+    case = write(tmp_path, case_text({"r = [10.0, 10.0]": "r = [10.0, 10.0, 10.0]"}))
+    assert main(["design", case, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err == "error: t.toml: [gains].r: must have N = 2 entries, got 3\n"
+    assert not out.exists()
+
+
+def test_unwritable_output(tmp_path: Path, capsys) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    assert main(["design", write(tmp_path, BASE), "--out", str(blocker)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1 and "not a directory" in err
+
+
+def test_missing_case_file(tmp_path: Path, capsys) -> None:
+    assert main(["simulate", str(tmp_path / "nope.toml")]) == 2
+    assert capsys.readouterr().err.startswith("error: nope.toml: cannot read")
+
+
+def test_simulate_writes_metrics_and_plot(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "sim"
+    assert main(["simulate", str(EXAMPLES / "stage.toml"), "--out", str(out)]) == 0
+    record = json.loads((out / "stage_simulation.json").read_text())
+    assert record["stable"] and record["metrics"]["e_M"] > 0
+    assert (out / "stage_simulation.png").read_bytes().startswith(b"\x89PNG")
+    assert "e_M = " in capsys.readouterr().out
+
+
+def test_montecarlo_serial_equals_parallel(tmp_path: Path) -> None:
+    case = write(tmp_path, case_text(append=""), "t.toml")
+    runs = []
+    for jobs in ("1", "2"):
+        out = tmp_path / f"mc{jobs}"
+        assert main(["montecarlo", case, "--samples", "3", "--jobs", jobs, "--out", str(out)]) == 0
+        runs.append(json.loads((out / "t_montecarlo.json").read_text())["runs"])
+    assert runs[0] == runs[1] and len(runs[0]) == 3
+
+
+@pytest.mark.parametrize("args", [["--samples", "0"], ["--jobs", "0"], ["--samples", "x"]])
+def test_montecarlo_bad_arguments(tmp_path: Path, capsys, args: list[str]) -> None:
+    assert main(["montecarlo", write(tmp_path, BASE), *args]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1
