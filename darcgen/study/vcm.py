@@ -98,7 +98,6 @@ from .plants import (
     DESIGN_ORDER,
     DesignModel,
     design_model,
-    full_model,
     input_floor,
     perturb_full,
     sample_reduced,
@@ -192,9 +191,17 @@ class Study:
 
     @classmethod
     def default(cls, profile_order: int = 4) -> Study:
-        """The study of ``vcm.toml`` with :data:`DEFAULT_GAINS`."""
-        full = full_model()
-        return cls(full, design_model(full), Scenario.from_case(vcm_data(), profile_order))
+        """The study of the shipped case file ``darcgen/cases/vcm.toml`` (truth plant, seek,
+        horizon, runout, in internal units) with :data:`DEFAULT_GAINS`; only the track pitch,
+        which a generic case file has no key for, comes from the paper's data."""
+        from ..case import CASES_DIR, load
+
+        model = load(CASES_DIR / "vcm.toml").build()
+        ref, sim, runout = model.reference(), model.simulation(), model.disturbance()
+        pitch = float(vcm_data()["seek"]["track_pitch_um"])
+        scenario = Scenario(y_f=ref.height, t_f=ref.time, horizon=sim.horizon, track_um=pitch,
+                            runout=runout, profile_order=profile_order)  # fmt: skip
+        return cls(model.truth, design_model(model.truth), scenario)
 
     def shape(self, k: int) -> Shape:
         """Shape of the order-k design (n = 4, rho = 1)."""
