@@ -79,10 +79,6 @@ class Design:
         nodes = [n.i for group in self.outputs[function].values() for n in group]
         return self.graph.count_ops(nodes)
 
-    @property
-    def law(self) -> Node:
-        return self.outputs["law"]["u_k"][0]
-
 
 # ---------------------------------------------------------------------------------------------
 def derive(shape: Shape, progress: Callable[[int, int], None] | None = None) -> Design:

@@ -20,7 +20,6 @@ import sympy
 
 # operation codes
 CONST, SYM, ADD, SUB, MUL, DIV, NEG, PROJ, SELECT = range(9)
-ARITHMETIC = (ADD, SUB, MUL, DIV, NEG)
 #: ops that are evaluated but never differentiated (projection, parameter selection)
 NONSMOOTH = (PROJ, SELECT)
 
@@ -40,9 +39,6 @@ class Graph:
         self._symbols: dict[str, int] = {}
         self.zero = self._new(CONST, (), Fraction(0))
         self.one = self._new(CONST, (), Fraction(1))
-
-    def __len__(self) -> int:
-        return len(self.op)
 
     # -- construction ----------------------------------------------------------------------------
     def _new(self, op: int, args: tuple[int, ...], value: object = None) -> int:
@@ -66,9 +62,6 @@ class Graph:
         index = self._new(SYM, (), name)
         self._symbols[name] = index
         return index
-
-    def is_const(self, a: int) -> bool:
-        return self.op[a] == CONST
 
     def add(self, a: int, b: int) -> int:
         op, value = self.op, self.value
@@ -260,13 +253,6 @@ class Graph:
         return [new[a] for a in outputs]
 
     # -- export ----------------------------------------------------------------------------------
-    def use_counts(self, nodes: Iterable[int]) -> dict[int, int]:
-        counts: dict[int, int] = {}
-        for a in nodes:
-            for b in self.args[a]:
-                counts[b] = counts.get(b, 0) + 1
-        return counts
-
     def to_sympy(self, node: int, leaves: dict[int, sympy.Expr]) -> sympy.Expr:
         """SymPy expression of ``node``, stopping at the nodes in ``leaves`` (unevaluated, so the
         structure and op count are exactly the graph's)."""
