@@ -79,10 +79,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         except SystemExit as exc:  # --help, --version
             return int(exc.code or 0)
         return COMMANDS[name].run(options)
-    except DarcgenError as exc:
+    except (DarcgenError, OSError) as exc:  # an OSError that escaped a check: still one line
         if "--debug" in args:
             raise
-        print(f"error: {exc}", file=sys.stderr)
+        message = exc if isinstance(exc, DarcgenError) else f"{exc.strerror}: {exc.filename}"
+        print(f"error: {message}", file=sys.stderr)
         return 2
 
 

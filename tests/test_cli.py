@@ -238,3 +238,13 @@ def test_output_is_byte_identical_across_processes_and_hash_seeds(tmp_path):
         outputs.append({p.name: p.read_bytes() for p in sorted((cwd / "gen").iterdir())})
     assert len(outputs[0]) == 4
     assert outputs[0] == outputs[1] == outputs[2]
+
+
+def test_vcm_unwritable_output_is_one_line(tmp_path, capsys):
+    """`darcgen vcm` refuses an unwritable --out before any of the expensive work."""
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    assert cli.main(["vcm", "--out", str(blocker / "out"), "--samples", "1", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: cannot write to")
+    assert not (blocker / "out").exists()

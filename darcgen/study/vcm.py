@@ -69,6 +69,7 @@ presupposes a continuous-time (or much faster) implementation.
 from __future__ import annotations
 
 import argparse
+import errno
 import functools
 import json
 import math
@@ -89,7 +90,7 @@ import numpy as np
 from ..certificates import certify
 from ..design import derive
 from ..emit import render
-from ..exceptions import ParameterError
+from ..exceptions import OutputError, ParameterError
 from ..plant import vcm_data
 from ..shape import Shape
 from ..simulate import Controller, SimulationResult, load_controller, simulate
@@ -612,7 +613,13 @@ def run(
 
     start = time.perf_counter()
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    try:  # before the expensive part: an unwritable output is the user's to fix first
+        out.mkdir(parents=True, exist_ok=True)
+        if not os.access(out, os.W_OK):
+            raise PermissionError(errno.EACCES, "permission denied", str(out))
+    except OSError as exc:
+        message = f"cannot write to {out}: {exc.strerror or exc}; choose another --out"
+        raise OutputError(message) from None
     study = Study.default()
     results, cases = _tables(study, seed)
     mc = monte_carlo(study, samples, workers=workers, seed=seed, progress=progress)
