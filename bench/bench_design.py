@@ -12,7 +12,8 @@ import numpy as np
 import sympy as sp
 from naive import cse_op_count, naive_law
 
-from darcgen.design import derive
+from darcgen.design import Design, derive
+from darcgen.emit import render
 from darcgen.evaluate import Evaluator
 from darcgen.shape import Shape
 
@@ -23,15 +24,11 @@ NAIVE_SHAPES = [(4, 1, 1), (4, 1, 2)]
 BASELINE_CAP_S = 90.0
 
 
-def _whole_process(shape: Shape) -> tuple[float, float, object]:
+def _whole_process(shape: Shape) -> tuple[float, float, Design]:
     """(derivation seconds, derivation + emission seconds, design)."""
     start = time.perf_counter()
     design = derive(shape)
     derived = time.perf_counter() - start
-    try:
-        from darcgen.emit import render
-    except ImportError:  # emission not installed in this checkout
-        return derived, float("nan"), design
     render(design, "bench", langs=("numpy", "c", "md"))
     return derived, time.perf_counter() - start, design
 
