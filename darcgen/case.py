@@ -28,7 +28,12 @@ Tables and keys (``?`` marks optional keys; defaults in brackets)::
                     residues, omegas, zetas modal sum  sum A_i / (s^2 + 2 zeta_i w_i s + w_i^2)
     [reduction]?  order, method? ["hankel"] ("hankel" | "balanced"): the design model is the
                   reduced truth plant (the Hankel approximation drops the feedthrough)
-    [design]      k (dynamic order, 0 = conventional ARC), p? [0]
+    [design]      k (dynamic order, 0 = conventional ARC), p? [0] (disturbance basis size)
+    [basis]       only with p > 0: the disturbance Lambda = sum_j sigma_j q_j(t) of method.md
+                  section 1, entering as D(s)/A(s) Lambda; q (p entries, each "constant",
+                  ["cos", cycles] or ["sin", cycles] per file time unit), t_on? [0],
+                  d (D(s) = d_l s^l + ... + d_0, highest power first, l <= n - 2), sigma (the
+                  truth's values, for simulation), sigma_min, sigma_max (their box)
     [box]         relative (half-width, theta -+ relative |theta|)  or  theta_min, theta_max
     [gains]       observer_poles (numbers or [re, im] pairs) or k_obs; gamma; w or w_scale
                   (W_j = w_scale sqrt(n_theta) (theta_max_j - theta_min_j)); delta; f, g,
@@ -43,9 +48,17 @@ Tables and keys (``?`` marks optional keys; defaults in brackets)::
                   family? ["box"] ("box" | "modal"), fraction? [0.1]
 
 Units. Everything that describes the physical world (plant, reference, disturbance, simulation
-times) is written in the file's units and converted; everything that is a controller parameter
-(``[box]`` bounds, ``[gains]``) is written in the internal units, because those are the numbers
-the firmware runs with (method.md section 7). Time units: s, ms, us, ns; output and input units
+times, the basis' frequencies and t_on) is written in the file's units and converted; everything
+that is a controller parameter (``[box]`` bounds, ``[gains]``, ``[basis]`` d and sigma) is
+written in the internal units, because those are the numbers the firmware runs with (method.md
+section 7).
+
+Disturbance basis. The controller is told q(t) and D(s) and estimates sigma (the last p entries
+of theta; ``[box]`` bounds only the plant's -a and b, ``[basis]`` bounds sigma, and theta_hat
+starts at the centre of that box). In simulation the plant adds ``D(s)/A(s) Lambda`` to its
+output, with A(s) of the design model: exactly the plant of method.md section 1 when there is no
+reduction; with a reduction, and across a Monte Carlo family, the disturbance path stays the
+nominal one while the u-path varies. Time units: s, ms, us, ns; output and input units
 of one family each: m, mm, um, nm / rad, mrad, urad, deg / V, mV / A, mA / N, mN.
 
 Examples
@@ -72,6 +85,7 @@ import numpy as np
 from numpy.polynomial import Polynomial
 from numpy.typing import ArrayLike, NDArray
 
+from .basis import Basis, LambdaResponse
 from .certificates import certify, validate
 from .emit.core import check_name
 from .exceptions import CaseError, DarcgenError
@@ -126,6 +140,7 @@ _SCHEMA: dict[str, set[str]] = {
     "plant": {"poles", "zeros", "gain", "num", "den", "residues", "omegas", "zetas"},
     "reduction": {"order", "method"},
     "design": {"k", "p"},
+    "basis": {"q", "t_on", "d", "sigma", "sigma_min", "sigma_max"},
     "box": {"relative", "theta_min", "theta_max"},
     "gains": {"observer_poles", "k_obs", "gamma", "w", "w_scale", "delta", "f", "g", "kappa",
               "d", "r"},  # fmt: skip
@@ -268,7 +283,8 @@ def _suggest(word: str, choices: Any) -> str:
 def _no_unknown(file: str, where: str, data: Mapping[str, Any], known: set[str]) -> None:
     for key in data:
         if key not in known:
-            raise CaseError(f"{file}: {where}{key}: unknown key{_suggest(key, sorted(known))}")
+            shown = key if key.isprintable() and key.strip() == key and key else repr(key)
+            raise CaseError(f"{file}: {where}{shown}: unknown key{_suggest(key, sorted(known))}")
 
 
 # -- typed case data -----------------------------------------------------------------------------
@@ -306,6 +322,19 @@ class Units:
     def internal(self) -> dict[str, str]:
         return {"time": self.internal_time, "output": self.internal_output,
                 "input": self.internal_input}  # fmt: skip
+
+
+@dataclass(frozen=True)
+class BasisSpec:
+    """``[basis]`` as written: q as (kind, cycles per file time unit), t_on in file time;
+    d, sigma and sigma's box in internal units."""
+
+    q: tuple[tuple[str, float], ...]
+    t_on: float
+    d: tuple[float, ...]
+    sigma: tuple[float, ...]
+    sigma_min: tuple[float, ...]
+    sigma_max: tuple[float, ...]
 
 
 @dataclass(frozen=True)
@@ -420,6 +449,7 @@ class Case:
     plant: Plant
     reduction: tuple[int, str] | None
     k: int
+    basis: BasisSpec | None
     box: tuple[float, ...]  # (relative,) or theta_min + theta_max
     gains: tuple[tuple[str, tuple[float, ...] | float], ...]
     reference: Reference
@@ -461,7 +491,12 @@ class Case:
                              f"{_complex(worst)} rad/{units.internal_time}); the truth plant may "
                              "be, the design model must not (reduce it)")
         with self._rule("[design].k"):
-            shape = Shape(n, n - m, self.k)
+            Shape(n, n - m, self.k)
+        p, l = (0, 0) if self.basis is None else (len(self.basis.q), len(self.basis.d) - 1)  # noqa: E741
+        if p and not l <= n - 2:
+            raise self.error("[basis].d", f"D(s) has degree {l}; the design model (n = {n}) "
+                                          f"allows degree <= n - 2 = {n - 2}")  # fmt: skip
+        shape = Shape(n, n - m, self.k, p, l)
         ref = self.reference
         if ref.bounded_order < shape.nsteps:
             key = "prefilter_order" if ref.kind == "step" else "kind"
@@ -469,8 +504,11 @@ class Case:
                              f"y_r^({ref.bounded_order}) bounded; the law needs y_r^(N) with "
                              f"N = {shape.nsteps} (use septic, or a step with prefilter_order "
                              f">= {shape.nsteps})")  # fmt: skip
-        theta = theta_true(a, b)
-        lo, hi = self._box(shape, theta)
+        lo, hi = self._box(shape, theta_true(a, b))
+        if self.basis is not None:
+            lo = np.concatenate([lo, self.basis.sigma_min])
+            hi = np.concatenate([hi, self.basis.sigma_max])
+        theta = np.concatenate([theta_true(a, b), 0.5 * (lo + hi)[lo.size - shape.p :]])
         P = self._parameters(shape, lo, hi)
         with self._rule("[gains]"):
             validate(shape, P)
@@ -536,10 +574,12 @@ class Case:
         return red, "[reduction]"
 
     def _box(self, shape: Shape, theta: Array) -> tuple[Array, Array]:
-        names = shape.theta_names()
+        """The box of the plant's part of theta (-a, b); sigma's box is in [basis]."""
+        names, size = shape.theta_names(), theta.size
+        what = "n_theta" if shape.p == 0 else "n + m + 1 (the plant's -a and b)"
         if len(self.box) == 1:
             lo, hi = theta_box(theta, self.box[0])
-            empty = [j for j in range(shape.ntheta) if not lo[j] < hi[j]]
+            empty = [j for j in range(size) if not lo[j] < hi[j]]
             if empty:
                 raise self.error("[box].relative", f"theta[{empty[0]}] ({names[empty[0]]}) of "
                                  "the design model is 0, so a relative box is empty there; "
@@ -548,10 +588,10 @@ class Case:
             half = len(self.box) // 2
             lo, hi = np.array(self.box[:half]), np.array(self.box[half:])
             for key, v in (("theta_min", lo), ("theta_max", hi)):
-                if v.size != shape.ntheta:
-                    raise self.error(f"[box].{key}", f"must have n_theta = {shape.ntheta} "
-                                                     f"entries, got {v.size}")  # fmt: skip
-            for j in range(shape.ntheta):
+                if v.size != size:
+                    raise self.error(f"[box].{key}", f"must have {what} = {size} entries, got "
+                                                     f"{v.size}")  # fmt: skip
+            for j in range(size):
                 if not lo[j] <= theta[j] <= hi[j]:
                     raise self.error("[box]", f"the box must contain the nominal model: "
                                               f"theta[{j}] ({names[j]}) = {theta[j]:.6g} is "
@@ -584,6 +624,8 @@ class Case:
             values["w"] = g["w"]
         for key in ("gamma", "f", "g", "kappa", "d", "r"):
             values[key] = g[key]
+        if self.basis is not None:
+            values["d_lambda"] = self.basis.d
         for key, (size, what) in sizes.items():
             got = len(np.atleast_1d(values[key]))
             if got != size:
@@ -607,7 +649,8 @@ class Model:
         Truth plant and design model (internal units); the same object without a reduction.
     shape : Shape
     theta : ndarray
-        The design model's theta (method.md order), the centre of theta_hat's start.
+        theta_hat's start (method.md order): the design model's -a and b, then the centre of
+        sigma's box.
     P : ndarray
         The flat parameter vector (contract.md order).
     """
@@ -648,6 +691,27 @@ class Model:
 
         return Runout(w.t_on * f, w.constant * g, terms(w.cos_terms), terms(w.sin_terms))
 
+    def basis(self) -> Basis | None:
+        """The controller's q(t) in internal units (None without a basis)."""
+        spec = self.case.basis
+        if spec is None:
+            return None
+        f = self.units.time_factor
+        return Basis(tuple((kind, 2.0 * math.pi * cycles / f) for kind, cycles in spec.q),
+                     spec.t_on * f)  # fmt: skip
+
+    def output_disturbance(self) -> Callable[[ArrayLike], Array] | None:
+        """What the plant adds to its measured output: the runout and, with a basis, the
+        response ``D(s)/A(s) Lambda`` with the design model's A (see darcgen.basis)."""
+        runout, basis = self.disturbance(), self.basis()
+        if basis is None:
+            return runout
+        n, spec = self.shape.n, self.case.basis
+        assert spec is not None
+        response = LambdaResponse(tuple(-self.theta[:n]), spec.d, spec.sigma, basis)
+        if runout is None:
+            return response
+        return lambda t: runout(t) + response(t)
     def simulation(self) -> Simulation:
         """Simulation times in internal units."""
         s, f = self.case.simulation, self.units.time_factor
@@ -668,7 +732,8 @@ class Model:
                 return perturb_full(self.truth, sim.fraction, rng)
         sl = self.shape.param_slices
         draw = rng.uniform(self.P[sl["theta_min"]], self.P[sl["theta_max"]])
-        a_m, b_m, c_m = observer_form(-draw[: self.shape.n], draw[self.shape.n :])
+        n, m = self.shape.n, self.shape.m
+        a_m, b_m, c_m = observer_form(-draw[:n], draw[n : n + m + 1])
         return control.ss(a_m, b_m, c_m, np.zeros((1, 1)))
 
 
@@ -736,10 +801,12 @@ def parse(text: str, file: str = "<case>", *, stem: str = "case") -> Case:
     units = _units(t["units"])
     reference = _reference(t["reference"])
     design = t["design"]
-    k = design.integer("k")
-    if design.integer("p", 0) != 0:
-        raise design.error("p", "disturbance basis models (p > 0) are not supported in case "
-                                f"files yet; got {design.data['p']}")  # fmt: skip
+    k, p = design.integer("k"), design.integer("p", 0)
+    if p and "basis" not in t:
+        raise design.error("p", f"p = {p} basis functions need a [basis] table (q, d, sigma, "
+                                "sigma_min, sigma_max)")  # fmt: skip
+    if not p and "basis" in t:
+        raise t["basis"].error(None, "only belongs to a design with [design].p > 0")
     reduction = None
     if "reduction" in t:
         red = t["reduction"]
@@ -753,6 +820,7 @@ def parse(text: str, file: str = "<case>", *, stem: str = "case") -> Case:
         plant=_plant(t["plant"]),
         reduction=reduction,
         k=k,
+        basis=_basis(t["basis"], p) if p else None,
         box=_box(t["box"]),
         gains=_gains(t["gains"]),
         reference=reference,
@@ -819,6 +887,38 @@ def _plant(t: _Table) -> Plant:
     if not any(residues):
         raise t.error("residues", "every residue is zero; there is no plant")
     return Plant("modal", (("residues", residues), ("omegas", omegas), ("zetas", zetas)))
+
+
+def _basis(t: _Table, p: int) -> BasisSpec:
+    q = t.get("q")
+    if not isinstance(q, list) or len(q) != p:
+        got = f"{len(q)} entries" if isinstance(q, list) else _kind(q)
+        raise t.error("q", f"must be a list of p = {p} basis functions, got {got}")
+    terms = []
+    for j, item in enumerate(q):
+        if item == "constant":
+            terms.append(("constant", 0.0))
+        elif (isinstance(item, list) and len(item) == 2 and item[0] in ("cos", "sin")):
+            cycles = t._check_number(f"q[{j}]", item[1], 0.0, True, None)
+            terms.append((item[0], cycles))
+        else:
+            raise t.error(f"q[{j}]", 'must be "constant", ["cos", cycles] or ["sin", cycles], '
+                                     f"got {_kind(item)}")  # fmt: skip
+    d = t.numbers("d")
+    if not d or d[0] == 0.0:
+        raise t.error("d", "must list D(s)'s coefficients, highest power first, the first "
+                           "nonzero")  # fmt: skip
+    sigma = t.numbers("sigma", p, "p")
+    lo, hi = t.numbers("sigma_min", p, "p"), t.numbers("sigma_max", p, "p")
+    for j in range(p):
+        if not lo[j] < hi[j]:
+            raise t.error(f"sigma_max[{j}]", f"must be > sigma_min[{j}] = {lo[j]:g}, got "
+                                             f"{hi[j]:g}")  # fmt: skip
+        if not lo[j] <= sigma[j] <= hi[j]:
+            raise t.error(f"sigma[{j}]", f"the box must contain the truth: {sigma[j]:g} is "
+                                         f"outside [{lo[j]:g}, {hi[j]:g}]")  # fmt: skip
+    return BasisSpec(tuple(terms), t.number("t_on", 0.0, low=0.0, strict=False), d, sigma,
+                     lo, hi)  # fmt: skip
 
 
 def _box(t: _Table) -> tuple[float, ...]:

@@ -99,7 +99,8 @@ def params_header(model: Model, name: str, float_build: bool) -> str:
     lines += [
         "};",
         "",
-        f"/* Initial theta_hat (the design model), for x[{upper}_X_THETA_HAT ...]. */",
+        f"/* Initial theta_hat (the design model; sigma: its box centre), for "
+        f"x[{upper}_X_THETA_HAT ...]. */",
         f"static const {name}_real {upper}_THETA_HAT0[{upper}_NTHETA] = {{{theta}}};",
         "",
         f"#endif /* {upper}_PARAMS_H */",
@@ -114,7 +115,8 @@ def design_files(model: Model, report: Any) -> dict[str, str]:
     files = code_files(model.shape, name)
     files[f"{name}_params.h"] = params_header(model, name, False)
     files[f"{name}_float_params.h"] = params_header(model, f"{name}_float", True)
-    a, b = model.theta[: model.shape.n], model.theta[model.shape.n :]
+    n, m = model.shape.n, model.shape.m
+    a, b = model.theta[:n], model.theta[n : n + m + 1]
     record = {
         "name": name,
         "case": model.case.file,
@@ -183,7 +185,8 @@ def run(model: Model, plant: control.StateSpace | None = None,
         sim.step,
         mode=sim.mode,
         reference=model.reference().signal(model.shape.nyr),
-        output_disturbance=model.disturbance(),
+        disturbance=model.basis(),
+        output_disturbance=model.output_disturbance(),
         x0=model.x0(),
     )
 

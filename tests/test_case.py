@@ -54,9 +54,24 @@ dt = 0.01
 """
 
 
-def case_text(replace: dict[str, str] | None = None, append: str = "") -> str:
-    """BASE with some lines replaced (old -> new) and text appended."""
-    text = BASE
+#: BASE with a disturbance basis: a constant and a sine (p = 2, D(s) = 0.5, l = 0).
+BASIS_EDITS = {"k = 0": "k = 0\np = 2",
+               "gamma = [0.01, 0.01, 0.01]": "gamma = [0.01, 0.01, 0.01, 1.0, 1.0]"}
+BASIS_TABLE = """
+[basis]
+q = ["constant", ["sin", 0.3]]
+t_on = 1.0
+d = [0.5]
+sigma = [0.4, -0.2]
+sigma_min = [-1.0, -1.0]
+sigma_max = [1.0, 1.0]
+"""
+
+
+def case_text(replace: dict[str, str] | None = None, append: str = "",
+              base: str = BASE) -> str:  # fmt: skip
+    """``base`` with some lines replaced (old -> new) and text appended."""
+    text = base
     for old, new in (replace or {}).items():
         assert old in text, old
         text = text.replace(old, new)
@@ -164,7 +179,6 @@ RULES = [
         "",
         "[design].k: dynamic order k must be in 0..n - rho = 0, got k = 1",
     ),
-    ("p unsupported", {"k = 0": "k = 0\np = 1"}, "", "[design].p: disturbance basis models"),
     (
         "box without the nominal model",
         {"relative = 0.2": "theta_min = [-1.5, -6.0, 4.0]\ntheta_max = [-1.0, -4.0, 6.0]"},
@@ -243,6 +257,34 @@ RULES = [
     ("step longer than horizon", {"dt = 0.01": "dt = 7.0"}, "", "[simulation].dt: must be < 5"),
     ("C name", {}, '[case]\nname = "9lives"\n', "[case].name:"),
     ("TOML syntax error with line", {"k = 0": "k = = 0"}, "", "TOML syntax error: "),
+    ("a key that is not one line", {}, '["x\\ny"]\n', "t.toml: 'x\\ny': unknown key"),
+    # the disturbance basis
+    ("p needs a basis", {"k = 0": "k = 0\np = 1"}, "", "[design].p: p = 1 basis functions need a "
+                                                       "[basis] table"),
+    ("basis needs p", {}, BASIS_TABLE, "[basis]: only belongs to a design with [design].p > 0"),
+    ("basis size", {**BASIS_EDITS, "k = 0\np = 2": "k = 0\np = 3"}, BASIS_TABLE,
+     "[basis].q: must be a list of p = 3 basis functions, got 2 entries"),
+    ("basis kind", BASIS_EDITS, BASIS_TABLE.replace('["sin", 0.3]', '["tan", 0.3]'),
+     '[basis].q[1]: must be "constant", ["cos", cycles] or ["sin", cycles], got a list of 2'),
+    ("basis frequency", BASIS_EDITS, BASIS_TABLE.replace('["sin", 0.3]', '["sin", -0.3]'),
+     "[basis].q[1]: must be > 0, got -0.3"),
+    ("D leading zero", BASIS_EDITS, BASIS_TABLE.replace("d = [0.5]", "d = [0.0, 0.5]"),
+     "[basis].d: must list D(s)'s coefficients, highest power first, the first nonzero"),
+    ("D degree", BASIS_EDITS, BASIS_TABLE.replace("d = [0.5]", "d = [1.0, 0.5]"),
+     "[basis].d: D(s) has degree 1; the design model (n = 2) allows degree <= n - 2 = 0"),
+    ("sigma in its box", BASIS_EDITS, BASIS_TABLE.replace("sigma = [0.4,", "sigma = [1.4,"),
+     "[basis].sigma[0]: the box must contain the truth: 1.4 is outside [-1, 1]"),
+    ("sigma box order", BASIS_EDITS,
+     BASIS_TABLE.replace("sigma_max = [1.0, 1.0]", "sigma_max = [1.0, -1.0]"),
+     "[basis].sigma_max[1]: must be > sigma_min[1] = -1, got -1"),
+    ("sigma box size", BASIS_EDITS,
+     BASIS_TABLE.replace("sigma_min = [-1.0, -1.0]", "sigma_min = [-1.0]"),
+     "[basis].sigma_min: must have p = 2 entries, got 1"),
+    ("gamma covers sigma", {**BASIS_EDITS, "1.0, 1.0]": "1.0]"}, BASIS_TABLE,
+     "[gains].gamma: must have n_theta = 5 entries, got 4"),
+    ("plant box without sigma", {**BASIS_EDITS, "relative = 0.2": "theta_min = [-3, -6, 4, 0]\n"
+                                 "theta_max = [-1, -4, 6, 1]"}, BASIS_TABLE,
+     "[box].theta_min: must have n + m + 1 (the plant's -a and b) = 3 entries, got 4"),
 ]
 
 
@@ -309,10 +351,12 @@ def _stage_in(time: str, output: str) -> str:
         f"residues = [{2.0e4 * y_scale / t_scale**2!r}, {-4.0e3 * y_scale / t_scale**2!r}]",
     )
     text = text.replace("omegas = [0.0, 1885.0]", f"omegas = [0.0, {1885.0 / t_scale!r}]")
-    for key, value in (("horizon", "0.050"), ("dt", "1e-5"), ("time", "0.020"), ("t_on", "0.030")):
-        old = f"\n{key} = {value}\n"
-        assert old in text, old
-        text = text.replace(old, f"\n{key} = {float(value) * t_scale!r}\n")
+    times = (("horizon", "0.050"), ("dt", "1e-5"), ("time", "0.020"), ("t_on", "0.030"),
+             ("t_on", "0.025"), ("ts", "1e-5"))  # fmt: skip
+    for key, value in times:
+        old = re.search(rf"\n{key} = {re.escape(value)}\s", text)
+        assert old, (key, value)
+        text = text.replace(old[0], f"\n{key} = {float(value) * t_scale!r}{old[0][-1]}")
     text = text.replace("height = 1.0", f"height = {y_scale!r}")
     text = text.replace("constant = 0.002", f"constant = {0.002 * y_scale!r}")
     return text.replace(

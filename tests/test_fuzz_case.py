@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from test_case import BASE
+from test_case import BASE, BASIS_EDITS, BASIS_TABLE, case_text
 
 import darcgen.case_cli as case_cli
 from darcgen.case import _SCHEMA
@@ -37,7 +37,11 @@ settings.register_profile("dev", max_examples=200, deadline=None,
                           suppress_health_check=[HealthCheck.too_slow])  # fmt: skip
 PROFILE = settings.get_profile("ci" if os.environ.get("CI") == "true" else "dev")
 
-BASE_DATA: dict[str, dict[str, Any]] = tomllib.loads(BASE)
+#: The valid cases the mutations start from: without and with a disturbance basis.
+BASES: list[dict[str, dict[str, Any]]] = [
+    tomllib.loads(BASE),
+    tomllib.loads(case_text(BASIS_EDITS, BASIS_TABLE)),
+]
 
 scalars = st.one_of(
     st.integers(-3, 12),
@@ -93,8 +97,8 @@ def _toml(data: dict[str, Any]) -> str:
     return "\n".join(out) + "\n"
 
 
-def _mutate(muts: list[tuple[Any, ...]]) -> dict[str, Any]:
-    data = {name: dict(table) for name, table in BASE_DATA.items()}
+def _mutate(base: int, muts: list[tuple[Any, ...]]) -> dict[str, Any]:
+    data = {name: dict(table) for name, table in BASES[base].items()}
     for op, table, key, *rest in muts:
         if op == "table":
             data.pop(table, None) if table in data else data.setdefault(table, {})
@@ -133,14 +137,15 @@ def _expected(command: str, name: str) -> set[str]:
 @settings(PROFILE, suppress_health_check=[HealthCheck.function_scoped_fixture,
                                           HealthCheck.too_slow])  # fmt: skip
 @given(
+    base=st.integers(0, len(BASES) - 1),
     muts=mutations,
     command=commands,
     extra=extra_args,
     garble=st.one_of(st.none(), st.tuples(st.integers(0, 400), st.text(max_size=3))),
 )
-def test_fuzz_case_cli(stubbed: None, muts: list[tuple[Any, ...]], command: str,
+def test_fuzz_case_cli(stubbed: None, base: int, muts: list[tuple[Any, ...]], command: str,
                        extra: list[str], garble: tuple[int, str] | None) -> None:  # fmt: skip
-    text = _toml(_mutate(muts))
+    text = _toml(_mutate(base, muts))
     if garble is not None:
         text = text[: garble[0]] + garble[1] + text[garble[0] :]
     with tempfile.TemporaryDirectory() as tmp:
