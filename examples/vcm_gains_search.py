@@ -1,12 +1,16 @@
 """Reproduce the gain search of the VCM study ("Gain selection" in darcgen.study.vcm).
 
-    python examples/vcm_gains_search.py K [--mode sampled] [--lemma1] [--start TABLE.toml]
+    python examples/vcm_gains_search.py K [--mode sampled] [--lemma1] [--float-tol TOL]
+                                          [--start TABLE.toml]
 
 Runs stages 1-3 for dynamic order K (stage 3 only with --start, from the [set.kK] table of that
 file) and prints the result as a TOML table for darcgen/data/vcm_gains.toml. With --lemma1,
-stage 3 keeps the Lemma-1 condition met (g_i = 1.001 (N/4) sum_j 1/kappa_j). A few minutes per
-K on one core; the numbers in the shipped file came from runs of this search (stage 3 was
-repeated from its own result until it stopped improving).
+stage 3 keeps the Lemma-1 condition met (g_i = 1.001 (N/4) sum_j 1/kappa_j). With --float-tol, a
+set whose float C build moves a metric on the nominal plant by more than TOL (relative) scores
+inf: firmware runs the float build, and a loop that sensitive to rounding is ill-conditioned
+(the metrics of such a loop also move by percents under 1e-8 relative state noise). A few
+minutes per K on one core; the numbers in the shipped file came from runs of this search (stage 3
+was repeated from its own result until it stopped improving).
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ import sys
 
 import numpy as np
 
+from darcgen.case_cli import controller
 from darcgen.design import derive
 from darcgen.evaluate import compile_function
 from darcgen.study.gains import Gains, load_gains
@@ -41,14 +46,45 @@ def tuning_set(study: Study) -> list[tuple[str, object]]:
     return plants
 
 
-def objective(study: Study, k: int, gains: Gains, plants: list, mode: str) -> float:
-    worst = 0.0
+def objective(study: Study, k: int, gains: Gains, plants: list, mode: str,
+              float_tol: float | None = None) -> float:  # fmt: skip
+    """Worst ratio to the paper's Set 1 over the tuning set, for the gains as they are written
+    (5 significant digits); inf when a run diverges or the float check fails."""
+    gains, worst = rounded(gains), 0.0
     for label, plant in plants:
         m = simulate_case(study, k, plant, label=label, gains=gains, mode=mode).metrics
         if m is None:
             return math.inf
         worst = max(worst, m.e_M_um / TARGET[0], m.L2_e_um / TARGET[1])
+    checked = [plant for _, plant in plants[:3]]  # the nominal plant and two perturbed ones
+    if float_tol is not None and not float_agrees(study, k, gains, checked, mode, float_tol):
+        return math.inf
     return worst
+
+
+def float_agrees(study: Study, k: int, gains: Gains, plants: list, mode: str,
+                 tol: float) -> bool:  # fmt: skip
+    """The float C build's e_M, L2[e], L2[u] within ``tol`` of double's on every plant.
+
+    Each plant is another draw of the rounding noise, so a loop that agrees on all of them by
+    luck alone is unlikely.
+    """
+    single_ctl = controller(study.shape(k), f"vcm_k{k}", float_build=True)
+    for plant in plants:
+        runs = [simulate_case(study, k, plant, gains=gains, mode=mode, controller=ctl).metrics
+                for ctl in (None, single_ctl)]  # fmt: skip
+        if any(m is None for m in runs):
+            return False
+        double, single = (np.array([m.e_M_um, m.L2_e_um, m.L2_u_V]) for m in runs)
+        if not np.all(np.abs(single / double - 1.0) <= tol):
+            return False
+    return True
+
+
+def rounded(gains: Gains) -> Gains:
+    """The gains as :func:`toml_table` writes them (the search scores what it ships)."""
+    return Gains(**{key: tuple(float(f"{v:.5g}") for v in value) if isinstance(value, tuple)
+                    else value for key, value in gains.as_dict().items()})  # fmt: skip
 
 
 def make(p: float, s: float, f, r, w_scale: float, gamma, n_steps: int) -> Gains:
@@ -75,10 +111,10 @@ def regressor_scale(study: Study, k: int, gains: Gains) -> np.ndarray:
 
 
 def search(study: Study, k: int, mode: str, lemma1: bool, start: Gains | None,
-           n1: int, n3: int) -> tuple[float, Gains]:  # fmt: skip
+           n1: int, n3: int, float_tol: float | None = None) -> tuple[float, Gains]:  # fmt: skip
     rng = np.random.default_rng(k)
     n_steps, plants = k + 1, tuning_set(study)
-    score = lambda g: objective(study, k, g, plants, mode)  # noqa: E731
+    score = lambda g: objective(study, k, g, plants, mode, float_tol)  # noqa: E731
     if start is None:
         draws = []
         for _ in range(n1):  # stage 1: no adaptation
@@ -137,6 +173,7 @@ def main(argv: list[str]) -> int:
     parser.add_argument("k", type=int)
     parser.add_argument("--mode", choices=("continuous", "sampled"), default="continuous")
     parser.add_argument("--lemma1", action="store_true")
+    parser.add_argument("--float-tol", type=float, help="reject sets the float build moves more")
     parser.add_argument("--start", help="a TOML file with a [<set>.k<K>] table to refine")
     parser.add_argument("--stage1", type=int, default=400)
     parser.add_argument("--stage3", type=int, default=600)
@@ -145,9 +182,10 @@ def main(argv: list[str]) -> int:
     start = None
     if args.start:
         start = next(sets[args.k] for sets in load_gains(args.start).values() if args.k in sets)
-    value, gains = search(study, args.k, args.mode, args.lemma1, start, args.stage1, args.stage3)
+    value, gains = search(study, args.k, args.mode, args.lemma1, start, args.stage1, args.stage3,
+                          args.float_tol)  # fmt: skip
     print(f"# worst tuning-set objective {value:.4f}")
-    print(toml_table(f"{args.mode}.k{args.k}", gains))
+    print(toml_table(f"{args.mode}.k{args.k}", rounded(gains)))
     return 0
 
 

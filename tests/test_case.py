@@ -426,36 +426,29 @@ def test_vcm_case_matches_study_gains() -> None:
 
 def test_example_case_builds() -> None:
     model = load(EXAMPLES / "stage.toml").build()
-    assert model.shape.tag == "n4r2k1"
+    assert model.shape.tag == "n4r2k1p1l0"
 
 
 # -- float firmware ------------------------------------------------------------------------------
 
 
-#: Gains for the VCM's sampled-data loop at Ts = 25 us with slow adaptation. With the study's
-#: SAMPLED_GAINS[1] (gamma up to 0.5) the float build's e_M is 1.4 % off the double one: theta_hat
-#: increments of dt * Gamma tau fall below float resolution of theta_hat (~1e-5 of 87).
-SAMPLED_GAINS = """[gains]
-observer_poles = [-5.0, -5.0, -5.0, -5.0]
-gamma = [1e-3, 1e-3, 1e-3, 1e-3, 1e-3, 1e-3, 1e-3, 1e-3]
-w_scale = 0.0
-delta = 0.0
-f = [1.0, 5.0]
-g = [0.0, 0.0]
-kappa = [0.0, 0.0]
-d = [0.0, 0.0]
-r = [10.0, 10.0]
-
-"""
+def _gains_table(gains: object) -> str:
+    lines = ["[gains]"]
+    for key, value in gains.as_dict().items():  # type: ignore[attr-defined]
+        lines.append(f"{key} = {list(value) if isinstance(value, tuple) else value!r}")
+    return "\n".join(lines) + "\n\n"
 
 
 def test_float_step_matches_double_in_scaled_units(requires_cc: str) -> None:
-    """The VCM case through the float C _step (Ts = 25 us) is within 1 % of the double build."""
+    """The VCM case with the study's sampled-data gains, through the float C _step at
+    Ts = 25 us: every metric within 1 % of the double build (darcgen.study.gains.SAMPLED_GAINS
+    was searched to agree within 0.3 %, so this has margin)."""
     from darcgen import case_cli
+    from darcgen.study.gains import SAMPLED_GAINS
 
-    # the shipped case is tuned for continuous time; firmware runs sampled
     text = (CASES_DIR / "vcm.toml").read_text().replace('mode = "continuous"', 'mode = "sampled"')
-    text = text[: text.index("[gains]")] + SAMPLED_GAINS + text[text.index("[reference]") :]
+    text = (text[: text.index("[gains]")] + _gains_table(SAMPLED_GAINS[1])
+            + text[text.index("[reference]") :])  # fmt: skip
     model = parse(text, "vcm.toml").build()
     assert model.simulation().mode == "sampled" and model.simulation().ts == pytest.approx(0.025)
     double = case_cli.metrics(model, case_cli.run(model))

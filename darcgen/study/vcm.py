@@ -62,8 +62,9 @@ would report a failure to converge as an unstable run. For k >= 1 the input is a
 state and there is no loop. The same runs are repeated in sampled data (ZOH at Ts = 25 us,
 the emitted ``_step``, y_j = C x_j + D u_{j-1}, the firmware setting): the continuous-time gains
 lose stability there, and a set tuned by the same procedure for the sampled loop
-(:data:`~darcgen.study.gains.SAMPLED_GAINS`) reaches about twice the paper's e_M, so Table 5
-presupposes a continuous-time (or much faster) implementation.
+(:data:`~darcgen.study.gains.SAMPLED_GAINS`, also required to keep its float C build within
+0.3 % of the double one) reaches 2.7 times the paper's e_M, so Table 5 presupposes a
+continuous-time (or much faster) implementation.
 """
 
 from __future__ import annotations
@@ -286,6 +287,7 @@ def simulate_case(
     mode: str = "continuous",
     gains: Gains | None = None,
     record_x: bool = False,
+    controller: Controller | None = None,
 ) -> Case:
     """Run the scenario once: controller ``k`` on ``plant``.
 
@@ -306,6 +308,8 @@ def simulate_case(
         Instead of the study's gains for k.
     record_x : bool
         Keep the controller state trace.
+    controller : Controller, optional
+        Instead of :func:`build_controller` (e.g. the float C build).
 
     Returns
     -------
@@ -319,7 +323,7 @@ def simulate_case(
     sc = study.scenario
     res = simulate(
         plant,
-        build_controller(k),
+        controller or build_controller(k),
         P,
         sc.horizon,
         dt,
