@@ -17,7 +17,9 @@ Format
 ------
 Tables and keys (``?`` marks optional keys; defaults in brackets)::
 
-    [case]        name? [file stem] (C identifier: file stem and C prefix), description?
+    [case]        name? [file stem] (C identifier: file stem and C prefix), description?,
+                  extends? (another case file, relative to this one: every table this file
+                  has replaces that file's table as a whole; the rest is inherited)
     [units]       time, output, input            units the file is written in
                   internal_time?, internal_output?, internal_input?   [the file's units]
                   ("auto" picks the time unit that puts the plant's poles near 1 rad/unit,
@@ -135,7 +137,7 @@ _AUTO = "auto"
 #: Highest derivative order of y_r that each reference kind keeps bounded.
 _REFERENCE_ORDER = {"min_jerk": 3, "septic": 4}
 _SCHEMA: dict[str, set[str]] = {
-    "case": {"name", "description"},
+    "case": {"name", "description", "extends"},
     "units": {"time", "output", "input", "internal_time", "internal_output", "internal_input"},
     "plant": {"poles", "zeros", "gain", "num", "den", "residues", "omegas", "zetas"},
     "reduction": {"order", "method"},
@@ -770,18 +772,17 @@ def load(path: str | Path) -> Case:
         raise CaseError(f"{path.name}: cannot read {path}: {exc.strerror or exc}") from None
     except UnicodeDecodeError as exc:
         raise CaseError(f"{path.name}: not UTF-8 text: {exc.reason} at byte {exc.start}") from None
-    return parse(text, path.name, stem=path.stem)
+    return parse(text, path.name, stem=path.stem, directory=path.parent)
 
 
-def parse(text: str, file: str = "<case>", *, stem: str = "case") -> Case:
-    """Parse and validate the text of a case file (``file`` names it in messages).
+def parse(text: str, file: str = "<case>", *, stem: str = "case",
+          directory: Path | None = None) -> Case:  # fmt: skip
+    """Parse and validate the text of a case file (``file`` names it in messages; ``directory``
+    is where ``[case].extends`` is looked up).
 
     The checks that need no model are done here; :meth:`Case.build` does the rest.
     """
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise CaseError(f"{file}: TOML syntax error: {exc}") from None
+    data = _extended(_toml(text, file), file, directory)
     _no_unknown(file, "", data, set(_SCHEMA))
     for name in _REQUIRED:
         if name not in data:
@@ -827,6 +828,43 @@ def parse(text: str, file: str = "<case>", *, stem: str = "case") -> Case:
         disturbance=_disturbance(t["disturbance"]) if "disturbance" in t else None,
         simulation=_simulation(t["simulation"]),
     )
+
+
+def _toml(text: str, file: str) -> dict[str, Any]:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise CaseError(f"{file}: TOML syntax error: {exc}") from None
+
+
+def _extended(data: dict[str, Any], file: str, directory: Path | None) -> dict[str, Any]:
+    """``data`` on top of the case file its ``[case].extends`` names (tables replaced whole).
+
+    One level only: a base that extends another is refused, so a file's meaning is always
+    visible in two files at most.
+    """
+    head = data.get("case")
+    if not isinstance(head, dict) or "extends" not in head:
+        return data
+    base = head["extends"]
+    where = f"{file}: [case].extends"
+    if not isinstance(base, str) or not base:
+        raise CaseError(f"{where}: must be a file name, got {_kind(base)}")
+    if directory is None:
+        raise CaseError(f"{where}: needs the case to be read from a file (darcgen.case.load)")
+    path = directory / base
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except OSError as exc:
+        raise CaseError(f"{where}: cannot read {path}: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise CaseError(f"{where}: {base} is not UTF-8 text: {exc.reason}") from None
+    parent = _toml(text, base)
+    if isinstance(parent.get("case"), dict) and "extends" in parent["case"]:
+        raise CaseError(f"{where}: {base} extends another file itself; extend its base instead")
+    merged = {**parent, **data}
+    merged["case"] = {k: v for k, v in head.items() if k != "extends"}
+    return merged
 
 
 def _units(t: _Table) -> Units:

@@ -246,6 +246,8 @@ def _run_simulate(options: argparse.Namespace) -> int:
     name = model.case.name
     record = {"case": model.case.file, "mode": res.mode, "stable": bool(res.stable),
               "message": res.message, "units": _file_units(model), "metrics": values}  # fmt: skip
+    if options.float_build:
+        record["float"] = _float_run(model, values)
     files: dict[str, str | bytes] = {
         f"{name}_simulation.json": json.dumps(record, indent=2) + "\n",
         f"{name}_simulation.png": _plot_png(model, res),
@@ -255,8 +257,25 @@ def _run_simulate(options: argparse.Namespace) -> int:
     _describe(model)
     print(f"  {res.mode} run on the truth plant: {res.message}")
     print("  " + _format_metrics(model, values))
+    if options.float_build:
+        single, diff = record["float"]["metrics"], record["float"]["relative_difference"]
+        print("  float C build: " + _format_metrics(model, single))
+        print("  float vs double: " + ", ".join(
+            f"{k} {'-' if v is None else f'{100 * v:+.3f} %'}" for k, v in diff.items()))
     print(f"  wrote {out}: {', '.join(files)}")
     return 0 if res.stable else 1
+
+
+def _float_run(model: Model, double: Mapping[str, float | None]) -> dict[str, Any]:
+    """The same run through the float C build, and each metric's relative difference.
+
+    Firmware runs the float build; a loop that amplifies rounding shows it here.
+    """
+    single_ctl = controller(model.shape, model.case.name, float_build=True)
+    single = metrics(model, run(model, ctl=single_ctl))
+    diff = {k: None if single[k] is None or not double[k] else single[k] / double[k] - 1.0
+            for k in METRICS}  # fmt: skip
+    return {"metrics": single, "relative_difference": diff}
 
 
 # -- Monte Carlo ---------------------------------------------------------------------------------
@@ -382,9 +401,13 @@ def _describe(model: Model) -> None:
           f"{u.internal_time}/{u.internal_output}/{u.internal_input}")  # fmt: skip
 
 
-def _configure(parser: argparse.ArgumentParser, samples: bool = False) -> None:
+def _configure(parser: argparse.ArgumentParser, samples: bool = False,
+               float_check: bool = False) -> None:  # fmt: skip
     parser.add_argument("case", metavar="CASE", help="case file (TOML; see darcgen.case)")
     parser.add_argument("--out", metavar="DIR", help="output directory, replaced as a whole")
+    if float_check:
+        parser.add_argument("--float", dest="float_build", action="store_true",
+                            help="also run the float C build (needs a C compiler) and compare")
     if samples:
         parser.add_argument("--samples", type=int, metavar="N",
                             help="number of plants (default [simulation].samples)")
@@ -395,6 +418,6 @@ def _configure(parser: argparse.ArgumentParser, samples: bool = False) -> None:
 register("design", "Design from a case file: code, C parameters, certificates.",
          _configure, _run_design)  # fmt: skip
 register("simulate", "Simulate a case file's closed loop once: metrics and a plot.",
-         _configure, _run_simulate)  # fmt: skip
+         functools.partial(_configure, float_check=True), _run_simulate)  # fmt: skip
 register("montecarlo", "Monte Carlo runs of a case file over its plant family.",
          functools.partial(_configure, samples=True), _run_montecarlo)  # fmt: skip

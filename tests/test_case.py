@@ -407,15 +407,15 @@ def test_vcm_case_is_the_study() -> None:
     assert report["minimum phase over box"].certified and report["A0 Hurwitz"].certified
 
 
-def test_vcm_case_matches_study_gains() -> None:
-    """The case file's gains are the study's DEFAULT_GAINS[1] (kept in sync by hand)."""
-    from darcgen.study.gains import DEFAULT_GAINS
+@pytest.mark.parametrize(("file", "table"), [("vcm.toml", "DEFAULT_GAINS"),
+                                           ("vcm_firmware.toml", "SAMPLED_GAINS")])  # fmt: skip
+def test_vcm_cases_match_study_gains(file: str, table: str) -> None:
+    """The shipped VCM cases' gains are the study's k = 1 sets (kept in sync by hand)."""
+    from darcgen.study import gains as study_gains
     from darcgen.study.vcm import BOX
 
-    if 1 not in DEFAULT_GAINS:
-        pytest.skip("darcgen.study.gains.DEFAULT_GAINS has no k = 1 entry yet")
-    gains = DEFAULT_GAINS[1]
-    case = load(CASES_DIR / "vcm.toml")
+    gains = getattr(study_gains, table)[1]
+    case = load(CASES_DIR / file)
     written = dict(case.gains)
     assert case.box == (BOX,)
     assert written["observer_poles"] == tuple(complex(p) for p in gains.observer_poles)
@@ -432,24 +432,12 @@ def test_example_case_builds() -> None:
 # -- float firmware ------------------------------------------------------------------------------
 
 
-def _gains_table(gains: object) -> str:
-    lines = ["[gains]"]
-    for key, value in gains.as_dict().items():  # type: ignore[attr-defined]
-        lines.append(f"{key} = {list(value) if isinstance(value, tuple) else value!r}")
-    return "\n".join(lines) + "\n\n"
-
-
 def test_float_step_matches_double_in_scaled_units(requires_cc: str) -> None:
-    """The VCM case with the study's sampled-data gains, through the float C _step at
-    Ts = 25 us: every metric within 1 % of the double build (darcgen.study.gains.SAMPLED_GAINS
-    was searched to agree within 0.3 %, so this has margin)."""
+    """The firmware VCM case (sampled at Ts = 25 us) through the float C _step: every metric
+    within 1 % of the double build (its gains were searched to agree within 0.3 %)."""
     from darcgen import case_cli
-    from darcgen.study.gains import SAMPLED_GAINS
 
-    text = (CASES_DIR / "vcm.toml").read_text().replace('mode = "continuous"', 'mode = "sampled"')
-    text = (text[: text.index("[gains]")] + _gains_table(SAMPLED_GAINS[1])
-            + text[text.index("[reference]") :])  # fmt: skip
-    model = parse(text, "vcm.toml").build()
+    model = load(CASES_DIR / "vcm_firmware.toml").build()
     assert model.simulation().mode == "sampled" and model.simulation().ts == pytest.approx(0.025)
     double = case_cli.metrics(model, case_cli.run(model))
     single_ctl = case_cli.controller(model.shape, model.case.name, float_build=True)
@@ -493,3 +481,50 @@ def test_vcm_case_reproduces_the_study() -> None:
     m = vcm.simulate_case(study, 1, study.full, label="full").metrics
     for key, value in (("e_M", m.e_M_um), ("L2_e", m.L2_e_um), ("L2_u", m.L2_u_V)):
         assert from_case[key] == pytest.approx(value, rel=1e-6), key
+
+
+# -- extends -------------------------------------------------------------------------------------
+
+
+def test_firmware_case_extends_the_vcm_case() -> None:
+    base, firmware = (load(CASES_DIR / f).build() for f in ("vcm.toml", "vcm_firmware.toml"))
+    assert firmware.case.name == "vcm_firmware" and base.case.name == "vcm"
+    np.testing.assert_array_equal(firmware.truth.A, base.truth.A)  # inherited [plant]
+    assert firmware.case.reference == base.case.reference
+    assert firmware.simulation().mode == "sampled" and base.simulation().mode == "continuous"
+    assert not np.array_equal(firmware.P, base.P)  # its own [gains]
+
+
+def test_extends_replaces_whole_tables(tmp_path: Path) -> None:
+    (tmp_path / "base.toml").write_text(BASE)
+    child = tmp_path / "child.toml"
+    child.write_text('[case]\nextends = "base.toml"\n\n[simulation]\nhorizon = 3.0\ndt = 0.02\n')
+    case = load(child)
+    assert case.name == "child"
+    assert (case.simulation.horizon, case.simulation.dt) == (3.0, 0.02)
+    assert case.simulation.samples == 100  # the base's table is not merged key by key
+    assert case.gains == parse(BASE, "base.toml").gains
+
+
+@pytest.mark.parametrize(
+    ("extends", "expected"),
+    [
+        ('"missing.toml"', "child.toml: [case].extends: cannot read"),
+        ('"chain.toml"', "[case].extends: chain.toml extends another file itself"),
+        ("3", "[case].extends: must be a file name, got number 3"),
+        ('"bad.toml"', "bad.toml: TOML syntax error"),
+    ],
+)
+def test_extends_errors(tmp_path: Path, extends: str, expected: str) -> None:
+    (tmp_path / "chain.toml").write_text('[case]\nextends = "other.toml"\n')
+    (tmp_path / "bad.toml").write_text("[units\n")
+    child = tmp_path / "child.toml"
+    child.write_text(f"[case]\nextends = {extends}\n")
+    with pytest.raises(CaseError) as info:
+        load(child)
+    assert expected in str(info.value) and "\n" not in str(info.value)
+
+
+def test_extends_needs_a_file() -> None:
+    with pytest.raises(CaseError, match=r"\[case\].extends: needs the case to be read from a file"):
+        parse('[case]\nextends = "vcm.toml"\n', "t.toml")

@@ -62,6 +62,28 @@ def test_simulate_writes_metrics_and_plot(tmp_path: Path, capsys) -> None:
     assert "e_M = " in capsys.readouterr().out
 
 
+def test_simulate_float_compares_the_float_build(requires_cc: str, tmp_path: Path,
+                                                 capsys) -> None:  # fmt: skip
+    """`darcgen simulate --float` on the firmware VCM case: the float C build's metrics, and
+    their relative differences, which agree with the two runs done by hand."""
+    from darcgen import case_cli
+    from darcgen.case import CASES_DIR, load
+
+    out = tmp_path / "fw"
+    case = CASES_DIR / "vcm_firmware.toml"
+    assert main(["simulate", str(case), "--float", "--out", str(out)]) == 0
+    record = json.loads((out / "vcm_firmware_simulation.json").read_text())["float"]
+    model = load(case).build()
+    single_ctl = case_cli.controller(model.shape, model.case.name, float_build=True)
+    double = case_cli.metrics(model, case_cli.run(model))
+    single = case_cli.metrics(model, case_cli.run(model, ctl=single_ctl))
+    for key in ("e_M", "L2_e", "L2_u"):
+        assert record["metrics"][key] == single[key]
+        assert record["relative_difference"][key] == pytest.approx(single[key] / double[key] - 1)
+        assert abs(record["relative_difference"][key]) <= 0.01
+    assert "float vs double: e_M " in capsys.readouterr().out
+
+
 def test_montecarlo_serial_equals_parallel(tmp_path: Path) -> None:
     case = write(tmp_path, case_text(append=""), "t.toml")
     runs = []
