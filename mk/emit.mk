@@ -18,7 +18,7 @@ check-generated: install
 update-golden: install
 	DARCGEN_UPDATE_GOLDEN=1 $(PYTHON) -m pytest -q tests/test_emit_golden.py
 
-# Build and run examples/firmware: the float vcm_k1 controller against a ZOH-discretised VCM.
+# Build and run examples/firmware: float vcm_k1 with darcgen/cases/vcm_firmware.toml at 25 us.
 firmware-example: install
 	$(PYTHON) examples/firmware/make_plant.py --out $(FIRMWARE_BUILD)
 	$(CC) $(FIRMWARE_CFLAGS) -I generated/vcm_k1_float -I $(FIRMWARE_BUILD) \

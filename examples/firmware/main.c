@@ -1,20 +1,21 @@
 /* Firmware example: the generated float D-ARC controller vcm_k1_float (first-order D-ARC,
- * shape (4, 1, 1)) runs at a fixed sample time against a ZOH-discretised 4th-order VCM and
- * tracks a minimum-jerk seek. Units: ms, um, V.
+ * shape (4, 1, 1)) with the parameters of darcgen/cases/vcm_firmware.toml runs at 25 us
+ * against the ZOH-discretised 12th-order VCM and tracks the case's septic seek (no runout).
+ * Units: ms, um, V.
  *
  * The sampling interrupt of a real drive would do exactly what one loop iteration does here:
  * read y, compute the reference, call vcm_k1_float_step, write u to the DAC. The plant is
  * simulated in double; the controller is all float (build with -Wdouble-promotion).
  *
- * Built and run by `make firmware-example`; vcm_plant.h and vcm_params.h are written by
- * make_plant.py (the placeholder gains live there).
+ * Built and run by `make firmware-example`; vcm_plant.h and vcm_k1_float_params.h are written
+ * by make_plant.py from the case file.
  */
 #include <math.h>
 #include <stddef.h>
 #include <stdio.h>
 
 #include "vcm_k1_float.h"
-#include "vcm_params.h"
+#include "vcm_k1_float_params.h"
 #include "vcm_plant.h"
 
 #if VCM_K1_FLOAT_NYR != 3
@@ -23,19 +24,20 @@
 
 #define PRINT_EVERY 20 /* samples: every 0.5 ms */
 
-/* Minimum-jerk seek y_f (10 s^3 - 15 s^4 + 6 s^5), s = t / t_f, and its two derivatives. */
+/* Septic seek y_f s^4 (35 - 84 s + 70 s^2 - 20 s^3), s = t / t_f, and its two derivatives. */
 static void seek_reference(double t, float yr[VCM_K1_FLOAT_NYR])
 {
     const double yf = VCM_SEEK_UM, tf = VCM_SEEK_MS;
-    const double s = t < tf ? t / tf : 1.0;
-    yr[0] = (float)(yf * s * s * s * (10.0 + s * (-15.0 + 6.0 * s)));
-    yr[1] = (float)(yf / tf * 30.0 * s * s * (1.0 - s) * (1.0 - s));
-    yr[2] = (float)(yf / (tf * tf) * 60.0 * s * (1.0 - s) * (1.0 - 2.0 * s));
+    const double s = t < tf ? t / tf : 1.0, r = 1.0 - s;
+    yr[0] = (float)(yf * s * s * s * s * (35.0 + s * (-84.0 + s * (70.0 - 20.0 * s))));
+    yr[1] = (float)(yf / tf * 140.0 * s * s * s * r * r * r);
+    yr[2] = (float)(yf / (tf * tf) * 420.0 * s * s * r * r * (1.0 - 2.0 * s));
 }
 
-static double plant_output(const double xp[VCM_PLANT_N])
+/* The sampler reads y just before the new input is applied: y_j = C x_j + D u_{j-1}. */
+static double plant_output(const double xp[VCM_PLANT_N], double u_prev)
 {
-    double y = 0.0;
+    double y = vcm_plant_d * u_prev;
     int i;
     for (i = 0; i < VCM_PLANT_N; ++i) y += vcm_plant_c[i] * xp[i];
     return y;
@@ -60,19 +62,20 @@ int main(void)
     long j;
     int i;
 
-    /* controller at rest, theta_hat(0) from vcm_params.h, u-chain so that z_2(0) = 0 */
-    for (i = 0; i < VCM_K1_FLOAT_NTHETA; ++i) x0[VCM_K1_FLOAT_X_THETA_HAT + i] = vcm_theta_hat0[i];
+    /* controller at rest, theta_hat(0) = the design model, u-chain so that z_2(0) = 0 */
+    for (i = 0; i < VCM_K1_FLOAT_NTHETA; ++i)
+        x0[VCM_K1_FLOAT_X_THETA_HAT + i] = VCM_K1_FLOAT_THETA_HAT0[i];
     seek_reference(0.0, yr);
-    vcm_k1_float_init_chain(&vcm_params, x0, (float)plant_output(xp), yr, NULL, x);
+    vcm_k1_float_init_chain(&VCM_K1_FLOAT_PARAMS, x0, (float)plant_output(xp, 0.0), yr, NULL, x);
 
     printf("vcm_k1_float: seek %.1f um in %.1f ms, sample time %.3f ms (%ld samples)\n",
            VCM_SEEK_UM, VCM_SEEK_MS, VCM_DT_MS, steps);
     printf("%8s %12s %12s %10s\n", "t [ms]", "y [um]", "e [um]", "u [V]");
     for (j = 0; j <= steps; ++j) {
         const double t = (double)j * VCM_DT_MS;
-        const double y = plant_output(xp);
+        const double y = plant_output(xp, (double)u);
         seek_reference(t, yr);
-        vcm_k1_float_step(&vcm_params, x, (float)y, yr, NULL, (float)VCM_DT_MS, &u);
+        vcm_k1_float_step(&VCM_K1_FLOAT_PARAMS, x, (float)y, yr, NULL, (float)VCM_DT_MS, &u);
         e = y - (double)yr[0];
         if (j % PRINT_EVERY == 0) printf("%8.3f %12.4f %12.5f %10.4f\n", t, y, e, (double)u);
         if (!isfinite(e) || !isfinite((double)u)) {
