@@ -272,27 +272,38 @@ def _float_run(model: Model, double: Mapping[str, float | None]) -> dict[str, An
     Firmware runs the float build; a loop that amplifies rounding shows it here.
     """
     single_ctl = controller(model.shape, model.case.name, float_build=True)
-    single = metrics(model, run(model, ctl=single_ctl))
+    return _compare(double, metrics(model, run(model, ctl=single_ctl)))
+
+
+def _compare(double: Mapping[str, Any], single: Mapping[str, float | None]) -> dict[str, Any]:
+    """The float run's metrics and their relative differences to the double run's."""
     diff = {k: None if single[k] is None or not double[k] else single[k] / double[k] - 1.0
             for k in METRICS}  # fmt: skip
-    return {"metrics": single, "relative_difference": diff}
+    return {"metrics": dict(single), "relative_difference": diff}
 
 
 # -- Monte Carlo ---------------------------------------------------------------------------------
 
-_WORKER: dict[str, Model] = {}
+_WORKER: dict[str, Any] = {}
 
 
-def _worker_init(case_path: str) -> None:
+def _worker_init(case_path: str, float_build: bool = False) -> None:
     _WORKER["model"] = load(case_path).build()
+    _WORKER["float"] = float_build
 
 
 def _sample(index: int) -> dict[str, Any]:
-    """Run member ``index`` of the family (in a worker, or in-process with one job)."""
-    model = _WORKER["model"]
-    res = run(model, model.plant_sample(index))
-    return {"index": index, "stable": bool(res.stable), "message": res.message,
-            **metrics(model, res)}  # fmt: skip
+    """Run member ``index`` of the family (in a worker, or in-process with one job); with the
+    float check, the float C build's run of the same plant too."""
+    model: Model = _WORKER["model"]
+    plant = model.plant_sample(index)
+    res = run(model, plant)
+    row = {"index": index, "stable": bool(res.stable), "message": res.message,
+           **metrics(model, res)}  # fmt: skip
+    if _WORKER.get("float"):
+        single_ctl = controller(model.shape, model.case.name, float_build=True)
+        row["float"] = _compare(row, metrics(model, run(model, plant, ctl=single_ctl)))
+    return row
 
 
 def _progress(done: int, total: int) -> None:
@@ -314,15 +325,18 @@ def _run_montecarlo(options: argparse.Namespace) -> int:
     if model.case.simulation.family == "modal":
         model.plant_sample(0)  # a family that does not fit the plant fails before any run
     rows: list[dict[str, Any]] = []
+    float_build = bool(options.float_build)
     if jobs == 1:
-        _WORKER["model"] = model
+        _WORKER.update(model=model, float=float_build)
         for i in range(total):
             rows.append(_sample(i))
             _progress(i + 1, total)
     else:
         controller(model.shape, model.case.name)  # compile once, into the shared cache
+        if float_build:
+            controller(model.shape, model.case.name, float_build=True)
         with ProcessPoolExecutor(jobs, initializer=_worker_init,
-                                 initargs=(str(options.case),)) as pool:  # fmt: skip
+                                 initargs=(str(options.case), float_build)) as pool:  # fmt: skip
             for row in pool.map(_sample, range(total), chunksize=max(1, total // (8 * jobs))):
                 rows.append(row)
                 _progress(len(rows), total)
@@ -336,6 +350,10 @@ def _run_montecarlo(options: argparse.Namespace) -> int:
     _describe(model)
     print(f"  {summary['stable']}/{total} runs stable; worst: "
           + _format_metrics(model, summary["worst"]))  # fmt: skip
+    if float_build:
+        worst = summary["float"]["worst_relative_difference"]
+        print("  float vs double, worst over the runs both builds finished: " + ", ".join(
+            f"{k} {'-' if v is None else f'{100 * v:.3f} %'}" for k, v in worst.items()))
     print(f"  wrote {out}: {name}_montecarlo.json")
     return 0
 
@@ -347,7 +365,13 @@ def _summary(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         values = [r[key] for r in stable if r[key] is not None]
         mean[key] = float(np.mean(values)) if values else None
         worst[key] = float(np.max(values)) if values else None
-    return {"stable": len(stable), "mean": mean, "worst": worst}
+    out = {"stable": len(stable), "mean": mean, "worst": worst}
+    if any("float" in r for r in rows):
+        diffs = [r["float"]["relative_difference"] for r in stable if "float" in r]
+        out["float"] = {"worst_relative_difference": {
+            k: max((abs(d[k]) for d in diffs if d[k] is not None), default=None)
+            for k in METRICS}}  # fmt: skip
+    return out
 
 
 # -- shared ---------------------------------------------------------------------------------------
@@ -420,4 +444,5 @@ register("design", "Design from a case file: code, C parameters, certificates.",
 register("simulate", "Simulate a case file's closed loop once: metrics and a plot.",
          functools.partial(_configure, float_check=True), _run_simulate)  # fmt: skip
 register("montecarlo", "Monte Carlo runs of a case file over its plant family.",
-         functools.partial(_configure, samples=True), _run_montecarlo)  # fmt: skip
+         functools.partial(_configure, samples=True, float_check=True),
+         _run_montecarlo)  # fmt: skip

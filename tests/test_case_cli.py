@@ -94,6 +94,23 @@ def test_montecarlo_serial_equals_parallel(tmp_path: Path) -> None:
     assert runs[0] == runs[1] and len(runs[0]) == 3
 
 
+def test_montecarlo_float_check(requires_cc: str, tmp_path: Path) -> None:
+    """--float adds each run's float C metrics; serial and parallel agree, and the summary's
+    worst difference is the largest of the rows'."""
+    case = write(tmp_path, case_text(append=""), "t.toml")
+    records = []
+    for jobs in ("1", "2"):
+        out = tmp_path / f"mc{jobs}"
+        assert main(["montecarlo", case, "--samples", "3", "--jobs", jobs, "--float",
+                     "--out", str(out)]) == 0  # fmt: skip
+        records.append(json.loads((out / "t_montecarlo.json").read_text()))
+    assert records[0] == records[1]
+    rows, worst = records[0]["runs"], records[0]["summary"]["float"]["worst_relative_difference"]
+    diffs = [r["float"]["relative_difference"]["e_M"] for r in rows]
+    assert all(r["float"]["metrics"]["e_M"] > 0 for r in rows)
+    assert worst["e_M"] == max(abs(d) for d in diffs)
+
+
 @pytest.mark.parametrize("args", [["--samples", "0"], ["--jobs", "0"], ["--samples", "x"]])
 def test_montecarlo_bad_arguments(tmp_path: Path, capsys, args: list[str]) -> None:
     assert main(["montecarlo", write(tmp_path, BASE), *args]) == 2

@@ -66,8 +66,8 @@ mutations = st.lists(st.one_of(
     st.tuples(st.just("table"), tables, st.just(None)),
 ), max_size=3)  # fmt: skip
 commands = st.sampled_from(["design", "simulate", "montecarlo"])
-extra_args = st.lists(st.sampled_from(["--samples", "2", "0", "-1", "x", "--jobs", "1", "--bogus"]),
-                      max_size=3)  # fmt: skip
+extra_args = st.lists(st.sampled_from(["--samples", "2", "0", "-1", "x", "--jobs", "1", "--bogus",
+                                       "--float"]), max_size=3)  # fmt: skip
 
 
 def _value(v: Any) -> str:
@@ -122,6 +122,7 @@ def _fake_run(model: Any, plant: Any = None, ctl: Any = None) -> SimulationResul
 def stubbed(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(case_cli, "code_files", lambda shape, name: {f"{name}.py": "# stub\n"})
     monkeypatch.setattr(case_cli, "run", _fake_run)
+    monkeypatch.setattr(case_cli, "controller", lambda shape, name, float_build=False: None)
     monkeypatch.setattr(case_cli, "_plot_png", lambda model, res: b"\x89PNG stub")
 
 
