@@ -766,13 +766,17 @@ def load(path: str | Path) -> Case:
         The file cannot be read, is not TOML (the message has the line), or breaks a rule.
     """
     path = Path(path)
+    return parse(_read(path, path.name), path.name, stem=path.stem, directory=path.parent)
+
+
+def _read(path: Path, where: str) -> str:
+    """The UTF-8 text of ``path``; a CaseError starting with ``where`` if it cannot be had."""
     try:
-        text = path.read_bytes().decode("utf-8")
+        return path.read_bytes().decode("utf-8")
     except OSError as exc:
-        raise CaseError(f"{path.name}: cannot read {path}: {exc.strerror or exc}") from None
+        raise CaseError(f"{where}: cannot read {path}: {exc.strerror or exc}") from None
     except UnicodeDecodeError as exc:
-        raise CaseError(f"{path.name}: not UTF-8 text: {exc.reason} at byte {exc.start}") from None
-    return parse(text, path.name, stem=path.stem, directory=path.parent)
+        raise CaseError(f"{where}: not UTF-8 text: {exc.reason} at byte {exc.start}") from None
 
 
 def parse(text: str, file: str = "<case>", *, stem: str = "case",
@@ -852,14 +856,7 @@ def _extended(data: dict[str, Any], file: str, directory: Path | None) -> dict[s
         raise CaseError(f"{where}: must be a file name, got {_kind(base)}")
     if directory is None:
         raise CaseError(f"{where}: needs the case to be read from a file (darcgen.case.load)")
-    path = directory / base
-    try:
-        text = path.read_bytes().decode("utf-8")
-    except OSError as exc:
-        raise CaseError(f"{where}: cannot read {path}: {exc.strerror or exc}") from None
-    except UnicodeDecodeError as exc:
-        raise CaseError(f"{where}: {base} is not UTF-8 text: {exc.reason}") from None
-    parent = _toml(text, base)
+    parent = _toml(_read(directory / base, where), base)
     if isinstance(parent.get("case"), dict) and "extends" in parent["case"]:
         raise CaseError(f"{where}: {base} extends another file itself; extend its base instead")
     merged = {**parent, **data}
