@@ -10,6 +10,7 @@ import control
 import numpy as np
 import pytest
 
+from darcgen.cbuild import find_compiler
 from darcgen.exceptions import ParameterError
 from darcgen.plant import vcm_data
 from darcgen.study import vcm
@@ -191,6 +192,12 @@ def test_results_json_schema_and_report(tmp_path, capsys):
     }
     assert lemma1["ARC"] and lemma1["D-ARC k=1"]  # the defaults that meet every certificate
     assert all(r["stable"] for r in results["runs"])
+    tuned = {r["gains"]: r for r in results["sampled_runs"]
+             if r["gains"].startswith("sampled-tuned") and r["plant"] == "full"}  # fmt: skip
+    if find_compiler() is not None:  # the firmware's float build: within 1 % of double
+        single, double = tuned["sampled-tuned, float C"], tuned["sampled-tuned"]
+        for key in ("e_M_um", "L2_e_um", "L2_u_V"):
+            assert single[key] == pytest.approx(double[key], rel=0.01), key
     report = (tmp_path / "report.md").read_text()
     for figure in results["figures"].values():
         assert (tmp_path / figure).stat().st_size > 0 and f"({figure})" in report

@@ -88,6 +88,7 @@ from typing import Any
 import control
 import numpy as np
 
+from ..cbuild import find_compiler
 from ..certificates import certify
 from ..design import derive
 from ..emit import render
@@ -143,7 +144,7 @@ PAPER_L2E_UM = float(vcm_data()["paper_results"]["set1"]["L2_e_um"])
 
 
 @functools.cache
-def build_controller(k: int, prefer: str = "c") -> Controller:
+def build_controller(k: int, prefer: str = "c", float_build: bool = False) -> Controller:
     """The emitted controller of dynamic order ``k`` for the 4th-order design model.
 
     The one place where the study's controllers are made: derive, render NumPy and C99,
@@ -157,6 +158,8 @@ def build_controller(k: int, prefer: str = "c") -> Controller:
         Dynamic order, 0..3.
     prefer : {"c", "numpy"}
         "numpy" uses the emitted NumPy module even when a compiler exists (for comparisons).
+    float_build : bool
+        The float C build instead (what firmware runs; needs a compiler).
 
     Returns
     -------
@@ -171,6 +174,9 @@ def build_controller(k: int, prefer: str = "c") -> Controller:
     """
     shape = Shape(DESIGN_ORDER, 1, k)
     name = f"vcm_k{k}"
+    if float_build:
+        files = render(derive(shape), f"{name}_float", ("c",), float_build=True)
+        return load_controller(c_sources=files, shape=shape, float_build=True)
     files = render(derive(shape), name, langs=("numpy", "c"))
     module = types.ModuleType(name)
     exec(compile(files[f"{name}.py"], f"{name}.py", "exec"), module.__dict__)  # noqa: S102
@@ -669,7 +675,12 @@ def _tables(study: Study, seed: int) -> tuple[dict[str, Any], dict[tuple[int, st
     comparison in continuous time and in sampled data, the quintic and the alternatives."""
     runs, cases = comparison(study, seed=seed)
     sampled = comparison(study, "sampled", seed=seed)[0]
-    sampled += comparison(_with_gains(study, SAMPLED_GAINS), "sampled", "sampled-tuned", seed)[0]
+    tuned = _with_gains(study, SAMPLED_GAINS)
+    sampled += comparison(tuned, "sampled", "sampled-tuned", seed)[0]
+    if find_compiler() is not None:  # what firmware runs: the float C build, 12th-order model
+        single = simulate_case(tuned, 1, study.full, mode="sampled",
+                               controller=build_controller(1, float_build=True))  # fmt: skip
+        sampled.append(single.record(tuned.scenario) | {"gains": "sampled-tuned, float C"})
     quintic = _with_gains(study, study.gains, profile_order=3)
     variants = [  # the paper's quintic: impulses in y_r^(4), so only for N = k + 1 <= 3
         simulate_case(quintic, k, study.full).record(quintic.scenario) | {"variant": "quintic"}
