@@ -130,6 +130,10 @@ def design_files(model: Model, report: Any) -> dict[str, str]:
                          "reduced": model.case.reduction is not None},  # fmt: skip
         "certificates": report.as_dict(),
     }
+    basis = model.basis()
+    if basis is not None:  # what firmware must feed as q: q_j(t) in internal time units
+        record["basis"] = {"t_on": basis.t_on, "q": [
+            {"kind": kind, "omega": omega} for kind, omega in basis.terms]}  # fmt: skip
     files[f"{name}_params.json"] = json.dumps(record, indent=2, default=float) + "\n"
     files[f"{name}_certificates.txt"] = str(report) + "\n"
     return files

@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 import pytest
-from test_case import BASE, EXAMPLES, case_text
+from test_case import BASE, BASIS_EDITS, BASIS_TABLE, EXAMPLES, case_text
 
 import darcgen.case_cli  # noqa: F401 - registers design, simulate, montecarlo
 from darcgen.cli import main
@@ -29,6 +29,28 @@ def test_design_writes_code_parameters_and_certificates(tmp_path: Path, capsys) 
     assert record["shape"]["n"] == 2 and record["units"]["time"] == "s"
     assert "static const t_params T_PARAMS" in (out / "t_params.h").read_text()
     assert "static const t_float_params T_FLOAT_PARAMS" in (out / "t_float_params.h").read_text()
+
+
+def test_design_with_a_basis_writes_d_lambda_and_q(requires_cc: str, tmp_path: Path) -> None:
+    """The params header carries D(s) (d_lambda) and compiles against the emitted header; the
+    JSON says which q(t) firmware must feed, and b excludes sigma."""
+    import subprocess
+
+    out = tmp_path / "out"
+    text = case_text(BASIS_EDITS, BASIS_TABLE)
+    assert main(["design", write(tmp_path, text), "--out", str(out)]) == 0
+    header = (out / "t_params.h").read_text()
+    assert ".d_lambda = {0.5}," in header
+    main_c = out / "main.c"
+    main_c.write_text('#include "t_params.h"\nint main(void) { return T_PARAMS.d_lambda[0] '
+                      "== 0.5 ? 0 : 1; }\n")  # fmt: skip
+    subprocess.run([requires_cc, "-std=c99", "-Wall", "-Werror", "-o", str(out / "m"),
+                    str(main_c)], check=True, cwd=out)  # fmt: skip
+    subprocess.run([str(out / "m")], check=True)
+    record = json.loads((out / "t_params.json").read_text())
+    assert record["basis"]["q"][0] == {"kind": "constant", "omega": 0.0}
+    assert record["basis"]["q"][1]["kind"] == "sin" and record["basis"]["t_on"] == 1.0
+    assert len(record["design_model"]["b"]) == 1 and record["shape"]["p"] == 2
 
 
 def test_invalid_case_writes_nothing(tmp_path: Path, capsys) -> None:
