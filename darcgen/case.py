@@ -31,7 +31,7 @@ Tables and keys (``?`` marks optional keys; defaults in brackets)::
     [reduction]?  order, method? ["hankel"] ("hankel" | "balanced"): the design model is the
                   reduced truth plant (the Hankel approximation drops the feedthrough)
     [design]      k (dynamic order, 0 = conventional ARC), p? [0] (disturbance basis size)
-    [basis]       only with p > 0: the disturbance Lambda = sum_j sigma_j q_j(t) of method.md
+    [basis]?      only with p > 0: the disturbance Lambda = sum_j sigma_j q_j(t) of method.md
                   section 1, entering as D(s)/A(s) Lambda; q (p entries, each "constant",
                   ["cos", cycles] or ["sin", cycles] per file time unit), t_on? [0],
                   d (D(s) = d_l s^l + ... + d_0, highest power first, l <= n - 2), sigma (the
@@ -53,15 +53,15 @@ Units. Everything that describes the physical world (plant, reference, disturban
 times, the basis' frequencies and t_on) is written in the file's units and converted; everything
 that is a controller parameter (``[box]`` bounds, ``[gains]``, ``[basis]`` d and sigma) is
 written in the internal units, because those are the numbers the firmware runs with (method.md
-section 7).
+section 7). Time units: s, ms, us, ns; output and input units of one family each: m, mm, um,
+nm / rad, mrad, urad, deg / V, mV / A, mA / N, mN.
 
 Disturbance basis. The controller is told q(t) and D(s) and estimates sigma (the last p entries
 of theta; ``[box]`` bounds only the plant's -a and b, ``[basis]`` bounds sigma, and theta_hat
 starts at the centre of that box). In simulation the plant adds ``D(s)/A(s) Lambda`` to its
 output, with A(s) of the design model: exactly the plant of method.md section 1 when there is no
 reduction; with a reduction, and across a Monte Carlo family, the disturbance path stays the
-nominal one while the u-path varies. Time units: s, ms, us, ns; output and input units
-of one family each: m, mm, um, nm / rad, mrad, urad, deg / V, mV / A, mA / N, mN.
+nominal one while the u-path varies.
 
 Examples
 --------
