@@ -444,7 +444,8 @@ int @name@_sim_continuous(const @name@_params *P, dg_real *x, double *xp, const 
     return status;
 }
 
-/* Sampled mode: y_j = C xp_j + D u_{j-1} + w_j; <name>_step gives u_j and advances x by dt;
+/* Sampled mode: y_j = C xp_j + D u_{j-1} + w_j; <name>_step_compensated (xc from zero; plain
+ * <name>_step for a library without it) gives u_j and advances x by dt;
  * xp_{j+1} = Ad xp_j + Bd u_j.  z is taken from <name>_rhs at (x_j, y_j).  work: n doubles. */
 int @name@_sim_sampled(const @name@_params *P, dg_real *x, double *xp, const double *plant,
                        const long *iopt, const double *dopt, const dg_real *yr,
@@ -452,20 +453,28 @@ int @name@_sim_sampled(const @name@_params *P, dg_real *x, double *xp, const dou
                        double *z_out, double *th_out, double *x_out, long *info, double *work)
 {
     dg_run r;
-    dg_real xdot[@NAME@_NX], xs[@NAME@_NX], z[@NAME@_NSTEPS], uu;
+    dg_real xdot[@NAME@_NX], xs[@NAME@_NX], xc[@NAME@_NX], xcs[@NAME@_NX], z[@NAME@_NSTEPS], uu;
     double y = 0.0, u, u_prev;
     long j, i, nrec = 0;
     int status = DG_OK;
 
     dg_setup(&r, P, plant, iopt, dopt);
     u_prev = r.u_prev;
+    for (i = 0; i < @NAME@_NX; ++i) xc[i] = 0;
     for (j = 0;; ++j) {
         if (!dg_state_ok(&r, x, xp)) { status = DG_DIVERGED; break; }
         y = dg_dot(r.c, xp, r.n) + r.d * u_prev + w[j];
         @name@_rhs(P, x, (dg_real)y, DG_YR(j), DG_Q(j), xdot, &uu, z);
         if (j < r.steps) {
-            for (i = 0; i < @NAME@_NX; ++i) xs[i] = x[i];
+            for (i = 0; i < @NAME@_NX; ++i) {
+                xs[i] = x[i];
+                xcs[i] = xc[i];
+            }
+#ifdef @NAME@_HAS_STEP_COMPENSATED
+            @name@_step_compensated(P, xs, xcs, (dg_real)y, DG_YR(j), DG_Q(j), (dg_real)r.dt, &uu);
+#else
             @name@_step(P, xs, (dg_real)y, DG_YR(j), DG_Q(j), (dg_real)r.dt, &uu);
+#endif
         }
         u = (double)uu;
         if (!dg_finite_bounded(y, r.max_abs) || !dg_finite_bounded(u, r.max_abs)) {
@@ -474,7 +483,10 @@ int @name@_sim_sampled(const @name@_params *P, dg_real *x, double *xp, const dou
         }
         if (j % r.rec == 0) dg_record(&r, nrec++, y, u, z, x, y_out, u_out, z_out, th_out, x_out);
         if (j == r.steps) break;
-        for (i = 0; i < @NAME@_NX; ++i) x[i] = xs[i];
+        for (i = 0; i < @NAME@_NX; ++i) {
+            x[i] = xs[i];
+            xc[i] = xcs[i];
+        }
         for (i = 0; i < r.n; ++i) work[i] = dg_dot(r.a + i * r.n, xp, r.n) + r.b[i] * u;
         for (i = 0; i < r.n; ++i) xp[i] = work[i];
         u_prev = u;

@@ -89,9 +89,19 @@ def test_sanitized_driver_runs_clean(shape, float_build, requires_cc, tmp_path):
     results = run_cases(exe, P, cases, env={"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=1"})
     assert len(results) == len(cases)
     tol = 1e-4 if float_build else 1e-12
+    eps = np.finfo(np.float32 if float_build else np.float64).eps
+    th = shape.state_slices["theta_hat"]
     for c, got in zip(cases, results, strict=True):
         for key, want in reference(shape, c, P).items():
             assert relative_error(got[key], want) <= tol, key
+        # one compensated step from xc = 0: the same u and x, and xc is what x's sum lost
+        assert got["step_compensated_u"] == pytest.approx(got["step_u"], rel=4 * eps, abs=0)
+        x_c, xc = got["step_compensated_x"], got["step_compensated_xc"]
+        np.testing.assert_array_equal(x_c, got["step_x"])
+        assert np.all(np.abs(xc) <= eps * np.abs(x_c))
+        clamped = (x_c[th] == P[shape.param_slices["theta_min"]]) | (
+            x_c[th] == P[shape.param_slices["theta_max"]])  # fmt: skip
+        assert np.all(xc[th][clamped] == 0.0)
 
 
 def test_harness_of_cbuild_links_against_the_emitted_pair(requires_cc):
@@ -112,6 +122,8 @@ def _api(name: str, T: str) -> list[str]:
         f"void {name}_init_chain({common}, {T} *x_out);",
         f"void {name}_step(const {name}_params *P, {T} *x, {T} y, const {T} *yr, const {T} *q, "
         f"{T} dt, {T} *u);",
+        f"void {name}_step_compensated(const {name}_params *P, {T} *x, {T} *xc, {T} y, "
+        f"const {T} *yr, const {T} *q, {T} dt, {T} *u);",
     ]
 
 
@@ -124,7 +136,7 @@ def test_header_declares_exactly_the_contract_api(shape, float_build):
     flat = " ".join(header.split())
     for prototype in _api(name, T):
         assert prototype in flat, prototype
-    assert len(re.findall(rf"\b{name}_\w+\(", header)) == 4
+    assert len(re.findall(rf"\b{name}_\w+\(", header)) == 5
     sizes = {"NX": shape.nx, "NP": shape.np, "NYR": shape.nyr, "NQ": shape.nq,
              "NSTEPS": shape.nsteps, "NTHETA": shape.ntheta}  # fmt: skip
     for key, value in sizes.items():
@@ -143,13 +155,20 @@ def test_source_has_no_heap_globals_recursion_or_library_calls(float_build):
     name = name_of(shape, float_build)
     source = c_files(shape, float_build)[f"{name}.c"]
     assert re.findall(r"#include .*", source) == [f'#include "{name}.h"']
-    assert not re.search(r"\b(malloc|calloc|realloc|free|static|extern)\b", source)
+    assert not re.search(r"\b(malloc|calloc|realloc|free|extern)\b", source)
+    # "static" only for the two file-local helpers of the step functions (no static data)
+    statics = re.findall(r"\bstatic\b.*", source)
+    assert len(statics) == 2
+    assert all(re.match(rf"static void {name}_(increment|clamp)\(", line) for line in statics)
     calls = re.findall(r"\b(\w+)\(", source)
-    allowed = {f"{name}_{fn}" for fn in ("rhs", "law", "init_chain", "step")} | {"sizeof"}
+    functions = ("rhs", "law", "init_chain", "step", "step_compensated", "increment", "clamp")
+    allowed = {f"{name}_{fn}" for fn in functions} | {"sizeof"}
     assert set(calls) <= allowed  # pure arithmetic: no math library, no other functions
     body_of = dict(re.findall(r"\n\w[^\n]* (\w+)\([^{]*\{\n(.*?)\n\}", source, flags=re.S))
     assert all(fn not in body for fn, body in body_of.items())  # no recursion
-    assert f"{name}_rhs(" in body_of[f"{name}_step"]
+    assert f"{name}_rhs(" in body_of[f"{name}_increment"]
+    for step in ("step", "step_compensated"):
+        assert f"{name}_increment(" in body_of[f"{name}_{step}"]
     # arrays have constant sizes only (no VLA)
     declared = re.findall(r"^ +(?:float|double) ([^=;(]*);", source, flags=re.M)
     dims = {d for decl in declared for d in re.findall(r"\[(\w+)\]", decl)}

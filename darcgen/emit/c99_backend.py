@@ -34,6 +34,11 @@ DOCS = {
     "step": "One sample: *u = the plant input for the coming interval (at the current x, y); then\n"
             " * x advances by dt (classical RK4 of rhs, y, yr, q held) and theta_hat is clamped\n"
             " * into [theta_min, theta_max]. The firmware's sampling-interrupt entry point.",
+    "step_compensated": "_step with compensated (Kahan) summation of the state update: xc holds\n"
+            " * the low-order part x has lost (NX reals, zero before the first sample, owned by\n"
+            " * the caller). Rounding of x's update by dt * (RK4 average) is biased when x moves\n"
+            " * slowly, so in float it accumulates like a disturbance; with xc it does not. Build\n"
+            " * without -ffast-math (it would optimise the compensation away).",
 }  # fmt: skip
 
 #: Line length the signatures are wrapped to.
@@ -112,6 +117,13 @@ def render(ctx: EmitContext) -> dict[str, str]:
     step_args = [a.format(T=real) for a in
                  [common[0], "{T} *x", *common[2:], "{T} dt", "{T} *u"]]  # fmt: skip
     step = {"doc": DOCS["step"], "signature": signature("void", f"{name}_step", step_args)}
+    compensated_args = [*step_args[:2], f"{real} *xc", *step_args[2:]]
+    step_compensated = {"doc": DOCS["step_compensated"],
+                        "signature": signature("void", f"{name}_step_compensated",
+                                               compensated_args)}  # fmt: skip
+    increment_args = [*step_args[:1], f"const {real} *x", *step_args[2:-1], f"{real} *dx",
+                      f"{real} *u"]  # fmt: skip
+    increment = {"signature": signature("static void", f"{name}_increment", increment_args)}
     context = {
         "name": name,
         "NAME": name.upper(),
@@ -123,9 +135,12 @@ def render(ctx: EmitContext) -> dict[str, str]:
         "fields": [_field(key, sl) for key, sl in s.param_slices.items()],
         "functions": functions,
         "step": step,
+        "step_compensated": step_compensated,
+        "increment": increment,
         "theta_start": s.state_slices["theta_hat"].start,
         "literal": {"half": printer.literal(Fraction(1, 2)), "two": printer.literal(Fraction(2)),
-                    "six": printer.literal(Fraction(6))},  # fmt: skip
+                    "six": printer.literal(Fraction(6)),
+                    "zero": printer.literal(Fraction(0))},  # fmt: skip
     }
     return {
         f"{name}.h": render_template("c99/controller.h.jinja", **context),

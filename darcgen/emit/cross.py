@@ -3,7 +3,7 @@
 The float build exists for microcontrollers with a single-precision FPU; compiling it with
 ``arm-none-eabi-gcc`` proves it builds there (no double promotion, no library calls) and gives
 the two numbers firmware budgets care about: code size (.text) and stack depth, from
-``-fstack-usage`` (per function) along the only call chain, ``<name>_step`` -> ``<name>_rhs``.
+``-fstack-usage`` (per function) along the call chain ``<name>_step`` -> ``<name>_rhs``.
 """
 
 from __future__ import annotations
@@ -44,8 +44,10 @@ class Footprint:
     stack: dict[str, int]
 
     def chain(self, name: str) -> int:
-        """Worst stack depth of a ``<name>_step`` call: its frame plus ``<name>_rhs``'s."""
-        return self.stack[f"{name}_step"] + self.stack[f"{name}_rhs"]
+        """Worst stack depth of a ``<name>_step`` or ``<name>_step_compensated`` call: its frame,
+        the RK4 helper's (when the compiler did not inline it) and ``<name>_rhs``'s."""
+        top = max(self.stack[f"{name}_step"], self.stack.get(f"{name}_step_compensated", 0))
+        return top + self.stack.get(f"{name}_increment", 0) + self.stack[f"{name}_rhs"]
 
 
 def find_arm() -> tuple[str, str] | None:

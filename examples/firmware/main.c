@@ -4,7 +4,8 @@
  * Units: ms, um, V.
  *
  * The sampling interrupt of a real drive would do exactly what one loop iteration does here:
- * read y, compute the reference, call vcm_k1_float_step, write u to the DAC. The plant is
+ * read y, compute the reference, call vcm_k1_float_step_compensated (its xc keeps what float
+ * rounding takes from the state update), write u to the DAC. The plant is
  * simulated in double; the controller is all float (build with -Wdouble-promotion).
  *
  * Built and run by `make firmware-example`; vcm_plant.h and vcm_k1_float_params.h are written
@@ -57,7 +58,8 @@ static void plant_advance(double xp[VCM_PLANT_N], double u)
 int main(void)
 {
     const long steps = (long)(VCM_HORIZON_MS / VCM_DT_MS + 0.5);
-    float x0[VCM_K1_FLOAT_NX] = {0.0F}, x[VCM_K1_FLOAT_NX], yr[VCM_K1_FLOAT_NYR], u = 0.0F;
+    float x0[VCM_K1_FLOAT_NX] = {0.0F}, x[VCM_K1_FLOAT_NX], xc[VCM_K1_FLOAT_NX] = {0.0F};
+    float yr[VCM_K1_FLOAT_NYR], u = 0.0F;
     double xp[VCM_PLANT_N] = {0.0}, e_seek = 0.0, e_settle = 0.0, e = 0.0, u2 = 0.0;
     long j;
     int i;
@@ -75,7 +77,8 @@ int main(void)
         const double t = (double)j * VCM_DT_MS;
         const double y = plant_output(xp, (double)u);
         seek_reference(t, yr);
-        vcm_k1_float_step(&VCM_K1_FLOAT_PARAMS, x, (float)y, yr, NULL, (float)VCM_DT_MS, &u);
+        vcm_k1_float_step_compensated(&VCM_K1_FLOAT_PARAMS, x, xc, (float)y, yr, NULL,
+                                      (float)VCM_DT_MS, &u);
         e = y - (double)yr[0];
         if (j % PRINT_EVERY == 0) printf("%8.3f %12.4f %12.5f %10.4f\n", t, y, e, (double)u);
         if (!isfinite(e) || !isfinite((double)u)) {

@@ -325,11 +325,9 @@ void vcm_k1_init_chain(const vcm_k1_params *P, const double *x, double y, const 
     x_out[16] = alpha_1 - (-(P->k_obs[2]*t2) - x[4]*P->k_obs[3] - P->k_obs[1]*(omega_6 - P->k_obs[0]*t2));
 }
 
-/* One sample: *u = the plant input for the coming interval (at the current x, y); then
- * x advances by dt (classical RK4 of rhs, y, yr, q held) and theta_hat is clamped
- * into [theta_min, theta_max]. The firmware's sampling-interrupt entry point. */
-void vcm_k1_step(const vcm_k1_params *P, double *x, double y, const double *yr, const double *q,
-                 double dt, double *u)
+/* dx = dt * (k1 + 2 k2 + 2 k3 + k4) / 6, classical RK4 of rhs with y, yr, q held; *u at x. */
+static void vcm_k1_increment(const vcm_k1_params *P, const double *x, double y, const double *yr,
+                             const double *q, double dt, double *dx, double *u)
 {
     double k[VCM_K1_NX], acc[VCM_K1_NX], xs[VCM_K1_NX], z[VCM_K1_NSTEPS], u_stage;
     const double h2 = 0.5 * dt, h6 = dt / 6.0;
@@ -352,12 +350,53 @@ void vcm_k1_step(const vcm_k1_params *P, double *x, double y, const double *yr, 
         xs[i] = x[i] + dt * k[i];
     }
     vcm_k1_rhs(P, xs, y, yr, q, k, &u_stage, z);
-    for (i = 0; i < VCM_K1_NX; ++i) x[i] += h6 * (acc[i] + k[i]);
+    for (i = 0; i < VCM_K1_NX; ++i) dx[i] = h6 * (acc[i] + k[i]);
+}
 
-    /* theta_hat into its box */
+/* theta_hat into its box; a clamped entry's compensation (xc, may be 0) is dropped. */
+static void vcm_k1_clamp(const vcm_k1_params *P, double *x, double *xc)
+{
+    int i;
+
     for (i = 0; i < VCM_K1_NTHETA; ++i) {
         double *t = &x[8 + i];
-        if (*t < P->theta_min[i]) *t = P->theta_min[i];
-        if (*t > P->theta_max[i]) *t = P->theta_max[i];
+        const int low = *t < P->theta_min[i], high = *t > P->theta_max[i];
+        if (low) *t = P->theta_min[i];
+        if (high) *t = P->theta_max[i];
+        if ((low || high) && xc != 0) xc[8 + i] = 0.0;
     }
+}
+
+/* One sample: *u = the plant input for the coming interval (at the current x, y); then
+ * x advances by dt (classical RK4 of rhs, y, yr, q held) and theta_hat is clamped
+ * into [theta_min, theta_max]. The firmware's sampling-interrupt entry point. */
+void vcm_k1_step(const vcm_k1_params *P, double *x, double y, const double *yr, const double *q,
+                 double dt, double *u)
+{
+    double dx[VCM_K1_NX];
+    int i;
+
+    vcm_k1_increment(P, x, y, yr, q, dt, dx, u);
+    for (i = 0; i < VCM_K1_NX; ++i) x[i] += dx[i];
+    vcm_k1_clamp(P, x, 0);
+}
+
+/* _step with compensated (Kahan) summation of the state update: xc holds
+ * the low-order part x has lost (NX reals, zero before the first sample, owned by
+ * the caller). Rounding of x's update by dt * (RK4 average) is biased when x moves
+ * slowly, so in float it accumulates like a disturbance; with xc it does not. Build
+ * without -ffast-math (it would optimise the compensation away). */
+void vcm_k1_step_compensated(const vcm_k1_params *P, double *x, double *xc, double y,
+                             const double *yr, const double *q, double dt, double *u)
+{
+    double dx[VCM_K1_NX];
+    int i;
+
+    vcm_k1_increment(P, x, y, yr, q, dt, dx, u);
+    for (i = 0; i < VCM_K1_NX; ++i) {
+        const double add = dx[i] + xc[i], sum = x[i] + add;
+        xc[i] = add - (sum - x[i]); /* what the sum lost */
+        x[i] = sum;
+    }
+    vcm_k1_clamp(P, x, xc);
 }

@@ -65,6 +65,15 @@ void vcm_k1_init_chain(const vcm_k1_params *P, const double *x, double y, const 
 void vcm_k1_step(const vcm_k1_params *P, double *x, double y, const double *yr, const double *q,
                  double dt, double *u);
 
+/* _step with compensated (Kahan) summation of the state update: xc holds
+ * the low-order part x has lost (NX reals, zero before the first sample, owned by
+ * the caller). Rounding of x's update by dt * (RK4 average) is biased when x moves
+ * slowly, so in float it accumulates like a disturbance; with xc it does not. Build
+ * without -ffast-math (it would optimise the compensation away). */
+#define VCM_K1_HAS_STEP_COMPENSATED 1
+void vcm_k1_step_compensated(const vcm_k1_params *P, double *x, double *xc, double y,
+                             const double *yr, const double *q, double dt, double *u);
+
 #ifdef __cplusplus
 }
 #endif

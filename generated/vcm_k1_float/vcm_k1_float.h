@@ -65,6 +65,15 @@ void vcm_k1_float_init_chain(const vcm_k1_float_params *P, const float *x, float
 void vcm_k1_float_step(const vcm_k1_float_params *P, float *x, float y, const float *yr,
                        const float *q, float dt, float *u);
 
+/* _step with compensated (Kahan) summation of the state update: xc holds
+ * the low-order part x has lost (NX reals, zero before the first sample, owned by
+ * the caller). Rounding of x's update by dt * (RK4 average) is biased when x moves
+ * slowly, so in float it accumulates like a disturbance; with xc it does not. Build
+ * without -ffast-math (it would optimise the compensation away). */
+#define VCM_K1_FLOAT_HAS_STEP_COMPENSATED 1
+void vcm_k1_float_step_compensated(const vcm_k1_float_params *P, float *x, float *xc, float y,
+                                   const float *yr, const float *q, float dt, float *u);
+
 #ifdef __cplusplus
 }
 #endif

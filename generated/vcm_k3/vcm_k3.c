@@ -1308,11 +1308,9 @@ void vcm_k3_init_chain(const vcm_k3_params *P, const double *x, double y, const 
     x_out[18] = P->k_obs[3]*t11 + (t1*(P->k_obs[3]*(-t55 - t161) - P->k_obs[2]*t172 - P->k_obs[1]*t173 - P->k_obs[0]*t174) + omega_2*(D_2*t130 + t45*t121 + P->w[3]*(t43*t99 + 2.0*(t32*t148)) + P->gamma[3]*(t44*t94 + 2.0*(t24*t149)) + x[11]*t151 + t174) + t2*t173 + t19*t172 + t6*(P->k_obs[3]*(-t48 - t156) - P->k_obs[2]*t165 - P->k_obs[1]*t166 - P->k_obs[0]*t167) + omega_6*(D_2*t126 + t45*t117 + P->w[7]*(t43*t101 + 2.0*(t36*t148)) + P->gamma[7]*(t44*t96 + 2.0*(t28*t149)) + x[15]*t151 + t167) + t8*t166 + t106*t165 + t113*(t48 + t156) + t105*t162 + yr[1]*(t146 - t144) + yr[2]*(-t41 - t150) - yr[3]*t45 + (P->k_obs[2]*t12 + t114) - (t14 + t113 - t112)*(P->f[2] + P->g[2]*(t183*t183 + t184*t184 + t185*t185 + t186*t186 + t187*t187 + t188*t188 + t189*t189 + t190*t190) + P->kappa[2]*(t160*t160 + t159*t159 + t158*t158 + t157*t157 + t155*t155 + t154*t154 + t153*t153 + t152*t152) + t162*(P->d[2]*t162) + 2.0*(t191*t191 + t192*t192 + t193*t193 + t194*t194 + t195*t195 + t196*t196 + t197*t197 + t198*t198 + t37*(t162*t162))/(4.0*P->r[2])));
 }
 
-/* One sample: *u = the plant input for the coming interval (at the current x, y); then
- * x advances by dt (classical RK4 of rhs, y, yr, q held) and theta_hat is clamped
- * into [theta_min, theta_max]. The firmware's sampling-interrupt entry point. */
-void vcm_k3_step(const vcm_k3_params *P, double *x, double y, const double *yr, const double *q,
-                 double dt, double *u)
+/* dx = dt * (k1 + 2 k2 + 2 k3 + k4) / 6, classical RK4 of rhs with y, yr, q held; *u at x. */
+static void vcm_k3_increment(const vcm_k3_params *P, const double *x, double y, const double *yr,
+                             const double *q, double dt, double *dx, double *u)
 {
     double k[VCM_K3_NX], acc[VCM_K3_NX], xs[VCM_K3_NX], z[VCM_K3_NSTEPS], u_stage;
     const double h2 = 0.5 * dt, h6 = dt / 6.0;
@@ -1335,12 +1333,53 @@ void vcm_k3_step(const vcm_k3_params *P, double *x, double y, const double *yr, 
         xs[i] = x[i] + dt * k[i];
     }
     vcm_k3_rhs(P, xs, y, yr, q, k, &u_stage, z);
-    for (i = 0; i < VCM_K3_NX; ++i) x[i] += h6 * (acc[i] + k[i]);
+    for (i = 0; i < VCM_K3_NX; ++i) dx[i] = h6 * (acc[i] + k[i]);
+}
 
-    /* theta_hat into its box */
+/* theta_hat into its box; a clamped entry's compensation (xc, may be 0) is dropped. */
+static void vcm_k3_clamp(const vcm_k3_params *P, double *x, double *xc)
+{
+    int i;
+
     for (i = 0; i < VCM_K3_NTHETA; ++i) {
         double *t = &x[8 + i];
-        if (*t < P->theta_min[i]) *t = P->theta_min[i];
-        if (*t > P->theta_max[i]) *t = P->theta_max[i];
+        const int low = *t < P->theta_min[i], high = *t > P->theta_max[i];
+        if (low) *t = P->theta_min[i];
+        if (high) *t = P->theta_max[i];
+        if ((low || high) && xc != 0) xc[8 + i] = 0.0;
     }
+}
+
+/* One sample: *u = the plant input for the coming interval (at the current x, y); then
+ * x advances by dt (classical RK4 of rhs, y, yr, q held) and theta_hat is clamped
+ * into [theta_min, theta_max]. The firmware's sampling-interrupt entry point. */
+void vcm_k3_step(const vcm_k3_params *P, double *x, double y, const double *yr, const double *q,
+                 double dt, double *u)
+{
+    double dx[VCM_K3_NX];
+    int i;
+
+    vcm_k3_increment(P, x, y, yr, q, dt, dx, u);
+    for (i = 0; i < VCM_K3_NX; ++i) x[i] += dx[i];
+    vcm_k3_clamp(P, x, 0);
+}
+
+/* _step with compensated (Kahan) summation of the state update: xc holds
+ * the low-order part x has lost (NX reals, zero before the first sample, owned by
+ * the caller). Rounding of x's update by dt * (RK4 average) is biased when x moves
+ * slowly, so in float it accumulates like a disturbance; with xc it does not. Build
+ * without -ffast-math (it would optimise the compensation away). */
+void vcm_k3_step_compensated(const vcm_k3_params *P, double *x, double *xc, double y,
+                             const double *yr, const double *q, double dt, double *u)
+{
+    double dx[VCM_K3_NX];
+    int i;
+
+    vcm_k3_increment(P, x, y, yr, q, dt, dx, u);
+    for (i = 0; i < VCM_K3_NX; ++i) {
+        const double add = dx[i] + xc[i], sum = x[i] + add;
+        xc[i] = add - (sum - x[i]); /* what the sum lost */
+        x[i] = sum;
+    }
+    vcm_k3_clamp(P, x, xc);
 }
