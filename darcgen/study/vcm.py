@@ -62,9 +62,9 @@ would report a failure to converge as an unstable run. For k >= 1 the input is a
 state and there is no loop. The same runs are repeated in sampled data (ZOH at Ts = 25 us,
 the emitted ``_step``, y_j = C x_j + D u_{j-1}, the firmware setting): the continuous-time gains
 lose stability there, and a set tuned by the same procedure for the sampled loop
-(:data:`~darcgen.study.gains.SAMPLED_GAINS`, also required to keep its float C build within
-0.3 % of the double one) reaches 2.7 times the paper's e_M, so Table 5 presupposes a
-continuous-time (or much faster) implementation.
+(:data:`~darcgen.study.gains.SAMPLED_GAINS`, whose float C build stays within 0.3 % of the
+double one) reaches 2.3 times the paper's e_M, so Table 5 presupposes a continuous-time (or
+much faster) implementation.
 """
 
 from __future__ import annotations
