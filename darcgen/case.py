@@ -492,13 +492,12 @@ class Case:
             raise self.error(where, f"the design model is not minimum phase (zero at "
                              f"{_complex(worst)} rad/{units.internal_time}); the truth plant may "
                              "be, the design model must not (reduce it)")
-        with self._rule("[design].k"):
-            Shape(n, n - m, self.k)
         p, l = (0, 0) if self.basis is None else (len(self.basis.q), len(self.basis.d) - 1)  # noqa: E741
         if p and not l <= n - 2:
             raise self.error("[basis].d", f"D(s) has degree {l}; the design model (n = {n}) "
                                           f"allows degree <= n - 2 = {n - 2}")  # fmt: skip
-        shape = Shape(n, n - m, self.k, p, l)
+        with self._rule("[design].k"):
+            shape = Shape(n, n - m, self.k, p, l)
         ref = self.reference
         if ref.bounded_order < shape.nsteps:
             key = "prefilter_order" if ref.kind == "step" else "kind"
@@ -506,11 +505,12 @@ class Case:
                              f"y_r^({ref.bounded_order}) bounded; the law needs y_r^(N) with "
                              f"N = {shape.nsteps} (use septic, or a step with prefilter_order "
                              f">= {shape.nsteps})")  # fmt: skip
-        lo, hi = self._box(shape, theta_true(a, b))
-        if self.basis is not None:
-            lo = np.concatenate([lo, self.basis.sigma_min])
-            hi = np.concatenate([hi, self.basis.sigma_max])
-        theta = np.concatenate([theta_true(a, b), 0.5 * (lo + hi)[lo.size - shape.p :]])
+        theta = theta_true(a, b)
+        lo, hi = self._box(shape, theta)
+        if self.basis is not None:  # sigma: its own box, theta_hat starting at the centre
+            s_lo, s_hi = np.array(self.basis.sigma_min), np.array(self.basis.sigma_max)
+            lo, hi = np.concatenate([lo, s_lo]), np.concatenate([hi, s_hi])
+            theta = np.concatenate([theta, 0.5 * (s_lo + s_hi)])
         P = self._parameters(shape, lo, hi)
         with self._rule("[gains]"):
             validate(shape, P)

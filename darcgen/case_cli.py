@@ -24,7 +24,6 @@ import math
 import os
 import sys
 import tempfile
-import types
 from collections.abc import Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -40,7 +39,7 @@ from .emit import output_files, render
 from .emit.output import write_tree
 from .exceptions import OutputError
 from .shape import Shape
-from .simulate import Controller, SimulationResult, load_controller, simulate
+from .simulate import Controller, SimulationResult, emitted_controller, simulate
 from .study.scenario import Runout, Scenario, tracking_metrics
 
 __all__ = ["code_files", "controller", "design_files", "metrics", "run"]
@@ -166,14 +165,7 @@ def controller(shape: Shape, name: str, float_build: bool = False) -> Controller
 
     The float build is C only (there is no float NumPy module), so it needs a compiler.
     """
-    if float_build:
-        files = render(derive(shape), f"{name}_float", ("c",), float_build=True)
-        return load_controller(c_sources=files, shape=shape, float_build=True)
-    files = render(derive(shape), name, ("numpy", "c"))
-    module = types.ModuleType(name)
-    exec(compile(files[f"{name}.py"], f"{name}.py", "exec"), module.__dict__)  # noqa: S102
-    sources = {f: text for f, text in files.items() if f.endswith((".c", ".h"))}
-    return load_controller(numpy_module=module, c_sources=sources)
+    return emitted_controller(shape, name, float_build=float_build)
 
 
 def run(model: Model, plant: control.StateSpace | None = None,
@@ -264,8 +256,7 @@ def _run_simulate(options: argparse.Namespace) -> int:
     if options.float_build:
         single, diff = record["float"]["metrics"], record["float"]["relative_difference"]
         print("  float C build: " + _format_metrics(model, single))
-        print("  float vs double: " + ", ".join(
-            f"{k} {'-' if v is None else f'{100 * v:+.3f} %'}" for k, v in diff.items()))
+        print("  float vs double: " + _format_differences(diff, signed=True))
     print(f"  wrote {out}: {', '.join(files)}")
     return 0 if res.stable else 1
 
@@ -356,8 +347,8 @@ def _run_montecarlo(options: argparse.Namespace) -> int:
           + _format_metrics(model, summary["worst"]))  # fmt: skip
     if float_build:
         worst = summary["float"]["worst_relative_difference"]
-        print("  float vs double, worst over the runs both builds finished: " + ", ".join(
-            f"{k} {'-' if v is None else f'{100 * v:.3f} %'}" for k, v in worst.items()))
+        print("  float vs double, worst over the runs both builds finished: "
+              + _format_differences(worst, signed=False))  # fmt: skip
     print(f"  wrote {out}: {name}_montecarlo.json")
     return 0
 
@@ -418,6 +409,13 @@ def _file_units(model: Model) -> dict[str, str]:
 def _format_metrics(model: Model, values: Mapping[str, float | None]) -> str:
     unit = {"output": model.units.output, "input": model.units.input, None: ""}
     return ", ".join(f"{k} = {'-' if v is None else f'{v:.4g}'} {unit[METRICS[k]]}".rstrip()
+                     for k, v in values.items())  # fmt: skip
+
+
+def _format_differences(values: Mapping[str, float | None], signed: bool) -> str:
+    """Relative differences as percentages (``signed``: with their sign; else magnitudes)."""
+    spec = "+.3f" if signed else ".3f"
+    return ", ".join(f"{k} {'-' if v is None else format(100 * v, spec) + ' %'}"
                      for k, v in values.items())  # fmt: skip
 
 

@@ -47,6 +47,8 @@ from .cbuild import (
     HarnessRun,
     find_compiler,
 )
+from .design import derive
+from .emit import render
 from .exceptions import CompilerError, ParameterError, ShapeError
 from .shape import Shape
 
@@ -54,6 +56,7 @@ __all__ = [
     "Controller",
     "NumpyController",
     "SimulationResult",
+    "emitted_controller",
     "load_controller",
     "simulate",
 ]
@@ -278,6 +281,23 @@ def load_controller(
     return CController.from_sources(
         c_sources, shape, name, cc=compiler, float_build=float_build, cache=cache
     )
+
+
+def emitted_controller(shape: Shape, name: str, *, float_build: bool = False,
+                       prefer: str = "c") -> Controller:  # fmt: skip
+    """Derive ``shape``, render it as ``name`` and load it (:func:`load_controller`).
+
+    The double build comes with its NumPy module (the fallback without a compiler); the float
+    build is C only, named ``<name>_float``, and needs a compiler.
+    """
+    if float_build:
+        files = render(derive(shape), f"{name}_float", ("c",), float_build=True)
+        return load_controller(c_sources=files, shape=shape, float_build=True)
+    files = render(derive(shape), name, ("numpy", "c"))
+    module = types.ModuleType(name)
+    exec(compile(files[f"{name}.py"], f"{name}.py", "exec"), module.__dict__)  # noqa: S102
+    sources = {f: text for f, text in files.items() if f.endswith((".c", ".h"))}
+    return load_controller(numpy_module=module, c_sources=sources, prefer=prefer)
 
 
 # -- result -------------------------------------------------------------------------------------

@@ -6,9 +6,8 @@
 Runs stages 1-3 for dynamic order K (stage 3 only with --start, from the [set.kK] table of that
 file) and prints the result as a TOML table for darcgen/data/vcm_gains.toml. With --lemma1,
 stage 3 keeps the Lemma-1 condition met (g_i = 1.001 (N/4) sum_j 1/kappa_j). With --float-tol, a
-set whose float C build moves a metric on the nominal plant by more than TOL (relative) scores
-inf: firmware runs the float build, and a loop that sensitive to rounding is ill-conditioned
-(the metrics of such a loop also move by percents under 1e-8 relative state noise). A few
+set whose float C build moves e_M, L2[e] or L2[u] by more than TOL (relative) on the nominal
+plant or either of the next two tuning plants scores inf: firmware runs the float build. A few
 minutes per K on one core; the numbers in the shipped file came from runs of this search (stage 3
 was repeated from its own result until it stopped improving).
 """

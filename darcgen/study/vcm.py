@@ -78,7 +78,6 @@ import os
 import sys
 import tempfile
 import time
-import types
 from collections.abc import Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
@@ -90,12 +89,10 @@ import numpy as np
 
 from ..cbuild import find_compiler
 from ..certificates import certify
-from ..design import derive
-from ..emit import render
 from ..exceptions import OutputError, ParameterError
 from ..plant import vcm_data
 from ..shape import Shape
-from ..simulate import Controller, SimulationResult, load_controller, simulate
+from ..simulate import Controller, SimulationResult, emitted_controller, simulate
 from .gains import ALTERNATIVE_GAINS, DEFAULT_GAINS, SAMPLED_GAINS, Gains
 from .plants import (
     DESIGN_ORDER,
@@ -172,16 +169,8 @@ def build_controller(k: int, prefer: str = "c", float_build: bool = False) -> Co
     CompilerError
         The compiler rejects the emitted C (a bug, never hidden by a fallback).
     """
-    shape = Shape(DESIGN_ORDER, 1, k)
-    name = f"vcm_k{k}"
-    if float_build:
-        files = render(derive(shape), f"{name}_float", ("c",), float_build=True)
-        return load_controller(c_sources=files, shape=shape, float_build=True)
-    files = render(derive(shape), name, langs=("numpy", "c"))
-    module = types.ModuleType(name)
-    exec(compile(files[f"{name}.py"], f"{name}.py", "exec"), module.__dict__)  # noqa: S102
-    c_sources = {f: text for f, text in files.items() if f.endswith((".c", ".h"))}
-    return load_controller(numpy_module=module, c_sources=c_sources, prefer=prefer)
+    return emitted_controller(Shape(DESIGN_ORDER, 1, k), f"vcm_k{k}", float_build=float_build,
+                              prefer=prefer)
 
 
 # -- the study's fixed data ---------------------------------------------------------------------
