@@ -1,7 +1,7 @@
 """Emission benchmark: what the generated code costs where it runs.
 
 * ns per ``<name>_rhs`` call of the C pair, double and float, from a timing loop in C
-  (``darcgen.emit.driver``, -O2, median of its rounds): the controller's cost per RK4 stage;
+  (``darcgen.build.driver``, -O2, median of its rounds): the controller's cost per RK4 stage;
 * ns per call of the NumPy module's ``rhs`` on one plant, and per plant in a batch of 1000
   (the broadcast path Monte-Carlo runs use), with the batch's gain over scalar calls;
 * Cortex-M4F footprint of the float C: .text and the stack of a ``<name>_step`` call
@@ -20,11 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
-from darcgen.cbuild import find_compiler
+from darcgen.build.compiler import FLOAT_FLAGS, STRICT_FLAGS, find_compiler
+from darcgen.build.cross import cross_compile, find_arm
+from darcgen.build.driver import build_driver, sample_inputs, time_rhs
 from darcgen.design import derive
 from darcgen.emit import build_programs, render
-from darcgen.emit.cross import cross_compile, find_arm
-from darcgen.emit.driver import FLOAT_FLAGS, STRICT_FLAGS, build_driver, sample_inputs, time_rhs
 from darcgen.shape import Shape
 
 SHAPES = [Shape(4, 1, 1), Shape(4, 1, 3)]

@@ -1,5 +1,5 @@
 """``python -m darcgen``: the command line of :mod:`darcgen.cli`."""
 
-from .cli import main
+from .cli.main import main
 
 raise SystemExit(main())

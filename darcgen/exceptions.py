@@ -1,5 +1,8 @@
 """Exception hierarchy: every error darcgen raises on purpose is a DarcgenError.
 
+All of them live here (the emitters' EmitError, in darcgen.emit.core, excepted), so any stage
+can raise or catch them without importing a later one.
+
 The CLI turns a DarcgenError into one ``error: ...`` line and exit code 2; anything else is a bug.
 """
 
@@ -26,3 +29,11 @@ class OutputError(DarcgenError, OSError):
 
 class CompilerError(DarcgenError, RuntimeError):
     """A C compiler that is missing or rejected generated code."""
+
+
+class DriverError(DarcgenError, RuntimeError):
+    """The driver failed at run time (for a sanitizer build: a report, quoted in the message)."""
+
+
+class UsageError(DarcgenError, ValueError):
+    """A malformed command line."""

@@ -19,14 +19,16 @@ import math
 import tomllib
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import control
 import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
 from .exceptions import CaseError, ParameterError
+
+if TYPE_CHECKING:
+    import control
 
 __all__ = [
     "VCM_DATA_PATH",
@@ -64,6 +66,8 @@ def as_statespace(sys: Any, what: str) -> control.StateSpace:
 
     Centralised so that every public function rejects the same inputs with the same words.
     """
+    import control
+
     if isinstance(sys, control.TransferFunction):
         sys = control.ss(sys)
     if not isinstance(sys, control.StateSpace):
@@ -327,6 +331,8 @@ def from_zpk(zeros: ArrayLike, poles: ArrayLike, gain: float) -> control.StateSp
     >>> sys.nstates
     3
     """
+    import control
+
     z = _roots(zeros, "zeros")
     p = _roots(poles, "poles")
     k = _finite_nonzero(gain, "gain")
@@ -437,6 +443,8 @@ def modal_sum(residues: ArrayLike, omegas: ArrayLike, zetas: ArrayLike) -> contr
     >>> round(float(control.dcgain(g)), 12)
     1.0
     """
+    import control
+
     res = np.atleast_1d(np.asarray(residues, dtype=float))
     om = np.atleast_1d(np.asarray(omegas, dtype=float))
     ze = np.atleast_1d(np.asarray(zetas, dtype=float))
@@ -515,6 +523,8 @@ def vcm_full_model() -> control.StateSpace:
     CaseError
         If the data file is malformed.
     """
+    import control
+
     full = vcm_data()["full"]
     try:
         poles = conjugate_pairs(full["poles_re"], full["poles_im"])
@@ -528,6 +538,8 @@ def vcm_full_model() -> control.StateSpace:
 # -- units -------------------------------------------------------------------------------------
 def _same_type(sys: Any, ss: control.StateSpace, like: control.StateSpace) -> Any:
     """Return ``ss`` as the type of ``sys``, keeping the signal names of ``like``."""
+    import control
+
     out = control.ss(
         ss.A,
         ss.B,
@@ -574,6 +586,8 @@ def scale_time(sys: Any, time_unit_s: float) -> Any:
     >>> scale_time(g, 1e-3).A                                         # 1 / (s' + 1), s' in 1/ms
     array([[-1.]])
     """
+    import control
+
     t = _finite_nonzero(time_unit_s, "time_unit_s")
     if t < 0:
         raise ParameterError(f"time_unit_s must be positive, got {t}")
@@ -593,6 +607,8 @@ def scale_output(sys: Any, factor: float) -> Any:
     ParameterError
         If ``factor`` is zero or not finite.
     """
+    import control
+
     f = _finite_nonzero(factor, "output factor")
     ss = as_statespace(sys, "scale_output")
     return _same_type(sys, control.ss(ss.A, ss.B, ss.C * f, ss.D * f), ss)
@@ -610,6 +626,8 @@ def scale_input(sys: Any, factor: float) -> Any:
     ParameterError
         If ``factor`` is zero or not finite.
     """
+    import control
+
     f = _finite_nonzero(factor, "input factor")
     ss = as_statespace(sys, "scale_input")
     return _same_type(sys, control.ss(ss.A, ss.B / f, ss.C, ss.D / f), ss)

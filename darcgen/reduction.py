@@ -26,9 +26,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
-import control
 import numpy as np
 import scipy.linalg
 import scipy.optimize
@@ -36,6 +35,9 @@ from numpy.typing import NDArray
 
 from .exceptions import ParameterError
 from .plant import as_statespace
+
+if TYPE_CHECKING:
+    import control
 
 __all__ = [
     "balanced_realization",
@@ -78,6 +80,8 @@ class _Scaled:
     t: float
 
     def back(self, a: Array, b: Array, c: Array, d: Array) -> control.StateSpace:
+        import control
+
         rt = math.sqrt(self.t)
         return control.ss(a / self.t, b / rt, c / rt, d)
 

@@ -20,11 +20,11 @@ import sys
 
 import numpy as np
 
-from darcgen.case_cli import controller
+from darcgen.analysis.families import perturb_full, scale_modes
 from darcgen.design import derive
 from darcgen.evaluate import compile_function
+from darcgen.pipeline import controller
 from darcgen.study.gains import Gains, load_gains
-from darcgen.study.plants import perturb_full, scale_modes
 from darcgen.study.vcm import Study, simulate_case
 
 TUNE_SEED = 99  # not the Monte Carlo's seed: the validation plants stay unseen

@@ -8,11 +8,11 @@ FIRMWARE_CFLAGS ?= -std=c99 -O2 -Wall -Wextra -Wpedantic -Werror -Wdouble-promot
 
 # Rewrite the committed designs under generated/ (vcm_k0, vcm_k1, vcm_k3, vcm_k1_float).
 generate: install
-	$(PYTHON) -m darcgen.emit.committed
+	$(PYTHON) -m darcgen.cli.committed
 
 # Fail, naming each file, when generated/ differs from what darcgen renders now.
 check-generated: install
-	$(PYTHON) -m darcgen.emit.committed --check
+	$(PYTHON) -m darcgen.cli.committed --check
 
 # Rewrite tests/golden/ from the current emitters (review the diff before committing).
 update-golden: install

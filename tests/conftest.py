@@ -14,8 +14,8 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 @pytest.fixture(scope="session")
 def requires_cc() -> str:
-    """The C compiler command (darcgen.cbuild.find_compiler), or skip the test."""
-    from darcgen.cbuild import find_compiler
+    """The C compiler command (darcgen.build.compiler.find_compiler), or skip the test."""
+    from darcgen.build.compiler import find_compiler
 
     cc = find_compiler()
     if cc is None:
@@ -35,7 +35,7 @@ def requires_clang() -> str:
 @pytest.fixture(scope="session")
 def requires_arm() -> tuple[str, str]:
     """(arm-none-eabi-gcc, arm-none-eabi-size), or skip the test."""
-    from darcgen.emit.cross import find_arm
+    from darcgen.build.cross import find_arm
 
     tools = find_arm()
     if tools is None:

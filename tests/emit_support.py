@@ -8,12 +8,13 @@ import types
 
 import numpy as np
 
-from darcgen.cbuild import CController
+from darcgen.build.compiler import FLOAT_FLAGS, STRICT_FLAGS
+from darcgen.build.ctypes_controller import CController
+from darcgen.build.driver import Case, sample_inputs
+from darcgen.build.numpy_controller import NumpyController
 from darcgen.design import Design, derive
 from darcgen.emit import render
-from darcgen.emit.driver import FLOAT_FLAGS, STRICT_FLAGS, Case, sample_inputs
 from darcgen.shape import Shape
-from darcgen.simulate import NumpyController
 
 #: The shapes every conformance test covers (method.md §6 sizes up to (4,1,3)).
 SHAPES = [Shape(2, 1, 1), Shape(3, 2, 1), Shape(4, 1, 0), Shape(4, 1, 1), Shape(4, 1, 3)]
@@ -53,7 +54,7 @@ def module(shape: Shape) -> types.ModuleType:
 
 @functools.cache
 def inputs(shape: Shape, ncases: int = 6, seed: int = 7) -> tuple[np.ndarray, list[Case]]:
-    """Well-scaled inputs (darcgen.emit.driver.sample_inputs), dt scaled by the module's rhs."""
+    """Well-scaled inputs (darcgen.build.driver.sample_inputs), dt scaled by the module's rhs."""
     return sample_inputs(shape, ncases, seed, module(shape).rhs)
 
 

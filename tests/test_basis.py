@@ -1,4 +1,4 @@
-"""The disturbance basis (darcgen.basis) and its path through case files: q(t), the exact
+"""The disturbance basis (darcgen.simulate.signals) and its path through case files: q(t), the exact
 D(s)/A(s) response, and method.md section 5.1's K-filter identity in a case's closed loop."""
 
 from __future__ import annotations
@@ -12,12 +12,13 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 from test_case import BASE, BASIS_EDITS, BASIS_TABLE, case_text
 
-from darcgen import case_cli
-from darcgen.basis import Basis, LambdaResponse
-from darcgen.case import load, parse
+from darcgen.cases import load, parse
+from darcgen.cases.runs import metrics, run
 from darcgen.exceptions import ParameterError
+from darcgen.pipeline import controller
 from darcgen.plant import observer_form
 from darcgen.simulate import simulate
+from darcgen.simulate.signals import Basis, LambdaResponse
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "cases"
 BASIS = Basis((("constant", 0.0), ("sin", 3.0), ("cos", 1.3)), t_on=0.7)
@@ -73,7 +74,7 @@ def test_k_filter_identity_through_a_case() -> None:
                      BASIS_TABLE.replace("t_on = 1.0", "t_on = 0.0"), base=BASE)  # fmt: skip
     model = parse(text, "t.toml").build()
     shape, sim = model.shape, model.simulation()
-    res = simulate(model.truth, case_cli.controller(shape, "basis"), model.P, sim.horizon,
+    res = simulate(model.truth, controller(shape, "basis"), model.P, sim.horizon,
                    sim.step, mode="continuous", reference=model.reference().signal(shape.nyr),
                    disturbance=model.basis(), output_disturbance=model.output_disturbance(),
                    x0=model.x0(), record_x=True)  # fmt: skip
@@ -92,8 +93,8 @@ def test_sigma_adaptation_cancels_the_stage_bias() -> None:
     text = (EXAMPLES / "stage.toml").read_text()
     model = load(EXAMPLES / "stage.toml").build()
     frozen = parse(text.replace("0.0, 100.0]", "0.0, 0.0]"), "stage.toml").build()
-    learnt, fixed = (case_cli.metrics(m, case_cli.run(m)) for m in (model, frozen))
-    res = case_cli.run(model)
+    learnt, fixed = (metrics(m, run(m)) for m in (model, frozen))
+    res = run(model)
     sigma = model.case.basis.sigma[0]
     assert res.theta_hat[-1, -1] == pytest.approx(sigma, rel=0.02)
     assert learnt["e_F"] is not None and fixed["e_F"] is not None

@@ -1,4 +1,4 @@
-"""Case files (darcgen.case): one test per validation rule, units, references, the VCM case."""
+"""Case files (darcgen.cases): one test per validation rule, units, references, the VCM case."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from darcgen.case import CASES_DIR, load, parse
+from darcgen.cases import CASES_DIR, load, parse
 from darcgen.exceptions import CaseError
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "cases"
@@ -365,15 +365,15 @@ def _stage_in(time: str, output: str) -> str:
 
 
 def test_same_plant_in_other_units_gives_the_same_physical_response() -> None:
-    from darcgen import case_cli
+    from darcgen.cases import runs
 
     a = parse(_stage_in("s", "um"), "a.toml").build()
     b = parse(_stage_in("ms", "nm"), "b.toml").build()
     np.testing.assert_allclose(b.P, a.P, rtol=1e-9, atol=1e-12)
-    ma = case_cli.metrics(a, case_cli.run(a))
-    mb = case_cli.metrics(b, case_cli.run(b))
+    ma = runs.metrics(a, runs.run(a))
+    mb = runs.metrics(b, runs.run(b))
     assert ma["e_M"] is not None
-    for key, unit in case_cli.METRICS.items():
+    for key, unit in runs.METRICS.items():
         factor = 1e3 if unit == "output" else 1.0  # um -> nm
         scale = ma["e_M"] * 1e3 if unit == "output" else abs(ma[key])
         assert mb[key] == pytest.approx(ma[key] * factor, rel=1e-6, abs=1e-6 * scale), key
@@ -407,14 +407,14 @@ def test_vcm_case_is_the_study() -> None:
     assert report["minimum phase over box"].certified and report["A0 Hurwitz"].certified
 
 
-@pytest.mark.parametrize(("file", "table"), [("vcm.toml", "DEFAULT_GAINS"),
-                                           ("vcm_firmware.toml", "SAMPLED_GAINS")])  # fmt: skip
+@pytest.mark.parametrize(("file", "table"), [("vcm.toml", "continuous"),
+                                           ("vcm_firmware.toml", "sampled")])  # fmt: skip
 def test_vcm_cases_match_study_gains(file: str, table: str) -> None:
     """The shipped VCM cases' gains are the study's k = 1 sets (kept in sync by hand)."""
-    from darcgen.study import gains as study_gains
+    from darcgen.study.gains import gain_sets
     from darcgen.study.vcm import BOX
 
-    gains = getattr(study_gains, table)[1]
+    gains = gain_sets()[table][1]
     case = load(CASES_DIR / file)
     written = dict(case.gains)
     assert case.box == (BOX,)
@@ -435,23 +435,24 @@ def test_example_case_builds() -> None:
 def test_float_step_matches_double_in_scaled_units(requires_cc: str) -> None:
     """The firmware VCM case (sampled at Ts = 25 us) through the float C _step: every metric
     within 1 % of the double build (its gains were searched to agree within 0.3 %)."""
-    from darcgen import case_cli
+    from darcgen.cases import runs
+    from darcgen.pipeline import controller
 
     model = load(CASES_DIR / "vcm_firmware.toml").build()
     assert model.simulation().mode == "sampled" and model.simulation().ts == pytest.approx(0.025)
-    double = case_cli.metrics(model, case_cli.run(model))
-    single_ctl = case_cli.controller(model.shape, model.case.name, float_build=True)
-    single = case_cli.metrics(model, case_cli.run(model, ctl=single_ctl))
+    double = runs.metrics(model, runs.run(model))
+    single_ctl = controller(model.shape, model.case.name, float_build=True)
+    single = runs.metrics(model, runs.run(model, ctl=single_ctl))
     for key in ("e_M", "L2_e", "L2_u"):
         assert double[key] is not None and single[key] is not None
         assert single[key] == pytest.approx(double[key], rel=0.01), key
 
 
 def test_params_header_compiles_and_round_trips(requires_cc: str, tmp_path: Path) -> None:
-    from darcgen import case_cli
+    from darcgen.cases.design import design_files
 
     model = parse(BASE, "t.toml").build()
-    files = case_cli.design_files(model, model.report())
+    files = design_files(model, model.report())
     for name, text in files.items():
         (tmp_path / name).write_text(text)
     name = model.case.name
@@ -472,11 +473,11 @@ def test_params_header_compiles_and_round_trips(requires_cc: str, tmp_path: Path
 def test_vcm_case_reproduces_the_study() -> None:
     """The shipped case file and `darcgen vcm` are two paths to the same first-order D-ARC run
     on the 12th-order plant: the same metrics."""
-    from darcgen import case_cli
+    from darcgen.cases import runs
     from darcgen.study import vcm
 
     model = load(CASES_DIR / "vcm.toml").build()
-    from_case = case_cli.metrics(model, case_cli.run(model))
+    from_case = runs.metrics(model, runs.run(model))
     study = vcm.Study.default()
     m = vcm.simulate_case(study, 1, study.full, label="full").metrics
     for key, value in (("e_M", m.e_M_um), ("L2_e", m.L2_e_um), ("L2_u", m.L2_u_V)):

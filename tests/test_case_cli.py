@@ -1,4 +1,4 @@
-"""The case-file commands (darcgen.case_cli) through darcgen.cli.main."""
+"""The case-file commands (darcgen.cli.design, simulate, montecarlo) through darcgen.cli.main."""
 
 from __future__ import annotations
 
@@ -8,8 +8,10 @@ from pathlib import Path
 import pytest
 from test_case import BASE, BASIS_EDITS, BASIS_TABLE, EXAMPLES, case_text
 
-import darcgen.case_cli  # noqa: F401 - registers design, simulate, montecarlo
+from darcgen.cases.design import design_names
+from darcgen.cases.runs import metrics, run
 from darcgen.cli import main
+from darcgen.pipeline import controller
 
 
 def write(tmp_path: Path, text: str, name: str = "t.toml") -> str:
@@ -24,7 +26,7 @@ def test_design_writes_code_parameters_and_certificates(tmp_path: Path, capsys) 
     printed = capsys.readouterr().out
     assert "A0 Hurwitz" in printed and "minimum phase over box" in printed
     names = sorted(p.name for p in out.iterdir())
-    assert names == sorted(darcgen.case_cli._design_names("t"))
+    assert names == sorted(design_names("t"))
     record = json.loads((out / "t_params.json").read_text())
     assert record["shape"]["n"] == 2 and record["units"]["time"] == "s"
     assert "static const t_params T_PARAMS" in (out / "t_params.h").read_text()
@@ -88,17 +90,16 @@ def test_simulate_float_compares_the_float_build(requires_cc: str, tmp_path: Pat
                                                  capsys) -> None:  # fmt: skip
     """`darcgen simulate --float` on the firmware VCM case: the float C build's metrics, and
     their relative differences, which agree with the two runs done by hand."""
-    from darcgen import case_cli
-    from darcgen.case import CASES_DIR, load
+    from darcgen.cases import CASES_DIR, load
 
     out = tmp_path / "fw"
     case = CASES_DIR / "vcm_firmware.toml"
     assert main(["simulate", str(case), "--float", "--out", str(out)]) == 0
     record = json.loads((out / "vcm_firmware_simulation.json").read_text())["float"]
     model = load(case).build()
-    single_ctl = case_cli.controller(model.shape, model.case.name, float_build=True)
-    double = case_cli.metrics(model, case_cli.run(model))
-    single = case_cli.metrics(model, case_cli.run(model, ctl=single_ctl))
+    single_ctl = controller(model.shape, model.case.name, float_build=True)
+    double = metrics(model, run(model))
+    single = metrics(model, run(model, ctl=single_ctl))
     for key in ("e_M", "L2_e", "L2_u"):
         assert record["metrics"][key] == single[key]
         assert record["relative_difference"][key] == pytest.approx(single[key] / double[key] - 1)

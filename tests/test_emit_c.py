@@ -20,11 +20,9 @@ from emit_support import (
     relative_error,
 )
 
-from darcgen.cbuild import CController
-from darcgen.emit.driver import (
-    FLOAT_FLAGS,
-    SANITIZE_FLAGS,
-    STRICT_FLAGS,
+from darcgen.build.compiler import FLOAT_FLAGS, SANITIZE_FLAGS, STRICT_FLAGS
+from darcgen.build.ctypes_controller import CController
+from darcgen.build.driver import (
     build_driver,
     run_cases,
 )

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from emit_support import DISTURBED, IDS, SHAPES, design, inputs, module, name_of, rendered
 
+from darcgen.build.numpy_controller import NumpyController
 from darcgen.evaluate import Evaluator
 from darcgen.shape import Shape
-from darcgen.simulate import NumpyController
 
 ALL = [*SHAPES, DISTURBED]
 ALL_IDS = [*IDS, DISTURBED.tag]

@@ -26,8 +26,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from test_case import BASE, BASIS_EDITS, BASIS_TABLE, case_text
 
-import darcgen.case_cli as case_cli
-from darcgen.case import _SCHEMA
+import darcgen.cases.design as case_design
+import darcgen.cases.runs as case_runs
+import darcgen.cli.simulate as simulate_command
+from darcgen.cases.schema import _SCHEMA
 from darcgen.cli import main
 from darcgen.simulate import SimulationResult
 
@@ -120,10 +122,10 @@ def _fake_run(model: Any, plant: Any = None, ctl: Any = None) -> SimulationResul
 
 @pytest.fixture
 def stubbed(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(case_cli, "code_files", lambda shape, name: {f"{name}.py": "# stub\n"})
-    monkeypatch.setattr(case_cli, "run", _fake_run)
-    monkeypatch.setattr(case_cli, "controller", lambda shape, name, float_build=False: None)
-    monkeypatch.setattr(case_cli, "_plot_png", lambda model, res: b"\x89PNG stub")
+    monkeypatch.setattr(case_design, "code_files", lambda shape, name: {f"{name}.py": "# stub\n"})
+    monkeypatch.setattr(case_runs, "run", _fake_run)
+    monkeypatch.setattr(case_runs, "controller", lambda shape, name, float_build=False: None)
+    monkeypatch.setattr(simulate_command, "_plot_png", lambda model, res: b"\x89PNG stub")
 
 
 def _expected(command: str, name: str) -> set[str]:

@@ -15,11 +15,13 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from darcgen import simulate as simmod
-from darcgen.cbuild import CController
+from darcgen import pipeline
+from darcgen.build.ctypes_controller import CController
+from darcgen.build.numpy_controller import NumpyController
 from darcgen.exceptions import CompilerError, ParameterError, ShapeError
+from darcgen.pipeline import load_controller
 from darcgen.shape import Shape
-from darcgen.simulate import NumpyController, SimulationResult, load_controller, simulate
+from darcgen.simulate import SimulationResult, simulate
 
 
 def _load_fake():
@@ -342,7 +344,7 @@ def test_load_controller_prefers_c_and_falls_back_without_compiler(monkeypatch, 
     assert isinstance(load_controller(mod, src), CController)
     assert isinstance(load_controller(mod, src, prefer="numpy"), NumpyController)
     assert isinstance(load_controller(c_sources=src, shape=S1), CController)
-    monkeypatch.setattr(simmod, "find_compiler", lambda: None)
+    monkeypatch.setattr(pipeline, "find_compiler", lambda: None)
     assert isinstance(load_controller(mod, src), NumpyController)
     with pytest.raises(CompilerError, match="no C compiler"):
         load_controller(c_sources=src, shape=S1)

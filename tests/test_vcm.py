@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 
@@ -10,15 +11,18 @@ import control
 import numpy as np
 import pytest
 
-from darcgen.cbuild import find_compiler
+from darcgen.analysis.families import box_member, perturb_full, scale_modes, theta_box
+from darcgen.analysis.metrics import tracking_metrics
+from darcgen.analysis.references import RestToRest
+from darcgen.build.compiler import find_compiler
+from darcgen.cli import vcm as vcm_command
 from darcgen.exceptions import ParameterError
 from darcgen.plant import vcm_data
 from darcgen.study import vcm
-from darcgen.study.gains import DEFAULT_GAINS
-from darcgen.study.plants import input_floor, perturb_full, sample_reduced, scale_modes
-from darcgen.study.scenario import RestToRest, Scenario, tracking_metrics
+from darcgen.study.gains import gain_sets
+from darcgen.study.plants import input_floor
 
-SCENARIO = Scenario.from_case(vcm_data())
+SCENARIO = vcm.Study.default().scenario
 PAPER = vcm_data()["paper_results"]
 
 
@@ -65,7 +69,7 @@ def test_reference_is_rest_to_rest_and_smooth_below_order_q(q):
 
 def test_quintic_is_smart_and_laws_beyond_its_order_are_refused():
     assert RestToRest(1.0, 1.0, 3).poly.coef.tolist() == pytest.approx([0, 0, 0, 10, -15, 6])
-    quintic = Scenario.from_case(vcm_data(), profile_order=3)
+    quintic = dataclasses.replace(SCENARIO, profile_order=3)
     quintic.reference(4)  # N = 3 needs y_r''': bounded
     with pytest.raises(ParameterError, match="impulses"):
         quintic.reference(5)  # N = 4 needs y_r'''': impulses
@@ -113,7 +117,7 @@ def test_reduced_family_stays_in_the_box(study):
     lo, hi = (study.design.theta - study.box * abs(study.design.theta),
               study.design.theta + study.box * abs(study.design.theta))  # fmt: skip
     for _ in range(5):
-        theta = vcm._plant_theta(sample_reduced(study.design.theta, study.box, rng))
+        theta = vcm._plant_theta(box_member(*theta_box(study.design.theta, study.box), 4, 3, rng))
         assert np.all((lo <= theta) & (theta <= hi))
 
 
@@ -131,7 +135,7 @@ def test_input_floor_rules_out_the_papers_voltage_on_the_full_model(study):
 
 def test_gains_check_their_sizes(study):
     with pytest.raises(ParameterError, match="N = 2 steps"):
-        DEFAULT_GAINS[0].parameters(study.shape(1), study.design.theta, study.box)
+        gain_sets()["continuous"][0].parameters(study.shape(1), study.design.theta, study.box)
 
 
 def test_first_order_darc_meets_the_papers_set1_on_both_plants(study):
@@ -146,7 +150,8 @@ def test_first_order_darc_meets_the_papers_set1_on_both_plants(study):
 
 
 def test_unstable_configuration_is_reported_not_raised(study):
-    wild = DEFAULT_GAINS[1].with_(observer_poles=(-40.0, -45.0, -50.0, -55.0), f=(50.0, 50.0))
+    wild = gain_sets()["continuous"][1].with_(observer_poles=(-40.0, -45.0, -50.0, -55.0),
+                                              f=(50.0, 50.0))
     case = vcm.simulate_case(study, 1, study.full, gains=wild)
     assert not case.result.stable and case.metrics is None
     record = case.record(study.scenario)
@@ -166,9 +171,9 @@ def test_monte_carlo_does_not_depend_on_the_worker_count(study):
 
 def test_results_json_schema_and_report(tmp_path, capsys):
     args = argparse.ArgumentParser()
-    vcm.configure_parser(args)
+    vcm_command.configure(args)
     options = args.parse_args(["--out", str(tmp_path), "--samples", "2", "--workers", "1"])
-    assert vcm.main(options) == 0
+    assert vcm_command.run(options) == 0
     assert "D-ARC k=1" in capsys.readouterr().out
     results = json.loads((tmp_path / "results.json").read_text())
     assert len(results["hankel_singular_values"]) == 12

@@ -1,8 +1,11 @@
-"""Writing rendered files to disk all at once, and checking committed files against a render.
+"""The one atomic writer: rendered files to disk all at once, and checks against a render.
 
 A generated directory is never half-written: the files go into a fresh directory next to the
-target, which then replaces the target by renames. A directory that holds files darcgen would
-not write is refused, so a mistyped ``--out .`` cannot replace someone's work.
+target, which then replaces the target by renames (:func:`write_tree`). A directory that holds
+files darcgen would not write is refused, so a mistyped ``--out .`` cannot replace someone's
+work. A single file (a study's results, a figure) is written to a temporary file beside it and
+renamed over it (:func:`write_file`). Text is UTF-8 with ``\n`` line ends; bytes are written
+as they are.
 """
 
 from __future__ import annotations
@@ -19,8 +22,9 @@ from ..exceptions import OutputError
 _DISPOSABLE = frozenset({"__pycache__"})
 
 
-def write_tree(files: Mapping[str, str], out: str | os.PathLike[str], owned: Iterable[str]) -> None:
-    """Make directory ``out`` hold exactly ``files`` (name -> text), atomically.
+def write_tree(files: Mapping[str, str | bytes], out: str | os.PathLike[str],
+               owned: Iterable[str]) -> None:  # fmt: skip
+    """Make directory ``out`` hold exactly ``files`` (name -> text or bytes), atomically.
 
     Parameters
     ----------
@@ -52,14 +56,45 @@ def write_tree(files: Mapping[str, str], out: str | os.PathLike[str], owned: Ite
         raise OutputError(f"cannot write to {target}: {exc.strerror or exc}") from exc
     try:
         os.chmod(staging, 0o777 & ~_umask())
-        for fname, text in files.items():
-            with open(staging / fname, "w", encoding="utf-8", newline="\n") as fh:
-                fh.write(text)
+        for fname, data in files.items():
+            _put(staging / fname, data)
         _swap(staging, target)
     except OSError as exc:
         raise OutputError(f"cannot write to {target}: {exc.strerror or exc}") from exc
     finally:
         shutil.rmtree(staging, ignore_errors=True)
+
+
+def write_file(path: str | os.PathLike[str], data: str | bytes) -> None:
+    """Replace file ``path`` by ``data`` atomically (readers see the old file or the new one).
+
+    Raises
+    ------
+    OutputError
+        The directory of ``path`` is missing or cannot be written.
+    """
+    target = Path(path)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", dir=target.parent)
+        os.close(fd)
+    except OSError as exc:
+        raise OutputError(f"cannot write to {target.parent}: {exc.strerror or exc}") from exc
+    try:
+        os.chmod(tmp, 0o666 & ~_umask())
+        _put(Path(tmp), data)
+        os.replace(tmp, target)
+    except OSError as exc:
+        raise OutputError(f"cannot write {target}: {exc.strerror or exc}") from exc
+    finally:
+        Path(tmp).unlink(missing_ok=True)
+
+
+def _put(path: Path, data: str | bytes) -> None:
+    if isinstance(data, bytes):
+        path.write_bytes(data)
+        return
+    with open(path, "w", encoding="utf-8", newline="\n") as fh:
+        fh.write(data)
 
 
 def stale_files(files: Mapping[str, str], out: str | os.PathLike[str],

@@ -4,14 +4,12 @@ The paper's Table 4 does not carry over: it is written for its non-smooth robust
 seconds, and violates its own Lemma 1 (method.md section 4). darcgen's gains, in ms/um/V, were
 chosen by the procedure in :mod:`darcgen.study.vcm` (module docstring, repeated in
 ``report.md``) and live in ``darcgen/data/vcm_gains.toml``: one table per gain set and dynamic
-order k, read into :data:`DEFAULT_GAINS` (continuous time, the comparison),
-:data:`SAMPLED_GAINS` (first-order D-ARC tuned for the 25 us sampled-data loop) and
-:data:`ALTERNATIVE_GAINS` (the other side of the Lemma-1 trade-off).
+order k, read on first use by :func:`gain_sets`.
 """
 
 from __future__ import annotations
 
-import math
+import functools
 import tomllib
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
@@ -19,16 +17,15 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..analysis.families import theta_box
+from ..cases import parameters
 from ..exceptions import CaseError, ParameterError
 from ..shape import Shape
-from .plants import theta_box
 
 __all__ = [
-    "ALTERNATIVE_GAINS",
-    "DEFAULT_GAINS",
     "GAINS_PATH",
-    "SAMPLED_GAINS",
     "Gains",
+    "gain_sets",
     "load_gains",
 ]
 
@@ -69,7 +66,8 @@ class Gains:
     r: tuple[float, ...]
 
     def parameters(self, shape: Shape, theta: ArrayLike, box: float) -> Array:
-        """The flat parameter vector P (contract.md layout) for the box ``theta -+ box |theta|``.
+        """The flat parameter vector P (contract.md layout) for the box ``theta -+ box |theta|``
+        (:func:`darcgen.cases.parameters`, as for a case file).
 
         Raises
         ------
@@ -77,37 +75,10 @@ class Gains:
             A per-step tuple whose length is not N, or a theta/gamma/pole count that does not
             fit the shape.
         """
-        th = np.asarray(theta, dtype=float)
-        if th.shape != (shape.ntheta,) or len(self.gamma) != shape.ntheta:
-            raise ParameterError(
-                f"shape {shape.tag} needs {shape.ntheta} theta and gamma entries, got "
-                f"{th.size} and {len(self.gamma)}"
-            )
-        if len(self.observer_poles) != shape.n:
-            raise ParameterError(
-                f"shape {shape.tag} needs {shape.n} observer poles, got {len(self.observer_poles)}"
-            )
-        lo, hi = theta_box(th, box)
-        values: dict[str, ArrayLike] = {
-            "k_obs": np.real(np.poly(self.observer_poles))[1:],
-            "theta_min": lo,
-            "theta_max": hi,
-            "gamma": self.gamma,
-            "w": self.w_scale * math.sqrt(shape.ntheta) * (hi - lo),
-            "delta": self.delta,
-        }
-        for name in ("f", "g", "kappa", "d", "r"):
-            per_step = getattr(self, name)
-            if len(per_step) != shape.nsteps:
-                raise ParameterError(
-                    f"gains {name} has {len(per_step)} entries; shape {shape.tag} has "
-                    f"N = {shape.nsteps} steps"
-                )
-            values[name] = per_step
-        P = np.zeros(shape.np)
-        for name, sl in shape.param_slices.items():
-            P[sl] = values[name]
-        return P
+        lo, hi = theta_box(theta, box)
+        return parameters(shape, lo, hi, asdict(self),
+                          lambda key, rule: ParameterError(f"gains {key}: {rule} (shape "
+                                                           f"{shape.tag})"))  # fmt: skip
 
     def as_dict(self) -> dict[str, object]:
         return asdict(self)
@@ -152,12 +123,12 @@ def load_gains(path: str | Path = GAINS_PATH) -> dict[str, dict[int, Gains]]:
     return out
 
 
-_SETS = load_gains()
-#: The chosen constants per dynamic order k (0 = conventional ARC), continuous time.
-DEFAULT_GAINS: dict[int, Gains] = _SETS["continuous"]
-#: First-order D-ARC tuned by the same procedure for the sampled-data loop (Ts = 25 us, ZOH,
-#: the emitted ``_step``); the continuous-time sets lose stability when sampled.
-SAMPLED_GAINS: dict[int, Gains] = _SETS["sampled"]
-#: The other side of the Lemma-1 trade-off (continuous time): k = 1 searched without the
-#: condition, k = 2 and k = 3 with it.
-ALTERNATIVE_GAINS: dict[int, Gains] = _SETS["alternative"]
+@functools.cache
+def gain_sets() -> dict[str, dict[int, Gains]]:
+    """The shipped gain sets (read once, on first use): ``"continuous"``, the chosen constants
+    per dynamic order k (0 = conventional ARC) in continuous time; ``"sampled"``, first-order
+    D-ARC tuned by the same procedure for the sampled-data loop (Ts = 25 us, ZOH, the emitted
+    ``_step``; the continuous-time sets lose stability when sampled); ``"alternative"``, the
+    other side of the Lemma-1 trade-off (continuous time: k = 1 searched without the condition,
+    k = 2 and k = 3 with it)."""
+    return load_gains()

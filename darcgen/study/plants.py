@@ -1,16 +1,9 @@
-"""The plants of the VCM study: truth, design model, and the uncertain families around them.
+"""The plants of the VCM study: truth and design model, and what inputs they permit.
 
 * :func:`full_model`: the seed's 12th-order model (biproper, non-minimum phase) in ms/um/V.
 * :func:`design_model`: its order-4 optimal Hankel-norm approximation without feedthrough
   (strictly proper, relative degree 1), the model the controllers are derived for.
-* :func:`sample_reduced`: a plant of the design model's structure with theta drawn uniformly in
-  the parameter box (the "reduced" Monte Carlo family).
-* :func:`perturb_full`: the 12th-order model with every resonance's natural frequency and
-  damping ratio scaled by independent factors in [1 - frac, 1 + frac], modal constants fixed
-  (the "full" Monte Carlo family). Fixing the modal constants, as in the paper's
-  ``G_v = sum A_i / (s^2 + 2 xi_i omega_i s + omega_i^2)``, means a 10 % lower first resonance
-  raises the static gain by about 11 %: the family varies the gain (about 85..104 um/V
-  against the nominal 93.6) as well as the resonances.
+* the uncertain families around them are :mod:`darcgen.analysis.families`.
 * :func:`input_floor`: the least input RMS with which *any* input sequence (open loop, non-causal,
   knowing the plant exactly) reaches a given RMS tracking error; it shows which L2[u] targets
   a plant permits at all.
@@ -20,25 +13,23 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import control
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..exceptions import ParameterError
-from ..plant import canonical_coefficients, observer_form, scale_time, theta_true, vcm_full_model
+from ..analysis.metrics import TIME_UNIT_S
+from ..plant import canonical_coefficients, scale_time, theta_true, vcm_full_model
 from ..reduction import hankel_norm, hankel_norm_approx, hankel_singular_values, hinf_norm
-from .scenario import TIME_UNIT_S
+
+if TYPE_CHECKING:
+    import control
 
 __all__ = [
     "DesignModel",
     "design_model",
     "full_model",
     "input_floor",
-    "perturb_full",
-    "sample_reduced",
-    "scale_modes",
-    "theta_box",
 ]
 
 Array = NDArray[np.float64]
@@ -80,6 +71,8 @@ class DesignModel:
 
     def poles_zeros(self) -> tuple[Array, Array]:
         """Poles and zeros in rad/s (the paper's Table 3 units)."""
+        import control
+
         poles = np.linalg.eigvals(np.asarray(self.sys.A)) / TIME_UNIT_S
         zeros = np.asarray(control.zeros(self.sys)) / TIME_UNIT_S
         return _sorted(poles), _sorted(zeros)
@@ -121,94 +114,6 @@ def design_model(full: control.StateSpace | None = None) -> DesignModel:
     )
 
 
-def theta_box(theta: ArrayLike, box: float) -> tuple[Array, Array]:
-    """``theta -+ box |theta|``: the parameter box of relative half-width ``box``."""
-    th = np.asarray(theta, dtype=float)
-    if not 0.0 < box < 1.0:
-        raise ParameterError(f"relative box half-width must be in (0, 1), got {box}")
-    return th - box * np.abs(th), th + box * np.abs(th)
-
-
-def sample_reduced(theta: ArrayLike, box: float, rng: np.random.Generator) -> control.StateSpace:
-    """A plant with the design model's structure, theta drawn uniformly in the box.
-
-    Returned in observer canonical form (method.md section 1), whose matrices hold the
-    coefficients themselves (well scaled in ms units). Some draws are open-loop unstable (the
-    design model's lightly damped zero pair sits almost on a pole pair, and independent
-    coefficient changes split them); the controllers must cope with that.
-    """
-    lo, hi = theta_box(theta, box)
-    draw = rng.uniform(lo, hi)
-    n = (draw.size + 1) // 2  # relative degree 1: n_theta = 2 n
-    a_m, b_m, c_m = observer_form(-draw[:n], draw[n:])
-    return control.ss(a_m, b_m, c_m, np.zeros((1, 1)))
-
-
-def _modes(sys: control.StateSpace) -> tuple[NDArray[np.complex128], NDArray[np.complex128], float]:
-    """Poles (Im > 0 of each pair), their residues, and D, of a plant with complex poles only."""
-    a, b, c, d = (np.asarray(m, dtype=float) for m in (sys.A, sys.B, sys.C, sys.D))
-    lam, vec = np.linalg.eig(a)
-    residues = (c @ vec)[0] * np.linalg.solve(vec, b)[:, 0]
-    upper = lam.imag > 0
-    if 2 * int(np.sum(upper)) != lam.size:
-        raise ParameterError("perturb_full needs a plant whose poles are all complex pairs")
-    return lam[upper], residues[upper], float(d[0, 0])
-
-
-def _from_modes(
-    poles: NDArray[np.complex128], residues: NDArray[np.complex128], d: float
-) -> control.StateSpace:
-    """Real modal realization of ``d + sum 2 Re(R / (s - p))`` (one 2x2 block per pair)."""
-    n = 2 * poles.size
-    a_m, b_m, c_m = np.zeros((n, n)), np.zeros((n, 1)), np.zeros((1, n))
-    for i, (p, r) in enumerate(zip(poles, residues, strict=True)):
-        j, sigma, omega = 2 * i, p.real, p.imag
-        # 2 Re(R / (s - p)) = (beta1 s + beta0) / den; (sI - A)^-1 [0, 1]^T = [omega, s - sigma]
-        beta1, beta0 = 2.0 * r.real, -2.0 * (r * np.conj(p)).real
-        c_raw = np.array([(beta0 + beta1 * sigma) / omega, beta1])
-        g = float(np.sqrt(np.linalg.norm(c_raw))) or 1.0
-        a_m[j : j + 2, j : j + 2] = [[sigma, omega], [-omega, sigma]]
-        b_m[j + 1, 0] = g
-        c_m[0, j : j + 2] = c_raw / g
-    return control.ss(a_m, b_m, c_m, [[d]])
-
-
-def scale_modes(
-    full: control.StateSpace, omega_factors: ArrayLike, zeta_factors: ArrayLike
-) -> control.StateSpace:
-    """The full model with mode i's omega_i and zeta_i multiplied by the given factors.
-
-    Modes are ordered by natural frequency; modal constants (residues) and the feedthrough are
-    kept (see the module docstring for what that implies for the static gain). Scalars apply
-    to every mode.
-    """
-    poles, residues, d = _modes(full)
-    order = np.argsort(np.abs(poles))
-    poles, residues = poles[order], residues[order]
-    omega = np.abs(poles) * np.broadcast_to(np.asarray(omega_factors, dtype=float), poles.shape)
-    zeta = np.minimum(
-        -poles.real / np.abs(poles) * np.broadcast_to(np.asarray(zeta_factors, float), poles.shape),
-        0.999,
-    )
-    if np.any(omega <= 0) or np.any(zeta <= 0):
-        raise ParameterError("scaled modes need positive natural frequencies and dampings")
-    return _from_modes(-zeta * omega + 1j * omega * np.sqrt(1.0 - zeta**2), residues, d)
-
-
-def perturb_full(
-    full: control.StateSpace, frac: float, rng: np.random.Generator
-) -> control.StateSpace:
-    """:func:`scale_modes` with independent factors drawn uniformly in [1 - frac, 1 + frac]."""
-    if not 0.0 <= frac < 1.0:
-        raise ParameterError(f"perturbation fraction must be in [0, 1), got {frac}")
-    count = _modes(full)[0].size
-    return scale_modes(
-        full,
-        rng.uniform(1.0 - frac, 1.0 + frac, count),
-        rng.uniform(1.0 - frac, 1.0 + frac, count),
-    )
-
-
 def input_floor(
     sys: control.StateSpace,
     reference: Callable[[ArrayLike], Array],
@@ -239,6 +144,8 @@ def input_floor(
     float
         The input RMS (V).
     """
+    import control
+
     steps = int(round(horizon / dt))
     t = np.arange(steps + 1) * dt
     disc = control.c2d(sys, dt, "zoh")

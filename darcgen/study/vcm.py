@@ -62,54 +62,50 @@ would report a failure to converge as an unstable run. For k >= 1 the input is a
 state and there is no loop. The same runs are repeated in sampled data (ZOH at Ts = 25 us,
 the emitted ``_step``, y_j = C x_j + D u_{j-1}, the firmware setting): the continuous-time gains
 lose stability there, and a set tuned by the same procedure for the sampled loop
-(:data:`~darcgen.study.gains.SAMPLED_GAINS`, whose float C build stays within 0.3 % of the
-double one) reaches 2.3 times the paper's e_M, so Table 5 presupposes a continuous-time (or
+(``gain_sets()["sampled"]`` of :mod:`darcgen.study.gains`, whose float C build stays within
+0.3 % of the double one) reaches 2.3 times the paper's e_M, so Table 5 presupposes a continuous-time (or
 much faster) implementation.
 """
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import errno
 import functools
 import json
 import math
 import os
-import sys
-import tempfile
 import time
 from collections.abc import Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import control
 import numpy as np
 
-from ..cbuild import find_compiler
+from ..analysis.families import box_member, perturb_full, theta_box
+from ..analysis.metrics import TIME_UNIT_S, Metrics, Scenario, tracking_metrics
+from ..analysis.montecarlo import Progress, run_jobs, summarize
+from ..build.compiler import find_compiler
+from ..cases import CASES_DIR, load
 from ..certificates import certify
+from ..emit.output import write_file
 from ..exceptions import OutputError, ParameterError
+from ..pipeline import controller as emitted_controller
 from ..plant import vcm_data
 from ..shape import Shape
-from ..simulate import Controller, SimulationResult, emitted_controller, simulate
-from .gains import ALTERNATIVE_GAINS, DEFAULT_GAINS, SAMPLED_GAINS, Gains
-from .plants import (
-    DESIGN_ORDER,
-    DesignModel,
-    design_model,
-    input_floor,
-    perturb_full,
-    sample_reduced,
-)
-from .scenario import TIME_UNIT_S, Metrics, Scenario, tracking_metrics
+from ..simulate import Controller, SimulationResult, simulate
+from .gains import Gains, gain_sets
+from .plants import DESIGN_ORDER, DesignModel, design_model, input_floor
+from .report import Trace, write_markdown
+
+if TYPE_CHECKING:
+    import control
 
 __all__ = [
     "CONTROLLERS",
     "Study",
     "build_controller",
-    "configure_parser",
-    "main",
     "monte_carlo",
     "run",
     "simulate_case",
@@ -133,21 +129,17 @@ BOX = 0.1
 SET1 = 0
 _FAMILIES = ("reduced", "full")
 _RECORD_METRICS = ("e_M_um", "L2_e_um", "L2_u_V")
-#: The paper's Table 5 ("Set 1") RMS tracking error, at which the input floor is evaluated.
-PAPER_L2E_UM = float(vcm_data()["paper_results"]["set1"]["L2_e_um"])
 
 
 # -- controllers --------------------------------------------------------------------------------
 
 
-@functools.cache
 def build_controller(k: int, prefer: str = "c", float_build: bool = False) -> Controller:
-    """The emitted controller of dynamic order ``k`` for the 4th-order design model.
+    """The emitted controller of dynamic order ``k`` for the 4th-order design model, ``vcm_k<k>``.
 
-    The one place where the study's controllers are made: derive, render NumPy and C99,
-    compile the C with the closed-loop harness (content-addressed cache, so each design is
-    compiled once per machine) and load it; without a C compiler the emitted NumPy module is
-    used. Cached per process.
+    Made by :func:`darcgen.pipeline.controller` (derive, render NumPy and C99, compile the C
+    with the closed-loop harness into the content-addressed cache, load; the emitted NumPy
+    module without a C compiler), which caches it per process.
 
     Parameters
     ----------
@@ -161,7 +153,7 @@ def build_controller(k: int, prefer: str = "c", float_build: bool = False) -> Co
     Returns
     -------
     Controller
-        A :class:`~darcgen.cbuild.CController` with the harness, or a
+        A :class:`~darcgen.build.ctypes_controller.CController` with the harness, or a
         :class:`~darcgen.simulate.NumpyController`.
 
     Raises
@@ -183,16 +175,14 @@ class Study:
     full: control.StateSpace
     design: DesignModel
     scenario: Scenario
-    gains: dict[int, Gains] = field(default_factory=lambda: dict(DEFAULT_GAINS))
+    gains: dict[int, Gains] = field(default_factory=lambda: dict(gain_sets()["continuous"]))
     box: float = BOX
 
     @classmethod
     def default(cls, profile_order: int = 4) -> Study:
         """The study of the shipped case file ``darcgen/cases/vcm.toml`` (truth plant, seek,
-        horizon, runout, in internal units) with :data:`DEFAULT_GAINS`; only the track pitch,
-        which a generic case file has no key for, comes from the paper's data."""
-        from ..case import CASES_DIR, load
-
+        horizon, runout, in internal units) with the continuous-time gains; only the track
+        pitch, which a generic case file has no key for, comes from the paper's data."""
         model = load(CASES_DIR / "vcm.toml").build()
         ref, sim, runout = model.reference(), model.simulation(), model.disturbance()
         pitch = float(vcm_data()["seek"]["track_pitch_um"])
@@ -219,7 +209,8 @@ class Study:
         """Member ``index`` of a Monte Carlo family, the same for every worker count."""
         rng = np.random.default_rng([seed, _FAMILIES.index(family), index])
         if family == "reduced":
-            return sample_reduced(self.design.theta, self.box, rng)
+            n = self.design.a.size  # relative degree 1: m = n - 1
+            return box_member(*theta_box(self.design.theta, self.box), n, n - 1, rng)
         return perturb_full(self.full, MODAL_FRACTION, rng)
 
 
@@ -335,30 +326,6 @@ def simulate_case(
 # -- Monte Carlo --------------------------------------------------------------------------------
 
 
-class _Progress:
-    """A one-line progress bar on stderr (``[#####.....] 12/64 runs``); silent when disabled."""
-
-    def __init__(self, total: int, label: str, enabled: bool = True, width: int = 30) -> None:
-        self.total, self.label, self.enabled, self.width = max(total, 1), label, enabled, width
-        self.done = 0
-        self._draw()
-
-    def advance(self, n: int = 1) -> None:
-        self.done += n
-        self._draw()
-        if self.done >= self.total and self.enabled:
-            sys.stderr.write("\n")
-            sys.stderr.flush()
-
-    def _draw(self) -> None:
-        if not self.enabled:
-            return
-        filled = self.width * self.done // self.total
-        bar = "#" * filled + "." * (self.width - filled)
-        sys.stderr.write(f"\r{self.label} [{bar}] {self.done}/{self.total}")
-        sys.stderr.flush()
-
-
 @functools.cache
 def _worker_study(gains: tuple[tuple[int, Gains], ...], box: float, profile_order: int) -> Study:
     base = Study.default(profile_order)
@@ -366,17 +333,15 @@ def _worker_study(gains: tuple[tuple[int, Gains], ...], box: float, profile_orde
 
 
 def _mc_task(
-    spec: tuple[tuple[tuple[int, Gains], ...], float, int],
-    ks: tuple[int, ...],
-    family: str,
-    indices: tuple[int, ...],
-    seed: int,
+    task: tuple[tuple[tuple[tuple[int, Gains], ...], float, int], tuple[int, ...], str,
+                tuple[int, ...], int],
 ) -> list[dict[str, Any]]:
     """Run every controller in ``ks`` on members ``indices`` of one family (a worker's job).
 
     Top level and fed with plain data so that it pickles: the worker rebuilds the study and
     loads its controllers from the disk cache of compiled designs.
     """
+    spec, ks, family, indices, seed = task
     study = _worker_study(*spec)
     rows = []
     for index in indices:
@@ -396,15 +361,11 @@ def _mc_task(
 def _summary(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """Median ("typical") and per-metric maximum ("worst", with the [family, index] of the plant
     where it occurs) over the stable rows."""
-    stable = [r for r in rows if r["stable"]]
-    out: dict[str, Any] = {"samples": len(rows), "unstable": len(rows) - len(stable)}
-    out["typical"] = {key: float(np.median([r[key] for r in stable])) if stable else None
-                      for key in _RECORD_METRICS}  # fmt: skip
-    worst = {key: max(stable, key=lambda r, key=key: r[key]) if stable else None
-             for key in _RECORD_METRICS}  # fmt: skip
-    out["worst"] = {key: r[key] if r else None for key, r in worst.items()}
-    out["worst_at"] = {key: [r["family"], r["index"]] if r else None for key, r in worst.items()}
-    return out
+    stats = summarize(rows, _RECORD_METRICS)
+    where = {key: None if r is None else [r["family"], r["index"]]
+             for key, r in stats.worst_row.items()}  # fmt: skip
+    return {"samples": stats.samples, "unstable": stats.samples - stats.stable,
+            "typical": stats.median, "worst": stats.worst, "worst_at": where}  # fmt: skip
 
 
 def monte_carlo(
@@ -461,21 +422,14 @@ def monte_carlo(
     chunk = max(1, math.ceil(samples / (4 * workers)))
     jobs = [(family, tuple(range(i, min(i + chunk, samples))))
             for family in _FAMILIES for i in range(0, samples, chunk)]  # fmt: skip
-    bar = _Progress(2 * samples, title, progress)
-    rows: list[dict[str, Any]] = []
-    if workers == 1:
-        for family, indices in jobs:
-            rows += _mc_task(spec, ks, family, indices, seed)
-            bar.advance(len(indices))
-    else:
+    if workers > 1:
         for k in ks:  # compile once here, so the workers only load from the disk cache
             build_controller(k)
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = {pool.submit(_mc_task, spec, ks, family, indices, seed): len(indices)
-                       for family, indices in jobs}  # fmt: skip
-            for future in as_completed(futures):
-                rows += future.result()
-                bar.advance(futures[future])
+    tasks = [(spec, ks, family, indices, seed) for family, indices in jobs]
+    rows = [row for part in run_jobs(_mc_task, tasks, workers=workers,
+                                     progress=Progress(2 * samples, title, progress),
+                                     weight=lambda task: len(task[3]))
+            for row in part]  # fmt: skip
     controllers = {}
     for k in ks:
         mine = [r for r in rows if r["k"] == k]
@@ -495,6 +449,8 @@ def _roots(values: Iterable[complex]) -> list[list[float]]:
 
 def _reduction_summary(study: Study) -> dict[str, Any]:
     """Table 2 and Table 3 of the paper, recomputed (rates in rad/s, gains in um/V)."""
+    import control
+
     dm = study.design
     poles, zeros = dm.poles_zeros()
     return {
@@ -564,19 +520,6 @@ def _plain(value: Any) -> Any:
     return value
 
 
-def _write_json(path: Path, data: Any) -> None:
-    """Write JSON atomically (a temporary file in the same directory, then os.replace)."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(_plain(data), fh, indent=1, allow_nan=False)
-            fh.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def run(
     out_dir: str | os.PathLike[str],
     samples: int = DEFAULT_SAMPLES,
@@ -608,8 +551,6 @@ def run(
     dict
         The content of results.json.
     """
-    from .. import report  # matplotlib is only needed here
-
     start = time.perf_counter()
     out = Path(out_dir)
     try:  # before the expensive part: an unwritable output is the user's to fix first
@@ -622,7 +563,7 @@ def run(
     study = Study.default()
     results, cases = _tables(study, seed)
     mc = monte_carlo(study, samples, workers=workers, seed=seed, progress=progress)
-    other = _with_gains(study, ALTERNATIVE_GAINS)
+    other = _with_gains(study, gain_sets()["alternative"])
     mc_other = monte_carlo(
         other, samples, workers=workers, seed=seed, progress=progress, title="alternatives"
     )
@@ -641,13 +582,13 @@ def run(
     results["input_floor_V"] = _floors(study, study.plant(family, index, seed))
     if figures:
         traces = {label: _trace(cases[(k, "full")], study) for k, label in CONTROLLERS.items()}
-        results["figures"] = report.figures(
+        results["figures"] = figures(
             out, study.full, study.design.sys, traces, study.shape(1).theta_names()
         )
     results["elapsed_s"] = time.perf_counter() - start
     if figures:
-        report.write_markdown(out, results, procedure_text())
-    _write_json(out / "results.json", results)
+        write_markdown(out, results, procedure_text())
+    write_file(out / "results.json", json.dumps(_plain(results), indent=1, allow_nan=False) + "\n")
     return results
 
 
@@ -655,7 +596,7 @@ def _with_gains(study: Study, gains: dict[int, Gains], profile_order: int | None
     """``study`` with other gain sets (and, optionally, another reference profile)."""
     scenario = study.scenario
     if profile_order is not None:
-        scenario = Scenario.from_case(vcm_data(), profile_order)
+        scenario = dataclasses.replace(scenario, profile_order=profile_order)
     return Study(study.full, study.design, scenario, dict(gains), study.box)
 
 
@@ -664,7 +605,7 @@ def _tables(study: Study, seed: int) -> tuple[dict[str, Any], dict[tuple[int, st
     comparison in continuous time and in sampled data, the quintic and the alternatives."""
     runs, cases = comparison(study, seed=seed)
     sampled = comparison(study, "sampled", seed=seed)[0]
-    tuned = _with_gains(study, SAMPLED_GAINS)
+    tuned = _with_gains(study, gain_sets()["sampled"])
     sampled += comparison(tuned, "sampled", "sampled-tuned", seed)[0]
     if find_compiler() is not None:  # what firmware runs: the float C build, 12th-order model
         single = simulate_case(tuned, 1, study.full, mode="sampled",
@@ -676,7 +617,7 @@ def _tables(study: Study, seed: int) -> tuple[dict[str, Any], dict[tuple[int, st
         for k in study.gains
         if k + 1 <= quintic.scenario.profile_order
     ]
-    other = _with_gains(study, ALTERNATIVE_GAINS)
+    other = _with_gains(study, gain_sets()["alternative"])
     alternatives = comparison(other, label="alternative", seed=seed)[0]
     for record in alternatives:
         record["certificates"] = _certified(other, record["k"])
@@ -717,22 +658,21 @@ def _tables(study: Study, seed: int) -> tuple[dict[str, Any], dict[tuple[int, st
 def _floors(study: Study, worst_l2u_plant: control.StateSpace) -> dict[str, float]:
     """:func:`input_floor` at the paper's L2[e] for the table's plants, both profiles, and the
     Monte Carlo plant with the largest L2[u]."""
+    l2e = float(vcm_data()["paper_results"]["set1"]["L2_e_um"])  # the paper's Table 5 "Set 1"
     sc, quintic = study.scenario, _with_gains(study, {}, profile_order=3).scenario
     floors = {
-        f"{label}_{name}": input_floor(plant, ref.reference(1), ref.horizon, PAPER_L2E_UM)
+        f"{label}_{name}": input_floor(plant, ref.reference(1), ref.horizon, l2e)
         for label, plant in (("full", study.full), ("reduced", study.design.sys))
         for name, ref in (("septic", sc), ("quintic", quintic))
     }
     floors["mc_worst_L2_u_plant"] = input_floor(
-        worst_l2u_plant, sc.reference(1), sc.horizon, PAPER_L2E_UM
+        worst_l2u_plant, sc.reference(1), sc.horizon, l2e
     )
-    return floors | {"at_L2_e_um": PAPER_L2E_UM}
+    return floors | {"at_L2_e_um": l2e}
 
 
 def _trace(case: Case, study: Study) -> Any:
     """A run's signals in report units, for :mod:`darcgen.report`."""
-    from ..report import Trace
-
     res = case.result
     return Trace(
         time_s=res.time * TIME_UNIT_S,
@@ -753,64 +693,3 @@ def procedure_text() -> str:
     end = doc.index("Simulation mode", start)
     lines = doc[start:end].strip().splitlines()[2:]  # drop the title and its underline
     return "\n".join(lines).strip()
-
-
-# -- command line -------------------------------------------------------------------------------
-
-
-def configure_parser(parser: argparse.ArgumentParser) -> None:
-    """Add the flags of ``darcgen vcm`` to ``parser``."""
-    parser.add_argument(
-        "--out",
-        type=Path,
-        default=Path("vcm-study"),
-        metavar="DIR",
-        help="output directory (default ./vcm-study)",
-    )
-    parser.add_argument(
-        "--samples",
-        type=int,
-        default=DEFAULT_SAMPLES,
-        metavar="N",
-        help=f"Monte Carlo plants per family (default {DEFAULT_SAMPLES})",
-    )
-    parser.add_argument(
-        "--workers",
-        type=int,
-        default=None,
-        metavar="N",
-        help="Monte Carlo processes (default: all cores; 1 = serial)",
-    )
-    parser.add_argument(
-        "--seed",
-        type=int,
-        default=DEFAULT_SEED,
-        help=f"seed of every random draw (default {DEFAULT_SEED})",
-    )
-    parser.add_argument(
-        "--no-figures",
-        action="store_true",
-        help="write results.json only (no figures, no report.md)",
-    )
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
-
-
-def main(args: argparse.Namespace) -> int:
-    """Run ``darcgen vcm`` with parsed ``args``; print the comparison table; return 0."""
-    results = run(args.out, args.samples, args.workers, seed=args.seed,
-                  figures=not args.no_figures, progress=not args.quiet)  # fmt: skip
-    print(f"{'controller':<10} {'plant':<8} {'e_M um':>8} {'L2[e] um':>9} {'L2[u] V':>8}")
-    for r in results["runs"]:
-        if r["stable"]:
-            values = f"{r['e_M_um']:8.3f} {r['L2_e_um']:9.3f} {r['L2_u_V']:8.2f}"
-        else:
-            values = f"diverged at {r['diverged_at_s'] * 1e3:.2f} ms"
-        print(f"{r['controller']:<10} {r['plant']:<8} {values}")
-    mc = results["monte_carlo"]
-    for name in ("typical", "worst"):
-        m = mc[name]
-        print(f"Monte Carlo {mc['controller']} {name:<7} ({mc['samples']} plants, "
-              f"{mc['unstable']} unstable): e_M {m['e_M_um']:.3f} um, L2[e] {m['L2_e_um']:.3f} "
-              f"um, L2[u] {m['L2_u_V']:.2f} V")  # fmt: skip
-    print(f"wrote {Path(args.out) / 'results.json'} in {results['elapsed_s']:.1f} s")
-    return 0

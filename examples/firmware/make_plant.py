@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 import scipy.linalg
 
-from darcgen.case import CASES_DIR, Model, load
-from darcgen.case_cli import params_header
+from darcgen.cases import CASES_DIR, Model, load
+from darcgen.cases.design import params_header
 from darcgen.shape import Shape
 
 NAME = "vcm_k1_float"

@@ -11,9 +11,10 @@ own as possible:
   controller is advanced by its own ``step``, the function firmware calls from its sampling
   interrupt (the implementation that actually runs).
 
-Whenever the controller is a :class:`~darcgen.cbuild.CController` with the harness linked in,
-the whole loop runs in C (one call); otherwise an equivalent Python loop drives the controller's
-methods.  Both engines consume the same :class:`~darcgen.cbuild.HarnessInput`.
+Whenever the controller is a :class:`~darcgen.build.ctypes_controller.CController` with the
+harness linked in, the whole loop runs in C (one call); otherwise an equivalent Python loop
+drives the controller's methods.  Both engines consume the same
+:class:`~darcgen.build.ctypes_controller.HarnessInput`.
 
 Numerical trouble is an outcome, not an error: a run that diverges (NaN, inf, or a signal beyond
 ``max_abs``) or whose algebraic loop cannot be resolved returns a :class:`SimulationResult` with
@@ -23,21 +24,15 @@ Numerical trouble is an outcome, not an error: a run that diverges (NaN, inf, or
 from __future__ import annotations
 
 import functools
-import importlib
-import importlib.util
-import logging
-import os
-import types
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Any, Protocol, runtime_checkable
+from typing import Any
 
 import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike
 
-from .cbuild import (
+from ..build.ctypes_controller import (
     STATUS_DIVERGED,
     STATUS_LOOP,
     STATUS_OK,
@@ -45,259 +40,17 @@ from .cbuild import (
     CController,
     HarnessInput,
     HarnessRun,
-    find_compiler,
 )
-from .design import derive
-from .emit import render
-from .exceptions import CompilerError, ParameterError, ShapeError
-from .shape import Shape
+from ..exceptions import ParameterError
+from .controllers import Controller
+from .signals import Signal, sample
 
-__all__ = [
-    "Controller",
-    "NumpyController",
-    "SimulationResult",
-    "emitted_controller",
-    "load_controller",
-    "simulate",
-]
+__all__ = ["SimulationResult", "simulate"]
 
-log = logging.getLogger(__name__)
 
 MODES = ("continuous", "sampled")
 ENGINES = ("auto", "c", "python")
 
-Signal = Callable[[Any], ArrayLike]
-
-
-# -- controllers --------------------------------------------------------------------------------
-
-
-@runtime_checkable
-class Controller(Protocol):
-    """What the simulator needs from a controller (contract.md, one plant at a time).
-
-    ``rhs(x, y, yr, q, P) -> (xdot, u, z)``, ``law(...) -> u^(k)``,
-    ``init_chain(...) -> x`` as in the contract, and ``step(x, y, yr, q, P, dt) -> (x_next, u)``
-    with the semantics of ``<name>_step``: u is the plant input for the coming interval at the
-    current (x, y); x_next is x after one RK4 step of rhs at held y, yr, q, with theta_hat
-    clamped into its box.  ``step`` must not modify x.  ``q`` is ignored when NQ = 0.
-    An optional ``dtype`` attribute (default float64) names the controller's real type; it sets
-    the tolerance of the algebraic-loop solver.
-    """
-
-    @property
-    def shape(self) -> Shape: ...
-
-    def rhs(
-        self, x: ArrayLike, y: float, yr: ArrayLike, q: ArrayLike | None, P: ArrayLike
-    ) -> tuple[np.ndarray, float, np.ndarray]: ...
-
-    def law(
-        self, x: ArrayLike, y: float, yr: ArrayLike, q: ArrayLike | None, P: ArrayLike
-    ) -> float: ...
-
-    def init_chain(
-        self, x: ArrayLike, y: float, yr: ArrayLike, q: ArrayLike | None, P: ArrayLike
-    ) -> np.ndarray: ...
-
-    def step(
-        self, x: ArrayLike, y: float, yr: ArrayLike, q: ArrayLike | None, P: ArrayLike, dt: float
-    ) -> tuple[np.ndarray, float]: ...
-
-
-_MODULE_SIZES = ("NX", "NTHETA", "NYR", "NQ", "NSTEPS", "NP")
-
-
-class NumpyController:
-    """A generated NumPy module (contract form (a)) as a :class:`Controller`.
-
-    The module provides rhs, law and init_chain; this class adds ``step``, the discrete-time
-    implementation the C code has as ``<name>_step`` (classical RK4 of rhs over dt at held
-    inputs, then theta_hat clamped into [theta_min, theta_max]), so both forms can be run in
-    sampled mode.  All methods broadcast over a trailing batch axis like the module does.
-
-    Parameters
-    ----------
-    module
-        The module object (or anything with its attributes).
-
-    Raises
-    ------
-    ShapeError
-        The module's size constants or slices disagree with its SHAPE.
-    """
-
-    dtype = np.dtype(np.float64)
-
-    def __init__(self, module: Any) -> None:
-        try:
-            shape = Shape(**dict(module.SHAPE))
-        except AttributeError as exc:
-            raise ShapeError(f"{module!r} is not a darcgen NumPy controller: {exc}") from exc
-        expected = dict(zip(_MODULE_SIZES, (shape.nx, shape.ntheta, shape.nyr, shape.nq,
-                                            shape.nsteps, shape.np), strict=True))  # fmt: skip
-        for const, want in expected.items():
-            got = getattr(module, const, None)
-            if got != want:
-                raise ShapeError(
-                    f"module constant {const} = {got!r}; SHAPE {shape.tag} needs {want}"
-                )
-        for const, want_slices in (("STATE_SLICES", shape.state_slices),
-                                   ("PARAM_SLICES", shape.param_slices)):  # fmt: skip
-            got_slices = dict(getattr(module, const, {}))
-            if got_slices != want_slices:
-                raise ShapeError(f"module {const} = {got_slices!r}; SHAPE needs {want_slices!r}")
-        self.module = module
-        self._shape = shape
-        self._q0 = np.zeros(0)
-        psl = shape.param_slices
-        self._th, self._tmin, self._tmax = (
-            shape.state_slices["theta_hat"],
-            psl["theta_min"],
-            psl["theta_max"],
-        )
-
-    @property
-    def shape(self) -> Shape:
-        return self._shape
-
-    def _q(self, q: ArrayLike | None) -> ArrayLike:
-        return self._q0 if q is None else q
-
-    def rhs(
-        self, x: ArrayLike, y: float, yr: ArrayLike, q: ArrayLike | None, P: ArrayLike
-    ) -> tuple[np.ndarray, Any, np.ndarray]:
-        """The module's ``rhs``."""
-        xdot, u, z = self.module.rhs(x, y, yr, self._q(q), P)
-        return np.asarray(xdot), u, np.asarray(z)
-
-    def law(self, x: ArrayLike, y: float, yr: ArrayLike, q: ArrayLike | None, P: ArrayLike) -> Any:
-        """The module's ``law``."""
-        return self.module.law(x, y, yr, self._q(q), P)
-
-    def init_chain(
-        self, x: ArrayLike, y: float, yr: ArrayLike, q: ArrayLike | None, P: ArrayLike
-    ) -> np.ndarray:
-        """The module's ``init_chain``."""
-        return np.asarray(self.module.init_chain(x, y, yr, self._q(q), P))
-
-    def step(
-        self, x: ArrayLike, y: float, yr: ArrayLike, q: ArrayLike | None, P: ArrayLike, dt: float
-    ) -> tuple[np.ndarray, Any]:
-        """One sample of the discrete-time controller, as ``<name>_step`` (x is not modified)."""
-        x = np.asarray(x, dtype=float)
-        P = np.asarray(P, dtype=float)
-        q = self._q(q)
-        h2, h6 = 0.5 * dt, dt / 6.0
-        k1, u, _ = self.rhs(x, y, yr, q, P)
-        k2, _, _ = self.rhs(x + h2 * k1, y, yr, q, P)
-        k3, _, _ = self.rhs(x + h2 * k2, y, yr, q, P)
-        k4, _, _ = self.rhs(x + dt * k3, y, yr, q, P)
-        x_next = x + h6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        bshape = (-1,) + (1,) * (x.ndim - 1)
-        x_next[self._th] = np.clip(
-            x_next[self._th], P[self._tmin].reshape(bshape), P[self._tmax].reshape(bshape)
-        )
-        return x_next, u
-
-
-def _load_module(spec: Any) -> Any:
-    if isinstance(spec, str | os.PathLike) and (
-        str(spec).endswith(".py") or os.sep in str(spec) or Path(spec).exists()
-    ):
-        path = Path(spec)
-        mspec = importlib.util.spec_from_file_location(path.stem, path)
-        if mspec is None or mspec.loader is None:
-            raise ParameterError(f"cannot load a NumPy controller from {path}")
-        module = importlib.util.module_from_spec(mspec)
-        mspec.loader.exec_module(module)
-        return module
-    if isinstance(spec, str):
-        return importlib.import_module(spec)
-    return spec
-
-
-def load_controller(
-    numpy_module: types.ModuleType | str | os.PathLike[str] | None = None,
-    c_sources: Mapping[str, str] | Iterable[str | os.PathLike[str]] | None = None,
-    *,
-    shape: Shape | None = None,
-    name: str | None = None,
-    prefer: str = "c",
-    cc: str | None = None,
-    float_build: bool = False,
-    cache: str | os.PathLike[str] | None = None,
-) -> Controller:
-    """Load a design's controller, compiled C when possible, NumPy otherwise.
-
-    Parameters
-    ----------
-    numpy_module
-        The generated NumPy module: a module object, an importable name, or a ``.py`` path.
-    c_sources
-        The generated ``<name>.h/.c`` as ``{filename: text}`` or paths.
-    shape
-        Needed only when no NumPy module is given (its SHAPE is used otherwise).
-    name
-        C prefix; default the ``.h`` file's stem.
-    prefer
-        ``"c"`` (default): compile the C when a compiler exists, else fall back to the NumPy
-        module; ``"numpy"``: use the NumPy module when given.
-    cc, float_build, cache
-        Passed to :func:`darcgen.cbuild.compile_shared`.
-
-    Returns
-    -------
-    Controller
-        A :class:`~darcgen.cbuild.CController` or a :class:`NumpyController`.
-
-    Raises
-    ------
-    CompilerError
-        C is needed but there is no compiler, or the compiler rejects the code (a compile error
-        is a bug in the design or the emitter and never falls back silently).
-    ParameterError
-        Nothing to load, or no shape for C-only loading.
-    """
-    if prefer not in ("c", "numpy"):
-        raise ParameterError(f"prefer must be 'c' or 'numpy', got {prefer!r}")
-    if numpy_module is None and c_sources is None:
-        raise ParameterError("load_controller needs numpy_module, c_sources or both")
-    npc = NumpyController(_load_module(numpy_module)) if numpy_module is not None else None
-    if npc is not None:
-        if shape is not None and shape != npc.shape:
-            raise ShapeError(f"shape {shape} differs from the module's SHAPE {npc.shape}")
-        shape = npc.shape
-    if npc is not None and (c_sources is None or prefer == "numpy"):
-        return npc
-    if shape is None:
-        raise ParameterError("a C-only controller needs shape=")
-    compiler = cc or find_compiler()
-    if compiler is None:
-        if npc is not None:
-            log.info("no C compiler found; using the NumPy controller")
-            return npc
-        raise CompilerError("no C compiler found (set CC or install gcc/clang) and no NumPy module")
-    return CController.from_sources(
-        c_sources, shape, name, cc=compiler, float_build=float_build, cache=cache
-    )
-
-
-def emitted_controller(shape: Shape, name: str, *, float_build: bool = False,
-                       prefer: str = "c") -> Controller:  # fmt: skip
-    """Derive ``shape``, render it as ``name`` and load it (:func:`load_controller`).
-
-    The double build comes with its NumPy module (the fallback without a compiler); the float
-    build is C only, named ``<name>_float``, and needs a compiler.
-    """
-    if float_build:
-        files = render(derive(shape), f"{name}_float", ("c",), float_build=True)
-        return load_controller(c_sources=files, shape=shape, float_build=True)
-    files = render(derive(shape), name, ("numpy", "c"))
-    module = types.ModuleType(name)
-    exec(compile(files[f"{name}.py"], f"{name}.py", "exec"), module.__dict__)  # noqa: S102
-    sources = {f: text for f, text in files.items() if f.endswith((".c", ".h"))}
-    return load_controller(numpy_module=module, c_sources=sources, prefer=prefer)
 
 
 # -- result -------------------------------------------------------------------------------------
@@ -434,33 +187,6 @@ def _zoh_cached(a: bytes, b: bytes, n: int, ts: float) -> tuple[np.ndarray, np.n
     ad.setflags(write=False)
     bd.setflags(write=False)
     return ad, bd
-
-
-def _sample(fn: Signal | None, t: np.ndarray, size: int | None, what: str) -> np.ndarray:
-    """Evaluate a signal on a time grid: (size, len(t)), or (len(t),) for a scalar signal.
-
-    The function is first called once with the whole array (fast for NumPy expressions); when
-    that fails or gives the wrong shape, it is called per time point.
-    """
-    want = (len(t),) if size is None else (size, len(t))
-    if fn is None or size == 0:
-        return np.zeros(want)
-    try:
-        v = np.asarray(fn(t), dtype=float)
-        if v.shape == want:
-            return v
-        if size is None and v.ndim == 0:  # a constant
-            return np.full(want, float(v))
-    except (TypeError, ValueError):
-        pass
-    one = () if size is None else (size,)
-    vals = []
-    for ti in t:
-        v = np.asarray(fn(float(ti)), dtype=float)
-        if v.shape != one and not (size is None and v.size == 1):
-            raise ParameterError(f"{what}(t) has shape {v.shape}; expected {one}")
-        vals.append(v.reshape(one))
-    return np.stack(vals, axis=-1) if vals else np.zeros(want)
 
 
 def _solve_output(
@@ -656,7 +382,8 @@ def simulate(
         The plant: a continuous-time SISO python-control system (StateSpace, or anything
         :func:`control.ss` converts).  Biproper plants (D != 0) are allowed.
     controller
-        A :class:`Controller` (:class:`NumpyController`, :class:`~darcgen.cbuild.CController`).
+        A :class:`~darcgen.simulate.controllers.Controller` (a NumpyController or a
+        CController, e.g. from :func:`darcgen.pipeline.controller`).
     P
         Flat parameter vector (contract.md layout, length NP).
     t_final, dt
@@ -753,9 +480,9 @@ def simulate(
         raise ParameterError(f"xp0 has {xp0.size} entries; the plant has order {n}")
 
     grid = np.arange(steps + 1) * dt if mode == "sampled" else np.arange(2 * steps + 1) * dt / 2
-    yr = _sample(reference, grid, s.nyr, "reference")
-    q = _sample(disturbance, grid, s.nq, "disturbance")
-    w = _sample(output_disturbance, grid, None, "output_disturbance")
+    yr = sample(reference, grid, s.nyr, "reference")
+    q = sample(disturbance, grid, s.nq, "disturbance")
+    w = sample(output_disturbance, grid, None, "output_disturbance")
 
     use_c = isinstance(controller, CController) and controller.has_harness
     if engine == "c" and not use_c:

@@ -1,7 +1,7 @@
 """The designs committed under generated/, regenerated and checked from one list.
 
-``python -m darcgen.emit.committed`` (``make generate``) rewrites them;
-``python -m darcgen.emit.committed --check`` (``make check-generated``) exits 1 and names every
+``python -m darcgen.cli.committed`` (``make generate``) rewrites them;
+``python -m darcgen.cli.committed --check`` (``make check-generated``) exits 1 and names every
 file that differs from a fresh render. Run both from the repository root: the recorded
 regeneration commands use the relative path generated/<name>.
 """
@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 from collections.abc import Sequence
 
-from .. import cli
+from .main import main as darcgen
 
 #: name -> flags of ``darcgen`` (the VCM designs of the study, and the firmware example's float
 #: build of vcm_k1).
@@ -34,12 +34,12 @@ def command(name: str, check: bool = False) -> list[str]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Regenerate (or ``--check``) every committed design; the worst exit status of all."""
-    parser = argparse.ArgumentParser(prog="python -m darcgen.emit.committed",
+    parser = argparse.ArgumentParser(prog="python -m darcgen.cli.committed",
                                      description=__doc__.splitlines()[0])  # fmt: skip
     parser.add_argument("--check", action="store_true",
                         help="write nothing; fail naming each stale file")  # fmt: skip
     options = parser.parse_args(argv)
-    return max(cli.main(command(name, options.check)) for name in COMMITTED)
+    return max(darcgen(command(name, options.check)) for name in COMMITTED)
 
 
 if __name__ == "__main__":

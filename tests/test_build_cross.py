@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from emit_support import c_files, name_of
 
-from darcgen.emit import cross
-from darcgen.emit.cross import cross_compile, parse_stack_usage
+from darcgen.build import cross
+from darcgen.build.cross import cross_compile, parse_stack_usage
 from darcgen.exceptions import CompilerError
 from darcgen.shape import Shape
 
@@ -61,13 +61,13 @@ def test_firmware_example_tracks_the_seek(requires_cc, tmp_path):
         r"max \|e\| during the seek ([\d.]+) um, after it ([\d.]+) um, final e ([-\d.]+) um, "
         r"rms u ([\d.]+) V", out).groups()]  # fmt: skip
 
-    from darcgen import case_cli
-    from darcgen.case import CASES_DIR, load
+    from darcgen.cases import CASES_DIR, load
+    from darcgen.pipeline import controller
     from darcgen.simulate import simulate
 
     model = load(CASES_DIR / "vcm_firmware.toml").build()
     sim, ref = model.simulation(), model.reference()
-    ctl = case_cli.controller(model.shape, "vcm_k1_float", float_build=True)
+    ctl = controller(model.shape, "vcm_k1_float", float_build=True)
     res = simulate(model.truth, ctl, model.P, sim.horizon, sim.step, mode="sampled",
                    reference=ref.signal(model.shape.nyr), x0=model.x0())  # fmt: skip
     seek = res.time <= ref.time

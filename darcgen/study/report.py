@@ -3,23 +3,27 @@
 Plain data in, files out: the study hands over its results dictionary (the content of
 ``results.json``), the two plant models and a few traces in report units (s, um, V); nothing
 here simulates or designs. Figures are PNGs drawn with matplotlib's Agg backend (headless), and
-every file is written atomically (a temporary file in the target directory, then
-``os.replace``), so an interrupted run never leaves a half-written report behind.
+every file is written atomically (:func:`darcgen.emit.output.write_file`), so an interrupted
+run never leaves a half-written report behind.
 """
 
 from __future__ import annotations
 
+import io
 import math
 import os
-import tempfile
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import control
 import numpy as np
 from numpy.typing import NDArray
+
+from ..emit.output import write_file
+
+if TYPE_CHECKING:
+    import control
 
 __all__ = ["Trace", "figures", "markdown", "write_markdown"]
 
@@ -44,19 +48,6 @@ class Trace:
     w_um: Array
     theta_ratio: Array
     t_on_s: float
-
-
-def _atomic(path: Path, write: Callable[[Path], None]) -> None:
-    """Call ``write(tmp)`` on a temporary file next to ``path``, then move it into place."""
-    fd, name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    tmp = Path(name)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
 
 
 # -- figures ------------------------------------------------------------------------------------
@@ -114,7 +105,9 @@ def figures(
     def save(fig: Any, key: str) -> None:
         fig.tight_layout()
         names[key] = f"fig_{key}.png"
-        _atomic(out / names[key], lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
+        buf = io.BytesIO()
+        fig.savefig(buf, dpi=110, format="png")
+        write_file(out / names[key], buf.getvalue())
         plt.close(fig)
 
     fig, (ax_m, ax_p) = plt.subplots(2, 1, sharex=True, figsize=(7, 5.5))
@@ -435,5 +428,5 @@ def write_markdown(
     """Write ``report.md`` (atomically) and return its path."""
     path = Path(out_dir) / "report.md"
     text = markdown(results, procedure)
-    _atomic(path, lambda tmp: tmp.write_text(text))
+    write_file(path, text)
     return path

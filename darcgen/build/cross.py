@@ -16,14 +16,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..exceptions import CompilerError
+from .compiler import ARM_FLAGS, run_compiler, write_sources
 
 ARM_CC = "arm-none-eabi-gcc"
 ARM_SIZE = "arm-none-eabi-size"
-ARM_FLAGS: tuple[str, ...] = (
-    "-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-O2",
-    "-fstack-usage", "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror",
-    "-Wdouble-promotion",
-)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -69,12 +65,9 @@ def cross_compile(files: Mapping[str, str], name: str,
     if tools is None:
         raise CompilerError(f"{ARM_CC} and {ARM_SIZE} are needed (Debian: gcc-arm-none-eabi)")
     cc, size = tools
-    work = Path(workdir)
-    work.mkdir(parents=True, exist_ok=True)
-    for fname, text in files.items():
-        (work / fname).write_text(text)
+    work = write_sources(files, workdir)
     obj = f"{name}.o"
-    _run([cc, *ARM_FLAGS, "-c", f"{name}.c", "-o", obj], work)
+    run_compiler(cc, [*ARM_FLAGS, "-c", f"{name}.c", "-o", obj], work, f"{name}.c")
     text, data, bss = (int(v) for v in _run([size, obj], work).splitlines()[1].split()[:3])
     return Footprint(text, data, bss, parse_stack_usage((work / f"{name}.su").read_text()))
 

@@ -9,14 +9,14 @@ from pathlib import Path
 
 import pytest
 
-from darcgen.emit import committed
+from darcgen.cli import committed
 
 REPO = Path(__file__).resolve().parent.parent
 
 
 def test_committed_generated_files_are_current():
     """What `make check-generated` runs, as a fresh process from the repository root."""
-    proc = subprocess.run([sys.executable, "-m", "darcgen.emit.committed", "--check"], cwd=REPO,
+    proc = subprocess.run([sys.executable, "-m", "darcgen.cli.committed", "--check"], cwd=REPO,
                           capture_output=True, text=True, check=False)  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.count("up to date") == len(committed.COMMITTED)

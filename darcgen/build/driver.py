@@ -11,7 +11,6 @@ timing mode.
 from __future__ import annotations
 
 import os
-import shlex
 import subprocess
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -19,25 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..exceptions import CompilerError, DarcgenError
+from ..emit.core import render_template
+from ..exceptions import DriverError
 from ..shape import Shape
-from .core import render_template
-
-#: Warnings the generated C must be clean of (contract of the C backend).
-STRICT_FLAGS: tuple[str, ...] = (
-    "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror", "-ffp-contract=off",
-)  # fmt: skip
-#: Added for a float build: nothing may be promoted to double.
-FLOAT_FLAGS: tuple[str, ...] = ("-Wdouble-promotion",)
-#: The sanitizer build: any report aborts the run.
-SANITIZE_FLAGS: tuple[str, ...] = (
-    "-O1", "-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
-    "-fno-omit-frame-pointer",
-)  # fmt: skip
-
-
-class DriverError(DarcgenError, RuntimeError):
-    """The driver failed at run time (for a sanitizer build: a report, quoted in the message)."""
+from .compiler import run_compiler, write_sources
 
 
 @dataclass(frozen=True)
@@ -103,7 +87,7 @@ def driver_source(name: str, float_build: bool) -> str:
         name=name,
         NAME=name.upper(),
         real="float" if float_build else "double",
-        preamble=[f"Driver of {name}, rendered by darcgen.emit.driver; do not edit."],
+        preamble=[f"Driver of {name}, rendered by darcgen.build.driver; do not edit."],
     )
 
 
@@ -123,17 +107,9 @@ def build_driver(
     CompilerError
         The compiler rejected the code (the message carries its first lines).
     """
-    work = Path(workdir)
-    work.mkdir(parents=True, exist_ok=True)
-    for fname, text in files.items():
-        (work / fname).write_text(text)
-    (work / f"{name}_driver.c").write_text(driver_source(name, float_build))
+    work = write_sources({**files, f"{name}_driver.c": driver_source(name, float_build)}, workdir)
     exe = work / f"{name}_driver"
-    cmd = [*shlex.split(cc), *flags, "-o", exe.name, f"{name}_driver.c", f"{name}.c"]
-    proc = subprocess.run(cmd, cwd=work, capture_output=True, text=True, check=False)
-    if proc.returncode != 0:
-        head = "\n".join(proc.stderr.splitlines()[:5])
-        raise CompilerError(f"{' '.join(cmd)} failed:\n{head}")
+    run_compiler(cc, [*flags, "-o", exe.name, f"{name}_driver.c", f"{name}.c"], work, exe.name)
     return exe
 
 

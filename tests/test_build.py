@@ -1,4 +1,5 @@
-"""C build and ctypes wrapper: compiler discovery, cache, errors, and the compiled contract API."""
+"""darcgen.build: compiler discovery, cache and errors (compiler.py), and the ctypes wrapper of
+the compiled contract API (ctypes_controller.py)."""
 
 from __future__ import annotations
 
@@ -8,17 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from darcgen import cbuild
-from darcgen.cbuild import (
-    DEFAULT_FLAGS,
-    CController,
-    compile_shared,
-    find_compiler,
-    harness_source,
-)
+from darcgen.build import compiler
+from darcgen.build.compiler import DEFAULT_FLAGS, compile_shared, find_compiler
+from darcgen.build.ctypes_controller import CController, harness_source
+from darcgen.build.numpy_controller import NumpyController
 from darcgen.exceptions import CompilerError, ParameterError, ShapeError
 from darcgen.shape import Shape
-from darcgen.simulate import NumpyController
 
 
 def _load_fake():
@@ -48,7 +44,7 @@ def test_find_compiler_honours_cc_and_falls_back(monkeypatch, requires_cc):
 
 def test_find_compiler_returns_none_without_any(monkeypatch):
     monkeypatch.delenv("CC", raising=False)
-    monkeypatch.setattr(cbuild.shutil, "which", lambda name: None)
+    monkeypatch.setattr(compiler.shutil, "which", lambda name: None)
     assert find_compiler() is None
     with pytest.raises(CompilerError, match="no C compiler"):
         compile_shared(HELLO, "hello")
@@ -68,7 +64,7 @@ def test_compile_and_cache_reuse(tmp_path, monkeypatch, requires_cc):
     def no_compiler(cmd, cwd):
         raise AssertionError("the compiler must not run on a cache hit")
 
-    monkeypatch.setattr(cbuild, "_run_compiler", no_compiler)
+    monkeypatch.setattr(compiler, "_run_compiler", no_compiler)
     assert compile_shared(HELLO, "hello", cache=tmp_path) == lib
     monkeypatch.setenv("DARCGEN_CACHE", str(tmp_path))
     assert compile_shared(HELLO, "hello") == lib  # the default cache is $DARCGEN_CACHE
@@ -80,9 +76,9 @@ def test_cache_key_covers_sources_flags_and_float_build(tmp_path, monkeypatch, r
     def fake_compiler(cmd, cwd):  # records the call and "builds" the library
         calls.append(cmd)
         (Path(cwd) / cmd[cmd.index("-o") + 1]).write_bytes(b"lib")
-        return cbuild.subprocess.CompletedProcess(cmd, 0, "", "")
+        return compiler.subprocess.CompletedProcess(cmd, 0, "", "")
 
-    monkeypatch.setattr(cbuild, "_run_compiler", fake_compiler)
+    monkeypatch.setattr(compiler, "_run_compiler", fake_compiler)
     base = compile_shared(HELLO, "hello", cache=tmp_path)
     variants = {
         compile_shared({"hello.c": HELLO["hello.c"] + "\n"}, "hello", cache=tmp_path),

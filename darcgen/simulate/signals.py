@@ -1,4 +1,7 @@
-r"""The disturbance basis of method.md section 1: known signals q_j(t) and what they do to y.
+r"""The signals a simulation samples: the basis q(t), its response, and the sampling itself.
+
+:func:`sample` evaluates reference, basis and disturbance signals on the simulator's grid. The
+disturbance basis of method.md section 1 is known signals q_j(t) and what they do to y.
 
 The plant is ``y = B/A u + D/A Lambda`` with ``Lambda = sum_j sigma_j q_j(t)``: the controller is
 told the q_j (its ``q`` input) and D(s), and estimates the sigma_j. A simulation also needs the
@@ -10,18 +13,22 @@ at any time is one matrix exponential (no step size, no interpolation).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import expm
 
-from .exceptions import ParameterError
-from .plant import observer_form
+from ..exceptions import ParameterError
+from ..plant import observer_form
 
-__all__ = ["KINDS", "Basis", "LambdaResponse"]
+__all__ = ["KINDS", "Basis", "LambdaResponse", "Signal", "sample"]
 
 Array = NDArray[np.float64]
+#: A signal of time: ``t -> values`` (whole arrays of t, or one instant at a time).
+Signal = Callable[[Any], ArrayLike]
 
 #: The signal kinds a basis function can be: 1, cos(omega t), sin(omega t).
 KINDS = ("constant", "cos", "sin")
@@ -116,3 +123,30 @@ class LambdaResponse:
         states = expm(unique[:, None, None] * M[None, :, :]) @ start
         y = (states[:, :n] @ C.reshape(-1))[index]
         return np.where(flat >= self.basis.t_on, y, 0.0).reshape(t.shape)
+
+
+def sample(fn: Signal | None, t: np.ndarray, size: int | None, what: str) -> np.ndarray:
+    """Evaluate a signal on a time grid: (size, len(t)), or (len(t),) for a scalar signal.
+
+    The function is first called once with the whole array (fast for NumPy expressions); when
+    that fails or gives the wrong shape, it is called per time point.
+    """
+    want = (len(t),) if size is None else (size, len(t))
+    if fn is None or size == 0:
+        return np.zeros(want)
+    try:
+        v = np.asarray(fn(t), dtype=float)
+        if v.shape == want:
+            return v
+        if size is None and v.ndim == 0:  # a constant
+            return np.full(want, float(v))
+    except (TypeError, ValueError):
+        pass
+    one = () if size is None else (size,)
+    vals = []
+    for ti in t:
+        v = np.asarray(fn(float(ti)), dtype=float)
+        if v.shape != one and not (size is None and v.size == 1):
+            raise ParameterError(f"{what}(t) has shape {v.shape}; expected {one}")
+        vals.append(v.reshape(one))
+    return np.stack(vals, axis=-1) if vals else np.zeros(want)

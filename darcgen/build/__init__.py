@@ -1,0 +1,1 @@
+"""Rendered code made runnable: the compiler, ctypes and NumPy controllers, driver, cross build."""

@@ -1,0 +1,142 @@
+"""A generated NumPy module (contract form (a)) as a runnable controller.
+
+The module has rhs, law and init_chain; :class:`NumpyController` checks its sizes against its
+SHAPE and adds ``step``, the discrete-time update the C code has as ``<name>_step``, so the
+NumPy form runs wherever the compiled C does (and stands in for it without a compiler).
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import os
+import types
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ..exceptions import ParameterError, ShapeError
+from ..shape import Shape
+
+__all__ = ["NumpyController", "load_module", "module_from_text"]
+
+_MODULE_SIZES = ("NX", "NTHETA", "NYR", "NQ", "NSTEPS", "NP")
+
+
+class NumpyController:
+    """A generated NumPy module (contract form (a)) as a :class:`Controller`.
+
+    The module provides rhs, law and init_chain; this class adds ``step``, the discrete-time
+    implementation the C code has as ``<name>_step`` (classical RK4 of rhs over dt at held
+    inputs, then theta_hat clamped into [theta_min, theta_max]), so both forms can be run in
+    sampled mode.  All methods broadcast over a trailing batch axis like the module does.
+
+    Parameters
+    ----------
+    module
+        The module object (or anything with its attributes).
+
+    Raises
+    ------
+    ShapeError
+        The module's size constants or slices disagree with its SHAPE.
+    """
+
+    dtype = np.dtype(np.float64)
+
+    def __init__(self, module: Any) -> None:
+        try:
+            shape = Shape(**dict(module.SHAPE))
+        except AttributeError as exc:
+            raise ShapeError(f"{module!r} is not a darcgen NumPy controller: {exc}") from exc
+        expected = dict(zip(_MODULE_SIZES, (shape.nx, shape.ntheta, shape.nyr, shape.nq,
+                                            shape.nsteps, shape.np), strict=True))  # fmt: skip
+        for const, want in expected.items():
+            got = getattr(module, const, None)
+            if got != want:
+                raise ShapeError(
+                    f"module constant {const} = {got!r}; SHAPE {shape.tag} needs {want}"
+                )
+        for const, want_slices in (("STATE_SLICES", shape.state_slices),
+                                   ("PARAM_SLICES", shape.param_slices)):  # fmt: skip
+            got_slices = dict(getattr(module, const, {}))
+            if got_slices != want_slices:
+                raise ShapeError(f"module {const} = {got_slices!r}; SHAPE needs {want_slices!r}")
+        self.module = module
+        self._shape = shape
+        self._q0 = np.zeros(0)
+        psl = shape.param_slices
+        self._th, self._tmin, self._tmax = (
+            shape.state_slices["theta_hat"],
+            psl["theta_min"],
+            psl["theta_max"],
+        )
+
+    @property
+    def shape(self) -> Shape:
+        return self._shape
+
+    def _q(self, q: ArrayLike | None) -> ArrayLike:
+        return self._q0 if q is None else q
+
+    def rhs(
+        self, x: ArrayLike, y: float, yr: ArrayLike, q: ArrayLike | None, P: ArrayLike
+    ) -> tuple[np.ndarray, Any, np.ndarray]:
+        """The module's ``rhs``."""
+        xdot, u, z = self.module.rhs(x, y, yr, self._q(q), P)
+        return np.asarray(xdot), u, np.asarray(z)
+
+    def law(self, x: ArrayLike, y: float, yr: ArrayLike, q: ArrayLike | None, P: ArrayLike) -> Any:
+        """The module's ``law``."""
+        return self.module.law(x, y, yr, self._q(q), P)
+
+    def init_chain(
+        self, x: ArrayLike, y: float, yr: ArrayLike, q: ArrayLike | None, P: ArrayLike
+    ) -> np.ndarray:
+        """The module's ``init_chain``."""
+        return np.asarray(self.module.init_chain(x, y, yr, self._q(q), P))
+
+    def step(
+        self, x: ArrayLike, y: float, yr: ArrayLike, q: ArrayLike | None, P: ArrayLike, dt: float
+    ) -> tuple[np.ndarray, Any]:
+        """One sample of the discrete-time controller, as ``<name>_step`` (x is not modified)."""
+        x = np.asarray(x, dtype=float)
+        P = np.asarray(P, dtype=float)
+        q = self._q(q)
+        h2, h6 = 0.5 * dt, dt / 6.0
+        k1, u, _ = self.rhs(x, y, yr, q, P)
+        k2, _, _ = self.rhs(x + h2 * k1, y, yr, q, P)
+        k3, _, _ = self.rhs(x + h2 * k2, y, yr, q, P)
+        k4, _, _ = self.rhs(x + dt * k3, y, yr, q, P)
+        x_next = x + h6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        bshape = (-1,) + (1,) * (x.ndim - 1)
+        x_next[self._th] = np.clip(
+            x_next[self._th], P[self._tmin].reshape(bshape), P[self._tmax].reshape(bshape)
+        )
+        return x_next, u
+
+
+def load_module(spec: Any) -> Any:
+    """A generated NumPy module from a module object, an importable name or a ``.py`` path."""
+    if isinstance(spec, str | os.PathLike) and (
+        str(spec).endswith(".py") or os.sep in str(spec) or Path(spec).exists()
+    ):
+        path = Path(spec)
+        mspec = importlib.util.spec_from_file_location(path.stem, path)
+        if mspec is None or mspec.loader is None:
+            raise ParameterError(f"cannot load a NumPy controller from {path}")
+        module = importlib.util.module_from_spec(mspec)
+        mspec.loader.exec_module(module)
+        return module
+    if isinstance(spec, str):
+        return importlib.import_module(spec)
+    return spec
+
+
+def module_from_text(name: str, text: str) -> types.ModuleType:
+    """Execute rendered module text ``<name>.py`` as a fresh module (nothing on disk)."""
+    module = types.ModuleType(name)
+    exec(compile(text, f"{name}.py", "exec"), module.__dict__)  # noqa: S102
+    return module

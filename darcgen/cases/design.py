@@ -1,0 +1,94 @@
+"""What ``darcgen design`` writes for a case: code, C parameter headers, JSON, certificates.
+
+The code comes from the emitters; the parameter header (``templates/c99/params.h.jinja``) holds
+the case's P as a ``static const <name>_params`` initializer, so firmware links the numbers
+the certificates were computed for.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+from ..design import derive
+from ..emit import output_files, render
+from ..emit.core import render_template
+from ..shape import Shape
+from .model import Model
+
+__all__ = ["code_files", "design_files", "design_names", "params_header"]
+
+
+def code_files(shape: Shape, name: str) -> dict[str, str]:
+    """NumPy, C (double), C (float, ``<name>_float``) and equations of the design of ``shape``."""
+    design = derive(shape)
+    files = render(design, name, ("numpy", "c", "md"))
+    files.update(render(design, f"{name}_float", ("c",), float_build=True))
+    return files
+
+
+def _c_literal(x: float, float_build: bool) -> str:
+    """A C literal that round-trips: %.17g for double, %.9g with an F suffix for float."""
+    text = format(float(x), ".9g" if float_build else ".17g")
+    if not any(c in text for c in ".en"):
+        text += ".0"
+    return text + ("F" if float_build else "")
+
+
+def params_header(model: Model, name: str, float_build: bool) -> str:
+    """``<name>_params.h``: the case's P as a ``static const <name>_params`` initializer.
+
+    Designated initializers name every field, so the header stays correct if a reader reorders
+    nothing and fails to compile if the struct ever changes shape. The design model's theta
+    (the value to start theta_hat at) comes with it, since firmware must initialise x with it.
+    """
+    fields = []
+    for key, sl in model.shape.param_slices.items():
+        values = [_c_literal(v, float_build) for v in model.P[sl]]
+        fields.append((key, values[0] if key == "delta" else "{" + ", ".join(values) + "}"))
+    return render_template(
+        "c99/params.h.jinja",
+        case_file=model.case.file,
+        name=name,
+        NAME=name.upper(),
+        units=model.units.internal(),
+        fields=fields,
+        theta=", ".join(_c_literal(v, float_build) for v in model.theta),
+    )
+
+
+def design_files(model: Model, report: Any) -> dict[str, str]:
+    """Every file of ``darcgen design``: code, parameter headers, JSON and certificates."""
+    name = model.case.name
+    files = code_files(model.shape, name)
+    files[f"{name}_params.h"] = params_header(model, name, False)
+    files[f"{name}_float_params.h"] = params_header(model, f"{name}_float", True)
+    n, m = model.shape.n, model.shape.m
+    a, b = model.theta[:n], model.theta[n : n + m + 1]
+    record = {
+        "name": name,
+        "case": model.case.file,
+        "units": model.units.internal(),
+        "shape": model.shape.as_dict(),
+        "P": model.P.tolist(),
+        "parameters": {k: model.P[sl].tolist() for k, sl in model.shape.param_slices.items()},
+        "theta_names": model.shape.theta_names(),
+        "theta_hat0": model.theta.tolist(),
+        "design_model": {"minus_a": a.tolist(), "b": b.tolist(),
+                         "reduced": model.case.reduction is not None},  # fmt: skip
+        "certificates": report.as_dict(),
+    }
+    basis = model.basis()
+    if basis is not None:  # what firmware must feed as q: q_j(t) in internal time units
+        record["basis"] = {"t_on": basis.t_on, "q": [
+            {"kind": kind, "omega": omega} for kind, omega in basis.terms]}  # fmt: skip
+    files[f"{name}_params.json"] = json.dumps(record, indent=2, default=float) + "\n"
+    files[f"{name}_certificates.txt"] = str(report) + "\n"
+    return files
+
+
+def design_names(name: str) -> list[str]:
+    """Every file name ``darcgen design`` may write for case ``name`` (the ones it owns)."""
+    code = output_files(name, ("numpy", "c", "md")) + output_files(f"{name}_float", ("c",))
+    extra = ("_params.h", "_float_params.h", "_params.json", "_certificates.txt")
+    return code + [name + suffix for suffix in extra]

@@ -1,0 +1,462 @@
+"""A case in numbers: the typed data of a case file and the :class:`Model` it builds.
+
+:func:`~darcgen.cases.schema.parse` fills a frozen :class:`Case` (the file's values, checked one
+by one); :meth:`Case.build` does the numerical part, whose rules need the models: realization,
+scaling to internal units, reduction, the shape, the box and the parameter vector P, which
+:func:`parameters` assembles (the one place P is built, for case files and the VCM study's
+gain sets alike).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..analysis.disturbances import Runout
+from ..analysis.families import box_member, perturb_full, theta_box
+from ..analysis.references import RestToRest, prefiltered_step
+from ..certificates import certify, validate
+from ..exceptions import CaseError, DarcgenError
+from ..plant import (
+    canonical_coefficients,
+    from_zpk,
+    modal_sum,
+    scale_input,
+    scale_output,
+    scale_time,
+    theta_true,
+)
+from ..reduction import reduce
+from ..shape import Shape
+from ..simulate.signals import Basis, LambdaResponse
+from .units import Units
+
+if TYPE_CHECKING:
+    import control
+
+__all__ = ["BasisSpec", "Case", "Model", "Plant", "Reference", "Simulation", "parameters"]
+
+Array = NDArray[np.float64]
+
+#: Highest derivative order of y_r that each reference kind keeps bounded.
+_REFERENCE_ORDER = {"min_jerk": 3, "septic": 4}
+
+
+@dataclass(frozen=True)
+class BasisSpec:
+    """``[basis]`` as written: q as (kind, cycles per file time unit), t_on in file time;
+    d, sigma and sigma's box in internal units."""
+
+    q: tuple[tuple[str, float], ...]
+    t_on: float
+    d: tuple[float, ...]
+    sigma: tuple[float, ...]
+    sigma_min: tuple[float, ...]
+    sigma_max: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class Plant:
+    """The truth plant as written: ``form`` is "zpk", "tf" or "modal"; ``values`` its lists."""
+
+    form: str
+    values: tuple[tuple[str, tuple[Any, ...] | float], ...]
+
+    def model(self) -> control.StateSpace:
+        """A well-conditioned realization in the file's units (see :func:`~darcgen.plant.from_zpk`).
+
+        A polynomial form is converted to roots first, so it gets the same modal realization.
+        """
+        v = dict(self.values)
+        if self.form == "modal":
+            return modal_sum(v["residues"], v["omegas"], v["zetas"])
+        if self.form == "zpk":
+            return from_zpk(v["zeros"], v["poles"], v["gain"])
+        num, den = (np.trim_zeros(np.asarray(v[k], float), "f") for k in ("num", "den"))
+        if num.size == 0 or den.size == 0:
+            raise CaseError("num and den must have a nonzero coefficient")
+        return from_zpk(np.roots(num), np.roots(den), num[0] / den[0])
+
+
+@dataclass(frozen=True)
+class Reference:
+    """The reference y_r in internal units: a rest-to-rest move or a prefiltered step.
+
+    ``kind`` "min_jerk" (SMART's quintic) and "septic" are :class:`RestToRest` moves of height
+    ``height`` and duration ``time`` from t = 0; "step" is a step of ``height`` at ``at`` through
+    the critically damped prefilter ``(bandwidth / (s + bandwidth))^order``, whose output has
+    ``order`` bounded derivatives (the law reads y_r^(N), so ``order >= N``).
+    """
+
+    kind: str
+    height: float
+    time: float = 0.0
+    at: float = 0.0
+    order: int = 0
+    bandwidth: float = 0.0
+
+    @property
+    def bounded_order(self) -> int:
+        """Highest derivative of y_r that is bounded (the next one has impulses)."""
+        return _REFERENCE_ORDER.get(self.kind, self.order)
+
+    @property
+    def settled_at(self) -> float:
+        """When the move is over (the step: ten prefilter time constants per order)."""
+        if self.kind == "step":
+            return self.at + 10.0 * self.order / self.bandwidth
+        return self.time
+
+    def signal(self, nyr: int) -> Callable[[ArrayLike], Array]:
+        """``t -> (y_r, ..., y_r^(nyr - 1))``, the ``reference`` argument of ``simulate``."""
+        if self.kind != "step":
+            move = RestToRest(self.height, self.time, self.bounded_order)
+            return lambda t: move.derivatives(t, nyr - 1)
+        return prefiltered_step(self.height, self.at, self.order, self.bandwidth, nyr)
+
+
+@dataclass(frozen=True)
+class Simulation:
+    """Simulation settings in internal units (``ts`` is 0 without a sampled period)."""
+
+    horizon: float
+    dt: float
+    ts: float
+    mode: str
+    samples: int
+    seed: int
+    family: str
+    fraction: float
+
+    @property
+    def step(self) -> float:
+        """The simulator's step: the sampling period in sampled mode, else the RK4 step."""
+        return self.ts if self.mode == "sampled" else self.dt
+
+
+@dataclass(frozen=True)
+class Case:
+    """A parsed, validated case file (all numbers already in internal units except the plant).
+
+    Built by :func:`load` / :func:`parse`; :meth:`build` does the numerical part (realization,
+    scaling, reduction, shape, box, parameters), whose checks need the models.
+    """
+
+    file: str
+    name: str
+    description: str
+    units: Units
+    plant: Plant
+    reduction: tuple[int, str] | None
+    k: int
+    basis: BasisSpec | None
+    box: tuple[float, ...]  # (relative,) or theta_min + theta_max
+    gains: tuple[tuple[str, tuple[float, ...] | float], ...]
+    reference: Reference
+    disturbance: Runout | None
+    simulation: Simulation
+
+    def error(self, where: str, rule: str) -> CaseError:
+        return CaseError(f"{self.file}: {where}: {rule}")
+
+    def build(self) -> Model:
+        """Realize, scale and (optionally) reduce the plant; shape, box and P; validated.
+
+        Raises
+        ------
+        CaseError
+            Any rule that needs the models: improper, unreduceable or biproper design models,
+            a non-minimum-phase design model, impossible orders, a box without the nominal
+            model or with 0 in the b_m interval, gain lists of the wrong length.
+        """
+        with np.errstate(all="ignore"), self._rule("[plant]"):
+            truth_file = self.plant.model()
+        units = self.units.resolved(truth_file, self.reference.height)
+        f = units.time_factor
+        with np.errstate(all="ignore"), self._rule("[units]"):
+            truth = scale_input(scale_output(scale_time(truth_file, 1.0 / f),
+                                             units.output_factor), units.input_factor)  # fmt: skip
+        _check_finite(self, truth, "[units]")
+        design_sys, where = self._design_model(truth)
+        with np.errstate(all="ignore"), self._rule(where):
+            a, b = canonical_coefficients(design_sys)
+        if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b)) and b[0] != 0.0):
+            raise self.error(where, "the design model's coefficients are not finite; choose "
+                                    "internal units in which the plant is well scaled")  # fmt: skip
+        n, m = a.size, b.size - 1
+        zeros = np.roots(b) if m else np.zeros(0)
+        if np.any(zeros.real >= 0):
+            worst = zeros[np.argmax(zeros.real)]
+            raise self.error(where, f"the design model is not minimum phase (zero at "
+                             f"{_complex(worst)} rad/{units.internal_time}); the truth plant may "
+                             "be, the design model must not (reduce it)")
+        p, l = (0, 0) if self.basis is None else (len(self.basis.q), len(self.basis.d) - 1)  # noqa: E741
+        if p and not l <= n - 2:
+            raise self.error("[basis].d", f"D(s) has degree {l}; the design model (n = {n}) "
+                                          f"allows degree <= n - 2 = {n - 2}")  # fmt: skip
+        with self._rule("[design].k"):
+            shape = Shape(n, n - m, self.k, p, l)
+        ref = self.reference
+        if ref.bounded_order < shape.nsteps:
+            key = "prefilter_order" if ref.kind == "step" else "kind"
+            raise self.error(f"[reference].{key}", f"{ref.kind} keeps only y_r .. "
+                             f"y_r^({ref.bounded_order}) bounded; the law needs y_r^(N) with "
+                             f"N = {shape.nsteps} (use septic, or a step with prefilter_order "
+                             f">= {shape.nsteps})")  # fmt: skip
+        theta = theta_true(a, b)
+        lo, hi = self._box(shape, theta)
+        if self.basis is not None:  # sigma: its own box, theta_hat starting at the centre
+            s_lo, s_hi = np.array(self.basis.sigma_min), np.array(self.basis.sigma_max)
+            lo, hi = np.concatenate([lo, s_lo]), np.concatenate([hi, s_hi])
+            theta = np.concatenate([theta, 0.5 * (s_lo + s_hi)])
+        P = self._parameters(shape, lo, hi)
+        with self._rule("[gains]"):
+            validate(shape, P)
+        return Model(self, units, truth, design_sys, shape, theta, P)
+
+    # -- build steps ---------------------------------------------------------------------------
+
+    @contextmanager
+    def _rule(self, where: str) -> Iterator[None]:
+        """Turn a numerical library's complaint into a CaseError that says where it came from."""
+        try:
+            yield
+        except CaseError as exc:
+            if str(exc).startswith(f"{self.file}: "):
+                raise
+            raise self.error(where, str(exc)) from None
+        except (DarcgenError, ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            raise self.error(where, str(exc) or type(exc).__name__) from None
+
+    def _design_model(self, truth: control.StateSpace) -> tuple[control.StateSpace, str]:
+        if self.reduction is None:
+            d = float(np.asarray(truth.D)[0, 0])
+            if d != 0.0:
+                raise self.error("[plant]", f"the plant is biproper (feedthrough D = {d:.4g}) "
+                                            "and there is no [reduction]: the design model "
+                                            "needs relative degree >= 1")  # fmt: skip
+            return truth, "[plant]"
+        order, method = self.reduction
+        poles = np.linalg.eigvals(np.asarray(truth.A, float))
+        if np.any(poles.real >= 0):
+            worst = poles[np.argmax(poles.real)]
+            raise self.error("[reduction]", f"model reduction needs a stable plant; the plant "
+                                            f"has a pole at {_complex(worst)}")  # fmt: skip
+        if not 1 <= order < truth.nstates:
+            raise self.error("[reduction].order", f"must be in 1..{truth.nstates - 1} (the "
+                                                  f"plant has order {truth.nstates}), got "
+                                                  f"{order}")  # fmt: skip
+        options = {"feedthrough": "none"} if method == "hankel" else {}
+        with np.errstate(all="ignore"), self._rule("[reduction]"):
+            red = reduce(truth, order, method, **options)
+        d = float(np.asarray(red.D)[0, 0])
+        if d != 0.0:
+            raise self.error("[reduction].method", f"{method!r} keeps the feedthrough D = "
+                                                   f"{d:.4g}; the design model needs relative "
+                                                   "degree >= 1 (use 'hankel')")  # fmt: skip
+        _check_finite(self, red, "[reduction]")
+        return red, "[reduction]"
+
+    def _box(self, shape: Shape, theta: Array) -> tuple[Array, Array]:
+        """The box of the plant's part of theta (-a, b); sigma's box is in [basis]."""
+        names, size = shape.theta_names(), theta.size
+        what = "n_theta" if shape.p == 0 else "n + m + 1 (the plant's -a and b)"
+        if len(self.box) == 1:
+            lo, hi = theta_box(theta, self.box[0])
+            empty = [j for j in range(size) if not lo[j] < hi[j]]
+            if empty:
+                raise self.error("[box].relative", f"theta[{empty[0]}] ({names[empty[0]]}) of "
+                                 "the design model is 0, so a relative box is empty there; "
+                                 "give theta_min/theta_max")
+        else:
+            half = len(self.box) // 2
+            lo, hi = np.array(self.box[:half]), np.array(self.box[half:])
+            for key, v in (("theta_min", lo), ("theta_max", hi)):
+                if v.size != size:
+                    raise self.error(f"[box].{key}", f"must have {what} = {size} entries, got "
+                                                     f"{v.size}")  # fmt: skip
+            for j in range(size):
+                if not lo[j] <= theta[j] <= hi[j]:
+                    raise self.error("[box]", f"the box must contain the nominal model: "
+                                              f"theta[{j}] ({names[j]}) = {theta[j]:.6g} is "
+                                              f"outside [{lo[j]:.6g}, {hi[j]:.6g}]")  # fmt: skip
+        ib = shape.ib
+        if lo[ib] <= 0.0 <= hi[ib]:
+            raise self.error("[box]", f"the b_m interval [{lo[ib]:.6g}, {hi[ib]:.6g}] contains "
+                                      "0; the sign of b_m must be known")  # fmt: skip
+        return lo, hi
+
+    def _parameters(self, shape: Shape, lo: Array, hi: Array) -> Array:
+        """The flat P (contract.md) from [gains], checking every length against the shape."""
+        return parameters(shape, lo, hi, dict(self.gains),
+                          lambda key, rule: self.error(f"[gains].{key}", rule),
+                          d_lambda=None if self.basis is None else self.basis.d)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Model:
+    """The numbers of a case in internal units, ready for design, simulation and certificates.
+
+    Attributes
+    ----------
+    case : Case
+    units : Units
+        With "auto" resolved.
+    truth, design : control.StateSpace
+        Truth plant and design model (internal units); the same object without a reduction.
+    shape : Shape
+    theta : ndarray
+        theta_hat's start (method.md order): the design model's -a and b, then the centre of
+        sigma's box.
+    P : ndarray
+        The flat parameter vector (contract.md order).
+    """
+
+    case: Case
+    units: Units
+    truth: control.StateSpace
+    design: control.StateSpace
+    shape: Shape
+    theta: Array
+    P: Array
+
+    def report(self) -> Any:
+        """The certificates of method.md section 4 (:func:`~darcgen.certificates.certify`)."""
+        return certify(self.shape, self.P)
+
+    def x0(self) -> Array:
+        """Controller state at t = 0: filters at rest, theta_hat at the design model's theta."""
+        x0 = np.zeros(self.shape.nx)
+        x0[self.shape.state_slices["theta_hat"]] = self.theta
+        return x0
+
+    def reference(self) -> Reference:
+        """The reference with height and times in internal units."""
+        r, f = self.case.reference, self.units.time_factor
+        return Reference(r.kind, r.height * self.units.output_factor, r.time * f, r.at * f,
+                         r.order, r.bandwidth / f)  # fmt: skip
+
+    def disturbance(self) -> Runout | None:
+        """The output disturbance in internal units (amplitudes, t_on, rad per time unit)."""
+        w = self.case.disturbance
+        if w is None:
+            return None
+        f, g = self.units.time_factor, self.units.output_factor
+
+        def terms(items: tuple[tuple[float, float], ...]) -> tuple[tuple[float, float], ...]:
+            return tuple((a * g, 2.0 * math.pi * cycles / f) for a, cycles in items)
+
+        return Runout(w.t_on * f, w.constant * g, terms(w.cos_terms), terms(w.sin_terms))
+
+    def basis(self) -> Basis | None:
+        """The controller's q(t) in internal units (None without a basis)."""
+        spec = self.case.basis
+        if spec is None:
+            return None
+        f = self.units.time_factor
+        return Basis(tuple((kind, 2.0 * math.pi * cycles / f) for kind, cycles in spec.q),
+                     spec.t_on * f)  # fmt: skip
+
+    def output_disturbance(self) -> Callable[[ArrayLike], Array] | None:
+        """What the plant adds to its measured output: the runout and, with a basis, the
+        response ``D(s)/A(s) Lambda`` with the design model's A (see darcgen.basis)."""
+        runout, basis = self.disturbance(), self.basis()
+        if basis is None:
+            return runout
+        n, spec = self.shape.n, self.case.basis
+        assert spec is not None
+        response = LambdaResponse(tuple(-self.theta[:n]), spec.d, spec.sigma, basis)
+        if runout is None:
+            return response
+        return lambda t: runout(t) + response(t)
+    def simulation(self) -> Simulation:
+        """Simulation times in internal units."""
+        s, f = self.case.simulation, self.units.time_factor
+        return Simulation(s.horizon * f, s.dt * f, s.ts * f, s.mode, s.samples, s.seed,
+                          s.family, s.fraction)  # fmt: skip
+
+    def plant_sample(self, index: int) -> control.StateSpace:
+        """Member ``index`` of the Monte Carlo family (the same for every worker count).
+
+        "box": the design model's structure with theta uniform in the box (observer form);
+        "modal": the truth plant with each mode's frequency and damping scaled by factors in
+        [1 - fraction, 1 + fraction] (:func:`~darcgen.analysis.families.perturb_full`).
+        """
+        sim = self.case.simulation
+        rng = np.random.default_rng([sim.seed, index])
+        if sim.family == "modal":
+            with self.case._rule("[simulation].family"):
+                return perturb_full(self.truth, sim.fraction, rng)
+        sl = self.shape.param_slices
+        return box_member(self.P[sl["theta_min"]], self.P[sl["theta_max"]], self.shape.n,
+                          self.shape.m, rng)  # fmt: skip
+
+
+def parameters(shape: Shape, lo: ArrayLike, hi: ArrayLike, gains: Mapping[str, Any],
+               error: Callable[[str, str], Exception],
+               d_lambda: Sequence[float] | None = None) -> Array:  # fmt: skip
+    """The flat parameter vector P (contract.md layout): the one place P is assembled.
+
+    Parameters
+    ----------
+    shape
+        The design's shape.
+    lo, hi
+        theta_min and theta_max (n_theta entries each).
+    gains
+        ``[gains]`` of a case file: ``observer_poles`` (numbers; a conjugate pair as two) or
+        ``k_obs``; ``w`` or ``w_scale`` (``W_j = w_scale sqrt(n_theta) (hi_j - lo_j)``);
+        ``delta``, ``gamma``; ``f``, ``g``, ``kappa``, ``d``, ``r`` (N entries each).
+    error
+        ``error(key, rule)``: the exception to raise for a gain that does not fit the shape
+        (a case file names the file and table, the study names the gain set).
+    d_lambda
+        The coefficients of D(s), highest power first, for a design with a basis (p > 0).
+    """
+    lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+    sizes = {"k_obs": (shape.n, "n"), "gamma": (shape.ntheta, "n_theta"),
+             "w": (shape.ntheta, "n_theta")}  # fmt: skip
+    sizes.update({key: (shape.nsteps, "N") for key in ("f", "g", "kappa", "d", "r")})
+    sizes.update({"theta_min": (shape.ntheta, "n_theta"), "theta_max": (shape.ntheta, "n_theta")})
+    values: dict[str, Any] = {"theta_min": lo, "theta_max": hi, "delta": gains["delta"]}
+    if "observer_poles" in gains:
+        poles = gains["observer_poles"]
+        if len(poles) != shape.n:
+            raise error("observer_poles", f"must have n = {shape.n} poles (a pair counts 2), "
+                                          f"got {len(poles)}")  # fmt: skip
+        values["k_obs"] = np.real(np.poly(poles))[1:]
+    else:
+        values["k_obs"] = gains["k_obs"]
+    if "w_scale" in gains:
+        values["w"] = float(gains["w_scale"]) * math.sqrt(shape.ntheta) * (hi - lo)
+    else:
+        values["w"] = gains["w"]
+    for key in ("gamma", "f", "g", "kappa", "d", "r"):
+        values[key] = gains[key]
+    if d_lambda is not None:
+        values["d_lambda"] = d_lambda
+    for key, (size, what) in sizes.items():
+        got = len(np.atleast_1d(values[key]))
+        if got != size:
+            raise error(key, f"must have {what} = {size} entries, got {got}")
+    P = np.zeros(shape.np)
+    for key, sl in shape.param_slices.items():
+        P[sl] = values[key]
+    return P
+
+
+def _complex(z: complex) -> str:
+    z = complex(z)
+    return f"{z.real:.4g}" if z.imag == 0 else f"{z.real:.4g}{z.imag:+.4g}j"
+
+
+def _check_finite(case: Case, sys: control.StateSpace, where: str) -> None:
+    mats = (np.asarray(m, float) for m in (sys.A, sys.B, sys.C, sys.D))
+    if not all(np.all(np.isfinite(m)) for m in mats):
+        raise case.error(where, "the scaled model is not finite (the units over- or underflow)")

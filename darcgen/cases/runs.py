@@ -1,0 +1,147 @@
+"""A case's closed-loop runs: one run on the truth plant, its metrics, the Monte Carlo.
+
+Everything runs in internal units and is reported in the file's units. The Monte Carlo draws
+member i of the case's plant family from ``(seed, i)`` alone (:meth:`Model.plant_sample`), so its
+rows do not depend on the worker count.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
+
+from ..analysis.disturbances import Runout
+from ..analysis.metrics import Scenario, tracking_metrics
+from ..analysis.montecarlo import Progress, run_jobs, summarize
+from ..pipeline import controller
+from ..simulate import Controller, SimulationResult, simulate
+from .model import Model
+from .schema import load
+
+if TYPE_CHECKING:
+    import control
+
+__all__ = ["METRICS", "compare", "metrics", "montecarlo", "run"]
+
+#: Metrics reported per run, with the unit each is measured in ("output", "input" or None).
+METRICS = {"e_M": "output", "L2_e": "output", "L2_u": "input", "e_F": "output",
+           "u_max": "input", "runout_attenuation": None}  # fmt: skip
+_NO_RUNOUT = Runout(math.inf, 0.0, (), ())
+
+
+def run(model: Model, plant: control.StateSpace | None = None,
+        ctl: Controller | None = None) -> SimulationResult:  # fmt: skip
+    """The case's closed-loop run (internal units) on ``plant`` (default the truth plant), with
+    ``ctl`` (default the case's emitted controller, :func:`darcgen.pipeline.controller`)."""
+    sim = model.simulation()
+    ctl = ctl or controller(model.shape, model.case.name)
+    return simulate(
+        model.truth if plant is None else plant,
+        ctl,
+        model.P,
+        sim.horizon,
+        sim.step,
+        mode=sim.mode,
+        reference=model.reference().signal(model.shape.nyr),
+        disturbance=model.basis(),
+        output_disturbance=model.output_disturbance(),
+        x0=model.x0(),
+    )
+
+
+def metrics(model: Model, res: SimulationResult) -> dict[str, float | None]:
+    """The study's metrics (:func:`~darcgen.analysis.metrics.tracking_metrics`) in file units.
+
+    None for every metric of a run that diverged.
+    """
+    if not res.stable:
+        return dict.fromkeys(METRICS)
+    sim, ref = model.simulation(), model.reference()
+    scenario = Scenario(y_f=ref.height, t_f=ref.settled_at, horizon=sim.horizon,
+                        track_um=abs(ref.height), runout=model.disturbance() or _NO_RUNOUT,
+                        final_window=0.25 * sim.horizon)  # fmt: skip
+    m = tracking_metrics(res.time, res.e, res.u, scenario).as_dict()
+    values = {"e_M": m["e_M_um"], "L2_e": m["L2_e_um"], "L2_u": m["L2_u_V"],
+              "e_F": m["e_F_um"], "u_max": m["u_max_V"],
+              "runout_attenuation": m["runout_attenuation"]}  # fmt: skip
+    scale = {"output": model.units.output_factor, "input": model.units.input_factor, None: 1.0}
+    return {k: _finite(v / scale[METRICS[k]]) for k, v in values.items()}
+
+
+def _finite(x: float | None) -> float | None:
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+def float_run(model: Model, double: Mapping[str, float | None],
+              plant: control.StateSpace | None = None) -> dict[str, Any]:  # fmt: skip
+    """The same run through the float C build, and each metric's relative difference.
+
+    Firmware runs the float build; a loop that amplifies rounding shows it here.
+    """
+    single_ctl = controller(model.shape, model.case.name, float_build=True)
+    return compare(double, metrics(model, run(model, plant, ctl=single_ctl)))
+
+
+def compare(double: Mapping[str, Any], single: Mapping[str, float | None]) -> dict[str, Any]:
+    """The float run's metrics and their relative differences to the double run's."""
+    diff = {k: None if single[k] is None or not double[k] else single[k] / double[k] - 1.0
+            for k in METRICS}  # fmt: skip
+    return {"metrics": dict(single), "relative_difference": diff}
+
+
+# -- Monte Carlo ---------------------------------------------------------------------------------
+
+_WORKER: dict[str, Any] = {}
+
+
+def _load_worker(case_path: str, float_build: bool) -> None:
+    _WORKER["model"] = load(case_path).build()
+    _WORKER["float"] = float_build
+
+
+def _sample(index: int) -> dict[str, Any]:
+    """Run member ``index`` of the family (in a worker, or in-process with one job); with the
+    float check, the float C build's run of the same plant too."""
+    model: Model = _WORKER["model"]
+    plant = model.plant_sample(index)
+    res = run(model, plant)
+    row = {"index": index, "stable": bool(res.stable), "message": res.message,
+           **metrics(model, res)}  # fmt: skip
+    if _WORKER["float"]:
+        row["float"] = float_run(model, row, plant)
+    return row
+
+
+def montecarlo(model: Model, case_path: str, samples: int, jobs: int,
+               float_build: bool = False) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """The runs on ``samples`` members of the case's plant family, and their summary.
+
+    ``jobs`` worker processes each load ``case_path`` themselves (python-control models do not
+    pickle); the controllers are compiled here first, into the shared cache.
+
+    Returns
+    -------
+    rows, summary
+        One row per plant (index, stable, message, the metrics in file units, and with
+        ``float_build`` the float build's comparison); the summary has the number of stable
+        runs, the mean and the worst of each metric over them and, with ``float_build``, the
+        worst relative difference of each metric.
+    """
+    if model.case.simulation.family == "modal":
+        model.plant_sample(0)  # a family that does not fit the plant fails before any run
+    if jobs > 1:
+        controller(model.shape, model.case.name)  # compile once, into the shared cache
+        if float_build:
+            controller(model.shape, model.case.name, float_build=True)
+    rows = run_jobs(_sample, range(samples), workers=jobs, initializer=_load_worker,
+                    initargs=(case_path, float_build),
+                    progress=Progress(samples, "montecarlo"))  # fmt: skip
+    stats = summarize(rows, METRICS)
+    summary: dict[str, Any] = {"stable": stats.stable, "mean": stats.mean, "worst": stats.worst}
+    if float_build:
+        diffs = [r["float"]["relative_difference"] for r in rows if r["stable"]]
+        summary["float"] = {"worst_relative_difference": {
+            k: max((abs(d[k]) for d in diffs if d[k] is not None), default=None)
+            for k in METRICS}}  # fmt: skip
+    return rows, summary

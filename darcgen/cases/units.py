@@ -1,0 +1,88 @@
+"""Units: the ones a case file is written in, the internal ones the design runs in.
+
+Internal units matter because the firmware runs with the controller's numbers: in well-chosen
+units every plant and controller coefficient is O(1)..O(1e2) (method.md section 7).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    import control
+
+__all__ = ["AUTO", "UNITS", "Units", "family"]
+
+#: unit name -> (quantity, size in the SI unit of that quantity).
+UNITS: dict[str, tuple[str, float]] = {
+    "s": ("time", 1.0), "ms": ("time", 1e-3), "us": ("time", 1e-6), "ns": ("time", 1e-9),
+    "m": ("length", 1.0), "mm": ("length", 1e-3), "um": ("length", 1e-6),
+    "nm": ("length", 1e-9),
+    "rad": ("angle", 1.0), "mrad": ("angle", 1e-3), "urad": ("angle", 1e-6),
+    "deg": ("angle", math.pi / 180.0),
+    "V": ("voltage", 1.0), "mV": ("voltage", 1e-3),
+    "A": ("current", 1.0), "mA": ("current", 1e-3),
+    "N": ("force", 1.0), "mN": ("force", 1e-3),
+}  # fmt: skip
+#: An internal unit chosen by :meth:`Units.resolved`.
+AUTO = "auto"
+
+
+@dataclass(frozen=True)
+class Units:
+    """The units the file is written in and the internal units the design runs in.
+
+    An internal unit of "auto" is resolved by :meth:`Case.build` (:meth:`resolved`).
+    """
+
+    time: str
+    output: str
+    input: str
+    internal_time: str
+    internal_output: str
+    internal_input: str
+
+    @property
+    def time_factor(self) -> float:
+        """Internal time units per file time unit (1000 for s -> ms)."""
+        return UNITS[self.time][1] / UNITS[self.internal_time][1]
+
+    @property
+    def output_factor(self) -> float:
+        """Internal output units per file output unit (1000 for um -> nm)."""
+        return UNITS[self.output][1] / UNITS[self.internal_output][1]
+
+    @property
+    def input_factor(self) -> float:
+        """Internal input units per file input unit."""
+        return UNITS[self.input][1] / UNITS[self.internal_input][1]
+
+    def internal(self) -> dict[str, str]:
+        return {"time": self.internal_time, "output": self.internal_output,
+                "input": self.internal_input}  # fmt: skip
+
+    def resolved(self, truth_file: control.StateSpace, height: float) -> Units:
+        """"auto" internal units replaced by the SI-decade units that scale the case well: the
+        time unit that puts the plant's poles near 1 rad/unit, the output unit that puts the
+        reference ``height`` (file units) in [1, 1000)."""
+        time, output = self.internal_time, self.internal_output
+        if time == AUTO:
+            poles = np.abs(np.linalg.eigvals(np.asarray(truth_file.A, float)))
+            poles = poles[(poles > 0) & np.isfinite(poles)]
+            rate = float(np.exp(np.mean(np.log(poles)))) if poles.size else 1.0
+            rate /= UNITS[self.time][1]  # rad/s
+            time = min(family("time"), key=lambda t: abs(math.log10(rate * UNITS[t][1])))
+        if output == AUTO:
+            size = abs(height) * UNITS[self.output][1]
+            fam = family(UNITS[self.output][0])
+            output = min(fam, key=lambda t: abs(math.log10(size / UNITS[t][1]) - 1.5))
+        return Units(self.time, self.output, self.input, time, output, self.internal_input)
+
+
+def family(quantity: str) -> list[str]:
+    """The unit names that measure ``quantity`` ("time", "length", ...)."""
+    return [u for u, (q, _) in UNITS.items() if q == quantity]

@@ -1,0 +1,30 @@
+"""``darcgen design CASE``: derive from a case file; write code, C parameters, certificates.
+
+Everything is computed in memory first, so an invalid case or a failed derivation leaves
+nothing behind, and the output directory is replaced whole or left alone.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from ..cases import load
+from ..cases.design import design_files, design_names
+from ..emit.output import write_tree
+from .common import Command, add_case_flags, describe, out_dir
+
+
+def run(options: argparse.Namespace) -> int:
+    model = load(options.case).build()
+    report = model.report()
+    files = design_files(model, report)
+    out = out_dir(options, model, "")
+    write_tree(files, out, design_names(model.case.name))
+    describe(model)
+    print(report)
+    print(f"  wrote {out}: {', '.join(files)}")
+    return 0
+
+
+COMMAND = Command("Design from a case file: code, C parameters, certificates.",
+                  add_case_flags, run)  # fmt: skip

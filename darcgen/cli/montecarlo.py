@@ -1,0 +1,55 @@
+"""``darcgen montecarlo CASE``: the case's run on ``samples`` plants of its family, in parallel."""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import os
+
+from ..cases import load
+from ..cases.runs import montecarlo
+from ..emit.output import write_tree
+from ..exceptions import UsageError
+from .common import (
+    Command,
+    add_case_flags,
+    describe,
+    file_units,
+    format_differences,
+    format_metrics,
+    out_dir,
+)
+
+
+def _run(options: argparse.Namespace) -> int:
+    model = load(options.case).build()
+    total = model.case.simulation.samples if options.samples is None else options.samples
+    if total < 1 or total > 100_000:
+        raise UsageError(f"--samples must be in 1..100000, got {total}")
+    jobs = min(2, os.cpu_count() or 1) if options.jobs is None else options.jobs
+    if jobs < 1:
+        raise UsageError(f"--jobs must be >= 1, got {jobs}")
+    float_build = bool(options.float_build)
+    rows, summary = montecarlo(model, str(options.case), total, jobs, float_build)
+    record = {"case": model.case.file, "family": model.case.simulation.family,
+              "samples": total, "seed": model.case.simulation.seed,
+              "units": file_units(model), "summary": summary, "runs": rows}  # fmt: skip
+    name = model.case.name
+    out = out_dir(options, model, "_montecarlo")
+    files = {f"{name}_montecarlo.json": json.dumps(record, indent=2) + "\n"}
+    write_tree(files, out, list(files))
+    describe(model)
+    print(f"  {summary['stable']}/{total} runs stable; worst: "
+          + format_metrics(model, summary["worst"]))  # fmt: skip
+    if float_build:
+        worst = summary["float"]["worst_relative_difference"]
+        print("  float vs double, worst over the runs both builds finished: "
+              + format_differences(worst, signed=False))  # fmt: skip
+    print(f"  wrote {out}: {name}_montecarlo.json")
+    return 0
+
+
+COMMAND = Command("Monte Carlo runs of a case file over its plant family.",
+                  functools.partial(add_case_flags, samples=True, float_check=True),
+                  _run)  # fmt: skip

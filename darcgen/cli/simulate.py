@@ -1,0 +1,77 @@
+"""``darcgen simulate CASE``: one closed-loop run on the truth plant: metrics and a plot."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import functools
+import io
+import json
+
+from ..cases import Model, load, runs
+from ..emit.output import write_tree
+from ..simulate import SimulationResult
+from .common import (
+    Command,
+    add_case_flags,
+    describe,
+    file_units,
+    format_differences,
+    format_metrics,
+    out_dir,
+)
+
+
+def _plot_png(model: Model, res: SimulationResult) -> bytes:
+    """y, y_r, e and u against time, in the file's units, as PNG bytes (nothing on disk)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    u, f = model.units, model.units.time_factor
+    g, h = u.output_factor, u.input_factor
+    shown = dataclasses.replace(res, time=res.time / f, y=res.y / g, yr=res.yr / g,
+                                e=res.e / g, u=res.u / h,
+                                diverged_at=None if res.diverged_at is None
+                                else res.diverged_at / f)  # fmt: skip
+    fig = Figure(figsize=(7, 6))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(3, 1, sharex=True)
+    shown.plot(axes)
+    for ax, label in zip(axes, (f"y [{u.output}]", f"e [{u.output}]", f"u [{u.input}]"),
+                         strict=True):  # fmt: skip
+        ax.set_ylabel(label)
+    axes[-1].set_xlabel(f"t [{u.time}]")
+    axes[0].set_title(f"{model.case.name}: {res.mode}, {res.message}")
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
+    return buf.getvalue()
+
+
+def _run(options: argparse.Namespace) -> int:
+    model = load(options.case).build()
+    res = runs.run(model)
+    values = runs.metrics(model, res)
+    name = model.case.name
+    record = {"case": model.case.file, "mode": res.mode, "stable": bool(res.stable),
+              "message": res.message, "units": file_units(model), "metrics": values}  # fmt: skip
+    if options.float_build:
+        record["float"] = runs.float_run(model, values)
+    files: dict[str, str | bytes] = {
+        f"{name}_simulation.json": json.dumps(record, indent=2) + "\n",
+        f"{name}_simulation.png": _plot_png(model, res),
+    }
+    out = out_dir(options, model, "_simulation")
+    write_tree(files, out, list(files))
+    describe(model)
+    print(f"  {res.mode} run on the truth plant: {res.message}")
+    print("  " + format_metrics(model, values))
+    if options.float_build:
+        single, diff = record["float"]["metrics"], record["float"]["relative_difference"]
+        print("  float C build: " + format_metrics(model, single))
+        print("  float vs double: " + format_differences(diff, signed=True))
+    print(f"  wrote {out}: {', '.join(files)}")
+    return 0 if res.stable else 1
+
+
+COMMAND = Command("Simulate a case file's closed loop once: metrics and a plot.",
+                  functools.partial(add_case_flags, float_check=True), _run)  # fmt: skip

@@ -1,0 +1,72 @@
+"""``darcgen vcm``: the seed paper's VCM study (:mod:`darcgen.study.vcm`) and its table."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from ..study import vcm
+from ..study.vcm import DEFAULT_SAMPLES, DEFAULT_SEED
+from .common import Command
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """Add the flags of ``darcgen vcm`` to ``parser``."""
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=Path("vcm-study"),
+        metavar="DIR",
+        help="output directory (default ./vcm-study)",
+    )
+    parser.add_argument(
+        "--samples",
+        type=int,
+        default=DEFAULT_SAMPLES,
+        metavar="N",
+        help=f"Monte Carlo plants per family (default {DEFAULT_SAMPLES})",
+    )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        metavar="N",
+        help="Monte Carlo processes (default: all cores; 1 = serial)",
+    )
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=DEFAULT_SEED,
+        help=f"seed of every random draw (default {DEFAULT_SEED})",
+    )
+    parser.add_argument(
+        "--no-figures",
+        action="store_true",
+        help="write results.json only (no figures, no report.md)",
+    )
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``darcgen vcm`` with parsed ``args``; print the comparison table; return 0."""
+    results = vcm.run(args.out, args.samples, args.workers, seed=args.seed,
+                  figures=not args.no_figures, progress=not args.quiet)  # fmt: skip
+    print(f"{'controller':<10} {'plant':<8} {'e_M um':>8} {'L2[e] um':>9} {'L2[u] V':>8}")
+    for r in results["runs"]:
+        if r["stable"]:
+            values = f"{r['e_M_um']:8.3f} {r['L2_e_um']:9.3f} {r['L2_u_V']:8.2f}"
+        else:
+            values = f"diverged at {r['diverged_at_s'] * 1e3:.2f} ms"
+        print(f"{r['controller']:<10} {r['plant']:<8} {values}")
+    mc = results["monte_carlo"]
+    for name in ("typical", "worst"):
+        m = mc[name]
+        print(f"Monte Carlo {mc['controller']} {name:<7} ({mc['samples']} plants, "
+              f"{mc['unstable']} unstable): e_M {m['e_M_um']:.3f} um, L2[e] {m['L2_e_um']:.3f} "
+              f"um, L2[u] {m['L2_u_V']:.2f} V")  # fmt: skip
+    print(f"wrote {Path(args.out) / 'results.json'} in {results['elapsed_s']:.1f} s")
+    return 0
+
+
+COMMAND = Command("Run the seed paper's VCM study: reduction, comparison, Monte Carlo, report.",
+                  configure, run)  # fmt: skip

@@ -1,0 +1,6 @@
+"""Closed-loop simulation of a generated controller (:func:`~darcgen.simulate.engine.simulate`)."""
+
+from .controllers import Controller
+from .engine import SimulationResult, simulate
+
+__all__ = ["Controller", "SimulationResult", "simulate"]
