@@ -3,7 +3,6 @@ the compiled contract API (ctypes_controller.py)."""
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -12,20 +11,11 @@ import pytest
 from darcgen.build import compiler
 from darcgen.build.compiler import DEFAULT_FLAGS, compile_shared, find_compiler
 from darcgen.build.ctypes_controller import CController, harness_source
-from darcgen.build.numpy_controller import NumpyController
+from darcgen.build.numpy_controller import NumpyController, load_module
 from darcgen.exceptions import CompilerError, ParameterError, ShapeError
 from darcgen.shape import Shape
 
-
-def _load_fake():
-    path = Path(__file__).parent / "fixtures" / "fake_controller.py"
-    spec = importlib.util.spec_from_file_location("darcgen_test_fake_controller", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-fake = _load_fake()
+fake = load_module(Path(__file__).parent / "fixtures" / "fake_controller.py")
 
 S1 = Shape(2, 1, 1)
 SP = Shape(2, 1, 1, p=1, l=0)

@@ -1,4 +1,5 @@
-"""Tests of darcgen.plant: realizations, the VCM case data, units and canonical forms."""
+"""Tests of darcgen.plant (realizations, units, canonical forms) and the VCM data of
+darcgen.study.paper."""
 
 from __future__ import annotations
 
@@ -8,7 +9,6 @@ import pytest
 
 from darcgen.exceptions import CaseError, DarcgenError, ParameterError
 from darcgen.plant import (
-    VCM_DATA_PATH,
     canonical_coefficients,
     conjugate_pairs,
     from_zpk,
@@ -18,9 +18,8 @@ from darcgen.plant import (
     scale_output,
     scale_time,
     theta_true,
-    vcm_data,
-    vcm_full_model,
 )
+from darcgen.study.paper import VCM_DATA_PATH, vcm_data, vcm_full_model
 
 
 def zpk_response(zeros, poles, gain, w):
@@ -174,7 +173,7 @@ def test_vcm_full_model_matches_table_1():
 def test_vcm_full_model_rejects_bad_data(monkeypatch, tmp_path):
     bad = tmp_path / "vcm.toml"
     bad.write_text("[full]\npoles_re = [-1.0]\n")
-    monkeypatch.setattr("darcgen.plant.VCM_DATA_PATH", bad)
+    monkeypatch.setattr("darcgen.study.paper.VCM_DATA_PATH", bad)
     with pytest.raises(CaseError) as exc:
         vcm_full_model()
     assert "[full].poles_im" in one_line(exc)

@@ -20,7 +20,7 @@ import pytest
 import scipy.linalg
 
 from darcgen.exceptions import ParameterError
-from darcgen.plant import canonical_coefficients, scale_time, vcm_data, vcm_full_model
+from darcgen.plant import canonical_coefficients, scale_time
 from darcgen.reduction import (
     balanced_realization,
     balanced_truncation,
@@ -30,6 +30,7 @@ from darcgen.reduction import (
     hinf_norm,
     reduce,
 )
+from darcgen.study.paper import vcm_data, vcm_full_model
 
 
 def rand_stable(rng: np.random.Generator, n: int, p: int = 1, m: int = 1) -> control.StateSpace:

@@ -6,7 +6,6 @@ w = 0 its loop with a linear plant is linear, so the exact response is an expm.
 
 from __future__ import annotations
 
-import importlib.util
 import warnings
 from pathlib import Path
 
@@ -17,22 +16,13 @@ import scipy.linalg
 
 from darcgen import pipeline
 from darcgen.build.ctypes_controller import CController
-from darcgen.build.numpy_controller import NumpyController
+from darcgen.build.numpy_controller import NumpyController, load_module
 from darcgen.exceptions import CompilerError, ParameterError, ShapeError
 from darcgen.pipeline import load_controller
 from darcgen.shape import Shape
 from darcgen.simulate import SimulationResult, simulate
 
-
-def _load_fake():
-    path = Path(__file__).parent / "fixtures" / "fake_controller.py"
-    spec = importlib.util.spec_from_file_location("darcgen_test_fake_controller", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-fake = _load_fake()
+fake = load_module(Path(__file__).parent / "fixtures" / "fake_controller.py")
 
 S0 = Shape(1, 1, 0)  # static law: u = alpha
 S1 = Shape(2, 1, 1)  # one-state u-chain

@@ -17,9 +17,9 @@ from darcgen.analysis.references import RestToRest
 from darcgen.build.compiler import find_compiler
 from darcgen.cli import vcm as vcm_command
 from darcgen.exceptions import ParameterError
-from darcgen.plant import vcm_data
 from darcgen.study import vcm
 from darcgen.study.gains import gain_sets
+from darcgen.study.paper import vcm_data
 from darcgen.study.plants import input_floor
 
 SCENARIO = vcm.Study.default().scenario

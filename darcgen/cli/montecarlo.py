@@ -11,15 +11,7 @@ from ..cases import load
 from ..cases.runs import montecarlo
 from ..emit.output import write_tree
 from ..exceptions import UsageError
-from .common import (
-    Command,
-    add_case_flags,
-    describe,
-    file_units,
-    format_differences,
-    format_metrics,
-    out_dir,
-)
+from . import common
 
 
 def _run(options: argparse.Namespace) -> int:
@@ -34,22 +26,23 @@ def _run(options: argparse.Namespace) -> int:
     rows, summary = montecarlo(model, str(options.case), total, jobs, float_build)
     record = {"case": model.case.file, "family": model.case.simulation.family,
               "samples": total, "seed": model.case.simulation.seed,
-              "units": file_units(model), "summary": summary, "runs": rows}  # fmt: skip
+              "units": common.file_units(model), "summary": summary, "runs": rows}  # fmt: skip
     name = model.case.name
-    out = out_dir(options, model, "_montecarlo")
+    out = common.out_dir(options, model, "_montecarlo")
     files = {f"{name}_montecarlo.json": json.dumps(record, indent=2) + "\n"}
     write_tree(files, out, list(files))
-    describe(model)
+    common.describe(model)
     print(f"  {summary['stable']}/{total} runs stable; worst: "
-          + format_metrics(model, summary["worst"]))  # fmt: skip
+          + common.format_metrics(model, summary["worst"]))  # fmt: skip
     if float_build:
         worst = summary["float"]["worst_relative_difference"]
         print("  float vs double, worst over the runs both builds finished: "
-              + format_differences(worst, signed=False))  # fmt: skip
+              + common.format_differences(worst, signed=False))  # fmt: skip
     print(f"  wrote {out}: {name}_montecarlo.json")
     return 0
 
 
-COMMAND = Command("Monte Carlo runs of a case file over its plant family.",
-                  functools.partial(add_case_flags, samples=True, float_check=True),
-                  _run)  # fmt: skip
+COMMAND = common.Command("Monte Carlo runs of a case file over its plant family.",
+                         functools.partial(common.add_case_flags, samples=True,
+                                           float_check=True),
+                         _run)  # fmt: skip

@@ -11,15 +11,7 @@ import json
 from ..cases import Model, load, runs
 from ..emit.output import write_tree
 from ..simulate import SimulationResult
-from .common import (
-    Command,
-    add_case_flags,
-    describe,
-    file_units,
-    format_differences,
-    format_metrics,
-    out_dir,
-)
+from . import common
 
 
 def _plot_png(model: Model, res: SimulationResult) -> bytes:
@@ -53,25 +45,27 @@ def _run(options: argparse.Namespace) -> int:
     values = runs.metrics(model, res)
     name = model.case.name
     record = {"case": model.case.file, "mode": res.mode, "stable": bool(res.stable),
-              "message": res.message, "units": file_units(model), "metrics": values}  # fmt: skip
+              "message": res.message, "units": common.file_units(model),
+              "metrics": values}  # fmt: skip
     if options.float_build:
         record["float"] = runs.float_run(model, values)
     files: dict[str, str | bytes] = {
         f"{name}_simulation.json": json.dumps(record, indent=2) + "\n",
         f"{name}_simulation.png": _plot_png(model, res),
     }
-    out = out_dir(options, model, "_simulation")
+    out = common.out_dir(options, model, "_simulation")
     write_tree(files, out, list(files))
-    describe(model)
+    common.describe(model)
     print(f"  {res.mode} run on the truth plant: {res.message}")
-    print("  " + format_metrics(model, values))
+    print("  " + common.format_metrics(model, values))
     if options.float_build:
         single, diff = record["float"]["metrics"], record["float"]["relative_difference"]
-        print("  float C build: " + format_metrics(model, single))
-        print("  float vs double: " + format_differences(diff, signed=True))
+        print("  float C build: " + common.format_metrics(model, single))
+        print("  float vs double: " + common.format_differences(diff, signed=True))
     print(f"  wrote {out}: {', '.join(files)}")
     return 0 if res.stable else 1
 
 
-COMMAND = Command("Simulate a case file's closed loop once: metrics and a plot.",
-                  functools.partial(add_case_flags, float_check=True), _run)  # fmt: skip
+COMMAND = common.Command("Simulate a case file's closed loop once: metrics and a plot.",
+                         functools.partial(common.add_case_flags, float_check=True),
+                         _run)  # fmt: skip

@@ -253,6 +253,14 @@ def _run_python(ctl: Controller, spec: HarnessInput) -> HarnessRun:
         if spec.record_x:
             out["x"].append(np.array(x, dtype=float))
 
+    def accepted(j: int, y: float, u: float, z: np.ndarray, x: np.ndarray) -> bool:
+        """Check y and u of step j and record them (every ``rec``-th step); False: diverged."""
+        if not (value_ok(y) and value_ok(u)):
+            return False
+        if j % rec == 0:
+            record(y, u, z, x)
+        return True
+
     def q_at(i: int) -> np.ndarray | None:
         return None if q is None else q[:, i]
 
@@ -269,11 +277,9 @@ def _run_python(ctl: Controller, spec: HarnessInput) -> HarnessRun:
             if j < spec.steps:
                 x_next, u = ctl.step(x, y, yr[:, j], q_at(j), P, spec.dt)
             u = float(u)
-            if not (value_ok(y) and value_ok(u)):
+            if not accepted(j, y, u, z, x):
                 status = STATUS_DIVERGED
                 break
-            if j % rec == 0:
-                record(y, u, z, x)
             if j == spec.steps:
                 break
             x = np.asarray(x_next, dtype=dtype)
@@ -310,11 +316,9 @@ def _run_python(ctl: Controller, spec: HarnessInput) -> HarnessRun:
                 status = STATUS_LOOP
                 break
             k1, p1, y, u, z = r1
-            if not (value_ok(y) and value_ok(u)):
+            if not accepted(j, y, u, z, x):
                 status = STATUS_DIVERGED
                 break
-            if j % rec == 0:
-                record(y, u, z, x)
             if j == spec.steps:
                 break
             r2 = deriv(x + h2 * k1, xp + h2 * p1, 2 * j + 1)

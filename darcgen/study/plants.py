@@ -19,8 +19,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..analysis.metrics import TIME_UNIT_S
-from ..plant import canonical_coefficients, scale_time, theta_true, vcm_full_model
+from ..plant import canonical_coefficients, scale_time, theta_true
 from ..reduction import hankel_norm, hankel_norm_approx, hankel_singular_values, hinf_norm
+from .paper import vcm_full_model
 
 if TYPE_CHECKING:
     import control

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..emit.core import render_template
 from ..emit.output import write_file
 
 if TYPE_CHECKING:
@@ -188,21 +189,18 @@ def _sig(value: float) -> str:
     return f"{value:.4g}"
 
 
-def _gains_table(gains: dict[str, dict[str, Any]], fields: Sequence[str]) -> str:
+def _gains_rows(gains: dict[str, dict[str, Any]], fields: Sequence[str]) -> list[list[str]]:
     def cell(value: Any) -> str:
         if isinstance(value, list | tuple):
             return ", ".join(_sig(v) for v in value)
         return _sig(value)
 
-    return _table(("controller", *fields), [[n, *(cell(g[f]) for f in fields)]
-                                            for n, g in gains.items()])  # fmt: skip
+    return [[n, *(cell(g[f]) for f in fields)] for n, g in gains.items()]
 
 
-def _table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(c if isinstance(c, str) else _num(c) for c in row) + " |"
-              for row in rows]  # fmt: skip
-    return "\n".join(lines)
+def _cell(value: Any) -> str:
+    """A table cell: text as it is, numbers through :func:`_num`."""
+    return value if isinstance(value, str) else _num(value)
 
 
 def _run_rows(runs: Sequence[dict[str, Any]], extra: Sequence[str] = ()) -> list[list[Any]]:
@@ -233,26 +231,19 @@ def _run_header(extra: Sequence[str] = ()) -> tuple[str, ...]:
             "e_F (um)", "c_u", "settling (ms)", "runout att.")  # fmt: skip
 
 
-def _mc_table(controllers: dict[str, Any]) -> str:
+def _mc_rows(controllers: dict[str, Any]) -> list[list[Any]]:
     """Monte Carlo summaries per controller, both families together and each apart."""
     rows = []
     for name, entry in controllers.items():
         for family, summary in (("both", entry), *entry["by_family"].items()):
             typical, worst = summary["typical"], summary["worst"]
-            rows.append(
-                [
-                    name,
-                    family,
-                    summary["unstable"],
-                    *(typical[key] for key in _MC_KEYS),
-                    *(worst[key] for key in _MC_KEYS),
-                ]
-            )
-    header = ("controller", "family", "unstable", "typ. e_M", "typ. L2[e]", "typ. L2[u]",
+            rows.append([name, family, summary["unstable"], *(typical[key] for key in _MC_KEYS),
+                         *(worst[key] for key in _MC_KEYS)])  # fmt: skip
+    return rows
+
+
+_MC_HEADER = ("controller", "family", "unstable", "typ. e_M", "typ. L2[e]", "typ. L2[u]",
               "worst e_M", "worst L2[e]", "worst L2[u]")  # fmt: skip
-    return _table(header, rows)
-
-
 _MC_KEYS = ("e_M_um", "L2_e_um", "L2_u_V")
 
 
@@ -266,160 +257,58 @@ def _roots_text(roots: Sequence[Sequence[float]]) -> str:
 
 
 def markdown(results: dict[str, Any], procedure: str = "") -> str:
-    """The text of report.md for a results dictionary (see :func:`darcgen.study.vcm.run`)."""
-    red = results["reduced"]
-    paper = results["paper_results"]
-    mc = results["monte_carlo"]
+    """The text of report.md for a results dictionary (see :func:`darcgen.study.vcm.run`),
+    laid out by ``templates/report/report.md.jinja``."""
+    paper, mc = results["paper_results"], results["monte_carlo"]
     headline = next(r for r in results["runs"] if r["k"] == 1 and r["plant"] == "full")
-    parts = [
-        "# The seed paper's VCM study, reproduced by darcgen",
-        "",
-        "Internal units: ms, um, V (every coefficient O(1)..O(1e2)); reported in s, um, V. "
-        f"Table runs: continuous time, RK4 at {results['simulation']['dt_continuous'] * 1e3:g} us;"
-        f" sampled-data runs: ZOH at Ts = {results['simulation']['ts_sampled'] * 1e3:g} us. "
-        f"Computed in {results['elapsed_s']:.1f} s.",
-        "",
-        "## Headline: first-order D-ARC on the 12th-order model vs the paper's Table 5",
-        "",
-        _table(
-            ("", "e_M (um)", "L2[e] (um)", "L2[u] (V)"),
-            [
-                [
-                    "paper, Set 1",
-                    paper["set1"]["e_M_um"],
-                    paper["set1"]["L2_e_um"],
-                    paper["set1"]["L2_u_V"],
-                ],
-                [
-                    "darcgen, 12th-order model",
-                    headline["e_M_um"],
-                    headline["L2_e_um"],
-                    headline["L2_u_V"],
-                ],
-                [
-                    "paper, worst case",
-                    paper["worst"]["e_M_um"],
-                    paper["worst"]["L2_e_um"],
-                    paper["worst"]["L2_u_V"],
-                ],
-                [
-                    f"darcgen, Monte Carlo worst ({mc['samples']} plants, {mc['unstable']} "
-                    "unstable)",
-                    mc["worst"]["e_M_um"],
-                    mc["worst"]["L2_e_um"],
-                    mc["worst"]["L2_u_V"],
-                ],
-                [
-                    "darcgen, Monte Carlo median",
-                    mc["typical"]["e_M_um"],
-                    mc["typical"]["L2_e_um"],
-                    mc["typical"]["L2_u_V"],
-                ],
-            ],
-        ),
-        "",
-        "Least input RMS of *any* input (open loop, non-causal, exact plant knowledge) that "
-        f"reaches L2[e] = {results['input_floor_V']['at_L2_e_um']} um: "
-        f"{_num(results['input_floor_V']['full_septic'])} V on the 12th-order model "
-        f"({_num(results['input_floor_V']['full_quintic'])} V with the quintic), "
-        f"{_num(results['input_floor_V']['reduced_septic'])} V on the reduced model. "
-        f"The paper's L2[u] = {paper['set1']['L2_u_V']} V lies below the 12th-order model's "
-        "floor: no controller meets it on that plant (its static gain is "
-        f"{100 * (1 - red['full_dc_gain_um_per_V'] / red['dc_gain_um_per_V']):.1f} % below the "
-        "reduced model's, and holding y_f after the seek dominates L2[u]). The Monte Carlo "
-        "plant with the largest L2[u] has a floor of "
-        f"{_num(results['input_floor_V']['mc_worst_L2_u_plant'])} V.",
-        "",
-        "## Model reduction (paper Tables 2 and 3)",
-        "",
-        _table(
-            ("mode", *(str(i + 1) for i in range(len(results["hankel_singular_values"])))),
-            [
-                ["darcgen", *results["hankel_singular_values"]],
-                ["paper", *results["paper_hankel_singular_values"]],
-            ],
-        ),
-        "",
-        f"Reduced model ({red['method']}): poles {_roots_text(red['poles'])} rad/s; zeros "
-        f"{_roots_text(red['zeros'])} rad/s. Hankel norm of the error {red['hankel_error']:.3f}"
-        f" (sigma_5 = {red['sigma_5']:.3f}), H-infinity norm {red['hinf_error']:.3f} um/V; "
-        f"static gain {red['dc_gain_um_per_V']:.2f} um/V against "
-        f"{red['full_dc_gain_um_per_V']:.2f} um/V for the 12th-order model. The paper's "
-        "Table 3 zeros do not reproduce from its Table 1.",
-        "",
-        "## Comparison (continuous time)",
-        "",
-        "'reduced' is a plant of the design model's structure with theta drawn in the box "
-        "('Set 1'); 'full' is the 12th-order model.",
-        "",
-        _table(_run_header(), _run_rows(results["runs"])),
-        "",
-        "## The same runs in sampled data (ZOH, emitted `_step`)",
-        "",
-        _table(_run_header(["gains"]), _run_rows(results["sampled_runs"], ["gains"])),
-        "",
-        "## The paper's quintic reference instead of the septic (12th-order model)",
-        "",
-        "Peak acceleration of the seek: "
-        f"{results['scenario']['peak_acceleration_um_per_ms2']['septic'] * 1e6:.3g} um/s^2 "
-        "(septic) against "
-        f"{results['scenario']['peak_acceleration_um_per_ms2']['quintic'] * 1e6:.3g} um/s^2 "
-        "(quintic). The quintic's jerk steps at both ends of the seek excite the closed loop; "
-        "k = 3 is not run on it (y_r^(4) has impulses).",
-        "",
-        _table(_run_header(), _run_rows(results["variants"])),
-        "",
-        f"## Monte Carlo ({mc['samples_per_family']} plants per family, seed {mc['seed']})",
-        "",
-        f"'reduced': theta uniform in the +-{mc['box'] * 100:g} % box; 'full': every resonance "
-        f"frequency and damping of the 12th-order model scaled by a factor in "
-        f"[{1 - mc['modal_fraction']:g}, {1 + mc['modal_fraction']:g}] (modal constants fixed). "
-        "Typical = median, worst = maximum of each index over the stable runs.",
-        "",
-        _mc_table(mc["controllers"]),
-        "",
-        "## The other side of the Lemma-1 trade-off",
-        "",
-        "Alternative gain sets: first-order D-ARC searched without the Lemma-1 condition, "
-        "k = 2 and k = 3 searched with it (continuous time; certificates met listed).",
-        "",
-        _table(
-            (*_run_header(), "certificates met"),
-            [
-                [*row, ", ".join(r["certificates"])]
-                for row, r in zip(
-                    _run_rows(results["alternative_runs"]), results["alternative_runs"], strict=True
-                )
-            ],
-        ),
-        "",
-        _mc_table(mc["alternatives"]),
-        "",
-        "## Gains",
-        "",
-        procedure,
-        "",
-        _gains_table(results["gains"], ("observer_poles", "f", "r", "w_scale", "gamma")),
-        "",
-        _gains_table(results["gains"], ("g", "kappa", "d", "delta")),
-        "",
-        "## Certificates (method.md section 4)",
-        "",
-        _table(
-            ("controller", *next(iter(results["certificates"].values()))),
-            [
-                [name, *("certified" if c["certified"] else "not certified" for c in cert.values())]
-                for name, cert in results["certificates"].items()
-            ],
-        ),
-        "",
-    ]
-    for name, cert in results["certificates"].items():
-        parts += [f"- {name}: " + "; ".join(f"{c['name']}: {c['detail']}" for c in cert.values())]
-    parts += ["", "## Figures", ""]
-    parts += [f"![{key}]({file})" for key, file in results.get("figures", {}).items()]
-    parts += ["", "Reproduce: `darcgen vcm --out DIR` (or `darcgen.study.vcm.run(DIR)`).", ""]
-    return "\n".join(parts)
+    metrics = ("e_M_um", "L2_e_um", "L2_u_V")
+    certificates = results["certificates"]
+    alternatives = results["alternative_runs"]
+    return render_template(
+        "report/report.md.jinja",
+        results=results,
+        paper=paper,
+        mc=mc,
+        red=results["reduced"],
+        procedure=procedure,
+        cell=_cell,
+        num=_num,
+        roots=_roots_text,
+        headline=[
+            ["paper, Set 1", *(paper["set1"][k] for k in metrics)],
+            ["darcgen, 12th-order model", *(headline[k] for k in metrics)],
+            ["paper, worst case", *(paper["worst"][k] for k in metrics)],
+            [f"darcgen, Monte Carlo worst ({mc['samples']} plants, {mc['unstable']} unstable)",
+             *(mc["worst"][k] for k in metrics)],
+            ["darcgen, Monte Carlo median", *(mc["typical"][k] for k in metrics)],
+        ],  # fmt: skip
+        hsv_header=("mode", *(str(i + 1) for i in range(len(results["hankel_singular_values"])))),
+        hsv_rows=[["darcgen", *results["hankel_singular_values"]],
+                  ["paper", *results["paper_hankel_singular_values"]]],  # fmt: skip
+        run_header=_run_header(),
+        runs=_run_rows(results["runs"]),
+        sampled_header=_run_header(["gains"]),
+        sampled_runs=_run_rows(results["sampled_runs"], ["gains"]),
+        variants=_run_rows(results["variants"]),
+        mc_header=_MC_HEADER,
+        mc_rows=_mc_rows(mc["controllers"]),
+        mc_alternative_rows=_mc_rows(mc["alternatives"]),
+        alternative_header=(*_run_header(), "certificates met"),
+        alternative_runs=[[*row, ", ".join(r["certificates"])]
+                          for row, r in zip(_run_rows(alternatives), alternatives, strict=True)],
+        gains_header_1=("controller", *_GAINS_1),
+        gains_rows_1=_gains_rows(results["gains"], _GAINS_1),
+        gains_header_2=("controller", *_GAINS_2),
+        gains_rows_2=_gains_rows(results["gains"], _GAINS_2),
+        cert_header=("controller", *next(iter(certificates.values()))),
+        cert_rows=[[name, *("certified" if c["certified"] else "not certified"
+                            for c in cert.values())] for name, cert in certificates.items()],
+    )  # fmt: skip
+
+
+#: The gain columns of the report's two gain tables.
+_GAINS_1 = ("observer_poles", "f", "r", "w_scale", "gamma")
+_GAINS_2 = ("g", "kappa", "d", "delta")
 
 
 def write_markdown(

@@ -63,8 +63,8 @@ state and there is no loop. The same runs are repeated in sampled data (ZOH at T
 the emitted ``_step``, y_j = C x_j + D u_{j-1}, the firmware setting): the continuous-time gains
 lose stability there, and a set tuned by the same procedure for the sampled loop
 (``gain_sets()["sampled"]`` of :mod:`darcgen.study.gains`, whose float C build stays within
-0.3 % of the double one) reaches 2.3 times the paper's e_M, so Table 5 presupposes a continuous-time (or
-much faster) implementation.
+0.3 % of the double one) reaches 2.3 times the paper's e_M, so Table 5 presupposes a
+continuous-time (or much faster) implementation.
 """
 
 from __future__ import annotations
@@ -92,10 +92,10 @@ from ..certificates import certify
 from ..emit.output import write_file
 from ..exceptions import OutputError, ParameterError
 from ..pipeline import controller as emitted_controller
-from ..plant import vcm_data
 from ..shape import Shape
 from ..simulate import Controller, SimulationResult, simulate
 from .gains import Gains, gain_sets
+from .paper import vcm_data
 from .plants import DESIGN_ORDER, DesignModel, design_model, input_floor
 from .report import Trace, write_markdown
 
