@@ -134,7 +134,7 @@ def test_input_floor_rules_out_the_papers_voltage_on_the_full_model(study):
 
 
 def test_gains_check_their_sizes(study):
-    with pytest.raises(ParameterError, match="N = 2 steps"):
+    with pytest.raises(ParameterError, match="f: must have N = 2 entries, got 1"):
         gain_sets()["continuous"][0].parameters(study.shape(1), study.design.theta, study.box)
 
 

@@ -365,7 +365,7 @@ class Model:
 
     def output_disturbance(self) -> Callable[[ArrayLike], Array] | None:
         """What the plant adds to its measured output: the runout and, with a basis, the
-        response ``D(s)/A(s) Lambda`` with the design model's A (see darcgen.basis)."""
+        response ``D(s)/A(s) Lambda`` with the design model's A (see darcgen.simulate.signals)."""
         runout, basis = self.disturbance(), self.basis()
         if basis is None:
             return runout

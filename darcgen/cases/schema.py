@@ -347,7 +347,7 @@ def _extended(data: dict[str, Any], file: str, directory: Path | None) -> dict[s
     if not isinstance(base, str) or not base:
         raise CaseError(f"{where}: must be a file name, got {_kind(base)}")
     if directory is None:
-        raise CaseError(f"{where}: needs the case to be read from a file (darcgen.case.load)")
+        raise CaseError(f"{where}: needs the case to be read from a file (darcgen.cases.load)")
     parent = _toml(_read(directory / base, where), base)
     if isinstance(parent.get("case"), dict) and "extends" in parent["case"]:
         raise CaseError(f"{where}: {base} extends another file itself; extend its base instead")

@@ -3,7 +3,7 @@
 :func:`run` (``darcgen vcm``) reduces the 12th-order VCM model to the order-4 design model,
 derives and emits conventional ARC (k = 0) and D-ARC k = 1, 2, 3 for it, compiles the emitted
 C (:func:`build_controller`, the one place controllers are made; the emitted NumPy module when
-there is no compiler), runs the seek-and-follow scenario of :mod:`darcgen.study.scenario` on a
+there is no compiler), runs the seek-and-follow scenario of :mod:`darcgen.analysis.metrics` on a
 reduced-model plant with sampled parameters and on the 12th-order model, runs the Monte Carlo
 over both uncertain plant families in parallel, and writes ``results.json``, the figures and
 ``report.md``. Units: ms, um, V inside (every coefficient O(1)..O(1e2)); s, um, V in reports.
@@ -83,6 +83,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .. import pipeline
 from ..analysis.families import box_member, perturb_full, theta_box
 from ..analysis.metrics import TIME_UNIT_S, Metrics, Scenario, tracking_metrics
 from ..analysis.montecarlo import Progress, run_jobs, summarize
@@ -91,7 +92,6 @@ from ..cases import CASES_DIR, load
 from ..certificates import certify
 from ..emit.output import write_file
 from ..exceptions import OutputError, ParameterError
-from ..pipeline import controller as emitted_controller
 from ..shape import Shape
 from ..simulate import Controller, SimulationResult, simulate
 from .gains import Gains, gain_sets
@@ -161,8 +161,8 @@ def build_controller(k: int, prefer: str = "c", float_build: bool = False) -> Co
     CompilerError
         The compiler rejects the emitted C (a bug, never hidden by a fallback).
     """
-    return emitted_controller(Shape(DESIGN_ORDER, 1, k), f"vcm_k{k}", float_build=float_build,
-                              prefer=prefer)
+    return pipeline.controller(Shape(DESIGN_ORDER, 1, k), f"vcm_k{k}", float_build=float_build,
+                               prefer=prefer)
 
 
 # -- the study's fixed data ---------------------------------------------------------------------
@@ -672,7 +672,7 @@ def _floors(study: Study, worst_l2u_plant: control.StateSpace) -> dict[str, floa
 
 
 def _trace(case: Case, study: Study) -> Any:
-    """A run's signals in report units, for :mod:`darcgen.report`."""
+    """A run's signals in report units, for :mod:`darcgen.study.report`."""
     res = case.result
     return Trace(
         time_s=res.time * TIME_UNIT_S,
