@@ -2,22 +2,26 @@
 
 ``darcgen/data/vcm.toml`` holds them as published (plus the gain, which the paper omits and
 which is pinned from its Table 2); the study's truth plant, seek and runout are the shipped case
-file ``darcgen/cases/vcm.toml``.
+file ``darcgen/cases/vcm.toml`` (:func:`paper_scenario` is the paper's version of the
+seek and runout).
 """
 
 from __future__ import annotations
 
+import math
 import tomllib
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from ..analysis.disturbances import Runout
+from ..analysis.metrics import TIME_UNIT_S, Scenario
 from ..exceptions import CaseError, ParameterError
 from ..plant import conjugate_pairs, from_zpk
 
 if TYPE_CHECKING:
     import control
 
-__all__ = ["VCM_DATA_PATH", "vcm_data", "vcm_full_model"]
+__all__ = ["VCM_DATA_PATH", "paper_scenario", "vcm_data", "vcm_full_model"]
 
 #: The VCM case data (the seed paper's Tables 1-5), shipped inside the package.
 VCM_DATA_PATH: Path = Path(__file__).resolve().parent.parent / "data" / "vcm.toml"
@@ -71,3 +75,37 @@ def vcm_full_model() -> control.StateSpace:
     except ParameterError as exc:
         raise CaseError(f"{VCM_DATA_PATH}: [full] does not define a plant: {exc}") from None
     return control.ss(sys.A, sys.B, sys.C, sys.D, inputs=["u"], outputs=["y"], name="vcm")
+
+
+def paper_scenario(profile_order: int = 4) -> Scenario:
+    """The seek and runout of the paper's ``[seek]`` and ``[runout]`` tables, in ms and um.
+
+    The same scenario as the shipped case file's, but computed from the paper's numbers (the
+    runout's frequencies as rad/s divided by pi); the study's quintic variants use it, and their
+    small final errors differ in the eighth digit between the two.
+
+    Raises
+    ------
+    CaseError
+        A table that is missing or malformed.
+    """
+    data = vcm_data()
+    try:
+        seek, runout = data["seek"], data["runout"]
+        pitch = float(seek["track_pitch_um"])
+
+        def terms(key: str) -> tuple[tuple[float, float], ...]:
+            return tuple((float(a), float(w) * math.pi * TIME_UNIT_S) for a, w in runout[key])
+
+        return Scenario(
+            y_f=int(seek["tracks"]) * pitch,
+            t_f=float(seek["t_f"]) / TIME_UNIT_S,
+            horizon=float(seek["horizon"]) / TIME_UNIT_S,
+            track_um=pitch,
+            runout=Runout(t_on=float(runout["t_on"]) / TIME_UNIT_S,
+                          constant=float(runout["constant"]),
+                          cos_terms=terms("cos_terms"), sin_terms=terms("sin_terms")),
+            profile_order=profile_order,
+        )  # fmt: skip
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CaseError(f"{VCM_DATA_PATH}: [seek] or [runout] is malformed: {exc!r}") from None

@@ -69,7 +69,6 @@ continuous-time (or much faster) implementation.
 
 from __future__ import annotations
 
-import dataclasses
 import errno
 import functools
 import json
@@ -94,10 +93,10 @@ from ..emit.output import write_file
 from ..exceptions import OutputError, ParameterError
 from ..shape import Shape
 from ..simulate import Controller, SimulationResult, simulate
+from . import report
 from .gains import Gains, gain_sets
-from .paper import vcm_data
+from .paper import paper_scenario, vcm_data
 from .plants import DESIGN_ORDER, DesignModel, design_model, input_floor
-from .report import Trace, write_markdown
 
 if TYPE_CHECKING:
     import control
@@ -502,8 +501,8 @@ def comparison(
 
 def _certified(study: Study, k: int) -> list[str]:
     """Names of the method.md section 4 checks that ``study``'s gains for k pass."""
-    report = certify(study.shape(k), study.parameters(k))
-    return [check.name for check in report.checks if check.certified]
+    certificates = certify(study.shape(k), study.parameters(k))
+    return [check.name for check in certificates.checks if check.certified]
 
 
 def _plain(value: Any) -> Any:
@@ -582,12 +581,12 @@ def run(
     results["input_floor_V"] = _floors(study, study.plant(family, index, seed))
     if figures:
         traces = {label: _trace(cases[(k, "full")], study) for k, label in CONTROLLERS.items()}
-        results["figures"] = figures(
+        results["figures"] = report.figures(
             out, study.full, study.design.sys, traces, study.shape(1).theta_names()
         )
     results["elapsed_s"] = time.perf_counter() - start
     if figures:
-        write_markdown(out, results, procedure_text())
+        report.write_markdown(out, results, procedure_text())
     write_file(out / "results.json", json.dumps(_plain(results), indent=1, allow_nan=False) + "\n")
     return results
 
@@ -596,7 +595,7 @@ def _with_gains(study: Study, gains: dict[int, Gains], profile_order: int | None
     """``study`` with other gain sets (and, optionally, another reference profile)."""
     scenario = study.scenario
     if profile_order is not None:
-        scenario = dataclasses.replace(scenario, profile_order=profile_order)
+        scenario = paper_scenario(profile_order)
     return Study(study.full, study.design, scenario, dict(gains), study.box)
 
 
@@ -671,10 +670,10 @@ def _floors(study: Study, worst_l2u_plant: control.StateSpace) -> dict[str, floa
     return floors | {"at_L2_e_um": l2e}
 
 
-def _trace(case: Case, study: Study) -> Any:
+def _trace(case: Case, study: Study) -> report.Trace:
     """A run's signals in report units, for :mod:`darcgen.study.report`."""
     res = case.result
-    return Trace(
+    return report.Trace(
         time_s=res.time * TIME_UNIT_S,
         y_um=res.y,
         yr_um=res.yr,
