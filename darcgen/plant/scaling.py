@@ -17,16 +17,15 @@ if TYPE_CHECKING:
 __all__ = ["scale_input", "scale_output", "scale_time"]
 
 
-# -- units -------------------------------------------------------------------------------------
-def _same_type(sys: Any, ss: control.StateSpace, like: control.StateSpace) -> Any:
-    """Return ``ss`` as the type of ``sys``, keeping the signal names of ``like``."""
+def _same_type(sys: Any, like: control.StateSpace, a: Any, b: Any, c: Any, d: Any) -> Any:
+    """The plant (a, b, c, d) as the type of ``sys``, keeping the signal names of ``like``."""
     import control
 
     out = control.ss(
-        ss.A,
-        ss.B,
-        ss.C,
-        ss.D,
+        a,
+        b,
+        c,
+        d,
         inputs=like.input_labels,
         outputs=like.output_labels,
         states=like.state_labels,
@@ -68,13 +67,11 @@ def scale_time(sys: Any, time_unit_s: float) -> Any:
     >>> scale_time(g, 1e-3).A                                         # 1 / (s' + 1), s' in 1/ms
     array([[-1.]])
     """
-    import control
-
     t = _finite_nonzero(time_unit_s, "time_unit_s")
     if t < 0:
         raise ParameterError(f"time_unit_s must be positive, got {t}")
     ss = as_statespace(sys, "scale_time")
-    return _same_type(sys, control.ss(ss.A * t, ss.B * t, ss.C, ss.D), ss)
+    return _same_type(sys, ss, ss.A * t, ss.B * t, ss.C, ss.D)
 
 
 def scale_output(sys: Any, factor: float) -> Any:
@@ -89,11 +86,9 @@ def scale_output(sys: Any, factor: float) -> Any:
     ParameterError
         If ``factor`` is zero or not finite.
     """
-    import control
-
     f = _finite_nonzero(factor, "output factor")
     ss = as_statespace(sys, "scale_output")
-    return _same_type(sys, control.ss(ss.A, ss.B, ss.C * f, ss.D * f), ss)
+    return _same_type(sys, ss, ss.A, ss.B, ss.C * f, ss.D * f)
 
 
 def scale_input(sys: Any, factor: float) -> Any:
@@ -108,8 +103,6 @@ def scale_input(sys: Any, factor: float) -> Any:
     ParameterError
         If ``factor`` is zero or not finite.
     """
-    import control
-
     f = _finite_nonzero(factor, "input factor")
     ss = as_statespace(sys, "scale_input")
-    return _same_type(sys, control.ss(ss.A, ss.B / f, ss.C, ss.D / f), ss)
+    return _same_type(sys, ss, ss.A, ss.B / f, ss.C, ss.D / f)
