@@ -1,11 +1,20 @@
-PYTHON ?= python3
+# Every target runs in a virtual environment of its own (.venv, made on first use from
+# constraints.txt), so a fresh machine needs only Python 3.11+ and a C compiler and the system
+# Python is never modified (it may be "externally managed").
+BASE_PYTHON ?= python3
+VENV ?= .venv
+PYTHON := $(VENV)/bin/python
 CC ?= cc
-PIP := $(PYTHON) -m pip install -q --disable-pip-version-check
 
 .PHONY: install test bench lint vcm
 
-install:
-	$(PIP) -e '.[test]'
+install: $(VENV)/.installed
+
+# Reinstalled when the dependencies change; the package itself is editable.
+$(VENV)/.installed: pyproject.toml constraints.txt
+	$(BASE_PYTHON) -m venv $(VENV)
+	$(PYTHON) -m pip install -q --disable-pip-version-check -c constraints.txt -e '.[test]'
+	touch $@
 
 test: install
 	$(PYTHON) -m pytest -q
