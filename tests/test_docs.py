@@ -325,8 +325,9 @@ def test_case_format_complete_examples_load_and_build(tmp_path):
         if "case" not in data:
             continue  # a fragment
         base = data["case"].get("extends")
-        if base:
-            shutil.copy(_repo_file(base), tmp_path / base)
+        if base:  # relative to the shipped file the block copies, else found by name
+            source = _repo_file(mark).parent / base if mark else _repo_file(base)
+            shutil.copy(source, tmp_path / base)
         path = tmp_path / (Path(mark).name if mark else f"example{index}.toml")
         path.write_text(text, encoding="utf-8")
         try:
