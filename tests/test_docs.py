@@ -189,52 +189,24 @@ def case_loader() -> Callable[[Path], Any]:
     raise AssertionError("cannot find darcgen's case loader (load(path))")
 
 
-#: A small valid case (n = 2, rho = 2, k = 0) that the key probes add one key to.
-PROBE_BASE = """\
-[units]
-time = "s"
-output = "um"
-input = "V"
-
-[plant]
-poles = [[-1.0, 2.0]]
-gain = 5.0
-
-[design]
-k = 0
-
-[box]
-relative = 0.2
-
-[gains]
-observer_poles = [-4.0, -5.0]
-gamma = [0.01, 0.01, 0.01]
-w_scale = 1.0
-delta = 0.1
-f = [1.0, 2.0]
-g = [0.0, 0.0]
-kappa = [0.0, 0.0]
-d = [0.0, 0.0]
-r = [1.0, 1.0]
-
-[reference]
-kind = "septic"
-height = 10.0
-time = 0.01
-
-[simulation]
-horizon = 0.02
-dt = 1e-4
-"""
+def _probe_base() -> str:
+    """The first complete example of docs/case-format.md that extends nothing: a valid case
+    that the key probes add one key to (test_case_format_complete_examples_load_and_build
+    checks that it loads)."""
+    for _, text in _toml_blocks():
+        head = tomllib.loads(text).get("case")
+        if head is not None and "extends" not in head:
+            return text
+    raise AssertionError("docs/case-format.md has no complete example without extends")
 
 
-def _probe(tmp_path: Path, table: str, key: str) -> str:
-    """The loader's message for PROBE_BASE with ``key = 0`` added to ``[table]`` ("" if none)."""
+def _probe(tmp_path: Path, base: str, table: str, key: str) -> str:
+    """The loader's message for ``base`` with ``key = 0`` added to ``[table]`` ("" if none)."""
     header = f"[{table}]\n"
-    if header in PROBE_BASE:
-        text = PROBE_BASE.replace(header, f"{header}{key} = 0\n")
+    if header in base:
+        text = base.replace(header, f"{header}{key} = 0\n", 1)
     else:
-        text = f"{PROBE_BASE}\n{header}{key} = 0\n"
+        text = f"{base}\n{header}{key} = 0\n"
     path = tmp_path / "probe.toml"
     path.write_text(text, encoding="utf-8")
     try:
@@ -256,16 +228,17 @@ def test_every_case_key_the_loader_accepts_is_documented():
 
 
 def test_every_documented_case_key_is_accepted(tmp_path):
-    tmp_path.joinpath("probe.toml").write_text(PROBE_BASE, encoding="utf-8")
+    text = _probe_base()
+    tmp_path.joinpath("probe.toml").write_text(text, encoding="utf-8")
     case_loader()(tmp_path / "probe.toml")  # the base itself is valid
-    assert "unknown key" in _probe(tmp_path, "gains", "not_a_key_at_all")  # the probe can fail
-    base = tomllib.loads(PROBE_BASE)
+    assert "unknown key" in _probe(tmp_path, text, "gains", "not_a_key_at_all")  # it can fail
+    base = tomllib.loads(text)
     rejected = {}
     for table, keys in doc_schema().items():
         for key in sorted(keys):
             if key in base.get(table, {}):
                 continue  # in the valid base already
-            message = _probe(tmp_path, table, key)
+            message = _probe(tmp_path, text, table, key)
             if "unknown key" in message:
                 rejected[f"[{table}].{key}"] = message
     assert not rejected, f"documented keys the loader rejects: {rejected}"
