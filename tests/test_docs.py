@@ -178,14 +178,15 @@ def doc_schema() -> dict[str, set[str]]:
 
 def case_loader() -> Callable[[Path], Any]:
     """darcgen's case loader (``load(path) -> Case``), wherever it lives."""
-    for module, attr in (("darcgen.cases", "load"), ("darcgen.case", "load"),
-                         ("darcgen.cases.schema", "load"), ("darcgen", "load_case")):  # fmt: skip
+    for module in ("darcgen.cases", "darcgen.case", "darcgen.cases.schema", "darcgen"):
         try:
-            fn = getattr(importlib.import_module(module), attr, None)
+            found = importlib.import_module(module)
         except ImportError:
             continue
-        if callable(fn):
-            return fn
+        for attr in ("load", "load_case"):
+            fn = getattr(found, attr, None)
+            if callable(fn):
+                return fn
     raise AssertionError("cannot find darcgen's case loader (load(path))")
 
 
