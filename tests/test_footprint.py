@@ -1,0 +1,163 @@
+"""The float C on Cortex-M cores, executed in an emulator: sizes, stack, cycles, and results
+equal to the host build's."""
+
+from __future__ import annotations
+
+import functools
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from emit_support import c_controller, c_files, inputs, name_of
+
+from darcgen.exceptions import CompilerError, DarcgenError
+from darcgen.shape import Shape
+
+for _module in ("unicorn", "capstone", "elftools"):
+    pytest.importorskip(_module, reason=f"{_module} is not installed (pip install {_module})")
+
+from darcgen.build import footprint as fpm  # noqa: E402
+from darcgen.build.footprint import TARGETS, Out, execute, footprint  # noqa: E402
+
+SHAPES = [Shape(2, 1, 1), Shape(4, 1, 1)]
+IDS = [s.tag for s in SHAPES]
+
+#: A loop of known length and mix, in assembly so that no compiler version changes it:
+#: 10 rounds of (VADD, VDIV, VLDR, VSTR, SUBS, BNE), then an IT block whose VMOV fails its
+#: condition, then the return. s0 ends at s0 + 10 s1; p[1] = p[0].
+MIX_C = r"""
+__asm__(
+    ".syntax unified\n"
+    ".thumb\n"
+    ".global mix\n"
+    ".type mix, %function\n"
+    ".thumb_func\n"
+    "mix:\n"
+    "    movs r1, #10\n"
+    "1:  vadd.f32 s0, s0, s1\n"
+    "    vdiv.f32 s2, s0, s1\n"
+    "    vldr s3, [r0]\n"
+    "    vstr s3, [r0, #4]\n"
+    "    subs r1, r1, #1\n"
+    "    bne 1b\n"
+    "    cmp r1, #0\n"
+    "    it ne\n"
+    "    vmovne.f32 s0, s2\n"
+    "    bx lr\n"
+    ".size mix, .-mix\n");
+"""
+
+
+@pytest.fixture(scope="module")
+def arm(requires_arm):
+    return requires_arm
+
+
+@functools.cache
+def measured(shape: Shape, target: str) -> fpm.Footprint:
+    """The footprint of a shape's float pair on a target, on the conformance inputs."""
+    P, cases = inputs(shape)
+    name = name_of(shape, float_build=True)
+    work = Path(tempfile.mkdtemp(prefix=f"footprint-{name}-{target}-"))
+    return footprint(c_files(shape, float_build=True), name, shape, target, P=P, case=cases[0],
+                     workdir=work)  # fmt: skip
+
+
+@pytest.mark.parametrize("target", sorted(TARGETS))
+def test_known_instruction_mix_gives_its_count_and_cycles(target, arm, tmp_path):
+    tgt = TARGETS[target]
+    obj = fpm.compile_object({"mix.c": MIX_C}, "mix.c", tgt, tmp_path)
+    image = fpm.link(tgt, [obj], "mix", tmp_path)
+    run = execute(image, "mix", [np.array([1.5, 0.0]), 0.5, 0.25], returns_float=True)
+
+    c, refill, rounds = tgt.cycles, tgt.refill, 10
+    body = c["fp"] + c["fp_div"] + c["fp_load"] + c["fp_store"] + c["alu"] + c["branch"]
+    tail = c["alu"] + c["alu"] + c["skipped"] + c["branch"] + refill  # cmp, it, vmovne, bx lr
+    assert run.instructions == 1 + 6 * rounds + 4
+    assert run.cycles == c["alu"] + rounds * body + (rounds - 1) * refill + tail
+    assert run.mix["fp_div"] == rounds and run.mix["skipped"] == 1  # the VMOVNE
+    p, s0 = run.outputs
+    np.testing.assert_array_equal(p, [1.5, 1.5])
+    assert s0 == 0.5 + rounds * 0.25  # exact in binary; the skipped VMOV did not run
+    # each instruction once, the loop's branch not taken, the return taken; the skipped
+    # VMOV priced as a FP move
+    static = c["alu"] + body + c["alu"] + c["alu"] + c["fp"] + c["branch"] + refill
+    assert fpm.static_cycles(image, "mix") == static
+
+
+@pytest.mark.parametrize("target", sorted(TARGETS))
+@pytest.mark.parametrize("shape", SHAPES, ids=IDS)
+def test_emulated_calls_equal_the_host_float_build(shape, target, arm, requires_cc):
+    """Same C, same rounding (-ffp-contract=off on both, IEEE single on both): the emulated
+    _step, _rhs and _law give the host's numbers bit for bit, so the emulator ran the code."""
+    P, cases = inputs(shape)
+    case = cases[0]
+    host = c_controller(shape, requires_cc, float_build=True)
+    fp = measured(shape, target)
+    x_next, u_step = host.step(case.x, case.y, case.yr, case.q, P, case.dt)
+    xdot, u, z = host.rhs(case.x, case.y, case.yr, case.q, P)
+    law = host.law(case.x, case.y, case.yr, case.q, P)
+
+    step_p, step_x, step_yr, step_u = fp.calls["step"].outputs
+    np.testing.assert_array_equal(step_x, x_next)
+    np.testing.assert_array_equal(step_u, [u_step])
+    np.testing.assert_array_equal(step_p, np.float32(P))  # inputs untouched
+    *_, rhs_xdot, rhs_u, rhs_z = fp.calls["rhs"].outputs
+    np.testing.assert_array_equal(rhs_xdot, xdot)
+    np.testing.assert_array_equal(rhs_u, [u])
+    np.testing.assert_array_equal(rhs_z, z)
+    assert fp.calls["law"].outputs[-1] == law
+    assert not np.allclose(x_next, case.x)  # a real step, not a copy
+
+
+@pytest.mark.parametrize("target", sorted(TARGETS))
+@pytest.mark.parametrize("shape", SHAPES, ids=IDS)
+def test_no_globals_and_the_stack_chain_of_step(shape, target, arm):
+    fp = measured(shape, target)
+    name = name_of(shape, float_build=True)
+    assert fp.data == 0 and fp.bss == 0  # no globals
+    assert fp.text > 0
+    assert fp.stack_chain[0][0] == f"{name}_step"
+    assert fp.stack_chain[-1][0] == f"{name}_rhs"  # RK4's stages are the deepest calls
+    assert all(nbytes > 0 for _, nbytes in fp.stack_chain)
+    assert fp.stack < 4096  # the sampling interrupt's stack budget
+    # the emulator's deepest stack write: at most the static chain, short of it at most by
+    # a few words of frame padding that nothing writes
+    used = fp.calls["step"].stack
+    assert fp.stack - 16 <= used <= fp.stack
+
+
+@pytest.mark.parametrize("target", sorted(TARGETS))
+@pytest.mark.parametrize("shape", SHAPES, ids=IDS)
+def test_static_estimate_of_straight_line_code_matches_the_measurement(shape, target, arm):
+    """_law is straight-line code but for one select (b_low), so counting each instruction
+    once must land within 1 % of the execution. _rhs adds the projection's short branches,
+    whose both arms the static count prices: at or above the execution, within 10 %. _step's
+    loops are counted once: below the execution."""
+    fp = measured(shape, target)
+    law, rhs, step = (fp.calls[fn] for fn in ("law", "rhs", "step"))
+    assert abs(law.cycles_static - law.cycles) <= 0.01 * law.cycles, law
+    assert rhs.cycles <= rhs.cycles_static <= 1.1 * rhs.cycles, rhs
+    assert (step.cycles, step.cycles_static) == (fp.cycles_measured, fp.cycles_static)
+    assert 4 * rhs.cycles < fp.cycles_static < fp.cycles_measured
+    assert fp.instructions_executed > 4 * rhs.instructions
+
+
+def test_unknown_target_is_rejected(tmp_path):
+    with pytest.raises(DarcgenError, match="unknown target 'cortex-m0'; expected one of"):
+        footprint({}, "x", Shape(2, 1, 1), "cortex-m0", workdir=tmp_path)
+
+
+def test_footprint_needs_the_toolchain(monkeypatch, tmp_path):
+    monkeypatch.setattr(fpm, "find_arm_cc", lambda: None)
+    with pytest.raises(CompilerError, match="arm-none-eabi-gcc"):
+        footprint({}, "x", Shape(2, 1, 1), workdir=tmp_path)
+
+
+def test_a_call_that_never_returns_is_reported(arm, tmp_path):
+    tgt = TARGETS["cortex-m4f"]
+    src = {"spin.c": "void spin(volatile float *p) { for (;;) *p += 1.0F; }\n"}
+    image = fpm.link(tgt, [fpm.compile_object(src, "spin.c", tgt, tmp_path)], "spin", tmp_path)
+    with pytest.raises(fpm.EmulatorError, match="did not return within 1000 instructions"):
+        execute(image, "spin", [Out(1)], limit=1000)
