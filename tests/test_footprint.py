@@ -23,9 +23,9 @@ from darcgen.build.footprint import TARGETS, Out, execute, footprint  # noqa: E4
 SHAPES = [Shape(2, 1, 1), Shape(4, 1, 1)]
 IDS = [s.tag for s in SHAPES]
 
-#: A loop of known length and mix, in assembly so that no compiler version changes it:
-#: 10 rounds of (VADD, VDIV, VLDR, VSTR, SUBS, BNE), then an IT block whose VMOV fails its
-#: condition, then the return. s0 ends at s0 + 10 s1; p[1] = p[0].
+#: A loop of known length and mix, in assembly so that no compiler version changes it: a
+#: 3-register PUSH, 10 rounds of (VADD, VDIV, VLDR, VSTR, SUBS, BNE), an IT block whose VMOV
+#: fails its condition, and the return by a POP into pc. s0 ends at s0 + 10 s1; p[1] = p[0].
 MIX_C = r"""
 __asm__(
     ".syntax unified\n"
@@ -34,6 +34,7 @@ __asm__(
     ".type mix, %function\n"
     ".thumb_func\n"
     "mix:\n"
+    "    push {r4, r5, lr}\n"
     "    movs r1, #10\n"
     "1:  vadd.f32 s0, s0, s1\n"
     "    vdiv.f32 s2, s0, s1\n"
@@ -44,7 +45,7 @@ __asm__(
     "    cmp r1, #0\n"
     "    it ne\n"
     "    vmovne.f32 s0, s2\n"
-    "    bx lr\n"
+    "    pop {r4, r5, pc}\n"
     ".size mix, .-mix\n");
 """
 
@@ -72,17 +73,19 @@ def test_known_instruction_mix_gives_its_count_and_cycles(target, arm, tmp_path)
     run = execute(image, "mix", [np.array([1.5, 0.0]), 0.5, 0.25], returns_float=True)
 
     c, refill, rounds = tgt.cycles, tgt.refill, 10
+    push = pop = c["multi"] + 3 * c["per_word"]
     body = c["fp"] + c["fp_div"] + c["fp_load"] + c["fp_store"] + c["alu"] + c["branch"]
-    tail = c["alu"] + c["alu"] + c["skipped"] + c["branch"] + refill  # cmp, it, vmovne, bx lr
-    assert run.instructions == 1 + 6 * rounds + 4
-    assert run.cycles == c["alu"] + rounds * body + (rounds - 1) * refill + tail
+    tail = c["alu"] + c["alu"] + c["skipped"] + pop + refill  # cmp, it, vmovne, pop {.., pc}
+    assert run.instructions == 2 + 6 * rounds + 4
+    assert run.cycles == push + c["alu"] + rounds * body + (rounds - 1) * refill + tail
+    assert run.stack == 12  # the PUSH, found by the stack paint
     assert run.mix["fp_div"] == rounds and run.mix["skipped"] == 1  # the VMOVNE
     p, s0 = run.outputs
     np.testing.assert_array_equal(p, [1.5, 1.5])
     assert s0 == 0.5 + rounds * 0.25  # exact in binary; the skipped VMOV did not run
     # each instruction once, the loop's branch not taken, the return taken; the skipped
     # VMOV priced as a FP move
-    static = c["alu"] + body + c["alu"] + c["alu"] + c["fp"] + c["branch"] + refill
+    static = push + c["alu"] + body + c["alu"] + c["alu"] + c["fp"] + pop + refill
     assert fpm.static_cycles(image, "mix") == static
 
 

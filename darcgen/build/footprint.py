@@ -17,11 +17,11 @@ Cycle models (:data:`TARGETS`)
     The Cortex-M4 Technical Reference Manual (ARM DDI 0439B), Table 3-1 (processor instruction
     timings) and Table 7-1 (FPU instruction timings): data processing, MUL/MLA 1; LDR 2,
     STR 1 (the TRM: "STR Rx,[Ry,#imm] is always one cycle"); LDM/STM/PUSH/POP/LDRD/STRD 1 + N
-    words, VLDM/VSTM/VPUSH/VPOP 1 + N words; VADD/VSUB/VMUL/VNMUL/VCMP/VMOV/VMRS 1;
-    VMLA/VMLS/VFMA 3; VDIV.F32 and VSQRT.F32 14; VLDR/VSTR 2; SDIV/UDIV 12 (their worst
-    case, 2 .. 12). A taken branch costs 1 + P, P the pipeline refill, which the TRM gives as
-    1 .. 3 cycles; the model takes 2. A conditional instruction that fails its condition
-    (inside an IT block) costs 1.
+    words, VLDM/VSTM/VPUSH/VPOP 1 + N words; VADD/VSUB/VMUL/VNMUL/VCMP/VMOV/VMRS 1 (a VMOV
+    between two core registers and a D register 2); VMLA/VMLS/VFMA 3; VDIV.F32 and
+    VSQRT.F32 14; VLDR/VSTR 2; SDIV/UDIV 12 (their worst case, 2 .. 12). A taken branch
+    costs 1 + P, P the pipeline refill, which the TRM gives as 1 .. 3 cycles; the model takes
+    2. A conditional instruction that fails its condition (inside an IT block) costs 1.
 ``cortex-m7``
     ARM publishes no per-instruction timing table for the Cortex-M7 (its TRM, ARM DDI 0489,
     describes the dual-issue six-stage pipeline and the branch predictor but gives no
@@ -32,10 +32,12 @@ Cycle models (:data:`TARGETS`)
     SDIV/UDIV 12; a taken branch 1 + 1 (the branch target cache predicts it).
 
 Limits (both models): no wait states and no cache misses (code and data in zero-wait-state
-memory or TCM), no load/store pipelining, no result-latency stalls, no dual issue on the M7
-(so the M7 figure is an upper estimate of a well-scheduled single-issue core), no branch
-mispredictions (about 8 cycles each on an M7), and no interrupt entry/exit (12 cycles on
-either core, with lazy FP stacking).
+memory or TCM), no pipelining of neighbouring loads and stores (the M4 TRM allows it, so its
+loads may cost less), no result-latency stalls, no dual issue on the M7 (which can pair
+instructions, so its real count may be lower), no branch mispredictions (about 8 cycles each
+on an M7) and no interrupt entry and exit (12 cycles each on either core, more with FP state
+stacking). The static estimate counts every loop once, so it falls short of the measurement
+by the loops' repeated rounds.
 """
 
 from __future__ import annotations

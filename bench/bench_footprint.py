@@ -1,0 +1,54 @@
+"""Firmware benchmark: one ``<name>_step`` of the float C on Cortex-M cores.
+
+Per shape and target (``darcgen.build.footprint``): cycles of one ``_step`` executed in the
+emulator and priced by the target's cycle model, the static estimate from the disassembly
+along its call graph, .text, the stack chain of ``_step``, and the measured time at the
+target's typical clock as a fraction of the VCM's 25 us sample (40 kHz servo interrupt).
+
+Run through bench/run.py, or as a script. Needs arm-none-eabi-gcc, unicorn, capstone and
+pyelftools.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+from darcgen.build.footprint import TARGETS, find_arm_cc, footprint
+from darcgen.design import derive
+from darcgen.emit import render
+from darcgen.shape import Shape
+
+SHAPES = [Shape(4, 1, 1), Shape(4, 1, 3)]
+SAMPLE = 25e-6  # s
+
+
+def run() -> None:
+    print("== firmware: one <name>_step of the float C, executed on Cortex-M cores ==")
+    if find_arm_cc() is None:
+        print("arm-none-eabi-gcc is not installed; nothing measured")
+        return
+    print(f"{'(n,rho,k)':>10} {'target':>11} {'cycles':>8} {'static':>8} {'instr':>7} "
+          f"{'.text':>8} {'stack':>7} {'clock':>8} {'time':>8} {'of 25 us':>9}")  # fmt: skip
+    with tempfile.TemporaryDirectory(prefix="bench_footprint-") as tmp:
+        for shape in SHAPES:
+            name = f"b_{shape.tag}_f"
+            files = render(derive(shape), name, "c", float_build=True)
+            for target in TARGETS.values():
+                fp = footprint(files, name, shape, target.name,
+                               workdir=Path(tmp) / f"{name}_{target.name}")  # fmt: skip
+                seconds = fp.seconds()
+                dims = str((shape.n, shape.rho, shape.k))
+                print(f"{dims:>10} {target.name:>11} {fp.cycles_measured:8d} "
+                      f"{fp.cycles_static:8d} {fp.instructions_executed:7d} {fp.text:6d} B "
+                      f"{fp.stack:5d} B {target.clock_hz / 1e6:4.0f} MHz "
+                      f"{seconds * 1e6:5.1f} us {seconds / SAMPLE:8.1%}")  # fmt: skip
+    print("cycles: one _step (4 RK4 stages) run in unicorn on sample_inputs, priced by the "
+          "target's cycle model (darcgen/build/footprint.py: M4 from its TRM, M7 single-issue, "
+          "no wait states); static: the same model over the disassembly along the call graph, "
+          "loops once. -O2 -ffp-contract=off float build; stack: -fstack-usage frames along "
+          "the deepest call chain of _step.")
+
+
+if __name__ == "__main__":
+    run()
