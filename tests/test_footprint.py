@@ -4,12 +4,10 @@ equal to the host build's."""
 from __future__ import annotations
 
 import functools
-import tempfile
-from pathlib import Path
 
 import numpy as np
 import pytest
-from emit_support import c_controller, c_files, inputs, name_of
+from emit_support import DISTURBED, c_controller, c_files, inputs, name_of
 
 from darcgen.exceptions import CompilerError, DarcgenError
 from darcgen.shape import Shape
@@ -60,9 +58,7 @@ def measured(shape: Shape, target: str) -> fpm.Footprint:
     """The footprint of a shape's float pair on a target, on the conformance inputs."""
     P, cases = inputs(shape)
     name = name_of(shape, float_build=True)
-    work = Path(tempfile.mkdtemp(prefix=f"footprint-{name}-{target}-"))
-    return footprint(c_files(shape, float_build=True), name, shape, target, P=P, case=cases[0],
-                     workdir=work)  # fmt: skip
+    return footprint(c_files(shape, float_build=True), name, shape, target, P=P, case=cases[0])
 
 
 @pytest.mark.parametrize("target", sorted(TARGETS))
@@ -90,7 +86,7 @@ def test_known_instruction_mix_gives_its_count_and_cycles(target, arm, tmp_path)
 
 
 @pytest.mark.parametrize("target", sorted(TARGETS))
-@pytest.mark.parametrize("shape", SHAPES, ids=IDS)
+@pytest.mark.parametrize("shape", [*SHAPES, DISTURBED], ids=[*IDS, DISTURBED.tag])
 def test_emulated_calls_equal_the_host_float_build(shape, target, arm, requires_cc):
     """Same C, same rounding (-ffp-contract=off on both, IEEE single on both): the emulated
     _step, _rhs and _law give the host's numbers bit for bit, so the emulator ran the code."""
@@ -102,7 +98,7 @@ def test_emulated_calls_equal_the_host_float_build(shape, target, arm, requires_
     xdot, u, z = host.rhs(case.x, case.y, case.yr, case.q, P)
     law = host.law(case.x, case.y, case.yr, case.q, P)
 
-    step_p, step_x, step_yr, step_u = fp.calls["step"].outputs
+    step_p, step_x, *_, step_u = fp.calls["step"].outputs  # P, x, yr, (q,) u
     np.testing.assert_array_equal(step_x, x_next)
     np.testing.assert_array_equal(step_u, [u_step])
     np.testing.assert_array_equal(step_p, np.float32(P))  # inputs untouched

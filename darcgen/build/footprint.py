@@ -44,10 +44,12 @@ from __future__ import annotations
 
 import shutil
 import struct
+import tempfile
 from collections import Counter
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -55,6 +57,9 @@ from ..emit.cross import ARM_CC, _run, parse_stack_usage
 from ..emit.driver import FLOAT_FLAGS, STRICT_FLAGS, Case, sample_inputs
 from ..exceptions import CompilerError, DarcgenError
 from ..shape import Shape
+
+if TYPE_CHECKING:  # unicorn is imported where it runs: darcgen works without it
+    from unicorn import Uc
 
 #: Flags of every target build besides its CPU flags: the C backend's strict set (which keeps
 #: -ffp-contract=off), the float build's, and what a bare-metal link and the stack report need.
@@ -271,7 +276,7 @@ def find_arm_cc() -> str | None:
 
 def footprint(files: Mapping[str, str], name: str, shape: Shape, target: str = "cortex-m4f", *,
               P: np.ndarray | None = None, case: Case | None = None,
-              workdir: str | Path) -> Footprint:  # fmt: skip
+              workdir: str | Path | None = None) -> Footprint:  # fmt: skip
     """Cross-compile the float pair ``<name>.h/.c`` of ``files``, measure and run it.
 
     Parameters
@@ -287,8 +292,9 @@ def footprint(files: Mapping[str, str], name: str, shape: Shape, target: str = "
     P, case : optional
         The parameter vector and the evaluation point; by default the first case of
         ``sample_inputs(shape, 1)``.
-    workdir : path
-        Where the sources, objects and the ELF are written.
+    workdir : path, optional
+        Where the sources, objects and the ELF are written (default: a temporary directory,
+        removed afterwards).
 
     Returns
     -------
@@ -304,6 +310,9 @@ def footprint(files: Mapping[str, str], name: str, shape: Shape, target: str = "
     tgt = _target(target)
     if P is None or case is None:
         P, (case,) = sample_inputs(shape, 1)
+    if workdir is None:
+        with tempfile.TemporaryDirectory(prefix="darcgen-footprint-") as tmp:
+            return footprint(files, name, shape, target, P=P, case=case, workdir=tmp)
     work = Path(workdir)
     obj = compile_object(files, f"{name}.c", tgt, work)
     image = link(tgt, [obj], f"{name}_step", work)
@@ -363,12 +372,16 @@ def load_image(elf: Path, target: Target) -> Image:
     """Read the loadable segments and the functions of ``elf``; decode every code range
     (the ARM mapping symbols ``$t``/``$d`` tell code from literal pools)."""
     from elftools.elf.elffile import ELFFile
+    from elftools.elf.sections import SymbolTableSection
 
     with elf.open("rb") as fh:
         ef = ELFFile(fh)
         segments = tuple((s["p_paddr"], s.data()) for s in ef.iter_segments()
                          if s["p_type"] == "PT_LOAD" and s["p_filesz"])  # fmt: skip
-        symbols = list(ef.get_section_by_name(".symtab").iter_symbols())
+        symtab = ef.get_section_by_name(".symtab")
+        if not isinstance(symtab, SymbolTableSection):
+            raise CompilerError(f"{elf.name} has no symbol table")
+        symbols = list(symtab.iter_symbols())
     functions = {s.name: (s["st_value"] & ~1, s["st_size"]) for s in symbols
                  if s["st_info"]["type"] == "STT_FUNC" and s["st_size"]}  # fmt: skip
     marks = sorted((s["st_value"], s.name[1]) for s in symbols if s.name in ("$t", "$d"))
@@ -382,8 +395,8 @@ def load_image(elf: Path, target: Target) -> Image:
 
 def _decode(segments: Sequence[tuple[int, bytes]], start: int, stop: int,
             target: Target) -> dict[int, Instruction]:  # fmt: skip
-    import capstone
-    from capstone import arm_const
+    import capstone  # type: ignore[import-untyped]
+    from capstone import arm_const  # type: ignore[import-untyped]
 
     md = capstone.Cs(capstone.CS_ARCH_ARM, capstone.CS_MODE_THUMB | capstone.CS_MODE_MCLASS)
     md.detail = True
@@ -417,9 +430,24 @@ def execute(image: Image, fn: str, args: Sequence[np.ndarray | float | Out | Non
             returns_float: bool = False, limit: int = 10_000_000) -> Execution:  # fmt: skip
     """Call ``fn`` of ``image`` in the emulator with ``args`` and price what it executed.
 
-    The arguments follow the AAPCS hard-float ABI: an array (float32; copied into emulated
-    memory), an :class:`Out` (zeroed memory) or None (a NULL pointer) is a pointer, passed in
-    r0 .. r3 and then on the stack; a float goes in s0 .. s15.
+    Parameters
+    ----------
+    image : Image
+        From :func:`link`.
+    fn : str
+        The function's symbol.
+    args : sequence
+        Its arguments, passed by the AAPCS hard-float ABI: an array (as float32, copied into
+        emulated memory), an :class:`Out` (zeroed memory) or None (a NULL pointer) is a
+        pointer, in r0 .. r3 and then on the stack; a float goes in s0 .. s15.
+    returns_float : bool
+        Append the float result (s0) to the outputs.
+    limit : int
+        Most instructions the call may execute.
+
+    Returns
+    -------
+    Execution
 
     Raises
     ------
@@ -437,7 +465,7 @@ def execute(image: Image, fn: str, args: Sequence[np.ndarray | float | Out | Non
     for address, blob in image.segments:
         uc.mem_write(address, blob)
     uc.mem_map(DATA_BASE, DATA_SIZE)
-    buffers, (free, stack_top) = _pass_arguments(uc, uc_arm, args)
+    buffers, (free, stack_top) = _pass_arguments(uc, args)
     trace: list[int] = []
     uc.hook_add(UC_HOOK_CODE, lambda _uc, address, _size, _data: trace.append(address))
     start = image.functions[fn][0]
@@ -460,11 +488,14 @@ def execute(image: Image, fn: str, args: Sequence[np.ndarray | float | Out | Non
                      tuple(outputs), stack_top - free - untouched)  # fmt: skip
 
 
-def _pass_arguments(uc, uc_arm, args: Sequence[np.ndarray | float | Out | None]
+def _pass_arguments(uc: Uc, args: Sequence[np.ndarray | float | Out | None]
                     ) -> tuple[list[tuple[int, int]], tuple[int, int]]:  # fmt: skip
     """Copy ``args`` into the data memory, set the argument registers, SP and LR, and paint
     the stack; (address, size) of every array, and the (bottom, top) of the stack."""
-    free, pointers, floats, buffers = DATA_BASE, [], [], []
+    from unicorn import arm_const as uc_arm
+
+    free, pointers, floats = DATA_BASE, list[int](), list[float]()
+    buffers: list[tuple[int, int]] = []
     for arg in args:
         if isinstance(arg, float):
             floats.append(arg)
@@ -481,10 +512,10 @@ def _pass_arguments(uc, uc_arm, args: Sequence[np.ndarray | float | Out | None]
     stack_top = DATA_BASE + DATA_SIZE - 8 * (-(-len(on_stack) // 2))  # 8-byte aligned
     uc.mem_write(free, bytes([_PAINT]) * (stack_top - free))
     uc.mem_write(stack_top, struct.pack(f"<{len(on_stack)}I", *on_stack))
-    for i, value in enumerate(pointers[:4]):
-        uc.reg_write(getattr(uc_arm, f"UC_ARM_REG_R{i}"), value)
-    for i, value in enumerate(floats):
-        uc.reg_write(getattr(uc_arm, f"UC_ARM_REG_S{i}"), _float_bits(value))
+    for i, pointer in enumerate(pointers[:4]):
+        uc.reg_write(getattr(uc_arm, f"UC_ARM_REG_R{i}"), pointer)
+    for i, real in enumerate(floats):
+        uc.reg_write(getattr(uc_arm, f"UC_ARM_REG_S{i}"), _float_bits(real))
     uc.reg_write(uc_arm.UC_ARM_REG_SP, stack_top)
     uc.reg_write(uc_arm.UC_ARM_REG_LR, RETURN | 1)
     return buffers, (free, stack_top)
