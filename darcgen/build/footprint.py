@@ -15,7 +15,7 @@ Cycle models (:data:`TARGETS`)
 ------------------------------
 ``cortex-m4f``
     The Cortex-M4 Technical Reference Manual (ARM DDI 0439B), Table 3-1 (processor instruction
-    timings) and Table 7-1 (FPU instruction timings): data processing, MUL/MLA 1; LDR 2,
+    timings) and Table 7-1 (FPU instruction timings): data processing, IT, MUL/MLA 1; LDR 2,
     STR 1 (the TRM: "STR Rx,[Ry,#imm] is always one cycle"); LDM/STM/PUSH/POP/LDRD/STRD 1 + N
     words, VLDM/VSTM/VPUSH/VPOP 1 + N words; VADD/VSUB/VMUL/VNMUL/VCMP/VMOV/VMRS 1 (a VMOV
     between two core registers and a D register 2); VMLA/VMLS/VFMA 3; VDIV.F32 and
@@ -24,12 +24,13 @@ Cycle models (:data:`TARGETS`)
     2. A conditional instruction that fails its condition (inside an IT block) costs 1.
 ``cortex-m7``
     ARM publishes no per-instruction timing table for the Cortex-M7 (its TRM, ARM DDI 0489,
-    describes the dual-issue six-stage pipeline and the branch predictor but gives no
-    counts). The model is a single-issue one built from that description and from timings
-    measured on an STM32H7 (quinapalus.com, "Cortex-M7 instruction cycle counts"): every
-    integer and FP data operation 1; loads and stores 1 (TCM or cache hit); LDM/STM and
-    VLDM/VSTM/VPUSH/VPOP 1 + N words; VMLA/VMLS/VFMA 3; VDIV.F32 and VSQRT.F32 14;
-    SDIV/UDIV 12; a taken branch 1 + 1 (the branch target cache predicts it).
+    describes the dual-issue six-stage pipeline, the 64-bit TCM and AXI interfaces and the
+    branch predictor, but gives no counts; independent measurements on an STM32H7 are at
+    quinapalus.com, "Cortex-M7 instruction cycle counts"). The model is therefore an
+    assumption, single-issue, and differs from the M4's only where that description makes
+    the M4's numbers plainly wrong: loads (LDR, VLDR) and VSTR 1 (a TCM or cache hit, the
+    load pipelined), and a taken branch 1 + 1 (the branch target cache predicts it). Every
+    other class, VDIV.F32/VSQRT.F32 14 among them, is priced as on the M4.
 
 Limits (both models): no wait states and no cache misses (code and data in zero-wait-state
 memory or TCM), no pipelining of neighbouring loads and stores (the M4 TRM allows it, so its
