@@ -11,6 +11,7 @@ pyelftools.
 
 from __future__ import annotations
 
+import importlib.util
 import tempfile
 from pathlib import Path
 
@@ -21,12 +22,16 @@ from darcgen.shape import Shape
 
 SHAPES = [Shape(4, 1, 1), Shape(4, 1, 3)]
 SAMPLE = 25e-6  # s
+MODULES = ("unicorn", "capstone", "elftools")  # the emulator, the disassembler, the ELF reader
 
 
 def run() -> None:
     print("== firmware: one <name>_step of the float C, executed on Cortex-M cores ==")
+    missing = [m for m in MODULES if importlib.util.find_spec(m) is None]
     if find_arm_cc() is None:
-        print("arm-none-eabi-gcc is not installed; nothing measured")
+        missing.insert(0, "arm-none-eabi-gcc")
+    if missing:
+        print(f"not installed: {', '.join(missing)}; nothing measured")
         return
     print(f"{'(n,rho,k)':>10} {'target':>11} {'cycles':>8} {'static':>8} {'instr':>7} "
           f"{'.text':>8} {'stack':>7} {'used':>6} {'clock':>8} {'time':>8} "

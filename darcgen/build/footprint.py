@@ -291,7 +291,7 @@ def footprint(files: Mapping[str, str], name: str, shape: Shape, target: str = "
     target : str
         A key of :data:`TARGETS`.
     P, case : optional
-        The parameter vector and the evaluation point; by default the first case of
+        The parameter vector and the evaluation point, given together; by default those of
         ``sample_inputs(shape, 1)``.
     workdir : path, optional
         Where the sources, objects and the ELF are written (default: a temporary directory,
