@@ -207,3 +207,13 @@ def test_results_json_schema_and_report(tmp_path, capsys):
     for figure in results["figures"].values():
         assert (tmp_path / figure).stat().st_size > 0 and f"({figure})" in report
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temp files left
+
+
+def test_named_gain_sets_are_read_on_first_use():
+    from darcgen.study import gains
+
+    assert gains.DEFAULT_GAINS is gains.gain_sets()["continuous"]
+    assert gains.SAMPLED_GAINS[1] == gains.load_gains()["sampled"][1]
+    assert set(gains.ALTERNATIVE_GAINS) == {1, 2, 3}
+    with pytest.raises(AttributeError, match="no attribute 'OTHER_GAINS'"):
+        gains.OTHER_GAINS  # noqa: B018

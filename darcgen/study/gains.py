@@ -4,7 +4,8 @@ The paper's Table 4 does not carry over: it is written for its non-smooth robust
 seconds, and violates its own Lemma 1 (method.md section 4). darcgen's gains, in ms/um/V, were
 chosen by the procedure in :mod:`darcgen.study.vcm` (module docstring, repeated in
 ``report.md``) and live in ``darcgen/data/vcm_gains.toml``: one table per gain set and dynamic
-order k, read on first use by :func:`gain_sets`.
+order k, read on first use by :func:`gain_sets` (also as :data:`DEFAULT_GAINS`,
+:data:`SAMPLED_GAINS` and :data:`ALTERNATIVE_GAINS`).
 """
 
 from __future__ import annotations
@@ -132,3 +133,17 @@ def gain_sets() -> dict[str, dict[int, Gains]]:
     other side of the Lemma-1 trade-off (continuous time: k = 1 searched without the condition,
     k = 2 and k = 3 with it)."""
     return load_gains()
+
+
+#: Module attributes that name one gain set each, read on first access (PEP 562), so importing
+#: this module reads no file: DEFAULT_GAINS (continuous time, the comparison), SAMPLED_GAINS
+#: (first-order D-ARC tuned for the 25 us sampled-data loop), ALTERNATIVE_GAINS (the other side
+#: of the Lemma-1 trade-off).
+_NAMED_SETS = {"DEFAULT_GAINS": "continuous", "SAMPLED_GAINS": "sampled",
+               "ALTERNATIVE_GAINS": "alternative"}  # fmt: skip
+
+
+def __getattr__(name: str) -> dict[int, Gains]:
+    if name in _NAMED_SETS:
+        return gain_sets()[_NAMED_SETS[name]]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

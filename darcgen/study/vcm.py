@@ -153,7 +153,7 @@ def build_controller(k: int, prefer: str = "c", float_build: bool = False) -> Co
     -------
     Controller
         A :class:`~darcgen.build.ctypes_controller.CController` with the harness, or a
-        :class:`~darcgen.simulate.NumpyController`.
+        :class:`~darcgen.build.numpy_controller.NumpyController`.
 
     Raises
     ------
