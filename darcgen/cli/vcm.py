@@ -50,7 +50,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run ``darcgen vcm`` with parsed ``args``; print the comparison table; return 0."""
     results = vcm.run(args.out, args.samples, args.workers, seed=args.seed,
-                  figures=not args.no_figures, progress=not args.quiet)  # fmt: skip
+                      figures=not args.no_figures, progress=not args.quiet)  # fmt: skip
     print(f"{'controller':<10} {'plant':<8} {'e_M um':>8} {'L2[e] um':>9} {'L2[u] V':>8}")
     for r in results["runs"]:
         if r["stable"]:
