@@ -1,6 +1,6 @@
 """derive -> render -> build: the one place a design becomes a runnable controller.
 
-:func:`controller` derives a shape, renders it and loads it (compiled C with the closed-loop
+:func:`build_controller` derives a shape, renders it and loads it (compiled C with the closed-loop
 harness when a compiler exists, the rendered NumPy module otherwise), cached per process and,
 through the compile cache, per machine; :func:`load_controller` does the last step for code
 that is already rendered (files, paths or modules).
@@ -22,11 +22,11 @@ from .emit import render
 from .exceptions import CompilerError, ParameterError, ShapeError
 from .shape import Shape
 
-__all__ = ["controller", "load_controller"]
+__all__ = ["build_controller", "load_controller"]
 
 log = logging.getLogger(__name__)
 
-#: What :func:`controller` and :func:`load_controller` return (both satisfy the simulator's
+#: What :func:`build_controller` and :func:`load_controller` return (both satisfy the simulator's
 #: :class:`~darcgen.simulate.controllers.Controller` protocol).
 Runnable = CController | NumpyController
 
@@ -97,7 +97,7 @@ def load_controller(
 
 
 @functools.cache
-def controller(shape: Shape, name: str, *, float_build: bool = False,
+def build_controller(shape: Shape, name: str, *, float_build: bool = False,
                prefer: str = "c") -> Runnable:  # fmt: skip
     """Derive ``shape``, render it as ``name`` and load it (:func:`load_controller`).
 

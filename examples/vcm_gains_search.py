@@ -23,7 +23,7 @@ import numpy as np
 from darcgen.analysis.families import perturb_full, scale_modes
 from darcgen.design import derive
 from darcgen.evaluate import compile_function
-from darcgen.pipeline import controller
+from darcgen.pipeline import build_controller
 from darcgen.study.gains import Gains, load_gains
 from darcgen.study.vcm import Study, simulate_case
 
@@ -68,7 +68,7 @@ def float_agrees(study: Study, k: int, gains: Gains, plants: list, mode: str,
     Each plant is another draw of the rounding noise, so a loop that agrees on all of them by
     luck alone is unlikely.
     """
-    single_ctl = controller(study.shape(k), f"vcm_k{k}", float_build=True)
+    single_ctl = build_controller(study.shape(k), f"vcm_k{k}", float_build=True)
     for plant in plants:
         runs = [simulate_case(study, k, plant, gains=gains, mode=mode, controller=ctl).metrics
                 for ctl in (None, single_ctl)]  # fmt: skip

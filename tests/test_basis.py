@@ -15,7 +15,7 @@ from test_case import BASE, BASIS_EDITS, BASIS_TABLE, case_text
 from darcgen.cases import load, parse
 from darcgen.cases.runs import metrics, run
 from darcgen.exceptions import ParameterError
-from darcgen.pipeline import controller
+from darcgen.pipeline import build_controller
 from darcgen.plant import observer_form
 from darcgen.simulate import simulate
 from darcgen.simulate.signals import Basis, LambdaResponse
@@ -74,7 +74,7 @@ def test_k_filter_identity_through_a_case() -> None:
                      BASIS_TABLE.replace("t_on = 1.0", "t_on = 0.0"), base=BASE)  # fmt: skip
     model = parse(text, "t.toml").build()
     shape, sim = model.shape, model.simulation()
-    res = simulate(model.truth, controller(shape, "basis"), model.P, sim.horizon,
+    res = simulate(model.truth, build_controller(shape, "basis"), model.P, sim.horizon,
                    sim.step, mode="continuous", reference=model.reference().signal(shape.nyr),
                    disturbance=model.basis(), output_disturbance=model.output_disturbance(),
                    x0=model.x0(), record_x=True)  # fmt: skip

@@ -62,12 +62,12 @@ def test_firmware_example_tracks_the_seek(requires_cc, tmp_path):
         r"rms u ([\d.]+) V", out).groups()]  # fmt: skip
 
     from darcgen.cases import CASES_DIR, load
-    from darcgen.pipeline import controller
+    from darcgen.pipeline import build_controller
     from darcgen.simulate import simulate
 
     model = load(CASES_DIR / "vcm_firmware.toml").build()
     sim, ref = model.simulation(), model.reference()
-    ctl = controller(model.shape, "vcm_k1_float", float_build=True)
+    ctl = build_controller(model.shape, "vcm_k1_float", float_build=True)
     res = simulate(model.truth, ctl, model.P, sim.horizon, sim.step, mode="sampled",
                    reference=ref.signal(model.shape.nyr), x0=model.x0())  # fmt: skip
     seek = res.time <= ref.time

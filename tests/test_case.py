@@ -436,12 +436,12 @@ def test_float_step_matches_double_in_scaled_units(requires_cc: str) -> None:
     """The firmware VCM case (sampled at Ts = 25 us) through the float C _step: every metric
     within 1 % of the double build (its gains were searched to agree within 0.3 %)."""
     from darcgen.cases import runs
-    from darcgen.pipeline import controller
+    from darcgen.pipeline import build_controller
 
     model = load(CASES_DIR / "vcm_firmware.toml").build()
     assert model.simulation().mode == "sampled" and model.simulation().ts == pytest.approx(0.025)
     double = runs.metrics(model, runs.run(model))
-    single_ctl = controller(model.shape, model.case.name, float_build=True)
+    single_ctl = build_controller(model.shape, model.case.name, float_build=True)
     single = runs.metrics(model, runs.run(model, ctl=single_ctl))
     for key in ("e_M", "L2_e", "L2_u"):
         assert double[key] is not None and single[key] is not None

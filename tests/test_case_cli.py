@@ -11,7 +11,7 @@ from test_case import BASE, BASIS_EDITS, BASIS_TABLE, EXAMPLES, case_text
 from darcgen.cases.design import design_names
 from darcgen.cases.runs import metrics, run
 from darcgen.cli import main
-from darcgen.pipeline import controller
+from darcgen.pipeline import build_controller
 
 
 def write(tmp_path: Path, text: str, name: str = "t.toml") -> str:
@@ -97,7 +97,7 @@ def test_simulate_float_compares_the_float_build(requires_cc: str, tmp_path: Pat
     assert main(["simulate", str(case), "--float", "--out", str(out)]) == 0
     record = json.loads((out / "vcm_firmware_simulation.json").read_text())["float"]
     model = load(case).build()
-    single_ctl = controller(model.shape, model.case.name, float_build=True)
+    single_ctl = build_controller(model.shape, model.case.name, float_build=True)
     double = metrics(model, run(model))
     single = metrics(model, run(model, ctl=single_ctl))
     for key in ("e_M", "L2_e", "L2_u"):

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any
 from ..analysis.disturbances import Runout
 from ..analysis.metrics import Scenario, tracking_metrics
 from ..analysis.montecarlo import Progress, run_jobs, summarize
-from ..pipeline import controller
+from ..pipeline import build_controller
 from ..simulate import Controller, SimulationResult, simulate
 from .model import Model
 from .schema import load
@@ -33,9 +33,9 @@ _NO_RUNOUT = Runout(math.inf, 0.0, (), ())
 def run(model: Model, plant: control.StateSpace | None = None,
         ctl: Controller | None = None) -> SimulationResult:  # fmt: skip
     """The case's closed-loop run (internal units) on ``plant`` (default the truth plant), with
-    ``ctl`` (default the case's emitted controller, :func:`darcgen.pipeline.controller`)."""
+    ``ctl`` (default the case's emitted controller, :func:`darcgen.pipeline.build_controller`)."""
     sim = model.simulation()
-    ctl = ctl or controller(model.shape, model.case.name)
+    ctl = ctl or build_controller(model.shape, model.case.name)
     return simulate(
         model.truth if plant is None else plant,
         ctl,
@@ -79,7 +79,7 @@ def float_run(model: Model, double: Mapping[str, float | None],
 
     Firmware runs the float build; a loop that amplifies rounding shows it here.
     """
-    single_ctl = controller(model.shape, model.case.name, float_build=True)
+    single_ctl = build_controller(model.shape, model.case.name, float_build=True)
     return compare(double, metrics(model, run(model, plant, ctl=single_ctl)))
 
 
@@ -131,9 +131,9 @@ def montecarlo(model: Model, case_path: str, samples: int, jobs: int,
     if model.case.simulation.family == "modal":
         model.plant_sample(0)  # a family that does not fit the plant fails before any run
     if jobs > 1:
-        controller(model.shape, model.case.name)  # compile once, into the shared cache
+        build_controller(model.shape, model.case.name)  # compile once, into the shared cache
         if float_build:
-            controller(model.shape, model.case.name, float_build=True)
+            build_controller(model.shape, model.case.name, float_build=True)
     rows = run_jobs(_sample, range(samples), workers=jobs, initializer=_load_worker,
                     initargs=(case_path, float_build),
                     progress=Progress(samples, "montecarlo"))  # fmt: skip

@@ -387,7 +387,7 @@ def simulate(
         :func:`control.ss` converts).  Biproper plants (D != 0) are allowed.
     controller
         A :class:`~darcgen.simulate.controllers.Controller` (a NumpyController or a
-        CController, e.g. from :func:`darcgen.pipeline.controller`).
+        CController, e.g. from :func:`darcgen.pipeline.build_controller`).
     P
         Flat parameter vector (contract.md layout, length NP).
     t_final, dt

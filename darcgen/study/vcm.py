@@ -136,7 +136,7 @@ _RECORD_METRICS = ("e_M_um", "L2_e_um", "L2_u_V")
 def build_controller(k: int, prefer: str = "c", float_build: bool = False) -> Controller:
     """The emitted controller of dynamic order ``k`` for the 4th-order design model, ``vcm_k<k>``.
 
-    Made by :func:`darcgen.pipeline.controller` (derive, render NumPy and C99, compile the C
+    Made by :func:`darcgen.pipeline.build_controller` (derive, render NumPy and C99, compile the C
     with the closed-loop harness into the content-addressed cache, load; the emitted NumPy
     module without a C compiler), which caches it per process.
 
@@ -160,7 +160,7 @@ def build_controller(k: int, prefer: str = "c", float_build: bool = False) -> Co
     CompilerError
         The compiler rejects the emitted C (a bug, never hidden by a fallback).
     """
-    return pipeline.controller(Shape(DESIGN_ORDER, 1, k), f"vcm_k{k}", float_build=float_build,
+    return pipeline.build_controller(Shape(DESIGN_ORDER, 1, k), f"vcm_k{k}", float_build=float_build,
                                prefer=prefer)
 
 
