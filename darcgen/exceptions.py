@@ -1,7 +1,6 @@
 """Exception hierarchy: every error darcgen raises on purpose is a DarcgenError.
 
-All of them live here (the emitters' EmitError, in darcgen.emit.core, excepted), so any stage
-can raise or catch them without importing a later one.
+All of them live here, so any stage can raise or catch them without importing a later one.
 
 The CLI turns a DarcgenError into one ``error: ...`` line and exit code 2; anything else is a bug.
 """
@@ -37,3 +36,7 @@ class DriverError(DarcgenError, RuntimeError):
 
 class UsageError(DarcgenError, ValueError):
     """A malformed command line."""
+
+
+class EmitError(DarcgenError, ValueError):
+    """A request the emitters cannot honour (a bad name, an unknown language, ...)."""

@@ -2,7 +2,7 @@
 
 The stages, earliest first (layout.md): exceptions; shape, plant, reduction; certificates; the
 derivation (design and what it is built on); emit; build; pipeline; simulate; analysis; cases;
-study; cli. An import of a later stage, or a cycle, would let a change of the command line or of
+study; cli; and on top the package itself, whose ``__init__`` is the public API. An import of a later stage, or a cycle, would let a change of the command line or of
 the VCM study break the derivation, so this test reads every module's imports (function-local
 ones included) with ``ast`` and fails on either. It also checks that importing the case
 workflow pulls in no plotting library and that no module reads a file while it is imported.
@@ -22,7 +22,7 @@ PACKAGE = Path(__file__).resolve().parent.parent / "darcgen"
 
 #: Module (or package) name -> stage; a module belongs to its longest listed prefix.
 STAGES: dict[str, int] = {
-    "darcgen": 0,  # the package itself: __version__ only
+    "darcgen._version": 0,
     "darcgen.exceptions": 0,
     "darcgen.shape": 1,
     "darcgen.plant": 1,
@@ -41,6 +41,7 @@ STAGES: dict[str, int] = {
     "darcgen.study": 10,
     "darcgen.cli": 11,
     "darcgen.__main__": 11,
+    "darcgen": 12,  # the package itself: the public API, re-exporting every stage below the CLI
 }
 
 

@@ -16,7 +16,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from .. import __version__
+from .._version import __version__
 from ..exceptions import DarcgenError, UsageError
 from . import design, generate, montecarlo, show, simulate, vcm
 from .common import Command

@@ -29,7 +29,7 @@ from pathlib import Path
 import jinja2
 import sympy
 
-from .. import __version__
+from .._version import __version__
 from ..design import Design, Quantity
 from ..exceptions import DarcgenError
 from ..graph import CONST, PROJ, SELECT, SYM, Graph

@@ -23,7 +23,7 @@ _DISPOSABLE = frozenset({"__pycache__"})
 
 
 def write_tree(files: Mapping[str, str | bytes], out: str | os.PathLike[str],
-               owned: Iterable[str]) -> None:  # fmt: skip
+               owned: Iterable[str] | None = None) -> None:  # fmt: skip
     """Make directory ``out`` hold exactly ``files`` (name -> text or bytes), atomically.
 
     Parameters
@@ -34,7 +34,8 @@ def write_tree(files: Mapping[str, str | bytes], out: str | os.PathLike[str],
         Target directory; created with its parents if missing.
     owned
         Names darcgen may replace in an existing ``out`` (every file any backend writes for
-        this design name); anything else there makes the write fail untouched.
+        this design name; default the names of ``files``); anything else there makes the
+        write fail untouched.
 
     Raises
     ------
@@ -42,7 +43,7 @@ def write_tree(files: Mapping[str, str | bytes], out: str | os.PathLike[str],
         ``out`` is a file, holds foreign files, or cannot be written.
     """
     target = Path(out)
-    foreign = _foreign(target, set(owned))
+    foreign = _foreign(target, set(files if owned is None else owned))
     if foreign:
         raise OutputError(
             f"{target} holds files darcgen did not write ({', '.join(foreign)}); "

@@ -1,0 +1,86 @@
+"""The public Python API (``import darcgen``): every name resolves to the object of its module,
+importing is cheap, and the README's example runs as written."""
+
+from __future__ import annotations
+
+import importlib
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import darcgen
+
+ROOT = Path(__file__).resolve().parent.parent
+
+#: What the architecture issue asks the API to offer, at least.
+REQUIRED = ["Shape", "derive", "render", "write", "load_case", "build_controller", "simulate",
+            "reduce", "certify"]  # fmt: skip
+
+
+def test_api_offers_the_pipeline():
+    assert set(REQUIRED) <= set(darcgen.__all__)
+
+
+@pytest.mark.parametrize("name", [n for n in darcgen.__all__ if n != "__version__"])
+def test_each_name_is_its_modules_object(name):
+    module, attribute = darcgen._API[name]
+    assert getattr(darcgen, name) is getattr(importlib.import_module(module), attribute)
+    assert name in dir(darcgen)
+
+
+def test_exceptions_share_one_root():
+    for name in darcgen.__all__:
+        value = getattr(darcgen, name)
+        if isinstance(value, type) and issubclass(value, Exception):
+            assert issubclass(value, darcgen.DarcgenError)
+
+
+def test_unknown_name_is_an_attribute_error():
+    with pytest.raises(AttributeError, match="no attribute 'derivee'"):
+        darcgen.derivee  # noqa: B018
+
+
+def _own_import_seconds(code: str) -> tuple[float, set[str]]:
+    """Self time of darcgen's own modules under ``-X importtime`` (libraries excluded)."""
+    proc = subprocess.run([sys.executable, "-X", "importtime", "-c", code], capture_output=True,
+                          text=True, check=True, timeout=300)  # fmt: skip
+    own, names = 0, set()
+    for line in proc.stderr.splitlines():
+        fields = line.removeprefix("import time:").split("|")
+        if len(fields) == 3 and fields[0].strip().isdigit():
+            name = fields[2].strip()
+            if name == "darcgen" or name.startswith("darcgen."):
+                own += int(fields[0])
+                names.add(name)
+    return own * 1e-6, names
+
+
+def test_import_is_cheap_and_lazy():
+    seconds, loaded = _own_import_seconds("import darcgen")
+    assert loaded == {"darcgen", "darcgen._version"}
+    assert seconds < 0.2
+
+
+def test_whole_api_imports_within_a_second_of_own_work():
+    seconds, loaded = _own_import_seconds(
+        "import darcgen\nfor name in darcgen.__all__: getattr(darcgen, name)")
+    assert {"darcgen.design", "darcgen.simulate", "darcgen.cases"} <= loaded
+    assert seconds < 1.0
+
+
+def readme_example() -> str:
+    """The first python block of the README's "Python API" section."""
+    text = (ROOT / "README.md").read_text()
+    section = text.split("## Python API", 1)[1]
+    return section.split("```python\n", 1)[1].split("```", 1)[0]
+
+
+@pytest.mark.slow
+def test_readme_example_runs(tmp_path, monkeypatch, requires_cc):
+    monkeypatch.chdir(tmp_path)
+    code = readme_example()
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=600, cwd=tmp_path)
+    assert sorted(p.name for p in (tmp_path / "out" / "vcm_k1").iterdir()) == [
+        "vcm_k1.c", "vcm_k1.h", "vcm_k1.py"]
