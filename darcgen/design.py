@@ -1,37 +1,59 @@
 """The D-ARC derivation of method.md §2-§3: K-filters, regressors, N = rho + k backstepping steps,
-the u^(k) solve and the projected adaptation, built on the shared graph of :mod:`darcgen.graph`.
+the u^(k) solve and the projected adaptation, as one single-assignment SymPy program
+(:mod:`darcgen.symbolic`).
 
 ``derive(shape)`` returns a :class:`Design`: every named quantity of every step (z_i, alpha_i,
 D_i, phi_i, c_i, h_i^2, beta_i), tau, the law, and the three functions of contract.md (rhs, law,
-init_chain) as outputs of one graph over the contract's inputs x, y, yr, q, P.
+init_chain) as SymPy expressions over the program's symbols and the contract's inputs x, y, yr,
+q, P.
 
-Nothing is ever expanded: alpha_{i-1} is differentiated by one reverse sweep through the graph
+Nothing is ever expanded: alpha_{i-1} is differentiated by one reverse sweep over the bindings
 (chain rule), which yields D_i (the y-partial), the theta_hat gradient for the kappa_i term and
 every partial that beta_i contracts with the known time derivatives.
 """
 
 from __future__ import annotations
 
+import functools
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
-from .graph import Graph, Node, dot, squared_norm
+import sympy
+
 from .shape import Shape
+from .symbolic import Program, StraightLine
+
+#: The contract's functions and their outputs (contract.md), in the order every backend emits.
+FUNCTION_OUTPUTS = {"rhs": ("xdot", "u", "z"), "law": ("u_k",), "init_chain": ("x_out",)}
+
+
+def _dot(a: Sequence[sympy.Expr], b: Sequence[sympy.Expr]) -> sympy.Expr:
+    return sympy.Add(*(x * y for x, y in zip(a, b, strict=True)))
+
+
+def _squared_norm(a: Sequence[sympy.Expr]) -> sympy.Expr:
+    return sympy.Add(*(x * x for x in a))
 
 
 @dataclass
 class Quantity:
-    """A named result: a scalar or a vector of graph nodes, with how method.md writes it."""
+    """A named result: one expression per entry (a symbol bound under ``<name>`` or
+    ``<name>_<j>``, or an input or number it equals), with how method.md writes it."""
 
     name: str
     latex: str
-    nodes: list[Node]
+    entries: list[sympy.Expr]
     definition: str = ""  # for derived quantities (partials), what they are
 
     @property
     def is_vector(self) -> bool:
-        return len(self.nodes) != 1
+        return len(self.entries) != 1
+
+    def entry_name(self, j: int) -> str:
+        """``<name>_<j>`` for entry j of a vector quantity, the name itself for a scalar."""
+        return f"{self.name}_{j}" if self.is_vector else self.name
 
 
 @dataclass
@@ -47,37 +69,109 @@ class Step:
 
 @dataclass
 class Inputs:
-    """The leaves of the graph, grouped as the contract's arguments (each in contract order)."""
+    """The input symbols, grouped as the contract's arguments (each in contract order)."""
 
-    x: list[Node]
-    y: Node
-    yr: list[Node]
-    q: list[Node]
-    P: list[Node]
+    x: list[sympy.Symbol]
+    y: sympy.Symbol
+    yr: list[sympy.Symbol]
+    q: list[sympy.Symbol]
+    P: list[sympy.Symbol]
 
-    def groups(self) -> dict[str, list[Node]]:
+    def groups(self) -> dict[str, list[sympy.Symbol]]:
         return {"x": self.x, "y": [self.y], "yr": self.yr, "q": self.q, "P": self.P}
 
 
 @dataclass
 class Design:
-    """A derived design. ``outputs`` holds the contract's functions as lists of graph nodes:
+    """A derived design.
 
-    rhs: xdot (NX), u (1), z (N); law: u_k (1); init_chain: x_out (NX).
+    Attributes
+    ----------
+    shape : Shape
+    program : Program
+        Every binding of the derivation, over the input symbols of ``inputs``.
+    inputs : Inputs
+    steps : list of Step
+    named : dict
+        Every named quantity by name (z_1, alpha_1, ..., u_k, tau).
+    outputs : dict
+        Function -> output name -> expressions: rhs: xdot (NX), u (1), z (N); law: u_k (1);
+        init_chain: x_out (NX).
+    derive_seconds : float
     """
 
     shape: Shape
-    graph: Graph
+    program: Program
     inputs: Inputs
     steps: list[Step]
     named: dict[str, Quantity]
-    outputs: dict[str, dict[str, list[Node]]]
+    outputs: dict[str, dict[str, list[sympy.Expr]]]
     derive_seconds: float
+    _lines: dict[str, StraightLine] = field(default_factory=dict, repr=False)
+
+    @property
+    def law(self) -> sympy.Expr:
+        """u^(k) in terms of the named quantities (``alpha_N - v_{m,N}``)."""
+        return self.expression("u_k")
+
+    @property
+    def assignments(self) -> list[tuple[sympy.Symbol, sympy.Expr]]:
+        """The whole derivation as an ordered single-assignment program."""
+        return self.program.assignments
+
+    def expression(self, name: str, j: int = 0) -> sympy.Expr:
+        """Entry ``j`` of the named quantity ``name`` in terms of the other named quantities
+        and the inputs (its own definition when it is bound under that name; for LaTeX).
+
+        Parameters
+        ----------
+        name : str
+            A key of :attr:`named`, e.g. ``"alpha_2"`` or ``"phi_1"``.
+        j : int
+            The entry of a vector quantity.
+        """
+        q = self.named[name]
+        entry = q.entries[j]
+        if self.program.is_bound(entry) and entry.name == q.entry_name(j):
+            return self.program.inline(entry, keep=[entry])
+        return self.program.inline(entry)
+
+    def straight_line(self, function: str) -> StraightLine:
+        """One contract function as a pruned program after ``sympy.cse`` (computed once)."""
+        if function not in self._lines:
+            flat = [e for group in self.outputs[function].values() for e in group]
+            self._lines[function] = self.program.straight_line(flat)
+        return self._lines[function]
 
     def op_count(self, function: str) -> int:
-        """Operations of one contract function after sharing (hash-consing is CSE)."""
-        nodes = [n.i for group in self.outputs[function].values() for n in group]
-        return self.graph.count_ops(nodes)
+        """Operations of one contract function as emitted (after pruning and CSE)."""
+        return self.straight_line(function).op_count
+
+    def lambdify(self, groups: dict[str, list[sympy.Expr]]
+                 ) -> Callable[..., dict[str, list[Any]]]:
+        """A NumPy callable ``f(x, y, yr, q, P) -> {group: values}`` of any expressions of the
+        program (e.g. a step's phi_i), by ``sympy.lambdify``: independent of darcgen's emitters.
+
+        Parameters
+        ----------
+        groups : dict
+            Name -> expressions over the program's symbols and inputs.
+        """
+        keys = list(groups)
+        flat = [e for key in keys for e in groups[key]]
+        line = self.program.straight_line(flat)
+        args = [self.inputs.x, self.inputs.y, self.inputs.yr, self.inputs.q, self.inputs.P]
+        f = sympy.lambdify(args, line.outputs, modules="numpy",
+                           cse=lambda _: (line.assignments, line.outputs))  # fmt: skip
+
+        def call(x, y, yr, q, P) -> dict[str, list[Any]]:
+            values, out, start = f(x, y, yr, q, P), {}, 0
+            for key in keys:
+                out[key] = list(values[start:start + len(groups[key])])
+                start += len(groups[key])
+            return out
+
+        return call
 
 
 # ---------------------------------------------------------------------------------------------
@@ -100,7 +194,7 @@ def derive(shape: Shape, progress: Callable[[int, int], None] | None = None) -> 
     builder.build(progress)
     return Design(
         shape=shape,
-        graph=builder.g,
+        program=builder.prog,
         inputs=builder.inputs,
         steps=builder.steps,
         named=builder.named,
@@ -114,103 +208,102 @@ class _Builder:
 
     def __init__(self, shape: Shape) -> None:
         self.shape = shape
-        self.g = Graph()
+        self.prog = Program()
         self.steps: list[Step] = []
         self.named: dict[str, Quantity] = {}
-        self.outputs: dict[str, dict[str, list[Node]]] = {}
+        self.outputs: dict[str, dict[str, list[sympy.Expr]]] = {}
         self._declare_inputs()
 
     # -- leaves ----------------------------------------------------------------------------------
-    def _sym(self, name: str) -> Node:
-        return Node(self.g, self.g.symbol(name))
-
     def _declare_inputs(self) -> None:
-        s = self.shape
+        s, leaf = self.shape, self.prog.leaf
         n, nt = s.n, s.ntheta
-        self.eta = [self._sym(f"eta_{i}") for i in range(1, n + 1)]
-        self.lam = [self._sym(f"lambda_{i}") for i in range(1, n + 1)]
-        self.psi = [[self._sym(f"psi_{j}_{i}") for i in range(1, n + 1)] for j in range(1, s.p + 1)]
-        self.theta_hat = [self._sym(f"theta_hat_{j}") for j in range(nt)]
-        self.chain = [self._sym(f"u_{j}") for j in range(s.k)]
+        self.eta = [leaf(f"eta_{i}") for i in range(1, n + 1)]
+        self.lam = [leaf(f"lambda_{i}") for i in range(1, n + 1)]
+        self.psi = [[leaf(f"psi_{j}_{i}") for i in range(1, n + 1)] for j in range(1, s.p + 1)]
+        self.theta_hat = [leaf(f"theta_hat_{j}") for j in range(nt)]
+        self.chain = [leaf(f"u_{j}") for j in range(s.k)]
         x = self.eta + self.lam + [v for psi_j in self.psi for v in psi_j] + self.theta_hat
         x += self.chain
-        self.y = self._sym("y")
-        self.yr = [self._sym(f"yr_{j}") for j in range(s.nyr)]
-        self.q = [self._sym(f"q_{j}") for j in range(1, s.p + 1)]
-        params: dict[str, list[Node]] = {}
+        self.y = leaf("y")
+        self.yr = [leaf(f"yr_{j}") for j in range(s.nyr)]
+        self.q = [leaf(f"q_{j}") for j in range(1, s.p + 1)]
+        params: dict[str, list[sympy.Symbol]] = {}
         for name, sl in s.param_slices.items():
             size = sl.stop - sl.start
             if name == "delta":
-                params[name] = [self._sym("delta")]
+                params[name] = [leaf("delta")]
             elif name == "d_lambda":  # d_l .. d_0, named by power of s
-                params[name] = [self._sym(f"d_lambda_{s.l - j}") for j in range(size)]
+                params[name] = [leaf(f"d_lambda_{s.l - j}") for j in range(size)]
             else:
                 base = 0 if name in ("theta_min", "theta_max", "gamma", "w") else 1
-                params[name] = [self._sym(f"{name}_{j + base}") for j in range(size)]
+                params[name] = [leaf(f"{name}_{j + base}") for j in range(size)]
         self.params = params
         P = [v for name in s.param_slices for v in params[name]]
         self.inputs = Inputs(x=x, y=self.y, yr=self.yr, q=self.q, P=P)
-        # u^(j) placeholders for quantities that must never reach a formula (checked at the end)
-        self._u_unknown = self._sym("u_unknown")
+        # u^(j) placeholder for the one derivative that must never reach a formula (checked)
+        self._u_unknown = leaf("u_unknown")
 
     # -- helpers ---------------------------------------------------------------------------------
-    def _a0(self, w: list[Node]) -> list[Node]:
+    def _a0(self, w: list[sympy.Expr]) -> list[sympy.Expr]:
         """A0 w: (A0 w)_i = -k_i w_1 + w_{i+1}, w_{n+1} := 0."""
         k = self.params["k_obs"]
         n = self.shape.n
         return [-k[i] * w[0] + (w[i + 1] if i + 1 < n else 0) for i in range(n)]
 
-    def _name(self, step: Step | None, key: str, name: str, latex: str, nodes: list[Node],
-              definition: str = "") -> list[Node]:
-        q = Quantity(name=name, latex=latex, nodes=nodes, definition=definition)
+    def _name(self, step: Step | None, key: str, name: str, latex: str,
+              exprs: list[sympy.Expr], definition: str = "") -> list[sympy.Expr]:
+        """Bind every entry under its method.md name and record the quantity."""
+        q = Quantity(name=name, latex=latex, entries=[], definition=definition)
+        q.entries = [self.prog.bind(e, q.entry_name(j) if len(exprs) != 1 else name)
+                     for j, e in enumerate(exprs)]  # fmt: skip
         self.named[name] = q
         if step is not None:
             step.quantities[key] = q
-        return nodes
+        return q.entries
 
     # -- method.md §2 ----------------------------------------------------------------------------
     def _filters(self) -> None:
         s = self.shape
         n, m, p = s.n, s.m, s.p
-        eta_pow = [self.eta]
+        eta_pow: list[list[sympy.Expr]] = [list(self.eta)]
         for _ in range(n):
             eta_pow.append(self._a0(eta_pow[-1]))
         self.xi = [-v for v in eta_pow[n]]
         # Xi_col(i) = A0^{n-i} eta, i = 1..n; Xi[row][col]
         self.Xi_col = [eta_pow[n - i] for i in range(1, n + 1)]
-        v = [self.lam]
+        v: list[list[sympy.Expr]] = [list(self.lam)]
         for _ in range(m):
             v.append(self._a0(v[-1]))
-        self.v = v  # v[j] = A0^j lambda
-        self.v_m = v[m] + [Node(self.g, self.g.zero)]  # v_{m,n+1} := 0 (index n)
-        zero = Node(self.g, self.g.zero)
+        self.v_m = v[m] + [sympy.Integer(0)]  # v_{m,n+1} := 0 (index n)
+        zero = sympy.Integer(0)
         d_lambda = self.params.get("d_lambda", [])
         # F = [0 .. 0, d_l .. d_0]: d_l in row n - l (1-based)
         self.F = [zero] * (n - s.l - 1) + d_lambda if p > 0 else []
-        def second(vec: list[Node]) -> Node:  # row 2 of a filter vector (0 when n = 1)
+
+        def second(vec: list[sympy.Expr]) -> sympy.Expr:  # row 2 of a filter vector (0 if n = 1)
             return vec[1] if n > 1 else zero
 
         # regressor omega without its b_m entry (omega_bar) and the entry itself
         a_part = [second(self.Xi_col[0]) + self.y] + [second(self.Xi_col[i]) for i in range(1, n)]
         b_part = [second(v[j]) for j in range(m, -1, -1)]
         s_part = [second(psi_j) for psi_j in self.psi]
-        self.omega_bar = a_part + [zero] + b_part[1:] + s_part
         ib = s.ib
         u_now = self.chain[0] if s.k >= 1 else self._u_unknown
-        self.omega = list(self.omega_bar)
-        self.omega[ib] = b_part[0] + (u_now if s.rho == 1 else 0)
+        omega = a_part + [b_part[0] + (u_now if s.rho == 1 else 0)] + b_part[1:] + s_part
+        (self.xi_2,) = self._name(None, "xi_2", "xi_2", r"\xi_2", [second(self.xi)])
+        self.omega = self._name(None, "omega", "omega", r"\omega", omega)
+        self.omega_bar = list(self.omega)
+        self.omega_bar[ib] = zero
         self.u_now = u_now
         # nu_i = v_{m,i+1} + [i >= rho] u^{(i-rho)}, i = 1..N-1 (1-based list index)
         self.nu = {
             i: self.v_m[i] + (self.chain[i - s.rho] if i >= s.rho else 0)
             for i in range(1, s.nsteps)
         }
-        self.xi_2 = second(self.xi)
-        self._name(None, "xi_2", "xi_2", r"\xi_2", [self.xi_2])
-        self._name(None, "omega", "omega", r"\omega", self.omega)
 
-    def _time_derivative(self) -> dict[int, Node]:
-        """Known time derivative of every leaf alpha may depend on (beta_i contracts with it).
+    def _time_derivative(self) -> dict[sympy.Symbol, sympy.Expr]:
+        """Known time derivative of every input alpha may depend on (beta_i contracts with it).
 
         theta_hat and q get none: theta_hat' is dominated through kappa_i (method.md §3) and the
         basis signals' derivatives are not inputs of the contract.
@@ -218,21 +311,19 @@ class _Builder:
         s = self.shape
         n = s.n
         e_n = [0] * (n - 1) + [1]
-        rate: dict[int, Node] = {}
-        y_hat_dot = self.xi_2 + dot(self.omega, self.theta_hat)
-        rate[self.y.i] = y_hat_dot
+        rate: dict[sympy.Symbol, sympy.Expr] = {}
+        rate[self.y] = self.prog.bind(self.xi_2 + _dot(self.omega, self.theta_hat))
         for leaf, d in zip(self.eta, [a + b * self.y for a, b in zip(self._a0(self.eta), e_n)]):
-            rate[leaf.i] = d
+            rate[leaf] = d
         for leaf, d in zip(self.lam, [a + b * self.u_now for a, b in zip(self._a0(self.lam), e_n)]):
-            rate[leaf.i] = d
+            rate[leaf] = d
         for j, psi_j in enumerate(self.psi):
             for leaf, a, f in zip(psi_j, self._a0(psi_j), self.F):
-                rate[leaf.i] = a + f * self.q[j]
+                rate[leaf] = a + f * self.q[j]
         for j, leaf in enumerate(self.chain):
-            rate[leaf.i] = self.chain[j + 1] if j + 1 < s.k else self._u_unknown
+            rate[leaf] = self.chain[j + 1] if j + 1 < s.k else self._u_unknown
         for j, leaf in enumerate(self.yr[:-1]):
-            rate[leaf.i] = self.yr[j + 1]
-        self.y_hat_dot = y_hat_dot
+            rate[leaf] = self.yr[j + 1]
         return rate
 
     # -- method.md §3 ----------------------------------------------------------------------------
@@ -240,79 +331,79 @@ class _Builder:
         s = self.shape
         self._filters()
         rate = self._time_derivative()
+        leaves = list(self.prog.sort(rate))
         P = self.params
         big_n, ib = s.nsteps, s.ib
         gamma, w, delta = P["gamma"], P["w"], P["delta"][0]
         b_hat = self.theta_hat[ib]
-        b_low = Node(self.g, self.g.select_nearest_zero(P["theta_min"][ib].i, P["theta_max"][ib].i))
-        self._name(None, "b_low", "b_low", r"b_{\mathrm{low}}", [b_low])
-        theta_leaves = [t.i for t in self.theta_hat]
-        zero = Node(self.g, self.g.zero)
+        lo, hi = P["theta_min"][ib], P["theta_max"][ib]
+        (b_low,) = self._name(None, "b_low", "b_low", r"b_{\mathrm{low}}",
+                              [sympy.Piecewise((lo, lo > 0), (hi, True))])  # fmt: skip
 
-        z: dict[int, Node] = {1: self.y - self.yr[0]}
-        alpha: dict[int, Node] = {}
-        phi: dict[int, list[Node]] = {}
+        z: dict[int, sympy.Expr] = {}
+        alpha: dict[int, sympy.Expr] = {}
+        phi: dict[int, list[sympy.Expr]] = {}
         for i in range(1, big_n + 1):
             step = Step(i)
             self.steps.append(step)
             f_i, g_i, kappa_i = P["f"][i - 1], P["g"][i - 1], P["kappa"][i - 1]
             d_i, r_i = P["d"][i - 1], P["r"][i - 1]
             if i == 1:
-                mu_1 = self.xi_2 + dot(self.omega_bar, self.theta_hat) - self.yr[1]
-                self._name(step, "mu", "mu_1", r"\mu_1", [mu_1])
+                (z[1],) = self._name(step, "z", "z_1", "z_{1}", [self.y - self.yr[0]])
+                (mu_1,) = self._name(step, "mu", "mu_1", r"\mu_1", [
+                    self.xi_2 + _dot(self.omega_bar, self.theta_hat) - self.yr[1]])
                 phi_i = list(self.omega_bar)
                 phi_i[ib] = -(mu_1 / b_hat)
-                c_i = f_i + g_i * squared_norm([gm * ph for gm, ph in zip(gamma, phi_i)])
-                h2_i = 2 * (squared_norm([wj * ph for wj, ph in zip(w, phi_i)]) + delta * delta)
+                phi_i = self._name(step, "phi", "phi_1", r"\phi_{1}", phi_i)
+                (c_i,) = self._name(step, "c", "c_1", "c_{1}", [
+                    f_i + g_i * _squared_norm([gm * ph for gm, ph in zip(gamma, phi_i)])])
+                (h2_i,) = self._name(step, "h2", "h2_1", "h_{1}^2", [
+                    2 * (_squared_norm([wj * ph for wj, ph in zip(w, phi_i)]) + delta * delta)])
                 alpha_i = -(mu_1 / b_hat) - (c_i + d_i + h2_i / (4 * r_i)) * z[1] / b_low
             else:
-                z[i] = self.nu[i - 1] - alpha[i - 1]
-                leaves = sorted(rate)
-                grad = self.g.gradient(alpha[i - 1].i, leaves + theta_leaves)
-                partial = dict(zip(leaves, grad[: len(leaves)]))
-                grad_theta = [Node(self.g, a) for a in grad[len(leaves):]]
-                D_i = Node(self.g, partial[self.y.i])
-                beta_i = Node(self.g, self.g.total(
-                    self.g.mul(partial[leaf], rate[leaf].i) for leaf in leaves
-                ))
-                self._name(step, "D", f"D_{i}", f"D_{{{i}}}", [D_i],
-                           definition=rf"\partial \alpha_{{{i - 1}}} / \partial y")
-                self._name(step, "dalpha_dtheta", f"dalpha_{i - 1}_dtheta",
-                           rf"\partial \alpha_{{{i - 1}}} / \partial \hat\theta", grad_theta,
-                           definition=f"gradient of alpha_{i - 1} in theta_hat")
-                self._name(step, "beta", f"beta_{i}", rf"\beta_{{{i}}}", [beta_i],
-                           definition=f"known part of d alpha_{i - 1}/dt (method.md §3)")
+                (z[i],) = self._name(step, "z", f"z_{i}", f"z_{{{i}}}",
+                                     [self.nu[i - 1] - alpha[i - 1]])  # fmt: skip
+                grad = self.prog.gradient(alpha[i - 1], leaves + self.theta_hat)
+                partial = dict(zip(leaves, grad[: len(leaves)], strict=True))
+                (D_i,) = self._name(step, "D", f"D_{i}", f"D_{{{i}}}", [partial[self.y]],
+                                    definition=rf"\partial \alpha_{{{i - 1}}} / \partial y")
+                grad_theta = self._name(
+                    step, "dalpha_dtheta", f"dalpha_{i - 1}_dtheta",
+                    rf"\partial \alpha_{{{i - 1}}} / \partial \hat\theta", grad[len(leaves):],
+                    definition=f"gradient of alpha_{i - 1} in theta_hat")
+                (beta_i,) = self._name(
+                    step, "beta", f"beta_{i}", rf"\beta_{{{i}}}",
+                    [sympy.Add(*(partial[leaf] * rate[leaf] for leaf in leaves))],
+                    definition=f"known part of d alpha_{i - 1}/dt (method.md §3)")
                 phi_i = [-D_i * om for om in self.omega]
                 if i == 2:
                     phi_i[ib] = phi_i[ib] + z[1]
-                c_i = (f_i + g_i * squared_norm([gm * ph for gm, ph in zip(gamma, phi_i)])
-                       + kappa_i * squared_norm(grad_theta))
-                h2_i = 2 * (squared_norm([wj * ph for wj, ph in zip(w, phi_i)])
-                            + D_i * D_i * (delta * delta))
+                phi_i = self._name(step, "phi", f"phi_{i}", rf"\phi_{{{i}}}", phi_i)
+                (c_i,) = self._name(step, "c", f"c_{i}", f"c_{{{i}}}", [
+                    f_i + g_i * _squared_norm([gm * ph for gm, ph in zip(gamma, phi_i)])
+                    + kappa_i * _squared_norm(grad_theta)])
+                (h2_i,) = self._name(step, "h2", f"h2_{i}", f"h_{{{i}}}^2", [
+                    2 * (_squared_norm([wj * ph for wj, ph in zip(w, phi_i)])
+                         + D_i * D_i * (delta * delta))])
                 back = -(b_hat * z[1]) if i == 2 else -z[i - 1]
                 alpha_i = (back + P["k_obs"][i - 1] * self.v_m[0] + beta_i
                            - (c_i + d_i * D_i * D_i + h2_i / (4 * r_i)) * z[i])
-            phi[i], alpha[i] = phi_i, alpha_i
-            self._name(step, "z", f"z_{i}", f"z_{{{i}}}", [z[i]])
-            self._name(step, "phi", f"phi_{i}", rf"\phi_{{{i}}}", phi_i)
-            self._name(step, "c", f"c_{i}", f"c_{{{i}}}", [c_i])
-            self._name(step, "h2", f"h2_{i}", f"h_{{{i}}}^2", [h2_i])
-            self._name(step, "alpha", f"alpha_{i}", rf"\alpha_{{{i}}}", [alpha_i])
+            phi[i] = phi_i
+            (alpha[i],) = self._name(step, "alpha", f"alpha_{i}", rf"\alpha_{{{i}}}", [alpha_i])
             if progress is not None:
                 progress(i, big_n)
 
-        u_k = alpha[big_n] - self.v_m[big_n]
-        self._name(None, "u_k", "u_k", f"u^{{({s.k})}}", [u_k])
-        tau = [sum((phi[i][j] * z[i] for i in range(1, big_n + 1)), zero)
+        (u_k,) = self._name(None, "u_k", "u_k", f"u^{{({s.k})}}", [alpha[big_n] - self.v_m[big_n]])
+        tau = [sympy.Add(*(phi[i][j] * z[i] for i in range(1, big_n + 1)))
                for j in range(s.ntheta)]
-        self._name(None, "tau", "tau", r"\tau", tau)
+        tau = self._name(None, "tau", "tau", r"\tau", tau)
         self._outputs(u_k, tau, z, alpha)
 
-    def _outputs(self, u_k: Node, tau: list[Node], z: dict[int, Node],
-                 alpha: dict[int, Node]) -> None:
-        s, g, P = self.shape, self.g, self.params
-        forbidden = [self._u_unknown.i]
-        if g.depends_on(u_k.i, forbidden):
+    def _outputs(self, u_k: sympy.Expr, tau: list[sympy.Expr], z: dict[int, sympy.Expr],
+                 alpha: dict[int, sympy.Expr]) -> None:
+        s, prog, P = self.shape, self.prog, self.params
+        forbidden = [self._u_unknown]
+        if prog.depends_on(u_k, forbidden):
             raise AssertionError("the law depends on an input derivative it cannot know")
         u = self.chain[0] if s.k >= 1 else u_k
         n = s.n
@@ -322,24 +413,32 @@ class _Builder:
         psi_dot = [a + f * self.q[j] for j, psi_j in enumerate(self.psi)
                    for a, f in zip(self._a0(psi_j), self.F)]
         theta_dot = [
-            Node(g, g.project(th.i, lo.i, hi.i, (gm * t).i))
+            _project(th, lo, hi, prog.bind(gm * t))
             for th, lo, hi, gm, t in zip(self.theta_hat, P["theta_min"], P["theta_max"],
                                          P["gamma"], tau)
         ]
         chain_dot = self.chain[1:] + [u_k] if s.k >= 1 else []
-        xdot = eta_dot + lam_dot + psi_dot + theta_dot + chain_dot
+        xdot = [sympy.sympify(e) for e in eta_dot + lam_dot + psi_dot + theta_dot + chain_dot]
         zs = [z[i] for i in range(1, s.nsteps + 1)]
-        for node in xdot + zs:
-            if g.depends_on(node.i, forbidden):
+        for expr in xdot + zs:
+            if prog.depends_on(expr, forbidden):
                 raise AssertionError("the state derivative depends on an unknown input derivative")
         # init_chain: u^(j) so that z_{rho+j+1} = 0, solved in order (each linear in the newest)
-        solved: dict[int, int] = {}
+        solved: dict[sympy.Symbol, sympy.Expr] = {}
         for j in range(s.k):
             value = alpha[s.rho + j] - self.v_m[s.rho + j]
-            (solved[self.chain[j].i],) = g.substitute([value.i], solved)
-        x_out = [Node(g, solved.get(leaf.i, leaf.i)) for leaf in self.inputs.x]
+            (solved[self.chain[j]],) = prog.substitute([value], solved)
+        x_out = [solved.get(leaf, leaf) for leaf in self.inputs.x]
         self.outputs = {
-            "rhs": {"xdot": xdot, "u": [u], "z": zs},
+            "rhs": {"xdot": xdot, "u": [sympy.sympify(u)], "z": zs},
             "law": {"u_k": [u_k]},
             "init_chain": {"x_out": x_out},
         }
+
+
+def _project(theta: sympy.Expr, lo: sympy.Expr, hi: sympy.Expr, rate: sympy.Expr) -> sympy.Expr:
+    """Discontinuous projection of one rate (method.md §3): 0 when pushing out of the box."""
+    if rate == 0:
+        return rate
+    pushing_out = sympy.Or(sympy.And(theta >= hi, rate > 0), sympy.And(theta <= lo, rate < 0))
+    return sympy.Piecewise((sympy.Integer(0), pushing_out), (rate, True))

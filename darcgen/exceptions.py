@@ -26,3 +26,7 @@ class OutputError(DarcgenError, OSError):
 
 class CompilerError(DarcgenError, RuntimeError):
     """A C compiler that is missing or rejected generated code."""
+
+
+class EmitError(DarcgenError, ValueError):
+    """A request the emitters cannot honour (a bad name, an unknown language, ...)."""

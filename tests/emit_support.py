@@ -13,7 +13,6 @@ from darcgen.design import Design, derive
 from darcgen.emit import render
 from darcgen.emit.driver import FLOAT_FLAGS, STRICT_FLAGS, Case, sample_inputs
 from darcgen.shape import Shape
-from darcgen.simulate import NumpyController
 
 #: The shapes every conformance test covers (method.md §6 sizes up to (4,1,3)).
 SHAPES = [Shape(2, 1, 1), Shape(3, 2, 1), Shape(4, 1, 0), Shape(4, 1, 1), Shape(4, 1, 3)]
@@ -71,7 +70,7 @@ def reference(shape: Shape, case: Case, P: np.ndarray) -> dict[str, np.ndarray]:
     mod = module(shape)
     args = (case.x, case.y, case.yr, case.q, P)
     xdot, u, z = mod.rhs(*args)
-    x_next, u_step = NumpyController(mod).step(*args, case.dt)
+    x_next, u_step = mod.step(*args, case.dt)
     return {
         "xdot": xdot, "u": np.atleast_1d(u), "z": z, "law": np.atleast_1d(mod.law(*args)),
         "init_chain": mod.init_chain(*args), "step_u": np.atleast_1d(u_step), "step_x": x_next,

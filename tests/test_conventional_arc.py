@@ -1,7 +1,8 @@
 """method.md §5.3: the k = 0 law equals an independently written conventional K-filter ARC law.
 
 The reference below is written from method.md with SymPy matrices and sympy.diff on plain trees
-(no graph, no chain-rule bookkeeping), for (2,1) and (3,2).
+(no single-assignment program, no reverse sweep), for (2,1) and (3,2); darcgen's law is
+evaluated through its emitted NumPy module.
 """
 
 from __future__ import annotations
@@ -10,8 +11,8 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from darcgen.design import derive
-from darcgen.evaluate import Evaluator
+from emit_support import module
+
 from darcgen.shape import Shape
 
 
@@ -83,7 +84,7 @@ def conventional_arc_law(n: int, rho: int):
 def test_k0_law_equals_conventional_arc(n: int, rho: int) -> None:
     shape = Shape(n, rho, 0)
     law, s = conventional_arc_law(n, rho)
-    ev = Evaluator(derive(shape))
+    ev = module(shape)
     rng = np.random.default_rng(n)
     ps = shape.param_slices
     for _ in range(5):

@@ -1,4 +1,5 @@
-"""The emitted NumPy module: contract constants, agreement with darcgen.evaluate, batching."""
+"""The emitted NumPy module: contract constants, agreement with sympy.lambdify of the design,
+batching, step."""
 
 from __future__ import annotations
 
@@ -8,7 +9,6 @@ import numpy as np
 import pytest
 from emit_support import DISTURBED, IDS, SHAPES, design, inputs, module, name_of, rendered
 
-from darcgen.evaluate import Evaluator
 from darcgen.shape import Shape
 from darcgen.simulate import NumpyController
 
@@ -35,16 +35,19 @@ def test_module_is_pure_numpy():
 
 
 @pytest.mark.parametrize("shape", ALL, ids=ALL_IDS)
-def test_emitted_numpy_equals_the_reference_evaluator(shape):
-    """Two independent paths from the same graph (darcgen.evaluate execs the raw graph)."""
-    mod, ref = module(shape), Evaluator(design(shape))
+def test_emitted_numpy_equals_lambdify_of_the_design(shape):
+    """Two independent printers of the same program: darcgen's emitter and sympy.lambdify."""
+    mod, d = module(shape), design(shape)
+    ref = {fn: d.lambdify(d.outputs[fn]) for fn in d.outputs}
     P, cases = inputs(shape)
     for c in cases:
         args = (c.x, c.y, c.yr, c.q, P)
-        for got, want in zip(mod.rhs(*args), ref.rhs(*args), strict=True):
-            np.testing.assert_allclose(got, want, rtol=1e-13, atol=0)
-        np.testing.assert_allclose(mod.law(*args), ref.law(*args), rtol=1e-13, atol=0)
-        np.testing.assert_allclose(mod.init_chain(*args), ref.init_chain(*args), rtol=1e-13)
+        want = ref["rhs"](*args)
+        for got, key in zip(mod.rhs(*args), ("xdot", "u", "z"), strict=True):
+            np.testing.assert_allclose(np.atleast_1d(got), want[key], rtol=1e-13, atol=0)
+        np.testing.assert_allclose(mod.law(*args), ref["law"](*args)["u_k"][0], rtol=1e-13, atol=0)
+        np.testing.assert_allclose(mod.init_chain(*args), ref["init_chain"](*args)["x_out"],
+                                   rtol=1e-13)
 
 
 @pytest.mark.parametrize("shape", [Shape(4, 1, 1), DISTURBED], ids=["n4r1k1", DISTURBED.tag])
@@ -98,3 +101,38 @@ def test_init_chain_zeroes_the_dynamic_errors():
         _, _, z = mod.rhs(x0, c.y, c.yr, c.q, P)
         scale = np.max(np.abs(mod.rhs(c.x, c.y, c.yr, c.q, P)[2]))
         assert np.all(np.abs(z[shape.rho:]) <= 1e-9 * scale)
+
+
+@pytest.mark.parametrize("shape", [Shape(4, 1, 1), DISTURBED], ids=["n4r1k1", DISTURBED.tag])
+def test_step_is_rk4_of_rhs_with_the_box_clamp_and_batches(shape):
+    """step = one RK4 step of rhs at held inputs, theta_hat clamped; a batch equals its columns.
+    (That it equals the C _step to 1e-12 is test_emit_c.test_double_c_equals_numpy.)"""
+    mod = module(shape)
+    P, cases = inputs(shape)
+    sl, ps = shape.state_slices["theta_hat"], shape.param_slices
+    for c in cases:
+        args = (c.x, c.y, c.yr, c.q, P)
+        x_next, u = mod.step(*args, c.dt)
+        assert u == mod.rhs(*args)[1]
+        k1 = mod.rhs(*args)[0]
+        k2 = mod.rhs(c.x + c.dt / 2 * k1, *args[1:])[0]
+        k3 = mod.rhs(c.x + c.dt / 2 * k2, *args[1:])[0]
+        k4 = mod.rhs(c.x + c.dt * k3, *args[1:])[0]
+        want = c.x + c.dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        want[sl] = np.clip(want[sl], P[ps["theta_min"]], P[ps["theta_max"]])
+        np.testing.assert_allclose(x_next, want, rtol=1e-13, atol=1e-15)
+    # a step that leaves the box is clamped onto it
+    c = cases[0]
+    x_next, _ = mod.step(c.x, c.y, c.yr, c.q, P, 1e3 * c.dt)
+    assert np.all(x_next[sl] >= P[ps["theta_min"]]) and np.all(x_next[sl] <= P[ps["theta_max"]])
+    batch = len(cases)
+    x = np.stack([c.x for c in cases], axis=1)
+    y, dt = np.array([c.y for c in cases]), np.array([c.dt for c in cases])
+    yr, q = np.stack([c.yr for c in cases], axis=1), np.stack([c.q for c in cases], axis=1)
+    for params in (P, np.repeat(P[:, None], batch, axis=1)):
+        xb, ub = mod.step(x, y, yr, q, params, dt)
+        assert xb.shape == (shape.nx, batch) and ub.shape == (batch,)
+        for b, c in enumerate(cases):
+            x_b, u_b = mod.step(c.x, c.y, c.yr, c.q, P, c.dt)
+            np.testing.assert_array_equal(xb[:, b], x_b)
+            assert ub[b] == u_b

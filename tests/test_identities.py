@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from emit_support import module
 from closed_loop import (
     a0_matrix,
     observer_gain,
@@ -15,8 +16,6 @@ from closed_loop import (
 )
 from scipy.linalg import expm
 
-from darcgen.design import derive
-from darcgen.evaluate import Evaluator
 from darcgen.shape import Shape
 
 SHAPES = [
@@ -84,8 +83,7 @@ def _z_matrix(shape: Shape, P: np.ndarray, b_m: float, b_low: float) -> np.ndarr
 
 @pytest.mark.parametrize("shape", ALL, ids=lambda s: s.tag)
 def test_z_system_identity(shape: Shape) -> None:
-    design = derive(shape)
-    ev = Evaluator(design)
+    ev = module(shape)  # the emitted NumPy module
     plant, P, x0, _ = _setup(shape, seed=shape.n * 100 + shape.rho * 10 + shape.k)
     # zero filter error: the plant starts at the K-filter estimate
     k_obs = P[shape.param_slices["k_obs"]]
@@ -104,8 +102,7 @@ def test_z_system_identity(shape: Shape) -> None:
 
 @pytest.mark.parametrize("shape", ALL, ids=lambda s: s.tag)
 def test_k_filter_identity(shape: Shape) -> None:
-    design = derive(shape)
-    ev = Evaluator(design)
+    ev = module(shape)  # the emitted NumPy module
     plant, P, x0, rng = _setup(shape, seed=7 + shape.n + shape.k)
     k_obs = P[shape.param_slices["k_obs"]]
     xp0 = rng.normal(0, 0.5, shape.n)  # deliberately not the estimate

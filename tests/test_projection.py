@@ -4,15 +4,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from darcgen.design import derive
-from darcgen.evaluate import Evaluator, compile_nodes
+from emit_support import design as derived
+from emit_support import module
+
 from darcgen.shape import Shape
 
 SHAPE = Shape(3, 1, 1)
 
 
 def _setup():
-    design = derive(SHAPE)
+    design = derived(SHAPE)
     rng = np.random.default_rng(3)
     ps, sl = SHAPE.param_slices, SHAPE.state_slices
     P = rng.uniform(0.2, 1.0, SHAPE.np)
@@ -27,8 +28,8 @@ def _setup():
 
 def test_projection_inactive_inside_and_blocking_at_the_faces() -> None:
     design, P, x = _setup()
-    ev = Evaluator(design)
-    tau = compile_nodes(design, {"tau": design.named["tau"].nodes})
+    ev = module(SHAPE)
+    tau = design.lambdify({"tau": design.named["tau"].entries})
     gamma = P[SHAPE.param_slices["gamma"]]
     sl = SHAPE.state_slices["theta_hat"]
     y, yr, q = 0.3, np.array([0.1, 0.2, -0.1]), np.zeros(0)
@@ -54,8 +55,8 @@ def test_projection_keeps_theta_hat_in_its_box() -> None:
     """Forward Euler of the projected rates: theta_hat leaves its box by at most one step's
     worth (then the projection holds it), where the unprojected rates Gamma tau leave it far."""
     design, P, x0 = _setup()
-    ev = Evaluator(design)
-    tau = compile_nodes(design, {"tau": design.named["tau"].nodes})
+    ev = module(SHAPE)
+    tau = design.lambdify({"tau": design.named["tau"].entries})
     P[SHAPE.param_slices["gamma"]] = 5.0
     gamma = P[SHAPE.param_slices["gamma"]]
     sl = SHAPE.state_slices["theta_hat"]

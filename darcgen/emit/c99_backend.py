@@ -1,8 +1,9 @@
 """C99 backend: the design as ``<name>.h`` and ``<name>.c`` (contract.md, "C").
 
-Firmware code: no heap, no globals, no recursion, no VLAs, no library calls at all (the law is
-pure arithmetic, so not even <math.h> is needed). The real type is ``double``, or ``float`` for a
-float build, where every literal carries an ``F`` suffix so that nothing is promoted to double.
+Firmware code: no heap, no globals, no recursion, no VLAs. The D-ARC law is pure arithmetic, so
+it needs no library call; <math.h> is included only when a program calls a math function. The
+real type is ``double``, or ``float`` for a float build, where every literal carries an ``F``
+suffix and every math function its ``f`` form, so that nothing is promoted to double.
 """
 
 from __future__ import annotations
@@ -11,10 +12,17 @@ from fractions import Fraction
 
 import numpy as np
 import sympy
+from sympy.codegen.ast import float32, real
 from sympy.printing.c import C99CodePrinter
 
-from .core import PARAM_DOCS, Backend, EmitContext, Leaf, render_template
-from .printing import GraphOrderMixin, choice_parts, leaf_access, print_program
+from .core import PARAM_DOCS, Backend, EmitContext, Leaf, Program, render_template
+from .printing import (
+    MAX_PRODUCT_POWER,
+    ProgramPrinterMixin,
+    choices,
+    leaf_access,
+    print_program,
+)
 
 #: Where each output of a contract function goes; None: the function returns it.
 TARGETS: dict[str, dict[str, str | None]] = {
@@ -45,11 +53,13 @@ DOCS = {
 WIDTH = 100
 
 
-class CPrinter(GraphOrderMixin, C99CodePrinter):
-    """C99 printer: literals of the build's real type, PROJ/SELECT as one-line ternaries."""
+class CPrinter(ProgramPrinterMixin, C99CodePrinter):
+    """C99 printer: literals and math functions of the build's real type, a Piecewise (the
+    projection, b_low) as one-line ternaries."""
 
     def __init__(self, leaf_access: dict[sympy.Symbol, str], float_build: bool) -> None:
-        super().__init__(leaf_access)
+        settings = {"type_aliases": {real: float32}} if float_build else {}
+        super().__init__(leaf_access, settings)
         self.float_build = float_build
 
     def literal(self, value: Fraction) -> str:
@@ -58,14 +68,30 @@ class CPrinter(GraphOrderMixin, C99CodePrinter):
         return repr(float(value))
 
     def _print_Piecewise(self, expr: sympy.Piecewise) -> str:
-        cond, value, other = choice_parts(expr)
-        return f"({self._print(cond)} ? {self._print(value)} : {self._print(other)})"
+        pairs, other = choices(expr)
+        text = self._print(other)
+        for cond, value in reversed(pairs):
+            text = f"({self._print(cond)} ? {self._print(value)} : {text})"
+        return text
 
     def _print_And(self, expr: sympy.Basic) -> str:
+        """Parenthesised: gcc's -Wparentheses (an error with -Werror) wants && inside ||."""
         return "(" + " && ".join(self._print(a) for a in expr.args) + ")"
 
-    def _print_Or(self, expr: sympy.Basic) -> str:
-        return "(" + " || ".join(self._print(a) for a in expr.args) + ")"
+
+def uses_math(programs: dict[str, Program]) -> bool:
+    """Whether any program calls a function of <math.h> (sqrt, tanh, pow, ...)."""
+    exprs = [a.expr for p in programs.values() for a in p.assignments]
+    exprs += [e for p in programs.values() for group in p.outputs.values() for e in group]
+    return any(_calls_math(node) for e in exprs for node in sympy.preorder_traversal(e))
+
+
+def _calls_math(node: sympy.Basic) -> bool:
+    if isinstance(node, sympy.Piecewise):
+        return False
+    if isinstance(node, sympy.Pow):
+        return not (node.exp.is_Integer and abs(int(node.exp)) <= MAX_PRODUCT_POWER)
+    return isinstance(node, sympy.Function)
 
 
 def _spell(leaf: Leaf) -> str:
@@ -127,6 +153,7 @@ def render(ctx: EmitContext) -> dict[str, str]:
     context = {
         "name": name,
         "NAME": name.upper(),
+        "math_header": uses_math(ctx.programs),
         "real": real,
         "preamble": ctx.preamble,
         "sizes": {"NX": s.nx, "NP": s.np, "NYR": s.nyr, "NQ": s.nq, "NSTEPS": s.nsteps,

@@ -1,8 +1,8 @@
 """The equations of a design for a reader: every named quantity in terms of earlier ones.
 
-Each formula is :meth:`Graph.to_sympy` of a quantity stopped at every other named quantity and
-at the inputs, so alpha_2 reads as an expression in z_2, beta_2, c_2, ... rather than thousands
-of expanded terms. D_i, the theta_hat gradient and beta_i are derivatives that the derivation
+Each formula is :meth:`Design.expression` of a quantity: its binding with only the unnamed
+intermediates opened, so alpha_2 reads as an expression in z_2, beta_2, c_2, ... rather than
+thousands of expanded terms. D_i, the theta_hat gradient and beta_i are derivatives that the derivation
 builds by the chain rule; their expressions are the large part of the program, so they are shown
 by their definitions (method.md §3). Used by the markdown backend and by ``darcgen show``.
 """
@@ -15,7 +15,6 @@ from dataclasses import dataclass
 import sympy
 
 from ..design import Design, Quantity
-from .core import entry_name, leaf_table, quantity_names
 
 #: Keys of a step's quantities in the order a step is read. The theta_hat gradient of
 #: alpha_{i-1} (dalpha_dtheta) is not listed: its entries appear in c_i as the partials they are.
@@ -101,40 +100,29 @@ def equations(design: Design) -> list[Section]:
 
 
 class _Builder:
-    """Symbols for every named quantity and input, and the formulas in terms of them."""
+    """The LaTeX spelling of every named quantity and input, and the formulas in those."""
 
     def __init__(self, design: Design) -> None:
         self.design = design
-        self.graph = design.graph
-        self.names = quantity_names(design)
-        self.leaves: dict[int, sympy.Expr] = {}
-        self.latex_names: dict[sympy.Symbol, str] = {}
-        for node, leaf in leaf_table(design).items():
-            self.leaves[node] = self._symbol(leaf.name, input_latex(leaf.name))
+        self.latex_names: dict[sympy.Symbol, str] = {
+            symbol: input_latex(symbol.name)
+            for symbols in design.inputs.groups().values() for symbol in symbols
+        }  # fmt: skip
         where = {q.name: (key, step.i) for step in design.steps
                  for key, q in step.quantities.items()}  # fmt: skip
         for q in design.named.values():
             key, i = where.get(q.name, ("", 0))
-            for j, node in enumerate(q.nodes):
-                if self.names.get(node.i) == entry_name(q, j):
-                    self.leaves[node.i] = self._symbol(entry_name(q, j), _entry_latex(q, j, key, i))
-
-    def _symbol(self, name: str, latex: str) -> sympy.Symbol:
-        symbol = sympy.Symbol(name)
-        self.latex_names[symbol] = latex
-        return symbol
+            for j, entry in enumerate(q.entries):
+                if isinstance(entry, sympy.Symbol) and entry.name == q.entry_name(j):
+                    self.latex_names[entry] = _entry_latex(q, j, key, i)
 
     def entry(self, q: Quantity, j: int) -> Entry:
-        node = q.nodes[j].i
-        name = entry_name(q, j)
-        leaves = self.leaves
-        if self.names.get(node) == name:  # its own definition: stop at everything else
-            leaves = {a: s for a, s in self.leaves.items() if a != node}
-        expr = _evaluated(self.graph.to_sympy(node, leaves))
-        return Entry(name, sympy.latex(expr, symbol_names=self.latex_names), sympy.sstr(expr))
+        expr = self.design.expression(q.name, j)
+        return Entry(q.entry_name(j), sympy.latex(expr, symbol_names=self.latex_names),
+                     sympy.sstr(expr))
 
     def formula(self, q: Quantity) -> Equation:
-        return Equation(q.name, q.latex, [self.entry(q, j) for j in range(len(q.nodes))])
+        return Equation(q.name, q.latex, [self.entry(q, j) for j in range(len(q.entries))])
 
     def step_equation(self, i: int, key: str, q: Quantity) -> Equation:
         if key == "D":
@@ -148,9 +136,8 @@ class _Builder:
 
     def _beta(self, i: int) -> tuple[str, str]:
         """beta_i = the known part of d alpha_{i-1}/dt, over the inputs alpha_{i-1} reads."""
-        alpha = self.design.steps[i - 2].quantities["alpha"].nodes[0].i
-        reached = set(self.graph.reachable([alpha]))
-        read = [leaf.name for node, leaf in leaf_table(self.design).items() if node in reached]
+        alpha = self.design.steps[i - 2].quantities["alpha"].entries[0]
+        read = [leaf.name for leaf in self.design.program.leaves_of([alpha])]
         prev = f"alpha_{i - 1}"
         latex = [rf"D_{{{i}}} \left(\xi_2 + \omega^T \hat\theta\right)"] if "y" in read else []
         text = [f"D_{i}*(xi_2 + omega^T theta_hat)"] if "y" in read else []
@@ -187,14 +174,6 @@ def _entry_latex(q: Quantity, j: int, key: str, step: int) -> str:
         return rf"\frac{{\partial \alpha_{{{step - 1}}}}}{{\partial \hat\theta_{{{j}}}}}"
     match = re.fullmatch(r"(.*)_\{([^{}]*)\}", q.latex)
     return rf"{match[1]}_{{{match[2]},{j}}}" if match else rf"{q.latex}_{{{j}}}"
-
-
-def _evaluated(expr: sympy.Basic) -> sympy.Basic:
-    """The unevaluated expression of the graph rebuilt with SymPy's evaluation (x*x -> x**2),
-    for display only: the emitted code keeps the graph's own form."""
-    if not expr.args:
-        return expr
-    return expr.func(*(_evaluated(a) for a in expr.args))
 
 
 def _projection() -> Equation:

@@ -30,10 +30,8 @@ def _rows(slices: dict[str, slice], names: list[str]) -> list[dict[str, str]]:
 def render(ctx: EmitContext) -> dict[str, str]:
     """``{equations.md: text}``."""
     design, s = ctx.design, ctx.shape
-    g = design.graph
-    inputs = design.inputs
-    x_names = [str(g.value[n.i]) for n in inputs.x]
-    p_names = [str(g.value[n.i]) for n in inputs.P]
+    x_names = [symbol.name for symbol in design.inputs.x]
+    p_names = [symbol.name for symbol in design.inputs.P]
     signals = [
         {"name": "y", "size": "1", "entries": "measured output"},
         {"name": "yr", "size": str(s.nyr),

@@ -1,8 +1,8 @@
 """NumPy backend: the design as one pure-NumPy module (contract.md, "NumPy module").
 
 The code is scalar, C-shaped straight-line code; every input may carry a trailing batch axis
-and the arithmetic broadcasts, so one call evaluates B plants. PROJ and SELECT become
-``numpy.where``.
+and the arithmetic broadcasts, so one call evaluates B plants. A Piecewise (the projection,
+b_low) becomes ``numpy.where``, its conditions elementwise ``&`` and ``|``.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import sympy
 from sympy.printing.numpy import NumPyPrinter
 
 from .core import Backend, EmitContext, Leaf, render_template
-from .printing import GraphOrderMixin, choice_parts, leaf_access, print_program
+from .printing import ProgramPrinterMixin, choices, leaf_access, print_program
 
 #: Outputs that are one value, not a vector (returned unstacked).
 SCALAR_OUTPUTS = frozenset({"u", "u_k"})
@@ -28,22 +28,27 @@ DOCS = {
 }
 
 
-class ModulePrinter(GraphOrderMixin, NumPyPrinter):
-    """NumPy printer: literals as Python floats, PROJ/SELECT as ``numpy.where``."""
+class ModulePrinter(ProgramPrinterMixin, NumPyPrinter):
+    """NumPy printer: literals as Python floats, a Piecewise as nested ``numpy.where`` (the
+    stock ``numpy.select`` and ``logical_and.reduce`` do not broadcast a batch against a
+    scalar)."""
 
     def literal(self, value: Fraction) -> str:
         return repr(float(value))
 
     def _print_Piecewise(self, expr: sympy.Piecewise) -> str:
-        cond, value, other = choice_parts(expr)
+        pairs, other = choices(expr)
         where = self._module_format("numpy.where")
-        return f"{where}({self._print(cond)}, {self._print(value)}, {self._print(other)})"
+        text = self._print(other)
+        for cond, value in reversed(pairs):
+            text = f"{where}({self._print(cond)}, {self._print(value)}, {text})"
+        return text
 
     def _print_And(self, expr: sympy.Basic) -> str:
         return "(" + " & ".join(self._print(a) for a in expr.args) + ")"
 
     def _print_Or(self, expr: sympy.Basic) -> str:
-        return " | ".join(self._print(a) for a in expr.args)
+        return "(" + " | ".join(self._print(a) for a in expr.args) + ")"
 
 
 def _spell(leaf: Leaf) -> str:

@@ -1,10 +1,8 @@
-"""What the code printers of all backends share: graph-order arithmetic and printed programs.
+"""What the code printers of all backends share: leaves as array accesses, literals of the
+build's type, small powers as products, and printed programs.
 
-SymPy's printers reorder the arguments of Add and Mul and flatten nested ones, which changes the
-floating-point evaluation order; the generated C and NumPy would then round differently from
-each other and from the graph. :class:`GraphOrderMixin` prints each operation of
-:func:`darcgen.emit.core.classify` as exactly one binary (or unary) operator with the operands
-in graph order, parenthesised so that C and Python parse them back the same way.
+The printers are SymPy's own (``C99CodePrinter``, ``NumPyPrinter``, strict); this mixin
+overrides only what every target needs the same way.
 """
 
 from __future__ import annotations
@@ -14,23 +12,27 @@ from dataclasses import dataclass
 from fractions import Fraction
 
 import sympy
+from sympy.printing.precedence import PRECEDENCE
 
-from .core import ADD, DIV, MUL, NEG, NUMBER, SUB, EmitError, Leaf, Program, classify
+from .core import Leaf, Program
 
-_PRECEDENCE = {ADD: 1, SUB: 1, MUL: 2, DIV: 2, NEG: 3}
-_OPERATOR = {ADD: " + ", SUB: " - ", MUL: "*", DIV: "/"}
-_ATOM = 4
+#: Integer powers up to this are printed as products (x*x*x), not as pow() calls.
+MAX_PRODUCT_POWER = 4
 
 
-class GraphOrderMixin:
-    """Mixin for a SymPy code printer: arithmetic in graph order, leaves as array accesses.
+class ProgramPrinterMixin:
+    """Mixin for a SymPy code printer: leaves as array accesses, exact constants via
+    :meth:`literal`, small integer powers as products.
 
     The printer class provides :meth:`literal` (how an exact constant is written) and receives
     the leaf spellings as ``leaf_access`` (symbol -> text, e.g. ``x[3]`` or ``P->k_obs[0]``).
     """
 
-    def __init__(self, leaf_access: dict[sympy.Symbol, str]) -> None:
-        super().__init__({"strict": True})
+    def __init__(self, leaf_access: dict[sympy.Symbol, str],
+                 settings: dict[str, object] | None = None) -> None:
+        # order "none": the arguments in SymPy's canonical order (hash-independent); sorting
+        # them again for display costs more than the rest of printing
+        super().__init__({"strict": True, "order": "none", **(settings or {})})
         self.leaf_access = leaf_access
 
     def literal(self, value: Fraction) -> str:  # pragma: no cover - every printer overrides it
@@ -42,31 +44,25 @@ class GraphOrderMixin:
     def _print_Rational(self, expr: sympy.Rational) -> str:
         return self.literal(Fraction(int(expr.p), int(expr.q)))
 
-    _print_Integer = _print_Zero = _print_One = _print_NegativeOne = _print_Half = _print_Rational
+    def parenthesize(self, item: sympy.Basic, level: int, strict: bool = False) -> str:
+        """A positive literal (0.25) needs no parentheses, whatever SymPy's precedence of a
+        fraction says."""
+        if isinstance(item, sympy.Rational) and item > 0:
+            return self._print(item)
+        return super().parenthesize(item, level, strict)
 
-    def _print_Add(self, expr: sympy.Expr) -> str:
-        kind, operands = classify(expr)
-        if kind == NEG:
-            return "-" + self._operand(operands[0], _PRECEDENCE[NEG], right=True)
-        left, right = operands
-        prec = _PRECEDENCE[kind]
-        return (self._operand(left, prec, right=False) + _OPERATOR[kind]
-                + self._operand(right, prec, right=True))  # fmt: skip
-
-    _print_Mul = _print_Add
-
-    def _print_Pow(self, expr: sympy.Expr) -> str:
-        raise EmitError(f"cannot emit the bare power {expr!r}: the graph has no such node")
-
-    def _operand(self, expr: sympy.Basic, prec: int, right: bool) -> str:
-        """An operand, parenthesised when C or Python would otherwise regroup it. A right
-        operand of equal precedence keeps its parentheses: a - (b - c), a*(b*c)."""
-        text = self._print(expr)
-        kind, _ = classify(expr)
-        if kind == NUMBER:  # a negative literal is a unary minus: "a - (-2.0)", "-2.0*a"
-            return f"({text})" if expr < 0 and right else text
-        inner = _PRECEDENCE.get(kind, _ATOM)
-        return f"({text})" if inner < prec or (right and inner == prec) else text
+    def _print_Pow(self, expr: sympy.Pow, **kwargs: object) -> str:
+        """x**2 as (x*x), 1/x**2 as (1.0/(x*x)): parenthesised, because the stock Mul printer
+        would not wrap a Pow as a factor or denominator."""
+        exp = expr.exp
+        if exp.is_Integer and 1 <= abs(int(exp)) <= MAX_PRODUCT_POWER:
+            base = self.parenthesize(expr.base, PRECEDENCE["Mul"], strict=True)
+            product = "*".join([base] * abs(int(exp)))
+            if exp < 0:
+                product = f"{self.literal(Fraction(1))}/" + (
+                    product if exp == -1 else f"({product})")
+            return f"({product})"
+        return super()._print_Pow(expr, **kwargs)
 
 
 @dataclass(frozen=True)
@@ -79,7 +75,7 @@ class PrintedProgram:
     op_count: int
 
 
-def print_program(program: Program, printer: GraphOrderMixin) -> PrintedProgram:
+def print_program(program: Program, printer: ProgramPrinterMixin) -> PrintedProgram:
     """Print every assignment and output of ``program`` with ``printer``."""
     return PrintedProgram(
         assignments=[(a.symbol.name, printer.doprint(a.expr)) for a in program.assignments],
@@ -102,9 +98,11 @@ def leaf_access(
     }
 
 
-def choice_parts(expr: sympy.Piecewise) -> tuple[sympy.Basic, sympy.Basic, sympy.Basic]:
-    """(condition, value if true, value otherwise) of a two-piece Piecewise (PROJ, SELECT)."""
-    if len(expr.args) != 2 or expr.args[1].cond is not sympy.true:
-        raise EmitError(f"cannot emit {expr!r}: expected a two-piece Piecewise")
-    (value, cond), (other, _) = expr.args
-    return cond, value, other
+def choices(expr: sympy.Piecewise) -> tuple[list[tuple[sympy.Basic, sympy.Basic]], sympy.Basic]:
+    """The (condition, value) pairs of a Piecewise and the value of its final ``True`` piece
+    (a Piecewise without one is refused: the emitted code must define every case)."""
+    *pairs, (other, last) = expr.args
+    if last is not sympy.true:
+        raise sympy.printing.codeprinter.PrintMethodNotImplementedError(
+            f"cannot emit {expr!r}: its last condition must be True")
+    return [(c, v) for v, c in pairs], other
