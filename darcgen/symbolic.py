@@ -47,31 +47,35 @@ class StraightLine:
 
 
 def count_ops(exprs: Iterable[sympy.Basic]) -> int:
-    """Operations in ``exprs`` the way ``sympy.count_ops`` counts them: one per arithmetic
-    operation, comparison, logical connective or function call (n - 1 for an n-ary sum or
-    product; a - b and a / b are one operation, as printed), but in linear time: SymPy's own
-    count rewrites every product as a fraction first."""
+    """Operations in ``exprs``: one per arithmetic operation, comparison, logical connective,
+    choice or function call; n - 1 for an n-ary sum or product, a - b and a / b one each.
+    Without a Piecewise this is ``sympy.count_ops``, in linear time (SymPy's own rewrites
+    every product as a fraction first)."""
     total = 0
-    stack: list[tuple[sympy.Basic, sympy.Basic | None]] = [(e, None) for e in exprs]
+    # (expression, where it stands: "term" of a sum, "factor" of a product, "" elsewhere)
+    stack: list[tuple[sympy.Basic, str]] = [(e, "") for e in exprs]
     while stack:
-        e, parent = stack.pop()
+        e, where = stack.pop()
         if e.is_Atom:
             continue
-        args = e.args
-        if e.is_Add or isinstance(e, sympy.And | sympy.Or):
+        args, inner = e.args, ""
+        if e.is_Add:  # a - x: the -x is the subtraction; -x - y: one negation
+            total += len(args) - 1 + all(a.is_Mul and a.args[0] == -1 for a in args)
+            stack.extend((a, "term") for a in args)
+            continue
+        if e.is_Mul:
+            total += len(args) - 1 - (args[0] == -1 and where == "term")
+            inner = "factor"
+        elif e.is_Pow:  # b**-2 is 1.0/(b*b); in a product the division is the product's
+            total += (e.exp != -1) + (bool(e.exp.is_negative) and where != "factor")
+        elif isinstance(e, sympy.And | sympy.Or):
             total += len(args) - 1
-        elif e.is_Mul:
-            minus = args[0] == -1
-            # -x is free as a term of a sum (a - x) and one negation elsewhere
-            total += len(args) - 1 - (minus and parent is not None and parent.is_Add)
-        elif e.is_Pow and e.exp == -1:
-            total += 0 if parent is not None and parent.is_Mul else 1  # a / b, 1.0 / b
         elif isinstance(e, sympy.Piecewise):
             total += len(args) - 1  # one choice per extra piece
             args = tuple(x for pair in args for x in pair)
         else:
             total += 1
-        stack.extend((a, e) for a in args)
+        stack.extend((a, inner) for a in args)
     return total
 
 
@@ -117,7 +121,7 @@ class Program:
         if expr.is_Atom and (name is None or not self.is_bound(expr) or self.is_named(expr)):
             return expr
         deps = self.sort(expr.free_symbols)
-        symbol = sympy.Symbol(name if name is not None else f"_b{next(self._fresh)}", real=True)
+        symbol = sympy.Symbol(name if name is not None else f"t{next(self._fresh)}", real=True)
         self._register(symbol)
         self._expr[symbol] = expr
         self._deps[symbol] = deps
@@ -246,9 +250,8 @@ class Program:
         """Add w * d expr / d v to the adjoint of every v in ``targets`` (zeros pruned)."""
         if w == 0:
             return
-        terms = expr.args if expr.is_Add else (expr,)
-        for v in targets:  # of a sum, only the terms that contain v (beta_i has hundreds)
-            partial = sympy.diff(sympy.Add(*(t for t in terms if v in t.free_symbols)), v)
+        for v in targets:
+            partial = _partial(expr, v)
             if partial != 0:
                 adjoint.setdefault(v, []).append(partial if w == 1 else w * partial)
 
@@ -272,19 +275,19 @@ class Program:
     def straight_line(self, outputs: Sequence[sympy.Expr]) -> StraightLine:
         """The program the outputs need: pruned, then ``sympy.cse`` once over all of it.
 
-        The cse temporaries (internal names ``_c<j>``) are placed just before their first use,
-        so the assignments stay in dependency order.
+        The cse temporaries (``s0``, ``s1``, ... in the order cse found them) are placed just
+        before their first use, so the assignments stay in dependency order.
         """
         outputs = [sympy.sympify(e) for e in outputs]
         nodes = self.reachable(outputs)
         exprs = [self._expr[s] for s in nodes] + outputs
-        temps = sympy.numbered_symbols("_c", real=True)
+        temps = sympy.numbered_symbols("s", real=True)
         replacements, reduced = sympy.cse(exprs, symbols=temps, order="canonical")
         pending = dict(replacements)
         assignments: list[tuple[sympy.Symbol, sympy.Expr]] = []
 
         def place(e: sympy.Expr) -> None:
-            for t in sorted(e.free_symbols & pending.keys(), key=lambda s: int(s.name[2:])):
+            for t in sorted(e.free_symbols & pending.keys(), key=lambda s: int(s.name[1:])):
                 if t in pending:
                     value = pending.pop(t)
                     place(value)
@@ -319,3 +322,26 @@ class Program:
         folded = [(rename.get(s, s), renamed(e)) for s, e in assignments
                   if not (s in aliases and e in rename and rename[e] == s)]  # fmt: skip
         return StraightLine(folded, [renamed(e) for e in outputs])
+
+
+def _partial(expr: sympy.Expr, v: sympy.Symbol) -> sympy.Expr:
+    """d expr / d v: the sum, product and power rules on the top levels of a shallow
+    expression, ``sympy.diff`` below (functions, Piecewise, ...). The same result as
+    ``sympy.diff(expr, v)``, without building a Derivative per subexpression, which is where
+    SymPy spends its time on sums of hundreds of terms such as beta_i."""
+    if expr is v:
+        return sympy.Integer(1)
+    if v not in expr.free_symbols:
+        return sympy.Integer(0)
+    if expr.is_Add:
+        return sympy.Add(*(_partial(t, v) for t in expr.args if v in t.free_symbols))
+    if expr.is_Mul:
+        args = expr.args
+        return sympy.Add(*(
+            sympy.Mul(*args[:j], _partial(f, v), *args[j + 1:])
+            for j, f in enumerate(args) if v in f.free_symbols
+        ))  # fmt: skip
+    if expr.is_Pow and v not in expr.exp.free_symbols:
+        base, exp = expr.args
+        return exp * base ** (exp - 1) * _partial(base, v)
+    return sympy.diff(expr, v)

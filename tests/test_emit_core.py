@@ -1,4 +1,4 @@
-"""The emission core: straight-line programs, names, temporaries, op counts, the encoding."""
+"""The emission core: straight-line programs, names, temporaries, op counts, the printers."""
 
 from __future__ import annotations
 
@@ -8,22 +8,16 @@ from collections import Counter
 import pytest
 import sympy
 from emit_support import DISTURBED, IDS, SHAPES, design
+from sympy.printing.codeprinter import PrintMethodNotImplementedError
 
 from darcgen import __version__
 from darcgen.emit import EmitError, build_program, parse_langs, render
 from darcgen.emit.c99_backend import CPrinter
-from darcgen.emit.core import (
-    FUNCTIONS,
-    MAX_DEPTH,
-    check_name,
-    classify,
-    cli_command,
-    count_ops,
-    leaf_table,
-    preamble,
-)
+from darcgen.emit.core import FUNCTIONS, check_name, cli_command, leaf_table, preamble
+from darcgen.design import derive
 from darcgen.emit.numpy_backend import ModulePrinter
 from darcgen.shape import Shape
+from darcgen.symbolic import count_ops
 
 
 def _symbol_uses(exprs) -> Counter:
@@ -37,11 +31,17 @@ def _symbol_uses(exprs) -> Counter:
 
 @pytest.mark.parametrize("shape", [*SHAPES, DISTURBED], ids=[*IDS, DISTURBED.tag])
 @pytest.mark.parametrize("fn", FUNCTIONS)
-def test_emitted_op_count_matches_the_shared_graph(shape, fn):
+def test_emitted_op_count_is_the_designs(shape, fn):
     program = build_program(design(shape), fn)
-    assert program.op_count <= program.design_op_count == design(shape).op_count(fn)
-    # every operation is printed exactly once: inlining never duplicates work
-    assert program.op_count == program.design_op_count
+    exprs = [a.expr for a in program.assignments] + [
+        e for group in program.outputs.values() for e in group
+    ]
+    assert program.op_count == design(shape).op_count(fn) == count_ops(exprs)
+    assert program.op_count > 0 or (fn == "init_chain" and shape.k == 0)  # k = 0: a copy
+    # without the Piecewise choices (SymPy counts logic differently), SymPy's own count
+    smooth = [e for e in exprs if not e.has(sympy.Piecewise)]
+    # (it counts 1/(4*r) as two: a product and a division; printed, it is 0.25/r)
+    assert abs(sum(sympy.count_ops(e) for e in smooth) - count_ops(smooth)) <= 0.01 * program.op_count
 
 
 def test_named_quantities_become_assignments_in_method_md_names():
@@ -60,25 +60,28 @@ def test_named_quantities_become_assignments_in_method_md_names():
 
 
 @pytest.mark.parametrize("fn", FUNCTIONS)
-def test_temporaries_are_numbered_in_order_and_used_more_than_once(fn):
+def test_temporaries_are_unique_deterministic_and_cse_ones_shared(fn):
     program = build_program(design(Shape(4, 1, 1)), fn)
     temps = [a.symbol.name for a in program.assignments if a.kind == "temp"]
-    assert temps == [f"t{j}" for j in range(len(temps))]
+    assert all(re.fullmatch(r"[ts]\d+", t) for t in temps) and len(set(temps)) == len(temps)
     exprs = [a.expr for a in program.assignments] + [
         e for group in program.outputs.values() for e in group
     ]
     uses = _symbol_uses(exprs)
-    assert all(uses[t] >= 2 for t in temps), {t: uses[t] for t in temps if uses[t] < 2}
-    assert build_program(design(Shape(4, 1, 1)), fn) == program  # deterministic
+    shared = [t for t in temps if t.startswith("s")]
+    assert shared and all(uses[t] >= 2 for t in shared), {t: uses[t] for t in shared}
+    assert all(uses[t] >= 1 for t in temps)  # pruned: nothing unused
+    again = build_program(derive(Shape(4, 1, 1)), fn)  # a fresh derivation: the same program
+    assert again.assignments == program.assignments and again.outputs == program.outputs
 
 
 def test_projection_and_selection_print_symbols_only():
-    """A PROJ repeats its rate and theta_hat in the Piecewise: they must not be expressions."""
+    """A projection repeats its rate and theta_hat in the Piecewise: they must be symbols."""
     program = build_program(design(Shape(3, 2, 1)), "rhs")
     exprs = [a.expr for a in program.assignments] + program.outputs["xdot"]
     pieces = [p for e in exprs for p in sympy.preorder_traversal(e)
               if isinstance(p, sympy.Piecewise)]  # fmt: skip
-    assert len(pieces) == Shape(3, 2, 1).ntheta + 1  # one PROJ per theta_hat, one SELECT
+    assert len(pieces) == Shape(3, 2, 1).ntheta + 1  # one projection per theta_hat, one b_low
     for piece in pieces:
         for rel in piece.atoms(sympy.core.relational.Relational):
             assert all(isinstance(s, sympy.Symbol | sympy.Number) for s in rel.args), rel
@@ -96,34 +99,33 @@ def test_leaves_are_the_contract_inputs():
     assert by_name["u_0"].index == shape.state_slices["u_chain"].start
 
 
-def test_classify_reads_the_to_sympy_encoding():
-    a, b = sympy.symbols("a b")
-    minus_one = sympy.Integer(-1)
-    recip = sympy.Pow(b, -1, evaluate=False)
-    neg_b = sympy.Mul(minus_one, b, evaluate=False)
-    cases = {
-        "add": sympy.Add(a, b, evaluate=False),
-        "sub": sympy.Add(a, neg_b, evaluate=False),
-        "mul": sympy.Mul(a, b, evaluate=False),
-        "div": sympy.Mul(a, recip, evaluate=False),
-        "neg": neg_b,
-    }
-    for kind, expr in cases.items():
-        assert classify(expr)[0] == kind
-    # -1 / b is a DIV, and a + (-1 / b) an ADD of it: a bare Pow is never a node
-    div_minus_one = sympy.Mul(minus_one, recip, evaluate=False)
-    assert classify(div_minus_one) == ("div", (minus_one, b))
-    assert classify(sympy.Add(a, div_minus_one, evaluate=False)) == ("add", (a, div_minus_one))
-    for foreign in (sympy.sin(a), sympy.Add(a, b, 1)):
-        with pytest.raises(EmitError, match="not an expression of Graph.to_sympy"):
-            classify(foreign)
-    assert count_ops([sympy.Add(a, neg_b, evaluate=False), div_minus_one]) == 2
+@pytest.mark.parametrize("float_build", [False, True], ids=["double", "float"])
+def test_c_printer_literals_powers_and_choices(float_build):
+    a, b = sympy.symbols("a b", real=True)
+    printer = CPrinter({a: "x[0]"}, float_build=float_build)
+    f = "F" if float_build else ""
+    assert printer.doprint(a**2 * b) in ("b*(x[0]*x[0])", "(x[0]*x[0])*b")
+    assert printer.doprint(b / a**3) == "b/(x[0]*x[0]*x[0])"
+    assert printer.doprint(1 / a) == f"(1.0{f}/x[0])"
+    assert printer.doprint(sympy.Rational(1, 4)) == f"0.25{f}"
+    assert printer.doprint(sympy.sqrt(a)) == ("sqrtf(x[0])" if float_build else "sqrt(x[0])")
+    assert printer.doprint(a**7) == ("powf(x[0], 7)" if float_build else "pow(x[0], 7)")
+    choice = sympy.Piecewise((a, a > 0), (b, True))
+    assert printer.doprint(choice) == "(x[0] > 0 ? x[0] : b)"
+
+
+def test_numpy_printer_where_and_elementwise_logic():
+    a, b = sympy.symbols("a b", real=True)
+    printer = ModulePrinter({a: "x[0]"})
+    text = printer.doprint(sympy.Piecewise((0, sympy.And(a > 0, b < 0) | (a < -1)), (b, True)))
+    assert text.startswith("numpy.where((") and " & " in text and " | " in text
+    assert printer.doprint(a**2 / b) == "(x[0]*x[0])/b"
 
 
 @pytest.mark.parametrize("printer", [ModulePrinter({}), CPrinter({}, float_build=False)])
-def test_bare_power_is_refused_by_the_printers(printer):
-    with pytest.raises(EmitError, match="bare power"):
-        printer.doprint(sympy.Pow(sympy.Symbol("b"), -1, evaluate=False))
+def test_unprintable_is_refused_by_the_strict_printers(printer):
+    with pytest.raises(PrintMethodNotImplementedError):
+        printer.doprint(sympy.Function("unknown_f")(sympy.Symbol("b")))
 
 
 def test_unknown_function_and_bad_names_and_languages():
@@ -150,15 +152,3 @@ def test_preamble_names_version_and_command_without_timestamps():
     text = "\n".join(preamble(design(shape), "x", command))
     assert __version__ in text and command in text and "do not edit" in text
     assert not re.search(r"\d{4}-\d{2}-\d{2}|\d{2}:\d{2}:\d{2}", text)
-
-
-def test_deep_sums_are_split_into_temporaries():
-    """(6,2,4) nests single-use sums 158 deep; the printers see at most MAX_DEPTH."""
-    program = build_program(design(Shape(6, 2, 4)), "law")
-
-    def depth(expr) -> int:
-        kind, operands = classify(expr)
-        return 1 + max(map(depth, operands)) if operands else 0
-
-    assert max(depth(a.expr) for a in program.assignments) <= MAX_DEPTH
-    assert program.op_count == program.design_op_count

@@ -5,8 +5,9 @@ and ran ``sympy.cse`` once over it; the core only decides how each assignment ap
 
 * a binding under a name of method.md (z_1, alpha_1, D_2, beta_2, ...; entry j of a vector
   quantity is ``<name>_<j>``) keeps that name, so generated code reads like method.md;
-* every other assignment (an adjoint of the reverse sweep, a cse temporary) becomes a
-  temporary ``t<N>``, numbered in program order (so the numbering is deterministic);
+* every other assignment is a temporary: ``t<N>`` an intermediate or adjoint of the derivation
+  (numbered in binding order), ``s<N>`` a subexpression that cse found (numbered by cse, which
+  orders canonically), so the names are deterministic;
 * an input of the contract stays a symbol that each backend prints as an array access.
 
 The printers (:mod:`darcgen.emit.printing`) are SymPy's own, so anything SymPy can print
@@ -28,7 +29,6 @@ from .. import __version__
 from ..design import FUNCTION_OUTPUTS, Design
 from ..exceptions import EmitError
 from ..shape import Shape
-from ..symbolic import count_ops
 
 #: The contract's functions, in the order every backend emits them.
 FUNCTIONS = tuple(FUNCTION_OUTPUTS)
@@ -187,32 +187,20 @@ def build_program(design: Design, function: str) -> Program:
     if function not in design.outputs:
         raise EmitError(f"unknown function {function!r}; expected one of {', '.join(FUNCTIONS)}")
     line = design.straight_line(function)
-    leaves = leaf_table(design)
-    rename: dict[sympy.Symbol, sympy.Symbol] = {}
-    for symbol, _ in line.assignments:
-        if not design.program.is_named(symbol):
-            rename[symbol] = sympy.Symbol(f"t{len(rename)}", real=True)
-
-    def emitted(expr: sympy.Expr) -> sympy.Expr:
-        hit = {s: rename[s] for s in expr.free_symbols if s in rename}
-        return expr.xreplace(hit) if hit else expr
-
     assignments = [
-        Assignment(rename.get(symbol, symbol), emitted(expr),
-                   "temp" if symbol in rename else "named")
+        Assignment(symbol, expr, "named" if design.program.is_named(symbol) else "temp")
         for symbol, expr in line.assignments
-    ]  # fmt: skip
+    ]
     flat = iter(line.outputs)
-    outputs = {key: [emitted(next(flat)) for _ in group]
-               for key, group in design.outputs[function].items()}  # fmt: skip
+    outputs = {key: [next(flat) for _ in group] for key, group in design.outputs[function].items()}
     exprs = [a.expr for a in assignments] + [e for group in outputs.values() for e in group]
-    used = _check_symbols(function, assignments, exprs, leaves)
+    used = _check_symbols(function, assignments, exprs, leaf_table(design))
     return Program(
         function=function,
         assignments=assignments,
         outputs=outputs,
         leaves=used,
-        op_count=count_ops(exprs),
+        op_count=line.op_count,
     )
 
 
