@@ -22,7 +22,6 @@ import numpy as np
 
 from darcgen.case_cli import controller
 from darcgen.design import derive
-from darcgen.evaluate import compile_function
 from darcgen.study.gains import Gains, load_gains
 from darcgen.study.plants import perturb_full, scale_modes
 from darcgen.study.vcm import Study, simulate_case
@@ -96,10 +95,9 @@ def regressor_scale(study: Study, k: int, gains: Gains) -> np.ndarray:
     """max_t |phi_ij| over the steps i, on the design model without adaptation."""
     shape = study.shape(k)
     design = derive(shape)
-    design.outputs["probe"] = {
-        f"phi{i}": design.named[f"phi_{i}"].nodes for i in range(1, shape.nsteps + 1)
-    }
-    probe = compile_function(design, "probe")
+    probe = design.lambdify({
+        f"phi{i}": design.named[f"phi_{i}"].entries for i in range(1, shape.nsteps + 1)
+    })
     case = simulate_case(study, k, study.design.sys, gains=gains, record_x=True)
     res = case.result
     phis = probe(res.x, res.y, study.scenario.reference(shape.nyr)(res.time), [], case.P)

@@ -12,8 +12,10 @@ from pathlib import Path
 import pytest
 
 from darcgen import __version__, cli
-from darcgen.emit import output
+from darcgen.design import derive
+from darcgen.emit import FUNCTIONS, output
 from darcgen.exceptions import ShapeError
+from darcgen.shape import Shape
 
 SMALL = ["--order", "2", "--rel-degree", "1"]
 
@@ -194,7 +196,8 @@ def test_help_documents_every_flag(capsys):
 def test_show_prints_the_equations(capsys, tmp_path):
     assert cli.main(["show", *SMALL]) == 0
     text = capsys.readouterr().out
-    assert "operations rhs 197, law 177, init_chain 52" in text
+    design = derive(Shape(2, 1, 1))
+    assert "operations " + ", ".join(f"{fn} {design.op_count(fn)}" for fn in FUNCTIONS) in text
     assert "# Step 1" in text and "# Step 2" in text and "z_1 = y - yr_0" in text
     assert "D_2 = d alpha_1 / d y" in text and "u_k = alpha_2" in text
     assert cli.main(["show", *SMALL, "--step", "1"]) == 0

@@ -89,7 +89,7 @@ def test_sanitized_driver_runs_clean(shape, float_build, requires_cc, tmp_path):
     results = run_cases(exe, P, cases, env={"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=1"})
     assert len(results) == len(cases)
     tol = 1e-4 if float_build else 1e-12
-    eps = np.finfo(np.float32 if float_build else np.float64).eps
+    eps = float(np.finfo(np.float32 if float_build else np.float64).eps)
     th = shape.state_slices["theta_hat"]
     for c, got in zip(cases, results, strict=True):
         for key, want in reference(shape, c, P).items():

@@ -52,7 +52,7 @@ def test_formulas_are_in_terms_of_named_quantities(md):
 
 def test_op_counts_and_layout_tables(md):
     for fn, program in build_programs(design(SHAPE)).items():
-        assert f"| `{fn}` | " in md and f"| {program.op_count} | {program.design_op_count} |" in md
+        assert f"| `{fn}` | " in md and f"| {program.op_count} |\n" in md
     for part in SHAPE.state_slices:
         if SHAPE.state_slices[part].stop > SHAPE.state_slices[part].start:
             assert f"| `{part}` |" in md
