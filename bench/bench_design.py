@@ -1,6 +1,8 @@
 """Derivation benchmark (issue: symbolic core): time and op counts, against the naive baseline.
 
-Figures of method.md §6 for a graph with sharing (CasADi SX) are the op-count targets.
+The derivation is a single-assignment SymPy program (darcgen.symbolic: chain rule by reverse
+sweeps, cse once per emitted function). Figures of method.md §6 for a graph with sharing (CasADi
+SX) are the op-count references.
 """
 
 from __future__ import annotations
@@ -14,10 +16,12 @@ from naive import cse_op_count, naive_law
 
 from darcgen.design import Design, derive
 from darcgen.emit import render
-from darcgen.evaluate import Evaluator
 from darcgen.shape import Shape
 
-SHAPES = [(2, 1, 1), (4, 1, 1), (4, 1, 3), (6, 2, 4), (8, 2, 6)]
+SHAPES = [(2, 1, 1), (4, 1, 1), (4, 1, 3), (6, 2, 4)]
+#: Law operations of the hash-consed graph this program replaced (its own count), and the bound.
+GRAPH_LAW_OPS = {(2, 1, 1): 177, (4, 1, 1): 366, (4, 1, 3): 2404, (6, 2, 4): 22_751}
+GRAPH_RATIO_BOUND = 1.2
 CASADI_LAW_OPS = {(4, 1, 1): 433, (4, 1, 2): 1529, (4, 1, 3): 6586, (6, 2, 4): 226_696}
 TIME_TARGET_S = {(4, 1, 3): 5.0, (6, 2, 4): 60.0}
 NAIVE_SHAPES = [(4, 1, 1), (4, 1, 2)]
@@ -34,7 +38,7 @@ def _whole_process(shape: Shape) -> tuple[float, float, Design]:
 
 
 def _agree(shape: Shape, law: sp.Expr, symbols: dict, design) -> float:
-    """Relative difference of naive and graph laws at a random, well-scaled point."""
+    """Relative difference of the naive and the program's laws at a random, well-scaled point."""
     rng = np.random.default_rng(0)
     x = rng.uniform(-1, 1, shape.nx)
     sl, ps = shape.state_slices, shape.param_slices
@@ -48,42 +52,43 @@ def _agree(shape: Shape, law: sp.Expr, symbols: dict, design) -> float:
     keys = [s for name in symbols for s in symbols[name]]
     vals = [float(v) for name in symbols for v in values[name]]
     expected = float(sp.lambdify(keys, law)(*vals))
-    got = float(Evaluator(design).law(x, y, yr, np.zeros(0), P))
+    got = float(design.lambdify(design.outputs["law"])(x, y, yr, np.zeros(0), P)["u_k"][0])
     return abs(got - expected) / max(1.0, abs(expected))
 
 
 def run() -> None:
-    print("== derivation: darcgen graph (hash-consed DAG, chain rule, no expansion) ==")
+    print("== derivation: darcgen program (SymPy single assignment, reverse sweeps, cse) ==")
     print(f"{'(n,rho,k)':>10} {'derive s':>9} {'+emit s':>9} {'law ops':>9} {'rhs ops':>9} "
-          f"{'CasADi law':>11} {'ratio':>6} {'target s':>9}")
+          f"{'graph law':>10} {'/graph':>7} {'CasADi law':>11} {'ratio':>6} {'target s':>9}")
     for dims in SHAPES:
         derived, whole, design = _whole_process(Shape(*dims))
         law, rhs = design.op_count("law"), design.op_count("rhs")
         ref = CASADI_LAW_OPS.get(dims)
         ratio = f"{law / ref:.2f}" if ref else "-"
         target = TIME_TARGET_S.get(dims)
-        print(f"{str(dims):>10} {derived:9.3f} {whole:9.3f} {law:9d} {rhs:9d} "
-              f"{ref or '-':>11} {ratio:>6} {target or '-':>9}")
+        graph = GRAPH_LAW_OPS[dims]
+        print(f"{str(dims):>10} {derived:9.3f} {whole:9.3f} {law:9d} {rhs:9d} {graph:10d} "
+              f"{law / graph:7.2f} {ref or '-':>11} {ratio:>6} {target or '-':>9}")
     print()
     print("== baseline: the law on SymPy trees, CSE once (method.md §6), same formulas ==")
     print(f"{'(n,rho,k)':>10} {'variant':>8} {'naive s':>9} {'cse s':>8} {'naive ops':>10} "
-          f"{'graph s':>9} {'graph ops':>10} {'speed-up':>9} {'agree':>9}")
+          f"{'darcgen s':>9} {'ops':>10} {'speed-up':>9} {'agree':>9}")
     for dims in NAIVE_SHAPES:
         shape = Shape(*dims)
         start = time.perf_counter()
         design = derive(shape)
-        graph_s = time.perf_counter() - start
+        prog_s = time.perf_counter() - start
         ops = design.op_count("law")
         for variant in ("diff", "expand"):
             head = f"{str(dims):>10} {variant:>8}"
             result = _capped(_baseline, (dims, variant == "expand"), BASELINE_CAP_S)
             if result is None:
                 print(f"{head} {'> ' + str(BASELINE_CAP_S):>9} {'-':>8} {'-':>10} "
-                      f"{graph_s:9.4f} {ops:10d} {'> ' + str(int(BASELINE_CAP_S / graph_s)):>8}x")
+                      f"{prog_s:9.4f} {ops:10d} {'> ' + str(int(BASELINE_CAP_S / prog_s)):>8}x")
                 continue
             naive_s, cse_s, naive_ops, diff = result
-            print(f"{head} {naive_s:9.2f} {cse_s:8.2f} {naive_ops:10d} {graph_s:9.4f} "
-                  f"{ops:10d} {(naive_s + cse_s) / graph_s:8.0f}x {diff:9.1e}")
+            print(f"{head} {naive_s:9.2f} {cse_s:8.2f} {naive_ops:10d} {prog_s:9.4f} "
+                  f"{ops:10d} {(naive_s + cse_s) / prog_s:8.0f}x {diff:9.1e}")
 
 
 def _baseline(dims: tuple[int, int, int], expand: bool) -> tuple[float, float, int, float]:

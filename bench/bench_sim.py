@@ -6,9 +6,9 @@ First-order D-ARC (the paper's controller) on the 12th-order VCM model, the stud
 * C: the emitted C99 with the closed-loop harness (``darcgen.simulate`` fast path, RK4 at the
   study's 10 us step, one call into C);
 * NumPy: the emitted NumPy module driven by the simulator's Python loop (same RK4, same step);
-* baseline: what one writes without darcgen: the design's rhs as SymPy expressions,
-  ``sympy.lambdify(..., cse=True)``, and ``scipy.integrate.solve_ivp`` (RK45) on plant and
-  controller jointly.
+* baseline: what one writes without darcgen: the design's rhs program through
+  ``sympy.lambdify`` (:meth:`Design.lambdify`), and ``scipy.integrate.solve_ivp`` (RK45) on
+  plant and controller jointly.
 
 Goals: C <= 1 s and >= 100x faster than the baseline; the three must agree on the error trace.
 """
@@ -18,7 +18,6 @@ from __future__ import annotations
 import time
 
 import numpy as np
-import sympy as sp
 from scipy.integrate import solve_ivp
 
 from darcgen.design import derive
@@ -41,14 +40,12 @@ def _baseline(study: Study) -> tuple[object, float, float, int]:
     shape = study.shape(K)
     start = time.perf_counter()
     design = derive(shape)
-    leaves, args = {}, []
-    for group, nodes in design.inputs.groups().items():
-        symbols = [sp.Symbol(f"{group}_{j}", real=True) for j in range(len(nodes))]
-        leaves.update({node.i: s for node, s in zip(nodes, symbols, strict=True)})
-        args.append(symbols)
     outputs = design.outputs["rhs"]
-    exprs = [design.graph.to_sympy(n.i, leaves) for n in outputs["xdot"] + outputs["u"]]
-    f = sp.lambdify(args, exprs, modules="numpy", cse=True)
+    rhs_u = design.lambdify({"xdot_u": outputs["xdot"] + outputs["u"]})
+
+    def f(x, y, yr, q, P):
+        return rhs_u(x, y[0], yr, q, P)["xdot_u"]
+
     build = time.perf_counter() - start
 
     a, b, c, d = (np.asarray(m, dtype=float) for m in (study.full.A, study.full.B,

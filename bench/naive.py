@@ -1,8 +1,9 @@
 """The baseline of method.md §6: the same law derived the naive way, on SymPy trees.
 
 Each step's alpha_i is expanded and differentiated with sympy.diff; CSE runs once at the end.
-This is what darcgen's graph replaces; the benchmark times both in the same run and checks that
-they agree numerically at a random point.
+This is what darcgen's single-assignment program replaces; the benchmark times both in the same
+run and checks that they agree numerically at a random point (tests/test_conventional_arc.py
+checks the same on small shapes).
 """
 
 from __future__ import annotations

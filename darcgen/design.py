@@ -14,7 +14,6 @@ every partial that beta_i contracts with the known time derivatives.
 
 from __future__ import annotations
 
-import functools
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field

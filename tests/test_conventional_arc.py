@@ -7,10 +7,12 @@ evaluated through its emitted NumPy module.
 
 from __future__ import annotations
 
+import importlib.util
+from pathlib import Path
+
 import numpy as np
 import pytest
 import sympy as sp
-
 from emit_support import module
 
 from darcgen.shape import Shape
@@ -107,3 +109,38 @@ def test_k0_law_equals_conventional_arc(n: int, rho: int) -> None:
         expected = float(sp.lambdify(keys, law)(*[sub[key] for key in keys]))
         got = float(ev.law(x, y, yr, np.zeros(0), P))
         assert abs(got - expected) <= 1e-9 * (1 + abs(expected))
+
+
+def _naive():
+    """bench/naive.py: the law derived on expanded SymPy trees (method.md §6's baseline)."""
+    path = Path(__file__).parent.parent / "bench" / "naive.py"
+    spec = importlib.util.spec_from_file_location("naive", path)
+    naive = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(naive)
+    return naive
+
+
+@pytest.mark.parametrize("dims", [(2, 1, 1), (3, 1, 1), (3, 2, 1)],
+                         ids=lambda d: "n{}r{}k{}".format(*d))  # fmt: skip
+def test_law_equals_the_naive_tree_law(dims) -> None:
+    """k >= 1: the program's u^(k) (reverse sweeps over shared bindings) against sympy.diff on
+    plain trees, every step differentiated from scratch, at random points."""
+    shape = Shape(*dims)
+    law, symbols, _ = _naive().naive_law(shape)
+    keys = [s for name in symbols for s in symbols[name]]
+    f = sp.lambdify(keys, law)
+    mod = module(shape)
+    rng = np.random.default_rng(sum(dims))
+    sl, ps = shape.state_slices, shape.param_slices
+    for _ in range(5):
+        x = rng.uniform(-1, 1, shape.nx)
+        x[sl["theta_hat"].start + shape.ib] = rng.uniform(0.8, 1.6)
+        y, yr = rng.uniform(-1, 1), rng.uniform(-1, 1, shape.nyr)
+        P = rng.uniform(0.2, 1.0, shape.np)
+        P[ps["theta_min"].start + shape.ib], P[ps["theta_max"].start + shape.ib] = 0.5, 2.0
+        values = {"y": [y], "yr": yr, "b_low": [0.5]}
+        values.update({name: x[sl[name]] for name in ("eta", "lambda", "theta_hat", "u_chain")})
+        values.update({name: P[ps[name]] for name in ps if name in symbols})
+        expected = float(f(*[float(v) for name in symbols for v in values[name]]))
+        got = float(mod.law(x, y, yr, np.zeros(0), P))
+        assert abs(got - expected) <= 1e-10 * max(1.0, abs(expected)), (got, expected)

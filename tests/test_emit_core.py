@@ -11,10 +11,10 @@ from emit_support import DISTURBED, IDS, SHAPES, design
 from sympy.printing.codeprinter import PrintMethodNotImplementedError
 
 from darcgen import __version__
+from darcgen.design import derive
 from darcgen.emit import EmitError, build_program, parse_langs, render
 from darcgen.emit.c99_backend import CPrinter
 from darcgen.emit.core import FUNCTIONS, check_name, cli_command, leaf_table, preamble
-from darcgen.design import derive
 from darcgen.emit.numpy_backend import ModulePrinter
 from darcgen.shape import Shape
 from darcgen.symbolic import count_ops
@@ -41,7 +41,8 @@ def test_emitted_op_count_is_the_designs(shape, fn):
     # without the Piecewise choices (SymPy counts logic differently), SymPy's own count
     smooth = [e for e in exprs if not e.has(sympy.Piecewise)]
     # (it counts 1/(4*r) as two: a product and a division; printed, it is 0.25/r)
-    assert abs(sum(sympy.count_ops(e) for e in smooth) - count_ops(smooth)) <= 0.01 * program.op_count
+    sympy_count = sum(sympy.count_ops(e) for e in smooth)
+    assert abs(sympy_count - count_ops(smooth)) <= 0.01 * program.op_count
 
 
 def test_named_quantities_become_assignments_in_method_md_names():

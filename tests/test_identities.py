@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from emit_support import module
 from closed_loop import (
     a0_matrix,
     observer_gain,
@@ -14,6 +13,7 @@ from closed_loop import (
     sine_reference,
     state_estimate,
 )
+from emit_support import module
 from scipy.linalg import expm
 
 from darcgen.shape import Shape

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-
 from emit_support import design as derived
 from emit_support import module
 

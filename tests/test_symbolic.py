@@ -179,7 +179,8 @@ def test_functions_end_to_end_numpy_and_c(tmp_path) -> None:
     mod = types.ModuleType("fn")
     exec("import numpy\n\ndef f(x):\n" + "\n".join(body) + f"\n    return [{ret}]\n",
          mod.__dict__)  # fmt: skip
-    c_body = "".join(f"    const double {s.name} = {cpr.doprint(e)};\n" for s, e in line.assignments)
+    c_body = "".join(f"    const double {s.name} = {cpr.doprint(e)};\n"
+                     for s, e in line.assignments)  # fmt: skip
     c_out = "".join(f"    out[{j}] = {cpr.doprint(e)};\n" for j, e in enumerate(line.outputs))
     source = ("#include <math.h>\nvoid f(const double *x, double *out);\n"
               "void f(const double *x, double *out)\n{\n" + c_body + c_out + "}\n")  # fmt: skip
