@@ -4,7 +4,8 @@ Each formula is :meth:`Design.expression` of a quantity: its binding with only t
 intermediates opened, so alpha_2 reads as an expression in z_2, beta_2, c_2, ... rather than
 thousands of expanded terms. D_i, the theta_hat gradient and beta_i are derivatives that the
 derivation builds by the chain rule; their expressions are the large part of the program, so
-they are shown by their definitions (method.md §3). Used by the markdown backend and by ``darcgen show``.
+they are shown by their definitions (method.md §3). Used by the markdown backend and by
+``darcgen show``.
 """
 
 from __future__ import annotations
