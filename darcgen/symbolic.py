@@ -144,6 +144,7 @@ class Program:
             raise ValueError(f"symbol {exc.args[0]} is not declared in this program") from None
 
     def is_bound(self, symbol: sympy.Basic) -> bool:
+        """A symbol of a binding (not an input, not a number)."""
         return symbol in self._expr
 
     def is_named(self, symbol: sympy.Basic) -> bool:
@@ -181,6 +182,7 @@ class Program:
         return self.sort(found)
 
     def depends_on(self, expr: sympy.Expr, symbols: Iterable[sympy.Symbol]) -> bool:
+        """Whether ``expr`` reads any of the input ``symbols``, through any binding."""
         return not set(symbols).isdisjoint(self.leaves_of([expr]))
 
     def inline(self, expr: sympy.Expr, keep: Iterable[sympy.Symbol] = ()) -> sympy.Expr:

@@ -120,15 +120,16 @@ def _naive():
     return naive
 
 
-@pytest.mark.parametrize("dims", [(2, 1, 1), (3, 1, 1), (3, 2, 1)],
+@pytest.mark.parametrize("dims", [(2, 1, 1), (3, 1, 1)],
                          ids=lambda d: "n{}r{}k{}".format(*d))  # fmt: skip
 def test_law_equals_the_naive_tree_law(dims) -> None:
     """k >= 1: the program's u^(k) (reverse sweeps over shared bindings) against sympy.diff on
-    plain trees, every step differentiated from scratch, at random points."""
+    plain trees, every step differentiated from scratch, at random points ((3,2,1), N = 3, takes
+    the tree derivation 40 s: bench/bench_design.py compares the larger shapes)."""
     shape = Shape(*dims)
     law, symbols, _ = _naive().naive_law(shape)
     keys = [s for name in symbols for s in symbols[name]]
-    f = sp.lambdify(keys, law)
+    f = sp.lambdify(keys, law, cse=True)
     mod = module(shape)
     rng = np.random.default_rng(sum(dims))
     sl, ps = shape.state_slices, shape.param_slices

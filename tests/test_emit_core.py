@@ -153,3 +153,10 @@ def test_preamble_names_version_and_command_without_timestamps():
     text = "\n".join(preamble(design(shape), "x", command))
     assert __version__ in text and command in text and "do not edit" in text
     assert not re.search(r"\d{4}-\d{2}-\d{2}|\d{2}:\d{2}:\d{2}", text)
+
+
+def test_sharing_survives_every_step():
+    """Without sharing between the steps' derivatives the law of (4,1,3) has 10^5+ operations
+    (bench/naive.py); the program keeps it within 1.2x of the hash-consed graph it replaced
+    (2,404 operations)."""
+    assert design(Shape(4, 1, 3)).op_count("law") <= 1.2 * 2404
