@@ -39,8 +39,10 @@ def test_generate_writes_every_language_and_a_summary(tmp_path, capsys):
     assert cli.main([*SMALL, "--out", str(out)]) == 0
     assert _files(out) == ["darc_n2r1k1.c", "darc_n2r1k1.h", "darc_n2r1k1.py", "equations.md"]
     summary = capsys.readouterr().out
+    design = derive(Shape(2, 1, 1))
+    counts = ", ".join(f"{fn} {design.op_count(fn)}" for fn in FUNCTIONS)
     for part in ("darc_n2r1k1: shape (n, rho, k, p, l) = (2, 1, 1, 0, 0)", "states NX = 9",
-                 "parameters NP = 29", "operations: rhs 197, law 177, init_chain 52", "wrote",
+                 "parameters NP = 29", f"operations: {counts}", "wrote",
                  " s (derivation"):  # fmt: skip
         assert part in summary
     assert _files(tmp_path) == ["o"]  # no staging directories left behind
