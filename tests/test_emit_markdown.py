@@ -92,3 +92,17 @@ def test_sections_and_text_forms():
 ])  # fmt: skip
 def test_input_latex(name, latex):
     assert input_latex(name) == latex
+
+
+def test_design_exposes_law_program_and_expressions():
+    d = design(Shape(2, 1, 1))
+    assert d.law == d.expression("u_k") and {s.name for s in d.law.free_symbols} == {"alpha_2"}
+    alpha_2 = d.expression("alpha_2")
+    assert {"beta_2", "z_2", "c_2", "D_2", "h2_2"} <= {s.name for s in alpha_2.free_symbols}
+    order = [s.name for s, _ in d.assignments]
+    assert order.index("z_1") < order.index("alpha_1") < order.index("D_2") < order.index("alpha_2")
+    bound = dict(d.assignments)
+    assert all(s in bound or not d.program.is_bound(s)  # shallow: over earlier symbols only
+               for _, e in d.assignments for s in e.free_symbols)
+    assert all(order.index(s.name) < order.index(t.name)
+               for t, e in d.assignments for s in e.free_symbols if s in bound)
