@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import functools
 import itertools
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 
 import sympy
@@ -252,8 +252,9 @@ class Program:
         """Add w * d expr / d v to the adjoint of every v in ``targets`` (zeros pruned)."""
         if w == 0:
             return
+        free = functools.cache(lambda e: e.free_symbols)  # SymPy recomputes them on each call
         for v in targets:
-            partial = _partial(expr, v)
+            partial = _partial(expr, v, free)
             if partial != 0:
                 adjoint.setdefault(v, []).append(partial if w == 1 else w * partial)
 
@@ -326,24 +327,26 @@ class Program:
         return StraightLine(folded, [renamed(e) for e in outputs])
 
 
-def _partial(expr: sympy.Expr, v: sympy.Symbol) -> sympy.Expr:
+def _partial(expr: sympy.Expr, v: sympy.Symbol,
+             free: Callable[[sympy.Expr], set[sympy.Basic]]) -> sympy.Expr:
     """d expr / d v: the sum, product and power rules on the top levels of a shallow
     expression, ``sympy.diff`` below (functions, Piecewise, ...). The same result as
     ``sympy.diff(expr, v)``, without building a Derivative per subexpression, which is where
-    SymPy spends its time on sums of hundreds of terms such as beta_i."""
+    SymPy spends its time on sums of hundreds of terms such as beta_i. ``free`` gives (cached)
+    free symbols."""
     if expr is v:
         return sympy.Integer(1)
-    if v not in expr.free_symbols:
+    if v not in free(expr):
         return sympy.Integer(0)
     if expr.is_Add:
-        return sympy.Add(*(_partial(t, v) for t in expr.args if v in t.free_symbols))
+        return sympy.Add(*(_partial(t, v, free) for t in expr.args if v in free(t)))
     if expr.is_Mul:
         args = expr.args
         return sympy.Add(*(
-            sympy.Mul(*args[:j], _partial(f, v), *args[j + 1:])
-            for j, f in enumerate(args) if v in f.free_symbols
+            sympy.Mul(*args[:j], _partial(f, v, free), *args[j + 1:])
+            for j, f in enumerate(args) if v in free(f)
         ))  # fmt: skip
-    if expr.is_Pow and v not in expr.exp.free_symbols:
+    if expr.is_Pow and v not in free(expr.exp):
         base, exp = expr.args
-        return exp * base ** (exp - 1) * _partial(base, v)
+        return exp * base ** (exp - 1) * _partial(base, v, free)
     return sympy.diff(expr, v)
