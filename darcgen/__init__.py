@@ -45,7 +45,12 @@ _API: dict[str, tuple[str, str]] = {
     "EmitError": ("darcgen.exceptions", "EmitError"),
 }
 
-__all__ = ["__version__", *_API]
+__all__ = [  # the keys of _API (a test holds them equal), written out for tools that read it
+    "__version__", "Shape", "reduce", "derive", "Design", "certify", "render", "write",
+    "build_controller", "load_controller", "simulate", "SimulationResult", "load_case",
+    "DarcgenError", "ShapeError", "ParameterError", "CaseError", "OutputError", "CompilerError",
+    "EmitError",
+]  # fmt: skip
 
 if TYPE_CHECKING:  # what type checkers and IDEs see; the same objects as __getattr__ returns
     from .cases import load as load_case

@@ -11,7 +11,6 @@ import numpy as np
 from darcgen.build.compiler import FLOAT_FLAGS, STRICT_FLAGS
 from darcgen.build.ctypes_controller import CController
 from darcgen.build.driver import Case, sample_inputs
-from darcgen.build.numpy_controller import NumpyController
 from darcgen.design import Design, derive
 from darcgen.emit import render
 from darcgen.shape import Shape
@@ -72,7 +71,7 @@ def reference(shape: Shape, case: Case, P: np.ndarray) -> dict[str, np.ndarray]:
     mod = module(shape)
     args = (case.x, case.y, case.yr, case.q, P)
     xdot, u, z = mod.rhs(*args)
-    x_next, u_step = NumpyController(mod).step(*args, case.dt)
+    x_next, u_step = mod.step(*args, case.dt)
     return {
         "xdot": xdot, "u": np.atleast_1d(u), "z": z, "law": np.atleast_1d(mod.law(*args)),
         "init_chain": mod.init_chain(*args), "step_u": np.atleast_1d(u_step), "step_x": x_next,

@@ -21,6 +21,7 @@ REQUIRED = ["Shape", "derive", "render", "write", "load_case", "build_controller
 
 def test_api_offers_the_pipeline():
     assert set(REQUIRED) <= set(darcgen.__all__)
+    assert sorted(darcgen.__all__) == sorted(["__version__", *darcgen._API])
 
 
 @pytest.mark.parametrize("name", [n for n in darcgen.__all__ if n != "__version__"])

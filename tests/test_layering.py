@@ -2,9 +2,10 @@
 
 The stages, earliest first (layout.md): exceptions; shape, plant, reduction; certificates; the
 derivation (design and what it is built on); emit; build; pipeline; simulate; analysis; cases;
-study; cli; and on top the package itself, whose ``__init__`` is the public API. An import of a later stage, or a cycle, would let a change of the command line or of
-the VCM study break the derivation, so this test reads every module's imports (function-local
-ones included) with ``ast`` and fails on either. It also checks that importing the case
+study; cli; and on top the package itself, whose ``__init__`` is the public API. An import of a
+later stage, or a cycle, would let a change of the command line or of the VCM study break the
+derivation, so this test reads every module's imports (function-local ones included) with
+``ast`` and fails on either. It also checks that importing the case
 workflow pulls in no plotting library and that no module reads a file while it is imported.
 """
 
@@ -28,9 +29,7 @@ STAGES: dict[str, int] = {
     "darcgen.plant": 1,
     "darcgen.reduction": 1,
     "darcgen.certificates": 2,
-    "darcgen.graph": 3,
     "darcgen.symbolic": 3,
-    "darcgen.evaluate": 3,
     "darcgen.design": 3,
     "darcgen.emit": 4,
     "darcgen.build": 5,

@@ -160,8 +160,8 @@ def build_controller(k: int, prefer: str = "c", float_build: bool = False) -> Co
     CompilerError
         The compiler rejects the emitted C (a bug, never hidden by a fallback).
     """
-    return pipeline.build_controller(Shape(DESIGN_ORDER, 1, k), f"vcm_k{k}", float_build=float_build,
-                               prefer=prefer)
+    return pipeline.build_controller(Shape(DESIGN_ORDER, 1, k), f"vcm_k{k}",
+                                     float_build=float_build, prefer=prefer)
 
 
 # -- the study's fixed data ---------------------------------------------------------------------
