@@ -3,7 +3,7 @@
 First-order D-ARC (the paper's controller) on the 12th-order VCM model, the study's scenario
 (septic seek, runout at 10 ms), continuous time:
 
-* C: the emitted C99 with the closed-loop harness (``darcgen.simulate`` fast path, RK4 at the
+* C: the emitted C99 with the closed-loop harness (``darcgen.simulation`` fast path, RK4 at the
   study's 10 us step, one call into C);
 * NumPy: the emitted NumPy module driven by the simulator's Python loop (same RK4, same step);
 * baseline: what one writes without darcgen: the design's rhs program through
@@ -21,7 +21,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from darcgen.design import derive
-from darcgen.simulate import simulate
+from darcgen.simulation import simulate
 from darcgen.study.vcm import DT_CONTINUOUS, Study, build_controller
 
 K = 1

@@ -33,8 +33,8 @@ _API: dict[str, tuple[str, str]] = {
     "write": ("darcgen.emit.output", "write_tree"),
     "build_controller": ("darcgen.pipeline", "build_controller"),
     "load_controller": ("darcgen.pipeline", "load_controller"),
-    "simulate": ("darcgen.simulate", "simulate"),
-    "SimulationResult": ("darcgen.simulate", "SimulationResult"),
+    "simulate": ("darcgen.simulation", "simulate"),
+    "SimulationResult": ("darcgen.simulation", "SimulationResult"),
     "load_case": ("darcgen.cases", "load"),
     "DarcgenError": ("darcgen.exceptions", "DarcgenError"),
     "ShapeError": ("darcgen.exceptions", "ShapeError"),
@@ -70,7 +70,7 @@ if TYPE_CHECKING:  # what type checkers and IDEs see; the same objects as __geta
     from .pipeline import build_controller, load_controller
     from .reduction import reduce
     from .shape import Shape
-    from .simulate import SimulationResult, simulate
+    from .simulation import SimulationResult, simulate
 
 
 def __getattr__(name: str) -> Any:

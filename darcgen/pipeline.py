@@ -27,7 +27,7 @@ __all__ = ["build_controller", "load_controller"]
 log = logging.getLogger(__name__)
 
 #: What :func:`build_controller` and :func:`load_controller` return (both satisfy the simulator's
-#: :class:`~darcgen.simulate.controllers.Controller` protocol).
+#: :class:`~darcgen.simulation.controllers.Controller` protocol).
 Runnable = CController | NumpyController
 
 

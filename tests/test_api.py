@@ -4,6 +4,7 @@ importing is cheap, and the README's example runs as written."""
 from __future__ import annotations
 
 import importlib
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -43,31 +44,41 @@ def test_unknown_name_is_an_attribute_error():
         darcgen.derivee  # noqa: B018
 
 
-def _own_import_seconds(code: str) -> tuple[float, set[str]]:
-    """Self time of darcgen's own modules under ``-X importtime`` (libraries excluded)."""
-    proc = subprocess.run([sys.executable, "-X", "importtime", "-c", code], capture_output=True,
-                          text=True, check=True, timeout=300)  # fmt: skip
-    own, names = 0, set()
-    for line in proc.stderr.splitlines():
-        fields = line.removeprefix("import time:").split("|")
-        if len(fields) == 3 and fields[0].strip().isdigit():
-            name = fields[2].strip()
-            if name == "darcgen" or name.startswith("darcgen."):
-                own += int(fields[0])
-                names.add(name)
-    return own * 1e-6, names
+#: Libraries darcgen builds on, imported first so that only darcgen's own work is timed.
+_LIBRARIES = ("numpy", "scipy.linalg", "scipy.integrate", "sympy", "jinja2", "control",
+              "threadpoolctl")  # fmt: skip
+
+_TIMED = """
+import importlib, json, sys, time
+for lib in {libraries!r}:
+    importlib.import_module(lib)
+start = time.perf_counter()
+import darcgen
+{work}
+seconds = time.perf_counter() - start
+print(json.dumps([seconds, sorted(m for m in sys.modules if m.startswith("darcgen"))]))
+"""
+
+
+def _own_import_seconds(work: str) -> tuple[float, set[str]]:
+    """Wall time of ``import darcgen`` and ``work`` after the libraries are loaded, and the
+    darcgen modules then loaded."""
+    code = _TIMED.format(libraries=_LIBRARIES, work=work)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, timeout=300).stdout  # fmt: skip
+    seconds, loaded = json.loads(out)
+    return seconds, set(loaded)
 
 
 def test_import_is_cheap_and_lazy():
-    seconds, loaded = _own_import_seconds("import darcgen")
+    seconds, loaded = _own_import_seconds("")
     assert loaded == {"darcgen", "darcgen._version"}
     assert seconds < 0.2
 
 
 def test_whole_api_imports_within_a_second_of_own_work():
-    seconds, loaded = _own_import_seconds(
-        "import darcgen\nfor name in darcgen.__all__: getattr(darcgen, name)")
-    assert {"darcgen.design", "darcgen.simulate", "darcgen.cases"} <= loaded
+    seconds, loaded = _own_import_seconds("for name in darcgen.__all__: getattr(darcgen, name)")
+    assert {"darcgen.design", "darcgen.simulation", "darcgen.cases"} <= loaded
     assert seconds < 1.0
 
 

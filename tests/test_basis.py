@@ -1,5 +1,6 @@
-"""The disturbance basis (darcgen.simulate.signals) and its path through case files: q(t), the exact
-D(s)/A(s) response, and method.md section 5.1's K-filter identity in a case's closed loop."""
+"""The disturbance basis (darcgen.simulation.signals) and its path through case files: q(t),
+the exact D(s)/A(s) response, and method.md section 5.1's K-filter identity in a case's closed
+loop."""
 
 from __future__ import annotations
 
@@ -17,8 +18,8 @@ from darcgen.cases.runs import metrics, run
 from darcgen.exceptions import ParameterError
 from darcgen.pipeline import build_controller
 from darcgen.plant import observer_form
-from darcgen.simulate import simulate
-from darcgen.simulate.signals import Basis, LambdaResponse
+from darcgen.simulation import simulate
+from darcgen.simulation.signals import Basis, LambdaResponse
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "cases"
 BASIS = Basis((("constant", 0.0), ("sin", 3.0), ("cos", 1.3)), t_on=0.7)

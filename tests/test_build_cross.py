@@ -63,7 +63,7 @@ def test_firmware_example_tracks_the_seek(requires_cc, tmp_path):
 
     from darcgen.cases import CASES_DIR, load
     from darcgen.pipeline import build_controller
-    from darcgen.simulate import simulate
+    from darcgen.simulation import simulate
 
     model = load(CASES_DIR / "vcm_firmware.toml").build()
     sim, ref = model.simulation(), model.reference()

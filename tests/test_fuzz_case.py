@@ -31,7 +31,7 @@ import darcgen.cases.runs as case_runs
 import darcgen.cli.simulate as simulate_command
 from darcgen.cases.schema import _SCHEMA
 from darcgen.cli import main
-from darcgen.simulate import SimulationResult
+from darcgen.simulation import SimulationResult
 
 settings.register_profile("ci", max_examples=2000, deadline=None,
                           suppress_health_check=[HealthCheck.too_slow])  # fmt: skip

@@ -1,7 +1,7 @@
 """The layout follows the pipeline: every darcgen module imports only its own or earlier stages.
 
 The stages, earliest first (layout.md): exceptions; shape, plant, reduction; certificates; the
-derivation (design and what it is built on); emit; build; pipeline; simulate; analysis; cases;
+derivation (design and what it is built on); emit; build; pipeline; simulation; analysis; cases;
 study; cli; and on top the package itself, whose ``__init__`` is the public API. An import of a
 later stage, or a cycle, would let a change of the command line or of the VCM study break the
 derivation, so this test reads every module's imports (function-local ones included) with
@@ -34,7 +34,7 @@ STAGES: dict[str, int] = {
     "darcgen.emit": 4,
     "darcgen.build": 5,
     "darcgen.pipeline": 6,
-    "darcgen.simulate": 7,
+    "darcgen.simulation": 7,
     "darcgen.analysis": 8,
     "darcgen.cases": 9,
     "darcgen.study": 10,

@@ -20,7 +20,7 @@ from darcgen.build.numpy_controller import NumpyController, load_module
 from darcgen.exceptions import CompilerError, ParameterError, ShapeError
 from darcgen.pipeline import load_controller
 from darcgen.shape import Shape
-from darcgen.simulate import SimulationResult, simulate
+from darcgen.simulation import SimulationResult, simulate
 
 fake = load_module(Path(__file__).parent / "fixtures" / "fake_controller.py")
 

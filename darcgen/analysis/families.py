@@ -48,7 +48,7 @@ def box_member(lo: ArrayLike, hi: ArrayLike, n: int, m: int,
     """
     import control
 
-    draw = rng.uniform(lo, hi)
+    draw = rng.uniform(np.asarray(lo, float), np.asarray(hi, float))
     a_m, b_m, c_m = observer_form(-draw[:n], draw[n : n + m + 1])
     return control.ss(a_m, b_m, c_m, np.zeros((1, 1)))
 

@@ -140,12 +140,16 @@ def summarize(rows: Sequence[Mapping[str, Any]], keys: Iterable[str]) -> Summary
     Unstable runs are counted, never averaged: their metrics do not exist.
     """
     stable = [r for r in rows if r["stable"]]
-    median, mean, worst, worst_row = {}, {}, {}, {}
+    median: dict[str, float | None] = {}
+    mean: dict[str, float | None] = {}
+    worst: dict[str, float | None] = {}
+    worst_row: dict[str, Mapping[str, Any] | None] = {}
     for key in keys:
         have = [r for r in stable if r.get(key) is not None]
-        values = [r[key] for r in have]
+        values = [float(r[key]) for r in have]
         median[key] = float(np.median(values)) if values else None
         mean[key] = float(np.mean(values)) if values else None
-        worst_row[key] = max(have, key=lambda r, key=key: r[key]) if have else None
-        worst[key] = float(worst_row[key][key]) if have else None  # type: ignore[index]
+        row = max(have, key=lambda r: float(r[key])) if have else None  # noqa: B023 - used now
+        worst_row[key] = row
+        worst[key] = float(row[key]) if row is not None else None
     return Summary(len(rows), len(stable), median, mean, worst, worst_row)

@@ -62,8 +62,8 @@ STATUS_TEXT = {
 class HarnessInput:
     """Numbers that fully describe one closed-loop run (the harness's interface).
 
-    Built by :func:`darcgen.simulate.simulate`; the C harness and the Python loop of
-    :mod:`darcgen.simulate` take exactly this, so the two engines cannot drift apart.
+    Built by :func:`darcgen.simulation.simulate`; the C harness and the Python loop of
+    :mod:`darcgen.simulation` take exactly this, so the two engines cannot drift apart.
 
     Attributes
     ----------
@@ -356,7 +356,7 @@ class CController:
 
     # -- the harness fast path -------------------------------------------------------------------
     def run_harness(self, spec: HarnessInput) -> HarnessRun:
-        """Run a whole closed loop in C (one call); the fast path of :mod:`darcgen.simulate`.
+        """Run a whole closed loop in C (one call); the fast path of :mod:`darcgen.simulation`.
 
         Sampled mode: ``y_j = C xp_j + D u_{j-1} + w_j``; ``<name>_step`` gives ``u_j`` and
         advances x; ``xp_{j+1} = Ad xp_j + Bd u_j``.  Continuous mode: RK4 of plant and

@@ -397,8 +397,8 @@ def load_image(elf: Path, target: Target) -> Image:
 
 def _decode(segments: Sequence[tuple[int, bytes]], start: int, stop: int,
             target: Target) -> dict[int, Instruction]:  # fmt: skip
-    import capstone  # type: ignore[import-untyped]
-    from capstone import arm_const  # type: ignore[import-untyped]
+    import capstone
+    from capstone import arm_const
 
     md = capstone.Cs(capstone.CS_ARCH_ARM, capstone.CS_MODE_THUMB | capstone.CS_MODE_MCLASS)
     md.detail = True

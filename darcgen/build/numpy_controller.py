@@ -1,8 +1,9 @@
 """A generated NumPy module (contract form (a)) as a runnable controller.
 
-The module has rhs, law and init_chain; :class:`NumpyController` checks its sizes against its
-SHAPE and adds ``step``, the discrete-time update the C code has as ``<name>_step``, so the
-NumPy form runs wherever the compiled C does (and stands in for it without a compiler).
+The module has rhs, law, init_chain and step (the discrete-time update the C code has as
+``<name>_step``, emitted from the same template logic); :class:`NumpyController` checks its
+sizes against its SHAPE, so the NumPy form runs wherever the compiled C does (and stands in for
+it without a compiler).
 """
 
 from __future__ import annotations
@@ -23,15 +24,16 @@ from ..shape import Shape
 __all__ = ["NumpyController", "load_module", "module_from_text"]
 
 _MODULE_SIZES = ("NX", "NTHETA", "NYR", "NQ", "NSTEPS", "NP")
+_MODULE_FUNCTIONS = ("rhs", "law", "init_chain", "step")
 
 
 class NumpyController:
     """A generated NumPy module (contract form (a)) as a :class:`Controller`.
 
-    The module provides rhs, law and init_chain; this class adds ``step``, the discrete-time
-    implementation the C code has as ``<name>_step`` (classical RK4 of rhs over dt at held
-    inputs, then theta_hat clamped into [theta_min, theta_max]), so both forms can be run in
-    sampled mode.  All methods broadcast over a trailing batch axis like the module does.
+    The module provides rhs, law, init_chain and step (classical RK4 of rhs over dt at held
+    inputs, then theta_hat clamped into [theta_min, theta_max], as ``<name>_step``), so both
+    forms can be run in sampled mode.  All methods broadcast over a trailing batch axis like
+    the module does.
 
     Parameters
     ----------
@@ -64,15 +66,12 @@ class NumpyController:
             got_slices = dict(getattr(module, const, {}))
             if got_slices != want_slices:
                 raise ShapeError(f"module {const} = {got_slices!r}; SHAPE needs {want_slices!r}")
+        missing = [fn for fn in _MODULE_FUNCTIONS if not callable(getattr(module, fn, None))]
+        if missing:
+            raise ShapeError(f"{module!r} lacks the contract's {', '.join(missing)}")
         self.module = module
         self._shape = shape
         self._q0 = np.zeros(0)
-        psl = shape.param_slices
-        self._th, self._tmin, self._tmax = (
-            shape.state_slices["theta_hat"],
-            psl["theta_min"],
-            psl["theta_max"],
-        )
 
     @property
     def shape(self) -> Shape:
@@ -101,21 +100,9 @@ class NumpyController:
     def step(
         self, x: ArrayLike, y: float, yr: ArrayLike, q: ArrayLike | None, P: ArrayLike, dt: float
     ) -> tuple[np.ndarray, Any]:
-        """One sample of the discrete-time controller, as ``<name>_step`` (x is not modified)."""
-        x = np.asarray(x, dtype=float)
-        P = np.asarray(P, dtype=float)
-        q = self._q(q)
-        h2, h6 = 0.5 * dt, dt / 6.0
-        k1, u, _ = self.rhs(x, y, yr, q, P)
-        k2, _, _ = self.rhs(x + h2 * k1, y, yr, q, P)
-        k3, _, _ = self.rhs(x + h2 * k2, y, yr, q, P)
-        k4, _, _ = self.rhs(x + dt * k3, y, yr, q, P)
-        x_next = x + h6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        bshape = (-1,) + (1,) * (x.ndim - 1)
-        x_next[self._th] = np.clip(
-            x_next[self._th], P[self._tmin].reshape(bshape), P[self._tmax].reshape(bshape)
-        )
-        return x_next, u
+        """The module's ``step``: one sample as ``<name>_step`` does it (x is not modified)."""
+        x_next, u = self.module.step(x, y, yr, self._q(q), P, dt)
+        return np.asarray(x_next), u
 
 
 def load_module(spec: Any) -> Any:

@@ -34,7 +34,7 @@ from ..plant import (
 )
 from ..reduction import reduce
 from ..shape import Shape
-from ..simulate.signals import Basis, LambdaResponse
+from ..simulation.signals import Basis, LambdaResponse
 from .units import Units
 
 if TYPE_CHECKING:
@@ -365,7 +365,7 @@ class Model:
 
     def output_disturbance(self) -> Callable[[ArrayLike], Array] | None:
         """What the plant adds to its measured output: the runout and, with a basis, the
-        response ``D(s)/A(s) Lambda`` with the design model's A (see darcgen.simulate.signals)."""
+        response ``D(s)/A(s) Lambda`` with the design model's A (see darcgen.simulation.signals)."""
         runout, basis = self.disturbance(), self.basis()
         if basis is None:
             return runout

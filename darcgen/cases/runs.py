@@ -15,7 +15,7 @@ from ..analysis.disturbances import Runout
 from ..analysis.metrics import Scenario, tracking_metrics
 from ..analysis.montecarlo import Progress, run_jobs, summarize
 from ..pipeline import build_controller
-from ..simulate import Controller, SimulationResult, simulate
+from ..simulation import Controller, SimulationResult, simulate
 from .model import Model
 from .schema import load
 

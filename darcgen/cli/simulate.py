@@ -10,7 +10,7 @@ import json
 
 from ..cases import Model, load, runs
 from ..emit.output import write_tree
-from ..simulate import SimulationResult
+from ..simulation import SimulationResult
 from . import common
 
 

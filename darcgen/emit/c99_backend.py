@@ -58,7 +58,7 @@ class CPrinter(ProgramPrinterMixin, C99CodePrinter):
     projection, b_low) as one-line ternaries."""
 
     def __init__(self, leaf_access: dict[sympy.Symbol, str], float_build: bool) -> None:
-        settings = {"type_aliases": {real: float32}} if float_build else {}
+        settings: dict[str, object] = {"type_aliases": {real: float32}} if float_build else {}
         super().__init__(leaf_access, settings)
         self.float_build = float_build
 

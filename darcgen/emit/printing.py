@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from fractions import Fraction
+from typing import TYPE_CHECKING
 
 import sympy
 from sympy.printing.precedence import PRECEDENCE
@@ -20,7 +21,13 @@ from .core import Leaf, Program
 MAX_PRODUCT_POWER = 4
 
 
-class ProgramPrinterMixin:
+if TYPE_CHECKING:  # the mixin is always combined with a SymPy code printer
+    from sympy.printing.codeprinter import CodePrinter as _PrinterBase
+else:
+    _PrinterBase = object
+
+
+class ProgramPrinterMixin(_PrinterBase):
     """Mixin for a SymPy code printer: leaves as array accesses, exact constants via
     :meth:`literal`, small integer powers as products.
 

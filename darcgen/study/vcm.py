@@ -92,7 +92,7 @@ from ..certificates import certify
 from ..emit.output import write_file
 from ..exceptions import OutputError, ParameterError
 from ..shape import Shape
-from ..simulate import Controller, SimulationResult, simulate
+from ..simulation import Controller, SimulationResult, simulate
 from . import report
 from .gains import Gains, gain_sets
 from .paper import paper_scenario, vcm_data

@@ -386,7 +386,7 @@ def simulate(
         The plant: a continuous-time SISO python-control system (StateSpace, or anything
         :func:`control.ss` converts).  Biproper plants (D != 0) are allowed.
     controller
-        A :class:`~darcgen.simulate.controllers.Controller` (a NumpyController or a
+        A :class:`~darcgen.simulation.controllers.Controller` (a NumpyController or a
         CController, e.g. from :func:`darcgen.pipeline.build_controller`).
     P
         Flat parameter vector (contract.md layout, length NP).

@@ -1,4 +1,5 @@
-"""Closed-loop simulation of a generated controller (:func:`~darcgen.simulate.engine.simulate`)."""
+"""Closed-loop simulation of a generated controller
+(:func:`~darcgen.simulation.engine.simulate`)."""
 
 from .controllers import Controller
 from .engine import SimulationResult, simulate

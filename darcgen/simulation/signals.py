@@ -56,8 +56,10 @@ class Basis:
         t = np.asarray(t, dtype=float)
         rows = []
         for kind, omega in self.terms:
-            value = {"constant": np.ones_like, "cos": lambda s, w=omega: np.cos(w * s),
-                     "sin": lambda s, w=omega: np.sin(w * s)}[kind](t)  # fmt: skip
+            if kind == "constant":
+                value = np.ones_like(t)
+            else:
+                value = (np.cos if kind == "cos" else np.sin)(omega * t)
             rows.append(np.where(t >= self.t_on, value, 0.0))
         return np.array(rows).reshape((self.p,) + t.shape)
 
