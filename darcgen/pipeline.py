@@ -83,7 +83,7 @@ def load_controller(
         shape = npc.shape
     if npc is not None and (c_sources is None or prefer == "numpy"):
         return npc
-    if shape is None:
+    if shape is None or c_sources is None:
         raise ParameterError("a C-only controller needs shape=")
     compiler = cc or find_compiler()
     if compiler is None:

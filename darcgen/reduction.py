@@ -205,7 +205,7 @@ def hankel_singular_values(sys: Any) -> Array:
     """
     sc = _scaled(sys, "hankel_singular_values")
     lc, lo = _gramian_factors(sc.a, sc.b, sc.c)
-    return np.linalg.svd(lo.T @ lc, compute_uv=False)
+    return np.asarray(np.linalg.svd(lo.T @ lc, compute_uv=False), dtype=np.float64)
 
 
 def balanced_realization(sys: Any, tol: float = HSV_RTOL) -> tuple[control.StateSpace, Array]:
@@ -518,7 +518,7 @@ def _sigma_max(a: Array, b: Array, c: Array, d: Array, w: Array) -> Array:
     g = c[None] @ np.linalg.solve(m, np.broadcast_to(b, (w.size, *b.shape))) + d[None]
     if g.shape[1] == 1 and g.shape[2] == 1:
         return np.abs(g[:, 0, 0])
-    return np.linalg.svd(g, compute_uv=False)[:, 0]
+    return np.asarray(np.linalg.svd(g, compute_uv=False)[:, 0], dtype=np.float64)
 
 
 def _imaginary_crossings(a: Array, b: Array, c: Array, d: Array, gamma: float) -> Array:

@@ -288,7 +288,7 @@ class CController:
         s = self._shape
         xv = self._vec(x, s.nx, "x")
         yrv = self._vec(yr, s.nyr, "yr")
-        qv = self._vec(q, s.nq, "q") if s.nq else None
+        qv = self._vec(q, s.nq, "q") if s.nq and q is not None else None
         pv = self._vec(P, s.np, "P")
         return xv, yrv, qv, pv
 
@@ -399,7 +399,7 @@ class CController:
             ],
             dtype=np.dtype(ctypes.c_long),
         )  # fmt: skip
-        tol = 64.0 * float(np.finfo(self.dtype).eps)
+        tol = 64.0 * float(np.finfo(np.float32 if self.dtype == np.float32 else np.float64).eps)
         dopt = np.array([spec.dt, spec.max_abs, spec.u_prev, tol], dtype=np.float64)
         nrec = spec.steps // rec + 1
         y_o, u_o = np.zeros(nrec), np.zeros(nrec)

@@ -61,10 +61,10 @@ def sample_inputs(
     cases = []
     for _ in range(ncases):
         x = rng.uniform(-0.5, 0.5, shape.nx)
-        lo, hi = P[ps["theta_min"]], P[ps["theta_max"]]
-        theta = rng.uniform(lo, hi)
+        box_lo, box_hi = P[ps["theta_min"]], P[ps["theta_max"]]
+        theta = rng.uniform(box_lo, box_hi)
         edge = rng.integers(0, 3, shape.ntheta)  # 0: inside, 1: at the lower end, 2: upper
-        x[ss["theta_hat"]] = np.where(edge == 1, lo, np.where(edge == 2, hi, theta))
+        x[ss["theta_hat"]] = np.where(edge == 1, box_lo, np.where(edge == 2, box_hi, theta))
         y, yr, q = float(rng.uniform(-1, 1)), rng.uniform(-1, 1, shape.nyr), rng.uniform(
             -1, 1, shape.nq)
         dt = 0.01 if rhs is None else 0.1 / max(1.0, float(np.max(np.abs(rhs(x, y, yr, q, P)[0]))))

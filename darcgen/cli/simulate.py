@@ -7,6 +7,7 @@ import dataclasses
 import functools
 import io
 import json
+from typing import Any
 
 from ..cases import Model, load, runs
 from ..emit.output import write_tree
@@ -44,7 +45,7 @@ def _run(options: argparse.Namespace) -> int:
     res = runs.run(model)
     values = runs.metrics(model, res)
     name = model.case.name
-    record = {"case": model.case.file, "mode": res.mode, "stable": bool(res.stable),
+    record: dict[str, Any] = {"case": model.case.file, "mode": res.mode, "stable": bool(res.stable),
               "message": res.message, "units": common.file_units(model),
               "metrics": values}  # fmt: skip
     if options.float_build:

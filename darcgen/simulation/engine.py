@@ -296,12 +296,13 @@ def _run_python(ctl: Controller, spec: HarnessInput) -> HarnessRun:
             elif d == 0.0:
                 y = c0
             else:
-                y = _solve_output(
+                y_solved = _solve_output(
                     lambda yy: float(ctl.law(x, yy, yr[:, i], q_at(i), P)),
                     c0, d, ug[0], tol, spec.maxit,
                 )  # fmt: skip
-                if y is None:
+                if y_solved is None:
                     return None
+                y = y_solved
             xdot, u, z = ctl.rhs(x, y, yr[:, i], q_at(i), P)
             u = float(u)
             ug[0] = u
@@ -476,9 +477,9 @@ def simulate(
         psl = s.param_slices
         x0 = np.zeros(s.nx)
         x0[th] = 0.5 * (P[psl["theta_min"]] + P[psl["theta_max"]])
-    x0 = np.array(x0, dtype=float).reshape(-1)
-    if x0.shape != (s.nx,):
-        raise ParameterError(f"x0 has {x0.size} entries; shape {s.tag} needs NX = {s.nx}")
+    x_start: np.ndarray = np.array(x0, dtype=float).reshape(-1)
+    if x_start.shape != (s.nx,):
+        raise ParameterError(f"x0 has {x_start.size} entries; shape {s.tag} needs NX = {s.nx}")
     xp0 = np.zeros(n) if xp0 is None else np.array(xp0, dtype=float).reshape(-1)
     if xp0.shape != (n,):
         raise ParameterError(f"xp0 has {xp0.size} entries; the plant has order {n}")
@@ -501,32 +502,33 @@ def simulate(
     if s.k:
         c0 = float(c @ xp0 + w[0])
         if mode == "sampled" or d == 0.0:
-            x0 = np.asarray(controller.init_chain(x0, c0 + d * u_prev, yr[:, 0], q0, P), float)
+            y_start = c0 + d * u_prev
+            x_start = np.asarray(controller.init_chain(x_start, y_start, yr[:, 0], q0, P), float)
         else:
             i_u = s.state_slices["u_chain"].start
             dtype = np.dtype(getattr(controller, "dtype", np.float64))
             y0 = _solve_output(
-                lambda y: float(controller.init_chain(x0, y, yr[:, 0], q0, P)[i_u]),
+                lambda y: float(controller.init_chain(x_start, y, yr[:, 0], q0, P)[i_u]),
                 c0, d, u_prev, 64.0 * float(np.finfo(dtype).eps), maxit,
             )  # fmt: skip
             if y0 is None:
                 status = STATUS_LOOP
             else:
-                x0 = np.asarray(controller.init_chain(x0, y0, yr[:, 0], q0, P), float)
+                x_start = np.asarray(controller.init_chain(x_start, y0, yr[:, 0], q0, P), float)
 
     if mode == "sampled":
         ad, bd = _zoh(a, b, dt)
     else:
         ad, bd = a, b
     spec = HarnessInput(
-        mode=mode, P=P, x0=x0, xp0=xp0, a=ad, b=bd, c=c, d=d, dt=float(dt), steps=steps,
+        mode=mode, P=P, x0=x_start, xp0=xp0, a=ad, b=bd, c=c, d=d, dt=float(dt), steps=steps,
         yr=yr, q=q, w=w, u_prev=float(u_prev), max_abs=float(max_abs),
         record_every=int(record_every), record_x=bool(record_x), maxit=int(maxit),
     )  # fmt: skip
     if status != STATUS_OK:
         run = HarnessRun(status, 0, np.zeros(0), np.zeros(0), np.zeros((s.nsteps, 0)),
                          np.zeros((s.ntheta, 0)), np.zeros((s.nx, 0)) if record_x else None,
-                         x0, xp0)  # fmt: skip
+                         x_start, xp0)  # fmt: skip
     elif use_c:
         assert isinstance(controller, CController)
         run = controller.run_harness(spec)
