@@ -24,6 +24,7 @@ bench: install
 
 lint: install
 	$(PYTHON) -m ruff check darcgen tests bench examples
+	$(PYTHON) -m mypy
 
 vcm: install
 	$(PYTHON) -m darcgen vcm --out out/vcm

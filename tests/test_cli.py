@@ -3,10 +3,12 @@ atomic output, determinism across processes."""
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import subprocess
 import sys
+import types
 from pathlib import Path
 
 import pytest
@@ -214,15 +216,11 @@ def test_show_prints_the_equations(capsys, tmp_path):
 
 def test_registered_subcommands_dispatch(monkeypatch, capsys):
     seen = {}
-
-    def configure(parser):
-        parser.add_argument("--count", type=int, default=1)
-
-    def run(options):
-        seen["count"] = options.count
-        return 0
-
-    monkeypatch.setitem(cli.COMMANDS, "ping", cli.Command("Answer.", configure, run))
+    ping = types.ModuleType("darcgen_test_ping")
+    ping.configure = lambda parser: parser.add_argument("--count", type=int, default=1)
+    ping.run = lambda options: seen.update(count=options.count) or 0
+    monkeypatch.setitem(sys.modules, ping.__name__, ping)
+    monkeypatch.setitem(cli.COMMANDS, "ping", cli.Command("Answer.", ping.__name__))
     assert cli.main(["ping", "--count", "3"]) == 0 and seen == {"count": 3}
     assert cli.main(["--help"]) == 0
     assert "ping       Answer." in capsys.readouterr().out
@@ -253,3 +251,19 @@ def test_vcm_unwritable_output_is_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: cannot write to")
     assert not (blocker / "out").exists()
+
+
+def test_generate_never_loads_the_simulation_stack(tmp_path):
+    """Subcommand modules load on use: generating needs SymPy and Jinja2, not python-control,
+    SciPy's integrators or matplotlib (which would cost seconds of every `darcgen` call)."""
+    code = ("import json, sys\nfrom darcgen.cli import main\n"
+            f"status = main(['--order', '2', '--rel-degree', '1', '--out', {str(tmp_path)!r}])\n"
+            "print(json.dumps([status, sorted(sys.modules)]))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, timeout=300).stdout.splitlines()[-1]  # fmt: skip
+    status, loaded = json.loads(out)
+    assert status == 0
+    tops = {m.split(".")[0] for m in loaded}
+    assert not {"control", "matplotlib"} & tops
+    assert "darcgen.cases" not in loaded and "darcgen.simulation" not in loaded
+    assert "sympy" in tops

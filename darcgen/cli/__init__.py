@@ -1,6 +1,5 @@
 """The ``darcgen`` command line (:mod:`darcgen.cli.main`), one module per subcommand."""
 
-from .common import Command
-from .main import COMMANDS, main
+from .main import COMMANDS, Command, main
 
 __all__ = ["COMMANDS", "Command", "main"]

@@ -1,52 +1,14 @@
-"""What several subcommands share: the :class:`Command` record, the shape flags, and the flags,
-paths and messages of the case-file commands."""
+"""What the case-file subcommands (design, simulate, montecarlo) share: their flags, output
+paths and messages."""
 
 from __future__ import annotations
 
 import argparse
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from collections.abc import Mapping
 from pathlib import Path
 
 from ..cases import Model
 from ..cases.runs import METRICS
-from ..shape import Shape
-
-
-@dataclass(frozen=True)
-class Command:
-    """A subcommand: its help line, the function that adds its flags, and the one that runs it
-    (returning the exit status)."""
-
-    help: str
-    configure: Callable[[argparse.ArgumentParser], None]
-    run: Callable[[argparse.Namespace], int]
-
-
-# -- shape flags -------------------------------------------------------------------------------
-
-
-def add_shape_flags(parser: argparse.ArgumentParser) -> None:
-    """--order, --rel-degree, --dynamic-order, --disturbance-basis, --disturbance-degree."""
-    group = parser.add_argument_group("design shape (method.md)")
-    group.add_argument("--order", type=int, required=True, metavar="N", help="plant order n")
-    group.add_argument("--rel-degree", type=int, required=True, metavar="R",
-                       help="relative degree rho of the plant (1 <= rho <= n)")
-    group.add_argument("--dynamic-order", type=int, metavar="K",
-                       help="dynamic order k: 0 = conventional ARC, n - rho = full D-ARC "
-                            "(default n - rho)")
-    group.add_argument("--disturbance-basis", type=int, default=0, metavar="P",
-                       help="number p of known disturbance basis signals q (default 0)")
-    group.add_argument("--disturbance-degree", type=int, default=0, metavar="L",
-                       help="degree l of D(s), 0 <= l <= n - 2 (only with p > 0; default 0)")
-
-
-def shape_from(options: argparse.Namespace) -> Shape:
-    """The Shape the flags ask for (a ShapeError says which rule they break)."""
-    n, rho = options.order, options.rel_degree
-    k = n - rho if options.dynamic_order is None else options.dynamic_order
-    return Shape(n, rho, k, options.disturbance_basis, options.disturbance_degree)
-
 
 # -- case-file commands ------------------------------------------------------------------------
 

@@ -11,7 +11,11 @@ import argparse
 from ..cases import load
 from ..cases.design import design_files, design_names
 from ..emit.output import write_tree
-from .common import Command, add_case_flags, describe, out_dir
+from .common import add_case_flags, describe, out_dir
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    add_case_flags(parser)
 
 
 def run(options: argparse.Namespace) -> int:
@@ -25,6 +29,3 @@ def run(options: argparse.Namespace) -> int:
     print(f"  wrote {out}: {', '.join(files)}")
     return 0
 
-
-COMMAND = Command("Design from a case file: code, C parameters, certificates.",
-                  add_case_flags, run)  # fmt: skip

@@ -11,7 +11,7 @@ from ..design import derive
 from ..emit import BACKENDS, FUNCTIONS, check_name, cli_command, output_files, parse_langs, render
 from ..emit.output import stale_files, write_tree
 from ..shape import Shape
-from .common import Command, add_shape_flags, shape_from
+from .shape_flags import add_shape_flags, shape_from
 
 
 def default_name(shape: Shape, float_build: bool) -> str:
@@ -65,6 +65,3 @@ def run(options: argparse.Namespace) -> int:
     print(f"  in {time.perf_counter() - start:.2f} s (derivation {design.derive_seconds:.3f} s)")
     return 0
 
-
-COMMAND = Command("Derive a D-ARC controller and write it as NumPy, C99 and equations.",
-                  configure, run)  # fmt: skip

@@ -13,25 +13,49 @@ Command-line mistakes are UsageErrors, so they take the same path.
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
+import types
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 from .._version import __version__
 from ..exceptions import DarcgenError, UsageError
-from . import design, generate, montecarlo, show, simulate, vcm
-from .common import Command
 
 DEFAULT_COMMAND = "generate"
 
+
+@dataclass(frozen=True)
+class Command:
+    """A subcommand: its help line and the module that implements it, which defines
+    ``configure(parser)`` (its flags) and ``run(options) -> exit status``.
+
+    The module is imported only when its subcommand is used, so ``darcgen --order 4 ...`` never
+    loads the simulator, python-control or matplotlib.
+    """
+
+    help: str
+    module: str
+
+    def implementation(self) -> types.ModuleType:
+        return importlib.import_module(self.module)
+
+
 #: Every subcommand, in the order ``darcgen --help`` lists them.
 COMMANDS: dict[str, Command] = {
-    DEFAULT_COMMAND: generate.COMMAND,
-    "show": show.COMMAND,
-    "vcm": vcm.COMMAND,
-    "design": design.COMMAND,
-    "simulate": simulate.COMMAND,
-    "montecarlo": montecarlo.COMMAND,
-}
+    DEFAULT_COMMAND: Command("Derive a D-ARC controller and write it as NumPy, C99 and equations.",
+                             "darcgen.cli.generate"),
+    "show": Command("Print a design's equations (text, or LaTeX with --latex).",
+                    "darcgen.cli.show"),
+    "vcm": Command("Run the seed paper's VCM study: reduction, comparison, Monte Carlo, report.",
+                   "darcgen.cli.vcm"),
+    "design": Command("Design from a case file: code, C parameters, certificates.",
+                      "darcgen.cli.design"),
+    "simulate": Command("Simulate a case file's closed loop once: metrics and a plot.",
+                        "darcgen.cli.simulate"),
+    "montecarlo": Command("Monte Carlo runs of a case file over its plant family.",
+                          "darcgen.cli.montecarlo"),
+}  # fmt: skip
 
 
 class _Parser(argparse.ArgumentParser):
@@ -53,7 +77,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             options = parser.parse_args(args)
         except SystemExit as exc:  # --help, --version
             return int(exc.code or 0)
-        return COMMANDS[name].run(options)
+        return int(COMMANDS[name].implementation().run(options))
     except (DarcgenError, OSError) as exc:  # an OSError that escaped a check: still one line
         if "--debug" in args:
             raise
@@ -72,7 +96,7 @@ def _parser(name: str) -> argparse.ArgumentParser:
                 if name == DEFAULT_COMMAND and others else None),  # fmt: skip
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    command.configure(parser)
+    command.implementation().configure(parser)
     parser.add_argument("--debug", action="store_true", help="show tracebacks of errors")
     parser.add_argument("--version", action="version", version=f"darcgen {__version__}")
     return parser

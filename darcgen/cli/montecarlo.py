@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import functools
 import json
 import os
 
@@ -14,7 +13,7 @@ from ..exceptions import UsageError
 from . import common
 
 
-def _run(options: argparse.Namespace) -> int:
+def run(options: argparse.Namespace) -> int:
     model = load(options.case).build()
     total = model.case.simulation.samples if options.samples is None else options.samples
     if total < 1 or total > 100_000:
@@ -42,7 +41,5 @@ def _run(options: argparse.Namespace) -> int:
     return 0
 
 
-COMMAND = common.Command("Monte Carlo runs of a case file over its plant family.",
-                         functools.partial(common.add_case_flags, samples=True,
-                                           float_check=True),
-                         _run)  # fmt: skip
+def configure(parser: argparse.ArgumentParser) -> None:
+    common.add_case_flags(parser, samples=True, float_check=True)

@@ -8,7 +8,7 @@ from ..design import derive
 from ..emit import FUNCTIONS
 from ..emit.equations import equations
 from ..exceptions import UsageError
-from .common import Command, add_shape_flags, shape_from
+from .shape_flags import add_shape_flags, shape_from
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -37,5 +37,3 @@ def run(options: argparse.Namespace) -> int:
                     print(f"{entry.name} = {entry.text}")
     return 0
 
-
-COMMAND = Command("Print a design's equations (text, or LaTeX with --latex).", configure, run)

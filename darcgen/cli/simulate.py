@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import functools
 import io
 import json
 from typing import Any
@@ -40,7 +39,7 @@ def _plot_png(model: Model, res: SimulationResult) -> bytes:
     return buf.getvalue()
 
 
-def _run(options: argparse.Namespace) -> int:
+def run(options: argparse.Namespace) -> int:
     model = load(options.case).build()
     res = runs.run(model)
     values = runs.metrics(model, res)
@@ -67,6 +66,5 @@ def _run(options: argparse.Namespace) -> int:
     return 0 if res.stable else 1
 
 
-COMMAND = common.Command("Simulate a case file's closed loop once: metrics and a plot.",
-                         functools.partial(common.add_case_flags, float_check=True),
-                         _run)  # fmt: skip
+def configure(parser: argparse.ArgumentParser) -> None:
+    common.add_case_flags(parser, float_check=True)

@@ -7,7 +7,6 @@ from pathlib import Path
 
 from ..study import vcm
 from ..study.vcm import DEFAULT_SAMPLES, DEFAULT_SEED
-from .common import Command
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -67,6 +66,3 @@ def run(args: argparse.Namespace) -> int:
     print(f"wrote {Path(args.out) / 'results.json'} in {results['elapsed_s']:.1f} s")
     return 0
 
-
-COMMAND = Command("Run the seed paper's VCM study: reduction, comparison, Monte Carlo, report.",
-                  configure, run)  # fmt: skip

@@ -1,0 +1,30 @@
+"""The design-shape flags of the subcommands that derive from a shape (generate, show), apart
+from the case-file helpers so that neither loads the case workflow."""
+
+from __future__ import annotations
+
+import argparse
+
+from ..shape import Shape
+
+
+def add_shape_flags(parser: argparse.ArgumentParser) -> None:
+    """--order, --rel-degree, --dynamic-order, --disturbance-basis, --disturbance-degree."""
+    group = parser.add_argument_group("design shape (method.md)")
+    group.add_argument("--order", type=int, required=True, metavar="N", help="plant order n")
+    group.add_argument("--rel-degree", type=int, required=True, metavar="R",
+                       help="relative degree rho of the plant (1 <= rho <= n)")
+    group.add_argument("--dynamic-order", type=int, metavar="K",
+                       help="dynamic order k: 0 = conventional ARC, n - rho = full D-ARC "
+                            "(default n - rho)")
+    group.add_argument("--disturbance-basis", type=int, default=0, metavar="P",
+                       help="number p of known disturbance basis signals q (default 0)")
+    group.add_argument("--disturbance-degree", type=int, default=0, metavar="L",
+                       help="degree l of D(s), 0 <= l <= n - 2 (only with p > 0; default 0)")
+
+
+def shape_from(options: argparse.Namespace) -> Shape:
+    """The Shape the flags ask for (a ShapeError says which rule they break)."""
+    n, rho = options.order, options.rel_degree
+    k = n - rho if options.dynamic_order is None else options.dynamic_order
+    return Shape(n, rho, k, options.disturbance_basis, options.disturbance_degree)
