@@ -8,6 +8,9 @@ SX) are the op-count references.
 from __future__ import annotations
 
 import multiprocessing
+import subprocess
+import sys
+import tempfile
 import time
 
 import numpy as np
@@ -37,6 +40,17 @@ def _whole_process(shape: Shape) -> tuple[float, float, Design]:
     return derived, time.perf_counter() - start, design
 
 
+def _cli_seconds(dims: tuple[int, int, int]) -> float:
+    """Wall time of the whole command a user runs (interpreter, imports, derive, emit, write)."""
+    n, rho, k = dims
+    with tempfile.TemporaryDirectory() as out:
+        start = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "darcgen", "--order", str(n), "--rel-degree",
+                        str(rho), "--dynamic-order", str(k), "--out", f"{out}/x"],
+                       check=True, capture_output=True)  # fmt: skip
+        return time.perf_counter() - start
+
+
 def _agree(shape: Shape, law: sp.Expr, symbols: dict, design) -> float:
     """Relative difference of the naive and the program's laws at a random, well-scaled point."""
     rng = np.random.default_rng(0)
@@ -58,8 +72,9 @@ def _agree(shape: Shape, law: sp.Expr, symbols: dict, design) -> float:
 
 def run() -> None:
     print("== derivation: darcgen program (SymPy single assignment, reverse sweeps, cse) ==")
-    print(f"{'(n,rho,k)':>10} {'derive s':>9} {'+emit s':>9} {'law ops':>9} {'rhs ops':>9} "
-          f"{'graph law':>10} {'/graph':>7} {'CasADi law':>11} {'ratio':>6} {'target s':>9}")
+    print(f"{'(n,rho,k)':>10} {'derive s':>9} {'+emit s':>9} {'CLI s':>7} {'target s':>9} "
+          f"{'law ops':>9} {'rhs ops':>9} {'graph law':>10} {'/graph':>7} {'CasADi law':>11} "
+          f"{'ratio':>6}")
     for dims in SHAPES:
         derived, whole, design = _whole_process(Shape(*dims))
         law, rhs = design.op_count("law"), design.op_count("rhs")
@@ -67,8 +82,9 @@ def run() -> None:
         ratio = f"{law / ref:.2f}" if ref else "-"
         target = TIME_TARGET_S.get(dims)
         graph = GRAPH_LAW_OPS[dims]
-        print(f"{str(dims):>10} {derived:9.3f} {whole:9.3f} {law:9d} {rhs:9d} {graph:10d} "
-              f"{law / graph:7.2f} {ref or '-':>11} {ratio:>6} {target or '-':>9}")
+        cli = _cli_seconds(dims)
+        print(f"{str(dims):>10} {derived:9.3f} {whole:9.3f} {cli:7.2f} {target or '-':>9} "
+              f"{law:9d} {rhs:9d} {graph:10d} {law / graph:7.2f} {ref or '-':>11} {ratio:>6}")
     print()
     print("== baseline: the law on SymPy trees, CSE once (method.md §6), same formulas ==")
     print(f"{'(n,rho,k)':>10} {'variant':>8} {'naive s':>9} {'cse s':>8} {'naive ops':>10} "
