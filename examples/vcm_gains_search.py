@@ -1,10 +1,11 @@
 """Reproduce the gain search of the VCM study ("Gain selection" in darcgen.study.vcm).
 
     python examples/vcm_gains_search.py K [--mode sampled] [--lemma1] [--float-tol TOL]
-                                          [--start TABLE.toml]
+                                          [--start CASE.toml]
 
-Runs stages 1-3 for dynamic order K (stage 3 only with --start, from the [set.kK] table of that
-file) and prints the result as a TOML table for darcgen/data/vcm_gains.toml. With --lemma1,
+Runs stages 1-3 for dynamic order K (stage 3 only with --start, from the [gains] of that case
+file, whose [design].k must be K) and prints the result as the [gains] table of a case file
+(the study's sets are the case files darcgen.study.gains.GAIN_CASES names). With --lemma1,
 stage 3 keeps the Lemma-1 condition met (g_i = 1.001 (N/4) sum_j 1/kappa_j). With --float-tol, a
 set whose float C build moves e_M, L2[e] or L2[u] by more than TOL (relative) on the nominal
 plant or either of the next two tuning plants scores inf: firmware runs the float build. A few
@@ -24,7 +25,7 @@ from darcgen.analysis.families import perturb_full, scale_modes
 from darcgen.design import derive
 from darcgen.evaluate import compile_function
 from darcgen.pipeline import controller
-from darcgen.study.gains import Gains, load_gains
+from darcgen.study.gains import Gains, case_gains
 from darcgen.study.vcm import Study, simulate_case
 
 TUNE_SEED = 99  # not the Monte Carlo's seed: the validation plants stay unseen
@@ -173,18 +174,20 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--mode", choices=("continuous", "sampled"), default="continuous")
     parser.add_argument("--lemma1", action="store_true")
     parser.add_argument("--float-tol", type=float, help="reject sets the float build moves more")
-    parser.add_argument("--start", help="a TOML file with a [<set>.k<K>] table to refine")
+    parser.add_argument("--start", help="a case file whose [gains] (for K) to refine")
     parser.add_argument("--stage1", type=int, default=400)
     parser.add_argument("--stage3", type=int, default=600)
     args = parser.parse_args(argv)
     study = Study.default()
     start = None
     if args.start:
-        start = next(sets[args.k] for sets in load_gains(args.start).values() if args.k in sets)
+        k, start = case_gains(args.start)
+        if k != args.k:
+            parser.error(f"{args.start} is a design of order k = {k}, not {args.k}")
     value, gains = search(study, args.k, args.mode, args.lemma1, start, args.stage1, args.stage3,
                           args.float_tol)  # fmt: skip
     print(f"# worst tuning-set objective {value:.4f}")
-    print(toml_table(f"{args.mode}.k{args.k}", rounded(gains)))
+    print(toml_table("gains", rounded(gains)))
     return 0
 
 

@@ -12,6 +12,7 @@ import pytest
 
 from darcgen.cases import CASES_DIR, load, parse
 from darcgen.exceptions import CaseError
+from darcgen.study.gains import GAIN_CASES
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "cases"
 
@@ -407,21 +408,19 @@ def test_vcm_case_is_the_study() -> None:
     assert report["minimum phase over box"].certified and report["A0 Hurwitz"].certified
 
 
-@pytest.mark.parametrize(("file", "table"), [("vcm.toml", "continuous"),
-                                           ("vcm_firmware.toml", "sampled")])  # fmt: skip
-def test_vcm_cases_match_study_gains(file: str, table: str) -> None:
-    """The shipped VCM cases' gains are the study's k = 1 sets (kept in sync by hand)."""
+@pytest.mark.parametrize(("table", "file"), [(table, file) for table, files in GAIN_CASES.items()
+                                            for file in files])  # fmt: skip
+def test_study_gain_sets_are_shipped_cases(table: str, file: str) -> None:
+    """Each gain set of the VCM study is a shipped case: it builds, and the study's P of that
+    set is the case workflow's P (one source, two readers)."""
     from darcgen.study.gains import gain_sets
-    from darcgen.study.vcm import BOX
+    from darcgen.study.vcm import Study
 
-    gains = gain_sets()[table][1]
-    case = load(CASES_DIR / file)
-    written = dict(case.gains)
-    assert case.box == (BOX,)
-    assert written["observer_poles"] == tuple(complex(p) for p in gains.observer_poles)
-    assert written["w_scale"] == gains.w_scale
-    for key in ("gamma", "delta", "f", "g", "kappa", "d", "r"):
-        assert written[key] == getattr(gains, key), key
+    model = load(CASES_DIR / file).build()
+    assert model.truth.nstates == 12
+    study = Study.default()
+    P = gain_sets()[table][model.case.k].parameters(model.shape, study.design.theta, study.box)
+    np.testing.assert_allclose(P, model.P, rtol=1e-9, atol=0.0)
 
 
 def test_example_case_builds() -> None:

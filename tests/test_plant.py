@@ -7,6 +7,7 @@ import control
 import numpy as np
 import pytest
 
+from darcgen.cases import load
 from darcgen.exceptions import CaseError, DarcgenError, ParameterError
 from darcgen.plant import (
     canonical_coefficients,
@@ -19,7 +20,8 @@ from darcgen.plant import (
     scale_time,
     theta_true,
 )
-from darcgen.study.paper import VCM_DATA_PATH, vcm_data, vcm_full_model
+from darcgen.study.paper import PAPER_PATH, paper_data
+from darcgen.study.plants import VCM_CASE, vcm_full_model
 
 
 def zpk_response(zeros, poles, gain, w):
@@ -143,24 +145,25 @@ def test_from_zpk_errors(zeros, poles, gain, rule):
 
 
 # -- the VCM -----------------------------------------------------------------------------------
-def test_vcm_data_is_packaged_and_parsed():
-    assert VCM_DATA_PATH.is_file()
-    assert VCM_DATA_PATH.parent.parent.name == "darcgen"
-    data = vcm_data()
-    assert set(data) >= {"full", "hankel_singular_values", "reduced", "seek", "runout"}
-    data["full"]["gain"] = 0.0  # a fresh dict each call
-    assert vcm_data()["full"]["gain"] == -0.028947
+def test_paper_data_is_packaged_and_parsed():
+    assert PAPER_PATH.is_file()
+    assert PAPER_PATH.parent.parent.name == "darcgen"
+    data = paper_data()
+    assert set(data) >= {"seek", "hankel_singular_values", "reduced", "paper_results"}
+    data["seek"]["track_pitch_um"] = 0.0  # a fresh dict each call
+    assert paper_data()["seek"]["track_pitch_um"] > 0.0
 
 
 def test_vcm_full_model_matches_table_1():
-    data = vcm_data()["full"]
+    """The realization of the case file's [plant] (Table 1) has its roots, gain and response."""
+    data = dict(load(VCM_CASE).plant.values)
     sys = vcm_full_model()
     assert (sys.nstates, sys.ninputs, sys.noutputs) == (12, 1, 1)
     assert sys.input_labels == ["u"] and sys.output_labels == ["y"]
     assert sys.D[0, 0] == pytest.approx(data["gain"], rel=1e-14)  # biproper
     assert control.dcgain(sys) == pytest.approx(93.6, abs=0.05)  # um/V, positive
-    poles = conjugate_pairs(data["poles_re"], data["poles_im"])
-    zeros = conjugate_pairs(data["zeros_re"], data["zeros_im"], data["zeros_real"])
+    poles, zeros = np.array(data["poles"]), np.array(data["zeros"])
+    assert poles.size == zeros.size == 12
     w = np.logspace(0, 7, 200)
     np.testing.assert_allclose(
         ss_response(sys, w), zpk_response(zeros, poles, data["gain"], w), rtol=1e-11
@@ -172,21 +175,15 @@ def test_vcm_full_model_matches_table_1():
 
 def test_vcm_full_model_rejects_bad_data(monkeypatch, tmp_path):
     bad = tmp_path / "vcm.toml"
-    bad.write_text("[full]\npoles_re = [-1.0]\n")
-    monkeypatch.setattr("darcgen.study.paper.VCM_DATA_PATH", bad)
+    monkeypatch.setattr("darcgen.study.plants.VCM_CASE", bad)
     with pytest.raises(CaseError) as exc:
         vcm_full_model()
-    assert "[full].poles_im" in one_line(exc)
-    bad.write_text("[full\n")
-    with pytest.raises(CaseError):
-        vcm_data()
-    bad.write_text(
-        "[full]\npoles_re = [-1.0]\npoles_im = [1.0]\nzeros_re = [-1.0, -2.0]\n"
-        "zeros_im = [1.0, 2.0]\nzeros_real = []\ngain = 1.0\n"
-    )
+    assert "cannot read" in one_line(exc)
+    text = (VCM_CASE).read_text()
+    bad.write_text(text.replace("gain = -0.028947", "gain = 0.0"))
     with pytest.raises(CaseError) as exc:
         vcm_full_model()
-    assert "improper" in one_line(exc)
+    assert "[plant].gain: must be nonzero" in one_line(exc)
 
 
 # -- modal_sum ---------------------------------------------------------------------------------

@@ -30,7 +30,8 @@ from darcgen.reduction import (
     hinf_norm,
     reduce,
 )
-from darcgen.study.paper import vcm_data, vcm_full_model
+from darcgen.study.paper import paper_data
+from darcgen.study.plants import vcm_full_model
 
 
 def rand_stable(rng: np.random.Generator, n: int, p: int = 1, m: int = 1) -> control.StateSpace:
@@ -260,7 +261,7 @@ def vcm4(vcm):
 
 
 def test_vcm_hsv_table_2(vcm):
-    table = np.array(vcm_data()["hankel_singular_values"]["values"])
+    table = np.array(paper_data()["hankel_singular_values"]["values"])
     h = hankel_singular_values(vcm)
     print("VCM HSVs:", np.array2string(h, precision=4), "Table 2:", table)
     np.testing.assert_allclose(h[:6], table[:6], rtol=0.05)
@@ -271,7 +272,7 @@ def test_vcm_hsv_table_2(vcm):
 
 
 def test_vcm_reduced_poles_table_3(vcm4):
-    red = vcm_data()["reduced"]
+    red = paper_data()["reduced"]
     want = np.array(red["poles_re"]) + 1j * np.array(red["poles_im"])
     got = np.linalg.eigvals(vcm4.A)
     got = np.sort_complex(got[got.imag > 0])

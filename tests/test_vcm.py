@@ -15,15 +15,16 @@ from darcgen.analysis.families import box_member, perturb_full, scale_modes, the
 from darcgen.analysis.metrics import tracking_metrics
 from darcgen.analysis.references import RestToRest
 from darcgen.build.compiler import find_compiler
+from darcgen.cases import CASES_DIR
 from darcgen.cli import vcm as vcm_command
 from darcgen.exceptions import ParameterError
 from darcgen.study import vcm
 from darcgen.study.gains import gain_sets
-from darcgen.study.paper import vcm_data
+from darcgen.study.paper import paper_data
 from darcgen.study.plants import input_floor
 
 SCENARIO = vcm.Study.default().scenario
-PAPER = vcm_data()["paper_results"]
+PAPER = paper_data()["paper_results"]
 
 
 @pytest.fixture(scope="module")
@@ -157,7 +158,7 @@ def test_unstable_configuration_is_reported_not_raised(study):
     record = case.record(study.scenario)
     assert record["stable"] is False and record["e_M_um"] is None
     assert 0.0 < record["diverged_at_s"] < 0.020
-    bad = vcm.Study(study.full, study.design, study.scenario, {1: wild})
+    bad = dataclasses.replace(study, gains={1: wild})
     mc = vcm.monte_carlo(bad, 2, workers=1, ks=(1,), progress=False)
     full = mc["controllers"][vcm.CONTROLLERS[1]]["by_family"]["full"]
     assert full["unstable"] == 2 and full["worst"]["e_M_um"] is None
@@ -213,7 +214,7 @@ def test_named_gain_sets_are_read_on_first_use():
     from darcgen.study import gains
 
     assert gains.DEFAULT_GAINS is gains.gain_sets()["continuous"]
-    assert gains.SAMPLED_GAINS[1] == gains.load_gains()["sampled"][1]
+    assert gains.SAMPLED_GAINS[1] == gains.case_gains(CASES_DIR / "vcm_firmware.toml")[1]
     assert set(gains.ALTERNATIVE_GAINS) == {1, 2, 3}
     with pytest.raises(AttributeError, match="no attribute 'OTHER_GAINS'"):
         gains.OTHER_GAINS  # noqa: B018

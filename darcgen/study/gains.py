@@ -1,37 +1,42 @@
-"""Design constants of the VCM controllers, kept as data, and their parameter vectors P.
+"""Design constants of the VCM controllers, kept as case files, and their parameter vectors P.
 
 The paper's Table 4 does not carry over: it is written for its non-smooth robust terms, in
 seconds, and violates its own Lemma 1 (method.md section 4). darcgen's gains, in ms/um/V, were
 chosen by the procedure in :mod:`darcgen.study.vcm` (module docstring, repeated in
-``report.md``) and live in ``darcgen/data/vcm_gains.toml``: one table per gain set and dynamic
-order k, read on first use by :func:`gain_sets` (also as :data:`DEFAULT_GAINS`,
-:data:`SAMPLED_GAINS` and :data:`ALTERNATIVE_GAINS`).
+``report.md``) and are the ``[gains]`` tables of the shipped case files (:data:`GAIN_CASES`:
+``vcm.toml`` and the files that extend it), so a gain set is written once and is a case the case
+workflow runs as it is. :func:`gain_sets` reads them on first use (also as
+:data:`DEFAULT_GAINS`, :data:`SAMPLED_GAINS` and :data:`ALTERNATIVE_GAINS`).
 """
 
 from __future__ import annotations
 
 import functools
-import tomllib
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..analysis.families import theta_box
-from ..cases import parameters
-from ..exceptions import CaseError, ParameterError
+from ..cases import CASES_DIR, load, parameters
+from ..exceptions import ParameterError
 from ..shape import Shape
 
 __all__ = [
-    "GAINS_PATH",
+    "GAIN_CASES",
     "Gains",
+    "case_gains",
     "gain_sets",
-    "load_gains",
 ]
 
-#: The study's gain sets, shipped inside the package.
-GAINS_PATH: Path = Path(__file__).resolve().parent.parent / "data" / "vcm_gains.toml"
+#: The case files (in darcgen/cases/) of each gain set, one per dynamic order k ([design].k).
+GAIN_CASES: dict[str, tuple[str, ...]] = {
+    "continuous": ("vcm_k0.toml", "vcm.toml", "vcm_k2.toml", "vcm_k3.toml"),
+    "sampled": ("vcm_firmware.toml",),
+    "alternative": ("vcm_alternative_k1.toml", "vcm_alternative_k2.toml",
+                    "vcm_alternative_k3.toml"),
+}  # fmt: skip
 
 Array = NDArray[np.float64]
 
@@ -89,39 +94,27 @@ class Gains:
         return replace(self, **changes)  # type: ignore[arg-type]
 
 
-def load_gains(path: str | Path = GAINS_PATH) -> dict[str, dict[int, Gains]]:
-    """Read gain sets from TOML: ``[<set>.k<k>]`` tables with the fields of :class:`Gains`.
+def case_gains(path: str | Path) -> tuple[int, Gains]:
+    """The dynamic order k and the ``[gains]`` of a case file, as the study's :class:`Gains`.
 
     Raises
     ------
     CaseError
-        Missing or invalid file, a table name that is not ``k<integer>``, or fields that are
-        missing, unknown or of the wrong kind.
+        The case file breaks a rule, or its ``[gains]`` are not in the study's form: real
+        ``observer_poles`` (not ``k_obs``) and ``w_scale`` (not ``w``).
     """
-    path = Path(path)
-    try:
-        with path.open("rb") as fh:
-            data = tomllib.load(fh)
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise CaseError(f"{path}: cannot read gain sets ({exc})") from None
-    names = {f.name for f in fields(Gains)}
-    out: dict[str, dict[int, Gains]] = {}
-    for set_name, tables in data.items():
-        out[set_name] = {}
-        for key, table in tables.items():
-            where = f"{path}: [{set_name}.{key}]"
-            if not (key.startswith("k") and key[1:].isdigit()):
-                raise CaseError(f"{where}: gain tables are named k<dynamic order>, e.g. k1")
-            if set(table) != names:
-                raise CaseError(f"{where}: needs exactly the fields {sorted(names)}, "
-                                f"got {sorted(table)}")  # fmt: skip
-            try:
-                values = {n: float(v) if n in ("w_scale", "delta") else tuple(map(float, v))
-                          for n, v in table.items()}  # fmt: skip
-            except (TypeError, ValueError) as exc:
-                raise CaseError(f"{where}: {exc}") from None
-            out[set_name][int(key[1:])] = Gains(**values)
-    return out
+    case = load(path)
+    written = dict(case.gains)
+    for key, other in (("observer_poles", "k_obs"), ("w_scale", "w")):
+        if key not in written:
+            raise case.error(f"[gains].{other}", f"the VCM study's gain sets give {key} "
+                                                 f"instead")  # fmt: skip
+    poles = written.pop("observer_poles")
+    assert isinstance(poles, tuple)
+    if any(p.imag for p in poles):
+        raise case.error("[gains].observer_poles", "the VCM study's observer poles are real")
+    return case.k, Gains(observer_poles=tuple(float(p.real) for p in poles),
+                         **written)  # type: ignore[arg-type]  # fmt: skip
 
 
 @functools.cache
@@ -132,7 +125,8 @@ def gain_sets() -> dict[str, dict[int, Gains]]:
     ``_step``; the continuous-time sets lose stability when sampled); ``"alternative"``, the
     other side of the Lemma-1 trade-off (continuous time: k = 1 searched without the condition,
     k = 2 and k = 3 with it)."""
-    return load_gains()
+    return {name: dict(case_gains(CASES_DIR / file) for file in files)
+            for name, files in GAIN_CASES.items()}  # fmt: skip
 
 
 #: Module attributes that name one gain set each, read on first access (PEP 562), so importing

@@ -1,6 +1,8 @@
 """The plants of the VCM study: truth and design model, and what inputs they permit.
 
-* :func:`full_model`: the seed's 12th-order model (biproper, non-minimum phase) in ms/um/V.
+* :func:`vcm_full_model`: the seed's 12th-order model (biproper, non-minimum phase) as the
+  shipped case file ``darcgen/cases/vcm.toml`` writes it (s/um/V), the one source of the plant;
+  :func:`full_model` is it in ms/um/V.
 * :func:`design_model`: its order-4 optimal Hankel-norm approximation without feedthrough
   (strictly proper, relative degree 1), the model the controllers are derived for.
 * the uncertain families around them are :mod:`darcgen.analysis.families`.
@@ -13,30 +15,60 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..analysis.metrics import TIME_UNIT_S
+from ..cases import CASES_DIR, load
+from ..exceptions import ParameterError
 from ..plant import canonical_coefficients, scale_time, theta_true
 from ..reduction import hankel_norm, hankel_norm_approx, hankel_singular_values, hinf_norm
-from .paper import vcm_full_model
 
 if TYPE_CHECKING:
     import control
 
 __all__ = [
+    "VCM_CASE",
     "DesignModel",
     "design_model",
     "full_model",
     "input_floor",
+    "vcm_full_model",
 ]
 
 Array = NDArray[np.float64]
 
 #: Order of the design model (the paper's choice: four dominant Hankel singular values).
 DESIGN_ORDER = 4
+
+
+#: The shipped VCM case file: plant, seek, runout, units, box and family of the study.
+VCM_CASE: Path = CASES_DIR / "vcm.toml"
+
+
+def vcm_full_model() -> control.StateSpace:
+    """The seed paper's 12th-order VCM model (Table 1) of :data:`VCM_CASE`, input V, output um,
+    time s.
+
+    Biproper (12 poles, 12 zeros, so ``D = gain``), non-minimum phase, DC gain about
+    +93.6 um/V. The case file's ``[plant]`` comment says how the gain was pinned.
+
+    Raises
+    ------
+    CaseError
+        If the case file is malformed or its ``[plant]`` defines no plant.
+    """
+    import control
+
+    case = load(VCM_CASE)
+    try:
+        sys = case.plant.model()
+    except ParameterError as exc:
+        raise case.error("[plant]", f"does not define a plant: {exc}") from None
+    return control.ss(sys.A, sys.B, sys.C, sys.D, inputs=["u"], outputs=["y"], name="vcm")
 
 
 def full_model() -> control.StateSpace:

@@ -76,7 +76,7 @@ import math
 import os
 import time
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -87,7 +87,7 @@ from ..analysis.families import box_member, perturb_full, theta_box
 from ..analysis.metrics import TIME_UNIT_S, Metrics, Scenario, tracking_metrics
 from ..analysis.montecarlo import Progress, run_jobs, summarize
 from ..build.compiler import find_compiler
-from ..cases import CASES_DIR, load
+from ..cases import load
 from ..certificates import certify
 from ..emit.output import write_file
 from ..exceptions import OutputError, ParameterError
@@ -95,8 +95,8 @@ from ..shape import Shape
 from ..simulate import Controller, SimulationResult, simulate
 from . import report
 from .gains import Gains, gain_sets
-from .paper import paper_scenario, vcm_data
-from .plants import DESIGN_ORDER, DesignModel, design_model, input_floor
+from .paper import paper_data
+from .plants import DESIGN_ORDER, VCM_CASE, DesignModel, design_model, input_floor
 
 if TYPE_CHECKING:
     import control
@@ -116,14 +116,9 @@ CONTROLLERS: dict[int, str] = {0: "ARC", 1: "D-ARC k=1", 2: "D-ARC k=2", 3: "D-A
 DT_CONTINUOUS = 0.005
 #: Sampling period of the sampled-data runs (ms): 25 us, a realistic HDD servo rate.
 TS_SAMPLED = 0.025
-#: Relative perturbation of the full model's resonance frequencies and dampings.
-MODAL_FRACTION = 0.1
 #: Monte Carlo samples per plant family, and the seed of every random draw of the study.
 DEFAULT_SAMPLES = 400
 DEFAULT_SEED = 5
-#: Relative half-width of the parameter box around the design model's theta (all controllers,
-#: and the reduced Monte Carlo family).
-BOX = 0.1
 #: Index of the "Set 1" reduced plant (the table's reduced-model row) in the reduced family.
 SET1 = 0
 _FAMILIES = ("reduced", "full")
@@ -169,25 +164,34 @@ def build_controller(k: int, prefer: str = "c", float_build: bool = False) -> Co
 
 @dataclass(frozen=True)
 class Study:
-    """Plants, scenario and gains of the study (everything a run needs besides the mode)."""
+    """Plants, scenario and gains of the study (everything a run needs besides the mode).
+
+    ``box`` is the relative half-width of the parameter box around the design model's theta
+    (all controllers, and the reduced Monte Carlo family); ``fraction`` the relative
+    perturbation of the full model's resonance frequencies and dampings (the full family).
+    Both are the case file's ([box].relative, [simulation].fraction).
+    """
 
     full: control.StateSpace
     design: DesignModel
     scenario: Scenario
+    box: float
+    fraction: float
     gains: dict[int, Gains] = field(default_factory=lambda: dict(gain_sets()["continuous"]))
-    box: float = BOX
 
     @classmethod
     def default(cls, profile_order: int = 4) -> Study:
         """The study of the shipped case file ``darcgen/cases/vcm.toml`` (truth plant, seek,
         horizon, runout, in internal units) with the continuous-time gains; only the track
         pitch, which a generic case file has no key for, comes from the paper's data."""
-        model = load(CASES_DIR / "vcm.toml").build()
+        model = load(VCM_CASE).build()
         ref, sim, runout = model.reference(), model.simulation(), model.disturbance()
-        pitch = float(vcm_data()["seek"]["track_pitch_um"])
+        pitch = float(paper_data()["seek"]["track_pitch_um"])
         scenario = Scenario(y_f=ref.height, t_f=ref.time, horizon=sim.horizon, track_um=pitch,
                             runout=runout, profile_order=profile_order)  # fmt: skip
-        return cls(model.truth, design_model(model.truth), scenario)
+        (box,) = model.case.box
+        return cls(model.truth, design_model(model.truth), scenario, box,
+                   model.case.simulation.fraction)  # fmt: skip
 
     def shape(self, k: int) -> Shape:
         """Shape of the order-k design (n = 4, rho = 1)."""
@@ -210,7 +214,7 @@ class Study:
         if family == "reduced":
             n = self.design.a.size  # relative degree 1: m = n - 1
             return box_member(*theta_box(self.design.theta, self.box), n, n - 1, rng)
-        return perturb_full(self.full, MODAL_FRACTION, rng)
+        return perturb_full(self.full, self.fraction, rng)
 
 
 # -- one run ------------------------------------------------------------------------------------
@@ -327,8 +331,7 @@ def simulate_case(
 
 @functools.cache
 def _worker_study(gains: tuple[tuple[int, Gains], ...], box: float, profile_order: int) -> Study:
-    base = Study.default(profile_order)
-    return Study(base.full, base.design, base.scenario, dict(gains), box)
+    return replace(Study.default(profile_order), gains=dict(gains), box=box)
 
 
 def _mc_task(
@@ -381,7 +384,7 @@ def monte_carlo(
 
     Families: "reduced" (the design model's structure, theta uniform in the box) and "full"
     (the 12th-order model, resonance frequencies and dampings perturbed by
-    +-:data:`MODAL_FRACTION`). Member i of a family depends only on (seed, family, i), so
+    +-``study.fraction``). Member i of a family depends only on (seed, family, i), so
     results do not depend on the worker count.
 
     Parameters
@@ -435,7 +438,7 @@ def monte_carlo(
         entry = {"k": k, **_summary(mine)}
         entry["by_family"] = {f: _summary([r for r in mine if r["family"] == f]) for f in _FAMILIES}
         controllers[CONTROLLERS[k]] = entry
-    return {"samples": samples, "seed": seed, "modal_fraction": MODAL_FRACTION,
+    return {"samples": samples, "seed": seed, "modal_fraction": study.fraction,
             "box": study.box, "controllers": controllers}  # fmt: skip
 
 
@@ -592,11 +595,12 @@ def run(
 
 
 def _with_gains(study: Study, gains: dict[int, Gains], profile_order: int | None = None) -> Study:
-    """``study`` with other gain sets (and, optionally, another reference profile)."""
+    """``study`` with other gain sets (and, optionally, another reference profile: 3 is the
+    paper's quintic)."""
     scenario = study.scenario
     if profile_order is not None:
-        scenario = paper_scenario(profile_order)
-    return Study(study.full, study.design, scenario, dict(gains), study.box)
+        scenario = replace(scenario, profile_order=profile_order)
+    return replace(study, scenario=scenario, gains=dict(gains))
 
 
 def _tables(study: Study, seed: int) -> tuple[dict[str, Any], dict[tuple[int, str], Case]]:
@@ -620,10 +624,10 @@ def _tables(study: Study, seed: int) -> tuple[dict[str, Any], dict[tuple[int, st
     alternatives = comparison(other, label="alternative", seed=seed)[0]
     for record in alternatives:
         record["certificates"] = _certified(other, record["k"])
-    case = vcm_data()
+    paper = paper_data()
     results = {
         "hankel_singular_values": study.design.hsv.tolist(),
-        "paper_hankel_singular_values": case["hankel_singular_values"]["values"],
+        "paper_hankel_singular_values": paper["hankel_singular_values"]["values"],
         "reduced": _reduction_summary(study),
         "scenario": study.scenario.as_dict()
         | {
@@ -648,7 +652,7 @@ def _tables(study: Study, seed: int) -> tuple[dict[str, Any], dict[tuple[int, st
         "sampled_runs": sampled,
         "variants": variants,
         "alternative_runs": alternatives,
-        "paper_results": case["paper_results"],
+        "paper_results": paper["paper_results"],
         "elapsed_s": 0.0,
     }
     return results, cases
@@ -657,7 +661,7 @@ def _tables(study: Study, seed: int) -> tuple[dict[str, Any], dict[tuple[int, st
 def _floors(study: Study, worst_l2u_plant: control.StateSpace) -> dict[str, float]:
     """:func:`input_floor` at the paper's L2[e] for the table's plants, both profiles, and the
     Monte Carlo plant with the largest L2[u]."""
-    l2e = float(vcm_data()["paper_results"]["set1"]["L2_e_um"])  # the paper's Table 5 "Set 1"
+    l2e = float(paper_data()["paper_results"]["set1"]["L2_e_um"])  # the paper's Table 5 "Set 1"
     sc, quintic = study.scenario, _with_gains(study, {}, profile_order=3).scenario
     floors = {
         f"{label}_{name}": input_floor(plant, ref.reference(1), ref.horizon, l2e)
