@@ -23,7 +23,7 @@ from scipy.integrate import solve_ivp
 
 from darcgen.design import derive
 from darcgen.simulate import simulate
-from darcgen.study.vcm import DT_CONTINUOUS, Study, build_controller
+from darcgen.study.vcm import Study, build_controller
 
 K = 1
 GOAL_C_S = 1.0
@@ -72,7 +72,7 @@ def _baseline(study: Study) -> tuple[object, float, float, int]:
 
     x0 = study.x0(K)
     x0 = np.asarray(build_controller(K).init_chain(x0, 0.0, reference(0.0)[:, 0], None, P))
-    t_eval = np.arange(int(round(sc.horizon / DT_CONTINUOUS)) + 1) * DT_CONTINUOUS
+    t_eval = np.arange(int(round(sc.horizon / study.dt)) + 1) * study.dt
     sol, run = _timed(
         lambda: solve_ivp(
             rhs,
@@ -94,7 +94,7 @@ def _emitted(study: Study, prefer: str) -> tuple[object, float, float]:
     sc = study.scenario
 
     def once():
-        return simulate(study.full, ctl, study.parameters(K), sc.horizon, DT_CONTINUOUS,
+        return simulate(study.full, ctl, study.parameters(K), sc.horizon, study.dt,
                         mode="continuous", reference=sc.reference(study.shape(K).nyr),
                         output_disturbance=sc.runout, x0=study.x0(K))  # fmt: skip
 

@@ -210,6 +210,27 @@ def test_results_json_schema_and_report(tmp_path, capsys):
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temp files left
 
 
+@pytest.mark.parametrize(("change", "rule"), [
+    (("observer_poles = [-5.171, -6.274, -7.378, -8.482]", "k_obs = [1.0, 2.0, 3.0, 4.0]"),
+     "[gains].k_obs: the VCM study's gain sets give observer_poles instead of k_obs"),
+    (("observer_poles = [-5.171, -6.274, -7.378, -8.482]",
+      "observer_poles = [[-5.171, 1.0], -7.378, -8.482]"),
+     "[gains].observer_poles: the VCM study's observer poles are real"),
+    (("w_scale = 1.0 ", "w = [1, 1, 1, 1, 1, 1, 1, 1] "),
+     "[gains].w: the VCM study's gain sets give w_scale instead of w"),
+])  # fmt: skip
+def test_case_gains_refuses_what_the_study_cannot_use(tmp_path, change, rule):
+    from darcgen.exceptions import CaseError
+    from darcgen.study.gains import case_gains
+
+    text = (CASES_DIR / "vcm.toml").read_text()
+    assert change[0] in text
+    (tmp_path / "vcm.toml").write_text(text.replace(change[0], change[1]))
+    with pytest.raises(CaseError) as exc:
+        case_gains(tmp_path / "vcm.toml")
+    assert str(exc.value) == f"vcm.toml: {rule}"
+
+
 def test_named_gain_sets_are_read_on_first_use():
     from darcgen.study import gains
 

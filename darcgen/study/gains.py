@@ -108,7 +108,7 @@ def case_gains(path: str | Path) -> tuple[int, Gains]:
     for key, other in (("observer_poles", "k_obs"), ("w_scale", "w")):
         if key not in written:
             raise case.error(f"[gains].{other}", f"the VCM study's gain sets give {key} "
-                                                 f"instead")  # fmt: skip
+                                                 f"instead of {other}")  # fmt: skip
     poles = written.pop("observer_poles")
     assert isinstance(poles, tuple)
     if any(p.imag for p in poles):

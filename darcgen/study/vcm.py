@@ -55,7 +55,7 @@ What the search found:
 Simulation mode
 ---------------
 The comparison is simulated in continuous time, as the paper's design is stated and judged:
-plant and controller integrated jointly by RK4 at :data:`DT_CONTINUOUS` (5 us; halving it
+plant and controller integrated jointly by RK4 at the case file's dt (5 us; halving it
 changes e_M by under 0.005 um). For k = 0 on the biproper 12th-order model the law is static in
 y, so y = C x + D u(y) is an algebraic loop; the simulator solves it at every RK4 stage and
 would report a failure to converge as an unstable run. For k >= 1 the input is a controller
@@ -112,10 +112,6 @@ __all__ = [
 
 #: Dynamic orders compared, with their names in tables (k = 0 is conventional ARC).
 CONTROLLERS: dict[int, str] = {0: "ARC", 1: "D-ARC k=1", 2: "D-ARC k=2", 3: "D-ARC k=3"}
-#: RK4 step of the continuous-time runs of the comparison (ms).
-DT_CONTINUOUS = 0.005
-#: Sampling period of the sampled-data runs (ms): 25 us, a realistic HDD servo rate.
-TS_SAMPLED = 0.025
 #: Monte Carlo samples per plant family, and the seed of every random draw of the study.
 DEFAULT_SAMPLES = 400
 DEFAULT_SEED = 5
@@ -168,8 +164,10 @@ class Study:
 
     ``box`` is the relative half-width of the parameter box around the design model's theta
     (all controllers, and the reduced Monte Carlo family); ``fraction`` the relative
-    perturbation of the full model's resonance frequencies and dampings (the full family).
-    Both are the case file's ([box].relative, [simulation].fraction).
+    perturbation of the full model's resonance frequencies and dampings (the full family);
+    ``dt`` the RK4 step of the continuous-time runs and ``ts`` the sampling period of the
+    sampled-data runs (ms; 25 us, a realistic HDD servo rate). All are the case file's
+    ([box].relative, [simulation].fraction, dt, ts).
     """
 
     full: control.StateSpace
@@ -177,6 +175,8 @@ class Study:
     scenario: Scenario
     box: float
     fraction: float
+    dt: float
+    ts: float
     gains: dict[int, Gains] = field(default_factory=lambda: dict(gain_sets()["continuous"]))
 
     @classmethod
@@ -190,8 +190,8 @@ class Study:
         scenario = Scenario(y_f=ref.height, t_f=ref.time, horizon=sim.horizon, track_um=pitch,
                             runout=runout, profile_order=profile_order)  # fmt: skip
         (box,) = model.case.box
-        return cls(model.truth, design_model(model.truth), scenario, box,
-                   model.case.simulation.fraction)  # fmt: skip
+        return cls(model.truth, design_model(model.truth), scenario, box, sim.fraction, sim.dt,
+                   sim.ts)  # fmt: skip
 
     def shape(self, k: int) -> Shape:
         """Shape of the order-k design (n = 4, rho = 1)."""
@@ -290,9 +290,9 @@ def simulate_case(
     label : str
         Plant name for the record ("full" or "reduced").
     mode : {"continuous", "sampled"}
-        Continuous: RK4 at :data:`DT_CONTINUOUS` (for k = 0 and the biproper plant the
+        Continuous: RK4 at ``study.dt`` (for k = 0 and the biproper plant the
         simulator solves the algebraic loop at every stage). Sampled: ZOH plant at
-        :data:`TS_SAMPLED`, the controller's emitted ``_step``, ``y_j = C x_j + D u_{j-1}``.
+        ``study.ts``, the controller's emitted ``_step``, ``y_j = C x_j + D u_{j-1}``.
     gains : Gains, optional
         Instead of the study's gains for k.
     record_x : bool
@@ -308,7 +308,7 @@ def simulate_case(
     shape = study.shape(k)
     P = (gains or study.gains[k]).parameters(shape, study.design.theta, study.box)
     x0 = study.x0(k)
-    dt = DT_CONTINUOUS if mode == "continuous" else TS_SAMPLED
+    dt = study.dt if mode == "continuous" else study.ts
     sc = study.scenario
     res = simulate(
         plant,
@@ -639,8 +639,8 @@ def _tables(study: Study, seed: int) -> tuple[dict[str, Any], dict[tuple[int, st
         },
         "simulation": {
             "table_mode": "continuous",
-            "dt_continuous": DT_CONTINUOUS,
-            "ts_sampled": TS_SAMPLED,
+            "dt_continuous": study.dt,
+            "ts_sampled": study.ts,
             "integrator": "RK4",
         },
         "gains": {CONTROLLERS[k]: g.as_dict() for k, g in study.gains.items()},
