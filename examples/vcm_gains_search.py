@@ -26,10 +26,12 @@ from darcgen.design import derive
 from darcgen.evaluate import compile_function
 from darcgen.pipeline import build_controller
 from darcgen.study.gains import Gains, case_gains
+from darcgen.study.paper import paper_data
 from darcgen.study.vcm import Study, simulate_case
 
 TUNE_SEED = 99  # not the Monte Carlo's seed: the validation plants stay unseen
-TARGET = (2.41, 1.82)  # the paper's Set 1: e_M, L2[e] (um)
+_SET1 = paper_data()["paper_results"]["set1"]
+TARGET = (_SET1["e_M_um"], _SET1["L2_e_um"])  # the paper's Set 1: e_M, L2[e] (um)
 
 
 def tuning_set(study: Study) -> list[tuple[str, object]]:

@@ -125,7 +125,7 @@ def test_reduced_family_stays_in_the_box(study):
 def test_input_floor_rules_out_the_papers_voltage_on_the_full_model(study):
     sc = study.scenario
     full = input_floor(study.full, sc.reference(1), sc.horizon, PAPER["set1"]["L2_e_um"])
-    reduced = input_floor(study.design.sys, sc.reference(1), sc.horizon, 1.82)
+    reduced = input_floor(study.design.sys, sc.reference(1), sc.horizon, PAPER["set1"]["L2_e_um"])
     hold = math.sqrt((sc.horizon - sc.t_f) / sc.horizon) * sc.y_f / control.dcgain(study.full)
     assert hold < full  # holding y_f after the seek alone costs this much
     assert reduced < PAPER["set1"]["L2_u_V"] < full
