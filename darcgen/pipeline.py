@@ -27,7 +27,7 @@ __all__ = ["build_controller", "load_controller"]
 log = logging.getLogger(__name__)
 
 #: What :func:`build_controller` and :func:`load_controller` return (both satisfy the simulator's
-#: :class:`~darcgen.simulate.controllers.Controller` protocol).
+#: :class:`~darcgen.simulation.controllers.Controller` protocol).
 Runnable = CController | NumpyController
 
 
@@ -83,7 +83,7 @@ def load_controller(
         shape = npc.shape
     if npc is not None and (c_sources is None or prefer == "numpy"):
         return npc
-    if shape is None:
+    if shape is None or c_sources is None:
         raise ParameterError("a C-only controller needs shape=")
     compiler = cc or find_compiler()
     if compiler is None:

@@ -62,8 +62,8 @@ STATUS_TEXT = {
 class HarnessInput:
     """Numbers that fully describe one closed-loop run (the harness's interface).
 
-    Built by :func:`darcgen.simulate.simulate`; the C harness and the Python loop of
-    :mod:`darcgen.simulate` take exactly this, so the two engines cannot drift apart.
+    Built by :func:`darcgen.simulation.simulate`; the C harness and the Python loop of
+    :mod:`darcgen.simulation` take exactly this, so the two engines cannot drift apart.
 
     Attributes
     ----------
@@ -288,7 +288,7 @@ class CController:
         s = self._shape
         xv = self._vec(x, s.nx, "x")
         yrv = self._vec(yr, s.nyr, "yr")
-        qv = self._vec(q, s.nq, "q") if s.nq else None
+        qv = self._vec(q, s.nq, "q") if s.nq and q is not None else None
         pv = self._vec(P, s.np, "P")
         return xv, yrv, qv, pv
 
@@ -356,7 +356,7 @@ class CController:
 
     # -- the harness fast path -------------------------------------------------------------------
     def run_harness(self, spec: HarnessInput) -> HarnessRun:
-        """Run a whole closed loop in C (one call); the fast path of :mod:`darcgen.simulate`.
+        """Run a whole closed loop in C (one call); the fast path of :mod:`darcgen.simulation`.
 
         Sampled mode: ``y_j = C xp_j + D u_{j-1} + w_j``; ``<name>_step`` gives ``u_j`` and
         advances x; ``xp_{j+1} = Ad xp_j + Bd u_j``.  Continuous mode: RK4 of plant and
@@ -399,7 +399,7 @@ class CController:
             ],
             dtype=np.dtype(ctypes.c_long),
         )  # fmt: skip
-        tol = 64.0 * float(np.finfo(self.dtype).eps)
+        tol = 64.0 * float(np.finfo(np.float32 if self.dtype == np.float32 else np.float64).eps)
         dopt = np.array([spec.dt, spec.max_abs, spec.u_prev, tol], dtype=np.float64)
         nrec = spec.steps // rec + 1
         y_o, u_o = np.zeros(nrec), np.zeros(nrec)

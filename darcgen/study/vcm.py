@@ -92,7 +92,7 @@ from ..certificates import certify
 from ..emit.output import write_file
 from ..exceptions import OutputError, ParameterError
 from ..shape import Shape
-from ..simulate import Controller, SimulationResult, simulate
+from ..simulation import Controller, SimulationResult, simulate
 from . import report
 from .gains import Gains, gain_sets
 from .paper import paper_data
@@ -152,7 +152,7 @@ def build_controller(k: int, prefer: str = "c", float_build: bool = False) -> Co
         The compiler rejects the emitted C (a bug, never hidden by a fallback).
     """
     return pipeline.build_controller(Shape(DESIGN_ORDER, 1, k), f"vcm_k{k}",
-                                     float_build=float_build, prefer=prefer)  # fmt: skip
+                                     float_build=float_build, prefer=prefer)
 
 
 # -- the study's fixed data ---------------------------------------------------------------------
