@@ -15,15 +15,16 @@ from darcgen.analysis.families import box_member, perturb_full, scale_modes, the
 from darcgen.analysis.metrics import tracking_metrics
 from darcgen.analysis.references import RestToRest
 from darcgen.build.compiler import find_compiler
+from darcgen.cases import CASES_DIR
 from darcgen.cli import vcm as vcm_command
 from darcgen.exceptions import ParameterError
 from darcgen.study import vcm
 from darcgen.study.gains import gain_sets
-from darcgen.study.paper import vcm_data
+from darcgen.study.paper import paper_data
 from darcgen.study.plants import input_floor
 
 SCENARIO = vcm.Study.default().scenario
-PAPER = vcm_data()["paper_results"]
+PAPER = paper_data()["paper_results"]
 
 
 @pytest.fixture(scope="module")
@@ -124,7 +125,7 @@ def test_reduced_family_stays_in_the_box(study):
 def test_input_floor_rules_out_the_papers_voltage_on_the_full_model(study):
     sc = study.scenario
     full = input_floor(study.full, sc.reference(1), sc.horizon, PAPER["set1"]["L2_e_um"])
-    reduced = input_floor(study.design.sys, sc.reference(1), sc.horizon, 1.82)
+    reduced = input_floor(study.design.sys, sc.reference(1), sc.horizon, PAPER["set1"]["L2_e_um"])
     hold = math.sqrt((sc.horizon - sc.t_f) / sc.horizon) * sc.y_f / control.dcgain(study.full)
     assert hold < full  # holding y_f after the seek alone costs this much
     assert reduced < PAPER["set1"]["L2_u_V"] < full
@@ -157,7 +158,7 @@ def test_unstable_configuration_is_reported_not_raised(study):
     record = case.record(study.scenario)
     assert record["stable"] is False and record["e_M_um"] is None
     assert 0.0 < record["diverged_at_s"] < 0.020
-    bad = vcm.Study(study.full, study.design, study.scenario, {1: wild})
+    bad = dataclasses.replace(study, gains={1: wild})
     mc = vcm.monte_carlo(bad, 2, workers=1, ks=(1,), progress=False)
     full = mc["controllers"][vcm.CONTROLLERS[1]]["by_family"]["full"]
     assert full["unstable"] == 2 and full["worst"]["e_M_um"] is None
@@ -209,11 +210,32 @@ def test_results_json_schema_and_report(tmp_path, capsys):
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temp files left
 
 
+@pytest.mark.parametrize(("change", "rule"), [
+    (("observer_poles = [-5.171, -6.274, -7.378, -8.482]", "k_obs = [1.0, 2.0, 3.0, 4.0]"),
+     "[gains].k_obs: the VCM study's gain sets give observer_poles instead of k_obs"),
+    (("observer_poles = [-5.171, -6.274, -7.378, -8.482]",
+      "observer_poles = [[-5.171, 1.0], -7.378, -8.482]"),
+     "[gains].observer_poles: the VCM study's observer poles are real"),
+    (("w_scale = 1.0 ", "w = [1, 1, 1, 1, 1, 1, 1, 1] "),
+     "[gains].w: the VCM study's gain sets give w_scale instead of w"),
+])  # fmt: skip
+def test_case_gains_refuses_what_the_study_cannot_use(tmp_path, change, rule):
+    from darcgen.exceptions import CaseError
+    from darcgen.study.gains import case_gains
+
+    text = (CASES_DIR / "vcm.toml").read_text()
+    assert change[0] in text
+    (tmp_path / "vcm.toml").write_text(text.replace(change[0], change[1]))
+    with pytest.raises(CaseError) as exc:
+        case_gains(tmp_path / "vcm.toml")
+    assert str(exc.value) == f"vcm.toml: {rule}"
+
+
 def test_named_gain_sets_are_read_on_first_use():
     from darcgen.study import gains
 
     assert gains.DEFAULT_GAINS is gains.gain_sets()["continuous"]
-    assert gains.SAMPLED_GAINS[1] == gains.load_gains()["sampled"][1]
+    assert gains.SAMPLED_GAINS[1] == gains.case_gains(CASES_DIR / "vcm_firmware.toml")[1]
     assert set(gains.ALTERNATIVE_GAINS) == {1, 2, 3}
     with pytest.raises(AttributeError, match="no attribute 'OTHER_GAINS'"):
         gains.OTHER_GAINS  # noqa: B018
