@@ -463,7 +463,7 @@ def hankel_norm_approx(
 
 
 def reduce(
-    sys: Any, order: int, method: Literal["hankel", "balanced"] = "hankel", **options: Any
+    sys: Any, order: int, method: str = "hankel", **options: Any
 ) -> control.StateSpace:
     """Reduce a stable model to ``order`` states.
 

@@ -13,7 +13,7 @@ import math
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -77,7 +77,7 @@ class Plant:
         if self.form == "modal":
             return modal_sum(v["residues"], v["omegas"], v["zetas"])
         if self.form == "zpk":
-            return from_zpk(v["zeros"], v["poles"], v["gain"])
+            return from_zpk(v["zeros"], v["poles"], float(cast(float, v["gain"])))
         num, den = (np.trim_zeros(np.asarray(v[k], float), "f") for k in ("num", "den"))
         if num.size == 0 or den.size == 0:
             raise CaseError("num and den must have a nonzero coefficient")
@@ -157,7 +157,7 @@ class Case:
     k: int
     basis: BasisSpec | None
     box: tuple[float, ...]  # (relative,) or theta_min + theta_max
-    gains: tuple[tuple[str, tuple[float, ...] | float], ...]
+    gains: tuple[tuple[str, tuple[complex, ...] | tuple[float, ...] | float], ...]
     reference: Reference
     disturbance: Runout | None
     simulation: Simulation

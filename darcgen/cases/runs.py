@@ -66,7 +66,7 @@ def metrics(model: Model, res: SimulationResult) -> dict[str, float | None]:
               "e_F": m["e_F_um"], "u_max": m["u_max_V"],
               "runout_attenuation": m["runout_attenuation"]}  # fmt: skip
     scale = {"output": model.units.output_factor, "input": model.units.input_factor, None: 1.0}
-    return {k: _finite(v / scale[METRICS[k]]) for k, v in values.items()}
+    return {k: None if v is None else _finite(v / scale[METRICS[k]]) for k, v in values.items()}
 
 
 def _finite(x: float | None) -> float | None:
@@ -106,7 +106,7 @@ def _sample(index: int) -> dict[str, Any]:
     model: Model = _WORKER["model"]
     plant = model.plant_sample(index)
     res = run(model, plant)
-    row = {"index": index, "stable": bool(res.stable), "message": res.message,
+    row: dict[str, Any] = {"index": index, "stable": bool(res.stable), "message": res.message,
            **metrics(model, res)}  # fmt: skip
     if _WORKER["float"]:
         row["float"] = float_run(model, row, plant)

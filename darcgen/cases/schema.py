@@ -193,13 +193,13 @@ class _Table:
         value = self.get(key, default)
         if not isinstance(value, list):
             raise self.error(key, f"must be a list of [a, b] pairs, got {_kind(value)}")
-        out = []
+        out: list[tuple[float, float]] = []
         for i, item in enumerate(value):
             if not isinstance(item, list) or len(item) != 2:
                 raise self.error(f"{key}[{i}]", f"must be an [a, b] pair, got {_kind(item)}")
-            out.append(tuple(self._check_number(f"{key}[{i}]", v, None, True, None)
-                             for v in item))  # fmt: skip
-        return tuple(out)  # type: ignore[return-value]
+            a, b = (self._check_number(f"{key}[{i}]", v, None, True, None) for v in item)
+            out.append((a, b))
+        return tuple(out)
 
     def roots(self, key: str, default: Any = _MISSING) -> tuple[complex, ...]:
         """Roots written as numbers (real) or [re, im] pairs (im != 0: a conjugate pair)."""
@@ -463,8 +463,8 @@ def _box(t: _Table) -> tuple[float, ...]:
     return lo + hi
 
 
-def _gains(t: _Table) -> tuple[tuple[str, tuple[float, ...] | float], ...]:
-    out: dict[str, tuple[float, ...] | float] = {}
+def _gains(t: _Table) -> tuple[tuple[str, tuple[complex, ...] | tuple[float, ...] | float], ...]:
+    out: dict[str, tuple[complex, ...] | tuple[float, ...] | float] = {}
     for one, other in (("observer_poles", "k_obs"), ("w", "w_scale")):
         if t.has(one) == t.has(other):
             raise t.error(one, f"give exactly one of {one} and {other}")

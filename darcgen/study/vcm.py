@@ -90,7 +90,7 @@ from ..build.compiler import find_compiler
 from ..cases import load
 from ..certificates import certify
 from ..emit.output import write_file
-from ..exceptions import OutputError, ParameterError
+from ..exceptions import CaseError, OutputError, ParameterError
 from ..shape import Shape
 from ..simulation import Controller, SimulationResult, simulate
 from . import report
@@ -186,6 +186,8 @@ class Study:
         pitch, which a generic case file has no key for, comes from the paper's data."""
         model = load(VCM_CASE).build()
         ref, sim, runout = model.reference(), model.simulation(), model.disturbance()
+        if runout is None:
+            raise CaseError(f"{VCM_CASE}: the VCM study needs the case's [disturbance] (runout)")
         pitch = float(paper_data()["seek"]["track_pitch_um"])
         scenario = Scenario(y_f=ref.height, t_f=ref.time, horizon=sim.horizon, track_um=pitch,
                             runout=runout, profile_order=profile_order)  # fmt: skip
