@@ -45,8 +45,9 @@ def test_find_compiler_returns_none_without_any(monkeypatch):
 
 def test_compile_and_cache_reuse(tmp_path, monkeypatch, requires_cc):
     lib = compile_shared(HELLO, "hello", cache=tmp_path)
-    assert lib.parent == tmp_path and lib.exists()
-    assert [p.name for p in tmp_path.iterdir()] == [lib.name]  # no temporary build left over
+    assert lib.parent.parent == tmp_path and lib.exists()
+    assert [p.name for p in tmp_path.iterdir()] == [lib.parent.name]  # no temporary build left
+    assert sorted(p.name for p in lib.parent.iterdir()) == [lib.name, "sha256"]
     import ctypes
 
     assert ctypes.CDLL(str(lib)).hello_answer() == 42

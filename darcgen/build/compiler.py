@@ -4,21 +4,32 @@ Three kinds of build exist (a shared library for ctypes, a standalone driver exe
 Cortex-M4F object file); all of them go through :func:`run_compiler`, so a compiler that cannot
 be started or rejects the code is reported the same way, and every flag set lives here.
 Shared libraries land in a content-addressed cache (:func:`compile_shared`), so an unchanged
-design is compiled once per machine and concurrent builds cannot corrupt it.
+design is compiled once per machine.  The cache is code that will run, so it trusts nothing it
+finds: the directory must be private to the user, and an entry is loaded only from a file
+descriptor whose bytes match the digest written with it (:func:`load_shared`); anything else is
+discarded and rebuilt.  A build is atomic and leaves no temporaries, even when interrupted.
 """
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import hashlib
+import hmac
 import logging
 import os
 import re
+import secrets
 import shlex
 import shutil
+import signal
+import stat
 import subprocess
 import sys
 import tempfile
-from collections.abc import Iterable, Mapping, Sequence
+import threading
+import time
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 
 from ..exceptions import CompilerError
@@ -32,6 +43,7 @@ __all__ = [
     "cache_dir",
     "compile_shared",
     "find_compiler",
+    "load_shared",
     "read_sources",
     "run_compiler",
     "write_sources",
@@ -76,7 +88,7 @@ ARM_FLAGS: tuple[str, ...] = (
 FLOAT_MACRO = "DARCGEN_FLOAT"
 
 #: Bumped whenever the cache layout or the harness changes meaning, to invalidate old entries.
-_CACHE_VERSION = "1"
+_CACHE_VERSION = "2"
 
 _CANDIDATES = ("gcc", "clang", "cc")
 
@@ -172,12 +184,56 @@ def _lib_suffix() -> str:
 
 
 def _run_compiler(cmd: list[str], cwd: Path) -> subprocess.CompletedProcess[str]:
-    """The one place a compiler process is started (tests patch it to prove cache hits)."""
-    return subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, check=False)
+    """The one place a compiler process is started (tests patch it to prove cache hits).
+
+    The compiler gets a process group of its own, so an interrupt kills it together with the
+    processes it starts (cc1, as, ld), not only the driver, and none of them is left writing
+    into a directory that is being removed.
+    """
+    with subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                          text=True, start_new_session=True) as proc:  # fmt: skip
+        try:
+            out, err = proc.communicate()
+        except BaseException:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+            raise
+    return subprocess.CompletedProcess(cmd, proc.returncode, out, err)
+
+
+class _Terminated(SystemExit):
+    """SIGTERM as an exception, so a build unwinds (compiler killed, temporaries removed) and
+    the process then exits with the shell's status for it, 128 + SIGTERM."""
+
+
+def _raise_terminated(signum: int, frame: object) -> None:
+    raise _Terminated(128 + signum)
+
+
+@contextlib.contextmanager
+def _sigterm_unwinds() -> Iterator[None]:
+    """Turn SIGTERM into :class:`_Terminated` while a build runs.
+
+    Only where SIGTERM has its default action (which kills without running ``finally``) and
+    only in the main thread (the one Python runs handlers in); a handler the program set stays.
+    """
+    if (threading.current_thread() is not threading.main_thread()
+            or signal.getsignal(signal.SIGTERM) != signal.SIG_DFL):  # fmt: skip
+        yield
+        return
+    signal.signal(signal.SIGTERM, _raise_terminated)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def run_compiler(cc: str, args: Sequence[str], cwd: Path, what: str) -> str:
     """Run compiler ``cc`` (a command line, e.g. ``"ccache gcc"``) with ``args`` in ``cwd``.
+
+    SIGTERM and SIGINT while it runs kill the compiler's whole process group and unwind the
+    caller (SIGTERM as ``SystemExit(143)``), so its temporaries are removed.
 
     Returns
     -------
@@ -192,7 +248,8 @@ def run_compiler(cc: str, args: Sequence[str], cwd: Path, what: str) -> str:
     """
     cmd = [*shlex.split(cc), *args]
     try:
-        proc = _run_compiler(cmd, cwd)
+        with _sigterm_unwinds():
+            proc = _run_compiler(cmd, cwd)
     except OSError as exc:
         raise CompilerError(f"cannot run C compiler {cc!r}: {exc}") from exc
     if proc.returncode != 0:
@@ -213,50 +270,205 @@ def write_sources(files: Mapping[str, str], workdir: str | os.PathLike[str]) -> 
     return work
 
 
-def compile_shared(
+# -- the verified cache -------------------------------------------------------------------------
+
+_FIX = "set DARCGEN_CACHE to a directory you own that only you can write"
+#: The file beside the library, in each entry, that holds its digest.
+_DIGEST_FILE = "sha256"
+#: Temporaries older than this are left by a build killed with SIGKILL and are swept away.
+_STALE_SECONDS = 3600.0
+#: Opened without following a symlink, and without blocking on a planted FIFO.
+_OPEN_FLAGS = os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC
+
+
+class _BadEntry(Exception):
+    """Why a cache entry must not be loaded (it is discarded and rebuilt)."""
+
+
+def _unsafe(st: os.stat_result, kind: Callable[[int], bool], what: str) -> str | None:
+    """Why a cache directory or file with status ``st`` must not be trusted, or None.
+
+    Anyone who can write it (another user, a group) could make this process run their code.
+    """
+    if stat.S_ISLNK(st.st_mode):
+        return "is a symlink"
+    if not kind(st.st_mode):
+        return f"is not a {what}"
+    if st.st_uid != os.geteuid():
+        return f"is owned by uid {st.st_uid}, not by you (uid {os.geteuid()})"
+    if st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
+        return f"is group or world writable (mode {stat.S_IMODE(st.st_mode):04o})"
+    return None
+
+
+def _private_dir(root: Path) -> Path:
+    """Create the cache directory ``root`` with mode 0700, or check that an existing one is
+    private; one that is not is refused, not repaired (its contents cannot be trusted)."""
+    try:
+        root.parent.mkdir(parents=True, exist_ok=True)
+        with contextlib.suppress(FileExistsError):
+            os.mkdir(root, 0o700)
+        st = os.lstat(root)
+    except OSError as exc:
+        raise CompilerError(f"cannot create the cache directory {root} ({exc.strerror}): "
+                            f"{_FIX}") from exc  # fmt: skip
+    why = _unsafe(st, stat.S_ISDIR, "directory")
+    if why:
+        raise CompilerError(f"cache directory {root} {why}: {_FIX}")
+    return root
+
+
+def _digest(entry: str, data: bytes) -> bytes:
+    """The digest of a library's bytes, bound to its entry so an entry cannot be swapped in for
+    another design's."""
+    return hashlib.sha256(entry.encode() + b"\0" + data).hexdigest().encode()
+
+
+def _read_private(name: str, dir_fd: int) -> tuple[int, bytes]:
+    """Open ``name`` in the directory ``dir_fd`` as a private regular file: (descriptor, bytes)."""
+    try:
+        fd = os.open(name, _OPEN_FLAGS, dir_fd=dir_fd)
+    except OSError as exc:
+        raise _BadEntry(f"{name}: {exc.strerror}") from exc
+    try:
+        why = _unsafe(os.fstat(fd), stat.S_ISREG, "regular file")
+        if why:
+            raise _BadEntry(f"{name} {why}")
+        chunks = []
+        while chunk := os.read(fd, 1 << 20):
+            chunks.append(chunk)
+    except BaseException:
+        os.close(fd)
+        raise
+    return fd, b"".join(chunks)
+
+
+def _verified(entry: Path, lib: str) -> int:
+    """A descriptor of the library of ``entry`` whose bytes match the entry's digest.
+
+    Every check is made on descriptors opened without following symlinks, so the file checked
+    is the file whose descriptor is returned.
+    """
+    try:
+        dir_fd = os.open(entry, _OPEN_FLAGS | os.O_DIRECTORY)
+    except OSError as exc:  # a symlink, a plain file, ...
+        raise _BadEntry(f"not a directory ({exc.strerror})") from exc
+    try:
+        why = _unsafe(os.fstat(dir_fd), stat.S_ISDIR, "directory")
+        if why:
+            raise _BadEntry(why)
+        fd, data = _read_private(lib, dir_fd)
+        try:
+            digest_fd, recorded = _read_private(_DIGEST_FILE, dir_fd)
+            os.close(digest_fd)
+            if not hmac.compare_digest(recorded.strip(), _digest(entry.name, data)):
+                raise _BadEntry(f"{lib} does not match its digest")
+        except BaseException:
+            os.close(fd)
+            raise
+    finally:
+        os.close(dir_fd)
+    return fd
+
+
+def _open_entry(entry: Path, lib: str) -> int | None:
+    """The verified descriptor of the entry's library; None when there is none, after a bad
+    entry has been discarded (so a corrupt or planted entry heals on the rebuild)."""
+    if not os.path.lexists(entry):
+        return None
+    try:
+        return _verified(entry, lib)
+    except _BadEntry as exc:
+        log.warning("cache entry %s is discarded and rebuilt: %s", entry, exc)
+    trash = entry.with_name(f".trash-{secrets.token_hex(8)}")
+    try:
+        os.rename(entry, trash)  # one atomic step: no reader sees a half-deleted entry
+    except FileNotFoundError:
+        return None
+    except OSError as exc:
+        raise CompilerError(f"cannot remove the bad cache entry {entry} ({exc.strerror}): "
+                            f"{_FIX}") from exc  # fmt: skip
+    _remove(trash)
+    return None
+
+
+def _remove(path: Path) -> None:
+    if stat.S_ISDIR(os.lstat(path).st_mode):
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        os.unlink(path)
+
+
+def _sweep(root: Path) -> None:
+    """Remove the temporaries of builds killed with SIGKILL (the only exit without cleanup)."""
+    now = time.time()
+    for path in root.iterdir():
+        if path.name.startswith((".build-", ".trash-")):
+            with contextlib.suppress(OSError):
+                if now - path.lstat().st_mtime > _STALE_SECONDS:
+                    _remove(path)
+
+
+def _fsync(path: Path, flags: int = os.O_RDONLY) -> None:
+    fd = os.open(path, flags)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _build(files: Mapping[str, str], name: str, cc: str, flags: Sequence[str], entry: Path,
+           lib: str) -> int:  # fmt: skip
+    """Compile into a private temporary directory beside ``entry`` and rename it into place.
+
+    The temporary directory is removed on every exit, SIGTERM and Ctrl-C included.  Two
+    builders of one entry are safe: the rename of a directory onto a complete entry fails, and
+    the loser loads the winner's entry.
+    """
+    root = entry.parent
+    _sweep(root)
+    with _sigterm_unwinds():
+        build = Path(tempfile.mkdtemp(prefix=".build-", dir=root))
+        try:
+            staged = build / "entry"
+            staged.mkdir(mode=0o700)
+            c_files = sorted(f for f in files if f.endswith(".c"))
+            out = os.path.join("..", staged.name, lib)
+            run_compiler(cc, [*flags, "-fPIC", "-shared", "-o", out, *c_files, "-lm"],
+                         write_sources(files, build / "src"), name)  # fmt: skip
+            if not (staged / lib).is_file():
+                raise CompilerError(f"C compiler {cc!r} wrote no library for {name}")
+            os.chmod(staged / lib, 0o700)
+            _fsync(staged / lib)
+            fd = os.open(staged / _DIGEST_FILE, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+            try:
+                os.write(fd, _digest(entry.name, (staged / lib).read_bytes()) + b"\n")
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+            _fsync(staged)
+            for _ in range(3):
+                with contextlib.suppress(OSError):  # a concurrent builder's entry is there
+                    os.rename(staged, entry)
+                found = _open_entry(entry, lib)
+                if found is not None:
+                    _fsync(root)
+                    return found
+            raise CompilerError(f"cannot install the cache entry {entry}: {_FIX}")
+        finally:
+            shutil.rmtree(build, ignore_errors=True)
+
+
+def _cached_library(
     sources: Mapping[str, str] | Iterable[str | os.PathLike[str]],
     name: str,
-    cc: str | None = None,
-    flags: Sequence[str] = DEFAULT_FLAGS,
-    float_build: bool = False,
-    *,
-    cache: str | os.PathLike[str] | None = None,
-) -> Path:
-    """Compile C sources into a shared library in the content-addressed cache.
-
-    The library's file name carries the sha256 of everything that determines its bytes (source
-    names and texts, compiler identity, flags, float build), so a cache hit needs no compiler and
-    a changed design can never load a stale library.  The compiler writes into a private
-    temporary directory and the result is moved into place with :func:`os.replace`, so readers
-    and concurrent builders only ever see complete libraries.
-
-    Parameters
-    ----------
-    sources
-        ``{filename: text}`` (headers included so that ``#include "name.h"`` resolves), or paths
-        to the files.  Every ``.c`` file is compiled; other files are only made available.
-    name
-        Library base name (``<name>-<hash>.so``).
-    cc
-        Compiler command; default :func:`find_compiler`.
-    flags
-        Compiler flags; ``-fPIC -shared -o <out> ... -lm`` are always added.
-    float_build
-        Define ``DARCGEN_FLOAT`` so the code is built with ``float`` as its real type.
-    cache
-        Cache directory; default :func:`cache_dir`.
-
-    Returns
-    -------
-    pathlib.Path
-        The shared library.
-
-    Raises
-    ------
-    CompilerError
-        No compiler, unreadable sources, or the compiler rejected the code (the message holds the
-        compiler's first error line; ``exc.stderr`` holds its whole output).
-    """
+    cc: str | None,
+    flags: Sequence[str],
+    float_build: bool,
+    cache: str | os.PathLike[str] | None,
+) -> tuple[Path, int]:
+    """The library of these sources in the cache (built when missing or bad), and a verified
+    descriptor of it."""
     if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", name):
         raise CompilerError(f"library name {name!r} must be a C identifier")
     files = read_sources(sources)
@@ -271,24 +483,125 @@ def compile_shared(
         digest.update(b"\0\1")
     for fname in sorted(files):
         digest.update(fname.encode() + b"\0" + files[fname].encode() + b"\0\1")
-    root = Path(cache) if cache is not None else cache_dir()
-    target = root / f"{name}-{digest.hexdigest()[:32]}{_lib_suffix()}"
-    if target.exists():
-        return target
+    root = _private_dir(Path(cache) if cache is not None else cache_dir())
+    entry = root / f"{name}-{digest.hexdigest()[:32]}"
+    lib = name + _lib_suffix()
+    fd = _open_entry(entry, lib)
+    if fd is None:
+        fd = _build(files, name, cc, all_flags, entry, lib)
+    return entry / lib, fd
 
-    root.mkdir(parents=True, exist_ok=True)
-    build = Path(tempfile.mkdtemp(prefix=f".build-{name}-", dir=root))
+
+def compile_shared(
+    sources: Mapping[str, str] | Iterable[str | os.PathLike[str]],
+    name: str,
+    cc: str | None = None,
+    flags: Sequence[str] = DEFAULT_FLAGS,
+    float_build: bool = False,
+    *,
+    cache: str | os.PathLike[str] | None = None,
+) -> Path:
+    """Compile C sources into a shared library in the content-addressed cache.
+
+    The entry's name carries the sha256 of everything that determines the library's bytes
+    (source names and texts, compiler identity, flags, float build), so a cache hit needs no
+    compiler and a changed design can never load a stale library.  The entry is a directory
+    holding the library and the digest of its bytes; an entry that is not a private directory,
+    holds a symlink or a file of someone else's, or whose library does not match its digest is
+    discarded and rebuilt.  To run the library, use :func:`load_shared`, which loads what it
+    checked.
+
+    Parameters
+    ----------
+    sources
+        ``{filename: text}`` (headers included so that ``#include "name.h"`` resolves), or paths
+        to the files.  Every ``.c`` file is compiled; other files are only made available.
+    name
+        Library base name (``<name>-<hash>/<name>.so``).
+    cc
+        Compiler command; default :func:`find_compiler`.
+    flags
+        Compiler flags; ``-fPIC -shared -o <out> ... -lm`` are always added.
+    float_build
+        Define ``DARCGEN_FLOAT`` so the code is built with ``float`` as its real type.
+    cache
+        Cache directory; default :func:`cache_dir`.  It must be owned by the user and writable
+        by nobody else; it is created with mode 0700.
+
+    Returns
+    -------
+    pathlib.Path
+        The shared library.
+
+    Raises
+    ------
+    CompilerError
+        No compiler, unreadable sources, the compiler rejected the code (the message holds the
+        compiler's first error line; ``exc.stderr`` holds its whole output), or a cache
+        directory that is a symlink, someone else's, or writable by others.
+    """
+    path, fd = _cached_library(sources, name, cc, flags, float_build, cache)
+    os.close(fd)
+    return path
+
+
+def load_shared(
+    sources: Mapping[str, str] | Iterable[str | os.PathLike[str]],
+    name: str,
+    cc: str | None = None,
+    flags: Sequence[str] = DEFAULT_FLAGS,
+    float_build: bool = False,
+    *,
+    cache: str | os.PathLike[str] | None = None,
+) -> ctypes.CDLL:
+    """Compile (or fetch from the cache, see :func:`compile_shared`) and load a shared library.
+
+    The library's descriptor stays open from the digest check until it is loaded, and the
+    loaded path must still name that file, so nothing swapped in after the check runs (only
+    someone who can already write the private cache directory could try).
+
+    Parameters
+    ----------
+    sources
+        ``{filename: text}`` (headers included so that ``#include "name.h"`` resolves), or paths
+        to the files.  Every ``.c`` file is compiled; other files are only made available.
+    name
+        Library base name (``<name>-<hash>/<name>.so``).
+    cc
+        Compiler command; default :func:`find_compiler`.
+    flags
+        Compiler flags; ``-fPIC -shared -o <out> ... -lm`` are always added.
+    float_build
+        Define ``DARCGEN_FLOAT`` so the code is built with ``float`` as its real type.
+    cache
+        Cache directory; default :func:`cache_dir`.  It must be owned by the user and writable
+        by nobody else; it is created with mode 0700.
+
+    Returns
+    -------
+    ctypes.CDLL
+        The loaded library.
+
+    Raises
+    ------
+    CompilerError
+        No compiler, unreadable sources, the compiler rejected the code (the message holds the
+        compiler's first error line; ``exc.stderr`` holds its whole output), or a cache
+        directory that is a symlink, someone else's, or writable by others.
+    """
+    path, fd = _cached_library(sources, name, cc, flags, float_build, cache)
     try:
-        write_sources(files, build)
-        out = build / f"out{_lib_suffix()}"
-        c_files = sorted(f for f in files if f.endswith(".c"))
-        run_compiler(cc, [*all_flags, "-fPIC", "-shared", "-o", out.name, *c_files, "-lm"],
-                     build, name)  # fmt: skip
-        if not out.exists():
-            raise CompilerError(f"C compiler {cc!r} wrote no library for {name}")
-        os.replace(out, target)
+        try:
+            library = ctypes.CDLL(str(path))
+        except OSError as exc:
+            raise CompilerError(f"cannot load the compiled library {path}: {exc}") from exc
+        checked = os.fstat(fd)
+        try:
+            loaded = os.stat(path)
+        except OSError:
+            loaded = None
+        if loaded is None or (checked.st_dev, checked.st_ino) != (loaded.st_dev, loaded.st_ino):
+            raise CompilerError(f"cache entry {path} changed while it was loaded: {_FIX}")
     finally:
-        shutil.rmtree(build, ignore_errors=True)
-    return target
-
-
+        os.close(fd)
+    return library

@@ -22,7 +22,7 @@ from numpy.typing import ArrayLike
 from ..emit.core import render_template
 from ..exceptions import CompilerError, ParameterError, ShapeError
 from ..shape import Shape
-from .compiler import DEFAULT_FLAGS, compile_shared, read_sources
+from .compiler import DEFAULT_FLAGS, load_shared, read_sources
 
 __all__ = [
     "CController",
@@ -167,7 +167,8 @@ class CController:
     Raises
     ------
     CompilerError
-        The library lacks the ``<name>_`` API, or its real type contradicts ``float_build``.
+        The library cannot be loaded, lacks the ``<name>_`` API, or its real type contradicts
+        ``float_build``.
     ShapeError
         The compiled sizes differ from ``shape``.
     """
@@ -180,7 +181,13 @@ class CController:
         *,
         float_build: bool | None = None,
     ) -> None:
-        self.lib = library if isinstance(library, ctypes.CDLL) else ctypes.CDLL(str(library))
+        if isinstance(library, ctypes.CDLL):
+            self.lib = library
+        else:
+            try:
+                self.lib = ctypes.CDLL(str(library))
+            except OSError as exc:
+                raise CompilerError(f"cannot load the library {library}: {exc}") from exc
         self._shape = shape
         self.name = name
         try:
@@ -240,20 +247,20 @@ class CController:
         Parameters
         ----------
         sources
-            The design's ``<name>.h`` and ``<name>.c`` (see :func:`compile_shared`).
+            The design's ``<name>.h`` and ``<name>.c`` (see :func:`.compiler.load_shared`).
         shape
             The design's shape.
         name
             The C prefix; default: the stem of the single ``.h`` file among the sources.
         cc, flags, float_build, cache
-            As for :func:`compile_shared`.
+            As for :func:`.compiler.load_shared`.
         harness
             Link in :func:`harness_source` (needed for the fast closed-loop runs).
 
         Raises
         ------
         CompilerError, ShapeError
-            As for :func:`compile_shared` and :class:`CController`.
+            As for :func:`.compiler.load_shared` and :class:`CController`.
         """
         files = read_sources(sources)
         if name is None:
@@ -263,8 +270,8 @@ class CController:
             name = headers[0][:-2]
         if harness:
             files[f"{name}_harness.c"] = harness_source(name)
-        path = compile_shared(files, name, cc=cc, flags=flags, float_build=float_build, cache=cache)
-        return cls(path, shape, name, float_build=float_build)
+        library = load_shared(files, name, cc=cc, flags=flags, float_build=float_build, cache=cache)
+        return cls(library, shape, name, float_build=float_build)
 
     @property
     def shape(self) -> Shape:
