@@ -53,6 +53,11 @@ def _entry_files(cache: Path) -> list[str]:
     return names
 
 
+def _load(cache: Path):
+    """HELLO from the cache, the way CController.from_sources gets a library."""
+    return load_shared(compile_shared(HELLO, "hello", cache=cache))
+
+
 def _no_compiler(cmd, cwd):
     raise AssertionError("the compiler must not run on a cache hit")
 
@@ -65,7 +70,7 @@ def test_planted_library_is_not_loaded_and_is_rebuilt(tmp_path, requires_cc):
     lib = compile_shared(HELLO, "hello", cache=cache)
     good = lib.read_bytes()
     lib.write_bytes(_planted(tmp_path, marker))  # the digest beside it is now wrong
-    loaded = load_shared(HELLO, "hello", cache=cache)
+    loaded = _load(cache)
     assert loaded.hello_answer() == 42 and not marker.exists()
     assert lib.read_bytes() == good  # rebuilt in place
     assert _entry_files(cache) == [lib.parent.name, f"{lib.parent.name}/{lib.name}",
@@ -82,7 +87,7 @@ def test_planted_library_with_an_unbound_digest_is_not_loaded(tmp_path, requires
     planted = _planted(tmp_path, marker)
     lib.write_bytes(planted)
     (lib.parent / "sha256").write_text(hashlib.sha256(planted).hexdigest() + "\n")
-    assert load_shared(HELLO, "hello", cache=cache).hello_answer() == 42
+    assert _load(cache).hello_answer() == 42
     assert not marker.exists()
 
 
@@ -107,7 +112,7 @@ def test_symlinked_entry_is_not_loaded_and_is_rebuilt(tmp_path, where, requires_
         lib.unlink()
         lib.symlink_to(elsewhere / lib.name)
         (entry / "sha256").write_bytes(compiler._digest(entry.name, planted))
-    assert load_shared(HELLO, "hello", cache=cache).hello_answer() == 42
+    assert _load(cache).hello_answer() == 42
     assert not marker.exists()
     assert not entry.is_symlink() and not lib.is_symlink() and lib.is_file()
     assert (elsewhere / lib.name).read_bytes() == planted  # the link's target is not touched
@@ -137,11 +142,22 @@ def test_damaged_entry_heals(tmp_path, monkeypatch, damage, requires_cc):
             path.unlink()
         lib.parent.rmdir()
         lib.parent.write_bytes(good)
-    assert load_shared(HELLO, "hello", cache=cache).hello_answer() == 42
+    assert _load(cache).hello_answer() == 42
     assert lib.read_bytes() == good and (lib.stat().st_mode & 0o077) == 0
     assert [p.name for p in cache.iterdir()] == [lib.parent.name]  # nothing else left
     monkeypatch.setattr(compiler, "_run_compiler", _no_compiler)
     assert compile_shared(HELLO, "hello", cache=cache) == lib  # healed: a plain hit again
+
+
+def test_an_entry_changed_after_its_build_is_not_loaded(tmp_path, requires_cc):
+    """load_shared checks again: an entry tampered with between build and load is refused."""
+    marker = tmp_path / "planted-ran"
+    lib = compile_shared(HELLO, "hello", cache=tmp_path / "cache")
+    lib.write_bytes(_planted(tmp_path, marker))
+    with pytest.raises(CompilerError, match=r"fails its check \(hello.so does not match its "
+                       r"digest\): build it again") as info:  # fmt: skip
+        load_shared(lib)
+    assert not marker.exists() and "\n" not in str(info.value)
 
 
 def test_a_library_that_cannot_be_loaded_is_one_compiler_error(tmp_path):
@@ -201,7 +217,7 @@ def test_default_cache_is_refused_too(tmp_path, monkeypatch):
     with pytest.raises(
         CompilerError, match=r"group or world writable \(mode 0777\): set DARCGEN_CACHE"
     ):
-        load_shared(HELLO, "hello", cc="cc")
+        compile_shared(HELLO, "hello", cc="cc")
 
 
 # -- interrupted and concurrent builds --------------------------------------------------------
@@ -228,7 +244,8 @@ compiler._run_compiler = lambda cmd, cwd: compiles.append(cwd) or real(cmd, cwd)
 go = Path(sys.argv[3])
 while not go.exists():
     time.sleep(0.005)
-lib = compiler.load_shared({"big.c": Path(sys.argv[1]).read_text()}, "big", cache=sys.argv[2])
+path = compiler.compile_shared({"big.c": Path(sys.argv[1]).read_text()}, "big", cache=sys.argv[2])
+lib = compiler.load_shared(path)
 print(lib.big_answer(), len(compiles))
 """
 
@@ -318,7 +335,7 @@ def test_the_loser_of_a_build_race_loads_the_winners_entry(tmp_path, monkeypatch
 
     winner: list[Path] = []
     monkeypatch.setattr(compiler, "_run_compiler", racing)
-    assert load_shared(HELLO, "hello", cache=cache).hello_answer() == 42
+    assert _load(cache).hello_answer() == 42
     assert len(calls) == 2 and winner
     assert _entry_files(cache) == [winner[0].parent.name, f"{winner[0].parent.name}/hello.so",
                                    f"{winner[0].parent.name}/sha256"]  # fmt: skip

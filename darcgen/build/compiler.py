@@ -6,8 +6,8 @@ be started or rejects the code is reported the same way, and every flag set live
 Shared libraries land in a content-addressed cache (:func:`compile_shared`), so an unchanged
 design is compiled once per machine.  The cache is code that will run, so it trusts nothing it
 finds: the directory must be private to the user, and an entry is loaded only from a file
-descriptor whose bytes match the digest written with it (:func:`load_shared`); anything else is
-discarded and rebuilt.  A build is atomic and leaves no temporaries, even when interrupted.
+descriptor whose bytes match the digest written with it (:func:`load_shared`); anything else
+is discarded and rebuilt.  A build is atomic and leaves no temporaries, even when interrupted.
 """
 
 from __future__ import annotations
@@ -371,25 +371,26 @@ def _verified(entry: Path, lib: str) -> int:
     return fd
 
 
-def _open_entry(entry: Path, lib: str) -> int | None:
-    """The verified descriptor of the entry's library; None when there is none, after a bad
-    entry has been discarded (so a corrupt or planted entry heals on the rebuild)."""
+def _open_entry(entry: Path, lib: str) -> bool:
+    """Whether ``entry`` holds a good library; a bad entry is discarded (so a corrupt or
+    planted entry heals on the rebuild)."""
     if not os.path.lexists(entry):
-        return None
+        return False
     try:
-        return _verified(entry, lib)
+        os.close(_verified(entry, lib))
+        return True
     except _BadEntry as exc:
         log.warning("cache entry %s is discarded and rebuilt: %s", entry, exc)
     trash = entry.with_name(f".trash-{secrets.token_hex(8)}")
     try:
         os.rename(entry, trash)  # one atomic step: no reader sees a half-deleted entry
     except FileNotFoundError:
-        return None
+        return False
     except OSError as exc:
         raise CompilerError(f"cannot remove the bad cache entry {entry} ({exc.strerror}): "
                             f"{_FIX}") from exc  # fmt: skip
     _remove(trash)
-    return None
+    return False
 
 
 def _remove(path: Path) -> None:
@@ -418,7 +419,7 @@ def _fsync(path: Path, flags: int = os.O_RDONLY) -> None:
 
 
 def _build(files: Mapping[str, str], name: str, cc: str, flags: Sequence[str], entry: Path,
-           lib: str) -> int:  # fmt: skip
+           lib: str) -> None:  # fmt: skip
     """Compile into a private temporary directory beside ``entry`` and rename it into place.
 
     The temporary directory is removed on every exit, SIGTERM and Ctrl-C included.  Two
@@ -450,46 +451,12 @@ def _build(files: Mapping[str, str], name: str, cc: str, flags: Sequence[str], e
             for _ in range(3):
                 with contextlib.suppress(OSError):  # a concurrent builder's entry is there
                     os.rename(staged, entry)
-                found = _open_entry(entry, lib)
-                if found is not None:
+                if _open_entry(entry, lib):
                     _fsync(root)
-                    return found
+                    return
             raise CompilerError(f"cannot install the cache entry {entry}: {_FIX}")
         finally:
             shutil.rmtree(build, ignore_errors=True)
-
-
-def _cached_library(
-    sources: Mapping[str, str] | Iterable[str | os.PathLike[str]],
-    name: str,
-    cc: str | None,
-    flags: Sequence[str],
-    float_build: bool,
-    cache: str | os.PathLike[str] | None,
-) -> tuple[Path, int]:
-    """The library of these sources in the cache (built when missing or bad), and a verified
-    descriptor of it."""
-    if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", name):
-        raise CompilerError(f"library name {name!r} must be a C identifier")
-    files = read_sources(sources)
-    cc = cc or find_compiler()
-    if cc is None:
-        raise CompilerError("no C compiler found: set CC or install gcc or clang")
-    all_flags = [*flags, *([f"-D{FLOAT_MACRO}=1"] if float_build else [])]
-
-    digest = hashlib.sha256()
-    for part in (_CACHE_VERSION, name, _compiler_identity(cc), "\0".join(all_flags), sys.platform):
-        digest.update(part.encode())
-        digest.update(b"\0\1")
-    for fname in sorted(files):
-        digest.update(fname.encode() + b"\0" + files[fname].encode() + b"\0\1")
-    root = _private_dir(Path(cache) if cache is not None else cache_dir())
-    entry = root / f"{name}-{digest.hexdigest()[:32]}"
-    lib = name + _lib_suffix()
-    fd = _open_entry(entry, lib)
-    if fd is None:
-        fd = _build(files, name, cc, all_flags, entry, lib)
-    return entry / lib, fd
 
 
 def compile_shared(
@@ -508,8 +475,7 @@ def compile_shared(
     compiler and a changed design can never load a stale library.  The entry is a directory
     holding the library and the digest of its bytes; an entry that is not a private directory,
     holds a symlink or a file of someone else's, or whose library does not match its digest is
-    discarded and rebuilt.  To run the library, use :func:`load_shared`, which loads what it
-    checked.
+    discarded and rebuilt.  Load the library with :func:`load_shared`, which checks it again.
 
     Parameters
     ----------
@@ -540,42 +506,39 @@ def compile_shared(
         compiler's first error line; ``exc.stderr`` holds its whole output), or a cache
         directory that is a symlink, someone else's, or writable by others.
     """
-    path, fd = _cached_library(sources, name, cc, flags, float_build, cache)
-    os.close(fd)
-    return path
+    if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", name):
+        raise CompilerError(f"library name {name!r} must be a C identifier")
+    files = read_sources(sources)
+    cc = cc or find_compiler()
+    if cc is None:
+        raise CompilerError("no C compiler found: set CC or install gcc or clang")
+    all_flags = [*flags, *([f"-D{FLOAT_MACRO}=1"] if float_build else [])]
+
+    digest = hashlib.sha256()
+    for part in (_CACHE_VERSION, name, _compiler_identity(cc), "\0".join(all_flags), sys.platform):
+        digest.update(part.encode())
+        digest.update(b"\0\1")
+    for fname in sorted(files):
+        digest.update(fname.encode() + b"\0" + files[fname].encode() + b"\0\1")
+    root = _private_dir(Path(cache) if cache is not None else cache_dir())
+    entry = root / f"{name}-{digest.hexdigest()[:32]}"
+    lib = name + _lib_suffix()
+    if not _open_entry(entry, lib):
+        _build(files, name, cc, all_flags, entry, lib)
+    return entry / lib
 
 
-def load_shared(
-    sources: Mapping[str, str] | Iterable[str | os.PathLike[str]],
-    name: str,
-    cc: str | None = None,
-    flags: Sequence[str] = DEFAULT_FLAGS,
-    float_build: bool = False,
-    *,
-    cache: str | os.PathLike[str] | None = None,
-) -> ctypes.CDLL:
-    """Compile (or fetch from the cache, see :func:`compile_shared`) and load a shared library.
+def load_shared(library: str | os.PathLike[str]) -> ctypes.CDLL:
+    """Load a library of the cache (from :func:`compile_shared`) after checking it once more.
 
-    The library's descriptor stays open from the digest check until it is loaded, and the
-    loaded path must still name that file, so nothing swapped in after the check runs (only
-    someone who can already write the private cache directory could try).
+    The check runs on a descriptor that stays open until the library is loaded, and the loaded
+    path must still name that file, so nothing swapped in after the check runs (only someone
+    who can already write the private cache directory could try).
 
     Parameters
     ----------
-    sources
-        ``{filename: text}`` (headers included so that ``#include "name.h"`` resolves), or paths
-        to the files.  Every ``.c`` file is compiled; other files are only made available.
-    name
-        Library base name (``<name>-<hash>/<name>.so``).
-    cc
-        Compiler command; default :func:`find_compiler`.
-    flags
-        Compiler flags; ``-fPIC -shared -o <out> ... -lm`` are always added.
-    float_build
-        Define ``DARCGEN_FLOAT`` so the code is built with ``float`` as its real type.
-    cache
-        Cache directory; default :func:`cache_dir`.  It must be owned by the user and writable
-        by nobody else; it is created with mode 0700.
+    library
+        The path :func:`compile_shared` returned.
 
     Returns
     -------
@@ -585,23 +548,27 @@ def load_shared(
     Raises
     ------
     CompilerError
-        No compiler, unreadable sources, the compiler rejected the code (the message holds the
-        compiler's first error line; ``exc.stderr`` holds its whole output), or a cache
-        directory that is a symlink, someone else's, or writable by others.
+        The entry fails its check (it changed after it was built: build it again), or the
+        library cannot be loaded.
     """
-    path, fd = _cached_library(sources, name, cc, flags, float_build, cache)
+    path = Path(library)
+    try:
+        fd = _verified(path.parent, path.name)
+    except _BadEntry as exc:
+        raise CompilerError(f"cache entry {path.parent} fails its check ({exc}): build it "
+                            "again") from exc  # fmt: skip
     try:
         try:
-            library = ctypes.CDLL(str(path))
+            loaded = ctypes.CDLL(str(path))
         except OSError as exc:
             raise CompilerError(f"cannot load the compiled library {path}: {exc}") from exc
         checked = os.fstat(fd)
         try:
-            loaded = os.stat(path)
+            now = os.stat(path)
         except OSError:
-            loaded = None
-        if loaded is None or (checked.st_dev, checked.st_ino) != (loaded.st_dev, loaded.st_ino):
-            raise CompilerError(f"cache entry {path} changed while it was loaded: {_FIX}")
+            now = None
+        if now is None or (checked.st_dev, checked.st_ino) != (now.st_dev, now.st_ino):
+            raise CompilerError(f"cache entry {path.parent} changed while it was loaded: {_FIX}")
     finally:
         os.close(fd)
-    return library
+    return loaded

@@ -22,7 +22,7 @@ from numpy.typing import ArrayLike
 from ..emit.core import render_template
 from ..exceptions import CompilerError, ParameterError, ShapeError
 from ..shape import Shape
-from .compiler import DEFAULT_FLAGS, load_shared, read_sources
+from .compiler import DEFAULT_FLAGS, compile_shared, load_shared, read_sources
 
 __all__ = [
     "CController",
@@ -247,20 +247,21 @@ class CController:
         Parameters
         ----------
         sources
-            The design's ``<name>.h`` and ``<name>.c`` (see :func:`.compiler.load_shared`).
+            The design's ``<name>.h`` and ``<name>.c`` (see :func:`.compiler.compile_shared`).
         shape
             The design's shape.
         name
             The C prefix; default: the stem of the single ``.h`` file among the sources.
         cc, flags, float_build, cache
-            As for :func:`.compiler.load_shared`.
+            As for :func:`.compiler.compile_shared`.
         harness
             Link in :func:`harness_source` (needed for the fast closed-loop runs).
 
         Raises
         ------
         CompilerError, ShapeError
-            As for :func:`.compiler.load_shared` and :class:`CController`.
+            As for :func:`.compiler.compile_shared`, :func:`.compiler.load_shared` and
+            :class:`CController`.
         """
         files = read_sources(sources)
         if name is None:
@@ -270,8 +271,8 @@ class CController:
             name = headers[0][:-2]
         if harness:
             files[f"{name}_harness.c"] = harness_source(name)
-        library = load_shared(files, name, cc=cc, flags=flags, float_build=float_build, cache=cache)
-        return cls(library, shape, name, float_build=float_build)
+        path = compile_shared(files, name, cc=cc, flags=flags, float_build=float_build, cache=cache)
+        return cls(load_shared(path), shape, name, float_build=float_build)
 
     @property
     def shape(self) -> Shape:
