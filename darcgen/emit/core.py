@@ -17,7 +17,9 @@ The printers (:mod:`darcgen.emit.printing`) are SymPy's own, so anything SymPy c
 from __future__ import annotations
 
 import functools
+import keyword
 import re
+import shlex
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -50,6 +52,35 @@ PARAM_DOCS = {
 }
 
 _C_IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+
+#: Keywords of C99/C11 (and C23's, so a newer compiler still takes the code) and the C
+#: standard headers' stems: ``<name>.h`` next to the code would shadow ``<math.h>`` under -I.
+_C_RESERVED = frozenset("""
+    auto break case char const continue default do double else enum extern float for goto if
+    inline int long register restrict return short signed sizeof static struct switch typedef
+    union unsigned void volatile while _Alignas _Alignof _Atomic _Bool _Complex _Generic
+    _Imaginary _Noreturn _Static_assert _Thread_local alignas alignof bool constexpr false
+    nullptr static_assert thread_local true typeof typeof_unqual
+    assert complex ctype errno fenv float inttypes iso646 limits locale math setjmp signal
+    stdalign stdarg stdatomic stdbool stddef stdint stdio stdlib stdnoreturn string tgmath
+    threads time uchar wchar wctype
+""".split())
+
+#: Names the generated files already use, and what for (case-folded, as ``<NAME>_`` macros are).
+_TAKEN = {
+    "numpy": "the module the generated Python imports (NAME.py would import itself)",
+    "dg": "the prefix of the C harness and driver (dg_real, DG_OK)",
+}
+
+#: A backslash, a control character or one outside ASCII: unsafe in every language.
+_ALWAYS_UNSAFE = r"[^\x20-\x5b\x5d-\x7e]"
+
+#: Per target language, the characters of user text that :func:`escape` writes as ``\xNN``:
+#: besides those always unsafe, in a C comment the second character of ``/*``, ``*/`` and
+#: ``??`` (a trigraph), in a Python docstring a double quote, in a Markdown HTML comment the
+#: characters of tags, entities and code spans.
+_UNSAFE = {lang: re.compile(f"{_ALWAYS_UNSAFE}|{extra}") for lang, extra in (
+    ("c", r"(?<=/)\*|(?<=\*)/|(?<=\?)\?"), ("python", '"'), ("markdown", "[<>&`]"))}
 
 __all__ = ["EmitError"]  # re-exported: darcgen.emit.EmitError
 
@@ -139,12 +170,25 @@ class EmitContext:
 
 
 def check_name(name: str) -> str:
-    """Return ``name`` if it can prefix C identifiers and name a Python module, else raise."""
+    """Return ``name`` if it can prefix C identifiers and name a Python module, else raise.
+
+    A leading ``_`` makes reserved C identifiers (``_rhs`` at file scope, ``_X_H``), a ``__``
+    reserved C++ ones (the header is C++-includable) and so does a trailing ``_`` (``a__rhs``).
+    """
     if not _C_IDENTIFIER.fullmatch(name):
         raise EmitError(
             f"name {name!r} must be a C identifier "
             "(letters, digits and '_', not starting with a digit)"
         )
+    if name.startswith("_") or name.endswith("_") or "__" in name:
+        raise EmitError(f"name {name!r} makes reserved C identifiers: start and end it with a "
+                        "letter or digit and use no '__'")  # fmt: skip
+    if name in _C_RESERVED or keyword.iskeyword(name) or keyword.issoftkeyword(name):
+        raise EmitError(f"name {name!r} is a C or Python keyword or a C standard header; "
+                        f"choose another (for example darc_{name})")  # fmt: skip
+    if name.lower() in _TAKEN:
+        raise EmitError(f"name {name!r} is taken by {_TAKEN[name.lower()]}; "
+                        f"choose another (for example darc_{name})")  # fmt: skip
     return name
 
 
@@ -249,7 +293,25 @@ def cli_command(
     words += ["--lang", ",".join(langs), "--name", name]
     if out is not None:
         words += ["--out", out]
-    return " ".join(words)
+    return shlex.join(words)
+
+
+def escape(text: str, lang: str) -> str:
+    """``text`` as printable ASCII that cannot end or alter the comment or docstring of
+    ``lang`` ("c", "python", "markdown") it is written into.
+
+    Each unsafe character becomes ``\\xNN`` (``\\uNNNN``, ``\\UNNNNNNNN`` beyond Latin-1),
+    the escape of Python and C, so the text still reads as what it was; in Python the
+    docstring's value is ``text`` itself. No backslash is left bare, so none ends a line.
+    """
+    return _UNSAFE[lang].sub(lambda m: _escaped(m.group()), text)
+
+
+def _escaped(char: str) -> str:
+    code = ord(char)
+    if code < 0x100:
+        return f"\\x{code:02x}"
+    return f"\\u{code:04x}" if code < 0x10000 else f"\\U{code:08x}"
 
 
 def preamble(design: Design, name: str, command: str) -> list[str]:
@@ -280,7 +342,9 @@ def templates_dir() -> Path:
 
 @functools.cache
 def _environment() -> jinja2.Environment:
-    return jinja2.Environment(
+    """The templates' environment; a user string reaches generated text only through the
+    filters ``c_comment``, ``py_docstring`` and ``md_comment`` (:func:`escape`)."""
+    env = jinja2.Environment(
         loader=jinja2.FileSystemLoader(str(templates_dir())),
         undefined=jinja2.StrictUndefined,
         trim_blocks=True,
@@ -288,6 +352,10 @@ def _environment() -> jinja2.Environment:
         keep_trailing_newline=True,
         autoescape=False,
     )
+    for filter_name, lang in (("c_comment", "c"), ("py_docstring", "python"),
+                              ("md_comment", "markdown")):  # fmt: skip
+        env.filters[filter_name] = functools.partial(escape, lang=lang)
+    return env
 
 
 def render_template(template: str, **context: object) -> str:
