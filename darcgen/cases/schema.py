@@ -271,7 +271,7 @@ def _read(path: Path, where: str) -> str:
         raise CaseError(f"{where}: not UTF-8 text: {exc.reason} at byte {exc.start}") from None
 
 
-def parse(text: str, file: str = "<case>", *, stem: str = "case",
+def parse(text: str, file: str = "<case>", *, stem: str = "darc_case",
           directory: Path | None = None) -> Case:  # fmt: skip
     """Parse and validate the text of a case file (``file`` names it in messages; ``directory``
     is where ``[case].extends`` is looked up).

@@ -183,7 +183,7 @@ def check_name(name: str) -> str:
     if name.startswith("_") or name.endswith("_") or "__" in name:
         raise EmitError(f"name {name!r} makes reserved C identifiers: start and end it with a "
                         "letter or digit and use no '__'")  # fmt: skip
-    if name in _C_RESERVED or keyword.iskeyword(name) or keyword.issoftkeyword(name):
+    if name in _C_RESERVED or keyword.iskeyword(name):
         raise EmitError(f"name {name!r} is a C or Python keyword or a C standard header; "
                         f"choose another (for example darc_{name})")  # fmt: skip
     if name.lower() in _TAKEN:
