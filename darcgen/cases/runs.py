@@ -8,6 +8,7 @@ rows do not depend on the worker count.
 from __future__ import annotations
 
 import math
+from collections import Counter
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
@@ -22,7 +23,7 @@ from .schema import load
 if TYPE_CHECKING:
     import control
 
-__all__ = ["METRICS", "compare", "metrics", "montecarlo", "run"]
+__all__ = ["METRICS", "compare", "metrics", "montecarlo", "run", "verdict"]
 
 #: Metrics reported per run, with the unit each is measured in ("output", "input" or None).
 METRICS = {"e_M": "output", "L2_e": "output", "L2_u": "input", "e_F": "output",
@@ -50,10 +51,18 @@ def run(model: Model, plant: control.StateSpace | None = None,
     )
 
 
+def verdict(res: SimulationResult) -> dict[str, Any]:
+    """The run's stability verdict, its criterion and growth rate (None when not judged), for
+    JSON (method.md §19)."""
+    return {"verdict": res.verdict, "criterion": res.criterion,
+            "growth_rate": _finite(res.growth_rate)}  # fmt: skip
+
+
 def metrics(model: Model, res: SimulationResult) -> dict[str, float | None]:
     """The study's metrics (:func:`~darcgen.analysis.metrics.tracking_metrics`) in file units.
 
-    None for every metric of a run that diverged.
+    None for every metric of a run that is not stable (diverged, or growing: its numbers only
+    say where the horizon happened to end).
     """
     if not res.stable:
         return dict.fromkeys(METRICS)
@@ -107,7 +116,7 @@ def _sample(index: int) -> dict[str, Any]:
     plant = model.plant_sample(index)
     res = run(model, plant)
     row: dict[str, Any] = {"index": index, "stable": bool(res.stable), "message": res.message,
-           **metrics(model, res)}  # fmt: skip
+           **verdict(res), **metrics(model, res)}  # fmt: skip
     if _WORKER["float"]:
         row["float"] = float_run(model, row, plant)
     return row
@@ -123,10 +132,11 @@ def montecarlo(model: Model, case_path: str, samples: int, jobs: int,
     Returns
     -------
     rows, summary
-        One row per plant (index, stable, message, the metrics in file units, and with
-        ``float_build`` the float build's comparison); the summary has the number of stable
-        runs, the mean and the worst of each metric over them and, with ``float_build``, the
-        worst relative difference of each metric.
+        One row per plant (index, stable, message, verdict, criterion, growth rate, the metrics
+        in file units, and with ``float_build`` the float build's comparison); the summary has
+        the number of stable runs, the count of each verdict, the mean and the worst of each
+        metric over the stable runs and, with ``float_build``, the worst relative difference of
+        each metric.
     """
     if model.case.simulation.family == "modal":
         model.plant_sample(0)  # a family that does not fit the plant fails before any run
@@ -138,7 +148,9 @@ def montecarlo(model: Model, case_path: str, samples: int, jobs: int,
                     initargs=(case_path, float_build),
                     progress=Progress(samples, "montecarlo"))  # fmt: skip
     stats = summarize(rows, METRICS)
-    summary: dict[str, Any] = {"stable": stats.stable, "mean": stats.mean, "worst": stats.worst}
+    verdicts = Counter(r["verdict"] for r in rows)
+    summary: dict[str, Any] = {"stable": stats.stable, "verdicts": dict(sorted(verdicts.items())),
+                               "mean": stats.mean, "worst": stats.worst}  # fmt: skip
     if float_build:
         diffs = [r["float"]["relative_difference"] for r in rows if r["stable"]]
         summary["float"] = {"worst_relative_difference": {

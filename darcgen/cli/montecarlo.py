@@ -31,7 +31,8 @@ def run(options: argparse.Namespace) -> int:
     files = {f"{name}_montecarlo.json": json.dumps(record, indent=2) + "\n"}
     write_tree(files, out, list(files))
     common.describe(model)
-    print(f"  {summary['stable']}/{total} runs stable; worst: "
+    counts = ", ".join(f"{n} {v}" for v, n in summary["verdicts"].items())
+    print(f"  {summary['stable']}/{total} runs stable ({counts}); worst: "
           + common.format_metrics(model, summary["worst"]))  # fmt: skip
     if float_build:
         worst = summary["float"]["worst_relative_difference"]

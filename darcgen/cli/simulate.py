@@ -45,7 +45,7 @@ def run(options: argparse.Namespace) -> int:
     values = runs.metrics(model, res)
     name = model.case.name
     record: dict[str, Any] = {"case": model.case.file, "mode": res.mode, "stable": bool(res.stable),
-              "message": res.message, "units": common.file_units(model),
+              "message": res.message, **runs.verdict(res), "units": common.file_units(model),
               "metrics": values}  # fmt: skip
     if options.float_build:
         record["float"] = runs.float_run(model, values)
@@ -57,6 +57,7 @@ def run(options: argparse.Namespace) -> int:
     write_tree(files, out, list(files))
     common.describe(model)
     print(f"  {res.mode} run on the truth plant: {res.message}")
+    print(f"  verdict: {res.verdict} ({res.criterion})")
     print("  " + common.format_metrics(model, values))
     if options.float_build:
         single, diff = record["float"]["metrics"], record["float"]["relative_difference"]

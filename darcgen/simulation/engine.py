@@ -17,8 +17,9 @@ drives the controller's methods.  Both engines consume the same
 :class:`~darcgen.build.ctypes_controller.HarnessInput`.
 
 Numerical trouble is an outcome, not an error: a run that diverges (NaN, inf, or a signal beyond
-``max_abs``) or whose algebraic loop cannot be resolved returns a :class:`SimulationResult` with
-``stable=False``; exceptions are reserved for invalid inputs.
+``max_abs``), whose algebraic loop cannot be resolved, or whose envelope grows
+(:mod:`~darcgen.simulation.verdict`) returns a :class:`SimulationResult` with ``stable=False``
+and its ``verdict`` and ``criterion``; exceptions are reserved for invalid inputs.
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ from ..build.ctypes_controller import (
 from ..exceptions import ParameterError
 from .controllers import Controller
 from .signals import Signal, sample
+from .verdict import Verdict, envelope_verdict, stopped_verdict
 
 __all__ = ["SimulationResult", "simulate"]
 
@@ -79,13 +81,17 @@ class SimulationResult:
     x : (NX, T) or None
         Controller state, when ``record_x`` was requested.
     stable : bool
-        False when the run stopped early (divergence or an unresolved algebraic loop).
+        True only when the verdict is ``"stable"``: False when the run stopped early
+        (divergence or an unresolved algebraic loop) or its envelope grows.
     diverged_at : float or None
         Time at which the run stopped, None when it completed.
     mode, dt, engine : str, float, str
         ``"continuous"``/``"sampled"``, RK4 step or sampling period, ``"c"``/``"python"``.
     message : str
-        Why the run stopped.
+        Why the run stopped, or ``"completed"``, or how a growing run grew.
+    verdict, criterion, growth_rate : str, str, float
+        ``"stable"``, ``"growing"``, ``"diverged"`` or ``"loop"``; the rule it was reached by;
+        the fitted growth rate of the envelope (per time unit, NaN for a stopped run).
     x_final, xp_final : ndarray
         Controller and plant states at the last step reached.
     """
@@ -104,6 +110,9 @@ class SimulationResult:
     dt: float
     engine: str = "python"
     message: str = STATUS_TEXT[STATUS_OK]
+    verdict: str = "stable"
+    criterion: str = ""
+    growth_rate: float = float("nan")
     x_final: np.ndarray | None = None
     xp_final: np.ndarray | None = None
 
@@ -545,22 +554,29 @@ def _result(run: HarnessRun, spec: HarnessInput, yr: np.ndarray, engine: str) ->
     time = idx * spec.dt
     stride = 1 if spec.mode == "sampled" else 2
     yr0 = np.asarray(yr[0, idx * stride], dtype=float)
+    e = run.y - yr0
     ok = run.status == STATUS_OK
+    judged: Verdict = (envelope_verdict(time, {"e": e, "u": run.u}) if ok
+                       else stopped_verdict("diverged" if run.status == STATUS_DIVERGED
+                                            else "loop", run.message))  # fmt: skip
     return SimulationResult(
         time=time,
         y=run.y,
         u=run.u,
         yr=yr0,
-        e=run.y - yr0,
+        e=e,
         z=run.z,
         theta_hat=run.theta_hat,
         x=run.x,
-        stable=ok,
+        stable=judged.stable,
         diverged_at=None if ok else run.fail_step * spec.dt,
         mode=spec.mode,
         dt=spec.dt,
         engine=engine,
-        message=run.message,
+        message=f"growing: {judged.detail}" if judged.verdict == "growing" else run.message,
+        verdict=judged.verdict,
+        criterion=judged.criterion,
+        growth_rate=judged.growth_rate,
         x_final=run.x_final,
         xp_final=run.xp_final,
     )
