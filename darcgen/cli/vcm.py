@@ -54,6 +54,8 @@ def run(args: argparse.Namespace) -> int:
     for r in results["runs"]:
         if r["stable"]:
             values = f"{r['e_M_um']:8.3f} {r['L2_e_um']:9.3f} {r['L2_u_V']:8.2f}"
+        elif r["diverged_at_s"] is None:  # completed, but its envelope grows
+            values = r["message"]
         else:
             values = f"diverged at {r['diverged_at_s'] * 1e3:.2f} ms"
         print(f"{r['controller']:<10} {r['plant']:<8} {values}")

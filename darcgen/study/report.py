@@ -206,7 +206,8 @@ def _cell(value: Any) -> str:
 def _run_rows(runs: Sequence[dict[str, Any]], extra: Sequence[str] = ()) -> list[list[Any]]:
     rows = []
     for r in runs:
-        status = "stable" if r["stable"] else f"diverged at {_num(r['diverged_at_s'] * 1e3)} ms"
+        status = ("stable" if r["stable"] else r["verdict"] if r["diverged_at_s"] is None
+                  else f"diverged at {_num(r['diverged_at_s'] * 1e3)} ms")  # fmt: skip
         settle = r["settling_time_s"]
         rows.append(
             [

@@ -250,6 +250,8 @@ class Case:
             "stable": bool(res.stable),
             "diverged_at_s": None if res.stable else _seconds(res.diverged_at),
             "message": res.message,
+            "verdict": res.verdict,
+            "criterion": res.criterion,
         }
         values = self.metrics.as_dict() if self.metrics else {}
         for key in ("e_M_um", "L2_e_um", "L2_u_V", "e_F_um", "chattering", "settling_time_s",
