@@ -15,7 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["GROWTH", "RISE", "WINDOWS", "Verdict", "envelope_verdict", "stopped_verdict"]
+__all__ = ["CRITERION", "GROWTH", "RISE", "WINDOWS", "Verdict", "envelope_verdict",
+           "stopped_verdict"]
 
 #: The last half of the horizon is cut into this many windows of equal length.
 WINDOWS = 8
@@ -59,6 +60,7 @@ class Verdict:
 
     @property
     def stable(self) -> bool:
+        """Only a run judged stable is: a growing one is not, though it completed."""
         return self.verdict == "stable"
 
 
