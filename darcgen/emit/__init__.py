@@ -6,12 +6,12 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from ..design import Design
+from ..exceptions import EmitError
 from . import c99_backend, markdown_backend, numpy_backend
 from .core import (
     FUNCTIONS,
     Backend,
     EmitContext,
-    EmitError,
     Program,
     build_program,
     build_programs,

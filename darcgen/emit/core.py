@@ -82,8 +82,6 @@ _ALWAYS_UNSAFE = r"[^\x20-\x5b\x5d-\x7e]"
 _UNSAFE = {lang: re.compile(f"{_ALWAYS_UNSAFE}|{extra}") for lang, extra in (
     ("c", r"(?<=/)\*|(?<=\*)/|(?<=\?)\?"), ("python", '"'), ("markdown", "[<>&`]"))}
 
-__all__ = ["EmitError"]  # re-exported: darcgen.emit.EmitError
-
 
 @dataclass(frozen=True)
 class Leaf:
