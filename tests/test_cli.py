@@ -111,6 +111,7 @@ def test_a_failed_swap_keeps_the_old_output(tmp_path, monkeypatch, capsys):
             raise OSError(28, "No space left on device")
         real_rename(src, dst)
 
+    monkeypatch.setattr(output, "_exchange", lambda a, b: False)  # the two-rename fallback
     monkeypatch.setattr(output.os, "rename", rename)
     assert cli.main([*SMALL, "--out", str(out)]) == 2
     assert "cannot write to" in _error(capsys)

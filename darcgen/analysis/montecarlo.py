@@ -3,15 +3,20 @@
 Callers seed every plant by its index (``default_rng([seed, ..., index])``), so a result does
 not depend on the worker count; :func:`run_jobs` runs the jobs serially in this process or in a
 pool whose workers each use one BLAS thread (two workers on two cores would otherwise fight
-over four), and returns the results in the order of the jobs. :func:`summarize` reduces the
+over four), and returns the results in the order of the jobs. Workers never outlive the call:
+any exception in this process (SIGINT or SIGTERM turned into one by the command line included)
+terminates and joins them, and they ignore SIGINT themselves, so a Ctrl-C reaches the parent
+alone, which stops them. :func:`summarize` reduces the
 rows of the runs to the statistics the reports print.
 """
 
 from __future__ import annotations
 
+import functools
+import multiprocessing
+import signal
 import sys
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
@@ -25,6 +30,7 @@ J = TypeVar("J")
 R = TypeVar("R")
 
 _LIMITS: list[Any] = []  # the worker's BLAS thread limit, kept alive for its lifetime
+_FAILED: list[Exception] = []  # the worker's initializer error, raised by each of its jobs
 
 
 class Progress:
@@ -52,11 +58,28 @@ class Progress:
 
 
 def _start_worker(initializer: Callable[..., None] | None, initargs: tuple[Any, ...]) -> None:
-    from threadpoolctl import threadpool_limits
+    """Set up a worker: the parent alone handles Ctrl-C, and the parent's SIGTERM handler (it
+    may have one) is not inherited, so ``terminate`` stops the worker at once.
 
-    _LIMITS.append(threadpool_limits(limits=1))
-    if initializer is not None:
-        initializer(*initargs)
+    An error is kept for the worker's jobs to raise: a pool whose initializer fails would start
+    replacement workers for ever.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    try:
+        from threadpoolctl import threadpool_limits
+
+        _LIMITS.append(threadpool_limits(limits=1))
+        if initializer is not None:
+            initializer(*initargs)
+    except Exception as exc:
+        _FAILED.append(exc)
+
+
+def _in_worker(task: Callable[[J], R], job: J) -> R:
+    if _FAILED:
+        raise _FAILED[0]
+    return task(job)
 
 
 def run_jobs(
@@ -97,18 +120,35 @@ def run_jobs(
             initializer(*initargs)
         return _collect(map(task, jobs), jobs, progress, weight)
     chunk = max(1, len(jobs) // (8 * workers))
-    with ProcessPoolExecutor(workers, initializer=_start_worker,
-                             initargs=(initializer, initargs)) as pool:  # fmt: skip
-        return _collect(pool.map(task, jobs, chunksize=chunk), jobs, progress, weight)
+    pool = multiprocessing.get_context().Pool(workers, initializer=_start_worker,
+                                              initargs=(initializer, initargs))  # fmt: skip
+    try:
+        results = _collect(pool.imap(functools.partial(_in_worker, task), jobs, chunksize=chunk),
+                           jobs, progress, weight)  # fmt: skip
+    except BaseException:
+        pool.terminate()
+        raise
+    else:
+        pool.close()
+    finally:
+        pool.join()
+    return results
 
 
 def _collect(outcomes: Iterable[R], jobs: Sequence[J], progress: Progress | None,
              weight: Callable[[J], int]) -> list[R]:  # fmt: skip
+    """The outcomes in job order; a bar cut short by an error ends its line first, so the
+    error's message starts a line of its own."""
     results = []
-    for job, result in zip(jobs, outcomes, strict=True):
-        results.append(result)
-        if progress is not None:
-            progress.advance(weight(job))
+    try:
+        for job, result in zip(jobs, outcomes, strict=True):
+            results.append(result)
+            if progress is not None:
+                progress.advance(weight(job))
+    except BaseException:
+        if progress is not None and progress.enabled and progress.done < progress.total:
+            sys.stderr.write("\n")
+        raise
     return results
 
 

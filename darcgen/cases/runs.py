@@ -17,8 +17,7 @@ from ..analysis.metrics import Scenario, tracking_metrics
 from ..analysis.montecarlo import Progress, run_jobs, summarize
 from ..pipeline import build_controller
 from ..simulation import Controller, SimulationResult, simulate
-from .model import Model
-from .schema import load
+from .model import Case, Model
 
 if TYPE_CHECKING:
     import control
@@ -104,8 +103,8 @@ def compare(double: Mapping[str, Any], single: Mapping[str, float | None]) -> di
 _WORKER: dict[str, Any] = {}
 
 
-def _load_worker(case_path: str, float_build: bool) -> None:
-    _WORKER["model"] = load(case_path).build()
+def _load_worker(case: Case, float_build: bool) -> None:
+    _WORKER["model"] = case.build()
     _WORKER["float"] = float_build
 
 
@@ -122,12 +121,13 @@ def _sample(index: int) -> dict[str, Any]:
     return row
 
 
-def montecarlo(model: Model, case_path: str, samples: int, jobs: int,
+def montecarlo(model: Model, samples: int, jobs: int,
                float_build: bool = False) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """The runs on ``samples`` members of the case's plant family, and their summary.
 
-    ``jobs`` worker processes each load ``case_path`` themselves (python-control models do not
-    pickle); the controllers are compiled here first, into the shared cache.
+    ``jobs`` worker processes each build the model from ``model.case``, the case as this process
+    parsed it (python-control models do not pickle), so an edit of the case file during the run
+    cannot reach them; the controllers are compiled here first, into the shared cache.
 
     Returns
     -------
@@ -145,7 +145,7 @@ def montecarlo(model: Model, case_path: str, samples: int, jobs: int,
         if float_build:
             build_controller(model.shape, model.case.name, float_build=True)
     rows = run_jobs(_sample, range(samples), workers=jobs, initializer=_load_worker,
-                    initargs=(case_path, float_build),
+                    initargs=(model.case, float_build),
                     progress=Progress(samples, "montecarlo"))  # fmt: skip
     stats = summarize(rows, METRICS)
     verdicts = Counter(r["verdict"] for r in rows)

@@ -7,16 +7,22 @@ one module each, and an argument list that does not start with a subcommand's na
 
 Every deliberate failure is a :class:`~darcgen.exceptions.DarcgenError`: :func:`main` prints it
 as one ``error: ...`` line on stderr and returns 2 (``--debug`` re-raises it with its traceback).
-Command-line mistakes are UsageErrors, so they take the same path.
+Command-line mistakes are UsageErrors, so they take the same path. SIGINT and SIGTERM unwind
+the command as an exception (pool workers and compilers are stopped, temporaries removed, an
+output transaction finishes or never starts) and end it with one ``error:`` line and the
+shell's status for the signal, 130 or 143.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
+import signal
 import sys
+import threading
 import types
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 from .._version import __version__
@@ -65,9 +71,51 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(message)
 
 
+class _Interrupted(BaseException):
+    """SIGINT or SIGTERM, raised where the command is so that it unwinds; a BaseException so
+    that no ``except Exception`` on the way can swallow it."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    for s in _SIGNALS:  # the unwinding itself is not interrupted again
+        signal.signal(s, signal.SIG_IGN)
+    raise _Interrupted(signum)
+
+
+@contextlib.contextmanager
+def _signals_unwind() -> Iterator[None]:
+    """SIGINT and SIGTERM as :class:`_Interrupted` while a command runs (main thread only: the
+    one Python runs handlers in); the previous handlers afterwards."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {s: signal.signal(s, _interrupt) for s in _SIGNALS}
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line ``argv`` (default ``sys.argv[1:]``); return the exit status."""
-    args = list(sys.argv[1:] if argv is None else argv)
+    try:
+        with _signals_unwind():
+            return _main(list(sys.argv[1:] if argv is None else argv))
+    except _Interrupted as exc:
+        print(f"error: interrupted by {signal.Signals(exc.signum).name}; workers stopped, "
+              "temporaries removed, outputs as they were or complete", file=sys.stderr)  # fmt: skip
+        return 128 + exc.signum
+
+
+def _main(args: list[str]) -> int:
     name = args[0] if args and args[0] in COMMANDS else DEFAULT_COMMAND
     if args and args[0] == name:
         args = args[1:]

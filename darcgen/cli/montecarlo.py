@@ -22,7 +22,7 @@ def run(options: argparse.Namespace) -> int:
     if jobs < 1:
         raise UsageError(f"--jobs must be >= 1, got {jobs}")
     float_build = bool(options.float_build)
-    rows, summary = montecarlo(model, str(options.case), total, jobs, float_build)
+    rows, summary = montecarlo(model, total, jobs, float_build)
     record = {"case": model.case.file, "family": model.case.simulation.family,
               "samples": total, "seed": model.case.simulation.seed,
               "units": common.file_units(model), "summary": summary, "runs": rows}  # fmt: skip

@@ -1,25 +1,46 @@
-"""The one atomic writer: rendered files to disk all at once, and checks against a render.
+"""The one output transaction: a command's rendered files to disk all at once, or not at all.
 
-A generated directory is never half-written: the files go into a fresh directory next to the
-target, which then replaces the target by renames (:func:`write_tree`). A directory that holds
-files darcgen would not write is refused, so a mistyped ``--out .`` cannot replace someone's
-work. A single file (a study's results, a figure) is written to a temporary file beside it and
-renamed over it (:func:`write_file`). Text is UTF-8 with ``\n`` line ends; bytes are written
-as they are.
+A command renders every file in memory and hands them to :func:`write_tree`, which writes them
+into a fresh directory beside the target and swaps it in by renames, so readers see the old set
+or the new one, never a mix. A directory that holds files darcgen would not write is refused, so
+a mistyped ``--out .`` cannot replace someone's work. Around that:
+
+- writers of one target take turns (``fcntl.flock`` on ``.<name>.lock`` beside it, removed by
+  the writer that holds it), so concurrent runs leave one complete set and no litter;
+- SIGINT and SIGTERM are held while the transaction runs and delivered when it is done, so an
+  interrupt cannot leave a half-swapped target or a temporary behind;
+- an ``--out`` that is a symbolic link is written through: the directory it points to is
+  replaced, the link is kept;
+- files are created 0666 and a new directory 0777, less the umask; a replaced directory keeps
+  its permission bits (a 0555 target stays 0555).
+
+Text is UTF-8 with ``\n`` line ends; bytes are written as they are.
 """
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
+import errno
+import fcntl
 import os
 import shutil
+import signal
+import stat
+import sys
 import tempfile
-from collections.abc import Iterable, Mapping
+import threading
+from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 
 from ..exceptions import OutputError
 
 #: Left behind when a generated NumPy module is imported from its directory; safe to drop.
 _DISPOSABLE = frozenset({"__pycache__"})
+#: The signals a transaction holds until it is done.
+_HELD = (signal.SIGINT, signal.SIGTERM)
+#: renameat2(2): swap two paths atomically (Linux >= 3.15).
+_AT_FDCWD, _RENAME_EXCHANGE = -100, 2
 
 
 def write_tree(files: Mapping[str, str | bytes], out: str | os.PathLike[str],
@@ -31,7 +52,8 @@ def write_tree(files: Mapping[str, str | bytes], out: str | os.PathLike[str],
     files
         Rendered files (plain names, no directories).
     out
-        Target directory; created with its parents if missing.
+        Target directory; created with its parents if missing. A symbolic link is followed
+        (its target is replaced, the link kept).
     owned
         Names darcgen may replace in an existing ``out`` (every file any backend writes for
         this design name; default the names of ``files``); anything else there makes the
@@ -42,52 +64,99 @@ def write_tree(files: Mapping[str, str | bytes], out: str | os.PathLike[str],
     OutputError
         ``out`` is a file, holds foreign files, or cannot be written.
     """
-    target = Path(out)
-    foreign = _foreign(target, set(files if owned is None else owned))
-    if foreign:
-        raise OutputError(
-            f"{target} holds files darcgen did not write ({', '.join(foreign)}); "
-            "choose an empty or darcgen-generated directory"
-        )
-    parent = target.absolute().parent
+    target = Path(os.path.realpath(out)) if os.path.islink(out) else Path(out).absolute()
     try:
-        parent.mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.new-", dir=parent))
+        target.parent.mkdir(parents=True, exist_ok=True)
+        with _locked(target), _signals_held():
+            _transaction(files, target, set(files if owned is None else owned))
+    except OutputError:
+        raise
     except OSError as exc:
-        raise OutputError(f"cannot write to {target}: {exc.strerror or exc}") from exc
-    try:
-        os.chmod(staging, 0o777 & ~_umask())
-        for fname, data in files.items():
-            _put(staging / fname, data)
-        _swap(staging, target)
-    except OSError as exc:
-        raise OutputError(f"cannot write to {target}: {exc.strerror or exc}") from exc
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
+        raise OutputError(f"cannot write to {out}: {exc.strerror or exc}") from exc
 
 
-def write_file(path: str | os.PathLike[str], data: str | bytes) -> None:
-    """Replace file ``path`` by ``data`` atomically (readers see the old file or the new one).
+def check_writable(out: str | os.PathLike[str], owned: Iterable[str]) -> None:
+    """Refuse, before any work, an ``out`` that :func:`write_tree` would refuse or could not
+    replace: one that holds foreign files, is not a directory, or has no writable ancestor.
 
     Raises
     ------
     OutputError
-        The directory of ``path`` is missing or cannot be written.
+        Naming the path and the fix.
     """
-    target = Path(path)
+    target = Path(os.path.realpath(out))
+    _refuse_foreign(target, set(owned))
+    parent = target.parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
+        raise OutputError(f"cannot write to {out}: {parent} is not a writable directory; "
+                          "choose another --out")  # fmt: skip
+
+
+def _transaction(files: Mapping[str, str | bytes], target: Path, owned: set[str]) -> None:
+    """Stage ``files`` beside ``target`` and swap them in (the caller holds lock and signals)."""
+    _refuse_foreign(target, owned)
+    mode = stat.S_IMODE(target.stat().st_mode) if target.exists() else 0o777 & ~_umask()
+    staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.new-", dir=target.parent))
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", dir=target.parent)
-        os.close(fd)
-    except OSError as exc:
-        raise OutputError(f"cannot write to {target.parent}: {exc.strerror or exc}") from exc
-    try:
-        os.chmod(tmp, 0o666 & ~_umask())
-        _put(Path(tmp), data)
-        os.replace(tmp, target)
-    except OSError as exc:
-        raise OutputError(f"cannot write {target}: {exc.strerror or exc}") from exc
+        for fname, data in files.items():
+            _put(staging / fname, data)
+        os.chmod(staging, mode)
+        _swap(staging, target)
     finally:
-        Path(tmp).unlink(missing_ok=True)
+        _discard(staging)
+
+
+@contextlib.contextmanager
+def _locked(target: Path) -> Iterator[None]:
+    """Hold ``.<name>.lock`` beside ``target``; the holder removes it when done.
+
+    A writer that waited on a lock file another writer has since removed (or replaced) holds
+    a lock on nothing, so it takes the lock again on the file now at that path.
+    """
+    path = target.parent / f".{target.name}.lock"
+    while True:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o600)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+            held = os.fstat(fd)
+            with contextlib.suppress(FileNotFoundError):
+                now = os.stat(path, follow_symlinks=False)
+                if (now.st_dev, now.st_ino) == (held.st_dev, held.st_ino):
+                    break
+        except BaseException:
+            os.close(fd)
+            raise
+        os.close(fd)
+    try:
+        yield
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(path)
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def _signals_held() -> Iterator[None]:
+    """Record SIGINT and SIGTERM instead of acting on them; deliver the first one at the end.
+
+    Python runs signal handlers in the main thread only, so replacing them there holds a signal
+    whichever thread the kernel delivers it to; elsewhere (no handlers can be set) nothing is
+    held.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+    previous = {s: signal.signal(s, lambda signum, frame: caught.append(signum)) for s in _HELD}
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        if caught:
+            signal.raise_signal(caught[0])
 
 
 def _put(path: Path, data: str | bytes) -> None:
@@ -118,19 +187,29 @@ def stale_files(files: Mapping[str, str], out: str | os.PathLike[str],
     return problems
 
 
-def _foreign(target: Path, owned: set[str]) -> list[str]:
+def _refuse_foreign(target: Path, owned: set[str]) -> None:
     if not target.exists():
-        return []
+        return
     if not target.is_dir():
         raise OutputError(f"{target} exists and is not a directory")
-    return sorted(set(os.listdir(target)) - owned - _DISPOSABLE)
+    foreign = sorted(set(os.listdir(target)) - owned - _DISPOSABLE)
+    if foreign:
+        raise OutputError(
+            f"{target} holds files darcgen did not write ({', '.join(foreign)}); "
+            "choose an empty or darcgen-generated directory"
+        )
 
 
 def _swap(staging: Path, target: Path) -> None:
-    """Rename ``staging`` to ``target``, moving an existing target aside first (a directory
-    cannot be renamed over a non-empty one) and back if the second rename fails."""
+    """Put ``staging`` at ``target``; an existing target ends up at ``staging`` (to discard).
+
+    One atomic exchange where the system has one; elsewhere the target is moved aside, which
+    leaves a moment without it (never a mix) and is undone if the second rename fails.
+    """
     if not target.exists():
         os.rename(staging, target)
+        return
+    if _exchange(staging, target):
         return
     old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=staging.parent))
     os.rmdir(old)
@@ -140,7 +219,33 @@ def _swap(staging: Path, target: Path) -> None:
     except OSError:
         os.rename(old, target)
         raise
-    shutil.rmtree(old, ignore_errors=True)
+    os.rename(old, staging)
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """renameat2(a, b, RENAME_EXCHANGE); False where the system or file system lacks it."""
+    if not sys.platform.startswith("linux"):
+        return False
+    renameat2 = getattr(ctypes.CDLL(None, use_errno=True), "renameat2", None)
+    if renameat2 is None:  # a C library older than glibc 2.28
+        return False
+    renameat2.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p,
+                          ctypes.c_uint]  # fmt: skip
+    if renameat2(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE) == 0:
+        return True
+    code = ctypes.get_errno()
+    if code in (errno.ENOSYS, errno.EINVAL, errno.EOPNOTSUPP):
+        return False
+    raise OSError(code, os.strerror(code), str(b))
+
+
+def _discard(path: Path) -> None:
+    """Remove a staged or replaced directory, read-only ones too."""
+    if not os.path.lexists(path):
+        return
+    with contextlib.suppress(OSError):
+        os.chmod(path, 0o700)
+    shutil.rmtree(path, ignore_errors=True)
 
 
 def _umask() -> int:

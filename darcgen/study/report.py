@@ -1,34 +1,35 @@
 """Figures and ``report.md`` of a study (the last stage of the pipeline).
 
-Plain data in, files out: the study hands over its results dictionary (the content of
+Plain data in, file contents out: the study hands over its results dictionary (the content of
 ``results.json``), the two plant models and a few traces in report units (s, um, V); nothing
-here simulates or designs. Figures are PNGs drawn with matplotlib's Agg backend (headless), and
-every file is written atomically (:func:`darcgen.emit.output.write_file`), so an interrupted
-run never leaves a half-written report behind.
+here simulates, designs or touches the disk. Figures are PNG bytes drawn with matplotlib's Agg
+backend (headless); the study writes them with ``report.md`` and ``results.json`` in one
+transaction (:func:`darcgen.emit.output.write_tree`), so an interrupted run leaves the previous
+set or the new one, never a mix.
 """
 
 from __future__ import annotations
 
 import io
 import math
-import os
 from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ..emit.core import render_template
-from ..emit.output import write_file
 
 if TYPE_CHECKING:
     import control
 
-__all__ = ["Trace", "figures", "markdown", "write_markdown"]
+__all__ = ["FIGURES", "Trace", "figure_file", "figures", "markdown"]
 
 Array = NDArray[np.float64]
+
+#: The figures, in the order they are drawn (file :func:`figure_file` of each).
+FIGURES = ("bode", "tracking", "error", "adaptation", "compare")
 
 #: Frequency grid of the Bode plot (Hz): the paper's Fig. 2 spans the VCM's resonances.
 BODE_HZ = np.logspace(1, 4.5, 800)
@@ -63,8 +64,12 @@ def _response(sys: control.StateSpace, time_unit_s: float) -> tuple[Array, Array
     return 20 * np.log10(np.abs(g)), np.degrees(np.unwrap(np.angle(g)))
 
 
+def figure_file(key: str) -> str:
+    """The PNG file name of figure ``key`` (one of :data:`FIGURES`)."""
+    return f"fig_{key}.png"
+
+
 def figures(
-    out_dir: str | os.PathLike[str],
     full: control.StateSpace,
     reduced: control.StateSpace,
     traces: dict[str, Trace],
@@ -72,13 +77,11 @@ def figures(
     *,
     main: str = "D-ARC k=1",
     time_unit_s: float = 1e-3,
-) -> dict[str, str]:
+) -> tuple[dict[str, str], dict[str, bytes]]:
     """Draw the paper's Figs. 2-5 and a comparison of all controllers.
 
     Parameters
     ----------
-    out_dir : path
-        Existing directory for the PNGs.
     full, reduced : control.StateSpace
         12th-order and design models, with time in units of ``time_unit_s``.
     traces : dict
@@ -92,23 +95,25 @@ def figures(
 
     Returns
     -------
-    dict
-        Figure key -> file name (relative to ``out_dir``).
+    names : dict
+        Figure key -> file name (for results.json and report.md).
+    files : dict
+        File name -> PNG bytes.
     """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    out = Path(out_dir)
     names: dict[str, str] = {}
+    files: dict[str, bytes] = {}
 
     def save(fig: Any, key: str) -> None:
         fig.tight_layout()
-        names[key] = f"fig_{key}.png"
+        names[key] = figure_file(key)
         buf = io.BytesIO()
         fig.savefig(buf, dpi=110, format="png")
-        write_file(out / names[key], buf.getvalue())
+        files[names[key]] = buf.getvalue()
         plt.close(fig)
 
     fig, (ax_m, ax_p) = plt.subplots(2, 1, sharex=True, figsize=(7, 5.5))
@@ -166,7 +171,7 @@ def figures(
     ax.set_title("Tracking error on the 12th-order model, every controller")
     ax.legend()
     save(fig, "compare")
-    return names
+    return names, files
 
 
 # -- report.md ----------------------------------------------------------------------------------
@@ -311,12 +316,3 @@ def markdown(results: dict[str, Any], procedure: str = "") -> str:
 _GAINS_1 = ("observer_poles", "f", "r", "w_scale", "gamma")
 _GAINS_2 = ("g", "kappa", "d", "delta")
 
-
-def write_markdown(
-    out_dir: str | os.PathLike[str], results: dict[str, Any], procedure: str = ""
-) -> Path:
-    """Write ``report.md`` (atomically) and return its path."""
-    path = Path(out_dir) / "report.md"
-    text = markdown(results, procedure)
-    write_file(path, text)
-    return path

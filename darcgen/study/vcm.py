@@ -69,7 +69,6 @@ continuous-time (or much faster) implementation.
 
 from __future__ import annotations
 
-import errno
 import functools
 import json
 import math
@@ -77,7 +76,6 @@ import os
 import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -89,8 +87,8 @@ from ..analysis.montecarlo import Progress, run_jobs, summarize
 from ..build.compiler import find_compiler
 from ..cases import load
 from ..certificates import certify
-from ..emit.output import write_file
-from ..exceptions import CaseError, OutputError, ParameterError
+from ..emit.output import check_writable, write_tree
+from ..exceptions import CaseError, ParameterError
 from ..shape import Shape
 from ..simulation import Controller, SimulationResult, simulate
 from . import report
@@ -119,6 +117,7 @@ DEFAULT_SEED = 5
 SET1 = 0
 _FAMILIES = ("reduced", "full")
 _RECORD_METRICS = ("e_M_um", "L2_e_um", "L2_u_V")
+_RESULTS, _REPORT = "results.json", "report.md"
 
 
 # -- controllers --------------------------------------------------------------------------------
@@ -540,7 +539,8 @@ def run(
     Parameters
     ----------
     out_dir : path
-        Created if needed; receives ``results.json``, ``report.md`` and the PNG figures.
+        Replaced as a whole, in one transaction, by ``results.json``, ``report.md`` and the PNG
+        figures (created if needed; refused before any work if it holds other files).
     samples : int
         Monte Carlo members per plant family.
     workers : int, optional
@@ -558,14 +558,8 @@ def run(
         The content of results.json.
     """
     start = time.perf_counter()
-    out = Path(out_dir)
-    try:  # before the expensive part: an unwritable output is the user's to fix first
-        out.mkdir(parents=True, exist_ok=True)
-        if not os.access(out, os.W_OK):
-            raise PermissionError(errno.EACCES, "permission denied", str(out))
-    except OSError as exc:
-        message = f"cannot write to {out}: {exc.strerror or exc}; choose another --out"
-        raise OutputError(message) from None
+    owned = [_RESULTS, _REPORT, *map(report.figure_file, report.FIGURES)]
+    check_writable(out_dir, owned)  # before the expensive part: the user's to fix first
     study = Study.default()
     results, cases = _tables(study, seed)
     mc = monte_carlo(study, samples, workers=workers, seed=seed, progress=progress)
@@ -586,15 +580,17 @@ def run(
     }
     family, index = headline["worst_at"]["L2_u_V"]
     results["input_floor_V"] = _floors(study, study.plant(family, index, seed))
+    files: dict[str, str | bytes] = {}
     if figures:
         traces = {label: _trace(cases[(k, "full")], study) for k, label in CONTROLLERS.items()}
-        results["figures"] = report.figures(
-            out, study.full, study.design.sys, traces, study.shape(1).theta_names()
-        )
+        results["figures"], pngs = report.figures(study.full, study.design.sys, traces,
+                                                  study.shape(1).theta_names())  # fmt: skip
+        files.update(pngs)
     results["elapsed_s"] = time.perf_counter() - start
     if figures:
-        report.write_markdown(out, results, procedure_text())
-    write_file(out / "results.json", json.dumps(_plain(results), indent=1, allow_nan=False) + "\n")
+        files[_REPORT] = report.markdown(results, procedure_text())
+    files[_RESULTS] = json.dumps(_plain(results), indent=1, allow_nan=False) + "\n"
+    write_tree(files, out_dir, owned)  # one transaction: the previous set or this one
     return results
 
 
