@@ -22,6 +22,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 
+from ..emit.output import held_signals
 from ..exceptions import ParameterError
 
 __all__ = ["Progress", "Summary", "run_jobs", "summarize"]
@@ -45,6 +46,12 @@ class Progress:
         self.done += n
         self._draw()
         if self.done >= self.total and self.enabled:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+
+    def cut(self) -> None:
+        """End a bar cut short (by an error), so that the next message starts a line."""
+        if self.enabled and self.done < self.total:
             sys.stderr.write("\n")
             sys.stderr.flush()
 
@@ -115,13 +122,27 @@ def run_jobs(
     """
     if workers < 1:
         raise ParameterError(f"workers must be >= 1, got {workers}")
-    if workers == 1:
-        if initializer is not None:
-            initializer(*initargs)
-        return _collect(map(task, jobs), jobs, progress, weight)
+    try:
+        if workers == 1:
+            if initializer is not None:
+                initializer(*initargs)
+            return _collect(map(task, jobs), jobs, progress, weight)
+        return _pooled(task, jobs, workers, initializer, initargs, progress, weight)
+    except BaseException:
+        if progress is not None:
+            progress.cut()
+        raise
+
+
+def _pooled(task: Callable[[J], R], jobs: Sequence[J], workers: int,
+            initializer: Callable[..., None] | None, initargs: tuple[Any, ...],
+            progress: Progress | None, weight: Callable[[J], int]) -> list[R]:  # fmt: skip
+    """run_jobs in a pool that is terminated and joined on any exception here; started with
+    SIGINT and SIGTERM held, so an interrupt cannot leave workers no one will stop."""
     chunk = max(1, len(jobs) // (8 * workers))
-    pool = multiprocessing.get_context().Pool(workers, initializer=_start_worker,
-                                              initargs=(initializer, initargs))  # fmt: skip
+    with held_signals():
+        pool = multiprocessing.get_context().Pool(workers, initializer=_start_worker,
+                                                  initargs=(initializer, initargs))  # fmt: skip
     try:
         results = _collect(pool.imap(functools.partial(_in_worker, task), jobs, chunksize=chunk),
                            jobs, progress, weight)  # fmt: skip
@@ -137,18 +158,11 @@ def run_jobs(
 
 def _collect(outcomes: Iterable[R], jobs: Sequence[J], progress: Progress | None,
              weight: Callable[[J], int]) -> list[R]:  # fmt: skip
-    """The outcomes in job order; a bar cut short by an error ends its line first, so the
-    error's message starts a line of its own."""
     results = []
-    try:
-        for job, result in zip(jobs, outcomes, strict=True):
-            results.append(result)
-            if progress is not None:
-                progress.advance(weight(job))
-    except BaseException:
-        if progress is not None and progress.enabled and progress.done < progress.total:
-            sys.stderr.write("\n")
-        raise
+    for job, result in zip(jobs, outcomes, strict=True):
+        results.append(result)
+        if progress is not None:
+            progress.advance(weight(job))
     return results
 
 

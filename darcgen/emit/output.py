@@ -67,7 +67,7 @@ def write_tree(files: Mapping[str, str | bytes], out: str | os.PathLike[str],
     target = Path(os.path.realpath(out)) if os.path.islink(out) else Path(out).absolute()
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
-        with _locked(target), _signals_held():
+        with _locked(target), held_signals():
             _transaction(files, target, set(files if owned is None else owned))
     except OutputError:
         raise
@@ -138,8 +138,9 @@ def _locked(target: Path) -> Iterator[None]:
 
 
 @contextlib.contextmanager
-def _signals_held() -> Iterator[None]:
-    """Record SIGINT and SIGTERM instead of acting on them; deliver the first one at the end.
+def held_signals() -> Iterator[None]:
+    """Record SIGINT and SIGTERM instead of acting on them; deliver the first one at the end
+    (for steps that must finish once begun: a transaction, starting a process pool).
 
     Python runs signal handlers in the main thread only, so replacing them there holds a signal
     whichever thread the kernel delivers it to; elsewhere (no handlers can be set) nothing is
