@@ -232,14 +232,43 @@ def test_check_writable_refuses_before_any_work(tmp_path: Path) -> None:
     assert not (tmp_path / "new").exists()
 
 
-def test_vcm_refuses_a_foreign_out_at_once(tmp_path: Path, capsys) -> None:
+def test_vcm_refuses_a_foreign_out_before_the_study(tmp_path: Path, monkeypatch,
+                                                   capsys) -> None:  # fmt: skip
+    from darcgen.study import vcm
+
+    def study_ran() -> None:
+        raise AssertionError("the study ran before its output was checked")
+
+    monkeypatch.setattr(vcm.Study, "default", study_ran)
     (tmp_path / "notes.txt").write_text("mine")
-    start = time.perf_counter()
     assert main(["vcm", "--out", str(tmp_path), "--samples", "1", "--quiet"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and err.count("\n") == 1 and "notes.txt" in err
-    assert time.perf_counter() - start < 5  # refused before the study ran
     assert os.listdir(tmp_path) == ["notes.txt"]
+
+
+def test_simulate_writes_json_and_png_together_or_neither(tmp_path: Path, monkeypatch,
+                                                          capsys) -> None:  # fmt: skip
+    """A PNG that cannot be written (a file size limit) leaves no JSON and no temporary
+    behind, and a rerun succeeds."""
+    case = Path(__file__).resolve().parents[1] / "examples" / "cases" / "stage.toml"
+    out = tmp_path / "sim"
+    real_put = output._put
+
+    def too_big(path: Path, data: str | bytes) -> None:
+        if path.suffix == ".png":
+            raise OSError(27, "File too large")
+        real_put(path, data)
+
+    monkeypatch.setattr(output, "_put", too_big)
+    assert main(["simulate", str(case), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: cannot write to") and err.count("\n") == 1
+    assert os.listdir(tmp_path) == []
+    monkeypatch.setattr(output, "_put", real_put)
+    assert main(["simulate", str(case), "--out", str(out)]) == 0
+    assert sorted(os.listdir(out)) == ["stage_simulation.json", "stage_simulation.png"]
+    assert os.listdir(tmp_path) == ["sim"]
 
 
 def test_the_vcm_figures_are_rendered_in_memory() -> None:

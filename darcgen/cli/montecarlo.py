@@ -8,7 +8,7 @@ import os
 
 from ..cases import load
 from ..cases.runs import montecarlo
-from ..emit.output import write_tree
+from ..emit.output import check_writable, write_tree
 from ..exceptions import UsageError
 from . import common
 
@@ -22,14 +22,14 @@ def run(options: argparse.Namespace) -> int:
     if jobs < 1:
         raise UsageError(f"--jobs must be >= 1, got {jobs}")
     float_build = bool(options.float_build)
+    name = model.case.name
+    out, owned = common.out_dir(options, model, "_montecarlo"), [f"{name}_montecarlo.json"]
+    check_writable(out, owned)  # before the runs, which may take long
     rows, summary = montecarlo(model, total, jobs, float_build)
     record = {"case": model.case.file, "family": model.case.simulation.family,
               "samples": total, "seed": model.case.simulation.seed,
               "units": common.file_units(model), "summary": summary, "runs": rows}  # fmt: skip
-    name = model.case.name
-    out = common.out_dir(options, model, "_montecarlo")
-    files = {f"{name}_montecarlo.json": json.dumps(record, indent=2) + "\n"}
-    write_tree(files, out, list(files))
+    write_tree({owned[0]: json.dumps(record, indent=2) + "\n"}, out, owned)
     common.describe(model)
     counts = ", ".join(f"{n} {v}" for v, n in summary["verdicts"].items())
     print(f"  {summary['stable']}/{total} runs stable ({counts}); worst: "

@@ -9,7 +9,7 @@ import json
 from typing import Any
 
 from ..cases import Model, load, runs
-from ..emit.output import write_tree
+from ..emit.output import check_writable, write_tree
 from ..simulation import SimulationResult
 from . import common
 
@@ -41,20 +41,20 @@ def _plot_png(model: Model, res: SimulationResult) -> bytes:
 
 def run(options: argparse.Namespace) -> int:
     model = load(options.case).build()
+    name = model.case.name
+    out = common.out_dir(options, model, "_simulation")
+    owned = [f"{name}_simulation.json", f"{name}_simulation.png"]
+    check_writable(out, owned)  # before the run
     res = runs.run(model)
     values = runs.metrics(model, res)
-    name = model.case.name
     record: dict[str, Any] = {"case": model.case.file, "mode": res.mode, "stable": bool(res.stable),
               "message": res.message, **runs.verdict(res), "units": common.file_units(model),
               "metrics": values}  # fmt: skip
     if options.float_build:
         record["float"] = runs.float_run(model, values)
-    files: dict[str, str | bytes] = {
-        f"{name}_simulation.json": json.dumps(record, indent=2) + "\n",
-        f"{name}_simulation.png": _plot_png(model, res),
-    }
-    out = common.out_dir(options, model, "_simulation")
-    write_tree(files, out, list(files))
+    files: dict[str, str | bytes] = {owned[0]: json.dumps(record, indent=2) + "\n",
+                                     owned[1]: _plot_png(model, res)}  # fmt: skip
+    write_tree(files, out, owned)
     common.describe(model)
     print(f"  {res.mode} run on the truth plant: {res.message}")
     print(f"  verdict: {res.verdict} ({res.criterion})")

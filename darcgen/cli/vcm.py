@@ -16,7 +16,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
         type=Path,
         default=Path("vcm-study"),
         metavar="DIR",
-        help="output directory (default ./vcm-study)",
+        help="output directory, replaced as a whole by the study's files (default ./vcm-study)",
     )
     parser.add_argument(
         "--samples",
