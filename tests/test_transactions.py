@@ -123,6 +123,18 @@ def test_a_failed_exchange_leaves_the_old_set(tmp_path: Path, monkeypatch) -> No
     assert contents(out) == as_bytes(SET_A) and litter(tmp_path, {"o"}) == []
 
 
+def test_what_a_killed_writer_left_is_removed_by_the_next(tmp_path: Path) -> None:
+    """SIGKILL, the one exit without cleanup, can leave a staging directory or a moved-aside old
+    set (and a lock file); the next writer, holding the lock, removes them."""
+    for name in (".o.new-k1l1ed", ".o.old-k1l1ed"):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "a.txt").write_text("half")
+    (tmp_path / ".o.lock").write_text("")
+    (tmp_path / ".other.new-x").mkdir()  # another target's: not touched
+    output.write_tree(SET_A, tmp_path / "o", OWNED)
+    assert litter(tmp_path, {"o"}) == [".other.new-x"]
+
+
 def test_the_exchange_swaps_two_directories(tmp_path: Path) -> None:
     (tmp_path / "x").mkdir()
     (tmp_path / "x" / "1").write_text("x")

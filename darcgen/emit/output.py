@@ -6,7 +6,8 @@ or the new one, never a mix. A directory that holds files darcgen would not writ
 a mistyped ``--out .`` cannot replace someone's work. Around that:
 
 - writers of one target take turns (``fcntl.flock`` on ``.<name>.lock`` beside it, removed by
-  the writer that holds it), so concurrent runs leave one complete set and no litter;
+  the writer that holds it), so concurrent runs leave one complete set and no litter (what a
+  writer killed by SIGKILL left beside the target is removed by the next one);
 - SIGINT and SIGTERM are held while the transaction runs and delivered when it is done, so an
   interrupt cannot leave a half-swapped target or a temporary behind;
 - an ``--out`` that is a symbolic link is written through: the directory it points to is
@@ -23,6 +24,7 @@ import contextlib
 import ctypes
 import errno
 import fcntl
+import glob
 import os
 import shutil
 import signal
@@ -97,6 +99,9 @@ def check_writable(out: str | os.PathLike[str], owned: Iterable[str]) -> None:
 def _transaction(files: Mapping[str, str | bytes], target: Path, owned: set[str]) -> None:
     """Stage ``files`` beside ``target`` and swap them in (the caller holds lock and signals)."""
     _refuse_foreign(target, owned)
+    for kind in ("new", "old"):  # what a writer killed outright (SIGKILL) left: none runs now
+        for leftover in target.parent.glob(f".{glob.escape(target.name)}.{kind}-*"):
+            _discard(leftover)
     mode = stat.S_IMODE(target.stat().st_mode) if target.exists() else 0o777 & ~_umask()
     staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.new-", dir=target.parent))
     try:
