@@ -111,7 +111,9 @@ def run_jobs(
         Processes; 1 runs every job here, after ``initializer(*initargs)``, as each worker
         runs it once, so both paths see the same state.
     initializer, initargs
-        Run once per process before its first job (e.g. to load a case file).
+        Run once per process before its first job (e.g. to build a model from a parsed case;
+        ``initargs`` are pickled to the workers, so they get this process's data, not a path
+        to read again).
     progress
         Advanced by ``weight(job)`` as each job finishes.
 
@@ -119,6 +121,12 @@ def run_jobs(
     ------
     ParameterError
         ``workers < 1``.
+
+    Notes
+    -----
+    Any exception while the pool runs (a job's, or SIGINT/SIGTERM raised as one) terminates
+    and joins the workers before it propagates; the workers ignore SIGINT, so a terminal's
+    Ctrl-C, sent to the whole process group, is handled by this process alone.
     """
     if workers < 1:
         raise ParameterError(f"workers must be >= 1, got {workers}")

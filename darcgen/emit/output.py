@@ -1,9 +1,10 @@
 """The one output transaction: a command's rendered files to disk all at once, or not at all.
 
 A command renders every file in memory and hands them to :func:`write_tree`, which writes them
-into a fresh directory beside the target and swaps it in by renames, so readers see the old set
-or the new one, never a mix. A directory that holds files darcgen would not write is refused, so
-a mistyped ``--out .`` cannot replace someone's work. Around that:
+into a fresh directory beside the target and swaps it in (one atomic exchange where Linux has
+renameat2, two renames elsewhere), so readers see the old set or the new one, never a mix. A
+directory that holds files darcgen would not write is refused, so a mistyped ``--out .`` cannot
+replace someone's work. Around that:
 
 - writers of one target take turns (``fcntl.flock`` on ``.<name>.lock`` beside it, removed by
   the writer that holds it), so concurrent runs leave one complete set and no litter (what a
