@@ -178,8 +178,13 @@ def test_vcm_sigterm_during_a_compile_kills_the_compiler_and_its_temporaries(
         requires_cc: str, old_vcm_set, tmp_path: Path) -> None:  # fmt: skip
     out, before = old_vcm_set
     cache = tmp_path / "cache"  # empty: the study compiles its controllers
-    status, err, seen = interrupt(_vcm(out), lambda kids, t: bool(set(kids.values()) & COMPILERS),
-                                  signal.SIGTERM, env={"DARCGEN_CACHE": str(cache)})  # fmt: skip
+
+    def compiling(kids: dict[int, str], elapsed: float) -> bool:
+        """A build's temporary directory exists and a compiler runs (not a version query)."""
+        return bool(set(kids.values()) & COMPILERS) and any(cache.rglob(".build-*"))
+
+    status, err, seen = interrupt(_vcm(out), compiling, signal.SIGTERM,
+                                  env={"DARCGEN_CACHE": str(cache)})  # fmt: skip
     assert_stopped(status, err, seen, signal.SIGTERM)
     assert set(seen.values()) & COMPILERS
     assert snapshot(out) == before
