@@ -3,20 +3,26 @@
 Callers seed every plant by its index (``default_rng([seed, ..., index])``), so a result does
 not depend on the worker count; :func:`run_jobs` runs the jobs serially in this process or in a
 pool whose workers each use one BLAS thread (two workers on two cores would otherwise fight
-over four), and returns the results in the order of the jobs. :func:`summarize` reduces the
+over four), and returns the results in the order of the jobs. Workers never outlive the call:
+any exception in this process (SIGINT or SIGTERM turned into one by the command line included)
+terminates and joins them, and they ignore SIGINT themselves, so a Ctrl-C reaches the parent
+alone, which stops them. :func:`summarize` reduces the
 rows of the runs to the statistics the reports print.
 """
 
 from __future__ import annotations
 
+import functools
+import multiprocessing
+import signal
 import sys
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
 import numpy as np
 
+from ..emit.output import held_signals
 from ..exceptions import ParameterError
 
 __all__ = ["Progress", "Summary", "run_jobs", "summarize"]
@@ -25,6 +31,7 @@ J = TypeVar("J")
 R = TypeVar("R")
 
 _LIMITS: list[Any] = []  # the worker's BLAS thread limit, kept alive for its lifetime
+_FAILED: list[Exception] = []  # the worker's initializer error, raised by each of its jobs
 
 
 class Progress:
@@ -42,6 +49,12 @@ class Progress:
             sys.stderr.write("\n")
             sys.stderr.flush()
 
+    def cut(self) -> None:
+        """End a bar cut short (by an error), so that the next message starts a line."""
+        if self.enabled and self.done < self.total:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+
     def _draw(self) -> None:
         if not self.enabled:
             return
@@ -52,11 +65,28 @@ class Progress:
 
 
 def _start_worker(initializer: Callable[..., None] | None, initargs: tuple[Any, ...]) -> None:
-    from threadpoolctl import threadpool_limits
+    """Set up a worker: the parent alone handles Ctrl-C, and the parent's SIGTERM handler (it
+    may have one) is not inherited, so ``terminate`` stops the worker at once.
 
-    _LIMITS.append(threadpool_limits(limits=1))
-    if initializer is not None:
-        initializer(*initargs)
+    An error is kept for the worker's jobs to raise: a pool whose initializer fails would start
+    replacement workers for ever.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    try:
+        from threadpoolctl import threadpool_limits
+
+        _LIMITS.append(threadpool_limits(limits=1))
+        if initializer is not None:
+            initializer(*initargs)
+    except Exception as exc:
+        _FAILED.append(exc)
+
+
+def _in_worker(task: Callable[[J], R], job: J) -> R:
+    if _FAILED:
+        raise _FAILED[0]
+    return task(job)
 
 
 def run_jobs(
@@ -81,7 +111,9 @@ def run_jobs(
         Processes; 1 runs every job here, after ``initializer(*initargs)``, as each worker
         runs it once, so both paths see the same state.
     initializer, initargs
-        Run once per process before its first job (e.g. to load a case file).
+        Run once per process before its first job (e.g. to build a model from a parsed case;
+        ``initargs`` are pickled to the workers, so they get this process's data, not a path
+        to read again).
     progress
         Advanced by ``weight(job)`` as each job finishes.
 
@@ -89,17 +121,47 @@ def run_jobs(
     ------
     ParameterError
         ``workers < 1``.
+
+    Notes
+    -----
+    Any exception while the pool runs (a job's, or SIGINT/SIGTERM raised as one) terminates
+    and joins the workers before it propagates; the workers ignore SIGINT, so a terminal's
+    Ctrl-C, sent to the whole process group, is handled by this process alone.
     """
     if workers < 1:
         raise ParameterError(f"workers must be >= 1, got {workers}")
-    if workers == 1:
-        if initializer is not None:
-            initializer(*initargs)
-        return _collect(map(task, jobs), jobs, progress, weight)
+    try:
+        if workers == 1:
+            if initializer is not None:
+                initializer(*initargs)
+            return _collect(map(task, jobs), jobs, progress, weight)
+        return _pooled(task, jobs, workers, initializer, initargs, progress, weight)
+    except BaseException:
+        if progress is not None:
+            progress.cut()
+        raise
+
+
+def _pooled(task: Callable[[J], R], jobs: Sequence[J], workers: int,
+            initializer: Callable[..., None] | None, initargs: tuple[Any, ...],
+            progress: Progress | None, weight: Callable[[J], int]) -> list[R]:  # fmt: skip
+    """run_jobs in a pool that is terminated and joined on any exception here; started with
+    SIGINT and SIGTERM held, so an interrupt cannot leave workers no one will stop."""
     chunk = max(1, len(jobs) // (8 * workers))
-    with ProcessPoolExecutor(workers, initializer=_start_worker,
-                             initargs=(initializer, initargs)) as pool:  # fmt: skip
-        return _collect(pool.map(task, jobs, chunksize=chunk), jobs, progress, weight)
+    with held_signals():
+        pool = multiprocessing.get_context().Pool(workers, initializer=_start_worker,
+                                                  initargs=(initializer, initargs))  # fmt: skip
+    try:
+        results = _collect(pool.imap(functools.partial(_in_worker, task), jobs, chunksize=chunk),
+                           jobs, progress, weight)  # fmt: skip
+    except BaseException:
+        pool.terminate()
+        raise
+    else:
+        pool.close()
+    finally:
+        pool.join()
+    return results
 
 
 def _collect(outcomes: Iterable[R], jobs: Sequence[J], progress: Progress | None,
