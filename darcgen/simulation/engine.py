@@ -43,6 +43,7 @@ from ..build.ctypes_controller import (
     HarnessRun,
 )
 from ..exceptions import ParameterError
+from ..plant import from_zpk
 from .controllers import Controller
 from .signals import Signal, sample
 from .verdict import Verdict, envelope_verdict, stopped_verdict
@@ -175,27 +176,108 @@ def _plant(sys: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     return a, b, c, d
 
 
-def _zoh(a: np.ndarray, b: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact zero-order-hold discretisation via the exponential of the augmented matrix.
+def _zoh(a: np.ndarray, b: np.ndarray, ts: float,
+         frac: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """Exact zero-order-hold discretisation, with the input switching ``frac`` into the period.
+
+    Over ``[t_j, t_j + frac)`` the plant sees the older input, over ``[t_j + frac, t_{j+1})``
+    the newer: ``x_{j+1} = Ad x_j + Bd0 u_new + Bd1 u_old`` (the modified ZOH of a fractional
+    input delay; ``frac = 0`` is the plain ZOH, Bd1 = 0). Ad and Bd0 come from the exponential
+    of the augmented matrix [[A, B], [0, 0]] over ``Ts - frac``, the full period from a second
+    one over ``frac`` multiplied on (the two commute), so Bd0 + Bd1 is the plain ZOH's Bd.
 
     Cached (read-only results): sweeps over controller parameters reuse one plant and Ts, and
     the expm can cost more than the whole C run.
     """
     a = np.ascontiguousarray(a, dtype=float)
     b = np.ascontiguousarray(b, dtype=float)
-    return _zoh_cached(a.tobytes(), b.tobytes(), a.shape[0], float(ts))
+    return _zoh_cached(a.tobytes(), b.tobytes(), a.shape[0], float(ts), float(frac))
 
 
 @functools.lru_cache(maxsize=16)
-def _zoh_cached(a: bytes, b: bytes, n: int, ts: float) -> tuple[np.ndarray, np.ndarray]:
+def _zoh_cached(a: bytes, b: bytes, n: int, ts: float,
+                frac: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
     m = np.zeros((n + 1, n + 1))
     m[:n, :n] = np.frombuffer(a).reshape(n, n)
     m[:n, n] = np.frombuffer(b)
-    e = scipy.linalg.expm(m * ts)
-    ad, bd = e[:n, :n].copy(), e[:n, n].copy()
-    ad.setflags(write=False)
-    bd.setflags(write=False)
-    return ad, bd
+    late = scipy.linalg.expm(m * (ts - frac))
+    whole = late @ scipy.linalg.expm(m * frac) if frac else late
+    ad, bd0 = whole[:n, :n].copy(), late[:n, n].copy()
+    bd1 = whole[:n, n] - bd0
+    for v in (ad, bd0, bd1):
+        v.setflags(write=False)
+    return ad, bd0, bd1
+
+
+def _split_delay(delay: float, ts: float) -> tuple[int, float]:
+    """``delay = whole Ts + frac`` with ``0 <= frac < Ts`` (a frac within 1e-9 Ts of a sample
+    boundary is rounded onto it, so 0.5 ms at 0.1 ms is 5 whole samples, not 4 and 0.1 ms)."""
+    whole = int(np.floor(delay / ts + 1e-9))
+    frac = delay - whole * ts
+    return whole, 0.0 if frac < 1e-9 * ts else frac
+
+
+def _sampled_plant(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: float, ts: float,
+                   delay: float, xp0: np.ndarray,
+                   u_prev: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, np.ndarray]:  # fmt: skip
+    """The discrete plant the sampled loop runs: ``(Ad, Bd, C, D, xp0)``.
+
+    Without a delay, the ZOH of the plant. With an input delay ``whole Ts + frac``, the plant
+    state is augmented by a shift register of the last ``whole + 1`` inputs
+    ``(u_{j-1}, ..., u_{j-whole-1})``: over ``[t_j, t_{j+1})`` the plant sees ``u_{j-whole-1}``
+    until ``t_j + frac`` and ``u_{j-whole}`` after, which the modified ZOH (:func:`_zoh`) makes
+    exact. The measurement ``C x_j + D u_{j-whole-1}`` (the input the plant holds just before
+    ``t_j``) becomes part of C, so the augmented plant has no feedthrough and the same loop
+    (Python or C harness) runs it unchanged. The register starts full of ``u_prev``.
+    """
+    if delay == 0.0:
+        ad, bd, _ = _zoh(a, b, ts)
+        return ad, bd, c, d, xp0
+    whole, frac = _split_delay(delay, ts)
+    n, r = a.shape[0], whole + 1
+    phi, gam0, gam1 = _zoh(a, b, ts, frac)
+    ad = np.zeros((n + r, n + r))
+    ad[:n, :n] = phi
+    ad[:n, n + r - 1] += gam1  # u_{j-whole-1}: the oldest register entry
+    if whole:
+        ad[:n, n + whole - 1] += gam0  # u_{j-whole}
+    ad[n + 1 :, n : n + r - 1] = np.eye(r - 1)  # shift: u_{j-i} -> u_{j-i-1}
+    bd = np.zeros(n + r)
+    bd[n] = 1.0  # u_j enters the register
+    if not whole:
+        bd[:n] = gam0
+    c_aug = np.concatenate([c, np.zeros(r)])
+    c_aug[-1] = d
+    return ad, bd, c_aug, 0.0, np.concatenate([xp0, np.full(r, u_prev)])
+
+
+def _pade_plant(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: float, delay: float,
+                order: int, dt: float,
+                xp0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, np.ndarray]:  # fmt: skip
+    """The plant behind a Pade approximant of ``e^{-s delay}`` of ``order`` (continuous mode).
+
+    The approximant's states come after the plant's and start at rest. RK4 at ``dt`` must
+    resolve its fastest pole (``dt |lambda| <= 2``; RK4 is unstable beyond 2.78), else the run
+    would measure the integrator, not the loop: a ParameterError says which step would do.
+    """
+    import control
+
+    if order < 1:
+        raise ParameterError(f"pade_order must be >= 1, got {order}")
+    num, den = control.pade(delay, order)
+    pade = from_zpk(np.roots(num), np.roots(den), num[0] / den[0])
+    pa, pb, pc, pd = _plant(pade)
+    fastest = float(np.max(np.abs(np.linalg.eigvals(pa))))
+    if dt * fastest > 2.0:
+        raise ParameterError(f"the order-{order} Pade approximant of the delay {delay:g} has a "
+                             f"pole at |s| = {fastest:.4g}; RK4 needs dt <= {2.0 / fastest:.4g} "
+                             f"(got {dt:g}): lower pade_order or the step")  # fmt: skip
+    n, q = a.shape[0], pa.shape[0]
+    a_aug = np.zeros((n + q, n + q))
+    a_aug[:n, :n], a_aug[:n, n:], a_aug[n:, n:] = a, np.outer(b, pc), pa
+    b_aug = np.concatenate([b * pd, pb])
+    c_aug = np.concatenate([c, d * pc])
+    return a_aug, b_aug, c_aug, d * pd, np.concatenate([xp0, np.zeros(q)])
 
 
 def _solve_output(
@@ -381,6 +463,8 @@ def simulate(
     max_abs: float = 1e12,
     maxit: int = 50,
     engine: str = "auto",
+    delay: float = 0.0,
+    pade_order: int = 3,
 ) -> SimulationResult:
     r"""Simulate the closed loop of a SISO plant and a generated controller.
 
@@ -446,6 +530,15 @@ def simulate(
     engine
         ``"auto"``: the C harness when the controller has it, else the Python loop; ``"c"``
         requires the harness; ``"python"`` always loops in Python (slow, for cross-checks).
+    delay
+        Input delay: the plant sees ``u(t - delay)``.  Sampled mode: exact (a shift register
+        of past inputs and the modified ZOH of the fractional part; ``y_j`` carries the input
+        the plant holds just before ``t_j`` through D).  Continuous mode: the plant behind a
+        Pade approximant of order ``pade_order`` (method.md section 13).  ``xp_final`` of the
+        result then holds the plant state followed by the register (sampled) or the
+        approximant's states (continuous).
+    pade_order
+        Order of the continuous-mode Pade approximant.
 
     Returns
     -------
@@ -473,6 +566,8 @@ def simulate(
         raise ParameterError(f"need dt > 0 and t_final >= 0, got dt = {dt}, t_final = {t_final}")
     if int(record_every) < 1:
         raise ParameterError(f"record_every must be >= 1, got {record_every}")
+    if not (np.isfinite(delay) and delay >= 0):
+        raise ParameterError(f"need delay >= 0, got {delay}")
     s = controller.shape
     a, b, c, d = _plant(sys)
     n = a.shape[0]
@@ -492,6 +587,10 @@ def simulate(
     xp0 = np.zeros(n) if xp0 is None else np.array(xp0, dtype=float).reshape(-1)
     if xp0.shape != (n,):
         raise ParameterError(f"xp0 has {xp0.size} entries; the plant has order {n}")
+    if mode == "sampled":
+        a, b, c, d, xp0 = _sampled_plant(a, b, c, d, dt, delay, xp0, u_prev)
+    elif delay:
+        a, b, c, d, xp0 = _pade_plant(a, b, c, d, delay, pade_order, dt, xp0)
 
     grid = np.arange(steps + 1) * dt if mode == "sampled" else np.arange(2 * steps + 1) * dt / 2
     yr = sample(reference, grid, s.nyr, "reference")
@@ -525,12 +624,8 @@ def simulate(
             else:
                 x_start = np.asarray(controller.init_chain(x_start, y0, yr[:, 0], q0, P), float)
 
-    if mode == "sampled":
-        ad, bd = _zoh(a, b, dt)
-    else:
-        ad, bd = a, b
     spec = HarnessInput(
-        mode=mode, P=P, x0=x_start, xp0=xp0, a=ad, b=bd, c=c, d=d, dt=float(dt), steps=steps,
+        mode=mode, P=P, x0=x_start, xp0=xp0, a=a, b=b, c=c, d=d, dt=float(dt), steps=steps,
         yr=yr, q=q, w=w, u_prev=float(u_prev), max_abs=float(max_abs),
         record_every=int(record_every), record_x=bool(record_x), maxit=int(maxit),
     )  # fmt: skip
