@@ -217,9 +217,11 @@ def _split_delay(delay: float, ts: float) -> tuple[int, float]:
     return whole, 0.0 if frac < 1e-9 * ts else frac
 
 
+_Loop = tuple[np.ndarray, np.ndarray, np.ndarray, float, np.ndarray]  # A, B, C, D, xp0
+
+
 def _sampled_plant(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: float, ts: float,
-                   delay: float, xp0: np.ndarray,
-                   u_prev: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, np.ndarray]:  # fmt: skip
+                   delay: float, xp0: np.ndarray, u_prev: float) -> _Loop:  # fmt: skip
     """The discrete plant the sampled loop runs: ``(Ad, Bd, C, D, xp0)``.
 
     Without a delay, the ZOH of the plant. With an input delay ``whole Ts + frac``, the plant
@@ -252,8 +254,7 @@ def _sampled_plant(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: float, ts: fl
 
 
 def _pade_plant(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: float, delay: float,
-                order: int, dt: float,
-                xp0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, np.ndarray]:  # fmt: skip
+                order: int, dt: float, xp0: np.ndarray) -> _Loop:  # fmt: skip
     """The plant behind a Pade approximant of ``e^{-s delay}`` of ``order`` (continuous mode).
 
     The approximant's states come after the plant's and start at rest. RK4 at ``dt`` must
