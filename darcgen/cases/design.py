@@ -75,7 +75,9 @@ def design_files(model: Model, report: Any) -> dict[str, str]:
         "theta_names": model.shape.theta_names(),
         "theta_hat0": model.theta.tolist(),
         "design_model": {"minus_a": a.tolist(), "b": b.tolist(),
-                         "reduced": model.case.reduction is not None},  # fmt: skip
+                         "reduced": model.case.reduction is not None,
+                         "from": "[plant]" if model.case.design_model is None
+                         else "[design_model]"},  # fmt: skip
         "certificates": report.as_dict(),
     }
     basis = model.basis()

@@ -63,10 +63,12 @@ class BasisSpec:
 
 @dataclass(frozen=True)
 class Plant:
-    """The truth plant as written: ``form`` is "zpk", "tf" or "modal"; ``values`` its lists."""
+    """A plant as written: ``form`` is "zpk", "tf" or "modal"; ``values`` its lists; ``delay``
+    the input delay in file time units (the truth's; a design model has none)."""
 
     form: str
     values: tuple[tuple[str, tuple[Any, ...] | float], ...]
+    delay: float = 0.0
 
     def model(self) -> control.StateSpace:
         """A well-conditioned realization in the file's units (see :func:`~darcgen.plant.from_zpk`).
@@ -133,6 +135,7 @@ class Simulation:
     seed: int
     family: str
     fraction: float
+    pade_order: int = 3
 
     @property
     def step(self) -> float:
@@ -153,10 +156,12 @@ class Case:
     description: str
     units: Units
     plant: Plant
-    reduction: tuple[int, str] | None
+    design_model: Plant | None  # [design_model]; None: the design starts from the plant
+    reduction: tuple[int, str] | None  # reduces the design model (or the plant without one)
     k: int
     basis: BasisSpec | None
     box: tuple[float, ...]  # (relative,) or theta_min + theta_max
+    box_floor: float  # least half-width of a relative box (0: none)
     gains: tuple[tuple[str, tuple[complex, ...] | tuple[float, ...] | float], ...]
     reference: Reference
     disturbance: Runout | None
@@ -178,12 +183,17 @@ class Case:
         with np.errstate(all="ignore"), self._rule("[plant]"):
             truth_file = self.plant.model()
         units = self.units.resolved(truth_file, self.reference.height)
-        f = units.time_factor
         with np.errstate(all="ignore"), self._rule("[units]"):
-            truth = scale_input(scale_output(scale_time(truth_file, 1.0 / f),
-                                             units.output_factor), units.input_factor)  # fmt: skip
+            truth = self._scaled(truth_file, units)
         _check_finite(self, truth, "[units]")
-        design_sys, where = self._design_model(truth)
+        if self.design_model is None:
+            source, where = truth, "[plant]"
+        else:
+            with np.errstate(all="ignore"), self._rule("[design_model]"):
+                source = self._scaled(self.design_model.model(), units)
+            _check_finite(self, source, "[design_model]")
+            where = "[design_model]"
+        design_sys, where = self._design_model(source, where)
         with np.errstate(all="ignore"), self._rule(where):
             a, b = canonical_coefficients(design_sys)
         if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b)) and b[0] != 0.0):
@@ -234,27 +244,37 @@ class Case:
         except (DarcgenError, ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
             raise self.error(where, str(exc) or type(exc).__name__) from None
 
-    def _design_model(self, truth: control.StateSpace) -> tuple[control.StateSpace, str]:
+    @staticmethod
+    def _scaled(sys: control.StateSpace, units: Units) -> control.StateSpace:
+        """``sys`` (file units) in internal units."""
+        return scale_input(scale_output(scale_time(sys, 1.0 / units.time_factor),
+                                        units.output_factor), units.input_factor)  # fmt: skip
+
+    def _design_model(self, source: control.StateSpace,
+                      where: str) -> tuple[control.StateSpace, str]:  # fmt: skip
+        """The design model: ``source`` (the plant, or [design_model], named ``where``) or its
+        reduction."""
         if self.reduction is None:
-            d = float(np.asarray(truth.D)[0, 0])
+            d = float(np.asarray(source.D)[0, 0])
             if d != 0.0:
-                raise self.error("[plant]", f"the plant is biproper (feedthrough D = {d:.4g}) "
-                                            "and there is no [reduction]: the design model "
-                                            "needs relative degree >= 1")  # fmt: skip
-            return truth, "[plant]"
+                what = "the plant" if where == "[plant]" else "the design model"
+                raise self.error(where, f"{what} is biproper (feedthrough D = {d:.4g}) and "
+                                        "there is no [reduction]: the design model needs "
+                                        "relative degree >= 1")  # fmt: skip
+            return source, where
         order, method = self.reduction
-        poles = np.linalg.eigvals(np.asarray(truth.A, float))
+        poles = np.linalg.eigvals(np.asarray(source.A, float))
         if np.any(poles.real >= 0):
             worst = poles[np.argmax(poles.real)]
-            raise self.error("[reduction]", f"model reduction needs a stable plant; the plant "
+            raise self.error("[reduction]", f"model reduction needs a stable plant; {where} "
                                             f"has a pole at {_complex(worst)}")  # fmt: skip
-        if not 1 <= order < truth.nstates:
-            raise self.error("[reduction].order", f"must be in 1..{truth.nstates - 1} (the "
-                                                  f"plant has order {truth.nstates}), got "
-                                                  f"{order}")  # fmt: skip
+        if not 1 <= order < source.nstates:
+            raise self.error("[reduction].order", f"must be in 1..{source.nstates - 1} "
+                                                  f"({where} has order {source.nstates}), "
+                                                  f"got {order}")  # fmt: skip
         options = {"feedthrough": "none"} if method == "hankel" else {}
         with np.errstate(all="ignore"), self._rule("[reduction]"):
-            red = reduce(truth, order, method, **options)
+            red = reduce(source, order, method, **options)
         d = float(np.asarray(red.D)[0, 0])
         if d != 0.0:
             raise self.error("[reduction].method", f"{method!r} keeps the feedthrough D = "
@@ -267,13 +287,15 @@ class Case:
         """The box of the plant's part of theta (-a, b); sigma's box is in [basis]."""
         names, size = shape.theta_names(), theta.size
         what = "n_theta" if shape.p == 0 else "n + m + 1 (the plant's -a and b)"
-        if len(self.box) == 1:
+        if len(self.box) == 1:  # theta -+ max(relative |theta|, floor)
             lo, hi = theta_box(theta, self.box[0])
+            lo, hi = np.minimum(lo, theta - self.box_floor), np.maximum(hi, theta + self.box_floor)
             empty = [j for j in range(size) if not lo[j] < hi[j]]
             if empty:
                 raise self.error("[box].relative", f"theta[{empty[0]}] ({names[empty[0]]}) of "
                                  "the design model is 0, so a relative box is empty there; "
-                                 "give theta_min/theta_max")
+                                 "give [box].floor (an absolute half-width, internal units) "
+                                 "or theta_min/theta_max")
         else:
             half = len(self.box) // 2
             lo, hi = np.array(self.box[:half]), np.array(self.box[half:])
@@ -379,7 +401,12 @@ class Model:
         """Simulation times in internal units."""
         s, f = self.case.simulation, self.units.time_factor
         return Simulation(s.horizon * f, s.dt * f, s.ts * f, s.mode, s.samples, s.seed,
-                          s.family, s.fraction)  # fmt: skip
+                          s.family, s.fraction, s.pade_order)  # fmt: skip
+
+    @property
+    def delay(self) -> float:
+        """The truth plant's input delay in internal time units (every family member's too)."""
+        return self.case.plant.delay * self.units.time_factor
 
     def plant_sample(self, index: int) -> control.StateSpace:
         """Member ``index`` of the Monte Carlo family (the same for every worker count).

@@ -78,7 +78,7 @@ import math
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -95,17 +95,21 @@ CASES_DIR: Path = Path(__file__).resolve().parent
 
 _SCHEMA: dict[str, set[str]] = {
     "case": {"name", "description", "extends"},
-    "units": {"time", "output", "input", "internal_time", "internal_output", "internal_input"},
-    "plant": {"poles", "zeros", "gain", "num", "den", "residues", "omegas", "zetas"},
+    "units": {"time", "output", "input", "internal_time", "internal_output", "internal_input",
+              "define"},  # fmt: skip
+    "plant": {"poles", "zeros", "gain", "num", "den", "residues", "omegas", "zetas", "delay"},
+    "design_model": {"poles", "zeros", "gain", "num", "den", "residues", "omegas", "zetas",
+                     "modes"},  # fmt: skip
     "reduction": {"order", "method"},
     "design": {"k", "p"},
     "basis": {"q", "t_on", "d", "sigma", "sigma_min", "sigma_max"},
-    "box": {"relative", "theta_min", "theta_max"},
+    "box": {"relative", "floor", "theta_min", "theta_max"},
     "gains": {"observer_poles", "k_obs", "gamma", "w", "w_scale", "delta", "f", "g", "kappa",
               "d", "r"},  # fmt: skip
     "reference": {"kind", "height", "time", "at", "prefilter_order", "bandwidth"},
     "disturbance": {"t_on", "constant", "cos_terms", "sin_terms"},
-    "simulation": {"horizon", "dt", "ts", "mode", "samples", "seed", "family", "fraction"},
+    "simulation": {"horizon", "dt", "ts", "mode", "samples", "seed", "family", "fraction",
+                   "pade_order"},  # fmt: skip
 }
 _REQUIRED = ("units", "plant", "design", "box", "gains", "reference", "simulation")
 _PLANT_FORMS = (("poles", "gain"), ("num", "den"), ("residues", "omegas", "zetas"))
@@ -304,6 +308,7 @@ def parse(text: str, file: str = "<case>", *, stem: str = "darc_case",
                                 "sigma_min, sigma_max)")  # fmt: skip
     if not p and "basis" in t:
         raise t["basis"].error(None, "only belongs to a design with [design].p > 0")
+    plant = _plant(t["plant"])
     reduction = None
     if "reduction" in t:
         red = t["reduction"]
@@ -314,11 +319,13 @@ def parse(text: str, file: str = "<case>", *, stem: str = "darc_case",
         name=name,
         description=description,
         units=units,
-        plant=_plant(t["plant"]),
+        plant=plant,
+        design_model=_design_model(t["design_model"], plant) if "design_model" in t else None,
         reduction=reduction,
         k=k,
         basis=_basis(t["basis"], p) if p else None,
         box=_box(t["box"]),
+        box_floor=t["box"].number("floor", 0.0, low=0.0, strict=False),
         gains=_gains(t["gains"]),
         reference=reference,
         disturbance=_disturbance(t["disturbance"]) if "disturbance" in t else None,
@@ -357,33 +364,66 @@ def _extended(data: dict[str, Any], file: str, directory: Path | None) -> dict[s
 
 
 def _units(t: _Table) -> Units:
-    time, output, inp = (t.string(key, UNITS) for key in ("time", "output", "input"))
-    if UNITS[time][0] != "time":
+    table = {**UNITS, **_defined(t)}
+    time, output, inp = (t.string(key, table) for key in ("time", "output", "input"))
+    if table[time][0] != "time":
         raise t.error("time", f"{time!r} is not a time unit; use one of "
                               f"{', '.join(family('time'))}")  # fmt: skip
-    if UNITS[output][0] == "time" or UNITS[inp][0] == "time":
-        bad = "output" if UNITS[output][0] == "time" else "input"
+    if table[output][0] == "time" or table[inp][0] == "time":
+        bad = "output" if table[output][0] == "time" else "input"
         raise t.error(bad, "must not be a time unit")
     internal = []
     for key, file_unit in (("time", time), ("output", output), ("input", inp)):
-        value = t.string(f"internal_{key}", {**UNITS, AUTO: None}, file_unit)
+        value = t.string(f"internal_{key}", {**table, AUTO: None}, file_unit)
         if value == AUTO and key == "input":
             raise t.error("internal_input", "'auto' is only offered for time and output")
-        if value != AUTO and UNITS[value][0] != UNITS[file_unit][0]:
-            raise t.error(f"internal_{key}", f"{value!r} measures {UNITS[value][0]}, but "
-                          f"{key} {file_unit!r} measures {UNITS[file_unit][0]}")
+        if value != AUTO and table[value][0] != table[file_unit][0]:
+            raise t.error(f"internal_{key}", f"{value!r} measures {table[value][0]}, but "
+                          f"{key} {file_unit!r} measures {table[file_unit][0]}")
         internal.append(value)
-    return Units(time, output, inp, *internal)
+    return Units(time, output, inp, *internal, defined=tuple(_defined(t).items()))
+
+
+def _defined(t: _Table) -> dict[str, tuple[str, float]]:
+    """``[units.define]``: name = "<number> <known unit>", e.g. track = "0.254 um"."""
+    table = t.get("define", {})
+    if not isinstance(table, dict):
+        raise t.error("define", f'must be a table of name = "<number> <unit>", got {_kind(table)}')
+    out: dict[str, tuple[str, float]] = {}
+    for name, text in table.items():
+        where = f"define.{name}"
+        if not (isinstance(name, str) and name.isidentifier()) or name in UNITS or name == AUTO:
+            raise t.error(where, "a new unit's name must be an identifier that is not a known "
+                                 f"unit ({', '.join(UNITS)}) or 'auto'")  # fmt: skip
+        parts = text.split() if isinstance(text, str) else []
+        size = _float(parts[0]) if len(parts) == 2 else None
+        if size is None or parts[1] not in UNITS or not (math.isfinite(size) and size > 0):
+            raise t.error(where, f'must be "<number > 0> <known unit>", e.g. "0.254 um", got '
+                                 f"{_kind(text)}")  # fmt: skip
+        quantity, si = UNITS[parts[1]]
+        out[name] = (quantity, size * si)
+    return out
+
+
+def _float(text: str) -> float | None:
+    try:
+        return float(text)
+    except ValueError:
+        return None
 
 
 def _plant(t: _Table) -> Plant:
+    """``[plant]`` (or a ``[design_model]`` written like it): one of the three forms, and for
+    the truth an input delay (file time units; 0 without)."""
+    delay = t.number("delay", 0.0, low=0.0, strict=False) if t.name == "plant" else 0.0
     forms = [form for form in _PLANT_FORMS if any(t.has(k) for k in form)]
     if len(forms) != 1:
         given = " and ".join("/".join(f) for f in forms) or "nothing"
         raise t.error(None, f"give exactly one of poles/zeros/gain, num/den or "
                             f"residues/omegas/zetas; got {given}")  # fmt: skip
     form = forms[0]
-    extra = sorted(set(t.data) - set(form) - ({"zeros"} if form[0] == "poles" else set()))
+    allowed = set(form) | {"delay"} | ({"zeros"} if form[0] == "poles" else set())
+    extra = sorted(set(t.data) - allowed)
     if extra:
         raise t.error(extra[0], f"does not belong to the {'/'.join(form)} form")
     if form[0] == "poles":
@@ -396,7 +436,7 @@ def _plant(t: _Table) -> Plant:
         gain = t.number("gain")
         if gain == 0.0:
             raise t.error("gain", "must be nonzero")
-        return Plant("zpk", (("poles", poles), ("zeros", zeros), ("gain", gain)))
+        return Plant("zpk", (("poles", poles), ("zeros", zeros), ("gain", gain)), delay)
     if form[0] == "num":
         num, den = t.numbers("num"), t.numbers("den")
         deg = [len(np.trim_zeros(np.array(v, float), "f")) - 1 for v in (num, den)]
@@ -407,13 +447,42 @@ def _plant(t: _Table) -> Plant:
         if deg[0] > deg[1]:
             raise t.error("num", f"improper plant: numerator degree {deg[0]} > denominator "
                                  f"degree {deg[1]}")  # fmt: skip
-        return Plant("tf", (("num", num), ("den", den)))
+        return Plant("tf", (("num", num), ("den", den)), delay)
     residues = t.numbers("residues")
     omegas = t.numbers("omegas", len(residues), "len(residues)", low=0.0, strict=False)
     zetas = t.numbers("zetas", len(residues), "len(residues)")
     if not any(residues):
         raise t.error("residues", "every residue is zero; there is no plant")
-    return Plant("modal", (("residues", residues), ("omegas", omegas), ("zetas", zetas)))
+    return Plant("modal", (("residues", residues), ("omegas", omegas), ("zetas", zetas)), delay)
+
+
+def _design_model(t: _Table, plant: Plant) -> Plant:
+    """``[design_model]``: a plant of its own, or ``modes``, a subset of a modal [plant]'s."""
+    if not t.has("modes"):
+        return _plant(t)
+    if len(t.data) > 1:
+        other = sorted(set(t.data) - {"modes"})[0]
+        raise t.error(other, "does not belong with modes (modes takes the [plant]'s own)")
+    if plant.form != "modal":
+        raise t.error("modes", "takes modes of a modal [plant] (residues/omegas/zetas); this "
+                               f"[plant] is written as {plant.form}: write the design model "
+                               "out instead")  # fmt: skip
+    v = dict(plant.values)
+    count = len(cast(tuple[float, ...], v["residues"]))
+    modes = t.get("modes")
+    if (not isinstance(modes, list) or not modes
+            or any(isinstance(i, bool) or not isinstance(i, int) for i in modes)):
+        raise t.error("modes", f"must be a non-empty list of mode indices 0..{count - 1}, got "
+                               f"{_kind(modes)}")  # fmt: skip
+    bad = [i for i in modes if not 0 <= i < count]
+    if bad or len(set(modes)) != len(modes):
+        rule = f"index {bad[0]} is not a mode" if bad else "lists a mode twice"
+        raise t.error("modes", f"{rule}; the [plant] has modes 0..{count - 1}")
+    picked = tuple(tuple(cast(tuple[float, ...], v[k])[i] for i in modes)
+                   for k in ("residues", "omegas", "zetas"))  # fmt: skip
+    if not any(picked[0]):
+        raise t.error("modes", "every chosen mode has residue 0; there is no design model")
+    return Plant("modal", tuple(zip(("residues", "omegas", "zetas"), picked, strict=True)))
 
 
 def _basis(t: _Table, p: int) -> BasisSpec:
@@ -453,6 +522,8 @@ def _box(t: _Table) -> tuple[float, ...]:
         if t.has("theta_min") or t.has("theta_max"):
             raise t.error("relative", "give either relative or theta_min/theta_max, not both")
         return (t.number("relative", low=0.0, high=1.0),)
+    if t.has("floor"):
+        raise t.error("floor", "only belongs with relative")
     lo, hi = t.numbers("theta_min"), t.numbers("theta_max")
     if len(lo) != len(hi):
         raise t.error("theta_max", f"must have as many entries as theta_min ({len(lo)}), "
@@ -528,6 +599,7 @@ def _simulation(t: _Table) -> Simulation:
         seed=t.integer("seed", 0),
         family=t.string("family", ("box", "modal"), "box"),
         fraction=t.number("fraction", 0.1, low=0.0, strict=False, high=1.0),
+        pade_order=t.integer("pade_order", 3, low=1),
     )  # fmt: skip
 
 

@@ -45,21 +45,32 @@ class Units:
     internal_time: str
     internal_output: str
     internal_input: str
+    #: ``[units.define]``: name -> (quantity, size in the SI unit), e.g. track = 0.254 um.
+    defined: tuple[tuple[str, tuple[str, float]], ...] = ()
+
+    def quantity(self, unit: str) -> str:
+        """What ``unit`` (known or defined) measures: "time", "length", ..."""
+        return (dict(self.defined).get(unit) or UNITS[unit])[0]
+
+    def size(self, unit: str) -> float:
+        """The size of ``unit`` (known or defined) in the SI unit of its quantity."""
+        return (dict(self.defined).get(unit) or UNITS[unit])[1]
 
     @property
     def time_factor(self) -> float:
         """Internal time units per file time unit (1000 for s -> ms)."""
-        return UNITS[self.time][1] / UNITS[self.internal_time][1]
+        return self.size(self.time) / self.size(self.internal_time)
 
     @property
     def output_factor(self) -> float:
-        """Internal output units per file output unit (1000 for um -> nm)."""
-        return UNITS[self.output][1] / UNITS[self.internal_output][1]
+        """Internal output units per file output unit (1000 for um -> nm; 254 for track ->
+        nm with track = 0.254 um)."""
+        return self.size(self.output) / self.size(self.internal_output)
 
     @property
     def input_factor(self) -> float:
         """Internal input units per file input unit."""
-        return UNITS[self.input][1] / UNITS[self.internal_input][1]
+        return self.size(self.input) / self.size(self.internal_input)
 
     def internal(self) -> dict[str, str]:
         return {"time": self.internal_time, "output": self.internal_output,
@@ -74,13 +85,14 @@ class Units:
             poles = np.abs(np.linalg.eigvals(np.asarray(truth_file.A, float)))
             poles = poles[(poles > 0) & np.isfinite(poles)]
             rate = float(np.exp(np.mean(np.log(poles)))) if poles.size else 1.0
-            rate /= UNITS[self.time][1]  # rad/s
+            rate /= self.size(self.time)  # rad/s
             time = min(family("time"), key=lambda t: abs(math.log10(rate * UNITS[t][1])))
         if output == AUTO:
-            size = abs(height) * UNITS[self.output][1]
-            fam = family(UNITS[self.output][0])
+            size = abs(height) * self.size(self.output)
+            fam = family(self.quantity(self.output))
             output = min(fam, key=lambda t: abs(math.log10(size / UNITS[t][1]) - 1.5))
-        return Units(self.time, self.output, self.input, time, output, self.internal_input)
+        return Units(self.time, self.output, self.input, time, output, self.internal_input,
+                     self.defined)  # fmt: skip
 
 
 def family(quantity: str) -> list[str]:

@@ -56,7 +56,8 @@ def format_differences(values: Mapping[str, float | None], signed: bool) -> str:
 def describe(model: Model) -> None:
     """Print the case's one-line summary: plant order, reduction, shape, internal units."""
     u, s = model.units, model.shape
-    reduced = f", reduced to order {s.n}" if model.case.reduction else ""
+    reduced = ", designed on [design_model]" if model.case.design_model else ""
+    reduced += f", reduced to order {s.n}" if model.case.reduction else ""
     print(f"{model.case.name}: plant of order {model.truth.nstates}{reduced}; shape (n, rho, k) "
           f"= ({s.n}, {s.rho}, {s.k}), N = {s.nsteps}, NP = {s.np}; internal units "
           f"{u.internal_time}/{u.internal_output}/{u.internal_input}")  # fmt: skip
