@@ -24,19 +24,25 @@ Tables and keys (``?`` marks optional keys; defaults in brackets)::
                   internal_time?, internal_output?, internal_input?   [the file's units]
                   ("auto" picks the time unit that puts the plant's poles near 1 rad/unit,
                   and the output unit that puts the reference height in [1, 1000))
+                  define? (subtable [units.define]: name = "<number> <known unit>")
     [plant]       the truth plant, in the file's units; exactly one of
                     poles, zeros?, gain     [re, im] pairs; im != 0 stands for re +- j|im|
                     num, den                polynomial coefficients, highest power first
                     residues, omegas, zetas modal sum  sum A_i / (s^2 + 2 zeta_i w_i s + w_i^2)
+                  delay? [0] (input delay, file time units)
+    [design_model]? what the controller is designed on: a plant like [plant] (no delay), or
+                  modes (indices of a modal [plant]'s modes)
     [reduction]?  order, method? ["hankel"] ("hankel" | "balanced"): the design model is the
-                  reduced truth plant (the Hankel approximation drops the feedthrough)
+                  reduced truth plant, or reduced [design_model] (the Hankel approximation
+                  drops the feedthrough)
     [design]      k (dynamic order, 0 = conventional ARC), p? [0] (disturbance basis size)
     [basis]?      only with p > 0: the disturbance Lambda = sum_j sigma_j q_j(t) of method.md
                   section 1, entering as D(s)/A(s) Lambda; q (p entries, each "constant",
                   ["cos", cycles] or ["sin", cycles] per file time unit), t_on? [0],
                   d (D(s) = d_l s^l + ... + d_0, highest power first, l <= n - 2), sigma (the
                   truth's values, for simulation), sigma_min, sigma_max (their box)
-    [box]         relative (half-width, theta -+ relative |theta|)  or  theta_min, theta_max
+    [box]         relative (half-width, theta -+ relative |theta|), floor? [0] (least
+                  half-width)  or  theta_min, theta_max
     [gains]       observer_poles (numbers or [re, im] pairs) or k_obs; gamma; w or w_scale
                   (W_j = w_scale sqrt(n_theta) (theta_max_j - theta_min_j)); delta; f, g,
                   kappa, d, r (N = rho + k entries each)
@@ -47,7 +53,8 @@ Tables and keys (``?`` marks optional keys; defaults in brackets)::
                   per file time unit] pairs): an output (measurement) disturbance, runout-style
     [simulation]  horizon, dt (continuous RK4 step), ts? (sampling period), mode? ["sampled"
                   with ts, else "continuous"], samples? [100], seed? [0],
-                  family? ["box"] ("box" | "modal"), fraction? [0.1]
+                  family? ["box"] ("box" | "modal"), fraction? [0.1], pade_order? [3]
+                  (continuous runs of a delayed plant)
 
 Units. Everything that describes the physical world (plant, reference, disturbance, simulation
 times, the basis' frequencies and t_on) is written in the file's units and converted; everything

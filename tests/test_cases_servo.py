@@ -1,0 +1,210 @@
+"""Servo plants through the case format: [design_model], [plant].delay, [units.define],
+[box].floor, and the three example plants through design, simulate and montecarlo by the CLI."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from darcgen.cases import load, parse
+from darcgen.cases.runs import run
+from darcgen.cli import main
+from darcgen.exceptions import CaseError
+from darcgen.plant import theta_true
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "cases"
+SERVO = ("dc_motor.toml", "third_order.toml", "hdd_servo.toml")
+HDD = (EXAMPLES / "hdd_servo.toml").read_text()
+
+
+def _case(text: str, name: str = "t.toml"):
+    return parse(text, name, stem="t", directory=EXAMPLES)
+
+
+def _edit(text: str, old: str, new: str) -> str:
+    assert old in text, old
+    return text.replace(old, new)
+
+
+# -- the example plants by the CLI alone ---------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", SERVO)
+def test_example_goes_through_the_cli(tmp_path: Path, name: str, capsys) -> None:
+    """design, simulate and montecarlo (3 plants, one job) of the shipped example: every run
+    stable, in the case's sampled mode."""
+    case, stem = str(EXAMPLES / name), name.removesuffix(".toml")
+    assert main(["design", case, "--out", str(tmp_path / "d")]) == 0
+    record = json.loads((tmp_path / "d" / f"{stem}_params.json").read_text())
+    assert record["design_model"]["from"] == ("[design_model]" if stem == "hdd_servo"
+                                              else "[plant]")  # fmt: skip
+    assert main(["simulate", case, "--out", str(tmp_path / "s")]) == 0
+    sim = json.loads((tmp_path / "s" / f"{stem}_simulation.json").read_text())
+    assert sim["mode"] == "sampled" and sim["verdict"] == "stable"
+    assert 0.0 < sim["metrics"]["e_M"] < 0.5 * load(case).reference.height
+    assert main(["montecarlo", case, "--out", str(tmp_path / "m"), "--samples", "3",
+                 "--jobs", "1"]) == 0  # fmt: skip
+    mc = json.loads((tmp_path / "m" / f"{stem}_montecarlo.json").read_text())
+    assert mc["summary"]["stable"] == 3
+    capsys.readouterr()
+
+
+# -- [design_model] ------------------------------------------------------------------------------
+
+
+def test_design_model_modes_picks_modes_of_the_plant() -> None:
+    """modes = [0, 1] of the HDD plant: the design model is A_0/s^2 + A_1/(s^2 + 2 z w s + w^2),
+    whose -a, b are written out here by hand (internal units: residues / 1000 for A -> mA)."""
+    model = load(EXAMPLES / "hdd_servo.toml").build()
+    a0, a1 = 4.7e4 / 1000, -1.4e4 / 1000
+    w, z = 28.27, 0.015
+    minus_a = [-2 * z * w, -(w**2), 0.0, 0.0]  # s^2 (s^2 + 2 z w s + w^2)
+    b = [a0 + a1, 2 * z * w * a0, a0 * w**2]
+    np.testing.assert_allclose(model.theta, minus_a + b, rtol=1e-9, atol=1e-9)
+    assert model.truth.nstates == 10 and model.design.nstates == 4
+
+
+def test_design_model_written_out_equals_the_modes() -> None:
+    """A [design_model] written in full (the same two modes) builds the same design."""
+    full = _edit(HDD, "modes = [0, 1]", "residues = [4.7e4, -1.4e4]\nomegas = [0.0, 28.27]\n"
+                                        "zetas = [0.0, 0.015]")  # fmt: skip
+    np.testing.assert_allclose(_case(full).build().P, load(EXAMPLES / "hdd_servo.toml").build().P,
+                               rtol=1e-12)  # fmt: skip
+
+
+def test_design_model_of_another_form_and_truth_untouched() -> None:
+    """A zpk [design_model] for the third-order plant: designed on it, simulated on the truth."""
+    text = (EXAMPLES / "third_order.toml").read_text()
+    plain = _case(text).build()
+    text = _edit(text, "[design]\n", "[design_model]\npoles = [-11.0, [-10.0, 17.0]]\n"
+                                     "gain = 1100.0\n\n[design]\n")  # fmt: skip
+    model = _case(text).build()
+    a = np.poly([-11.0, -10.0 + 17.0j, -10.0 - 17.0j]).real[1:]
+    np.testing.assert_allclose(model.theta, theta_true(a, np.array([1100.0])), rtol=1e-9)
+    np.testing.assert_array_equal(model.truth.A, plain.truth.A)
+    assert not np.allclose(model.theta, plain.theta)
+
+
+@pytest.mark.parametrize(("old", "new", "expected"), [
+    ("modes = [0, 1]", "modes = [0, 5]", "[design_model].modes: index 5 is not a mode"),
+    ("modes = [0, 1]", "modes = [1, 1]", "lists a mode twice"),
+    ("modes = [0, 1]", "modes = []", "must be a non-empty list of mode indices 0..4"),
+    ("modes = [0, 1]", "modes = [0]\ngain = 1.0", "[design_model].gain: does not belong with modes"),
+    ("modes = [0, 1]", "modes = [0, 1]\ndelay = 0.1", "[design_model].delay: unknown key"),
+    ("modes = [0, 1]", "modes = [0, 2]", "not minimum phase"),
+])  # fmt: skip
+def test_design_model_rules(old: str, new: str, expected: str) -> None:
+    with pytest.raises(CaseError) as err:
+        _case(_edit(HDD, old, new)).build()
+    assert expected in str(err.value)
+
+
+def test_modes_need_a_modal_plant() -> None:
+    text = _edit((EXAMPLES / "third_order.toml").read_text(), "[design]\n",
+                 "[design_model]\nmodes = [0]\n\n[design]\n")  # fmt: skip
+    with pytest.raises(CaseError, match=r"\[design_model\]\.modes: takes modes of a modal"):
+        _case(text)
+
+
+# -- units ---------------------------------------------------------------------------------------
+
+
+def test_defined_unit_is_an_exact_scale() -> None:
+    """The HDD case in tracks equals the same case written in um (every length x 0.254) with
+    internal tracks: the same internal model, the same P."""
+    tracks = load(EXAMPLES / "hdd_servo.toml").build()
+    um = _edit(HDD, 'output = "track"', 'output = "um"\ninternal_output = "track"')
+    um = _edit(um, "residues = [4.7e4, -1.4e4, 2.4e3, -3.0e3, 1.2e3]",
+               "residues = [11938.0, -3556.0, 609.6, -762.0, 304.8]")  # fmt: skip
+    um = _edit(um, "height = 1.0", "height = 0.254")
+    model = _case(um).build()
+    assert model.units.output_factor == pytest.approx(1 / 0.254, rel=1e-15)
+    np.testing.assert_allclose(model.P, tracks.P, rtol=1e-12)
+    np.testing.assert_allclose(model.reference().height, 1.0, rtol=1e-15)
+
+
+def test_defined_unit_any_factor_and_internal() -> None:
+    """A defined unit can be internal too, with any factor: 'deg' written as a defined
+    'mydeg' = "0.0174532925199 rad" gives the motor's factors of deg to 1e-12."""
+    text = (EXAMPLES / "dc_motor.toml").read_text()
+    shipped = _case(text).build()
+    text = _edit(text, 'internal_output = "deg"', 'internal_output = "mydeg"\n\n[units.define]\n'
+                 f'mydeg = "{math.pi / 180:.15g} rad"')  # fmt: skip
+    model = _case(text).build()
+    assert model.units.output_factor == pytest.approx(shipped.units.output_factor, rel=1e-12)
+    np.testing.assert_allclose(model.P, shipped.P, rtol=1e-12)
+
+
+@pytest.mark.parametrize(("define", "expected"), [
+    ('track = "0.254"', 'must be "<number > 0> <known unit>"'),
+    ('track = "-1 um"', 'must be "<number > 0> <known unit>"'),
+    ('track = "1 furlong"', 'must be "<number > 0> <known unit>"'),
+    ('um = "1 um"', "[units].define.um: a new unit's name must be an identifier that is not"),
+    ("track = 0.254", 'must be "<number > 0> <known unit>"'),
+])  # fmt: skip
+def test_define_rules(define: str, expected: str) -> None:
+    with pytest.raises(CaseError) as err:
+        _case(_edit(HDD, 'track = "0.254 um"', define))
+    assert expected in str(err.value)
+
+
+# -- the box floor -------------------------------------------------------------------------------
+
+
+def test_box_floor_at_an_integrator() -> None:
+    """The motor's a_0 = 0 gets [-floor, floor]; the other entries stay relative."""
+    model = load(EXAMPLES / "dc_motor.toml").build()
+    sl = model.shape.param_slices
+    lo, hi = model.P[sl["theta_min"]], model.P[sl["theta_max"]]
+    th = model.theta
+    np.testing.assert_allclose([lo[1], hi[1]], [-0.002, 0.002])
+    np.testing.assert_allclose(lo[[0, 2]], th[[0, 2]] - 0.1 * abs(th[[0, 2]]), rtol=1e-15)
+    np.testing.assert_allclose(hi[[0, 2]], th[[0, 2]] + 0.1 * abs(th[[0, 2]]), rtol=1e-15)
+
+
+def test_box_without_floor_at_an_integrator_names_the_fix() -> None:
+    text = _edit((EXAMPLES / "dc_motor.toml").read_text(), "floor = 0.002\n", "")
+    with pytest.raises(CaseError, match=r"relative box is empty there; give \[box\]\.floor"):
+        _case(text).build()
+
+
+def test_floor_only_with_relative() -> None:
+    text = _edit(HDD, "relative = 0.1\nfloor = 0.01", "floor = 0.01\ntheta_min = [0.0]\n"
+                                                    "theta_max = [1.0]")  # fmt: skip
+    with pytest.raises(CaseError, match=r"\[box\]\.floor: only belongs with relative"):
+        _case(text)
+
+
+# -- the delay in a case -------------------------------------------------------------------------
+
+
+def test_case_delay_in_internal_units_and_applied() -> None:
+    """[plant].delay is in file time units (7.5 us written in ms), and the case's run applies it:
+    the same case without it measures differently."""
+    model = load(EXAMPLES / "hdd_servo.toml").build()
+    assert model.delay == pytest.approx(0.0075)
+    undelayed = _case(_edit(HDD, "delay = 0.0075\n", "")).build()
+    assert undelayed.delay == 0.0
+    delayed, plain = run(model), run(undelayed)
+    assert delayed.stable and plain.stable
+    assert np.max(np.abs(delayed.y - plain.y)) > 1e-4
+
+
+def test_case_delay_continuous_uses_pade() -> None:
+    """Continuous mode: the delayed plant is the truth behind the order-pade_order Pade
+    approximant (its states appended), and a step too long for it is a clear error."""
+    text = _edit(HDD, "ts = 0.03\n", 'ts = 0.03\nmode = "continuous"\npade_order = 2\n')
+    res = run(_case(text).build())
+    assert res.mode == "continuous" and res.xp_final.size == 10 + 2
+    text = _edit(text, "dt = 0.003", "dt = 0.03")
+    with pytest.raises(Exception, match="RK4 needs dt <="):
+        run(_case(text).build())
+
+
+def test_negative_delay_rejected() -> None:
+    with pytest.raises(CaseError, match=r"\[plant\]\.delay: must be >= 0"):
+        _case(_edit(HDD, "delay = 0.0075", "delay = -0.001"))
