@@ -93,9 +93,10 @@ def test_design_model_of_another_form_and_truth_untouched() -> None:
     ("modes = [0, 1]", "modes = [0, 5]", "[design_model].modes: index 5 is not a mode"),
     ("modes = [0, 1]", "modes = [1, 1]", "lists a mode twice"),
     ("modes = [0, 1]", "modes = []", "must be a non-empty list of mode indices 0..4"),
-    ("modes = [0, 1]", "modes = [0]\ngain = 1.0", "[design_model].gain: does not belong with modes"),
+    ("modes = [0, 1]", "modes = [0]\ngain = 1.0", "[design_model].gain: does not belong with"),
     ("modes = [0, 1]", "modes = [0, 1]\ndelay = 0.1", "[design_model].delay: unknown key"),
-    ("modes = [0, 1]", "modes = [0, 2]", "not minimum phase"),
+    ("modes = [0, 1]", "poles = [-1.0, -2.0]\nzeros = [-3.0, -4.0]\ngain = 1.0",
+     "[design_model]: the design model is biproper"),
 ])  # fmt: skip
 def test_design_model_rules(old: str, new: str, expected: str) -> None:
     with pytest.raises(CaseError) as err:
@@ -173,7 +174,7 @@ def test_box_without_floor_at_an_integrator_names_the_fix() -> None:
 
 
 def test_floor_only_with_relative() -> None:
-    text = _edit(HDD, "relative = 0.1\nfloor = 0.01", "floor = 0.01\ntheta_min = [0.0]\n"
+    text = _edit(HDD, "relative = 0.02\nfloor = 0.01", "floor = 0.01\ntheta_min = [0.0]\n"
                                                     "theta_max = [1.0]")  # fmt: skip
     with pytest.raises(CaseError, match=r"\[box\]\.floor: only belongs with relative"):
         _case(text)
