@@ -331,7 +331,8 @@ class Model:
     units : Units
         With "auto" resolved.
     truth, design : control.StateSpace
-        Truth plant and design model (internal units); the same object without a reduction.
+        Truth plant and design model (internal units); the same object without [design_model]
+        and [reduction].
     shape : Shape
     theta : ndarray
         theta_hat's start (method.md order): the design model's -a and b, then the centre of

@@ -371,7 +371,8 @@ def _extended(data: dict[str, Any], file: str, directory: Path | None) -> dict[s
 
 
 def _units(t: _Table) -> Units:
-    table = {**UNITS, **_defined(t)}
+    defined = _defined(t)
+    table = {**UNITS, **defined}
     time, output, inp = (t.string(key, table) for key in ("time", "output", "input"))
     if table[time][0] != "time":
         raise t.error("time", f"{time!r} is not a time unit; use one of "
@@ -388,7 +389,7 @@ def _units(t: _Table) -> Units:
             raise t.error(f"internal_{key}", f"{value!r} measures {table[value][0]}, but "
                           f"{key} {file_unit!r} measures {table[file_unit][0]}")
         internal.append(value)
-    return Units(time, output, inp, *internal, defined=tuple(_defined(t).items()))
+    return Units(time, output, inp, *internal, defined=tuple(defined.items()))
 
 
 def _defined(t: _Table) -> dict[str, tuple[str, float]]:
