@@ -8,6 +8,7 @@ suffix and every math function its ``f`` form, so that nothing is promoted to do
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from fractions import Fraction
 
 import numpy as np
@@ -15,9 +16,11 @@ import sympy
 from sympy.codegen.ast import float32, real
 from sympy.printing.c import C99CodePrinter
 
+from ..symbolic import count_ops
 from .core import PARAM_DOCS, Backend, EmitContext, Leaf, Program, render_template
 from .printing import (
     MAX_PRODUCT_POWER,
+    PrintedProgram,
     ProgramPrinterMixin,
     choices,
     leaf_access,
@@ -51,6 +54,14 @@ DOCS = {
 
 #: Line length the signatures are wrapped to.
 WIDTH = 100
+
+#: Operations per emitted function at most (one assignment bigger than this stays whole): gcc and
+#: clang -O2 take time and memory superlinear in a function's size, so a bigger program is split
+#: into parts run one after the other (bench/bench_emit.py sets 0 to measure the unsplit file).
+CHUNK_OPS = 2000
+
+#: The inputs every function receives, in signature order.
+INPUTS = ("P", "x", "y", "yr", "q")
 
 
 class CPrinter(ProgramPrinterMixin, C99CodePrinter):
@@ -94,6 +105,83 @@ def _calls_math(node: sympy.Basic) -> bool:
     return isinstance(node, sympy.Function)
 
 
+@dataclass(frozen=True)
+class Part:
+    """A run of consecutive assignments of a program, emitted as one function: the values that
+    later parts read leave it through the scratch array ``w`` (owned by the contract function's
+    stack frame), the values of earlier parts enter it from there."""
+
+    loads: list[tuple[str, int]]  # (local, slot): const real local = w[slot], at the top
+    assignments: list[tuple[str, str]]  # (local, code)
+    stores: list[tuple[int, str]]  # (slot, local): w[slot] = local, at the end
+    unused: list[str]  # inputs (of INPUTS) the part does not read
+    op_count: int
+
+
+def split(program: Program, printed: PrintedProgram, limit: int) -> tuple[list[Part], int]:
+    """``program`` as parts of at most ``limit`` operations each (0: one part), the last of them
+    also computing the outputs, and the number of scratch slots they share.
+
+    A slot is reused once the last part that reads its value has loaded it.
+    """
+    exprs = [a.expr for a in program.assignments]
+    outputs = [e for group in program.outputs.values() for e in group]
+    bounds = _bounds([count_ops([e]) for e in exprs], count_ops(outputs), limit)
+    defined = {a.symbol: c for c, (start, stop) in enumerate(bounds)
+               for a in program.assignments[start:stop]}  # fmt: skip
+    position = {a.symbol: j for j, a in enumerate(program.assignments)}
+    reads, groups = [], []
+    for c, (start, stop) in enumerate(bounds):
+        free = set().union(*(e.free_symbols for e in exprs[start:stop]),
+                           *(e.free_symbols for e in outputs if c == len(bounds) - 1))
+        reads.append(sorted((s for s in free if defined.get(s, c) < c), key=position.get))
+        groups.append({program.leaves[s].group for s in free if s in program.leaves})
+    last_read = {s: c for c, symbols in enumerate(reads) for s in symbols}
+    slot: dict[sympy.Symbol, int] = {}
+    free_slots: list[int] = []
+    nslots = 0
+    parts = []
+    for c, (start, stop) in enumerate(bounds):
+        free_slots += [slot[s] for s in reads[c] if last_read[s] == c]
+        free_slots.sort(reverse=True)
+        stores = []
+        for a in program.assignments[start:stop]:
+            if a.symbol in last_read:
+                if not free_slots:
+                    free_slots.append(nslots)
+                    nslots += 1
+                slot[a.symbol] = free_slots.pop()
+                stores.append((slot[a.symbol], a.symbol.name))
+        last = c == len(bounds) - 1
+        calls_parts = last and c > 0  # the contract function passes every input on
+        parts.append(Part(
+            loads=[(s.name, slot[s]) for s in reads[c]],
+            assignments=printed.assignments[start:stop],
+            stores=stores,
+            unused=[] if calls_parts else [g for g in INPUTS if g not in groups[c]],
+            op_count=count_ops(exprs[start:stop] + (outputs if last else [])),
+        ))  # fmt: skip
+    return parts, nslots
+
+
+def _bounds(sizes: list[int], tail: int, limit: int) -> list[tuple[int, int]]:
+    """Greedy ``(start, stop)`` runs of ``sizes`` of at most ``limit`` in total (a bigger item
+    alone), the last run with room for ``tail`` more (possibly empty)."""
+    if limit <= 0:
+        return [(0, len(sizes))]
+    bounds, start, total = [], 0, 0
+    for j, size in enumerate(sizes):
+        if total and total + size > limit:
+            bounds.append((start, j))
+            start, total = j, 0
+        total += size
+    if total and total + tail > limit:
+        bounds.append((start, len(sizes)))
+        start = len(sizes)
+    bounds.append((start, len(sizes)))
+    return bounds
+
+
 def _spell(leaf: Leaf) -> str:
     if leaf.group == "y":
         return "y"
@@ -123,6 +211,7 @@ def render(ctx: EmitContext) -> dict[str, str]:
     printer = CPrinter(leaf_access(ctx.programs, _spell), ctx.float_build)
     common = [f"const {name}_params *P", "const {T} *x", "{T} y", "const {T} *yr", "const {T} *q"]
     functions = []
+    part_args = [a.format(T=real) for a in [*common, "{T} *w"]]
     for fn, program in ctx.programs.items():
         printed = print_program(program, printer)
         outputs = []
@@ -130,13 +219,19 @@ def render(ctx: EmitContext) -> dict[str, str]:
             target = TARGETS[fn][key]
             outputs += [(None if target is None else target.format(j=j), code)
                         for j, code in enumerate(codes)]  # fmt: skip
+        (*parts, body), slots = split(program, printed, CHUNK_OPS)
+        helpers = [{"name": f"{name}_{fn}_part{i}", "part": part,
+                    "signature": signature(f"static {name.upper()}_NOINLINE void",
+                                           f"{name}_{fn}_part{i}", part_args)}
+                   for i, part in enumerate(parts, 1)]  # fmt: skip
         args = [a.format(T=real) for a in common + OUT_ARGS[fn]]
         functions.append({
             "name": fn,
             "doc": DOCS[fn],
             "signature": signature("void" if fn != "law" else real, f"{name}_{fn}", args),
-            "unused": [a for a in ("P", "x", "y", "yr", "q") if a not in printed.groups_used],
-            "assignments": printed.assignments,
+            "parts": helpers,
+            "scratch": max(slots, 1),
+            "body": body,
             "outputs": outputs,
             "op_count": printed.op_count,
         })  # fmt: skip
@@ -161,6 +256,7 @@ def render(ctx: EmitContext) -> dict[str, str]:
         "state_offsets": [(key.upper(), sl.start) for key, sl in s.state_slices.items()],
         "fields": [_field(key, sl) for key, sl in s.param_slices.items()],
         "functions": functions,
+        "split": any(fn["parts"] for fn in functions),
         "step": step,
         "step_compensated": step_compensated,
         "increment": increment,

@@ -1,0 +1,161 @@
+"""C functions split into parts (darcgen.emit.c99_backend.CHUNK_OPS): the split C compiles with
+gcc and clang, equals the NumPy module and the unsplit C, runs clean under ASan/UBSan, and no
+emitted function holds more operations than a part may."""
+
+from __future__ import annotations
+
+import functools
+import re
+import shutil
+
+import numpy as np
+import pytest
+from emit_support import design, inputs, reference, relative_error
+
+from darcgen.build.compiler import FLOAT_FLAGS, SANITIZE_FLAGS, STRICT_FLAGS
+from darcgen.build.ctypes_controller import CController
+from darcgen.build.driver import build_driver, run_cases
+from darcgen.emit import build_programs, c99_backend, render
+from darcgen.exceptions import CompilerError
+from darcgen.shape import Shape
+from darcgen.symbolic import count_ops
+
+#: Mid-size: (4,1,3)'s rhs and law (about 2,500 operations each) become several parts.
+SHAPE = Shape(4, 1, 3)
+LIMIT = 400
+
+#: Arithmetic, comparison and logic operators of the emitted C.
+_OPERATOR = re.compile(r"\|\||&&|[<>=!]=|[-+*/?<>]")
+_LITERAL = re.compile(r"\b\d+(\.\d*)?([eE][-+]?\d+)?F?\b")
+_FUNCTION = re.compile(r"^(?:static )?(?:\w+_NOINLINE )?(?:void|double|float) "
+                       r"(\w+)\((.*?)\)\n\{\n(.*?)^\}", re.M | re.S)  # fmt: skip
+_CONTRACT = ("rhs", "law", "init_chain")
+
+
+@functools.cache
+def split_files(float_build: bool = False, limit: int = LIMIT) -> dict[str, str]:
+    name = _name(float_build, limit)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(c99_backend, "CHUNK_OPS", limit)
+        return render(design(SHAPE), name, "c", float_build=float_build)
+
+
+def _name(float_build: bool, limit: int) -> str:
+    return f"sp{limit}" + ("_f" if float_build else "")
+
+
+def functions(text: str) -> dict[str, str]:
+    """Function name -> body of every function defined in a C file (the template's layout:
+    the signature ends with ')', then '{' and '}' alone on their lines)."""
+    found = {m.group(1): m.group(3) for m in _FUNCTION.finditer(text)}
+    assert found, "no function found: the layout of the C file changed"
+    return found
+
+
+def operators(body: str) -> int:
+    """Operators in a function body's statements; comments, array indices, ``->`` and the
+    signs of exponents left out."""
+    code = re.sub(r"/\*.*?\*/", "", body, flags=re.S).replace("->", ".")
+    code = re.sub(r"\[[^\]]*\]", "", code)
+    return len(_OPERATOR.findall(_LITERAL.sub("0", code)))
+
+
+@pytest.fixture(scope="module", params=["gcc", "clang"])
+def cc(request) -> str:
+    path = shutil.which(request.param)
+    if path is None:
+        pytest.skip(f"{request.param} is not installed")
+    return path
+
+
+def _compare(ctl: CController, tol: float) -> None:
+    P, cases = inputs(SHAPE)
+    for c in cases:
+        want = reference(SHAPE, c, P)
+        xdot, u, z = ctl.rhs(c.x, c.y, c.yr, c.q, P)
+        x_next, u_step = ctl.step(c.x, c.y, c.yr, c.q, P, c.dt)
+        got = {"xdot": xdot, "u": [u], "z": z, "law": [ctl.law(c.x, c.y, c.yr, c.q, P)],
+               "init_chain": ctl.init_chain(c.x, c.y, c.yr, c.q, P), "step_u": [u_step],
+               "step_x": x_next}  # fmt: skip
+        for key, value in want.items():
+            err = relative_error(got[key], value)
+            assert err <= tol, f"{key}: relative error {err:.2e} > {tol:.0e}"
+
+
+def _controller(cc: str, float_build: bool) -> CController:
+    flags = (*STRICT_FLAGS, "-O2", *(FLOAT_FLAGS if float_build else ()))
+    return CController.from_sources(split_files(float_build), SHAPE, _name(float_build, LIMIT),
+                                    cc=cc, flags=flags, float_build=float_build, harness=False)
+
+
+def test_big_functions_are_split_into_parts():
+    text = split_files()[f"{_name(False, LIMIT)}.c"]
+    ops = {fn: p.op_count for fn, p in build_programs(design(SHAPE)).items()}
+    for fn in ("rhs", "law"):
+        parts = re.findall(rf"^static \w+ void {_name(False, LIMIT)}_{fn}_part(\d+)\(", text, re.M)
+        assert len(parts) >= ops[fn] // LIMIT - 1, (fn, ops[fn], parts)
+        assert f"Straight-line program of {ops[fn]} operations, run as {len(parts)} parts" in text
+
+
+@pytest.mark.parametrize("float_build", [False, True], ids=["double", "float"])
+def test_split_c_equals_numpy(cc, float_build):
+    """Compiled with the strict flags (-Werror, float: -Wdouble-promotion); double to 1e-12."""
+    _compare(_controller(cc, float_build), 1e-4 if float_build else 1e-12)
+
+
+def test_split_c_equals_unsplit_c(requires_cc):
+    """The split changes where values live, not what is computed: the same bits."""
+    unsplit = CController.from_sources(split_files(limit=0), SHAPE, _name(False, 0),
+                                       cc=requires_cc, flags=(*STRICT_FLAGS, "-O0"),
+                                       float_build=False, harness=False)  # fmt: skip
+    split = CController.from_sources(split_files(), SHAPE, _name(False, LIMIT), cc=requires_cc,
+                                     flags=(*STRICT_FLAGS, "-O0"), float_build=False,
+                                     harness=False)  # fmt: skip
+    P, cases = inputs(SHAPE)
+    for c in cases:
+        args = (c.x, c.y, c.yr, c.q, P)
+        for got, want in zip(split.rhs(*args), unsplit.rhs(*args), strict=True):
+            np.testing.assert_array_equal(got, want)
+        assert split.law(*args) == unsplit.law(*args)
+        np.testing.assert_array_equal(split.init_chain(*args), unsplit.init_chain(*args))
+
+
+def test_split_driver_runs_clean_under_sanitizers(requires_cc, tmp_path):
+    """ASan + UBSan: the scratch array is big enough for every slot a part writes."""
+    name = _name(False, LIMIT)
+    try:
+        exe = build_driver(split_files(), name, tmp_path, requires_cc,
+                           [*STRICT_FLAGS, *SANITIZE_FLAGS], False)  # fmt: skip
+    except CompilerError as exc:
+        if "sanitize" in str(exc) or "asan" in str(exc).lower():
+            pytest.skip(f"the compiler cannot build sanitizer binaries: {exc}")
+        raise
+    P, cases = inputs(SHAPE)
+    results = run_cases(exe, P, cases, env={"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=1"})
+    for c, got in zip(cases, results, strict=True):
+        for key, want in reference(SHAPE, c, P).items():
+            assert relative_error(got[key], want) <= 1e-12, key
+
+
+def test_no_emitted_function_exceeds_the_part_size():
+    """Counted in the C text: no function has more operators than LIMIT plus a tenth for what
+    printing adds (x**3 is one operation, x*x*x two operators; 1 % over a whole program), and
+    the split adds or drops none."""
+    program = build_programs(design(SHAPE))
+    biggest = max(count_ops([a.expr]) for p in program.values() for a in p.assignments)
+    assert biggest < LIMIT  # so that every part can keep to LIMIT
+    split = functions(split_files()[f"{_name(False, LIMIT)}.c"])
+    unsplit = functions(split_files(limit=0)[f"{_name(False, 0)}.c"])
+    widen = max(operators(unsplit[f"{_name(False, 0)}_{fn}"]) / program[fn].op_count
+                for fn in _CONTRACT)  # fmt: skip
+    assert 1 <= widen < 1.05
+    for fn, body in split.items():
+        assert operators(body) <= 1.1 * LIMIT, fn
+    assert sum(map(operators, split.values())) == sum(map(operators, unsplit.values()))
+
+
+def test_an_unsplit_program_has_no_parts():
+    """CHUNK_OPS = 0 (how bench_emit measures the unsplit file): no part, no scratch array, no
+    NOINLINE macro, as the C was before the split existed."""
+    text = split_files(limit=0)[f"{_name(False, 0)}.c"]
+    assert "_part" not in text and "NOINLINE" not in text and " w[" not in text
