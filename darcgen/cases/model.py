@@ -141,6 +141,22 @@ class Simulation:
 
 
 @dataclass(frozen=True)
+class Firmware:
+    """Where the controller runs (``[firmware]``): the core, its clock, and the fraction of
+    each sample (of [simulation].ts) the controller's ``_step`` may take."""
+
+    target: str
+    clock_hz: float
+    budget: float
+    ts_seconds: float
+
+    @property
+    def budget_cycles(self) -> float:
+        """Cycles one ``_step`` may take: budget * Ts * clock."""
+        return self.budget * self.ts_seconds * self.clock_hz
+
+
+@dataclass(frozen=True)
 class Case:
     """A parsed, validated case file (all numbers already in internal units except the plant).
 
@@ -161,6 +177,7 @@ class Case:
     reference: Reference
     disturbance: Runout | None
     simulation: Simulation
+    firmware: Firmware | None = None
 
     def error(self, where: str, rule: str) -> CaseError:
         return CaseError(f"{self.file}: {where}: {rule}")

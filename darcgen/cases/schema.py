@@ -48,6 +48,9 @@ Tables and keys (``?`` marks optional keys; defaults in brackets)::
     [simulation]  horizon, dt (continuous RK4 step), ts? (sampling period), mode? ["sampled"
                   with ts, else "continuous"], samples? [100], seed? [0],
                   family? ["box"] ("box" | "modal"), fraction? [0.1]
+    [firmware]?   target? ["cortex-m4f"] ("cortex-m4f" | "cortex-m7"), clock_hz? [the target's
+                  typical clock], budget (fraction of [simulation].ts one _step may take, in
+                  (0, 1]): what ``darcgen footprint CASE`` checks
 
 Units. Everything that describes the physical world (plant, reference, disturbance, simulation
 times, the basis' frequencies and t_on) is written in the file's units and converted; everything
@@ -83,9 +86,10 @@ from typing import Any
 import numpy as np
 
 from ..analysis.disturbances import Runout
+from ..build.footprint import TARGETS
 from ..emit.core import check_name
 from ..exceptions import CaseError, DarcgenError
-from .model import BasisSpec, Case, Plant, Reference, Simulation
+from .model import BasisSpec, Case, Firmware, Plant, Reference, Simulation
 from .units import AUTO, UNITS, Units, family
 
 __all__ = ["CASES_DIR", "load", "parse"]
@@ -106,6 +110,7 @@ _SCHEMA: dict[str, set[str]] = {
     "reference": {"kind", "height", "time", "at", "prefilter_order", "bandwidth"},
     "disturbance": {"t_on", "constant", "cos_terms", "sin_terms"},
     "simulation": {"horizon", "dt", "ts", "mode", "samples", "seed", "family", "fraction"},
+    "firmware": {"target", "clock_hz", "budget"},
 }
 _REQUIRED = ("units", "plant", "design", "box", "gains", "reference", "simulation")
 _PLANT_FORMS = (("poles", "gain"), ("num", "den"), ("residues", "omegas", "zetas"))
@@ -309,6 +314,7 @@ def parse(text: str, file: str = "<case>", *, stem: str = "darc_case",
         red = t["reduction"]
         reduction = (red.integer("order", low=1), red.string("method", ("hankel", "balanced"),
                                                               "hankel"))  # fmt: skip
+    simulation = _simulation(t["simulation"])
     return Case(
         file=file,
         name=name,
@@ -322,7 +328,8 @@ def parse(text: str, file: str = "<case>", *, stem: str = "darc_case",
         gains=_gains(t["gains"]),
         reference=reference,
         disturbance=_disturbance(t["disturbance"]) if "disturbance" in t else None,
-        simulation=_simulation(t["simulation"]),
+        simulation=simulation,
+        firmware=_firmware(t["firmware"], simulation, units) if "firmware" in t else None,
     )
 
 
@@ -529,6 +536,19 @@ def _simulation(t: _Table) -> Simulation:
         family=t.string("family", ("box", "modal"), "box"),
         fraction=t.number("fraction", 0.1, low=0.0, strict=False, high=1.0),
     )  # fmt: skip
+
+
+def _firmware(t: _Table, simulation: Simulation, units: Units) -> Firmware:
+    target = t.string("target", TARGETS, "cortex-m4f")
+    if not simulation.ts:
+        raise t.error(None, "needs the sampling period: set [simulation].ts")
+    budget = t.number("budget", low=0.0)
+    if budget > 1.0:
+        raise t.error("budget", f"is the fraction of a sample _step may take: must be <= 1, "
+                                f"got {budget:g}")  # fmt: skip
+    return Firmware(target=target, clock_hz=t.number("clock_hz", TARGETS[target].clock_hz,
+                                                     low=0.0),
+                    budget=budget, ts_seconds=simulation.ts * UNITS[units.time][1])  # fmt: skip
 
 
 def _at_most(t: _Table, key: str, value: int, limit: int) -> int:

@@ -55,6 +55,8 @@ COMMANDS: dict[str, Command] = {
                         "darcgen.cli.simulate"),
     "montecarlo": Command("Monte Carlo runs of a case file over its plant family.",
                           "darcgen.cli.montecarlo"),
+    "footprint": Command("Cycles, code size and stack of the float _step on a Cortex-M core.",
+                         "darcgen.cli.footprint"),
 }  # fmt: skip
 
 

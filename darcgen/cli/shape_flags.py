@@ -8,11 +8,13 @@ import argparse
 from ..shape import Shape
 
 
-def add_shape_flags(parser: argparse.ArgumentParser) -> None:
-    """--order, --rel-degree, --dynamic-order, --disturbance-basis, --disturbance-degree."""
+def add_shape_flags(parser: argparse.ArgumentParser, required: bool = True) -> None:
+    """--order, --rel-degree, --dynamic-order, --disturbance-basis, --disturbance-degree
+    (``required``: --order and --rel-degree; else a command may take a case file instead)."""
     group = parser.add_argument_group("design shape (method.md)")
-    group.add_argument("--order", type=int, required=True, metavar="N", help="plant order n")
-    group.add_argument("--rel-degree", type=int, required=True, metavar="R",
+    group.add_argument("--order", type=int, required=required, metavar="N",
+                       help="plant order n")
+    group.add_argument("--rel-degree", type=int, required=required, metavar="R",
                        help="relative degree rho of the plant (1 <= rho <= n)")
     group.add_argument("--dynamic-order", type=int, metavar="K",
                        help="dynamic order k: 0 = conventional ARC, n - rho = full D-ARC "

@@ -1,0 +1,104 @@
+"""``darcgen footprint``: what one ``<name>_step`` of the float C costs on a Cortex-M core.
+
+The design comes from a case file (its P, and its ``[firmware]`` table, which turns the report
+into a pass or a fail) or from the shape flags (well-scaled sample inputs). The float pair is
+cross-compiled and ``_step`` executed in the emulator (:mod:`darcgen.build.footprint`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+from dataclasses import replace
+
+import numpy as np
+
+from ..build.driver import sample_inputs
+from ..build.footprint import TARGETS, Footprint, find_arm_cc, footprint
+from ..design import derive
+from ..emit import render
+from ..exceptions import CompilerError, UsageError
+from ..shape import Shape
+from .shape_flags import add_shape_flags, shape_from
+
+#: Python modules the measurement needs, and the package that provides each.
+MODULES = {"unicorn": "unicorn", "capstone": "capstone", "elftools": "pyelftools"}
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("case", metavar="CASE", nargs="?",
+                        help="case file (TOML); its [firmware] table makes it a pass/fail check")
+    add_shape_flags(parser, required=False)
+    parser.add_argument("--target", choices=list(TARGETS),
+                        help="core (default [firmware].target, else cortex-m4f)")  # fmt: skip
+
+
+def run(options: argparse.Namespace) -> int:
+    _check_tools()
+    if options.case is not None:
+        return _run_case(options)
+    if options.order is None or options.rel_degree is None:
+        raise UsageError("give a case file or --order and --rel-degree (the design shape)")
+    shape = shape_from(options)
+    target = options.target or "cortex-m4f"
+    fp = _measure(shape, f"darc_{shape.tag}_float", target, None, None)
+    _print(f"darc_{shape.tag}_float", fp, TARGETS[target].clock_hz)
+    return 0
+
+
+def _run_case(options: argparse.Namespace) -> int:
+    from ..cases import load
+
+    if options.order is not None or options.rel_degree is not None:
+        raise UsageError("give a case file or the shape flags, not both")
+    model = load(options.case).build()
+    firmware = model.case.firmware
+    target = options.target or (firmware.target if firmware else "cortex-m4f")
+    if firmware is not None and target != firmware.target:
+        firmware = replace(firmware, target=target, clock_hz=TARGETS[target].clock_hz)
+    name = f"{model.case.name}_float"
+    fp = _measure(model.shape, name, target, model.P, model.simulation().ts)
+    clock = firmware.clock_hz if firmware else TARGETS[target].clock_hz
+    _print(name, fp, clock)
+    if firmware is None:
+        return 0
+    budget = firmware.budget_cycles
+    why = (f"{firmware.budget * 100:g}% of Ts = {firmware.ts_seconds * 1e6:g} us at "
+           f"{clock / 1e6:g} MHz, {target}")
+    if fp.cycles_measured > budget:
+        print(f"does not fit: {fp.cycles_measured} cycles > budget {budget:.0f} cycles ({why})")
+        return 1
+    print(f"fits: {fp.cycles_measured} cycles <= budget {budget:.0f} cycles ({why})")
+    return 0
+
+
+def _check_tools() -> None:
+    """One error naming what to install, before anything is derived."""
+    if find_arm_cc() is None:
+        raise CompilerError("footprint needs arm-none-eabi-gcc: install it (Debian: apt-get "
+                         "install gcc-arm-none-eabi)")  # fmt: skip
+    missing = [pkg for module, pkg in MODULES.items() if importlib.util.find_spec(module) is None]
+    if missing:
+        raise CompilerError(f"footprint needs {', '.join(missing)}: "
+                            f"pip install {' '.join(missing)}")
+
+
+def _measure(shape: Shape, name: str, target: str, P: np.ndarray | None,
+             ts: float | None) -> Footprint:  # fmt: skip
+    """The float pair of ``shape`` on ``target``: at the case's P and one sample step of Ts
+    (internal units), else at sample inputs."""
+    files = render(derive(shape), name, "c", float_build=True)
+    if P is None or ts is None:
+        return footprint(files, name, shape, target)
+    _, (case,) = sample_inputs(shape, 1)
+    return footprint(files, name, shape, target, P=P, case=replace(case, dt=ts))
+
+
+def _print(name: str, fp: Footprint, clock_hz: float) -> None:
+    chain = " -> ".join(f"{fn} {nbytes} B" for fn, nbytes in fp.stack_chain)
+    print(f"{name} on {fp.target} (float build, -O2):")
+    print(f"  .text {fp.text} B, .rodata {fp.rodata} B")
+    print(f"  stack of _step: {fp.stack} B ({chain})")
+    print(f"  cycles of one _step: {fp.cycles_measured} measured (emulated, "
+          f"{fp.instructions_executed} instructions), {fp.cycles_static} static")
+    print(f"  {fp.cycles_measured / clock_hz * 1e6:.2f} us per call at {clock_hz / 1e6:g} MHz")

@@ -1,0 +1,153 @@
+"""``darcgen footprint``: what it prints is what darcgen.build.footprint measures, the [firmware]
+table makes it a pass (exit 0) or a fail (exit 1) against budget * Ts * clock, and a missing tool
+or a bad table is one ``error:`` line (exit 2)."""
+
+from __future__ import annotations
+
+import importlib.util
+import re
+
+import pytest
+
+from darcgen.build.footprint import TARGETS, footprint
+from darcgen.cases import load, parse
+from darcgen.cases.schema import CASES_DIR
+from darcgen.cli import footprint as cli_footprint
+from darcgen.cli.main import main
+from darcgen.design import derive
+from darcgen.emit import render
+from darcgen.exceptions import CaseError
+from darcgen.shape import Shape
+
+#: A second-order plant, conventional ARC (N = 2): the smallest design, fast to measure.
+CASE = """
+[case]
+name = "tiny"
+[units]
+time = "s"
+output = "um"
+input = "V"
+[plant]
+poles = [[-1.0, 2.0]]
+gain = 5.0
+[design]
+k = 0
+[box]
+relative = 0.2
+[gains]
+observer_poles = [-4.0, -5.0]
+gamma = [0.01, 0.01, 0.01]
+w_scale = 1.0
+delta = 0.1
+f = [1.0, 2.0]
+g = [0.0, 0.0]
+kappa = [0.0, 0.0]
+d = [0.0, 0.0]
+r = [1.0, 1.0]
+[reference]
+kind = "septic"
+height = 10.0
+time = 2.0
+[simulation]
+horizon = 5.0
+dt = 1e-3
+ts = 1e-4
+"""
+
+_MEASURED = re.compile(r"cycles of one _step: (\d+) measured .*?, (\d+) static")
+
+
+@pytest.fixture(scope="module")
+def emulator(requires_arm) -> None:
+    """Skip unless the cross compiler (requires_arm) and the emulator's modules are installed."""
+    for module in cli_footprint.MODULES:
+        if importlib.util.find_spec(module) is None:
+            pytest.skip(f"{module} is not installed")
+
+
+def _case(tmp_path, firmware: str, name: str = "tiny.toml"):
+    path = tmp_path / name
+    path.write_text(CASE + firmware)
+    return path
+
+
+def test_shape_flags_print_what_the_library_measures(emulator, capsys):
+    shape = Shape(2, 1, 1)
+    assert main(["footprint", "--order", "2", "--rel-degree", "1", "--target", "cortex-m7"]) == 0
+    out = capsys.readouterr().out
+    name = f"darc_{shape.tag}_float"
+    fp = footprint(render(derive(shape), name, "c", float_build=True), name, shape, "cortex-m7")
+    assert f"{name} on cortex-m7" in out
+    assert f".text {fp.text} B, .rodata {fp.rodata} B" in out
+    assert f"stack of _step: {fp.stack} B ({name}_step " in out
+    assert _MEASURED.search(out).groups() == (str(fp.cycles_measured), str(fp.cycles_static))
+    assert f"{fp.cycles_measured / 400e6 * 1e6:.2f} us per call at 400 MHz" in out
+
+
+def test_firmware_table_passes_and_fails_against_its_budget(emulator, tmp_path, capsys):
+    # Ts = 100 us at 168 MHz: 16,800 cycles; the whole sample holds the tiny design's _step,
+    # a thousandth of it does not
+    assert main(["footprint", str(_case(tmp_path, "[firmware]\nbudget = 1.0\n"))]) == 0
+    out = capsys.readouterr().out
+    cycles = int(_MEASURED.search(out).group(1))
+    assert cycles < 16_800
+    assert (f"fits: {cycles} cycles <= budget 16800 cycles (100% of Ts = 100 us at 168 MHz, "
+            "cortex-m4f)") in out  # fmt: skip
+    table = "[firmware]\ntarget = 'cortex-m4f'\nclock_hz = 100e6\nbudget = 0.001\n"
+    assert main(["footprint", str(_case(tmp_path, table))]) == 1
+    out = capsys.readouterr().out
+    assert int(_MEASURED.search(out).group(1)) == cycles  # the same build, the same inputs
+    assert out.rstrip().endswith(f"does not fit: {cycles} cycles > budget 10 cycles "
+                                 "(0.1% of Ts = 100 us at 100 MHz, cortex-m4f)")  # fmt: skip
+
+
+@pytest.mark.parametrize(("missing", "needs"), [
+    ("arm-none-eabi-gcc", "footprint needs arm-none-eabi-gcc: install it"),
+    ("unicorn", "footprint needs unicorn: pip install unicorn"),
+])  # fmt: skip
+def test_a_missing_tool_is_one_error_line(missing, needs, monkeypatch, capsys):
+    if missing == "unicorn":
+        find_spec = importlib.util.find_spec
+        monkeypatch.setattr(importlib.util, "find_spec",
+                            lambda m, *a: None if m == "unicorn" else find_spec(m, *a))
+        monkeypatch.setattr(cli_footprint, "find_arm_cc", lambda: "/usr/bin/arm-none-eabi-gcc")
+    else:
+        monkeypatch.setattr(cli_footprint, "find_arm_cc", lambda: None)
+    assert main(["footprint", "--order", "2", "--rel-degree", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith(f"error: {needs}")
+
+
+def test_neither_or_both_of_case_and_shape_is_a_usage_error(monkeypatch, capsys, tmp_path):
+    monkeypatch.setattr(cli_footprint, "_check_tools", lambda: None)
+    assert main(["footprint"]) == 2
+    assert "give a case file or --order and --rel-degree" in capsys.readouterr().err
+    assert main(["footprint", str(_case(tmp_path, "")), "--order", "2", "--rel-degree", "2"]) == 2
+    assert "not both" in capsys.readouterr().err
+
+
+def test_firmware_table_is_validated():
+    fw = parse(CASE + "[firmware]\nbudget = 0.5\n", "t.toml").firmware
+    assert (fw.target, fw.clock_hz, fw.budget) == ("cortex-m4f", TARGETS["cortex-m4f"].clock_hz,
+                                                   0.5)  # fmt: skip
+    assert fw.budget_cycles == pytest.approx(0.5 * 1e-4 * 168e6, rel=1e-12)
+    assert parse(CASE, "t.toml").firmware is None
+    for table, rule in [
+        ("budget = 1.5", r"\[firmware\].budget: is the fraction of a sample .* must be <= 1"),
+        ("budget = 0", r"\[firmware\].budget: must be > 0"),
+        ("", r"\[firmware\].budget: is required"),
+        ("budget = 0.5\ntarget = 'cortex-m4'", r"\[firmware\].target: unknown value 'cortex-m4' "
+                                               r"\(did you mean 'cortex-m4f'\?\)"),
+        ("budget = 0.5\nclock = 1e8", r"\[firmware\].clock: unknown key"),
+    ]:  # fmt: skip
+        with pytest.raises(CaseError, match=rule):
+            parse(CASE + "[firmware]\n" + table + "\n", "t.toml")
+    with pytest.raises(CaseError, match=r"\[firmware\]: needs the sampling period"):
+        parse(CASE.replace("ts = 1e-4\n", "") + "[firmware]\nbudget = 0.5\n", "t.toml")
+
+
+def test_shipped_firmware_case_has_the_interrupt_budget():
+    """168 MHz, a quarter of the 25 us sample: the 1,050 cycles of issue 12's acceptance."""
+    fw = load(CASES_DIR / "vcm_firmware.toml").firmware
+    assert (fw.target, fw.clock_hz, fw.ts_seconds) == ("cortex-m4f", 168e6, pytest.approx(25e-6))
+    assert fw.budget_cycles == pytest.approx(1050)
