@@ -5,13 +5,16 @@
 * ns per call of the NumPy module's ``rhs`` on one plant, and per plant in a batch of 1000
   (the broadcast path Monte-Carlo runs use), with the batch's gain over scalar calls;
 * Cortex-M4F footprint of the float C: .text and the stack of a ``<name>_step`` call
-  (``-fstack-usage``), when arm-none-eabi-gcc is installed.
+  (``-fstack-usage``), when arm-none-eabi-gcc is installed;
+* CPU seconds of ``cc -O2 -c`` on the (6,2,4) file unsplit (``CHUNK_OPS = 0``) and split into
+  parts of ``CHUNK_OPS`` operations, in the same run: what the split buys the compiler.
 
 Run through bench/run.py, or as a script.
 """
 
 from __future__ import annotations
 
+import os
 import statistics
 import tempfile
 import time
@@ -20,14 +23,21 @@ from pathlib import Path
 
 import numpy as np
 
-from darcgen.build.compiler import FLOAT_FLAGS, STRICT_FLAGS, find_compiler
+from darcgen.build.compiler import (
+    FLOAT_FLAGS,
+    STRICT_FLAGS,
+    find_compiler,
+    run_compiler,
+    write_sources,
+)
 from darcgen.build.cross import cross_compile, find_arm
 from darcgen.build.driver import build_driver, sample_inputs, time_rhs
 from darcgen.design import derive
-from darcgen.emit import build_programs, render
+from darcgen.emit import build_programs, c99_backend, render
 from darcgen.shape import Shape
 
 SHAPES = [Shape(4, 1, 1), Shape(4, 1, 3)]
+COMPILE_SHAPE = Shape(6, 2, 4)  # about 56,000 operations: gcc -O2 takes minutes unsplit
 C_CALLS = 20_000  # per timing round (the driver runs 7 rounds)
 NUMPY_SECONDS = 0.5  # of scalar calls per measurement
 BATCH = 1000
@@ -76,7 +86,7 @@ def run() -> None:
     cc = find_compiler()
     arm = find_arm()
     print("== emitted code: cost per rhs call, and the float C on a Cortex-M4F ==")
-    print(f"{'(n,rho,k)':>10} {'rhs ops':>8} {'design':>8} {'C double':>9} {'C float':>9} "
+    print(f"{'(n,rho,k)':>10} {'rhs ops':>8} {'C double':>9} {'C float':>9} "
           f"{'NumPy 1':>9} {'NumPy/plant':>12} {'gain':>6} {'M4 .text':>9} {'M4 stack':>9}")
     with tempfile.TemporaryDirectory(prefix="bench_emit-") as tmp:
         work = Path(tmp)
@@ -101,12 +111,46 @@ def run() -> None:
                 text, stack = f"{fp.text} B", f"{fp.chain(f'{name}_f')} B"
             dims = str((shape.n, shape.rho, shape.k))
             print(f"{dims:>10} "
-                  f"{program.op_count:8d} {program.design_op_count:8d} {c_double:>9} "
+                  f"{program.op_count:8d} {c_double:>9} "
                   f"{c_float:>9} {scalar / 1e3:7.1f} us {per_plant:9.0f} ns "
                   f"{scalar / per_plant:5.0f}x {text:>9} {stack:>9}")
     print(f"C: {cc or '-'} -O2, {C_CALLS} calls per round, median of 7 rounds. NumPy: best of 3, "
           f"batch B = {BATCH}, gain = scalar / per plant. M4: -O2 float build, stack = frames of "
           "<name>_step + <name>_rhs (-fstack-usage).")
+
+    if cc is not None:
+        compile_split(cc)
+
+
+def _compile_seconds(files: dict[str, str], name: str, cc: str, work: Path) -> float:
+    """CPU seconds (user + system) of ``cc -O2 -c <name>.c`` with the strict flags."""
+    write_sources(files, work)
+    before = os.times()
+    run_compiler(cc, [*STRICT_FLAGS, "-O2", "-c", f"{name}.c"], work, f"{name}.c")
+    after = os.times()
+    return (after.children_user - before.children_user
+            + after.children_system - before.children_system)  # fmt: skip
+
+
+def compile_split(cc: str) -> None:
+    """The (6,2,4) C file compiled unsplit and split, in the same run."""
+    shape, chunk = COMPILE_SHAPE, c99_backend.CHUNK_OPS
+    dims = str((shape.n, shape.rho, shape.k))
+    print(f"== compiling the {dims} C file: unsplit against parts of {chunk} operations ==")
+    design = derive(shape)
+    seconds = {}
+    with tempfile.TemporaryDirectory(prefix="bench_emit-") as tmp:
+        for label, limit in (("unsplit", 0), ("split", chunk)):
+            c99_backend.CHUNK_OPS = limit
+            try:
+                files = render(design, f"b_{shape.tag}", "c")
+            finally:
+                c99_backend.CHUNK_OPS = chunk
+            seconds[label] = _compile_seconds(files, f"b_{shape.tag}", cc, Path(tmp) / label)
+    ops = sum(p.op_count for p in build_programs(design).values())
+    print(f"{dims}: {ops} operations; {cc} -O2: unsplit {seconds['unsplit']:.1f} s, split "
+          f"{seconds['split']:.1f} s ({seconds['unsplit'] / seconds['split']:.1f}x), CPU time "
+          "of the compiler (user + system)")
 
 
 if __name__ == "__main__":
