@@ -23,6 +23,15 @@ def requires_cc() -> str:
     return cc
 
 
+@pytest.fixture(scope="module", params=["gcc", "clang"])
+def cc(request) -> str:
+    """Each of gcc and clang in turn (the C backend's contract names both), or skip."""
+    path = shutil.which(request.param)
+    if path is None:
+        pytest.skip(f"{request.param} is not installed")
+    return path
+
+
 @pytest.fixture(scope="session")
 def requires_clang() -> str:
     """Path of clang, or skip the test."""

@@ -5,14 +5,17 @@ from __future__ import annotations
 
 import functools
 import types
+from pathlib import Path
 
 import numpy as np
+import pytest
 
-from darcgen.build.compiler import FLOAT_FLAGS, STRICT_FLAGS
+from darcgen.build.compiler import FLOAT_FLAGS, SANITIZE_FLAGS, STRICT_FLAGS
 from darcgen.build.ctypes_controller import CController
-from darcgen.build.driver import Case, sample_inputs
+from darcgen.build.driver import Case, build_driver, sample_inputs
 from darcgen.design import Design, derive
 from darcgen.emit import render
+from darcgen.exceptions import CompilerError
 from darcgen.shape import Shape
 
 #: The shapes every conformance test covers (method.md §6 sizes up to (4,1,3)).
@@ -84,3 +87,32 @@ def relative_error(got: np.ndarray, want: np.ndarray) -> float:
     assert got.shape == want.shape, (got.shape, want.shape)
     scale = float(np.max(np.abs(want), initial=0.0))
     return float(np.max(np.abs(got - want), initial=0.0)) / (scale if scale > 0 else 1.0)
+
+
+def compare_with_numpy(shape: Shape, ctl: CController, tol: float) -> None:
+    """Every contract function of ``ctl`` (rhs, law, init_chain, step) against the NumPy module
+    at :func:`inputs`, to relative error ``tol``."""
+    P, cases = inputs(shape)
+    for c in cases:
+        want = reference(shape, c, P)
+        xdot, u, z = ctl.rhs(c.x, c.y, c.yr, c.q, P)
+        x_next, u_step = ctl.step(c.x, c.y, c.yr, c.q, P, c.dt)
+        got = {"xdot": xdot, "u": [u], "z": z, "law": [ctl.law(c.x, c.y, c.yr, c.q, P)],
+               "init_chain": ctl.init_chain(c.x, c.y, c.yr, c.q, P), "step_u": [u_step],
+               "step_x": x_next}  # fmt: skip
+        for key, value in want.items():
+            err = relative_error(got[key], value)
+            assert err <= tol, f"{key}: relative error {err:.2e} > {tol:.0e}"
+
+
+def sanitized_driver(files: dict[str, str], name: str, work: Path, cc: str,
+                     float_build: bool = False) -> Path:  # fmt: skip
+    """The driver of the C pair built with ASan + UBSan (any report aborts), or skip the test
+    when the compiler cannot build sanitizer binaries."""
+    flags = [*STRICT_FLAGS, *SANITIZE_FLAGS, *(FLOAT_FLAGS if float_build else ())]
+    try:
+        return build_driver(files, name, work, cc, flags, float_build)
+    except CompilerError as exc:
+        if "sanitize" in str(exc) or "asan" in str(exc).lower():
+            pytest.skip(f"the compiler cannot build sanitizer binaries: {exc}")
+        raise

@@ -8,6 +8,7 @@ import importlib.util
 import re
 
 import pytest
+from test_case import BASE
 
 from darcgen.build.footprint import TARGETS, footprint
 from darcgen.cases import load, parse
@@ -19,40 +20,9 @@ from darcgen.emit import render
 from darcgen.exceptions import CaseError
 from darcgen.shape import Shape
 
-#: A second-order plant, conventional ARC (N = 2): the smallest design, fast to measure.
-CASE = """
-[case]
-name = "tiny"
-[units]
-time = "s"
-output = "um"
-input = "V"
-[plant]
-poles = [[-1.0, 2.0]]
-gain = 5.0
-[design]
-k = 0
-[box]
-relative = 0.2
-[gains]
-observer_poles = [-4.0, -5.0]
-gamma = [0.01, 0.01, 0.01]
-w_scale = 1.0
-delta = 0.1
-f = [1.0, 2.0]
-g = [0.0, 0.0]
-kappa = [0.0, 0.0]
-d = [0.0, 0.0]
-r = [1.0, 1.0]
-[reference]
-kind = "septic"
-height = 10.0
-time = 2.0
-[simulation]
-horizon = 5.0
-dt = 1e-3
-ts = 1e-4
-"""
+#: test_case's small case (n = rho = 2, k = 0: N = 2), sampled at Ts = 100 us: fast to measure.
+CASE = BASE.replace("dt = 0.01\n", "dt = 0.01\nts = 1e-4\n")
+assert "ts = 1e-4" in CASE
 
 _MEASURED = re.compile(r"cycles of one _step: (\d+) measured .*?, (\d+) static")
 

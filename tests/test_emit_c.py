@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import re
-import shutil
 
 import numpy as np
 import pytest
@@ -14,57 +13,34 @@ from emit_support import (
     SHAPES,
     c_controller,
     c_files,
+    compare_with_numpy,
     inputs,
     name_of,
     reference,
     relative_error,
+    sanitized_driver,
 )
 
-from darcgen.build.compiler import FLOAT_FLAGS, SANITIZE_FLAGS, STRICT_FLAGS
 from darcgen.build.ctypes_controller import CController
 from darcgen.build.driver import (
-    build_driver,
     run_cases,
 )
-from darcgen.exceptions import CompilerError
 from darcgen.shape import Shape
 
 ALL = [*SHAPES, DISTURBED]
 ALL_IDS = [*IDS, DISTURBED.tag]
 
 
-@pytest.fixture(scope="module", params=["gcc", "clang"])
-def cc(request) -> str:
-    path = shutil.which(request.param)
-    if path is None:
-        pytest.skip(f"{request.param} is not installed")
-    return path
-
-
-def _compare(shape: Shape, ctl: CController, tol: float) -> None:
-    P, cases = inputs(shape)
-    for c in cases:
-        want = reference(shape, c, P)
-        xdot, u, z = ctl.rhs(c.x, c.y, c.yr, c.q, P)
-        x_next, u_step = ctl.step(c.x, c.y, c.yr, c.q, P, c.dt)
-        got = {"xdot": xdot, "u": [u], "z": z, "law": [ctl.law(c.x, c.y, c.yr, c.q, P)],
-               "init_chain": ctl.init_chain(c.x, c.y, c.yr, c.q, P), "step_u": [u_step],
-               "step_x": x_next}  # fmt: skip
-        for key, value in want.items():
-            err = relative_error(got[key], value)
-            assert err <= tol, f"{key}: relative error {err:.2e} > {tol:.0e}"
-
-
 @pytest.mark.parametrize("shape", ALL, ids=ALL_IDS)
 def test_double_c_equals_numpy(shape, cc):
-    _compare(shape, c_controller(shape, cc), 1e-12)
+    compare_with_numpy(shape, c_controller(shape, cc), 1e-12)
 
 
 @pytest.mark.parametrize("shape", SHAPES, ids=IDS)
 def test_float_c_is_close_to_numpy(shape, cc):
     ctl = c_controller(shape, cc, float_build=True)
     assert ctl.dtype == np.float32
-    _compare(shape, ctl, 1e-4)
+    compare_with_numpy(shape, ctl, 1e-4)
 
 
 @pytest.mark.parametrize(
@@ -74,15 +50,8 @@ def test_float_c_is_close_to_numpy(shape, cc):
 )
 def test_sanitized_driver_runs_clean(shape, float_build, requires_cc, tmp_path):
     """ASan + UBSan (any report aborts); the driver's outputs still match the NumPy module."""
-    flags = [*STRICT_FLAGS, *SANITIZE_FLAGS, *(FLOAT_FLAGS if float_build else ())]
-    name = name_of(shape, float_build)
-    try:
-        exe = build_driver(c_files(shape, float_build), name, tmp_path, requires_cc, flags,
-                           float_build)  # fmt: skip
-    except CompilerError as exc:
-        if "sanitize" in str(exc) or "asan" in str(exc).lower():
-            pytest.skip(f"the compiler cannot build sanitizer binaries: {exc}")
-        raise
+    exe = sanitized_driver(c_files(shape, float_build), name_of(shape, float_build), tmp_path,
+                           requires_cc, float_build)  # fmt: skip
     P, cases = inputs(shape)
     results = run_cases(exe, P, cases, env={"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=1"})
     assert len(results) == len(cases)

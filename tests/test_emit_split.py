@@ -6,17 +6,22 @@ from __future__ import annotations
 
 import functools
 import re
-import shutil
 
 import numpy as np
 import pytest
-from emit_support import design, inputs, reference, relative_error
+from emit_support import (
+    compare_with_numpy,
+    design,
+    inputs,
+    reference,
+    relative_error,
+    sanitized_driver,
+)
 
-from darcgen.build.compiler import FLOAT_FLAGS, SANITIZE_FLAGS, STRICT_FLAGS
+from darcgen.build.compiler import FLOAT_FLAGS, STRICT_FLAGS
 from darcgen.build.ctypes_controller import CController
-from darcgen.build.driver import build_driver, run_cases
+from darcgen.build.driver import run_cases
 from darcgen.emit import build_programs, c99_backend, render
-from darcgen.exceptions import CompilerError
 from darcgen.shape import Shape
 from darcgen.symbolic import count_ops
 
@@ -60,28 +65,6 @@ def operators(body: str) -> int:
     return len(_OPERATOR.findall(_LITERAL.sub("0", code)))
 
 
-@pytest.fixture(scope="module", params=["gcc", "clang"])
-def cc(request) -> str:
-    path = shutil.which(request.param)
-    if path is None:
-        pytest.skip(f"{request.param} is not installed")
-    return path
-
-
-def _compare(ctl: CController, tol: float) -> None:
-    P, cases = inputs(SHAPE)
-    for c in cases:
-        want = reference(SHAPE, c, P)
-        xdot, u, z = ctl.rhs(c.x, c.y, c.yr, c.q, P)
-        x_next, u_step = ctl.step(c.x, c.y, c.yr, c.q, P, c.dt)
-        got = {"xdot": xdot, "u": [u], "z": z, "law": [ctl.law(c.x, c.y, c.yr, c.q, P)],
-               "init_chain": ctl.init_chain(c.x, c.y, c.yr, c.q, P), "step_u": [u_step],
-               "step_x": x_next}  # fmt: skip
-        for key, value in want.items():
-            err = relative_error(got[key], value)
-            assert err <= tol, f"{key}: relative error {err:.2e} > {tol:.0e}"
-
-
 def _controller(cc: str, float_build: bool) -> CController:
     flags = (*STRICT_FLAGS, "-O2", *(FLOAT_FLAGS if float_build else ()))
     return CController.from_sources(split_files(float_build), SHAPE, _name(float_build, LIMIT),
@@ -100,7 +83,7 @@ def test_big_functions_are_split_into_parts():
 @pytest.mark.parametrize("float_build", [False, True], ids=["double", "float"])
 def test_split_c_equals_numpy(cc, float_build):
     """Compiled with the strict flags (-Werror, float: -Wdouble-promotion); double to 1e-12."""
-    _compare(_controller(cc, float_build), 1e-4 if float_build else 1e-12)
+    compare_with_numpy(SHAPE, _controller(cc, float_build), 1e-4 if float_build else 1e-12)
 
 
 def test_split_c_equals_unsplit_c(requires_cc):
@@ -122,14 +105,7 @@ def test_split_c_equals_unsplit_c(requires_cc):
 
 def test_split_driver_runs_clean_under_sanitizers(requires_cc, tmp_path):
     """ASan + UBSan: the scratch array is big enough for every slot a part writes."""
-    name = _name(False, LIMIT)
-    try:
-        exe = build_driver(split_files(), name, tmp_path, requires_cc,
-                           [*STRICT_FLAGS, *SANITIZE_FLAGS], False)  # fmt: skip
-    except CompilerError as exc:
-        if "sanitize" in str(exc) or "asan" in str(exc).lower():
-            pytest.skip(f"the compiler cannot build sanitizer binaries: {exc}")
-        raise
+    exe = sanitized_driver(split_files(), _name(False, LIMIT), tmp_path, requires_cc)
     P, cases = inputs(SHAPE)
     results = run_cases(exe, P, cases, env={"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=1"})
     for c, got in zip(cases, results, strict=True):

@@ -58,7 +58,10 @@ WIDTH = 100
 #: Operations per emitted function at most (one assignment bigger than this stays whole): gcc and
 #: clang -O2 take time and memory superlinear in a function's size, so a bigger program is split
 #: into parts run one after the other (bench/bench_emit.py sets 0 to measure the unsplit file).
-CHUNK_OPS = 2000
+#: Parts of 2,000 compile the (6,2,4) file only 10 % faster than parts of 4,000, and 4,000 keeps
+#: the firmware shapes up to (4,1,3) (2,503 operations) one function each, without the loads and
+#: stores of a scratch array.
+CHUNK_OPS = 4000
 
 #: The inputs every function receives, in signature order.
 INPUTS = ("P", "x", "y", "yr", "q")
