@@ -55,12 +55,13 @@ DOCS = {
 #: Line length the signatures are wrapped to.
 WIDTH = 100
 
-#: Operations per emitted function at most (one assignment bigger than this stays whole): gcc and
-#: clang -O2 take time and memory superlinear in a function's size, so a bigger program is split
-#: into parts run one after the other (bench/bench_emit.py sets 0 to measure the unsplit file).
-#: Parts of 2,000 compile the (6,2,4) file only 10 % faster than parts of 4,000, and 4,000 keeps
-#: the firmware shapes up to (4,1,3) (2,503 operations) one function each, without the loads and
-#: stores of a scratch array.
+#: Operations per emitted function at most (one assignment bigger than this stays whole): gcc -O2
+#: takes time superlinear in a function's size (the unsplit (6,2,4) file 2.5x the CPU time of
+#: its parts), so a bigger program is split into parts run one after the other
+#: (bench/bench_emit.py sets 0 to measure the unsplit file). Parts of 2,000 compile only 10 %
+#: faster than parts of 4,000, and 4,000 keeps the firmware shapes up to (4,1,3) (2,503
+#: operations) one function each, without the loads and stores of a scratch array. clang -O2,
+#: linear on the unsplit file, takes about twice as long on the split one.
 CHUNK_OPS = 4000
 
 #: The inputs every function receives, in signature order.
