@@ -55,6 +55,9 @@ Tables and keys (``?`` marks optional keys; defaults in brackets)::
                   with ts, else "continuous"], samples? [100], seed? [0],
                   family? ["box"] ("box" | "modal"), fraction? [0.1], pade_order? [3]
                   (continuous runs of a delayed plant)
+    [firmware]?   target? ["cortex-m4f"] ("cortex-m4f" | "cortex-m7"), clock_hz? [the target's
+                  typical clock], budget (fraction of [simulation].ts one _step may take, in
+                  (0, 1]): what ``darcgen footprint CASE`` checks
 
 Units. Everything that describes the physical world (plant, reference, disturbance, simulation
 times, the basis' frequencies and t_on) is written in the file's units and converted; everything
@@ -90,9 +93,10 @@ from typing import Any, cast
 import numpy as np
 
 from ..analysis.disturbances import Runout
+from ..build.footprint import TARGETS
 from ..emit.core import check_name
 from ..exceptions import CaseError, DarcgenError
-from .model import BasisSpec, Case, Plant, Reference, Simulation
+from .model import BasisSpec, Case, Firmware, Plant, Reference, Simulation
 from .units import AUTO, UNITS, Units, family
 
 __all__ = ["CASES_DIR", "load", "parse"]
@@ -117,6 +121,7 @@ _SCHEMA: dict[str, set[str]] = {
     "disturbance": {"t_on", "constant", "cos_terms", "sin_terms"},
     "simulation": {"horizon", "dt", "ts", "mode", "samples", "seed", "family", "fraction",
                    "pade_order"},  # fmt: skip
+    "firmware": {"target", "clock_hz", "budget"},
 }
 _REQUIRED = ("units", "plant", "design", "box", "gains", "reference", "simulation")
 _PLANT_FORMS = (("poles", "gain"), ("num", "den"), ("residues", "omegas", "zetas"))
@@ -321,6 +326,7 @@ def parse(text: str, file: str = "<case>", *, stem: str = "darc_case",
         red = t["reduction"]
         reduction = (red.integer("order", low=1), red.string("method", ("hankel", "balanced"),
                                                               "hankel"))  # fmt: skip
+    simulation = _simulation(t["simulation"])
     return Case(
         file=file,
         name=name,
@@ -336,7 +342,8 @@ def parse(text: str, file: str = "<case>", *, stem: str = "darc_case",
         gains=_gains(t["gains"]),
         reference=reference,
         disturbance=_disturbance(t["disturbance"]) if "disturbance" in t else None,
-        simulation=_simulation(t["simulation"]),
+        simulation=simulation,
+        firmware=_firmware(t["firmware"], simulation, units) if "firmware" in t else None,
     )
 
 
@@ -609,6 +616,19 @@ def _simulation(t: _Table) -> Simulation:
         fraction=t.number("fraction", 0.1, low=0.0, strict=False, high=1.0),
         pade_order=t.integer("pade_order", 3, low=1),
     )  # fmt: skip
+
+
+def _firmware(t: _Table, simulation: Simulation, units: Units) -> Firmware:
+    target = t.string("target", TARGETS, "cortex-m4f")
+    if not simulation.ts:
+        raise t.error(None, "needs the sampling period: set [simulation].ts")
+    budget = t.number("budget", low=0.0)
+    if budget > 1.0:
+        raise t.error("budget", f"is the fraction of a sample _step may take: must be <= 1, "
+                                f"got {budget:g}")  # fmt: skip
+    return Firmware(target=target, clock_hz=t.number("clock_hz", TARGETS[target].clock_hz,
+                                                     low=0.0),
+                    budget=budget, ts_seconds=simulation.ts * UNITS[units.time][1])  # fmt: skip
 
 
 def _at_most(t: _Table, key: str, value: int, limit: int) -> int:
