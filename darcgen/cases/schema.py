@@ -75,6 +75,8 @@ from __future__ import annotations
 
 import difflib
 import math
+import os
+import stat
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
@@ -110,6 +112,27 @@ _SCHEMA: dict[str, set[str]] = {
 _REQUIRED = ("units", "plant", "design", "box", "gains", "reference", "simulation")
 _PLANT_FORMS = (("poles", "gain"), ("num", "den"), ("residues", "omegas", "zetas"))
 _MISSING = object()
+
+# -- limits, checked before any work (each message names the limit) ------------------------------
+
+#: Bytes read from a case file: a case is a page of text, and a bound stops /dev/zero.
+MAX_CASE_BYTES = 1 << 20
+#: Levels of arrays and tables below a table (``[basis].q = [["cos", 1]]`` needs 2).
+MAX_NESTING = 4
+#: Magnitude of any number: far from the double range, so products of a few stay finite.
+MAX_MAGNITUDE = 1e100
+#: Largest integer value (seeds, counts, orders).
+MAX_INTEGER = 2**32 - 1
+#: Entries of any list.
+MAX_ENTRIES = 1000
+#: Poles (or zeros) of the truth plant: a reduction brings it to at most shape.MAX_ORDER.
+MAX_PLANT_ORDER = 40
+#: Order of the step reference's prefilter (it must be >= N <= shape.MAX_ORDER).
+MAX_PREFILTER_ORDER = 20
+#: Integration steps (horizon / dt, horizon / ts) of one run.
+MAX_STEPS = 10**7
+#: Plants of a Monte Carlo run.
+MAX_SAMPLES = 100_000
 
 
 # -- reading TOML tables with precise messages ---------------------------------------------------
@@ -149,21 +172,35 @@ class _Table:
                       high: float | None) -> float:  # fmt: skip
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise self.error(key, f"must be a number, got {_kind(value)}")
+        if isinstance(value, int) and abs(value) > MAX_MAGNITUDE:
+            raise self.error(key, f"must be at most {MAX_MAGNITUDE:g} in magnitude, got "
+                                  f"{_kind(value)}")  # fmt: skip
         x = float(value)
         if not math.isfinite(x):
             raise self.error(key, f"must be finite, got {value}")
+        if abs(x) > MAX_MAGNITUDE:
+            raise self.error(key, f"must be at most {MAX_MAGNITUDE:g} in magnitude, got {x:g}")
         if low is not None and (x <= low if strict else x < low):
             raise self.error(key, f"must be {'>' if strict else '>='} {low:g}, got {x:g}")
         if high is not None and x >= high:
             raise self.error(key, f"must be < {high:g}, got {x:g}")
         return x
 
-    def integer(self, key: str, default: Any = _MISSING, *, low: int = 0) -> int:
+    def integer(self, key: str, default: Any = _MISSING, *, low: int = 0,
+                high: int = MAX_INTEGER) -> int:  # fmt: skip
         value = self.get(key, default)
         if isinstance(value, bool) or not isinstance(value, int):
             raise self.error(key, f"must be an integer, got {_kind(value)}")
         if value < low:
-            raise self.error(key, f"must be >= {low}, got {value}")
+            raise self.error(key, f"must be >= {low}, got {_kind(value)}")
+        if value > high:
+            raise self.error(key, f"must be <= {high}, got {_kind(value)}")
+        return value
+
+    def sized(self, key: str, value: list[Any], limit: int = MAX_ENTRIES) -> list[Any]:
+        """``value``, refused when it has more than ``limit`` entries (before reading them)."""
+        if len(value) > limit:
+            raise self.error(key, f"must have at most {limit} entries, got {len(value)}")
         return value
 
     def string(self, key: str, choices: Mapping[str, Any] | tuple[str, ...],
@@ -186,7 +223,7 @@ class _Table:
         if length is not None and len(value) != length:
             raise self.error(key, f"must have {what} = {length} entries, got {len(value)}")
         return tuple(self._check_number(f"{key}[{i}]", v, low, strict, None)
-                     for i, v in enumerate(value))  # fmt: skip
+                     for i, v in enumerate(self.sized(key, value)))  # fmt: skip
 
     def pairs(self, key: str, default: Any = _MISSING) -> tuple[tuple[float, float], ...]:
         """A list of ``[a, b]`` number pairs."""
@@ -194,7 +231,7 @@ class _Table:
         if not isinstance(value, list):
             raise self.error(key, f"must be a list of [a, b] pairs, got {_kind(value)}")
         out: list[tuple[float, float]] = []
-        for i, item in enumerate(value):
+        for i, item in enumerate(self.sized(key, value)):
             if not isinstance(item, list) or len(item) != 2:
                 raise self.error(f"{key}[{i}]", f"must be an [a, b] pair, got {_kind(item)}")
             a, b = (self._check_number(f"{key}[{i}]", v, None, True, None) for v in item)
@@ -207,7 +244,7 @@ class _Table:
         if not isinstance(value, list):
             raise self.error(key, f"must be a list of roots, got {_kind(value)}")
         out: list[complex] = []
-        for i, item in enumerate(value):
+        for i, item in enumerate(self.sized(key, value, MAX_PLANT_ORDER)):
             if isinstance(item, list):
                 if len(item) != 2:
                     raise self.error(f"{key}[{i}]", f"must be a number or an [re, im] pair, "
@@ -229,6 +266,8 @@ def _kind(value: Any) -> str:
         return "a table"
     if isinstance(value, list):
         return f"a list of {len(value)}"
+    if isinstance(value, int) and abs(value) > MAX_MAGNITUDE:
+        return f"a {len(str(abs(value)))}-digit integer"
     if isinstance(value, int | float):
         return f"number {value}"
     return type(value).__name__
@@ -262,11 +301,30 @@ def load(path: str | Path) -> Case:
 
 
 def _read(path: Path, where: str) -> str:
-    """The UTF-8 text of ``path``; a CaseError starting with ``where`` if it cannot be had."""
+    """The UTF-8 text of ``path``; a CaseError starting with ``where`` if it cannot be had.
+
+    Only a regular file of at most MAX_CASE_BYTES is read: the file is opened without blocking
+    (a FIFO would wait for a writer) and checked before a byte is read (/dev/zero never ends).
+    """
+    if "\0" in str(path):
+        raise CaseError(f"{where}: the file name contains a NUL character; name a case file")
     try:
-        return path.read_bytes().decode("utf-8")
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_NOCTTY", 0))
+        with os.fdopen(fd, "rb") as file:
+            info = os.fstat(file.fileno())
+            if not stat.S_ISREG(info.st_mode):
+                raise CaseError(f"{where}: {path} is not a regular file; name a case file")
+            if info.st_size > MAX_CASE_BYTES:
+                raise CaseError(f"{where}: {path} has {info.st_size} bytes; a case file has at "
+                                f"most MAX_CASE_BYTES = {MAX_CASE_BYTES}")  # fmt: skip
+            os.set_blocking(fd, True)
+            data = file.read(MAX_CASE_BYTES + 1)
     except OSError as exc:
         raise CaseError(f"{where}: cannot read {path}: {exc.strerror or exc}") from None
+    if len(data) > MAX_CASE_BYTES:  # it grew while being read
+        raise CaseError(f"{where}: {path} has more than MAX_CASE_BYTES = {MAX_CASE_BYTES} bytes")
+    try:
+        return data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise CaseError(f"{where}: not UTF-8 text: {exc.reason} at byte {exc.start}") from None
 
@@ -327,10 +385,29 @@ def parse(text: str, file: str = "<case>", *, stem: str = "darc_case",
 
 
 def _toml(text: str, file: str) -> dict[str, Any]:
+    nested = f"{file}: arrays or tables nested deeper than MAX_NESTING = {MAX_NESTING} levels"
     try:
-        return tomllib.loads(text)
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise CaseError(f"{file}: TOML syntax error: {exc}") from None
+    except RecursionError:  # tomllib's parser recurses once per level
+        raise CaseError(nested) from None
+    except ValueError as exc:  # an integer past Python's int_max_str_digits
+        raise CaseError(f"{file}: {exc}".split(";")[0]) from None
+    if _depth(data) > MAX_NESTING + 2:  # + the file and its table
+        raise CaseError(nested)
+    return data
+
+
+def _depth(data: Any) -> int:
+    """Levels of lists and tables in ``data`` (its root counts one), without recursion."""
+    deepest, stack = 0, [(data, 1)]
+    while stack:
+        value, level = stack.pop()
+        deepest = max(deepest, level)
+        items = value.values() if isinstance(value, dict) else value
+        stack += [(v, level + 1) for v in items if isinstance(v, dict | list)]
+    return deepest
 
 
 def _extended(data: dict[str, Any], file: str, directory: Path | None) -> dict[str, Any]:
@@ -388,6 +465,7 @@ def _plant(t: _Table) -> Plant:
         raise t.error(extra[0], f"does not belong to the {'/'.join(form)} form")
     if form[0] == "poles":
         poles, zeros = t.roots("poles"), t.roots("zeros", [])
+        _plant_order(t, "poles", len(poles))
         if not poles:
             raise t.error("poles", "a plant needs at least one pole")
         if len(zeros) > len(poles):
@@ -399,6 +477,7 @@ def _plant(t: _Table) -> Plant:
         return Plant("zpk", (("poles", poles), ("zeros", zeros), ("gain", gain)))
     if form[0] == "num":
         num, den = t.numbers("num"), t.numbers("den")
+        _plant_order(t, "den", len(den) - 1)
         deg = [len(np.trim_zeros(np.array(v, float), "f")) - 1 for v in (num, den)]
         if deg[1] < 1:
             raise t.error("den", "must be a polynomial of degree >= 1 (highest power first)")
@@ -409,11 +488,18 @@ def _plant(t: _Table) -> Plant:
                                  f"degree {deg[1]}")  # fmt: skip
         return Plant("tf", (("num", num), ("den", den)))
     residues = t.numbers("residues")
+    _plant_order(t, "residues", 2 * len(residues))
     omegas = t.numbers("omegas", len(residues), "len(residues)", low=0.0, strict=False)
     zetas = t.numbers("zetas", len(residues), "len(residues)")
     if not any(residues):
         raise t.error("residues", "every residue is zero; there is no plant")
     return Plant("modal", (("residues", residues), ("omegas", omegas), ("zetas", zetas)))
+
+
+def _plant_order(t: _Table, key: str, order: int) -> None:
+    if order > MAX_PLANT_ORDER:
+        raise t.error(key, f"gives a plant of order {order}; at most MAX_PLANT_ORDER = "
+                           f"{MAX_PLANT_ORDER} (a [reduction] brings it to the design order)")
 
 
 def _basis(t: _Table, p: int) -> BasisSpec:
@@ -497,9 +583,13 @@ def _reference(t: _Table) -> Reference:
         return Reference(kind, height, time=t.number("time", low=0.0))
     if t.has("time"):
         raise t.error("time", "does not belong to kind = 'step' (use at)")
-    return Reference(kind, height, at=t.number("at", 0.0, low=0.0, strict=False),
-                     order=t.integer("prefilter_order", low=1),
-                     bandwidth=t.number("bandwidth", low=0.0))  # fmt: skip
+    order = t.integer("prefilter_order", low=1, high=MAX_PREFILTER_ORDER)
+    bandwidth = t.number("bandwidth", low=0.0)
+    if order * math.log10(bandwidth) > math.log10(MAX_MAGNITUDE):
+        raise t.error("bandwidth", f"bandwidth^prefilter_order = {bandwidth:g}^{order} exceeds "
+                                   f"MAX_MAGNITUDE = {MAX_MAGNITUDE:g}; lower either")  # fmt: skip
+    return Reference(kind, height, at=t.number("at", 0.0, low=0.0, strict=False), order=order,
+                     bandwidth=bandwidth)  # fmt: skip
 
 
 def _disturbance(t: _Table) -> Runout:
@@ -520,18 +610,13 @@ def _simulation(t: _Table) -> Simulation:
     if mode == "sampled" and not ts:
         raise t.error("ts", "is required with mode = 'sampled'")
     for key, step in (("dt", dt), ("ts", ts)):
-        if step and horizon / step > 1e7:
-            raise t.error(key, f"gives {horizon / step:.3g} steps over the horizon; at most 1e7")
+        if step and horizon / step > MAX_STEPS:
+            raise t.error(key, f"gives {horizon / step:.3g} steps over the horizon; at most "
+                               f"MAX_STEPS = {MAX_STEPS:.0e}")  # fmt: skip
     return Simulation(
         horizon=horizon, dt=dt, ts=ts, mode=mode,
-        samples=_at_most(t, "samples", t.integer("samples", 100, low=1), 100_000),
+        samples=t.integer("samples", 100, low=1, high=MAX_SAMPLES),
         seed=t.integer("seed", 0),
         family=t.string("family", ("box", "modal"), "box"),
         fraction=t.number("fraction", 0.1, low=0.0, strict=False, high=1.0),
     )  # fmt: skip
-
-
-def _at_most(t: _Table, key: str, value: int, limit: int) -> int:
-    if value > limit:
-        raise t.error(key, f"must be <= {limit}, got {value}")
-    return value
