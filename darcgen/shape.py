@@ -10,7 +10,27 @@ from dataclasses import dataclass
 
 from .exceptions import ShapeError
 
+#: Largest plant order n of a design.
 MAX_ORDER = 10
+#: Largest number p of disturbance basis functions (each adds n states and one parameter).
+MAX_BASIS = 32
+
+# The cost of a generation, fitted by least squares (log scale, 16 shapes n <= 7, N <= 6,
+# p <= 8; worst relative error 13 %) to law operations = OPS_SCALE * OPS_PER_STEP^N * n^OPS_N *
+# (1 + p)^OPS_P: (4,1,3) 2,375, (6,2,4) 23,326 (24,375 predicted). Seconds and bytes of C are
+# proportional to the law's operations, at the rates of (10,1,9): 818 s, a 60 MB .c file.
+OPS_SCALE, OPS_PER_STEP, OPS_N, OPS_P = 12.5, 2.575, 1.06, 0.25
+
+
+def _law_ops(n: int, nsteps: int, p: int) -> float:
+    return OPS_SCALE * OPS_PER_STEP**nsteps * n**OPS_N * (1 + p) ** OPS_P
+
+
+SECONDS_PER_OP = 818.0 / _law_ops(10, 10, 0)
+C_BYTES_PER_OP = 60e6 / _law_ops(10, 10, 0)
+#: A generation predicted to take longer (or write more C) is refused unless forced.
+MAX_SECONDS = 120.0
+MAX_C_BYTES = 16_000_000
 
 
 @dataclass(frozen=True)
@@ -39,8 +59,9 @@ class Shape:
             raise ShapeError(f"relative degree rho must be in 1..n = {n}, got rho = {rho}")
         if not 0 <= k <= n - rho:
             raise ShapeError(f"dynamic order k must be in 0..n - rho = {n - rho}, got k = {k}")
-        if p < 0:
-            raise ShapeError(f"number of disturbance basis functions p must be >= 0, got p = {p}")
+        if not 0 <= p <= MAX_BASIS:
+            raise ShapeError(f"number of disturbance basis functions p must be in "
+                             f"0..MAX_BASIS = {MAX_BASIS}, got p = {p}")  # fmt: skip
         if p > 0 and not 0 <= l <= n - 2:
             raise ShapeError(
                 f"disturbance degree l must be in 0..n - 2 = {n - 2} when p > 0, got l = {l}"
@@ -48,6 +69,23 @@ class Shape:
             )
         if p == 0 and l != 0:
             raise ShapeError(f"disturbance degree l is only used with p > 0; got l = {l}, p = 0")
+
+    def cost(self) -> Cost:
+        """The predicted cost of deriving and rendering this shape (see OPS_SCALE)."""
+        ops = _law_ops(self.n, self.nsteps, self.p)
+        return Cost(round(ops), ops * SECONDS_PER_OP, round(ops * C_BYTES_PER_OP))
+
+    def check_cost(self, force: bool = False) -> Cost:
+        """The cost, or a ShapeError if it exceeds MAX_SECONDS or MAX_C_BYTES and not ``force``."""
+        cost = self.cost()
+        if not force and (cost.seconds > MAX_SECONDS or cost.c_bytes > MAX_C_BYTES):
+            raise ShapeError(
+                f"shape (n, rho, k, p, l) = {tuple(self.as_dict().values())} is predicted to cost "
+                f"{cost.ops:.2g} law operations, {cost.seconds:.0f} s and {cost.c_bytes / 1e6:.1f}"
+                f" MB of C, over the limits MAX_SECONDS = {MAX_SECONDS:.0f} s or MAX_C_BYTES = "
+                f"{MAX_C_BYTES / 1e6:.0f} MB; lower k (or n), or add --force"
+            )
+        return cost
 
     # -- derived sizes (contract.md) -------------------------------------------------------------
     @property
@@ -132,6 +170,15 @@ class Shape:
         """A short identifier such as ``n4r1k3`` (``n4r1k3p1l0`` with a disturbance model)."""
         base = f"n{self.n}r{self.rho}k{self.k}"
         return base + (f"p{self.p}l{self.l}" if self.p else "")
+
+
+@dataclass(frozen=True)
+class Cost:
+    """A generation's predicted law operations, seconds and bytes of C (:meth:`Shape.cost`)."""
+
+    ops: int
+    seconds: float
+    c_bytes: int
 
 
 def _layout(parts: list[tuple[str, int]]) -> dict[str, slice]:

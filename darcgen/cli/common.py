@@ -1,23 +1,44 @@
-"""What the case-file subcommands (design, simulate, montecarlo) share: their flags, output
-paths and messages."""
+"""What the subcommands beyond generate and show share: bounded integer flags, and for the
+case-file ones (design, simulate, montecarlo) their flags, output paths and messages."""
 
 from __future__ import annotations
 
 import argparse
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
 from ..cases import Model
 from ..cases.runs import METRICS
+from .shape_flags import add_force_flag
+
+
+def bounded(low: int, high: int | None = None) -> Callable[[str], int]:
+    """An argparse ``type``: an integer in low..high (argparse's error line names the range)."""
+    span = f"in {low}..{high}" if high is not None else f">= {low}"
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be an integer {span}, got {text!r}") from None
+        if value < low or (high is not None and value > high):
+            raise argparse.ArgumentTypeError(f"must be an integer {span}, got {value}")
+        return value
+
+    return parse
+
 
 # -- case-file commands ------------------------------------------------------------------------
 
 
 def add_case_flags(parser: argparse.ArgumentParser, samples: bool = False,
-                   float_check: bool = False) -> None:  # fmt: skip
-    """CASE and --out; --float for the commands that run, --samples/--jobs for the Monte Carlo."""
+                   float_check: bool = False, force: bool = False) -> None:  # fmt: skip
+    """CASE and --out; --float for the commands that run, --samples/--jobs for the Monte Carlo,
+    --force for the one that generates code."""
     parser.add_argument("case", metavar="CASE", help="case file (TOML; see darcgen.cases)")
     parser.add_argument("--out", metavar="DIR", help="output directory, replaced as a whole")
+    if force:
+        add_force_flag(parser)
     if float_check:
         parser.add_argument("--float", dest="float_build", action="store_true",
                             help="also run the float C build (needs a C compiler) and compare")

@@ -15,11 +15,12 @@ from .common import add_case_flags, describe, out_dir
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    add_case_flags(parser)
+    add_case_flags(parser, force=True)
 
 
 def run(options: argparse.Namespace) -> int:
     model = load(options.case).build()
+    model.shape.check_cost(options.force)
     report = model.report()
     files = design_files(model, report)
     out = out_dir(options, model, "")

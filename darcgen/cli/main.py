@@ -7,15 +7,21 @@ one module each, and an argument list that does not start with a subcommand's na
 
 Every deliberate failure is a :class:`~darcgen.exceptions.DarcgenError`: :func:`main` prints it
 as one ``error: ...`` line on stderr and returns 2 (``--debug`` re-raises it with its traceback).
-Command-line mistakes are UsageErrors, so they take the same path.
+Command-line mistakes are UsageErrors, so they take the same path. Warnings raised on the way
+to such an error (numpy's overflow on the numbers the error then names) are not shown: the error
+line says what is wrong. A closed standard output (``darcgen show ... | head``) ends the command
+quietly with exit status :data:`EXIT_BROKEN_PIPE` = 141, what the shell reports for a program
+that SIGPIPE ended (as ``git log | head`` does).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 import types
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -23,6 +29,8 @@ from .._version import __version__
 from ..exceptions import DarcgenError, UsageError
 
 DEFAULT_COMMAND = "generate"
+#: Exit status when standard output is closed early: 128 + SIGPIPE, as the shell reports it.
+EXIT_BROKEN_PIPE = 141
 
 
 @dataclass(frozen=True)
@@ -71,19 +79,47 @@ def main(argv: Sequence[str] | None = None) -> int:
     name = args[0] if args and args[0] in COMMANDS else DEFAULT_COMMAND
     if args and args[0] == name:
         args = args[1:]
+    debug = "--debug" in args
     try:
-        parser = _parser(name)
-        try:
-            options = parser.parse_args(args)
-        except SystemExit as exc:  # --help, --version
-            return int(exc.code or 0)
-        return int(COMMANDS[name].implementation().run(options))
+        with warnings.catch_warnings(record=not debug) as caught:
+            try:
+                status = _run(name, args)
+            finally:
+                sys.stdout.flush()  # a closed pipe shows here, not at interpreter exit
+        for w in caught or []:  # the run succeeded: its warnings are news
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+        return status
+    except BrokenPipeError:
+        if debug:
+            raise
+        _discard_stdout()
+        return EXIT_BROKEN_PIPE
     except (DarcgenError, OSError) as exc:  # an OSError that escaped a check: still one line
-        if "--debug" in args:
+        if debug:
             raise
         message = exc if isinstance(exc, DarcgenError) else f"{exc.strerror}: {exc.filename}"
         print(f"error: {message}", file=sys.stderr)
         return 2
+
+
+def _run(name: str, args: list[str]) -> int:
+    parser = _parser(name)
+    try:
+        options = parser.parse_args(args)
+    except SystemExit as exc:  # --help, --version
+        return int(exc.code or 0)
+    return int(COMMANDS[name].implementation().run(options))
+
+
+def _discard_stdout() -> None:
+    """Point the closed standard output at /dev/null, so that exiting flushes nothing into it."""
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):  # not a real file (a test's StringIO)
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, fd)
+    os.close(devnull)
 
 
 def _parser(name: str) -> argparse.ArgumentParser:

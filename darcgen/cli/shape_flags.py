@@ -5,11 +5,12 @@ from __future__ import annotations
 
 import argparse
 
-from ..shape import Shape
+from ..shape import MAX_C_BYTES, MAX_SECONDS, Shape
 
 
 def add_shape_flags(parser: argparse.ArgumentParser) -> None:
-    """--order, --rel-degree, --dynamic-order, --disturbance-basis, --disturbance-degree."""
+    """--order, --rel-degree, --dynamic-order, --disturbance-basis, --disturbance-degree,
+    --force."""
     group = parser.add_argument_group("design shape (method.md)")
     group.add_argument("--order", type=int, required=True, metavar="N", help="plant order n")
     group.add_argument("--rel-degree", type=int, required=True, metavar="R",
@@ -21,10 +22,20 @@ def add_shape_flags(parser: argparse.ArgumentParser) -> None:
                        help="number p of known disturbance basis signals q (default 0)")
     group.add_argument("--disturbance-degree", type=int, default=0, metavar="L",
                        help="degree l of D(s), 0 <= l <= n - 2 (only with p > 0; default 0)")
+    add_force_flag(group)
+
+
+def add_force_flag(parser: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
+    """--force: derive a shape predicted to exceed the cost limits (Shape.check_cost)."""
+    parser.add_argument("--force", action="store_true",
+                        help=f"derive even when the predicted cost exceeds {MAX_SECONDS:.0f} s "
+                             f"or {MAX_C_BYTES / 1e6:.0f} MB of C")  # fmt: skip
 
 
 def shape_from(options: argparse.Namespace) -> Shape:
-    """The Shape the flags ask for (a ShapeError says which rule they break)."""
+    """The Shape the flags ask for (a ShapeError says which rule or cost limit they break)."""
     n, rho = options.order, options.rel_degree
     k = n - rho if options.dynamic_order is None else options.dynamic_order
-    return Shape(n, rho, k, options.disturbance_basis, options.disturbance_degree)
+    shape = Shape(n, rho, k, options.disturbance_basis, options.disturbance_degree)
+    shape.check_cost(options.force)
+    return shape

@@ -5,8 +5,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ..cases.schema import MAX_INTEGER, MAX_SAMPLES
 from ..study import vcm
 from ..study.vcm import DEFAULT_SAMPLES, DEFAULT_SEED
+from .common import bounded
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -20,21 +22,21 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--samples",
-        type=int,
+        type=bounded(1, MAX_SAMPLES),
         default=DEFAULT_SAMPLES,
         metavar="N",
         help=f"Monte Carlo plants per family (default {DEFAULT_SAMPLES})",
     )
     parser.add_argument(
         "--workers",
-        type=int,
+        type=bounded(1),
         default=None,
         metavar="N",
         help="Monte Carlo processes (default: all cores; 1 = serial)",
     )
     parser.add_argument(
         "--seed",
-        type=int,
+        type=bounded(0, MAX_INTEGER),
         default=DEFAULT_SEED,
         help=f"seed of every random draw (default {DEFAULT_SEED})",
     )
