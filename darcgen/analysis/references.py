@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from numbers import Real
 
 import numpy as np
 from numpy.polynomial import Polynomial
@@ -28,9 +29,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..exceptions import ParameterError
 
-__all__ = ["RestToRest", "prefiltered_step"]
+__all__ = ["MAX_PREFILTER_ORDER", "RestToRest", "prefiltered_step"]
 
 Array = NDArray[np.float64]
+
+#: Order of a step's prefilter: it must be >= N <= shape.MAX_ORDER, and its coefficients
+#: w^j / j! must stay in the double range.
+MAX_PREFILTER_ORDER = 20
 
 
 class RestToRest:
@@ -64,7 +69,8 @@ class RestToRest:
     """
 
     def __init__(self, y_f: float, t_f: float, q: int) -> None:
-        if not (math.isfinite(t_f) and t_f > 0):
+        _check_finite(y_f=y_f, t_f=t_f)
+        if not t_f > 0:
             raise ParameterError(f"the move needs a duration t_f > 0, got {t_f}")
         if isinstance(q, bool) or not isinstance(q, int) or q < 1:
             raise ParameterError(f"profile order q must be an integer >= 1, got {q!r}")
@@ -85,10 +91,23 @@ class RestToRest:
         out = np.zeros((order + 1, t.size))
         poly = self.poly
         for j in range(order + 1):
-            out[j] = np.where(inside, self.y_f * poly(np.clip(s, 0.0, 1.0)) / self.t_f**j, 0.0)
+            values = self.y_f * poly(np.clip(s, 0.0, 1.0)) / self._t_f_power(j)
+            out[j] = np.where(inside, values, 0.0)
             poly = poly.deriv()
         out[0] = np.where(s >= 1.0, self.y_f, out[0])
         return out
+
+    def _t_f_power(self, j: int) -> float:
+        """``t_f^j``: infinite when past the double range (the derivative then underflows to 0),
+        a ParameterError when so small that the derivative would overflow."""
+        try:
+            power = self.t_f**j
+        except OverflowError:
+            return math.inf
+        if not math.isfinite(self.y_f / power if power else math.inf):
+            raise ParameterError(f"y_r^({j}) = y_f / t_f^{j} = {self.y_f:g} / {self.t_f:g}^{j} "
+                                 "overflows a double; lengthen the move (or change its units)")
+        return power
 
     def peak(self, order: int) -> float:
         """Largest ``|y_r^(order)|`` over the move (on a fine grid; for reports)."""
@@ -101,7 +120,15 @@ def prefiltered_step(height: float, at: float, order: int, bandwidth: float,
     """``t -> (y_r, ..., y_r^(nyr - 1))`` of a step of ``height`` at ``at`` through the
     critically damped prefilter ``(bandwidth / (s + bandwidth))^order``, whose output has
     ``order`` bounded derivatives."""
+    _check_finite(height=height, at=at, bandwidth=bandwidth)
+    integer = isinstance(order, int) and not isinstance(order, bool)
+    if not (integer and 1 <= order <= MAX_PREFILTER_ORDER):
+        raise ParameterError(f"prefilter order must be an integer in 1..MAX_PREFILTER_ORDER = "
+                             f"{MAX_PREFILTER_ORDER}, got {order!r}")  # fmt: skip
+    if not bandwidth > 0:
+        raise ParameterError(f"prefilter bandwidth must be > 0, got {bandwidth}")
     q, w = order, bandwidth
+    _power(w, q, "bandwidth^order")
     # y_r = height (1 - e^{-w s} sum_{j<q} (w s)^j / j!), s = t - at; its derivative is
     # height times the prefilter's impulse response w^q s^{q-1} e^{-w s} / (q-1)!.
     rest = Polynomial([w**j / math.factorial(j) for j in range(q)])
@@ -120,3 +147,21 @@ def prefiltered_step(height: float, at: float, order: int, bandwidth: float,
         return out
 
     return yr
+
+
+def _check_finite(**values: float) -> None:
+    for name, value in values.items():
+        if isinstance(value, bool) or not isinstance(value, Real) or not math.isfinite(value):
+            raise ParameterError(f"{name} must be a finite number, got {value!r}")
+
+
+def _power(base: float, exponent: int, what: str) -> float:
+    """``base ** exponent``, or a ParameterError naming ``what`` if it leaves the double range."""
+    try:
+        value = base**exponent
+    except OverflowError:
+        value = math.inf
+    if not math.isfinite(value):
+        raise ParameterError(f"{what} = {base:g}^{exponent} overflows a double: the reference's "
+                             "derivatives would be infinite; rescale the move (or its units)")
+    return value

@@ -85,6 +85,7 @@ from typing import Any
 import numpy as np
 
 from ..analysis.disturbances import Runout
+from ..analysis.references import MAX_PREFILTER_ORDER
 from ..emit.core import check_name
 from ..exceptions import CaseError, DarcgenError
 from .model import BasisSpec, Case, Plant, Reference, Simulation
@@ -127,8 +128,6 @@ MAX_INTEGER = 2**32 - 1
 MAX_ENTRIES = 1000
 #: Poles (or zeros) of the truth plant: a reduction brings it to at most shape.MAX_ORDER.
 MAX_PLANT_ORDER = 40
-#: Order of the step reference's prefilter (it must be >= N <= shape.MAX_ORDER).
-MAX_PREFILTER_ORDER = 20
 #: Integration steps (horizon / dt, horizon / ts) of one run.
 MAX_STEPS = 10**7
 #: Plants of a Monte Carlo run.
