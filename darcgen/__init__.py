@@ -12,12 +12,21 @@ The public Python API, the same pipeline the ``darcgen`` command runs::
 
 Every name is imported on first use (PEP 562), so ``import darcgen`` costs almost nothing and a
 user who only derives never loads the simulator or python-control. Errors raised on purpose are
-:class:`DarcgenError` subclasses (ValueError, OSError or RuntimeError as they fit).
+:class:`DarcgenError` subclasses (ValueError, TypeError, OSError or RuntimeError as they fit).
+Each function here checks its arguments against its annotations before it runs, so a wrong type
+is an :class:`ArgumentError` naming the parameter, not an AttributeError from deep inside.
 """
 
 from __future__ import annotations
 
+import collections.abc
+import functools
 import importlib
+import inspect
+import numbers
+import types
+import typing
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 from ._version import __version__
@@ -37,9 +46,11 @@ _API: dict[str, tuple[str, str]] = {
     "SimulationResult": ("darcgen.simulation", "SimulationResult"),
     "load_case": ("darcgen.cases", "load"),
     "DarcgenError": ("darcgen.exceptions", "DarcgenError"),
+    "ArgumentError": ("darcgen.exceptions", "ArgumentError"),
     "ShapeError": ("darcgen.exceptions", "ShapeError"),
     "ParameterError": ("darcgen.exceptions", "ParameterError"),
     "CaseError": ("darcgen.exceptions", "CaseError"),
+    "FileError": ("darcgen.exceptions", "FileError"),
     "OutputError": ("darcgen.exceptions", "OutputError"),
     "CompilerError": ("darcgen.exceptions", "CompilerError"),
     "EmitError": ("darcgen.exceptions", "EmitError"),
@@ -48,8 +59,8 @@ _API: dict[str, tuple[str, str]] = {
 __all__ = [  # the keys of _API (a test holds them equal), written out for tools that read it
     "__version__", "Shape", "reduce", "derive", "Design", "certify", "render", "write",
     "build_controller", "load_controller", "simulate", "SimulationResult", "load_case",
-    "DarcgenError", "ShapeError", "ParameterError", "CaseError", "OutputError", "CompilerError",
-    "EmitError",
+    "DarcgenError", "ArgumentError", "ShapeError", "ParameterError", "CaseError", "FileError",
+    "OutputError", "CompilerError", "EmitError",
 ]  # fmt: skip
 
 if TYPE_CHECKING:  # what type checkers and IDEs see; the same objects as __getattr__ returns
@@ -59,10 +70,12 @@ if TYPE_CHECKING:  # what type checkers and IDEs see; the same objects as __geta
     from .emit import render
     from .emit.output import write_tree as write
     from .exceptions import (
+        ArgumentError,
         CaseError,
         CompilerError,
         DarcgenError,
         EmitError,
+        FileError,
         OutputError,
         ParameterError,
         ShapeError,
@@ -79,8 +92,123 @@ def __getattr__(name: str) -> Any:
     except KeyError:
         raise AttributeError(f"module 'darcgen' has no attribute {name!r}") from None
     value = getattr(importlib.import_module(module), attribute)
+    if callable(value) and not isinstance(value, type):  # a function (or a cached one)
+        value = _checked(value)
     globals()[name] = value  # later look-ups skip this function
     return value
+
+
+def _checked(function: Callable[..., Any]) -> Callable[..., Any]:
+    """``function``, its arguments first bound to its signature and checked against its
+    annotations (the classes they name; containers one level deep); an OSError of the call (a
+    file it was given) becomes a FileError, which still is one."""
+    from .exceptions import ArgumentError, DarcgenError, FileError
+
+    signature = inspect.signature(function)
+    allowed = {name: _classes(p.annotation, function) for name, p in signature.parameters.items()}
+
+    @functools.wraps(function)
+    def checked(*args: Any, **kwargs: Any) -> Any:
+        try:
+            bound = signature.bind(*args, **kwargs)
+        except TypeError as exc:
+            raise ArgumentError(f"{function.__name__}(): {exc}") from None
+        for name, value in bound.arguments.items():
+            problem = _mismatch(value, allowed[name])
+            if problem:
+                raise ArgumentError(f"{function.__name__}(): {name} {problem}")
+        try:
+            return function(*args, **kwargs)
+        except OSError as exc:
+            if isinstance(exc, DarcgenError):
+                raise
+            raise FileError(exc.errno, exc.strerror, exc.filename) from exc
+
+    return checked
+
+
+#: A checkable annotation: alternatives, each a class and the classes of its items (None: any).
+_Allowed = tuple[tuple[type, tuple[type, ...] | None, tuple[type, ...] | None], ...] | None
+
+
+def _classes(annotation: Any, function: Callable[..., Any]) -> _Allowed:
+    """The alternatives of ``annotation`` as classes, or None when it cannot be checked (Any, a
+    name only known to type checkers, a protocol)."""
+    if annotation is inspect.Parameter.empty:
+        return None
+    try:
+        scope = getattr(inspect.unwrap(function), "__globals__", {})
+        hint = eval(annotation, scope) if isinstance(annotation, str) else annotation
+    except Exception:  # noqa: BLE001 - a TYPE_CHECKING-only name: not checkable at run time
+        return None
+    out = []
+    for member in typing.get_args(hint) if _is_union(hint) else (hint,):
+        origin, args = typing.get_origin(member) or member, typing.get_args(member)
+        if member is None or member is type(None):
+            origin = type(None)
+        if origin is float:
+            origin = numbers.Real
+        if not isinstance(origin, type) or not _isinstance_works(origin):
+            return None
+        keys = values = None
+        if args and issubclass(origin, collections.abc.Mapping):
+            keys, values = _flat(args[0]), _flat(args[1])
+        elif args and issubclass(origin, collections.abc.Iterable) and origin is not tuple:
+            values = _flat(args[0])
+        out.append((origin, keys, values))
+    return tuple(out)
+
+
+def _flat(hint: Any) -> tuple[type, ...] | None:
+    """The plain classes of an item annotation (None when it has anything else)."""
+    members = typing.get_args(hint) if _is_union(hint) else (hint,)
+    if all(isinstance(m, type) and not typing.get_args(m) for m in members):
+        return tuple(members)
+    return None
+
+
+def _is_union(hint: Any) -> bool:
+    return typing.get_origin(hint) in (typing.Union, types.UnionType)
+
+
+def _isinstance_works(cls: type) -> bool:
+    try:
+        isinstance(None, cls)
+    except TypeError:  # a protocol that is not runtime-checkable
+        return False
+    return cls is not typing.Any
+
+
+def _mismatch(value: Any, allowed: _Allowed) -> str:
+    """Why ``value`` fits none of the ``allowed`` alternatives ("" when it fits one)."""
+    if allowed is None:
+        return ""
+    for cls, keys, values in allowed:
+        if not isinstance(value, cls) or (cls is numbers.Real and isinstance(value, bool)):
+            continue
+        if isinstance(value, collections.abc.Mapping):
+            bad = [k for k, v in value.items() if not _fits(k, keys) or not _fits(v, values)]
+        elif isinstance(value, list | tuple) and not isinstance(value, str):
+            bad = [v for v in value if not _fits(v, values)]
+        else:
+            bad = []
+        if not bad:
+            return ""
+    expected = " or ".join(_name(cls) for cls, _, _ in allowed)
+    return f"must be {expected} (with items of the annotated types), got {_describe(value)}"
+
+
+def _fits(value: Any, classes: tuple[type, ...] | None) -> bool:
+    return classes is None or isinstance(value, classes)
+
+
+def _name(cls: type) -> str:
+    return {type(None): "None", numbers.Real: "a real number"}.get(cls, cls.__name__)
+
+
+def _describe(value: Any) -> str:
+    text = repr(value)
+    return f"{type(value).__name__} {text if len(text) <= 40 else text[:37] + '...'}"
 
 
 def __dir__() -> list[str]:

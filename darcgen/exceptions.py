@@ -22,6 +22,10 @@ class CaseError(DarcgenError, ValueError):
     """A malformed or inconsistent case file (names the file, key and rule)."""
 
 
+class FileError(DarcgenError, OSError):
+    """A file or directory given to the API that cannot be read or written (errno, filename)."""
+
+
 class OutputError(DarcgenError, OSError):
     """An output that cannot be written."""
 
@@ -32,6 +36,10 @@ class CompilerError(DarcgenError, RuntimeError):
 
 class DriverError(DarcgenError, RuntimeError):
     """The driver failed at run time (for a sanitizer build: a report, quoted in the message)."""
+
+
+class ArgumentError(DarcgenError, TypeError):
+    """A public API function called with an argument of the wrong type (names the parameter)."""
 
 
 class UsageError(DarcgenError, ValueError):

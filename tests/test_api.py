@@ -28,7 +28,9 @@ def test_api_offers_the_pipeline():
 @pytest.mark.parametrize("name", [n for n in darcgen.__all__ if n != "__version__"])
 def test_each_name_is_its_modules_object(name):
     module, attribute = darcgen._API[name]
-    assert getattr(darcgen, name) is getattr(importlib.import_module(module), attribute)
+    value, original = getattr(darcgen, name), getattr(importlib.import_module(module), attribute)
+    assert (value.__wrapped__ if hasattr(value, "__wrapped__") and not isinstance(value, type)
+            else value) is original  # fmt: skip  # a function comes with its argument check
     assert name in dir(darcgen)
 
 

@@ -88,6 +88,7 @@ from ..analysis.disturbances import Runout
 from ..analysis.references import MAX_PREFILTER_ORDER
 from ..emit.core import check_name
 from ..exceptions import CaseError, DarcgenError
+from ..simulation.engine import MAX_STEPS
 from .model import BasisSpec, Case, Plant, Reference, Simulation
 from .units import AUTO, UNITS, Units, family
 
@@ -128,8 +129,6 @@ MAX_INTEGER = 2**32 - 1
 MAX_ENTRIES = 1000
 #: Poles (or zeros) of the truth plant: a reduction brings it to at most shape.MAX_ORDER.
 MAX_PLANT_ORDER = 40
-#: Integration steps (horizon / dt, horizon / ts) of one run.
-MAX_STEPS = 10**7
 #: Plants of a Monte Carlo run.
 MAX_SAMPLES = 100_000
 

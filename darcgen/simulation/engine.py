@@ -49,6 +49,9 @@ from .verdict import Verdict, envelope_verdict, stopped_verdict
 
 __all__ = ["SimulationResult", "simulate"]
 
+#: Integration steps of one run (t_final / dt): a bound on time and memory.
+MAX_STEPS = 10**7
+
 
 MODES = ("continuous", "sampled")
 ENGINES = ("auto", "c", "python")
@@ -476,6 +479,9 @@ def simulate(
     s = controller.shape
     a, b, c, d = _plant(sys)
     n = a.shape[0]
+    if t_final / dt > MAX_STEPS:
+        raise ParameterError(f"t_final / dt = {t_final / dt:.3g} steps; at most MAX_STEPS = "
+                             f"{MAX_STEPS:.0e}")  # fmt: skip
     steps = int(round(t_final / dt))
 
     P = np.asarray(P, dtype=float).reshape(-1)
