@@ -47,6 +47,21 @@ class Shape:
     p: int = 0
     l: int = 0  # noqa: E741 - the name of method.md
 
+    def __new__(cls, *args: object, **kwargs: object) -> Shape:
+        """Refuse a wrong argument list as a ShapeError (the dataclass' own would be a bare
+        TypeError)."""
+        names = ("n", "rho", "k", "p", "l")
+        unknown = sorted(set(kwargs) - set(names))
+        given = set(names[: len(args)]) | set(kwargs)
+        missing = [name for name in ("n", "rho") if name not in given]
+        if len(args) > len(names) or unknown or missing or len(given) < len(args) + len(kwargs):
+            raise ShapeError(f"Shape takes (n, rho, k=0, p=0, l=0), got {len(args)} positional "
+                             f"and the keywords {sorted(kwargs)}")  # fmt: skip
+        return super().__new__(cls)
+
+    def __reduce__(self) -> tuple[type[Shape], tuple[int, ...]]:
+        return Shape, tuple(self.as_dict().values())  # pickled through __new__'s check
+
     def __post_init__(self) -> None:
         for name in ("n", "rho", "k", "p", "l"):
             value = getattr(self, name)

@@ -118,7 +118,15 @@ def load_module(spec: Any) -> Any:
         mspec.loader.exec_module(module)
         return module
     if isinstance(spec, str):
-        return importlib.import_module(spec)
+        try:
+            if not spec or spec.startswith("."):
+                raise ModuleNotFoundError(name=spec)  # import_module's ValueError, as the rest
+            return importlib.import_module(spec)
+        except ModuleNotFoundError as exc:
+            if exc.name != spec:  # the module exists but needs another that does not: a bug
+                raise
+            raise ParameterError(f"no NumPy controller module named {spec!r} can be imported; "
+                                 "give a file path or a module on sys.path") from None
     return spec
 
 
