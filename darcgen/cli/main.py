@@ -97,8 +97,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (DarcgenError, OSError) as exc:  # an OSError that escaped a check: still one line
         if debug:
             raise
-        message = exc if isinstance(exc, DarcgenError) else f"{exc.strerror}: {exc.filename}"
-        print(f"error: {message}", file=sys.stderr)
+        message = str(exc) if isinstance(exc, DarcgenError) else f"{exc.strerror}: {exc.filename}"
+        print(f"error: {_one_line(message)}", file=sys.stderr)
         return 2
 
 
@@ -109,6 +109,12 @@ def _run(name: str, args: list[str]) -> int:
     except SystemExit as exc:  # --help, --version
         return int(exc.code or 0)
     return int(COMMANDS[name].implementation().run(options))
+
+
+def _one_line(message: str) -> str:
+    """``message`` with its unprintable characters escaped: user text quoted in it (a flag, a key
+    with a newline or a form feed) cannot break the one error line."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in message)
 
 
 def _discard_stdout() -> None:
