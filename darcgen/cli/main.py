@@ -10,7 +10,11 @@ as one ``error: ...`` line on stderr and returns 2 (``--debug`` re-raises it wit
 Command-line mistakes are UsageErrors, so they take the same path. SIGINT and SIGTERM unwind
 the command as an exception (pool workers and compilers are stopped, temporaries removed, an
 output transaction finishes or never starts) and end it with one ``error:`` line and the
-shell's status for the signal, 130 or 143.
+shell's status for the signal, 130 or 143. Warnings raised on the way
+to such an error (numpy's overflow on the numbers the error then names) are not shown: the error
+line says what is wrong. A closed standard output (``darcgen show ... | head``) ends the command
+quietly with exit status :data:`EXIT_BROKEN_PIPE` = 141, what the shell reports for a program
+that SIGPIPE ended (as ``git log | head`` does).
 """
 
 from __future__ import annotations
@@ -18,10 +22,12 @@ from __future__ import annotations
 import argparse
 import contextlib
 import importlib
+import os
 import signal
 import sys
 import threading
 import types
+import warnings
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
@@ -29,6 +35,8 @@ from .._version import __version__
 from ..exceptions import DarcgenError, UsageError
 
 DEFAULT_COMMAND = "generate"
+#: Exit status when standard output is closed early: 128 + SIGPIPE, as the shell reports it.
+EXIT_BROKEN_PIPE = 141
 
 
 @dataclass(frozen=True)
@@ -121,19 +129,53 @@ def _main(args: list[str]) -> int:
     name = args[0] if args and args[0] in COMMANDS else DEFAULT_COMMAND
     if args and args[0] == name:
         args = args[1:]
+    debug = "--debug" in args
     try:
-        parser = _parser(name)
-        try:
-            options = parser.parse_args(args)
-        except SystemExit as exc:  # --help, --version
-            return int(exc.code or 0)
-        return int(COMMANDS[name].implementation().run(options))
-    except (DarcgenError, OSError) as exc:  # an OSError that escaped a check: still one line
-        if "--debug" in args:
+        with warnings.catch_warnings(record=not debug) as caught:
+            try:
+                status = _run(name, args)
+            finally:
+                sys.stdout.flush()  # a closed pipe shows here, not at interpreter exit
+        for w in caught or []:  # the run succeeded: its warnings are news
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+        return status
+    except BrokenPipeError:
+        if debug:
             raise
-        message = exc if isinstance(exc, DarcgenError) else f"{exc.strerror}: {exc.filename}"
-        print(f"error: {message}", file=sys.stderr)
+        _discard_stdout()
+        return EXIT_BROKEN_PIPE
+    except (DarcgenError, OSError) as exc:  # an OSError that escaped a check: still one line
+        if debug:
+            raise
+        message = str(exc) if isinstance(exc, DarcgenError) else f"{exc.strerror}: {exc.filename}"
+        print(f"error: {_one_line(message)}", file=sys.stderr)
         return 2
+
+
+def _run(name: str, args: list[str]) -> int:
+    parser = _parser(name)
+    try:
+        options = parser.parse_args(args)
+    except SystemExit as exc:  # --help, --version
+        return int(exc.code or 0)
+    return int(COMMANDS[name].implementation().run(options))
+
+
+def _one_line(message: str) -> str:
+    """``message`` with its unprintable characters escaped: user text quoted in it (a flag, a key
+    with a newline or a form feed) cannot break the one error line."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in message)
+
+
+def _discard_stdout() -> None:
+    """Point the closed standard output at /dev/null, so that exiting flushes nothing into it."""
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):  # not a real file (a test's StringIO)
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, fd)
+    os.close(devnull)
 
 
 def _parser(name: str) -> argparse.ArgumentParser:
