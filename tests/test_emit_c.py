@@ -118,9 +118,10 @@ def _api(name: str, T: str) -> list[str]:
         f"void {name}_rhs({common}, {T} *xdot, {T} *u, {T} *z);",
         f"{T} {name}_law({common});",
         f"void {name}_init_chain({common}, {T} *x_out);",
-        f"void {name}_step(const {name}_params *P, {T} *x, {T} y, const {T} *yr, const {T} *q, "
+        f"int {name}_check_params(const {name}_params *P);",
+        f"int {name}_step(const {name}_params *P, {T} *x, {T} y, const {T} *yr, const {T} *q, "
         f"{T} dt, {T} *u);",
-        f"void {name}_step_compensated(const {name}_params *P, {T} *x, {T} *xc, {T} y, "
+        f"int {name}_step_compensated(const {name}_params *P, {T} *x, {T} *xc, {T} y, "
         f"const {T} *yr, const {T} *q, {T} dt, {T} *u);",
     ]
 
@@ -134,7 +135,7 @@ def test_header_declares_exactly_the_contract_api(shape, float_build):
     flat = " ".join(header.split())
     for prototype in _api(name, T):
         assert prototype in flat, prototype
-    assert len(re.findall(rf"\b{name}_\w+\(", header)) == 5
+    assert len(re.findall(rf"\b{name}_\w+\(", header)) == 6
     sizes = {"NX": shape.nx, "NP": shape.np, "NYR": shape.nyr, "NQ": shape.nq,
              "NSTEPS": shape.nsteps, "NTHETA": shape.ntheta}  # fmt: skip
     for key, value in sizes.items():

@@ -220,7 +220,9 @@ class CController:
         self._rhs.argtypes, self._rhs.restype = [_P, _P, real, _P, _P, _P, _P, _P], None
         self._law.argtypes, self._law.restype = [_P, _P, real, _P, _P], real
         self._init.argtypes, self._init.restype = [_P, _P, real, _P, _P, _P], None
-        self._step.argtypes, self._step.restype = [_P, _P, real, _P, _P, real, _P], None
+        self._step.argtypes, self._step.restype = [_P, _P, real, _P, _P, real, _P], ctypes.c_int
+        #: The status code of the last :meth:`step` (0: taken; contract.md, "Status codes").
+        self.step_status = 0
 
     @classmethod
     def from_sources(
@@ -336,7 +338,8 @@ class CController:
         """``<name>_step``: (x after one sample, plant input for the coming interval).
 
         x is not modified; pass ``out`` (a contiguous array of :attr:`dtype`, which may be x
-        itself) to advance in place without allocating.
+        itself) to advance in place without allocating. The C status lands in
+        :attr:`step_status`; a refused sample returns x as it was and the held input.
         """
         xv, yrv, qv, pv = self._args(x, yr, q, P)
         if out is None:
@@ -348,7 +351,7 @@ class CController:
                 )
             out[...] = xv
         u = self._real()
-        self._step(
+        self.step_status = self._step(
             pv.ctypes.data, out.ctypes.data, y, yrv.ctypes.data, _ptr(qv), dt,
             ctypes.addressof(u),
         )  # fmt: skip

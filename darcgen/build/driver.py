@@ -4,7 +4,8 @@ ctypes is the fast way to call generated C from Python, but a sanitizer build (A
 cannot be loaded into a Python process without preloading its runtime, and a timing loop in
 Python measures Python. The driver (``templates/c99/driver.c.jinja``) reads a parameter vector
 and a few cases from a text file and either prints every contract function's outputs or times
-``<name>_rhs``. The tests compare its output with the NumPy module; the benchmarks use its
+``<name>_rhs``; it prints the status codes of ``<name>_check_params`` and of each step, and
+reads non-finite numbers (``nan``, ``inf``) as such. The tests compare its output with the NumPy module; the benchmarks use its
 timing mode.
 """
 
@@ -123,7 +124,8 @@ def write_input(path: Path, P: np.ndarray, cases: Sequence[Case]) -> None:
 
 def run_cases(exe: Path, P: np.ndarray, cases: Sequence[Case],
               env: Mapping[str, str] | None = None) -> list[dict[str, np.ndarray]]:  # fmt: skip
-    """Every case's outputs: keys xdot, u, z, law, init_chain, step_u, step_x.
+    """Every case's outputs: keys xdot, u, z, law, init_chain, step_status, step_u, step_x,
+    step_compensated_{status,u,x,xc}, and check_params (the code of P, the same in every case).
 
     Raises
     ------
@@ -131,11 +133,13 @@ def run_cases(exe: Path, P: np.ndarray, cases: Sequence[Case],
         The driver failed.
     """
     stdout = _run(exe, P, cases, [], env)
+    head, *lines = stdout.splitlines()
+    tag, code = head.split()
     results: list[dict[str, np.ndarray]] = []
-    for line in stdout.splitlines():
+    for line in lines:
         tag, *values = line.split()
         if tag == "xdot":
-            results.append({})
+            results.append({"check_params": np.array([float(code)])})
         results[-1][tag] = np.array([float(v) for v in values])
     return results
 

@@ -15,6 +15,7 @@ import sympy
 from sympy.codegen.ast import float32, real
 from sympy.printing.c import C99CodePrinter
 
+from ..shape import Shape
 from .core import PARAM_DOCS, Backend, EmitContext, Leaf, Program, render_template
 from .printing import (
     MAX_PRODUCT_POWER,
@@ -41,13 +42,40 @@ DOCS = {
     "init_chain": "x_out: a copy of x with the u-chain set so that z_{rho+1} .. z_N = 0.",
     "step": "One sample: *u = the plant input for the coming interval (at the current x, y); then\n"
             " * x advances by dt (classical RK4 of rhs, y, yr, q held) and theta_hat is clamped\n"
-            " * into [theta_min, theta_max]. The firmware's sampling-interrupt entry point.",
+            " * into [theta_min, theta_max] (a NaN entry to the box centre). The firmware's\n"
+            " * sampling-interrupt entry point. Returns {NAME}_OK, or {NAME}_EINPUT (a non-finite\n"
+            " * y, yr, q or dt, or dt <= 0) or {NAME}_ESTATE (the update would make x or u\n"
+            " * non-finite): then x is left as it was and *u holds the plant input x's u-chain\n"
+            " * says (0 when k = 0), and the next good sample continues from there. P is\n"
+            " * not checked here: call {name}_check_params once before the first step.",
+    "check_params": "{NAME}_OK if the step functions can run with P, else the code of the first\n"
+            " * rule it breaks, in this order: a non-finite entry (the code of its field), an\n"
+            " * empty box, a b_m interval through 0, a gain of the wrong sign.",
     "step_compensated": "_step with compensated (Kahan) summation of the state update: xc holds\n"
             " * the low-order part x has lost (NX reals, zero before the first sample, owned by\n"
             " * the caller). Rounding of x's update by dt * (RK4 average) is biased when x moves\n"
             " * slowly, so in float it accumulates like a disturbance; with xc it does not. Build\n"
             " * without -ffast-math (it would optimise the compensation away).",
 }  # fmt: skip
+
+#: Status codes of ``_check_params`` and the step functions (contract.md, "Status codes"):
+#: (suffix, value, meaning), the header's documentation of each.
+STATUS = [
+    ("OK", 0, "valid P; a step taken"),
+    ("EBOX", 1, "theta_min_j < theta_max_j fails, or a box end is non-finite"),
+    ("EBM", 2, "the b_m interval [theta_min, theta_max] contains 0 (b_hat_m, b_low divide)"),
+    ("EGAIN", 3, "f or r not > 0, gamma, w, delta, g, kappa or d negative, or a design constant"
+                 " non-finite"),
+    ("EOBS", 4, "an observer gain k_obs is non-finite"),
+    ("EINPUT", 5, "step: y, yr or q non-finite, or dt non-finite or <= 0; x unchanged"),
+    ("ESTATE", 6, "step: the update gives a non-finite x or u; x unchanged"),
+]  # fmt: skip
+
+#: The rule code a non-finite entry of each P field breaks (other fields: EGAIN).
+FINITE_CODES = {"k_obs": "EOBS", "theta_min": "EBOX", "theta_max": "EBOX"}
+
+#: Gains that must be > 0 and those that must be >= 0 (certificates.validate).
+POSITIVE, NONNEGATIVE = ("f", "r"), ("gamma", "w", "delta", "g", "kappa", "d")
 
 #: Line length the signatures are wrapped to.
 WIDTH = 100
@@ -142,17 +170,22 @@ def render(ctx: EmitContext) -> dict[str, str]:
         })  # fmt: skip
     step_args = [a.format(T=real) for a in
                  [common[0], "{T} *x", *common[2:], "{T} dt", "{T} *u"]]  # fmt: skip
-    step = {"doc": DOCS["step"], "signature": signature("void", f"{name}_step", step_args)}
+    NAME = name.upper()
+    step = {"doc": DOCS["step"].format(name=name, NAME=NAME),
+            "signature": signature("int", f"{name}_step", step_args)}  # fmt: skip
     compensated_args = [*step_args[:2], f"{real} *xc", *step_args[2:]]
     step_compensated = {"doc": DOCS["step_compensated"],
-                        "signature": signature("void", f"{name}_step_compensated",
+                        "signature": signature("int", f"{name}_step_compensated",
                                                compensated_args)}  # fmt: skip
+    check_params = {"doc": DOCS["check_params"].format(NAME=NAME),
+                    "signature": signature("int", f"{name}_check_params",
+                                           [common[0]])}  # fmt: skip
     increment_args = [*step_args[:1], f"const {real} *x", *step_args[2:-1], f"{real} *dx",
                       f"{real} *u"]  # fmt: skip
     increment = {"signature": signature("static void", f"{name}_increment", increment_args)}
     context = {
         "name": name,
-        "NAME": name.upper(),
+        "NAME": NAME,
         "math_header": uses_math(ctx.programs),
         "real": real,
         "preamble": ctx.preamble,
@@ -164,6 +197,10 @@ def render(ctx: EmitContext) -> dict[str, str]:
         "step": step,
         "step_compensated": step_compensated,
         "increment": increment,
+        "check_params": check_params,
+        "param_rules": param_rules(s, f"{name}_finite", printer.literal(Fraction(0))),
+        "status": STATUS,
+        "chain_start": s.state_slices["u_chain"].start if s.k > 0 else None,
         "theta_start": s.state_slices["theta_hat"].start,
         "literal": {"half": printer.literal(Fraction(1, 2)), "two": printer.literal(Fraction(2)),
                     "six": printer.literal(Fraction(6)),
@@ -173,6 +210,27 @@ def render(ctx: EmitContext) -> dict[str, str]:
         f"{name}.h": render_template("c99/controller.h.jinja", **context),
         f"{name}.c": render_template("c99/controller.c.jinja", **context),
     }
+
+
+def param_rules(s: Shape, finite: str, zero: str) -> list[dict[str, object]]:
+    """The checks of ``_check_params`` in the order of certificates.validate, so that C and
+    Python name the same first broken rule: each a C condition that is true for a bad entry,
+    over i < size (size None: one condition, no loop), and its code."""
+
+    def field(key: str, bad: str, code: str) -> dict[str, object]:
+        sl = s.param_slices[key]
+        if key == "delta":
+            return {"size": None, "bad": bad.format(v="P->delta"), "code": code}
+        return {"size": sl.stop - sl.start, "bad": bad.format(v=f"P->{key}[i]"), "code": code}
+
+    rules = [field(key, f"!{finite}({{v}})", FINITE_CODES.get(key, "EGAIN"))
+             for key in s.param_slices]  # fmt: skip
+    rules.append({"size": s.ntheta, "bad": "!(P->theta_min[i] < P->theta_max[i])", "code": "EBOX"})
+    rules.append({"size": None, "code": "EBM",
+                  "bad": f"P->theta_min[{s.ib}] <= {zero} && {zero} <= P->theta_max[{s.ib}]"})
+    rules += [field(key, f"{{v}} <= {zero}", "EGAIN") for key in POSITIVE]
+    rules += [field(key, f"{{v}} < {zero}", "EGAIN") for key in NONNEGATIVE]
+    return rules
 
 
 def _field(key: str, sl: slice) -> dict[str, str]:

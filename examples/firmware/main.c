@@ -62,8 +62,12 @@ int main(void)
     float yr[VCM_K1_FLOAT_NYR], u = 0.0F;
     double xp[VCM_PLANT_N] = {0.0}, e_seek = 0.0, e_settle = 0.0, e = 0.0, u2 = 0.0;
     long j;
-    int i;
+    int i, status = vcm_k1_float_check_params(&VCM_K1_FLOAT_PARAMS);
 
+    if (status != VCM_K1_FLOAT_OK) {
+        printf("invalid parameters: status %d (vcm_k1_float.h lists the codes)\n", status);
+        return 2;
+    }
     /* controller at rest, theta_hat(0) = the design model, u-chain so that z_2(0) = 0 */
     for (i = 0; i < VCM_K1_FLOAT_NTHETA; ++i)
         x0[VCM_K1_FLOAT_X_THETA_HAT + i] = VCM_K1_FLOAT_THETA_HAT0[i];
@@ -77,12 +81,12 @@ int main(void)
         const double t = (double)j * VCM_DT_MS;
         const double y = plant_output(xp, (double)u);
         seek_reference(t, yr);
-        vcm_k1_float_step_compensated(&VCM_K1_FLOAT_PARAMS, x, xc, (float)y, yr, NULL,
-                                      (float)VCM_DT_MS, &u);
+        status = vcm_k1_float_step_compensated(&VCM_K1_FLOAT_PARAMS, x, xc, (float)y, yr, NULL,
+                                               (float)VCM_DT_MS, &u);
         e = y - (double)yr[0];
         if (j % PRINT_EVERY == 0) printf("%8.3f %12.4f %12.5f %10.4f\n", t, y, e, (double)u);
-        if (!isfinite(e) || !isfinite((double)u)) {
-            printf("diverged at t = %.3f ms\n", t);
+        if (status != VCM_K1_FLOAT_OK || !isfinite(e)) { /* a drive would hold u and count it */
+            printf("diverged at t = %.3f ms (status %d)\n", t, status);
             return 1;
         }
         if (t <= VCM_SEEK_MS) e_seek = fmax(e_seek, fabs(e));

@@ -44,6 +44,15 @@ typedef struct vcm_k1_params {
     double r[2]; /* P[45:47]: r_1 .. r_N */
 } vcm_k1_params;
 
+/* Status codes of vcm_k1_check_params and the step functions (contract.md). */
+#define VCM_K1_OK 0 /* valid P; a step taken */
+#define VCM_K1_EBOX 1 /* theta_min_j < theta_max_j fails, or a box end is non-finite */
+#define VCM_K1_EBM 2 /* the b_m interval [theta_min, theta_max] contains 0 (b_hat_m, b_low divide) */
+#define VCM_K1_EGAIN 3 /* f or r not > 0, gamma, w, delta, g, kappa or d negative, or a design constant non-finite */
+#define VCM_K1_EOBS 4 /* an observer gain k_obs is non-finite */
+#define VCM_K1_EINPUT 5 /* step: y, yr or q non-finite, or dt non-finite or <= 0; x unchanged */
+#define VCM_K1_ESTATE 6 /* step: the update gives a non-finite x or u; x unchanged */
+
 /* Outputs must not overlap the inputs. q may be NULL when VCM_K1_NQ == 0. */
 
 /* xdot: controller state derivative (theta_hat projected, last u-chain entry u^(k));
@@ -59,11 +68,21 @@ double vcm_k1_law(const vcm_k1_params *P, const double *x, double y, const doubl
 void vcm_k1_init_chain(const vcm_k1_params *P, const double *x, double y, const double *yr,
                        const double *q, double *x_out);
 
+/* VCM_K1_OK if the step functions can run with P, else the code of the first
+ * rule it breaks, in this order: a non-finite entry (the code of its field), an
+ * empty box, a b_m interval through 0, a gain of the wrong sign. */
+int vcm_k1_check_params(const vcm_k1_params *P);
+
 /* One sample: *u = the plant input for the coming interval (at the current x, y); then
  * x advances by dt (classical RK4 of rhs, y, yr, q held) and theta_hat is clamped
- * into [theta_min, theta_max]. The firmware's sampling-interrupt entry point. */
-void vcm_k1_step(const vcm_k1_params *P, double *x, double y, const double *yr, const double *q,
-                 double dt, double *u);
+ * into [theta_min, theta_max] (a NaN entry to the box centre). The firmware's
+ * sampling-interrupt entry point. Returns VCM_K1_OK, or VCM_K1_EINPUT (a non-finite
+ * y, yr, q or dt, or dt <= 0) or VCM_K1_ESTATE (the update would make x or u
+ * non-finite): then x is left as it was and *u holds the plant input x's u-chain
+ * says (0 when k = 0), and the next good sample continues from there. P is
+ * not checked here: call vcm_k1_check_params once before the first step. */
+int vcm_k1_step(const vcm_k1_params *P, double *x, double y, const double *yr, const double *q,
+                double dt, double *u);
 
 /* _step with compensated (Kahan) summation of the state update: xc holds
  * the low-order part x has lost (NX reals, zero before the first sample, owned by
@@ -71,8 +90,8 @@ void vcm_k1_step(const vcm_k1_params *P, double *x, double y, const double *yr, 
  * slowly, so in float it accumulates like a disturbance; with xc it does not. Build
  * without -ffast-math (it would optimise the compensation away). */
 #define VCM_K1_HAS_STEP_COMPENSATED 1
-void vcm_k1_step_compensated(const vcm_k1_params *P, double *x, double *xc, double y,
-                             const double *yr, const double *q, double dt, double *u);
+int vcm_k1_step_compensated(const vcm_k1_params *P, double *x, double *xc, double y,
+                            const double *yr, const double *q, double dt, double *u);
 
 #ifdef __cplusplus
 }

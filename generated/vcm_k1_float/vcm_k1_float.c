@@ -398,32 +398,129 @@ static void vcm_k1_float_increment(const vcm_k1_float_params *P, const float *x,
     for (i = 0; i < VCM_K1_FLOAT_NX; ++i) dx[i] = h6 * (acc[i] + k[i]);
 }
 
-/* theta_hat into its box; a clamped entry's compensation (xc, may be 0) is dropped. */
+/* Whether v is a number (not NaN, not +-inf) without <math.h>: only then is v - v zero. */
+static int vcm_k1_float_finite(float v)
+{
+    return v - v == 0.0F;
+}
+
+/* VCM_K1_FLOAT_OK if the step functions can run with P, else the code of the first
+ * rule it breaks, in this order: a non-finite entry (the code of its field), an
+ * empty box, a b_m interval through 0, a gain of the wrong sign. */
+int vcm_k1_float_check_params(const vcm_k1_float_params *P)
+{
+    int i;
+
+    for (i = 0; i < 4; ++i)
+        if (!vcm_k1_float_finite(P->k_obs[i])) return VCM_K1_FLOAT_EOBS;
+    for (i = 0; i < 8; ++i)
+        if (!vcm_k1_float_finite(P->theta_min[i])) return VCM_K1_FLOAT_EBOX;
+    for (i = 0; i < 8; ++i)
+        if (!vcm_k1_float_finite(P->theta_max[i])) return VCM_K1_FLOAT_EBOX;
+    for (i = 0; i < 8; ++i)
+        if (!vcm_k1_float_finite(P->gamma[i])) return VCM_K1_FLOAT_EGAIN;
+    for (i = 0; i < 8; ++i)
+        if (!vcm_k1_float_finite(P->w[i])) return VCM_K1_FLOAT_EGAIN;
+    if (!vcm_k1_float_finite(P->delta)) return VCM_K1_FLOAT_EGAIN;
+    for (i = 0; i < 2; ++i)
+        if (!vcm_k1_float_finite(P->f[i])) return VCM_K1_FLOAT_EGAIN;
+    for (i = 0; i < 2; ++i)
+        if (!vcm_k1_float_finite(P->g[i])) return VCM_K1_FLOAT_EGAIN;
+    for (i = 0; i < 2; ++i)
+        if (!vcm_k1_float_finite(P->kappa[i])) return VCM_K1_FLOAT_EGAIN;
+    for (i = 0; i < 2; ++i)
+        if (!vcm_k1_float_finite(P->d[i])) return VCM_K1_FLOAT_EGAIN;
+    for (i = 0; i < 2; ++i)
+        if (!vcm_k1_float_finite(P->r[i])) return VCM_K1_FLOAT_EGAIN;
+    for (i = 0; i < 8; ++i)
+        if (!(P->theta_min[i] < P->theta_max[i])) return VCM_K1_FLOAT_EBOX;
+    if (P->theta_min[4] <= 0.0F && 0.0F <= P->theta_max[4]) return VCM_K1_FLOAT_EBM;
+    for (i = 0; i < 2; ++i)
+        if (P->f[i] <= 0.0F) return VCM_K1_FLOAT_EGAIN;
+    for (i = 0; i < 2; ++i)
+        if (P->r[i] <= 0.0F) return VCM_K1_FLOAT_EGAIN;
+    for (i = 0; i < 8; ++i)
+        if (P->gamma[i] < 0.0F) return VCM_K1_FLOAT_EGAIN;
+    for (i = 0; i < 8; ++i)
+        if (P->w[i] < 0.0F) return VCM_K1_FLOAT_EGAIN;
+    if (P->delta < 0.0F) return VCM_K1_FLOAT_EGAIN;
+    for (i = 0; i < 2; ++i)
+        if (P->g[i] < 0.0F) return VCM_K1_FLOAT_EGAIN;
+    for (i = 0; i < 2; ++i)
+        if (P->kappa[i] < 0.0F) return VCM_K1_FLOAT_EGAIN;
+    for (i = 0; i < 2; ++i)
+        if (P->d[i] < 0.0F) return VCM_K1_FLOAT_EGAIN;
+    return VCM_K1_FLOAT_OK;
+}
+
+/* Whether y, yr, q and dt can drive a step: all finite, dt > 0. */
+static int vcm_k1_float_inputs_ok(float y, const float *yr, const float *q, float dt)
+{
+    int i, ok = vcm_k1_float_finite(y) && vcm_k1_float_finite(dt) && dt > 0.0F;
+
+    for (i = 0; i < VCM_K1_FLOAT_NYR; ++i) ok = ok && vcm_k1_float_finite(yr[i]);
+    (void)q;
+    return ok;
+}
+
+/* The plant input a rejected sample holds: the one x's u-chain says (k = 0: none, so 0). */
+static float vcm_k1_float_hold(const float *x)
+{
+    return x[16];
+}
+
+/* theta_hat into its box, a NaN entry to the box centre (its comparisons are false, so a plain
+ * clamp would keep it for good); a moved entry's compensation (xc, may be 0) is dropped. */
 static void vcm_k1_float_clamp(const vcm_k1_float_params *P, float *x, float *xc)
 {
     int i;
 
     for (i = 0; i < VCM_K1_FLOAT_NTHETA; ++i) {
         float *t = &x[8 + i];
-        const int low = *t < P->theta_min[i], high = *t > P->theta_max[i];
+        const int nan = *t != *t, low = *t < P->theta_min[i], high = *t > P->theta_max[i];
+        if (nan) *t = 0.5F * (P->theta_min[i] + P->theta_max[i]);
         if (low) *t = P->theta_min[i];
         if (high) *t = P->theta_max[i];
-        if ((low || high) && xc != 0) xc[8 + i] = 0.0F;
+        if ((nan || low || high) && xc != 0) xc[8 + i] = 0.0F;
     }
+}
+
+/* The end of a step: x = xn when xn and *u are finite, else x is kept and *u holds. */
+static int vcm_k1_float_accept(float *x, const float *xn, float *u)
+{
+    int i, ok = vcm_k1_float_finite(*u);
+
+    for (i = 0; i < VCM_K1_FLOAT_NX; ++i) ok = ok && vcm_k1_float_finite(xn[i]);
+    if (!ok) {
+        *u = vcm_k1_float_hold(x);
+        return VCM_K1_FLOAT_ESTATE;
+    }
+    for (i = 0; i < VCM_K1_FLOAT_NX; ++i) x[i] = xn[i];
+    return VCM_K1_FLOAT_OK;
 }
 
 /* One sample: *u = the plant input for the coming interval (at the current x, y); then
  * x advances by dt (classical RK4 of rhs, y, yr, q held) and theta_hat is clamped
- * into [theta_min, theta_max]. The firmware's sampling-interrupt entry point. */
-void vcm_k1_float_step(const vcm_k1_float_params *P, float *x, float y, const float *yr,
-                       const float *q, float dt, float *u)
+ * into [theta_min, theta_max] (a NaN entry to the box centre). The firmware's
+ * sampling-interrupt entry point. Returns VCM_K1_FLOAT_OK, or VCM_K1_FLOAT_EINPUT (a non-finite
+ * y, yr, q or dt, or dt <= 0) or VCM_K1_FLOAT_ESTATE (the update would make x or u
+ * non-finite): then x is left as it was and *u holds the plant input x's u-chain
+ * says (0 when k = 0), and the next good sample continues from there. P is
+ * not checked here: call vcm_k1_float_check_params once before the first step. */
+int vcm_k1_float_step(const vcm_k1_float_params *P, float *x, float y, const float *yr,
+                      const float *q, float dt, float *u)
 {
-    float dx[VCM_K1_FLOAT_NX];
+    float dx[VCM_K1_FLOAT_NX], xn[VCM_K1_FLOAT_NX];
     int i;
 
+    if (!vcm_k1_float_inputs_ok(y, yr, q, dt)) {
+        *u = vcm_k1_float_hold(x);
+        return VCM_K1_FLOAT_EINPUT;
+    }
     vcm_k1_float_increment(P, x, y, yr, q, dt, dx, u);
-    for (i = 0; i < VCM_K1_FLOAT_NX; ++i) x[i] += dx[i];
-    vcm_k1_float_clamp(P, x, 0);
+    for (i = 0; i < VCM_K1_FLOAT_NX; ++i) xn[i] = x[i] + dx[i];
+    vcm_k1_float_clamp(P, xn, 0);
+    return vcm_k1_float_accept(x, xn, u);
 }
 
 /* _step with compensated (Kahan) summation of the state update: xc holds
@@ -431,17 +528,25 @@ void vcm_k1_float_step(const vcm_k1_float_params *P, float *x, float y, const fl
  * the caller). Rounding of x's update by dt * (RK4 average) is biased when x moves
  * slowly, so in float it accumulates like a disturbance; with xc it does not. Build
  * without -ffast-math (it would optimise the compensation away). */
-void vcm_k1_float_step_compensated(const vcm_k1_float_params *P, float *x, float *xc, float y,
-                                   const float *yr, const float *q, float dt, float *u)
+int vcm_k1_float_step_compensated(const vcm_k1_float_params *P, float *x, float *xc, float y,
+                                  const float *yr, const float *q, float dt, float *u)
 {
-    float dx[VCM_K1_FLOAT_NX];
-    int i;
+    float dx[VCM_K1_FLOAT_NX], xn[VCM_K1_FLOAT_NX], xcn[VCM_K1_FLOAT_NX];
+    int i, status;
 
+    if (!vcm_k1_float_inputs_ok(y, yr, q, dt)) {
+        *u = vcm_k1_float_hold(x);
+        return VCM_K1_FLOAT_EINPUT;
+    }
     vcm_k1_float_increment(P, x, y, yr, q, dt, dx, u);
     for (i = 0; i < VCM_K1_FLOAT_NX; ++i) {
         const float add = dx[i] + xc[i], sum = x[i] + add;
-        xc[i] = add - (sum - x[i]); /* what the sum lost */
-        x[i] = sum;
+        xcn[i] = add - (sum - x[i]); /* what the sum lost */
+        xn[i] = sum;
     }
-    vcm_k1_float_clamp(P, x, xc);
+    vcm_k1_float_clamp(P, xn, xcn);
+    status = vcm_k1_float_accept(x, xn, u);
+    if (status == VCM_K1_FLOAT_OK)
+        for (i = 0; i < VCM_K1_FLOAT_NX; ++i) xc[i] = xcn[i];
+    return status;
 }

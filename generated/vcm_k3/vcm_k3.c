@@ -1584,32 +1584,129 @@ static void vcm_k3_increment(const vcm_k3_params *P, const double *x, double y, 
     for (i = 0; i < VCM_K3_NX; ++i) dx[i] = h6 * (acc[i] + k[i]);
 }
 
-/* theta_hat into its box; a clamped entry's compensation (xc, may be 0) is dropped. */
+/* Whether v is a number (not NaN, not +-inf) without <math.h>: only then is v - v zero. */
+static int vcm_k3_finite(double v)
+{
+    return v - v == 0.0;
+}
+
+/* VCM_K3_OK if the step functions can run with P, else the code of the first
+ * rule it breaks, in this order: a non-finite entry (the code of its field), an
+ * empty box, a b_m interval through 0, a gain of the wrong sign. */
+int vcm_k3_check_params(const vcm_k3_params *P)
+{
+    int i;
+
+    for (i = 0; i < 4; ++i)
+        if (!vcm_k3_finite(P->k_obs[i])) return VCM_K3_EOBS;
+    for (i = 0; i < 8; ++i)
+        if (!vcm_k3_finite(P->theta_min[i])) return VCM_K3_EBOX;
+    for (i = 0; i < 8; ++i)
+        if (!vcm_k3_finite(P->theta_max[i])) return VCM_K3_EBOX;
+    for (i = 0; i < 8; ++i)
+        if (!vcm_k3_finite(P->gamma[i])) return VCM_K3_EGAIN;
+    for (i = 0; i < 8; ++i)
+        if (!vcm_k3_finite(P->w[i])) return VCM_K3_EGAIN;
+    if (!vcm_k3_finite(P->delta)) return VCM_K3_EGAIN;
+    for (i = 0; i < 4; ++i)
+        if (!vcm_k3_finite(P->f[i])) return VCM_K3_EGAIN;
+    for (i = 0; i < 4; ++i)
+        if (!vcm_k3_finite(P->g[i])) return VCM_K3_EGAIN;
+    for (i = 0; i < 4; ++i)
+        if (!vcm_k3_finite(P->kappa[i])) return VCM_K3_EGAIN;
+    for (i = 0; i < 4; ++i)
+        if (!vcm_k3_finite(P->d[i])) return VCM_K3_EGAIN;
+    for (i = 0; i < 4; ++i)
+        if (!vcm_k3_finite(P->r[i])) return VCM_K3_EGAIN;
+    for (i = 0; i < 8; ++i)
+        if (!(P->theta_min[i] < P->theta_max[i])) return VCM_K3_EBOX;
+    if (P->theta_min[4] <= 0.0 && 0.0 <= P->theta_max[4]) return VCM_K3_EBM;
+    for (i = 0; i < 4; ++i)
+        if (P->f[i] <= 0.0) return VCM_K3_EGAIN;
+    for (i = 0; i < 4; ++i)
+        if (P->r[i] <= 0.0) return VCM_K3_EGAIN;
+    for (i = 0; i < 8; ++i)
+        if (P->gamma[i] < 0.0) return VCM_K3_EGAIN;
+    for (i = 0; i < 8; ++i)
+        if (P->w[i] < 0.0) return VCM_K3_EGAIN;
+    if (P->delta < 0.0) return VCM_K3_EGAIN;
+    for (i = 0; i < 4; ++i)
+        if (P->g[i] < 0.0) return VCM_K3_EGAIN;
+    for (i = 0; i < 4; ++i)
+        if (P->kappa[i] < 0.0) return VCM_K3_EGAIN;
+    for (i = 0; i < 4; ++i)
+        if (P->d[i] < 0.0) return VCM_K3_EGAIN;
+    return VCM_K3_OK;
+}
+
+/* Whether y, yr, q and dt can drive a step: all finite, dt > 0. */
+static int vcm_k3_inputs_ok(double y, const double *yr, const double *q, double dt)
+{
+    int i, ok = vcm_k3_finite(y) && vcm_k3_finite(dt) && dt > 0.0;
+
+    for (i = 0; i < VCM_K3_NYR; ++i) ok = ok && vcm_k3_finite(yr[i]);
+    (void)q;
+    return ok;
+}
+
+/* The plant input a rejected sample holds: the one x's u-chain says (k = 0: none, so 0). */
+static double vcm_k3_hold(const double *x)
+{
+    return x[16];
+}
+
+/* theta_hat into its box, a NaN entry to the box centre (its comparisons are false, so a plain
+ * clamp would keep it for good); a moved entry's compensation (xc, may be 0) is dropped. */
 static void vcm_k3_clamp(const vcm_k3_params *P, double *x, double *xc)
 {
     int i;
 
     for (i = 0; i < VCM_K3_NTHETA; ++i) {
         double *t = &x[8 + i];
-        const int low = *t < P->theta_min[i], high = *t > P->theta_max[i];
+        const int nan = *t != *t, low = *t < P->theta_min[i], high = *t > P->theta_max[i];
+        if (nan) *t = 0.5 * (P->theta_min[i] + P->theta_max[i]);
         if (low) *t = P->theta_min[i];
         if (high) *t = P->theta_max[i];
-        if ((low || high) && xc != 0) xc[8 + i] = 0.0;
+        if ((nan || low || high) && xc != 0) xc[8 + i] = 0.0;
     }
+}
+
+/* The end of a step: x = xn when xn and *u are finite, else x is kept and *u holds. */
+static int vcm_k3_accept(double *x, const double *xn, double *u)
+{
+    int i, ok = vcm_k3_finite(*u);
+
+    for (i = 0; i < VCM_K3_NX; ++i) ok = ok && vcm_k3_finite(xn[i]);
+    if (!ok) {
+        *u = vcm_k3_hold(x);
+        return VCM_K3_ESTATE;
+    }
+    for (i = 0; i < VCM_K3_NX; ++i) x[i] = xn[i];
+    return VCM_K3_OK;
 }
 
 /* One sample: *u = the plant input for the coming interval (at the current x, y); then
  * x advances by dt (classical RK4 of rhs, y, yr, q held) and theta_hat is clamped
- * into [theta_min, theta_max]. The firmware's sampling-interrupt entry point. */
-void vcm_k3_step(const vcm_k3_params *P, double *x, double y, const double *yr, const double *q,
-                 double dt, double *u)
+ * into [theta_min, theta_max] (a NaN entry to the box centre). The firmware's
+ * sampling-interrupt entry point. Returns VCM_K3_OK, or VCM_K3_EINPUT (a non-finite
+ * y, yr, q or dt, or dt <= 0) or VCM_K3_ESTATE (the update would make x or u
+ * non-finite): then x is left as it was and *u holds the plant input x's u-chain
+ * says (0 when k = 0), and the next good sample continues from there. P is
+ * not checked here: call vcm_k3_check_params once before the first step. */
+int vcm_k3_step(const vcm_k3_params *P, double *x, double y, const double *yr, const double *q,
+                double dt, double *u)
 {
-    double dx[VCM_K3_NX];
+    double dx[VCM_K3_NX], xn[VCM_K3_NX];
     int i;
 
+    if (!vcm_k3_inputs_ok(y, yr, q, dt)) {
+        *u = vcm_k3_hold(x);
+        return VCM_K3_EINPUT;
+    }
     vcm_k3_increment(P, x, y, yr, q, dt, dx, u);
-    for (i = 0; i < VCM_K3_NX; ++i) x[i] += dx[i];
-    vcm_k3_clamp(P, x, 0);
+    for (i = 0; i < VCM_K3_NX; ++i) xn[i] = x[i] + dx[i];
+    vcm_k3_clamp(P, xn, 0);
+    return vcm_k3_accept(x, xn, u);
 }
 
 /* _step with compensated (Kahan) summation of the state update: xc holds
@@ -1617,17 +1714,25 @@ void vcm_k3_step(const vcm_k3_params *P, double *x, double y, const double *yr, 
  * the caller). Rounding of x's update by dt * (RK4 average) is biased when x moves
  * slowly, so in float it accumulates like a disturbance; with xc it does not. Build
  * without -ffast-math (it would optimise the compensation away). */
-void vcm_k3_step_compensated(const vcm_k3_params *P, double *x, double *xc, double y,
-                             const double *yr, const double *q, double dt, double *u)
+int vcm_k3_step_compensated(const vcm_k3_params *P, double *x, double *xc, double y,
+                            const double *yr, const double *q, double dt, double *u)
 {
-    double dx[VCM_K3_NX];
-    int i;
+    double dx[VCM_K3_NX], xn[VCM_K3_NX], xcn[VCM_K3_NX];
+    int i, status;
 
+    if (!vcm_k3_inputs_ok(y, yr, q, dt)) {
+        *u = vcm_k3_hold(x);
+        return VCM_K3_EINPUT;
+    }
     vcm_k3_increment(P, x, y, yr, q, dt, dx, u);
     for (i = 0; i < VCM_K3_NX; ++i) {
         const double add = dx[i] + xc[i], sum = x[i] + add;
-        xc[i] = add - (sum - x[i]); /* what the sum lost */
-        x[i] = sum;
+        xcn[i] = add - (sum - x[i]); /* what the sum lost */
+        xn[i] = sum;
     }
-    vcm_k3_clamp(P, x, xc);
+    vcm_k3_clamp(P, xn, xcn);
+    status = vcm_k3_accept(x, xn, u);
+    if (status == VCM_K3_OK)
+        for (i = 0; i < VCM_K3_NX; ++i) xc[i] = xcn[i];
+    return status;
 }

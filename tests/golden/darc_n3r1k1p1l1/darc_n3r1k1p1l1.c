@@ -347,32 +347,131 @@ static void darc_n3r1k1p1l1_increment(const darc_n3r1k1p1l1_params *P, const dou
     for (i = 0; i < DARC_N3R1K1P1L1_NX; ++i) dx[i] = h6 * (acc[i] + k[i]);
 }
 
-/* theta_hat into its box; a clamped entry's compensation (xc, may be 0) is dropped. */
+/* Whether v is a number (not NaN, not +-inf) without <math.h>: only then is v - v zero. */
+static int darc_n3r1k1p1l1_finite(double v)
+{
+    return v - v == 0.0;
+}
+
+/* DARC_N3R1K1P1L1_OK if the step functions can run with P, else the code of the first
+ * rule it breaks, in this order: a non-finite entry (the code of its field), an
+ * empty box, a b_m interval through 0, a gain of the wrong sign. */
+int darc_n3r1k1p1l1_check_params(const darc_n3r1k1p1l1_params *P)
+{
+    int i;
+
+    for (i = 0; i < 3; ++i)
+        if (!darc_n3r1k1p1l1_finite(P->k_obs[i])) return DARC_N3R1K1P1L1_EOBS;
+    for (i = 0; i < 7; ++i)
+        if (!darc_n3r1k1p1l1_finite(P->theta_min[i])) return DARC_N3R1K1P1L1_EBOX;
+    for (i = 0; i < 7; ++i)
+        if (!darc_n3r1k1p1l1_finite(P->theta_max[i])) return DARC_N3R1K1P1L1_EBOX;
+    for (i = 0; i < 7; ++i)
+        if (!darc_n3r1k1p1l1_finite(P->gamma[i])) return DARC_N3R1K1P1L1_EGAIN;
+    for (i = 0; i < 7; ++i)
+        if (!darc_n3r1k1p1l1_finite(P->w[i])) return DARC_N3R1K1P1L1_EGAIN;
+    if (!darc_n3r1k1p1l1_finite(P->delta)) return DARC_N3R1K1P1L1_EGAIN;
+    for (i = 0; i < 2; ++i)
+        if (!darc_n3r1k1p1l1_finite(P->f[i])) return DARC_N3R1K1P1L1_EGAIN;
+    for (i = 0; i < 2; ++i)
+        if (!darc_n3r1k1p1l1_finite(P->g[i])) return DARC_N3R1K1P1L1_EGAIN;
+    for (i = 0; i < 2; ++i)
+        if (!darc_n3r1k1p1l1_finite(P->kappa[i])) return DARC_N3R1K1P1L1_EGAIN;
+    for (i = 0; i < 2; ++i)
+        if (!darc_n3r1k1p1l1_finite(P->d[i])) return DARC_N3R1K1P1L1_EGAIN;
+    for (i = 0; i < 2; ++i)
+        if (!darc_n3r1k1p1l1_finite(P->r[i])) return DARC_N3R1K1P1L1_EGAIN;
+    for (i = 0; i < 2; ++i)
+        if (!darc_n3r1k1p1l1_finite(P->d_lambda[i])) return DARC_N3R1K1P1L1_EGAIN;
+    for (i = 0; i < 7; ++i)
+        if (!(P->theta_min[i] < P->theta_max[i])) return DARC_N3R1K1P1L1_EBOX;
+    if (P->theta_min[3] <= 0.0 && 0.0 <= P->theta_max[3]) return DARC_N3R1K1P1L1_EBM;
+    for (i = 0; i < 2; ++i)
+        if (P->f[i] <= 0.0) return DARC_N3R1K1P1L1_EGAIN;
+    for (i = 0; i < 2; ++i)
+        if (P->r[i] <= 0.0) return DARC_N3R1K1P1L1_EGAIN;
+    for (i = 0; i < 7; ++i)
+        if (P->gamma[i] < 0.0) return DARC_N3R1K1P1L1_EGAIN;
+    for (i = 0; i < 7; ++i)
+        if (P->w[i] < 0.0) return DARC_N3R1K1P1L1_EGAIN;
+    if (P->delta < 0.0) return DARC_N3R1K1P1L1_EGAIN;
+    for (i = 0; i < 2; ++i)
+        if (P->g[i] < 0.0) return DARC_N3R1K1P1L1_EGAIN;
+    for (i = 0; i < 2; ++i)
+        if (P->kappa[i] < 0.0) return DARC_N3R1K1P1L1_EGAIN;
+    for (i = 0; i < 2; ++i)
+        if (P->d[i] < 0.0) return DARC_N3R1K1P1L1_EGAIN;
+    return DARC_N3R1K1P1L1_OK;
+}
+
+/* Whether y, yr, q and dt can drive a step: all finite, dt > 0. */
+static int darc_n3r1k1p1l1_inputs_ok(double y, const double *yr, const double *q, double dt)
+{
+    int i, ok = darc_n3r1k1p1l1_finite(y) && darc_n3r1k1p1l1_finite(dt) && dt > 0.0;
+
+    for (i = 0; i < DARC_N3R1K1P1L1_NYR; ++i) ok = ok && darc_n3r1k1p1l1_finite(yr[i]);
+    for (i = 0; i < DARC_N3R1K1P1L1_NQ; ++i) ok = ok && darc_n3r1k1p1l1_finite(q[i]);
+    return ok;
+}
+
+/* The plant input a rejected sample holds: the one x's u-chain says (k = 0: none, so 0). */
+static double darc_n3r1k1p1l1_hold(const double *x)
+{
+    return x[16];
+}
+
+/* theta_hat into its box, a NaN entry to the box centre (its comparisons are false, so a plain
+ * clamp would keep it for good); a moved entry's compensation (xc, may be 0) is dropped. */
 static void darc_n3r1k1p1l1_clamp(const darc_n3r1k1p1l1_params *P, double *x, double *xc)
 {
     int i;
 
     for (i = 0; i < DARC_N3R1K1P1L1_NTHETA; ++i) {
         double *t = &x[9 + i];
-        const int low = *t < P->theta_min[i], high = *t > P->theta_max[i];
+        const int nan = *t != *t, low = *t < P->theta_min[i], high = *t > P->theta_max[i];
+        if (nan) *t = 0.5 * (P->theta_min[i] + P->theta_max[i]);
         if (low) *t = P->theta_min[i];
         if (high) *t = P->theta_max[i];
-        if ((low || high) && xc != 0) xc[9 + i] = 0.0;
+        if ((nan || low || high) && xc != 0) xc[9 + i] = 0.0;
     }
+}
+
+/* The end of a step: x = xn when xn and *u are finite, else x is kept and *u holds. */
+static int darc_n3r1k1p1l1_accept(double *x, const double *xn, double *u)
+{
+    int i, ok = darc_n3r1k1p1l1_finite(*u);
+
+    for (i = 0; i < DARC_N3R1K1P1L1_NX; ++i) ok = ok && darc_n3r1k1p1l1_finite(xn[i]);
+    if (!ok) {
+        *u = darc_n3r1k1p1l1_hold(x);
+        return DARC_N3R1K1P1L1_ESTATE;
+    }
+    for (i = 0; i < DARC_N3R1K1P1L1_NX; ++i) x[i] = xn[i];
+    return DARC_N3R1K1P1L1_OK;
 }
 
 /* One sample: *u = the plant input for the coming interval (at the current x, y); then
  * x advances by dt (classical RK4 of rhs, y, yr, q held) and theta_hat is clamped
- * into [theta_min, theta_max]. The firmware's sampling-interrupt entry point. */
-void darc_n3r1k1p1l1_step(const darc_n3r1k1p1l1_params *P, double *x, double y, const double *yr,
-                          const double *q, double dt, double *u)
+ * into [theta_min, theta_max] (a NaN entry to the box centre). The firmware's
+ * sampling-interrupt entry point. Returns DARC_N3R1K1P1L1_OK, or DARC_N3R1K1P1L1_EINPUT (a non-finite
+ * y, yr, q or dt, or dt <= 0) or DARC_N3R1K1P1L1_ESTATE (the update would make x or u
+ * non-finite): then x is left as it was and *u holds the plant input x's u-chain
+ * says (0 when k = 0), and the next good sample continues from there. P is
+ * not checked here: call darc_n3r1k1p1l1_check_params once before the first step. */
+int darc_n3r1k1p1l1_step(const darc_n3r1k1p1l1_params *P, double *x, double y, const double *yr,
+                         const double *q, double dt, double *u)
 {
-    double dx[DARC_N3R1K1P1L1_NX];
+    double dx[DARC_N3R1K1P1L1_NX], xn[DARC_N3R1K1P1L1_NX];
     int i;
 
+    if (!darc_n3r1k1p1l1_inputs_ok(y, yr, q, dt)) {
+        *u = darc_n3r1k1p1l1_hold(x);
+        return DARC_N3R1K1P1L1_EINPUT;
+    }
     darc_n3r1k1p1l1_increment(P, x, y, yr, q, dt, dx, u);
-    for (i = 0; i < DARC_N3R1K1P1L1_NX; ++i) x[i] += dx[i];
-    darc_n3r1k1p1l1_clamp(P, x, 0);
+    for (i = 0; i < DARC_N3R1K1P1L1_NX; ++i) xn[i] = x[i] + dx[i];
+    darc_n3r1k1p1l1_clamp(P, xn, 0);
+    return darc_n3r1k1p1l1_accept(x, xn, u);
 }
 
 /* _step with compensated (Kahan) summation of the state update: xc holds
@@ -380,18 +479,26 @@ void darc_n3r1k1p1l1_step(const darc_n3r1k1p1l1_params *P, double *x, double y, 
  * the caller). Rounding of x's update by dt * (RK4 average) is biased when x moves
  * slowly, so in float it accumulates like a disturbance; with xc it does not. Build
  * without -ffast-math (it would optimise the compensation away). */
-void darc_n3r1k1p1l1_step_compensated(const darc_n3r1k1p1l1_params *P, double *x, double *xc,
-                                      double y, const double *yr, const double *q, double dt,
-                                      double *u)
+int darc_n3r1k1p1l1_step_compensated(const darc_n3r1k1p1l1_params *P, double *x, double *xc,
+                                     double y, const double *yr, const double *q, double dt,
+                                     double *u)
 {
-    double dx[DARC_N3R1K1P1L1_NX];
-    int i;
+    double dx[DARC_N3R1K1P1L1_NX], xn[DARC_N3R1K1P1L1_NX], xcn[DARC_N3R1K1P1L1_NX];
+    int i, status;
 
+    if (!darc_n3r1k1p1l1_inputs_ok(y, yr, q, dt)) {
+        *u = darc_n3r1k1p1l1_hold(x);
+        return DARC_N3R1K1P1L1_EINPUT;
+    }
     darc_n3r1k1p1l1_increment(P, x, y, yr, q, dt, dx, u);
     for (i = 0; i < DARC_N3R1K1P1L1_NX; ++i) {
         const double add = dx[i] + xc[i], sum = x[i] + add;
-        xc[i] = add - (sum - x[i]); /* what the sum lost */
-        x[i] = sum;
+        xcn[i] = add - (sum - x[i]); /* what the sum lost */
+        xn[i] = sum;
     }
-    darc_n3r1k1p1l1_clamp(P, x, xc);
+    darc_n3r1k1p1l1_clamp(P, xn, xcn);
+    status = darc_n3r1k1p1l1_accept(x, xn, u);
+    if (status == DARC_N3R1K1P1L1_OK)
+        for (i = 0; i < DARC_N3R1K1P1L1_NX; ++i) xc[i] = xcn[i];
+    return status;
 }

@@ -45,6 +45,15 @@ typedef struct darc_n3r1k1p1l1_params {
     double d_lambda[2]; /* P[42:44]: d_l .. d_0 of D(s) */
 } darc_n3r1k1p1l1_params;
 
+/* Status codes of darc_n3r1k1p1l1_check_params and the step functions (contract.md). */
+#define DARC_N3R1K1P1L1_OK 0 /* valid P; a step taken */
+#define DARC_N3R1K1P1L1_EBOX 1 /* theta_min_j < theta_max_j fails, or a box end is non-finite */
+#define DARC_N3R1K1P1L1_EBM 2 /* the b_m interval [theta_min, theta_max] contains 0 (b_hat_m, b_low divide) */
+#define DARC_N3R1K1P1L1_EGAIN 3 /* f or r not > 0, gamma, w, delta, g, kappa or d negative, or a design constant non-finite */
+#define DARC_N3R1K1P1L1_EOBS 4 /* an observer gain k_obs is non-finite */
+#define DARC_N3R1K1P1L1_EINPUT 5 /* step: y, yr or q non-finite, or dt non-finite or <= 0; x unchanged */
+#define DARC_N3R1K1P1L1_ESTATE 6 /* step: the update gives a non-finite x or u; x unchanged */
+
 /* Outputs must not overlap the inputs. q may be NULL when DARC_N3R1K1P1L1_NQ == 0. */
 
 /* xdot: controller state derivative (theta_hat projected, last u-chain entry u^(k));
@@ -60,11 +69,21 @@ double darc_n3r1k1p1l1_law(const darc_n3r1k1p1l1_params *P, const double *x, dou
 void darc_n3r1k1p1l1_init_chain(const darc_n3r1k1p1l1_params *P, const double *x, double y,
                                 const double *yr, const double *q, double *x_out);
 
+/* DARC_N3R1K1P1L1_OK if the step functions can run with P, else the code of the first
+ * rule it breaks, in this order: a non-finite entry (the code of its field), an
+ * empty box, a b_m interval through 0, a gain of the wrong sign. */
+int darc_n3r1k1p1l1_check_params(const darc_n3r1k1p1l1_params *P);
+
 /* One sample: *u = the plant input for the coming interval (at the current x, y); then
  * x advances by dt (classical RK4 of rhs, y, yr, q held) and theta_hat is clamped
- * into [theta_min, theta_max]. The firmware's sampling-interrupt entry point. */
-void darc_n3r1k1p1l1_step(const darc_n3r1k1p1l1_params *P, double *x, double y, const double *yr,
-                          const double *q, double dt, double *u);
+ * into [theta_min, theta_max] (a NaN entry to the box centre). The firmware's
+ * sampling-interrupt entry point. Returns DARC_N3R1K1P1L1_OK, or DARC_N3R1K1P1L1_EINPUT (a non-finite
+ * y, yr, q or dt, or dt <= 0) or DARC_N3R1K1P1L1_ESTATE (the update would make x or u
+ * non-finite): then x is left as it was and *u holds the plant input x's u-chain
+ * says (0 when k = 0), and the next good sample continues from there. P is
+ * not checked here: call darc_n3r1k1p1l1_check_params once before the first step. */
+int darc_n3r1k1p1l1_step(const darc_n3r1k1p1l1_params *P, double *x, double y, const double *yr,
+                         const double *q, double dt, double *u);
 
 /* _step with compensated (Kahan) summation of the state update: xc holds
  * the low-order part x has lost (NX reals, zero before the first sample, owned by
@@ -72,9 +91,9 @@ void darc_n3r1k1p1l1_step(const darc_n3r1k1p1l1_params *P, double *x, double y, 
  * slowly, so in float it accumulates like a disturbance; with xc it does not. Build
  * without -ffast-math (it would optimise the compensation away). */
 #define DARC_N3R1K1P1L1_HAS_STEP_COMPENSATED 1
-void darc_n3r1k1p1l1_step_compensated(const darc_n3r1k1p1l1_params *P, double *x, double *xc,
-                                      double y, const double *yr, const double *q, double dt,
-                                      double *u);
+int darc_n3r1k1p1l1_step_compensated(const darc_n3r1k1p1l1_params *P, double *x, double *xc,
+                                     double y, const double *yr, const double *q, double dt,
+                                     double *u);
 
 #ifdef __cplusplus
 }
