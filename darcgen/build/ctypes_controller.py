@@ -188,6 +188,7 @@ class CController:
             self._law = getattr(self.lib, f"{name}_law")
             self._init = getattr(self.lib, f"{name}_init_chain")
             self._step = getattr(self.lib, f"{name}_step")
+            self._check = getattr(self.lib, f"{name}_check_params")
         except AttributeError as exc:
             raise CompilerError(f"library {self.lib._name} lacks the {name}_* API: {exc}") from exc
 
@@ -221,6 +222,7 @@ class CController:
         self._law.argtypes, self._law.restype = [_P, _P, real, _P, _P], real
         self._init.argtypes, self._init.restype = [_P, _P, real, _P, _P, _P], None
         self._step.argtypes, self._step.restype = [_P, _P, real, _P, _P, real, _P], ctypes.c_int
+        self._check.argtypes, self._check.restype = [_P], ctypes.c_int
         #: The status code of the last :meth:`step` (0: taken; contract.md, "Status codes").
         self.step_status = 0
 
@@ -308,6 +310,12 @@ class CController:
             xdot.ctypes.data, ctypes.addressof(u), z.ctypes.data,
         )  # fmt: skip
         return xdot, float(u.value), z
+
+    def check_params(self, P: ArrayLike) -> int:
+        """``<name>_check_params``: 0 if the step functions can run with P, else the code of the
+        first rule of certificates.validate that P breaks (contract.md, "Status codes")."""
+        pv = self._vec(P, self._shape.np, "P")
+        return int(self._check(pv.ctypes.data))
 
     def law(
         self, x: ArrayLike, y: float, yr: ArrayLike, q: ArrayLike | None, P: ArrayLike
