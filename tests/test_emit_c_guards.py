@@ -26,7 +26,8 @@ def codes(shape: Shape, float_build: bool = False) -> dict[str, int]:
     """The status codes as the header defines them."""
     name = name_of(shape, float_build)
     header = c_files(shape, float_build)[f"{name}.h"]
-    return {m[1]: int(m[2]) for m in re.finditer(rf"#define {name.upper()}_(E\w+|OK) (\d+)", header)}
+    found = re.finditer(rf"#define {name.upper()}_(E\w+|OK) (\d+)", header)
+    return {m[1]: int(m[2]) for m in found}
 
 
 def python_verdict(shape: Shape, P: np.ndarray) -> str:
@@ -167,9 +168,9 @@ def _bad_cases(shape: Shape, c: Case) -> list[Case]:
 @pytest.mark.parametrize("float_build", [False, True], ids=["double", "float"])
 @pytest.mark.parametrize("shape", [Shape(4, 1, 0), Shape(4, 1, 1)], ids=["n4r1k0", "n4r1k1"])
 def test_sanitized_driver_with_bad_samples_and_bad_p(shape, float_build, requires_cc, tmp_path):
-    """ASan + UBSan abort on any report: NaN/inf/1e154 samples, a bad dt and invalid P (b_m box
-    [0, hi], [0, 0] (empty: EBOX comes first), r = 0, theta_min > theta_max) run clean; every refused step keeps x (and xc) and
-    holds u; a good sample after them steps normally."""
+    """ASan + UBSan abort on any report: NaN/inf/1e154 samples, a bad dt and invalid P (b_m
+    box [0, hi]; [0, 0], empty, so EBOX comes first; r = 0; theta_min > theta_max) run clean;
+    every refused step keeps x (and xc) and holds u; a good sample after them steps normally."""
     flags = [*STRICT_FLAGS, *SANITIZE_FLAGS, *(FLOAT_FLAGS if float_build else ())]
     name, code = name_of(shape, float_build), codes(shape, float_build)
     try:
