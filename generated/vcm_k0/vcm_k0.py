@@ -191,23 +191,35 @@ def init_chain(x, y, yr, q, P):
 
 
 def step(x, y, yr, q, P, dt):
-    """(x_next, u): one sample, the arithmetic of the C ``_step``. u is the plant input for the
-    coming interval (at x, y); x advances by dt (classical RK4 of rhs, y, yr, q held) and
-    theta_hat is clamped into [theta_min, theta_max]. x is not modified.
+    """(x_next, u): one sample, the arithmetic and guards of the C ``_step``. u is the plant
+    input for the coming interval (at x, y); x advances by dt (classical RK4 of rhs, y, yr, q
+    held) and theta_hat is clamped into [theta_min, theta_max], a NaN entry to the box centre.
+    A sample the C step refuses (non-finite y, yr, q or dt, dt <= 0, or a non-finite x_next or
+    u) gives x_next = x and the held u (u-chain[0], or 0 when k = 0), per batch column. x is
+    not modified.
     """
     x, P = numpy.asarray(x, dtype=float), numpy.asarray(P, dtype=float)
-    h2, h6 = 0.5 * dt, dt / 6.0
-    k, u, _ = rhs(x, y, yr, q, P)
-    acc = k
-    k = rhs(x + h2 * k, y, yr, q, P)[0]
-    acc = acc + 2.0 * k
-    k = rhs(x + h2 * k, y, yr, q, P)[0]
-    acc = acc + 2.0 * k
-    k = rhs(x + dt * k, y, yr, q, P)[0]
-    x_next = x + h6 * (acc + k)
+    good = numpy.isfinite(y) & numpy.isfinite(dt) & (numpy.asarray(dt) > 0)
+    good = good & numpy.all(numpy.isfinite(yr), axis=0)
+    if NQ:
+        good = good & numpy.all(numpy.isfinite(q), axis=0)
+    with numpy.errstate(all="ignore"):  # a refused sample's arithmetic may overflow; it is dropped
+        h2, h6 = 0.5 * dt, dt / 6.0
+        k, u, _ = rhs(x, y, yr, q, P)
+        acc = k
+        k = rhs(x + h2 * k, y, yr, q, P)[0]
+        acc = acc + 2.0 * k
+        k = rhs(x + h2 * k, y, yr, q, P)[0]
+        acc = acc + 2.0 * k
+        k = rhs(x + dt * k, y, yr, q, P)[0]
+        x_next = x + h6 * (acc + k)
     theta = STATE_SLICES["theta_hat"]
     box = (-1,) + (1,) * (x_next.ndim - 1) if P.ndim == 1 else (NTHETA,) + P.shape[1:]
     lo = P[PARAM_SLICES["theta_min"]].reshape(box)
     hi = P[PARAM_SLICES["theta_max"]].reshape(box)
-    x_next[theta] = numpy.minimum(numpy.maximum(x_next[theta], lo), hi)
-    return x_next, u
+    t = x_next[theta]
+    x_next[theta] = numpy.where(numpy.isnan(t), 0.5 * (lo + hi), numpy.minimum(numpy.maximum(t, lo), hi))
+    ok = good & numpy.all(numpy.isfinite(x_next), axis=0) & numpy.isfinite(u)
+    chain = STATE_SLICES["u_chain"]
+    held = x[chain.start] if chain.stop > chain.start else 0.0
+    return numpy.where(ok, x_next, x), numpy.where(ok, u, held)[()]
