@@ -9,7 +9,7 @@ import re
 
 import numpy as np
 import pytest
-from emit_support import c_controller, c_files, inputs, name_of
+from emit_support import c_controller, c_files, inputs, module, name_of
 
 from darcgen.build.compiler import FLOAT_FLAGS, SANITIZE_FLAGS, STRICT_FLAGS
 from darcgen.build.driver import Case, build_driver, run_cases
@@ -213,3 +213,22 @@ def test_sanitized_driver_with_bad_samples_and_bad_p(shape, float_build, require
         if want == "OK":  # the last, good case steps
             assert results[-1]["step_status"][0] == code["OK"]
             assert not np.array_equal(results[-1]["step_x"], cases[2].x)
+
+
+@pytest.mark.parametrize("shape", SHAPES, ids=IDS)
+def test_numpy_step_refuses_per_batch_column_as_c_does(shape, requires_cc):
+    """A batch of three columns, the middle one NaN y: the module's step keeps that column's x
+    and holds its u (like the C step), and the other columns equal the C step."""
+    mod, ctl = module(shape), c_controller(shape, requires_cc)
+    P, cases = inputs(shape)
+    c = cases[3]
+    ys = np.array([c.y, np.nan, -c.y])
+    x = np.repeat(c.x[:, None], 3, axis=1)
+    yr = np.repeat(c.yr[:, None], 3, axis=1)
+    q = np.repeat(c.q[:, None], 3, axis=1)
+    x_next, u = mod.step(x, ys, yr, q, P, c.dt)
+    for b in range(3):
+        want_x, want_u = ctl.step(c.x, ys[b], c.yr, c.q, P, c.dt)
+        np.testing.assert_allclose(x_next[:, b], want_x, rtol=1e-12, atol=1e-14)
+        assert u[b] == pytest.approx(want_u, rel=1e-12, abs=1e-14)
+    np.testing.assert_array_equal(x_next[:, 1], c.x)
