@@ -5,14 +5,17 @@ from __future__ import annotations
 
 import functools
 import types
+from pathlib import Path
 
 import numpy as np
+import pytest
 
-from darcgen.build.compiler import FLOAT_FLAGS, STRICT_FLAGS
+from darcgen.build.compiler import FLOAT_FLAGS, SANITIZE_FLAGS, STRICT_FLAGS
 from darcgen.build.ctypes_controller import CController
-from darcgen.build.driver import Case, sample_inputs
+from darcgen.build.driver import Case, build_driver, sample_inputs
 from darcgen.design import Design, derive
 from darcgen.emit import render
+from darcgen.exceptions import CompilerError
 from darcgen.shape import Shape
 
 #: The shapes every conformance test covers (method.md §6 sizes up to (4,1,3)).
@@ -63,6 +66,22 @@ def c_controller(shape: Shape, cc: str, float_build: bool = False) -> CControlle
     flags = (*STRICT_FLAGS, "-O2", *(FLOAT_FLAGS if float_build else ()))
     return CController.from_sources(c_files(shape, float_build), shape, name_of(shape, float_build),
                                     cc=cc, flags=flags, float_build=float_build, harness=False)
+
+
+#: Any ASan report (a leak too) aborts the sanitized driver, so the run fails.
+SANITIZE_ENV = {"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=1"}
+
+
+def sanitized_driver(shape: Shape, float_build: bool, cc: str, workdir: Path) -> Path:
+    """The driver of the C pair built with ASan + UBSan, or skip where the compiler cannot."""
+    flags = [*STRICT_FLAGS, *SANITIZE_FLAGS, *(FLOAT_FLAGS if float_build else ())]
+    try:
+        return build_driver(c_files(shape, float_build), name_of(shape, float_build), workdir, cc,
+                            flags, float_build)  # fmt: skip
+    except CompilerError as exc:
+        if "sanitize" in str(exc) or "asan" in str(exc).lower():
+            pytest.skip(f"the compiler cannot build sanitizer binaries: {exc}")
+        raise
 
 
 def reference(shape: Shape, case: Case, P: np.ndarray) -> dict[str, np.ndarray]:

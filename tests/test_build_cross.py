@@ -38,8 +38,10 @@ def test_float_build_cross_compiles_for_cortex_m4(shape, requires_arm, tmp_path,
     record_property("text", fp.text)
     record_property("stack", fp.chain(name))
     assert fp.data == 0 and fp.bss == 0  # no globals
-    api = {f"{name}_{fn}" for fn in ("rhs", "law", "init_chain", "step", "step_compensated")}
-    helpers = {f"{name}_{fn}" for fn in ("increment", "clamp")}  # static, may be inlined
+    api = {f"{name}_{fn}" for fn in ("rhs", "law", "init_chain", "check_params", "step",
+                                     "step_compensated")}  # fmt: skip
+    helpers = {f"{name}_{fn}" for fn in ("increment", "clamp", "finite", "inputs_ok", "hold",
+                                         "accept")}  # static, may be inlined  # fmt: skip
     assert api <= set(fp.stack) <= api | helpers
     assert 0 < fp.text < 64 * 1024
     assert fp.chain(name) < 4096  # the sampling interrupt's stack budget

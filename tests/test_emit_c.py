@@ -11,6 +11,7 @@ import pytest
 from emit_support import (
     DISTURBED,
     IDS,
+    SANITIZE_ENV,
     SHAPES,
     c_controller,
     c_files,
@@ -18,15 +19,13 @@ from emit_support import (
     name_of,
     reference,
     relative_error,
+    sanitized_driver,
 )
 
-from darcgen.build.compiler import FLOAT_FLAGS, SANITIZE_FLAGS, STRICT_FLAGS
 from darcgen.build.ctypes_controller import CController
 from darcgen.build.driver import (
-    build_driver,
     run_cases,
 )
-from darcgen.exceptions import CompilerError
 from darcgen.shape import Shape
 
 ALL = [*SHAPES, DISTURBED]
@@ -74,17 +73,9 @@ def test_float_c_is_close_to_numpy(shape, cc):
 )
 def test_sanitized_driver_runs_clean(shape, float_build, requires_cc, tmp_path):
     """ASan + UBSan (any report aborts); the driver's outputs still match the NumPy module."""
-    flags = [*STRICT_FLAGS, *SANITIZE_FLAGS, *(FLOAT_FLAGS if float_build else ())]
-    name = name_of(shape, float_build)
-    try:
-        exe = build_driver(c_files(shape, float_build), name, tmp_path, requires_cc, flags,
-                           float_build)  # fmt: skip
-    except CompilerError as exc:
-        if "sanitize" in str(exc) or "asan" in str(exc).lower():
-            pytest.skip(f"the compiler cannot build sanitizer binaries: {exc}")
-        raise
+    exe = sanitized_driver(shape, float_build, requires_cc, tmp_path)
     P, cases = inputs(shape)
-    results = run_cases(exe, P, cases, env={"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=1"})
+    results = run_cases(exe, P, cases, env=SANITIZE_ENV)
     assert len(results) == len(cases)
     tol = 1e-4 if float_build else 1e-12
     eps = float(np.finfo(np.float32 if float_build else np.float64).eps)

@@ -9,13 +9,20 @@ import re
 
 import numpy as np
 import pytest
-from emit_support import c_controller, c_files, inputs, module, name_of
+from emit_support import (
+    SANITIZE_ENV,
+    c_controller,
+    c_files,
+    inputs,
+    module,
+    name_of,
+    sanitized_driver,
+)
 
-from darcgen.build.compiler import FLOAT_FLAGS, SANITIZE_FLAGS, STRICT_FLAGS
-from darcgen.build.driver import Case, build_driver, run_cases
+from darcgen.build.driver import Case, run_cases
 from darcgen.certificates import validate
 from darcgen.emit.c99_backend import FINITE_CODES
-from darcgen.exceptions import CompilerError, ParameterError
+from darcgen.exceptions import ParameterError
 from darcgen.shape import Shape
 
 SHAPES = [Shape(4, 1, 0), Shape(2, 1, 1), Shape(3, 1, 1, p=1, l=1)]
@@ -171,15 +178,8 @@ def test_sanitized_driver_with_bad_samples_and_bad_p(shape, float_build, require
     """ASan + UBSan abort on any report: NaN/inf/1e154 samples, a bad dt and invalid P (b_m
     box [0, hi]; [0, 0], empty, so EBOX comes first; r = 0; theta_min > theta_max) run clean;
     every refused step keeps x (and xc) and holds u; a good sample after them steps normally."""
-    flags = [*STRICT_FLAGS, *SANITIZE_FLAGS, *(FLOAT_FLAGS if float_build else ())]
-    name, code = name_of(shape, float_build), codes(shape, float_build)
-    try:
-        exe = build_driver(c_files(shape, float_build), name, tmp_path, requires_cc, flags,
-                           float_build)  # fmt: skip
-    except CompilerError as exc:
-        if "sanitize" in str(exc) or "asan" in str(exc).lower():
-            pytest.skip(f"the compiler cannot build sanitizer binaries: {exc}")
-        raise
+    code = codes(shape, float_build)
+    exe = sanitized_driver(shape, float_build, requires_cc, tmp_path)
     P, cases = inputs(shape)
     ps, ib, chain = shape.param_slices, shape.ib, shape.state_slices["u_chain"]
     bad_bm, bad_zero, bad_r, bad_box = P.copy(), P.copy(), P.copy(), P.copy()
@@ -188,11 +188,10 @@ def test_sanitized_driver_with_bad_samples_and_bad_p(shape, float_build, require
     bad_r[ps["r"]] = 0.0
     bad_box[ps["theta_min"].start], bad_box[ps["theta_max"].start] = (
         P[ps["theta_max"].start], P[ps["theta_min"].start])  # fmt: skip
-    env = {"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=1"}
     for params, want in ((P, "OK"), (bad_bm, "EBM"), (bad_zero, "EBOX"), (bad_r, "EGAIN"),
                          (bad_box, "EBOX")):  # fmt: skip
         batch = _bad_cases(shape, cases[2])
-        results = run_cases(exe, params, batch, env=env)
+        results = run_cases(exe, params, batch, env=SANITIZE_ENV)
         assert len(results) == len(batch)
         for c, got in zip(batch, results, strict=True):
             assert got["check_params"][0] == code[want]
