@@ -195,6 +195,7 @@ class CController:
             self._law = getattr(self.lib, f"{name}_law")
             self._init = getattr(self.lib, f"{name}_init_chain")
             self._step = getattr(self.lib, f"{name}_step")
+            self._check = getattr(self.lib, f"{name}_check_params")
         except AttributeError as exc:
             raise CompilerError(f"library {self.lib._name} lacks the {name}_* API: {exc}") from exc
 
@@ -227,7 +228,10 @@ class CController:
         self._rhs.argtypes, self._rhs.restype = [_P, _P, real, _P, _P, _P, _P, _P], None
         self._law.argtypes, self._law.restype = [_P, _P, real, _P, _P], real
         self._init.argtypes, self._init.restype = [_P, _P, real, _P, _P, _P], None
-        self._step.argtypes, self._step.restype = [_P, _P, real, _P, _P, real, _P], None
+        self._step.argtypes, self._step.restype = [_P, _P, real, _P, _P, real, _P], ctypes.c_int
+        self._check.argtypes, self._check.restype = [_P], ctypes.c_int
+        #: The status code of the last :meth:`step` (0: taken; contract.md, "Status codes").
+        self.step_status = 0
 
     @classmethod
     def from_sources(
@@ -315,6 +319,12 @@ class CController:
         )  # fmt: skip
         return xdot, float(u.value), z
 
+    def check_params(self, P: ArrayLike) -> int:
+        """``<name>_check_params``: 0 if the step functions can run with P, else the code of the
+        first rule of certificates.validate that P breaks (contract.md, "Status codes")."""
+        pv = self._vec(P, self._shape.np, "P")
+        return int(self._check(pv.ctypes.data))
+
     def law(
         self, x: ArrayLike, y: float, yr: ArrayLike, q: ArrayLike | None, P: ArrayLike
     ) -> float:
@@ -344,7 +354,8 @@ class CController:
         """``<name>_step``: (x after one sample, plant input for the coming interval).
 
         x is not modified; pass ``out`` (a contiguous array of :attr:`dtype`, which may be x
-        itself) to advance in place without allocating.
+        itself) to advance in place without allocating. The C status lands in
+        :attr:`step_status`; a refused sample returns x as it was and the held input.
         """
         xv, yrv, qv, pv = self._args(x, yr, q, P)
         if out is None:
@@ -356,7 +367,7 @@ class CController:
                 )
             out[...] = xv
         u = self._real()
-        self._step(
+        self.step_status = self._step(
             pv.ctypes.data, out.ctypes.data, y, yrv.ctypes.data, _ptr(qv), dt,
             ctypes.addressof(u),
         )  # fmt: skip
