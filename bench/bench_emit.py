@@ -22,7 +22,7 @@ import numpy as np
 
 from darcgen.build.compiler import FLOAT_FLAGS, STRICT_FLAGS, find_compiler
 from darcgen.build.cross import cross_compile, find_arm
-from darcgen.build.driver import build_driver, sample_inputs, time_rhs
+from darcgen.build.driver import build_driver, sample_inputs, time_calls
 from darcgen.design import derive
 from darcgen.emit import build_programs, render
 from darcgen.shape import Shape
@@ -69,7 +69,7 @@ def _c_ns(files: dict[str, str], name: str, float_build: bool, P, cases, cc: str
     flags = [*STRICT_FLAGS, "-O2", *(FLOAT_FLAGS if float_build else ())]
     c_files = {f: t for f, t in files.items() if f.endswith((".h", ".c"))}
     exe = build_driver(c_files, name, work / name, cc, flags, float_build)
-    return statistics.median(time_rhs(exe, P, cases, C_CALLS))
+    return statistics.median(time_calls(exe, shape, P, cases, C_CALLS))
 
 
 def run() -> None:

@@ -14,6 +14,7 @@ from darcgen.build.compiler import FLOAT_FLAGS, SANITIZE_FLAGS, STRICT_FLAGS
 from darcgen.build.ctypes_controller import CController
 from darcgen.build.driver import Case, build_driver, sample_inputs
 from darcgen.design import Design, derive
+from darcgen.discretization import discretization
 from darcgen.emit import render
 from darcgen.exceptions import CompilerError
 from darcgen.shape import Shape
@@ -86,14 +87,16 @@ def sanitized_driver(shape: Shape, float_build: bool, cc: str, workdir: Path) ->
 
 def reference(shape: Shape, case: Case, P: np.ndarray) -> dict[str, np.ndarray]:
     """Every contract function of the NumPy module at one case, keyed like the C driver's
-    output (xdot, u, z, law, init_chain, step_u, step_x)."""
+    output (xdot, u, z, law, init_chain, step_u, step_x, step_rk4_u, step_rk4_x)."""
     mod = module(shape)
     args = (case.x, case.y, case.yr, case.q, P)
     xdot, u, z = mod.rhs(*args)
-    x_next, u_step = mod.step(*args, case.dt)
+    x_next, u_step = mod.step(*args, discretization(shape, P, case.dt))
+    x_rk4, u_rk4 = mod.step_rk4(*args, case.dt)
     return {
         "xdot": xdot, "u": np.atleast_1d(u), "z": z, "law": np.atleast_1d(mod.law(*args)),
         "init_chain": mod.init_chain(*args), "step_u": np.atleast_1d(u_step), "step_x": x_next,
+        "step_rk4_u": np.atleast_1d(u_rk4), "step_rk4_x": x_rk4,
     }  # fmt: skip
 
 

@@ -46,9 +46,10 @@ def _compare(shape: Shape, ctl: CController, tol: float) -> None:
         want = reference(shape, c, P)
         xdot, u, z = ctl.rhs(c.x, c.y, c.yr, c.q, P)
         x_next, u_step = ctl.step(c.x, c.y, c.yr, c.q, P, c.dt)
+        x_rk4, u_rk4 = ctl.step(c.x, c.y, c.yr, c.q, P, c.dt, method="rk4")
         got = {"xdot": xdot, "u": [u], "z": z, "law": [ctl.law(c.x, c.y, c.yr, c.q, P)],
                "init_chain": ctl.init_chain(c.x, c.y, c.yr, c.q, P), "step_u": [u_step],
-               "step_x": x_next}  # fmt: skip
+               "step_x": x_next, "step_rk4_u": [u_rk4], "step_rk4_x": x_rk4}  # fmt: skip
         for key, value in want.items():
             err = relative_error(got[key], value)
             assert err <= tol, f"{key}: relative error {err:.2e} > {tol:.0e}"
@@ -75,7 +76,7 @@ def test_sanitized_driver_runs_clean(shape, float_build, requires_cc, tmp_path):
     """ASan + UBSan (any report aborts); the driver's outputs still match the NumPy module."""
     exe = sanitized_driver(shape, float_build, requires_cc, tmp_path)
     P, cases = inputs(shape)
-    results = run_cases(exe, P, cases, env=SANITIZE_ENV)
+    results = run_cases(exe, shape, P, cases, env=SANITIZE_ENV)
     assert len(results) == len(cases)
     tol = 1e-4 if float_build else 1e-12
     eps = float(np.finfo(np.float32 if float_build else np.float64).eps)
@@ -146,23 +147,33 @@ def test_source_has_no_heap_globals_recursion_or_library_calls(float_build):
     source = c_files(shape, float_build)[f"{name}.c"]
     assert re.findall(r"#include .*", source) == [f'#include "{name}.h"']
     assert not re.search(r"\b(malloc|calloc|realloc|free|extern)\b", source)
-    # "static" only for the two file-local helpers of the step functions (no static data)
+    # "static" only for the file-local helpers of the step functions (no static data)
+    helpers = {"increment": "void", "increment_exact": "void", "finite": "int",
+               "inputs_ok": "int", "hold": "double" if not float_build else "float",
+               "clamp": "void", "accept": "int", "finish": "int"}  # fmt: skip
     statics = re.findall(r"\bstatic\b.*", source)
-    assert len(statics) == 2
-    assert all(re.match(rf"static void {name}_(increment|clamp)\(", line) for line in statics)
+    assert len(statics) == len(helpers)
+    found = {m.group(2): m.group(1) for line in statics
+             if (m := re.match(rf"static (\w+) {name}_(\w+)\(", line))}  # fmt: skip
+    assert found == helpers
     calls = re.findall(r"\b(\w+)\(", source)
-    functions = ("rhs", "law", "init_chain", "step", "step_compensated", "increment", "clamp")
+    functions = ("rhs", "law", "init_chain", "check_params", "step", "step_compensated",
+                 "step_rk4", "step_rk4_compensated", *helpers)
     allowed = {f"{name}_{fn}" for fn in functions} | {"sizeof"}
     assert set(calls) <= allowed  # pure arithmetic: no math library, no other functions
     body_of = dict(re.findall(r"\n\w[^\n]* (\w+)\([^{]*\{\n(.*?)\n\}", source, flags=re.S))
     assert all(fn not in body for fn, body in body_of.items())  # no recursion
     assert f"{name}_rhs(" in body_of[f"{name}_increment"]
+    assert body_of[f"{name}_increment_exact"].count(f"{name}_rhs(") == 1  # the law once
     for step in ("step", "step_compensated"):
+        assert f"{name}_increment_exact(" in body_of[f"{name}_{step}"]
+    for step in ("step_rk4", "step_rk4_compensated"):
         assert f"{name}_increment(" in body_of[f"{name}_{step}"]
     # arrays have constant sizes only (no VLA)
     declared = re.findall(r"^ +(?:float|double) ([^=;(]*);", source, flags=re.M)
     dims = {d for decl in declared for d in re.findall(r"\[(\w+)\]", decl)}
-    assert dims == {f"{name.upper()}_{key}" for key in ("NX", "NSTEPS")}
+    # (NX, NSTEPS, and n + k for [lambda; u-chain] of the exact step)
+    assert dims == {f"{name.upper()}_{key}" for key in ("NX", "NSTEPS")} | {str(shape.n + shape.k)}
 
 
 def test_float_build_has_no_double_anywhere():

@@ -21,6 +21,7 @@ from emit_support import (
 
 from darcgen.build.driver import Case, run_cases
 from darcgen.certificates import validate
+from darcgen.discretization import discretization
 from darcgen.emit.c99_backend import FINITE_CODES
 from darcgen.exceptions import ParameterError
 from darcgen.shape import Shape
@@ -145,16 +146,16 @@ def test_nan_in_xc_resets_theta_hat_to_the_box_centre(shape, requires_cc):
     ctl = c_controller(shape, requires_cc)
     name, code = name_of(shape), codes(shape)
     fn = getattr(ctl.lib, f"{name}_step_compensated")
-    fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_double,
-                   ctypes.c_void_p, ctypes.c_void_p, ctypes.c_double, ctypes.c_void_p]
+    fn.argtypes = [ctypes.c_void_p] * 4 + [ctypes.c_double] + [ctypes.c_void_p] * 3
     fn.restype = ctypes.c_int
     P, cases = inputs(shape)
     c, th, ps = cases[1], shape.state_slices["theta_hat"], shape.param_slices
     q = c.q.ctypes.data if shape.nq else None
     x, xc, u = c.x.copy(), np.zeros(shape.nx), ctypes.c_double()
     xc[th.start] = np.nan
-    status = fn(P.ctypes.data, x.ctypes.data, xc.ctypes.data, c.y, c.yr.ctypes.data, q, c.dt,
-                ctypes.byref(u))  # fmt: skip
+    D = discretization(shape, P, c.dt)
+    status = fn(P.ctypes.data, D.ctypes.data, x.ctypes.data, xc.ctypes.data, c.y,
+                c.yr.ctypes.data, q, ctypes.byref(u))  # fmt: skip
     assert status == code["OK"]
     centre = 0.5 * (P[ps["theta_min"].start] + P[ps["theta_max"].start])
     assert x[th.start] == centre and xc[th.start] == 0.0
@@ -191,12 +192,12 @@ def test_sanitized_driver_with_bad_samples_and_bad_p(shape, float_build, require
     for params, want in ((P, "OK"), (bad_bm, "EBM"), (bad_zero, "EBOX"), (bad_r, "EGAIN"),
                          (bad_box, "EBOX")):  # fmt: skip
         batch = _bad_cases(shape, cases[2])
-        results = run_cases(exe, params, batch, env=SANITIZE_ENV)
+        results = run_cases(exe, shape, params, batch, env=SANITIZE_ENV)
         assert len(results) == len(batch)
         for c, got in zip(batch, results, strict=True):
             assert got["check_params"][0] == code[want]
             x0 = c.x.astype(np.float32 if float_build else float)
-            for step in ("step", "step_compensated"):
+            for step in ("step", "step_compensated", "step_rk4"):
                 status = int(got[f"{step}_status"][0])
                 assert status in (code["OK"], code["EINPUT"], code["ESTATE"])
                 if not (np.isfinite(c.y) and np.all(np.isfinite(c.yr)) and np.isfinite(c.dt)
@@ -225,7 +226,7 @@ def test_numpy_step_refuses_per_batch_column_as_c_does(shape, requires_cc):
     x = np.repeat(c.x[:, None], 3, axis=1)
     yr = np.repeat(c.yr[:, None], 3, axis=1)
     q = np.repeat(c.q[:, None], 3, axis=1)
-    x_next, u = mod.step(x, ys, yr, q, P, c.dt)
+    x_next, u = mod.step(x, ys, yr, q, P, discretization(shape, P, c.dt))
     for b in range(3):
         want_x, want_u = ctl.step(c.x, ys[b], c.yr, c.q, P, c.dt)
         np.testing.assert_allclose(x_next[:, b], want_x, rtol=1e-12, atol=1e-14)

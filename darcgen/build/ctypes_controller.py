@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from ..discretization import check_method, step_discretization
 from ..emit.core import render_template
 from ..exceptions import CompilerError, ParameterError, ShapeError
 from ..shape import Shape
@@ -91,6 +92,9 @@ class HarnessInput:
         Decimation of the traces, and whether to keep the controller state trace.
     maxit
         Iteration limit of the algebraic-loop solver (continuous mode, k = 0, D != 0).
+    method
+        Sampled mode: the controller's step, ``"exact"`` (``<name>_step``, the exact update of
+        the linear states, method.md §11) or ``"rk4"`` (``<name>_step_rk4``).
     """
 
     mode: str
@@ -111,6 +115,7 @@ class HarnessInput:
     record_every: int = 1
     record_x: bool = False
     maxit: int = 50
+    method: str = "exact"
 
     @property
     def npts(self) -> int:
@@ -195,6 +200,7 @@ class CController:
             self._law = getattr(self.lib, f"{name}_law")
             self._init = getattr(self.lib, f"{name}_init_chain")
             self._step = getattr(self.lib, f"{name}_step")
+            self._step_rk4 = getattr(self.lib, f"{name}_step_rk4")
             self._check = getattr(self.lib, f"{name}_check_params")
         except AttributeError as exc:
             raise CompilerError(f"library {self.lib._name} lacks the {name}_* API: {exc}") from exc
@@ -218,9 +224,9 @@ class CController:
                     f"{real_size} bytes"
                 )
             float_build = real_size == 4
-            for mode in ("sampled", "continuous"):
+            for mode, nargs in (("sampled", 17), ("continuous", 16)):
                 fn = getattr(self.lib, f"{name}_sim_{mode}")
-                fn.argtypes, fn.restype = [_P] * 16, ctypes.c_int
+                fn.argtypes, fn.restype = [_P] * nargs, ctypes.c_int
                 self._sim[mode] = fn
         self.dtype = np.dtype(np.float32 if float_build else np.float64)
         real = ctypes.c_float if float_build else ctypes.c_double
@@ -228,7 +234,9 @@ class CController:
         self._rhs.argtypes, self._rhs.restype = [_P, _P, real, _P, _P, _P, _P, _P], None
         self._law.argtypes, self._law.restype = [_P, _P, real, _P, _P], real
         self._init.argtypes, self._init.restype = [_P, _P, real, _P, _P, _P], None
-        self._step.argtypes, self._step.restype = [_P, _P, real, _P, _P, real, _P], ctypes.c_int
+        self._step.argtypes, self._step.restype = [_P, _P, _P, real, _P, _P, _P], ctypes.c_int
+        self._step_rk4.argtypes = [_P, _P, real, _P, _P, real, _P]
+        self._step_rk4.restype = ctypes.c_int
         self._check.argtypes, self._check.restype = [_P], ctypes.c_int
         #: The status code of the last :meth:`step` (0: taken; contract.md, "Status codes").
         self.step_status = 0
@@ -350,13 +358,17 @@ class CController:
         P: ArrayLike,
         dt: float,
         out: np.ndarray | None = None,
+        *,
+        method: str = "exact",
     ) -> tuple[np.ndarray, float]:
-        """``<name>_step``: (x after one sample, plant input for the coming interval).
+        """``<name>_step`` (method ``"exact"``, with the discretization of P at dt) or
+        ``<name>_step_rk4``: (x after one sample, plant input for the coming interval).
 
         x is not modified; pass ``out`` (a contiguous array of :attr:`dtype`, which may be x
         itself) to advance in place without allocating. The C status lands in
         :attr:`step_status`; a refused sample returns x as it was and the held input.
         """
+        check_method(method)
         xv, yrv, qv, pv = self._args(x, yr, q, P)
         if out is None:
             out = xv.copy()
@@ -367,18 +379,28 @@ class CController:
                 )
             out[...] = xv
         u = self._real()
-        self.step_status = self._step(
-            pv.ctypes.data, out.ctypes.data, y, yrv.ctypes.data, _ptr(qv), dt,
-            ctypes.addressof(u),
-        )  # fmt: skip
+        signals = (y, yrv.ctypes.data, _ptr(qv))
+        if method == "rk4":
+            status = self._step_rk4(pv.ctypes.data, out.ctypes.data, *signals, dt,
+                                    ctypes.addressof(u))  # fmt: skip
+        else:
+            dv = self._discrete(pv, dt)
+            status = self._step(pv.ctypes.data, dv.ctypes.data, out.ctypes.data, *signals,
+                                ctypes.addressof(u))  # fmt: skip
+        self.step_status = status
         return out, float(u.value)
+
+    def _discrete(self, P: np.ndarray, dt: float) -> np.ndarray:
+        """D of P at dt in the build's real type (NaN where there is none: the step refuses)."""
+        return np.ascontiguousarray(step_discretization(self._shape, P, dt), dtype=self.dtype)
 
     # -- the harness fast path -------------------------------------------------------------------
     def run_harness(self, spec: HarnessInput) -> HarnessRun:
         """Run a whole closed loop in C (one call); the fast path of :mod:`darcgen.simulation`.
 
-        Sampled mode: ``y_j = C xp_j + D u_{j-1} + w_j``; ``<name>_step`` gives ``u_j`` and
-        advances x; ``xp_{j+1} = Ad xp_j + Bd u_j``.  Continuous mode: RK4 of plant and
+        Sampled mode: ``y_j = C xp_j + D u_{j-1} + w_j``; ``<name>_step_compensated`` (with the
+        discretization of P at dt) or ``<name>_step_rk4_compensated`` (``spec.method``) gives
+        ``u_j`` and advances x; ``xp_{j+1} = Ad xp_j + Bd u_j``.  Continuous mode: RK4 of plant and
         controller jointly, theta_hat clamped after each step.  See :class:`HarnessInput`.
 
         Raises
@@ -415,6 +437,7 @@ class CController:
                 n, spec.steps, rec, sl["theta_hat"].start, s.ntheta,
                 sl["u_chain"].start if s.k else -1, int(spec.record_x),
                 psl["theta_min"].start, psl["theta_max"].start, spec.maxit,
+                int(spec.method == "rk4"),
             ],
             dtype=np.dtype(ctypes.c_long),
         )  # fmt: skip
@@ -426,8 +449,13 @@ class CController:
         x_o = np.zeros((nrec, s.nx)) if spec.record_x else None
         info = np.zeros(3, dtype=np.dtype(ctypes.c_long))
         work = np.zeros(5 * max(n, 1))
+        check_method(spec.method)
+        head = [pv.ctypes.data]
+        if spec.mode == "sampled":
+            dv = self._discrete(pv.astype(float), spec.dt)
+            head.append(dv.ctypes.data)
         self._sim[spec.mode](
-            pv.ctypes.data, x.ctypes.data, xp.ctypes.data, plant.ctypes.data, iopt.ctypes.data,
+            *head, x.ctypes.data, xp.ctypes.data, plant.ctypes.data, iopt.ctypes.data,
             dopt.ctypes.data, yr.ctypes.data, _ptr(q), w.ctypes.data, y_o.ctypes.data,
             u_o.ctypes.data, z_o.ctypes.data, th_o.ctypes.data, _ptr(x_o), info.ctypes.data,
             work.ctypes.data,

@@ -4,7 +4,7 @@ ctypes is the fast way to call generated C from Python, but a sanitizer build (A
 cannot be loaded into a Python process without preloading its runtime, and a timing loop in
 Python measures Python. The driver (``templates/c99/driver.c.jinja``) reads a parameter vector
 and a few cases from a text file and either prints every contract function's outputs or times
-``<name>_rhs``; it prints the status codes of ``<name>_check_params`` and of each step, and
+``<name>_rhs``, ``<name>_step`` or ``<name>_step_rk4``; it prints the status codes of ``<name>_check_params`` and of each step, and
 reads non-finite numbers (``nan``, ``inf``) as such. The tests compare its output with the
 NumPy module; the benchmarks use its timing mode.
 """
@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..discretization import step_discretization
 from ..emit.core import render_template
 from ..exceptions import DriverError
 from ..shape import Shape
@@ -114,25 +115,27 @@ def build_driver(
     return exe
 
 
-def write_input(path: Path, P: np.ndarray, cases: Sequence[Case]) -> None:
-    """The driver's input file."""
+def write_input(path: Path, shape: Shape, P: np.ndarray, cases: Sequence[Case]) -> None:
+    """The driver's input file (each case with the discretization D of P at its dt)."""
     rows = [str(len(cases)), _numbers(P)]
     for c in cases:
-        rows.append(" ".join(_numbers(v) for v in (c.x, [c.y], c.yr, c.q, [c.dt])))
+        D = step_discretization(shape, P, c.dt)
+        rows.append(" ".join(_numbers(v) for v in (c.x, [c.y], c.yr, c.q, [c.dt], D)))
     path.write_text("\n".join(rows) + "\n")
 
 
-def run_cases(exe: Path, P: np.ndarray, cases: Sequence[Case],
+def run_cases(exe: Path, shape: Shape, P: np.ndarray, cases: Sequence[Case],
               env: Mapping[str, str] | None = None) -> list[dict[str, np.ndarray]]:  # fmt: skip
     """Every case's outputs: keys xdot, u, z, law, init_chain, step_status, step_u, step_x,
-    step_compensated_{status,u,x,xc}, and check_params (the code of P, the same in every case).
+    step_compensated_{status,u,x,xc}, step_rk4_{status,u,x}, and check_params (the code of P,
+    the same in every case).
 
     Raises
     ------
     DriverError
         The driver failed.
     """
-    stdout = _run(exe, P, cases, [], env)
+    stdout = _run(exe, shape, P, cases, [], env)
     head, *lines = stdout.splitlines()
     tag, code = head.split()
     results: list[dict[str, np.ndarray]] = []
@@ -144,16 +147,24 @@ def run_cases(exe: Path, P: np.ndarray, cases: Sequence[Case],
     return results
 
 
-def time_rhs(exe: Path, P: np.ndarray, cases: Sequence[Case], repeats: int) -> list[float]:
-    """Nanoseconds per ``<name>_rhs`` call, one number per round of ``repeats`` calls."""
-    stdout = _run(exe, P, cases, [str(repeats)], None)
+#: What the driver's timing mode can call.
+TIMED = ("rhs", "step", "step_rk4")
+
+
+def time_calls(exe: Path, shape: Shape, P: np.ndarray, cases: Sequence[Case], repeats: int,
+               fn: str = "rhs") -> list[float]:  # fmt: skip
+    """Nanoseconds per ``<name>_<fn>`` call (fn in :data:`TIMED`; a step advances a copy of
+    the case's x, reset every call), one number per round of ``repeats`` calls."""
+    if fn not in TIMED:
+        raise DriverError(f"the driver times one of {', '.join(TIMED)}, not {fn!r}")
+    stdout = _run(exe, shape, P, cases, [str(repeats), str(TIMED.index(fn))], None)
     return [float(line.split()[1]) for line in stdout.splitlines()]
 
 
-def _run(exe: Path, P: np.ndarray, cases: Sequence[Case], extra: list[str],
+def _run(exe: Path, shape: Shape, P: np.ndarray, cases: Sequence[Case], extra: list[str],
          env: Mapping[str, str] | None) -> str:  # fmt: skip
     data = exe.with_suffix(".in")
-    write_input(data, P, cases)
+    write_input(data, shape, P, cases)
     proc = subprocess.run([str(exe), str(data), *extra], capture_output=True, text=True,
                           check=False, env=None if env is None else {**os.environ, **env})
     if proc.returncode != 0:

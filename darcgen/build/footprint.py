@@ -54,6 +54,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..discretization import discretization
 from ..exceptions import CompilerError, DarcgenError
 from ..shape import Shape
 from .compiler import FLOAT_FLAGS, STRICT_FLAGS
@@ -246,7 +247,8 @@ class Footprint:
     cycles_static
         The cycle model over the disassembly along the call graph of ``_step``.
     calls
-        ``"step"``, ``"rhs"``, ``"law"`` -> their :class:`Execution`.
+        ``"step"`` (the exact step, with the discretization of P at the case's dt),
+        ``"step_rk4"``, ``"rhs"``, ``"law"`` -> their :class:`Execution`.
     """
 
     target: str
@@ -322,8 +324,10 @@ def footprint(files: Mapping[str, str], name: str, shape: Shape, target: str = "
     p, x, yr = (np.asarray(v, np.float32) for v in (P, case.x, case.yr))
     q = np.asarray(case.q, np.float32) if shape.nq else None
     common = (p, x, float(case.y), yr, q)
+    D = np.asarray(discretization(shape, P, float(case.dt)), np.float32)
     calls = {
-        "step": execute(image, f"{name}_step", [*common, float(case.dt), Out(1)]),
+        "step": execute(image, f"{name}_step", [p, D, *common[1:], Out(1)]),
+        "step_rk4": execute(image, f"{name}_step_rk4", [*common, float(case.dt), Out(1)]),
         "rhs": execute(image, f"{name}_rhs", [*common, *map(Out, (shape.nx, 1, shape.nsteps))]),
         "law": execute(image, f"{name}_law", list(common), returns_float=True),
     }
@@ -416,7 +420,8 @@ def _decode(segments: Sequence[tuple[int, bytes]], start: int, stop: int,
             cost += target.cycles["per_word"] * words
         elif name == "vmov" and sum(r.startswith("r") for r in regs) == 2:
             cost = target.cycles["fp_move2"]
-        writes_pc = name == "pop" and "pc" in regs
+        # a return or jump by a load into pc: POP {.., pc}, LDM .., {.., pc}, LDR pc, [sp], #4
+        writes_pc = name in ("pop", "ldm", "ldr") and "pc" in regs
         imm = [op.imm for op in insn.operands if op.type == arm_const.ARM_OP_IMM]
         out[insn.address] = Instruction(
             address=insn.address, size=insn.size, text=f"{insn.mnemonic} {insn.op_str}",

@@ -18,21 +18,22 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from ..discretization import check_method, step_discretization
 from ..exceptions import ParameterError, ShapeError
 from ..shape import Shape
 
 __all__ = ["NumpyController", "load_module", "module_from_text"]
 
 _MODULE_SIZES = ("NX", "NTHETA", "NYR", "NQ", "NSTEPS", "NP")
-_MODULE_FUNCTIONS = ("rhs", "law", "init_chain", "step")
+_MODULE_FUNCTIONS = ("rhs", "law", "init_chain", "step", "step_rk4")
 
 
 class NumpyController:
     """A generated NumPy module (contract form (a)) as a :class:`Controller`.
 
-    The module provides rhs, law, init_chain and step (classical RK4 of rhs over dt at held
-    inputs, then theta_hat clamped into [theta_min, theta_max], as ``<name>_step``), so both
-    forms can be run in sampled mode.  All methods broadcast over a trailing batch axis like
+    The module provides rhs, law, init_chain, step (the exact step of ``<name>_step``, given the
+    discretization D) and step_rk4 (``<name>_step_rk4``), so both forms can be run in sampled
+    mode; :meth:`step` fills D from P and dt.  All methods broadcast over a trailing batch axis like
     the module does.
 
     Parameters
@@ -98,10 +99,25 @@ class NumpyController:
         return np.asarray(self.module.init_chain(x, y, yr, self._q(q), P))
 
     def step(
-        self, x: ArrayLike, y: float, yr: ArrayLike, q: ArrayLike | None, P: ArrayLike, dt: float
+        self,
+        x: ArrayLike,
+        y: float,
+        yr: ArrayLike,
+        q: ArrayLike | None,
+        P: ArrayLike,
+        dt: float,
+        *,
+        method: str = "exact",
     ) -> tuple[np.ndarray, Any]:
-        """The module's ``step``: one sample as ``<name>_step`` does it (x is not modified)."""
-        x_next, u = self.module.step(x, y, yr, self._q(q), P, dt)
+        """One sample as ``<name>_step`` (method ``"exact"``, D = the discretization of P at
+        dt, per batch column) or ``<name>_step_rk4`` does it (x is not modified). A dt the
+        step refuses, or a P whose K-filters have no discretization, gives a NaN D, so the
+        module's guard refuses the sample as the C step does."""
+        if check_method(method) == "rk4":
+            x_next, u = self.module.step_rk4(x, y, yr, self._q(q), P, dt)
+        else:
+            D = step_discretization(self._shape, P, dt)
+            x_next, u = self.module.step(x, y, yr, self._q(q), P, D)
         return np.asarray(x_next), u
 
 

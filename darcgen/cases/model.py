@@ -133,6 +133,7 @@ class Simulation:
     seed: int
     family: str
     fraction: float
+    step_method: str = "exact"
 
     @property
     def step(self) -> float:
@@ -379,7 +380,7 @@ class Model:
         """Simulation times in internal units."""
         s, f = self.case.simulation, self.units.time_factor
         return Simulation(s.horizon * f, s.dt * f, s.ts * f, s.mode, s.samples, s.seed,
-                          s.family, s.fraction)  # fmt: skip
+                          s.family, s.fraction, s.step_method)  # fmt: skip
 
     def plant_sample(self, index: int) -> control.StateSpace:
         """Member ``index`` of the Monte Carlo family (the same for every worker count).

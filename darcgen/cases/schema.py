@@ -46,7 +46,8 @@ Tables and keys (``?`` marks optional keys; defaults in brackets)::
     [disturbance]? t_on, constant? [0], cos_terms? [[]], sin_terms? [[]] ([amplitude, cycles
                   per file time unit] pairs): an output (measurement) disturbance, runout-style
     [simulation]  horizon, dt (continuous RK4 step), ts? (sampling period), mode? ["sampled"
-                  with ts, else "continuous"], samples? [100], seed? [0],
+                  with ts, else "continuous"], step_method? ["exact"] ("exact" | "rk4": the
+                  controller's sampled step, method.md §11), samples? [100], seed? [0],
                   family? ["box"] ("box" | "modal"), fraction? [0.1]
 
 Units. Everything that describes the physical world (plant, reference, disturbance, simulation
@@ -83,6 +84,7 @@ from typing import Any
 import numpy as np
 
 from ..analysis.disturbances import Runout
+from ..discretization import METHODS
 from ..emit.core import check_name
 from ..exceptions import CaseError, DarcgenError
 from .model import BasisSpec, Case, Plant, Reference, Simulation
@@ -105,7 +107,8 @@ _SCHEMA: dict[str, set[str]] = {
               "d", "r"},  # fmt: skip
     "reference": {"kind", "height", "time", "at", "prefilter_order", "bandwidth"},
     "disturbance": {"t_on", "constant", "cos_terms", "sin_terms"},
-    "simulation": {"horizon", "dt", "ts", "mode", "samples", "seed", "family", "fraction"},
+    "simulation": {"horizon", "dt", "ts", "mode", "step_method", "samples", "seed", "family",
+                   "fraction"},
 }
 _REQUIRED = ("units", "plant", "design", "box", "gains", "reference", "simulation")
 _PLANT_FORMS = (("poles", "gain"), ("num", "den"), ("residues", "omegas", "zetas"))
@@ -524,6 +527,7 @@ def _simulation(t: _Table) -> Simulation:
             raise t.error(key, f"gives {horizon / step:.3g} steps over the horizon; at most 1e7")
     return Simulation(
         horizon=horizon, dt=dt, ts=ts, mode=mode,
+        step_method=t.string("step_method", METHODS, "exact"),
         samples=_at_most(t, "samples", t.integer("samples", 100, low=1), 100_000),
         seed=t.integer("seed", 0),
         family=t.string("family", ("box", "modal"), "box"),

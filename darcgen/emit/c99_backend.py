@@ -15,6 +15,7 @@ import sympy
 from sympy.codegen.ast import float32, real
 from sympy.printing.c import C99CodePrinter
 
+from ..discretization import DISCRETE_DOCS, discrete_slices, nd
 from ..shape import Shape
 from .core import PARAM_DOCS, Backend, EmitContext, Leaf, Program, render_template
 from .printing import (
@@ -41,19 +42,24 @@ DOCS = {
     "law": "u^(k), the highest input derivative, as the law gives it (no projection).",
     "init_chain": "x_out: a copy of x with the u-chain set so that z_{rho+1} .. z_N = 0.",
     "step": "One sample: *u = the plant input for the coming interval (at the current x, y); then\n"
-            " * x advances by dt (classical RK4 of rhs, y, yr, q held) and theta_hat is clamped\n"
-            " * into [theta_min, theta_max] (a NaN entry to the box centre). The firmware's\n"
-            " * sampling-interrupt entry point. Returns {NAME}_OK, or {NAME}_EINPUT (a non-finite\n"
-            " * y, yr, q or dt, or dt <= 0) or {NAME}_ESTATE (the update would make x or u\n"
+            " * x advances by D's sample period: the law evaluated once (rhs at x), the linear\n"
+            " * states (eta, lambda, Psi, u-chain) by D's exact update for y, q and the law held,\n"
+            " * theta_hat by Euler with its projected rate, then clamped into [theta_min,\n"
+            " * theta_max] (a NaN entry to the box centre). The firmware's sampling-interrupt\n"
+            " * entry point. Returns {NAME}_OK, or {NAME}_EINPUT (a non-finite y, yr or q, or a\n"
+            " * D->ts that is non-finite or <= 0) or {NAME}_ESTATE (the update would make x or u\n"
             " * non-finite): then x is left as it was and *u holds the plant input x's u-chain\n"
             " * says (0 when k = 0), and the next good sample continues from there. P is\n"
             " * not checked here: call {name}_check_params once before the first step.",
+    "step_rk4": "_step's guards and clamp around the former update: x advances by dt, one\n"
+            " * classical RK4 step of rhs (four evaluations) with y, yr, q held; for comparison.",
+    "step_rk4_compensated": "_step_rk4 with _step_compensated's summation of the update.",
     "check_params": "{NAME}_OK if the step functions can run with P, else the code of the first\n"
             " * rule it breaks, in this order: a non-finite entry (the code of its field), an\n"
             " * empty box, a b_m interval through 0, a gain of the wrong sign.",
     "step_compensated": "_step with compensated (Kahan) summation of the state update: xc holds\n"
             " * the low-order part x has lost (NX reals, zero before the first sample, owned by\n"
-            " * the caller). Rounding of x's update by dt * (RK4 average) is biased when x moves\n"
+            " * the caller). Rounding of x's small update is biased when x moves\n"
             " * slowly, so in float it accumulates like a disturbance; with xc it does not. Build\n"
             " * without -ffast-math (it would optimise the compensation away).",
 }  # fmt: skip
@@ -168,21 +174,29 @@ def render(ctx: EmitContext) -> dict[str, str]:
             "outputs": outputs,
             "op_count": printed.op_count,
         })  # fmt: skip
-    step_args = [a.format(T=real) for a in
-                 [common[0], "{T} *x", *common[2:], "{T} dt", "{T} *u"]]  # fmt: skip
     NAME = name.upper()
-    step = {"doc": DOCS["step"].format(name=name, NAME=NAME),
-            "signature": signature("int", f"{name}_step", step_args)}  # fmt: skip
-    compensated_args = [*step_args[:2], f"{real} *xc", *step_args[2:]]
-    step_compensated = {"doc": DOCS["step_compensated"],
-                        "signature": signature("int", f"{name}_step_compensated",
-                                               compensated_args)}  # fmt: skip
+    discrete = f"const {name}_discrete *D"
+    signals = [a.format(T=real) for a in common[2:]]
+    steps = {}
+    for key, exact, comp in (("step", True, False), ("step_compensated", True, True),
+                             ("step_rk4", False, False), ("step_rk4_compensated", False, True)):
+        args = [common[0], *([discrete] if exact else []), f"{real} *x",
+                *([f"{real} *xc"] if comp else []), *signals,
+                *([] if exact else [f"{real} dt"]), f"{real} *u"]  # fmt: skip
+        steps[key] = {"doc": DOCS[key].format(name=name, NAME=NAME), "exact": exact,
+                      "signature": signature("int", f"{name}_{key}", args),
+                      "dt": "D->ts" if exact else "dt",
+                      "increment": f"{name}_increment" + ("_exact" if exact else "")}  # fmt: skip
     check_params = {"doc": DOCS["check_params"].format(NAME=NAME),
                     "signature": signature("int", f"{name}_check_params",
                                            [common[0]])}  # fmt: skip
-    increment_args = [*step_args[:1], f"const {real} *x", *step_args[2:-1], f"{real} *dx",
-                      f"{real} *u"]  # fmt: skip
-    increment = {"signature": signature("static void", f"{name}_increment", increment_args)}
+    tail = [f"{real} *dx", f"{real} *u"]
+    increment = {"signature": signature("static void", f"{name}_increment",
+                                        [common[0], f"const {real} *x", *signals,
+                                         f"{real} dt", *tail])}  # fmt: skip
+    increment_exact = {"signature": signature("static void", f"{name}_increment_exact",
+                                              [common[0], discrete, f"const {real} *x",
+                                               *signals, *tail])}  # fmt: skip
     context = {
         "name": name,
         "NAME": NAME,
@@ -190,13 +204,19 @@ def render(ctx: EmitContext) -> dict[str, str]:
         "real": real,
         "preamble": ctx.preamble,
         "sizes": {"NX": s.nx, "NP": s.np, "NYR": s.nyr, "NQ": s.nq, "NSTEPS": s.nsteps,
-                  "NTHETA": s.ntheta},  # fmt: skip
+                  "NTHETA": s.ntheta, "ND": nd(s)},  # fmt: skip
         "state_offsets": [(key.upper(), sl.start) for key, sl in s.state_slices.items()],
-        "fields": [_field(key, sl) for key, sl in s.param_slices.items()],
+        "fields": [_field(key, sl, PARAM_DOCS, "P") for key, sl in s.param_slices.items()],
+        "discrete_fields": [_field(key, sl, DISCRETE_DOCS, "D")
+                            for key, sl in discrete_slices(s).items()],  # fmt: skip
+        "n": s.n,
+        "rho": s.rho,
+        "nl": s.n + s.k,
+        "chain_last": s.state_slices["u_chain"].stop - 1,
         "functions": functions,
-        "step": step,
-        "step_compensated": step_compensated,
+        **steps,
         "increment": increment,
+        "increment_exact": increment_exact,
         "check_params": check_params,
         "param_rules": param_rules(s, f"{name}_finite", printer.literal(Fraction(0))),
         "status": STATUS,
@@ -233,10 +253,11 @@ def param_rules(s: Shape, finite: str, zero: str) -> list[dict[str, object]]:
     return rules
 
 
-def _field(key: str, sl: slice) -> dict[str, str]:
+def _field(key: str, sl: slice, docs: dict[str, str], vector: str) -> dict[str, str]:
+    """A struct field of the flat vector ``vector``: a scalar when it has one entry."""
     size = sl.stop - sl.start
-    decl = key if key == "delta" else f"{key}[{size}]"
-    return {"decl": decl, "doc": f"P[{sl.start}:{sl.stop}]: {PARAM_DOCS[key]}"}
+    decl = key if key in ("delta", "ts") else f"{key}[{size}]"
+    return {"decl": decl, "doc": f"{vector}[{sl.start}:{sl.stop}]: {docs[key]}"}
 
 
 BACKEND = Backend(

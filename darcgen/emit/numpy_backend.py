@@ -12,6 +12,7 @@ from fractions import Fraction
 import sympy
 from sympy.printing.numpy import NumPyPrinter
 
+from ..discretization import discrete_slices, nd
 from .core import Backend, EmitContext, Leaf, render_template
 from .printing import ProgramPrinterMixin, choices, leaf_access, print_program
 
@@ -85,9 +86,10 @@ def render(ctx: EmitContext) -> dict[str, str]:
         preamble=ctx.preamble,
         shape="{" + ", ".join(f'"{k}": {v}' for k, v in s.as_dict().items()) + "}",
         sizes={"NX": s.nx, "NTHETA": s.ntheta, "NYR": s.nyr, "NQ": s.nq, "NSTEPS": s.nsteps,
-               "NP": s.np},  # fmt: skip
+               "NP": s.np, "ND": nd(s)},  # fmt: skip
         state_slices=_slices(s.state_slices),
         param_slices=_slices(s.param_slices),
+        discrete_slices=_slices(discrete_slices(s)),
         functions=functions,
     )
     return {f"{ctx.name}.py": text}

@@ -46,5 +46,13 @@ class Controller(Protocol):
     ) -> np.ndarray: ...
 
     def step(
-        self, x: ArrayLike, y: float, yr: ArrayLike, q: ArrayLike | None, P: ArrayLike, dt: float
+        self,
+        x: ArrayLike,
+        y: float,
+        yr: ArrayLike,
+        q: ArrayLike | None,
+        P: ArrayLike,
+        dt: float,
+        *,
+        method: str = "exact",
     ) -> tuple[np.ndarray, float]: ...

@@ -42,6 +42,7 @@ from ..build.ctypes_controller import (
     HarnessInput,
     HarnessRun,
 )
+from ..discretization import check_method
 from ..exceptions import ParameterError
 from .controllers import Controller
 from .signals import Signal, sample
@@ -284,7 +285,7 @@ def _run_python(ctl: Controller, spec: HarnessInput) -> HarnessRun:
             _, u, z = ctl.rhs(x, y, yr[:, j], q_at(j), P)
             x_next = x
             if j < spec.steps:
-                x_next, u = ctl.step(x, y, yr[:, j], q_at(j), P, spec.dt)
+                x_next, u = ctl.step(x, y, yr[:, j], q_at(j), P, spec.dt, method=spec.method)
             u = float(u)
             if not accepted(j, y, u, z, x):
                 status = STATUS_DIVERGED
@@ -381,6 +382,7 @@ def simulate(
     max_abs: float = 1e12,
     maxit: int = 50,
     engine: str = "auto",
+    step_method: str = "exact",
 ) -> SimulationResult:
     r"""Simulate the closed loop of a SISO plant and a generated controller.
 
@@ -467,6 +469,7 @@ def simulate(
         raise ParameterError(f"mode must be one of {MODES}, got {mode!r}")
     if engine not in ENGINES:
         raise ParameterError(f"engine must be one of {ENGINES}, got {engine!r}")
+    check_method(step_method)
     if not isinstance(controller, Controller):
         raise ParameterError(f"{type(controller).__name__} does not implement the Controller API")
     if not (np.isfinite(dt) and dt > 0 and np.isfinite(t_final) and t_final >= 0):
@@ -533,6 +536,7 @@ def simulate(
         mode=mode, P=P, x0=x_start, xp0=xp0, a=ad, b=bd, c=c, d=d, dt=float(dt), steps=steps,
         yr=yr, q=q, w=w, u_prev=float(u_prev), max_abs=float(max_abs),
         record_every=int(record_every), record_x=bool(record_x), maxit=int(maxit),
+        method=step_method,
     )  # fmt: skip
     if status != STATUS_OK:
         run = HarnessRun(status, 0, np.zeros(0), np.zeros(0), np.zeros((s.nsteps, 0)),
