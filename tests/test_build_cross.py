@@ -39,9 +39,11 @@ def test_float_build_cross_compiles_for_cortex_m4(shape, requires_arm, tmp_path,
     record_property("stack", fp.chain(name))
     assert fp.data == 0 and fp.bss == 0  # no globals
     api = {f"{name}_{fn}" for fn in ("rhs", "law", "init_chain", "check_params", "step",
-                                     "step_compensated")}  # fmt: skip
-    helpers = {f"{name}_{fn}" for fn in ("increment", "clamp", "finite", "inputs_ok", "hold",
-                                         "accept")}  # static, may be inlined  # fmt: skip
+                                     "step_compensated", "step_rk4",
+                                     "step_rk4_compensated")}  # fmt: skip
+    helpers = {f"{name}_{fn}" for fn in ("increment", "increment_exact", "clamp", "finite",
+                                         "inputs_ok", "hold", "accept",
+                                         "finish")}  # static, may be inlined  # fmt: skip
     assert api <= set(fp.stack) <= api | helpers
     assert 0 < fp.text < 64 * 1024
     assert fp.chain(name) < 4096  # the sampling interrupt's stack budget

@@ -227,8 +227,11 @@ def test_numpy_step_refuses_per_batch_column_as_c_does(shape, requires_cc):
     yr = np.repeat(c.yr[:, None], 3, axis=1)
     q = np.repeat(c.q[:, None], 3, axis=1)
     x_next, u = mod.step(x, ys, yr, q, P, discretization(shape, P, c.dt))
+    x_rk4, u_rk4 = mod.step_rk4(x, ys, yr, q, P, c.dt)
     for b in range(3):
-        want_x, want_u = ctl.step(c.x, ys[b], c.yr, c.q, P, c.dt)
-        np.testing.assert_allclose(x_next[:, b], want_x, rtol=1e-12, atol=1e-14)
-        assert u[b] == pytest.approx(want_u, rel=1e-12, abs=1e-14)
+        for method, got_x, got_u in (("exact", x_next, u), ("rk4", x_rk4, u_rk4)):
+            want_x, want_u = ctl.step(c.x, ys[b], c.yr, c.q, P, c.dt, method=method)
+            np.testing.assert_allclose(got_x[:, b], want_x, rtol=1e-12, atol=1e-14)
+            assert got_u[b] == pytest.approx(want_u, rel=1e-12, abs=1e-14)
     np.testing.assert_array_equal(x_next[:, 1], c.x)
+    np.testing.assert_array_equal(x_rk4[:, 1], c.x)

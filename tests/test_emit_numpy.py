@@ -10,6 +10,7 @@ import pytest
 from emit_support import DISTURBED, IDS, SHAPES, design, inputs, module, name_of, rendered
 
 from darcgen.build.numpy_controller import NumpyController
+from darcgen.discretization import discretization
 from darcgen.shape import Shape
 
 ALL = [*SHAPES, DISTURBED]
@@ -104,15 +105,17 @@ def test_init_chain_zeroes_the_dynamic_errors():
 
 
 @pytest.mark.parametrize("shape", [Shape(4, 1, 1), DISTURBED], ids=["n4r1k1", DISTURBED.tag])
-def test_step_is_rk4_of_rhs_with_the_box_clamp_and_batches(shape):
-    """step = one RK4 step of rhs at held inputs, theta_hat clamped; a batch equals its columns.
-    (That it equals the C _step to 1e-12 is test_emit_c.test_double_c_equals_numpy.)"""
+def test_step_rk4_is_rk4_of_rhs_with_the_box_clamp_and_both_steps_batch(shape):
+    """step_rk4 = one RK4 step of rhs at held inputs, theta_hat clamped; a batch of either
+    step (per-column dt, so per-column D for the exact one) equals its columns. (That they
+    equal the C steps to 1e-12 is test_emit_c.test_double_c_equals_numpy; that the exact step
+    equals the continuous filters is test_discretization.)"""
     mod = module(shape)
     P, cases = inputs(shape)
     sl, ps = shape.state_slices["theta_hat"], shape.param_slices
     for c in cases:
         args = (c.x, c.y, c.yr, c.q, P)
-        x_next, u = mod.step(*args, c.dt)
+        x_next, u = mod.step_rk4(*args, c.dt)
         assert u == mod.rhs(*args)[1]
         k1 = mod.rhs(*args)[0]
         k2 = mod.rhs(c.x + c.dt / 2 * k1, *args[1:])[0]
@@ -123,16 +126,20 @@ def test_step_is_rk4_of_rhs_with_the_box_clamp_and_batches(shape):
         np.testing.assert_allclose(x_next, want, rtol=1e-13, atol=1e-15)
     # a step that leaves the box is clamped onto it
     c = cases[0]
-    x_next, _ = mod.step(c.x, c.y, c.yr, c.q, P, 1e3 * c.dt)
-    assert np.all(x_next[sl] >= P[ps["theta_min"]]) and np.all(x_next[sl] <= P[ps["theta_max"]])
+    for x_next, _ in (mod.step_rk4(c.x, c.y, c.yr, c.q, P, 1e3 * c.dt),
+                      mod.step(c.x, c.y, c.yr, c.q, P, discretization(shape, P, 1e3 * c.dt))):
+        assert np.all(x_next[sl] >= P[ps["theta_min"]])
+        assert np.all(x_next[sl] <= P[ps["theta_max"]])
     batch = len(cases)
     x = np.stack([c.x for c in cases], axis=1)
     y, dt = np.array([c.y for c in cases]), np.array([c.dt for c in cases])
     yr, q = np.stack([c.yr for c in cases], axis=1), np.stack([c.q for c in cases], axis=1)
+    D = np.stack([discretization(shape, P, c.dt) for c in cases], axis=1)
     for params in (P, np.repeat(P[:, None], batch, axis=1)):
-        xb, ub = mod.step(x, y, yr, q, params, dt)
-        assert xb.shape == (shape.nx, batch) and ub.shape == (batch,)
-        for b, c in enumerate(cases):
-            x_b, u_b = mod.step(c.x, c.y, c.yr, c.q, P, c.dt)
-            np.testing.assert_array_equal(xb[:, b], x_b)
-            assert ub[b] == u_b
+        for step, last in ((mod.step_rk4, dt), (mod.step, D)):
+            xb, ub = step(x, y, yr, q, params, last)
+            assert xb.shape == (shape.nx, batch) and ub.shape == (batch,)
+            for b, c in enumerate(cases):
+                x_b, u_b = step(c.x, c.y, c.yr, c.q, P, last[..., b])
+                np.testing.assert_allclose(xb[:, b], x_b, rtol=1e-14, atol=1e-16)
+                assert ub[b] == u_b

@@ -95,13 +95,17 @@ def test_emulated_calls_equal_the_host_float_build(shape, target, arm, requires_
     host = c_controller(shape, requires_cc, float_build=True)
     fp = measured(shape, target)
     x_next, u_step = host.step(case.x, case.y, case.yr, case.q, P, case.dt)
+    x_rk4, u_rk4 = host.step(case.x, case.y, case.yr, case.q, P, case.dt, method="rk4")
     xdot, u, z = host.rhs(case.x, case.y, case.yr, case.q, P)
     law = host.law(case.x, case.y, case.yr, case.q, P)
 
-    step_p, step_x, *_, step_u = fp.calls["step"].outputs  # P, x, yr, (q,) u
+    step_p, _, step_x, *_, step_u = fp.calls["step"].outputs  # P, D, x, yr, (q,) u
     np.testing.assert_array_equal(step_x, x_next)
     np.testing.assert_array_equal(step_u, [u_step])
     np.testing.assert_array_equal(step_p, np.float32(P))  # inputs untouched
+    _, rk4_x, *_, rk4_u = fp.calls["step_rk4"].outputs  # P, x, yr, (q,) u
+    np.testing.assert_array_equal(rk4_x, x_rk4)
+    np.testing.assert_array_equal(rk4_u, [u_rk4])
     *_, rhs_xdot, rhs_u, rhs_z = fp.calls["rhs"].outputs
     np.testing.assert_array_equal(rhs_xdot, xdot)
     np.testing.assert_array_equal(rhs_u, [u])
@@ -118,7 +122,7 @@ def test_no_globals_and_the_stack_chain_of_step(shape, target, arm):
     assert fp.data == 0 and fp.bss == 0  # no globals
     assert fp.text > 0
     assert fp.stack_chain[0][0] == f"{name}_step"
-    assert fp.stack_chain[-1][0] == f"{name}_rhs"  # RK4's stages are the deepest calls
+    assert fp.stack_chain[-1][0] == f"{name}_rhs"  # the law is the deepest call
     assert all(nbytes > 0 for _, nbytes in fp.stack_chain)
     assert fp.stack < 4096  # the sampling interrupt's stack budget
     # the emulator's deepest stack write: at most the static chain, short of it at most by
@@ -132,15 +136,18 @@ def test_no_globals_and_the_stack_chain_of_step(shape, target, arm):
 def test_static_estimate_of_straight_line_code_matches_the_measurement(shape, target, arm):
     """_law is straight-line code but for one select (b_low), so counting each instruction
     once must land within 1 % of the execution. _rhs adds the projection's short branches,
-    whose both arms the static count prices: at or above the execution, within 10 %. _step's
-    loops are counted once: below the execution."""
+    whose both arms the static count prices: at or above the execution, within 10 %. The
+    steps' loops are counted once: below the execution. The exact _step evaluates rhs once,
+    _step_rk4 four times: so the exact step costs less than half the RK4 one."""
     fp = measured(shape, target)
-    law, rhs, step = (fp.calls[fn] for fn in ("law", "rhs", "step"))
+    law, rhs, step, rk4 = (fp.calls[fn] for fn in ("law", "rhs", "step", "step_rk4"))
     assert abs(law.cycles_static - law.cycles) <= 0.01 * law.cycles, law
     assert rhs.cycles <= rhs.cycles_static <= 1.1 * rhs.cycles, rhs
     assert (step.cycles, step.cycles_static) == (fp.cycles_measured, fp.cycles_static)
-    assert 4 * rhs.cycles < fp.cycles_static < fp.cycles_measured
-    assert fp.instructions_executed > 4 * rhs.instructions
+    assert rhs.cycles < fp.cycles_static < fp.cycles_measured
+    assert 4 * rhs.cycles < rk4.cycles_static < rk4.cycles
+    assert rhs.instructions < fp.instructions_executed < 4 * rhs.instructions
+    assert fp.cycles_measured < 0.5 * rk4.cycles
 
 
 def test_unknown_target_is_rejected(tmp_path):

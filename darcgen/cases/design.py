@@ -11,6 +11,7 @@ import json
 from typing import Any
 
 from ..design import derive
+from ..discretization import discrete_slices, discretization
 from ..emit import output_files, render
 from ..emit.core import render_template
 from ..shape import Shape
@@ -40,14 +41,24 @@ def params_header(model: Model, name: str, float_build: bool) -> str:
 
     Designated initializers name every field, so the header stays correct if a reader reorders
     nothing and fails to compile if the struct ever changes shape. The design model's theta
-    (the value to start theta_hat at) comes with it, since firmware must initialise x with it.
+    (the value to start theta_hat at) comes with it, since firmware must initialise x with it,
+    and, for a case with a sampling period ts, the discretization ``<NAME>_DISCRETE`` that
+    ``<name>_step`` takes (computed here, since firmware has no matrix exponential).
     """
     fields = []
     for key, sl in model.shape.param_slices.items():
         values = [_c_literal(v, float_build) for v in model.P[sl]]
         fields.append((key, values[0] if key == "delta" else "{" + ", ".join(values) + "}"))
+    sim = model.simulation()
+    discrete = []
+    if sim.ts > 0:  # the exact step's matrices for the case's sampling period
+        D = discretization(model.shape, model.P, sim.ts)
+        for key, sl in discrete_slices(model.shape).items():
+            values = [_c_literal(v, float_build) for v in D[sl]]
+            discrete.append((key, values[0] if key == "ts" else "{" + ", ".join(values) + "}"))
     return render_template(
         "c99/params.h.jinja",
+        discrete=discrete,
         case_file=model.case.file,
         name=name,
         NAME=name.upper(),

@@ -81,8 +81,8 @@ int main(void)
         const double t = (double)j * VCM_DT_MS;
         const double y = plant_output(xp, (double)u);
         seek_reference(t, yr);
-        status = vcm_k1_float_step_compensated(&VCM_K1_FLOAT_PARAMS, x, xc, (float)y, yr, NULL,
-                                               (float)VCM_DT_MS, &u);
+        status = vcm_k1_float_step_compensated(&VCM_K1_FLOAT_PARAMS, &VCM_K1_FLOAT_DISCRETE, x, xc,
+                                               (float)y, yr, NULL, &u);
         e = y - (double)yr[0];
         if (j % PRINT_EVERY == 0) printf("%8.3f %12.4f %12.5f %10.4f\n", t, y, e, (double)u);
         if (status != VCM_K1_FLOAT_OK || !isfinite(e)) { /* a drive would hold u and count it */

@@ -8,6 +8,7 @@
 
 /* The params struct must be the flat P vector: NP reals, no padding (else this fails to compile). */
 typedef char vcm_k0_params_is_flat[sizeof(vcm_k0_params) == VCM_K0_NP * sizeof(double) ? 1 : -1];
+typedef char vcm_k0_discrete_is_flat[sizeof(vcm_k0_discrete) == VCM_K0_ND * sizeof(double) ? 1 : -1];
 
 /* xdot: controller state derivative (theta_hat projected, last u-chain entry u^(k));
  * *u: the plant input now; z: z_1 .. z_N.
@@ -178,6 +179,33 @@ static void vcm_k0_increment(const vcm_k0_params *P, const double *x, double y, 
     for (i = 0; i < VCM_K0_NX; ++i) dx[i] = h6 * (acc[i] + k[i]);
 }
 
+/* dx = D's exact update of the linear states for y, q and the law held over the sample (u for
+ * k = 0, u^(k) for k >= 1), theta_hat by dt times its projected rate; one rhs, *u at x. */
+static void vcm_k0_increment_exact(const vcm_k0_params *P, const vcm_k0_discrete *D,
+                                   const double *x, double y, const double *yr, const double *q,
+                                   double *dx, double *u)
+{
+    double xdot[VCM_K0_NX], z[VCM_K0_NSTEPS], w[4], v[4], s;
+    int i, j;
+
+    vcm_k0_rhs(P, x, y, yr, q, xdot, u, z);
+    for (i = 0; i < 4; ++i) {
+        s = D->g_eta[i] * y;
+        for (j = 0; j < 4; ++j) s += D->a_eta[4 * i + j] * x[VCM_K0_X_ETA + j];
+        dx[VCM_K0_X_ETA + i] = s;
+    }
+    /* [lambda; u-chain], not adjacent in x */
+    for (i = 0; i < 4; ++i) w[i] = x[VCM_K0_X_LAMBDA + i];
+    for (i = 0; i < 4; ++i) {
+        s = D->g_lam[i] * *u;
+        for (j = 0; j < 4; ++j) s += D->a_lam[4 * i + j] * w[j];
+        v[i] = s;
+    }
+    for (i = 0; i < 4; ++i) dx[VCM_K0_X_LAMBDA + i] = v[i];
+    for (i = 0; i < VCM_K0_NTHETA; ++i)
+        dx[VCM_K0_X_THETA_HAT + i] = D->ts * xdot[VCM_K0_X_THETA_HAT + i];
+}
+
 /* Whether v is a number (not NaN, not +-inf) without <math.h>: only then is v - v zero. */
 static int vcm_k0_finite(double v)
 {
@@ -233,14 +261,16 @@ int vcm_k0_check_params(const vcm_k0_params *P)
     return VCM_K0_OK;
 }
 
-/* Whether y, yr, q and dt can drive a step: all finite, dt > 0. */
+/* Whether y, yr, q and dt can drive a step: all finite, dt > 0. v - v is +0 for a finite v and
+ * NaN otherwise, so one sum tests them all without a branch per entry. */
 static int vcm_k0_inputs_ok(double y, const double *yr, const double *q, double dt)
 {
-    int i, ok = vcm_k0_finite(y) && vcm_k0_finite(dt) && dt > 0.0;
+    double bad = (y - y) + (dt - dt);
+    int i;
 
-    for (i = 0; i < VCM_K0_NYR; ++i) ok = ok && vcm_k0_finite(yr[i]);
+    for (i = 0; i < VCM_K0_NYR; ++i) bad += yr[i] - yr[i];
     (void)q;
-    return ok;
+    return bad == 0.0 && dt > 0.0;
 }
 
 /* The plant input a rejected sample holds: the one x's u-chain says (k = 0: none, so 0). */
@@ -269,10 +299,11 @@ static void vcm_k0_clamp(const vcm_k0_params *P, double *x, double *xc)
 /* The end of a step: x = xn when xn and *u are finite, else x is kept and *u holds. */
 static int vcm_k0_accept(double *x, const double *xn, double *u)
 {
-    int i, ok = vcm_k0_finite(*u);
+    double bad = *u - *u; /* +0 while everything is finite (see inputs_ok) */
+    int i;
 
-    for (i = 0; i < VCM_K0_NX; ++i) ok = ok && vcm_k0_finite(xn[i]);
-    if (!ok) {
+    for (i = 0; i < VCM_K0_NX; ++i) bad += xn[i] - xn[i];
+    if (!(bad == 0.0)) {
         *u = vcm_k0_hold(x);
         return VCM_K0_ESTATE;
     }
@@ -280,54 +311,94 @@ static int vcm_k0_accept(double *x, const double *xn, double *u)
     return VCM_K0_OK;
 }
 
+/* x + dx, theta_hat clamped, accepted if finite; with xc (not 0) summed by Kahan's
+ * compensated summation, xc updated only when the step is accepted. */
+static int vcm_k0_finish(const vcm_k0_params *P, double *x, double *xc, const double *dx, double *u)
+{
+    double xn[VCM_K0_NX], xcn[VCM_K0_NX];
+    int i, status;
+
+    if (xc == 0)
+        for (i = 0; i < VCM_K0_NX; ++i) xn[i] = x[i] + dx[i];
+    else
+        for (i = 0; i < VCM_K0_NX; ++i) {
+            const double add = dx[i] + xc[i], sum = x[i] + add;
+            xcn[i] = add - (sum - x[i]); /* what the sum lost */
+            xn[i] = sum;
+        }
+    vcm_k0_clamp(P, xn, xc != 0 ? xcn : 0);
+    status = vcm_k0_accept(x, xn, u);
+    if (status == VCM_K0_OK && xc != 0)
+        for (i = 0; i < VCM_K0_NX; ++i) xc[i] = xcn[i];
+    return status;
+}
+
 /* One sample: *u = the plant input for the coming interval (at the current x, y); then
- * x advances by dt (classical RK4 of rhs, y, yr, q held) and theta_hat is clamped
- * into [theta_min, theta_max] (a NaN entry to the box centre). The firmware's
- * sampling-interrupt entry point. Returns VCM_K0_OK, or VCM_K0_EINPUT (a non-finite
- * y, yr, q or dt, or dt <= 0) or VCM_K0_ESTATE (the update would make x or u
+ * x advances by D's sample period: the law evaluated once (rhs at x), the linear
+ * states (eta, lambda, Psi, u-chain) by D's exact update for y, q and the law held,
+ * theta_hat by Euler with its projected rate, then clamped into [theta_min,
+ * theta_max] (a NaN entry to the box centre). The firmware's sampling-interrupt
+ * entry point. Returns VCM_K0_OK, or VCM_K0_EINPUT (a non-finite y, yr or q, or a
+ * D->ts that is non-finite or <= 0) or VCM_K0_ESTATE (the update would make x or u
  * non-finite): then x is left as it was and *u holds the plant input x's u-chain
  * says (0 when k = 0), and the next good sample continues from there. P is
  * not checked here: call vcm_k0_check_params once before the first step. */
-int vcm_k0_step(const vcm_k0_params *P, double *x, double y, const double *yr, const double *q,
-                double dt, double *u)
+int vcm_k0_step(const vcm_k0_params *P, const vcm_k0_discrete *D, double *x, double y,
+                const double *yr, const double *q, double *u)
 {
-    double dx[VCM_K0_NX], xn[VCM_K0_NX];
-    int i;
+    double dx[VCM_K0_NX];
 
-    if (!vcm_k0_inputs_ok(y, yr, q, dt)) {
+    if (!vcm_k0_inputs_ok(y, yr, q, D->ts)) {
         *u = vcm_k0_hold(x);
         return VCM_K0_EINPUT;
     }
-    vcm_k0_increment(P, x, y, yr, q, dt, dx, u);
-    for (i = 0; i < VCM_K0_NX; ++i) xn[i] = x[i] + dx[i];
-    vcm_k0_clamp(P, xn, 0);
-    return vcm_k0_accept(x, xn, u);
+    vcm_k0_increment_exact(P, D, x, y, yr, q, dx, u);
+    return vcm_k0_finish(P, x, 0, dx, u);
 }
 
 /* _step with compensated (Kahan) summation of the state update: xc holds
  * the low-order part x has lost (NX reals, zero before the first sample, owned by
- * the caller). Rounding of x's update by dt * (RK4 average) is biased when x moves
+ * the caller). Rounding of x's small update is biased when x moves
  * slowly, so in float it accumulates like a disturbance; with xc it does not. Build
  * without -ffast-math (it would optimise the compensation away). */
-int vcm_k0_step_compensated(const vcm_k0_params *P, double *x, double *xc, double y,
-                            const double *yr, const double *q, double dt, double *u)
+int vcm_k0_step_compensated(const vcm_k0_params *P, const vcm_k0_discrete *D, double *x, double *xc,
+                            double y, const double *yr, const double *q, double *u)
 {
-    double dx[VCM_K0_NX], xn[VCM_K0_NX], xcn[VCM_K0_NX];
-    int i, status;
+    double dx[VCM_K0_NX];
+
+    if (!vcm_k0_inputs_ok(y, yr, q, D->ts)) {
+        *u = vcm_k0_hold(x);
+        return VCM_K0_EINPUT;
+    }
+    vcm_k0_increment_exact(P, D, x, y, yr, q, dx, u);
+    return vcm_k0_finish(P, x, xc, dx, u);
+}
+
+/* _step's guards and clamp around the former update: x advances by dt, one
+ * classical RK4 step of rhs (four evaluations) with y, yr, q held; for comparison. */
+int vcm_k0_step_rk4(const vcm_k0_params *P, double *x, double y, const double *yr, const double *q,
+                    double dt, double *u)
+{
+    double dx[VCM_K0_NX];
 
     if (!vcm_k0_inputs_ok(y, yr, q, dt)) {
         *u = vcm_k0_hold(x);
         return VCM_K0_EINPUT;
     }
     vcm_k0_increment(P, x, y, yr, q, dt, dx, u);
-    for (i = 0; i < VCM_K0_NX; ++i) {
-        const double add = dx[i] + xc[i], sum = x[i] + add;
-        xcn[i] = add - (sum - x[i]); /* what the sum lost */
-        xn[i] = sum;
+    return vcm_k0_finish(P, x, 0, dx, u);
+}
+
+/* _step_rk4 with _step_compensated's summation of the update. */
+int vcm_k0_step_rk4_compensated(const vcm_k0_params *P, double *x, double *xc, double y,
+                                const double *yr, const double *q, double dt, double *u)
+{
+    double dx[VCM_K0_NX];
+
+    if (!vcm_k0_inputs_ok(y, yr, q, dt)) {
+        *u = vcm_k0_hold(x);
+        return VCM_K0_EINPUT;
     }
-    vcm_k0_clamp(P, xn, xcn);
-    status = vcm_k0_accept(x, xn, u);
-    if (status == VCM_K0_OK)
-        for (i = 0; i < VCM_K0_NX; ++i) xc[i] = xcn[i];
-    return status;
+    vcm_k0_increment(P, x, y, yr, q, dt, dx, u);
+    return vcm_k0_finish(P, x, xc, dx, u);
 }

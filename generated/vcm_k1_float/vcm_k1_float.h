@@ -18,6 +18,7 @@ extern "C" {
 #define VCM_K1_FLOAT_NQ 0
 #define VCM_K1_FLOAT_NSTEPS 2
 #define VCM_K1_FLOAT_NTHETA 8
+#define VCM_K1_FLOAT_ND 51
 
 /* Offsets of the parts of the controller state x. */
 #define VCM_K1_FLOAT_X_ETA 0
@@ -43,6 +44,17 @@ typedef struct vcm_k1_float_params {
     float d[2]; /* P[43:45]: d_1 .. d_N */
     float r[2]; /* P[45:47]: r_1 .. r_N */
 } vcm_k1_float_params;
+
+/* The discretization D for one sample period (contract.md, "The discretization D"): the flat
+ * vector darcgen.discretization computes from k_obs, d_lambda and Ts (the params header of a
+ * case holds it as VCM_K1_FLOAT_DISCRETE). */
+typedef struct vcm_k1_float_discrete {
+    float ts; /* D[0:1]: the sample period T the matrices are for (internal time units) */
+    float a_eta[16]; /* D[1:17]: expm(A0 T) - I, row-major (eta and every Psi_j) */
+    float g_eta[4]; /* D[17:21]: int_0^T expm(A0 s) ds e_n (eta's input y) */
+    float a_lam[25]; /* D[21:46]: expm(M T) - I of [lambda; u-chain], row-major */
+    float g_lam[5]; /* D[46:51]: int_0^T expm(M s) ds b of [lambda; u-chain] (input u for k = 0, u^(k) else) */
+} vcm_k1_float_discrete;
 
 /* Status codes of vcm_k1_float_check_params and the step functions (contract.md). */
 #define VCM_K1_FLOAT_OK 0 /* valid P; a step taken */
@@ -74,24 +86,36 @@ void vcm_k1_float_init_chain(const vcm_k1_float_params *P, const float *x, float
 int vcm_k1_float_check_params(const vcm_k1_float_params *P);
 
 /* One sample: *u = the plant input for the coming interval (at the current x, y); then
- * x advances by dt (classical RK4 of rhs, y, yr, q held) and theta_hat is clamped
- * into [theta_min, theta_max] (a NaN entry to the box centre). The firmware's
- * sampling-interrupt entry point. Returns VCM_K1_FLOAT_OK, or VCM_K1_FLOAT_EINPUT (a non-finite
- * y, yr, q or dt, or dt <= 0) or VCM_K1_FLOAT_ESTATE (the update would make x or u
+ * x advances by D's sample period: the law evaluated once (rhs at x), the linear
+ * states (eta, lambda, Psi, u-chain) by D's exact update for y, q and the law held,
+ * theta_hat by Euler with its projected rate, then clamped into [theta_min,
+ * theta_max] (a NaN entry to the box centre). The firmware's sampling-interrupt
+ * entry point. Returns VCM_K1_FLOAT_OK, or VCM_K1_FLOAT_EINPUT (a non-finite y, yr or q, or a
+ * D->ts that is non-finite or <= 0) or VCM_K1_FLOAT_ESTATE (the update would make x or u
  * non-finite): then x is left as it was and *u holds the plant input x's u-chain
  * says (0 when k = 0), and the next good sample continues from there. P is
  * not checked here: call vcm_k1_float_check_params once before the first step. */
-int vcm_k1_float_step(const vcm_k1_float_params *P, float *x, float y, const float *yr,
-                      const float *q, float dt, float *u);
+int vcm_k1_float_step(const vcm_k1_float_params *P, const vcm_k1_float_discrete *D, float *x,
+                      float y, const float *yr, const float *q, float *u);
 
 /* _step with compensated (Kahan) summation of the state update: xc holds
  * the low-order part x has lost (NX reals, zero before the first sample, owned by
- * the caller). Rounding of x's update by dt * (RK4 average) is biased when x moves
+ * the caller). Rounding of x's small update is biased when x moves
  * slowly, so in float it accumulates like a disturbance; with xc it does not. Build
  * without -ffast-math (it would optimise the compensation away). */
 #define VCM_K1_FLOAT_HAS_STEP_COMPENSATED 1
-int vcm_k1_float_step_compensated(const vcm_k1_float_params *P, float *x, float *xc, float y,
-                                  const float *yr, const float *q, float dt, float *u);
+int vcm_k1_float_step_compensated(const vcm_k1_float_params *P, const vcm_k1_float_discrete *D,
+                                  float *x, float *xc, float y, const float *yr, const float *q,
+                                  float *u);
+
+/* _step's guards and clamp around the former update: x advances by dt, one
+ * classical RK4 step of rhs (four evaluations) with y, yr, q held; for comparison. */
+int vcm_k1_float_step_rk4(const vcm_k1_float_params *P, float *x, float y, const float *yr,
+                          const float *q, float dt, float *u);
+
+/* _step_rk4 with _step_compensated's summation of the update. */
+int vcm_k1_float_step_rk4_compensated(const vcm_k1_float_params *P, float *x, float *xc, float y,
+                                      const float *yr, const float *q, float dt, float *u);
 
 #ifdef __cplusplus
 }

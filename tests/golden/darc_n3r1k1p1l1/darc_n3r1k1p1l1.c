@@ -8,6 +8,7 @@
 
 /* The params struct must be the flat P vector: NP reals, no padding (else this fails to compile). */
 typedef char darc_n3r1k1p1l1_params_is_flat[sizeof(darc_n3r1k1p1l1_params) == DARC_N3R1K1P1L1_NP * sizeof(double) ? 1 : -1];
+typedef char darc_n3r1k1p1l1_discrete_is_flat[sizeof(darc_n3r1k1p1l1_discrete) == DARC_N3R1K1P1L1_ND * sizeof(double) ? 1 : -1];
 
 /* xdot: controller state derivative (theta_hat projected, last u-chain entry u^(k));
  * *u: the plant input now; z: z_1 .. z_N.
@@ -347,6 +348,42 @@ static void darc_n3r1k1p1l1_increment(const darc_n3r1k1p1l1_params *P, const dou
     for (i = 0; i < DARC_N3R1K1P1L1_NX; ++i) dx[i] = h6 * (acc[i] + k[i]);
 }
 
+/* dx = D's exact update of the linear states for y, q and the law held over the sample (u for
+ * k = 0, u^(k) for k >= 1), theta_hat by dt times its projected rate; one rhs, *u at x. */
+static void darc_n3r1k1p1l1_increment_exact(const darc_n3r1k1p1l1_params *P,
+                                            const darc_n3r1k1p1l1_discrete *D, const double *x,
+                                            double y, const double *yr, const double *q, double *dx,
+                                            double *u)
+{
+    double xdot[DARC_N3R1K1P1L1_NX], z[DARC_N3R1K1P1L1_NSTEPS], w[4], v[4], s;
+    int i, j;
+
+    darc_n3r1k1p1l1_rhs(P, x, y, yr, q, xdot, u, z);
+    for (i = 0; i < 3; ++i) {
+        s = D->g_eta[i] * y;
+        for (j = 0; j < 3; ++j) s += D->a_eta[3 * i + j] * x[DARC_N3R1K1P1L1_X_ETA + j];
+        dx[DARC_N3R1K1P1L1_X_ETA + i] = s;
+    }
+    for (i = 0; i < DARC_N3R1K1P1L1_NQ * 3; ++i) {
+        const int b = i / 3, r = i % 3, psi = DARC_N3R1K1P1L1_X_PSI + 3 * b;
+        s = D->g_psi[r] * q[b];
+        for (j = 0; j < 3; ++j) s += D->a_eta[3 * r + j] * x[psi + j];
+        dx[psi + r] = s;
+    }
+    /* [lambda; u-chain], not adjacent in x */
+    for (i = 0; i < 3; ++i) w[i] = x[DARC_N3R1K1P1L1_X_LAMBDA + i];
+    for (i = 0; i < DARC_N3R1K1P1L1_NSTEPS - 1; ++i) w[3 + i] = x[DARC_N3R1K1P1L1_X_U_CHAIN + i];
+    for (i = 0; i < 4; ++i) {
+        s = D->g_lam[i] * xdot[16];
+        for (j = 0; j < 4; ++j) s += D->a_lam[4 * i + j] * w[j];
+        v[i] = s;
+    }
+    for (i = 0; i < 3; ++i) dx[DARC_N3R1K1P1L1_X_LAMBDA + i] = v[i];
+    for (i = 0; i < DARC_N3R1K1P1L1_NSTEPS - 1; ++i) dx[DARC_N3R1K1P1L1_X_U_CHAIN + i] = v[3 + i];
+    for (i = 0; i < DARC_N3R1K1P1L1_NTHETA; ++i)
+        dx[DARC_N3R1K1P1L1_X_THETA_HAT + i] = D->ts * xdot[DARC_N3R1K1P1L1_X_THETA_HAT + i];
+}
+
 /* Whether v is a number (not NaN, not +-inf) without <math.h>: only then is v - v zero. */
 static int darc_n3r1k1p1l1_finite(double v)
 {
@@ -404,14 +441,16 @@ int darc_n3r1k1p1l1_check_params(const darc_n3r1k1p1l1_params *P)
     return DARC_N3R1K1P1L1_OK;
 }
 
-/* Whether y, yr, q and dt can drive a step: all finite, dt > 0. */
+/* Whether y, yr, q and dt can drive a step: all finite, dt > 0. v - v is +0 for a finite v and
+ * NaN otherwise, so one sum tests them all without a branch per entry. */
 static int darc_n3r1k1p1l1_inputs_ok(double y, const double *yr, const double *q, double dt)
 {
-    int i, ok = darc_n3r1k1p1l1_finite(y) && darc_n3r1k1p1l1_finite(dt) && dt > 0.0;
+    double bad = (y - y) + (dt - dt);
+    int i;
 
-    for (i = 0; i < DARC_N3R1K1P1L1_NYR; ++i) ok = ok && darc_n3r1k1p1l1_finite(yr[i]);
-    for (i = 0; i < DARC_N3R1K1P1L1_NQ; ++i) ok = ok && darc_n3r1k1p1l1_finite(q[i]);
-    return ok;
+    for (i = 0; i < DARC_N3R1K1P1L1_NYR; ++i) bad += yr[i] - yr[i];
+    for (i = 0; i < DARC_N3R1K1P1L1_NQ; ++i) bad += q[i] - q[i];
+    return bad == 0.0 && dt > 0.0;
 }
 
 /* The plant input a rejected sample holds: the one x's u-chain says (k = 0: none, so 0). */
@@ -439,10 +478,11 @@ static void darc_n3r1k1p1l1_clamp(const darc_n3r1k1p1l1_params *P, double *x, do
 /* The end of a step: x = xn when xn and *u are finite, else x is kept and *u holds. */
 static int darc_n3r1k1p1l1_accept(double *x, const double *xn, double *u)
 {
-    int i, ok = darc_n3r1k1p1l1_finite(*u);
+    double bad = *u - *u; /* +0 while everything is finite (see inputs_ok) */
+    int i;
 
-    for (i = 0; i < DARC_N3R1K1P1L1_NX; ++i) ok = ok && darc_n3r1k1p1l1_finite(xn[i]);
-    if (!ok) {
+    for (i = 0; i < DARC_N3R1K1P1L1_NX; ++i) bad += xn[i] - xn[i];
+    if (!(bad == 0.0)) {
         *u = darc_n3r1k1p1l1_hold(x);
         return DARC_N3R1K1P1L1_ESTATE;
     }
@@ -450,55 +490,96 @@ static int darc_n3r1k1p1l1_accept(double *x, const double *xn, double *u)
     return DARC_N3R1K1P1L1_OK;
 }
 
+/* x + dx, theta_hat clamped, accepted if finite; with xc (not 0) summed by Kahan's
+ * compensated summation, xc updated only when the step is accepted. */
+static int darc_n3r1k1p1l1_finish(const darc_n3r1k1p1l1_params *P, double *x, double *xc, const double *dx, double *u)
+{
+    double xn[DARC_N3R1K1P1L1_NX], xcn[DARC_N3R1K1P1L1_NX];
+    int i, status;
+
+    if (xc == 0)
+        for (i = 0; i < DARC_N3R1K1P1L1_NX; ++i) xn[i] = x[i] + dx[i];
+    else
+        for (i = 0; i < DARC_N3R1K1P1L1_NX; ++i) {
+            const double add = dx[i] + xc[i], sum = x[i] + add;
+            xcn[i] = add - (sum - x[i]); /* what the sum lost */
+            xn[i] = sum;
+        }
+    darc_n3r1k1p1l1_clamp(P, xn, xc != 0 ? xcn : 0);
+    status = darc_n3r1k1p1l1_accept(x, xn, u);
+    if (status == DARC_N3R1K1P1L1_OK && xc != 0)
+        for (i = 0; i < DARC_N3R1K1P1L1_NX; ++i) xc[i] = xcn[i];
+    return status;
+}
+
 /* One sample: *u = the plant input for the coming interval (at the current x, y); then
- * x advances by dt (classical RK4 of rhs, y, yr, q held) and theta_hat is clamped
- * into [theta_min, theta_max] (a NaN entry to the box centre). The firmware's
- * sampling-interrupt entry point. Returns DARC_N3R1K1P1L1_OK, or DARC_N3R1K1P1L1_EINPUT (a non-finite
- * y, yr, q or dt, or dt <= 0) or DARC_N3R1K1P1L1_ESTATE (the update would make x or u
+ * x advances by D's sample period: the law evaluated once (rhs at x), the linear
+ * states (eta, lambda, Psi, u-chain) by D's exact update for y, q and the law held,
+ * theta_hat by Euler with its projected rate, then clamped into [theta_min,
+ * theta_max] (a NaN entry to the box centre). The firmware's sampling-interrupt
+ * entry point. Returns DARC_N3R1K1P1L1_OK, or DARC_N3R1K1P1L1_EINPUT (a non-finite y, yr or q, or a
+ * D->ts that is non-finite or <= 0) or DARC_N3R1K1P1L1_ESTATE (the update would make x or u
  * non-finite): then x is left as it was and *u holds the plant input x's u-chain
  * says (0 when k = 0), and the next good sample continues from there. P is
  * not checked here: call darc_n3r1k1p1l1_check_params once before the first step. */
-int darc_n3r1k1p1l1_step(const darc_n3r1k1p1l1_params *P, double *x, double y, const double *yr,
-                         const double *q, double dt, double *u)
+int darc_n3r1k1p1l1_step(const darc_n3r1k1p1l1_params *P, const darc_n3r1k1p1l1_discrete *D,
+                         double *x, double y, const double *yr, const double *q, double *u)
 {
-    double dx[DARC_N3R1K1P1L1_NX], xn[DARC_N3R1K1P1L1_NX];
-    int i;
+    double dx[DARC_N3R1K1P1L1_NX];
 
-    if (!darc_n3r1k1p1l1_inputs_ok(y, yr, q, dt)) {
+    if (!darc_n3r1k1p1l1_inputs_ok(y, yr, q, D->ts)) {
         *u = darc_n3r1k1p1l1_hold(x);
         return DARC_N3R1K1P1L1_EINPUT;
     }
-    darc_n3r1k1p1l1_increment(P, x, y, yr, q, dt, dx, u);
-    for (i = 0; i < DARC_N3R1K1P1L1_NX; ++i) xn[i] = x[i] + dx[i];
-    darc_n3r1k1p1l1_clamp(P, xn, 0);
-    return darc_n3r1k1p1l1_accept(x, xn, u);
+    darc_n3r1k1p1l1_increment_exact(P, D, x, y, yr, q, dx, u);
+    return darc_n3r1k1p1l1_finish(P, x, 0, dx, u);
 }
 
 /* _step with compensated (Kahan) summation of the state update: xc holds
  * the low-order part x has lost (NX reals, zero before the first sample, owned by
- * the caller). Rounding of x's update by dt * (RK4 average) is biased when x moves
+ * the caller). Rounding of x's small update is biased when x moves
  * slowly, so in float it accumulates like a disturbance; with xc it does not. Build
  * without -ffast-math (it would optimise the compensation away). */
-int darc_n3r1k1p1l1_step_compensated(const darc_n3r1k1p1l1_params *P, double *x, double *xc,
-                                     double y, const double *yr, const double *q, double dt,
-                                     double *u)
+int darc_n3r1k1p1l1_step_compensated(const darc_n3r1k1p1l1_params *P,
+                                     const darc_n3r1k1p1l1_discrete *D, double *x, double *xc,
+                                     double y, const double *yr, const double *q, double *u)
 {
-    double dx[DARC_N3R1K1P1L1_NX], xn[DARC_N3R1K1P1L1_NX], xcn[DARC_N3R1K1P1L1_NX];
-    int i, status;
+    double dx[DARC_N3R1K1P1L1_NX];
+
+    if (!darc_n3r1k1p1l1_inputs_ok(y, yr, q, D->ts)) {
+        *u = darc_n3r1k1p1l1_hold(x);
+        return DARC_N3R1K1P1L1_EINPUT;
+    }
+    darc_n3r1k1p1l1_increment_exact(P, D, x, y, yr, q, dx, u);
+    return darc_n3r1k1p1l1_finish(P, x, xc, dx, u);
+}
+
+/* _step's guards and clamp around the former update: x advances by dt, one
+ * classical RK4 step of rhs (four evaluations) with y, yr, q held; for comparison. */
+int darc_n3r1k1p1l1_step_rk4(const darc_n3r1k1p1l1_params *P, double *x, double y, const double *yr,
+                             const double *q, double dt, double *u)
+{
+    double dx[DARC_N3R1K1P1L1_NX];
 
     if (!darc_n3r1k1p1l1_inputs_ok(y, yr, q, dt)) {
         *u = darc_n3r1k1p1l1_hold(x);
         return DARC_N3R1K1P1L1_EINPUT;
     }
     darc_n3r1k1p1l1_increment(P, x, y, yr, q, dt, dx, u);
-    for (i = 0; i < DARC_N3R1K1P1L1_NX; ++i) {
-        const double add = dx[i] + xc[i], sum = x[i] + add;
-        xcn[i] = add - (sum - x[i]); /* what the sum lost */
-        xn[i] = sum;
+    return darc_n3r1k1p1l1_finish(P, x, 0, dx, u);
+}
+
+/* _step_rk4 with _step_compensated's summation of the update. */
+int darc_n3r1k1p1l1_step_rk4_compensated(const darc_n3r1k1p1l1_params *P, double *x, double *xc,
+                                         double y, const double *yr, const double *q, double dt,
+                                         double *u)
+{
+    double dx[DARC_N3R1K1P1L1_NX];
+
+    if (!darc_n3r1k1p1l1_inputs_ok(y, yr, q, dt)) {
+        *u = darc_n3r1k1p1l1_hold(x);
+        return DARC_N3R1K1P1L1_EINPUT;
     }
-    darc_n3r1k1p1l1_clamp(P, xn, xcn);
-    status = darc_n3r1k1p1l1_accept(x, xn, u);
-    if (status == DARC_N3R1K1P1L1_OK)
-        for (i = 0; i < DARC_N3R1K1P1L1_NX; ++i) xc[i] = xcn[i];
-    return status;
+    darc_n3r1k1p1l1_increment(P, x, y, yr, q, dt, dx, u);
+    return darc_n3r1k1p1l1_finish(P, x, xc, dx, u);
 }

@@ -18,6 +18,7 @@ extern "C" {
 #define DARC_N3R1K1P1L1_NQ 1
 #define DARC_N3R1K1P1L1_NSTEPS 2
 #define DARC_N3R1K1P1L1_NTHETA 7
+#define DARC_N3R1K1P1L1_ND 36
 
 /* Offsets of the parts of the controller state x. */
 #define DARC_N3R1K1P1L1_X_ETA 0
@@ -44,6 +45,18 @@ typedef struct darc_n3r1k1p1l1_params {
     double r[2]; /* P[40:42]: r_1 .. r_N */
     double d_lambda[2]; /* P[42:44]: d_l .. d_0 of D(s) */
 } darc_n3r1k1p1l1_params;
+
+/* The discretization D for one sample period (contract.md, "The discretization D"): the flat
+ * vector darcgen.discretization computes from k_obs, d_lambda and Ts (the params header of a
+ * case holds it as DARC_N3R1K1P1L1_DISCRETE). */
+typedef struct darc_n3r1k1p1l1_discrete {
+    double ts; /* D[0:1]: the sample period T the matrices are for (internal time units) */
+    double a_eta[9]; /* D[1:10]: expm(A0 T) - I, row-major (eta and every Psi_j) */
+    double g_eta[3]; /* D[10:13]: int_0^T expm(A0 s) ds e_n (eta's input y) */
+    double g_psi[3]; /* D[13:16]: int_0^T expm(A0 s) ds F (Psi_j's input q_j) */
+    double a_lam[16]; /* D[16:32]: expm(M T) - I of [lambda; u-chain], row-major */
+    double g_lam[4]; /* D[32:36]: int_0^T expm(M s) ds b of [lambda; u-chain] (input u for k = 0, u^(k) else) */
+} darc_n3r1k1p1l1_discrete;
 
 /* Status codes of darc_n3r1k1p1l1_check_params and the step functions (contract.md). */
 #define DARC_N3R1K1P1L1_OK 0 /* valid P; a step taken */
@@ -75,25 +88,37 @@ void darc_n3r1k1p1l1_init_chain(const darc_n3r1k1p1l1_params *P, const double *x
 int darc_n3r1k1p1l1_check_params(const darc_n3r1k1p1l1_params *P);
 
 /* One sample: *u = the plant input for the coming interval (at the current x, y); then
- * x advances by dt (classical RK4 of rhs, y, yr, q held) and theta_hat is clamped
- * into [theta_min, theta_max] (a NaN entry to the box centre). The firmware's
- * sampling-interrupt entry point. Returns DARC_N3R1K1P1L1_OK, or DARC_N3R1K1P1L1_EINPUT (a non-finite
- * y, yr, q or dt, or dt <= 0) or DARC_N3R1K1P1L1_ESTATE (the update would make x or u
+ * x advances by D's sample period: the law evaluated once (rhs at x), the linear
+ * states (eta, lambda, Psi, u-chain) by D's exact update for y, q and the law held,
+ * theta_hat by Euler with its projected rate, then clamped into [theta_min,
+ * theta_max] (a NaN entry to the box centre). The firmware's sampling-interrupt
+ * entry point. Returns DARC_N3R1K1P1L1_OK, or DARC_N3R1K1P1L1_EINPUT (a non-finite y, yr or q, or a
+ * D->ts that is non-finite or <= 0) or DARC_N3R1K1P1L1_ESTATE (the update would make x or u
  * non-finite): then x is left as it was and *u holds the plant input x's u-chain
  * says (0 when k = 0), and the next good sample continues from there. P is
  * not checked here: call darc_n3r1k1p1l1_check_params once before the first step. */
-int darc_n3r1k1p1l1_step(const darc_n3r1k1p1l1_params *P, double *x, double y, const double *yr,
-                         const double *q, double dt, double *u);
+int darc_n3r1k1p1l1_step(const darc_n3r1k1p1l1_params *P, const darc_n3r1k1p1l1_discrete *D,
+                         double *x, double y, const double *yr, const double *q, double *u);
 
 /* _step with compensated (Kahan) summation of the state update: xc holds
  * the low-order part x has lost (NX reals, zero before the first sample, owned by
- * the caller). Rounding of x's update by dt * (RK4 average) is biased when x moves
+ * the caller). Rounding of x's small update is biased when x moves
  * slowly, so in float it accumulates like a disturbance; with xc it does not. Build
  * without -ffast-math (it would optimise the compensation away). */
 #define DARC_N3R1K1P1L1_HAS_STEP_COMPENSATED 1
-int darc_n3r1k1p1l1_step_compensated(const darc_n3r1k1p1l1_params *P, double *x, double *xc,
-                                     double y, const double *yr, const double *q, double dt,
-                                     double *u);
+int darc_n3r1k1p1l1_step_compensated(const darc_n3r1k1p1l1_params *P,
+                                     const darc_n3r1k1p1l1_discrete *D, double *x, double *xc,
+                                     double y, const double *yr, const double *q, double *u);
+
+/* _step's guards and clamp around the former update: x advances by dt, one
+ * classical RK4 step of rhs (four evaluations) with y, yr, q held; for comparison. */
+int darc_n3r1k1p1l1_step_rk4(const darc_n3r1k1p1l1_params *P, double *x, double y, const double *yr,
+                             const double *q, double dt, double *u);
+
+/* _step_rk4 with _step_compensated's summation of the update. */
+int darc_n3r1k1p1l1_step_rk4_compensated(const darc_n3r1k1p1l1_params *P, double *x, double *xc,
+                                         double y, const double *yr, const double *q, double dt,
+                                         double *u);
 
 #ifdef __cplusplus
 }
