@@ -24,11 +24,18 @@ from numpy.typing import ArrayLike
 from .exceptions import ParameterError
 from .shape import Shape
 
-__all__ = ["METHODS", "check_method", "discrete_slices", "discretization", "nd", "step_discretization"]
+__all__ = ["DEFAULT_METHOD", "METHODS", "check_method", "discrete_slices", "discretization", "nd",
+           "step_discretization"]
 
-#: Sampled-step methods: the exact update of the linear parts (default) or classical RK4 of
-#: the whole controller with y, yr, q held (the former step, kept for comparison).
+#: Sampled-step methods: the exact update of the linear parts (the C ``_step``) or classical
+#: RK4 of the whole controller with y, yr, q held (``_step_rk4``, the former step).
 METHODS = ("exact", "rk4")
+
+#: The method Python's simulations use unless told otherwise. "rk4": the gains of the shipped
+#: cases and of the VCM study were tuned for it, and with the exact step they lose the
+#: sampled loop's accuracy (method.md §11 gives the numbers); "exact" waits for gains tuned
+#: for it.
+DEFAULT_METHOD = "rk4"
 
 #: What each field of D holds (contract.md), in order.
 DISCRETE_DOCS = {

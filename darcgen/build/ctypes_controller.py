@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..discretization import check_method, step_discretization
+from ..discretization import DEFAULT_METHOD, check_method, step_discretization
 from ..emit.core import render_template
 from ..exceptions import CompilerError, ParameterError, ShapeError
 from ..shape import Shape
@@ -115,7 +115,7 @@ class HarnessInput:
     record_every: int = 1
     record_x: bool = False
     maxit: int = 50
-    method: str = "exact"
+    method: str = DEFAULT_METHOD
 
     @property
     def npts(self) -> int:
@@ -359,7 +359,7 @@ class CController:
         dt: float,
         out: np.ndarray | None = None,
         *,
-        method: str = "exact",
+        method: str = DEFAULT_METHOD,
     ) -> tuple[np.ndarray, float]:
         """``<name>_step`` (method ``"exact"``, with the discretization of P at dt) or
         ``<name>_step_rk4``: (x after one sample, plant input for the coming interval).

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..discretization import check_method, step_discretization
+from ..discretization import DEFAULT_METHOD, check_method, step_discretization
 from ..exceptions import ParameterError, ShapeError
 from ..shape import Shape
 
@@ -107,7 +107,7 @@ class NumpyController:
         P: ArrayLike,
         dt: float,
         *,
-        method: str = "exact",
+        method: str = DEFAULT_METHOD,
     ) -> tuple[np.ndarray, Any]:
         """One sample as ``<name>_step`` (method ``"exact"``, D = the discretization of P at
         dt, per batch column) or ``<name>_step_rk4`` does it (x is not modified). A dt the

@@ -22,6 +22,7 @@ from ..analysis.disturbances import Runout
 from ..analysis.families import box_member, perturb_full, theta_box
 from ..analysis.references import RestToRest, prefiltered_step
 from ..certificates import certify, validate
+from ..discretization import DEFAULT_METHOD
 from ..exceptions import CaseError, DarcgenError
 from ..plant import (
     canonical_coefficients,
@@ -133,7 +134,7 @@ class Simulation:
     seed: int
     family: str
     fraction: float
-    step_method: str = "exact"
+    step_method: str = DEFAULT_METHOD
 
     @property
     def step(self) -> float:

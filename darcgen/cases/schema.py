@@ -84,7 +84,7 @@ from typing import Any
 import numpy as np
 
 from ..analysis.disturbances import Runout
-from ..discretization import METHODS
+from ..discretization import DEFAULT_METHOD, METHODS
 from ..emit.core import check_name
 from ..exceptions import CaseError, DarcgenError
 from .model import BasisSpec, Case, Plant, Reference, Simulation
@@ -527,7 +527,7 @@ def _simulation(t: _Table) -> Simulation:
             raise t.error(key, f"gives {horizon / step:.3g} steps over the horizon; at most 1e7")
     return Simulation(
         horizon=horizon, dt=dt, ts=ts, mode=mode,
-        step_method=t.string("step_method", METHODS, "exact"),
+        step_method=t.string("step_method", METHODS, DEFAULT_METHOD),
         samples=_at_most(t, "samples", t.integer("samples", 100, low=1), 100_000),
         seed=t.integer("seed", 0),
         family=t.string("family", ("box", "modal"), "box"),

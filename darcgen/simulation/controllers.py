@@ -12,6 +12,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike
 
+from ..discretization import DEFAULT_METHOD
 from ..shape import Shape
 
 __all__ = ["Controller"]
@@ -54,5 +55,5 @@ class Controller(Protocol):
         P: ArrayLike,
         dt: float,
         *,
-        method: str = "exact",
+        method: str = DEFAULT_METHOD,
     ) -> tuple[np.ndarray, float]: ...

@@ -42,7 +42,7 @@ from ..build.ctypes_controller import (
     HarnessInput,
     HarnessRun,
 )
-from ..discretization import check_method
+from ..discretization import DEFAULT_METHOD, check_method
 from ..exceptions import ParameterError
 from .controllers import Controller
 from .signals import Signal, sample
@@ -382,7 +382,7 @@ def simulate(
     max_abs: float = 1e12,
     maxit: int = 50,
     engine: str = "auto",
-    step_method: str = "exact",
+    step_method: str = DEFAULT_METHOD,
 ) -> SimulationResult:
     r"""Simulate the closed loop of a SISO plant and a generated controller.
 

@@ -4,7 +4,7 @@
  * Units: ms, um, V.
  *
  * The sampling interrupt of a real drive would do exactly what one loop iteration does here:
- * read y, compute the reference, call vcm_k1_float_step_compensated (its xc keeps what float
+ * read y, compute the reference, call vcm_k1_float_step_rk4_compensated (its xc keeps what float
  * rounding takes from the state update), write u to the DAC. The plant is
  * simulated in double; the controller is all float (build with -Wdouble-promotion).
  *
@@ -81,8 +81,10 @@ int main(void)
         const double t = (double)j * VCM_DT_MS;
         const double y = plant_output(xp, (double)u);
         seek_reference(t, yr);
-        status = vcm_k1_float_step_compensated(&VCM_K1_FLOAT_PARAMS, &VCM_K1_FLOAT_DISCRETE, x, xc,
-                                               (float)y, yr, NULL, &u);
+        /* the case's step method, rk4 (its gains are tuned for it); the exact step would be
+         * vcm_k1_float_step_compensated(&VCM_K1_FLOAT_PARAMS, &VCM_K1_FLOAT_DISCRETE, ...) */
+        status = vcm_k1_float_step_rk4_compensated(&VCM_K1_FLOAT_PARAMS, x, xc, (float)y, yr, NULL,
+                                                   (float)VCM_DT_MS, &u);
         e = y - (double)yr[0];
         if (j % PRINT_EVERY == 0) printf("%8.3f %12.4f %12.5f %10.4f\n", t, y, e, (double)u);
         if (status != VCM_K1_FLOAT_OK || !isfinite(e)) { /* a drive would hold u and count it */

@@ -319,7 +319,8 @@ def step(x, y, yr, q, P, D):
     good = _inputs_ok(y, yr, q, ts)
     with numpy.errstate(all="ignore"):  # a refused sample's arithmetic may overflow; it is dropped
         xdot, u, _ = rhs(x, y, yr, q, P)
-        dx = numpy.zeros(numpy.broadcast_shapes(x.shape, xdot.shape, (NX,) + D.shape[1:]))
+        batch = D.shape[1:] if D.ndim > 1 else (1,) * (x.ndim - 1)  # D may carry the batch
+        dx = numpy.zeros(numpy.broadcast_shapes(x.shape, xdot.shape, (NX,) + batch))
         sl = STATE_SLICES
         g = DISCRETE_SLICES
         n = SHAPE["n"]
