@@ -64,8 +64,8 @@ def _numpy_ns(mod: types.ModuleType, P: np.ndarray, cases: list) -> tuple[float,
     return scalar * 1e9, batch * 1e9
 
 
-def _c_ns(files: dict[str, str], name: str, float_build: bool, P, cases, cc: str,
-          work: Path) -> float:  # fmt: skip
+def _c_ns(files: dict[str, str], name: str, float_build: bool, shape: Shape, P, cases,
+          cc: str, work: Path) -> float:  # fmt: skip
     flags = [*STRICT_FLAGS, "-O2", *(FLOAT_FLAGS if float_build else ())]
     c_files = {f: t for f, t in files.items() if f.endswith((".h", ".c"))}
     exe = build_driver(c_files, name, work / name, cc, flags, float_build)
@@ -92,8 +92,9 @@ def run() -> None:
             if cc is None:
                 c_double = c_float = "no cc"
             else:
-                c_double = f"{_c_ns(files, name, False, P, cases, cc, work):.0f} ns"
-                c_float = f"{_c_ns(float_files, f'{name}_f', True, P, cases, cc, work):.0f} ns"
+                c_double = f"{_c_ns(files, name, False, shape, P, cases, cc, work):.0f} ns"
+                single = _c_ns(float_files, f"{name}_f", True, shape, P, cases, cc, work)
+                c_float = f"{single:.0f} ns"
             if arm is None:
                 text = stack = "no arm-gcc"
             else:

@@ -5,8 +5,8 @@ cannot be loaded into a Python process without preloading its runtime, and a tim
 Python measures Python. The driver (``templates/c99/driver.c.jinja``) reads a parameter vector
 and a few cases from a text file and either prints every contract function's outputs or times
 ``<name>_rhs``, ``<name>_step`` or ``<name>_step_rk4``; it prints the status codes of
-``<name>_check_params`` and of each step, and reads non-finite numbers (``nan``, ``inf``) as such. The tests compare its output with the
-NumPy module; the benchmarks use its timing mode.
+``<name>_check_params`` and of each step, and reads non-finite numbers (``nan``, ``inf``) as
+such. The tests compare its output with the NumPy module; the benchmarks use its timing mode.
 """
 
 from __future__ import annotations
