@@ -33,7 +33,7 @@ def run() -> None:
     if missing:
         print(f"not installed: {', '.join(missing)}; nothing measured")
         return
-    print(f"{'(n,rho,k)':>10} {'target':>11} {'cycles':>8} {'static':>8} {'instr':>7} "
+    print(f"{'(n,rho,k)':>10} {'target':>11} {'rk4':>8} {'cycles':>8} {'static':>8} {'instr':>7} "
           f"{'.text':>8} {'stack':>7} {'used':>6} {'clock':>8} {'time':>8} "
           f"{'of 25 us':>9}")  # fmt: skip
     with tempfile.TemporaryDirectory(prefix="bench_footprint-") as tmp:
@@ -45,11 +45,14 @@ def run() -> None:
                                workdir=Path(tmp) / f"{name}_{target.name}")  # fmt: skip
                 seconds, used = fp.seconds(), fp.calls["step"].stack
                 dims = str((shape.n, shape.rho, shape.k))
-                print(f"{dims:>10} {target.name:>11} {fp.cycles_measured:8d} "
+                print(f"{dims:>10} {target.name:>11} {fp.calls['step_rk4'].cycles:8d} "
+                      f"{fp.cycles_measured:8d} "
                       f"{fp.cycles_static:8d} {fp.instructions_executed:7d} {fp.text:6d} B "
                       f"{fp.stack:5d} B {used:4d} B {target.clock_hz / 1e6:4.0f} MHz "
                       f"{seconds * 1e6:5.1f} us {seconds / SAMPLE:8.1%}")  # fmt: skip
-    print("cycles: one _step (4 RK4 stages) run in unicorn on sample_inputs, priced by the "
+    print("rk4: one _step_rk4 (4 RK4 stages, the former step), measured; cycles: one _step "
+          "(the exact step: rhs once, the linear states by D) run in unicorn on sample_inputs, "
+          "priced by the "
           "target's cycle model (darcgen/build/footprint.py: M4 from its TRM, M7 single-issue, "
           "no wait states); static: the same model over the disassembly along the call graph, "
           "loops once. -O2 -ffp-contract=off float build; stack: -fstack-usage frames along "

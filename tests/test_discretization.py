@@ -125,3 +125,38 @@ def test_unknown_step_method_is_refused():
     assert check_method("rk4") == "rk4"
     with pytest.raises(ParameterError, match="exact, rk4"):
         check_method("euler")
+
+
+def _case_with(tmp_path, method: str):
+    """vcm_firmware.toml (its sampled gains), 4 ms, with ``[simulation].step_method``."""
+    from darcgen.cases import CASES_DIR
+
+    text = (CASES_DIR / "vcm_firmware.toml").read_text()
+    text = text.replace('extends = "vcm.toml"', f'extends = "{CASES_DIR / "vcm.toml"}"')
+    text = text.replace("horizon = 0.020", "horizon = 0.004")
+    text = text.replace('mode = "sampled"', f'mode = "sampled"\nstep_method = "{method}"')
+    path = tmp_path / f"vcm_{method}.toml"
+    path.write_text(text)
+    return path
+
+
+def test_case_file_picks_the_step_method_and_rejects_an_unknown_one(tmp_path, capsys):
+    from darcgen.cases import load
+    from darcgen.cli.main import main
+
+    assert load(_case_with(tmp_path, "exact")).build().simulation().step_method == "exact"
+    assert load(_case_with(tmp_path, "rk4")).build().simulation().step_method == "rk4"
+    out = tmp_path / "out"
+    assert main(["simulate", str(_case_with(tmp_path, "euler")), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error:") and "step_method" in err[0]
+    assert "exact, rk4" in err[0] and not out.exists()
+
+
+def test_the_case_run_uses_its_step_method(tmp_path):
+    """Same case, the two methods: the runs differ (the exact step is not RK4), both stable."""
+    from darcgen.cases import load, runs
+
+    res = {m: runs.run(load(_case_with(tmp_path, m)).build()) for m in ("exact", "rk4")}
+    assert all(r.stable for r in res.values())
+    assert not np.allclose(res["exact"].u, res["rk4"].u)
