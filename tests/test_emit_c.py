@@ -45,7 +45,7 @@ def _compare(shape: Shape, ctl: CController, tol: float) -> None:
     for c in cases:
         want = reference(shape, c, P)
         xdot, u, z = ctl.rhs(c.x, c.y, c.yr, c.q, P)
-        x_next, u_step = ctl.step(c.x, c.y, c.yr, c.q, P, c.dt)
+        x_next, u_step = ctl.step(c.x, c.y, c.yr, c.q, P, c.dt, method="exact")
         x_rk4, u_rk4 = ctl.step(c.x, c.y, c.yr, c.q, P, c.dt, method="rk4")
         got = {"xdot": xdot, "u": [u], "z": z, "law": [ctl.law(c.x, c.y, c.yr, c.q, P)],
                "init_chain": ctl.init_chain(c.x, c.y, c.yr, c.q, P), "step_u": [u_step],

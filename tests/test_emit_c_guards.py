@@ -21,7 +21,7 @@ from emit_support import (
 
 from darcgen.build.driver import Case, run_cases
 from darcgen.certificates import validate
-from darcgen.discretization import discretization
+from darcgen.discretization import METHODS, discretization
 from darcgen.emit.c99_backend import FINITE_CODES
 from darcgen.exceptions import ParameterError
 from darcgen.shape import Shape
@@ -95,13 +95,14 @@ def test_check_params_agrees_with_validate_on_random_p(shape, float_build, requi
     assert seen == {"OK", "EOBS", "EBOX", "EBM", "EGAIN"}  # every rule was exercised
 
 
-def _step(ctl, shape: Shape, x: np.ndarray, y: float, yr, q, P, dt: float):
-    out, u = ctl.step(x, y, yr, q, P, dt)
+def _step(ctl, shape: Shape, x: np.ndarray, y: float, yr, q, P, dt: float, method: str):
+    out, u = ctl.step(x, y, yr, q, P, dt, method=method)
     return out, u, ctl.step_status
 
 
+@pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize("shape", SHAPES, ids=IDS)
-def test_a_refused_sample_equals_a_skipped_one(shape, requires_cc):
+def test_a_refused_sample_equals_a_skipped_one(shape, method, requires_cc):
     """x runs 12 samples; one of them NaN / inf / 1e154 (or a bad dt). The refused sample keeps
     x and holds u; the run then equals, bit for bit, the run that never had that sample."""
     ctl = c_controller(shape, requires_cc)
@@ -118,12 +119,12 @@ def test_a_refused_sample_equals_a_skipped_one(shape, requires_cc):
                 if not bad:
                     continue
                 x_bad, u_bad, status = _step(ctl, shape, x, bad.get("y", y), c.yr, c.q, P,
-                                             bad.get("dt", c.dt))  # fmt: skip
+                                             bad.get("dt", c.dt), method)  # fmt: skip
                 assert status == code[bad["want"]], bad
                 np.testing.assert_array_equal(x_bad, x)  # state unchanged
                 assert u_bad == (x[chain.start] if shape.k else 0.0)  # the held input
                 continue
-            x, _, status = _step(ctl, shape, x, y, c.yr, c.q, P, c.dt)
+            x, _, status = _step(ctl, shape, x, y, c.yr, c.q, P, c.dt, method)
             assert status == code["OK"]
             xs.append(x)
         return xs
@@ -159,7 +160,7 @@ def test_nan_in_xc_resets_theta_hat_to_the_box_centre(shape, requires_cc):
     assert status == code["OK"]
     centre = 0.5 * (P[ps["theta_min"].start] + P[ps["theta_max"].start])
     assert x[th.start] == centre and xc[th.start] == 0.0
-    x_plain, u_plain = ctl.step(c.x, c.y, c.yr, c.q, P, c.dt)
+    x_plain, u_plain = ctl.step(c.x, c.y, c.yr, c.q, P, c.dt, method="exact")
     keep = np.arange(shape.nx) != th.start
     np.testing.assert_array_equal(x[keep], x_plain[keep])
     assert u.value == u_plain

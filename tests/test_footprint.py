@@ -94,7 +94,7 @@ def test_emulated_calls_equal_the_host_float_build(shape, target, arm, requires_
     case = cases[0]
     host = c_controller(shape, requires_cc, float_build=True)
     fp = measured(shape, target)
-    x_next, u_step = host.step(case.x, case.y, case.yr, case.q, P, case.dt)
+    x_next, u_step = host.step(case.x, case.y, case.yr, case.q, P, case.dt, method="exact")
     x_rk4, u_rk4 = host.step(case.x, case.y, case.yr, case.q, P, case.dt, method="rk4")
     xdot, u, z = host.rhs(case.x, case.y, case.yr, case.q, P)
     law = host.law(case.x, case.y, case.yr, case.q, P)
