@@ -1614,6 +1614,12 @@ def _matvec(D, key, w):
     return numpy.einsum("ij...,j...->i...", a.reshape((len(w), len(w)) + a.shape[1:]), w)
 
 
+def _column(D, key, ndim):
+    """D's vector ``key`` shaped to multiply a batch of ``ndim - 1`` trailing axes."""
+    v = D[DISCRETE_SLICES[key]]
+    return v if D.ndim > 1 else v.reshape((-1,) + (1,) * (ndim - 1))
+
+
 def _finish(x, dx, u, P, good):
     """(x_next, u) of a sample: x + dx, theta_hat clamped (a NaN entry to the box centre); a
     refused column (not good, or a non-finite x_next or u) keeps x and holds u."""
@@ -1656,16 +1662,14 @@ def step(x, y, yr, q, P, D):
         xdot, u, _ = rhs(x, y, yr, q, P)
         batch = D.shape[1:] if D.ndim > 1 else (1,) * (x.ndim - 1)  # D may carry the batch
         dx = numpy.zeros(numpy.broadcast_shapes(x.shape, xdot.shape, (NX,) + batch))
-        sl = STATE_SLICES
-        g = DISCRETE_SLICES
-        n = SHAPE["n"]
-        dx[sl["eta"]] = _matvec(D, "a_eta", x[sl["eta"]]) + D[g["g_eta"]] * y
+        sl, n = STATE_SLICES, SHAPE["n"]
+        dx[sl["eta"]] = _matvec(D, "a_eta", x[sl["eta"]]) + _column(D, "g_eta", dx.ndim) * y
         for b in range(NQ):
             psi = slice(sl["psi"].start + n * b, sl["psi"].start + n * (b + 1))
-            dx[psi] = _matvec(D, "a_eta", x[psi]) + D[g["g_psi"]] * q[b]
+            dx[psi] = _matvec(D, "a_eta", x[psi]) + _column(D, "g_psi", dx.ndim) * q[b]
         lam = numpy.concatenate([x[sl["lambda"]], x[sl["u_chain"]]])
         drive = xdot[sl["u_chain"].stop - 1] if SHAPE["k"] else u
-        dlam = _matvec(D, "a_lam", lam) + D[g["g_lam"]] * drive
+        dlam = _matvec(D, "a_lam", lam) + _column(D, "g_lam", dx.ndim) * drive
         dx[sl["lambda"]] = dlam[:n]
         dx[sl["u_chain"]] = dlam[n:]
         dx[sl["theta_hat"]] = ts * xdot[sl["theta_hat"]]
