@@ -26,6 +26,7 @@ from darcgen.build.ctypes_controller import CController
 from darcgen.build.driver import (
     run_cases,
 )
+from darcgen.discretization import discrete_slices, nd
 from darcgen.shape import Shape
 
 ALL = [*SHAPES, DISTURBED]
@@ -111,9 +112,13 @@ def _api(name: str, T: str) -> list[str]:
         f"{T} {name}_law({common});",
         f"void {name}_init_chain({common}, {T} *x_out);",
         f"int {name}_check_params(const {name}_params *P);",
-        f"int {name}_step(const {name}_params *P, {T} *x, {T} y, const {T} *yr, const {T} *q, "
-        f"{T} dt, {T} *u);",
-        f"int {name}_step_compensated(const {name}_params *P, {T} *x, {T} *xc, {T} y, "
+        f"int {name}_step(const {name}_params *P, const {name}_discrete *D, {T} *x, {T} y, "
+        f"const {T} *yr, const {T} *q, {T} *u);",
+        f"int {name}_step_compensated(const {name}_params *P, const {name}_discrete *D, "
+        f"{T} *x, {T} *xc, {T} y, const {T} *yr, const {T} *q, {T} *u);",
+        f"int {name}_step_rk4(const {name}_params *P, {T} *x, {T} y, const {T} *yr, "
+        f"const {T} *q, {T} dt, {T} *u);",
+        f"int {name}_step_rk4_compensated(const {name}_params *P, {T} *x, {T} *xc, {T} y, "
         f"const {T} *yr, const {T} *q, {T} dt, {T} *u);",
     ]
 
@@ -127,14 +132,17 @@ def test_header_declares_exactly_the_contract_api(shape, float_build):
     flat = " ".join(header.split())
     for prototype in _api(name, T):
         assert prototype in flat, prototype
-    assert len(re.findall(rf"\b{name}_\w+\(", header)) == 6
+    assert len(re.findall(rf"\b{name}_\w+\(", header)) == 8
     sizes = {"NX": shape.nx, "NP": shape.np, "NYR": shape.nyr, "NQ": shape.nq,
-             "NSTEPS": shape.nsteps, "NTHETA": shape.ntheta}  # fmt: skip
+             "NSTEPS": shape.nsteps, "NTHETA": shape.ntheta, "ND": nd(shape)}  # fmt: skip
     for key, value in sizes.items():
         assert f"#define {NAME}_{key} {value}\n" in header
-    fields = re.findall(rf"^    {T} (\w+)(?:\[(\d+)\])?;", header, flags=re.M)
+    for struct, slices in (("params", shape.param_slices), ("discrete", discrete_slices(shape))):
+        body = re.search(rf"typedef struct {name}_{struct} {{\n(.*?)\n}}", header, re.S)
+        fields = re.findall(rf"^    {T} (\w+)(?:\[(\d+)\])?;", body.group(1), flags=re.M)
+        layout = [(key, sl.stop - sl.start) for key, sl in slices.items()]
+        assert [(f, int(n or 1)) for f, n in fields] == layout
     layout = [(key, sl.stop - sl.start) for key, sl in shape.param_slices.items()]
-    assert [(f, int(n or 1)) for f, n in fields] == layout
     assert ("d_lambda" in dict(layout)) == (shape.p > 0)
     assert f"#ifndef {NAME}_H\n#define {NAME}_H" in header
     assert 'extern "C" {' in header and "#include" not in header

@@ -28,6 +28,7 @@ STAGES: dict[str, int] = {
     "darcgen.shape": 1,
     "darcgen.plant": 1,
     "darcgen.reduction": 1,
+    "darcgen.discretization": 1,
     "darcgen.certificates": 2,
     "darcgen.symbolic": 3,
     "darcgen.design": 3,
