@@ -14,6 +14,7 @@ from darcgen.build.compiler import FLOAT_FLAGS, SANITIZE_FLAGS, STRICT_FLAGS
 from darcgen.build.ctypes_controller import CController
 from darcgen.build.driver import Case, build_driver, sample_inputs
 from darcgen.design import Design, derive
+from darcgen.discretization import discretization
 from darcgen.emit import render
 from darcgen.exceptions import CompilerError
 from darcgen.shape import Shape
@@ -68,16 +69,22 @@ def c_controller(shape: Shape, cc: str, float_build: bool = False) -> CControlle
                                     cc=cc, flags=flags, float_build=float_build, harness=False)
 
 
+#: Any ASan report (a leak too) aborts the sanitized driver, so the run fails.
+SANITIZE_ENV = {"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=1"}
+
+
 def reference(shape: Shape, case: Case, P: np.ndarray) -> dict[str, np.ndarray]:
     """Every contract function of the NumPy module at one case, keyed like the C driver's
-    output (xdot, u, z, law, init_chain, step_u, step_x)."""
+    output (xdot, u, z, law, init_chain, step_u, step_x, step_rk4_u, step_rk4_x)."""
     mod = module(shape)
     args = (case.x, case.y, case.yr, case.q, P)
     xdot, u, z = mod.rhs(*args)
-    x_next, u_step = mod.step(*args, case.dt)
+    x_next, u_step = mod.step(*args, discretization(shape, P, case.dt))
+    x_rk4, u_rk4 = mod.step_rk4(*args, case.dt)
     return {
         "xdot": xdot, "u": np.atleast_1d(u), "z": z, "law": np.atleast_1d(mod.law(*args)),
         "init_chain": mod.init_chain(*args), "step_u": np.atleast_1d(u_step), "step_x": x_next,
+        "step_rk4_u": np.atleast_1d(u_rk4), "step_rk4_x": x_rk4,
     }  # fmt: skip
 
 
@@ -96,10 +103,11 @@ def compare_with_numpy(shape: Shape, ctl: CController, tol: float) -> None:
     for c in cases:
         want = reference(shape, c, P)
         xdot, u, z = ctl.rhs(c.x, c.y, c.yr, c.q, P)
-        x_next, u_step = ctl.step(c.x, c.y, c.yr, c.q, P, c.dt)
+        x_next, u_step = ctl.step(c.x, c.y, c.yr, c.q, P, c.dt, method="exact")
+        x_rk4, u_rk4 = ctl.step(c.x, c.y, c.yr, c.q, P, c.dt, method="rk4")
         got = {"xdot": xdot, "u": [u], "z": z, "law": [ctl.law(c.x, c.y, c.yr, c.q, P)],
                "init_chain": ctl.init_chain(c.x, c.y, c.yr, c.q, P), "step_u": [u_step],
-               "step_x": x_next}  # fmt: skip
+               "step_x": x_next, "step_rk4_u": [u_rk4], "step_rk4_x": x_rk4}  # fmt: skip
         for key, value in want.items():
             err = relative_error(got[key], value)
             assert err <= tol, f"{key}: relative error {err:.2e} > {tol:.0e}"

@@ -10,6 +10,7 @@ import pytest
 from emit_support import (
     DISTURBED,
     IDS,
+    SANITIZE_ENV,
     SHAPES,
     c_controller,
     c_files,
@@ -25,6 +26,7 @@ from darcgen.build.ctypes_controller import CController
 from darcgen.build.driver import (
     run_cases,
 )
+from darcgen.discretization import discrete_slices, nd
 from darcgen.shape import Shape
 
 ALL = [*SHAPES, DISTURBED]
@@ -53,7 +55,7 @@ def test_sanitized_driver_runs_clean(shape, float_build, requires_cc, tmp_path):
     exe = sanitized_driver(c_files(shape, float_build), name_of(shape, float_build), tmp_path,
                            requires_cc, float_build)  # fmt: skip
     P, cases = inputs(shape)
-    results = run_cases(exe, P, cases, env={"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=1"})
+    results = run_cases(exe, shape, P, cases, env=SANITIZE_ENV)
     assert len(results) == len(cases)
     tol = 1e-4 if float_build else 1e-12
     eps = float(np.finfo(np.float32 if float_build else np.float64).eps)
@@ -87,9 +89,14 @@ def _api(name: str, T: str) -> list[str]:
         f"void {name}_rhs({common}, {T} *xdot, {T} *u, {T} *z);",
         f"{T} {name}_law({common});",
         f"void {name}_init_chain({common}, {T} *x_out);",
-        f"void {name}_step(const {name}_params *P, {T} *x, {T} y, const {T} *yr, const {T} *q, "
-        f"{T} dt, {T} *u);",
-        f"void {name}_step_compensated(const {name}_params *P, {T} *x, {T} *xc, {T} y, "
+        f"int {name}_check_params(const {name}_params *P);",
+        f"int {name}_step(const {name}_params *P, const {name}_discrete *D, {T} *x, {T} y, "
+        f"const {T} *yr, const {T} *q, {T} *u);",
+        f"int {name}_step_compensated(const {name}_params *P, const {name}_discrete *D, "
+        f"{T} *x, {T} *xc, {T} y, const {T} *yr, const {T} *q, {T} *u);",
+        f"int {name}_step_rk4(const {name}_params *P, {T} *x, {T} y, const {T} *yr, "
+        f"const {T} *q, {T} dt, {T} *u);",
+        f"int {name}_step_rk4_compensated(const {name}_params *P, {T} *x, {T} *xc, {T} y, "
         f"const {T} *yr, const {T} *q, {T} dt, {T} *u);",
     ]
 
@@ -103,14 +110,17 @@ def test_header_declares_exactly_the_contract_api(shape, float_build):
     flat = " ".join(header.split())
     for prototype in _api(name, T):
         assert prototype in flat, prototype
-    assert len(re.findall(rf"\b{name}_\w+\(", header)) == 5
+    assert len(re.findall(rf"\b{name}_\w+\(", header)) == 8
     sizes = {"NX": shape.nx, "NP": shape.np, "NYR": shape.nyr, "NQ": shape.nq,
-             "NSTEPS": shape.nsteps, "NTHETA": shape.ntheta}  # fmt: skip
+             "NSTEPS": shape.nsteps, "NTHETA": shape.ntheta, "ND": nd(shape)}  # fmt: skip
     for key, value in sizes.items():
         assert f"#define {NAME}_{key} {value}\n" in header
-    fields = re.findall(rf"^    {T} (\w+)(?:\[(\d+)\])?;", header, flags=re.M)
+    for struct, slices in (("params", shape.param_slices), ("discrete", discrete_slices(shape))):
+        body = re.search(rf"typedef struct {name}_{struct} {{\n(.*?)\n}}", header, re.S)
+        fields = re.findall(rf"^    {T} (\w+)(?:\[(\d+)\])?;", body.group(1), flags=re.M)
+        layout = [(key, sl.stop - sl.start) for key, sl in slices.items()]
+        assert [(f, int(n or 1)) for f, n in fields] == layout
     layout = [(key, sl.stop - sl.start) for key, sl in shape.param_slices.items()]
-    assert [(f, int(n or 1)) for f, n in fields] == layout
     assert ("d_lambda" in dict(layout)) == (shape.p > 0)
     assert f"#ifndef {NAME}_H\n#define {NAME}_H" in header
     assert 'extern "C" {' in header and "#include" not in header
@@ -123,23 +133,33 @@ def test_source_has_no_heap_globals_recursion_or_library_calls(float_build):
     source = c_files(shape, float_build)[f"{name}.c"]
     assert re.findall(r"#include .*", source) == [f'#include "{name}.h"']
     assert not re.search(r"\b(malloc|calloc|realloc|free|extern)\b", source)
-    # "static" only for the two file-local helpers of the step functions (no static data)
+    # "static" only for the file-local helpers of the step functions (no static data)
+    helpers = {"increment": "void", "increment_exact": "void", "finite": "int",
+               "inputs_ok": "int", "hold": "double" if not float_build else "float",
+               "clamp": "void", "accept": "int", "finish": "int"}  # fmt: skip
     statics = re.findall(r"\bstatic\b.*", source)
-    assert len(statics) == 2
-    assert all(re.match(rf"static void {name}_(increment|clamp)\(", line) for line in statics)
+    assert len(statics) == len(helpers)
+    found = {m.group(2): m.group(1) for line in statics
+             if (m := re.match(rf"static (\w+) {name}_(\w+)\(", line))}  # fmt: skip
+    assert found == helpers
     calls = re.findall(r"\b(\w+)\(", source)
-    functions = ("rhs", "law", "init_chain", "step", "step_compensated", "increment", "clamp")
+    functions = ("rhs", "law", "init_chain", "check_params", "step", "step_compensated",
+                 "step_rk4", "step_rk4_compensated", *helpers)
     allowed = {f"{name}_{fn}" for fn in functions} | {"sizeof"}
     assert set(calls) <= allowed  # pure arithmetic: no math library, no other functions
     body_of = dict(re.findall(r"\n\w[^\n]* (\w+)\([^{]*\{\n(.*?)\n\}", source, flags=re.S))
     assert all(fn not in body for fn, body in body_of.items())  # no recursion
     assert f"{name}_rhs(" in body_of[f"{name}_increment"]
+    assert body_of[f"{name}_increment_exact"].count(f"{name}_rhs(") == 1  # the law once
     for step in ("step", "step_compensated"):
+        assert f"{name}_increment_exact(" in body_of[f"{name}_{step}"]
+    for step in ("step_rk4", "step_rk4_compensated"):
         assert f"{name}_increment(" in body_of[f"{name}_{step}"]
     # arrays have constant sizes only (no VLA)
     declared = re.findall(r"^ +(?:float|double) ([^=;(]*);", source, flags=re.M)
     dims = {d for decl in declared for d in re.findall(r"\[(\w+)\]", decl)}
-    assert dims == {f"{name.upper()}_{key}" for key in ("NX", "NSTEPS")}
+    # (NX, NSTEPS, and n + k for [lambda; u-chain] of the exact step)
+    assert dims == {f"{name.upper()}_{key}" for key in ("NX", "NSTEPS")} | {str(shape.n + shape.k)}
 
 
 def test_float_build_has_no_double_anywhere():

@@ -22,6 +22,7 @@ from ..analysis.disturbances import Runout
 from ..analysis.families import box_member, perturb_full, theta_box
 from ..analysis.references import RestToRest, prefiltered_step
 from ..certificates import certify, validate
+from ..discretization import DEFAULT_METHOD
 from ..exceptions import CaseError, DarcgenError
 from ..plant import (
     canonical_coefficients,
@@ -136,6 +137,7 @@ class Simulation:
     family: str
     fraction: float
     pade_order: int = 3
+    step_method: str = DEFAULT_METHOD
 
     @property
     def step(self) -> float:
@@ -419,7 +421,7 @@ class Model:
         """Simulation times in internal units."""
         s, f = self.case.simulation, self.units.time_factor
         return Simulation(s.horizon * f, s.dt * f, s.ts * f, s.mode, s.samples, s.seed,
-                          s.family, s.fraction, s.pade_order)  # fmt: skip
+                          s.family, s.fraction, s.pade_order, s.step_method)  # fmt: skip
 
     @property
     def delay(self) -> float:

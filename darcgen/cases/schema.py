@@ -52,7 +52,8 @@ Tables and keys (``?`` marks optional keys; defaults in brackets)::
     [disturbance]? t_on, constant? [0], cos_terms? [[]], sin_terms? [[]] ([amplitude, cycles
                   per file time unit] pairs): an output (measurement) disturbance, runout-style
     [simulation]  horizon, dt (continuous RK4 step), ts? (sampling period), mode? ["sampled"
-                  with ts, else "continuous"], samples? [100], seed? [0],
+                  with ts, else "continuous"], step_method? ["rk4"] ("exact" | "rk4": the
+                  controller's sampled step, method.md §11), samples? [100], seed? [0],
                   family? ["box"] ("box" | "modal"), fraction? [0.1], pade_order? [3]
                   (continuous runs of a delayed plant)
     [firmware]?   target? ["cortex-m4f"] ("cortex-m4f" | "cortex-m7"), clock_hz? [the target's
@@ -97,6 +98,7 @@ import numpy as np
 from ..analysis.disturbances import Runout
 from ..analysis.references import MAX_PREFILTER_ORDER
 from ..build.footprint import TARGETS
+from ..discretization import DEFAULT_METHOD, METHODS
 from ..emit.core import check_name
 from ..exceptions import CaseError, DarcgenError
 from ..simulation.engine import MAX_STEPS
@@ -123,8 +125,8 @@ _SCHEMA: dict[str, set[str]] = {
               "d", "r"},  # fmt: skip
     "reference": {"kind", "height", "time", "at", "prefilter_order", "bandwidth"},
     "disturbance": {"t_on", "constant", "cos_terms", "sin_terms"},
-    "simulation": {"horizon", "dt", "ts", "mode", "samples", "seed", "family", "fraction",
-                   "pade_order"},  # fmt: skip
+    "simulation": {"horizon", "dt", "ts", "mode", "step_method", "samples", "seed", "family",
+                   "fraction", "pade_order"},  # fmt: skip
     "firmware": {"target", "clock_hz", "budget"},
 }
 _REQUIRED = ("units", "plant", "design", "box", "gains", "reference", "simulation")
@@ -702,6 +704,7 @@ def _simulation(t: _Table) -> Simulation:
                                f"MAX_STEPS = {MAX_STEPS:.0e}")  # fmt: skip
     return Simulation(
         horizon=horizon, dt=dt, ts=ts, mode=mode,
+        step_method=t.string("step_method", METHODS, DEFAULT_METHOD),
         samples=t.integer("samples", 100, low=1, high=MAX_SAMPLES),
         seed=t.integer("seed", 0),
         family=t.string("family", ("box", "modal"), "box"),

@@ -12,6 +12,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike
 
+from ..discretization import DEFAULT_METHOD
 from ..shape import Shape
 
 __all__ = ["Controller"]
@@ -46,5 +47,13 @@ class Controller(Protocol):
     ) -> np.ndarray: ...
 
     def step(
-        self, x: ArrayLike, y: float, yr: ArrayLike, q: ArrayLike | None, P: ArrayLike, dt: float
+        self,
+        x: ArrayLike,
+        y: float,
+        yr: ArrayLike,
+        q: ArrayLike | None,
+        P: ArrayLike,
+        dt: float,
+        *,
+        method: str = DEFAULT_METHOD,
     ) -> tuple[np.ndarray, float]: ...

@@ -42,6 +42,7 @@ from ..build.ctypes_controller import (
     HarnessInput,
     HarnessRun,
 )
+from ..discretization import DEFAULT_METHOD, check_method
 from ..exceptions import ParameterError
 from ..plant import from_zpk
 from .controllers import Controller
@@ -370,7 +371,7 @@ def _run_python(ctl: Controller, spec: HarnessInput) -> HarnessRun:
             _, u, z = ctl.rhs(x, y, yr[:, j], q_at(j), P)
             x_next = x
             if j < spec.steps:
-                x_next, u = ctl.step(x, y, yr[:, j], q_at(j), P, spec.dt)
+                x_next, u = ctl.step(x, y, yr[:, j], q_at(j), P, spec.dt, method=spec.method)
             u = float(u)
             if not accepted(j, y, u, z, x):
                 status = STATUS_DIVERGED
@@ -469,6 +470,7 @@ def simulate(
     engine: str = "auto",
     delay: float = 0.0,
     pade_order: int = 3,
+    step_method: str = DEFAULT_METHOD,
 ) -> SimulationResult:
     r"""Simulate the closed loop of a SISO plant and a generated controller.
 
@@ -564,6 +566,7 @@ def simulate(
         raise ParameterError(f"mode must be one of {MODES}, got {mode!r}")
     if engine not in ENGINES:
         raise ParameterError(f"engine must be one of {ENGINES}, got {engine!r}")
+    check_method(step_method)
     if not isinstance(controller, Controller):
         raise ParameterError(f"{type(controller).__name__} does not implement the Controller API")
     if not (np.isfinite(dt) and dt > 0 and np.isfinite(t_final) and t_final >= 0):
@@ -635,6 +638,7 @@ def simulate(
         mode=mode, P=P, x0=x_start, xp0=xp0, a=a, b=b, c=c, d=d, dt=float(dt), steps=steps,
         yr=yr, q=q, w=w, u_prev=float(u_prev), max_abs=float(max_abs),
         record_every=int(record_every), record_x=bool(record_x), maxit=int(maxit),
+        method=step_method,
     )  # fmt: skip
     if status != STATUS_OK:
         run = HarnessRun(status, 0, np.zeros(0), np.zeros(0), np.zeros((s.nsteps, 0)),
