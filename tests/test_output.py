@@ -5,7 +5,10 @@ from __future__ import annotations
 
 import os
 
+import pytest
+
 from darcgen.emit import output
+from darcgen.exceptions import OutputError
 
 
 def test_write_tree_writes_text_and_bytes(tmp_path):
@@ -15,3 +18,12 @@ def test_write_tree_writes_text_and_bytes(tmp_path):
     assert (out / "b.png").read_bytes() == b"\x89PNG\r\n"
     output.write_tree({"a.txt": "z\n"}, out, ["a.txt", "b.png"])  # replaced as a whole
     assert sorted(os.listdir(out)) == ["a.txt"]
+
+
+@pytest.mark.parametrize("fname", ["../escape.txt", "a/b.txt", "..", ".", "", "nul\0.txt",
+                                   "/abs.txt"])  # fmt: skip
+def test_a_name_with_a_directory_part_is_refused_and_nothing_is_written(tmp_path, fname):
+    out = tmp_path / "out"
+    with pytest.raises(OutputError, match="plain name"):
+        output.write_tree({"ok.txt": "x", fname: "y"}, out)
+    assert sorted(p.name for p in tmp_path.iterdir()) == []

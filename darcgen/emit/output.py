@@ -67,6 +67,10 @@ def write_tree(files: Mapping[str, str | bytes], out: str | os.PathLike[str],
     OutputError
         ``out`` is a file, holds foreign files, or cannot be written.
     """
+    for fname in files:
+        if not _plain_name(fname):
+            raise OutputError(f"cannot write {fname!r}: a file name must be a plain name (no "
+                              "directory part, '.', '..' or NUL); pass the directory as out")
     target = Path(os.path.realpath(out)) if os.path.islink(out) else Path(out).absolute()
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
@@ -95,6 +99,12 @@ def check_writable(out: str | os.PathLike[str], owned: Iterable[str]) -> None:
     if not parent.is_dir() or not os.access(parent, os.W_OK | os.X_OK):
         raise OutputError(f"cannot write to {out}: {parent} is not a writable directory; "
                           "choose another --out")  # fmt: skip
+
+
+def _plain_name(fname: object) -> bool:
+    """A name that stays inside the staging directory: one path component, not . or .."""
+    return (isinstance(fname, str) and fname not in ("", ".", "..") and "\0" not in fname
+            and os.sep not in fname and (os.altsep or os.sep) not in fname)
 
 
 def _transaction(files: Mapping[str, str | bytes], target: Path, owned: set[str]) -> None:
