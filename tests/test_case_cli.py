@@ -139,3 +139,21 @@ def test_montecarlo_bad_arguments(tmp_path: Path, capsys, args: list[str]) -> No
     assert main(["montecarlo", write(tmp_path, BASE), *args]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("command", ["design", "simulate", "montecarlo"])
+def test_every_case_command_refuses_a_design_over_the_cost_limits_before_work(
+        tmp_path: Path, capsys, monkeypatch, command: str) -> None:  # fmt: skip
+    """The cost limit holds for a case file's shape as for the shape flags; --force lifts it."""
+    import darcgen.shape
+
+    monkeypatch.setattr(darcgen.shape, "MAX_SECONDS", 0.0)
+    out = tmp_path / "out"
+    case = write(tmp_path, BASE)
+    assert main([command, case, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error:") and "--force" in err[0]
+    assert not out.exists()
+    if command == "design":
+        assert main([command, case, "--out", str(out), "--force"]) == 0
+        assert out.is_dir()

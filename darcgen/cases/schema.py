@@ -476,7 +476,8 @@ def _units(t: _Table) -> Units:
             raise t.error(f"internal_{key}", f"{value!r} measures {table[value][0]}, but "
                           f"{key} {file_unit!r} measures {table[file_unit][0]}")
         internal.append(value)
-    return Units(time, output, inp, *internal, defined=tuple(defined.items()))
+    return Units(time, output, inp, internal[0], internal[1], internal[2],
+                 defined=tuple(defined.items()))
 
 
 def _defined(t: _Table) -> dict[str, tuple[str, float]]:

@@ -7,7 +7,7 @@ import argparse
 from collections.abc import Callable, Mapping
 from pathlib import Path
 
-from ..cases import Model
+from ..cases import Model, load
 from ..cases.runs import METRICS
 from .shape_flags import add_force_flag
 
@@ -32,13 +32,12 @@ def bounded(low: int, high: int | None = None) -> Callable[[str], int]:
 
 
 def add_case_flags(parser: argparse.ArgumentParser, samples: bool = False,
-                   float_check: bool = False, force: bool = False) -> None:  # fmt: skip
-    """CASE and --out; --float for the commands that run, --samples/--jobs for the Monte Carlo,
-    --force for the one that generates code."""
+                   float_check: bool = False) -> None:  # fmt: skip
+    """CASE, --out and --force (every case command derives its design); --float for the
+    commands that run, --samples/--jobs for the Monte Carlo."""
     parser.add_argument("case", metavar="CASE", help="case file (TOML; see darcgen.cases)")
     parser.add_argument("--out", metavar="DIR", help="output directory, replaced as a whole")
-    if force:
-        add_force_flag(parser)
+    add_force_flag(parser)
     if float_check:
         parser.add_argument("--float", dest="float_build", action="store_true",
                             help="also run the float C build (needs a C compiler) and compare")
@@ -47,6 +46,14 @@ def add_case_flags(parser: argparse.ArgumentParser, samples: bool = False,
                             help="number of plants (default [simulation].samples)")
         parser.add_argument("--jobs", type=int, metavar="J",
                             help="worker processes (default min(2, CPUs))")
+
+
+def load_model(options: argparse.Namespace) -> Model:
+    """The case file's model, its design shape refused before any derivation when its predicted
+    cost exceeds the limits and --force is not given (Shape.check_cost)."""
+    model = load(options.case).build()
+    model.shape.check_cost(options.force)
+    return model
 
 
 def out_dir(options: argparse.Namespace, model: Model, suffix: str) -> Path:

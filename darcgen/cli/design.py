@@ -8,19 +8,17 @@ from __future__ import annotations
 
 import argparse
 
-from ..cases import load
 from ..cases.design import design_files, design_names
 from ..emit.output import write_tree
-from .common import add_case_flags, describe, out_dir
+from .common import add_case_flags, describe, load_model, out_dir
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    add_case_flags(parser, force=True)
+    add_case_flags(parser)
 
 
 def run(options: argparse.Namespace) -> int:
-    model = load(options.case).build()
-    model.shape.check_cost(options.force)
+    model = load_model(options)
     report = model.report()
     files = design_files(model, report)
     out = out_dir(options, model, "")

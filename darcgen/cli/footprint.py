@@ -47,11 +47,11 @@ def run(options: argparse.Namespace) -> int:
 
 
 def _run_case(options: argparse.Namespace) -> int:
-    from ..cases import load
+    from .common import load_model
 
     if options.order is not None or options.rel_degree is not None:
         raise UsageError("give a case file or the shape flags, not both")
-    model = load(options.case).build()
+    model = load_model(options)
     firmware = model.case.firmware
     target = options.target or (firmware.target if firmware else "cortex-m4f")
     if firmware is not None and target != firmware.target:

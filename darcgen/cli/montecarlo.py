@@ -6,7 +6,6 @@ import argparse
 import json
 import os
 
-from ..cases import load
 from ..cases.runs import montecarlo
 from ..emit.output import check_writable, write_tree
 from ..exceptions import UsageError
@@ -14,7 +13,7 @@ from . import common
 
 
 def run(options: argparse.Namespace) -> int:
-    model = load(options.case).build()
+    model = common.load_model(options)
     total = model.case.simulation.samples if options.samples is None else options.samples
     if total < 1 or total > 100_000:
         raise UsageError(f"--samples must be in 1..100000, got {total}")

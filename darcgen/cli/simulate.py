@@ -8,7 +8,7 @@ import io
 import json
 from typing import Any
 
-from ..cases import Model, load, runs
+from ..cases import Model, runs
 from ..emit.output import check_writable, write_tree
 from ..simulation import SimulationResult
 from . import common
@@ -40,7 +40,7 @@ def _plot_png(model: Model, res: SimulationResult) -> bytes:
 
 
 def run(options: argparse.Namespace) -> int:
-    model = load(options.case).build()
+    model = common.load_model(options)
     name = model.case.name
     out = common.out_dir(options, model, "_simulation")
     owned = [f"{name}_simulation.json", f"{name}_simulation.png"]

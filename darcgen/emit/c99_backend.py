@@ -172,7 +172,7 @@ def split(program: Program, printed: PrintedProgram, limit: int) -> tuple[list[P
     for c, (start, stop) in enumerate(bounds):
         free = set().union(*(e.free_symbols for e in exprs[start:stop]),
                            *(e.free_symbols for e in outputs if c == len(bounds) - 1))
-        reads.append(sorted((s for s in free if defined.get(s, c) < c), key=position.get))
+        reads.append(sorted((s for s in free if defined.get(s, c) < c), key=position.__getitem__))
         groups.append({program.leaves[s].group for s in free if s in program.leaves})
     last_read = {s: c for c, symbols in enumerate(reads) for s in symbols}
     slot: dict[sympy.Symbol, int] = {}
