@@ -1,10 +1,16 @@
-"""Model reduction: balanced realization, balanced truncation, optimal Hankel-norm approximation.
+"""Model reduction: balanced realization, balanced truncation, optimal Hankel-norm approximation,
+and the additive split that lets a plant with poles on or right of the imaginary axis be reduced.
 
 The second stage of the pipeline (plant -> reduction -> design). The seed paper reduces its
 12th-order VCM to 4th order by Glover's optimal Hankel-norm approximation before designing the
 controller; a backstepping design of order 12 would be both huge and non-minimum phase.
 python-control's own reducers need slycot, which darcgen does not require, so this module
 implements them on numpy/scipy alone, for python-control StateSpace objects (MIMO-safe).
+
+Plants with a rigid body (1/s^2), an integrator or an unstable pole have no Gramians. Their
+reduction (:func:`reduction`) splits them additively, ``G = G_u + G_s``, keeps ``G_u`` (the poles
+on or right of the imaginary axis) exactly and reduces the stable ``G_s``, whose error bound is
+the one reported: ``||G - G_r||_inf = ||G_s - G_s,r||_inf <= bound``.
 
 Numerical care. Real plants are badly scaled (the VCM's poles span 90 to 6.7e4 rad/s), and a
 Gramian computed in the user's units can lose most of its digits. Every routine here therefore
@@ -25,6 +31,7 @@ Control Letters 14, 1990.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Literal
 
@@ -40,6 +47,8 @@ if TYPE_CHECKING:
     import control
 
 __all__ = [
+    "Reduction",
+    "additive_split",
     "balanced_realization",
     "balanced_truncation",
     "hankel_norm",
@@ -47,6 +56,7 @@ __all__ = [
     "hankel_singular_values",
     "hinf_norm",
     "reduce",
+    "reduction",
 ]
 
 Array = NDArray[np.float64]
@@ -59,6 +69,11 @@ HSV_RTOL = 1e-12
 #: Two Hankel singular values closer than this (relative) are treated as one repeated value.
 #: Glover's formulas divide by sigma_i^2 - sigma_{k+1}^2, so near-equal values must be grouped.
 MULTIPLICITY_RTOL = 1e-8
+
+#: A pole is split off as stable when its real part is below ``-SPLIT_RTOL * rho(A)``. A double
+#: integrator in other coordinates has eigenvalues of about ``sqrt(eps) rho(A)`` either side of
+#: 0, so the margin must be far above that; a stable pole inside it is merely kept exactly.
+SPLIT_RTOL = 1e-6
 
 
 # -- input checking and internal scaling -------------------------------------------------------
@@ -309,12 +324,29 @@ def balanced_truncation(sys: Any, order: int) -> control.StateSpace:
         Invalid order, unstable model, or an order inside a repeated HSV.
     """
     sc = _scaled(sys, "balanced_truncation")
-    order = _check_order(order, sc.a.shape[0], "balanced_truncation")
+    return _truncate(sc, _check_order(order, sc.a.shape[0], "balanced_truncation"))[0]
+
+
+def _distinct_sum(hsv: Array) -> float:
+    """Sum of the values of ``hsv`` (descending), a repeated value counted once."""
+    total, last = 0.0, None
+    for sigma in map(float, hsv):
+        if last is None or last - sigma > MULTIPLICITY_RTOL * last:
+            total += sigma
+        last = sigma
+    return total
+
+
+def _truncate(sc: _Scaled, order: int) -> tuple[control.StateSpace, float]:
+    """Balanced truncation of a scaled model to ``order >= 0`` states, and its bound
+    ``2 (sigma_{r+1} + ... + sigma_n)`` on ``||G - G_r||_inf`` (distinct values once)."""
     a, b, c, s = _balance(sc, HSV_RTOL)
-    if order >= a.shape[0]:  # the minimal part is already small enough: exact
-        return sc.back(a, b, c, sc.d)
-    _split_order(s[: a.shape[0]], order, "balanced_truncation")
-    return sc.back(a[:order, :order], b[:order], c[:, :order], sc.d)
+    nmin = a.shape[0]
+    if order >= nmin:  # the minimal part is already small enough: exact up to the dropped HSVs
+        return sc.back(a, b, c, sc.d), 2.0 * _distinct_sum(s[nmin:])
+    _split_order(s[:nmin], order, "balanced_truncation")
+    return (sc.back(a[:order, :order], b[:order], c[:, :order], sc.d),
+            2.0 * _distinct_sum(s[order:]))  # fmt: skip
 
 
 def _glover(
@@ -364,27 +396,42 @@ def _glover(
     return a_hat, b_hat[:, :m], c_hat[:p], d_hat[:p, :m], sigma
 
 
-def _stable_part(a: Array, b: Array, c: Array, expect: int) -> tuple[Array, Array, Array]:
-    """Stable part of ``(a, b, c)`` by an ordered real Schur form and a Sylvester solve.
+def _split(
+    a: Array, b: Array, c: Array, first: Callable[[float, float], bool]
+) -> tuple[tuple[Array, Array, Array], tuple[Array, Array, Array]]:
+    """``(a, b, c)`` as two decoupled subsystems, by an ordered real Schur form and a Sylvester
+    solve; the eigenvalues for which ``first(re, im)`` holds go to the first.
 
-    ``Z^T a Z = [[T11, T12], [0, T22]]`` with the stable eigenvalues in ``T11``; the
-    similarity ``[[I, X], [0, I]]`` with ``T11 X - X T22 = -T12`` removes ``T12``, which
-    splits the transfer function exactly into stable plus antistable parts (the Sylvester
-    equation is uniquely solvable since the two spectra are disjoint).
+    ``Z^T a Z = [[T11, T12], [0, T22]]``; the similarity ``[[I, X], [0, I]]`` with
+    ``T11 X - X T22 = -T12`` removes ``T12``, which splits the transfer function exactly into
+    the sum of the two parts (the Sylvester equation is uniquely solvable since the two spectra
+    are disjoint).
     """
-    t, z, sdim = scipy.linalg.schur(a, output="real", sort="lhp")
-    if sdim != expect:
-        raise ParameterError(
-            f"hankel_norm_approx: the all-pass dilation has {sdim} stable poles, expected "
-            f"{expect}; the Hankel singular values are too close to separate numerically"
-        )
+    n = a.shape[0]
+    if n == 0:
+        return (a, b, c), (a, b, c)
+    t, z, sdim = scipy.linalg.schur(a, output="real", sort=first)
     bz = z.T @ b
     cz = c @ z
-    if sdim == a.shape[0]:
-        return t, bz, cz
     t11, t12, t22 = t[:sdim, :sdim], t[:sdim, sdim:], t[sdim:, sdim:]
+    if sdim in (0, n):
+        return (t11, bz[:sdim], cz[:, :sdim]), (t22, bz[sdim:], cz[:, sdim:])
     x = scipy.linalg.solve_sylvester(t11, -t22, -t12)
-    return t11, bz[:sdim] - x @ bz[sdim:], cz[:, :sdim]
+    first_part = (t11, bz[:sdim] - x @ bz[sdim:], cz[:, :sdim])
+    return first_part, (t22, bz[sdim:], cz[:, sdim:] + cz[:, :sdim] @ x)
+
+
+def _stable_part(a: Array, b: Array, c: Array, expect: int) -> tuple[Array, Array, Array]:
+    """Stable part of Glover's all-pass dilation (see :func:`_split`), which must have
+    ``expect`` states."""
+    stable, _ = _split(a, b, c, lambda re, im: re < 0.0)
+    if stable[0].shape[0] != expect:
+        raise ParameterError(
+            f"hankel_norm_approx: the all-pass dilation has {stable[0].shape[0]} stable poles, "
+            f"expected {expect}; the Hankel singular values are too close to separate "
+            "numerically"
+        )
+    return stable
 
 
 def hankel_norm_approx(
@@ -442,15 +489,25 @@ def hankel_norm_approx(
             f"hankel_norm_approx: feedthrough must be 'optimal' or 'none', got {feedthrough!r}"
         )
     sc = _scaled(sys, "hankel_norm_approx")
-    order = _check_order(order, sc.a.shape[0], "hankel_norm_approx")
+    return _hankel(sc, _check_order(order, sc.a.shape[0], "hankel_norm_approx"), feedthrough)[0]
+
+
+def _hankel(sc: _Scaled, order: int, feedthrough: str) -> tuple[control.StateSpace, float]:
+    """:func:`hankel_norm_approx` of a scaled model to ``order >= 0`` states, and the bound
+    ``sigma_{k+1} + 2 (sigma_{k+r+1} + ... + sigma_n) + ||D_k - D_r||`` on
+    ``||G - G_r||_inf``, ``D_r`` the feedthrough returned (Glover's ``D_k``, or 0)."""
     a, b, c, s = _balance(sc, HSV_RTOL)
     nmin = a.shape[0]
     if order >= nmin:
         d = sc.d if feedthrough == "optimal" else np.zeros_like(sc.d)
-        return sc.back(a, b, c, d)
-    a_hat, b_hat, c_hat, d_hat, _ = _glover(a, b, c, sc.d, s[:nmin], order)
+        return sc.back(a, b, c, d), 2.0 * _distinct_sum(s[nmin:]) + _norm2(sc.d - d)
+    a_hat, b_hat, c_hat, d_hat, sigma = _glover(a, b, c, sc.d, s[:nmin], order)
+    r = _split_order(s[:nmin], order, "hankel_norm_approx")[1]
     a_k, b_k, c_k = _stable_part(a_hat, b_hat, c_hat, order)
     d_k = d_hat if feedthrough == "optimal" else np.zeros_like(d_hat)
+    bound = sigma + 2.0 * _distinct_sum(s[order + r :]) + _norm2(d_hat - d_k)
+    if order == 0:
+        return sc.back(a_k, b_k, c_k, d_k), bound
     # Re-balance the result (still in internal units, where it is well scaled): Schur
     # coordinates are orthogonal but not balanced, and balanced ones are what later stages want.
     try:
@@ -458,23 +515,97 @@ def hankel_norm_approx(
     except (ParameterError, np.linalg.LinAlgError):  # pragma: no cover - degenerate result
         a_b = np.zeros((0, 0))
     if a_b.shape[0] != order:  # pragma: no cover - numerically non-minimal: keep Schur form
-        return sc.back(a_k, b_k, c_k, d_k)
-    return sc.back(a_b, b_b, c_b, d_k)
+        return sc.back(a_k, b_k, c_k, d_k), bound
+    return sc.back(a_b, b_b, c_b, d_k), bound
 
 
-def reduce(
-    sys: Any, order: int, method: str = "hankel", **options: Any
-) -> control.StateSpace:
-    """Reduce a stable model to ``order`` states.
+def _norm2(m: Array) -> float:
+    return float(np.linalg.norm(m, 2)) if m.size else 0.0
 
-    A single entry point so that case files and the CLI name the method as a string.
+
+@dataclass(frozen=True)
+class Reduction:
+    """A reduced model ``G_r = G_u + G_s,r`` and what it is made of.
+
+    Attributes
+    ----------
+    model : control.StateSpace
+        ``G_r``: the kept part's states first, then the reduced stable part's.
+    unstable : control.StateSpace
+        ``G_u``, the poles on or right of the imaginary axis (rigid body, integrators, unstable
+        poles), strictly proper, kept exactly; zero states for a stable model.
+    stable, stable_reduced : control.StateSpace
+        ``G_s`` (with the feedthrough) and its reduction ``G_s,r``.
+    bound : float
+        ``||G_s - G_s,r||_inf <= bound`` (method.md §16), which is also ``||G - G_r||_inf``'s.
+    hsv : numpy.ndarray
+        The Hankel singular values of ``G_s``.
+    """
+
+    model: control.StateSpace
+    unstable: control.StateSpace
+    stable: control.StateSpace
+    stable_reduced: control.StateSpace
+    bound: float
+    hsv: Array
+
+
+def additive_split(sys: Any) -> tuple[control.StateSpace, control.StateSpace]:
+    """``G = G_u + G_s``: the poles on or right of the imaginary axis, and the stable rest.
+
+    A pole counts as stable when its real part is below ``-SPLIT_RTOL rho(A)``, so a double
+    integrator in any coordinates stays whole in ``G_u``. ``G_u`` is strictly proper; ``G_s``
+    has the feedthrough. The state is balanced by exact powers of two first.
 
     Parameters
     ----------
     sys : control.StateSpace or control.TransferFunction
-        Continuous-time, asymptotically stable, order ``n``.
+        Continuous-time.
+
+    Returns
+    -------
+    unstable, stable : control.StateSpace
+        Either may have zero states.
+
+    Raises
+    ------
+    ParameterError
+        If ``sys`` is discrete-time or its matrices are not finite.
+
+    Examples
+    --------
+    >>> g_u, g_s = additive_split(control.tf([1.0], [1.0, 1.0, 0.0]))  # 1/s - 1/(s + 1)
+    >>> g_u.nstates, g_s.nstates
+    (1, 1)
+    """
+    import control
+
+    ss = as_statespace(sys, "additive_split")
+    a, b, c, d = (np.asarray(m, dtype=float) for m in (ss.A, ss.B, ss.C, ss.D))
+    if not all(np.all(np.isfinite(m)) for m in (a, b, c, d)):
+        raise ParameterError("additive_split: the model's matrices must be finite")
+    if a.shape[0] == 0:
+        return control.ss(a, b, c, np.zeros_like(d)), control.ss(a, b, c, d)
+    _, (scale, _) = scipy.linalg.matrix_balance(a, permute=False, separate=True)
+    a, b, c = (a * scale[None, :]) / scale[:, None], b / scale[:, None], c * scale[None, :]
+    limit = -SPLIT_RTOL * float(np.max(np.abs(np.linalg.eigvals(a))))
+    (a_u, b_u, c_u), (a_s, b_s, c_s) = _split(a, b, c, lambda re, im: re >= limit)
+    return control.ss(a_u, b_u, c_u, np.zeros_like(d)), control.ss(a_s, b_s, c_s, d)
+
+
+def reduction(sys: Any, order: int, method: str = "hankel", **options: Any) -> Reduction:
+    """Reduce a model to ``order`` states, keeping its poles on or right of the axis exactly.
+
+    A stable model is reduced as it is. Otherwise :func:`additive_split` gives
+    ``G = G_u + G_s``; ``G_u`` (``n_u`` states) is kept and ``G_s`` reduced to
+    ``order - n_u`` states (to its feedthrough alone when that is 0).
+
+    Parameters
+    ----------
+    sys : control.StateSpace or control.TransferFunction
+        Continuous-time, order ``n``.
     order : int
-        ``1 <= order < n``.
+        ``n_u <= order < n``.
     method : {"hankel", "balanced"}
         ``"hankel"``: :func:`hankel_norm_approx` (accepts ``feedthrough``);
         ``"balanced"``: :func:`balanced_truncation` (no options).
@@ -483,12 +614,78 @@ def reduce(
 
     Returns
     -------
+    Reduction
+        The model and the error bound of its stable part.
+
+    Raises
+    ------
+    ParameterError
+        Unknown method or option, invalid order, an order below ``n_u``.
+
+    Examples
+    --------
+    >>> g = control.tf([1.0], [1.0, 3.0, 2.0, 0.0])  # an integrator and two stable poles
+    >>> r = reduction(g, 2, method="balanced")
+    >>> r.unstable.nstates, r.model.nstates
+    (1, 2)
+    """
+    import control
+
+    allowed = {"hankel": {"feedthrough"}, "balanced": set()}
+    if method not in allowed:
+        raise ParameterError(f"reduce: unknown method {method!r}; use 'hankel' or 'balanced'")
+    unknown = sorted(set(options) - allowed[method])
+    if unknown:
+        raise ParameterError(f"reduce: method {method!r} has no option {unknown[0]!r}")
+    feedthrough = options.get("feedthrough", "optimal")
+    if feedthrough not in ("optimal", "none"):
+        raise ParameterError(
+            f"hankel_norm_approx: feedthrough must be 'optimal' or 'none', got {feedthrough!r}"
+        )
+    ss = as_statespace(sys, "reduce")
+    order = _check_order(order, ss.nstates, "reduce")
+    unstable, stable = additive_split(ss)
+    n_u = unstable.nstates
+    if order < n_u:
+        raise ParameterError(
+            f"reduce: order {order} is below the {n_u} poles on or right of the imaginary axis, "
+            f"which are kept exactly; use order >= {n_u}"
+        )
+    sc = _scaled(stable if n_u else ss, "reduce")
+    if method == "hankel":
+        reduced, bound = _hankel(sc, order - n_u, feedthrough)
+    else:
+        reduced, bound = _truncate(sc, order - n_u)
+    if n_u:
+        model = control.ss(
+            scipy.linalg.block_diag(unstable.A, reduced.A),
+            np.vstack([unstable.B, reduced.B]),
+            np.hstack([unstable.C, reduced.C]),
+            reduced.D,
+        )
+    else:
+        model, stable = reduced, ss
+    lc, lo = _gramian_factors(sc.a, sc.b, sc.c)
+    hsv = np.asarray(np.linalg.svd(lo.T @ lc, compute_uv=False), dtype=np.float64)
+    return Reduction(model, unstable, stable, reduced, bound, hsv)
+
+
+def reduce(
+    sys: Any, order: int, method: str = "hankel", **options: Any
+) -> control.StateSpace:
+    """Reduce a model to ``order`` states: :func:`reduction`'s model.
+
+    A single entry point so that case files and the CLI name the method as a string. See
+    :func:`reduction` for the parameters; poles on or right of the imaginary axis are kept.
+
+    Returns
+    -------
     control.StateSpace
 
     Raises
     ------
     ParameterError
-        Unknown method or option, invalid order, unstable model.
+        Unknown method or option, invalid order, an order below the kept poles' count.
 
     Examples
     --------
@@ -496,17 +693,7 @@ def reduce(
     >>> reduce(g, 1, method="balanced").nstates
     1
     """
-    allowed = {"hankel": {"feedthrough"}, "balanced": set()}
-    if method not in allowed:
-        raise ParameterError(f"reduce: unknown method {method!r}; use 'hankel' or 'balanced'")
-    unknown = sorted(set(options) - allowed[method])
-    if unknown:
-        raise ParameterError(f"reduce: method {method!r} has no option {unknown[0]!r}")
-    ss = as_statespace(sys, "reduce")
-    _check_order(order, ss.nstates, "reduce")
-    if method == "hankel":
-        return hankel_norm_approx(ss, order, **options)
-    return balanced_truncation(ss, order)
+    return reduction(sys, order, method, **options).model
 
 
 # -- H-infinity norm ---------------------------------------------------------------------------

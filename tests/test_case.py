@@ -163,10 +163,10 @@ RULES = [
         "[plant]: give exactly one of",
     ),
     (
-        "unstable model where reduction needs stability",
+        "reduction below the unstable poles it keeps",
         {"poles = [[-1.0, 2.0]]": "poles = [[1.0, 2.0], -3.0]"},
-        "[reduction]\norder = 2\n",
-        "[reduction]: model reduction needs a stable plant",
+        "[reduction]\norder = 1\n",
+        "[reduction]: reduce: order 1 is below the 2 poles on or right of the imaginary axis",
     ),
     (
         "reduction order",

@@ -326,6 +326,7 @@ def test_reduce_dispatches():
 
 
 UNSTABLE = control.ss(np.diag([-1.0, 0.5]), [[1.0], [1.0]], [[1.0, 1.0]], 0)
+UNSTABLE3 = control.ss(np.diag([-1.0, 0.5, 0.0]), [[1.0], [1.0], [1.0]], [[1.0, 1.0, 1.0]], 0)
 MARGINAL = control.ss(control.tf([1.0], [1.0, 1.0, 0.0]))
 STABLE3 = control.ss(control.tf([1.0], [1.0, 6.0, 11.0, 6.0]))
 
@@ -341,7 +342,8 @@ STABLE3 = control.ss(control.tf([1.0], [1.0, 6.0, 11.0, 6.0]))
         (lambda: reduce(STABLE3, 1, method="balanced", feedthrough="none"), "no option"),
         (lambda: reduce(STABLE3, 1, tol=1e-3), "no option"),
         (lambda: hankel_norm_approx(STABLE3, 1, feedthrough="zero"), "feedthrough"),
-        (lambda: reduce(UNSTABLE, 1), "asymptotically stable"),
+        (lambda: reduce(UNSTABLE3, 1), "below the 2 poles on or right of the imaginary axis"),
+        (lambda: hankel_norm_approx(UNSTABLE, 1), "asymptotically stable"),
         (lambda: balanced_truncation(MARGINAL, 1), "asymptotically stable"),
         (lambda: hankel_singular_values(UNSTABLE), "asymptotically stable"),
         (lambda: hinf_norm(MARGINAL), "asymptotically stable"),

@@ -243,11 +243,6 @@ class Case:
                                             "needs relative degree >= 1")  # fmt: skip
             return truth, "[plant]"
         order, method = self.reduction
-        poles = np.linalg.eigvals(np.asarray(truth.A, float))
-        if np.any(poles.real >= 0):
-            worst = poles[np.argmax(poles.real)]
-            raise self.error("[reduction]", f"model reduction needs a stable plant; the plant "
-                                            f"has a pole at {_complex(worst)}")  # fmt: skip
         if not 1 <= order < truth.nstates:
             raise self.error("[reduction].order", f"must be in 1..{truth.nstates - 1} (the "
                                                   f"plant has order {truth.nstates}), got "
