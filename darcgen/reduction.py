@@ -555,7 +555,8 @@ def additive_split(sys: Any) -> tuple[control.StateSpace, control.StateSpace]:
 
     A pole counts as stable when its real part is below ``-SPLIT_RTOL rho(A)``, so a double
     integrator in any coordinates stays whole in ``G_u``. ``G_u`` is strictly proper; ``G_s``
-    has the feedthrough. The state is balanced by exact powers of two first.
+    has the feedthrough. A stable model is returned as it is (with an empty ``G_u``); else the
+    state is balanced by exact powers of two first.
 
     Parameters
     ----------
@@ -584,11 +585,16 @@ def additive_split(sys: Any) -> tuple[control.StateSpace, control.StateSpace]:
     a, b, c, d = (np.asarray(m, dtype=float) for m in (ss.A, ss.B, ss.C, ss.D))
     if not all(np.all(np.isfinite(m)) for m in (a, b, c, d)):
         raise ParameterError("additive_split: the model's matrices must be finite")
+    empty = control.ss(np.zeros((0, 0)), np.zeros((0, b.shape[1])), np.zeros((c.shape[0], 0)),
+                       np.zeros_like(d))  # fmt: skip
     if a.shape[0] == 0:
-        return control.ss(a, b, c, np.zeros_like(d)), control.ss(a, b, c, d)
+        return empty, ss
+    eig = np.linalg.eigvals(a)
+    limit = -SPLIT_RTOL * float(np.max(np.abs(eig)))
+    if np.all(eig.real < limit):  # stable: the model as it is
+        return empty, ss
     _, (scale, _) = scipy.linalg.matrix_balance(a, permute=False, separate=True)
     a, b, c = (a * scale[None, :]) / scale[:, None], b / scale[:, None], c * scale[None, :]
-    limit = -SPLIT_RTOL * float(np.max(np.abs(np.linalg.eigvals(a))))
     (a_u, b_u, c_u), (a_s, b_s, c_s) = _split(a, b, c, lambda re, im: re >= limit)
     return control.ss(a_u, b_u, c_u, np.zeros_like(d)), control.ss(a_s, b_s, c_s, d)
 

@@ -1,16 +1,24 @@
-"""Uncertain plant families for Monte Carlo runs: the parameter box and perturbed modes.
+"""Uncertain plant families for Monte Carlo runs, as data: the parameter box and perturbed modes.
 
 * "box": the design model's structure with theta uniform in the parameter box
   (:func:`box_member`; the box of relative half-width r is :func:`theta_box`).
-* "modal": a plant whose resonances' natural frequencies and damping ratios are scaled by
-  independent factors in [1 - frac, 1 + frac], modal constants fixed (:func:`perturb_full`).
-  Fixing the modal constants, as in ``G = sum A_i / (s^2 + 2 xi_i omega_i s + omega_i^2)``,
-  means a 10 % lower first resonance raises the static gain by about 11 %: the family varies
-  the gain as well as the resonances.
+* "modal": the truth plant written as its modes (:func:`modal_form`): the part with poles on or
+  right of the imaginary axis (a rigid body, an integrator; "mode 0", natural frequency 0) and
+  each stable complex pair or real pole, by natural frequency. A member scales every mode's
+  natural frequency, damping ratio and modal gain by its own factor, and the whole plant by a
+  loop-gain factor (:meth:`ModalForm.perturbed`). A rigid body keeps its double integrator
+  (0 times any factor is 0); only its gain changes.
+
+A :class:`Family` holds the factors: ranges sampled uniformly and independently (one range for
+every mode, or one per mode), or listed members reproduced exactly (no sampling). Frequency
+scaling keeps each mode's residues, as in ``G = sum A_i / (s^2 + 2 xi_i omega_i s + omega_i^2)``
+with the modal constants fixed up to ``omega_d``: a 10 % lower first resonance raises the static
+gain by about 11 %, so the family varies the gain as well as the resonances.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -18,13 +26,22 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..exceptions import ParameterError
 from ..plant import observer_form
+from ..reduction import additive_split
 
 if TYPE_CHECKING:
     import control
 
-__all__ = ["box_member", "perturb_full", "scale_modes", "theta_box"]
+__all__ = ["Family", "Member", "ModalForm", "box_member", "modal_form", "perturb_full",
+           "scale_modes", "theta_box"]  # fmt: skip
 
 Array = NDArray[np.float64]
+Range = tuple[float, float]
+
+#: A perturbed resonance's damping ratio is capped here, so that it stays a resonance.
+ZETA_MAX = 0.999
+
+#: Eigenvectors worse conditioned than this mean repeated stable poles (no modal form).
+_EIGVEC_COND_MAX = 1e10
 
 
 def theta_box(theta: ArrayLike, box: float) -> tuple[Array, Array]:
@@ -53,27 +70,131 @@ def box_member(lo: ArrayLike, hi: ArrayLike, n: int, m: int,
     return control.ss(a_m, b_m, c_m, np.zeros((1, 1)))
 
 
-def _modes(sys: control.StateSpace) -> tuple[NDArray[np.complex128], NDArray[np.complex128], float]:
-    """Poles (Im > 0 of each pair), their residues, and D, of a plant with complex poles only."""
-    a, b, c, d = (np.asarray(m, dtype=float) for m in (sys.A, sys.B, sys.C, sys.D))
+@dataclass(frozen=True)
+class ModalForm:
+    """``G = d + G_u + sum_i G_i``: a plant as its modes.
+
+    Attributes
+    ----------
+    rigid : control.StateSpace or None
+        ``G_u``, the poles on or right of the imaginary axis (mode 0 when present).
+    poles, residues : ndarray of complex
+        The stable modes by natural frequency: the upper pole of a pair, or a real pole, and
+        its residue.
+    d : float
+        The feedthrough.
+    """
+
+    rigid: control.StateSpace | None
+    poles: NDArray[np.complex128]
+    residues: NDArray[np.complex128]
+    d: float
+
+    @property
+    def count(self) -> int:
+        """The number of modes (the rigid part counts one)."""
+        return self.poles.size + (self.rigid is not None)
+
+    def describe(self) -> str:
+        """``"a rigid-body part and 3 resonances"``: how the modes are counted, for messages."""
+        pairs = int(np.sum(self.poles.imag > 0))
+        parts = ["a rigid-body part"] if self.rigid is not None else []
+        parts += [f"{pairs} resonance{'s' * (pairs != 1)}"] if pairs else []
+        reals = self.poles.size - pairs
+        parts += [f"{reals} real pole{'s' * (reals != 1)}"] if reals else []
+        return " and ".join(parts)
+
+    def perturbed(self, frequency: ArrayLike, damping: ArrayLike, gain: ArrayLike,
+                  loop_gain: float = 1.0) -> control.StateSpace:  # fmt: skip
+        """The plant with mode i's natural frequency, damping ratio and gain multiplied by the
+        given factors (scalars apply to every mode), and the whole plant by ``loop_gain``.
+
+        Residues are kept under frequency and damping changes; a resonance's damping is capped
+        at :data:`ZETA_MAX`; a real pole's damping factor has no effect.
+
+        Raises
+        ------
+        ParameterError
+            A factor vector of the wrong length, or a non-positive frequency or damping factor.
+        """
+        import control
+
+        f, z, g = (np.broadcast_to(np.asarray(v, dtype=float), (self.count,)).copy()
+                   if np.ndim(v) == 0 or np.size(v) == self.count else _wrong(name, v, self)
+                   for name, v in (("frequency", frequency), ("damping", damping),
+                                   ("gain", gain)))  # fmt: skip
+        if np.any(f <= 0) or np.any(z <= 0):
+            raise ParameterError("frequency and damping factors must be positive")
+        first = int(self.rigid is not None)
+        p, r = self.poles, self.residues * g[first:]
+        omega = np.abs(p) * f[first:]
+        pair = p.imag > 0
+        zeta = np.where(pair, np.minimum(-p.real / np.abs(p) * z[first:], ZETA_MAX), 1.0)
+        moved = np.where(pair, -zeta * omega + 1j * omega * np.sqrt(1.0 - zeta**2), -omega)
+        a, b, c = _modal_blocks(moved, r)
+        if self.rigid is not None:
+            u = self.rigid
+            a = _block_diag(np.asarray(u.A, float), a)
+            b = np.vstack([np.asarray(u.B, float), b])
+            c = np.hstack([g[0] * np.asarray(u.C, float), c])
+        if loop_gain != 1.0:
+            c = loop_gain * c
+        return control.ss(a, b, c, [[loop_gain * self.d]])
+
+
+def _wrong(name: str, value: ArrayLike, form: ModalForm) -> Array:
+    raise ParameterError(f"{name} has {np.size(value)} per-mode entries, but the plant has "
+                         f"{form.count} modes ({form.describe()}, by natural frequency)")
+
+
+def _block_diag(a1: Array, a2: Array) -> Array:
+    n1, n2 = a1.shape[0], a2.shape[0]
+    out = np.zeros((n1 + n2, n1 + n2))
+    out[:n1, :n1], out[n1:, n1:] = a1, a2
+    return out
+
+
+def modal_form(sys: control.StateSpace) -> ModalForm:
+    """The modes of a SISO plant (see :class:`ModalForm`).
+
+    Raises
+    ------
+    ParameterError
+        Repeated stable poles (no diagonal modal form), or a model that is not SISO.
+    """
+    if sys.ninputs != 1 or sys.noutputs != 1:
+        raise ParameterError("a modal family needs a SISO plant")
+    unstable, stable = additive_split(sys)
+    a, b, c = (np.asarray(m, dtype=float) for m in (stable.A, stable.B, stable.C))
     lam, vec = np.linalg.eig(a)
-    residues = (c @ vec)[0] * np.linalg.solve(vec, b)[:, 0]
-    upper = lam.imag > 0
-    if 2 * int(np.sum(upper)) != lam.size:
-        raise ParameterError("perturb_full needs a plant whose poles are all complex pairs")
-    return lam[upper], residues[upper], float(d[0, 0])
+    if lam.size and np.linalg.cond(vec) > _EIGVEC_COND_MAX:
+        raise ParameterError("a modal family needs distinct stable poles; the plant has a "
+                             "repeated one")  # fmt: skip
+    residues = (c @ vec)[0] * np.linalg.solve(vec, b)[:, 0] if lam.size else lam
+    keep = lam.imag >= 0  # a pair by its upper pole; a real pole once
+    poles, residues = lam[keep], residues[keep]
+    poles = np.where(poles.imag > 0, poles, poles.real + 0j)
+    residues = np.where(poles.imag > 0, residues, residues.real + 0j)
+    order = np.argsort(np.abs(poles), kind="stable")
+    return ModalForm(unstable if unstable.nstates else None, poles[order], residues[order],
+                     float(np.asarray(sys.D)[0, 0]))  # fmt: skip
 
 
-def _from_modes(
-    poles: NDArray[np.complex128], residues: NDArray[np.complex128], d: float
-) -> control.StateSpace:
-    """Real modal realization of ``d + sum 2 Re(R / (s - p))`` (one 2x2 block per pair)."""
-    import control
-
-    n = 2 * poles.size
+def _modal_blocks(poles: NDArray[np.complex128],
+                  residues: NDArray[np.complex128]) -> tuple[Array, Array, Array]:  # fmt: skip
+    """Real modal realization of ``sum 2 Re(R / (s - p))`` over pairs and ``R / (s - p)`` over
+    real poles (a 2x2 or 1x1 block each, B and C of equal size)."""
+    sizes = [2 if p.imag > 0 else 1 for p in poles]
+    n = sum(sizes)
     a_m, b_m, c_m = np.zeros((n, n)), np.zeros((n, 1)), np.zeros((1, n))
-    for i, (p, r) in enumerate(zip(poles, residues, strict=True)):
-        j, sigma, omega = 2 * i, p.real, p.imag
+    j = 0
+    for size, p, r in zip(sizes, poles, residues, strict=True):
+        if size == 1:
+            g = float(np.sqrt(abs(r.real))) or 1.0
+            a_m[j, j], b_m[j, 0], c_m[0, j] = p.real, g, r.real / g
+            j += 1
+            continue
+        sigma, omega = p.real, p.imag
         # 2 Re(R / (s - p)) = (beta1 s + beta0) / den; (sI - A)^-1 [0, 1]^T = [omega, s - sigma]
         beta1, beta0 = 2.0 * r.real, -2.0 * (r * np.conj(p)).real
         c_raw = np.array([(beta0 + beta1 * sigma) / omega, beta1])
@@ -81,7 +202,89 @@ def _from_modes(
         a_m[j : j + 2, j : j + 2] = [[sigma, omega], [-omega, sigma]]
         b_m[j + 1, 0] = g
         c_m[0, j : j + 2] = c_raw / g
-    return control.ss(a_m, b_m, c_m, [[d]])
+        j += 2
+    return a_m, b_m, c_m
+
+
+@dataclass(frozen=True)
+class Member:
+    """One listed member of a modal family: per-mode factors (empty: 1 for every mode) and
+    the loop-gain factor."""
+
+    frequency: tuple[float, ...]
+    damping: tuple[float, ...]
+    gain: tuple[float, ...]
+    loop_gain: float = 1.0
+
+
+@dataclass(frozen=True)
+class Family:
+    """A Monte Carlo plant family as data (factors, not the file's relative changes).
+
+    Attributes
+    ----------
+    kind : {"box", "modal"}
+    frequency, damping, gain : tuple of (lo, hi)
+        Factor ranges of the modes' natural frequencies, damping ratios and gains: one range
+        for every mode, or one per mode ("modal").
+    loop_gain : (lo, hi)
+        Factor range of the whole plant's gain (both kinds).
+    members : tuple of Member
+        Listed members ("modal"): the family is exactly these plants, nothing is sampled.
+    """
+
+    kind: str
+    frequency: tuple[Range, ...] = ((1.0, 1.0),)
+    damping: tuple[Range, ...] = ((1.0, 1.0),)
+    gain: tuple[Range, ...] = ((1.0, 1.0),)
+    loop_gain: Range = (1.0, 1.0)
+    members: tuple[Member, ...] = ()
+
+    @property
+    def size(self) -> int | None:
+        """The number of listed members; None for a sampled family (any number of draws)."""
+        return len(self.members) or None
+
+    def modal_member(self, form: ModalForm, index: int,
+                     rng: np.random.Generator) -> control.StateSpace:  # fmt: skip
+        """Member ``index``: listed, or drawn from ``rng`` (every mode's frequency factor, then
+        every damping factor, then every gain factor, then the loop gain).
+
+        Raises
+        ------
+        ParameterError
+            Per-mode ranges or listed vectors whose length is not the number of modes, or an
+            index beyond the listed members.
+        """
+        if self.members:
+            if not 0 <= index < len(self.members):
+                raise ParameterError(f"the family lists {len(self.members)} members; there is "
+                                     f"no member {index}")  # fmt: skip
+            m = self.members[index]
+            return form.perturbed(m.frequency or 1.0, m.damping or 1.0, m.gain or 1.0,
+                                  m.loop_gain)  # fmt: skip
+        draws = [_draw(name, ranges, form, rng) for name, ranges in
+                 (("frequency", self.frequency), ("damping", self.damping),
+                  ("gain", self.gain))]  # fmt: skip
+        return form.perturbed(*draws, float(rng.uniform(*self.loop_gain)))
+
+    def loop_scaled(self, sys: control.StateSpace,
+                    rng: np.random.Generator) -> control.StateSpace:  # fmt: skip
+        """``sys`` times a loop-gain factor drawn from ``rng`` (the "box" kind)."""
+        import control
+
+        k = float(rng.uniform(*self.loop_gain))
+        return sys if k == 1.0 else control.ss(sys.A, sys.B, k * np.asarray(sys.C),
+                                               k * np.asarray(sys.D))  # fmt: skip
+
+
+def _draw(name: str, ranges: tuple[Range, ...], form: ModalForm,
+          rng: np.random.Generator) -> Array:  # fmt: skip
+    """One factor per mode, uniform in its range (a single range serves every mode)."""
+    lo, hi = np.array(ranges, dtype=float).T
+    if lo.size not in (1, form.count):
+        _wrong(name, lo, form)
+    return rng.uniform(np.broadcast_to(lo, (form.count,)), np.broadcast_to(hi, (form.count,)))
 
 
 def scale_modes(
@@ -89,21 +292,10 @@ def scale_modes(
 ) -> control.StateSpace:
     """The full model with mode i's omega_i and zeta_i multiplied by the given factors.
 
-    Modes are ordered by natural frequency; modal constants (residues) and the feedthrough are
-    kept (see the module docstring for what that implies for the static gain). Scalars apply
-    to every mode.
+    Modes are ordered by natural frequency (see :func:`modal_form`); residues and the
+    feedthrough are kept. Scalars apply to every mode.
     """
-    poles, residues, d = _modes(full)
-    order = np.argsort(np.abs(poles))
-    poles, residues = poles[order], residues[order]
-    omega = np.abs(poles) * np.broadcast_to(np.asarray(omega_factors, dtype=float), poles.shape)
-    zeta = np.minimum(
-        -poles.real / np.abs(poles) * np.broadcast_to(np.asarray(zeta_factors, float), poles.shape),
-        0.999,
-    )
-    if np.any(omega <= 0) or np.any(zeta <= 0):
-        raise ParameterError("scaled modes need positive natural frequencies and dampings")
-    return _from_modes(-zeta * omega + 1j * omega * np.sqrt(1.0 - zeta**2), residues, d)
+    return modal_form(full).perturbed(omega_factors, zeta_factors, 1.0)
 
 
 def perturb_full(
@@ -112,9 +304,5 @@ def perturb_full(
     """:func:`scale_modes` with independent factors drawn uniformly in [1 - frac, 1 + frac]."""
     if not 0.0 <= frac < 1.0:
         raise ParameterError(f"perturbation fraction must be in [0, 1), got {frac}")
-    count = _modes(full)[0].size
-    return scale_modes(
-        full,
-        rng.uniform(1.0 - frac, 1.0 + frac, count),
-        rng.uniform(1.0 - frac, 1.0 + frac, count),
-    )
+    band = ((1.0 - frac, 1.0 + frac),)
+    return Family("modal", band, band).modal_member(modal_form(full), 0, rng)

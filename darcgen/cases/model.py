@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..analysis.disturbances import Runout
-from ..analysis.families import box_member, perturb_full, theta_box
+from ..analysis.families import Family, box_member, modal_form, theta_box
 from ..analysis.references import RestToRest, prefiltered_step
 from ..certificates import certify, validate
 from ..exceptions import CaseError, DarcgenError
@@ -161,6 +161,8 @@ class Case:
     reference: Reference
     disturbance: Runout | None
     simulation: Simulation
+    family: Family = Family("box")
+    settle_band: float | None = None  # [metrics].settle_band, file output units
 
     def error(self, where: str, rule: str) -> CaseError:
         return CaseError(f"{self.file}: {where}: {rule}")
@@ -380,17 +382,17 @@ class Model:
         """Member ``index`` of the Monte Carlo family (the same for every worker count).
 
         "box": the design model's structure with theta uniform in the box (observer form);
-        "modal": the truth plant with each mode's frequency and damping scaled by factors in
-        [1 - fraction, 1 + fraction] (:func:`~darcgen.analysis.families.perturb_full`).
+        "modal": the truth plant's modes perturbed (:mod:`~darcgen.analysis.families`); both
+        times the family's loop-gain factor.
         """
-        sim = self.case.simulation
-        rng = np.random.default_rng([sim.seed, index])
-        if sim.family == "modal":
-            with self.case._rule("[simulation].family"):
-                return perturb_full(self.truth, sim.fraction, rng)
+        fam = self.case.family
+        rng = np.random.default_rng([self.case.simulation.seed, index])
+        if fam.kind == "modal":
+            with self.case._rule("[family]"):
+                return fam.modal_member(modal_form(self.truth), index, rng)
         sl = self.shape.param_slices
-        return box_member(self.P[sl["theta_min"]], self.P[sl["theta_max"]], self.shape.n,
-                          self.shape.m, rng)  # fmt: skip
+        return fam.loop_scaled(box_member(self.P[sl["theta_min"]], self.P[sl["theta_max"]],
+                                          self.shape.n, self.shape.m, rng), rng)  # fmt: skip
 
 
 def parameters(shape: Shape, lo: ArrayLike, hi: ArrayLike, gains: Mapping[str, Any],

@@ -138,7 +138,7 @@ def montecarlo(model: Model, case_path: str, samples: int, jobs: int,
         metric over the stable runs and, with ``float_build``, the worst relative difference of
         each metric.
     """
-    if model.case.simulation.family == "modal":
+    if model.case.family.kind == "modal":
         model.plant_sample(0)  # a family that does not fit the plant fails before any run
     if jobs > 1:
         build_controller(model.shape, model.case.name)  # compile once, into the shared cache

@@ -83,6 +83,7 @@ from typing import Any
 import numpy as np
 
 from ..analysis.disturbances import Runout
+from ..analysis.families import Family, Member
 from ..emit.core import check_name
 from ..exceptions import CaseError, DarcgenError
 from .model import BasisSpec, Case, Plant, Reference, Simulation
@@ -106,6 +107,8 @@ _SCHEMA: dict[str, set[str]] = {
     "reference": {"kind", "height", "time", "at", "prefilter_order", "bandwidth"},
     "disturbance": {"t_on", "constant", "cos_terms", "sin_terms"},
     "simulation": {"horizon", "dt", "ts", "mode", "samples", "seed", "family", "fraction"},
+    "family": {"kind", "frequency", "damping", "gain", "loop_gain", "member"},
+    "metrics": {"settle_band"},
 }
 _REQUIRED = ("units", "plant", "design", "box", "gains", "reference", "simulation")
 _PLANT_FORMS = (("poles", "gain"), ("num", "den"), ("residues", "omegas", "zetas"))
@@ -118,12 +121,12 @@ _MISSING = object()
 class _Table:
     """One table of a case file: typed getters that raise CaseError naming file, key and rule."""
 
-    def __init__(self, file: str, name: str, data: Any) -> None:
+    def __init__(self, file: str, name: str, data: Any, known: set[str] | None = None) -> None:
         self.file, self.name = file, name
         if not isinstance(data, dict):
             raise CaseError(f"{file}: [{name}]: must be a table, got {_kind(data)}")
         self.data: dict[str, Any] = data
-        _no_unknown(file, f"[{name}].", data, _SCHEMA[name])
+        _no_unknown(file, f"[{name}].", data, _SCHEMA[name] if known is None else known)
 
     def error(self, key: str | None, rule: str) -> CaseError:
         where = f"[{self.name}]" + (f".{key}" if key else "")
@@ -323,6 +326,8 @@ def parse(text: str, file: str = "<case>", *, stem: str = "darc_case",
         reference=reference,
         disturbance=_disturbance(t["disturbance"]) if "disturbance" in t else None,
         simulation=_simulation(t["simulation"]),
+        family=_family(t.get("family"), t["simulation"]),
+        settle_band=t["metrics"].number("settle_band", low=0.0) if "metrics" in t else None,
     )
 
 
@@ -535,3 +540,83 @@ def _at_most(t: _Table, key: str, value: int, limit: int) -> int:
     if value > limit:
         raise t.error(key, f"must be <= {limit}, got {value}")
     return value
+
+
+#: [family] keys of the sampled modal form, each a [lo, hi] range or one range per mode.
+_RANGES = ("frequency", "damping", "gain")
+
+
+def _family(t: _Table | None, sim: _Table) -> Family:
+    """[family], or the shorthand [simulation].family / fraction (file changes -> factors)."""
+    if t is None:
+        kind = sim.string("family", ("box", "modal"), "box")
+        fraction = sim.number("fraction", 0.1, low=0.0, strict=False, high=1.0)
+        band = ((1.0 - fraction, 1.0 + fraction),)
+        return Family("modal", band, band) if kind == "modal" else Family("box")
+    for key in ("family", "fraction"):
+        if sim.has(key):
+            raise sim.error(key, "the case has a [family] table; give the family there only")
+    kind = t.string("kind", ("box", "modal"))
+    loop = _loop_gain(t, t.get("loop_gain", 0.0))
+    if kind == "box":
+        extra = sorted(set(t.data) - {"kind", "loop_gain"})
+        if extra:
+            raise t.error(extra[0], "only belongs to kind = 'modal'")
+        return Family("box", loop_gain=loop)
+    if not t.has("member"):
+        return Family("modal", *(_ranges(t, key) for key in _RANGES), loop_gain=loop)
+    extra = sorted(set(t.data) & {*_RANGES, "loop_gain"})
+    if extra:
+        raise t.error(extra[0], "give either ranges or listed [[family.member]] tables, not both")
+    members = t.get("member")
+    if not isinstance(members, list) or not members:
+        raise t.error("member", f"must be a list of tables ([[family.member]]), got "
+                                f"{_kind(members)}")  # fmt: skip
+    return Family("modal", members=tuple(_member(t.file, i, m) for i, m in enumerate(members)))
+
+
+def _factor(t: _Table, key: str, value: Any) -> float:
+    """The factor a file value of ``key`` (``gain[2]``: a gain) stands for: damping is a
+    factor (> 0); frequency, gain and loop_gain are relative changes (frequency and loop gain
+    > -1)."""
+    kind = key.split("[")[0]
+    if kind == "damping":
+        return t._check_number(key, value, 0.0, True, None)
+    low = None if kind == "gain" else -1.0
+    return 1.0 + t._check_number(key, value, low, True, None)
+
+
+def _range(t: _Table, key: str, value: Any) -> tuple[float, float]:
+    if not isinstance(value, list) or len(value) != 2:
+        raise t.error(key, f"must be a [lo, hi] range, got {_kind(value)}")
+    lo, hi = (_factor(t, key, v) for v in value)
+    if lo > hi:
+        raise t.error(key, f"the range must have lo <= hi, got {value}")
+    return lo, hi
+
+
+def _ranges(t: _Table, key: str) -> tuple[tuple[float, float], ...]:
+    """One [lo, hi] for every mode, or a list of one [lo, hi] per mode (mode 0 first)."""
+    value = t.get(key, [0.0, 0.0] if key != "damping" else [1.0, 1.0])
+    if isinstance(value, list) and value and all(isinstance(v, list) for v in value):
+        return tuple(_range(t, f"{key}[{i}]", v) for i, v in enumerate(value))
+    return (_range(t, key, value),)
+
+
+def _loop_gain(t: _Table, value: Any) -> tuple[float, float]:
+    """``x`` (the range -+x) or a [lo, hi] range of relative changes."""
+    if isinstance(value, list):
+        return _range(t, "loop_gain", value)
+    x = t._check_number("loop_gain", value, 0.0, False, 1.0)
+    return 1.0 - x, 1.0 + x
+
+
+def _member(file: str, index: int, data: Any) -> Member:
+    t = _Table(file, f"family.member[{index}]", data, {*_RANGES, "loop_gain"})
+    vectors = []
+    for key in _RANGES:
+        value = t.get(key, [])
+        if not isinstance(value, list):
+            raise t.error(key, f"must be a list of one value per mode, got {_kind(value)}")
+        vectors.append(tuple(_factor(t, f"{key}[{i}]", v) for i, v in enumerate(value)))
+    return Member(*vectors, loop_gain=_factor(t, "loop_gain", t.get("loop_gain", 0.0)))
