@@ -12,8 +12,19 @@ from collections import Counter
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+from numpy.typing import NDArray
+
 from ..analysis.disturbances import Runout
-from ..analysis.metrics import Scenario, tracking_metrics
+from ..analysis.metrics import (
+    Envelope,
+    Scenario,
+    binned,
+    envelope,
+    overshoot,
+    settling_time,
+    tracking_metrics,
+)
 from ..analysis.montecarlo import Progress, run_jobs, summarize
 from ..pipeline import build_controller
 from ..simulation import Controller, SimulationResult, simulate
@@ -25,10 +36,21 @@ if TYPE_CHECKING:
 
 __all__ = ["METRICS", "compare", "metrics", "montecarlo", "run", "verdict"]
 
-#: Metrics reported per run, with the unit each is measured in ("output", "input" or None).
+#: Metrics reported per run, with the unit each is measured in ("output", "input", "time" or
+#: None). settling_time: after the reference's end, to [metrics].settle_band (default 2 % of
+#: the move), until a disturbance switches on; overshoot: a fraction of the move.
 METRICS = {"e_M": "output", "L2_e": "output", "L2_u": "input", "e_F": "output",
-           "u_max": "input", "runout_attenuation": None}  # fmt: skip
+           "u_max": "input", "runout_attenuation": None, "settling_time": "time",
+           "overshoot": None}  # fmt: skip
+
+#: The settling band without [metrics].settle_band, as a fraction of the move (2 % settling).
+SETTLE_FRACTION = 0.02
+
+#: Bins of the Monte Carlo error envelope (each run is reduced to their extremes).
+ENVELOPE_BINS = 500
 _NO_RUNOUT = Runout(math.inf, 0.0, (), ())
+
+Array = NDArray[np.float64]
 
 
 def run(model: Model, plant: control.StateSpace | None = None,
@@ -71,10 +93,17 @@ def metrics(model: Model, res: SimulationResult) -> dict[str, float | None]:
                         track_um=abs(ref.height), runout=model.disturbance() or _NO_RUNOUT,
                         final_window=0.25 * sim.horizon)  # fmt: skip
     m = tracking_metrics(res.time, res.e, res.u, scenario).as_dict()
+    band = model.case.settle_band
+    band = SETTLE_FRACTION * abs(ref.height) if band is None else band * model.units.output_factor
+    before = res.time < scenario.runout.t_on
     values = {"e_M": m["e_M_um"], "L2_e": m["L2_e_um"], "L2_u": m["L2_u_V"],
               "e_F": m["e_F_um"], "u_max": m["u_max_V"],
-              "runout_attenuation": m["runout_attenuation"]}  # fmt: skip
-    scale = {"output": model.units.output_factor, "input": model.units.input_factor, None: 1.0}
+              "runout_attenuation": m["runout_attenuation"],
+              "settling_time": settling_time(res.time, res.e, band, ref.settled_at,
+                                             scenario.runout.t_on),
+              "overshoot": overshoot(res.y[before], 0.0, ref.height)}  # fmt: skip
+    scale = {"output": model.units.output_factor, "input": model.units.input_factor,
+             "time": model.units.time_factor, None: 1.0}  # fmt: skip
     return {k: None if v is None else _finite(v / scale[METRICS[k]]) for k, v in values.items()}
 
 
@@ -109,9 +138,10 @@ def _load_worker(case_path: str, float_build: bool) -> None:
     _WORKER["float"] = float_build
 
 
-def _sample(index: int) -> dict[str, Any]:
+def _sample(index: int) -> tuple[dict[str, Any], Array | None]:
     """Run member ``index`` of the family (in a worker, or in-process with one job); with the
-    float check, the float C build's run of the same plant too."""
+    float check, the float C build's run of the same plant too. Returns the row and, for a
+    stable run, its error binned for the envelope (file units)."""
     model: Model = _WORKER["model"]
     plant = model.plant_sample(index)
     res = run(model, plant)
@@ -119,11 +149,14 @@ def _sample(index: int) -> dict[str, Any]:
            **verdict(res), **metrics(model, res)}  # fmt: skip
     if _WORKER["float"]:
         row["float"] = float_run(model, row, plant)
-    return row
+    if not res.stable:
+        return row, None
+    return row, binned(res.time / model.units.time_factor, res.e / model.units.output_factor,
+                       ENVELOPE_BINS)  # fmt: skip
 
 
-def montecarlo(model: Model, case_path: str, samples: int, jobs: int,
-               float_build: bool = False) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+def montecarlo(model: Model, case_path: str, samples: int, jobs: int, float_build: bool = False
+               ) -> tuple[list[dict[str, Any]], dict[str, Any], Envelope | None]:  # fmt: skip
     """The runs on ``samples`` members of the case's plant family, and their summary.
 
     ``jobs`` worker processes each load ``case_path`` themselves (python-control models do not
@@ -131,12 +164,14 @@ def montecarlo(model: Model, case_path: str, samples: int, jobs: int,
 
     Returns
     -------
-    rows, summary
+    rows, summary, envelope
         One row per plant (index, stable, message, verdict, criterion, growth rate, the metrics
         in file units, and with ``float_build`` the float build's comparison); the summary has
         the number of stable runs, the count of each verdict, the mean and the worst of each
-        metric over the stable runs and, with ``float_build``, the worst relative difference of
-        each metric.
+        metric over the stable runs, how many of them did not settle ("unsettled": their
+        settling time is None, so it is not in the worst) and, with ``float_build``, the worst
+        relative difference of each metric; the envelope of e (file units) over the stable
+        runs, None without one.
     """
     if model.case.family.kind == "modal":
         model.plant_sample(0)  # a family that does not fit the plant fails before any run
@@ -144,9 +179,11 @@ def montecarlo(model: Model, case_path: str, samples: int, jobs: int,
         build_controller(model.shape, model.case.name)  # compile once, into the shared cache
         if float_build:
             build_controller(model.shape, model.case.name, float_build=True)
-    rows = run_jobs(_sample, range(samples), workers=jobs, initializer=_load_worker,
-                    initargs=(case_path, float_build),
-                    progress=Progress(samples, "montecarlo"))  # fmt: skip
+    results = run_jobs(_sample, range(samples), workers=jobs, initializer=_load_worker,
+                       initargs=(case_path, float_build),
+                       progress=Progress(samples, "montecarlo"))  # fmt: skip
+    rows = [row for row, _ in results]
+    traces = [trace for _, trace in results if trace is not None]
     stats = summarize(rows, METRICS)
     verdicts = Counter(r["verdict"] for r in rows)
     summary: dict[str, Any] = {"stable": stats.stable, "verdicts": dict(sorted(verdicts.items())),
@@ -156,4 +193,6 @@ def montecarlo(model: Model, case_path: str, samples: int, jobs: int,
         summary["float"] = {"worst_relative_difference": {
             k: max((abs(d[k]) for d in diffs if d[k] is not None), default=None)
             for k in METRICS}}  # fmt: skip
-    return rows, summary
+    unsettled = sum(1 for r in rows if r["stable"] and r["settling_time"] is None)
+    summary["unsettled"] = unsettled
+    return rows, summary, envelope(traces) if traces else None

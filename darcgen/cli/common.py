@@ -41,7 +41,8 @@ def file_units(model: Model) -> dict[str, str]:
 
 def format_metrics(model: Model, values: Mapping[str, float | None]) -> str:
     """``e_M = 1.234 um, ...`` in the file's units (``-`` for a missing value)."""
-    unit = {"output": model.units.output, "input": model.units.input, None: ""}
+    unit = {"output": model.units.output, "input": model.units.input,
+            "time": model.units.time, None: ""}  # fmt: skip
     return ", ".join(f"{k} = {'-' if v is None else f'{v:.4g}'} {unit[METRICS[k]]}".rstrip()
                      for k, v in values.items())  # fmt: skip
 

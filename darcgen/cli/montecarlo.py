@@ -1,44 +1,66 @@
-"""``darcgen montecarlo CASE``: the case's run on ``samples`` plants of its family, in parallel."""
+"""``darcgen montecarlo CASE``: the case's run on ``samples`` plants of its family, in parallel:
+the rows and summary (JSON), the error envelope (NPZ and a plot) and the metrics' histograms."""
 
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import os
 
+import numpy as np
+
 from ..cases import load
-from ..cases.runs import montecarlo
+from ..cases.runs import METRICS, montecarlo
 from ..emit.output import write_tree
 from ..exceptions import UsageError
-from . import common
+from . import common, plots
 
 
 def run(options: argparse.Namespace) -> int:
     model = load(options.case).build()
-    total = model.case.simulation.samples if options.samples is None else options.samples
-    if total < 1 or total > 100_000:
-        raise UsageError(f"--samples must be in 1..100000, got {total}")
+    listed = model.case.family.size
+    default = model.case.simulation.samples if listed is None else listed
+    total = default if options.samples is None else options.samples
+    limit = 100_000 if listed is None else listed
+    if total < 1 or total > limit:
+        why = "" if listed is None else f" (the family lists {listed} members)"
+        raise UsageError(f"--samples must be in 1..{limit}{why}, got {total}")
     jobs = min(2, os.cpu_count() or 1) if options.jobs is None else options.jobs
     if jobs < 1:
         raise UsageError(f"--jobs must be >= 1, got {jobs}")
     float_build = bool(options.float_build)
-    rows, summary = montecarlo(model, str(options.case), total, jobs, float_build)
-    record = {"case": model.case.file, "family": model.case.simulation.family,
+    rows, summary, env = montecarlo(model, str(options.case), total, jobs, float_build)
+    record = {"case": model.case.file, "family": model.case.family.kind,
               "samples": total, "seed": model.case.simulation.seed,
               "units": common.file_units(model), "summary": summary, "runs": rows}  # fmt: skip
-    name = model.case.name
+    name, u = model.case.name, model.units
     out = common.out_dir(options, model, "_montecarlo")
-    files = {f"{name}_montecarlo.json": json.dumps(record, indent=2) + "\n"}
-    write_tree(files, out, list(files))
+    files: dict[str, str | bytes] = {f"{name}_montecarlo.json": json.dumps(record, indent=2) + "\n"}
+    units = {"output": u.output, "input": u.input, "time": u.time, None: ""}
+    values = {k: [r[k] for r in rows if r["stable"] and r[k] is not None] for k in METRICS}
+    files[f"{name}_montecarlo_histograms.png"] = plots.histograms_png(
+        values, {k: units[v] for k, v in METRICS.items()},
+        f"{name}: {summary['stable']}/{total} stable runs")  # fmt: skip
+    if env is not None:
+        buf = io.BytesIO()
+        np.savez(buf, t=env.time, e_min=env.lower, e_max=env.upper, e_median=env.median)
+        files[f"{name}_montecarlo_envelope.npz"] = buf.getvalue()
+        files[f"{name}_montecarlo_envelope.png"] = plots.envelope_png(env, name, u.time, u.output)
+    write_tree(files, out, [f"{name}_montecarlo{s}" for s in
+                            (".json", "_histograms.png", "_envelope.npz", "_envelope.png")])
     common.describe(model)
     counts = ", ".join(f"{n} {v}" for v, n in summary["verdicts"].items())
     print(f"  {summary['stable']}/{total} runs stable ({counts}); worst: "
           + common.format_metrics(model, summary["worst"]))  # fmt: skip
+    if summary["unsettled"]:
+        print(f"  {summary['unsettled']} stable runs did not settle (not in the worst "
+              "settling_time)")  # fmt: skip
     if float_build:
         worst = summary["float"]["worst_relative_difference"]
         print("  float vs double, worst over the runs both builds finished: "
               + common.format_differences(worst, signed=False))  # fmt: skip
-    print(f"  wrote {out}: {name}_montecarlo.json")
+    print(f"  wrote {out}: {', '.join(files)}")
     return 0
 
 

@@ -1,4 +1,5 @@
-"""``darcgen simulate CASE``: one closed-loop run on the truth plant: metrics and a plot."""
+"""``darcgen simulate CASE``: one closed-loop run on the truth plant: metrics, a plot and the
+time series (t, y, y_r, e, u in the file's units, NPZ)."""
 
 from __future__ import annotations
 
@@ -8,34 +9,44 @@ import io
 import json
 from typing import Any
 
+import numpy as np
+
 from ..cases import Model, load, runs
 from ..emit.output import write_tree
 from ..simulation import SimulationResult
-from . import common
+from . import common, plots
 
 
-def _plot_png(model: Model, res: SimulationResult) -> bytes:
-    """y, y_r, e and u against time, in the file's units, as PNG bytes (nothing on disk)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
+def in_file_units(model: Model, res: SimulationResult) -> SimulationResult:
+    """The run's traces in the file's units (time, output, input)."""
     u, f = model.units, model.units.time_factor
     g, h = u.output_factor, u.input_factor
-    shown = dataclasses.replace(res, time=res.time / f, y=res.y / g, yr=res.yr / g,
-                                e=res.e / g, u=res.u / h,
-                                diverged_at=None if res.diverged_at is None
-                                else res.diverged_at / f)  # fmt: skip
-    fig = Figure(figsize=(7, 6))
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(3, 1, sharex=True)
-    shown.plot(axes)
-    for ax, label in zip(axes, (f"y [{u.output}]", f"e [{u.output}]", f"u [{u.input}]"),
-                         strict=True):  # fmt: skip
-        ax.set_ylabel(label)
-    axes[-1].set_xlabel(f"t [{u.time}]")
-    axes[0].set_title(f"{model.case.name}: {res.mode}, {res.message}")
+    return dataclasses.replace(res, time=res.time / f, y=res.y / g, yr=res.yr / g,
+                               e=res.e / g, u=res.u / h,
+                               diverged_at=None if res.diverged_at is None
+                               else res.diverged_at / f)  # fmt: skip
+
+
+def _plot_png(model: Model, shown: SimulationResult) -> bytes:
+    """y, y_r, e and u against time, in the file's units, as PNG bytes (nothing on disk)."""
+    u = model.units
+
+    def draw(fig: Any) -> None:
+        axes = fig.subplots(3, 1, sharex=True)
+        shown.plot(axes)
+        for ax, label in zip(axes, (f"y [{u.output}]", f"e [{u.output}]", f"u [{u.input}]"),
+                             strict=True):  # fmt: skip
+            ax.set_ylabel(label)
+        axes[-1].set_xlabel(f"t [{u.time}]")
+        axes[0].set_title(f"{model.case.name}: {shown.mode}, {shown.message}")
+
+    return plots.png(7, 6, draw)
+
+
+def _timeseries_npz(shown: SimulationResult) -> bytes:
+    """t, y, y_r, e, u (file units) as an NPZ archive: exact float64, loadable by numpy.load."""
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100)
+    np.savez(buf, t=shown.time, y=shown.y, y_r=shown.yr, e=shown.e, u=shown.u)
     return buf.getvalue()
 
 
@@ -49,9 +60,11 @@ def run(options: argparse.Namespace) -> int:
               "metrics": values}  # fmt: skip
     if options.float_build:
         record["float"] = runs.float_run(model, values)
+    shown = in_file_units(model, res)
     files: dict[str, str | bytes] = {
         f"{name}_simulation.json": json.dumps(record, indent=2) + "\n",
-        f"{name}_simulation.png": _plot_png(model, res),
+        f"{name}_simulation.png": _plot_png(model, shown),
+        f"{name}_simulation.npz": _timeseries_npz(shown),
     }
     out = common.out_dir(options, model, "_simulation")
     write_tree(files, out, list(files))
