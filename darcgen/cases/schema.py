@@ -29,7 +29,8 @@ Tables and keys (``?`` marks optional keys; defaults in brackets)::
                     num, den                polynomial coefficients, highest power first
                     residues, omegas, zetas modal sum  sum A_i / (s^2 + 2 zeta_i w_i s + w_i^2)
     [reduction]?  order, method? ["hankel"] ("hankel" | "balanced"): the design model is the
-                  reduced truth plant (the Hankel approximation drops the feedthrough)
+                  reduced truth plant (the Hankel approximation drops the feedthrough; poles
+                  on or right of the imaginary axis are kept exactly)
     [design]      k (dynamic order, 0 = conventional ARC), p? [0] (disturbance basis size)
     [basis]?      only with p > 0: the disturbance Lambda = sum_j sigma_j q_j(t) of method.md
                   section 1, entering as D(s)/A(s) Lambda; q (p entries, each "constant",
@@ -47,7 +48,11 @@ Tables and keys (``?`` marks optional keys; defaults in brackets)::
                   per file time unit] pairs): an output (measurement) disturbance, runout-style
     [simulation]  horizon, dt (continuous RK4 step), ts? (sampling period), mode? ["sampled"
                   with ts, else "continuous"], samples? [100], seed? [0],
-                  family? ["box"] ("box" | "modal"), fraction? [0.1]
+                  family? ["box"] ("box" | "modal"), fraction? [0.1] (shorthands of [family])
+    [family]?     kind ("box" | "modal"); modal: frequency?, damping?, gain? ([lo, hi] or one
+                  [lo, hi] per mode: relative changes; damping a factor), loop_gain? (x or
+                  [lo, hi], both kinds), or listed [[family.member]] tables (exact)
+    [metrics]?    settle_band? [2 % of the reference height] (file output units)
 
 Units. Everything that describes the physical world (plant, reference, disturbance, simulation
 times, the basis' frequencies and t_on) is written in the file's units and converted; everything
