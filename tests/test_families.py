@@ -10,6 +10,7 @@ from __future__ import annotations
 import control
 import numpy as np
 import pytest
+from test_reduction_split import CASE as RIGID_CASE
 
 from darcgen.analysis.families import Family, Member, modal_form
 from darcgen.cases import parse
@@ -143,44 +144,8 @@ def test_per_mode_length_is_checked():
         bad.modal_member(modal_form(RIGID), 0, np.random.default_rng(0))
 
 
-CASE = """
-[case]
-name = "rigid"
-[units]
-time = "s"
-output = "um"
-input = "V"
-internal_time = "ms"
-[plant]
-residues = [1.0e6, -5.0e5]
-omegas = [0.0, 5.0e3]
-zetas = [0.0, 0.02]
-[reduction]
-order = 2
-[design]
-k = 0
-[box]
-theta_min = [-1.0, -1.0, 0.5]
-theta_max = [1.0, 1.0, 1.5]
-[gains]
-observer_poles = [-1.0, -2.0]
-gamma = [1.0, 1.0, 1.0]
-w_scale = 1.0
-delta = 0.0
-f = [1.0, 1.0]
-g = [0.0, 0.0]
-kappa = [0.0, 0.0]
-d = [0.0, 0.0]
-r = [1.0, 1.0]
-[reference]
-kind = "septic"
-height = 1.0
-time = 1.0e-3
-[simulation]
-horizon = 2.0e-3
-dt = 1.0e-6
-seed = 3
-"""
+#: The rigid body + resonance case of test_reduction_split, with a seed of its own.
+CASE = RIGID_CASE.replace("dt = 1.0e-6\n", "dt = 1.0e-6\nseed = 3\n")
 
 
 def test_case_family_ranges_are_factors_of_the_file_changes():

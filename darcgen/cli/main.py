@@ -51,7 +51,7 @@ COMMANDS: dict[str, Command] = {
                    "darcgen.cli.vcm"),
     "design": Command("Design from a case file: code, C parameters, certificates.",
                       "darcgen.cli.design"),
-    "simulate": Command("Simulate a case file's closed loop once: metrics, a plot, the time series.",
+    "simulate": Command("Simulate a case file's closed loop once: metrics, plot, time series.",
                         "darcgen.cli.simulate"),
     "montecarlo": Command("Monte Carlo runs of a case file over its plant family.",
                           "darcgen.cli.montecarlo"),
