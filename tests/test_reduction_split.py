@@ -169,3 +169,8 @@ def test_case_file_reduces_a_rigid_body_plant():
     w = np.logspace(-3, 1, 20)
     np.testing.assert_allclose((1j * w) ** 2 * response(model.design, w), 1.0, rtol=1e-12)
     np.testing.assert_allclose(model.theta, [0.0, 0.0, 1.0], atol=1e-12)
+    # the reported bound (file units: um/V) holds for truth - design, the stable part's error
+    w = grid(model.truth)[1:]  # not w = 0, the double integrator's pole
+    err = np.max(np.abs(response(model.truth, w) - response(model.design, w)))
+    err *= model.units.input_factor / model.units.output_factor
+    assert err <= model.reduction_bound * (1 + 1e-9)

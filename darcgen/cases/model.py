@@ -32,7 +32,7 @@ from ..plant import (
     scale_time,
     theta_true,
 )
-from ..reduction import reduce
+from ..reduction import reduction
 from ..shape import Shape
 from ..simulation.signals import Basis, LambdaResponse
 from .units import Units
@@ -185,7 +185,7 @@ class Case:
             truth = scale_input(scale_output(scale_time(truth_file, 1.0 / f),
                                              units.output_factor), units.input_factor)  # fmt: skip
         _check_finite(self, truth, "[units]")
-        design_sys, where = self._design_model(truth)
+        design_sys, where, bound = self._design_model(truth)
         with np.errstate(all="ignore"), self._rule(where):
             a, b = canonical_coefficients(design_sys)
         if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b)) and b[0] != 0.0):
@@ -220,7 +220,8 @@ class Case:
         P = self._parameters(shape, lo, hi)
         with self._rule("[gains]"):
             validate(shape, P)
-        return Model(self, units, truth, design_sys, shape, theta, P)
+        bound = None if bound is None else bound * units.input_factor / units.output_factor
+        return Model(self, units, truth, design_sys, shape, theta, P, bound)
 
     # -- build steps ---------------------------------------------------------------------------
 
@@ -236,14 +237,16 @@ class Case:
         except (DarcgenError, ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
             raise self.error(where, str(exc) or type(exc).__name__) from None
 
-    def _design_model(self, truth: control.StateSpace) -> tuple[control.StateSpace, str]:
+    def _design_model(self, truth: control.StateSpace
+                      ) -> tuple[control.StateSpace, str, float | None]:  # fmt: skip
+        """The design model, the table it comes from, and the reduction's error bound."""
         if self.reduction is None:
             d = float(np.asarray(truth.D)[0, 0])
             if d != 0.0:
                 raise self.error("[plant]", f"the plant is biproper (feedthrough D = {d:.4g}) "
                                             "and there is no [reduction]: the design model "
                                             "needs relative degree >= 1")  # fmt: skip
-            return truth, "[plant]"
+            return truth, "[plant]", None
         order, method = self.reduction
         if not 1 <= order < truth.nstates:
             raise self.error("[reduction].order", f"must be in 1..{truth.nstates - 1} (the "
@@ -251,14 +254,15 @@ class Case:
                                                   f"{order}")  # fmt: skip
         options = {"feedthrough": "none"} if method == "hankel" else {}
         with np.errstate(all="ignore"), self._rule("[reduction]"):
-            red = reduce(truth, order, method, **options)
+            reduced = reduction(truth, order, method, **options)
+        red = reduced.model
         d = float(np.asarray(red.D)[0, 0])
         if d != 0.0:
             raise self.error("[reduction].method", f"{method!r} keeps the feedthrough D = "
                                                    f"{d:.4g}; the design model needs relative "
                                                    "degree >= 1 (use 'hankel')")  # fmt: skip
         _check_finite(self, red, "[reduction]")
-        return red, "[reduction]"
+        return red, "[reduction]", reduced.bound
 
     def _box(self, shape: Shape, theta: Array) -> tuple[Array, Array]:
         """The box of the plant's part of theta (-a, b); sigma's box is in [basis]."""
@@ -313,6 +317,9 @@ class Model:
         sigma's box.
     P : ndarray
         The flat parameter vector (contract.md order).
+    reduction_bound : float or None
+        With a reduction: the bound on ``||G_s - G_s,r||_inf`` of its stable part (which is
+        also ``||G - G_r||_inf``'s), in file output per file input units (method.md §16).
     """
 
     case: Case
@@ -322,6 +329,7 @@ class Model:
     shape: Shape
     theta: Array
     P: Array
+    reduction_bound: float | None = None
 
     def report(self) -> Any:
         """The certificates of method.md section 4 (:func:`~darcgen.certificates.certify`)."""

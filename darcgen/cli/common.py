@@ -57,7 +57,8 @@ def format_differences(values: Mapping[str, float | None], signed: bool) -> str:
 def describe(model: Model) -> None:
     """Print the case's one-line summary: plant order, reduction, shape, internal units."""
     u, s = model.units, model.shape
-    reduced = f", reduced to order {s.n}" if model.case.reduction else ""
+    reduced = (f", reduced to order {s.n} (error bound {model.reduction_bound:.4g} {u.output}/"
+               f"{u.input})" if model.reduction_bound is not None else "")  # fmt: skip
     print(f"{model.case.name}: plant of order {model.truth.nstates}{reduced}; shape (n, rho, k) "
           f"= ({s.n}, {s.rho}, {s.k}), N = {s.nsteps}, NP = {s.np}; internal units "
           f"{u.internal_time}/{u.internal_output}/{u.internal_input}")  # fmt: skip
