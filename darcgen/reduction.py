@@ -484,10 +484,7 @@ def hankel_norm_approx(
     >>> round(hankel_norm(g - gk), 12)  # sigma_2
     0.046796067734
     """
-    if feedthrough not in ("optimal", "none"):
-        raise ParameterError(
-            f"hankel_norm_approx: feedthrough must be 'optimal' or 'none', got {feedthrough!r}"
-        )
+    _check_feedthrough(feedthrough)
     sc = _scaled(sys, "hankel_norm_approx")
     return _hankel(sc, _check_order(order, sc.a.shape[0], "hankel_norm_approx"), feedthrough)[0]
 
@@ -517,6 +514,13 @@ def _hankel(sc: _Scaled, order: int, feedthrough: str) -> tuple[control.StateSpa
     if a_b.shape[0] != order:  # pragma: no cover - numerically non-minimal: keep Schur form
         return sc.back(a_k, b_k, c_k, d_k), bound
     return sc.back(a_b, b_b, c_b, d_k), bound
+
+
+def _check_feedthrough(feedthrough: Any) -> None:
+    if feedthrough not in ("optimal", "none"):
+        raise ParameterError(
+            f"hankel_norm_approx: feedthrough must be 'optimal' or 'none', got {feedthrough!r}"
+        )
 
 
 def _norm2(m: Array) -> float:
@@ -644,10 +648,7 @@ def reduction(sys: Any, order: int, method: str = "hankel", **options: Any) -> R
     if unknown:
         raise ParameterError(f"reduce: method {method!r} has no option {unknown[0]!r}")
     feedthrough = options.get("feedthrough", "optimal")
-    if feedthrough not in ("optimal", "none"):
-        raise ParameterError(
-            f"hankel_norm_approx: feedthrough must be 'optimal' or 'none', got {feedthrough!r}"
-        )
+    _check_feedthrough(feedthrough)
     ss = as_statespace(sys, "reduce")
     order = _check_order(order, ss.nstates, "reduce")
     unstable, stable = additive_split(ss)

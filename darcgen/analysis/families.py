@@ -119,10 +119,8 @@ class ModalForm:
         """
         import control
 
-        f, z, g = (np.broadcast_to(np.asarray(v, dtype=float), (self.count,)).copy()
-                   if np.ndim(v) == 0 or np.size(v) == self.count else _wrong(name, v, self)
-                   for name, v in (("frequency", frequency), ("damping", damping),
-                                   ("gain", gain)))  # fmt: skip
+        f, z, g = (_per_mode(name, v, self) for name, v in
+                   (("frequency", frequency), ("damping", damping), ("gain", gain)))  # fmt: skip
         if np.any(f <= 0) or np.any(z <= 0):
             raise ParameterError("frequency and damping factors must be positive")
         first = int(self.rigid is not None)
@@ -142,9 +140,13 @@ class ModalForm:
         return control.ss(a, b, c, [[loop_gain * self.d]])
 
 
-def _wrong(name: str, value: ArrayLike, form: ModalForm) -> Array:
-    raise ParameterError(f"{name} has {np.size(value)} per-mode entries, but the plant has "
-                         f"{form.count} modes ({form.describe()}, by natural frequency)")
+def _per_mode(name: str, value: ArrayLike, form: ModalForm) -> Array:
+    """``value`` as one entry per mode (a scalar serves every mode); else a ParameterError."""
+    v = np.asarray(value, dtype=float)
+    if v.ndim != 0 and v.size != form.count:
+        raise ParameterError(f"{name} has {v.size} per-mode entries, but the plant has "
+                             f"{form.count} modes ({form.describe()}, by natural frequency)")
+    return np.broadcast_to(v.ravel() if v.ndim else v, (form.count,)).copy()
 
 
 def _block_diag(a1: Array, a2: Array) -> Array:
@@ -282,9 +284,8 @@ def _draw(name: str, ranges: tuple[Range, ...], form: ModalForm,
           rng: np.random.Generator) -> Array:  # fmt: skip
     """One factor per mode, uniform in its range (a single range serves every mode)."""
     lo, hi = np.array(ranges, dtype=float).T
-    if lo.size not in (1, form.count):
-        _wrong(name, lo, form)
-    return rng.uniform(np.broadcast_to(lo, (form.count,)), np.broadcast_to(hi, (form.count,)))
+    lo, hi = (_per_mode(name, v if v.size > 1 else v[0], form) for v in (lo, hi))
+    return rng.uniform(lo, hi)
 
 
 def scale_modes(
