@@ -28,6 +28,7 @@ from test_case import BASE, BASIS_EDITS, BASIS_TABLE, case_text
 
 import darcgen.cases.design as case_design
 import darcgen.cases.runs as case_runs
+import darcgen.cli.plots as plots
 import darcgen.cli.simulate as simulate_command
 from darcgen.cases.schema import _SCHEMA
 from darcgen.cli import main
@@ -126,6 +127,7 @@ def stubbed(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(case_runs, "run", _fake_run)
     monkeypatch.setattr(case_runs, "build_controller", lambda shape, name, float_build=False: None)
     monkeypatch.setattr(simulate_command, "_plot_png", lambda model, res: b"\x89PNG stub")
+    monkeypatch.setattr(plots, "png", lambda width, height, draw: b"\x89PNG stub")
 
 
 def _expected(command: str, name: str) -> set[str]:
@@ -133,8 +135,10 @@ def _expected(command: str, name: str) -> set[str]:
         suffixes = ("_params.h", "_float_params.h", "_params.json", "_certificates.txt")
         return {f"{name}.py"} | {name + s for s in suffixes}
     if command == "simulate":
-        return {f"{name}_simulation.json", f"{name}_simulation.png"}
-    return {f"{name}_montecarlo.json"}
+        return {f"{name}_simulation{s}" for s in (".json", ".png", ".npz")}
+    # the fake runs are stable, so the envelope is written too
+    return {f"{name}_montecarlo{s}" for s in (".json", "_histograms.png", "_envelope.npz",
+                                               "_envelope.png")}  # fmt: skip
 
 
 @settings(PROFILE, suppress_health_check=[HealthCheck.function_scoped_fixture,
