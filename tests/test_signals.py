@@ -142,9 +142,9 @@ def test_an_edit_of_the_case_file_during_a_run_does_not_reach_the_workers(tmp_pa
     path = tmp_path / "t.toml"
     path.write_text(BASE)
     model = load(path).build()
-    serial, _ = runs.montecarlo(model, 4, 1)
+    serial, _, _ = runs.montecarlo(model, 4, 1)
     path.write_text(case_text({"gain = 5.0": "gain = 9.0"}))  # edited while the run starts
-    pooled, _ = runs.montecarlo(model, 4, 2)
+    pooled, _, _ = runs.montecarlo(model, 4, 2)
     assert pooled == serial
     edited, _ = runs.montecarlo(load(path).build(), 4, 1)
     assert edited != serial  # the edit would have changed the results

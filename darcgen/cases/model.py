@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..analysis.disturbances import Runout
-from ..analysis.families import box_member, perturb_full, theta_box
+from ..analysis.families import Family, box_member, modal_form, theta_box
 from ..analysis.references import RestToRest, prefiltered_step
 from ..certificates import certify, validate
 from ..discretization import DEFAULT_METHOD
@@ -33,7 +33,7 @@ from ..plant import (
     scale_time,
     theta_true,
 )
-from ..reduction import reduce
+from ..reduction import reduction
 from ..shape import Shape
 from ..simulation.signals import Basis, LambdaResponse
 from .units import Units
@@ -185,6 +185,8 @@ class Case:
     disturbance: Runout | None
     simulation: Simulation
     firmware: Firmware | None = None
+    family: Family = Family("box")
+    settle_band: float | None = None  # [metrics].settle_band, file output units
 
     def error(self, where: str, rule: str) -> CaseError:
         return CaseError(f"{self.file}: {where}: {rule}")
@@ -212,7 +214,7 @@ class Case:
                 source = self._scaled(self.design_model.model(), units)
             _check_finite(self, source, "[design_model]")
             where = "[design_model]"
-        design_sys, where = self._design_model(source, where)
+        design_sys, where, bound = self._design_model(source, where)
         with np.errstate(all="ignore"), self._rule(where):
             a, b = canonical_coefficients(design_sys)
         if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b)) and b[0] != 0.0):
@@ -247,7 +249,8 @@ class Case:
         P = self._parameters(shape, lo, hi)
         with self._rule("[gains]"):
             validate(shape, P)
-        return Model(self, units, truth, design_sys, shape, theta, P)
+        bound = None if bound is None else bound * units.input_factor / units.output_factor
+        return Model(self, units, truth, design_sys, shape, theta, P, bound)
 
     # -- build steps ---------------------------------------------------------------------------
 
@@ -269,10 +272,10 @@ class Case:
         return scale_input(scale_output(scale_time(sys, 1.0 / units.time_factor),
                                         units.output_factor), units.input_factor)  # fmt: skip
 
-    def _design_model(self, source: control.StateSpace,
-                      where: str) -> tuple[control.StateSpace, str]:  # fmt: skip
-        """The design model: ``source`` (the plant, or [design_model], named ``where``) or its
-        reduction."""
+    def _design_model(self, source: control.StateSpace, where: str
+                      ) -> tuple[control.StateSpace, str, float | None]:  # fmt: skip
+        """The design model (``source``: the plant, or [design_model], named ``where``; or its
+        reduction), the table it comes from, and the reduction's error bound."""
         if self.reduction is None:
             d = float(np.asarray(source.D)[0, 0])
             if d != 0.0:
@@ -280,27 +283,23 @@ class Case:
                 raise self.error(where, f"{what} is biproper (feedthrough D = {d:.4g}) and "
                                         "there is no [reduction]: the design model needs "
                                         "relative degree >= 1")  # fmt: skip
-            return source, where
+            return source, where, None
         order, method = self.reduction
-        poles = np.linalg.eigvals(np.asarray(source.A, float))
-        if np.any(poles.real >= 0):
-            worst = poles[np.argmax(poles.real)]
-            raise self.error("[reduction]", f"model reduction needs a stable plant; {where} "
-                                            f"has a pole at {_complex(worst)}")  # fmt: skip
         if not 1 <= order < source.nstates:
             raise self.error("[reduction].order", f"must be in 1..{source.nstates - 1} "
                                                   f"({where} has order {source.nstates}), "
                                                   f"got {order}")  # fmt: skip
         options = {"feedthrough": "none"} if method == "hankel" else {}
         with np.errstate(all="ignore"), self._rule("[reduction]"):
-            red = reduce(source, order, method, **options)
+            reduced = reduction(source, order, method, **options)
+        red = reduced.model
         d = float(np.asarray(red.D)[0, 0])
         if d != 0.0:
             raise self.error("[reduction].method", f"{method!r} keeps the feedthrough D = "
                                                    f"{d:.4g}; the design model needs relative "
                                                    "degree >= 1 (use 'hankel')")  # fmt: skip
         _check_finite(self, red, "[reduction]")
-        return red, "[reduction]"
+        return red, "[reduction]", reduced.bound
 
     def _box(self, shape: Shape, theta: Array) -> tuple[Array, Array]:
         """The box of the plant's part of theta (-a, b); sigma's box is in [basis]."""
@@ -358,6 +357,9 @@ class Model:
         sigma's box.
     P : ndarray
         The flat parameter vector (contract.md order).
+    reduction_bound : float or None
+        With a reduction: the bound on ``||G_s - G_s,r||_inf`` of its stable part (which is
+        also ``||G - G_r||_inf``'s), in file output per file input units (method.md §16).
     """
 
     case: Case
@@ -367,6 +369,7 @@ class Model:
     shape: Shape
     theta: Array
     P: Array
+    reduction_bound: float | None = None
 
     def report(self) -> Any:
         """The certificates of method.md section 4 (:func:`~darcgen.certificates.certify`)."""
@@ -432,17 +435,17 @@ class Model:
         """Member ``index`` of the Monte Carlo family (the same for every worker count).
 
         "box": the design model's structure with theta uniform in the box (observer form);
-        "modal": the truth plant with each mode's frequency and damping scaled by factors in
-        [1 - fraction, 1 + fraction] (:func:`~darcgen.analysis.families.perturb_full`).
+        "modal": the truth plant's modes perturbed (:mod:`~darcgen.analysis.families`); both
+        times the family's loop-gain factor.
         """
-        sim = self.case.simulation
-        rng = np.random.default_rng([sim.seed, index])
-        if sim.family == "modal":
-            with self.case._rule("[simulation].family"):
-                return perturb_full(self.truth, sim.fraction, rng)
+        fam = self.case.family
+        rng = np.random.default_rng([self.case.simulation.seed, index])
+        if fam.kind == "modal":
+            with self.case._rule("[family]"):
+                return fam.modal_member(modal_form(self.truth), index, rng)
         sl = self.shape.param_slices
-        return box_member(self.P[sl["theta_min"]], self.P[sl["theta_max"]], self.shape.n,
-                          self.shape.m, rng)  # fmt: skip
+        return fam.loop_scaled(box_member(self.P[sl["theta_min"]], self.P[sl["theta_max"]],
+                                          self.shape.n, self.shape.m, rng), rng)  # fmt: skip
 
 
 def parameters(shape: Shape, lo: ArrayLike, hi: ArrayLike, gains: Mapping[str, Any],

@@ -69,7 +69,8 @@ def file_units(model: Model) -> dict[str, str]:
 
 def format_metrics(model: Model, values: Mapping[str, float | None]) -> str:
     """``e_M = 1.234 um, ...`` in the file's units (``-`` for a missing value)."""
-    unit = {"output": model.units.output, "input": model.units.input, None: ""}
+    unit = {"output": model.units.output, "input": model.units.input,
+            "time": model.units.time, None: ""}  # fmt: skip
     return ", ".join(f"{k} = {'-' if v is None else f'{v:.4g}'} {unit[METRICS[k]]}".rstrip()
                      for k, v in values.items())  # fmt: skip
 
@@ -85,7 +86,8 @@ def describe(model: Model) -> None:
     """Print the case's one-line summary: plant order, reduction, shape, internal units."""
     u, s = model.units, model.shape
     reduced = ", designed on [design_model]" if model.case.design_model else ""
-    reduced += f", reduced to order {s.n}" if model.case.reduction else ""
+    reduced += (f", reduced to order {s.n} (error bound {model.reduction_bound:.4g} {u.output}/"
+                f"{u.input})" if model.reduction_bound is not None else "")  # fmt: skip
     print(f"{model.case.name}: plant of order {model.truth.nstates}{reduced}; shape (n, rho, k) "
           f"= ({s.n}, {s.rho}, {s.k}), N = {s.nsteps}, NP = {s.np}; internal units "
           f"{u.internal_time}/{u.internal_output}/{u.internal_input}")  # fmt: skip
