@@ -1,115 +1,23 @@
-"""The one Monte Carlo engine: jobs over a local process pool, a progress bar, one summary.
+"""The one Monte Carlo engine: jobs through the executor, a progress bar, one summary.
 
 Callers seed every plant by its index (``default_rng([seed, ..., index])``), so a result does
-not depend on the worker count; :func:`run_jobs` runs the jobs serially in this process or in a
-pool whose workers each use one BLAS thread (two workers on two cores would otherwise fight
-over four), and returns the results in the order of the jobs. :func:`summarize` reduces the
-rows of the runs to the statistics the reports print.
+not depend on the worker count; :func:`~darcgen.analysis.executor.run_jobs` runs the jobs
+serially in this process, in a local pool or on a Dask cluster, and returns the results in the
+order of the jobs. :func:`summarize` reduces the rows of the runs to the statistics the reports
+print.
 """
 
 from __future__ import annotations
 
-import sys
-from collections.abc import Callable, Iterable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, TypeVar
+from typing import Any
 
 import numpy as np
 
-from ..exceptions import ParameterError
+from .executor import Progress, run_jobs
 
 __all__ = ["Progress", "Summary", "run_jobs", "summarize"]
-
-J = TypeVar("J")
-R = TypeVar("R")
-
-_LIMITS: list[Any] = []  # the worker's BLAS thread limit, kept alive for its lifetime
-
-
-class Progress:
-    """A one-line progress bar on stderr (``label [#####.....] 12/64``); silent when disabled."""
-
-    def __init__(self, total: int, label: str, enabled: bool = True, width: int = 30) -> None:
-        self.total, self.label, self.enabled, self.width = max(total, 1), label, enabled, width
-        self.done = 0
-        self._draw()
-
-    def advance(self, n: int = 1) -> None:
-        self.done += n
-        self._draw()
-        if self.done >= self.total and self.enabled:
-            sys.stderr.write("\n")
-            sys.stderr.flush()
-
-    def _draw(self) -> None:
-        if not self.enabled:
-            return
-        filled = self.width * self.done // self.total
-        bar = "#" * filled + "." * (self.width - filled)
-        sys.stderr.write(f"\r{self.label} [{bar}] {self.done}/{self.total}")
-        sys.stderr.flush()
-
-
-def _start_worker(initializer: Callable[..., None] | None, initargs: tuple[Any, ...]) -> None:
-    from threadpoolctl import threadpool_limits
-
-    _LIMITS.append(threadpool_limits(limits=1))
-    if initializer is not None:
-        initializer(*initargs)
-
-
-def run_jobs(
-    task: Callable[[J], R],
-    jobs: Sequence[J],
-    *,
-    workers: int = 1,
-    initializer: Callable[..., None] | None = None,
-    initargs: tuple[Any, ...] = (),
-    progress: Progress | None = None,
-    weight: Callable[[J], int] = lambda job: 1,
-) -> list[R]:
-    """``[task(job) for job in jobs]``, in a pool of ``workers`` processes when > 1.
-
-    Parameters
-    ----------
-    task
-        A top-level function (it is pickled to the workers), fed plain data.
-    jobs
-        Its arguments, one per call.
-    workers
-        Processes; 1 runs every job here, after ``initializer(*initargs)``, as each worker
-        runs it once, so both paths see the same state.
-    initializer, initargs
-        Run once per process before its first job (e.g. to load a case file).
-    progress
-        Advanced by ``weight(job)`` as each job finishes.
-
-    Raises
-    ------
-    ParameterError
-        ``workers < 1``.
-    """
-    if workers < 1:
-        raise ParameterError(f"workers must be >= 1, got {workers}")
-    if workers == 1:
-        if initializer is not None:
-            initializer(*initargs)
-        return _collect(map(task, jobs), jobs, progress, weight)
-    chunk = max(1, len(jobs) // (8 * workers))
-    with ProcessPoolExecutor(workers, initializer=_start_worker,
-                             initargs=(initializer, initargs)) as pool:  # fmt: skip
-        return _collect(pool.map(task, jobs, chunksize=chunk), jobs, progress, weight)
-
-
-def _collect(outcomes: Iterable[R], jobs: Sequence[J], progress: Progress | None,
-             weight: Callable[[J], int]) -> list[R]:  # fmt: skip
-    results = []
-    for job, result in zip(jobs, outcomes, strict=True):
-        results.append(result)
-        if progress is not None:
-            progress.advance(weight(job))
-    return results
 
 
 @dataclass(frozen=True)

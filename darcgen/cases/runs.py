@@ -122,12 +122,14 @@ def _sample(index: int) -> dict[str, Any]:
     return row
 
 
-def montecarlo(model: Model, case_path: str, samples: int, jobs: int,
-               float_build: bool = False) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+def montecarlo(model: Model, case_path: str, samples: int, jobs: int, float_build: bool = False,
+               scheduler: str | None = None) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """The runs on ``samples`` members of the case's plant family, and their summary.
 
     ``jobs`` worker processes each load ``case_path`` themselves (python-control models do not
-    pickle); the controllers are compiled here first, into the shared cache.
+    pickle); the controllers are compiled here first, into the shared cache. With
+    ``scheduler`` (a Dask address) the runs go to that cluster instead
+    (:func:`~darcgen.analysis.executor.run_jobs`).
 
     Returns
     -------
@@ -140,13 +142,13 @@ def montecarlo(model: Model, case_path: str, samples: int, jobs: int,
     """
     if model.case.simulation.family == "modal":
         model.plant_sample(0)  # a family that does not fit the plant fails before any run
-    if jobs > 1:
+    if jobs > 1 or scheduler is not None:
         build_controller(model.shape, model.case.name)  # compile once, into the shared cache
         if float_build:
             build_controller(model.shape, model.case.name, float_build=True)
     rows = run_jobs(_sample, range(samples), workers=jobs, initializer=_load_worker,
                     initargs=(case_path, float_build),
-                    progress=Progress(samples, "montecarlo"))  # fmt: skip
+                    progress=Progress(samples, "montecarlo"), scheduler=scheduler)  # fmt: skip
     stats = summarize(rows, METRICS)
     verdicts = Counter(r["verdict"] for r in rows)
     summary: dict[str, Any] = {"stable": stats.stable, "verdicts": dict(sorted(verdicts.items())),

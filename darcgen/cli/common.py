@@ -4,11 +4,14 @@ paths and messages."""
 from __future__ import annotations
 
 import argparse
+import os
 from collections.abc import Mapping
 from pathlib import Path
 
+from ..analysis.executor import require_cluster
 from ..cases import Model
 from ..cases.runs import METRICS
+from ..exceptions import UsageError
 
 # -- case-file commands ------------------------------------------------------------------------
 
@@ -24,8 +27,26 @@ def add_case_flags(parser: argparse.ArgumentParser, samples: bool = False,
     if samples:
         parser.add_argument("--samples", type=int, metavar="N",
                             help="number of plants (default [simulation].samples)")
-        parser.add_argument("--jobs", type=int, metavar="J",
-                            help="worker processes (default min(2, CPUs))")
+        add_executor_flags(parser)
+
+
+def add_executor_flags(parser: argparse.ArgumentParser) -> None:
+    """--jobs and --scheduler: where the independent runs go (darcgen.analysis.executor)."""
+    parser.add_argument("--jobs", type=int, metavar="J",
+                        help="worker processes (default min(2, CPUs))")
+    parser.add_argument("--scheduler", metavar="ADDRESS",
+                        help="run on a Dask distributed cluster (tcp://host:port) instead of "
+                             "local processes; needs darcgen[cluster]")
+
+
+def jobs(options: argparse.Namespace) -> int:
+    """--jobs, checked, defaulting to min(2, CPUs); with --scheduler, Dask checked installed."""
+    count = min(2, os.cpu_count() or 1) if options.jobs is None else options.jobs
+    if count < 1:
+        raise UsageError(f"--jobs must be >= 1, got {count}")
+    if options.scheduler is not None:
+        require_cluster()
+    return count
 
 
 def out_dir(options: argparse.Namespace, model: Model, suffix: str) -> Path:

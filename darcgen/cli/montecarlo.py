@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 
 from ..cases import load
 from ..cases.runs import montecarlo
@@ -14,15 +13,14 @@ from . import common
 
 
 def run(options: argparse.Namespace) -> int:
+    jobs = common.jobs(options)
     model = load(options.case).build()
     total = model.case.simulation.samples if options.samples is None else options.samples
     if total < 1 or total > 100_000:
         raise UsageError(f"--samples must be in 1..100000, got {total}")
-    jobs = min(2, os.cpu_count() or 1) if options.jobs is None else options.jobs
-    if jobs < 1:
-        raise UsageError(f"--jobs must be >= 1, got {jobs}")
     float_build = bool(options.float_build)
-    rows, summary = montecarlo(model, str(options.case), total, jobs, float_build)
+    rows, summary = montecarlo(model, str(options.case), total, jobs, float_build,
+                               options.scheduler)  # fmt: skip
     record = {"case": model.case.file, "family": model.case.simulation.family,
               "samples": total, "seed": model.case.simulation.seed,
               "units": common.file_units(model), "summary": summary, "runs": rows}  # fmt: skip

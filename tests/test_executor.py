@@ -1,0 +1,59 @@
+"""The one executor (darcgen.analysis.executor): a Dask cluster gives the local pool's numbers."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+from test_case import case_text
+from test_montecarlo import _init, _task
+
+from darcgen.analysis.executor import run_jobs
+from darcgen.cli import main
+from darcgen.exceptions import ParameterError
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """A local Dask cluster of two single-threaded worker processes (skip without Dask)."""
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as local:  # fmt: skip
+        yield local.scheduler_address
+
+
+def test_jobs_on_a_cluster_come_back_in_order_with_the_serial_numbers(cluster: str) -> None:
+    serial = run_jobs(_task, range(17), workers=1, initializer=_init, initargs=(10.0,))
+    remote = run_jobs(_task, range(17), initializer=_init, initargs=(10.0,), scheduler=cluster)
+    assert [r["index"] for r in remote] == list(range(17))
+    assert [r["x"] for r in remote] == [r["x"] for r in serial]
+    again = run_jobs(_task, range(3), initializer=_init, initargs=(-10.0,), scheduler=cluster)
+    assert all(r["x"] < -5.0 for r in again)  # a new initializer argument re-initializes
+
+
+def test_montecarlo_on_a_cluster_equals_the_local_pool(cluster: str, tmp_path: Path) -> None:
+    case = tmp_path / "t.toml"
+    case.write_text(case_text(append=""))
+    runs = []
+    for flags in (["--jobs", "2"], ["--scheduler", cluster]):
+        out = tmp_path / flags[0].strip("-")
+        assert main(["montecarlo", str(case), "--samples", "4", *flags, "--out", str(out)]) == 0
+        runs.append(json.loads((out / "t_montecarlo.json").read_text()))
+    assert runs[0]["runs"] == runs[1]["runs"] and len(runs[0]["runs"]) == 4
+    assert runs[0]["summary"] == runs[1]["summary"]
+
+
+def test_a_scheduler_without_dask_is_one_error_line(monkeypatch, tmp_path: Path, capsys) -> None:
+    monkeypatch.setitem(sys.modules, "distributed", None)  # import fails as if not installed
+    with pytest.raises(ParameterError, match=r"darcgen\[cluster\]"):
+        run_jobs(len, [[1]], scheduler="tcp://127.0.0.1:1")
+    case = tmp_path / "t.toml"
+    case.write_text(case_text(append=""))
+    out = tmp_path / "out"
+    assert main(["montecarlo", str(case), "--samples", "2", "--scheduler", "tcp://127.0.0.1:1",
+                 "--out", str(out)]) == 2  # fmt: skip
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("error: --scheduler needs dask.distributed")
+    assert not out.exists()
