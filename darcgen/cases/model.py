@@ -40,7 +40,8 @@ from .units import Units
 if TYPE_CHECKING:
     import control
 
-__all__ = ["BasisSpec", "Case", "Model", "Plant", "Reference", "Simulation", "parameters"]
+__all__ = ["BasisSpec", "Case", "Model", "Plant", "Reference", "Simulation", "TuneSpec",
+           "parameters"]
 
 Array = NDArray[np.float64]
 
@@ -141,6 +142,26 @@ class Simulation:
 
 
 @dataclass(frozen=True)
+class TuneSpec:
+    """``[tune]`` as written: what ``darcgen tune`` and ``darcgen baseline`` minimize and where.
+
+    ``weights`` are per metric (darcgen.analysis.tune.WEIGHTS; file units); ``band`` the
+    settling band (file output units, 0: 1 % of the move); the tuning family is the nominal
+    truth plus ``members`` plants of [simulation]'s family drawn with ``seed`` (not the
+    validation seed); ``bounds`` (name, (low, high)) in internal units override the defaults.
+    """
+
+    weights: tuple[tuple[str, float], ...]
+    band: float
+    members: int
+    seed: int
+    certified: bool
+    budget: int
+    bounds: tuple[tuple[str, tuple[float, float]], ...]
+    validation: int
+
+
+@dataclass(frozen=True)
 class Case:
     """A parsed, validated case file (all numbers already in internal units except the plant).
 
@@ -161,12 +182,17 @@ class Case:
     reference: Reference
     disturbance: Runout | None
     simulation: Simulation
+    tune: TuneSpec | None = None
 
     def error(self, where: str, rule: str) -> CaseError:
         return CaseError(f"{self.file}: {where}: {rule}")
 
-    def build(self) -> Model:
+    def build(self, gains: Callable[[Shape, control.StateSpace], Mapping[str, Any]] | None = None
+              ) -> Model:  # fmt: skip
         """Realize, scale and (optionally) reduce the plant; shape, box and P; validated.
+
+        ``gains(shape, design_model)`` replaces ``[gains]`` (``darcgen tune`` starts from gains
+        it derives from the design model; a case for it need not have any).
 
         Raises
         ------
@@ -215,7 +241,7 @@ class Case:
             s_lo, s_hi = np.array(self.basis.sigma_min), np.array(self.basis.sigma_max)
             lo, hi = np.concatenate([lo, s_lo]), np.concatenate([hi, s_hi])
             theta = np.concatenate([theta, 0.5 * (s_lo + s_hi)])
-        P = self._parameters(shape, lo, hi)
+        P = self._parameters(shape, lo, hi, None if gains is None else gains(shape, design_sys))
         with self._rule("[gains]"):
             validate(shape, P)
         return Model(self, units, truth, design_sys, shape, theta, P)
@@ -292,9 +318,13 @@ class Case:
                                       "0; the sign of b_m must be known")  # fmt: skip
         return lo, hi
 
-    def _parameters(self, shape: Shape, lo: Array, hi: Array) -> Array:
+    def _parameters(self, shape: Shape, lo: Array, hi: Array,
+                    gains: Mapping[str, Any] | None) -> Array:  # fmt: skip
         """The flat P (contract.md) from [gains], checking every length against the shape."""
-        return parameters(shape, lo, hi, dict(self.gains),
+        if gains is None and not self.gains:
+            raise self.error("[gains]", "table is required (a case with a [tune] table gets "
+                                        "its gains from darcgen tune CASE)")  # fmt: skip
+        return parameters(shape, lo, hi, dict(self.gains) if gains is None else gains,
                           lambda key, rule: self.error(f"[gains].{key}", rule),
                           d_lambda=None if self.basis is None else self.basis.d)  # fmt: skip
 

@@ -83,9 +83,10 @@ from typing import Any
 import numpy as np
 
 from ..analysis.disturbances import Runout
+from ..analysis.tune import WEIGHTS
 from ..emit.core import check_name
 from ..exceptions import CaseError, DarcgenError
-from .model import BasisSpec, Case, Plant, Reference, Simulation
+from .model import BasisSpec, Case, Plant, Reference, Simulation, TuneSpec
 from .units import AUTO, UNITS, Units, family
 
 __all__ = ["CASES_DIR", "load", "parse"]
@@ -106,6 +107,9 @@ _SCHEMA: dict[str, set[str]] = {
     "reference": {"kind", "height", "time", "at", "prefilter_order", "bandwidth"},
     "disturbance": {"t_on", "constant", "cos_terms", "sin_terms"},
     "simulation": {"horizon", "dt", "ts", "mode", "samples", "seed", "family", "fraction"},
+    "tune": {"settling", "overshoot", "e_M", "L2_e", "L2_u", "band", "members", "seed",
+             "certified", "budget", "observer", "spacing", "f", "r", "gamma", "kappa",
+             "validation"},
 }
 _REQUIRED = ("units", "plant", "design", "box", "gains", "reference", "simulation")
 _PLANT_FORMS = (("poles", "gain"), ("num", "den"), ("residues", "omegas", "zetas"))
@@ -281,7 +285,7 @@ def parse(text: str, file: str = "<case>", *, stem: str = "darc_case",
     data = _extended(_toml(text, file), file, directory)
     _no_unknown(file, "", data, set(_SCHEMA))
     for name in _REQUIRED:
-        if name not in data:
+        if name not in data and not (name == "gains" and "tune" in data):
             raise CaseError(f"{file}: [{name}]: table is required")
     t = {name: _Table(file, name, value) for name, value in data.items()}
     head = t.get("case") or _Table(file, "case", {})
@@ -297,6 +301,7 @@ def parse(text: str, file: str = "<case>", *, stem: str = "darc_case",
         raise head.error("description", f"must be a string, got {_kind(description)}")
     units = _units(t["units"])
     reference = _reference(t["reference"])
+    simulation = _simulation(t["simulation"])
     design = t["design"]
     k, p = design.integer("k"), design.integer("p", 0)
     if p and "basis" not in t:
@@ -319,10 +324,11 @@ def parse(text: str, file: str = "<case>", *, stem: str = "darc_case",
         k=k,
         basis=_basis(t["basis"], p) if p else None,
         box=_box(t["box"]),
-        gains=_gains(t["gains"]),
+        gains=_gains(t["gains"]) if "gains" in t else (),
         reference=reference,
         disturbance=_disturbance(t["disturbance"]) if "disturbance" in t else None,
-        simulation=_simulation(t["simulation"]),
+        simulation=simulation,
+        tune=_tune(t["tune"], simulation) if "tune" in t else None,
     )
 
 
@@ -528,6 +534,42 @@ def _simulation(t: _Table) -> Simulation:
         seed=t.integer("seed", 0),
         family=t.string("family", ("box", "modal"), "box"),
         fraction=t.number("fraction", 0.1, low=0.0, strict=False, high=1.0),
+    )  # fmt: skip
+
+
+#: Search bounds [tune] may set (internal units): observer pole magnitude, their spacing, f, r,
+#: the adaptation scale and kappa.
+TUNE_BOUNDS = ("observer", "spacing", "f", "r", "gamma", "kappa")
+
+
+def _tune(t: _Table, simulation: Simulation) -> TuneSpec:
+    weights = tuple((key, t.number(key, 0.0, low=0.0, strict=False)) for key in WEIGHTS)
+    if not any(w for _, w in weights):
+        raise t.error(None, f"give a weight > 0 to at least one of {', '.join(WEIGHTS)}")
+    seed = t.integer("seed", simulation.seed + 1)
+    if seed == simulation.seed:
+        raise t.error("seed", f"must differ from [simulation].seed = {seed}: the tuning family "
+                              "must be disjoint from the Monte Carlo that validates it")
+    certified = t.get("certified", False)
+    if not isinstance(certified, bool):
+        raise t.error("certified", f"must be true or false, got {_kind(certified)}")
+    bounds = []
+    for key in TUNE_BOUNDS:
+        if t.has(key):
+            pair = t.numbers(key, 2, "2 ([low, high])", low=0.0, strict=key != "spacing")
+            if not pair[0] < pair[1]:
+                raise t.error(key, f"must be [low, high] with low < high, got {list(pair)}")
+            bounds.append((key, pair))
+    return TuneSpec(
+        weights=weights,
+        band=t.number("band", 0.0, low=0.0, strict=False),
+        members=_at_most(t, "members", t.integer("members", 8), 1000),
+        seed=seed,
+        certified=certified,
+        budget=_at_most(t, "budget", t.integer("budget", 200, low=1), 1_000_000),
+        bounds=tuple(bounds),
+        validation=_at_most(t, "validation", t.integer("validation", min(simulation.samples, 20),
+                                                       low=1), 100_000),
     )  # fmt: skip
 
 
