@@ -11,13 +11,13 @@ otherwise fight over four. Dask is imported only when a scheduler address is giv
 from __future__ import annotations
 
 import sys
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any, TypeVar
 
 from ..exceptions import ParameterError
 
-__all__ = ["Progress", "require_cluster", "run_jobs"]
+__all__ = ["Executor", "Progress", "require_cluster", "run_jobs"]
 
 J = TypeVar("J")
 R = TypeVar("R")
@@ -79,6 +79,78 @@ def _dask_call(task: Callable[[J], R], job: J, initializer: Callable[..., None] 
     return task(job)
 
 
+class Executor:
+    """Where jobs run, kept open across batches (a tune sends one batch per generation, and
+    starting workers and loading a case in each costs more than a generation's runs).
+
+    Parameters
+    ----------
+    workers
+        Local processes; 1 runs every job here, after ``initializer(*initargs)``, as each worker
+        runs it once, so both paths see the same state. Ignored with ``scheduler``.
+    initializer, initargs
+        Run once per process before its first job (e.g. to load a case file).
+    scheduler
+        Address of a Dask distributed scheduler (``tcp://host:port``); its workers need darcgen
+        installed and must be able to read the files the initializer reads.
+
+    Raises
+    ------
+    ParameterError
+        ``workers < 1``, or a scheduler without dask.distributed installed or out of reach.
+    """
+
+    def __init__(self, workers: int = 1, initializer: Callable[..., None] | None = None,
+                 initargs: tuple[Any, ...] = (), scheduler: str | None = None) -> None:  # fmt: skip
+        if workers < 1:
+            raise ParameterError(f"workers must be >= 1, got {workers}")
+        self.workers, self.initializer, self.initargs = workers, initializer, initargs
+        self._pool: ProcessPoolExecutor | None = None
+        self._client: Any = None
+        if scheduler is not None:
+            Client = require_cluster()  # noqa: N806 - the class
+            try:
+                self._client = Client(scheduler, set_as_default=False, timeout=10)
+            except (OSError, TimeoutError, ValueError) as exc:
+                raise ParameterError(f"cannot reach the Dask scheduler {scheduler}: "
+                                     f"{exc}") from None  # fmt: skip
+        elif workers > 1:
+            self._pool = ProcessPoolExecutor(workers, initializer=_start_worker,
+                                             initargs=(initializer, initargs))  # fmt: skip
+        elif initializer is not None:
+            initializer(*initargs)
+
+    def __enter__(self) -> Executor:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Stop the workers (or leave the cluster)."""
+        if self._pool is not None:
+            self._pool.shutdown()
+        if self._client is not None:
+            self._client.close()
+
+    def map(self, task: Callable[[J], R], jobs: Sequence[J], progress: Progress | None = None,
+            weight: Callable[[J], int] = lambda job: 1) -> list[R]:  # fmt: skip
+        """``[task(job) for job in jobs]`` (``task`` top-level: it is pickled to the workers),
+        in order; ``progress`` advanced by ``weight(job)`` as each job finishes."""
+        outcomes: Iterable[R]
+        if self._client is not None:
+            futures = self._client.map(_dask_call, [task] * len(jobs), list(jobs),
+                                       initializer=self.initializer, initargs=self.initargs,
+                                       pure=False)  # fmt: skip
+            outcomes = (future.result() for future in futures)
+        elif self._pool is not None:
+            chunk = max(1, len(jobs) // (8 * self.workers))
+            outcomes = self._pool.map(task, jobs, chunksize=chunk)
+        else:
+            outcomes = map(task, jobs)
+        return _collect(outcomes, jobs, progress, weight)
+
+
 def run_jobs(
     task: Callable[[J], R],
     jobs: Sequence[J],
@@ -90,44 +162,15 @@ def run_jobs(
     weight: Callable[[J], int] = lambda job: 1,
     scheduler: str | None = None,
 ) -> list[R]:
-    """``[task(job) for job in jobs]``, in a pool of ``workers`` processes when > 1, or on the
-    Dask cluster at ``scheduler``.
-
-    Parameters
-    ----------
-    task
-        A top-level function (it is pickled to the workers), fed plain data.
-    jobs
-        Its arguments, one per call.
-    workers
-        Local processes; 1 runs every job here, after ``initializer(*initargs)``, as each worker
-        runs it once, so both paths see the same state. Ignored with ``scheduler``.
-    initializer, initargs
-        Run once per process before its first job (e.g. to load a case file).
-    progress
-        Advanced by ``weight(job)`` as each job finishes.
-    scheduler
-        Address of a Dask distributed scheduler (``tcp://host:port``); its workers need darcgen
-        installed and must be able to read the files the initializer reads.
+    """``[task(job) for job in jobs]`` in one :class:`Executor` (same parameters), closed after.
 
     Raises
     ------
     ParameterError
-        ``workers < 1``, or a scheduler without dask.distributed installed or out of reach.
+        As :class:`Executor`.
     """
-    if workers < 1:
-        raise ParameterError(f"workers must be >= 1, got {workers}")
-    if scheduler is not None:
-        return _collect(_on_cluster(task, jobs, scheduler, initializer, initargs), jobs,
-                        progress, weight)  # fmt: skip
-    if workers == 1:
-        if initializer is not None:
-            initializer(*initargs)
-        return _collect(map(task, jobs), jobs, progress, weight)
-    chunk = max(1, len(jobs) // (8 * workers))
-    with ProcessPoolExecutor(workers, initializer=_start_worker,
-                             initargs=(initializer, initargs)) as pool:  # fmt: skip
-        return _collect(pool.map(task, jobs, chunksize=chunk), jobs, progress, weight)
+    with Executor(workers, initializer, initargs, scheduler) as executor:
+        return executor.map(task, jobs, progress, weight)
 
 
 def require_cluster() -> Any:
@@ -145,21 +188,6 @@ def require_cluster() -> Any:
         raise ParameterError("--scheduler needs dask.distributed; install it with "
                              "pip install 'darcgen[cluster]'") from None  # fmt: skip
     return Client
-
-
-def _on_cluster(task: Callable[[J], R], jobs: Sequence[J], scheduler: str,
-                initializer: Callable[..., None] | None,
-                initargs: tuple[Any, ...]) -> Iterator[R]:  # fmt: skip
-    Client = require_cluster()  # noqa: N806 - the class
-    try:
-        client = Client(scheduler, set_as_default=False, timeout=10)
-    except (OSError, TimeoutError, ValueError) as exc:
-        raise ParameterError(f"cannot reach the Dask scheduler {scheduler}: {exc}") from None
-    with client:
-        futures = client.map(_dask_call, [task] * len(jobs), list(jobs),
-                             initializer=initializer, initargs=initargs, pure=False)  # fmt: skip
-        for future in futures:
-            yield future.result()
 
 
 def _collect(outcomes: Iterable[R], jobs: Sequence[J], progress: Progress | None,

@@ -42,26 +42,24 @@ REJECTED = 2e12
 UNSTABLE = 1e12
 
 
-def seek_measures(time: ArrayLike, e: ArrayLike, height: float, start: float, end: float,
-                  window_end: float, band: float) -> tuple[float, float]:  # fmt: skip
-    """Settling time and overshoot of a seek of ``height`` that starts at ``start`` and whose
-    reference is at rest from ``end`` on.
+def seek_measures(time: ArrayLike, y: ArrayLike, height: float, start: float, window_end: float,
+                  band: float) -> tuple[float, float]:  # fmt: skip
+    """Settling time and overshoot of a seek of ``height`` (from 0) that starts at ``start``.
 
-    Settling time: from ``start``, the time after which |e| stays within ``band`` until
-    ``window_end`` (a disturbance switched on after the seek is not the seek's); a run that is
-    not settled by then scores the whole window, so "not settled" is never better than
-    settled. Overshoot: the largest excursion of the output past the target in the direction of
-    the move, over [end, window_end), as a fraction of |height| (0 without one).
+    Settling time: from ``start``, the time after which |y - height| stays within ``band``
+    until ``window_end`` (a disturbance switched on after the seek is not the seek's); a run
+    that is not settled by then scores the whole window, so "not settled" is never better than
+    settled. Overshoot: the largest excursion of y past the target in the direction of the
+    move before ``window_end``, as a fraction of |height| (0 without one).
     """
-    t, err = np.asarray(time, dtype=float), np.asarray(e, dtype=float)
+    t, y = np.asarray(time, dtype=float), np.asarray(y, dtype=float)
     inside = (t >= start) & (t < window_end)
-    outside = np.flatnonzero(inside & (np.abs(err) > band))
+    outside = np.flatnonzero(inside & (np.abs(y - height) > band))
     settled = start
     if outside.size:
         after = outside[-1] + 1
         settled = t[after] if after < t.size and inside[after] else window_end
-    past = (t >= end) & (t < window_end)
-    excursion = np.sign(height) * err[past]
+    excursion = np.sign(height) * (y[inside] - height)
     overshoot = max(0.0, float(np.max(excursion))) / abs(height) if excursion.size else 0.0
     return float(settled - start), overshoot
 
@@ -100,14 +98,16 @@ class SearchResult:
         The best candidate evaluated so far and its score.
     trace : list of (evaluations, best score) pairs
         After each generation.
-    evaluations : int
-        Candidates scored so far.
+    evaluations, rejected : int
+        Candidates scored so far, and how many of them the screen rejected (score >=
+        :data:`REJECTED`: not simulated).
     """
 
     best_x: Array | None = None
     best_value: float = math.inf
     trace: list[tuple[int, float]] = field(default_factory=list)
     evaluations: int = 0
+    rejected: int = 0
 
 
 def search(evaluate: Callable[[list[Array]], Sequence[float]], lower: ArrayLike,
@@ -157,6 +157,7 @@ def search(evaluate: Callable[[list[Array]], Sequence[float]], lower: ArrayLike,
             if v < result.best_value:
                 result.best_x, result.best_value = x, v
         result.evaluations += len(candidates)
+        result.rejected += sum(v >= REJECTED for v in scores)
         result.trace.append((result.evaluations, result.best_value))
         _replace(state, pickle.dumps((es, np.random.get_state(), result)))
         bar.advance(min(len(candidates), budget - bar.done), _note(result))

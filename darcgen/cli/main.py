@@ -55,6 +55,10 @@ COMMANDS: dict[str, Command] = {
                         "darcgen.cli.simulate"),
     "montecarlo": Command("Monte Carlo runs of a case file over its plant family.",
                           "darcgen.cli.montecarlo"),
+    "tune": Command("Find D-ARC gains for a case file ([tune]): a tuned case and a report.",
+                    "darcgen.cli.tune"),
+    "baseline": Command("Tune a classical PID-lead design for a case file beside its D-ARC.",
+                        "darcgen.cli.baseline"),
 }  # fmt: skip
 
 

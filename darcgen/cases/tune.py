@@ -1,0 +1,421 @@
+"""``darcgen tune``'s work on a case: D-ARC gains that minimize the ``[tune]`` objective.
+
+A candidate is a point of a small gain space (:class:`GainSpace`: observer pole magnitude and
+spacing, f, r when the robust terms are on, one adaptation scale for the a- and one for the
+b-entries of theta, kappa under Lemma 1), mostly in log10, with bounds scaled from the design
+model so the same defaults fit a 10 rad/s motor and a 10 krad/s actuator. Gains enter only
+through P, so the controller is compiled once and every evaluation is a run of the emitted code
+in the case's mode. A candidate is first screened on the nominal truth plant: the spectral
+radius of one linearized sampled period (or the eigenvalues of the linearized continuous loop)
+at rest, adaptation frozen; an unstable one is scored without a simulation. The rest are scored
+by the worst weighted objective over the tuning family (the nominal truth and ``members`` plants
+drawn with the tune seed, never the validation seed).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..analysis.executor import Executor
+from ..analysis.tune import (
+    REJECTED,
+    UNSTABLE,
+    SearchResult,
+    jacobian,
+    search,
+    seek_measures,
+    weighted,
+)
+from ..pipeline import build_controller
+from ..shape import Shape
+from ..simulation import Controller, SimulationResult
+from ..simulation.engine import _plant, _zoh
+from .model import Model, TuneSpec, parameters
+from .runs import metrics, run
+from .schema import load
+
+if TYPE_CHECKING:
+    import control
+
+__all__ = ["GainSpace", "Tuned", "measures", "tune", "tuning_family"]
+
+Array = NDArray[np.float64]
+Row = dict[str, Any]
+
+
+@dataclass(frozen=True)
+class GainSpace:
+    """The searched coordinates of a D-ARC design and the gains they stand for.
+
+    Attributes
+    ----------
+    names : tuple of str
+        One per coordinate; all log10 except ``spacing``.
+    lower, upper : ndarray
+        The search box.
+    n, nsteps : int
+        Design order and N.
+    robust, lemma1 : bool
+        w_scale = 1 with searched r (certified), else 0; Lemma 1 met through a searched kappa.
+    """
+
+    names: tuple[str, ...]
+    lower: Array
+    upper: Array
+    n: int
+    nsteps: int
+    robust: bool
+    lemma1: bool
+
+    @classmethod
+    def of(cls, spec: TuneSpec, shape: Shape, design: control.StateSpace,
+           ts: float) -> GainSpace:  # fmt: skip
+        """The space for ``shape``, bounds from ``spec`` or scaled from the design model's
+        poles (their geometric mean w_m: observer magnitude in [0.5, 20] w_m, below 1 / Ts in
+        sampled mode; f in [1e-3, 30] w_m)."""
+        poles = np.abs(np.linalg.eigvals(np.asarray(design.A, dtype=float)))
+        poles = poles[poles > 1e-9 * max(poles.max(initial=0.0), 1e-300)]
+        b = float(np.asarray(design.C @ np.linalg.matrix_power(design.A, shape.rho - 1)
+                             @ design.B).reshape(()))  # fmt: skip
+        w_m = float(np.exp(np.mean(np.log(poles)))) if poles.size else abs(b) ** (1 / shape.rho)
+        top = 20.0 * w_m if not ts else min(20.0 * w_m, 1.0 / ts)
+        given = dict(spec.bounds)
+        ranges: dict[str, tuple[float, float]] = {
+            "observer": given.get("observer", (min(0.5 * w_m, 0.1 * top), top)),
+            "spacing": given.get("spacing", (0.0, 1.0)),
+            "f": given.get("f", (1e-3 * w_m, 30.0 * w_m)),
+            "r": given.get("r", (1.0, 1e12)),
+            "gamma": given.get("gamma", (1e-12, 1e4)),
+            "kappa": given.get("kappa", (1e-4, 10.0)),
+        }
+        robust, lemma1 = spec.certified, spec.certified and shape.nsteps >= 2
+        names = ["observer", "spacing", *(f"f{i}" for i in range(1, shape.nsteps + 1))]
+        if robust:
+            names += [f"r{i}" for i in range(1, shape.nsteps + 1)]
+        names += ["gamma_a", "gamma_b"] + (["kappa"] if lemma1 else [])
+        lo, hi = [], []
+        for name in names:
+            key = name.rstrip("0123456789").removesuffix("_a").removesuffix("_b")
+            low, high = ranges[key]
+            lo.append(low if key == "spacing" else math.log10(low))
+            hi.append(high if key == "spacing" else math.log10(high))
+        return cls(tuple(names), np.array(lo), np.array(hi), shape.n, shape.nsteps, robust,
+                   lemma1)  # fmt: skip
+
+    def gains(self, v: Array, width: Array | None = None, n_a: int = 0) -> dict[str, Any]:
+        """The ``[gains]`` of coordinates ``v``: gamma_j = scale (theta_max_j - theta_min_j)^2
+        with the a- or b-scale (``width``: the box's widths, the first ``n_a`` the a-entries;
+        None: no adaptation)."""
+        x = dict(zip(self.names, (float(c) for c in v), strict=True))
+        p, s, N = 10.0 ** x["observer"], x["spacing"], self.nsteps  # noqa: N806 - method.md
+        gamma: list[float] = []
+        if width is not None:
+            scale = np.where(np.arange(width.size) < n_a, 10.0 ** x["gamma_a"],
+                             10.0 ** x["gamma_b"])  # fmt: skip
+            gamma = [float(g) for g in scale * width**2]
+        kappa = [0.0] * N
+        g = [0.0] * N
+        if self.lemma1:
+            kappa = [0.0] + [10.0 ** x["kappa"]] * (N - 1)
+            g = [1.001 * N / 4.0 * (N - 1) / kappa[1]] * N
+        return {
+            "observer_poles": [-p * (1.0 + s * i) for i in range(self.n)],
+            "gamma": gamma,
+            "w_scale": 1.0 if self.robust else 0.0,
+            "delta": 0.0,
+            "f": [10.0 ** x[f"f{i}"] for i in range(1, N + 1)],
+            "g": g,
+            "kappa": kappa,
+            "d": [0.0] * N,
+            "r": [10.0 ** x[f"r{i}"] for i in range(1, N + 1)] if self.robust else [1.0] * N,
+        }
+
+    def start(self) -> Array:
+        """The box's centre."""
+        return 0.5 * (self.lower + self.upper)
+
+
+def _spec(model: Model) -> TuneSpec:
+    spec = model.case.tune
+    if spec is None:
+        raise model.case.error("[tune]", "table is required by darcgen tune (the objective, "
+                                         "the tuning family and the budget)")  # fmt: skip
+    return spec
+
+
+def _starting(spec: TuneSpec, ts: float) -> Callable[[Shape, Any], dict[str, Any]]:
+    def gains(shape: Shape, design: Any) -> dict[str, Any]:
+        space = GainSpace.of(spec, shape, design, ts)
+        return {**space.gains(space.start()), "gamma": [0.0] * shape.ntheta}
+
+    return gains
+
+
+def load_for_tuning(path: str | Path) -> Model:
+    """The case at ``path`` built with gains from the centre of its gain space (its own
+    ``[gains]``, if any, are not used)."""
+    case = load(path)
+    if case.tune is None:
+        raise case.error("[tune]", "table is required by darcgen tune (the objective, the "
+                                   "tuning family and the budget)")  # fmt: skip
+    s = case.simulation
+    ts = s.ts * case.units.resolved(case.plant.model(), case.reference.height).time_factor
+    return case.build(gains=_starting(case.tune, ts if s.mode == "sampled" else 0.0))
+
+
+def tuning_family(model: Model) -> list[control.StateSpace]:
+    """The nominal truth plant and ``[tune].members`` plants of the case's family drawn with
+    the tune seed (disjoint from the Monte Carlo's, which uses [simulation].seed)."""
+    spec = _spec(model)
+    sim = dataclasses.replace(model.case.simulation, seed=spec.seed)
+    other = dataclasses.replace(model, case=dataclasses.replace(model.case, simulation=sim))
+    return [model.truth, *(other.plant_sample(i) for i in range(spec.members))]
+
+
+def measures(model: Model, res: SimulationResult) -> dict[str, float | None]:
+    """The run's metrics (:func:`~darcgen.cases.runs.metrics`, file units) with the seek's
+    settling time (file time units, from the start of the move until y stays within
+    [tune].band, default 1 % of the move, of the target) and overshoot (a fraction of the
+    move); None for all of a run not stable."""
+    values: dict[str, float | None] = dict(metrics(model, res))
+    if not res.stable:
+        return {**values, "settling": None, "overshoot": None}
+    ref, sim, f = model.reference(), model.simulation(), model.units.time_factor
+    spec = model.case.tune
+    band = (spec.band * model.units.output_factor if spec is not None and spec.band
+            else 0.01 * abs(ref.height))  # fmt: skip
+    disturbance = model.disturbance()
+    window = min(sim.horizon, disturbance.t_on) if disturbance is not None else sim.horizon
+    start = ref.at if ref.kind == "step" else 0.0
+    settling, overshoot = seek_measures(res.time, res.y, ref.height, start,
+                                        window + 0.5 * res.dt, band)  # fmt: skip
+    return {**values, "settling": settling / f, "overshoot": overshoot}
+
+
+def screen(model: Model, ctl: Controller, P: Array) -> float:
+    """Distance from instability of the case's loop on the nominal truth plant, linearized at
+    rest with adaptation frozen: spectral radius - 1 of one sampled period, or the largest
+    real part of the continuous loop's eigenvalues (< 0: stable). theta_hat is held, so its
+    states (constant when frozen) are left out."""
+    s, sim = model.shape, model.simulation()
+    P = P.copy()
+    P[s.param_slices["gamma"]] = 0.0
+    a, b, c, d = _plant(model.truth)
+    x0, th = model.x0(), s.state_slices["theta_hat"]
+    free = np.setdiff1d(np.arange(s.nx), np.arange(s.nx)[th])
+    yr, q = np.zeros(s.nyr), (np.zeros(s.nq) if s.nq else None)
+    nxp = a.shape[0]
+
+    def state(w: Array) -> Array:
+        x = x0.copy()
+        x[free] = w[nxp:nxp + free.size]
+        return x
+
+    if sim.mode == "sampled":
+        ad, bd = _zoh(a, b, sim.ts)
+
+        def period(w: Array) -> Array:
+            xp, u_prev = w[:nxp], w[-1]
+            x_next, u = ctl.step(state(w), float(c @ xp + d * u_prev), yr, q, P, sim.ts)
+            return np.concatenate([ad @ xp + bd * float(u), np.asarray(x_next)[free], [u]])
+
+        J = jacobian(period, np.zeros(nxp + free.size + 1))  # noqa: N806
+        return float(np.max(np.abs(np.linalg.eigvals(J)))) - 1.0
+    if s.k == 0 and d != 0.0:
+        return -1.0  # an algebraic loop at rest: left to the simulation
+    i_u = s.state_slices["u_chain"].start if s.k else -1
+
+    def flow(w: Array) -> Array:
+        xp, x = w[:nxp], state(w)
+        y = float(c @ xp + (d * x[i_u] if i_u >= 0 else 0.0))
+        xdot, u, _ = ctl.rhs(x, y, yr, q, P)
+        u = float(x[i_u]) if i_u >= 0 else float(u)
+        return np.concatenate([a @ xp + b * u, np.asarray(xdot)[free]])
+
+    J = jacobian(flow, np.zeros(nxp + free.size))  # noqa: N806
+    return float(np.max(np.linalg.eigvals(J).real))
+
+
+# -- evaluation (in this process or a worker) ------------------------------------------------
+
+_WORKER: dict[str, Any] = {}
+
+
+def _load_worker(case_path: str) -> None:
+    model = load_for_tuning(case_path)
+    _WORKER.update(model=model, ctl=build_controller(model.shape, model.case.name),
+                   plants=tuning_family(model), space=space_of(model))  # fmt: skip
+
+
+def space_of(model: Model) -> GainSpace:
+    """The gain space of a case built by :func:`load_for_tuning`."""
+    sim = model.simulation()
+    return GainSpace.of(_spec(model), model.shape, model.design,
+                        sim.ts if sim.mode == "sampled" else 0.0)  # fmt: skip
+
+
+def parameters_of(model: Model, space: GainSpace, v: Array) -> Array:
+    """P of coordinates ``v`` (the box, and D(s) with a basis, from the case)."""
+    s, sl = model.shape, model.shape.param_slices
+    lo, hi = model.P[sl["theta_min"]], model.P[sl["theta_max"]]
+    basis = model.case.basis
+    return parameters(s, lo, hi, space.gains(v, hi - lo, s.n), _gain_error,
+                      d_lambda=None if basis is None else basis.d)  # fmt: skip
+
+
+def _gain_error(key: str, rule: str) -> Exception:
+    return ValueError(f"tuned gains {key}: {rule}")  # the space always fits its shape
+
+
+def _score(v: tuple[float, ...]) -> float:
+    """The worst weighted objective of coordinates ``v`` over the tuning family."""
+    model: Model = _WORKER["model"]
+    ctl, plants, space = _WORKER["ctl"], _WORKER["plants"], _WORKER["space"]
+    P = parameters_of(model, space, np.asarray(v))
+    distance = screen(model, ctl, P)
+    if not distance < 0.0:
+        return REJECTED + min(distance, 1e6)
+    trial = dataclasses.replace(model, P=P)
+    weights = dict(_spec(model).weights)
+    worst = 0.0
+    for i, plant in enumerate(plants):
+        value = weighted(measures(trial, run(trial, plant, ctl)), weights)
+        if not math.isfinite(value):
+            return UNSTABLE + len(plants) - i
+        worst = max(worst, value)
+    return worst
+
+
+@dataclass(frozen=True)
+class Tuned:
+    """A finished tune: the case with the best gains, its coordinates and the search."""
+
+    model: Model
+    gains: dict[str, Any]
+    space: GainSpace
+    result: SearchResult
+
+
+def tune(case_path: str | Path, state: Path, *, budget: int | None = None, seed: int = 0,
+         resume: bool = False, jobs: int = 1, scheduler: str | None = None,
+         progress: bool = True) -> Tuned:  # fmt: skip
+    """Search the case's gain space by CMA-ES (:func:`darcgen.analysis.tune.search`).
+
+    Parameters
+    ----------
+    case_path
+        A case file with a ``[tune]`` table (its ``[gains]``, if any, are ignored).
+    state
+        The search's state file (replaced after every generation).
+    budget
+        Candidate evaluations (default ``[tune].budget``).
+    seed
+        The optimizer's seed (the tuning family has its own, ``[tune].seed``).
+    resume
+        Continue the search stored in ``state``.
+    jobs, scheduler
+        Where the candidates are scored (:class:`~darcgen.analysis.executor.Executor`).
+
+    Raises
+    ------
+    CaseError
+        The case breaks a rule, has no ``[tune]``, or asks for certified gains on a box over
+        which the design model is not certified minimum phase.
+    """
+    model = load_for_tuning(case_path)
+    spec, space = _spec(model), space_of(model)
+    if spec.certified:
+        failed = [c.name for c in model.report().checks
+                  if not c.certified and c.name == "minimum phase over box"]
+        if failed:
+            raise model.case.error("[tune].certified", f"{failed[0]} does not hold for this "
+                                   "box whatever the gains; narrow [box] or set certified = "
+                                   "false")  # fmt: skip
+    build_controller(model.shape, model.case.name)  # compiled once, into the shared cache
+    with Executor(jobs, _load_worker, (str(case_path),), scheduler) as executor:
+        result = search(lambda cands: executor.map(_score, [tuple(c) for c in cands]),
+                        space.lower, space.upper, budget or spec.budget, seed, state,
+                        resume=resume, start=space.start(), progress=progress)  # fmt: skip
+    assert result.best_x is not None
+    best = dataclasses.replace(model, P=parameters_of(model, space, result.best_x))
+    sl = model.shape.param_slices
+    width = model.P[sl["theta_max"]] - model.P[sl["theta_min"]]
+    return Tuned(best, space.gains(result.best_x, width, model.shape.n), space, result)
+
+
+def tuning_report(model: Model) -> Mapping[str, Any]:
+    """What the tune minimized, for the report: weights, band, family, seeds."""
+    spec = _spec(model)
+    return {"weights": {k: w for k, w in spec.weights if w}, "band": spec.band or None,
+            "members": spec.members, "tune_seed": spec.seed,
+            "validation_seed": model.case.simulation.seed, "certified": spec.certified}
+
+
+# -- the tuned case file and its validation ----------------------------------------------------
+
+
+def tuned_case_text(case_path: str | Path, out: Path, name: str, gains: Mapping[str, Any]) -> str:
+    """A case file in ``out`` that extends the tuned case with ``gains`` (6 significant digits;
+    the validation runs this file, so it scores what is written). A tuned case that extends
+    another itself (one level only) has its own tables copied, on top of the same base."""
+    import tomllib
+
+    source = Path(case_path)
+    data = tomllib.loads(source.read_text())
+    head = data.get("case", {})
+    own = {k: v for k, v in data.items() if k not in ("case", "gains")}
+    base = source if "extends" not in head else source.parent / head["extends"]
+    lines = ["# Written by darcgen tune: the gains it found for the case this file extends.",
+             "[case]", f"extends = {_toml(os.path.relpath(base.resolve(), out.resolve()))}",
+             f"name = {_toml(name)}",
+             f"description = {_toml('gains tuned by darcgen tune for ' + source.name)}", ""]
+    if "extends" in head:
+        for table, values in own.items():
+            lines += [f"[{table}]", *(f"{k} = {_toml(v)}" for k, v in values.items()), ""]
+    lines += ["[gains]", *(f"{k} = {_toml(v)}" for k, v in gains.items()), ""]
+    return "\n".join(lines)
+
+
+def _toml(value: Any) -> str:
+    """One TOML value of a case file (strings, booleans, numbers and lists of them)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        return repr(float(f"{value:.6g}"))
+    return "[" + ", ".join(_toml(v) for v in value) + "]"
+
+
+def _load_validation(case_path: str) -> None:
+    _WORKER["validation"] = load(case_path).build()
+
+
+def _validation_sample(index: int) -> dict[str, Any]:
+    """Member ``index`` of the validation family ([simulation].seed): the Monte Carlo's."""
+    model: Model = _WORKER["validation"]
+    res = run(model, model.plant_sample(index))
+    return {"index": index, "stable": bool(res.stable), **measures(model, res)}
+
+
+def validate(case_path: str | Path, samples: int, jobs: int = 1,
+             scheduler: str | None = None) -> tuple[Row, list[Row]]:  # fmt: skip
+    """The tuned case's nominal run on the truth plant and its runs on ``samples`` members of
+    the validation family, with :func:`measures` (file units)."""
+    model = load(case_path).build()
+    res = run(model)
+    nominal = {"stable": bool(res.stable), **measures(model, res)}
+    with Executor(jobs, _load_validation, (str(case_path),), scheduler) as executor:
+        rows = executor.map(_validation_sample, list(range(samples)))
+    return nominal, rows

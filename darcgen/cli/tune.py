@@ -1,0 +1,182 @@
+"""``darcgen tune CASE``: D-ARC gains for a case file, a case file with them, and a report.
+
+The search's state is kept in the output directory after every generation, so ``--resume``
+continues a stopped run (to the result the uninterrupted run would have reached); the tuned
+case extends CASE with the gains, and the report validates it on the Monte Carlo's plants,
+which the tuning never saw.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from ..analysis.montecarlo import summarize
+from ..analysis.tune import REJECTED, WEIGHTS, SearchResult
+from ..cases import Model, load
+from ..cases.tune import tune, tuned_case_text, tuning_report, validate
+from ..emit.core import render_template
+from ..emit.output import write_tree
+from ..exceptions import OutputError, UsageError
+from . import common
+from .simulate import _plot_png
+
+#: Columns of the validation table: what the objective can weight, then u_max.
+COLUMNS = (*WEIGHTS, "u_max")
+
+
+def run(options: argparse.Namespace) -> int:
+    jobs = common.jobs(options)
+    case = load(options.case)
+    name = case.name
+    out = Path(options.out) if options.out else Path("generated") / f"{name}_tune"
+    state = out / f"{name}_tune_state.pkl"
+    files = output_names(name, "tune") + [state.name, f"{name}_tuned.toml"]
+    prepare(out, state, files, options.resume)
+    tuned = tune(options.case, state, budget=options.budget, seed=options.seed,
+                 resume=options.resume, jobs=jobs, scheduler=options.scheduler)  # fmt: skip
+    case_file = out / f"{name}_tuned.toml"
+    text = tuned_case_text(options.case, out, f"{name}_tuned", tuned.gains)
+    case_file.write_text(text)
+    validated = load(case_file).build()
+    spec = validated.case.tune
+    assert spec is not None
+    nominal, rows = validate(case_file, spec.validation, jobs, options.scheduler)
+    table = [row_of("D-ARC, nominal", nominal), *summary_rows("D-ARC", rows)]
+    report = report_files(validated, "tune", "D-ARC gains from darcgen tune", options.case,
+                          tuned.result, options.seed, table, rows,
+                          gains=text.split("[gains]\n", 1)[1].strip())  # fmt: skip
+    report[state.name] = state.read_bytes()
+    report[case_file.name] = text
+    write_tree(report, out, files)
+    common.describe(validated)
+    print(f"  {tuned.result.evaluations} candidates, best objective "
+          f"{tuned.result.best_value:.6g}; nominal: {format_row(validated, nominal)}")
+    print(f"  wrote {out}: {case_file.name}, {name}_tune.md, {name}_tune.json")
+    return 0 if nominal["stable"] else 1
+
+
+def prepare(out: Path, state: Path, owned: Sequence[str], resume: bool) -> None:
+    """Make ``out`` for a search's state; refuse foreign files and a resume without state."""
+    if resume and not state.is_file():
+        raise UsageError(f"--resume: no search state {state} (run without --resume first)")
+    if out.exists():
+        if not out.is_dir():
+            raise OutputError(f"{out} is a file; choose a directory")
+        foreign = sorted(p.name for p in out.iterdir() if p.name not in owned)
+        if foreign:
+            raise OutputError(f"{out} holds files darcgen did not write ({', '.join(foreign)}); "
+                              "choose an empty or darcgen-generated directory")  # fmt: skip
+    out.mkdir(parents=True, exist_ok=True)
+
+
+def output_names(name: str, kind: str) -> list[str]:
+    """The report's files."""
+    return [f"{name}_{kind}.md", f"{name}_{kind}.json", f"{name}_trace.png",
+            f"{name}_response.png"]  # fmt: skip
+
+
+def row_of(label: str, values: Mapping[str, Any]) -> dict[str, Any]:
+    return {"plant": label, "stable": values.get("stable", True),
+            **{k: values.get(k) for k in COLUMNS}}  # fmt: skip
+
+
+def summary_rows(label: str, rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Median and worst of the validation runs (over the stable ones; the count says how many)."""
+    stats = summarize(rows, COLUMNS)
+    stable = f"{stats.stable}/{stats.samples}"
+    return [{"plant": f"{label}, Monte Carlo median", "stable": stable, **stats.median},
+            {"plant": f"{label}, Monte Carlo worst", "stable": stable, **stats.worst}]
+
+
+def format_row(model: Model, row: Mapping[str, Any]) -> str:
+    unit = {"settling": model.units.time, "overshoot": "", "e_M": model.units.output,
+            "L2_e": model.units.output, "L2_u": model.units.input, "u_max": model.units.input}
+    return ", ".join(f"{k} = {_number(row.get(k))} {unit[k]}".rstrip() for k in COLUMNS)
+
+
+def _number(v: Any) -> str:
+    return "-" if v is None else f"{v:.4g}"
+
+
+def report_files(model: Model, kind: str, title: str, case: str, result: SearchResult,
+                 seed: int, table: Sequence[Mapping[str, Any]], rows: Sequence[Mapping[str, Any]],
+                 gains: str = "", extra: Mapping[str, Any] | None = None
+                 ) -> dict[str, str | bytes]:  # fmt: skip
+    """The report (markdown, JSON, the objective trace and the nominal run as PNG)."""
+    from ..cases.runs import run as run_case
+
+    name, u = model.case.name.removesuffix("_tuned"), model.units
+    objective = tuning_report(model)
+    sim = model.case.simulation
+    columns = ["plant", "stable", *(f"{k} [{_unit(model, k)}]" for k in COLUMNS)]
+    cells = [[str(r["plant"]), str(r["stable"]), *(_number(r.get(k)) for k in COLUMNS)]
+             for r in table]  # fmt: skip
+    text = render_template(
+        "report/tune.md.jinja", name=name, title=title, case=case, mode=sim.mode,
+        ts=sim.ts if sim.mode == "sampled" else None, units=common.file_units(model),
+        objective=objective,
+        band=_number(objective["band"] or 0.01 * abs(model.case.reference.height)),
+        samples=len(rows), evaluations=result.evaluations, rejected=result.rejected,
+        seed=seed, best=result.best_value, columns=columns, table=cells, gains=gains,
+        internal=f"{u.internal_time}/{u.internal_output}/{u.internal_input}",
+    )  # fmt: skip
+    record = {"case": case, "units": common.file_units(model), "objective": objective,
+              "search": {"seed": seed, "evaluations": result.evaluations,
+                         "best": _finite(result.best_value),
+                         "trace": [[n, _finite(v)] for n, v in result.trace]},
+              "validation": {"table": list(table), "runs": list(rows)},
+              **(extra or {})}  # fmt: skip
+    return {f"{name}_{kind}.md": text, f"{name}_{kind}.json": json.dumps(record, indent=2) + "\n",
+            f"{name}_trace.png": _trace_png(result, title),
+            f"{name}_response.png": _plot_png(model, run_case(model))}  # fmt: skip
+
+
+def _unit(model: Model, key: str) -> str:
+    u = model.units
+    return {"settling": u.time, "overshoot": "1", "L2_u": u.input, "u_max": u.input}.get(key,
+                                                                                     u.output)
+
+
+def _finite(v: float) -> float | None:
+    return v if math.isfinite(v) and v < REJECTED / 2 else None
+
+
+def _trace_png(result: SearchResult, title: str) -> bytes:
+    """The best objective after each generation (the feasible part, log scale)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6, 3.5))
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
+    points = [(n, v) for n, v in result.trace if _finite(v) is not None]
+    if points:
+        ax.semilogy(*zip(*points, strict=True), marker=".")
+    ax.set_xlabel("candidates evaluated")
+    ax.set_ylabel("best objective")
+    ax.set_title(title)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
+    return buf.getvalue()
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    add_search_flags(parser)
+
+
+def add_search_flags(parser: argparse.ArgumentParser) -> None:
+    """CASE, --out, --seed, --budget, --resume, --jobs, --scheduler (tune and baseline)."""
+    parser.add_argument("case", metavar="CASE", help="case file (TOML) with a [tune] table")
+    parser.add_argument("--out", metavar="DIR", help="output directory (holds the search state)")
+    parser.add_argument("--seed", type=int, default=0, help="the optimizer's seed (default 0)")
+    parser.add_argument("--budget", type=int, metavar="N",
+                        help="candidate evaluations (default [tune].budget)")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue the search whose state is in the output directory")
+    common.add_executor_flags(parser)
