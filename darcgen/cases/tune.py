@@ -46,7 +46,8 @@ from .schema import load
 if TYPE_CHECKING:
     import control
 
-__all__ = ["GainSpace", "Tuned", "measures", "tune", "tuning_family"]
+__all__ = ["GainSpace", "Tuned", "load_for_tuning", "measures", "parameters_of", "screen", "space_of",
+           "tune", "tuned_case_text", "tuning_family", "tuning_report", "validate"]
 
 Array = NDArray[np.float64]
 Row = dict[str, Any]

@@ -1,0 +1,166 @@
+"""darcgen tune (darcgen.analysis.tune, darcgen.cases.tune, darcgen.cli.tune): the seek
+measures, the screen against the simulator, a tuned design that is stable, and --resume."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from darcgen.analysis.tune import REJECTED, search, seek_measures, weighted
+from darcgen.cases import load
+from darcgen.cases.runs import run
+from darcgen.cases.tune import (
+    load_for_tuning,
+    parameters_of,
+    screen,
+    space_of,
+    tuned_case_text,
+    tuning_family,
+)
+from darcgen.cli import main
+from darcgen.pipeline import build_controller
+from darcgen.simulation import simulate
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples" / "cases"
+THIRD = EXAMPLES / "tune_third_order.toml"
+MOTOR = EXAMPLES / "tune_motor.toml"
+
+
+def test_seek_measures_of_responses_with_known_settling_and_overshoot() -> None:
+    t = np.linspace(0.0, 10.0, 100_001)
+    first = 2.0 * (1.0 - np.exp(-t))  # |y - 2| = 2 e^-t <= 0.02 from t = ln 100 on
+    settling, overshoot = seek_measures(t, first, 2.0, 0.0, 10.0, 0.02)
+    assert settling == pytest.approx(math.log(100.0), abs=1e-4) and overshoot == 0.0
+    zeta, wn = 0.2, 3.0  # a second-order step: overshoot exp(-pi zeta / sqrt(1 - zeta^2))
+    wd = wn * math.sqrt(1 - zeta**2)
+    second = -(1 - np.exp(-zeta * wn * t) * (np.cos(wd * t) + zeta * wn / wd * np.sin(wd * t)))
+    _, overshoot = seek_measures(t, second, -1.0, 0.0, 10.0, 0.01)
+    assert overshoot == pytest.approx(math.exp(-math.pi * zeta / math.sqrt(1 - zeta**2)), rel=1e-6)
+    late, _ = seek_measures(t, first, 2.0, 1.0, 3.0, 0.02)  # not settled in the window
+    assert late == pytest.approx(2.0, abs=1e-3)
+
+
+def test_weighted_objective_is_infinite_without_a_weighted_value() -> None:
+    assert weighted({"e_M": 2.0, "L2_e": None}, {"e_M": 3.0, "L2_e": 0.0}) == 6.0
+    assert weighted({"e_M": 2.0, "L2_e": None}, {"e_M": 3.0, "L2_e": 1.0}) == math.inf
+
+
+def test_the_screen_agrees_with_the_simulated_loop() -> None:
+    """Candidates the screen passes run stable from a perturbed start without a reference;
+    those it rejects diverge or grow (the screen's linear map is the simulator's loop)."""
+    model = load_for_tuning(THIRD)
+    space, ctl = space_of(model), build_controller(model.shape, model.case.name)
+    rng = np.random.default_rng(2)
+    seen = {True: 0, False: 0}
+    for _ in range(40):
+        v = space.lower + (space.upper - space.lower) * rng.random(space.lower.size)
+        v[space.names.index("gamma_a")] = v[space.names.index("gamma_b")] = space.lower[-1]
+        P = parameters_of(model, space, v)
+        passed = screen(model, ctl, P) < 0.0
+        trial = dataclasses.replace(model, P=P)
+        sim = trial.simulation()
+        res = simulate(trial.truth, ctl, P, sim.horizon, sim.ts, mode="sampled",
+                       x0=trial.x0(), xp0=np.full(trial.truth.nstates, 1e-3))  # fmt: skip
+        assert res.stable == passed, (v, res.verdict)
+        seen[passed] += 1
+    assert seen[True] and seen[False]
+
+
+def test_the_tuning_family_is_not_the_validation_family() -> None:
+    model = load_for_tuning(MOTOR)
+    family = tuning_family(model)
+    assert family[0] is model.truth and len(family) == 1 + model.case.tune.members
+    validation = [model.plant_sample(i) for i in range(model.case.tune.members)]
+    for mine, theirs in zip(family[1:], validation, strict=True):
+        assert not np.allclose(np.asarray(mine.A), np.asarray(theirs.A))
+
+
+def test_tune_reaches_a_stable_sampled_design_without_gains_given(tmp_path: Path, capsys) -> None:
+    assert "[gains]" not in THIRD.read_text()
+    out = tmp_path / "out"
+    assert main(["tune", str(THIRD), "--out", str(out), "--budget", "27", "--jobs", "1"]) == 0
+    tuned = out / "third_order_tuned.toml"
+    assert 'extends = "' in tuned.read_text() and "[gains]" in tuned.read_text()
+    model = load(tuned).build()
+    assert model.case.simulation.mode == "sampled"
+    res = run(model)
+    assert res.stable and res.verdict == "stable"
+    record = json.loads((out / "third_order_tune.json").read_text())
+    nominal = record["validation"]["table"][0]
+    assert nominal["stable"] and nominal["settling"] < 1.0
+    trace = [v for _, v in record["search"]["trace"]]
+    assert trace == sorted(trace, reverse=True) and record["search"]["best"] == trace[-1]
+    for name in ("third_order_tune.md", "third_order_trace.png", "third_order_response.png"):
+        assert (out / name).stat().st_size > 0
+    assert main(["simulate", str(tuned), "--out", str(tmp_path / "sim")]) == 0
+    assert "tune [" in capsys.readouterr().err
+
+
+def test_resume_continues_to_the_uninterrupted_result(tmp_path: Path) -> None:
+    whole, part = tmp_path / "whole", tmp_path / "part"
+    common = [str(THIRD), "--jobs", "1", "--seed", "5"]
+    assert main(["tune", *common, "--out", str(whole), "--budget", "27"]) == 0
+    assert main(["tune", *common, "--out", str(part), "--budget", "9"]) == 0
+    assert main(["tune", *common, "--out", str(part), "--budget", "27", "--resume"]) == 0
+    records = [json.loads((d / "third_order_tune.json").read_text())["search"]
+               for d in (whole, part)]  # fmt: skip
+    assert records[0] == records[1] and records[0]["evaluations"] == 27
+    texts = [(d / "third_order_tuned.toml").read_text() for d in (whole, part)]
+    assert texts[0] == texts[1]
+
+
+def test_search_state_is_replaced_each_generation(tmp_path: Path) -> None:
+    state = tmp_path / "s.pkl"
+    calls = []
+
+    def batch(cands):
+        calls.append(state.exists())
+        return [float(np.sum((c - 0.3) ** 2)) for c in cands]
+
+    result = search(batch, [0.0, 0.0], [1.0, 1.0], 30, 1, state, progress=False)
+    assert calls[0] is False and all(calls[1:]) and state.exists()
+    assert result.best_value < 0.01 and result.rejected == 0
+    assert not any(p.name.endswith(".tmp") for p in tmp_path.iterdir())
+
+
+@pytest.mark.parametrize(("edit", "message"), [
+    ("L2_e = 1.0\nseed = 1\n", "[tune].seed: must differ from [simulation].seed = 1"),
+    ("", "[tune]: give a weight > 0 to at least one of settling"),
+    ("L2_e = 1.0\nobserver = [2.0, 1.0]\n", "[tune].observer: must be [low, high] with low < high"),
+])  # fmt: skip
+def test_tune_table_errors_are_one_line(tmp_path: Path, capsys, edit: str, message: str) -> None:
+    text = THIRD.read_text().split("\n[tune]\n")[0] + "[tune]\n" + edit
+    case = tmp_path / "bad.toml"
+    case.write_text(text)
+    out = tmp_path / "out"
+    assert main(["tune", str(case), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: bad.toml: ") and message in err[0]
+    assert not out.exists()
+
+
+def test_a_case_without_gains_or_tune_is_refused(tmp_path: Path, capsys) -> None:
+    case = tmp_path / "bare.toml"
+    case.write_text(THIRD.read_text().split("\n[tune]\n")[0])
+    assert main(["simulate", str(case), "--out", str(tmp_path / "o")]) == 2
+    assert "[gains]: table is required" in capsys.readouterr().err
+
+
+def test_a_tuned_case_of_a_case_that_extends_copies_its_own_tables(tmp_path: Path) -> None:
+    (tmp_path / "base.toml").write_text(THIRD.read_text().split("\n[tune]\n")[0])
+    child = tmp_path / "child.toml"
+    child.write_text('[case]\nextends = "base.toml"\n\n[tune]\nL2_e = 1.0\nmembers = 1\n')
+    out = tmp_path / "o"
+    out.mkdir()
+    gains = {"observer_poles": [-1.0, -2.0, -3.0], "gamma": [0.0] * 7, "w_scale": 0.0,
+             "delta": 0.0, "f": [1.0] * 3, "g": [0.0] * 3, "kappa": [0.0] * 3,
+             "d": [0.0] * 3, "r": [1.0] * 3}  # fmt: skip
+    (out / "t.toml").write_text(tuned_case_text(child, out, "t", gains))
+    case = load(out / "t.toml")
+    assert case.tune is not None and case.tune.members == 1 and dict(case.gains)["f"] == (1.0,) * 3
+    assert REJECTED > 1e9
