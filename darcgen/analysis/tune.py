@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 import os
 import pickle
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -28,7 +28,7 @@ from ..exceptions import ParameterError
 from .executor import Progress
 
 __all__ = ["REJECTED", "UNSTABLE", "WEIGHTS", "SearchResult", "jacobian", "search",
-           "seek_measures", "weighted"]  # fmt: skip
+           "seek_measures", "weighted", "worst_case"]  # fmt: skip
 
 Array = NDArray[np.float64]
 
@@ -74,6 +74,20 @@ def weighted(values: Mapping[str, float | None], weights: Mapping[str, float]) -
                 return math.inf
             total += w * value
     return total
+
+
+def worst_case(runs: Iterable[Mapping[str, float | None]], weights: Mapping[str, float],
+               count: int) -> float:  # fmt: skip
+    """The largest :func:`weighted` objective over ``count`` runs' measures, consumed lazily:
+    the first unstable run stops it, scored :data:`UNSTABLE` plus the runs it did not reach
+    (so getting further through the family ranks better)."""
+    worst = 0.0
+    for i, values in enumerate(runs):
+        value = weighted(values, weights)
+        if not math.isfinite(value):
+            return UNSTABLE + count - i
+        worst = max(worst, value)
+    return worst
 
 
 def jacobian(f: Callable[[Array], Array], w0: ArrayLike, rel: float = 1e-6) -> Array:

@@ -26,15 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..analysis.executor import Executor
-from ..analysis.tune import (
-    REJECTED,
-    UNSTABLE,
-    SearchResult,
-    jacobian,
-    search,
-    seek_measures,
-    weighted,
-)
+from ..analysis.tune import REJECTED, SearchResult, jacobian, search, seek_measures, worst_case
 from ..pipeline import build_controller
 from ..shape import Shape
 from ..simulation import Controller, SimulationResult
@@ -46,8 +38,8 @@ from .schema import load
 if TYPE_CHECKING:
     import control
 
-__all__ = ["GainSpace", "Tuned", "load_for_tuning", "measures", "parameters_of", "screen", "space_of",
-           "tune", "tuned_case_text", "tuning_family", "tuning_report", "validate"]
+__all__ = ["GainSpace", "Tuned", "load_for_tuning", "measures", "parameters_of", "screen",
+           "space_of", "tune", "tuned_case_text", "tuning_family", "tuning_report", "validate"]
 
 Array = NDArray[np.float64]
 Row = dict[str, Any]
@@ -286,14 +278,8 @@ def _score(v: tuple[float, ...]) -> float:
     if not distance < 0.0:
         return REJECTED + min(distance, 1e6)
     trial = dataclasses.replace(model, P=P)
-    weights = dict(_spec(model).weights)
-    worst = 0.0
-    for i, plant in enumerate(plants):
-        value = weighted(measures(trial, run(trial, plant, ctl)), weights)
-        if not math.isfinite(value):
-            return UNSTABLE + len(plants) - i
-        worst = max(worst, value)
-    return worst
+    return worst_case((measures(trial, run(trial, plant, ctl)) for plant in plants),
+                      dict(_spec(model).weights), len(plants))
 
 
 @dataclass(frozen=True)

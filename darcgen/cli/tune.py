@@ -18,11 +18,12 @@ from typing import Any
 
 from ..analysis.montecarlo import summarize
 from ..analysis.tune import REJECTED, WEIGHTS, SearchResult
-from ..cases import Model, load
+from ..cases import Model, load, runs
 from ..cases.tune import tune, tuned_case_text, tuning_report, validate
 from ..emit.core import render_template
 from ..emit.output import write_tree
 from ..exceptions import OutputError, UsageError
+from ..simulation import SimulationResult
 from . import common
 from .simulate import _plot_png
 
@@ -49,7 +50,7 @@ def run(options: argparse.Namespace) -> int:
     nominal, rows = validate(case_file, spec.validation, jobs, options.scheduler)
     table = [row_of("D-ARC, nominal", nominal), *summary_rows("D-ARC", rows)]
     report = report_files(validated, "tune", "D-ARC gains from darcgen tune", options.case,
-                          tuned.result, options.seed, table, rows,
+                          tuned.result, options.seed, table, rows, runs.run(validated),
                           gains=text.split("[gains]\n", 1)[1].strip())  # fmt: skip
     report[state.name] = state.read_bytes()
     report[case_file.name] = text
@@ -106,11 +107,10 @@ def _number(v: Any) -> str:
 
 def report_files(model: Model, kind: str, title: str, case: str, result: SearchResult,
                  seed: int, table: Sequence[Mapping[str, Any]], rows: Sequence[Mapping[str, Any]],
-                 gains: str = "", extra: Mapping[str, Any] | None = None
-                 ) -> dict[str, str | bytes]:  # fmt: skip
-    """The report (markdown, JSON, the objective trace and the nominal run as PNG)."""
-    from ..cases.runs import run as run_case
-
+                 response: SimulationResult, gains: str = "",
+                 extra: Mapping[str, Any] | None = None) -> dict[str, str | bytes]:  # fmt: skip
+    """The report (markdown, JSON, the objective trace and the nominal run ``response`` as
+    PNG)."""
     name, u = model.case.name.removesuffix("_tuned"), model.units
     objective = tuning_report(model)
     sim = model.case.simulation
@@ -134,7 +134,7 @@ def report_files(model: Model, kind: str, title: str, case: str, result: SearchR
               **(extra or {})}  # fmt: skip
     return {f"{name}_{kind}.md": text, f"{name}_{kind}.json": json.dumps(record, indent=2) + "\n",
             f"{name}_trace.png": _trace_png(result, title),
-            f"{name}_response.png": _plot_png(model, run_case(model))}  # fmt: skip
+            f"{name}_response.png": _plot_png(model, response)}  # fmt: skip
 
 
 def _unit(model: Model, key: str) -> str:

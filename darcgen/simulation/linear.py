@@ -1,0 +1,104 @@
+"""Sampled-data loop of a linear discrete controller (a classical design) and a linear plant.
+
+The D-ARC engine drives emitted code; a classical controller is four matrices, so its loop is
+stepped here in NumPy with the timing of the D-ARC sampled loop (the plant held by a ZOH at Ts,
+``y_j = C x_j + D u_{j-1} + w(t_j)`` read just before ``u_j`` is applied), so the two designs
+are compared on the same footing. The loop is linear, so its stability is exact: the spectral
+radius of :func:`closed_loop_matrix`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .engine import SimulationResult, _plant, _zoh
+from .signals import Signal, sample
+from .verdict import envelope_verdict, stopped_verdict
+
+__all__ = ["closed_loop_matrix", "simulate_linear"]
+
+Array = NDArray[np.float64]
+Matrices = tuple[Array, Array, Array, Array]
+
+
+def _discrete(sys: Any, ts: float) -> tuple[Array, Array, Array, float]:
+    a, b, c, d = _plant(sys)
+    ad, bd = _zoh(a, b, ts)
+    return np.asarray(ad), np.asarray(bd), c, d
+
+
+def closed_loop_matrix(sys: Any, controller: Matrices, ts: float) -> Array:
+    """The loop's state map with no reference or disturbance, state (x_p, x_c, u_{j-1}):
+    ``e_j = -y_j``, ``u_j = C_c x_c + D_c e_j``, ``x_c' = A_c x_c + B_c e_j``."""
+    ap, bp, cp, dp = _discrete(sys, ts)
+    ac, bc, cc, dc = (np.atleast_2d(np.asarray(m, dtype=float)) for m in controller)
+    n, m = ap.shape[0], ac.shape[0]
+    bc, cc, dc = bc.reshape(m), cc.reshape(m), float(dc.reshape(()))
+    # y = cp xp + dp u_prev;  u = cc xc - dc y
+    y_row = np.concatenate([cp, np.zeros(m), [dp]])
+    u_row = np.concatenate([np.zeros(n), cc, [0.0]]) - dc * y_row
+    top = np.hstack([ap, np.zeros((n, m + 1))]) + np.outer(bp, u_row)
+    mid = np.hstack([np.zeros((m, n)), ac, np.zeros((m, 1))]) - np.outer(bc, y_row)
+    return np.vstack([top, mid, u_row])
+
+
+def simulate_linear(sys: Any, controller: Matrices, t_final: float, ts: float, *,
+                    reference: Signal | None = None, output_disturbance: Signal | None = None,
+                    max_abs: float = 1e12) -> SimulationResult:  # fmt: skip
+    """The sampled loop of ``controller`` = (A_c, B_c, C_c, D_c) (discrete, on e = y_r - y)
+    and the plant ``sys``, from rest; a :class:`SimulationResult` without D-ARC's z and
+    theta_hat traces.
+
+    Parameters
+    ----------
+    sys
+        Continuous-time SISO plant (discretized exactly with a ZOH at ``ts``).
+    controller
+        Discrete state-space matrices at ``ts``.
+    t_final, ts
+        Horizon and sampling period.
+    reference, output_disturbance
+        ``t -> y_r`` (its first row is used) and ``t -> w(t)`` added to the measured output.
+    max_abs
+        Divergence threshold on |y| and |u|.
+    """
+    ap, bp, cp, dp = _discrete(sys, ts)
+    ac, bc, cc, dc = (np.atleast_2d(np.asarray(m, dtype=float)) for m in controller)
+    m = ac.shape[0]
+    bc, cc, dc = bc.reshape(m), cc.reshape(m), float(dc.reshape(()))
+    steps = int(round(t_final / ts))
+    grid = np.arange(steps + 1) * ts
+    yr = sample(reference, grid, 1, "reference")[0] if reference is not None else 0.0 * grid
+    w = sample(output_disturbance, grid, None, "output_disturbance")
+    xp, xc, u_prev = np.zeros(ap.shape[0]), np.zeros(m), 0.0
+    ys, us = np.empty(steps + 1), np.empty(steps + 1)
+    done = steps + 1
+    with np.errstate(over="ignore", invalid="ignore"):
+        for j in range(steps + 1):
+            y = float(cp @ xp + dp * u_prev + w[j])
+            e = yr[j] - y
+            u = float(cc @ xc + dc * e)
+            if not (abs(y) <= max_abs and abs(u) <= max_abs):  # also catches NaN
+                done = j
+                break
+            ys[j], us[j] = y, u
+            xc = ac @ xc + bc * e
+            xp = ap @ xp + bp * u
+            u_prev = u
+    time = grid[:done]
+    y_out, u_out = ys[:done], us[:done]
+    e_out = y_out - yr[:done]
+    completed = done == steps + 1
+    judged = (envelope_verdict(time, {"e": e_out, "u": u_out}) if completed
+              else stopped_verdict("diverged", "diverged"))  # fmt: skip
+    return SimulationResult(
+        time=time, y=y_out, u=u_out, yr=np.asarray(yr[:done], dtype=float), e=e_out,
+        z=np.zeros((0, done)), theta_hat=np.zeros((0, done)), x=None, stable=judged.stable,
+        diverged_at=None if completed else done * ts, mode="sampled", dt=ts, engine="python",
+        message="completed" if completed else "diverged",
+        verdict=judged.verdict, criterion=judged.criterion, growth_rate=judged.growth_rate,
+        x_final=xc, xp_final=xp,
+    )  # fmt: skip
