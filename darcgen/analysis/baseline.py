@@ -69,20 +69,21 @@ class PidLead:
                    tuple(lightly_damped_modes(plant)))  # fmt: skip
 
     def transfer_function(self, v: Array, plant: Any) -> Any:
-        """C(s) of coordinates ``v`` (a python-control TransferFunction), gain set for unit
-        loop gain at w_c on ``plant``."""
+        """C(s) of coordinates ``v``, gain set for unit loop gain at w_c on ``plant``: a
+        python-control StateSpace, the series connection of each factor's realization (the
+        expanded polynomial of a high-order product would be ill-conditioned)."""
         import control
 
         wc, a, b, c = (10.0 ** float(x) for x in v)
-        s = control.tf("s")
-        shape = ((s + wc / b) / s * (s + wc / math.sqrt(a)) / (s + wc * math.sqrt(a))
-                 * (c * wc) / (s + c * wc))  # fmt: skip
-        for w, zeta in self.modes:
-            if w > 2.0 * wc:
-                shape = shape * (s**2 + 2 * zeta * w * s + w**2) / (
-                    s**2 + 2 * NOTCH_DAMPING * w * s + w**2)
+        lead = ([1.0, wc / math.sqrt(a)], [1.0, wc * math.sqrt(a)])
+        factors = [([1.0, wc / b], [1.0, 0.0]), lead, ([c * wc], [1.0, c * wc])]
+        factors += [([1.0, 2 * zeta * w, w**2], [1.0, 2 * NOTCH_DAMPING * w, w**2])
+                    for w, zeta in self.modes if w > 2.0 * wc]  # fmt: skip
+        shape = control.ss(control.tf(*factors[0]))
+        for num, den in factors[1:]:
+            shape = control.ss(control.tf(num, den)) * shape
         loop = complex(np.squeeze(control.evalfr(control.ss(plant) * shape, 1j * wc)))
-        return shape / abs(loop)
+        return shape * (1.0 / abs(loop))
 
     def describe(self, v: Array, plant: Any) -> dict[str, Any]:
         """The design in words and numbers (for reports): corners, gain, notches."""
@@ -92,10 +93,9 @@ class PidLead:
                 "integral_zero": wc / b, "low_pass": c * wc, "notches": notched}
 
 
-def discrete(tf: Any, ts: float) -> tuple[Array, Array, Array, Array]:
-    """(A, B, C, D) of ``tf`` discretized by Tustin's method at ``ts`` (a balanced-ish
-    realization: python-control's, of the discrete transfer function)."""
+def discrete(sys: Any, ts: float) -> tuple[Array, Array, Array, Array]:
+    """(A, B, C, D) of the controller ``sys`` discretized by Tustin's method at ``ts``."""
     import control
 
-    d = control.ss(control.sample_system(control.ss(tf), ts, method="tustin"))
+    d = control.sample_system(control.ss(sys), ts, method="tustin")
     return tuple(np.asarray(m, dtype=float) for m in (d.A, d.B, d.C, d.D))  # type: ignore[return-value]
