@@ -30,19 +30,27 @@ def _discrete(sys: Any, ts: float) -> tuple[Array, Array, Array, float]:
     return np.asarray(ad), np.asarray(bd), c, d
 
 
-def closed_loop_matrix(sys: Any, controller: Matrices, ts: float) -> Array:
-    """The loop's state map with no reference or disturbance, state (x_p, x_c, u_{j-1}):
-    ``e_j = -y_j``, ``u_j = C_c x_c + D_c e_j``, ``x_c' = A_c x_c + B_c e_j``."""
+def _loop(sys: Any, controller: Matrices, ts: float) -> tuple[Array, Array, Array, Array]:
+    """The loop as one discrete system, state (x_p, x_c, u_{j-1}), inputs (y_r, w): its state
+    map, input map and the rows giving y_j and u_j (y = Y s + w; u = U s + D_c (y_r - w))."""
     ap, bp, cp, dp = _discrete(sys, ts)
     ac, bc, cc, dc = (np.atleast_2d(np.asarray(m, dtype=float)) for m in controller)
     n, m = ap.shape[0], ac.shape[0]
     bc, cc, dc = bc.reshape(m), cc.reshape(m), float(dc.reshape(()))
-    # y = cp xp + dp u_prev;  u = cc xc - dc y
     y_row = np.concatenate([cp, np.zeros(m), [dp]])
     u_row = np.concatenate([np.zeros(n), cc, [0.0]]) - dc * y_row
     top = np.hstack([ap, np.zeros((n, m + 1))]) + np.outer(bp, u_row)
     mid = np.hstack([np.zeros((m, n)), ac, np.zeros((m, 1))]) - np.outer(bc, y_row)
-    return np.vstack([top, mid, u_row])
+    state = np.vstack([top, mid, u_row])
+    # e = y_r - Y s - w and u = U s + dc (y_r - w): both inputs enter as (y_r - w)
+    feed = np.concatenate([bp * dc, bc, [dc]])
+    return state, feed, y_row, u_row
+
+
+def closed_loop_matrix(sys: Any, controller: Matrices, ts: float) -> Array:
+    """The loop's state map with no reference or disturbance, state (x_p, x_c, u_{j-1}):
+    ``e_j = -y_j``, ``u_j = C_c x_c + D_c e_j``, ``x_c' = A_c x_c + B_c e_j``."""
+    return _loop(sys, controller, ts)[0]
 
 
 def simulate_linear(sys: Any, controller: Matrices, t_final: float, ts: float, *,
@@ -65,29 +73,23 @@ def simulate_linear(sys: Any, controller: Matrices, t_final: float, ts: float, *
     max_abs
         Divergence threshold on |y| and |u|.
     """
-    ap, bp, cp, dp = _discrete(sys, ts)
-    ac, bc, cc, dc = (np.atleast_2d(np.asarray(m, dtype=float)) for m in controller)
-    m = ac.shape[0]
-    bc, cc, dc = bc.reshape(m), cc.reshape(m), float(dc.reshape(()))
+    state, feed, y_row, u_row = _loop(sys, controller, ts)
+    dc = float(feed[-1])
     steps = int(round(t_final / ts))
     grid = np.arange(steps + 1) * ts
     yr = sample(reference, grid, 1, "reference")[0] if reference is not None else 0.0 * grid
     w = sample(output_disturbance, grid, None, "output_disturbance")
-    xp, xc, u_prev = np.zeros(ap.shape[0]), np.zeros(m), 0.0
-    ys, us = np.empty(steps + 1), np.empty(steps + 1)
-    done = steps + 1
+    drive = yr - w
+    trace = np.empty((steps + 1, state.shape[0]))
+    s = np.zeros(state.shape[0])
     with np.errstate(over="ignore", invalid="ignore"):
         for j in range(steps + 1):
-            y = float(cp @ xp + dp * u_prev + w[j])
-            e = yr[j] - y
-            u = float(cc @ xc + dc * e)
-            if not (abs(y) <= max_abs and abs(u) <= max_abs):  # also catches NaN
-                done = j
-                break
-            ys[j], us[j] = y, u
-            xc = ac @ xc + bc * e
-            xp = ap @ xp + bp * u
-            u_prev = u
+            trace[j] = s
+            s = state @ s + feed * drive[j]
+        ys = trace @ y_row + w
+        us = trace @ u_row + dc * drive
+    bad = np.flatnonzero(~((np.abs(ys) <= max_abs) & (np.abs(us) <= max_abs)))  # NaN too
+    done = int(bad[0]) if bad.size else steps + 1
     time = grid[:done]
     y_out, u_out = ys[:done], us[:done]
     e_out = y_out - yr[:done]
@@ -100,5 +102,5 @@ def simulate_linear(sys: Any, controller: Matrices, t_final: float, ts: float, *
         diverged_at=None if completed else done * ts, mode="sampled", dt=ts, engine="python",
         message="completed" if completed else "diverged",
         verdict=judged.verdict, criterion=judged.criterion, growth_rate=judged.growth_rate,
-        x_final=xc, xp_final=xp,
+        x_final=None, xp_final=None,
     )  # fmt: skip
