@@ -553,13 +553,13 @@ def _tune(t: _Table, simulation: Simulation) -> TuneSpec:
     certified = t.get("certified", False)
     if not isinstance(certified, bool):
         raise t.error("certified", f"must be true or false, got {_kind(certified)}")
-    bounds = []
+    bounds: list[tuple[str, tuple[float, float]]] = []
     for key in TUNE_BOUNDS:
         if t.has(key):
             pair = t.numbers(key, 2, "2 ([low, high])", low=0.0, strict=key != "spacing")
             if not pair[0] < pair[1]:
                 raise t.error(key, f"must be [low, high] with low < high, got {list(pair)}")
-            bounds.append((key, pair))
+            bounds.append((key, (pair[0], pair[1])))
     return TuneSpec(
         weights=weights,
         band=t.number("band", 0.0, low=0.0, strict=False),

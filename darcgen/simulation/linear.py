@@ -34,9 +34,9 @@ def _loop(sys: Any, controller: Matrices, ts: float) -> tuple[Array, Array, Arra
     """The loop as one discrete system, state (x_p, x_c, u_{j-1}), inputs (y_r, w): its state
     map, input map and the rows giving y_j and u_j (y = Y s + w; u = U s + D_c (y_r - w))."""
     ap, bp, cp, dp = _discrete(sys, ts)
-    ac, bc, cc, dc = (np.atleast_2d(np.asarray(m, dtype=float)) for m in controller)
+    ac, b_c, c_c, d_c = (np.atleast_2d(np.asarray(m, dtype=float)) for m in controller)
     n, m = ap.shape[0], ac.shape[0]
-    bc, cc, dc = bc.reshape(m), cc.reshape(m), float(dc.reshape(()))
+    bc, cc, dc = b_c.reshape(m), c_c.reshape(m), float(d_c.reshape(()))
     y_row = np.concatenate([cp, np.zeros(m), [dp]])
     u_row = np.concatenate([np.zeros(n), cc, [0.0]]) - dc * y_row
     top = np.hstack([ap, np.zeros((n, m + 1))]) + np.outer(bp, u_row)
