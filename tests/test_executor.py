@@ -57,3 +57,14 @@ def test_a_scheduler_without_dask_is_one_error_line(monkeypatch, tmp_path: Path,
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith("error: --scheduler needs dask.distributed")
     assert not out.exists()
+
+
+def test_tune_on_a_cluster_equals_the_local_search(cluster: str, tmp_path: Path) -> None:
+    case = Path(__file__).resolve().parent.parent / "examples" / "cases" / "tune_third_order.toml"
+    records = []
+    for flags in (["--jobs", "1"], ["--scheduler", cluster]):
+        out = tmp_path / flags[0].strip("-")
+        assert main(["tune", str(case), "--budget", "9", *flags, "--out", str(out)]) == 0
+        records.append(json.loads((out / "third_order_tune.json").read_text()))
+    assert records[0]["search"] == records[1]["search"]
+    assert records[0]["validation"] == records[1]["validation"]
