@@ -25,7 +25,6 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..exceptions import ParameterError
-from .executor import Progress
 
 __all__ = ["REJECTED", "UNSTABLE", "WEIGHTS", "SearchResult", "jacobian", "search",
            "seek_measures", "weighted", "worst_case"]  # fmt: skip
@@ -142,6 +141,8 @@ def search(evaluate: Callable[[list[Array]], Sequence[float]], lower: ArrayLike,
         An empty box, a budget < 1, or ``resume`` without a readable state file.
     """
     import cma
+
+    from .executor import Progress  # here: the case loader reads WEIGHTS, not the pool
 
     lo, hi = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
     if lo.shape != hi.shape or lo.ndim != 1 or not np.all(lo < hi):
