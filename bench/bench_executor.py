@@ -27,11 +27,11 @@ TUNE_CASE = Path(__file__).resolve().parent.parent / "examples" / "cases" / "vcm
 def run() -> None:
     case = CASES_DIR / "vcm_firmware.toml"
     model = load(case).build()
-    montecarlo(model, str(case), 2, 1)  # compile into the cache, warm the imports
+    montecarlo(model, 2, 1)  # compile into the cache, warm the imports
     rates = {}
     for jobs in (1, 2):
         start = time.perf_counter()
-        rows, _ = montecarlo(model, str(case), SAMPLES, jobs)
+        rows, _ = montecarlo(model, SAMPLES, jobs)
         rates[jobs] = len(rows) / (time.perf_counter() - start)
     ratio = rates[2] / rates[1]
     load1 = os.getloadavg()[0]

@@ -5,16 +5,22 @@ Every job is a call of a top-level function on plain data, preceded once per pro
 initializer (e.g. loading a case file: python-control models do not pickle), so the same jobs run
 unchanged in this process, in local workers or on a cluster's workers, and the results come back
 in the order of the jobs. Workers use one BLAS thread each: two workers on two cores would
-otherwise fight over four. Dask is imported only when a scheduler address is given.
+otherwise fight over four. Local workers never outlive their executor: any exception in this
+process (SIGINT or SIGTERM turned into one by the command line included) terminates and joins
+them, and they ignore SIGINT themselves, so a Ctrl-C reaches the parent alone, which stops them.
+Dask is imported only when a scheduler address is given.
 """
 
 from __future__ import annotations
 
+import functools
+import multiprocessing
+import signal
 import sys
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from typing import Any, TypeVar
 
+from ..emit.output import held_signals
 from ..exceptions import ParameterError
 
 __all__ = ["Executor", "Progress", "require_cluster", "run_jobs"]
@@ -24,6 +30,7 @@ R = TypeVar("R")
 
 _LIMITS: list[Any] = []  # the worker's BLAS thread limit, kept alive for its lifetime
 _READY: list[tuple[Any, ...]] = []  # on a Dask worker: the initializer already run there
+_FAILED: list[Exception] = []  # the worker's initializer error, raised by each of its jobs
 
 
 class Progress:
@@ -45,6 +52,12 @@ class Progress:
             sys.stderr.write("\n")
             sys.stderr.flush()
 
+    def cut(self) -> None:
+        """End a bar cut short (by an error), so that the next message starts a line."""
+        if self.enabled and self.done < self.total:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+
     def _draw(self) -> None:
         if not self.enabled:
             return
@@ -63,9 +76,26 @@ def _one_blas_thread() -> None:
 
 
 def _start_worker(initializer: Callable[..., None] | None, initargs: tuple[Any, ...]) -> None:
-    _one_blas_thread()
-    if initializer is not None:
-        initializer(*initargs)
+    """Set up a local worker: the parent alone handles Ctrl-C, and the parent's SIGTERM handler
+    (it may have one) is not inherited, so ``terminate`` stops the worker at once.
+
+    An error is kept for the worker's jobs to raise: a pool whose initializer fails would start
+    replacement workers for ever.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    try:
+        _one_blas_thread()
+        if initializer is not None:
+            initializer(*initargs)
+    except Exception as exc:
+        _FAILED.append(exc)
+
+
+def _in_worker(task: Callable[[J], R], job: J) -> R:
+    if _FAILED:
+        raise _FAILED[0]
+    return task(job)
 
 
 def _dask_call(task: Callable[[J], R], job: J, initializer: Callable[..., None] | None,
@@ -74,7 +104,9 @@ def _dask_call(task: Callable[[J], R], job: J, initializer: Callable[..., None] 
     with these arguments last (a worker serves many jobs, and many runs over its lifetime)."""
     key = (initializer, initargs)
     if _READY[-1:] != [key]:
-        _start_worker(initializer, initargs)
+        _one_blas_thread()
+        if initializer is not None:
+            initializer(*initargs)
         _READY[:] = [key]
     return task(job)
 
@@ -89,10 +121,12 @@ class Executor:
         Local processes; 1 runs every job here, after ``initializer(*initargs)``, as each worker
         runs it once, so both paths see the same state. Ignored with ``scheduler``.
     initializer, initargs
-        Run once per process before its first job (e.g. to load a case file).
+        Run once per process before its first job (e.g. to build a model from a parsed case;
+        ``initargs`` are pickled to the workers, so they get this process's data, not a path
+        to read again).
     scheduler
         Address of a Dask distributed scheduler (``tcp://host:port``); its workers need darcgen
-        installed and must be able to read the files the initializer reads.
+        installed.
 
     Raises
     ------
@@ -105,7 +139,7 @@ class Executor:
         if workers < 1:
             raise ParameterError(f"workers must be >= 1, got {workers}")
         self.workers, self.initializer, self.initargs = workers, initializer, initargs
-        self._pool: ProcessPoolExecutor | None = None
+        self._pool: Any = None
         self._client: Any = None
         if scheduler is not None:
             Client = require_cluster()  # noqa: N806 - the class
@@ -114,22 +148,27 @@ class Executor:
             except (OSError, TimeoutError, ValueError) as exc:
                 raise ParameterError(f"cannot reach the Dask scheduler {scheduler}: "
                                      f"{exc}") from None  # fmt: skip
-        elif workers > 1:
-            self._pool = ProcessPoolExecutor(workers, initializer=_start_worker,
-                                             initargs=(initializer, initargs))  # fmt: skip
+        elif workers > 1:  # started with SIGINT and SIGTERM held: no worker left unstopped
+            with held_signals():
+                self._pool = multiprocessing.get_context().Pool(
+                    workers, initializer=_start_worker, initargs=(initializer, initargs))
         elif initializer is not None:
             initializer(*initargs)
 
     def __enter__(self) -> Executor:
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    def __exit__(self, kind: object, *exc: object) -> None:
+        self.close(failed=kind is not None)
 
-    def close(self) -> None:
-        """Stop the workers (or leave the cluster)."""
+    def close(self, failed: bool = False) -> None:
+        """Stop the workers (terminated at once after a failure) or leave the cluster."""
         if self._pool is not None:
-            self._pool.shutdown()
+            if failed:
+                self._pool.terminate()
+            else:
+                self._pool.close()
+            self._pool.join()
         if self._client is not None:
             self._client.close()
 
@@ -145,7 +184,7 @@ class Executor:
             outcomes = (future.result() for future in futures)
         elif self._pool is not None:
             chunk = max(1, len(jobs) // (8 * self.workers))
-            outcomes = self._pool.map(task, jobs, chunksize=chunk)
+            outcomes = self._pool.imap(functools.partial(_in_worker, task), jobs, chunksize=chunk)
         else:
             outcomes = map(task, jobs)
         return _collect(outcomes, jobs, progress, weight)
@@ -169,8 +208,13 @@ def run_jobs(
     ParameterError
         As :class:`Executor`.
     """
-    with Executor(workers, initializer, initargs, scheduler) as executor:
-        return executor.map(task, jobs, progress, weight)
+    try:
+        with Executor(workers, initializer, initargs, scheduler) as executor:
+            return executor.map(task, jobs, progress, weight)
+    except BaseException:
+        if progress is not None:
+            progress.cut()
+        raise
 
 
 def require_cluster() -> Any:

@@ -162,20 +162,24 @@ def search(evaluate: Callable[[list[Array]], Sequence[float]], lower: ArrayLike,
                                        "verbose": -9})  # fmt: skip
         result = SearchResult()
     bar = Progress(budget, "tune", progress)
-    bar.advance(min(result.evaluations, budget), _note(result))
-    while result.evaluations < budget:
-        unit = [np.asarray(x, dtype=float) for x in es.ask()]
-        candidates = [lo + (hi - lo) * u for u in unit]
-        scores = [float(v) for v in evaluate(candidates)]
-        es.tell([list(u) for u in unit], [v if math.isfinite(v) else UNSTABLE for v in scores])
-        for x, v in zip(candidates, scores, strict=True):
-            if v < result.best_value:
-                result.best_x, result.best_value = x, v
-        result.evaluations += len(candidates)
-        result.rejected += sum(v >= REJECTED for v in scores)
-        result.trace.append((result.evaluations, result.best_value))
-        _replace(state, pickle.dumps((es, np.random.get_state(), result)))
-        bar.advance(min(len(candidates), budget - bar.done), _note(result))
+    try:
+        bar.advance(min(result.evaluations, budget), _note(result))
+        while result.evaluations < budget:
+            unit = [np.asarray(x, dtype=float) for x in es.ask()]
+            candidates = [lo + (hi - lo) * u for u in unit]
+            scores = [float(v) for v in evaluate(candidates)]
+            es.tell([list(u) for u in unit], [v if math.isfinite(v) else UNSTABLE for v in scores])
+            for x, v in zip(candidates, scores, strict=True):
+                if v < result.best_value:
+                    result.best_x, result.best_value = x, v
+            result.evaluations += len(candidates)
+            result.rejected += sum(v >= REJECTED for v in scores)
+            result.trace.append((result.evaluations, result.best_value))
+            _replace(state, pickle.dumps((es, np.random.get_state(), result)))
+            bar.advance(min(len(candidates), budget - bar.done), _note(result))
+    except BaseException:
+        bar.cut()
+        raise
     return result
 
 

@@ -22,7 +22,7 @@ from ..analysis.executor import Executor
 from ..analysis.tune import REJECTED, SearchResult, search, worst_case
 from ..simulation import SimulationResult
 from ..simulation.linear import closed_loop_matrix, simulate_linear
-from .model import Model
+from .model import Case, Model
 from .tune import load_for_tuning, measures, tuning_family
 
 if TYPE_CHECKING:
@@ -54,8 +54,8 @@ def classical_run(model: Model, family: PidLead, v: Array,
 _WORKER: dict[str, Any] = {}
 
 
-def _load_worker(case_path: str) -> None:
-    model = load_for_tuning(case_path)
+def _load_worker(case: Case) -> None:
+    model = load_for_tuning(case)
     _WORKER.update(model=model, family=family_of(model), plants=tuning_family(model))
 
 
@@ -93,7 +93,7 @@ def baseline(case_path: str | Path, state: Path, *, budget: int | None = None, s
     model = load_for_tuning(case_path)
     assert model.case.tune is not None
     family = family_of(model)
-    with Executor(jobs, _load_worker, (str(case_path),), scheduler) as executor:
+    with Executor(jobs, _load_worker, (model.case,), scheduler) as executor:
         result = search(lambda cands: executor.map(_score, [tuple(c) for c in cands]),
                         family.lower, family.upper, budget or model.case.tune.budget, seed,
                         state, resume=resume, progress=progress)  # fmt: skip
@@ -101,8 +101,8 @@ def baseline(case_path: str | Path, state: Path, *, budget: int | None = None, s
     return Classical(model, family, result.best_x, result)
 
 
-def _load_validation(case_path: str, x: tuple[float, ...]) -> None:
-    model = load_for_tuning(case_path)
+def _load_validation(case: Case, x: tuple[float, ...]) -> None:
+    model = load_for_tuning(case)
     _WORKER.update(validation=model, validation_family=family_of(model), x=np.asarray(x))
 
 
@@ -121,7 +121,7 @@ def validate_classical(case_path: str | Path, x: Array, samples: int, jobs: int 
     model = load_for_tuning(case_path)
     res = classical_run(model, family_of(model), x)
     nominal = {"stable": bool(res.stable), **measures(model, res)}
-    args = (str(case_path), tuple(float(c) for c in x))
+    args = (model.case, tuple(float(c) for c in x))
     with Executor(jobs, _load_validation, args, scheduler) as executor:
         rows = executor.map(_validation_sample, list(range(samples)))
     return nominal, rows

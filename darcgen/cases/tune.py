@@ -31,7 +31,7 @@ from ..pipeline import build_controller
 from ..shape import Shape
 from ..simulation import Controller, SimulationResult
 from ..simulation.engine import _plant, _zoh
-from .model import Model, TuneSpec, parameters
+from .model import Case, Model, TuneSpec, parameters
 from .runs import metrics, run
 from .schema import load
 
@@ -153,10 +153,10 @@ def _starting(spec: TuneSpec, ts: float) -> Callable[[Shape, Any], dict[str, Any
     return gains
 
 
-def load_for_tuning(path: str | Path) -> Model:
-    """The case at ``path`` built with gains from the centre of its gain space (its own
-    ``[gains]``, if any, are not used)."""
-    case = load(path)
+def load_for_tuning(source: str | Path | Case) -> Model:
+    """The case (a file, or as parsed) built with gains from the centre of its gain space (its
+    own ``[gains]``, if any, are not used)."""
+    case = source if isinstance(source, Case) else load(source)
     if case.tune is None:
         raise case.error("[tune]", "table is required by darcgen tune (the objective, the "
                                    "tuning family and the budget)")  # fmt: skip
@@ -243,8 +243,8 @@ def screen(model: Model, ctl: Controller, P: Array) -> float:
 _WORKER: dict[str, Any] = {}
 
 
-def _load_worker(case_path: str) -> None:
-    model = load_for_tuning(case_path)
+def _load_worker(case: Case) -> None:
+    model = load_for_tuning(case)
     _WORKER.update(model=model, ctl=build_controller(model.shape, model.case.name),
                    plants=tuning_family(model), space=space_of(model))  # fmt: skip
 
@@ -318,7 +318,7 @@ def tune(case_path: str | Path, state: Path, *, budget: int | None = None, seed:
         The case breaks a rule, has no ``[tune]``, or asks for certified gains on a box over
         which the design model is not certified minimum phase.
     """
-    model = load_for_tuning(case_path)
+    model = load_for_tuning(case_path)  # the workers get this parse, not the file
     spec, space = _spec(model), space_of(model)
     if spec.certified:
         failed = [c.name for c in model.report().checks
@@ -328,7 +328,7 @@ def tune(case_path: str | Path, state: Path, *, budget: int | None = None, seed:
                                    "box whatever the gains; narrow [box] or set certified = "
                                    "false")  # fmt: skip
     build_controller(model.shape, model.case.name)  # compiled once, into the shared cache
-    with Executor(jobs, _load_worker, (str(case_path),), scheduler) as executor:
+    with Executor(jobs, _load_worker, (model.case,), scheduler) as executor:
         result = search(lambda cands: executor.map(_score, [tuple(c) for c in cands]),
                         space.lower, space.upper, budget or spec.budget, seed, state,
                         resume=resume, start=space.start(), progress=progress)  # fmt: skip
@@ -385,8 +385,8 @@ def _toml(value: Any) -> str:
     return "[" + ", ".join(_toml(v) for v in value) + "]"
 
 
-def _load_validation(case_path: str) -> None:
-    _WORKER["validation"] = load(case_path).build()
+def _load_validation(case: Case) -> None:
+    _WORKER["validation"] = case.build()
 
 
 def _validation_sample(index: int) -> dict[str, Any]:
@@ -403,6 +403,6 @@ def validate(case_path: str | Path, samples: int, jobs: int = 1,
     model = load(case_path).build()
     res = run(model)
     nominal = {"stable": bool(res.stable), **measures(model, res)}
-    with Executor(jobs, _load_validation, (str(case_path),), scheduler) as executor:
+    with Executor(jobs, _load_validation, (model.case,), scheduler) as executor:
         rows = executor.map(_validation_sample, list(range(samples)))
     return nominal, rows
