@@ -11,7 +11,7 @@ from darcgen.cases import load
 from darcgen.exceptions import ParameterError
 from darcgen.pipeline import build_controller
 from darcgen.simulation import simulate
-from darcgen.simulation.engine import _pade_plant, _plant
+from darcgen.simulation.engine import _pade_plant, plant_matrices
 
 CASE = "examples/cases/stage.toml"
 
@@ -33,7 +33,7 @@ def _run(model, ctl, delay, horizon, engine="auto"):
 def _delayed_output(sys, u, ts, delay):
     """y_j of the plant driven by u_c(t) = u_{floor((t - delay) / ts)} (0 before), integrated
     by DOP853 at rtol 1e-12 over sub-intervals split at every switch instant j ts + delay."""
-    a, b, c, d = _plant(sys)
+    a, b, c, d = plant_matrices(sys)
     steps = u.size - 1
     times = np.arange(steps + 1) * ts
     switches = times + delay

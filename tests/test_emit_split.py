@@ -10,6 +10,7 @@ import re
 import numpy as np
 import pytest
 from emit_support import (
+    SANITIZE_ENV,
     compare_with_numpy,
     design,
     inputs,
@@ -107,7 +108,7 @@ def test_split_driver_runs_clean_under_sanitizers(requires_cc, tmp_path):
     """ASan + UBSan: the scratch array is big enough for every slot a part writes."""
     exe = sanitized_driver(split_files(), _name(False, LIMIT), tmp_path, requires_cc)
     P, cases = inputs(SHAPE)
-    results = run_cases(exe, P, cases, env={"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=1"})
+    results = run_cases(exe, SHAPE, P, cases, env=SANITIZE_ENV)
     for c, got in zip(cases, results, strict=True):
         for key, want in reference(SHAPE, c, P).items():
             assert relative_error(got[key], want) <= 1e-12, key

@@ -158,13 +158,16 @@ def _sample(index: int) -> tuple[dict[str, Any], Array | None]:
                        ENVELOPE_BINS)  # fmt: skip
 
 
-def montecarlo(model: Model, samples: int, jobs: int, float_build: bool = False
+def montecarlo(model: Model, samples: int, jobs: int, float_build: bool = False,
+               scheduler: str | None = None
                ) -> tuple[list[dict[str, Any]], dict[str, Any], Envelope | None]:  # fmt: skip
     """The runs on ``samples`` members of the case's plant family, and their summary.
 
     ``jobs`` worker processes each build the model from ``model.case``, the case as this process
     parsed it (python-control models do not pickle), so an edit of the case file during the run
-    cannot reach them; the controllers are compiled here first, into the shared cache.
+    cannot reach them; the controllers are compiled here first, into the shared cache. With
+    ``scheduler`` (a Dask address) the runs go to that cluster instead
+    (:class:`~darcgen.analysis.executor.Executor`).
 
     Returns
     -------
@@ -179,13 +182,13 @@ def montecarlo(model: Model, samples: int, jobs: int, float_build: bool = False
     """
     if model.case.family.kind == "modal":
         model.plant_sample(0)  # a family that does not fit the plant fails before any run
-    if jobs > 1:
+    if jobs > 1 or scheduler is not None:
         build_controller(model.shape, model.case.name)  # compile once, into the shared cache
         if float_build:
             build_controller(model.shape, model.case.name, float_build=True)
     results = run_jobs(_sample, range(samples), workers=jobs, initializer=_load_worker,
                        initargs=(model.case, float_build),
-                       progress=Progress(samples, "montecarlo"))  # fmt: skip
+                       progress=Progress(samples, "montecarlo"), scheduler=scheduler)  # fmt: skip
     rows = [row for row, _ in results]
     traces = [trace for _, trace in results if trace is not None]
     stats = summarize(rows, METRICS)

@@ -71,6 +71,10 @@ COMMANDS: dict[str, Command] = {
                           "darcgen.cli.montecarlo"),
     "footprint": Command("Cycles, code size and stack of the float _step on a Cortex-M core.",
                          "darcgen.cli.footprint"),
+    "tune": Command("Find D-ARC gains for a case file ([tune]): a tuned case and a report.",
+                    "darcgen.cli.tune"),
+    "baseline": Command("Tune a classical PID-lead design for a case file beside its D-ARC.",
+                        "darcgen.cli.baseline"),
 }  # fmt: skip
 
 

@@ -6,7 +6,6 @@ from __future__ import annotations
 import argparse
 import io
 import json
-import os
 
 import numpy as np
 
@@ -25,16 +24,14 @@ def run(options: argparse.Namespace) -> int:
     if total < 1 or total > limit:
         why = "" if listed is None else f" (the family lists {listed} members)"
         raise UsageError(f"--samples must be in 1..{limit}{why}, got {total}")
-    jobs = min(2, os.cpu_count() or 1) if options.jobs is None else options.jobs
-    if jobs < 1:
-        raise UsageError(f"--jobs must be >= 1, got {jobs}")
+    jobs = common.jobs(options)
     float_build = bool(options.float_build)
     name, u = model.case.name, model.units
     out = common.out_dir(options, model, "_montecarlo")
     owned = [f"{name}_montecarlo{s}" for s in
              (".json", "_histograms.png", "_envelope.npz", "_envelope.png")]  # fmt: skip
     check_writable(out, owned)  # before the runs, which may take long
-    rows, summary, env = montecarlo(model, total, jobs, float_build)
+    rows, summary, env = montecarlo(model, total, jobs, float_build, options.scheduler)
     record = {"case": model.case.file, "family": model.case.family.kind,
               "samples": total, "seed": model.case.simulation.seed,
               "units": common.file_units(model), "summary": summary, "runs": rows}  # fmt: skip

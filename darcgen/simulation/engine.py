@@ -159,7 +159,7 @@ class SimulationResult:
 # -- inputs -------------------------------------------------------------------------------------
 
 
-def _plant(sys: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+def plant_matrices(sys: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """(A, B, C, D) of a continuous-time SISO python-control model, B and C as 1-D arrays."""
     import control
 
@@ -224,7 +224,7 @@ def _split_delay(delay: float, ts: float) -> tuple[int, float]:
 _Loop = tuple[np.ndarray, np.ndarray, np.ndarray, float, np.ndarray]  # A, B, C, D, xp0
 
 
-def _sampled_plant(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: float, ts: float,
+def sampled_plant(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: float, ts: float,
                    delay: float, xp0: np.ndarray, u_prev: float) -> _Loop:  # fmt: skip
     """The discrete plant the sampled loop runs: ``(Ad, Bd, C, D, xp0)``.
 
@@ -271,7 +271,7 @@ def _pade_plant(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: float, delay: fl
         raise ParameterError(f"pade_order must be >= 1, got {order}")
     num, den = control.pade(delay, order)
     pade = from_zpk(np.roots(num), np.roots(den), num[0] / den[0])
-    pa, pb, pc, pd = _plant(pade)
+    pa, pb, pc, pd = plant_matrices(pade)
     fastest = float(np.max(np.abs(np.linalg.eigvals(pa))))
     if dt * fastest > 2.0:
         raise ParameterError(f"the order-{order} Pade approximant of the delay {delay:g} has a "
@@ -576,7 +576,7 @@ def simulate(
     if not (np.isfinite(delay) and delay >= 0):
         raise ParameterError(f"need delay >= 0, got {delay}")
     s = controller.shape
-    a, b, c, d = _plant(sys)
+    a, b, c, d = plant_matrices(sys)
     n = a.shape[0]
     if t_final / dt > MAX_STEPS:
         raise ParameterError(f"t_final / dt = {t_final / dt:.3g} steps; at most MAX_STEPS = "
@@ -598,7 +598,7 @@ def simulate(
     if xp0.shape != (n,):
         raise ParameterError(f"xp0 has {xp0.size} entries; the plant has order {n}")
     if mode == "sampled":
-        a, b, c, d, xp0 = _sampled_plant(a, b, c, d, dt, delay, xp0, u_prev)
+        a, b, c, d, xp0 = sampled_plant(a, b, c, d, dt, delay, xp0, u_prev)
     elif delay:
         a, b, c, d, xp0 = _pade_plant(a, b, c, d, delay, pade_order, dt, xp0)
 
