@@ -135,4 +135,5 @@ def test_an_unsplit_program_has_no_parts():
     """CHUNK_OPS = 0 (how bench_emit measures the unsplit file): no part, no scratch array, no
     NOINLINE macro, as the C was before the split existed."""
     text = split_files(limit=0)[f"{_name(False, 0)}.c"]
-    assert "_part" not in text and "NOINLINE" not in text and " w[" not in text
+    assert "_part" not in text and "NOINLINE" not in text
+    assert not re.search(r"^\s+(double|float) w\[", text, re.M)  # no scratch declaration

@@ -146,7 +146,7 @@ def test_an_edit_of_the_case_file_during_a_run_does_not_reach_the_workers(tmp_pa
     path.write_text(case_text({"gain = 5.0": "gain = 9.0"}))  # edited while the run starts
     pooled, _, _ = runs.montecarlo(model, 4, 2)
     assert pooled == serial
-    edited, _ = runs.montecarlo(load(path).build(), 4, 1)
+    edited, _, _ = runs.montecarlo(load(path).build(), 4, 1)
     assert edited != serial  # the edit would have changed the results
 
 

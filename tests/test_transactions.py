@@ -279,7 +279,8 @@ def test_simulate_writes_json_and_png_together_or_neither(tmp_path: Path, monkey
     assert os.listdir(tmp_path) == []
     monkeypatch.setattr(output, "_put", real_put)
     assert main(["simulate", str(case), "--out", str(out)]) == 0
-    assert sorted(os.listdir(out)) == ["stage_simulation.json", "stage_simulation.png"]
+    assert sorted(os.listdir(out)) == ["stage_simulation.json", "stage_simulation.npz",
+                                     "stage_simulation.png"]
     assert os.listdir(tmp_path) == ["sim"]
 
 
