@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..exceptions import ParameterError
+from .metrics import overshoot, settling_time
 
 __all__ = ["REJECTED", "UNSTABLE", "WEIGHTS", "SearchResult", "jacobian", "search",
            "seek_measures", "weighted", "worst_case"]  # fmt: skip
@@ -52,15 +53,10 @@ def seek_measures(time: ArrayLike, y: ArrayLike, height: float, start: float, wi
     move before ``window_end``, as a fraction of |height| (0 without one).
     """
     t, y = np.asarray(time, dtype=float), np.asarray(y, dtype=float)
+    settled = settling_time(t, y - height, band, start, window_end)
     inside = (t >= start) & (t < window_end)
-    outside = np.flatnonzero(inside & (np.abs(y - height) > band))
-    settled = start
-    if outside.size:
-        after = outside[-1] + 1
-        settled = t[after] if after < t.size and inside[after] else window_end
-    excursion = np.sign(height) * (y[inside] - height)
-    overshoot = max(0.0, float(np.max(excursion))) / abs(height) if excursion.size else 0.0
-    return float(settled - start), overshoot
+    beyond = overshoot(y[inside], 0.0, height) if inside.any() else 0.0
+    return (window_end - start if settled is None else settled), beyond
 
 
 def weighted(values: Mapping[str, float | None], weights: Mapping[str, float]) -> float:
