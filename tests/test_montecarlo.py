@@ -26,7 +26,7 @@ def _task(index: int) -> dict[str, object]:
 def test_results_are_in_job_order_and_independent_of_the_worker_count(capsys):
     serial = run_jobs(_task, range(23), workers=1, initializer=_init, initargs=(10.0,))
     pooled = run_jobs(_task, range(23), workers=2, initializer=_init, initargs=(10.0,),
-                      progress=Progress(23, "test"))  # fmt: skip
+                      progress=Progress(23, "test", enabled=True))  # fmt: skip
     assert [r["index"] for r in pooled] == list(range(23))
     assert [r["x"] for r in pooled] == [r["x"] for r in serial]
     assert all(r["x"] > 5.0 for r in pooled)  # every worker ran the initializer
@@ -36,7 +36,7 @@ def test_results_are_in_job_order_and_independent_of_the_worker_count(capsys):
 
 
 def test_progress_advances_by_the_weight_of_each_job(capsys):
-    run_jobs(len, [[1, 2], [3], [4, 5, 6]], progress=Progress(6, "w"), weight=len)
+    run_jobs(len, [[1, 2], [3], [4, 5, 6]], progress=Progress(6, "w", enabled=True), weight=len)
     frames = capsys.readouterr().err.split("\r")[1:]
     assert [f.split("] ")[1].strip() for f in frames] == ["0/6", "2/6", "3/6", "6/6"]
 
@@ -64,3 +64,9 @@ def test_summary_without_stable_runs_has_no_statistics():
     s = summarize([{"stable": False, "e": 1.0}], ("e",))
     assert (s.stable, s.median["e"], s.mean["e"], s.worst["e"], s.worst_row["e"]) == (
         0, None, None, None, None)  # fmt: skip
+
+
+def test_progress_is_silent_when_stderr_is_not_a_terminal(capsys):
+    """A log or a pipe gets no carriage-return bar, only what the command reports."""
+    run_jobs(len, [[1, 2], [3]], progress=Progress(3, "w"), weight=len)
+    assert capsys.readouterr().err == ""

@@ -34,9 +34,17 @@ _FAILED: list[Exception] = []  # the worker's initializer error, raised by each 
 
 
 class Progress:
-    """A one-line progress bar on stderr (``label [#####.....] 12/64``); silent when disabled."""
+    """A one-line progress bar on stderr (``label [#####.....] 12/64``); silent when disabled.
 
-    def __init__(self, total: int, label: str, enabled: bool = True, width: int = 30) -> None:
+    ``enabled`` defaults to whether stderr is a terminal: a bar redrawn with carriage returns
+    is for a person watching, and in a log or a pipe it would only bury the one ``error:``
+    line a failed run ends with.
+    """
+
+    def __init__(self, total: int, label: str, enabled: bool | None = None,
+                 width: int = 30) -> None:  # fmt: skip
+        if enabled is None:
+            enabled = sys.stderr.isatty()
         self.total, self.label, self.enabled, self.width = max(total, 1), label, enabled, width
         self.done = 0
         self.note = ""

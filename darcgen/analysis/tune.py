@@ -157,7 +157,7 @@ def search(evaluate: Callable[[list[Array]], Sequence[float]], lower: ArrayLike,
                                       {"bounds": [0.0, 1.0], "seed": int(seed) + 1,
                                        "verbose": -9})  # fmt: skip
         result = SearchResult()
-    bar = Progress(budget, "tune", progress)
+    bar = Progress(budget, "tune", None if progress else False)  # None: on a terminal
     try:
         bar.advance(min(result.evaluations, budget), _note(result))
         while result.evaluations < budget:

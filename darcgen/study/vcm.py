@@ -432,7 +432,8 @@ def monte_carlo(
             build_controller(k)
     tasks = [(spec, ks, family, indices, seed) for family, indices in jobs]
     rows = [row for part in run_jobs(_mc_task, tasks, workers=workers,
-                                     progress=Progress(2 * samples, title, progress),
+                                     progress=Progress(2 * samples, title,
+                                                       None if progress else False),
                                      weight=lambda task: len(task[3]))
             for row in part]  # fmt: skip
     controllers = {}
