@@ -87,12 +87,14 @@ from ..analysis.montecarlo import Progress, run_jobs, summarize
 from ..build.compiler import find_compiler
 from ..cases import load
 from ..certificates import certify
+from ..discretization import DEFAULT_METHOD
 from ..emit.output import check_writable, write_tree
 from ..exceptions import CaseError, ParameterError
 from ..shape import Shape
 from ..simulation import Controller, SimulationResult, simulate
 from . import report
 from .gains import Gains, gain_sets
+from .intersample import intersample_error
 from .paper import paper_data
 from .plants import DESIGN_ORDER, VCM_CASE, DesignModel, design_model, input_floor
 
@@ -117,6 +119,13 @@ DEFAULT_SEED = 5
 SET1 = 0
 _FAMILIES = ("reduced", "full")
 _RECORD_METRICS = ("e_M_um", "L2_e_um", "L2_u_V")
+#: The sampled rows of the first-order D-ARC with the sampled gains on the 12th-order model:
+#: (Ts, computation delay) in ms. 25 us is an HDD servo's rate, 37.88 us the slower 26.4 kHz
+#: one, and 5 us the computation lag of an interrupt that applies u_j 5 us after reading y_j,
+#: simulated as that input delay (method.md section 13.1).
+SAMPLED_SETTINGS = ((0.025, 0.0), (0.03788, 0.0), (0.025, 0.005))
+#: Points per sample at which the error between the samples is evaluated (method.md 13.2).
+INTERSAMPLE_POINTS = 10
 _RESULTS, _REPORT = "results.json", "report.md"
 
 
@@ -280,6 +289,7 @@ def simulate_case(
     gains: Gains | None = None,
     record_x: bool = False,
     controller: Controller | None = None,
+    delay: float = 0.0,
 ) -> Case:
     """Run the scenario once: controller ``k`` on ``plant``.
 
@@ -302,6 +312,8 @@ def simulate_case(
         Keep the controller state trace.
     controller : Controller, optional
         Instead of :func:`build_controller` (e.g. the float C build).
+    delay : float
+        Input delay of the plant (ms; a computation delay in sampled mode).
 
     Returns
     -------
@@ -324,9 +336,28 @@ def simulate_case(
         output_disturbance=sc.runout,
         x0=x0,
         record_x=record_x,
+        delay=delay,
     )
     metrics = tracking_metrics(res.time, res.e, res.u, sc) if res.stable else None
     return Case(k, label, mode, dt, P, x0, res, metrics)
+
+
+def sampled_fields(study: Study, case: Case, plant: control.StateSpace, *,
+                   float_build: bool = False, delay: float = 0.0) -> dict[str, Any]:  # fmt: skip
+    """What a sampled record adds to :meth:`Case.record`: its Ts, build, computation delay and
+    step method, and the largest |e| between the samples (:func:`intersample_error` at
+    :data:`INTERSAMPLE_POINTS` per sample; None for a run that is not stable, whose numbers
+    only say where the horizon ended)."""
+    res, sc = case.result, study.scenario
+    e_max = None
+    if res.stable:
+        e = intersample_error(plant, res.u, case.dt, INTERSAMPLE_POINTS,
+                              reference=sc.reference(1), output_disturbance=sc.runout,
+                              delay=delay)[1]  # fmt: skip
+        e_max = float(np.max(np.abs(e)))
+    return {"ts_s": case.dt * TIME_UNIT_S, "float": float_build,
+            "compute_delay_s": delay * TIME_UNIT_S, "step_method": DEFAULT_METHOD,
+            "intersample_e_max": e_max}  # fmt: skip
 
 
 # -- Monte Carlo --------------------------------------------------------------------------------
@@ -339,20 +370,21 @@ def _worker_study(gains: tuple[tuple[int, Gains], ...], box: float, profile_orde
 
 def _mc_task(
     task: tuple[tuple[tuple[tuple[int, Gains], ...], float, int], tuple[int, ...], str,
-                tuple[int, ...], int],
+                tuple[int, ...], int, str, bool],
 ) -> list[dict[str, Any]]:
     """Run every controller in ``ks`` on members ``indices`` of one family (a worker's job).
 
     Top level and fed with plain data so that it pickles: the worker rebuilds the study and
     loads its controllers from the disk cache of compiled designs.
     """
-    spec, ks, family, indices, seed = task
+    spec, ks, family, indices, seed, mode, float_build = task
     study = _worker_study(*spec)
     rows = []
     for index in indices:
         plant = study.plant(family, index, seed)
         for k in ks:
-            case = simulate_case(study, k, plant, label=family)
+            case = simulate_case(study, k, plant, label=family, mode=mode,
+                                 controller=build_controller(k, float_build=float_build))
             row: dict[str, Any] = {"k": k, "family": family, "index": index,
                                    "stable": case.result.stable}  # fmt: skip
             if case.metrics is not None:
@@ -382,6 +414,8 @@ def monte_carlo(
     ks: Iterable[int] | None = None,
     progress: bool = True,
     title: str = "monte carlo",
+    mode: str = "continuous",
+    float_build: bool = False,
 ) -> dict[str, Any]:
     """Every controller on ``samples`` members of each uncertain plant family.
 
@@ -407,6 +441,10 @@ def monte_carlo(
         Draw a progress bar on stderr.
     title : str
         Its label.
+    mode : {"continuous", "sampled"}
+        As in :func:`simulate_case` (sampled: at the case file's Ts, 25 us).
+    float_build : bool
+        Run the float C build (needs a compiler).
 
     Returns
     -------
@@ -429,8 +467,8 @@ def monte_carlo(
             for family in _FAMILIES for i in range(0, samples, chunk)]  # fmt: skip
     if workers > 1:
         for k in ks:  # compile once here, so the workers only load from the disk cache
-            build_controller(k)
-    tasks = [(spec, ks, family, indices, seed) for family, indices in jobs]
+            build_controller(k, float_build=float_build)
+    tasks = [(spec, ks, family, indices, seed, mode, float_build) for family, indices in jobs]
     rows = [row for part in run_jobs(_mc_task, tasks, workers=workers,
                                      progress=Progress(2 * samples, title, progress),
                                      weight=lambda task: len(task[3]))
@@ -498,6 +536,8 @@ def comparison(
         for name, plant in (("reduced", set1), ("full", study.full)):
             case = simulate_case(study, k, plant, label=name, mode=mode)
             record = case.record(study.scenario) | {"gains": label}
+            if mode == "sampled":
+                record |= sampled_fields(study, case, plant)
             if name == "reduced":
                 record["plant_theta"] = _plant_theta(plant)
             records.append(record)
@@ -578,6 +618,8 @@ def run(
         **{key: mc[key] for key in ("seed", "modal_fraction", "box", "controllers")},
         "alternatives": mc_other["controllers"],
     }
+    results["monte_carlo_sampled"] = _sampled_monte_carlo(study, samples, workers, seed,
+                                                          progress)  # fmt: skip
     family, index = headline["worst_at"]["L2_u_V"]
     results["input_floor_V"] = _floors(study, study.plant(family, index, seed))
     files: dict[str, str | bytes] = {}
@@ -592,6 +634,22 @@ def run(
     files[_RESULTS] = json.dumps(_plain(results), indent=1, allow_nan=False) + "\n"
     write_tree(files, out_dir, owned)  # one transaction: the previous set or this one
     return results
+
+
+def _sampled_monte_carlo(study: Study, samples: int, workers: int | None, seed: int,
+                         progress: bool) -> dict[str, Any]:  # fmt: skip
+    """The first-order D-ARC with the sampled gains over the Monte Carlo's plants (both
+    families, ``samples`` each) at the case file's Ts, float C build when a compiler exists."""
+    single = find_compiler() is not None
+    tuned = _with_gains(study, {1: gain_sets()["sampled"][1]})
+    mc = monte_carlo(tuned, samples, workers=workers, seed=seed, progress=progress,
+                     title="sampled monte carlo", mode="sampled", float_build=single)  # fmt: skip
+    entry = mc["controllers"][CONTROLLERS[1]]
+    return {"controller": CONTROLLERS[1], "gains": "sampled-tuned",
+            **{key: entry[key] for key in ("samples", "unstable", "worst", "typical",
+                                           "worst_at", "by_family")},
+            "ts_s": study.ts * TIME_UNIT_S, "float": single, "compute_delay_s": 0.0,
+            "step_method": DEFAULT_METHOD, "seed": seed}  # fmt: skip
 
 
 def _with_gains(study: Study, gains: dict[int, Gains], profile_order: int | None = None) -> Study:
@@ -609,11 +667,9 @@ def _tables(study: Study, seed: int) -> tuple[dict[str, Any], dict[tuple[int, st
     runs, cases = comparison(study, seed=seed)
     sampled = comparison(study, "sampled", seed=seed)[0]
     tuned = _with_gains(study, gain_sets()["sampled"])
-    sampled += comparison(tuned, "sampled", "sampled-tuned", seed)[0]
-    if find_compiler() is not None:  # what firmware runs: the float C build, 12th-order model
-        single = simulate_case(tuned, 1, study.full, mode="sampled",
-                               controller=build_controller(1, float_build=True))  # fmt: skip
-        sampled.append(single.record(tuned.scenario) | {"gains": "sampled-tuned, float C"})
+    sampled += [r for r in comparison(tuned, "sampled", "sampled-tuned", seed)[0]
+                if r["plant"] == "reduced"]  # fmt: skip
+    sampled += sampled_runs(tuned)
     quintic = _with_gains(study, study.gains, profile_order=3)
     variants = [  # the paper's quintic: impulses in y_r^(4), so only for N = k + 1 <= 3
         simulate_case(quintic, k, study.full).record(quintic.scenario) | {"variant": "quintic"}
@@ -656,6 +712,33 @@ def _tables(study: Study, seed: int) -> tuple[dict[str, Any], dict[tuple[int, st
         "elapsed_s": 0.0,
     }
     return results, cases
+
+
+def sampled_runs(study: Study) -> list[dict[str, Any]]:
+    """The first-order D-ARC of ``study``'s gains on the 12th-order model at every
+    :data:`SAMPLED_SETTINGS` (Ts, computation delay): the double build, and beside it the float C
+    build (what firmware runs; when a compiler exists) with its difference from the double one
+    in % of each metric (``float_vs_double_pct``; None when either run is not stable)."""
+    builds = (False, True) if find_compiler() is not None else (False,)
+    records = []
+    for ts, delay in SAMPLED_SETTINGS:
+        at = replace(study, ts=ts)
+        pair = []
+        for float_build in builds:
+            ctl = build_controller(1, float_build=float_build)
+            case = simulate_case(at, 1, study.full, mode="sampled", delay=delay, controller=ctl)
+            pair.append(case.record(at.scenario) | {"gains": "sampled-tuned"}
+                        | sampled_fields(at, case, study.full, float_build=float_build,
+                                         delay=delay))  # fmt: skip
+        if len(pair) == 2:
+            double, single = pair
+            pair[1]["float_vs_double_pct"] = {
+                key: None if not (double["stable"] and single["stable"])
+                else 100.0 * (single[key] - double[key]) / double[key]
+                for key in _RECORD_METRICS
+            }  # fmt: skip
+        records += pair
+    return records
 
 
 def _floors(study: Study, worst_l2u_plant: control.StateSpace) -> dict[str, float]:
