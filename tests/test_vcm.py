@@ -198,10 +198,11 @@ def test_results_json_schema_and_report(tmp_path, capsys):
     }
     assert lemma1["ARC"] and lemma1["D-ARC k=1"]  # the defaults that meet every certificate
     assert all(r["stable"] for r in results["runs"])
-    tuned = {r["gains"]: r for r in results["sampled_runs"]
-             if r["gains"].startswith("sampled-tuned") and r["plant"] == "full"}  # fmt: skip
+    tuned = {r["float"]: r for r in results["sampled_runs"]
+             if r["gains"] == "sampled-tuned" and r["plant"] == "full"
+             and math.isclose(r["ts_s"], 25e-6) and r["compute_delay_s"] == 0.0}  # fmt: skip
     if find_compiler() is not None:  # the firmware's float build: within 1 % of double
-        single, double = tuned["sampled-tuned, float C"], tuned["sampled-tuned"]
+        single, double = tuned[True], tuned[False]
         for key in ("e_M_um", "L2_e_um", "L2_u_V"):
             assert single[key] == pytest.approx(double[key], rel=0.01), key
     report = (tmp_path / "report.md").read_text()

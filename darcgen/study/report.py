@@ -232,6 +232,56 @@ def _run_rows(runs: Sequence[dict[str, Any]], extra: Sequence[str] = ()) -> list
     return rows
 
 
+def _sampled_rows(runs: Sequence[dict[str, Any]]) -> list[list[Any]]:
+    """The sampled-data rows: the run columns, then the intersample maximum and, for a float
+    build, its difference from the double one."""
+    rows = []
+    for row, r in zip(_run_rows(runs, ["gains"]), runs, strict=True):
+        pct = r.get("float_vs_double_pct") or {}
+        diff = ("-" if not pct or None in pct.values()
+                else " / ".join(f"{pct[key]:+.2f}" for key in _MC_KEYS))  # fmt: skip
+        rows.append([*row[:3], _num(r["ts_s"] * 1e6), _num(r["compute_delay_s"] * 1e6),
+                     "float C" if r["float"] else "double", r["step_method"], *row[3:7],
+                     r["intersample_e_max"], diff])  # fmt: skip
+    return rows
+
+
+_SAMPLED_HEADER = ("controller", "gains", "plant", "Ts (us)", "delay (us)", "build", "step",
+                   "outcome", "e_M (um)", "L2[e] (um)", "L2[u] (V)", "max |e| between samples (um)",
+                   "float vs double (%: e_M / L2[e] / L2[u])")  # fmt: skip
+
+
+def _target(name: str, value: float | None, target: float) -> list[Any]:
+    """One row of the sampled-vs-Table-5 comparison, with the verdict in words."""
+    if value is None:
+        return [name, target, "-", "not met: the run is not stable"]
+    if value <= target:
+        return [name, target, value, f"met ({_num(target - value)} um below)"]
+    return [name, target, value,
+            f"not met: {_num(value - target)} um above ({value / target:.2f} x the target)"]
+
+
+def _sampled_targets(results: dict[str, Any]) -> list[list[Any]]:
+    """The issue's acceptance targets (the paper's Table 5, Set 1 and worst case) against the
+    sampled first-order D-ARC at the case file's Ts with ZOH and no computation delay (float C
+    when the study ran it) and its sampled Monte Carlo."""
+    paper, mc = results["paper_results"], results["monte_carlo_sampled"]
+    ts = mc["ts_s"]
+    nominal = next(r for r in results["sampled_runs"]
+                   if r["gains"] == "sampled-tuned" and r["plant"] == "full"
+                   and math.isclose(r["ts_s"], ts) and r["compute_delay_s"] == 0.0
+                   and r["float"] == mc["float"])  # fmt: skip
+    worst = mc["worst"]
+    return [
+        _target("e_M, 12th-order model", nominal["e_M_um"], paper["set1"]["e_M_um"]),
+        _target("L2[e], 12th-order model", nominal["L2_e_um"], paper["set1"]["L2_e_um"]),
+        _target(f"worst e_M, Monte Carlo ({mc['unstable']} of {mc['samples']} unstable)",
+                worst["e_M_um"], paper["worst"]["e_M_um"]),
+        _target(f"worst L2[e], Monte Carlo ({mc['unstable']} of {mc['samples']} unstable)",
+                worst["L2_e_um"], paper["worst"]["L2_e_um"]),
+    ]  # fmt: skip
+
+
 def _run_header(extra: Sequence[str] = ()) -> tuple[str, ...]:
     return ("controller", *extra, "plant", "outcome", "e_M (um)", "L2[e] (um)", "L2[u] (V)",
             "e_F (um)", "c_u", "settling (ms)", "runout att.")  # fmt: skip
@@ -293,8 +343,13 @@ def markdown(results: dict[str, Any], procedure: str = "") -> str:
                   ["paper", *results["paper_hankel_singular_values"]]],  # fmt: skip
         run_header=_run_header(),
         runs=_run_rows(results["runs"]),
-        sampled_header=_run_header(["gains"]),
-        sampled_runs=_run_rows(results["sampled_runs"], ["gains"]),
+        sampled_header=_SAMPLED_HEADER,
+        sampled_runs=_sampled_rows(results["sampled_runs"]),
+        target_header=("target (paper, Table 5)", "paper (um)", "sampled D-ARC (um)", "verdict"),
+        sampled_targets=_sampled_targets(results),
+        mc_sampled=results["monte_carlo_sampled"],
+        mc_sampled_rows=_mc_rows({f"{results['monte_carlo_sampled']['controller']}, sampled-tuned":
+                                  results["monte_carlo_sampled"]}),
         variants=_run_rows(results["variants"]),
         mc_header=_MC_HEADER,
         mc_rows=_mc_rows(mc["controllers"]),

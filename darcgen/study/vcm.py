@@ -698,6 +698,7 @@ def _tables(study: Study, seed: int) -> tuple[dict[str, Any], dict[tuple[int, st
             "dt_continuous": study.dt,
             "ts_sampled": study.ts,
             "integrator": "RK4",
+            "intersample_points": INTERSAMPLE_POINTS,
         },
         "gains": {CONTROLLERS[k]: g.as_dict() for k, g in study.gains.items()},
         "certificates": {

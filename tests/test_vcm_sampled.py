@@ -1,0 +1,178 @@
+"""The VCM study's sampled-data rows: results.json's ``sampled_runs`` and
+``monte_carlo_sampled``, the error between the samples, and the computation-delay row."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import control
+import numpy as np
+import pytest
+import scipy.signal
+
+from darcgen.build.compiler import find_compiler
+from darcgen.exceptions import ParameterError
+from darcgen.simulation import simulate
+from darcgen.study import report, vcm
+from darcgen.study.gains import gain_sets
+from darcgen.study.intersample import intersample_error
+
+METRICS = ("e_M_um", "L2_e_um", "L2_u_V")
+
+
+@pytest.fixture(scope="module")
+def tuned() -> vcm.Study:
+    study = vcm.Study.default()
+    return vcm._with_gains(study, gain_sets()["sampled"])
+
+
+@pytest.fixture(scope="module")
+def rows(tuned) -> list[dict]:
+    return vcm.sampled_runs(tuned)
+
+
+def _nominal(rows, float_build=False):
+    return next(r for r in rows if math.isclose(r["ts_s"], 25e-6) and r["compute_delay_s"] == 0
+                and r["float"] is float_build)  # fmt: skip
+
+
+def test_sampled_runs_carry_every_setting_with_typed_fields(rows):
+    builds = (False, True) if find_compiler() is not None else (False,)
+    settings = {(round(r["ts_s"] * 1e8), round(r["compute_delay_s"] * 1e8), r["float"])
+                for r in rows}  # fmt: skip
+    assert settings == {(round(ts * 1e5), round(delay * 1e5), f)
+                        for ts, delay in vcm.SAMPLED_SETTINGS for f in builds}  # fmt: skip
+    assert len(rows) == len(settings)
+    for r in rows:
+        assert r["gains"] == "sampled-tuned" and r["plant"] == "full" and r["k"] == 1
+        assert r["step_method"] == "rk4" and isinstance(r["float"], bool)
+        assert isinstance(r["stable"], bool) and isinstance(r["verdict"], str)
+        for key in (*METRICS, "intersample_e_max"):
+            # a run that is not stable is reported by its verdict, not by numbers
+            assert isinstance(r[key], float) if r["stable"] else r[key] is None, key
+    nominal = _nominal(rows)
+    assert nominal["stable"] and nominal["e_M_um"] > 0
+
+
+@pytest.mark.skipif(find_compiler() is None, reason="the float build needs a C compiler")
+def test_float_row_gives_its_difference_from_the_double_row(rows):
+    single, double = _nominal(rows, True), _nominal(rows, False)
+    for key in METRICS:
+        pct = 100 * (single[key] - double[key]) / double[key]
+        assert single["float_vs_double_pct"][key] == pytest.approx(pct, rel=1e-12)
+        assert abs(pct) < 1.0, key  # the issue's bound for the firmware build
+    assert "float_vs_double_pct" not in double
+
+
+def test_intersample_maximum_bounds_the_sampled_one(rows):
+    for r in rows:
+        if r["stable"]:
+            assert r["intersample_e_max"] >= r["e_M_um"] * (1 - 1e-12)
+    nominal = _nominal(rows)
+    assert nominal["intersample_e_max"] > nominal["e_M_um"]  # the plant moves between samples
+
+
+def _case(study, delay=0.0):
+    return vcm.simulate_case(study, 1, study.full, mode="sampled", delay=delay)
+
+
+@pytest.mark.parametrize("delay", [0.0, 0.005])
+def test_one_point_per_sample_is_the_loops_own_error(tuned, delay):
+    case = _case(tuned, delay)
+    sc = tuned.scenario
+    time, e = intersample_error(tuned.full, case.result.u, tuned.ts, 1, reference=sc.reference(1),
+                                output_disturbance=sc.runout, delay=delay)  # fmt: skip
+    np.testing.assert_allclose(time, case.result.time, rtol=1e-12)
+    scale = np.max(np.abs(case.result.e))
+    np.testing.assert_allclose(e, case.result.e, rtol=0, atol=1e-9 * scale)
+
+
+def _brute_force(plant, u, ts, points, delay_steps, w, yr):
+    """lsim (scipy's own ZOH, no darcgen code) at Ts / points with the input shifted by
+    ``delay_steps`` fine steps; the output as read just before each switch."""
+    a, b, c, d = (np.asarray(m, dtype=float) for m in (plant.A, plant.B, plant.C, plant.D))
+    fine = np.repeat(u[:-1], points)
+    seen = np.concatenate([np.zeros(delay_steps), fine])[: fine.size]
+    h = ts / points
+    t = np.arange(fine.size + 1) * h
+    drive = np.concatenate([seen, [0.0]])
+    sys = scipy.signal.StateSpace(a, b, c, d)
+    _, _, x = scipy.signal.lsim(sys, drive, t, interp=False)
+    before = np.concatenate([[0.0], drive[:-1]])  # the input held just before each instant
+    y = x @ c[0] + d[0, 0] * before
+    return t, y + w(t) - yr(t)
+
+
+@pytest.mark.parametrize("delay_steps", [0, 3, 13])
+def test_intersample_error_equals_a_brute_force_fine_grid(delay_steps):
+    plant = control.ss(control.tf([0.5, 1.0, 40.0], [1.0, 0.4, 25.0]))  # biproper, resonant
+    rng = np.random.default_rng(3)
+    ts, points = 0.1, 10
+    u = rng.normal(size=40)
+    delay = delay_steps * ts / points
+    w = lambda t: 0.1 * np.sin(3.0 * t)  # noqa: E731
+    yr = lambda t: 0.2 * t  # noqa: E731
+    time, e = intersample_error(plant, u, ts, points, reference=lambda t: yr(t)[None],
+                                output_disturbance=w, delay=delay)  # fmt: skip
+    t_ref, e_ref = _brute_force(plant, u, ts, points, delay_steps, w, yr)
+    np.testing.assert_allclose(time, t_ref, rtol=1e-12)
+    np.testing.assert_allclose(e, e_ref, rtol=1e-9, atol=1e-9 * np.max(np.abs(e_ref)))
+
+
+def test_intersample_error_refuses_bad_points():
+    plant = control.ss(control.tf([1.0], [1.0, 1.0]))
+    for points in (0, 1.5, True):
+        with pytest.raises(ParameterError, match="points per sample"):
+            intersample_error(plant, [1.0, 2.0], 0.1, points, reference=lambda t: t[None])
+
+
+def test_compute_delay_row_is_the_run_with_that_input_delay(tuned, rows):
+    ts, delay = next(s for s in vcm.SAMPLED_SETTINGS if s[1] > 0)
+    row = next(r for r in rows if r["compute_delay_s"] > 0 and not r["float"])
+    assert row["compute_delay_s"] == pytest.approx(delay * 1e-3, rel=1e-12)
+    sc = tuned.scenario
+    direct = simulate(tuned.full, vcm.build_controller(1), tuned.parameters(1), sc.horizon, ts,
+                      mode="sampled", reference=sc.reference(tuned.shape(1).nyr),
+                      output_disturbance=sc.runout, x0=tuned.x0(1), delay=delay)  # fmt: skip
+    case = _case(dataclasses.replace(tuned, ts=ts), delay)
+    np.testing.assert_array_equal(case.result.y, direct.y)
+    assert (row["stable"], row["verdict"]) == (direct.stable, direct.verdict)
+    undelayed = _case(tuned)
+    assert not np.allclose(undelayed.result.y, direct.y)  # the delay reached the plant
+
+
+def test_sampled_monte_carlo_entry(tuned):
+    study = vcm.Study.default()
+    mc = vcm._sampled_monte_carlo(study, 2, 1, vcm.DEFAULT_SEED, False)
+    assert mc["samples"] == 4 and isinstance(mc["unstable"], int) and 0 <= mc["unstable"] <= 4
+    assert set(mc["worst"]) == set(mc["typical"]) == set(METRICS)
+    assert mc["float"] is (find_compiler() is not None)
+    assert mc["ts_s"] == pytest.approx(25e-6) and mc["step_method"] == "rk4"
+    for key in METRICS:  # the worst is the largest run: at least the median
+        if mc["worst"][key] is not None:
+            assert mc["worst"][key] >= mc["typical"][key]
+    # the same plants run one by one (member 0 of the full family)
+    plant = study.plant("full", 0, vcm.DEFAULT_SEED)
+    ctl = vcm.build_controller(1, float_build=mc["float"])
+    case = vcm.simulate_case(tuned, 1, plant, mode="sampled", controller=ctl)
+    one = vcm._sampled_monte_carlo(study, 1, 1, vcm.DEFAULT_SEED, False)["by_family"]["full"]
+    if case.metrics is not None:
+        assert one["worst"]["e_M_um"] == pytest.approx(case.metrics.e_M_um, rel=1e-12)
+    else:
+        assert one["unstable"] == 1
+
+
+def test_report_states_which_targets_are_met():
+    paper = {"set1": {"e_M_um": 2.41, "L2_e_um": 1.82}, "worst": {"e_M_um": 3.12, "L2_e_um": 2.32}}
+    row = {"gains": "sampled-tuned", "plant": "full", "ts_s": 25e-6, "compute_delay_s": 0.0,
+           "float": True, "e_M_um": 5.5, "L2_e_um": 1.5}  # fmt: skip
+    mc = {"ts_s": 25e-6, "float": True, "samples": 800, "unstable": 0,
+          "worst": {"e_M_um": None, "L2_e_um": 2.0}}  # fmt: skip
+    rows = report._sampled_targets({"paper_results": paper, "sampled_runs": [row],
+                                    "monte_carlo_sampled": mc})  # fmt: skip
+    verdicts = [r[-1] for r in rows]
+    assert verdicts[0].startswith("not met: 3.090 um above (2.28 x")
+    assert verdicts[1].startswith("met (0.320 um below")
+    assert verdicts[2] == "not met: the run is not stable"
+    assert verdicts[3].startswith("met")
