@@ -1,10 +1,12 @@
 """The VCM study's sampled-data rows: results.json's ``sampled_runs`` and
-``monte_carlo_sampled``, the error between the samples, and the computation-delay row."""
+``monte_carlo_sampled``, the error between the samples, the computation-delay row, and the case
+format's ``[simulation].compute_delay``."""
 
 from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import control
 import numpy as np
@@ -12,13 +14,16 @@ import pytest
 import scipy.signal
 
 from darcgen.build.compiler import find_compiler
-from darcgen.exceptions import ParameterError
+from darcgen.cases import load, parse
+from darcgen.cases.runs import run
+from darcgen.exceptions import CaseError, ParameterError
 from darcgen.simulation import simulate
 from darcgen.study import report, vcm
 from darcgen.study.gains import gain_sets
 from darcgen.study.intersample import intersample_error
 
 METRICS = ("e_M_um", "L2_e_um", "L2_u_V")
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "cases"
 
 
 @pytest.fixture(scope="module")
@@ -176,3 +181,36 @@ def test_report_states_which_targets_are_met():
     assert verdicts[1].startswith("met (0.320 um below")
     assert verdicts[2] == "not met: the run is not stable"
     assert verdicts[3].startswith("met")
+
+
+# -- [simulation].compute_delay ------------------------------------------------------------------
+
+HDD = EXAMPLES / "hdd_servo.toml"
+
+
+def _hdd(*edits: tuple[str, str]):
+    text = HDD.read_text()
+    for old, new in edits:
+        assert old in text, old
+        text = text.replace(old, new)
+    return parse(text, "t.toml", stem="t", directory=EXAMPLES)
+
+
+def test_compute_delay_adds_to_the_plant_delay():
+    """A computation lag c is the input delay c: [plant].delay = 0 with compute_delay = 7.5 us
+    runs exactly as [plant].delay = 7.5 us, and the two add."""
+    as_plant = load(HDD).build()
+    compute = _hdd(("delay = 0.0075\n", ""),
+                   ("[simulation]\n", "[simulation]\ncompute_delay = 0.0075\n")).build()
+    assert compute.delay == 0.0
+    assert compute.simulation().compute_delay == pytest.approx(as_plant.delay, rel=1e-12)
+    np.testing.assert_array_equal(run(compute).y, run(as_plant).y)
+    both = _hdd(("[simulation]\n", "[simulation]\ncompute_delay = 0.01\n")).build()
+    total = _hdd(("delay = 0.0075", "delay = 0.0175")).build()
+    np.testing.assert_allclose(run(both).y, run(total).y, rtol=1e-12, atol=1e-12)
+    assert not np.allclose(run(both).y, run(as_plant).y)
+
+
+def test_negative_compute_delay_is_refused():
+    with pytest.raises(CaseError, match=r"\[simulation\]\.compute_delay: must be >= 0"):
+        _hdd(("[simulation]\n", "[simulation]\ncompute_delay = -1e-3\n"))

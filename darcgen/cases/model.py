@@ -138,6 +138,7 @@ class Simulation:
     fraction: float
     pade_order: int = 3
     step_method: str = DEFAULT_METHOD
+    compute_delay: float = 0.0
 
     @property
     def step(self) -> float:
@@ -421,7 +422,8 @@ class Model:
         """Simulation times in internal units."""
         s, f = self.case.simulation, self.units.time_factor
         return Simulation(s.horizon * f, s.dt * f, s.ts * f, s.mode, s.samples, s.seed,
-                          s.family, s.fraction, s.pade_order, s.step_method)  # fmt: skip
+                          s.family, s.fraction, s.pade_order, s.step_method,
+                          s.compute_delay * f)  # fmt: skip
 
     @property
     def delay(self) -> float:

@@ -33,8 +33,8 @@ _NO_RUNOUT = Runout(math.inf, 0.0, (), ())
 def run(model: Model, plant: control.StateSpace | None = None,
         ctl: Controller | None = None) -> SimulationResult:  # fmt: skip
     """The case's closed-loop run (internal units) on ``plant`` (default the truth plant) behind
-    the case's input delay, with ``ctl`` (default the case's emitted controller,
-    :func:`darcgen.pipeline.build_controller`)."""
+    the case's input delay (``[plant].delay`` plus ``[simulation].compute_delay``), with
+    ``ctl`` (default the case's emitted controller, :func:`darcgen.pipeline.build_controller`)."""
     sim = model.simulation()
     ctl = ctl or build_controller(model.shape, model.case.name)
     return simulate(
@@ -49,7 +49,7 @@ def run(model: Model, plant: control.StateSpace | None = None,
         disturbance=model.basis(),
         output_disturbance=model.output_disturbance(),
         x0=model.x0(),
-        delay=model.delay,
+        delay=model.delay + sim.compute_delay,
         pade_order=sim.pade_order,
     )
 

@@ -55,7 +55,8 @@ Tables and keys (``?`` marks optional keys; defaults in brackets)::
                   with ts, else "continuous"], step_method? ["rk4"] ("exact" | "rk4": the
                   controller's sampled step, method.md §11), samples? [100], seed? [0],
                   family? ["box"] ("box" | "modal"), fraction? [0.1], pade_order? [3]
-                  (continuous runs of a delayed plant)
+                  (continuous runs of a delayed plant), compute_delay? [0] (the step's
+                  computation lag: an input delay added to [plant].delay, file time units)
     [firmware]?   target? ["cortex-m4f"] ("cortex-m4f" | "cortex-m7"), clock_hz? [the target's
                   typical clock], budget (fraction of [simulation].ts one _step may take, in
                   (0, 1]): what ``darcgen footprint CASE`` checks
@@ -126,7 +127,7 @@ _SCHEMA: dict[str, set[str]] = {
     "reference": {"kind", "height", "time", "at", "prefilter_order", "bandwidth"},
     "disturbance": {"t_on", "constant", "cos_terms", "sin_terms"},
     "simulation": {"horizon", "dt", "ts", "mode", "step_method", "samples", "seed", "family",
-                   "fraction", "pade_order"},  # fmt: skip
+                   "fraction", "pade_order", "compute_delay"},  # fmt: skip
     "firmware": {"target", "clock_hz", "budget"},
 }
 _REQUIRED = ("units", "plant", "design", "box", "gains", "reference", "simulation")
@@ -711,6 +712,7 @@ def _simulation(t: _Table) -> Simulation:
         family=t.string("family", ("box", "modal"), "box"),
         fraction=t.number("fraction", 0.1, low=0.0, strict=False, high=1.0),
         pade_order=t.integer("pade_order", 3, low=1, high=MAX_PADE_ORDER),
+        compute_delay=t.number("compute_delay", 0.0, low=0.0, strict=False),
     )  # fmt: skip
 
 
