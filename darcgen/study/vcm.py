@@ -64,7 +64,11 @@ the emitted ``_step``, y_j = C x_j + D u_{j-1}, the firmware setting): the conti
 lose stability there, and a set tuned by the same procedure for the sampled loop
 (``gain_sets()["sampled"]`` of :mod:`darcgen.study.gains`, whose float C build stays within
 0.3 % of the double one) reaches 2.3 times the paper's e_M, so Table 5 presupposes a
-continuous-time (or much faster) implementation.
+continuous-time (or much faster) implementation. That set is also run (:func:`sampled_runs`,
+double and float C) at 37.88 us and at 25 us with a 5 us computation delay (an input delay,
+method.md section 13.1), each with the largest |e| between the samples beside the sampled
+metrics (:mod:`darcgen.study.intersample`), and over the Monte Carlo's plants at 25 us in float
+C (``monte_carlo_sampled``).
 """
 
 from __future__ import annotations
