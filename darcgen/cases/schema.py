@@ -56,7 +56,9 @@ Tables and keys (``?`` marks optional keys; defaults in brackets)::
                   with ts, else "continuous"], step_method? ["rk4"] ("exact" | "rk4": the
                   controller's sampled step, method.md §11), samples? [100], seed? [0],
                   family? ["box"] ("box" | "modal"), fraction? [0.1] (shorthands of [family]),
-                  pade_order? [3] (continuous runs of a delayed plant)
+                  pade_order? [3] (continuous runs of a delayed plant), compute_delay? [0]
+                  (the step's computation lag: an input delay added to [plant].delay, file
+                  time units)
     [family]?     kind ("box" | "modal"); modal: frequency?, damping?, gain? ([lo, hi] or one
                   [lo, hi] per mode: relative changes; damping a factor), loop_gain? (x or
                   [lo, hi], both kinds), or listed [[family.member]] tables (exact)
@@ -133,7 +135,7 @@ _SCHEMA: dict[str, set[str]] = {
     "reference": {"kind", "height", "time", "at", "prefilter_order", "bandwidth"},
     "disturbance": {"t_on", "constant", "cos_terms", "sin_terms"},
     "simulation": {"horizon", "dt", "ts", "mode", "step_method", "samples", "seed", "family",
-                   "fraction", "pade_order"},  # fmt: skip
+                   "fraction", "pade_order", "compute_delay"},  # fmt: skip
     "family": {"kind", "frequency", "damping", "gain", "loop_gain", "member"},
     "metrics": {"settle_band"},
     "firmware": {"target", "clock_hz", "budget"},
@@ -727,6 +729,7 @@ def _simulation(t: _Table) -> Simulation:
         family=t.string("family", ("box", "modal"), "box"),
         fraction=t.number("fraction", 0.1, low=0.0, strict=False, high=1.0),
         pade_order=t.integer("pade_order", 3, low=1, high=MAX_PADE_ORDER),
+        compute_delay=t.number("compute_delay", 0.0, low=0.0, strict=False),
     )  # fmt: skip
 
 
