@@ -17,7 +17,7 @@ from darcgen.exceptions import CaseError
 from darcgen.plant import theta_true
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "cases"
-SERVO = ("dc_motor.toml", "third_order.toml", "hdd_servo.toml")
+SERVO = ("dc_motor.toml", "third_order.toml")
 HDD = (EXAMPLES / "hdd_servo.toml").read_text()
 
 
@@ -40,8 +40,7 @@ def test_example_goes_through_the_cli(tmp_path: Path, name: str, capsys) -> None
     case, stem = str(EXAMPLES / name), name.removesuffix(".toml")
     assert main(["design", case, "--out", str(tmp_path / "d")]) == 0
     record = json.loads((tmp_path / "d" / f"{stem}_params.json").read_text())
-    assert record["design_model"]["from"] == ("[design_model]" if stem == "hdd_servo"
-                                              else "[plant]")  # fmt: skip
+    assert record["design_model"]["from"] == "[plant]"
     assert main(["simulate", case, "--out", str(tmp_path / "s")]) == 0
     sim = json.loads((tmp_path / "s" / f"{stem}_simulation.json").read_text())
     assert sim["mode"] == "sampled" and sim["verdict"] == "stable"
@@ -50,6 +49,37 @@ def test_example_goes_through_the_cli(tmp_path: Path, name: str, capsys) -> None
                  "--jobs", "1"]) == 0  # fmt: skip
     mc = json.loads((tmp_path / "m" / f"{stem}_montecarlo.json").read_text())
     assert mc["summary"]["stable"] == 3
+    capsys.readouterr()
+
+
+@pytest.mark.parametrize("name", SERVO)
+def test_example_loop_is_stable_by_the_linearized_sampled_loop(name: str) -> None:
+    """Stable by the spectral radius of one sampled period (tune's screen), not only over the
+    simulated horizon, which can hide a slow growth."""
+    from darcgen.cases.tune import screen
+    from darcgen.pipeline import build_controller
+
+    model = load(EXAMPLES / name).build()
+    assert screen(model, build_controller(model.shape, model.case.name), model.P) < 0.0
+
+
+def test_the_hdd_example_says_what_it_is_not_yet_stable(tmp_path: Path, capsys) -> None:
+    """hdd_servo.toml documents an open problem: its gains give a loop whose linearized sampled
+    map has spectral radius > 1, and the 40 ms run is called unstable (exit 1), as the file's
+    comment says. Whoever finds stable gains for it turns this test around."""
+    from darcgen.cases.tune import screen
+    from darcgen.pipeline import build_controller
+
+    case = str(EXAMPLES / "hdd_servo.toml")
+    assert "NO STABLE DESIGN YET" in HDD
+    assert main(["design", case, "--out", str(tmp_path / "d")]) == 0
+    record = json.loads((tmp_path / "d" / "hdd_servo_params.json").read_text())
+    assert record["design_model"]["from"] == "[design_model]"
+    assert main(["simulate", case, "--out", str(tmp_path / "s")]) == 1
+    sim = json.loads((tmp_path / "s" / "hdd_servo_simulation.json").read_text())
+    assert not sim["stable"]
+    model = load(case).build()
+    assert screen(model, build_controller(model.shape, model.case.name), model.P) > 0.0
     capsys.readouterr()
 
 
@@ -186,9 +216,10 @@ def test_floor_only_with_relative() -> None:
 def test_case_delay_in_internal_units_and_applied() -> None:
     """[plant].delay is in file time units (7.5 us written in ms), and the case's run applies it:
     the same case without it measures differently."""
-    model = load(EXAMPLES / "hdd_servo.toml").build()
+    short = _edit(HDD, "horizon = 40.0", "horizon = 4.5")  # before the slow growth shows
+    model = _case(short).build()
     assert model.delay == pytest.approx(0.0075)
-    undelayed = _case(_edit(HDD, "delay = 0.0075\n", "")).build()
+    undelayed = _case(_edit(short, "delay = 0.0075\n", "")).build()
     assert undelayed.delay == 0.0
     delayed, plain = run(model), run(undelayed)
     assert delayed.stable and plain.stable
