@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -80,8 +81,10 @@ def test_the_tuning_family_is_not_the_validation_family() -> None:
         assert not np.allclose(np.asarray(mine.A), np.asarray(theirs.A))
 
 
-def test_tune_reaches_a_stable_sampled_design_without_gains_given(tmp_path: Path, capsys) -> None:
+def test_tune_reaches_a_stable_sampled_design_without_gains_given(tmp_path: Path, capsys,
+                                                                 monkeypatch) -> None:  # fmt: skip
     assert "[gains]" not in THIRD.read_text()
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True)  # a person watching: the bar shows
     out = tmp_path / "out"
     assert main(["tune", str(THIRD), "--out", str(out), "--budget", "27", "--jobs", "1"]) == 0
     tuned = out / "third_order_tuned.toml"

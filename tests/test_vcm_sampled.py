@@ -14,7 +14,7 @@ import pytest
 import scipy.signal
 
 from darcgen.build.compiler import find_compiler
-from darcgen.cases import load, parse
+from darcgen.cases import parse
 from darcgen.cases.runs import run
 from darcgen.exceptions import CaseError, ParameterError
 from darcgen.simulation import simulate
@@ -189,7 +189,9 @@ HDD = EXAMPLES / "hdd_servo.toml"
 
 
 def _hdd(*edits: tuple[str, str]):
-    text = HDD.read_text()
+    """hdd_servo.toml edited, on a 4.5 ms horizon: these tests compare runs, and over the file's
+    40 ms its loop (not yet stable: see the file) diverges."""
+    text = HDD.read_text().replace("horizon = 40.0", "horizon = 4.5")
     for old, new in edits:
         assert old in text, old
         text = text.replace(old, new)
@@ -199,7 +201,7 @@ def _hdd(*edits: tuple[str, str]):
 def test_compute_delay_adds_to_the_plant_delay():
     """A computation lag c is the input delay c: [plant].delay = 0 with compute_delay = 7.5 us
     runs exactly as [plant].delay = 7.5 us, and the two add."""
-    as_plant = load(HDD).build()
+    as_plant = _hdd().build()
     compute = _hdd(("delay = 0.0075\n", ""),
                    ("[simulation]\n", "[simulation]\ncompute_delay = 0.0075\n")).build()
     assert compute.delay == 0.0
