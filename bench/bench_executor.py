@@ -18,7 +18,7 @@ from darcgen.cases import CASES_DIR, load
 from darcgen.cases.runs import montecarlo
 from darcgen.cases.tune import tune
 
-SAMPLES = 60
+SAMPLES = 600  # long enough that worker start-up (model build, library load) does not dominate
 TUNE_BUDGET = 45
 GOAL_RATIO = 1.7
 TUNE_CASE = Path(__file__).resolve().parent.parent / "examples" / "cases" / "vcm_tune.toml"
@@ -31,7 +31,7 @@ def run() -> None:
     rates = {}
     for jobs in (1, 2):
         start = time.perf_counter()
-        rows, _ = montecarlo(model, SAMPLES, jobs)
+        rows, _, _ = montecarlo(model, SAMPLES, jobs)
         rates[jobs] = len(rows) / (time.perf_counter() - start)
     ratio = rates[2] / rates[1]
     load1 = os.getloadavg()[0]
