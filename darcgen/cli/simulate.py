@@ -27,8 +27,9 @@ def in_file_units(model: Model, res: SimulationResult) -> SimulationResult:
                                else res.diverged_at / f)  # fmt: skip
 
 
-def _plot_png(model: Model, shown: SimulationResult) -> bytes:
-    """y, y_r, e and u against time, in the file's units, as PNG bytes (nothing on disk)."""
+def response_png(model: Model, shown: SimulationResult) -> bytes:
+    """y, y_r, e and u of ``shown`` (a run in the file's units: :func:`in_file_units`) against
+    time, as PNG bytes (nothing on disk)."""
     u = model.units
 
     def draw(fig: Any) -> None:
@@ -65,7 +66,7 @@ def run(options: argparse.Namespace) -> int:
         record["float"] = runs.float_run(model, values)
     shown = in_file_units(model, res)
     files: dict[str, str | bytes] = {owned[0]: json.dumps(record, indent=2) + "\n",
-                                     owned[1]: _plot_png(model, shown),
+                                     owned[1]: response_png(model, shown),
                                      owned[2]: _timeseries_npz(shown)}  # fmt: skip
     write_tree(files, out, owned)
     common.describe(model)

@@ -25,7 +25,7 @@ from ..emit.output import write_tree
 from ..exceptions import OutputError, UsageError
 from ..simulation import SimulationResult
 from . import common
-from .simulate import _plot_png
+from .simulate import in_file_units, response_png
 
 #: Columns of the validation table: what the objective can weight, then u_max.
 COLUMNS = (*WEIGHTS, "u_max")
@@ -134,7 +134,8 @@ def report_files(model: Model, kind: str, title: str, case: str, result: SearchR
               **(extra or {})}  # fmt: skip
     return {f"{name}_{kind}.md": text, f"{name}_{kind}.json": json.dumps(record, indent=2) + "\n",
             f"{name}_trace.png": _trace_png(result, title),
-            f"{name}_response.png": _plot_png(model, response)}  # fmt: skip
+            f"{name}_response.png": response_png(model,
+                                                 in_file_units(model, response))}  # fmt: skip
 
 
 def _unit(model: Model, key: str) -> str:
