@@ -135,8 +135,7 @@ class Simulation:
     mode: str
     samples: int
     seed: int
-    family: str
-    fraction: float
+    fraction: float  # the VCM study's modal fraction; the family itself is Case.family
     pade_order: int = 3
     step_method: str = DEFAULT_METHOD
     compute_delay: float = 0.0
@@ -455,7 +454,7 @@ class Model:
         """Simulation times in internal units."""
         s, f = self.case.simulation, self.units.time_factor
         return Simulation(s.horizon * f, s.dt * f, s.ts * f, s.mode, s.samples, s.seed,
-                          s.family, s.fraction, s.pade_order, s.step_method,
+                          s.fraction, s.pade_order, s.step_method,
                           s.compute_delay * f)  # fmt: skip
 
     @property

@@ -726,7 +726,6 @@ def _simulation(t: _Table) -> Simulation:
         step_method=t.string("step_method", METHODS, DEFAULT_METHOD),
         samples=t.integer("samples", 100, low=1, high=MAX_SAMPLES),
         seed=t.integer("seed", 0),
-        family=t.string("family", ("box", "modal"), "box"),
         fraction=t.number("fraction", 0.1, low=0.0, strict=False, high=1.0),
         pade_order=t.integer("pade_order", 3, low=1, high=MAX_PADE_ORDER),
         compute_delay=t.number("compute_delay", 0.0, low=0.0, strict=False),
