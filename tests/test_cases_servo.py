@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +29,17 @@ def _case(text: str, name: str = "t.toml"):
 def _edit(text: str, old: str, new: str) -> str:
     assert old in text, old
     return text.replace(old, new)
+
+
+def _hdd_modes(modes: str, design: str | None = None) -> str:
+    """hdd_servo.toml designed on ``modes`` (or the [design_model] lines ``design``), with
+    observer poles and gamma resized for an order-4 design model when it has two modes."""
+    text = _edit(HDD, "modes = [0]", design or f"modes = {modes}")
+    if modes.count(",") == 1:
+        text = re.sub(r"(?m)^observer_poles = .*$", "observer_poles = [-2.0, -3.0, -4.0, -5.0]",
+                      text)  # fmt: skip
+        text = re.sub(r"(?m)^gamma = .*$", "gamma = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]", text)
+    return text
 
 
 # -- the example plants by the CLI alone ---------------------------------------------------------
@@ -63,23 +75,29 @@ def test_example_loop_is_stable_by_the_linearized_sampled_loop(name: str) -> Non
     assert screen(model, build_controller(model.shape, model.case.name), model.P) < 0.0
 
 
-def test_the_hdd_example_says_what_it_is_not_yet_stable(tmp_path: Path, capsys) -> None:
-    """hdd_servo.toml documents an open problem: its gains give a loop whose linearized sampled
-    map has spectral radius > 1, and the 40 ms run is called unstable (exit 1), as the file's
-    comment says. Whoever finds stable gains for it turns this test around."""
+def test_the_hdd_example_is_stable_through_the_cli(tmp_path: Path, capsys) -> None:
+    """hdd_servo.toml's tuned gains (darcgen tune): the linearized sampled loop on the truth,
+    delay included, has spectral radius < 1, the 40 ms run is stable, and so are Monte Carlo
+    plants of its modal family, by the CLI alone."""
     from darcgen.cases.tune import screen
     from darcgen.pipeline import build_controller
 
     case = str(EXAMPLES / "hdd_servo.toml")
-    assert "NO STABLE DESIGN YET" in HDD
+    assert "STATUS: stable" in HDD and "NO STABLE DESIGN" not in HDD
     assert main(["design", case, "--out", str(tmp_path / "d")]) == 0
     record = json.loads((tmp_path / "d" / "hdd_servo_params.json").read_text())
     assert record["design_model"]["from"] == "[design_model]"
-    assert main(["simulate", case, "--out", str(tmp_path / "s")]) == 1
+    assert main(["simulate", case, "--out", str(tmp_path / "s")]) == 0
     sim = json.loads((tmp_path / "s" / "hdd_servo_simulation.json").read_text())
-    assert not sim["stable"]
+    assert sim["mode"] == "sampled" and sim["verdict"] == "stable"
+    assert sim["metrics"]["settling_time"] is not None
     model = load(case).build()
-    assert screen(model, build_controller(model.shape, model.case.name), model.P) > 0.0
+    assert model.delay > 0.0 and model.case.family.kind == "modal"
+    assert -0.05 < screen(model, build_controller(model.shape, model.case.name), model.P) < 0.0
+    assert main(["montecarlo", case, "--out", str(tmp_path / "m"), "--samples", "3",
+                 "--jobs", "1"]) == 0  # fmt: skip
+    mc = json.loads((tmp_path / "m" / "hdd_servo_montecarlo.json").read_text())
+    assert mc["summary"]["stable"] == 3
     capsys.readouterr()
 
 
@@ -88,22 +106,26 @@ def test_the_hdd_example_says_what_it_is_not_yet_stable(tmp_path: Path, capsys) 
 
 def test_design_model_modes_picks_modes_of_the_plant() -> None:
     """modes = [0, 1] of the HDD plant: the design model is A_0/s^2 + A_1/(s^2 + 2 z w s + w^2),
-    whose -a, b are written out here by hand (internal units: residues / 1000 for A -> mA)."""
-    model = load(EXAMPLES / "hdd_servo.toml").build()
-    a0, a1 = 4.7e4 / 1000, -1.4e4 / 1000
+    whose -a, b are written out here by hand (internal units: residues x 2e-5 for A -> uA20,
+    the case's internal input unit of 20 uA)."""
+    model = _case(_hdd_modes("[0, 1]")).build()
+    a0, a1 = 4.7e4 * 2e-5, -1.4e4 * 2e-5
     w, z = 28.27, 0.015
     minus_a = [-2 * z * w, -(w**2), 0.0, 0.0]  # s^2 (s^2 + 2 z w s + w^2)
     b = [a0 + a1, 2 * z * w * a0, a0 * w**2]
     np.testing.assert_allclose(model.theta, minus_a + b, rtol=1e-9, atol=1e-9)
     assert model.truth.nstates == 10 and model.design.nstates == 4
+    rigid = load(EXAMPLES / "hdd_servo.toml").build()  # the shipped case: the rigid body alone
+    np.testing.assert_allclose(rigid.theta, [0.0, 0.0, a0], rtol=1e-12, atol=1e-12)
 
 
 def test_design_model_written_out_equals_the_modes() -> None:
-    """A [design_model] written in full (the same two modes) builds the same design."""
-    full = _edit(HDD, "modes = [0, 1]", "residues = [4.7e4, -1.4e4]\nomegas = [0.0, 28.27]\n"
-                                        "zetas = [0.0, 0.015]")  # fmt: skip
-    np.testing.assert_allclose(_case(full).build().P, load(EXAMPLES / "hdd_servo.toml").build().P,
-                               rtol=1e-12)  # fmt: skip
+    """A [design_model] written in full (the same modes) builds the same design."""
+    for modes, written in (("[0]", "residues = [4.7e4]\nomegas = [0.0]\nzetas = [0.0]"),
+                           ("[0, 1]", "residues = [4.7e4, -1.4e4]\nomegas = [0.0, 28.27]\n"
+                                      "zetas = [0.0, 0.015]")):  # fmt: skip
+        picked, full = _hdd_modes(modes), _hdd_modes(modes, written)
+        np.testing.assert_allclose(_case(full).build().P, _case(picked).build().P, rtol=1e-12)
 
 
 def test_design_model_of_another_form_and_truth_untouched() -> None:
@@ -120,12 +142,12 @@ def test_design_model_of_another_form_and_truth_untouched() -> None:
 
 
 @pytest.mark.parametrize(("old", "new", "expected"), [
-    ("modes = [0, 1]", "modes = [0, 5]", "[design_model].modes: index 5 is not a mode"),
-    ("modes = [0, 1]", "modes = [1, 1]", "lists a mode twice"),
-    ("modes = [0, 1]", "modes = []", "must be a non-empty list of mode indices 0..4"),
-    ("modes = [0, 1]", "modes = [0]\ngain = 1.0", "[design_model].gain: does not belong with"),
-    ("modes = [0, 1]", "modes = [0, 1]\ndelay = 0.1", "[design_model].delay: unknown key"),
-    ("modes = [0, 1]", "poles = [-1.0, -2.0]\nzeros = [-3.0, -4.0]\ngain = 1.0",
+    ("modes = [0]", "modes = [0, 5]", "[design_model].modes: index 5 is not a mode"),
+    ("modes = [0]", "modes = [1, 1]", "lists a mode twice"),
+    ("modes = [0]", "modes = []", "must be a non-empty list of mode indices 0..4"),
+    ("modes = [0]", "modes = [0]\ngain = 1.0", "[design_model].gain: does not belong with"),
+    ("modes = [0]", "modes = [0]\ndelay = 0.1", "[design_model].delay: unknown key"),
+    ("modes = [0]", "poles = [-1.0, -2.0]\nzeros = [-3.0, -4.0]\ngain = 1.0",
      "[design_model]: the design model is biproper"),
 ])  # fmt: skip
 def test_design_model_rules(old: str, new: str, expected: str) -> None:

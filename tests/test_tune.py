@@ -7,19 +7,21 @@ import dataclasses
 import json
 import math
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from darcgen.analysis.tune import REJECTED, search, seek_measures, weighted
-from darcgen.cases import load
+from darcgen.cases import load, parse
 from darcgen.cases.runs import run
 from darcgen.cases.tune import (
     load_for_tuning,
     parameters_of,
     screen,
     space_of,
+    tune,
     tuned_case_text,
     tuning_family,
 )
@@ -30,6 +32,15 @@ from darcgen.simulation import simulate
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples" / "cases"
 THIRD = EXAMPLES / "tune_third_order.toml"
 MOTOR = EXAMPLES / "tune_motor.toml"
+HDD = EXAMPLES / "hdd_servo.toml"
+
+
+def _hdd_text(internal_input: str) -> str:
+    """hdd_servo.toml with another internal input unit and a [tune] table."""
+    text = HDD.read_text()
+    assert 'internal_input = "uA20"' in text
+    return (text.replace('internal_input = "uA20"', f'internal_input = "{internal_input}"')
+            + "\n[tune]\nsettling = 1.0\nband = 0.1\nmembers = 1\nseed = 7\n")
 
 
 def test_seek_measures_of_responses_with_known_settling_and_overshoot() -> None:
@@ -167,3 +178,40 @@ def test_a_tuned_case_of_a_case_that_extends_copies_its_own_tables(tmp_path: Pat
     case = load(out / "t.toml")
     assert case.tune is not None and case.tune.members == 1 and dict(case.gains)["f"] == (1.0,) * 3
     assert REJECTED > 1e9
+
+
+def test_the_gain_space_of_a_sampled_rigid_body_is_scaled_from_ts_not_the_input_unit() -> None:
+    """The HDD design model is a rigid body (no nonzero pole). Its default space is scaled from
+    w_m = 0.1 / Ts, so a change of the internal input unit (b_m x 50) leaves it alone, where
+    b_m^(1/rho) moved every bound by sqrt(50) and put the f's of the stable region outside."""
+    fine, coarse = (load_for_tuning(parse(_hdd_text(u), "hdd.toml", stem="hdd",
+                                          directory=EXAMPLES)) for u in ("uA20", "mA"))  # fmt: skip
+    assert coarse.theta[2] == pytest.approx(50.0 * fine.theta[2], rel=1e-12)
+    a, b = space_of(fine), space_of(coarse)
+    np.testing.assert_array_equal(a.lower, b.lower)
+    np.testing.assert_array_equal(a.upper, b.upper)
+    ts = fine.simulation().ts
+    lo, hi = 10.0 ** a.lower, 10.0 ** a.upper
+    i, j = a.names.index("observer"), a.names.index("f1")
+    np.testing.assert_allclose([lo[i], hi[i], lo[j], hi[j]], [0.05 / ts, 1.0 / ts, 1e-4 / ts,
+                                                              3.0 / ts], rtol=1e-12)  # fmt: skip
+    shipped = dict(load(HDD).gains)  # the tuned gains of the example lie inside the space
+    assert lo[i] <= min(abs(p) for p in shipped["observer_poles"]) <= hi[i]
+    assert all(lo[j] <= f <= hi[j] for f in shipped["f"])
+
+
+def test_tune_warns_when_b_m_ties_the_error_loop_above_the_sampling_rate(tmp_path: Path) -> None:
+    """In mA the rigid body's b_m is 47 per ms^2 (b_m Ts = 1.41): z_1 and z_2 are coupled by
+    +-b_m, so no gains slow the error loop below b_m; the screen rejects every candidate and
+    tune says why. In the example's units (b_m = 0.94) it does not warn."""
+    runs = {}
+    for unit in ("mA", "uA20"):
+        case = tmp_path / f"hdd_{unit}.toml"
+        case.write_text(_hdd_text(unit))
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            runs[unit] = tune(case, tmp_path / f"{unit}.pkl", budget=1, progress=False).result
+        runs[unit + " warned"] = [str(w.message) for w in caught if "b_m Ts" in str(w.message)]
+    assert len(runs["mA warned"]) == 1 and "b_m Ts = 1.41 > 1" in runs["mA warned"][0]
+    assert runs["mA"].rejected == runs["mA"].evaluations > 0
+    assert not runs["uA20 warned"] and runs["uA20"].rejected < runs["uA20"].evaluations

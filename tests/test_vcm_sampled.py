@@ -189,8 +189,8 @@ HDD = EXAMPLES / "hdd_servo.toml"
 
 
 def _hdd(*edits: tuple[str, str]):
-    """hdd_servo.toml edited, on a 4.5 ms horizon: these tests compare runs, and over the file's
-    40 ms its loop (not yet stable: see the file) diverges."""
+    """hdd_servo.toml edited, on a 4.5 ms horizon: these tests compare runs, which the seek
+    and its settling decide."""
     text = HDD.read_text().replace("horizon = 40.0", "horizon = 4.5")
     for old, new in edits:
         assert old in text, old

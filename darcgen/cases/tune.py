@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -72,14 +73,21 @@ class GainSpace:
     @classmethod
     def of(cls, spec: TuneSpec, shape: Shape, design: control.StateSpace,
            ts: float) -> GainSpace:  # fmt: skip
-        """The space for ``shape``, bounds from ``spec`` or scaled from the design model's
-        poles (their geometric mean w_m: observer magnitude in [0.5, 20] w_m, below 1 / Ts in
-        sampled mode; f in [1e-3, 30] w_m)."""
+        """The space for ``shape``, bounds from ``spec`` or scaled from a rate w_m: the
+        geometric mean of the design model's nonzero pole magnitudes; for an integrator chain
+        (a rigid body: no such pole) a crossover estimate, 0.1 / Ts in sampled mode (a tenth of
+        the sampling rate, the sampled servo's usual bandwidth) and b_m^(1 / rho) in continuous
+        mode. Observer magnitude in [0.5, 20] w_m, below 1 / Ts in sampled mode; f in
+        [1e-3, 30] w_m."""
         poles = np.abs(np.linalg.eigvals(np.asarray(design.A, dtype=float)))
         poles = poles[poles > 1e-9 * max(poles.max(initial=0.0), 1e-300)]
-        b = float(np.asarray(design.C @ np.linalg.matrix_power(design.A, shape.rho - 1)
-                             @ design.B).reshape(()))  # fmt: skip
-        w_m = float(np.exp(np.mean(np.log(poles)))) if poles.size else abs(b) ** (1 / shape.rho)
+        if poles.size:
+            w_m = float(np.exp(np.mean(np.log(poles))))
+        elif ts:  # b_m^(1/rho) would move with the input unit, which is no time scale
+            w_m = 0.1 / ts
+        else:
+            b = design.C @ np.linalg.matrix_power(design.A, shape.rho - 1) @ design.B
+            w_m = abs(float(np.asarray(b).reshape(()))) ** (1 / shape.rho)
         top = 20.0 * w_m if not ts else min(20.0 * w_m, 1.0 / ts)
         given = dict(spec.bounds)
         ranges: dict[str, tuple[float, float]] = {
@@ -329,6 +337,7 @@ def tune(case_path: str | Path, state: Path, *, budget: int | None = None, seed:
             raise model.case.error("[tune].certified", f"{failed[0]} does not hold for this "
                                    "box whatever the gains; narrow [box] or set certified = "
                                    "false")  # fmt: skip
+    _warn_fast_error_loop(model)
     build_controller(model.shape, model.case.name)  # compiled once, into the shared cache
     with Executor(jobs, _load_worker, (model.case,), scheduler) as executor:
         result = search(lambda cands: executor.map(_score, [tuple(c) for c in cands]),
@@ -339,6 +348,19 @@ def tune(case_path: str | Path, state: Path, *, budget: int | None = None, seed:
     sl = model.shape.param_slices
     width = model.P[sl["theta_max"]] - model.P[sl["theta_min"]]
     return Tuned(best, space.gains(result.best_x, width, model.shape.n), space, result)
+
+
+def _warn_fast_error_loop(model: Model) -> None:
+    """Warn when b_m Ts > 1: z_1 and z_2 are coupled by +-b_m (gains.md section 2), so the error
+    loop's first pair has magnitudes whose product is at least b_m^2 whatever the gains, and b_m
+    is set by the internal units alone."""
+    sim, b_m = model.simulation(), float(model.theta[model.shape.n])
+    if sim.mode == "sampled" and abs(b_m) * sim.ts > 1.0:
+        warnings.warn(f"{model.case.file}: b_m = {b_m:.4g} in internal units ties the error loop "
+                      f"to at least |b_m|, and b_m Ts = {abs(b_m) * sim.ts:.3g} > 1: the sampled "
+                      "loop may have no stable gains; choose internal units with a smaller b_m "
+                      "([units].internal_input or internal_output, docs/gains.md section 3)",
+                      stacklevel=2)  # fmt: skip
 
 
 def tuning_report(model: Model) -> Mapping[str, Any]:
