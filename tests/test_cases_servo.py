@@ -262,3 +262,21 @@ def test_case_delay_continuous_uses_pade() -> None:
 def test_negative_delay_rejected() -> None:
     with pytest.raises(CaseError, match=r"\[plant\]\.delay: must be >= 0"):
         _case(_edit(HDD, "delay = 0.0075", "delay = -0.001"))
+
+
+def test_the_hdd_10_track_seek_is_settled_faster_by_gains_tuned_for_it() -> None:
+    """hdd_seek10.toml's gains (tuned for 10 tracks in 3 ms) settle that seek to +-0.1 track
+    sooner than hdd_servo.toml's 1-track gains, whose slow real pole a 1 % band shows, and the
+    loop passes the screen."""
+    from darcgen.cases.tune import measures, screen
+    from darcgen.pipeline import build_controller
+
+    tuned = load(EXAMPLES / "hdd_seek10.toml").build()
+    assert tuned.reference().height == pytest.approx(10.0)
+    text = (EXAMPLES / "hdd_seek10.toml").read_text().split("# written by darcgen tune")[0]
+    borrowed = _case(text).build()  # the same seek with hdd_servo.toml's [gains]
+    assert dict(borrowed.case.gains)["f"] == dict(load(EXAMPLES / "hdd_servo.toml").gains)["f"]
+    ctl = build_controller(tuned.shape, tuned.case.name)
+    assert screen(tuned, ctl, tuned.P) < 0.0
+    fast, slow = (measures(m, run(m, m.truth, ctl))["settling"] for m in (tuned, borrowed))
+    assert fast is not None and slow is not None and fast < 0.6 * slow

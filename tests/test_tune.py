@@ -212,6 +212,6 @@ def test_tune_warns_when_b_m_ties_the_error_loop_above_the_sampling_rate(tmp_pat
             warnings.simplefilter("always")
             runs[unit] = tune(case, tmp_path / f"{unit}.pkl", budget=1, progress=False).result
         runs[unit + " warned"] = [str(w.message) for w in caught if "b_m Ts" in str(w.message)]
-    assert len(runs["mA warned"]) == 1 and "b_m Ts = 1.41 > 1" in runs["mA warned"][0]
+    assert len(runs["mA warned"]) == 1 and "b_m Ts = 1.41:" in runs["mA warned"][0]
     assert runs["mA"].rejected == runs["mA"].evaluations > 0
     assert not runs["uA20 warned"] and runs["uA20"].rejected < runs["uA20"].evaluations

@@ -39,8 +39,9 @@ from .schema import load
 if TYPE_CHECKING:
     import control
 
-__all__ = ["GainSpace", "Tuned", "load_for_tuning", "measures", "parameters_of", "screen",
-           "space_of", "tune", "tuned_case_text", "tuning_family", "tuning_report", "validate"]
+__all__ = ["FAST_ERROR_LOOP", "GainSpace", "Tuned", "load_for_tuning", "measures", "parameters_of",
+           "screen", "space_of", "tune", "tuned_case_text", "tuning_family", "tuning_report",
+           "validate"]
 
 Array = NDArray[np.float64]
 Row = dict[str, Any]
@@ -350,14 +351,19 @@ def tune(case_path: str | Path, state: Path, *, budget: int | None = None, seed:
     return Tuned(best, space.gains(result.best_x, width, model.shape.n), space, result)
 
 
+#: |b_m| Ts above which tune warns: the motor and third-order examples tune at 1.0, the HDD
+#: rigid body written in mA (1.41) has no stable gains.
+FAST_ERROR_LOOP = 1.2
+
+
 def _warn_fast_error_loop(model: Model) -> None:
-    """Warn when b_m Ts > 1: z_1 and z_2 are coupled by +-b_m (gains.md section 2), so the error
-    loop's first pair has magnitudes whose product is at least b_m^2 whatever the gains, and b_m
-    is set by the internal units alone."""
+    """Warn when |b_m| Ts > :data:`FAST_ERROR_LOOP`: z_1 and z_2 are coupled by +-b_m (gains.md
+    section 2), so for N = 2 the error loop's poles multiply to at least b_m^2 whatever the
+    gains, and b_m is set by the internal units alone."""
     sim, b_m = model.simulation(), float(model.theta[model.shape.n])
-    if sim.mode == "sampled" and abs(b_m) * sim.ts > 1.0:
+    if sim.mode == "sampled" and abs(b_m) * sim.ts > FAST_ERROR_LOOP:
         warnings.warn(f"{model.case.file}: b_m = {b_m:.4g} in internal units ties the error loop "
-                      f"to at least |b_m|, and b_m Ts = {abs(b_m) * sim.ts:.3g} > 1: the sampled "
+                      f"to at least |b_m|, and b_m Ts = {abs(b_m) * sim.ts:.3g}: the sampled "
                       "loop may have no stable gains; choose internal units with a smaller b_m "
                       "([units].internal_input or internal_output, docs/gains.md section 3)",
                       stacklevel=2)  # fmt: skip
