@@ -528,3 +528,47 @@ def test_extends_errors(tmp_path: Path, extends: str, expected: str) -> None:
 def test_extends_needs_a_file() -> None:
     with pytest.raises(CaseError, match=r"\[case\].extends: needs the case to be read from a file"):
         parse('[case]\nextends = "vcm.toml"\n', "t.toml")
+
+
+#: BASE on the design model behind [design].sampler_lag: n = 3, rho = 3, so N = 3 gains.
+LAG_EDITS = {"observer_poles = [-4.0, -5.0]": "observer_poles = [-4.0, -5.0, -6.0]",
+             "gamma = [0.01, 0.01, 0.01]": "gamma = [0.01, 0.01, 0.01, 0.01]",
+             "f = [1.0, 2.0]": "f = [1.0, 2.0, 3.0]", "g = [0.0, 0.0]": "g = [0.0, 0.0, 0.0]",
+             "kappa = [0.0, 0.0]": "kappa = [0.0, 0.0, 0.0]",
+             "d = [0.0, 0.0]": "d = [0.0, 0.0, 0.0]", "r = [10.0, 10.0]": "r = [10.0, 10.0, 10.0]"}
+
+
+def _response(sys: object, w: np.ndarray) -> np.ndarray:
+    a, b, c, d = (np.asarray(getattr(sys, m), dtype=float) for m in "ABCD")
+    eye = np.eye(a.shape[0])
+    return np.array([(c @ np.linalg.solve(1j * x * eye - a, b) + d).item() for x in w])
+
+
+@pytest.mark.parametrize("lag", ["0.05", "true"])
+def test_sampler_lag_design_model_is_plant_times_lag(lag: str) -> None:
+    """The lagged design model has one order and one relative degree more, and its frequency
+    response equals the plain design model's times 1 / (1 + j w tau) (method.md §22)."""
+    sim = "[simulation]\nhorizon = 5.0\ndt = 0.01\n"
+    timing = sim + "ts = 0.04\ncompute_delay = 0.01\n"
+    plain = parse(case_text({sim: timing}), "t.toml").build()
+    edits = {**LAG_EDITS, "k = 0": f"k = 0\nsampler_lag = {lag}", sim: timing,
+             "gain = 5.0": "gain = 5.0\ndelay = 0.005"}
+    lagged = parse(case_text(edits), "t.toml").build()
+    tau = 0.05 if lag == "0.05" else 0.04 / 2 + 0.01 + 0.005
+    assert (lagged.shape.n, lagged.shape.rho) == (plain.shape.n + 1, plain.shape.rho + 1)
+    w = np.logspace(-2, 3, 11)
+    np.testing.assert_allclose(_response(lagged.truth, w), _response(plain.truth, w), rtol=1e-12)
+    np.testing.assert_allclose(_response(lagged.design, w),
+                               _response(plain.design, w) / (1.0 + 1j * w * tau), rtol=1e-12)
+    assert min(np.linalg.eigvals(lagged.design.A).real) == pytest.approx(-1.0 / tau, rel=1e-12)
+
+
+@pytest.mark.parametrize(("value", "append", "expected"), [
+    ("true", "", "[design].sampler_lag: = true is the hold's lag Ts / 2 and needs the sampling "
+                 "period: set [simulation].ts"),
+    ("-0.1", "", "[design].sampler_lag: must be > 0, got -0.1"),
+    ('"half"', "", "[design].sampler_lag: must be a number, got"),
+])
+def test_sampler_lag_rules(value: str, append: str, expected: str) -> None:
+    assert expected in error_of(case_text({**LAG_EDITS, "k = 0": f"k = 0\nsampler_lag = {value}"},
+                                          append))  # fmt: skip

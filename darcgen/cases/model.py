@@ -41,7 +41,7 @@ from .units import Units
 if TYPE_CHECKING:
     import control
 
-__all__ = ["BasisSpec", "Case", "Model", "Plant", "Reference", "Simulation", "TuneSpec",
+__all__ = ["BasisSpec", "Case", "Model", "Plant", "Reference", "Simulation", "TuneSpec", "lagged",
            "parameters"]
 
 Array = NDArray[np.float64]
@@ -198,6 +198,7 @@ class Case:
     design_model: Plant | None  # [design_model]; None: the design starts from the plant
     reduction: tuple[int, str] | None  # reduces the design model (or the plant without one)
     k: int
+    sampler_lag: float  # [design].sampler_lag, file time units (0: the design model as is)
     basis: BasisSpec | None
     box: tuple[float, ...]  # (relative,) or theta_min + theta_max
     box_floor: float  # least half-width of a relative box (0: none)
@@ -241,6 +242,9 @@ class Case:
             _check_finite(self, source, "[design_model]")
             where = "[design_model]"
         design_sys, where, bound = self._design_model(source, where)
+        if self.sampler_lag:
+            design_sys = lagged(design_sys, self.sampler_lag * units.time_factor)
+            where = "[design].sampler_lag"
         with np.errstate(all="ignore"), self._rule(where):
             a, b = canonical_coefficients(design_sys)
         if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b)) and b[0] != 0.0):
@@ -530,6 +534,32 @@ def parameters(shape: Shape, lo: ArrayLike, hi: ArrayLike, gains: Mapping[str, A
     for key, sl in shape.param_slices.items():
         P[sl] = values[key]
     return P
+
+
+def lagged(sys: control.StateSpace, tau: float) -> control.StateSpace:
+    """``sys`` behind the lag ``1 / (1 + s tau)`` (method.md §22): the design model that knows
+    the sampler's phase lag, one order and one relative degree more, its zeros unchanged.
+
+    Parameters
+    ----------
+    sys : control.StateSpace
+        SISO design model.
+    tau : float
+        The lag's time constant, > 0, in the time unit of ``sys``.
+
+    Returns
+    -------
+    control.StateSpace
+        States ``[x; x_lag]``, ``x_lag' = (u - x_lag) / tau`` driving ``sys``; no feedthrough.
+    """
+    import control
+
+    a, b = np.asarray(sys.A, dtype=float), np.asarray(sys.B, dtype=float)
+    c, d = np.asarray(sys.C, dtype=float), np.asarray(sys.D, dtype=float)
+    n = a.shape[0]
+    a_lag = np.block([[a, b], [np.zeros((1, n)), np.full((1, 1), -1.0 / tau)]])
+    b_lag = np.vstack([np.zeros((n, 1)), np.full((1, 1), 1.0 / tau)])
+    return control.ss(a_lag, b_lag, np.hstack([c, d]), np.zeros((1, 1)))
 
 
 def _complex(z: complex) -> str:

@@ -36,7 +36,9 @@ Tables and keys (``?`` marks optional keys; defaults in brackets)::
                   reduced truth plant, or reduced [design_model] (the Hankel approximation
                   drops the feedthrough; poles on or right of the imaginary axis are kept
                   exactly)
-    [design]      k (dynamic order, 0 = conventional ARC), p? [0] (disturbance basis size)
+    [design]      k (dynamic order, 0 = conventional ARC), p? [0] (disturbance basis size),
+                  sampler_lag? [false] (true: Ts / 2 + compute_delay + [plant].delay, or a
+                  time constant in file time units: the design model gets 1 / (1 + s tau))
     [basis]?      only with p > 0: the disturbance Lambda = sum_j sigma_j q_j(t) of method.md
                   section 1, entering as D(s)/A(s) Lambda; q (p entries, each "constant",
                   ["cos", cycles] or ["sin", cycles] per file time unit), t_on? [0],
@@ -127,7 +129,7 @@ _SCHEMA: dict[str, set[str]] = {
     "design_model": {"poles", "zeros", "gain", "num", "den", "residues", "omegas", "zetas",
                      "modes"},  # fmt: skip
     "reduction": {"order", "method"},
-    "design": {"k", "p"},
+    "design": {"k", "p", "sampler_lag"},
     "basis": {"q", "t_on", "d", "sigma", "sigma_min", "sigma_max"},
     "box": {"relative", "floor", "theta_min", "theta_max"},
     "gains": {"observer_poles", "k_obs", "gamma", "w", "w_scale", "delta", "f", "g", "kappa",
@@ -412,6 +414,7 @@ def parse(text: str, file: str = "<case>", *, stem: str = "darc_case",
         design_model=_design_model(t["design_model"], plant) if "design_model" in t else None,
         reduction=reduction,
         k=k,
+        sampler_lag=_sampler_lag(design, plant.delay, simulation),
         basis=_basis(t["basis"], p) if p else None,
         box=_box(t["box"]),
         box_floor=t["box"].number("floor", 0.0, low=0.0, strict=False),
@@ -600,6 +603,21 @@ def _design_model(t: _Table, plant: Plant) -> Plant:
     if not any(picked[0]):
         raise t.error("modes", "every chosen mode has residue 0; there is no design model")
     return Plant("modal", tuple(zip(("residues", "omegas", "zetas"), picked, strict=True)))
+
+
+def _sampler_lag(t: _Table, delay: float, simulation: Simulation) -> float:
+    """``[design].sampler_lag`` as a time constant (file units, 0: none). ``true`` is the
+    sampler's own lag: half a sample of the hold plus the delays the truth's input sees."""
+    value = t.get("sampler_lag", False)
+    if not isinstance(value, bool):
+        return t.number("sampler_lag", low=0.0)
+    if not value:
+        return 0.0
+    if not simulation.ts:
+        raise t.error("sampler_lag", "= true is the hold's lag Ts / 2 and needs the sampling "
+                                     "period: set [simulation].ts (or write the lag in file "
+                                     "time units)")  # fmt: skip
+    return simulation.ts / 2.0 + simulation.compute_delay + delay
 
 
 def _plant_order(t: _Table, key: str, order: int) -> None:
