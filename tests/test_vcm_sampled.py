@@ -216,3 +216,10 @@ def test_compute_delay_adds_to_the_plant_delay():
 def test_negative_compute_delay_is_refused():
     with pytest.raises(CaseError, match=r"\[simulation\]\.compute_delay: must be >= 0"):
         _hdd(("[simulation]\n", "[simulation]\ncompute_delay = -1e-3\n"))
+
+
+def test_sampled_set_holds_the_computation_delay_row(rows):
+    """The sampled set is tuned for the sampled loop (method.md §22.2): its 25 us + 5 us
+    computation-delay rows, double and float, stay stable (the previous set diverged there)."""
+    delayed = [r for r in rows if r["compute_delay_s"] > 0]
+    assert delayed and all(r["stable"] for r in delayed)

@@ -61,14 +61,15 @@ y, so y = C x + D u(y) is an algebraic loop; the simulator solves it at every RK
 would report a failure to converge as an unstable run. For k >= 1 the input is a controller
 state and there is no loop. The same runs are repeated in sampled data (ZOH at Ts = 25 us,
 the emitted ``_step``, y_j = C x_j + D u_{j-1}, the firmware setting): the continuous-time gains
-lose stability there, and a set tuned by the same procedure for the sampled loop
-(``gain_sets()["sampled"]`` of :mod:`darcgen.study.gains`, whose float C build stays within
-0.3 % of the double one) reaches 2.3 times the paper's e_M, so Table 5 presupposes a
-continuous-time (or much faster) implementation. That set is also run (:func:`sampled_runs`,
-double and float C) at 37.88 us and at 25 us with a 5 us computation delay (an input delay,
-method.md section 13.1), each with the largest |e| between the samples beside the sampled
-metrics (:mod:`darcgen.study.intersample`), and over the Monte Carlo's plants at 25 us in float
-C (``monte_carlo_sampled``).
+lose stability there, and a set tuned for the sampled loop (``gain_sets()["sampled"]`` of
+:mod:`darcgen.study.gains`; method.md section 22.2: CMA-ES around the previous sampled set,
+scored on the sampled loop over the nominal model and family members drawn with their own
+seed, its float C build held within 0.7 % of the double one) reaches 1.6 times the paper's
+e_M, so Table 5 at 25 us needs more than retuned gains of the emulated law. That set is also
+run (:func:`sampled_runs`, double and float C) at 37.88 us and at 25 us with a 5 us
+computation delay (an input delay, method.md section 13.1), each with the largest |e| between
+the samples beside the sampled metrics (:mod:`darcgen.study.intersample`), and over the Monte
+Carlo's plants at 25 us in float C (``monte_carlo_sampled``).
 """
 
 from __future__ import annotations
