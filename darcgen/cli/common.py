@@ -107,8 +107,10 @@ def describe(model: Model) -> None:
     """Print the case's one-line summary: plant order, reduction, shape, internal units."""
     u, s = model.units, model.shape
     reduced = ", designed on [design_model]" if model.case.design_model else ""
-    reduced += (f", reduced to order {s.n} (error bound {model.reduction_bound:.4g} {u.output}/"
-                f"{u.input})" if model.reduction_bound is not None else "")  # fmt: skip
+    lag = model.case.sampler_lag
+    reduced += (f", reduced to order {s.n - bool(lag)} (error bound {model.reduction_bound:.4g} "
+                f"{u.output}/{u.input})" if model.reduction_bound is not None else "")  # fmt: skip
+    reduced += f", behind the sampler lag tau = {lag:.4g} {u.time}" if lag else ""
     print(f"{model.case.name}: plant of order {model.truth.nstates}{reduced}; shape (n, rho, k) "
           f"= ({s.n}, {s.rho}, {s.k}), N = {s.nsteps}, NP = {s.np}; internal units "
           f"{u.internal_time}/{u.internal_output}/{u.internal_input}")  # fmt: skip
