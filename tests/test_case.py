@@ -572,3 +572,12 @@ def test_sampler_lag_design_model_is_plant_times_lag(lag: str) -> None:
 def test_sampler_lag_rules(value: str, append: str, expected: str) -> None:
     assert expected in error_of(case_text({**LAG_EDITS, "k = 0": f"k = 0\nsampler_lag = {value}"},
                                           append))  # fmt: skip
+
+
+def test_summary_names_the_sampler_lag(capsys: pytest.CaptureFixture[str]) -> None:
+    from darcgen.cli.common import describe
+
+    text = case_text({**LAG_EDITS, "k = 0": "k = 0\nsampler_lag = 0.05"})
+    describe(parse(text, "t.toml").build())
+    line = capsys.readouterr().out
+    assert "behind the sampler lag tau = 0.05 s; shape (n, rho, k) = (3, 3, 0)" in line
