@@ -236,7 +236,7 @@ def test_named_gain_sets_are_read_on_first_use():
     from darcgen.study import gains
 
     assert gains.DEFAULT_GAINS is gains.gain_sets()["continuous"]
-    assert gains.SAMPLED_GAINS[1] == gains.case_gains(CASES_DIR / "vcm_firmware.toml")[1]
+    assert gains.SAMPLED_GAINS[1] == gains.case_gains(CASES_DIR / "vcm_sampled.toml")[1]
     assert set(gains.ALTERNATIVE_GAINS) == {1, 2, 3}
     with pytest.raises(AttributeError, match="no attribute 'OTHER_GAINS'"):
         gains.OTHER_GAINS  # noqa: B018

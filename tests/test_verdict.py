@@ -17,7 +17,7 @@ from darcgen.simulation.verdict import CRITERION, GROWTH, envelope_verdict
 
 ROOT = Path(__file__).resolve().parent.parent
 SHIPPED = [ROOT / "darcgen/cases/vcm.toml", ROOT / "darcgen/cases/vcm_firmware.toml",
-           ROOT / "examples/cases/stage.toml"]  # fmt: skip
+           ROOT / "darcgen/cases/vcm_sampled.toml", ROOT / "examples/cases/stage.toml"]  # fmt: skip
 
 #: The defect found on main: 1000/((s+10)(s^2+20s+400)) sampled at 1e-5 s with f = 300 and
 #: observer poles -50; its nonlinear damping d drives |u| up by ~6.3/s, yet it "completed".

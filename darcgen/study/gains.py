@@ -33,7 +33,7 @@ __all__ = [
 #: The case files (in darcgen/cases/) of each gain set, one per dynamic order k ([design].k).
 GAIN_CASES: dict[str, tuple[str, ...]] = {
     "continuous": ("vcm_k0.toml", "vcm.toml", "vcm_k2.toml", "vcm_k3.toml"),
-    "sampled": ("vcm_firmware.toml",),
+    "sampled": ("vcm_sampled.toml",),
     "alternative": ("vcm_alternative_k1.toml", "vcm_alternative_k2.toml",
                     "vcm_alternative_k3.toml"),
 }  # fmt: skip
