@@ -3,6 +3,8 @@ driven by the same piecewise-constant inputs, integrated by scipy at rtol 1e-13.
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 import scipy.integrate
@@ -15,6 +17,7 @@ from darcgen.discretization import (
     nd,
     step_discretization,
 )
+from darcgen.emit import c99_backend
 from darcgen.exceptions import ParameterError
 from darcgen.shape import Shape
 
@@ -160,3 +163,24 @@ def test_the_case_run_uses_its_step_method(tmp_path):
     res = {m: runs.run(load(_case_with(tmp_path, m)).build()) for m in ("exact", "rk4")}
     assert all(r.stable for r in res.values())
     assert not np.allclose(res["exact"].u, res["rk4"].u)
+
+
+@pytest.mark.parametrize("shape", SHAPES, ids=IDS)
+def test_the_entries_the_unrolled_c_update_skips_are_zero_for_every_ts(shape):
+    """The C step reads only the entries of a_lam that can be nonzero (a u-chain entry depends
+    on neither lambda nor itself nor the entries before it): every other entry is exactly 0
+    at any T, so the unrolled update equals the full matrix-vector product."""
+    P, _ = inputs(shape)
+    sl = discrete_slices(shape)
+    rows = c99_backend.linear_update(shape)
+    read = {int(m) for _, terms in rows for m in re.findall(r"D->a_lam\[(\d+)\]", " ".join(terms))}
+    skipped = sorted(set(range(sl["a_lam"].stop - sl["a_lam"].start)) - read)
+    assert len(skipped) == shape.k * shape.n + shape.k * (shape.k + 1) // 2
+    for ts in (1e-6, 0.05, 3.0, 40.0):
+        a_lam = discretization(shape, P, ts)[sl["a_lam"]]
+        assert np.all(a_lam[skipped] == 0.0)
+    # every state the step advances linearly is written once, from its own block's entries
+    targets = [t for t, _ in rows]
+    linear = np.r_[shape.state_slices["eta"], shape.state_slices["lambda"],
+                   shape.state_slices["psi"], shape.state_slices["u_chain"]]  # fmt: skip
+    assert sorted(targets) == sorted(linear.tolist())

@@ -158,8 +158,8 @@ def test_source_has_no_heap_globals_recursion_or_library_calls(float_build):
     # arrays have constant sizes only (no VLA)
     declared = re.findall(r"^ +(?:float|double) ([^=;(]*);", source, flags=re.M)
     dims = {d for decl in declared for d in re.findall(r"\[(\w+)\]", decl)}
-    # (NX, NSTEPS, and n + k for [lambda; u-chain] of the exact step)
-    assert dims == {f"{name.upper()}_{key}" for key in ("NX", "NSTEPS")} | {str(shape.n + shape.k)}
+    # (NX and NSTEPS: the exact step's update is unrolled, so it needs no array of its own)
+    assert dims == {f"{name.upper()}_{key}" for key in ("NX", "NSTEPS")}
 
 
 def test_float_build_has_no_double_anywhere():

@@ -137,17 +137,22 @@ def test_static_estimate_of_straight_line_code_matches_the_measurement(shape, ta
     """_law is straight-line code but for one select (b_low), so counting each instruction
     once must land within 1 % of the execution. _rhs adds the projection's short branches,
     whose both arms the static count prices: at or above the execution, within 10 %. The
-    steps' loops are counted once: below the execution. The exact _step evaluates rhs once,
-    _step_rk4 four times: so the exact step costs less than half the RK4 one."""
+    RK4 step's loops are counted once: below the execution. The exact _step evaluates rhs once,
+    _step_rk4 four times: so the exact step costs less than half the RK4 one. Its update is
+    unrolled (the clamp over theta_hat its one loop), so its static count is within 10 % of
+    the execution, and what it adds to its rhs stays under 60 cycles per state entry (the
+    looped update with its copies cost 88 for (4,1,1) on the M4F)."""
     fp = measured(shape, target)
     law, rhs, step, rk4 = (fp.calls[fn] for fn in ("law", "rhs", "step", "step_rk4"))
     assert abs(law.cycles_static - law.cycles) <= 0.01 * law.cycles, law
     assert rhs.cycles <= rhs.cycles_static <= 1.1 * rhs.cycles, rhs
     assert (step.cycles, step.cycles_static) == (fp.cycles_measured, fp.cycles_static)
-    assert rhs.cycles < fp.cycles_static < fp.cycles_measured
+    assert rhs.cycles < fp.cycles_static
     assert 4 * rhs.cycles < rk4.cycles_static < rk4.cycles
     assert rhs.instructions < fp.instructions_executed < 4 * rhs.instructions
     assert fp.cycles_measured < 0.5 * rk4.cycles
+    assert abs(fp.cycles_measured - fp.cycles_static) <= 0.1 * fp.cycles_measured
+    assert fp.cycles_measured - rhs.cycles < 60 * shape.nx
 
 
 def test_unknown_target_is_rejected(tmp_path):

@@ -571,12 +571,14 @@ def stack_chain(image: Image, frames: Mapping[str, int], fn: str) -> tuple[tuple
     DarcgenError
         A function on the graph has no -fstack-usage entry.
     """
-    if fn not in frames:
+    # gcc's report names a clone ``f.isra`` whose symbol is ``f.isra.0``
+    frame = frames.get(fn, frames.get(fn.rstrip("0123456789").removesuffix(".")))
+    if frame is None:
         raise DarcgenError(f"no -fstack-usage entry for {fn}")
-    best: tuple[tuple[str, int], ...] = ((fn, frames[fn]),)
+    best: tuple[tuple[str, int], ...] = ((fn, frame),)
     for callee, tail in image.calls(fn):
         below = stack_chain(image, frames, callee)
-        chain = below if tail else ((fn, frames[fn]), *below)
+        chain = below if tail else ((fn, frame), *below)
         if sum(b for _, b in chain) > sum(b for _, b in best):
             best = chain
     return best

@@ -293,9 +293,11 @@ def render(ctx: EmitContext) -> dict[str, str]:
     increment = {"signature": signature("static void", f"{name}_increment",
                                         [common[0], f"const {real} *x", *signals,
                                          f"{real} dt", *tail])}  # fmt: skip
+    # dx restrict: its unrolled rows then read each x and D entry once, not after every store
     increment_exact = {"signature": signature("static void", f"{name}_increment_exact",
                                               [common[0], discrete, f"const {real} *x",
-                                               *signals, *tail])}  # fmt: skip
+                                               *signals, f"{real} *restrict dx",
+                                               tail[1]])}  # fmt: skip
     context = {
         "name": name,
         "NAME": NAME,
@@ -308,10 +310,6 @@ def render(ctx: EmitContext) -> dict[str, str]:
         "fields": [_field(key, sl, PARAM_DOCS, "P") for key, sl in s.param_slices.items()],
         "discrete_fields": [_field(key, sl, DISCRETE_DOCS, "D")
                             for key, sl in discrete_slices(s).items()],  # fmt: skip
-        "n": s.n,
-        "rho": s.rho,
-        "nl": s.n + s.k,
-        "chain_last": s.state_slices["u_chain"].stop - 1,
         "functions": functions,
         "split": any(fn["parts"] for fn in functions),
         **steps,
@@ -321,6 +319,8 @@ def render(ctx: EmitContext) -> dict[str, str]:
         "param_rules": param_rules(s, f"{name}_finite", printer.literal(Fraction(0))),
         "status": STATUS,
         "chain_start": s.state_slices["u_chain"].start if s.k > 0 else None,
+        "linear_update": linear_update(s),
+        "chain_last": s.state_slices["u_chain"].stop - 1,
         "theta_start": s.state_slices["theta_hat"].start,
         "literal": {"half": printer.literal(Fraction(1, 2)), "two": printer.literal(Fraction(2)),
                     "six": printer.literal(Fraction(6)),
@@ -330,6 +330,33 @@ def render(ctx: EmitContext) -> dict[str, str]:
         f"{name}.h": render_template("c99/controller.h.jinja", **context),
         f"{name}.c": render_template("c99/controller.c.jinja", **context),
     }
+
+
+def linear_update(s: Shape) -> list[tuple[int, list[str]]]:
+    """The exact step's update of the linear states (method.md §11) unrolled: per entry of dx,
+    the products it sums, D's input column first, then the matrix row in column order.
+
+    The sizes are the shape's, so no loop, index arithmetic or scratch copy is left to the
+    compiler; the entries of a_lam that are zero for every T (a u-chain entry depends on
+    neither lambda nor the chain entries up to its own: the chain is a shift) are not read.
+    """
+    n, sl = s.n, s.state_slices
+    eta, psi, lam = sl["eta"].start, sl["psi"].start, sl["lambda"].start
+    chain = sl["u_chain"].start
+    rows: list[tuple[int, list[str]]] = []
+    filters = [(eta, "D->g_eta", "y")]
+    filters += [(psi + n * b, "D->g_psi", f"q[{b}]") for b in range(s.nq)]
+    for start, column, drive in filters:
+        rows += [(start + i, [f"{column}[{i}] * {drive}"]
+                  + [f"D->a_eta[{n * i + j}] * x[{start + j}]" for j in range(n)])
+                 for i in range(n)]  # fmt: skip
+    w = [lam + j for j in range(n)] + [chain + j for j in range(s.k)]
+    drive = "v" if s.k else "*u"
+    for i, target in enumerate(w):
+        columns = range(len(w)) if i < n else range(i + 1, len(w))
+        rows.append((target, [f"D->g_lam[{i}] * {drive}"]
+                     + [f"D->a_lam[{len(w) * i + j}] * x[{w[j]}]" for j in columns]))
+    return rows
 
 
 def param_rules(s: Shape, finite: str, zero: str) -> list[dict[str, object]]:

@@ -403,29 +403,26 @@ static void vcm_k1_float_increment(const vcm_k1_float_params *P, const float *x,
  * k = 0, u^(k) for k >= 1), theta_hat by dt times its projected rate; one rhs, *u at x. */
 static void vcm_k1_float_increment_exact(const vcm_k1_float_params *P,
                                          const vcm_k1_float_discrete *D, const float *x, float y,
-                                         const float *yr, const float *q, float *dx, float *u)
+                                         const float *yr, const float *q, float *restrict dx,
+                                         float *u)
 {
-    float xdot[VCM_K1_FLOAT_NX], z[VCM_K1_FLOAT_NSTEPS], w[5], v[5], s;
-    int i, j;
+    float xdot[VCM_K1_FLOAT_NX], z[VCM_K1_FLOAT_NSTEPS];
+    float v;
+    int i;
 
     vcm_k1_float_rhs(P, x, y, yr, q, xdot, u, z);
-    for (i = 0; i < 4; ++i) {
-        s = D->g_eta[i] * y;
-        for (j = 0; j < 4; ++j) s += D->a_eta[4 * i + j] * x[VCM_K1_FLOAT_X_ETA + j];
-        dx[VCM_K1_FLOAT_X_ETA + i] = s;
-    }
-    /* [lambda; u-chain], not adjacent in x */
-    for (i = 0; i < 4; ++i) w[i] = x[VCM_K1_FLOAT_X_LAMBDA + i];
-    for (i = 0; i < VCM_K1_FLOAT_NSTEPS - 1; ++i) w[4 + i] = x[VCM_K1_FLOAT_X_U_CHAIN + i];
-    for (i = 0; i < 5; ++i) {
-        s = D->g_lam[i] * xdot[16];
-        for (j = 0; j < 5; ++j) s += D->a_lam[5 * i + j] * w[j];
-        v[i] = s;
-    }
-    for (i = 0; i < 4; ++i) dx[VCM_K1_FLOAT_X_LAMBDA + i] = v[i];
-    for (i = 0; i < VCM_K1_FLOAT_NSTEPS - 1; ++i) dx[VCM_K1_FLOAT_X_U_CHAIN + i] = v[4 + i];
+    v = xdot[16];
     for (i = 0; i < VCM_K1_FLOAT_NTHETA; ++i)
         dx[VCM_K1_FLOAT_X_THETA_HAT + i] = D->ts * xdot[VCM_K1_FLOAT_X_THETA_HAT + i];
+    dx[0] = D->g_eta[0] * y + D->a_eta[0] * x[0] + D->a_eta[1] * x[1] + D->a_eta[2] * x[2] + D->a_eta[3] * x[3];
+    dx[1] = D->g_eta[1] * y + D->a_eta[4] * x[0] + D->a_eta[5] * x[1] + D->a_eta[6] * x[2] + D->a_eta[7] * x[3];
+    dx[2] = D->g_eta[2] * y + D->a_eta[8] * x[0] + D->a_eta[9] * x[1] + D->a_eta[10] * x[2] + D->a_eta[11] * x[3];
+    dx[3] = D->g_eta[3] * y + D->a_eta[12] * x[0] + D->a_eta[13] * x[1] + D->a_eta[14] * x[2] + D->a_eta[15] * x[3];
+    dx[4] = D->g_lam[0] * v + D->a_lam[0] * x[4] + D->a_lam[1] * x[5] + D->a_lam[2] * x[6] + D->a_lam[3] * x[7] + D->a_lam[4] * x[16];
+    dx[5] = D->g_lam[1] * v + D->a_lam[5] * x[4] + D->a_lam[6] * x[5] + D->a_lam[7] * x[6] + D->a_lam[8] * x[7] + D->a_lam[9] * x[16];
+    dx[6] = D->g_lam[2] * v + D->a_lam[10] * x[4] + D->a_lam[11] * x[5] + D->a_lam[12] * x[6] + D->a_lam[13] * x[7] + D->a_lam[14] * x[16];
+    dx[7] = D->g_lam[3] * v + D->a_lam[15] * x[4] + D->a_lam[16] * x[5] + D->a_lam[17] * x[6] + D->a_lam[18] * x[7] + D->a_lam[19] * x[16];
+    dx[16] = D->g_lam[4] * v;
 }
 
 /* Whether v is a number (not NaN, not +-inf) without <math.h>: only then is v - v zero. */
@@ -502,33 +499,65 @@ static float vcm_k1_float_hold(const float *x)
 }
 
 /* theta_hat into its box, a NaN entry to the box centre (its comparisons are false, so a plain
- * clamp would keep it for good); a moved entry's compensation (xc, may be 0) is dropped. */
+ * clamp would keep it for good); a moved entry's compensation (xc, may be 0) is dropped. An
+ * entry inside the box costs two comparisons. */
 static void vcm_k1_float_clamp(const vcm_k1_float_params *P, float *x, float *xc)
 {
     int i;
 
     for (i = 0; i < VCM_K1_FLOAT_NTHETA; ++i) {
         float *t = &x[8 + i];
-        const int nan = *t != *t, low = *t < P->theta_min[i], high = *t > P->theta_max[i];
-        if (nan) *t = 0.5F * (P->theta_min[i] + P->theta_max[i]);
-        if (low) *t = P->theta_min[i];
-        if (high) *t = P->theta_max[i];
-        if ((nan || low || high) && xc != 0) xc[8 + i] = 0.0F;
+        const float lo = P->theta_min[i], hi = P->theta_max[i];
+        if (*t >= lo && *t <= hi) continue;
+        *t = *t < lo ? lo : *t > hi ? hi : 0.5F * (lo + hi);
+        if (xc != 0) xc[8 + i] = 0.0F;
     }
 }
 
-/* The end of a step: x = xn when xn and *u are finite, else x is kept and *u holds. */
+/* The end of a step: x = xn when xn and *u are finite, else x is kept and *u holds. Unrolled
+ * (NX is fixed): a loop's counter and branch would cost as much as the sum. */
 static int vcm_k1_float_accept(float *x, const float *xn, float *u)
 {
     float bad = *u - *u; /* +0 while everything is finite (see inputs_ok) */
-    int i;
 
-    for (i = 0; i < VCM_K1_FLOAT_NX; ++i) bad += xn[i] - xn[i];
+    bad += xn[0] - xn[0];
+    bad += xn[1] - xn[1];
+    bad += xn[2] - xn[2];
+    bad += xn[3] - xn[3];
+    bad += xn[4] - xn[4];
+    bad += xn[5] - xn[5];
+    bad += xn[6] - xn[6];
+    bad += xn[7] - xn[7];
+    bad += xn[8] - xn[8];
+    bad += xn[9] - xn[9];
+    bad += xn[10] - xn[10];
+    bad += xn[11] - xn[11];
+    bad += xn[12] - xn[12];
+    bad += xn[13] - xn[13];
+    bad += xn[14] - xn[14];
+    bad += xn[15] - xn[15];
+    bad += xn[16] - xn[16];
     if (!(bad == 0.0F)) {
         *u = vcm_k1_float_hold(x);
         return VCM_K1_FLOAT_ESTATE;
     }
-    for (i = 0; i < VCM_K1_FLOAT_NX; ++i) x[i] = xn[i];
+    x[0] = xn[0];
+    x[1] = xn[1];
+    x[2] = xn[2];
+    x[3] = xn[3];
+    x[4] = xn[4];
+    x[5] = xn[5];
+    x[6] = xn[6];
+    x[7] = xn[7];
+    x[8] = xn[8];
+    x[9] = xn[9];
+    x[10] = xn[10];
+    x[11] = xn[11];
+    x[12] = xn[12];
+    x[13] = xn[13];
+    x[14] = xn[14];
+    x[15] = xn[15];
+    x[16] = xn[16];
     return VCM_K1_FLOAT_OK;
 }
 
@@ -539,9 +568,25 @@ static int vcm_k1_float_finish(const vcm_k1_float_params *P, float *x, float *xc
     float xn[VCM_K1_FLOAT_NX], xcn[VCM_K1_FLOAT_NX];
     int i, status;
 
-    if (xc == 0)
-        for (i = 0; i < VCM_K1_FLOAT_NX; ++i) xn[i] = x[i] + dx[i];
-    else
+    if (xc == 0) {
+        xn[0] = x[0] + dx[0];
+        xn[1] = x[1] + dx[1];
+        xn[2] = x[2] + dx[2];
+        xn[3] = x[3] + dx[3];
+        xn[4] = x[4] + dx[4];
+        xn[5] = x[5] + dx[5];
+        xn[6] = x[6] + dx[6];
+        xn[7] = x[7] + dx[7];
+        xn[8] = x[8] + dx[8];
+        xn[9] = x[9] + dx[9];
+        xn[10] = x[10] + dx[10];
+        xn[11] = x[11] + dx[11];
+        xn[12] = x[12] + dx[12];
+        xn[13] = x[13] + dx[13];
+        xn[14] = x[14] + dx[14];
+        xn[15] = x[15] + dx[15];
+        xn[16] = x[16] + dx[16];
+    } else
         for (i = 0; i < VCM_K1_FLOAT_NX; ++i) {
             const float add = dx[i] + xc[i], sum = x[i] + add;
             xcn[i] = add - (sum - x[i]); /* what the sum lost */

@@ -1589,29 +1589,27 @@ static void vcm_k3_increment(const vcm_k3_params *P, const double *x, double y, 
  * k = 0, u^(k) for k >= 1), theta_hat by dt times its projected rate; one rhs, *u at x. */
 static void vcm_k3_increment_exact(const vcm_k3_params *P, const vcm_k3_discrete *D,
                                    const double *x, double y, const double *yr, const double *q,
-                                   double *dx, double *u)
+                                   double *restrict dx, double *u)
 {
-    double xdot[VCM_K3_NX], z[VCM_K3_NSTEPS], w[7], v[7], s;
-    int i, j;
+    double xdot[VCM_K3_NX], z[VCM_K3_NSTEPS];
+    double v;
+    int i;
 
     vcm_k3_rhs(P, x, y, yr, q, xdot, u, z);
-    for (i = 0; i < 4; ++i) {
-        s = D->g_eta[i] * y;
-        for (j = 0; j < 4; ++j) s += D->a_eta[4 * i + j] * x[VCM_K3_X_ETA + j];
-        dx[VCM_K3_X_ETA + i] = s;
-    }
-    /* [lambda; u-chain], not adjacent in x */
-    for (i = 0; i < 4; ++i) w[i] = x[VCM_K3_X_LAMBDA + i];
-    for (i = 0; i < VCM_K3_NSTEPS - 1; ++i) w[4 + i] = x[VCM_K3_X_U_CHAIN + i];
-    for (i = 0; i < 7; ++i) {
-        s = D->g_lam[i] * xdot[18];
-        for (j = 0; j < 7; ++j) s += D->a_lam[7 * i + j] * w[j];
-        v[i] = s;
-    }
-    for (i = 0; i < 4; ++i) dx[VCM_K3_X_LAMBDA + i] = v[i];
-    for (i = 0; i < VCM_K3_NSTEPS - 1; ++i) dx[VCM_K3_X_U_CHAIN + i] = v[4 + i];
+    v = xdot[18];
     for (i = 0; i < VCM_K3_NTHETA; ++i)
         dx[VCM_K3_X_THETA_HAT + i] = D->ts * xdot[VCM_K3_X_THETA_HAT + i];
+    dx[0] = D->g_eta[0] * y + D->a_eta[0] * x[0] + D->a_eta[1] * x[1] + D->a_eta[2] * x[2] + D->a_eta[3] * x[3];
+    dx[1] = D->g_eta[1] * y + D->a_eta[4] * x[0] + D->a_eta[5] * x[1] + D->a_eta[6] * x[2] + D->a_eta[7] * x[3];
+    dx[2] = D->g_eta[2] * y + D->a_eta[8] * x[0] + D->a_eta[9] * x[1] + D->a_eta[10] * x[2] + D->a_eta[11] * x[3];
+    dx[3] = D->g_eta[3] * y + D->a_eta[12] * x[0] + D->a_eta[13] * x[1] + D->a_eta[14] * x[2] + D->a_eta[15] * x[3];
+    dx[4] = D->g_lam[0] * v + D->a_lam[0] * x[4] + D->a_lam[1] * x[5] + D->a_lam[2] * x[6] + D->a_lam[3] * x[7] + D->a_lam[4] * x[16] + D->a_lam[5] * x[17] + D->a_lam[6] * x[18];
+    dx[5] = D->g_lam[1] * v + D->a_lam[7] * x[4] + D->a_lam[8] * x[5] + D->a_lam[9] * x[6] + D->a_lam[10] * x[7] + D->a_lam[11] * x[16] + D->a_lam[12] * x[17] + D->a_lam[13] * x[18];
+    dx[6] = D->g_lam[2] * v + D->a_lam[14] * x[4] + D->a_lam[15] * x[5] + D->a_lam[16] * x[6] + D->a_lam[17] * x[7] + D->a_lam[18] * x[16] + D->a_lam[19] * x[17] + D->a_lam[20] * x[18];
+    dx[7] = D->g_lam[3] * v + D->a_lam[21] * x[4] + D->a_lam[22] * x[5] + D->a_lam[23] * x[6] + D->a_lam[24] * x[7] + D->a_lam[25] * x[16] + D->a_lam[26] * x[17] + D->a_lam[27] * x[18];
+    dx[16] = D->g_lam[4] * v + D->a_lam[33] * x[17] + D->a_lam[34] * x[18];
+    dx[17] = D->g_lam[5] * v + D->a_lam[41] * x[18];
+    dx[18] = D->g_lam[6] * v;
 }
 
 /* Whether v is a number (not NaN, not +-inf) without <math.h>: only then is v - v zero. */
@@ -1688,33 +1686,69 @@ static double vcm_k3_hold(const double *x)
 }
 
 /* theta_hat into its box, a NaN entry to the box centre (its comparisons are false, so a plain
- * clamp would keep it for good); a moved entry's compensation (xc, may be 0) is dropped. */
+ * clamp would keep it for good); a moved entry's compensation (xc, may be 0) is dropped. An
+ * entry inside the box costs two comparisons. */
 static void vcm_k3_clamp(const vcm_k3_params *P, double *x, double *xc)
 {
     int i;
 
     for (i = 0; i < VCM_K3_NTHETA; ++i) {
         double *t = &x[8 + i];
-        const int nan = *t != *t, low = *t < P->theta_min[i], high = *t > P->theta_max[i];
-        if (nan) *t = 0.5 * (P->theta_min[i] + P->theta_max[i]);
-        if (low) *t = P->theta_min[i];
-        if (high) *t = P->theta_max[i];
-        if ((nan || low || high) && xc != 0) xc[8 + i] = 0.0;
+        const double lo = P->theta_min[i], hi = P->theta_max[i];
+        if (*t >= lo && *t <= hi) continue;
+        *t = *t < lo ? lo : *t > hi ? hi : 0.5 * (lo + hi);
+        if (xc != 0) xc[8 + i] = 0.0;
     }
 }
 
-/* The end of a step: x = xn when xn and *u are finite, else x is kept and *u holds. */
+/* The end of a step: x = xn when xn and *u are finite, else x is kept and *u holds. Unrolled
+ * (NX is fixed): a loop's counter and branch would cost as much as the sum. */
 static int vcm_k3_accept(double *x, const double *xn, double *u)
 {
     double bad = *u - *u; /* +0 while everything is finite (see inputs_ok) */
-    int i;
 
-    for (i = 0; i < VCM_K3_NX; ++i) bad += xn[i] - xn[i];
+    bad += xn[0] - xn[0];
+    bad += xn[1] - xn[1];
+    bad += xn[2] - xn[2];
+    bad += xn[3] - xn[3];
+    bad += xn[4] - xn[4];
+    bad += xn[5] - xn[5];
+    bad += xn[6] - xn[6];
+    bad += xn[7] - xn[7];
+    bad += xn[8] - xn[8];
+    bad += xn[9] - xn[9];
+    bad += xn[10] - xn[10];
+    bad += xn[11] - xn[11];
+    bad += xn[12] - xn[12];
+    bad += xn[13] - xn[13];
+    bad += xn[14] - xn[14];
+    bad += xn[15] - xn[15];
+    bad += xn[16] - xn[16];
+    bad += xn[17] - xn[17];
+    bad += xn[18] - xn[18];
     if (!(bad == 0.0)) {
         *u = vcm_k3_hold(x);
         return VCM_K3_ESTATE;
     }
-    for (i = 0; i < VCM_K3_NX; ++i) x[i] = xn[i];
+    x[0] = xn[0];
+    x[1] = xn[1];
+    x[2] = xn[2];
+    x[3] = xn[3];
+    x[4] = xn[4];
+    x[5] = xn[5];
+    x[6] = xn[6];
+    x[7] = xn[7];
+    x[8] = xn[8];
+    x[9] = xn[9];
+    x[10] = xn[10];
+    x[11] = xn[11];
+    x[12] = xn[12];
+    x[13] = xn[13];
+    x[14] = xn[14];
+    x[15] = xn[15];
+    x[16] = xn[16];
+    x[17] = xn[17];
+    x[18] = xn[18];
     return VCM_K3_OK;
 }
 
@@ -1725,9 +1759,27 @@ static int vcm_k3_finish(const vcm_k3_params *P, double *x, double *xc, const do
     double xn[VCM_K3_NX], xcn[VCM_K3_NX];
     int i, status;
 
-    if (xc == 0)
-        for (i = 0; i < VCM_K3_NX; ++i) xn[i] = x[i] + dx[i];
-    else
+    if (xc == 0) {
+        xn[0] = x[0] + dx[0];
+        xn[1] = x[1] + dx[1];
+        xn[2] = x[2] + dx[2];
+        xn[3] = x[3] + dx[3];
+        xn[4] = x[4] + dx[4];
+        xn[5] = x[5] + dx[5];
+        xn[6] = x[6] + dx[6];
+        xn[7] = x[7] + dx[7];
+        xn[8] = x[8] + dx[8];
+        xn[9] = x[9] + dx[9];
+        xn[10] = x[10] + dx[10];
+        xn[11] = x[11] + dx[11];
+        xn[12] = x[12] + dx[12];
+        xn[13] = x[13] + dx[13];
+        xn[14] = x[14] + dx[14];
+        xn[15] = x[15] + dx[15];
+        xn[16] = x[16] + dx[16];
+        xn[17] = x[17] + dx[17];
+        xn[18] = x[18] + dx[18];
+    } else
         for (i = 0; i < VCM_K3_NX; ++i) {
             const double add = dx[i] + xc[i], sum = x[i] + add;
             xcn[i] = add - (sum - x[i]); /* what the sum lost */

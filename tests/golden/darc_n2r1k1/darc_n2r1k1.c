@@ -255,29 +255,21 @@ static void darc_n2r1k1_increment(const darc_n2r1k1_params *P, const double *x, 
  * k = 0, u^(k) for k >= 1), theta_hat by dt times its projected rate; one rhs, *u at x. */
 static void darc_n2r1k1_increment_exact(const darc_n2r1k1_params *P, const darc_n2r1k1_discrete *D,
                                         const double *x, double y, const double *yr,
-                                        const double *q, double *dx, double *u)
+                                        const double *q, double *restrict dx, double *u)
 {
-    double xdot[DARC_N2R1K1_NX], z[DARC_N2R1K1_NSTEPS], w[3], v[3], s;
-    int i, j;
+    double xdot[DARC_N2R1K1_NX], z[DARC_N2R1K1_NSTEPS];
+    double v;
+    int i;
 
     darc_n2r1k1_rhs(P, x, y, yr, q, xdot, u, z);
-    for (i = 0; i < 2; ++i) {
-        s = D->g_eta[i] * y;
-        for (j = 0; j < 2; ++j) s += D->a_eta[2 * i + j] * x[DARC_N2R1K1_X_ETA + j];
-        dx[DARC_N2R1K1_X_ETA + i] = s;
-    }
-    /* [lambda; u-chain], not adjacent in x */
-    for (i = 0; i < 2; ++i) w[i] = x[DARC_N2R1K1_X_LAMBDA + i];
-    for (i = 0; i < DARC_N2R1K1_NSTEPS - 1; ++i) w[2 + i] = x[DARC_N2R1K1_X_U_CHAIN + i];
-    for (i = 0; i < 3; ++i) {
-        s = D->g_lam[i] * xdot[8];
-        for (j = 0; j < 3; ++j) s += D->a_lam[3 * i + j] * w[j];
-        v[i] = s;
-    }
-    for (i = 0; i < 2; ++i) dx[DARC_N2R1K1_X_LAMBDA + i] = v[i];
-    for (i = 0; i < DARC_N2R1K1_NSTEPS - 1; ++i) dx[DARC_N2R1K1_X_U_CHAIN + i] = v[2 + i];
+    v = xdot[8];
     for (i = 0; i < DARC_N2R1K1_NTHETA; ++i)
         dx[DARC_N2R1K1_X_THETA_HAT + i] = D->ts * xdot[DARC_N2R1K1_X_THETA_HAT + i];
+    dx[0] = D->g_eta[0] * y + D->a_eta[0] * x[0] + D->a_eta[1] * x[1];
+    dx[1] = D->g_eta[1] * y + D->a_eta[2] * x[0] + D->a_eta[3] * x[1];
+    dx[2] = D->g_lam[0] * v + D->a_lam[0] * x[2] + D->a_lam[1] * x[3] + D->a_lam[2] * x[8];
+    dx[3] = D->g_lam[1] * v + D->a_lam[3] * x[2] + D->a_lam[4] * x[3] + D->a_lam[5] * x[8];
+    dx[8] = D->g_lam[2] * v;
 }
 
 /* Whether v is a number (not NaN, not +-inf) without <math.h>: only then is v - v zero. */
@@ -354,33 +346,49 @@ static double darc_n2r1k1_hold(const double *x)
 }
 
 /* theta_hat into its box, a NaN entry to the box centre (its comparisons are false, so a plain
- * clamp would keep it for good); a moved entry's compensation (xc, may be 0) is dropped. */
+ * clamp would keep it for good); a moved entry's compensation (xc, may be 0) is dropped. An
+ * entry inside the box costs two comparisons. */
 static void darc_n2r1k1_clamp(const darc_n2r1k1_params *P, double *x, double *xc)
 {
     int i;
 
     for (i = 0; i < DARC_N2R1K1_NTHETA; ++i) {
         double *t = &x[4 + i];
-        const int nan = *t != *t, low = *t < P->theta_min[i], high = *t > P->theta_max[i];
-        if (nan) *t = 0.5 * (P->theta_min[i] + P->theta_max[i]);
-        if (low) *t = P->theta_min[i];
-        if (high) *t = P->theta_max[i];
-        if ((nan || low || high) && xc != 0) xc[4 + i] = 0.0;
+        const double lo = P->theta_min[i], hi = P->theta_max[i];
+        if (*t >= lo && *t <= hi) continue;
+        *t = *t < lo ? lo : *t > hi ? hi : 0.5 * (lo + hi);
+        if (xc != 0) xc[4 + i] = 0.0;
     }
 }
 
-/* The end of a step: x = xn when xn and *u are finite, else x is kept and *u holds. */
+/* The end of a step: x = xn when xn and *u are finite, else x is kept and *u holds. Unrolled
+ * (NX is fixed): a loop's counter and branch would cost as much as the sum. */
 static int darc_n2r1k1_accept(double *x, const double *xn, double *u)
 {
     double bad = *u - *u; /* +0 while everything is finite (see inputs_ok) */
-    int i;
 
-    for (i = 0; i < DARC_N2R1K1_NX; ++i) bad += xn[i] - xn[i];
+    bad += xn[0] - xn[0];
+    bad += xn[1] - xn[1];
+    bad += xn[2] - xn[2];
+    bad += xn[3] - xn[3];
+    bad += xn[4] - xn[4];
+    bad += xn[5] - xn[5];
+    bad += xn[6] - xn[6];
+    bad += xn[7] - xn[7];
+    bad += xn[8] - xn[8];
     if (!(bad == 0.0)) {
         *u = darc_n2r1k1_hold(x);
         return DARC_N2R1K1_ESTATE;
     }
-    for (i = 0; i < DARC_N2R1K1_NX; ++i) x[i] = xn[i];
+    x[0] = xn[0];
+    x[1] = xn[1];
+    x[2] = xn[2];
+    x[3] = xn[3];
+    x[4] = xn[4];
+    x[5] = xn[5];
+    x[6] = xn[6];
+    x[7] = xn[7];
+    x[8] = xn[8];
     return DARC_N2R1K1_OK;
 }
 
@@ -391,9 +399,17 @@ static int darc_n2r1k1_finish(const darc_n2r1k1_params *P, double *x, double *xc
     double xn[DARC_N2R1K1_NX], xcn[DARC_N2R1K1_NX];
     int i, status;
 
-    if (xc == 0)
-        for (i = 0; i < DARC_N2R1K1_NX; ++i) xn[i] = x[i] + dx[i];
-    else
+    if (xc == 0) {
+        xn[0] = x[0] + dx[0];
+        xn[1] = x[1] + dx[1];
+        xn[2] = x[2] + dx[2];
+        xn[3] = x[3] + dx[3];
+        xn[4] = x[4] + dx[4];
+        xn[5] = x[5] + dx[5];
+        xn[6] = x[6] + dx[6];
+        xn[7] = x[7] + dx[7];
+        xn[8] = x[8] + dx[8];
+    } else
         for (i = 0; i < DARC_N2R1K1_NX; ++i) {
             const double add = dx[i] + xc[i], sum = x[i] + add;
             xcn[i] = add - (sum - x[i]); /* what the sum lost */

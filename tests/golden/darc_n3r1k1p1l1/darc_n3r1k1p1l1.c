@@ -352,36 +352,27 @@ static void darc_n3r1k1p1l1_increment(const darc_n3r1k1p1l1_params *P, const dou
  * k = 0, u^(k) for k >= 1), theta_hat by dt times its projected rate; one rhs, *u at x. */
 static void darc_n3r1k1p1l1_increment_exact(const darc_n3r1k1p1l1_params *P,
                                             const darc_n3r1k1p1l1_discrete *D, const double *x,
-                                            double y, const double *yr, const double *q, double *dx,
-                                            double *u)
+                                            double y, const double *yr, const double *q,
+                                            double *restrict dx, double *u)
 {
-    double xdot[DARC_N3R1K1P1L1_NX], z[DARC_N3R1K1P1L1_NSTEPS], w[4], v[4], s;
-    int i, j;
+    double xdot[DARC_N3R1K1P1L1_NX], z[DARC_N3R1K1P1L1_NSTEPS];
+    double v;
+    int i;
 
     darc_n3r1k1p1l1_rhs(P, x, y, yr, q, xdot, u, z);
-    for (i = 0; i < 3; ++i) {
-        s = D->g_eta[i] * y;
-        for (j = 0; j < 3; ++j) s += D->a_eta[3 * i + j] * x[DARC_N3R1K1P1L1_X_ETA + j];
-        dx[DARC_N3R1K1P1L1_X_ETA + i] = s;
-    }
-    for (i = 0; i < DARC_N3R1K1P1L1_NQ * 3; ++i) {
-        const int b = i / 3, r = i % 3, psi = DARC_N3R1K1P1L1_X_PSI + 3 * b;
-        s = D->g_psi[r] * q[b];
-        for (j = 0; j < 3; ++j) s += D->a_eta[3 * r + j] * x[psi + j];
-        dx[psi + r] = s;
-    }
-    /* [lambda; u-chain], not adjacent in x */
-    for (i = 0; i < 3; ++i) w[i] = x[DARC_N3R1K1P1L1_X_LAMBDA + i];
-    for (i = 0; i < DARC_N3R1K1P1L1_NSTEPS - 1; ++i) w[3 + i] = x[DARC_N3R1K1P1L1_X_U_CHAIN + i];
-    for (i = 0; i < 4; ++i) {
-        s = D->g_lam[i] * xdot[16];
-        for (j = 0; j < 4; ++j) s += D->a_lam[4 * i + j] * w[j];
-        v[i] = s;
-    }
-    for (i = 0; i < 3; ++i) dx[DARC_N3R1K1P1L1_X_LAMBDA + i] = v[i];
-    for (i = 0; i < DARC_N3R1K1P1L1_NSTEPS - 1; ++i) dx[DARC_N3R1K1P1L1_X_U_CHAIN + i] = v[3 + i];
+    v = xdot[16];
     for (i = 0; i < DARC_N3R1K1P1L1_NTHETA; ++i)
         dx[DARC_N3R1K1P1L1_X_THETA_HAT + i] = D->ts * xdot[DARC_N3R1K1P1L1_X_THETA_HAT + i];
+    dx[0] = D->g_eta[0] * y + D->a_eta[0] * x[0] + D->a_eta[1] * x[1] + D->a_eta[2] * x[2];
+    dx[1] = D->g_eta[1] * y + D->a_eta[3] * x[0] + D->a_eta[4] * x[1] + D->a_eta[5] * x[2];
+    dx[2] = D->g_eta[2] * y + D->a_eta[6] * x[0] + D->a_eta[7] * x[1] + D->a_eta[8] * x[2];
+    dx[6] = D->g_psi[0] * q[0] + D->a_eta[0] * x[6] + D->a_eta[1] * x[7] + D->a_eta[2] * x[8];
+    dx[7] = D->g_psi[1] * q[0] + D->a_eta[3] * x[6] + D->a_eta[4] * x[7] + D->a_eta[5] * x[8];
+    dx[8] = D->g_psi[2] * q[0] + D->a_eta[6] * x[6] + D->a_eta[7] * x[7] + D->a_eta[8] * x[8];
+    dx[3] = D->g_lam[0] * v + D->a_lam[0] * x[3] + D->a_lam[1] * x[4] + D->a_lam[2] * x[5] + D->a_lam[3] * x[16];
+    dx[4] = D->g_lam[1] * v + D->a_lam[4] * x[3] + D->a_lam[5] * x[4] + D->a_lam[6] * x[5] + D->a_lam[7] * x[16];
+    dx[5] = D->g_lam[2] * v + D->a_lam[8] * x[3] + D->a_lam[9] * x[4] + D->a_lam[10] * x[5] + D->a_lam[11] * x[16];
+    dx[16] = D->g_lam[3] * v;
 }
 
 /* Whether v is a number (not NaN, not +-inf) without <math.h>: only then is v - v zero. */
@@ -460,33 +451,65 @@ static double darc_n3r1k1p1l1_hold(const double *x)
 }
 
 /* theta_hat into its box, a NaN entry to the box centre (its comparisons are false, so a plain
- * clamp would keep it for good); a moved entry's compensation (xc, may be 0) is dropped. */
+ * clamp would keep it for good); a moved entry's compensation (xc, may be 0) is dropped. An
+ * entry inside the box costs two comparisons. */
 static void darc_n3r1k1p1l1_clamp(const darc_n3r1k1p1l1_params *P, double *x, double *xc)
 {
     int i;
 
     for (i = 0; i < DARC_N3R1K1P1L1_NTHETA; ++i) {
         double *t = &x[9 + i];
-        const int nan = *t != *t, low = *t < P->theta_min[i], high = *t > P->theta_max[i];
-        if (nan) *t = 0.5 * (P->theta_min[i] + P->theta_max[i]);
-        if (low) *t = P->theta_min[i];
-        if (high) *t = P->theta_max[i];
-        if ((nan || low || high) && xc != 0) xc[9 + i] = 0.0;
+        const double lo = P->theta_min[i], hi = P->theta_max[i];
+        if (*t >= lo && *t <= hi) continue;
+        *t = *t < lo ? lo : *t > hi ? hi : 0.5 * (lo + hi);
+        if (xc != 0) xc[9 + i] = 0.0;
     }
 }
 
-/* The end of a step: x = xn when xn and *u are finite, else x is kept and *u holds. */
+/* The end of a step: x = xn when xn and *u are finite, else x is kept and *u holds. Unrolled
+ * (NX is fixed): a loop's counter and branch would cost as much as the sum. */
 static int darc_n3r1k1p1l1_accept(double *x, const double *xn, double *u)
 {
     double bad = *u - *u; /* +0 while everything is finite (see inputs_ok) */
-    int i;
 
-    for (i = 0; i < DARC_N3R1K1P1L1_NX; ++i) bad += xn[i] - xn[i];
+    bad += xn[0] - xn[0];
+    bad += xn[1] - xn[1];
+    bad += xn[2] - xn[2];
+    bad += xn[3] - xn[3];
+    bad += xn[4] - xn[4];
+    bad += xn[5] - xn[5];
+    bad += xn[6] - xn[6];
+    bad += xn[7] - xn[7];
+    bad += xn[8] - xn[8];
+    bad += xn[9] - xn[9];
+    bad += xn[10] - xn[10];
+    bad += xn[11] - xn[11];
+    bad += xn[12] - xn[12];
+    bad += xn[13] - xn[13];
+    bad += xn[14] - xn[14];
+    bad += xn[15] - xn[15];
+    bad += xn[16] - xn[16];
     if (!(bad == 0.0)) {
         *u = darc_n3r1k1p1l1_hold(x);
         return DARC_N3R1K1P1L1_ESTATE;
     }
-    for (i = 0; i < DARC_N3R1K1P1L1_NX; ++i) x[i] = xn[i];
+    x[0] = xn[0];
+    x[1] = xn[1];
+    x[2] = xn[2];
+    x[3] = xn[3];
+    x[4] = xn[4];
+    x[5] = xn[5];
+    x[6] = xn[6];
+    x[7] = xn[7];
+    x[8] = xn[8];
+    x[9] = xn[9];
+    x[10] = xn[10];
+    x[11] = xn[11];
+    x[12] = xn[12];
+    x[13] = xn[13];
+    x[14] = xn[14];
+    x[15] = xn[15];
+    x[16] = xn[16];
     return DARC_N3R1K1P1L1_OK;
 }
 
@@ -497,9 +520,25 @@ static int darc_n3r1k1p1l1_finish(const darc_n3r1k1p1l1_params *P, double *x, do
     double xn[DARC_N3R1K1P1L1_NX], xcn[DARC_N3R1K1P1L1_NX];
     int i, status;
 
-    if (xc == 0)
-        for (i = 0; i < DARC_N3R1K1P1L1_NX; ++i) xn[i] = x[i] + dx[i];
-    else
+    if (xc == 0) {
+        xn[0] = x[0] + dx[0];
+        xn[1] = x[1] + dx[1];
+        xn[2] = x[2] + dx[2];
+        xn[3] = x[3] + dx[3];
+        xn[4] = x[4] + dx[4];
+        xn[5] = x[5] + dx[5];
+        xn[6] = x[6] + dx[6];
+        xn[7] = x[7] + dx[7];
+        xn[8] = x[8] + dx[8];
+        xn[9] = x[9] + dx[9];
+        xn[10] = x[10] + dx[10];
+        xn[11] = x[11] + dx[11];
+        xn[12] = x[12] + dx[12];
+        xn[13] = x[13] + dx[13];
+        xn[14] = x[14] + dx[14];
+        xn[15] = x[15] + dx[15];
+        xn[16] = x[16] + dx[16];
+    } else
         for (i = 0; i < DARC_N3R1K1P1L1_NX; ++i) {
             const double add = dx[i] + xc[i], sum = x[i] + add;
             xcn[i] = add - (sum - x[i]); /* what the sum lost */
