@@ -7,7 +7,7 @@
 * Cortex-M4F footprint of the float C: .text and the stack of a ``<name>_step`` call
   (``-fstack-usage``), when arm-none-eabi-gcc is installed;
 * CPU seconds of ``cc -O2 -c`` on the (6,2,4) file unsplit (``CHUNK_OPS = 0``) and split into
-  parts of ``CHUNK_OPS`` operations, in the same run: what the split buys the compiler.
+  parts of ``PART_OPS`` operations, in the same run: what the split buys the compiler.
 
 Run through bench/run.py, or as a script.
 """
@@ -137,7 +137,8 @@ def compile_split(cc: str) -> None:
     """The (6,2,4) C file compiled unsplit and split, in the same run."""
     shape, chunk = COMPILE_SHAPE, c99_backend.CHUNK_OPS
     dims = str((shape.n, shape.rho, shape.k))
-    print(f"== compiling the {dims} C file: unsplit against parts of {chunk} operations ==")
+    print(f"== compiling the {dims} C file: unsplit against parts of {c99_backend.PART_OPS} "
+          "operations ==")
     design = derive(shape)
     seconds = {}
     with tempfile.TemporaryDirectory(prefix="bench_emit-") as tmp:

@@ -33,7 +33,8 @@ def run() -> None:
     if missing:
         print(f"not installed: {', '.join(missing)}; nothing measured")
         return
-    print(f"{'(n,rho,k)':>10} {'target':>11} {'rk4':>8} {'cycles':>8} {'static':>8} {'instr':>7} "
+    print(f"{'(n,rho,k)':>10} {'target':>11} {'rk4':>8} {'cycles':>8} {'static':>8} {'rhs':>6} "
+          f"{'law':>6} {'instr':>7} "
           f"{'.text':>8} {'stack':>7} {'used':>6} {'clock':>8} {'time':>8} "
           f"{'of 25 us':>9}")  # fmt: skip
     with tempfile.TemporaryDirectory(prefix="bench_footprint-") as tmp:
@@ -46,17 +47,19 @@ def run() -> None:
                 seconds, used = fp.seconds(), fp.calls["step"].stack
                 dims = str((shape.n, shape.rho, shape.k))
                 print(f"{dims:>10} {target.name:>11} {fp.calls['step_rk4'].cycles:8d} "
-                      f"{fp.cycles_measured:8d} "
-                      f"{fp.cycles_static:8d} {fp.instructions_executed:7d} {fp.text:6d} B "
+                      f"{fp.cycles_measured:8d} {fp.cycles_static:8d} "
+                      f"{fp.calls['rhs'].cycles:6d} {fp.calls['law'].cycles:6d} "
+                      f"{fp.instructions_executed:7d} {fp.text:6d} B "
                       f"{fp.stack:5d} B {used:4d} B {target.clock_hz / 1e6:4.0f} MHz "
                       f"{seconds * 1e6:5.1f} us {seconds / SAMPLE:8.1%}")  # fmt: skip
     print("rk4: one _step_rk4 (4 RK4 stages, the former step), measured; cycles: one _step "
-          "(the exact step: rhs once, the linear states by D) run in unicorn on sample_inputs, "
-          "priced by the "
-          "target's cycle model (darcgen/build/footprint.py: M4 from its TRM, M7 single-issue, "
-          "no wait states); static: the same model over the disassembly along the call graph, "
-          "loops once. -O2 -ffp-contract=off float build; stack: -fstack-usage frames along "
-          "the deepest call chain of _step; used: the stack the emulated _step wrote.")
+          "(the exact step: rhs once, the linear states by D, unrolled) run in unicorn on "
+          "sample_inputs, priced by the target's cycle model (darcgen/build/footprint.py: M4 "
+          "from its TRM, M7 single-issue, no wait states); static: the same model over the "
+          "disassembly along the call graph, loops once; rhs, law: one call of each alone, "
+          "measured (the law is the floor of any step: u and the update need it). -O2 "
+          "-ffp-contract=off float build; stack: -fstack-usage frames along the deepest call "
+          "chain of _step; used: the stack the emulated _step wrote.")
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
-"""C functions split into parts (darcgen.emit.c99_backend.CHUNK_OPS): the split C compiles with
-gcc and clang, equals the NumPy module and the unsplit C, runs clean under ASan/UBSan, and no
-emitted function holds more operations than a part may."""
+"""C functions split into parts (darcgen.emit.c99_backend.CHUNK_OPS, PART_OPS): the split C
+compiles with gcc and clang, equals the NumPy module and the unsplit C, runs clean under
+ASan/UBSan, and no emitted function holds more operations than a part may."""
 
 from __future__ import annotations
 
@@ -43,6 +43,7 @@ def split_files(float_build: bool = False, limit: int = LIMIT) -> dict[str, str]
     name = _name(float_build, limit)
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(c99_backend, "CHUNK_OPS", limit)
+        mp.setattr(c99_backend, "PART_OPS", limit)
         return render(design(SHAPE), name, "c", float_build=float_build)
 
 

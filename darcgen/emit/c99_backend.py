@@ -89,14 +89,17 @@ POSITIVE, NONNEGATIVE = ("f", "r"), ("gamma", "w", "delta", "g", "kappa", "d")
 #: Line length the signatures are wrapped to.
 WIDTH = 100
 
-#: Operations per emitted function at most (one assignment bigger than this stays whole): gcc -O2
-#: takes time superlinear in a function's size (the unsplit (6,2,4) file 2.5x the CPU time of
-#: its parts), so a bigger program is split into parts run one after the other
-#: (bench/bench_emit.py sets 0 to measure the unsplit file). Parts of 2,000 compile only 10 %
-#: faster than parts of 4,000, and 4,000 keeps the firmware shapes up to (4,1,3) (2,503
-#: operations) one function each, without the loads and stores of a scratch array. clang -O2,
-#: linear on the unsplit file, takes about twice as long on the split one.
+#: A program of more operations than this is split into parts of :data:`PART_OPS` run one
+#: after the other (0: none is; bench/bench_emit.py sets 0 to measure the unsplit file): gcc -O2
+#: takes time superlinear in a function's size. 4,000 keeps the firmware shapes up to (4,1,3)
+#: (2,503 operations) one function each, without the loads and stores of a scratch array.
 CHUNK_OPS = 4000
+
+#: Operations per part of a split program at most (one assignment bigger than this stays
+#: whole). With each value stored and loaded where it is computed and used (:class:`Part`),
+#: gcc -O2 on the (6,2,4) file takes 31 s CPU in parts of 4,000, 24 s of 2,000, 19 s of 1,000
+#: and 18 s of 500, clang 24, 21 and 15 s (4,000, 1,000, 500; method.md §11 "Cost").
+PART_OPS = 500
 
 #: The inputs every function receives, in signature order.
 INPUTS = ("P", "x", "y", "yr", "q")
@@ -147,11 +150,15 @@ def _calls_math(node: sympy.Basic) -> bool:
 class Part:
     """A run of consecutive assignments of a program, emitted as one function: the values that
     later parts read leave it through the scratch array ``w`` (owned by the contract function's
-    stack frame), the values of earlier parts enter it from there."""
+    stack frame), the values of earlier parts enter it from there.
 
-    loads: list[tuple[str, int]]  # (local, slot): const real local = w[slot], at the top
-    assignments: list[tuple[str, str]]  # (local, code)
-    stores: list[tuple[int, str]]  # (slot, local): w[slot] = local, at the end
+    Each value is loaded from ``w`` just before its first use and stored right after it is
+    computed, so that no value stays live across the part for a load or store at its ends:
+    register allocation, which dominates gcc's time on big straight-line functions, then sees
+    short live ranges.
+    """
+
+    lines: list[tuple[str, str, int | None]]  # (local, code, slot it is stored to or None)
     unused: list[str]  # inputs (of INPUTS) the part does not read
     op_count: int
 
@@ -160,19 +167,19 @@ def split(program: Program, printed: PrintedProgram, limit: int) -> tuple[list[P
     """``program`` as parts of at most ``limit`` operations each (0: one part), the last of them
     also computing the outputs, and the number of scratch slots they share.
 
-    A slot is reused once the last part that reads its value has loaded it.
+    A slot is reused from the part after the last one that loads its value (a part loads a
+    value where it first needs it, possibly after its own stores).
     """
     exprs = [a.expr for a in program.assignments]
     outputs = [e for group in program.outputs.values() for e in group]
     bounds = _bounds([count_ops([e]) for e in exprs], count_ops(outputs), limit)
     defined = {a.symbol: c for c, (start, stop) in enumerate(bounds)
                for a in program.assignments[start:stop]}  # fmt: skip
-    position = {a.symbol: j for j, a in enumerate(program.assignments)}
     reads, groups = [], []
     for c, (start, stop) in enumerate(bounds):
         free = set().union(*(e.free_symbols for e in exprs[start:stop]),
                            *(e.free_symbols for e in outputs if c == len(bounds) - 1))
-        reads.append(sorted((s for s in free if defined.get(s, c) < c), key=position.__getitem__))
+        reads.append({s for s in free if defined.get(s, c) < c})
         groups.append({program.leaves[s].group for s in free if s in program.leaves})
     last_read = {s: c for c, symbols in enumerate(reads) for s in symbols}
     slot: dict[sympy.Symbol, int] = {}
@@ -180,22 +187,30 @@ def split(program: Program, printed: PrintedProgram, limit: int) -> tuple[list[P
     nslots = 0
     parts = []
     for c, (start, stop) in enumerate(bounds):
-        free_slots += [slot[s] for s in reads[c] if last_read[s] == c]
-        free_slots.sort(reverse=True)
-        stores = []
-        for a in program.assignments[start:stop]:
+        lines: list[tuple[str, str, int | None]] = []
+        pending = set(reads[c])
+        last = c == len(bounds) - 1
+        needs = [e.free_symbols for e in exprs[start:stop]]
+        needs.append(set().union(*(e.free_symbols for e in outputs)) if last else set())
+        for j, need in enumerate(needs):
+            for s in sorted(need & pending, key=str):
+                lines.append((s.name, f"w[{slot[s]}]", None))
+            pending -= need
+            if j == len(needs) - 1:
+                break
+            a = program.assignments[start + j]
+            stored = None
             if a.symbol in last_read:
                 if not free_slots:
                     free_slots.append(nslots)
                     nslots += 1
-                slot[a.symbol] = free_slots.pop()
-                stores.append((slot[a.symbol], a.symbol.name))
-        last = c == len(bounds) - 1
+                stored = slot[a.symbol] = free_slots.pop()
+            lines.append((a.symbol.name, printed.assignments[start + j][1], stored))
+        free_slots += [slot[s] for s in reads[c] if last_read[s] == c]
+        free_slots.sort(reverse=True)
         calls_parts = last and c > 0  # the contract function passes every input on
         parts.append(Part(
-            loads=[(s.name, slot[s]) for s in reads[c]],
-            assignments=printed.assignments[start:stop],
-            stores=stores,
+            lines=lines,
             unused=[] if calls_parts else [g for g in INPUTS if g not in groups[c]],
             op_count=count_ops(exprs[start:stop] + (outputs if last else [])),
         ))  # fmt: skip
@@ -257,7 +272,8 @@ def render(ctx: EmitContext) -> dict[str, str]:
             target = TARGETS[fn][key]
             outputs += [(None if target is None else target.format(j=j), code)
                         for j, code in enumerate(codes)]  # fmt: skip
-        (*parts, body), slots = split(program, printed, CHUNK_OPS)
+        limit = PART_OPS if 0 < CHUNK_OPS < program.op_count else 0
+        (*parts, body), slots = split(program, printed, limit)
         helpers = [{"name": f"{name}_{fn}_part{i}", "part": part,
                     "signature": signature(f"static {name.upper()}_NOINLINE void",
                                            f"{name}_{fn}_part{i}", part_args)}
