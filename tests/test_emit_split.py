@@ -138,3 +138,26 @@ def test_an_unsplit_program_has_no_parts():
     text = split_files(limit=0)[f"{_name(False, 0)}.c"]
     assert "_part" not in text and "NOINLINE" not in text
     assert not re.search(r"^\s+(double|float) w\[", text, re.M)  # no scratch declaration
+
+
+def test_values_cross_parts_where_they_are_computed_and_used():
+    """A value a later part reads is stored right after its assignment, and a part loads it
+    right before the first statement that reads it (the run of loads before that assignment,
+    or before the outputs): no value is live across a part for a load at its top or a store
+    at its end."""
+    split = functions(split_files()[f"{_name(False, LIMIT)}.c"])
+    stores = loads = 0
+    for body in split.values():
+        lines = [line.strip() for line in body.splitlines() if line.strip()]
+        for j, line in enumerate(lines):
+            if store := re.fullmatch(r"w\[\d+\] = (\w+);", line):
+                assert re.match(rf"const \w+ {store.group(1)} = ", lines[j - 1]), line
+                stores += 1
+            elif load := re.fullmatch(r"const \w+ (\w+) = w\[\d+\];", line):
+                # the next assignment, or the outputs when the loads precede those
+                rest = [x for x in lines[j + 1:] if not re.search(r"= w\[\d+\];$", x)]
+                end = next((i for i, x in enumerate(rest) if x.startswith("const ")), len(rest))
+                user = " ".join(rest[: end + 1])
+                assert re.search(rf"\b{load.group(1)}\b", user), (line, user[:200])
+                loads += 1
+    assert stores > 0 and loads >= stores
