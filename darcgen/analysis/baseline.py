@@ -10,6 +10,10 @@ plant G (what loop shaping does by hand). N_i(s) = (s^2 + 2 zeta_i w_i s + w_i^2
 (s^2 + 2 zeta_p w_i s + w_i^2) notches each lightly damped mode of the plant (zeta_i < 0.2)
 above 2 w_c, down to the mode's own damping, with zeta_p = 0.5. The controller is discretized
 by Tustin's method at Ts (:func:`discrete`), the firmware's form.
+
+Beside it, the reference feedforward u_ff = A(s)/B(s) y_r of the design model B(s)/A(s)
+(:class:`Feedforward`), so that u = C(z) e + u_ff: the inverse a servo engineer adds to the
+feedback, leaving the loop only the model's error and the disturbance to correct.
 """
 
 from __future__ import annotations
@@ -23,7 +27,7 @@ from numpy.typing import NDArray
 
 from ..exceptions import ParameterError
 
-__all__ = ["NOTCH_DAMPING", "PidLead", "discrete", "lightly_damped_modes"]
+__all__ = ["NOTCH_DAMPING", "Feedforward", "PidLead", "discrete", "lightly_damped_modes"]
 
 Array = NDArray[np.float64]
 
@@ -99,3 +103,80 @@ def discrete(sys: Any, ts: float) -> tuple[Array, Array, Array, Array]:
 
     d = control.sample_system(control.ss(sys), ts, method="tustin")
     return tuple(np.asarray(m, dtype=float) for m in (d.A, d.B, d.C, d.D))  # type: ignore[return-value]
+
+
+@dataclass(frozen=True)
+class Feedforward:
+    """The design model's inverse u_ff = A(s)/B(s) y_r, split as Q(s) y_r + R(s)/B(s) y_r.
+
+    A/B is improper by the relative degree rho, so it is divided: Q (degree rho) acts on the
+    reference's derivatives y_r .. y_r^(rho), which the smooth seek references give exactly,
+    and the remainder R/B (strictly proper) is the zero dynamics, a filter of y_r that is stable
+    because the design model is minimum phase.
+
+    Attributes
+    ----------
+    q : ndarray
+        Q's coefficients, constant term first: u_ff = sum_k q[k] y_r^(k) + R/B y_r.
+    zero_dynamics : tuple of ndarray
+        (A_f, B_f, C_f, D_f) of R(s)/B(s), continuous time; no states when B is a constant.
+    """
+
+    q: Array
+    zero_dynamics: tuple[Array, Array, Array, Array]
+
+    @classmethod
+    def of(cls, design: Any) -> Feedforward:
+        """The inverse of the SISO design model ``design`` (a python-control system).
+
+        Raises
+        ------
+        ParameterError
+            The design model is not minimum phase (its inverse would be unstable).
+        """
+        import control
+
+        # from poles, zeros and the first nonzero Markov parameter: a tf's numerator carries
+        # round-off leading terms that would fake a lower relative degree
+        sys = control.ss(design)
+        a, b, c = (np.asarray(m, dtype=float) for m in (sys.A, sys.B, sys.C))
+        zeros = np.asarray(control.zeros(sys), dtype=complex)
+        rho = a.shape[0] - zeros.size
+        gain = float((c @ np.linalg.matrix_power(a, rho - 1) @ b).reshape(()))
+        num = gain * np.atleast_1d(np.real(np.poly(zeros)))
+        den = np.real(np.poly(np.linalg.eigvals(a)))
+        if zeros.size and not np.max(zeros.real) < 0.0:
+            raise ParameterError(
+                "the reference feedforward inverts the design model, whose zeros must be in the "
+                f"open left half-plane; got a zero at {complex(zeros[np.argmax(zeros.real)]):.6g} "
+                "(use a minimum-phase [design_model], or [baseline].feedforward = false)")
+        quotient, remainder = np.polydiv(den, num)
+        if num.size == 1:
+            empty = (np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.zeros((1, 1)))
+            return cls(quotient[::-1].copy(), empty)
+        filt = control.ss(control.tf(remainder, num))
+        return cls(quotient[::-1].copy(), tuple(np.atleast_2d(np.asarray(m, dtype=float))
+                                               for m in (filt.A, filt.B, filt.C, filt.D)))  # type: ignore[arg-type]
+
+    @property
+    def order(self) -> int:
+        """The highest derivative of y_r it reads: the design model's relative degree."""
+        return self.q.size - 1
+
+    def sampled(self, yr: Array, ts: float) -> Array:
+        """u_ff at the sample instants of ``yr`` (rows y_r .. y_r^(rho) at t_j = j ts), the zero
+        dynamics discretized by Tustin's method at ``ts``, as the controller is."""
+        yr = np.asarray(yr, dtype=float)
+        out = self.q @ yr[: self.q.size]
+        a, b, c, d = self.zero_dynamics
+        if a.size == 0:
+            return out
+        import control
+
+        ad, bd, cd, dd = discrete(control.ss(a, b, c, d), ts)
+        x = np.zeros(a.shape[0])
+        bd, cd, dd = bd[:, 0], cd[0], float(dd.reshape(()))
+        for j, r in enumerate(yr[0]):
+            out[j] += cd @ x + dd * r
+            x = ad @ x + bd * r
+        return out

@@ -3,32 +3,34 @@
 The same truth, reference, output disturbance and sampling period as the case's D-ARC runs, the
 same ``[tune]`` objective over the same tuning family, the same optimizer and executor, and the
 same validation plants; only the controller differs (:class:`~darcgen.analysis.baseline.PidLead`,
-Tustin at Ts, stepped by :func:`~darcgen.simulation.linear.simulate_linear`). Its screen is exact:
-the loop is linear, so a candidate is simulated only when the spectral radius of its nominal
-closed loop is below 1.
+Tustin at Ts, stepped by :func:`~darcgen.simulation.linear.simulate_linear`), with the design
+model's inverse as reference feedforward unless ``[baseline].feedforward = false``. Its screen is
+exact: the loop is linear, so a candidate is simulated only when the spectral radius of its
+nominal closed loop is below 1.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ..analysis.baseline import PidLead, discrete
+from ..analysis.baseline import Feedforward, PidLead, discrete
 from ..analysis.executor import Executor
 from ..analysis.tune import REJECTED, SearchResult, search, worst_case
 from ..simulation import SimulationResult
 from ..simulation.linear import closed_loop_matrix, simulate_linear
-from .model import Case, Model
-from .tune import load_for_tuning, measures, tuning_family
+from .model import BaselineSpec, Case, Model
+from .tune import load_for_tuning, measures, tuned_case_text, tuning_family
 
 if TYPE_CHECKING:
     import control
 
-__all__ = ["Classical", "baseline", "classical_run", "family_of", "validate_classical"]
+__all__ = ["Classical", "baseline", "baseline_case_text", "classical_run", "family_of",
+           "feedforward_samples", "stored_design", "validate_classical", "with_feedforward"]
 
 Array = NDArray[np.float64]
 
@@ -39,17 +41,35 @@ def family_of(model: Model) -> PidLead:
     return PidLead.of(model.truth, sim.ts or sim.dt)
 
 
+def with_feedforward(case: Case, on: bool) -> Case:
+    """``case`` with ``[baseline].feedforward`` set to ``on`` (the CLI's --no-feedforward)."""
+    return replace(case, baseline=replace(case.baseline, feedforward=on))
+
+
+def feedforward_samples(model: Model) -> Array | None:
+    """u_ff = A(s)/B(s) y_r of the case's design model at the sample instants of its runs
+    (:class:`~darcgen.analysis.baseline.Feedforward`); None with ``[baseline].feedforward =
+    false``. The case's checks already give y_r^(rho) bounded and B(s) Hurwitz."""
+    if not model.case.baseline.feedforward:
+        return None
+    sim = model.simulation()
+    ts = sim.ts or sim.dt
+    inverse = Feedforward.of(model.design)
+    grid = np.arange(int(round(sim.horizon / ts)) + 1) * ts
+    return inverse.sampled(model.reference().signal(inverse.order + 1)(grid), ts)
+
+
 def classical_run(model: Model, family: PidLead, v: Array,
                   plant: control.StateSpace | None = None) -> SimulationResult:  # fmt: skip
     """The case's sampled run of the classical design ``v`` on ``plant`` (default the truth),
-    the gain set on the nominal truth."""
+    the gain set on the nominal truth, with the case's feedforward."""
     sim = model.simulation()
     ts = sim.ts or sim.dt
     ctl = discrete(family.transfer_function(v, model.truth), ts)
     return simulate_linear(model.truth if plant is None else plant, ctl, sim.horizon, ts,
                            reference=model.reference().signal(1),
                            output_disturbance=model.output_disturbance(),
-                           delay=model.delay)  # fmt: skip
+                           delay=model.delay, feedforward=feedforward_samples(model))  # fmt: skip
 
 
 _WORKER: dict[str, Any] = {}
@@ -86,7 +106,24 @@ class Classical:
     result: SearchResult
 
 
-def baseline(case_path: str | Path, state: Path, *, budget: int | None = None, seed: int = 0,
+def stored_design(model: Model) -> Array:
+    """The coordinates (log10 of w_c, a, b, c) of the case's ``[baseline]`` design."""
+    if not model.case.baseline.design:
+        raise model.case.error("[baseline]", "has no classical design (w_c, a, b, c): darcgen "
+                                             "baseline writes a case file with one")
+    return np.log10(np.asarray(model.case.baseline.design))
+
+
+def baseline_case_text(case_path: str | Path, out: Path, name: str, found: Classical) -> str:
+    """A case file in ``out`` that extends the case with the tuned design as ``[baseline]``
+    (what the VCM study reads, so it does not tune)."""
+    design = dict(zip(BaselineSpec.KEYS, (10.0 ** float(c) for c in found.x), strict=True))
+    return tuned_case_text(case_path, out, name,
+                           {"feedforward": found.model.case.baseline.feedforward, **design},
+                           "baseline")  # fmt: skip
+
+
+def baseline(case_path: str | Path | Case, state: Path, *, budget: int | None = None, seed: int = 0,
              resume: bool = False, jobs: int = 1, scheduler: str | None = None,
              progress: bool = True) -> Classical:  # fmt: skip
     """Tune the classical design on the case's ``[tune]`` objective (parameters as
@@ -114,7 +151,7 @@ def _validation_sample(index: int) -> dict[str, Any]:
     return {"index": index, "stable": bool(res.stable), **measures(model, res)}
 
 
-def validate_classical(case_path: str | Path, x: Array, samples: int, jobs: int = 1,
+def validate_classical(case_path: str | Path | Case, x: Array, samples: int, jobs: int = 1,
                        scheduler: str | None = None
                        ) -> tuple[dict[str, Any], list[dict[str, Any]]]:  # fmt: skip
     """The classical design's nominal run and its runs on the validation family (the Monte

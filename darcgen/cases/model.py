@@ -13,7 +13,7 @@ import math
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, cast
+from typing import TYPE_CHECKING, Any, ClassVar, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -41,8 +41,8 @@ from .units import Units
 if TYPE_CHECKING:
     import control
 
-__all__ = ["BasisSpec", "Case", "Model", "Plant", "Reference", "Simulation", "TuneSpec",
-           "parameters"]
+__all__ = ["BaselineSpec", "BasisSpec", "Case", "Model", "Plant", "Reference", "Simulation",
+           "TuneSpec", "parameters"]
 
 Array = NDArray[np.float64]
 
@@ -183,6 +183,18 @@ class TuneSpec:
 
 
 @dataclass(frozen=True)
+class BaselineSpec:
+    """``[baseline]``: the classical design's reference feedforward on or off, and the design
+    itself when one was found (``darcgen baseline``): w_c (rad per internal time unit) and the
+    ratios a, b, c of darcgen.analysis.baseline.PidLead; empty: none."""
+
+    KEYS: ClassVar[tuple[str, ...]] = ("w_c", "a", "b", "c")
+
+    feedforward: bool = True
+    design: tuple[float, ...] = ()
+
+
+@dataclass(frozen=True)
 class Case:
     """A parsed, validated case file (all numbers already in internal units except the plant).
 
@@ -209,6 +221,7 @@ class Case:
     family: Family = Family("box")
     settle_band: float | None = None  # [metrics].settle_band, file output units
     tune: TuneSpec | None = None
+    baseline: BaselineSpec = BaselineSpec()
 
     def error(self, where: str, rule: str) -> CaseError:
         return CaseError(f"{self.file}: {where}: {rule}")

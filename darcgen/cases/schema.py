@@ -111,7 +111,16 @@ from ..discretization import DEFAULT_METHOD, METHODS
 from ..emit.core import check_name
 from ..exceptions import CaseError, DarcgenError
 from ..simulation.engine import MAX_STEPS
-from .model import BasisSpec, Case, Firmware, Plant, Reference, Simulation, TuneSpec
+from .model import (
+    BaselineSpec,
+    BasisSpec,
+    Case,
+    Firmware,
+    Plant,
+    Reference,
+    Simulation,
+    TuneSpec,
+)
 from .units import AUTO, UNITS, Units, family
 
 __all__ = ["CASES_DIR", "load", "parse"]
@@ -142,6 +151,7 @@ _SCHEMA: dict[str, set[str]] = {
     "tune": {"settling", "overshoot", "e_M", "L2_e", "L2_u", "band", "members", "seed",
              "certified", "budget", "observer", "spacing", "f", "r", "gamma", "kappa",
              "validation"},
+    "baseline": {"feedforward", "w_c", "a", "b", "c"},
 }
 _REQUIRED = ("units", "plant", "design", "box", "gains", "reference", "simulation")
 _PLANT_FORMS = (("poles", "gain"), ("num", "den"), ("residues", "omegas", "zetas"))
@@ -423,6 +433,7 @@ def parse(text: str, file: str = "<case>", *, stem: str = "darc_case",
         family=_family(t.get("family"), t["simulation"]),
         settle_band=t["metrics"].number("settle_band", low=0.0) if "metrics" in t else None,
         tune=_tune(t["tune"], simulation) if "tune" in t else None,
+        baseline=_baseline(t["baseline"]) if "baseline" in t else BaselineSpec(),
     )
 
 
@@ -743,6 +754,19 @@ def _firmware(t: _Table, simulation: Simulation, units: Units) -> Firmware:
     return Firmware(target=target, clock_hz=t.number("clock_hz", TARGETS[target].clock_hz,
                                                      low=0.0),
                     budget=budget, ts_seconds=simulation.ts * units.size(units.time))  # fmt: skip
+
+
+def _baseline(t: _Table) -> BaselineSpec:
+    """[baseline]: the feedforward switch and, all four or none, a classical design's numbers."""
+    feedforward = t.get("feedforward", True)
+    if not isinstance(feedforward, bool):
+        raise t.error("feedforward", f"must be true or false, got {_kind(feedforward)}")
+    given = [key for key in BaselineSpec.KEYS if t.has(key)]
+    if given and len(given) < len(BaselineSpec.KEYS):
+        missing = ", ".join(k for k in BaselineSpec.KEYS if k not in given)
+        raise t.error(None, f"a classical design needs all of w_c, a, b, c; missing {missing} "
+                            "(or give none: darcgen baseline finds them)")  # fmt: skip
+    return BaselineSpec(feedforward, tuple(t.number(key, low=0.0) for key in given))
 
 
 #: [family] keys of the sampled modal form, each a [lo, hi] range or one range per mode.

@@ -352,25 +352,27 @@ def tuning_report(model: Model) -> Mapping[str, Any]:
 # -- the tuned case file and its validation ----------------------------------------------------
 
 
-def tuned_case_text(case_path: str | Path, out: Path, name: str, gains: Mapping[str, Any]) -> str:
-    """A case file in ``out`` that extends the tuned case with ``gains`` (6 significant digits;
-    the validation runs this file, so it scores what is written). A tuned case that extends
-    another itself (one level only) has its own tables copied, on top of the same base."""
+def tuned_case_text(case_path: str | Path, out: Path, name: str, gains: Mapping[str, Any],
+                    table: str = "gains") -> str:  # fmt: skip
+    """A case file in ``out`` that extends the tuned case with ``gains`` as ``[table]`` (6
+    significant digits; the validation runs this file, so it scores what is written). A tuned
+    case that extends another itself (one level only) has its own tables copied, on top of the
+    same base."""
     import tomllib
 
     source = Path(case_path)
     data = tomllib.loads(source.read_text())
     head = data.get("case", {})
-    own = {k: v for k, v in data.items() if k not in ("case", "gains")}
+    own = {k: v for k, v in data.items() if k not in ("case", table)}
     base = source if "extends" not in head else source.parent / head["extends"]
-    lines = ["# Written by darcgen tune: the gains it found for the case this file extends.",
+    lines = [f"# Written by darcgen: the [{table}] it found for the case this file extends.",
              "[case]", f"extends = {_toml(os.path.relpath(base.resolve(), out.resolve()))}",
              f"name = {_toml(name)}",
-             f"description = {_toml('gains tuned by darcgen tune for ' + source.name)}", ""]
+             f"description = {_toml(f'[{table}] tuned by darcgen for ' + source.name)}", ""]
     if "extends" in head:
-        for table, values in own.items():
-            lines += [f"[{table}]", *(f"{k} = {_toml(v)}" for k, v in values.items()), ""]
-    lines += ["[gains]", *(f"{k} = {_toml(v)}" for k, v in gains.items()), ""]
+        for other, values in own.items():
+            lines += [f"[{other}]", *(f"{k} = {_toml(v)}" for k, v in values.items()), ""]
+    lines += [f"[{table}]", *(f"{k} = {_toml(v)}" for k, v in gains.items()), ""]
     return "\n".join(lines)
 
 

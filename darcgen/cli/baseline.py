@@ -1,7 +1,8 @@
 """``darcgen baseline CASE``: a classical PID-lead + notch + low-pass design for the case's
 truth, tuned by the same optimizer on the same ``[tune]`` objective, reported beside the case's
 D-ARC design (its ``[gains]``, e.g. a case written by ``darcgen tune``) on the same plants: the
-honest answer to "is D-ARC worth it on my plant?"."""
+honest answer to "is D-ARC worth it on my plant?". It writes a case file extending CASE with the
+design as ``[baseline]``, which the VCM study reads."""
 
 from __future__ import annotations
 
@@ -9,7 +10,13 @@ import argparse
 from pathlib import Path
 
 from ..cases import load
-from ..cases.baseline import baseline, classical_run, validate_classical
+from ..cases.baseline import (
+    baseline,
+    baseline_case_text,
+    classical_run,
+    validate_classical,
+    with_feedforward,
+)
 from ..cases.tune import validate
 from ..emit.output import write_tree
 from . import common
@@ -27,38 +34,50 @@ from .tune import (
 def run(options: argparse.Namespace) -> int:
     jobs = common.jobs(options)
     case = load(options.case)
+    if options.no_feedforward:
+        case = with_feedforward(case, False)
     name = case.name.removesuffix("_tuned")
     out = Path(options.out) if options.out else Path("generated") / f"{name}_baseline"
     state = out / f"{name}_baseline_state.pkl"
-    files = output_names(name, "baseline") + [state.name]
+    written = f"{name}_baseline.toml"
+    files = output_names(name, "baseline") + [written, state.name]
     prepare(out, state, files, options.resume)
-    found = baseline(options.case, state, budget=options.budget, seed=options.seed,
+    found = baseline(case, state, budget=options.budget, seed=options.seed,
                      resume=options.resume, jobs=jobs, scheduler=options.scheduler)  # fmt: skip
     model, spec = found.model, found.model.case.tune
     assert spec is not None
-    nominal, rows = validate_classical(options.case, found.x, spec.validation, jobs,
+    nominal, rows = validate_classical(case, found.x, spec.validation, jobs,
                                        options.scheduler)  # fmt: skip
     table = [row_of("classical, nominal", nominal), *summary_rows("classical", rows)]
     darc = None
     if case.gains:  # the case's own D-ARC design, on the same plants
         darc, darc_rows = validate(options.case, spec.validation, jobs, options.scheduler)
         table = [row_of("D-ARC, nominal", darc), *summary_rows("D-ARC", darc_rows), *table]
-    design = found.family.describe(found.x, model.truth)
-    report = report_files(model, "baseline", "classical PID-lead + notches + low-pass",
+    design = found.family.describe(found.x, model.truth) | {
+        "feedforward": model.case.baseline.feedforward}
+    title = "classical PID-lead + notches + low-pass" + (
+        " + reference feedforward" if model.case.baseline.feedforward else "")
+    report = report_files(model, "baseline", title,
                           options.case, found.result, options.seed, table, rows,
                           classical_run(model, found.family, found.x),
                           extra={"classical": design})  # fmt: skip
+    report[written] = baseline_case_text(options.case, out, f"{name}_baseline", found)
     report[state.name] = state.read_bytes()
     write_tree(report, out, files)
     common.describe(model)
     print(f"  classical: crossover {design['crossover']:.4g} rad/{model.units.internal_time}, "
-          f"{len(design['notches'])} notches; best objective {found.result.best_value:.6g}")
+          f"{len(design['notches'])} notches, feedforward "
+          f"{'on' if design['feedforward'] else 'off'}; "
+          f"best objective {found.result.best_value:.6g}")
     print(f"  classical, nominal: {format_row(model, nominal)}")
     if darc is not None:
         print(f"  D-ARC, nominal:     {format_row(model, darc)}")
-    print(f"  wrote {out}: {name}_baseline.md, {name}_baseline.json")
+    print(f"  wrote {out}: {name}_baseline.md, {name}_baseline.json, {written}")
     return 0 if nominal["stable"] else 1
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     add_search_flags(parser)
+    parser.add_argument("--no-feedforward", action="store_true",
+                        help="the feedback alone: no reference feedforward (the design model's "
+                             "inverse); overrides [baseline].feedforward")
