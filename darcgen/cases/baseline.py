@@ -29,7 +29,8 @@ from .tune import load_for_tuning, measures, tuned_case_text, tuning_family
 if TYPE_CHECKING:
     import control
 
-__all__ = ["Classical", "baseline", "baseline_case_text", "classical_run", "family_of",
+__all__ = ["Classical", "ClassicalLoop", "baseline", "baseline_case_text", "classical_run",
+           "family_of",
            "feedforward_samples", "stored_design", "validate_classical", "with_feedforward"]
 
 Array = NDArray[np.float64]
@@ -59,17 +60,41 @@ def feedforward_samples(model: Model) -> Array | None:
     return inverse.sampled(model.reference().signal(inverse.order + 1)(grid), ts)
 
 
+@dataclass(frozen=True)
+class ClassicalLoop:
+    """The case's sampled loop of one classical design, made once for many plants: the
+    controller (Tustin at Ts, the gain set on the nominal truth) and the case's feedforward."""
+
+    model: Model
+    controller: tuple[Array, Array, Array, Array]
+    feedforward: Array | None
+
+    @classmethod
+    def of(cls, model: Model, family: PidLead, v: Array) -> ClassicalLoop:
+        sim = model.simulation()
+        ctl = discrete(family.transfer_function(v, model.truth), sim.ts or sim.dt)
+        return cls(model, ctl, feedforward_samples(model))
+
+    def run(self, plant: control.StateSpace | None = None) -> SimulationResult:
+        """The case's run on ``plant`` (default the truth): its reference, disturbance, delay."""
+        model, sim = self.model, self.model.simulation()
+        return simulate_linear(model.truth if plant is None else plant, self.controller,
+                               sim.horizon, sim.ts or sim.dt, reference=model.reference().signal(1),
+                               output_disturbance=model.output_disturbance(), delay=model.delay,
+                               feedforward=self.feedforward)  # fmt: skip
+
+    def spectral_radius(self, plant: control.StateSpace | None = None) -> float:
+        """Of the loop on ``plant`` (default the truth): < 1 is stable, exactly."""
+        model, sim = self.model, self.model.simulation()
+        return float(np.max(np.abs(np.linalg.eigvals(closed_loop_matrix(
+            model.truth if plant is None else plant, self.controller, sim.ts or sim.dt,
+            model.delay)))))  # fmt: skip
+
+
 def classical_run(model: Model, family: PidLead, v: Array,
                   plant: control.StateSpace | None = None) -> SimulationResult:  # fmt: skip
-    """The case's sampled run of the classical design ``v`` on ``plant`` (default the truth),
-    the gain set on the nominal truth, with the case's feedforward."""
-    sim = model.simulation()
-    ts = sim.ts or sim.dt
-    ctl = discrete(family.transfer_function(v, model.truth), ts)
-    return simulate_linear(model.truth if plant is None else plant, ctl, sim.horizon, ts,
-                           reference=model.reference().signal(1),
-                           output_disturbance=model.output_disturbance(),
-                           delay=model.delay, feedforward=feedforward_samples(model))  # fmt: skip
+    """One run of the classical design ``v`` on ``plant`` (default the truth)."""
+    return ClassicalLoop.of(model, family, v).run(plant)
 
 
 _WORKER: dict[str, Any] = {}
@@ -83,17 +108,14 @@ def _load_worker(case: Case) -> None:
 def _score(v: tuple[float, ...]) -> float:
     """The worst weighted objective of the classical design ``v`` over the tuning family."""
     model: Model = _WORKER["model"]
-    family, plants = _WORKER["family"], _WORKER["plants"]
-    x = np.asarray(v)
-    sim = model.simulation()
-    ctl = discrete(family.transfer_function(x, model.truth), sim.ts or sim.dt)
-    radius = float(np.max(np.abs(np.linalg.eigvals(closed_loop_matrix(
-        model.truth, ctl, sim.ts or sim.dt, model.delay)))))
+    loop = ClassicalLoop.of(model, _WORKER["family"], np.asarray(v))
+    radius = loop.spectral_radius()
     if not radius < 1.0:
         return REJECTED + min(radius - 1.0, 1e6)
     assert model.case.tune is not None
-    return worst_case((measures(model, classical_run(model, family, x, plant))
-                       for plant in plants), dict(model.case.tune.weights), len(plants))
+    plants = _WORKER["plants"]
+    return worst_case((measures(model, loop.run(plant)) for plant in plants),
+                      dict(model.case.tune.weights), len(plants))
 
 
 @dataclass(frozen=True)

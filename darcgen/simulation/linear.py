@@ -96,12 +96,12 @@ def simulate_linear(sys: Any, controller: Matrices, t_final: float, ts: float, *
     if uff.shape != grid.shape:
         raise ParameterError(f"feedforward needs one value per sample, {grid.size}; got "
                              f"shape {uff.shape}")  # fmt: skip
-    trace = np.empty((steps + 1, state.shape[0]))
-    s = np.zeros(state.shape[0])
+    inputs = np.outer(drive, feed) + np.outer(uff, push)
+    trace = np.zeros((steps + 1, state.shape[0]))
     with np.errstate(over="ignore", invalid="ignore"):
-        for j in range(steps + 1):
-            trace[j] = s
-            s = state @ s + feed * drive[j] + push * uff[j]
+        for j in range(steps):  # in place: two operations a sample
+            np.matmul(state, trace[j], out=trace[j + 1])
+            trace[j + 1] += inputs[j]
         ys = trace @ y_row + w
         us = trace @ u_row + dc * drive + uff
     bad = np.flatnonzero(~((np.abs(ys) <= max_abs) & (np.abs(us) <= max_abs)))  # NaN too

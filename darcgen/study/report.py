@@ -261,16 +261,22 @@ def _target(name: str, value: float | None, target: float) -> list[Any]:
             f"not met: {_num(value - target)} um above ({value / target:.2f} x the target)"]
 
 
+def _sampled_nominal(results: dict[str, Any]) -> dict[str, Any]:
+    """The sampled-tuned first-order D-ARC on the 12th-order model at the sampled Monte Carlo's
+    Ts and build, no computation delay: the row the targets and the baseline are held to."""
+    mc = results["monte_carlo_sampled"]
+    return next(r for r in results["sampled_runs"]
+                if r["gains"] == "sampled-tuned" and r["plant"] == "full"
+                and math.isclose(r["ts_s"], mc["ts_s"]) and r["compute_delay_s"] == 0.0
+                and r["float"] == mc["float"])  # fmt: skip
+
+
 def _sampled_targets(results: dict[str, Any]) -> list[list[Any]]:
     """The issue's acceptance targets (the paper's Table 5, Set 1 and worst case) against the
     sampled first-order D-ARC at the case file's Ts with ZOH and no computation delay (float C
     when the study ran it) and its sampled Monte Carlo."""
     paper, mc = results["paper_results"], results["monte_carlo_sampled"]
-    ts = mc["ts_s"]
-    nominal = next(r for r in results["sampled_runs"]
-                   if r["gains"] == "sampled-tuned" and r["plant"] == "full"
-                   and math.isclose(r["ts_s"], ts) and r["compute_delay_s"] == 0.0
-                   and r["float"] == mc["float"])  # fmt: skip
+    nominal = _sampled_nominal(results)
     worst = mc["worst"]
     return [
         _target("e_M, 12th-order model", nominal["e_M_um"], paper["set1"]["e_M_um"]),
@@ -280,6 +286,44 @@ def _sampled_targets(results: dict[str, Any]) -> list[list[Any]]:
         _target(f"worst L2[e], Monte Carlo ({mc['unstable']} of {mc['samples']} unstable)",
                 worst["L2_e_um"], paper["worst"]["L2_e_um"]),
     ]  # fmt: skip
+
+
+def _against(name: str, darc: float | None, base: float | None) -> list[Any]:
+    """One row of the D-ARC-vs-baseline verdict: lower is better."""
+    if darc is None or base is None:
+        return [name, darc, base, "-", "no verdict: a run is not stable"]
+    ratio = f"{darc / base:.3g}" if base else "-"
+    verdict = ("D-ARC no worse" if darc <= base else f"D-ARC falls short by {_num(darc - base)}"
+               + (f" ({darc / base:.2f} x)" if base else ""))  # fmt: skip
+    return [name, darc, base, ratio, verdict]
+
+
+def _baseline_section(results: dict[str, Any]) -> dict[str, Any]:
+    """The classical baseline beside the sampled first-order D-ARC (same Ts, scenario and
+    Monte Carlo plants): its design, both runs, both Monte Carlo summaries, and the verdict of
+    issue 13 (no worse nominally, better in the Monte Carlo worst case)."""
+    base, mc = results["baseline"], results["monte_carlo_sampled"]
+    darc = _sampled_nominal(results)
+    darc_name = f"{mc['controller']}, sampled-tuned"
+    worst, base_worst = mc["worst"], base["monte_carlo"]["worst"]
+    keys = (*_MC_KEYS, "intersample_e_max")
+    return {
+        "base": base,
+        "header": ("controller", "Ts (us)", "e_M (um)", "L2[e] (um)", "L2[u] (V)",
+                   "max |e| between samples (um)"),
+        "rows": [[name, _num(r["ts_s"] * 1e6), *(r.get(key) for key in keys)]
+                 for name, r in ((darc_name, darc), (base["controller"], base))],
+        "mc_rows": _mc_rows({darc_name: mc, base["controller"]: base["monte_carlo"]}),
+        "verdict_header": ("measure", "sampled D-ARC", "baseline", "ratio", "verdict"),
+        "verdict": [
+            _against("e_M (um), 12th-order model", darc["e_M_um"], base.get("e_M_um")),
+            _against("L2[e] (um), 12th-order model", darc["L2_e_um"], base.get("L2_e_um")),
+            _against("worst e_M (um), Monte Carlo", worst["e_M_um"], base_worst["e_M_um"]),
+            _against("worst L2[e] (um), Monte Carlo", worst["L2_e_um"], base_worst["L2_e_um"]),
+            _against("unstable plants, Monte Carlo", mc["unstable"],
+                     base["monte_carlo"]["unstable"]),
+        ],
+    }  # fmt: skip
 
 
 def _run_header(extra: Sequence[str] = ()) -> tuple[str, ...]:
@@ -348,6 +392,7 @@ def markdown(results: dict[str, Any], procedure: str = "") -> str:
         target_header=("target (paper, Table 5)", "paper (um)", "sampled D-ARC (um)", "verdict"),
         sampled_targets=_sampled_targets(results),
         mc_sampled=results["monte_carlo_sampled"],
+        baseline=_baseline_section(results),
         mc_sampled_rows=_mc_rows({f"{results['monte_carlo_sampled']['controller']}, sampled-tuned":
                                   results["monte_carlo_sampled"]}),
         variants=_run_rows(results["variants"]),

@@ -89,7 +89,8 @@ from ..analysis.families import box_member, perturb_full, theta_box
 from ..analysis.metrics import TIME_UNIT_S, Metrics, Scenario, tracking_metrics
 from ..analysis.montecarlo import Progress, run_jobs, summarize
 from ..build.compiler import find_compiler
-from ..cases import load
+from ..cases import CASES_DIR, load
+from ..cases.baseline import ClassicalLoop, family_of, stored_design
 from ..certificates import certify
 from ..discretization import DEFAULT_METHOD
 from ..emit.output import check_writable, write_tree
@@ -625,6 +626,8 @@ def run(
     }
     results["monte_carlo_sampled"] = _sampled_monte_carlo(study, samples, workers, seed,
                                                           progress)  # fmt: skip
+    results["baseline"] = classical_baseline(study, samples, seed, workers=workers,
+                                             progress=progress)  # fmt: skip
     family, index = headline["worst_at"]["L2_u_V"]
     results["input_floor_V"] = _floors(study, study.plant(family, index, seed))
     files: dict[str, str | bytes] = {}
@@ -776,6 +779,91 @@ def _trace(case: Case, study: Study) -> report.Trace:
         theta_ratio=res.theta_hat / study.design.theta[:, None],
         t_on_s=study.scenario.runout.t_on * TIME_UNIT_S,
     )
+
+
+# -- the classical baseline ---------------------------------------------------------------------
+
+#: The classical design ``darcgen baseline`` tuned for the sampled VCM: read, never tuned here.
+BASELINE_CASE = CASES_DIR / "vcm_baseline.toml"
+_BASELINE: dict[str, Any] = {}
+
+
+def _load_baseline(case: str, box: float, profile_order: int) -> None:
+    """A worker's loop of the stored classical design and the study's plants."""
+    model = load(case).build()
+    _BASELINE.update(loop=ClassicalLoop.of(model, family_of(model), stored_design(model)),
+                     study=_worker_study((), box, profile_order))  # fmt: skip
+
+
+def _baseline_task(job: tuple[str, tuple[int, ...], int]) -> list[dict[str, Any]]:
+    """The classical design on members ``indices`` of one study family (a worker's job)."""
+    family, indices, seed = job
+    loop, study = _BASELINE["loop"], _BASELINE["study"]
+    rows = []
+    for index in indices:
+        res = loop.run(study.plant(family, index, seed))
+        row: dict[str, Any] = {"family": family, "index": index, "stable": res.stable}
+        if res.stable:
+            metrics = tracking_metrics(res.time, res.e, res.u, study.scenario)
+            row.update({key: getattr(metrics, key) for key in _RECORD_METRICS})
+        rows.append(row)
+    return rows
+
+
+def classical_baseline(study: Study, samples: int, seed: int, *, workers: int | None = None,
+                       progress: bool = True,
+                       case: str | os.PathLike[str] = BASELINE_CASE) -> dict[str, Any]:  # fmt: skip
+    """results.json's ``baseline``: the stored classical design (PID-lead + notches + low-pass,
+    Tustin, with the design model's inverse as feedforward) on the study's scenario at its Ts,
+    on the 12th-order model (with the intersample maximum) and over the Monte Carlo's plants
+    (both families, ``samples`` each: the sampled D-ARC's), in ``workers`` processes."""
+    from threadpoolctl import threadpool_limits
+
+    model = load(case).build()
+    sim = model.simulation()
+    if not (math.isclose(sim.ts, study.ts) and math.isclose(sim.horizon, study.scenario.horizon)):
+        raise CaseError(f"{model.case.file}: [simulation]: the baseline must run at the study's "
+                        f"Ts = {study.ts} ms and horizon {study.scenario.horizon} ms")  # fmt: skip
+    family, x = family_of(model), stored_design(model)
+    loop = ClassicalLoop.of(model, family, x)
+    sc = study.scenario
+    with threadpool_limits(limits=1):  # small matrices: BLAS threads only cost here
+        res = loop.run(study.full)
+        entry: dict[str, Any] = {
+            "controller": "classical PID-lead + notches + low-pass"
+                          + (" + reference feedforward" if model.case.baseline.feedforward
+                             else ""),
+            "case": os.path.basename(model.case.file),
+            "feedforward": model.case.baseline.feedforward,
+            "gains": dict(zip(("w_c_rad_per_ms", "a", "b", "c"), model.case.baseline.design,
+                              strict=True)),
+            "parameters_rad_per_ms": family.describe(x, model.truth),
+            "plant": "full", "ts_s": study.ts * TIME_UNIT_S, "stable": bool(res.stable),
+            "verdict": res.verdict,
+            "spectral_radius": loop.spectral_radius(study.full),
+            "feedforward_L2_V": (None if loop.feedforward is None
+                                 else float(np.sqrt(np.mean(loop.feedforward**2)))),
+        }  # fmt: skip
+        if res.stable:
+            values = tracking_metrics(res.time, res.e, res.u, sc).as_dict()
+            e = intersample_error(study.full, res.u, study.ts, INTERSAMPLE_POINTS,
+                                  reference=sc.reference(1), output_disturbance=sc.runout,
+                                  delay=model.delay)[1]  # fmt: skip
+            entry |= {key: values[key] for key in (*_RECORD_METRICS, "u_max_V",
+                                                   "settling_time_s")}  # fmt: skip
+            entry["intersample_e_max"] = float(np.max(np.abs(e)))
+        workers = (os.cpu_count() or 1) if workers is None else int(workers)
+        chunk = max(1, math.ceil(samples / (4 * workers)))
+        jobs = [(f, tuple(range(i, min(i + chunk, samples))), seed)
+                for f in _FAMILIES for i in range(0, samples, chunk)]  # fmt: skip
+        rows = [row for part in run_jobs(
+            _baseline_task, jobs, workers=workers, initializer=_load_baseline,
+            initargs=(str(case), study.box, sc.profile_order),
+            progress=Progress(2 * samples, "baseline monte carlo", None if progress else False),
+            weight=lambda job: len(job[1])) for row in part]  # fmt: skip
+    entry["monte_carlo"] = {**_summary(rows), "seed": seed, "by_family": {
+        f: _summary([r for r in rows if r["family"] == f]) for f in _FAMILIES}}  # fmt: skip
+    return entry
 
 
 def procedure_text() -> str:
