@@ -67,6 +67,14 @@ def run(args: argparse.Namespace) -> int:
         print(f"Monte Carlo {mc['controller']} {name:<7} ({mc['samples']} plants, "
               f"{mc['unstable']} unstable): e_M {m['e_M_um']:.3f} um, L2[e] {m['L2_e_um']:.3f} "
               f"um, L2[u] {m['L2_u_V']:.2f} V")  # fmt: skip
+    base = results["baseline"]
+    worst, bmc = base["monte_carlo"]["worst"], base["monte_carlo"]
+    print(f"classical baseline, sampled at {base['ts_s'] * 1e6:g} us, full: "
+          + (f"e_M {base['e_M_um']:.3f} um, L2[e] {base['L2_e_um']:.3f} um, L2[u] "
+             f"{base['L2_u_V']:.2f} V" if base["stable"] else base["verdict"])
+          + f"; Monte Carlo worst ({bmc['samples']} plants, {bmc['unstable']} unstable)"
+          + (f": e_M {worst['e_M_um']:.3f} um, L2[e] {worst['L2_e_um']:.3f} um"
+             if bmc["unstable"] < bmc["samples"] else ""))  # fmt: skip
     print(f"wrote {Path(args.out) / 'results.json'} in {results['elapsed_s']:.1f} s")
     return 0
 
