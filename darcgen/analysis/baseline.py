@@ -151,12 +151,14 @@ class Feedforward:
                 f"open left half-plane; got a zero at {complex(zeros[np.argmax(zeros.real)]):.6g} "
                 "(use a minimum-phase [design_model], or [baseline].feedforward = false)")
         quotient, remainder = np.polydiv(den, num)
+        q = np.asarray(quotient[::-1], dtype=np.float64)
         if num.size == 1:
             empty = (np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.zeros((1, 1)))
-            return cls(quotient[::-1].copy(), empty)
+            return cls(q, empty)
         filt = control.ss(control.tf(remainder, num))
-        return cls(quotient[::-1].copy(), tuple(np.atleast_2d(np.asarray(m, dtype=float))
-                                               for m in (filt.A, filt.B, filt.C, filt.D)))  # type: ignore[arg-type]
+        fa, fb, fc, fd = (np.atleast_2d(np.asarray(m, dtype=np.float64))
+                          for m in (filt.A, filt.B, filt.C, filt.D))  # fmt: skip
+        return cls(q, (fa, fb, fc, fd))
 
     @property
     def order(self) -> int:
@@ -175,8 +177,8 @@ class Feedforward:
 
         ad, bd, cd, dd = discrete(control.ss(a, b, c, d), ts)
         x = np.zeros(a.shape[0])
-        bd, cd, dd = bd[:, 0], cd[0], float(dd.reshape(()))
+        through = float(dd.reshape(()))
         for j, r in enumerate(yr[0]):
-            out[j] += cd @ x + dd * r
-            x = ad @ x + bd * r
+            out[j] += cd[0] @ x + through * r
+            x = ad @ x + bd[:, 0] * r
         return out

@@ -819,7 +819,7 @@ def classical_baseline(study: Study, samples: int, seed: int, *, workers: int | 
     (both families, ``samples`` each: the sampled D-ARC's), in ``workers`` processes."""
     from threadpoolctl import threadpool_limits
 
-    model = load(case).build()
+    model = load(os.fspath(case)).build()
     sim = model.simulation()
     if not (math.isclose(sim.ts, study.ts) and math.isclose(sim.horizon, study.scenario.horizon)):
         raise CaseError(f"{model.case.file}: [simulation]: the baseline must run at the study's "
