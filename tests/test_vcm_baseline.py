@@ -50,7 +50,9 @@ def test_its_monte_carlo_is_the_study_plants_and_agrees_with_the_spectral_radius
     model = load(vcm.BASELINE_CASE).build()
     loop = ClassicalLoop.of(model, family_of(model), stored_design(model))
     plants = [study.plant(f, i, vcm.DEFAULT_SEED) for f in ("reduced", "full") for i in range(3)]
-    assert mc["unstable"] == sum(loop.spectral_radius(p) >= 1.0 for p in plants)
+    radii = [loop.spectral_radius(p) for p in plants]
+    assert mc["unstable"] == sum(r >= 1.0 for r in radii)
+    assert mc["largest_spectral_radius"] == pytest.approx(max(radii), rel=1e-12)
     e_m = [vcm.tracking_metrics(r.time, r.e, r.u, study.scenario).e_M_um
            for r in map(loop.run, plants) if r.stable]  # fmt: skip
     assert mc["worst"]["e_M_um"] == pytest.approx(max(e_m), rel=1e-12)
@@ -103,5 +105,25 @@ def test_the_report_holds_the_verdict_against_the_sampled_darc(entry) -> None:
     assert verdict["worst e_M (um), Monte Carlo"][4].startswith("D-ARC falls short by")
     assert "(2.00 x)" in verdict["worst e_M (um), Monte Carlo"][4]
     assert verdict["unstable plants, Monte Carlo"][3:] == ["-", "D-ARC no worse"]  # 0 and 0
+    # a baseline that loses plants has an unbounded worst case: the D-ARC that keeps them wins
+    lost = {**entry, "monte_carlo": {**entry["monte_carlo"], "unstable": 2}}
+    section = report._baseline_section({"baseline": lost, "monte_carlo_sampled": mc,
+                                        "sampled_runs": [nominal]})  # fmt: skip
+    verdict = {row[0]: row for row in section["verdict"]}
+    assert verdict["worst e_M (um), Monte Carlo"][4].startswith(
+        "D-ARC better: the baseline is unstable on 2 plants, the D-ARC on 0")
+    assert verdict["unstable plants, Monte Carlo"][4] == "D-ARC no worse"
     assert [row[0] for row in section["rows"]] == ["D-ARC k=1, sampled-tuned", entry["controller"]]
     assert np.isclose(section["rows"][1][2], entry["e_M_um"])
+
+
+def test_a_slowly_growing_loop_counts_as_unstable(study) -> None:
+    """Full-family plant 81 (seed 5) has a spectral radius of about 1.0003 with the stored
+    design: the 20 ms run completes, but the row is judged by the exact radius."""
+    vcm._load_baseline(str(vcm.BASELINE_CASE), study.box, study.scenario.profile_order)
+    (row,) = vcm._baseline_task(("full", (81,), vcm.DEFAULT_SEED))
+    loop = vcm._BASELINE["loop"]
+    radius = loop.spectral_radius(study.plant("full", 81, vcm.DEFAULT_SEED))
+    assert row["spectral_radius"] == pytest.approx(radius, rel=1e-12)
+    assert row["stable"] is (radius < 1.0)
+    assert "e_M_um" not in row or row["stable"]

@@ -288,8 +288,15 @@ def _sampled_targets(results: dict[str, Any]) -> list[list[Any]]:
     ]  # fmt: skip
 
 
-def _against(name: str, darc: float | None, base: float | None) -> list[Any]:
-    """One row of the D-ARC-vs-baseline verdict: lower is better."""
+def _against(name: str, darc: float | None, base: float | None,
+             lost: tuple[int, int] = (0, 0)) -> list[Any]:  # fmt: skip
+    """One row of the D-ARC-vs-baseline verdict: lower is better. ``lost``: the plants each
+    loses in a Monte Carlo, whose worst case is then unbounded (the maxima cover the stable
+    runs only)."""
+    if lost[0] < lost[1]:
+        return [name, darc, base, "-", f"D-ARC better: the baseline is unstable on {lost[1]} "
+                                       f"plants, the D-ARC on {lost[0]} (the maxima are over "
+                                       "the stable runs)"]  # fmt: skip
     if darc is None or base is None:
         return [name, darc, base, "-", "no verdict: a run is not stable"]
     ratio = f"{darc / base:.3g}" if base else "-"
@@ -306,6 +313,7 @@ def _baseline_section(results: dict[str, Any]) -> dict[str, Any]:
     darc = _sampled_nominal(results)
     darc_name = f"{mc['controller']}, sampled-tuned"
     worst, base_worst = mc["worst"], base["monte_carlo"]["worst"]
+    lost = (mc["unstable"], base["monte_carlo"]["unstable"])
     keys = (*_MC_KEYS, "intersample_e_max")
     return {
         "base": base,
@@ -318,8 +326,10 @@ def _baseline_section(results: dict[str, Any]) -> dict[str, Any]:
         "verdict": [
             _against("e_M (um), 12th-order model", darc["e_M_um"], base.get("e_M_um")),
             _against("L2[e] (um), 12th-order model", darc["L2_e_um"], base.get("L2_e_um")),
-            _against("worst e_M (um), Monte Carlo", worst["e_M_um"], base_worst["e_M_um"]),
-            _against("worst L2[e] (um), Monte Carlo", worst["L2_e_um"], base_worst["L2_e_um"]),
+            _against("worst e_M (um), Monte Carlo", worst["e_M_um"], base_worst["e_M_um"],
+                     lost),
+            _against("worst L2[e] (um), Monte Carlo", worst["L2_e_um"], base_worst["L2_e_um"],
+                     lost),
             _against("unstable plants, Monte Carlo", mc["unstable"],
                      base["monte_carlo"]["unstable"]),
         ],

@@ -801,9 +801,16 @@ def _baseline_task(job: tuple[str, tuple[int, ...], int]) -> list[dict[str, Any]
     loop, study = _BASELINE["loop"], _BASELINE["study"]
     rows = []
     for index in indices:
-        res = loop.run(study.plant(family, index, seed))
-        row: dict[str, Any] = {"family": family, "index": index, "stable": res.stable}
-        if res.stable:
+        plant = study.plant(family, index, seed)
+        res, poles = loop.run(plant), loop.poles(plant)
+        worst = poles[np.argmax(np.abs(poles))]
+        # the loop is linear: its spectral radius decides stability exactly, also where the
+        # growth is too slow for the run's envelope to show within the horizon
+        row: dict[str, Any] = {"family": family, "index": index,
+                               "stable": bool(res.stable and abs(worst) < 1.0),
+                               "spectral_radius": float(abs(worst)),
+                               "frequency_rad_per_ms": float(abs(np.angle(worst))) / study.ts}
+        if row["stable"]:
             metrics = tracking_metrics(res.time, res.e, res.u, study.scenario)
             row.update({key: getattr(metrics, key) for key in _RECORD_METRICS})
         rows.append(row)
@@ -861,8 +868,13 @@ def classical_baseline(study: Study, samples: int, seed: int, *, workers: int | 
             initargs=(str(case), study.box, sc.profile_order),
             progress=Progress(2 * samples, "baseline monte carlo", None if progress else False),
             weight=lambda job: len(job[1])) for row in part]  # fmt: skip
+    lost = [r["frequency_rad_per_ms"] for r in rows if not r["stable"]]
     entry["monte_carlo"] = {**_summary(rows), "seed": seed, "by_family": {
-        f: _summary([r for r in rows if r["family"] == f]) for f in _FAMILIES}}  # fmt: skip
+        f: _summary([r for r in rows if r["family"] == f]) for f in _FAMILIES},
+        "largest_spectral_radius": max(r["spectral_radius"] for r in rows),
+        "unstable_poles_rad_per_ms": [min(lost), max(lost)] if lost else None}  # fmt: skip
+    w_c = model.case.baseline.design[0]
+    entry["unnotched_modes_rad_per_ms"] = [w for w, _ in family.modes if w <= 2.0 * w_c]
     return entry
 
 
