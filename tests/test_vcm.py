@@ -205,7 +205,11 @@ def test_results_json_schema_and_report(tmp_path, capsys):
         single, double = tuned[True], tuned[False]
         for key in ("e_M_um", "L2_e_um", "L2_u_V"):
             assert single[key] == pytest.approx(double[key], rel=0.01), key
+    base = results["baseline"]  # the classical row, on the same plants as the sampled D-ARC
+    assert base["stable"] and base["feedforward"] and base["monte_carlo"]["samples"] == 4
+    assert base["monte_carlo"]["samples"] == results["monte_carlo_sampled"]["samples"]
     report = (tmp_path / "report.md").read_text()
+    assert "## The classical baseline (sampled, same scenario and plants)" in report
     for figure in results["figures"].values():
         assert (tmp_path / figure).stat().st_size > 0 and f"({figure})" in report
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temp files left
