@@ -83,12 +83,12 @@ class ClassicalLoop:
                                output_disturbance=model.output_disturbance(), delay=model.delay,
                                feedforward=self.feedforward)  # fmt: skip
 
-    def poles(self, plant: control.StateSpace | None = None) -> Array:
+    def poles(self, plant: control.StateSpace | None = None) -> NDArray[np.complex128]:
         """The eigenvalues of the loop's state map on ``plant`` (default the truth)."""
         model, sim = self.model, self.model.simulation()
-        return np.linalg.eigvals(closed_loop_matrix(model.truth if plant is None else plant,
-                                                    self.controller, sim.ts or sim.dt,
-                                                    model.delay))  # fmt: skip
+        matrix = closed_loop_matrix(model.truth if plant is None else plant, self.controller,
+                                    sim.ts or sim.dt, model.delay)
+        return np.asarray(np.linalg.eigvals(matrix), dtype=np.complex128)
 
     def spectral_radius(self, plant: control.StateSpace | None = None) -> float:
         """Of the loop on ``plant`` (default the truth): < 1 is stable, exactly."""
