@@ -189,8 +189,8 @@ HDD = EXAMPLES / "hdd_servo.toml"
 
 
 def _hdd(*edits: tuple[str, str]):
-    """hdd_servo.toml edited, on a 4.5 ms horizon: these tests compare runs, and over the file's
-    40 ms its loop (not yet stable: see the file) diverges."""
+    """hdd_servo.toml edited, on a 4.5 ms horizon: these tests compare runs, which the seek
+    and its settling decide."""
     text = HDD.read_text().replace("horizon = 40.0", "horizon = 4.5")
     for old, new in edits:
         assert old in text, old
@@ -216,3 +216,10 @@ def test_compute_delay_adds_to_the_plant_delay():
 def test_negative_compute_delay_is_refused():
     with pytest.raises(CaseError, match=r"\[simulation\]\.compute_delay: must be >= 0"):
         _hdd(("[simulation]\n", "[simulation]\ncompute_delay = -1e-3\n"))
+
+
+def test_sampled_set_holds_the_computation_delay_row(rows):
+    """The sampled set is tuned for the sampled loop (method.md §22.2): its 25 us + 5 us
+    computation-delay rows, double and float, stay stable (the previous set diverged there)."""
+    delayed = [r for r in rows if r["compute_delay_s"] > 0]
+    assert delayed and all(r["stable"] for r in delayed)
