@@ -3,32 +3,35 @@
 The same truth, reference, output disturbance and sampling period as the case's D-ARC runs, the
 same ``[tune]`` objective over the same tuning family, the same optimizer and executor, and the
 same validation plants; only the controller differs (:class:`~darcgen.analysis.baseline.PidLead`,
-Tustin at Ts, stepped by :func:`~darcgen.simulation.linear.simulate_linear`). Its screen is exact:
-the loop is linear, so a candidate is simulated only when the spectral radius of its nominal
-closed loop is below 1.
+Tustin at Ts, stepped by :func:`~darcgen.simulation.linear.simulate_linear`), with the design
+model's inverse as reference feedforward unless ``[baseline].feedforward = false``. Its screen is
+exact: the loop is linear, so a candidate is simulated only when the spectral radius of its
+nominal closed loop is below 1.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ..analysis.baseline import PidLead, discrete
+from ..analysis.baseline import Feedforward, PidLead, discrete
 from ..analysis.executor import Executor
 from ..analysis.tune import REJECTED, SearchResult, search, worst_case
 from ..simulation import SimulationResult
 from ..simulation.linear import closed_loop_matrix, simulate_linear
-from .model import Case, Model
-from .tune import load_for_tuning, measures, tuning_family
+from .model import BaselineSpec, Case, Model
+from .tune import load_for_tuning, measures, tuned_case_text, tuning_family
 
 if TYPE_CHECKING:
     import control
 
-__all__ = ["Classical", "baseline", "classical_run", "family_of", "validate_classical"]
+__all__ = ["Classical", "ClassicalLoop", "baseline", "baseline_case_text", "classical_run",
+           "family_of",
+           "feedforward_samples", "stored_design", "validate_classical", "with_feedforward"]
 
 Array = NDArray[np.float64]
 
@@ -39,17 +42,63 @@ def family_of(model: Model) -> PidLead:
     return PidLead.of(model.truth, sim.ts or sim.dt)
 
 
-def classical_run(model: Model, family: PidLead, v: Array,
-                  plant: control.StateSpace | None = None) -> SimulationResult:  # fmt: skip
-    """The case's sampled run of the classical design ``v`` on ``plant`` (default the truth),
-    the gain set on the nominal truth."""
+def with_feedforward(case: Case, on: bool) -> Case:
+    """``case`` with ``[baseline].feedforward`` set to ``on`` (the CLI's --no-feedforward)."""
+    return replace(case, baseline=replace(case.baseline, feedforward=on))
+
+
+def feedforward_samples(model: Model) -> Array | None:
+    """u_ff = A(s)/B(s) y_r of the case's design model at the sample instants of its runs
+    (:class:`~darcgen.analysis.baseline.Feedforward`); None with ``[baseline].feedforward =
+    false``. The case's checks already give y_r^(rho) bounded and B(s) Hurwitz."""
+    if not model.case.baseline.feedforward:
+        return None
     sim = model.simulation()
     ts = sim.ts or sim.dt
-    ctl = discrete(family.transfer_function(v, model.truth), ts)
-    return simulate_linear(model.truth if plant is None else plant, ctl, sim.horizon, ts,
-                           reference=model.reference().signal(1),
-                           output_disturbance=model.output_disturbance(),
-                           delay=model.delay)  # fmt: skip
+    inverse = Feedforward.of(model.design)
+    grid = np.arange(int(round(sim.horizon / ts)) + 1) * ts
+    return inverse.sampled(model.reference().signal(inverse.order + 1)(grid), ts)
+
+
+@dataclass(frozen=True)
+class ClassicalLoop:
+    """The case's sampled loop of one classical design, made once for many plants: the
+    controller (Tustin at Ts, the gain set on the nominal truth) and the case's feedforward."""
+
+    model: Model
+    controller: tuple[Array, Array, Array, Array]
+    feedforward: Array | None
+
+    @classmethod
+    def of(cls, model: Model, family: PidLead, v: Array) -> ClassicalLoop:
+        sim = model.simulation()
+        ctl = discrete(family.transfer_function(v, model.truth), sim.ts or sim.dt)
+        return cls(model, ctl, feedforward_samples(model))
+
+    def run(self, plant: control.StateSpace | None = None) -> SimulationResult:
+        """The case's run on ``plant`` (default the truth): its reference, disturbance, delay."""
+        model, sim = self.model, self.model.simulation()
+        return simulate_linear(model.truth if plant is None else plant, self.controller,
+                               sim.horizon, sim.ts or sim.dt, reference=model.reference().signal(1),
+                               output_disturbance=model.output_disturbance(), delay=model.delay,
+                               feedforward=self.feedforward)  # fmt: skip
+
+    def poles(self, plant: control.StateSpace | None = None) -> NDArray[np.complex128]:
+        """The eigenvalues of the loop's state map on ``plant`` (default the truth)."""
+        model, sim = self.model, self.model.simulation()
+        matrix = closed_loop_matrix(model.truth if plant is None else plant, self.controller,
+                                    sim.ts or sim.dt, model.delay)
+        return np.asarray(np.linalg.eigvals(matrix), dtype=np.complex128)
+
+    def spectral_radius(self, plant: control.StateSpace | None = None) -> float:
+        """Of the loop on ``plant`` (default the truth): < 1 is stable, exactly."""
+        return float(np.max(np.abs(self.poles(plant))))
+
+
+def classical_run(model: Model, family: PidLead, v: Array,
+                  plant: control.StateSpace | None = None) -> SimulationResult:  # fmt: skip
+    """One run of the classical design ``v`` on ``plant`` (default the truth)."""
+    return ClassicalLoop.of(model, family, v).run(plant)
 
 
 _WORKER: dict[str, Any] = {}
@@ -63,17 +112,14 @@ def _load_worker(case: Case) -> None:
 def _score(v: tuple[float, ...]) -> float:
     """The worst weighted objective of the classical design ``v`` over the tuning family."""
     model: Model = _WORKER["model"]
-    family, plants = _WORKER["family"], _WORKER["plants"]
-    x = np.asarray(v)
-    sim = model.simulation()
-    ctl = discrete(family.transfer_function(x, model.truth), sim.ts or sim.dt)
-    radius = float(np.max(np.abs(np.linalg.eigvals(closed_loop_matrix(
-        model.truth, ctl, sim.ts or sim.dt, model.delay)))))
+    loop = ClassicalLoop.of(model, _WORKER["family"], np.asarray(v))
+    radius = loop.spectral_radius()
     if not radius < 1.0:
         return REJECTED + min(radius - 1.0, 1e6)
     assert model.case.tune is not None
-    return worst_case((measures(model, classical_run(model, family, x, plant))
-                       for plant in plants), dict(model.case.tune.weights), len(plants))
+    plants = _WORKER["plants"]
+    return worst_case((measures(model, loop.run(plant)) for plant in plants),
+                      dict(model.case.tune.weights), len(plants))
 
 
 @dataclass(frozen=True)
@@ -86,7 +132,24 @@ class Classical:
     result: SearchResult
 
 
-def baseline(case_path: str | Path, state: Path, *, budget: int | None = None, seed: int = 0,
+def stored_design(model: Model) -> Array:
+    """The coordinates (log10 of w_c, a, b, c) of the case's ``[baseline]`` design."""
+    if not model.case.baseline.design:
+        raise model.case.error("[baseline]", "has no classical design (w_c, a, b, c): darcgen "
+                                             "baseline writes a case file with one")
+    return np.log10(np.asarray(model.case.baseline.design))
+
+
+def baseline_case_text(case_path: str | Path, out: Path, name: str, found: Classical) -> str:
+    """A case file in ``out`` that extends the case with the tuned design as ``[baseline]``
+    (what the VCM study reads, so it does not tune)."""
+    design = dict(zip(BaselineSpec.KEYS, (10.0 ** float(c) for c in found.x), strict=True))
+    return tuned_case_text(case_path, out, name,
+                           {"feedforward": found.model.case.baseline.feedforward, **design},
+                           "baseline")  # fmt: skip
+
+
+def baseline(case_path: str | Path | Case, state: Path, *, budget: int | None = None, seed: int = 0,
              resume: bool = False, jobs: int = 1, scheduler: str | None = None,
              progress: bool = True) -> Classical:  # fmt: skip
     """Tune the classical design on the case's ``[tune]`` objective (parameters as
@@ -114,7 +177,7 @@ def _validation_sample(index: int) -> dict[str, Any]:
     return {"index": index, "stable": bool(res.stable), **measures(model, res)}
 
 
-def validate_classical(case_path: str | Path, x: Array, samples: int, jobs: int = 1,
+def validate_classical(case_path: str | Path | Case, x: Array, samples: int, jobs: int = 1,
                        scheduler: str | None = None
                        ) -> tuple[dict[str, Any], list[dict[str, Any]]]:  # fmt: skip
     """The classical design's nominal run and its runs on the validation family (the Monte
