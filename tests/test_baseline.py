@@ -19,6 +19,7 @@ from darcgen.analysis.references import RestToRest
 from darcgen.cases import load
 from darcgen.cases.baseline import (
     classical_run,
+    comparison,
     family_of,
     feedforward_samples,
     stored_design,
@@ -108,7 +109,17 @@ def test_baseline_reports_both_designs_on_the_same_plants(tmp_path: Path) -> Non
     assert record["classical"]["crossover"] > 0
     darc = json.loads((out / "third_order_tune.json").read_text())["validation"]["table"][0]
     assert record["validation"]["table"][0] == darc  # the same D-ARC run, the same numbers
-    assert "| classical, nominal | True |" in (report / "third_order_baseline.md").read_text()
+    text = (report / "third_order_baseline.md").read_text()
+    assert "| classical, nominal | True |" in text
+    # the verdict per objective measure, from the table's own rows
+    table = record["validation"]["table"]
+    weights = record["objective"]["weights"]
+    assert [c["measure"] for c in record["comparison"]] == list(weights)
+    for c in record["comparison"]:
+        m = c["measure"]
+        assert c["darc"] == table[0][m] and c["classical_worst"] == table[5][m]
+        assert c["nominal"] == pytest.approx(table[0][m] / table[3][m] - 1.0, rel=1e-12)
+        assert f"| {m} [" in text.split("## D-ARC against the classical design")[1]
     # the case file it writes holds the design: run from it, it scores what the report says
     written = load_for_tuning(report / "third_order_baseline.toml")
     assert written.case.baseline.feedforward and record["classical"]["feedforward"]
@@ -249,3 +260,10 @@ def test_the_baseline_table_is_checked() -> None:
         parse(head + "\n[baseline]\nw_c = 1.0\na = 4.0\n")
     with pytest.raises(CaseError, match="has no classical design"):
         stored_design(load_for_tuning(EXAMPLES / "tune_motor.toml"))
+
+
+def test_the_comparison_is_d_arcs_excess_over_the_classical_design() -> None:
+    rows = comparison(["settling", "e_M"], {"settling": 3.0, "e_M": None}, {"settling": 4.0},
+                      {"settling": 2.0, "e_M": 1.0}, {"settling": 5.0})  # fmt: skip
+    assert rows[0]["nominal"] == pytest.approx(0.5) and rows[0]["worst"] == pytest.approx(-0.2)
+    assert rows[1]["nominal"] is None and rows[1]["worst"] is None  # a run without the value

@@ -11,6 +11,7 @@ nominal closed loop is below 1.
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -30,8 +31,8 @@ if TYPE_CHECKING:
     import control
 
 __all__ = ["Classical", "ClassicalLoop", "baseline", "baseline_case_text", "classical_run",
-           "family_of",
-           "feedforward_samples", "stored_design", "validate_classical", "with_feedforward"]
+           "comparison", "family_of", "feedforward_samples", "stored_design",
+           "validate_classical", "with_feedforward"]
 
 Array = NDArray[np.float64]
 
@@ -189,3 +190,22 @@ def validate_classical(case_path: str | Path | Case, x: Array, samples: int, job
     with Executor(jobs, _load_validation, args, scheduler) as executor:
         rows = executor.map(_validation_sample, list(range(samples)))
     return nominal, rows
+
+
+def comparison(measures: Sequence[str], darc: Mapping[str, Any], darc_worst: Mapping[str, Any],
+               classical: Mapping[str, Any],
+               classical_worst: Mapping[str, Any]) -> list[dict[str, Any]]:  # fmt: skip
+    """D-ARC against the classical design on each objective measure, nominal and Monte Carlo
+    worst: both values and D-ARC's excess over the classical one as a fraction (> 0: D-ARC is
+    that much larger, i.e. slower or less accurate; None where either run has no value), so the
+    report says by how much the one falls behind the other rather than leaving it to the table.
+    """
+
+    def excess(a: Any, b: Any) -> float | None:
+        return None if a is None or b is None or b == 0 else float(a) / float(b) - 1.0
+
+    return [{"measure": m, "darc": darc.get(m), "classical": classical.get(m),
+             "nominal": excess(darc.get(m), classical.get(m)),
+             "darc_worst": darc_worst.get(m), "classical_worst": classical_worst.get(m),
+             "worst": excess(darc_worst.get(m), classical_worst.get(m))}
+            for m in measures]  # fmt: skip

@@ -14,10 +14,11 @@ from ..cases.baseline import (
     baseline,
     baseline_case_text,
     classical_run,
+    comparison,
     validate_classical,
     with_feedforward,
 )
-from ..cases.tune import validate
+from ..cases.tune import tuning_report, validate
 from ..emit.output import write_tree
 from . import common
 from .tune import (
@@ -48,11 +49,15 @@ def run(options: argparse.Namespace) -> int:
     assert spec is not None
     nominal, rows = validate_classical(case, found.x, spec.validation, jobs,
                                        options.scheduler)  # fmt: skip
-    table = [row_of("classical, nominal", nominal), *summary_rows("classical", rows)]
+    classical = [row_of("classical, nominal", nominal), *summary_rows("classical", rows)]
+    table, versus = classical, []
     darc = None
     if case.gains:  # the case's own D-ARC design, on the same plants
         darc, darc_rows = validate(options.case, spec.validation, jobs, options.scheduler)
-        table = [row_of("D-ARC, nominal", darc), *summary_rows("D-ARC", darc_rows), *table]
+        ours = [row_of("D-ARC, nominal", darc), *summary_rows("D-ARC", darc_rows)]
+        table = [*ours, *classical]
+        versus = comparison(list(tuning_report(model)["weights"]), ours[0], ours[2],
+                            classical[0], classical[2])  # fmt: skip
     design = found.family.describe(found.x, model.truth) | {
         "feedforward": model.case.baseline.feedforward}
     title = "classical PID-lead + notches + low-pass" + (
@@ -60,7 +65,8 @@ def run(options: argparse.Namespace) -> int:
     report = report_files(model, "baseline", title,
                           options.case, found.result, options.seed, table, rows,
                           classical_run(model, found.family, found.x),
-                          extra={"classical": design})  # fmt: skip
+                          extra={"classical": design, "comparison": versus},
+                          comparison=versus)  # fmt: skip
     report[written] = baseline_case_text(options.case, out, f"{name}_baseline", found)
     report[state.name] = state.read_bytes()
     write_tree(report, out, files)
@@ -72,8 +78,15 @@ def run(options: argparse.Namespace) -> int:
     print(f"  classical, nominal: {format_row(model, nominal)}")
     if darc is not None:
         print(f"  D-ARC, nominal:     {format_row(model, darc)}")
+        for c in versus:
+            print(f"  D-ARC against classical, {c['measure']}: {_percent(c['nominal'])} nominal, "
+                  f"{_percent(c['worst'])} Monte Carlo worst")
     print(f"  wrote {out}: {name}_baseline.md, {name}_baseline.json, {written}")
     return 0 if nominal["stable"] else 1
+
+
+def _percent(excess: float | None) -> str:
+    return "-" if excess is None else f"{100.0 * excess:+.1f} %"
 
 
 def configure(parser: argparse.ArgumentParser) -> None:

@@ -108,9 +108,12 @@ def _number(v: Any) -> str:
 def report_files(model: Model, kind: str, title: str, case: str, result: SearchResult,
                  seed: int, table: Sequence[Mapping[str, Any]], rows: Sequence[Mapping[str, Any]],
                  response: SimulationResult, gains: str = "",
-                 extra: Mapping[str, Any] | None = None) -> dict[str, str | bytes]:  # fmt: skip
+                 extra: Mapping[str, Any] | None = None,
+                 comparison: Sequence[Mapping[str, Any]] = (),
+                 ) -> dict[str, str | bytes]:  # fmt: skip
     """The report (markdown, JSON, the objective trace and the nominal run ``response`` as
-    PNG)."""
+    PNG); ``comparison``: D-ARC against the classical design per objective measure
+    (:func:`darcgen.cases.baseline.comparison`)."""
     name, u = model.case.name.removesuffix("_tuned"), model.units
     objective = tuning_report(model)
     sim = model.case.simulation
@@ -124,6 +127,12 @@ def report_files(model: Model, kind: str, title: str, case: str, result: SearchR
         band=_number(objective["band"] or 0.01 * abs(model.case.reference.height)),
         samples=len(rows), evaluations=result.evaluations, rejected=result.rejected,
         seed=seed, best=result.best_value, columns=columns, table=cells, gains=gains,
+        comparison=[{**c, "unit": _unit(model, c["measure"]),
+                     **{k: _number(c[k]) for k in ("darc", "classical", "darc_worst",
+                                                   "classical_worst")},
+                     **{k: "-" if c[k] is None else f"{100.0 * c[k]:+.1f} %"
+                        for k in ("nominal", "worst")}} for c in comparison],
+        stable=[r["stable"] for r in table if str(r["plant"]).endswith("worst")],
         internal=f"{u.internal_time}/{u.internal_output}/{u.internal_input}",
     )  # fmt: skip
     record = {"case": case, "units": common.file_units(model), "objective": objective,
