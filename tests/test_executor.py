@@ -68,3 +68,15 @@ def test_tune_on_a_cluster_equals_the_local_search(cluster: str, tmp_path: Path)
         records.append(json.loads((out / "third_order_tune.json").read_text()))
     assert records[0]["search"] == records[1]["search"]
     assert records[0]["validation"] == records[1]["validation"]
+
+
+def _blas_threads(_: int) -> int:
+    from threadpoolctl import threadpool_info
+
+    return max((pool["num_threads"] for pool in threadpool_info()), default=1)
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_every_job_runs_with_one_blas_thread_here_or_in_a_worker(workers: int) -> None:
+    # small matrices: BLAS threads only cost, and on a loaded machine they cost a lot
+    assert run_jobs(_blas_threads, [0, 1, 2], workers=workers) == [1, 1, 1]

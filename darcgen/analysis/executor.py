@@ -4,8 +4,9 @@ process pool, or a Dask distributed cluster.
 Every job is a call of a top-level function on plain data, preceded once per process by an
 initializer (e.g. loading a case file: python-control models do not pickle), so the same jobs run
 unchanged in this process, in local workers or on a cluster's workers, and the results come back
-in the order of the jobs. Workers use one BLAS thread each: two workers on two cores would
-otherwise fight over four. Local workers never outlive their executor: any exception in this
+in the order of the jobs. Every job runs with one BLAS thread, in a worker or (one worker) here:
+the matrices are small, so threads only cost, and two workers on two cores would otherwise
+fight over four. Local workers never outlive their executor: any exception in this
 process (SIGINT or SIGTERM turned into one by the command line included) terminates and joins
 them, and they ignore SIGINT themselves, so a Ctrl-C reaches the parent alone, which stops them.
 Dask is imported only when a scheduler address is given.
@@ -193,8 +194,11 @@ class Executor:
         elif self._pool is not None:
             chunk = max(1, len(jobs) // (8 * self.workers))
             outcomes = self._pool.imap(functools.partial(_in_worker, task), jobs, chunksize=chunk)
-        else:
-            outcomes = map(task, jobs)
+        else:  # here, with one BLAS thread as each worker has
+            from threadpoolctl import threadpool_limits
+
+            with threadpool_limits(limits=1):
+                return _collect(map(task, jobs), jobs, progress, weight)
         return _collect(outcomes, jobs, progress, weight)
 
 
