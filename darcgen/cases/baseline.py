@@ -72,9 +72,12 @@ class ClassicalLoop:
 
     @classmethod
     def of(cls, model: Model, family: PidLead, v: Array) -> ClassicalLoop:
-        sim = model.simulation()
-        ctl = discrete(family.transfer_function(v, model.truth), sim.ts or sim.dt)
-        return cls(model, ctl, feedforward_samples(model))
+        return cls(model, _controller(model, family, v), feedforward_samples(model))
+
+    def redesigned(self, family: PidLead, v: Array) -> ClassicalLoop:
+        """The same case's loop with the design ``v``: the feedforward depends on the case
+        alone, so a search computes it once, not per candidate."""
+        return replace(self, controller=_controller(self.model, family, v))
 
     def run(self, plant: control.StateSpace | None = None) -> SimulationResult:
         """The case's run on ``plant`` (default the truth): its reference, disturbance, delay."""
@@ -96,6 +99,12 @@ class ClassicalLoop:
         return float(np.max(np.abs(self.poles(plant))))
 
 
+def _controller(model: Model, family: PidLead, v: Array) -> tuple[Array, Array, Array, Array]:
+    """The design ``v``'s controller, Tustin at the case's Ts (gain set on the nominal truth)."""
+    sim = model.simulation()
+    return discrete(family.transfer_function(v, model.truth), sim.ts or sim.dt)
+
+
 def classical_run(model: Model, family: PidLead, v: Array,
                   plant: control.StateSpace | None = None) -> SimulationResult:  # fmt: skip
     """One run of the classical design ``v`` on ``plant`` (default the truth)."""
@@ -107,13 +116,15 @@ _WORKER: dict[str, Any] = {}
 
 def _load_worker(case: Case) -> None:
     model = load_for_tuning(case)
-    _WORKER.update(model=model, family=family_of(model), plants=tuning_family(model))
+    family = family_of(model)
+    _WORKER.update(model=model, family=family, plants=tuning_family(model),
+                   loop=ClassicalLoop.of(model, family, family.lower))  # fmt: skip
 
 
 def _score(v: tuple[float, ...]) -> float:
     """The worst weighted objective of the classical design ``v`` over the tuning family."""
     model: Model = _WORKER["model"]
-    loop = ClassicalLoop.of(model, _WORKER["family"], np.asarray(v))
+    loop = _WORKER["loop"].redesigned(_WORKER["family"], np.asarray(v))
     radius = loop.spectral_radius()
     if not radius < 1.0:
         return REJECTED + min(radius - 1.0, 1e6)
@@ -168,13 +179,13 @@ def baseline(case_path: str | Path | Case, state: Path, *, budget: int | None = 
 
 def _load_validation(case: Case, x: tuple[float, ...]) -> None:
     model = load_for_tuning(case)
-    _WORKER.update(validation=model, validation_family=family_of(model), x=np.asarray(x))
+    _WORKER.update(validation=ClassicalLoop.of(model, family_of(model), np.asarray(x)))
 
 
 def _validation_sample(index: int) -> dict[str, Any]:
-    model: Model = _WORKER["validation"]
-    res = classical_run(model, _WORKER["validation_family"], _WORKER["x"],
-                        model.plant_sample(index))  # fmt: skip
+    loop: ClassicalLoop = _WORKER["validation"]
+    model = loop.model
+    res = loop.run(model.plant_sample(index))
     return {"index": index, "stable": bool(res.stable), **measures(model, res)}
 
 
