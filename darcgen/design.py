@@ -36,6 +36,14 @@ def _squared_norm(a: Sequence[sympy.Expr]) -> sympy.Expr:
     return sympy.Add(*(x * x for x in a))
 
 
+def _weighted_norm(weights: Sequence[sympy.Expr], a: Sequence[sympy.Expr]) -> sympy.Expr:
+    return sympy.Add(*(c * x * x for c, x in zip(weights, a, strict=True)))
+
+
+#: How sigma_i, the damping gain that multiplies z_i in alpha_i, relates to method.md's terms.
+_SIGMA = "c_i + d_i D_i^2 + h_i^2 / (4 r_i) (D_1 := 1), collected by phi_ij^2 (varpi_i)"
+
+
 @dataclass
 class Quantity:
     """A named result: one expression per entry (a symbol bound under ``<name>`` or
@@ -342,6 +350,7 @@ class _Builder:
         z: dict[int, sympy.Expr] = {}
         alpha: dict[int, sympy.Expr] = {}
         phi: dict[int, list[sympy.Expr]] = {}
+        dy: dict[int, sympy.Expr] = {}  # D_i (i >= 2)
         for i in range(1, big_n + 1):
             step = Step(i)
             self.steps.append(step)
@@ -354,11 +363,15 @@ class _Builder:
                 phi_i = list(self.omega_bar)
                 phi_i[ib] = -(mu_1 / b_hat)
                 phi_i = self._name(step, "phi", "phi_1", r"\phi_{1}", phi_i)
-                (c_i,) = self._name(step, "c", "c_1", "c_{1}", [
+                self._name(step, "c", "c_1", "c_{1}", [
                     f_i + g_i * _squared_norm([gm * ph for gm, ph in zip(gamma, phi_i)])])
-                (h2_i,) = self._name(step, "h2", "h2_1", "h_{1}^2", [
+                self._name(step, "h2", "h2_1", "h_{1}^2", [
                     2 * (_squared_norm([wj * ph for wj, ph in zip(w, phi_i)]) + delta * delta)])
-                alpha_i = -(mu_1 / b_hat) - (c_i + d_i + h2_i / (4 * r_i)) * z[1] / b_low
+                varpi = self._weights(step, i)
+                (sigma_i,) = self._name(step, "sigma", "sigma_1", r"\sigma_{1}", [
+                    f_i + d_i + delta * delta / (2 * r_i) + _weighted_norm(varpi, phi_i)],
+                    definition=_SIGMA)
+                alpha_i = -(mu_1 / b_hat) - sigma_i * z[1] / b_low
             else:
                 (z[i],) = self._name(step, "z", f"z_{i}", f"z_{{{i}}}",
                                      [self.nu[i - 1] - alpha[i - 1]])  # fmt: skip
@@ -378,25 +391,49 @@ class _Builder:
                 if i == 2:
                     phi_i[ib] = phi_i[ib] + z[1]
                 phi_i = self._name(step, "phi", f"phi_{i}", rf"\phi_{{{i}}}", phi_i)
-                (c_i,) = self._name(step, "c", f"c_{i}", f"c_{{{i}}}", [
+                self._name(step, "c", f"c_{i}", f"c_{{{i}}}", [
                     f_i + g_i * _squared_norm([gm * ph for gm, ph in zip(gamma, phi_i)])
                     + kappa_i * _squared_norm(grad_theta)])
-                (h2_i,) = self._name(step, "h2", f"h2_{i}", f"h_{{{i}}}^2", [
+                self._name(step, "h2", f"h2_{i}", f"h_{{{i}}}^2", [
                     2 * (_squared_norm([wj * ph for wj, ph in zip(w, phi_i)])
                          + D_i * D_i * (delta * delta))])
+                varpi = self._weights(step, i)
+                # phi_ij = -D_i omega_j but for phi_2's b_m entry, so D_i^2 factors out of the rest
+                own = [j for j in range(s.ntheta) if not (i == 2 and j == ib)]
+                (sigma_i,) = self._name(step, "sigma", f"sigma_{i}", rf"\sigma_{{{i}}}", [
+                    f_i + kappa_i * _squared_norm(grad_theta)
+                    + (d_i + delta * delta / (2 * r_i)
+                       + _weighted_norm([varpi[j] for j in own], [self.omega[j] for j in own]))
+                    * D_i * D_i
+                    + _weighted_norm([varpi[j] for j in range(s.ntheta) if j not in own],
+                                     [phi_i[j] for j in range(s.ntheta) if j not in own])],
+                    definition=_SIGMA)
                 back = -(b_hat * z[1]) if i == 2 else -z[i - 1]
-                alpha_i = (back + P["k_obs"][i - 1] * self.v_m[0] + beta_i
-                           - (c_i + d_i * D_i * D_i + h2_i / (4 * r_i)) * z[i])
+                alpha_i = (back + P["k_obs"][i - 1] * self.v_m[0] + beta_i - sigma_i * z[i])
             phi[i] = phi_i
+            dy[i] = D_i if i >= 2 else sympy.Integer(1)
             (alpha[i],) = self._name(step, "alpha", f"alpha_{i}", rf"\alpha_{{{i}}}", [alpha_i])
             if progress is not None:
                 progress(i, big_n)
 
         (u_k,) = self._name(None, "u_k", "u_k", f"u^{{({s.k})}}", [alpha[big_n] - self.v_m[big_n]])
-        tau = [sympy.Add(*(phi[i][j] * z[i] for i in range(1, big_n + 1)))
-               for j in range(s.ntheta)]
+        # phi_ij = -D_i omega_j for i >= 2 (but phi_2's b_m entry, which adds z_1): so
+        # tau_j = phi_1j z_1 - omega_j sum_{i >= 2} D_i z_i, the sum formed once
+        lumped = self.prog.bind(-sympy.Add(*(dy[i] * z[i] for i in range(2, big_n + 1))))
+        tau = [phi[1][j] * z[1] + self.omega[j] * lumped
+               + (z[1] * z[2] if j == ib and big_n >= 2 else 0) for j in range(s.ntheta)]
         tau = self._name(None, "tau", "tau", r"\tau", tau)
         self._outputs(u_k, tau, z, alpha)
+
+    def _weights(self, step: Step, i: int) -> list[sympy.Expr]:
+        """varpi_ij = g_i gamma_j^2 + w_j^2 / (2 r_i): c_i's and h_i^2's weights of phi_ij^2 in
+        sigma_i, one parameter-only number per entry (so phi_ij^2 is weighted once, and its
+        partials carry one factor instead of two)."""
+        P = self.params
+        g_i, r_i = P["g"][i - 1], P["r"][i - 1]
+        return self._name(step, "varpi", f"varpi_{i}", rf"\varpi_{{{i}}}", [
+            g_i * gm * gm + wj * wj / (2 * r_i) for gm, wj in zip(P["gamma"], P["w"])],
+            definition="weights of phi_i^2 in sigma_i: g_i gamma_j^2 + w_j^2 / (2 r_i)")
 
     def _outputs(self, u_k: sympy.Expr, tau: list[sympy.Expr], z: dict[int, sympy.Expr],
                  alpha: dict[int, sympy.Expr]) -> None:

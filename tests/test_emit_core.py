@@ -40,8 +40,12 @@ def test_emitted_op_count_is_the_designs(shape, fn):
     assert program.op_count > 0 or (fn == "init_chain" and shape.k == 0)  # k = 0: a copy
     # without the Piecewise choices (SymPy counts logic differently), SymPy's own count
     smooth = [e for e in exprs if not e.has(sympy.Piecewise)]
-    # (it counts 1/(4*r) as two: a product and a division; printed, it is 0.25/r)
-    sympy_count = sum(sympy.count_ops(e) for e in smooth)
+    # but for a number over one power, 1/(4*r), which it counts as a product and a division
+    # and which prints as one division, 0.25/r
+    over = sum(1 for e in smooth for node in sympy.preorder_traversal(e)
+               if node.is_Mul and len(node.args) == 2 and node.args[0].is_Number
+               and node.args[1].is_Pow and node.args[1].exp == -1)  # fmt: skip
+    sympy_count = sum(sympy.count_ops(e) for e in smooth) - over
     assert abs(sympy_count - count_ops(smooth)) <= 0.01 * program.op_count
 
 
@@ -51,7 +55,7 @@ def test_named_quantities_become_assignments_in_method_md_names():
     named = [a.symbol.name for a in program.assignments if a.kind == "named"]
     assert len(named) == len(set(named))
     for i in range(1, shape.nsteps + 1):
-        assert {f"z_{i}", f"alpha_{i}", f"c_{i}", f"h2_{i}"} <= set(named)
+        assert {f"z_{i}", f"alpha_{i}", f"sigma_{i}"} <= set(named)
         if i >= 2:
             assert {f"D_{i}", f"beta_{i}"} <= set(named)
     assert "mu_1" in named and "xi_2" in named

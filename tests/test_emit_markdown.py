@@ -43,8 +43,11 @@ def test_every_step_shows_its_quantities(md):
 
 def test_formulas_are_in_terms_of_named_quantities(md):
     alpha_2 = next(b for b in _blocks(md) if b.startswith(r"\alpha_{2} = "))
-    for used in (r"\beta_{2}", "z_{2}", "c_{2}", "D_{2}", "h_{2}^2"):
+    for used in (r"\beta_{2}", "z_{2}", r"\sigma_{2}"):
         assert used in alpha_2
+    sigma_2 = next(b for b in _blocks(md) if b.startswith(r"\sigma_{2} = "))
+    for used in ("D_{2}", r"\varpi_{2,0}", r"\omega_{0}"):
+        assert used in sigma_2
     assert max(len(b) for b in _blocks(md)) < 2000  # nothing is expanded
     law = next(b for b in _blocks(md) if b.startswith("u^{(3)} = "))
     assert law.startswith(r"u^{(3)} = \alpha_{4}")
@@ -98,7 +101,9 @@ def test_design_exposes_law_program_and_expressions():
     d = design(Shape(2, 1, 1))
     assert d.law == d.expression("u_k") and {s.name for s in d.law.free_symbols} == {"alpha_2"}
     alpha_2 = d.expression("alpha_2")
-    assert {"beta_2", "z_2", "c_2", "D_2", "h2_2"} <= {s.name for s in alpha_2.free_symbols}
+    assert {"beta_2", "z_2", "sigma_2"} <= {s.name for s in alpha_2.free_symbols}
+    sigma_2 = {s.name for s in d.expression("sigma_2").free_symbols}
+    assert {"D_2", "varpi_2_0", "dalpha_1_dtheta_0"} <= sigma_2
     order = [s.name for s, _ in d.assignments]
     assert order.index("z_1") < order.index("alpha_1") < order.index("D_2") < order.index("alpha_2")
     bound = dict(d.assignments)

@@ -18,8 +18,9 @@ import sympy
 from ..design import Design, Quantity
 
 #: Keys of a step's quantities in the order a step is read. The theta_hat gradient of
-#: alpha_{i-1} (dalpha_dtheta) is not listed: its entries appear in c_i as the partials they are.
-STEP_ORDER = ("z", "mu", "D", "beta", "phi", "c", "h2", "alpha")
+#: alpha_{i-1} (dalpha_dtheta) is not listed: its entries appear in c_i and sigma_i as the
+#: partials they are.
+STEP_ORDER = ("z", "mu", "D", "beta", "phi", "c", "h2", "varpi", "sigma", "alpha")
 
 #: LaTeX of the contract's input names (first full match wins).
 _INPUT_LATEX = [
