@@ -12,7 +12,7 @@ typedef char vcm_k0_discrete_is_flat[sizeof(vcm_k0_discrete) == VCM_K0_ND * size
 
 /* xdot: controller state derivative (theta_hat projected, last u-chain entry u^(k));
  * *u: the plant input now; z: z_1 .. z_N.
- * Straight-line program of 226 operations. */
+ * Straight-line program of 224 operations. */
 void vcm_k0_rhs(const vcm_k0_params *P, const double *x, double y, const double *yr,
                 const double *q, double *xdot, double *u, double *z)
 {
@@ -37,19 +37,19 @@ void vcm_k0_rhs(const vcm_k0_params *P, const double *x, double y, const double 
     const double mu_1 = xi_2 - yr[1] + x[1]*x[11] + x[5]*x[15] + omega_0*x[8] + omega_1*x[9] + omega_2*x[10] + omega_5*x[13] + omega_6*x[14];
     const double s11 = mu_1/x[12];
     const double phi_1_4 = -s11;
-    const double s12 = (x[1]*x[1]);
-    const double s13 = (omega_0*omega_0);
-    const double s14 = (omega_1*omega_1);
-    const double s15 = (omega_2*omega_2);
-    const double s16 = (phi_1_4*phi_1_4);
-    const double s17 = (omega_5*omega_5);
-    const double s18 = (omega_6*omega_6);
-    const double s19 = (x[5]*x[5]);
-    const double c_1 = P->f[0] + P->g[0]*(s12*(P->gamma[3]*P->gamma[3]) + s13*(P->gamma[0]*P->gamma[0]) + s14*(P->gamma[1]*P->gamma[1]) + s15*(P->gamma[2]*P->gamma[2]) + s16*(P->gamma[4]*P->gamma[4]) + s17*(P->gamma[5]*P->gamma[5]) + s18*(P->gamma[6]*P->gamma[6]) + s19*(P->gamma[7]*P->gamma[7]));
-    const double h2_1 = 2*(P->delta*P->delta) + 2*s12*(P->w[3]*P->w[3]) + 2*s13*(P->w[0]*P->w[0]) + 2*s14*(P->w[1]*P->w[1]) + 2*s15*(P->w[2]*P->w[2]) + 2*s16*(P->w[4]*P->w[4]) + 2*s17*(P->w[5]*P->w[5]) + 2*s18*(P->w[6]*P->w[6]) + 2*s19*(P->w[7]*P->w[7]);
-    const double alpha_1 = -s11 - z_1*(c_1 + P->d[0] + 0.25*h2_1/P->r[0])/b_low;
-    const double s20 = P->k_obs[3]*x[4];
-    const double u_k = alpha_1 + s20 + P->k_obs[1]*(-s9 - P->k_obs[0]*s7) + P->k_obs[2]*s7;
+    const double s12 = 0.5/P->r[0];
+    const double varpi_1_0 = P->g[0]*(P->gamma[0]*P->gamma[0]) + s12*(P->w[0]*P->w[0]);
+    const double varpi_1_1 = P->g[0]*(P->gamma[1]*P->gamma[1]) + s12*(P->w[1]*P->w[1]);
+    const double varpi_1_2 = P->g[0]*(P->gamma[2]*P->gamma[2]) + s12*(P->w[2]*P->w[2]);
+    const double varpi_1_3 = P->g[0]*(P->gamma[3]*P->gamma[3]) + s12*(P->w[3]*P->w[3]);
+    const double varpi_1_4 = P->g[0]*(P->gamma[4]*P->gamma[4]) + s12*(P->w[4]*P->w[4]);
+    const double varpi_1_5 = P->g[0]*(P->gamma[5]*P->gamma[5]) + s12*(P->w[5]*P->w[5]);
+    const double varpi_1_6 = P->g[0]*(P->gamma[6]*P->gamma[6]) + s12*(P->w[6]*P->w[6]);
+    const double varpi_1_7 = P->g[0]*(P->gamma[7]*P->gamma[7]) + s12*(P->w[7]*P->w[7]);
+    const double sigma_1 = P->d[0] + P->f[0] + s12*(P->delta*P->delta) + varpi_1_0*(omega_0*omega_0) + varpi_1_1*(omega_1*omega_1) + varpi_1_2*(omega_2*omega_2) + varpi_1_3*(x[1]*x[1]) + varpi_1_4*(phi_1_4*phi_1_4) + varpi_1_5*(omega_5*omega_5) + varpi_1_6*(omega_6*omega_6) + varpi_1_7*(x[5]*x[5]);
+    const double alpha_1 = -s11 - sigma_1*z_1/b_low;
+    const double s13 = P->k_obs[3]*x[4];
+    const double u_k = alpha_1 + s13 + P->k_obs[1]*(-s9 - P->k_obs[0]*s7) + P->k_obs[2]*s7;
     const double tau_0 = omega_0*z_1;
     const double tau_1 = omega_1*z_1;
     const double tau_2 = omega_2*z_1;
@@ -73,7 +73,7 @@ void vcm_k0_rhs(const vcm_k0_params *P, const double *x, double y, const double 
     xdot[4] = s7;
     xdot[5] = omega_6;
     xdot[6] = -s8;
-    xdot[7] = u_k - s20;
+    xdot[7] = u_k - s13;
     xdot[8] = ((x[8] >= P->theta_max[0] && t1 > 0) || (x[8] <= P->theta_min[0] && t1 < 0) ? 0 : t1);
     xdot[9] = ((x[9] >= P->theta_max[1] && t2 > 0) || (x[9] <= P->theta_min[1] && t2 < 0) ? 0 : t2);
     xdot[10] = ((x[10] >= P->theta_max[2] && t3 > 0) || (x[10] <= P->theta_min[2] && t3 < 0) ? 0 : t3);
@@ -87,7 +87,7 @@ void vcm_k0_rhs(const vcm_k0_params *P, const double *x, double y, const double 
 }
 
 /* u^(k), the highest input derivative, as the law gives it (no projection).
- * Straight-line program of 140 operations. */
+ * Straight-line program of 138 operations. */
 double vcm_k0_law(const vcm_k0_params *P, const double *x, double y, const double *yr,
                   const double *q)
 {
@@ -109,17 +109,17 @@ double vcm_k0_law(const vcm_k0_params *P, const double *x, double y, const doubl
     const double mu_1 = xi_2 - yr[1] + x[1]*x[11] + x[5]*x[15] + omega_0*x[8] + omega_1*x[9] + omega_2*x[10] + omega_5*x[13] + omega_6*x[14];
     const double s6 = mu_1/x[12];
     const double phi_1_4 = -s6;
-    const double s7 = (x[1]*x[1]);
-    const double s8 = (omega_0*omega_0);
-    const double s9 = (omega_1*omega_1);
-    const double s10 = (omega_2*omega_2);
-    const double s11 = (phi_1_4*phi_1_4);
-    const double s12 = (omega_5*omega_5);
-    const double s13 = (omega_6*omega_6);
-    const double s14 = (x[5]*x[5]);
-    const double c_1 = P->f[0] + P->g[0]*(s10*(P->gamma[2]*P->gamma[2]) + s11*(P->gamma[4]*P->gamma[4]) + s12*(P->gamma[5]*P->gamma[5]) + s13*(P->gamma[6]*P->gamma[6]) + s14*(P->gamma[7]*P->gamma[7]) + s7*(P->gamma[3]*P->gamma[3]) + s8*(P->gamma[0]*P->gamma[0]) + s9*(P->gamma[1]*P->gamma[1]));
-    const double h2_1 = 2*(P->delta*P->delta) + 2*s10*(P->w[2]*P->w[2]) + 2*s11*(P->w[4]*P->w[4]) + 2*s12*(P->w[5]*P->w[5]) + 2*s13*(P->w[6]*P->w[6]) + 2*s14*(P->w[7]*P->w[7]) + 2*s7*(P->w[3]*P->w[3]) + 2*s8*(P->w[0]*P->w[0]) + 2*s9*(P->w[1]*P->w[1]);
-    const double alpha_1 = -s6 - z_1*(c_1 + P->d[0] + 0.25*h2_1/P->r[0])/b_low;
+    const double s7 = 0.5/P->r[0];
+    const double varpi_1_0 = P->g[0]*(P->gamma[0]*P->gamma[0]) + s7*(P->w[0]*P->w[0]);
+    const double varpi_1_1 = P->g[0]*(P->gamma[1]*P->gamma[1]) + s7*(P->w[1]*P->w[1]);
+    const double varpi_1_2 = P->g[0]*(P->gamma[2]*P->gamma[2]) + s7*(P->w[2]*P->w[2]);
+    const double varpi_1_3 = P->g[0]*(P->gamma[3]*P->gamma[3]) + s7*(P->w[3]*P->w[3]);
+    const double varpi_1_4 = P->g[0]*(P->gamma[4]*P->gamma[4]) + s7*(P->w[4]*P->w[4]);
+    const double varpi_1_5 = P->g[0]*(P->gamma[5]*P->gamma[5]) + s7*(P->w[5]*P->w[5]);
+    const double varpi_1_6 = P->g[0]*(P->gamma[6]*P->gamma[6]) + s7*(P->w[6]*P->w[6]);
+    const double varpi_1_7 = P->g[0]*(P->gamma[7]*P->gamma[7]) + s7*(P->w[7]*P->w[7]);
+    const double sigma_1 = P->d[0] + P->f[0] + s7*(P->delta*P->delta) + varpi_1_0*(omega_0*omega_0) + varpi_1_1*(omega_1*omega_1) + varpi_1_2*(omega_2*omega_2) + varpi_1_3*(x[1]*x[1]) + varpi_1_4*(phi_1_4*phi_1_4) + varpi_1_5*(omega_5*omega_5) + varpi_1_6*(omega_6*omega_6) + varpi_1_7*(x[5]*x[5]);
+    const double alpha_1 = -s6 - sigma_1*z_1/b_low;
     const double u_k = alpha_1 + P->k_obs[1]*(-s5 - P->k_obs[0]*s4) + P->k_obs[2]*s4 + P->k_obs[3]*x[4];
     return u_k;
 }

@@ -59,7 +59,7 @@ def rhs(x, y, yr, q, P):
     """(xdot, u, z): controller state derivative (projection applied to theta_hat, last
     u-chain entry = u^(k)), the plant input at this instant, the error variables z_1..z_N.
 
-    Straight-line program of 226 operations.
+    Straight-line program of 224 operations.
     """
     s0 = x[1] - x[0]*P[0]
     s1 = -x[2] + x[0]*P[1]
@@ -81,19 +81,19 @@ def rhs(x, y, yr, q, P):
     mu_1 = xi_2 - yr[1] + x[1]*x[11] + x[5]*x[15] + omega_0*x[8] + omega_1*x[9] + omega_2*x[10] + omega_5*x[13] + omega_6*x[14]
     s11 = mu_1/x[12]
     phi_1_4 = -s11
-    s12 = (x[1]*x[1])
-    s13 = (omega_0*omega_0)
-    s14 = (omega_1*omega_1)
-    s15 = (omega_2*omega_2)
-    s16 = (phi_1_4*phi_1_4)
-    s17 = (omega_5*omega_5)
-    s18 = (omega_6*omega_6)
-    s19 = (x[5]*x[5])
-    c_1 = P[37] + P[38]*(s12*(P[23]*P[23]) + s13*(P[20]*P[20]) + s14*(P[21]*P[21]) + s15*(P[22]*P[22]) + s16*(P[24]*P[24]) + s17*(P[25]*P[25]) + s18*(P[26]*P[26]) + s19*(P[27]*P[27]))
-    h2_1 = 2*(P[36]*P[36]) + 2*s12*(P[31]*P[31]) + 2*s13*(P[28]*P[28]) + 2*s14*(P[29]*P[29]) + 2*s15*(P[30]*P[30]) + 2*s16*(P[32]*P[32]) + 2*s17*(P[33]*P[33]) + 2*s18*(P[34]*P[34]) + 2*s19*(P[35]*P[35])
-    alpha_1 = -s11 - z_1*(c_1 + P[40] + 0.25*h2_1/P[41])/b_low
-    s20 = P[3]*x[4]
-    u_k = alpha_1 + s20 + P[1]*(-s9 - P[0]*s7) + P[2]*s7
+    s12 = 0.5/P[41]
+    varpi_1_0 = P[38]*(P[20]*P[20]) + s12*(P[28]*P[28])
+    varpi_1_1 = P[38]*(P[21]*P[21]) + s12*(P[29]*P[29])
+    varpi_1_2 = P[38]*(P[22]*P[22]) + s12*(P[30]*P[30])
+    varpi_1_3 = P[38]*(P[23]*P[23]) + s12*(P[31]*P[31])
+    varpi_1_4 = P[38]*(P[24]*P[24]) + s12*(P[32]*P[32])
+    varpi_1_5 = P[38]*(P[25]*P[25]) + s12*(P[33]*P[33])
+    varpi_1_6 = P[38]*(P[26]*P[26]) + s12*(P[34]*P[34])
+    varpi_1_7 = P[38]*(P[27]*P[27]) + s12*(P[35]*P[35])
+    sigma_1 = P[40] + P[37] + s12*(P[36]*P[36]) + varpi_1_0*(omega_0*omega_0) + varpi_1_1*(omega_1*omega_1) + varpi_1_2*(omega_2*omega_2) + varpi_1_3*(x[1]*x[1]) + varpi_1_4*(phi_1_4*phi_1_4) + varpi_1_5*(omega_5*omega_5) + varpi_1_6*(omega_6*omega_6) + varpi_1_7*(x[5]*x[5])
+    alpha_1 = -s11 - sigma_1*z_1/b_low
+    s13 = P[3]*x[4]
+    u_k = alpha_1 + s13 + P[1]*(-s9 - P[0]*s7) + P[2]*s7
     tau_0 = omega_0*z_1
     tau_1 = omega_1*z_1
     tau_2 = omega_2*z_1
@@ -118,7 +118,7 @@ def rhs(x, y, yr, q, P):
         s7,
         omega_6,
         -s8,
-        u_k - s20,
+        u_k - s13,
         numpy.where(((numpy.greater_equal(x[8], P[12]) & numpy.greater(t1, 0)) | (numpy.less_equal(x[8], P[4]) & numpy.less(t1, 0))), 0, t1),
         numpy.where(((numpy.greater_equal(x[9], P[13]) & numpy.greater(t2, 0)) | (numpy.less_equal(x[9], P[5]) & numpy.less(t2, 0))), 0, t2),
         numpy.where(((numpy.greater_equal(x[10], P[14]) & numpy.greater(t3, 0)) | (numpy.less_equal(x[10], P[6]) & numpy.less(t3, 0))), 0, t3),
@@ -136,7 +136,7 @@ def rhs(x, y, yr, q, P):
 def law(x, y, yr, q, P):
     """u^(k), the highest input derivative, as the law gives it (no projection).
 
-    Straight-line program of 140 operations.
+    Straight-line program of 138 operations.
     """
     s0 = x[1] - x[0]*P[0]
     s1 = -x[2] + x[0]*P[1]
@@ -155,17 +155,17 @@ def law(x, y, yr, q, P):
     mu_1 = xi_2 - yr[1] + x[1]*x[11] + x[5]*x[15] + omega_0*x[8] + omega_1*x[9] + omega_2*x[10] + omega_5*x[13] + omega_6*x[14]
     s6 = mu_1/x[12]
     phi_1_4 = -s6
-    s7 = (x[1]*x[1])
-    s8 = (omega_0*omega_0)
-    s9 = (omega_1*omega_1)
-    s10 = (omega_2*omega_2)
-    s11 = (phi_1_4*phi_1_4)
-    s12 = (omega_5*omega_5)
-    s13 = (omega_6*omega_6)
-    s14 = (x[5]*x[5])
-    c_1 = P[37] + P[38]*(s10*(P[22]*P[22]) + s11*(P[24]*P[24]) + s12*(P[25]*P[25]) + s13*(P[26]*P[26]) + s14*(P[27]*P[27]) + s7*(P[23]*P[23]) + s8*(P[20]*P[20]) + s9*(P[21]*P[21]))
-    h2_1 = 2*(P[36]*P[36]) + 2*s10*(P[30]*P[30]) + 2*s11*(P[32]*P[32]) + 2*s12*(P[33]*P[33]) + 2*s13*(P[34]*P[34]) + 2*s14*(P[35]*P[35]) + 2*s7*(P[31]*P[31]) + 2*s8*(P[28]*P[28]) + 2*s9*(P[29]*P[29])
-    alpha_1 = -s6 - z_1*(c_1 + P[40] + 0.25*h2_1/P[41])/b_low
+    s7 = 0.5/P[41]
+    varpi_1_0 = P[38]*(P[20]*P[20]) + s7*(P[28]*P[28])
+    varpi_1_1 = P[38]*(P[21]*P[21]) + s7*(P[29]*P[29])
+    varpi_1_2 = P[38]*(P[22]*P[22]) + s7*(P[30]*P[30])
+    varpi_1_3 = P[38]*(P[23]*P[23]) + s7*(P[31]*P[31])
+    varpi_1_4 = P[38]*(P[24]*P[24]) + s7*(P[32]*P[32])
+    varpi_1_5 = P[38]*(P[25]*P[25]) + s7*(P[33]*P[33])
+    varpi_1_6 = P[38]*(P[26]*P[26]) + s7*(P[34]*P[34])
+    varpi_1_7 = P[38]*(P[27]*P[27]) + s7*(P[35]*P[35])
+    sigma_1 = P[40] + P[37] + s7*(P[36]*P[36]) + varpi_1_0*(omega_0*omega_0) + varpi_1_1*(omega_1*omega_1) + varpi_1_2*(omega_2*omega_2) + varpi_1_3*(x[1]*x[1]) + varpi_1_4*(phi_1_4*phi_1_4) + varpi_1_5*(omega_5*omega_5) + varpi_1_6*(omega_6*omega_6) + varpi_1_7*(x[5]*x[5])
+    alpha_1 = -s6 - sigma_1*z_1/b_low
     u_k = alpha_1 + P[1]*(-s5 - P[0]*s4) + P[2]*s4 + P[3]*x[4]
     out = _stack(
         u_k,
