@@ -9,6 +9,7 @@ generated law divides by b_hat_m and b_low.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -59,8 +60,25 @@ def split(shape: Shape, P: np.ndarray) -> dict[str, np.ndarray]:
     return {name: P[sl] for name, sl in shape.param_slices.items()}
 
 
-def validate(shape: Shape, P: np.ndarray) -> None:
-    """Raise ParameterError for values the generated law cannot run with."""
+#: Gains a controller may be generated with fixed at 0 (``derive(..., zero=...)``, method.md
+#: §3.6): nonnegative damping and robust gains whose terms then drop out of the law.
+ZERO_GAINS = ("w", "delta", "g", "kappa", "d")
+
+
+def check_zero(names: Iterable[str]) -> tuple[str, ...]:
+    """``names`` (one name or several) in :data:`ZERO_GAINS` order, each once; anything else
+    is refused."""
+    given = {names} if isinstance(names, str) else set(names)
+    bad = sorted(given - set(ZERO_GAINS))
+    if bad:
+        raise ParameterError(f"cannot fix {', '.join(bad)} at zero: only the gains "
+                             f"{', '.join(ZERO_GAINS)} can be (their terms drop out of the law)")
+    return tuple(name for name in ZERO_GAINS if name in given)
+
+
+def validate(shape: Shape, P: np.ndarray, zero: Iterable[str] = ()) -> None:
+    """Raise ParameterError for values the generated law cannot run with (``zero``: the gains
+    the controller was generated with fixed at 0, which must then be 0 in P)."""
     parts = split(shape, P)
     for name, value in parts.items():
         if not np.all(np.isfinite(value)):
@@ -84,6 +102,10 @@ def validate(shape: Shape, P: np.ndarray) -> None:
     for name in ("gamma", "w", "delta", "g", "kappa", "d"):
         if np.any(parts[name] < 0):
             raise ParameterError(f"gains {name} must be >= 0, got {parts[name].tolist()}")
+    for name in check_zero(zero):
+        if np.any(parts[name] != 0):
+            raise ParameterError(f"gains {name} must be 0: the controller was generated with "
+                                 f"{name} fixed at zero, got {parts[name].tolist()}")
 
 
 def b_low(shape: Shape, P: np.ndarray) -> float:

@@ -15,12 +15,13 @@ every partial that beta_i contracts with the known time derivatives.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import sympy
 
+from .certificates import check_zero
 from .shape import Shape
 from .symbolic import Program, StraightLine
 
@@ -105,6 +106,8 @@ class Design:
         Function -> output name -> expressions: rhs: xdot (NX), u (1), z (N); law: u_k (1);
         init_chain: x_out (NX).
     derive_seconds : float
+    zero : tuple of str
+        The gains fixed at 0 in this law (``derive``'s ``zero``), in ZERO_GAINS order.
     """
 
     shape: Shape
@@ -114,6 +117,7 @@ class Design:
     named: dict[str, Quantity]
     outputs: dict[str, dict[str, list[sympy.Expr]]]
     derive_seconds: float
+    zero: tuple[str, ...] = ()
     _lines: dict[str, StraightLine] = field(default_factory=dict, repr=False)
 
     @property
@@ -182,7 +186,8 @@ class Design:
 
 
 # ---------------------------------------------------------------------------------------------
-def derive(shape: Shape, progress: Callable[[int, int], None] | None = None) -> Design:
+def derive(shape: Shape, progress: Callable[[int, int], None] | None = None, *,
+           zero: Iterable[str] = ()) -> Design:
     """Derive the D-ARC controller of ``shape`` (method.md §3).
 
     Parameters
@@ -191,16 +196,28 @@ def derive(shape: Shape, progress: Callable[[int, int], None] | None = None) -> 
         (n, rho, k, p, l); invalid shapes are rejected when the Shape is built.
     progress : callable, optional
         Called as ``progress(step, N)`` after each backstepping step (for progress bars).
+    zero : iterable of str
+        Gains of :data:`~darcgen.certificates.ZERO_GAINS` fixed at 0 in the law (method.md
+        §3.6): their terms are left out of the derivation, so the program is shorter; P keeps
+        its layout, and a P with such an entry nonzero is refused (``check_params``,
+        ``certificates.validate``).
 
     Returns
     -------
     Design
+
+    Raises
+    ------
+    ParameterError
+        A name in ``zero`` is not one of :data:`~darcgen.certificates.ZERO_GAINS`.
     """
+    fixed = check_zero(zero)
     start = time.perf_counter()
-    builder = _Builder(shape)
+    builder = _Builder(shape, fixed)
     builder.build(progress)
     return Design(
         shape=shape,
+        zero=fixed,
         program=builder.prog,
         inputs=builder.inputs,
         steps=builder.steps,
@@ -213,13 +230,15 @@ def derive(shape: Shape, progress: Callable[[int, int], None] | None = None) -> 
 class _Builder:
     """Holds the intermediate vectors of one derivation; each method is one part of method.md."""
 
-    def __init__(self, shape: Shape) -> None:
+    def __init__(self, shape: Shape, zero: tuple[str, ...] = ()) -> None:
         self.shape = shape
         self.prog = Program()
         self.steps: list[Step] = []
         self.named: dict[str, Quantity] = {}
         self.outputs: dict[str, dict[str, list[sympy.Expr]]] = {}
         self._declare_inputs()
+        for name in zero:  # after the inputs: P keeps its leaves, the law reads 0 instead
+            self.params[name] = [sympy.Integer(0)] * len(self.params[name])
 
     # -- leaves ----------------------------------------------------------------------------------
     def _declare_inputs(self) -> None:

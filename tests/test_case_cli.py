@@ -157,3 +157,25 @@ def test_every_case_command_refuses_a_design_over_the_cost_limits_before_work(
     if command == "design":
         assert main([command, case, "--out", str(out), "--force"]) == 0
         assert out.is_dir()
+
+
+def test_design_with_fixed_gains_writes_the_short_law(tmp_path: Path, capsys) -> None:
+    """[design].zero: the written C and NumPy leave kappa and g out (header line, guard, fewer
+    operations); a case whose [gains] do not hold them at 0 is refused, nothing written."""
+    out, plain = tmp_path / "out", tmp_path / "plain"
+    fixed = case_text({"k = 0\n": 'k = 0\nzero = ["kappa", "g"]\n'})
+    assert main(["design", write(tmp_path, fixed), "--out", str(out)]) == 0
+    assert main(["design", write(tmp_path, BASE, "p.toml"), "--out", str(plain)]) == 0
+    capsys.readouterr()
+    c = (out / "t.c").read_text()
+    assert "Gains fixed at 0 in the law: g, kappa" in c and "P->kappa[i] != 0" in c
+    assert len(c) < len((plain / "p.c").read_text())
+    bad = case_text({"k = 0\n": 'k = 0\nzero = ["kappa"]\n',
+                     "kappa = [0.0, 0.0]": "kappa = [0.0, 0.1]"})  # fmt: skip
+    assert main(["design", write(tmp_path, bad, "b.toml"), "--out", str(tmp_path / "b")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "kappa must be 0" in err[0] and not (tmp_path / "b").exists()
+    unknown = case_text({"k = 0\n": 'k = 0\nzero = ["gamma"]\n'})
+    assert main(["design", write(tmp_path, unknown, "u.toml"), "--out", str(tmp_path / "u")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "[design].zero" in err[0] and "gamma" in err[0]

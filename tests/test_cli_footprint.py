@@ -121,3 +121,13 @@ def test_shipped_firmware_case_has_the_interrupt_budget():
     fw = load(CASES_DIR / "vcm_firmware.toml").firmware
     assert (fw.target, fw.clock_hz, fw.ts_seconds) == ("cortex-m4f", 168e6, pytest.approx(25e-6))
     assert fw.budget_cycles == pytest.approx(1050)
+
+
+def test_zero_flag_measures_the_short_law(emulator, capsys):
+    """--zero kappa,g: the law without those terms, measured at a P that holds them at 0."""
+    shape = Shape(2, 1, 1)
+    assert main(["footprint", "--order", "2", "--rel-degree", "1", "--zero", "kappa,g"]) == 0
+    out = capsys.readouterr().out
+    name = f"darc_{shape.tag}_float"
+    full = footprint(render(derive(shape), name, "c", float_build=True), name, shape)
+    assert int(_MEASURED.search(out).group(1)) < full.cycles_measured

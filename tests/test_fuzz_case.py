@@ -123,7 +123,8 @@ def _fake_run(model: Any, plant: Any = None, ctl: Any = None) -> SimulationResul
 
 @pytest.fixture
 def stubbed(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(case_design, "code_files", lambda shape, name: {f"{name}.py": "# stub\n"})
+    monkeypatch.setattr(case_design, "code_files",
+                        lambda shape, name, zero: {f"{name}.py": "# stub\n"})
     monkeypatch.setattr(case_runs, "run", _fake_run)
     monkeypatch.setattr(case_runs, "build_controller", lambda shape, name, float_build=False: None)
     monkeypatch.setattr(simulate_command, "response_png", lambda model, res: b"\x89PNG stub")

@@ -8,6 +8,7 @@ the certificates were computed for.
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from typing import Any
 
 from ..design import derive
@@ -20,9 +21,10 @@ from .model import Model
 __all__ = ["code_files", "design_files", "design_names", "params_header"]
 
 
-def code_files(shape: Shape, name: str) -> dict[str, str]:
-    """NumPy, C (double), C (float, ``<name>_float``) and equations of the design of ``shape``."""
-    design = derive(shape)
+def code_files(shape: Shape, name: str, zero: Sequence[str] = ()) -> dict[str, str]:
+    """NumPy, C (double), C (float, ``<name>_float``) and equations of the design of ``shape``
+    (``zero``: the gains its law fixes at 0, ``[design].zero``)."""
+    design = derive(shape, zero=zero)
     files = render(design, name, ("numpy", "c", "md"))
     files.update(render(design, f"{name}_float", ("c",), float_build=True))
     return files
@@ -71,7 +73,7 @@ def params_header(model: Model, name: str, float_build: bool) -> str:
 def design_files(model: Model, report: Any) -> dict[str, str]:
     """Every file of ``darcgen design``: code, parameter headers, JSON and certificates."""
     name = model.case.name
-    files = code_files(model.shape, name)
+    files = code_files(model.shape, name, model.case.zero)
     files[f"{name}_params.h"] = params_header(model, name, False)
     files[f"{name}_float_params.h"] = params_header(model, f"{name}_float", True)
     n, m = model.shape.n, model.shape.m

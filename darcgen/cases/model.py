@@ -211,6 +211,7 @@ class Case:
     reduction: tuple[int, str] | None  # reduces the design model (or the plant without one)
     k: int
     sampler_lag: float  # [design].sampler_lag, file time units (0: the design model as is)
+    zero: tuple[str, ...]  # [design].zero: gains the written law fixes at 0 (ZERO_GAINS order)
     basis: BasisSpec | None
     box: tuple[float, ...]  # (relative,) or theta_min + theta_max
     box_floor: float  # least half-width of a relative box (0: none)
@@ -291,7 +292,7 @@ class Case:
             theta = np.concatenate([theta, 0.5 * (s_lo + s_hi)])
         P = self._parameters(shape, lo, hi, None if gains is None else gains(shape, design_sys))
         with self._rule("[gains]"):
-            validate(shape, P)
+            validate(shape, P, self.zero)
         bound = None if bound is None else bound * units.input_factor / units.output_factor
         return Model(self, units, truth, design_sys, shape, theta, P, bound)
 

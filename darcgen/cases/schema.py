@@ -38,7 +38,9 @@ Tables and keys (``?`` marks optional keys; defaults in brackets)::
                   exactly)
     [design]      k (dynamic order, 0 = conventional ARC), p? [0] (disturbance basis size),
                   sampler_lag? [false] (true: Ts / 2 + compute_delay + [plant].delay, or a
-                  time constant in file time units: the design model gets 1 / (1 + s tau))
+                  time constant in file time units: the design model gets 1 / (1 + s tau)),
+                  zero? [[]] (gains among w, delta, g, kappa, d fixed at 0 in the written
+                  law: a shorter program; [gains] must hold them at 0)
     [basis]?      only with p > 0: the disturbance Lambda = sum_j sigma_j q_j(t) of method.md
                   section 1, entering as D(s)/A(s) Lambda; q (p entries, each "constant",
                   ["cos", cycles] or ["sin", cycles] per file time unit), t_on? [0],
@@ -109,9 +111,10 @@ from ..analysis.families import Family, Member
 from ..analysis.references import MAX_PREFILTER_ORDER
 from ..analysis.tune import WEIGHTS
 from ..build.footprint import TARGETS
+from ..certificates import check_zero
 from ..discretization import DEFAULT_METHOD, METHODS
 from ..emit.core import check_name
-from ..exceptions import CaseError, DarcgenError
+from ..exceptions import CaseError, DarcgenError, ParameterError
 from ..simulation.engine import MAX_STEPS
 from .model import (
     BaselineSpec,
@@ -138,7 +141,7 @@ _SCHEMA: dict[str, set[str]] = {
     "design_model": {"poles", "zeros", "gain", "num", "den", "residues", "omegas", "zetas",
                      "modes"},  # fmt: skip
     "reduction": {"order", "method"},
-    "design": {"k", "p", "sampler_lag"},
+    "design": {"k", "p", "sampler_lag", "zero"},
     "basis": {"q", "t_on", "d", "sigma", "sigma_min", "sigma_max"},
     "box": {"relative", "floor", "theta_min", "theta_max"},
     "gains": {"observer_poles", "k_obs", "gamma", "w", "w_scale", "delta", "f", "g", "kappa",
@@ -425,6 +428,7 @@ def parse(text: str, file: str = "<case>", *, stem: str = "darc_case",
         reduction=reduction,
         k=k,
         sampler_lag=_sampler_lag(design, plant.delay, simulation),
+        zero=_zero(design),
         basis=_basis(t["basis"], p) if p else None,
         box=_box(t["box"]),
         box_floor=t["box"].number("floor", 0.0, low=0.0, strict=False),
@@ -629,6 +633,17 @@ def _sampler_lag(t: _Table, delay: float, simulation: Simulation) -> float:
                                      "period: set [simulation].ts (or write the lag in file "
                                      "time units)")  # fmt: skip
     return simulation.ts / 2.0 + simulation.compute_delay + delay
+
+
+def _zero(t: _Table) -> tuple[str, ...]:
+    """``[design].zero``: the gains the written law fixes at 0 (certificates.ZERO_GAINS)."""
+    names = t.get("zero", [])
+    if not isinstance(names, list) or not all(isinstance(v, str) for v in names):
+        raise t.error("zero", f"must be a list of gain names, got {_kind(names)}")
+    try:
+        return check_zero(names)
+    except ParameterError as exc:
+        raise t.error("zero", str(exc)) from None
 
 
 def _plant_order(t: _Table, key: str, order: int) -> None:

@@ -19,7 +19,7 @@ from ..design import derive
 from ..emit import render
 from ..exceptions import CompilerError, UsageError
 from ..shape import Shape
-from .shape_flags import add_shape_flags, shape_from
+from .shape_flags import add_shape_flags, shape_from, zero_from
 
 #: Python modules the measurement needs, and the package that provides each.
 MODULES = {"unicorn": "unicorn", "capstone": "capstone", "elftools": "pyelftools"}
@@ -41,7 +41,7 @@ def run(options: argparse.Namespace) -> int:
         raise UsageError("give a case file or --order and --rel-degree (the design shape)")
     shape = shape_from(options)
     target = options.target or "cortex-m4f"
-    fp = _measure(shape, f"darc_{shape.tag}_float", target, None, None)
+    fp = _measure(shape, f"darc_{shape.tag}_float", target, None, None, zero_from(options))
     _print(f"darc_{shape.tag}_float", fp, TARGETS[target].clock_hz)
     return 0
 
@@ -49,7 +49,7 @@ def run(options: argparse.Namespace) -> int:
 def _run_case(options: argparse.Namespace) -> int:
     from .common import load_model
 
-    if options.order is not None or options.rel_degree is not None:
+    if options.order is not None or options.rel_degree is not None or options.zero:
         raise UsageError("give a case file or the shape flags, not both")
     model = load_model(options)
     firmware = model.case.firmware
@@ -57,7 +57,7 @@ def _run_case(options: argparse.Namespace) -> int:
     if firmware is not None and target != firmware.target:
         firmware = replace(firmware, target=target, clock_hz=TARGETS[target].clock_hz)
     name = f"{model.case.name}_float"
-    fp = _measure(model.shape, name, target, model.P, model.simulation().ts)
+    fp = _measure(model.shape, name, target, model.P, model.simulation().ts, model.case.zero)
     clock = firmware.clock_hz if firmware else TARGETS[target].clock_hz
     _print(name, fp, clock)
     if firmware is None:
@@ -84,13 +84,16 @@ def _check_tools() -> None:
 
 
 def _measure(shape: Shape, name: str, target: str, P: np.ndarray | None,
-             ts: float | None) -> Footprint:  # fmt: skip
-    """The float pair of ``shape`` on ``target``: at the case's P and one sample step of Ts
-    (internal units), else at sample inputs."""
-    files = render(derive(shape), name, "c", float_build=True)
+             ts: float | None, zero: tuple[str, ...] = ()) -> Footprint:  # fmt: skip
+    """The float pair of ``shape`` (its law with the gains ``zero`` fixed at 0) on
+    ``target``: at the case's P and one sample step of Ts (internal units), else at sample
+    inputs with those gains 0."""
+    files = render(derive(shape, zero=zero), name, "c", float_build=True)
+    sample_P, (case,) = sample_inputs(shape, 1)
     if P is None or ts is None:
-        return footprint(files, name, shape, target)
-    _, (case,) = sample_inputs(shape, 1)
+        for key in zero:
+            sample_P[shape.param_slices[key]] = 0.0
+        return footprint(files, name, shape, target, P=sample_P, case=case)
     return footprint(files, name, shape, target, P=P, case=replace(case, dt=ts))
 
 

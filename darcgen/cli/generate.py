@@ -11,7 +11,7 @@ from ..design import derive
 from ..emit import BACKENDS, FUNCTIONS, check_name, cli_command, output_files, parse_langs, render
 from ..emit.output import stale_files, write_tree
 from ..shape import Shape
-from .shape_flags import add_shape_flags, shape_from
+from .shape_flags import add_shape_flags, shape_from, zero_from
 
 
 def default_name(shape: Shape, float_build: bool) -> str:
@@ -43,8 +43,10 @@ def run(options: argparse.Namespace) -> int:
     langs = parse_langs(options.lang)
     name = check_name(options.name or default_name(shape, options.float))
     out = Path(options.out) if options.out else Path("generated") / name
-    design = derive(shape)
-    command = cli_command(shape, name, langs, float_build=options.float, out=options.out)
+    zero = zero_from(options)
+    design = derive(shape, zero=zero)
+    command = cli_command(shape, name, langs, float_build=options.float, out=options.out,
+                          zero=zero)
     files = render(design, name, langs, float_build=options.float, command=command)
     owned = output_files(name, list(BACKENDS))
     if options.check:

@@ -5,12 +5,13 @@ from __future__ import annotations
 
 import argparse
 
+from ..certificates import ZERO_GAINS, check_zero
 from ..shape import MAX_C_BYTES, MAX_SECONDS, Shape
 
 
 def add_shape_flags(parser: argparse.ArgumentParser, required: bool = True) -> None:
     """--order, --rel-degree, --dynamic-order, --disturbance-basis, --disturbance-degree,
-    --force (``required``: --order and --rel-degree; else a command may take a case file
+    --zero, --force (``required``: --order and --rel-degree; else a command may take a case file
     instead)."""
     group = parser.add_argument_group("design shape (method.md)")
     group.add_argument("--order", type=int, required=required, metavar="N",
@@ -24,7 +25,16 @@ def add_shape_flags(parser: argparse.ArgumentParser, required: bool = True) -> N
                        help="number p of known disturbance basis signals q (default 0)")
     group.add_argument("--disturbance-degree", type=int, default=0, metavar="L",
                        help="degree l of D(s), 0 <= l <= n - 2 (only with p > 0; default 0)")
+    group.add_argument("--zero", default="", metavar="GAINS",
+                       help=f"comma-separated gains fixed at 0 in the law, among "
+                            f"{', '.join(ZERO_GAINS)}: their terms drop out of the program "
+                            "(a shorter law; P must hold them at 0)")
     add_force_flag(group)
+
+
+def zero_from(options: argparse.Namespace) -> tuple[str, ...]:
+    """The gains --zero fixes at 0 (a ParameterError names one it cannot)."""
+    return check_zero(name.strip() for name in options.zero.split(",") if name.strip())
 
 
 def add_force_flag(parser: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:

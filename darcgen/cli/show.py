@@ -8,7 +8,7 @@ from ..design import derive
 from ..emit import FUNCTIONS
 from ..emit.equations import equations
 from ..exceptions import UsageError
-from .shape_flags import add_shape_flags, shape_from
+from .shape_flags import add_shape_flags, shape_from, zero_from
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -21,7 +21,7 @@ def run(options: argparse.Namespace) -> int:
     shape = shape_from(options)
     if options.step is not None and not 1 <= options.step <= shape.nsteps:
         raise UsageError(f"--step must be in 1..N = {shape.nsteps}, got {options.step}")
-    design = derive(shape)
+    design = derive(shape, zero=zero_from(options))
     counts = ", ".join(f"{fn} {design.op_count(fn)}" for fn in FUNCTIONS)
     print(f"D-ARC shape (n, rho, k, p, l) = {tuple(shape.as_dict().values())}: "
           f"backstepping steps N = {shape.nsteps}; operations {counts}")  # fmt: skip

@@ -99,7 +99,8 @@ def render(
     langs = parse_langs(langs)
     check_name(name)
     if command is None:
-        command = cli_command(design.shape, name, langs, float_build=float_build)
+        command = cli_command(design.shape, name, langs, float_build=float_build,
+                              zero=design.zero)
     ctx = EmitContext(
         design=design,
         name=name,

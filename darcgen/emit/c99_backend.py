@@ -8,6 +8,7 @@ suffix and every math function its ``f`` form, so that nothing is promoted to do
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from fractions import Fraction
 
@@ -73,8 +74,8 @@ STATUS = [
     ("OK", 0, "valid P; a step taken"),
     ("EBOX", 1, "theta_min_j < theta_max_j fails, or a box end is non-finite"),
     ("EBM", 2, "the b_m interval [theta_min, theta_max] contains 0 (b_hat_m, b_low divide)"),
-    ("EGAIN", 3, "f or r not > 0, gamma, w, delta, g, kappa or d negative, or a design constant"
-                 " non-finite"),
+    ("EGAIN", 3, "f or r not > 0, gamma, w, delta, g, kappa or d negative (or nonzero where the"
+                 " law fixed it at 0), or a design constant non-finite"),
     ("EOBS", 4, "an observer gain k_obs is non-finite"),
     ("EINPUT", 5, "step: y, yr or q non-finite, or dt non-finite or <= 0; x unchanged"),
     ("ESTATE", 6, "step: the update gives a non-finite x or u; x unchanged"),
@@ -332,7 +333,8 @@ def render(ctx: EmitContext) -> dict[str, str]:
         "increment": increment,
         "increment_exact": increment_exact,
         "check_params": check_params,
-        "param_rules": param_rules(s, f"{name}_finite", printer.literal(Fraction(0))),
+        "param_rules": param_rules(s, f"{name}_finite", printer.literal(Fraction(0)),
+                                   ctx.design.zero),
         "status": STATUS,
         "chain_start": s.state_slices["u_chain"].start if s.k > 0 else None,
         "linear_update": linear_update(s),
@@ -375,10 +377,12 @@ def linear_update(s: Shape) -> list[tuple[int, list[str]]]:
     return rows
 
 
-def param_rules(s: Shape, finite: str, zero: str) -> list[dict[str, object]]:
+def param_rules(s: Shape, finite: str, zero: str, fixed: Sequence[str] = ()
+                ) -> list[dict[str, object]]:  # fmt: skip
     """The checks of ``_check_params`` in the order of certificates.validate, so that C and
     Python name the same first broken rule: each a C condition that is true for a bad entry,
-    over i < size (size None: one condition, no loop), and its code."""
+    over i < size (size None: one condition, no loop), and its code; ``fixed``: the gains the
+    law was derived with fixed at 0 (``Design.zero``), which P must then hold at 0."""
 
     def field(key: str, bad: str, code: str) -> dict[str, object]:
         sl = s.param_slices[key]
@@ -393,6 +397,7 @@ def param_rules(s: Shape, finite: str, zero: str) -> list[dict[str, object]]:
                   "bad": f"P->theta_min[{s.ib}] <= {zero} && {zero} <= P->theta_max[{s.ib}]"})
     rules += [field(key, f"{{v}} <= {zero}", "EGAIN") for key in POSITIVE]
     rules += [field(key, f"{{v}} < {zero}", "EGAIN") for key in NONNEGATIVE]
+    rules += [field(key, f"{{v}} != {zero}", "EGAIN") for key in fixed]
     return rules
 
 
