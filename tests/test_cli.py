@@ -213,6 +213,11 @@ def test_show_prints_the_equations(capsys, tmp_path):
     assert cli.main([*SMALL, "--lang", "md", "--out", str(tmp_path / "o")]) == 0
     md = (tmp_path / "o" / "equations.md").read_text()
     assert blocks and all(f"$$\n{b}\n$$" in md for b in blocks)  # the same formulas
+    assert cli.main(["show", *SMALL, "--zero", "kappa"]) == 0
+    text = capsys.readouterr().out
+    fixed = derive(Shape(2, 1, 1), zero=["kappa"])
+    assert (", ".join(f"{fn} {fixed.op_count(fn)}" for fn in FUNCTIONS)
+            + "; gains fixed at 0: kappa") in text and "kappa" not in text.split("\n", 1)[1]
 
 
 def test_registered_subcommands_dispatch(monkeypatch, capsys):

@@ -23,8 +23,9 @@ def run(options: argparse.Namespace) -> int:
         raise UsageError(f"--step must be in 1..N = {shape.nsteps}, got {options.step}")
     design = derive(shape, zero=zero_from(options))
     counts = ", ".join(f"{fn} {design.op_count(fn)}" for fn in FUNCTIONS)
+    fixed = f"; gains fixed at 0: {', '.join(design.zero)}" if design.zero else ""
     print(f"D-ARC shape (n, rho, k, p, l) = {tuple(shape.as_dict().values())}: "
-          f"backstepping steps N = {shape.nsteps}; operations {counts}")  # fmt: skip
+          f"backstepping steps N = {shape.nsteps}; operations {counts}{fixed}")  # fmt: skip
     for section in equations(design):
         if options.step is not None and section.step != options.step:
             continue
