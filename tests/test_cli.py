@@ -213,6 +213,7 @@ def test_show_prints_the_equations(capsys, tmp_path):
     assert cli.main([*SMALL, "--lang", "md", "--out", str(tmp_path / "o")]) == 0
     md = (tmp_path / "o" / "equations.md").read_text()
     assert blocks and all(f"$$\n{b}\n$$" in md for b in blocks)  # the same formulas
+    capsys.readouterr()
     assert cli.main(["show", *SMALL, "--zero", "kappa"]) == 0
     text = capsys.readouterr().out
     fixed = derive(Shape(2, 1, 1), zero=["kappa"])
