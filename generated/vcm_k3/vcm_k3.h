@@ -60,7 +60,7 @@ typedef struct vcm_k3_discrete {
 #define VCM_K3_OK 0 /* valid P; a step taken */
 #define VCM_K3_EBOX 1 /* theta_min_j < theta_max_j fails, or a box end is non-finite */
 #define VCM_K3_EBM 2 /* the b_m interval [theta_min, theta_max] contains 0 (b_hat_m, b_low divide) */
-#define VCM_K3_EGAIN 3 /* f or r not > 0, gamma, w, delta, g, kappa or d negative, or a design constant non-finite */
+#define VCM_K3_EGAIN 3 /* f or r not > 0, gamma, w, delta, g, kappa or d negative (or nonzero where the law fixed it at 0), or a design constant non-finite */
 #define VCM_K3_EOBS 4 /* an observer gain k_obs is non-finite */
 #define VCM_K3_EINPUT 5 /* step: y, yr or q non-finite, or dt non-finite or <= 0; x unchanged */
 #define VCM_K3_ESTATE 6 /* step: the update gives a non-finite x or u; x unchanged */

@@ -12,7 +12,7 @@ typedef char darc_n2r1k1_discrete_is_flat[sizeof(darc_n2r1k1_discrete) == DARC_N
 
 /* xdot: controller state derivative (theta_hat projected, last u-chain entry u^(k));
  * *u: the plant input now; z: z_1 .. z_N.
- * Straight-line program of 234 operations. */
+ * Straight-line program of 213 operations. */
 void darc_n2r1k1_rhs(const darc_n2r1k1_params *P, const double *x, double y, const double *yr,
                      const double *q, double *xdot, double *u, double *z)
 {
@@ -30,76 +30,68 @@ void darc_n2r1k1_rhs(const darc_n2r1k1_params *P, const double *x, double y, con
     const double s5 = (1.0/x[6]);
     const double s6 = mu_1*s5;
     const double phi_1_2 = -s6;
-    const double s7 = (x[1]*x[1]);
-    const double s8 = (P->gamma[1]*P->gamma[1]);
-    const double s9 = (P->gamma[0]*P->gamma[0]);
-    const double s10 = (omega_0*omega_0);
-    const double s11 = (P->gamma[2]*P->gamma[2]);
-    const double s12 = (phi_1_2*phi_1_2);
-    const double s13 = (P->gamma[3]*P->gamma[3]);
-    const double s14 = (x[3]*x[3]);
-    const double c_1 = P->f[0] + P->g[0]*(s10*s9 + s11*s12 + s13*s14 + s7*s8);
-    const double s15 = 2*(P->delta*P->delta);
-    const double s16 = (P->w[1]*P->w[1]);
-    const double s17 = 2*s16;
-    const double s18 = (P->w[3]*P->w[3]);
-    const double s19 = 2*s18;
-    const double s20 = (P->w[0]*P->w[0]);
-    const double s21 = 2*s20;
-    const double s22 = (P->w[2]*P->w[2]);
-    const double s23 = 2*s22;
-    const double h2_1 = s15 + s10*s21 + s12*s23 + s14*s19 + s17*s7;
-    const double s24 = 0.25/P->r[0];
-    const double s25 = c_1 + P->d[0] + h2_1*s24;
-    const double s26 = (1.0/b_low);
-    const double s27 = s26*z_1;
-    const double alpha_1 = -s6 - s25*s27;
+    const double s7 = (P->gamma[0]*P->gamma[0]);
+    const double s8 = (P->w[0]*P->w[0]);
+    const double s9 = 0.5/P->r[0];
+    const double varpi_1_0 = P->g[0]*s7 + s8*s9;
+    const double s10 = (P->gamma[1]*P->gamma[1]);
+    const double s11 = (P->w[1]*P->w[1]);
+    const double varpi_1_1 = P->g[0]*s10 + s11*s9;
+    const double s12 = (P->gamma[2]*P->gamma[2]);
+    const double s13 = (P->w[2]*P->w[2]);
+    const double varpi_1_2 = P->g[0]*s12 + s13*s9;
+    const double s14 = (P->gamma[3]*P->gamma[3]);
+    const double s15 = (P->w[3]*P->w[3]);
+    const double varpi_1_3 = P->g[0]*s14 + s15*s9;
+    const double s16 = (x[1]*x[1]);
+    const double s17 = (x[3]*x[3]);
+    const double s18 = (omega_0*omega_0);
+    const double s19 = (P->delta*P->delta);
+    const double sigma_1 = P->d[0] + P->f[0] + s16*varpi_1_1 + s17*varpi_1_3 + s18*varpi_1_0 + s19*s9 + varpi_1_2*(phi_1_2*phi_1_2);
+    const double s20 = (1.0/b_low);
+    const double s21 = s20*z_1;
+    const double alpha_1 = -s6 - s21*sigma_1;
     const double z_2 = -alpha_1 - s2;
-    const double t1 = -s24*s27;
-    const double t2 = -s27;
-    const double s28 = 4*t1;
-    const double s29 = 2*P->g[0]*t2;
-    const double t3 = phi_1_2*s11*s29 + phi_1_2*s22*s28;
-    const double t4 = -s5 - s5*t3;
-    const double t5 = -s25*s26;
-    const double t6 = t4*x[4] + omega_0*s20*s28 + omega_0*s29*s9;
-    const double s30 = P->k_obs[1]*t4;
-    const double t7 = -P->k_obs[0]*s30 - P->k_obs[1]*t6;
-    const double t8 = s30 + t4*x[5] + x[1]*s16*s28 + x[1]*s29*s8;
-    const double t9 = t4*x[7] + x[3]*s13*s29 + x[3]*s18*s28;
-    const double D_2 = t5 + t6;
-    const double t11 = -t5;
-    const double t12 = -t4;
-    const double dalpha_1_dtheta_0 = omega_0*t4;
-    const double dalpha_1_dtheta_1 = x[1]*t4;
-    const double s31 = mu_1/(x[6]*x[6]);
-    const double dalpha_1_dtheta_2 = s31 + s31*t3;
-    const double dalpha_1_dtheta_3 = x[3]*t4;
-    const double beta_2 = D_2*t0 + omega_0*t8 + omega_2*t9 + s0*t7 + t11*yr[1] + t12*yr[2];
-    const double phi_2_0 = -D_2*omega_0;
-    const double phi_2_1 = -D_2*x[1];
+    const double t1 = -s21;
+    const double s22 = 2*t1;
+    const double t2 = phi_1_2*s22*varpi_1_2;
+    const double t3 = -s5 - s5*t2;
+    const double t4 = -s20*sigma_1;
+    const double t5 = t3*x[4] + omega_0*s22*varpi_1_0;
+    const double s23 = P->k_obs[1]*t3;
+    const double t6 = -P->k_obs[0]*s23 - P->k_obs[1]*t5;
+    const double t7 = s23 + t3*x[5] + x[1]*s22*varpi_1_1;
+    const double t8 = t3*x[7] + x[3]*s22*varpi_1_3;
+    const double D_2 = t4 + t5;
+    const double t10 = -t4;
+    const double t11 = -t3;
+    const double dalpha_1_dtheta_0 = omega_0*t3;
+    const double dalpha_1_dtheta_1 = x[1]*t3;
+    const double s24 = mu_1/(x[6]*x[6]);
+    const double dalpha_1_dtheta_2 = s24 + s24*t2;
+    const double dalpha_1_dtheta_3 = x[3]*t3;
+    const double beta_2 = D_2*t0 + omega_0*t7 + omega_2*t8 + s0*t6 + t10*yr[1] + t11*yr[2];
     const double phi_2_2 = z_1 - D_2*omega_2;
-    const double phi_2_3 = -D_2*x[3];
-    const double s32 = (phi_2_0*phi_2_0);
-    const double s33 = (phi_2_1*phi_2_1);
-    const double s34 = (phi_2_2*phi_2_2);
-    const double s35 = (phi_2_3*phi_2_3);
-    const double c_2 = P->f[1] + P->g[1]*(s11*s34 + s13*s35 + s32*s9 + s33*s8) + P->kappa[1]*((dalpha_1_dtheta_0*dalpha_1_dtheta_0) + (dalpha_1_dtheta_1*dalpha_1_dtheta_1) + (dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (dalpha_1_dtheta_3*dalpha_1_dtheta_3));
-    const double s36 = (D_2*D_2);
-    const double h2_2 = s15*s36 + s17*s33 + s19*s35 + s21*s32 + s23*s34;
-    const double s37 = x[3] - P->k_obs[0]*x[2];
-    const double alpha_2 = beta_2 + P->k_obs[1]*s37 - x[6]*z_1 - z_2*(c_2 + P->d[1]*s36 + 0.25*h2_2/P->r[1]);
-    const double tau_0 = omega_0*z_1 + phi_2_0*z_2;
-    const double tau_1 = x[1]*z_1 + phi_2_1*z_2;
-    const double tau_2 = phi_1_2*z_1 + phi_2_2*z_2;
-    const double tau_3 = x[3]*z_1 + phi_2_3*z_2;
+    const double s25 = 0.5/P->r[1];
+    const double varpi_2_0 = P->g[1]*s7 + s25*s8;
+    const double varpi_2_1 = P->g[1]*s10 + s11*s25;
+    const double varpi_2_2 = P->g[1]*s12 + s13*s25;
+    const double varpi_2_3 = P->g[1]*s14 + s15*s25;
+    const double sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_0*dalpha_1_dtheta_0) + (dalpha_1_dtheta_1*dalpha_1_dtheta_1) + (dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (dalpha_1_dtheta_3*dalpha_1_dtheta_3)) + varpi_2_2*(phi_2_2*phi_2_2) + (D_2*D_2)*(P->d[1] + s16*varpi_2_1 + s17*varpi_2_3 + s18*varpi_2_0 + s19*s25);
+    const double s26 = x[3] - P->k_obs[0]*x[2];
+    const double alpha_2 = beta_2 + P->k_obs[1]*s26 - sigma_2*z_2 - x[6]*z_1;
+    const double t16 = -D_2*z_2;
+    const double tau_0 = omega_0*t16 + omega_0*z_1;
+    const double tau_1 = x[1]*t16 + x[1]*z_1;
+    const double tau_2 = omega_2*t16 + phi_1_2*z_1 + z_1*z_2;
+    const double tau_3 = x[3]*t16 + x[3]*z_1;
     const double t17 = P->gamma[0]*tau_0;
     const double t18 = P->gamma[1]*tau_1;
     const double t19 = P->gamma[2]*tau_2;
     const double t20 = P->gamma[3]*tau_3;
     xdot[0] = s0;
     xdot[1] = omega_0;
-    xdot[2] = s37;
+    xdot[2] = s26;
     xdot[3] = omega_2;
     xdot[4] = ((x[4] >= P->theta_max[0] && t17 > 0) || (x[4] <= P->theta_min[0] && t17 < 0) ? 0 : t17);
     xdot[5] = ((x[5] >= P->theta_max[1] && t18 > 0) || (x[5] <= P->theta_min[1] && t18 < 0) ? 0 : t18);
@@ -112,7 +104,7 @@ void darc_n2r1k1_rhs(const darc_n2r1k1_params *P, const double *x, double y, con
 }
 
 /* u^(k), the highest input derivative, as the law gives it (no projection).
- * Straight-line program of 186 operations. */
+ * Straight-line program of 161 operations. */
 double darc_n2r1k1_law(const darc_n2r1k1_params *P, const double *x, double y, const double *yr,
                        const double *q)
 {
@@ -130,69 +122,60 @@ double darc_n2r1k1_law(const darc_n2r1k1_params *P, const double *x, double y, c
     const double s5 = (1.0/x[6]);
     const double s6 = mu_1*s5;
     const double phi_1_2 = -s6;
-    const double s7 = (x[1]*x[1]);
-    const double s8 = (P->gamma[1]*P->gamma[1]);
-    const double s9 = (P->gamma[0]*P->gamma[0]);
-    const double s10 = (omega_0*omega_0);
-    const double s11 = (P->gamma[2]*P->gamma[2]);
-    const double s12 = (phi_1_2*phi_1_2);
-    const double s13 = (P->gamma[3]*P->gamma[3]);
-    const double s14 = (x[3]*x[3]);
-    const double c_1 = P->f[0] + P->g[0]*(s10*s9 + s11*s12 + s13*s14 + s7*s8);
-    const double s15 = 2*(P->delta*P->delta);
-    const double s16 = (P->w[1]*P->w[1]);
-    const double s17 = 2*s16;
-    const double s18 = (P->w[3]*P->w[3]);
-    const double s19 = 2*s18;
-    const double s20 = (P->w[0]*P->w[0]);
-    const double s21 = 2*s20;
-    const double s22 = (P->w[2]*P->w[2]);
-    const double s23 = 2*s22;
-    const double h2_1 = s15 + s10*s21 + s12*s23 + s14*s19 + s17*s7;
-    const double s24 = 0.25/P->r[0];
-    const double s25 = c_1 + P->d[0] + h2_1*s24;
-    const double s26 = (1.0/b_low);
-    const double s27 = s26*z_1;
-    const double alpha_1 = -s6 - s25*s27;
+    const double s7 = (P->gamma[0]*P->gamma[0]);
+    const double s8 = (P->w[0]*P->w[0]);
+    const double s9 = 0.5/P->r[0];
+    const double varpi_1_0 = P->g[0]*s7 + s8*s9;
+    const double s10 = (P->gamma[1]*P->gamma[1]);
+    const double s11 = (P->w[1]*P->w[1]);
+    const double varpi_1_1 = P->g[0]*s10 + s11*s9;
+    const double s12 = (P->gamma[2]*P->gamma[2]);
+    const double s13 = (P->w[2]*P->w[2]);
+    const double varpi_1_2 = P->g[0]*s12 + s13*s9;
+    const double s14 = (P->gamma[3]*P->gamma[3]);
+    const double s15 = (P->w[3]*P->w[3]);
+    const double varpi_1_3 = P->g[0]*s14 + s15*s9;
+    const double s16 = (x[1]*x[1]);
+    const double s17 = (x[3]*x[3]);
+    const double s18 = (omega_0*omega_0);
+    const double s19 = (P->delta*P->delta);
+    const double sigma_1 = P->d[0] + P->f[0] + s16*varpi_1_1 + s17*varpi_1_3 + s18*varpi_1_0 + s19*s9 + varpi_1_2*(phi_1_2*phi_1_2);
+    const double s20 = (1.0/b_low);
+    const double s21 = s20*z_1;
+    const double alpha_1 = -s6 - s21*sigma_1;
     const double z_2 = -alpha_1 - s2;
-    const double t1 = -s24*s27;
-    const double t2 = -s27;
-    const double s28 = 4*t1;
-    const double s29 = 2*P->g[0]*t2;
-    const double t3 = phi_1_2*s11*s29 + phi_1_2*s22*s28;
-    const double t4 = -s5 - s5*t3;
-    const double t5 = -s25*s26;
-    const double t6 = t4*x[4] + omega_0*s20*s28 + omega_0*s29*s9;
-    const double s30 = P->k_obs[1]*t4;
-    const double t7 = -P->k_obs[0]*s30 - P->k_obs[1]*t6;
-    const double t8 = s30 + t4*x[5] + x[1]*s16*s28 + x[1]*s29*s8;
-    const double t9 = t4*x[7] + x[3]*s13*s29 + x[3]*s18*s28;
-    const double D_2 = t5 + t6;
-    const double t11 = -t5;
-    const double t12 = -t4;
-    const double dalpha_1_dtheta_0 = omega_0*t4;
-    const double dalpha_1_dtheta_1 = x[1]*t4;
-    const double s31 = mu_1/(x[6]*x[6]);
-    const double dalpha_1_dtheta_2 = s31 + s31*t3;
-    const double dalpha_1_dtheta_3 = x[3]*t4;
-    const double beta_2 = D_2*t0 + omega_0*t8 + omega_2*t9 + s0*t7 + t11*yr[1] + t12*yr[2];
-    const double phi_2_0 = -D_2*omega_0;
-    const double phi_2_1 = -D_2*x[1];
+    const double t1 = -s21;
+    const double s22 = 2*t1;
+    const double t2 = phi_1_2*s22*varpi_1_2;
+    const double t3 = -s5 - s5*t2;
+    const double t4 = -s20*sigma_1;
+    const double t5 = t3*x[4] + omega_0*s22*varpi_1_0;
+    const double s23 = P->k_obs[1]*t3;
+    const double t6 = -P->k_obs[0]*s23 - P->k_obs[1]*t5;
+    const double t7 = s23 + t3*x[5] + x[1]*s22*varpi_1_1;
+    const double t8 = t3*x[7] + x[3]*s22*varpi_1_3;
+    const double D_2 = t4 + t5;
+    const double t10 = -t4;
+    const double t11 = -t3;
+    const double dalpha_1_dtheta_0 = omega_0*t3;
+    const double dalpha_1_dtheta_1 = x[1]*t3;
+    const double s24 = mu_1/(x[6]*x[6]);
+    const double dalpha_1_dtheta_2 = s24 + s24*t2;
+    const double dalpha_1_dtheta_3 = x[3]*t3;
+    const double beta_2 = D_2*t0 + omega_0*t7 + omega_2*t8 + s0*t6 + t10*yr[1] + t11*yr[2];
     const double phi_2_2 = z_1 - D_2*omega_2;
-    const double phi_2_3 = -D_2*x[3];
-    const double s32 = (phi_2_0*phi_2_0);
-    const double s33 = (phi_2_1*phi_2_1);
-    const double s34 = (phi_2_2*phi_2_2);
-    const double s35 = (phi_2_3*phi_2_3);
-    const double c_2 = P->f[1] + P->g[1]*(s11*s34 + s13*s35 + s32*s9 + s33*s8) + P->kappa[1]*((dalpha_1_dtheta_0*dalpha_1_dtheta_0) + (dalpha_1_dtheta_1*dalpha_1_dtheta_1) + (dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (dalpha_1_dtheta_3*dalpha_1_dtheta_3));
-    const double s36 = (D_2*D_2);
-    const double h2_2 = s15*s36 + s17*s33 + s19*s35 + s21*s32 + s23*s34;
-    const double alpha_2 = beta_2 + P->k_obs[1]*(x[3] - P->k_obs[0]*x[2]) - x[6]*z_1 - z_2*(c_2 + P->d[1]*s36 + 0.25*h2_2/P->r[1]);
+    const double s25 = 0.5/P->r[1];
+    const double varpi_2_0 = P->g[1]*s7 + s25*s8;
+    const double varpi_2_1 = P->g[1]*s10 + s11*s25;
+    const double varpi_2_2 = P->g[1]*s12 + s13*s25;
+    const double varpi_2_3 = P->g[1]*s14 + s15*s25;
+    const double sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_0*dalpha_1_dtheta_0) + (dalpha_1_dtheta_1*dalpha_1_dtheta_1) + (dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (dalpha_1_dtheta_3*dalpha_1_dtheta_3)) + varpi_2_2*(phi_2_2*phi_2_2) + (D_2*D_2)*(P->d[1] + s16*varpi_2_1 + s17*varpi_2_3 + s18*varpi_2_0 + s19*s25);
+    const double alpha_2 = beta_2 + P->k_obs[1]*(x[3] - P->k_obs[0]*x[2]) - sigma_2*z_2 - x[6]*z_1;
     return alpha_2;
 }
 
 /* x_out: a copy of x with the u-chain set so that z_{rho+1} .. z_N = 0.
- * Straight-line program of 62 operations. */
+ * Straight-line program of 60 operations. */
 void darc_n2r1k1_init_chain(const darc_n2r1k1_params *P, const double *x, double y,
                             const double *yr, const double *q, double *x_out)
 {
@@ -204,13 +187,13 @@ void darc_n2r1k1_init_chain(const darc_n2r1k1_params *P, const double *x, double
     const double mu_1 = xi_2 - yr[1] + x[1]*x[5] + x[3]*x[7] + omega_0*x[4];
     const double s0 = mu_1/x[6];
     const double phi_1_2 = -s0;
-    const double s1 = (x[1]*x[1]);
-    const double s2 = (omega_0*omega_0);
-    const double s3 = (phi_1_2*phi_1_2);
-    const double s4 = (x[3]*x[3]);
-    const double c_1 = P->f[0] + P->g[0]*(s1*(P->gamma[1]*P->gamma[1]) + s2*(P->gamma[0]*P->gamma[0]) + s3*(P->gamma[2]*P->gamma[2]) + s4*(P->gamma[3]*P->gamma[3]));
-    const double h2_1 = 2*(P->delta*P->delta) + 2*s1*(P->w[1]*P->w[1]) + 2*s2*(P->w[0]*P->w[0]) + 2*s3*(P->w[2]*P->w[2]) + 2*s4*(P->w[3]*P->w[3]);
-    const double alpha_1 = -s0 - z_1*(c_1 + P->d[0] + 0.25*h2_1/P->r[0])/b_low;
+    const double s1 = 0.5/P->r[0];
+    const double varpi_1_0 = P->g[0]*(P->gamma[0]*P->gamma[0]) + s1*(P->w[0]*P->w[0]);
+    const double varpi_1_1 = P->g[0]*(P->gamma[1]*P->gamma[1]) + s1*(P->w[1]*P->w[1]);
+    const double varpi_1_2 = P->g[0]*(P->gamma[2]*P->gamma[2]) + s1*(P->w[2]*P->w[2]);
+    const double varpi_1_3 = P->g[0]*(P->gamma[3]*P->gamma[3]) + s1*(P->w[3]*P->w[3]);
+    const double sigma_1 = P->d[0] + P->f[0] + s1*(P->delta*P->delta) + varpi_1_0*(omega_0*omega_0) + varpi_1_1*(x[1]*x[1]) + varpi_1_2*(phi_1_2*phi_1_2) + varpi_1_3*(x[3]*x[3]);
+    const double alpha_1 = -s0 - sigma_1*z_1/b_low;
     x_out[0] = x[0];
     x_out[1] = x[1];
     x_out[2] = x[2];

@@ -59,7 +59,7 @@ def rhs(x, y, yr, q, P):
     """(xdot, u, z): controller state derivative (projection applied to theta_hat, last
     u-chain entry = u^(k)), the plant input at this instant, the error variables z_1..z_N.
 
-    Straight-line program of 234 operations.
+    Straight-line program of 213 operations.
     """
     s0 = x[1] - x[0]*P[0]
     xi_2 = P[1]*s0
@@ -74,69 +74,61 @@ def rhs(x, y, yr, q, P):
     s5 = (1.0/x[6])
     s6 = mu_1*s5
     phi_1_2 = -s6
-    s7 = (x[1]*x[1])
-    s8 = (P[11]*P[11])
-    s9 = (P[10]*P[10])
-    s10 = (omega_0*omega_0)
-    s11 = (P[12]*P[12])
-    s12 = (phi_1_2*phi_1_2)
-    s13 = (P[13]*P[13])
-    s14 = (x[3]*x[3])
-    c_1 = P[19] + P[21]*(s10*s9 + s11*s12 + s13*s14 + s7*s8)
-    s15 = 2*(P[18]*P[18])
-    s16 = (P[15]*P[15])
-    s17 = 2*s16
-    s18 = (P[17]*P[17])
-    s19 = 2*s18
-    s20 = (P[14]*P[14])
-    s21 = 2*s20
-    s22 = (P[16]*P[16])
-    s23 = 2*s22
-    h2_1 = s15 + s10*s21 + s12*s23 + s14*s19 + s17*s7
-    s24 = 0.25/P[27]
-    s25 = c_1 + P[25] + h2_1*s24
-    s26 = (1.0/b_low)
-    s27 = s26*z_1
-    alpha_1 = -s6 - s25*s27
+    s7 = (P[10]*P[10])
+    s8 = (P[14]*P[14])
+    s9 = 0.5/P[27]
+    varpi_1_0 = P[21]*s7 + s8*s9
+    s10 = (P[11]*P[11])
+    s11 = (P[15]*P[15])
+    varpi_1_1 = P[21]*s10 + s11*s9
+    s12 = (P[12]*P[12])
+    s13 = (P[16]*P[16])
+    varpi_1_2 = P[21]*s12 + s13*s9
+    s14 = (P[13]*P[13])
+    s15 = (P[17]*P[17])
+    varpi_1_3 = P[21]*s14 + s15*s9
+    s16 = (x[1]*x[1])
+    s17 = (x[3]*x[3])
+    s18 = (omega_0*omega_0)
+    s19 = (P[18]*P[18])
+    sigma_1 = P[25] + P[19] + s16*varpi_1_1 + s17*varpi_1_3 + s18*varpi_1_0 + s19*s9 + varpi_1_2*(phi_1_2*phi_1_2)
+    s20 = (1.0/b_low)
+    s21 = s20*z_1
+    alpha_1 = -s6 - s21*sigma_1
     z_2 = -alpha_1 - s2
-    t1 = -s24*s27
-    t2 = -s27
-    s28 = 4*t1
-    s29 = 2*P[21]*t2
-    t3 = phi_1_2*s11*s29 + phi_1_2*s22*s28
-    t4 = -s5 - s5*t3
-    t5 = -s25*s26
-    t6 = t4*x[4] + omega_0*s20*s28 + omega_0*s29*s9
-    s30 = P[1]*t4
-    t7 = -P[0]*s30 - P[1]*t6
-    t8 = s30 + t4*x[5] + x[1]*s16*s28 + x[1]*s29*s8
-    t9 = t4*x[7] + x[3]*s13*s29 + x[3]*s18*s28
-    D_2 = t5 + t6
-    t11 = -t5
-    t12 = -t4
-    dalpha_1_dtheta_0 = omega_0*t4
-    dalpha_1_dtheta_1 = x[1]*t4
-    s31 = mu_1/(x[6]*x[6])
-    dalpha_1_dtheta_2 = s31 + s31*t3
-    dalpha_1_dtheta_3 = x[3]*t4
-    beta_2 = D_2*t0 + omega_0*t8 + omega_2*t9 + s0*t7 + t11*yr[1] + t12*yr[2]
-    phi_2_0 = -D_2*omega_0
-    phi_2_1 = -D_2*x[1]
+    t1 = -s21
+    s22 = 2*t1
+    t2 = phi_1_2*s22*varpi_1_2
+    t3 = -s5 - s5*t2
+    t4 = -s20*sigma_1
+    t5 = t3*x[4] + omega_0*s22*varpi_1_0
+    s23 = P[1]*t3
+    t6 = -P[0]*s23 - P[1]*t5
+    t7 = s23 + t3*x[5] + x[1]*s22*varpi_1_1
+    t8 = t3*x[7] + x[3]*s22*varpi_1_3
+    D_2 = t4 + t5
+    t10 = -t4
+    t11 = -t3
+    dalpha_1_dtheta_0 = omega_0*t3
+    dalpha_1_dtheta_1 = x[1]*t3
+    s24 = mu_1/(x[6]*x[6])
+    dalpha_1_dtheta_2 = s24 + s24*t2
+    dalpha_1_dtheta_3 = x[3]*t3
+    beta_2 = D_2*t0 + omega_0*t7 + omega_2*t8 + s0*t6 + t10*yr[1] + t11*yr[2]
     phi_2_2 = z_1 - D_2*omega_2
-    phi_2_3 = -D_2*x[3]
-    s32 = (phi_2_0*phi_2_0)
-    s33 = (phi_2_1*phi_2_1)
-    s34 = (phi_2_2*phi_2_2)
-    s35 = (phi_2_3*phi_2_3)
-    c_2 = P[20] + P[22]*(s11*s34 + s13*s35 + s32*s9 + s33*s8) + P[24]*((dalpha_1_dtheta_0*dalpha_1_dtheta_0) + (dalpha_1_dtheta_1*dalpha_1_dtheta_1) + (dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (dalpha_1_dtheta_3*dalpha_1_dtheta_3))
-    s36 = (D_2*D_2)
-    h2_2 = s15*s36 + s17*s33 + s19*s35 + s21*s32 + s23*s34
-    s37 = x[3] - P[0]*x[2]
-    alpha_2 = beta_2 + P[1]*s37 - x[6]*z_1 - z_2*(c_2 + P[26]*s36 + 0.25*h2_2/P[28])
-    tau_0 = omega_0*z_1 + phi_2_0*z_2
-    tau_1 = x[1]*z_1 + phi_2_1*z_2
-    tau_2 = phi_1_2*z_1 + phi_2_2*z_2
-    tau_3 = x[3]*z_1 + phi_2_3*z_2
+    s25 = 0.5/P[28]
+    varpi_2_0 = P[22]*s7 + s25*s8
+    varpi_2_1 = P[22]*s10 + s11*s25
+    varpi_2_2 = P[22]*s12 + s13*s25
+    varpi_2_3 = P[22]*s14 + s15*s25
+    sigma_2 = P[20] + P[24]*((dalpha_1_dtheta_0*dalpha_1_dtheta_0) + (dalpha_1_dtheta_1*dalpha_1_dtheta_1) + (dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (dalpha_1_dtheta_3*dalpha_1_dtheta_3)) + varpi_2_2*(phi_2_2*phi_2_2) + (D_2*D_2)*(P[26] + s16*varpi_2_1 + s17*varpi_2_3 + s18*varpi_2_0 + s19*s25)
+    s26 = x[3] - P[0]*x[2]
+    alpha_2 = beta_2 + P[1]*s26 - sigma_2*z_2 - x[6]*z_1
+    t16 = -D_2*z_2
+    tau_0 = omega_0*t16 + omega_0*z_1
+    tau_1 = x[1]*t16 + x[1]*z_1
+    tau_2 = omega_2*t16 + phi_1_2*z_1 + z_1*z_2
+    tau_3 = x[3]*t16 + x[3]*z_1
     t17 = P[10]*tau_0
     t18 = P[11]*tau_1
     t19 = P[12]*tau_2
@@ -144,7 +136,7 @@ def rhs(x, y, yr, q, P):
     out = _stack(
         s0,
         omega_0,
-        s37,
+        s26,
         omega_2,
         numpy.where(((numpy.greater_equal(x[4], P[6]) & numpy.greater(t17, 0)) | (numpy.less_equal(x[4], P[2]) & numpy.less(t17, 0))), 0, t17),
         numpy.where(((numpy.greater_equal(x[5], P[7]) & numpy.greater(t18, 0)) | (numpy.less_equal(x[5], P[3]) & numpy.less(t18, 0))), 0, t18),
@@ -161,7 +153,7 @@ def rhs(x, y, yr, q, P):
 def law(x, y, yr, q, P):
     """u^(k), the highest input derivative, as the law gives it (no projection).
 
-    Straight-line program of 186 operations.
+    Straight-line program of 161 operations.
     """
     s0 = x[1] - x[0]*P[0]
     xi_2 = P[1]*s0
@@ -176,64 +168,55 @@ def law(x, y, yr, q, P):
     s5 = (1.0/x[6])
     s6 = mu_1*s5
     phi_1_2 = -s6
-    s7 = (x[1]*x[1])
-    s8 = (P[11]*P[11])
-    s9 = (P[10]*P[10])
-    s10 = (omega_0*omega_0)
-    s11 = (P[12]*P[12])
-    s12 = (phi_1_2*phi_1_2)
-    s13 = (P[13]*P[13])
-    s14 = (x[3]*x[3])
-    c_1 = P[19] + P[21]*(s10*s9 + s11*s12 + s13*s14 + s7*s8)
-    s15 = 2*(P[18]*P[18])
-    s16 = (P[15]*P[15])
-    s17 = 2*s16
-    s18 = (P[17]*P[17])
-    s19 = 2*s18
-    s20 = (P[14]*P[14])
-    s21 = 2*s20
-    s22 = (P[16]*P[16])
-    s23 = 2*s22
-    h2_1 = s15 + s10*s21 + s12*s23 + s14*s19 + s17*s7
-    s24 = 0.25/P[27]
-    s25 = c_1 + P[25] + h2_1*s24
-    s26 = (1.0/b_low)
-    s27 = s26*z_1
-    alpha_1 = -s6 - s25*s27
+    s7 = (P[10]*P[10])
+    s8 = (P[14]*P[14])
+    s9 = 0.5/P[27]
+    varpi_1_0 = P[21]*s7 + s8*s9
+    s10 = (P[11]*P[11])
+    s11 = (P[15]*P[15])
+    varpi_1_1 = P[21]*s10 + s11*s9
+    s12 = (P[12]*P[12])
+    s13 = (P[16]*P[16])
+    varpi_1_2 = P[21]*s12 + s13*s9
+    s14 = (P[13]*P[13])
+    s15 = (P[17]*P[17])
+    varpi_1_3 = P[21]*s14 + s15*s9
+    s16 = (x[1]*x[1])
+    s17 = (x[3]*x[3])
+    s18 = (omega_0*omega_0)
+    s19 = (P[18]*P[18])
+    sigma_1 = P[25] + P[19] + s16*varpi_1_1 + s17*varpi_1_3 + s18*varpi_1_0 + s19*s9 + varpi_1_2*(phi_1_2*phi_1_2)
+    s20 = (1.0/b_low)
+    s21 = s20*z_1
+    alpha_1 = -s6 - s21*sigma_1
     z_2 = -alpha_1 - s2
-    t1 = -s24*s27
-    t2 = -s27
-    s28 = 4*t1
-    s29 = 2*P[21]*t2
-    t3 = phi_1_2*s11*s29 + phi_1_2*s22*s28
-    t4 = -s5 - s5*t3
-    t5 = -s25*s26
-    t6 = t4*x[4] + omega_0*s20*s28 + omega_0*s29*s9
-    s30 = P[1]*t4
-    t7 = -P[0]*s30 - P[1]*t6
-    t8 = s30 + t4*x[5] + x[1]*s16*s28 + x[1]*s29*s8
-    t9 = t4*x[7] + x[3]*s13*s29 + x[3]*s18*s28
-    D_2 = t5 + t6
-    t11 = -t5
-    t12 = -t4
-    dalpha_1_dtheta_0 = omega_0*t4
-    dalpha_1_dtheta_1 = x[1]*t4
-    s31 = mu_1/(x[6]*x[6])
-    dalpha_1_dtheta_2 = s31 + s31*t3
-    dalpha_1_dtheta_3 = x[3]*t4
-    beta_2 = D_2*t0 + omega_0*t8 + omega_2*t9 + s0*t7 + t11*yr[1] + t12*yr[2]
-    phi_2_0 = -D_2*omega_0
-    phi_2_1 = -D_2*x[1]
+    t1 = -s21
+    s22 = 2*t1
+    t2 = phi_1_2*s22*varpi_1_2
+    t3 = -s5 - s5*t2
+    t4 = -s20*sigma_1
+    t5 = t3*x[4] + omega_0*s22*varpi_1_0
+    s23 = P[1]*t3
+    t6 = -P[0]*s23 - P[1]*t5
+    t7 = s23 + t3*x[5] + x[1]*s22*varpi_1_1
+    t8 = t3*x[7] + x[3]*s22*varpi_1_3
+    D_2 = t4 + t5
+    t10 = -t4
+    t11 = -t3
+    dalpha_1_dtheta_0 = omega_0*t3
+    dalpha_1_dtheta_1 = x[1]*t3
+    s24 = mu_1/(x[6]*x[6])
+    dalpha_1_dtheta_2 = s24 + s24*t2
+    dalpha_1_dtheta_3 = x[3]*t3
+    beta_2 = D_2*t0 + omega_0*t7 + omega_2*t8 + s0*t6 + t10*yr[1] + t11*yr[2]
     phi_2_2 = z_1 - D_2*omega_2
-    phi_2_3 = -D_2*x[3]
-    s32 = (phi_2_0*phi_2_0)
-    s33 = (phi_2_1*phi_2_1)
-    s34 = (phi_2_2*phi_2_2)
-    s35 = (phi_2_3*phi_2_3)
-    c_2 = P[20] + P[22]*(s11*s34 + s13*s35 + s32*s9 + s33*s8) + P[24]*((dalpha_1_dtheta_0*dalpha_1_dtheta_0) + (dalpha_1_dtheta_1*dalpha_1_dtheta_1) + (dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (dalpha_1_dtheta_3*dalpha_1_dtheta_3))
-    s36 = (D_2*D_2)
-    h2_2 = s15*s36 + s17*s33 + s19*s35 + s21*s32 + s23*s34
-    alpha_2 = beta_2 + P[1]*(x[3] - P[0]*x[2]) - x[6]*z_1 - z_2*(c_2 + P[26]*s36 + 0.25*h2_2/P[28])
+    s25 = 0.5/P[28]
+    varpi_2_0 = P[22]*s7 + s25*s8
+    varpi_2_1 = P[22]*s10 + s11*s25
+    varpi_2_2 = P[22]*s12 + s13*s25
+    varpi_2_3 = P[22]*s14 + s15*s25
+    sigma_2 = P[20] + P[24]*((dalpha_1_dtheta_0*dalpha_1_dtheta_0) + (dalpha_1_dtheta_1*dalpha_1_dtheta_1) + (dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (dalpha_1_dtheta_3*dalpha_1_dtheta_3)) + varpi_2_2*(phi_2_2*phi_2_2) + (D_2*D_2)*(P[26] + s16*varpi_2_1 + s17*varpi_2_3 + s18*varpi_2_0 + s19*s25)
+    alpha_2 = beta_2 + P[1]*(x[3] - P[0]*x[2]) - sigma_2*z_2 - x[6]*z_1
     out = _stack(
         alpha_2,
     )
@@ -243,7 +226,7 @@ def law(x, y, yr, q, P):
 def init_chain(x, y, yr, q, P):
     """A copy of x with the u-chain set so that z_{rho+1} .. z_N = 0.
 
-    Straight-line program of 62 operations.
+    Straight-line program of 60 operations.
     """
     xi_2 = P[1]*(x[1] - x[0]*P[0])
     omega_0 = y - x[0]*P[1]
@@ -252,13 +235,13 @@ def init_chain(x, y, yr, q, P):
     mu_1 = xi_2 - yr[1] + x[1]*x[5] + x[3]*x[7] + omega_0*x[4]
     s0 = mu_1/x[6]
     phi_1_2 = -s0
-    s1 = (x[1]*x[1])
-    s2 = (omega_0*omega_0)
-    s3 = (phi_1_2*phi_1_2)
-    s4 = (x[3]*x[3])
-    c_1 = P[19] + P[21]*(s1*(P[11]*P[11]) + s2*(P[10]*P[10]) + s3*(P[12]*P[12]) + s4*(P[13]*P[13]))
-    h2_1 = 2*(P[18]*P[18]) + 2*s1*(P[15]*P[15]) + 2*s2*(P[14]*P[14]) + 2*s3*(P[16]*P[16]) + 2*s4*(P[17]*P[17])
-    alpha_1 = -s0 - z_1*(c_1 + P[25] + 0.25*h2_1/P[27])/b_low
+    s1 = 0.5/P[27]
+    varpi_1_0 = P[21]*(P[10]*P[10]) + s1*(P[14]*P[14])
+    varpi_1_1 = P[21]*(P[11]*P[11]) + s1*(P[15]*P[15])
+    varpi_1_2 = P[21]*(P[12]*P[12]) + s1*(P[16]*P[16])
+    varpi_1_3 = P[21]*(P[13]*P[13]) + s1*(P[17]*P[17])
+    sigma_1 = P[25] + P[19] + s1*(P[18]*P[18]) + varpi_1_0*(omega_0*omega_0) + varpi_1_1*(x[1]*x[1]) + varpi_1_2*(phi_1_2*phi_1_2) + varpi_1_3*(x[3]*x[3])
+    alpha_1 = -s0 - sigma_1*z_1/b_low
     out = _stack(
         x[0],
         x[1],
