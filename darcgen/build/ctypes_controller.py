@@ -200,6 +200,8 @@ class CController:
             self._law = getattr(self.lib, f"{name}_law")
             self._init = getattr(self.lib, f"{name}_init_chain")
             self._step = getattr(self.lib, f"{name}_step")
+            self._prepare = getattr(self.lib, f"{name}_prepare")
+            self._discrete_size = getattr(self.lib, f"{name}_discrete_size")
             self._step_rk4 = getattr(self.lib, f"{name}_step_rk4")
             self._check = getattr(self.lib, f"{name}_check_params")
         except AttributeError as exc:
@@ -238,6 +240,9 @@ class CController:
         self._step_rk4.argtypes = [_P, _P, real, _P, _P, real, _P]
         self._step_rk4.restype = ctypes.c_int
         self._check.argtypes, self._check.restype = [_P], ctypes.c_int
+        self._prepare.argtypes, self._prepare.restype = [_P, _P], None
+        self._discrete_size.argtypes, self._discrete_size.restype = [], ctypes.c_int
+        self._nd = int(self._discrete_size())
         #: The status code of the last :meth:`step` (0: taken; contract.md, "Status codes").
         self.step_status = 0
 
@@ -391,8 +396,14 @@ class CController:
         return out, float(u.value)
 
     def _discrete(self, P: np.ndarray, dt: float) -> np.ndarray:
-        """D of P at dt in the build's real type (NaN where there is none: the step refuses)."""
-        return np.ascontiguousarray(step_discretization(self._shape, P, dt), dtype=self.dtype)
+        """D of P at dt in the build's real type (NaN where there is none: the step refuses),
+        its block of constants filled by ``<name>_prepare`` (P in the build's real type)."""
+        D = np.zeros(self._nd, dtype=self.dtype)
+        matrices = step_discretization(self._shape, P, dt)
+        D[: len(matrices)] = matrices
+        pv = np.ascontiguousarray(P, dtype=self.dtype)
+        self._prepare(pv.ctypes.data, D.ctypes.data)
+        return D
 
     # -- the harness fast path -------------------------------------------------------------------
     def run_harness(self, spec: HarnessInput) -> HarnessRun:

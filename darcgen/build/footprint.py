@@ -209,7 +209,7 @@ class Execution:
         Class -> instructions executed.
     outputs
         The array arguments after the call, in argument order, then the float result (s0)
-        when the function returns one.
+        or the int result (r0) when asked for.
     stack
         Bytes of stack the call wrote (deepest painted byte overwritten).
     """
@@ -324,7 +324,7 @@ def footprint(files: Mapping[str, str], name: str, shape: Shape, target: str = "
     p, x, yr = (np.asarray(v, np.float32) for v in (P, case.x, case.yr))
     q = np.asarray(case.q, np.float32) if shape.nq else None
     common = (p, x, float(case.y), yr, q)
-    D = np.asarray(discretization(shape, P, float(case.dt)), np.float32)
+    D = prepared(image, name, p, discretization(shape, P, float(case.dt)))
     calls = {
         "step": execute(image, f"{name}_step", [p, D, *common[1:], Out(1)]),
         "step_rk4": execute(image, f"{name}_step_rk4", [*common, float(case.dt), Out(1)]),
@@ -338,6 +338,14 @@ def footprint(files: Mapping[str, str], name: str, shape: Shape, target: str = "
         cycles_measured=step.cycles, instructions_executed=step.instructions,
         cycles_static=step.cycles_static, calls=calls,
     )  # fmt: skip
+
+
+def prepared(image: Image, name: str, P: np.ndarray, D: np.ndarray) -> np.ndarray:
+    """D (darcgen.discretization's part) completed by the image's ``<name>_prepare``, float32."""
+    size = int(execute(image, f"{name}_discrete_size", [], returns_int=True).outputs[-1])
+    full = np.zeros(size, np.float32)
+    full[: len(D)] = D
+    return np.asarray(execute(image, f"{name}_prepare", [P, full]).outputs[1])
 
 
 def compile_object(files: Mapping[str, str], source: str, target: Target, work: Path) -> Path:
@@ -434,7 +442,8 @@ def _decode(segments: Sequence[tuple[int, bytes]], start: int, stop: int,
 
 
 def execute(image: Image, fn: str, args: Sequence[np.ndarray | float | Out | None],
-            returns_float: bool = False, limit: int = 10_000_000) -> Execution:  # fmt: skip
+            returns_float: bool = False, limit: int = 10_000_000, *,
+            returns_int: bool = False) -> Execution:  # fmt: skip
     """Call ``fn`` of ``image`` in the emulator with ``args`` and price what it executed.
 
     Parameters
@@ -449,6 +458,8 @@ def execute(image: Image, fn: str, args: Sequence[np.ndarray | float | Out | Non
         pointer, in r0 .. r3 and then on the stack; a float goes in s0 .. s15.
     returns_float : bool
         Append the float result (s0) to the outputs.
+    returns_int : bool
+        Append the int result (r0) to the outputs.
     limit : int
         Most instructions the call may execute.
 
@@ -489,6 +500,8 @@ def execute(image: Image, fn: str, args: Sequence[np.ndarray | float | Out | Non
     ]
     if returns_float:
         outputs.append(_bits_float(uc.reg_read(uc_arm.UC_ARM_REG_S0)))
+    if returns_int:
+        outputs.append(float(np.int32(np.uint32(uc.reg_read(uc_arm.UC_ARM_REG_R0)))))
     painted = bytes(uc.mem_read(free, stack_top - free))
     untouched = len(painted) - len(painted.lstrip(bytes([_PAINT])))
     return Execution(sum(mix.values()), cycles, static_cycles(image, fn), dict(mix),

@@ -20,6 +20,7 @@ from ..discretization import DISCRETE_DOCS, discrete_slices, nd
 from ..shape import Shape
 from ..symbolic import count_ops
 from .core import PARAM_DOCS, Backend, EmitContext, Leaf, Program, render_template
+from .step import CONSTANTS, hoist, step_program
 from .printing import (
     MAX_PRODUCT_POWER,
     PrintedProgram,
@@ -34,22 +35,34 @@ TARGETS: dict[str, dict[str, str | None]] = {
     "rhs": {"xdot": "xdot[{j}]", "u": "*u", "z": "z[{j}]"},
     "law": {"u_k": None},
     "init_chain": {"x_out": "x_out[{j}]"},
+    "prepare": {CONSTANTS: "D->c[{j}]"},
+    "step": {"u": "const {T} out_u", "dtheta": "const {T} out_dtheta_{j}",
+             "u_k": "const {T} out_v"},
 }
 
 #: Output arguments of each function, after the common (P, x, y, yr, q).
 OUT_ARGS = {"rhs": ["{T} *xdot", "{T} *u", "{T} *z"], "law": [], "init_chain": ["{T} *x_out"]}
+
+#: The arguments each group of leaves arrives in (the prepared constants: in D).
+GROUP_ARGS = {"P": "P", "x": "x", "y": "y", "yr": "yr", "q": "q", CONSTANTS: "D", "ts": "D"}
 
 DOCS = {
     "rhs": "xdot: controller state derivative (theta_hat projected, last u-chain entry u^(k));\n"
            " * *u: the plant input now; z: z_1 .. z_N.",
     "law": "u^(k), the highest input derivative, as the law gives it (no projection).",
     "init_chain": "x_out: a copy of x with the u-chain set so that z_{rho+1} .. z_N = 0.",
+    "prepare": "D->c: the constants of P (and D->ts) that _step reads instead of computing\n"
+            " * them every sample. Call it once after filling the rest of D (and again whenever P\n"
+            " * or D changes); a D it has not prepared makes _step's result meaningless.",
+    "discrete_size": "{NAME}_ND, the reals of D: for a caller that holds the compiled code but\n"
+            " * not this header (a loader sizing the D it passes to _prepare).",
     "step": "One sample: *u = the plant input for the coming interval (at the current x, y); then\n"
-            " * x advances by D's sample period: the law evaluated once (rhs at x), the linear\n"
-            " * states (eta, lambda, Psi, u-chain) by D's exact update for y, q and the law held,\n"
-            " * theta_hat by Euler with its projected rate, then clamped into [theta_min,\n"
-            " * theta_max] (a NaN entry to the box centre). The firmware's sampling-interrupt\n"
-            " * entry point. Returns {NAME}_OK, or {NAME}_EINPUT (a non-finite y, yr or q, or a\n"
+            " * x advances by D's sample period: the law evaluated once at x (one straight-line\n"
+            " * program with u and theta_hat's rates, no call of rhs), the linear states (eta,\n"
+            " * lambda, Psi, u-chain) by D's exact update for y, q and the law held, theta_hat by\n"
+            " * Euler with its projected rate, then clamped into [theta_min, theta_max] (a NaN\n"
+            " * entry to the box centre). D must have been through {name}_prepare. The\n"
+            " * firmware's sampling-interrupt entry point. Returns {NAME}_OK, or {NAME}_EINPUT (a non-finite y, yr or q, or a\n"
             " * D->ts that is non-finite or <= 0) or {NAME}_ESTATE (the update would make x or u\n"
             " * non-finite): then x is left as it was and *u holds the plant input x's u-chain\n"
             " * says (0 when k = 0), and the next good sample continues from there. P is\n"
@@ -66,6 +79,10 @@ DOCS = {
             " * slowly, so in float it accumulates like a disturbance; with xc it does not. Build\n"
             " * without -ffast-math (it would optimise the compensation away).",
 }  # fmt: skip
+
+#: What D's block of prepared constants holds.
+CONSTANTS_DOC = ("the step's constants of P (and T): filled by _prepare, not by "
+                 "darcgen.discretization")
 
 #: Status codes of ``_check_params`` and the step functions (contract.md, "Status codes"):
 #: (suffix, value, meaning), the header's documentation of each.
@@ -159,13 +176,15 @@ class Part:
     """
 
     lines: list[tuple[str, str, int | None]]  # (local, code, slot it is stored to or None)
-    unused: list[str]  # inputs (of INPUTS) the part does not read
+    unused: list[str]  # inputs (of the function's) the part does not read
     op_count: int
 
 
-def split(program: Program, printed: PrintedProgram, limit: int) -> tuple[list[Part], int]:
+def split(program: Program, printed: PrintedProgram, limit: int,
+          inputs: tuple[str, ...] = INPUTS) -> tuple[list[Part], int]:
     """``program`` as parts of at most ``limit`` operations each (0: one part), the last of them
-    also computing the outputs, and the number of scratch slots they share.
+    also computing the outputs, and the number of scratch slots they share; ``inputs`` are the
+    arguments every part receives (of :data:`GROUP_ARGS`' values).
 
     A slot is reused from the part after the last one that loads its value (a part loads a
     value where it first needs it, possibly after its own stores).
@@ -180,7 +199,7 @@ def split(program: Program, printed: PrintedProgram, limit: int) -> tuple[list[P
         free = set().union(*(e.free_symbols for e in exprs[start:stop]),
                            *(e.free_symbols for e in outputs if c == len(bounds) - 1))
         reads.append({s for s in free if defined.get(s, c) < c})
-        groups.append({program.leaves[s].group for s in free if s in program.leaves})
+        groups.append({GROUP_ARGS[program.leaves[s].group] for s in free if s in program.leaves})
     last_read = {s: c for c, symbols in enumerate(reads) for s in symbols}
     slot: dict[sympy.Symbol, int] = {}
     free_slots: list[int] = []
@@ -211,7 +230,7 @@ def split(program: Program, printed: PrintedProgram, limit: int) -> tuple[list[P
         calls_parts = last and c > 0  # the contract function passes every input on
         parts.append(Part(
             lines=lines,
-            unused=[] if calls_parts else [g for g in INPUTS if g not in groups[c]],
+            unused=[] if calls_parts else [g for g in inputs if g not in groups[c]],
             op_count=count_ops(exprs[start:stop] + (outputs if last else [])),
         ))  # fmt: skip
     return parts, nslots
@@ -240,6 +259,10 @@ def _spell(leaf: Leaf) -> str:
         return "y"
     if leaf.group == "P":
         return "P->delta" if leaf.field == "delta" else f"P->{leaf.field}[{leaf.offset}]"
+    if leaf.group == CONSTANTS:
+        return f"D->c[{leaf.index}]"
+    if leaf.group == "ts":
+        return "D->ts"
     return f"{leaf.group}[{leaf.index}]"
 
 
@@ -261,36 +284,22 @@ def render(ctx: EmitContext) -> dict[str, str]:
     """``{<name>.h: text, <name>.c: text}``."""
     s, name = ctx.shape, ctx.name
     real = "float" if ctx.float_build else "double"
-    printer = CPrinter(leaf_access(ctx.programs, _spell), ctx.float_build)
+    sl = s.state_slices
+    fused = hoist(step_program(ctx.programs["rhs"], sl["theta_hat"], sl["u_chain"]))
+    programs = {**ctx.programs, "prepare": fused.prepare, "step": fused.step}
+    printer = CPrinter(leaf_access(programs, _spell), ctx.float_build)
     common = [f"const {name}_params *P", "const {T} *x", "{T} y", "const {T} *yr", "const {T} *q"]
-    functions = []
-    part_args = [a.format(T=real) for a in [*common, "{T} *w"]]
-    for fn, program in ctx.programs.items():
-        printed = print_program(program, printer)
-        outputs = []
-        for key, codes in printed.outputs.items():
-            target = TARGETS[fn][key]
-            outputs += [(None if target is None else target.format(j=j), code)
-                        for j, code in enumerate(codes)]  # fmt: skip
-        limit = PART_OPS if 0 < CHUNK_OPS < program.op_count else 0
-        (*parts, body), slots = split(program, printed, limit)
-        helpers = [{"name": f"{name}_{fn}_part{i}", "part": part,
-                    "signature": signature(f"static {name.upper()}_NOINLINE void",
-                                           f"{name}_{fn}_part{i}", part_args)}
-                   for i, part in enumerate(parts, 1)]  # fmt: skip
-        args = [a.format(T=real) for a in common + OUT_ARGS[fn]]
-        functions.append({
-            "name": fn,
-            "doc": DOCS[fn],
-            "signature": signature("void" if fn != "law" else real, f"{name}_{fn}", args),
-            "parts": helpers,
-            "scratch": max(slots, 1),
-            "body": body,
-            "outputs": outputs,
-            "op_count": printed.op_count,
-        })  # fmt: skip
-    NAME = name.upper()
     discrete = f"const {name}_discrete *D"
+    functions = [_function(ctx, fn, program, printer,
+                           [a.format(T=real) for a in common + OUT_ARGS[fn]])
+                 for fn, program in ctx.programs.items()]  # fmt: skip
+    nc = len(fused.prepare.outputs[CONSTANTS])
+    prepare = _function(ctx, "prepare", fused.prepare, printer,
+                        [common[0], f"{name}_discrete *D"], ("P", "D"))  # fmt: skip
+    functions.append(prepare)
+    step_body = _function(ctx, "step", fused.step, printer, [],
+                          ("P", "D", "x", "y", "yr", "q"))  # fmt: skip
+    NAME = name.upper()
     signals = [a.format(T=real) for a in common[2:]]
     steps = {}
     for key, exact, comp in (("step", True, False), ("step_compensated", True, True),
@@ -302,6 +311,8 @@ def render(ctx: EmitContext) -> dict[str, str]:
                       "signature": signature("int", f"{name}_{key}", args),
                       "dt": "D->ts" if exact else "dt",
                       "increment": f"{name}_increment" + ("_exact" if exact else "")}  # fmt: skip
+    discrete_size = {"doc": DOCS["discrete_size"].format(NAME=NAME),
+                     "signature": signature("int", f"{name}_discrete_size", ["void"])}
     check_params = {"doc": DOCS["check_params"].format(NAME=NAME),
                     "signature": signature("int", f"{name}_check_params",
                                            [common[0]])}  # fmt: skip
@@ -321,21 +332,25 @@ def render(ctx: EmitContext) -> dict[str, str]:
         "real": real,
         "preamble": ctx.preamble,
         "sizes": {"NX": s.nx, "NP": s.np, "NYR": s.nyr, "NQ": s.nq, "NSTEPS": s.nsteps,
-                  "NTHETA": s.ntheta, "ND": nd(s)},  # fmt: skip
+                  "NTHETA": s.ntheta, "ND": nd(s) + nc, "NC": nc},  # fmt: skip
         "state_offsets": [(key.upper(), sl.start) for key, sl in s.state_slices.items()],
         "fields": [_field(key, sl, PARAM_DOCS, "P") for key, sl in s.param_slices.items()],
-        "discrete_fields": [_field(key, sl, DISCRETE_DOCS, "D")
-                            for key, sl in discrete_slices(s).items()],  # fmt: skip
+        "discrete_fields": [_field(key, sl, {**DISCRETE_DOCS, CONSTANTS: CONSTANTS_DOC}, "D")
+                            for key, sl in discrete_fields(s, nc).items()],  # fmt: skip
         "functions": functions,
-        "split": any(fn["parts"] for fn in functions),
+        "split": any(fn["parts"] for fn in [*functions, step_body]),
+        "step_body": step_body,
+        "step_linear": linear_update(s, "out_v" if s.k else "out_u"),
+        "step_increments": [f"out_dtheta_{j}" for j in range(s.ntheta)],
         **steps,
         "increment": increment,
         "increment_exact": increment_exact,
         "check_params": check_params,
+        "discrete_size": discrete_size,
         "param_rules": param_rules(s, f"{name}_finite", printer.literal(Fraction(0))),
         "status": STATUS,
         "chain_start": s.state_slices["u_chain"].start if s.k > 0 else None,
-        "linear_update": linear_update(s),
+        "linear_update": linear_update(s, "v" if s.k else "*u"),
         "chain_last": s.state_slices["u_chain"].stop - 1,
         "theta_start": s.state_slices["theta_hat"].start,
         "literal": {"half": printer.literal(Fraction(1, 2)), "two": printer.literal(Fraction(2)),
@@ -348,9 +363,47 @@ def render(ctx: EmitContext) -> dict[str, str]:
     }
 
 
-def linear_update(s: Shape) -> list[tuple[int, list[str]]]:
+def _function(ctx: EmitContext, fn: str, program: Program, printer: CPrinter, args: list[str],
+              inputs: tuple[str, ...] = INPUTS) -> dict[str, object]:
+    """What the templates need of one straight-line function ``<name>_<fn>(args)``: its parts
+    (when split), the body and the outputs as ``(target, code)`` (target None: returned)."""
+    name, real = ctx.name, "float" if ctx.float_build else "double"
+    printed = print_program(program, printer)
+    outputs = []
+    for key, codes in printed.outputs.items():
+        target = TARGETS[fn][key]
+        outputs += [(None if target is None else target.format(j=j, T=real), code)
+                    for j, code in enumerate(codes)]  # fmt: skip
+    limit = PART_OPS if 0 < CHUNK_OPS < program.op_count else 0
+    (*parts, body), slots = split(program, printed, limit, inputs)
+    part_args = [_ARG_DECLS[a].format(name=name, T=real) for a in (*inputs, "w")]
+    helpers = [{"name": f"{name}_{fn}_part{i}", "part": part,
+                "signature": signature(f"static {name.upper()}_NOINLINE void",
+                                       f"{name}_{fn}_part{i}", part_args)}
+               for i, part in enumerate(parts, 1)]  # fmt: skip
+    return {
+        "name": fn,
+        "doc": DOCS.get(fn, ""),
+        "signature": signature("void" if fn != "law" else real, f"{name}_{fn}", args),
+        "parts": helpers,
+        "call": ", ".join((*inputs, "w")),
+        "scratch": max(slots, 1),
+        "body": body,
+        "outputs": outputs,
+        "op_count": printed.op_count,
+    }
+
+
+#: Declarations of the arguments a part of a split function receives.
+_ARG_DECLS = {"P": "const {name}_params *P", "D": "const {name}_discrete *D",
+              "x": "const {T} *x", "y": "{T} y", "yr": "const {T} *yr", "q": "const {T} *q",
+              "w": "{T} *w"}  # fmt: skip
+
+
+def linear_update(s: Shape, held: str) -> list[tuple[int, list[str]]]:
     """The exact step's update of the linear states (method.md §11) unrolled: per entry of dx,
-    the products it sums, D's input column first, then the matrix row in column order.
+    the products it sums, D's input column first, then the matrix row in column order;
+    ``held`` is the C expression of the input held over the sample (u, or u^(k) for k >= 1).
 
     The sizes are the shape's, so no loop, index arithmetic or scratch copy is left to the
     compiler; the entries of a_lam that are zero for every T (a u-chain entry depends on
@@ -367,10 +420,9 @@ def linear_update(s: Shape) -> list[tuple[int, list[str]]]:
                   + [f"D->a_eta[{n * i + j}] * x[{start + j}]" for j in range(n)])
                  for i in range(n)]  # fmt: skip
     w = [lam + j for j in range(n)] + [chain + j for j in range(s.k)]
-    drive = "v" if s.k else "*u"
     for i, target in enumerate(w):
         columns = range(len(w)) if i < n else range(i + 1, len(w))
-        rows.append((target, [f"D->g_lam[{i}] * {drive}"]
+        rows.append((target, [f"D->g_lam[{i}] * {held}"]
                      + [f"D->a_lam[{len(w) * i + j}] * x[{w[j]}]" for j in columns]))
     return rows
 
@@ -394,6 +446,13 @@ def param_rules(s: Shape, finite: str, zero: str) -> list[dict[str, object]]:
     rules += [field(key, f"{{v}} <= {zero}", "EGAIN") for key in POSITIVE]
     rules += [field(key, f"{{v}} < {zero}", "EGAIN") for key in NONNEGATIVE]
     return rules
+
+
+def discrete_fields(s: Shape, nc: int) -> dict[str, slice]:
+    """Field -> slice of the C struct D: darcgen.discretization's fields, then the block of
+    ``nc`` constants that ``<name>_prepare`` fills (contract.md, "The discretization D")."""
+    fields = discrete_slices(s)
+    return {**fields, CONSTANTS: slice(nd(s), nd(s) + nc)}
 
 
 def _field(key: str, sl: slice, docs: dict[str, str], vector: str) -> dict[str, str]:
