@@ -340,7 +340,8 @@ def render(ctx: EmitContext) -> dict[str, str]:
         "functions": functions,
         "split": any(fn["parts"] for fn in [*functions, step_body]),
         "step_body": step_body,
-        "step_linear": linear_update(s, "out_v" if s.k else "out_u"),
+        "step_linear": fused_update(s, real),
+        "step_states": [t for t, _, _ in linear_update(s, "")],
         "step_increments": [f"out_dtheta_{j}" for j in range(s.ntheta)],
         **steps,
         "increment": increment,
@@ -400,10 +401,12 @@ _ARG_DECLS = {"P": "const {name}_params *P", "D": "const {name}_discrete *D",
               "w": "{T} *w"}  # fmt: skip
 
 
-def linear_update(s: Shape, held: str) -> list[tuple[int, list[str]]]:
+def linear_update(s: Shape, held: str) -> list[tuple[int, list[str], list[str]]]:
     """The exact step's update of the linear states (method.md §11) unrolled: per entry of dx,
-    the products it sums, D's input column first, then the matrix row in column order;
-    ``held`` is the C expression of the input held over the sample (u, or u^(k) for k >= 1).
+    the products it sums, as ``(target, late, early)``: ``late`` the product with the input the
+    law holds over the sample (``held``: u, or u^(k) for k >= 1), ``early`` the products known
+    before the law (y's or q's column, then the matrix row in column order). ``late + early``
+    is D's input column first, then the row.
 
     The sizes are the shape's, so no loop, index arithmetic or scratch copy is left to the
     compiler; the entries of a_lam that are zero for every T (a u-chain entry depends on
@@ -412,20 +415,38 @@ def linear_update(s: Shape, held: str) -> list[tuple[int, list[str]]]:
     n, sl = s.n, s.state_slices
     eta, psi, lam = sl["eta"].start, sl["psi"].start, sl["lambda"].start
     chain = sl["u_chain"].start
-    rows: list[tuple[int, list[str]]] = []
+    rows: list[tuple[int, list[str], list[str]]] = []
     filters = [(eta, "D->g_eta", "y")]
     filters += [(psi + n * b, "D->g_psi", f"q[{b}]") for b in range(s.nq)]
     for start, column, drive in filters:
-        rows += [(start + i, [f"{column}[{i}] * {drive}"]
+        rows += [(start + i, [], [f"{column}[{i}] * {drive}"]
                   + [f"D->a_eta[{n * i + j}] * x[{start + j}]" for j in range(n)])
                  for i in range(n)]  # fmt: skip
     w = [lam + j for j in range(n)] + [chain + j for j in range(s.k)]
     for i, target in enumerate(w):
         columns = range(len(w)) if i < n else range(i + 1, len(w))
-        rows.append((target, [f"D->g_lam[{i}] * {held}"]
-                     + [f"D->a_lam[{len(w) * i + j}] * x[{w[j]}]" for j in columns]))
+        rows.append((target, [f"D->g_lam[{i}] * {held}"],
+                     [f"D->a_lam[{len(w) * i + j}] * x[{w[j]}]" for j in columns]))
     return rows
 
+
+def fused_update(s: Shape, real: str) -> tuple[list[str], list[str]]:
+    """The linear update of :func:`linear_update` as the fused step's C lines, split into
+    those before the law's program and those after it: ``xn_<i>`` = x[i] + dx[i], whole before
+    the law when dx[i] does not read the law's output, else its rest summed first (``lin_<i>``)
+    and the law's term added after. Left to the end, every row would start only when the
+    registers are full of the law's values, and gcc reloads its x and D entries."""
+    before, after = [], []
+    for target, late, early in linear_update(s, "out_v" if s.k else "out_u"):
+        if not late:
+            before.append(f"const {real} xn_{target} = x[{target}] + ({' + '.join(early)});")
+            continue
+        rest = []
+        if early:
+            before.append(f"const {real} lin_{target} = {' + '.join(early)};")
+            rest = [f"lin_{target}"]
+        after.append(f"const {real} xn_{target} = x[{target}] + ({' + '.join(late + rest)});")
+    return before, after
 
 def param_rules(s: Shape, finite: str, zero: str) -> list[dict[str, object]]:
     """The checks of ``_check_params`` in the order of certificates.validate, so that C and
