@@ -150,3 +150,154 @@ class _Lifter:
             self.values.append(value)
             self.leaves[symbol] = Leaf(CONSTANTS, j, symbol.name)
         return self.constant[value]
+
+
+# -- constant coefficients combined -----------------------------------------------------------
+
+#: A linear form: monomial (a product of non-constant factors, 1 for the constant term) ->
+#: its coefficient, an expression over constants only.
+Form = dict
+
+
+def combine(program: Program) -> Program:
+    """``program`` with the constant coefficients of its linear combinations merged.
+
+    Much of the law is linear combinations with coefficients of P: k_i = c_i + d_i +
+    h2_i / (4 r_i) with c_i and h2_i sums of the same squares weighted by g_i Gamma_j^2 and
+    2 W_j^2, and the adjoints of those sums scale one z_i by products of such weights. Read as
+    linear forms over the non-constant values, with every temporary that is a constant
+    multiple of one value (``t = c z``) and every single-use combination substituted where
+    that costs no more operations, each monomial keeps one coefficient: one constant of P, which
+    :func:`hoist` then moves to ``_prepare``. Exact algebra; only the rounding changes.
+    """
+    fixed = {s for s, leaf in program.leaves.items() if leaf.group in FIXED}
+    for a in program.assignments:
+        if a.expr.free_symbols <= fixed:
+            fixed.add(a.symbol)
+    exprs = [a.expr for a in program.assignments]
+    exprs += [e for group in program.outputs.values() for e in group]
+    uses: dict[sympy.Symbol, int] = {}
+    for e in exprs:
+        for s in _symbol_uses(e):
+            uses[s] = uses.get(s, 0) + 1
+    forms = _Forms(fixed, uses)
+    assignments = []
+    for a in program.assignments:
+        if a.symbol in fixed:
+            assignments.append(a)
+            continue
+        expr = forms.rewrite(a.expr)
+        forms.record(a.symbol, expr)
+        assignments.append(Assignment(a.symbol, expr, a.kind))
+    outputs = {key: [forms.rewrite(e) for e in group] for key, group in program.outputs.items()}
+    combined = Program(program.function, assignments, outputs, program.leaves, 0)
+    return prune(combined, program.function, outputs)
+
+
+def _symbol_uses(e: sympy.Basic) -> list[sympy.Symbol]:
+    """Every occurrence of a symbol in ``e`` (with repeats)."""
+    return [node for node in sympy.preorder_traversal(e) if isinstance(node, sympy.Symbol)]
+
+
+class _Forms:
+    """Linear forms of the program's values, and expressions rebuilt from them."""
+
+    def __init__(self, fixed: set[sympy.Symbol], uses: dict[sympy.Symbol, int]) -> None:
+        self.fixed = fixed
+        self.uses = uses
+        self.scaled: dict[sympy.Symbol, tuple[sympy.Expr, sympy.Expr]] = {}  # t -> (c, m)
+        self.single: dict[sympy.Symbol, Form] = {}  # used once: its form
+        self.done: dict[sympy.Expr, sympy.Expr] = {}  # rewrite's results
+
+    def is_fixed(self, e: sympy.Basic) -> bool:
+        return e.free_symbols <= self.fixed
+
+    def record(self, symbol: sympy.Symbol, expr: sympy.Expr) -> None:
+        """Remember ``symbol = expr`` as a scaled copy or a single-use combination."""
+        form = self.form(expr, inline=False)
+        if len(form) == 1:
+            ((mono, coef),) = form.items()
+            if isinstance(mono, sympy.Symbol) and coef != 1:
+                self.scaled[symbol] = (coef, mono)
+                return
+        if self.uses.get(symbol, 0) == 1 and len(form) > 1:
+            self.single[symbol] = form
+
+    def rewrite(self, expr: sympy.Expr) -> sympy.Expr:
+        """``expr`` rebuilt from its form, substitutions included, when that costs no more."""
+        if not (expr.is_Add or expr.is_Mul or expr in self.scaled or expr in self.single):
+            return expr
+        if expr not in self.done:
+            saved = sum(self.cost(f) for s, f in self.single.items() if s in expr.free_symbols)
+            plain = self.form(expr, inline=False)
+            inlined = self.form(expr, inline=True)
+            cost, best = min((self.cost(inlined), 0, inlined),
+                             (self.cost(plain) + saved, 1, plain), key=lambda c: c[:2])[::2]
+            self.done[expr] = _build(best) if cost < self.ops(expr) + saved else expr
+        return self.done[expr]
+
+    def cost(self, form: Form) -> int:
+        """Operations of the form as built: one addition per extra term, one product for a
+        coefficient other than +-1, and the monomials' own (:meth:`ops`)."""
+        total = max(len(form) - 1, 0)
+        for mono, coef in form.items():
+            if mono != 1:
+                total += self.ops(mono) + (coef not in (1, -1))
+        return total
+
+    def ops(self, e: sympy.Basic) -> int:
+        """Operations of ``e`` once its constant parts are constants: a constant subexpression
+        costs nothing, the constant factors of a product one product together."""
+        if e.is_Atom or self.is_fixed(e):
+            return 0
+        if e.is_Add:
+            return len(e.args) - 1 + sum(self.ops(a) for a in e.args)
+        if e.is_Mul:
+            rest = [a for a in e.args if not self.is_fixed(a)]
+            scale = any(self.is_fixed(a) and a != -1 for a in e.args)
+            return len(rest) - 1 + scale + sum(self.ops(a) for a in rest)
+        dummies = [sympy.Dummy() for _ in e.args]
+        own = count_ops([e.func(*dummies)]) if e.is_Pow else count_ops([e]) - sum(
+            count_ops([a]) for a in e.args)
+        return own + sum(self.ops(a) for a in e.args)
+
+    def form(self, e: sympy.Expr, inline: bool, scaled: bool = True) -> Form:
+        if self.is_fixed(e):
+            return {sympy.Integer(1): e}
+        if isinstance(e, sympy.Symbol):
+            if scaled and e in self.scaled:
+                coef, mono = self.scaled[e]
+                return {mono: coef}
+            if inline and e in self.single:
+                return dict(self.single[e])
+            return {e: sympy.Integer(1)}
+        if e.is_Add:
+            out: Form = {}
+            for a in e.args:
+                _add(out, self.form(a, inline, scaled))
+            return out
+        if e.is_Mul:
+            coef = sympy.Mul(*[a for a in e.args if self.is_fixed(a)])
+            rest = [a for a in e.args if not self.is_fixed(a)]
+            if len(rest) == 1:
+                inner = self.form(rest[0], inline, scaled)
+                if coef in (1, -1) or all(c not in (1, -1) for c in inner.values()):
+                    return {m: coef * c for m, c in inner.items()}
+                return {self.rewrite(rest[0]): coef}  # distributed, coef would cost a product per term
+            monos = []
+            for a in rest:
+                if scaled and a in self.scaled:
+                    c, m = self.scaled[a]
+                    coef, a = coef * c, m
+                monos.append(self.rewrite(a) if a.is_Add else a)
+            return {sympy.Mul(*monos): coef}
+        return {e: sympy.Integer(1)}
+
+
+def _add(out: Form, form: Form) -> None:
+    for mono, coef in form.items():
+        out[mono] = out.get(mono, sympy.Integer(0)) + coef
+
+
+def _build(form: Form) -> sympy.Expr:
+    return sympy.Add(*(coef * mono for mono, coef in form.items()))
