@@ -20,7 +20,7 @@ from ..discretization import DISCRETE_DOCS, discrete_slices, nd
 from ..shape import Shape
 from ..symbolic import count_ops
 from .core import PARAM_DOCS, Backend, EmitContext, Leaf, Program, render_template
-from .step import CONSTANTS, combine, hoist, step_program
+from .step import CONSTANTS, combine, hoist, share_reciprocals, step_program
 from .printing import (
     MAX_PRODUCT_POWER,
     PrintedProgram,
@@ -285,7 +285,8 @@ def render(ctx: EmitContext) -> dict[str, str]:
     s, name = ctx.shape, ctx.name
     real = "float" if ctx.float_build else "double"
     sl = s.state_slices
-    fused = hoist(combine(step_program(ctx.programs["rhs"], sl["theta_hat"], sl["u_chain"])))
+    step = step_program(ctx.programs["rhs"], sl["theta_hat"], sl["u_chain"])
+    fused = hoist(combine(share_reciprocals(step)))
     programs = {**ctx.programs, "prepare": fused.prepare, "step": fused.step}
     printer = CPrinter(leaf_access(programs, _spell), ctx.float_build)
     common = [f"const {name}_params *P", "const {T} *x", "{T} y", "const {T} *yr", "const {T} *q"]

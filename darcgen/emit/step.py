@@ -301,3 +301,25 @@ def _add(out: Form, form: Form) -> None:
 
 def _build(form: Form) -> sympy.Expr:
     return sympy.Add(*(coef * mono for mono, coef in form.items()))
+
+
+def share_reciprocals(program: Program) -> Program:
+    """``program`` with every 1/b^n (n >= 2) after an assignment ``r = 1/b`` written r^n:
+    one division per divisor, the others products (a VDIV costs 14 cycles on a Cortex-M4F,
+    a product 1)."""
+    inverse: dict[sympy.Expr, sympy.Symbol] = {}
+
+    def swap(e: sympy.Expr) -> sympy.Expr:
+        return e.replace(
+            lambda p: p.is_Pow and p.exp.is_Integer and p.exp < -1 and p.base in inverse,
+            lambda p: inverse[p.base] ** -p.exp)  # fmt: skip
+
+    assignments = []
+    for a in program.assignments:
+        expr = swap(a.expr)
+        assignments.append(Assignment(a.symbol, expr, a.kind))
+        if expr.is_Pow and expr.exp == -1:
+            inverse.setdefault(expr.base, a.symbol)
+    outputs = {key: [swap(e) for e in group] for key, group in program.outputs.items()}
+    exprs = [a.expr for a in assignments] + [e for group in outputs.values() for e in group]
+    return Program(program.function, assignments, outputs, program.leaves, count_ops(exprs))
