@@ -38,8 +38,8 @@ def test_float_build_cross_compiles_for_cortex_m4(shape, requires_arm, tmp_path,
     record_property("text", fp.text)
     record_property("stack", fp.chain(name))
     assert fp.data == 0 and fp.bss == 0  # no globals
-    api = {f"{name}_{fn}" for fn in ("rhs", "law", "init_chain", "check_params", "step",
-                                     "step_compensated", "step_rk4",
+    api = {f"{name}_{fn}" for fn in ("rhs", "law", "init_chain", "check_params", "prepare",
+                                     "discrete_size", "step", "step_compensated", "step_rk4",
                                      "step_rk4_compensated")}  # fmt: skip
     helpers = {f"{name}_{fn}" for fn in ("increment", "increment_exact", "clamp", "finite",
                                          "inputs_ok", "hold", "accept",

@@ -172,15 +172,16 @@ def test_the_entries_the_unrolled_c_update_skips_are_zero_for_every_ts(shape):
     at any T, so the unrolled update equals the full matrix-vector product."""
     P, _ = inputs(shape)
     sl = discrete_slices(shape)
-    rows = c99_backend.linear_update(shape)
-    read = {int(m) for _, terms in rows for m in re.findall(r"D->a_lam\[(\d+)\]", " ".join(terms))}
+    rows = c99_backend.linear_update(shape, "v")
+    read = {int(m) for _, late, early in rows
+            for m in re.findall(r"D->a_lam\[(\d+)\]", " ".join(late + early))}  # fmt: skip
     skipped = sorted(set(range(sl["a_lam"].stop - sl["a_lam"].start)) - read)
     assert len(skipped) == shape.k * shape.n + shape.k * (shape.k + 1) // 2
     for ts in (1e-6, 0.05, 3.0, 40.0):
         a_lam = discretization(shape, P, ts)[sl["a_lam"]]
         assert np.all(a_lam[skipped] == 0.0)
     # every state the step advances linearly is written once, from its own block's entries
-    targets = [t for t, _ in rows]
+    targets = [t for t, _, _ in rows]
     linear = np.r_[shape.state_slices["eta"], shape.state_slices["lambda"],
                    shape.state_slices["psi"], shape.state_slices["u_chain"]]  # fmt: skip
     assert sorted(targets) == sorted(linear.tolist())

@@ -63,10 +63,12 @@ def test_sanitized_driver_runs_clean(shape, float_build, requires_cc, tmp_path):
     for c, got in zip(cases, results, strict=True):
         for key, want in reference(shape, c, P).items():
             assert relative_error(got[key], want) <= tol, key
-        # one compensated step from xc = 0: the same u and x, and xc is what x's sum lost
-        assert got["step_compensated_u"] == pytest.approx(got["step_u"], rel=4 * eps, abs=0)
+        # one compensated step from xc = 0 (rhs, then the update: the former _step) and the
+        # fused _step: the same status, u and x up to rounding; xc is what x's sum lost
+        assert got["step_compensated_status"][0] == got["step_status"][0]
+        assert relative_error(got["step_compensated_u"], got["step_u"]) <= tol
         x_c, xc = got["step_compensated_x"], got["step_compensated_xc"]
-        np.testing.assert_array_equal(x_c, got["step_x"])
+        assert relative_error(x_c, got["step_x"]) <= tol
         assert np.all(np.abs(xc) <= eps * np.abs(x_c))
         clamped = (x_c[th] == P[shape.param_slices["theta_min"]]) | (
             x_c[th] == P[shape.param_slices["theta_max"]])  # fmt: skip
@@ -90,6 +92,8 @@ def _api(name: str, T: str) -> list[str]:
         f"{T} {name}_law({common});",
         f"void {name}_init_chain({common}, {T} *x_out);",
         f"int {name}_check_params(const {name}_params *P);",
+        f"void {name}_prepare(const {name}_params *P, {name}_discrete *D);",
+        f"int {name}_discrete_size(void);",
         f"int {name}_step(const {name}_params *P, const {name}_discrete *D, {T} *x, {T} y, "
         f"const {T} *yr, const {T} *q, {T} *u);",
         f"int {name}_step_compensated(const {name}_params *P, const {name}_discrete *D, "
@@ -110,12 +114,15 @@ def test_header_declares_exactly_the_contract_api(shape, float_build):
     flat = " ".join(header.split())
     for prototype in _api(name, T):
         assert prototype in flat, prototype
-    assert len(re.findall(rf"\b{name}_\w+\(", header)) == 8
+    assert len(re.findall(rf"\b{name}_\w+\(", header)) == 10
+    nc = int(re.search(rf"#define {NAME}_NC (\d+)\n", header).group(1))
+    assert nc > 0  # every design has constants of P (b_low at least)
     sizes = {"NX": shape.nx, "NP": shape.np, "NYR": shape.nyr, "NQ": shape.nq,
-             "NSTEPS": shape.nsteps, "NTHETA": shape.ntheta, "ND": nd(shape)}  # fmt: skip
+             "NSTEPS": shape.nsteps, "NTHETA": shape.ntheta, "ND": nd(shape) + nc}  # fmt: skip
     for key, value in sizes.items():
         assert f"#define {NAME}_{key} {value}\n" in header
-    for struct, slices in (("params", shape.param_slices), ("discrete", discrete_slices(shape))):
+    discrete = {**discrete_slices(shape), "c": slice(nd(shape), nd(shape) + nc)}
+    for struct, slices in (("params", shape.param_slices), ("discrete", discrete)):
         body = re.search(rf"typedef struct {name}_{struct} {{\n(.*?)\n}}", header, re.S)
         fields = re.findall(rf"^    {T} (\w+)(?:\[(\d+)\])?;", body.group(1), flags=re.M)
         layout = [(key, sl.stop - sl.start) for key, sl in slices.items()]
@@ -143,23 +150,27 @@ def test_source_has_no_heap_globals_recursion_or_library_calls(float_build):
              if (m := re.match(rf"static (\w+) {name}_(\w+)\(", line))}  # fmt: skip
     assert found == helpers
     calls = re.findall(r"\b(\w+)\(", source)
-    functions = ("rhs", "law", "init_chain", "check_params", "step", "step_compensated",
-                 "step_rk4", "step_rk4_compensated", *helpers)
+    functions = ("rhs", "law", "init_chain", "check_params", "prepare", "discrete_size", "step",
+                 "step_compensated", "step_rk4", "step_rk4_compensated", *helpers)
     allowed = {f"{name}_{fn}" for fn in functions} | {"sizeof"}
     assert set(calls) <= allowed  # pure arithmetic: no math library, no other functions
     body_of = dict(re.findall(r"\n\w[^\n]* (\w+)\([^{]*\{\n(.*?)\n\}", source, flags=re.S))
     assert all(fn not in body for fn, body in body_of.items())  # no recursion
     assert f"{name}_rhs(" in body_of[f"{name}_increment"]
     assert body_of[f"{name}_increment_exact"].count(f"{name}_rhs(") == 1  # the law once
-    for step in ("step", "step_compensated"):
-        assert f"{name}_increment_exact(" in body_of[f"{name}_{step}"]
+    assert f"{name}_increment_exact(" in body_of[f"{name}_step_compensated"]
+    # the fused step: one program of its own, no rhs and no increment; _clamp on its rare path
+    fused = body_of[f"{name}_step"]
+    assert set(re.findall(rf"\b{name}_(\w+)\(", fused)) == {"inputs_ok", "hold", "clamp"}
+    assert f"{name}_rhs(" not in body_of[f"{name}_prepare"]
     for step in ("step_rk4", "step_rk4_compensated"):
         assert f"{name}_increment(" in body_of[f"{name}_{step}"]
     # arrays have constant sizes only (no VLA)
     declared = re.findall(r"^ +(?:float|double) ([^=;(]*);", source, flags=re.M)
     dims = {d for decl in declared for d in re.findall(r"\[(\w+)\]", decl)}
-    # (NX and NSTEPS: the exact step's update is unrolled, so it needs no array of its own)
-    assert dims == {f"{name.upper()}_{key}" for key in ("NX", "NSTEPS")}
+    # (NX and NSTEPS: the exact step's update is unrolled, so it needs no array of its own;
+    # NTHETA: the fused step's theta_hat for _clamp on its rare path)
+    assert dims == {f"{name.upper()}_{key}" for key in ("NX", "NSTEPS", "NTHETA")}
 
 
 def test_float_build_has_no_double_anywhere():

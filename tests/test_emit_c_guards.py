@@ -160,10 +160,12 @@ def test_nan_in_xc_resets_theta_hat_to_the_box_centre(shape, requires_cc):
     assert status == code["OK"]
     centre = 0.5 * (P[ps["theta_min"].start] + P[ps["theta_max"].start])
     assert x[th.start] == centre and xc[th.start] == 0.0
-    x_plain, u_plain = ctl.step(c.x, c.y, c.yr, c.q, P, c.dt, method="exact")
+    x_plain, xc_plain, u_plain = c.x.copy(), np.zeros(shape.nx), ctypes.c_double()
+    assert fn(P.ctypes.data, D.ctypes.data, x_plain.ctypes.data, xc_plain.ctypes.data, c.y,
+              c.yr.ctypes.data, q, ctypes.byref(u_plain)) == code["OK"]  # fmt: skip
     keep = np.arange(shape.nx) != th.start
     np.testing.assert_array_equal(x[keep], x_plain[keep])
-    assert u.value == u_plain
+    assert u.value == u_plain.value
 
 
 def _bad_cases(shape: Shape, c: Case) -> list[Case]:
@@ -199,6 +201,8 @@ def test_sanitized_driver_with_bad_samples_and_bad_p(shape, float_build, require
         for c, got in zip(batch, results, strict=True):
             assert got["check_params"][0] == code[want]
             x0 = c.x.astype(np.float32 if float_build else float)
+            # the fused step refuses exactly what rhs + update (step_compensated) refuses
+            assert got["step_status"][0] == got["step_compensated_status"][0]
             for step in ("step", "step_compensated", "step_rk4"):
                 status = int(got[f"{step}_status"][0])
                 assert status in (code["OK"], code["EINPUT"], code["ESTATE"])

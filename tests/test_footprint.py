@@ -122,13 +122,16 @@ def test_no_globals_and_the_stack_chain_of_step(shape, target, arm):
     assert fp.data == 0 and fp.bss == 0  # no globals
     assert fp.text > 0
     assert fp.stack_chain[0][0] == f"{name}_step"
-    assert fp.stack_chain[-1][0] == f"{name}_rhs"  # the law is the deepest call
+    # the fused step evaluates the law itself: no rhs below it, at most _clamp (its rare path)
+    assert {fn for fn, _ in fp.stack_chain[1:]} <= {f"{name}_clamp"}
     assert all(nbytes > 0 for _, nbytes in fp.stack_chain)
     assert fp.stack < 4096  # the sampling interrupt's stack budget
     # the emulator's deepest stack write: at most the static chain, short of it at most by
-    # a few words of frame padding that nothing writes
+    # a few words of frame padding that nothing writes, and by what only the rare path uses
+    # (the theta_hat array it hands to _clamp, and _clamp's frame)
     used = fp.calls["step"].stack
-    assert fp.stack - 16 <= used <= fp.stack
+    rare = 4 * shape.ntheta + sum(nbytes for _, nbytes in fp.stack_chain[1:])
+    assert fp.stack - 16 - rare <= used <= fp.stack
 
 
 @pytest.mark.parametrize("target", sorted(TARGETS))
@@ -137,22 +140,24 @@ def test_static_estimate_of_straight_line_code_matches_the_measurement(shape, ta
     """_law is straight-line code but for one select (b_low), so counting each instruction
     once must land within 1 % of the execution. _rhs adds the projection's short branches,
     whose both arms the static count prices: at or above the execution, within 10 %. The
-    RK4 step's loops are counted once: below the execution. The exact _step evaluates rhs once,
-    _step_rk4 four times: so the exact step costs less than half the RK4 one. Its update is
-    unrolled (the clamp over theta_hat its one loop), so its static count is within 10 % of
-    the execution, and what it adds to its rhs stays under 60 cycles per state entry (the
-    looped update with its copies cost 88 for (4,1,1) on the M4F)."""
+    RK4 step's loops are counted once: below the execution. The fused _step is one program
+    (the law's values once, with its constants of P prepared in D) and the unrolled update:
+    it costs less than one rhs, and what it adds to the law stays under 12 cycles per state
+    entry (the former step, rhs plus the update, added about 48 for (4,1,1) on the M4F), so
+    it costs less than half the RK4 step. Its static count adds what a good sample does not
+    run (the rare path of a NaN theta_hat through _clamp, the refusals): within 20 % above
+    the execution."""
     fp = measured(shape, target)
     law, rhs, step, rk4 = (fp.calls[fn] for fn in ("law", "rhs", "step", "step_rk4"))
     assert abs(law.cycles_static - law.cycles) <= 0.01 * law.cycles, law
     assert rhs.cycles <= rhs.cycles_static <= 1.1 * rhs.cycles, rhs
     assert (step.cycles, step.cycles_static) == (fp.cycles_measured, fp.cycles_static)
-    assert rhs.cycles < fp.cycles_static
     assert 4 * rhs.cycles < rk4.cycles_static < rk4.cycles
-    assert rhs.instructions < fp.instructions_executed < 4 * rhs.instructions
+    assert law.instructions < fp.instructions_executed < 1.5 * law.instructions
+    assert fp.cycles_measured < rhs.cycles
+    assert fp.cycles_measured - law.cycles < 12 * shape.nx
     assert fp.cycles_measured < 0.5 * rk4.cycles
-    assert abs(fp.cycles_measured - fp.cycles_static) <= 0.1 * fp.cycles_measured
-    assert fp.cycles_measured - rhs.cycles < 60 * shape.nx
+    assert fp.cycles_measured <= fp.cycles_static <= 1.2 * fp.cycles_measured
 
 
 def test_unknown_target_is_rejected(tmp_path):

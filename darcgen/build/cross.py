@@ -3,7 +3,8 @@
 The float build exists for microcontrollers with a single-precision FPU; compiling it with
 ``arm-none-eabi-gcc`` proves it builds there (no double promotion, no library calls) and gives
 the two numbers firmware budgets care about: code size (.text) and stack depth, from
-``-fstack-usage`` (per function) along the call chain ``<name>_step`` -> ``<name>_rhs``.
+``-fstack-usage`` (per function) along the call chains of ``<name>_step`` and
+``<name>_step_compensated`` (-> ``<name>_rhs``).
 """
 
 from __future__ import annotations
@@ -40,10 +41,14 @@ class Footprint:
     stack: dict[str, int]
 
     def chain(self, name: str) -> int:
-        """Worst stack depth of a ``<name>_step`` or ``<name>_step_compensated`` call: its frame,
-        the RK4 helper's (when the compiler did not inline it) and ``<name>_rhs``'s."""
-        top = max(self.stack[f"{name}_step"], self.stack.get(f"{name}_step_compensated", 0))
-        return top + self.stack.get(f"{name}_increment", 0) + self.stack[f"{name}_rhs"]
+        """Worst stack depth of a ``<name>_step`` or ``<name>_step_compensated`` call: the
+        fused step's frame and _clamp's (its rare path), or the compensated step's frame, the
+        exact update's (when the compiler did not inline them) and ``<name>_rhs``'s."""
+        frame = self.stack.get
+        fused = self.stack[f"{name}_step"] + frame(f"{name}_clamp", 0)
+        compensated = (frame(f"{name}_step_compensated", 0) + frame(f"{name}_increment_exact", 0)
+                       + self.stack[f"{name}_rhs"])  # fmt: skip
+        return max(fused, compensated)
 
 
 def find_arm() -> tuple[str, str] | None:

@@ -14,6 +14,7 @@ from ..design import derive
 from ..discretization import discrete_slices, discretization
 from ..emit import output_files, render
 from ..emit.core import render_template
+from ..emit.step import prepared_constants
 from ..shape import Shape
 from .model import Model
 
@@ -56,6 +57,9 @@ def params_header(model: Model, name: str, float_build: bool) -> str:
         for key, sl in discrete_slices(model.shape).items():
             values = [_c_literal(v, float_build) for v in D[sl]]
             discrete.append((key, values[0] if key == "ts" else "{" + ", ".join(values) + "}"))
+        # and the step's constants of P, as <name>_prepare computes them: D is ready to use
+        constants = prepared_constants(derive(model.shape), model.P, sim.ts)
+        discrete.append(("c", "{" + ", ".join(_c_literal(v, float_build) for v in constants) + "}"))
     return render_template(
         "c99/params.h.jinja",
         discrete=discrete,

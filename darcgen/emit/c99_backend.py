@@ -20,7 +20,6 @@ from ..discretization import DISCRETE_DOCS, discrete_slices, nd
 from ..shape import Shape
 from ..symbolic import count_ops
 from .core import PARAM_DOCS, Backend, EmitContext, Leaf, Program, render_template
-from .step import CONSTANTS, combine, hoist, share_reciprocals, step_program
 from .printing import (
     MAX_PRODUCT_POWER,
     PrintedProgram,
@@ -29,6 +28,7 @@ from .printing import (
     leaf_access,
     print_program,
 )
+from .step import CONSTANTS, fused
 
 #: Where each output of a contract function goes; None: the function returns it.
 TARGETS: dict[str, dict[str, str | None]] = {
@@ -58,12 +58,13 @@ DOCS = {
             " * not this header (a loader sizing the D it passes to _prepare).",
     "step": "One sample: *u = the plant input for the coming interval (at the current x, y); then\n"
             " * x advances by D's sample period: the law evaluated once at x (one straight-line\n"
-            " * program with u and theta_hat's rates, no call of rhs), the linear states (eta,\n"
-            " * lambda, Psi, u-chain) by D's exact update for y, q and the law held, theta_hat by\n"
-            " * Euler with its projected rate, then clamped into [theta_min, theta_max] (a NaN\n"
-            " * entry to the box centre). D must have been through {name}_prepare. The\n"
-            " * firmware's sampling-interrupt entry point. Returns {NAME}_OK, or {NAME}_EINPUT (a non-finite y, yr or q, or a\n"
-            " * D->ts that is non-finite or <= 0) or {NAME}_ESTATE (the update would make x or u\n"
+            " * program, no call of rhs), the linear states (eta, lambda, Psi, u-chain) by D's\n"
+            " * exact update for y, q and the law held, theta_hat by Euler with T Gamma tau, then\n"
+            " * clamped into [theta_min, theta_max] (a NaN entry to the box centre), which gives\n"
+            " * what the projected rate would. D must have been through {name}_prepare. The\n"
+            " * firmware's sampling-interrupt entry point. Returns {NAME}_OK, or {NAME}_EINPUT\n"
+            " * (a non-finite y, yr or q, or a D->ts that is non-finite or <= 0) or\n"
+            " * {NAME}_ESTATE (the update would make x or u\n"
             " * non-finite): then x is left as it was and *u holds the plant input x's u-chain\n"
             " * says (0 when k = 0), and the next good sample continues from there. P is\n"
             " * not checked here: call {name}_check_params once before the first step.",
@@ -73,7 +74,8 @@ DOCS = {
     "check_params": "{NAME}_OK if the step functions can run with P, else the code of the first\n"
             " * rule it breaks, in this order: a non-finite entry (the code of its field), an\n"
             " * empty box, a b_m interval through 0, a gain of the wrong sign.",
-    "step_compensated": "_step with compensated (Kahan) summation of the state update: xc holds\n"
+    "step_compensated": "_step with compensated (Kahan) summation of the state update, computed\n"
+            " * as the former step did (rhs, then D's update; it reads no D->c): xc holds\n"
             " * the low-order part x has lost (NX reals, zero before the first sample, owned by\n"
             " * the caller). Rounding of x's small update is biased when x moves\n"
             " * slowly, so in float it accumulates like a disturbance; with xc it does not. Build\n"
@@ -284,21 +286,19 @@ def render(ctx: EmitContext) -> dict[str, str]:
     """``{<name>.h: text, <name>.c: text}``."""
     s, name = ctx.shape, ctx.name
     real = "float" if ctx.float_build else "double"
-    sl = s.state_slices
-    step = step_program(ctx.programs["rhs"], sl["theta_hat"], sl["u_chain"])
-    fused = hoist(combine(share_reciprocals(step)))
-    programs = {**ctx.programs, "prepare": fused.prepare, "step": fused.step}
+    hoisted = fused(ctx.programs["rhs"], s)
+    programs = {**ctx.programs, "prepare": hoisted.prepare, "step": hoisted.step}
     printer = CPrinter(leaf_access(programs, _spell), ctx.float_build)
     common = [f"const {name}_params *P", "const {T} *x", "{T} y", "const {T} *yr", "const {T} *q"]
     discrete = f"const {name}_discrete *D"
     functions = [_function(ctx, fn, program, printer,
                            [a.format(T=real) for a in common + OUT_ARGS[fn]])
                  for fn, program in ctx.programs.items()]  # fmt: skip
-    nc = len(fused.prepare.outputs[CONSTANTS])
-    prepare = _function(ctx, "prepare", fused.prepare, printer,
+    nc = len(hoisted.prepare.outputs[CONSTANTS])
+    prepare = _function(ctx, "prepare", hoisted.prepare, printer,
                         [common[0], f"{name}_discrete *D"], ("P", "D"))  # fmt: skip
     functions.append(prepare)
-    step_body = _function(ctx, "step", fused.step, printer, [],
+    step_body = _function(ctx, "step", hoisted.step, printer, [],
                           ("P", "D", "x", "y", "yr", "q"))  # fmt: skip
     NAME = name.upper()
     signals = [a.format(T=real) for a in common[2:]]

@@ -17,10 +17,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import sympy
+from numpy.typing import ArrayLike
 
+from ..design import Design
+from ..shape import Shape
 from ..symbolic import count_ops
-from .core import Assignment, Leaf, Program
+from .core import Assignment, Leaf, Program, build_program
 from .printing import choices
 
 #: Leaf group of the prepared constants (spelled ``D->c[j]`` in C).
@@ -47,6 +51,35 @@ class Hoisted:
 
     step: Program
     prepare: Program
+
+
+def fused(rhs: Program, shape: Shape) -> Hoisted:
+    """The fused step of a design from its rhs program: pruned (:func:`step_program`), one
+    division per divisor, coefficients combined, its P-only part split off. The one pipeline
+    behind ``<name>_step`` and ``<name>_prepare`` in C and :func:`prepared_constants`."""
+    sl = shape.state_slices
+    return hoist(combine(share_reciprocals(step_program(rhs, sl["theta_hat"], sl["u_chain"]))))
+
+
+def prepared_constants(design: Design, P: ArrayLike, ts: float) -> np.ndarray:
+    """D's block ``c`` for parameters P and sample period ts, as ``<name>_prepare`` computes
+    it (in double): for a parameter header, whose D firmware then uses as it is.
+
+    Parameters
+    ----------
+    design : Design
+        The design whose emitted step reads the constants.
+    P : array_like
+        The flat parameter vector (NP,).
+    ts : float
+        The sample period D is for.
+    """
+    prepare = fused(build_program(design, "rhs"), design.shape).prepare
+    line = [(a.symbol, a.expr) for a in prepare.assignments]
+    values = prepare.outputs[CONSTANTS]
+    f = sympy.lambdify([design.inputs.P, TS], values, modules="numpy",
+                       cse=lambda _: (line, values))  # fmt: skip
+    return np.array(f(np.asarray(P, dtype=float), float(ts)), dtype=float)
 
 
 def step_program(rhs: Program, theta: slice, chain: slice) -> Program:
@@ -283,7 +316,7 @@ class _Forms:
                 inner = self.form(rest[0], inline, scaled)
                 if coef in (1, -1) or all(c not in (1, -1) for c in inner.values()):
                     return {m: coef * c for m, c in inner.items()}
-                return {self.rewrite(rest[0]): coef}  # distributed, coef would cost a product per term
+                return {self.rewrite(rest[0]): coef}  # distributing would cost products
             monos = []
             for a in rest:
                 if scaled and a in self.scaled:
