@@ -9,7 +9,6 @@
 /* The params struct must be the flat P vector: NP reals, no padding (else this fails to compile). */
 typedef char vcm_k0_params_is_flat[sizeof(vcm_k0_params) == VCM_K0_NP * sizeof(double) ? 1 : -1];
 typedef char vcm_k0_discrete_is_flat[sizeof(vcm_k0_discrete) == VCM_K0_ND * sizeof(double) ? 1 : -1];
-
 /* xdot: controller state derivative (theta_hat projected, last u-chain entry u^(k));
  * *u: the plant input now; z: z_1 .. z_N.
  * Straight-line program of 226 operations. */
@@ -85,7 +84,6 @@ void vcm_k0_rhs(const vcm_k0_params *P, const double *x, double y, const double 
     *u = u_k;
     z[0] = z_1;
 }
-
 /* u^(k), the highest input derivative, as the law gives it (no projection).
  * Straight-line program of 140 operations. */
 double vcm_k0_law(const vcm_k0_params *P, const double *x, double y, const double *yr,
@@ -123,7 +121,6 @@ double vcm_k0_law(const vcm_k0_params *P, const double *x, double y, const doubl
     const double u_k = alpha_1 + P->k_obs[1]*(-s5 - P->k_obs[0]*s4) + P->k_obs[2]*s4 + P->k_obs[3]*x[4];
     return u_k;
 }
-
 /* x_out: a copy of x with the u-chain set so that z_{rho+1} .. z_N = 0.
  * Straight-line program of 0 operations. */
 void vcm_k0_init_chain(const vcm_k0_params *P, const double *x, double y, const double *yr,
@@ -149,6 +146,32 @@ void vcm_k0_init_chain(const vcm_k0_params *P, const double *x, double y, const 
     x_out[13] = x[13];
     x_out[14] = x[14];
     x_out[15] = x[15];
+}
+/* D->c: the constants of P (and D->ts) that _step reads instead of computing
+ * them every sample. Call it once after filling the rest of D (and again whenever P
+ * or D changes); a D it has not prepared makes _step's result meaningless.
+ * Straight-line program of 64 operations. */
+void vcm_k0_prepare(const vcm_k0_params *P, vcm_k0_discrete *D)
+{
+    const double b_low = (P->theta_min[4] > 0 ? P->theta_min[4] : P->theta_max[4]);
+    D->c[0] = (1.0/b_low);
+    D->c[1] = P->g[0]*(P->gamma[3]*P->gamma[3]) + 0.5*(P->w[3]*P->w[3])/P->r[0];
+    D->c[2] = P->g[0]*(P->gamma[0]*P->gamma[0]) + 0.5*(P->w[0]*P->w[0])/P->r[0];
+    D->c[3] = P->g[0]*(P->gamma[1]*P->gamma[1]) + 0.5*(P->w[1]*P->w[1])/P->r[0];
+    D->c[4] = P->g[0]*(P->gamma[2]*P->gamma[2]) + 0.5*(P->w[2]*P->w[2])/P->r[0];
+    D->c[5] = P->g[0]*(P->gamma[4]*P->gamma[4]) + 0.5*(P->w[4]*P->w[4])/P->r[0];
+    D->c[6] = P->g[0]*(P->gamma[5]*P->gamma[5]) + 0.5*(P->w[5]*P->w[5])/P->r[0];
+    D->c[7] = P->g[0]*(P->gamma[6]*P->gamma[6]) + 0.5*(P->w[6]*P->w[6])/P->r[0];
+    D->c[8] = P->g[0]*(P->gamma[7]*P->gamma[7]) + 0.5*(P->w[7]*P->w[7])/P->r[0];
+    D->c[9] = P->d[0] + P->f[0] + 0.5*(P->delta*P->delta)/P->r[0];
+    D->c[10] = P->gamma[0]*D->ts;
+    D->c[11] = P->gamma[1]*D->ts;
+    D->c[12] = P->gamma[2]*D->ts;
+    D->c[13] = P->gamma[3]*D->ts;
+    D->c[14] = P->gamma[4]*D->ts;
+    D->c[15] = P->gamma[5]*D->ts;
+    D->c[16] = P->gamma[6]*D->ts;
+    D->c[17] = P->gamma[7]*D->ts;
 }
 
 /* dx = dt * (k1 + 2 k2 + 2 k3 + k4) / 6, classical RK4 of rhs with y, yr, q held; *u at x. */
@@ -205,6 +228,13 @@ static void vcm_k0_increment_exact(const vcm_k0_params *P, const vcm_k0_discrete
 static int vcm_k0_finite(double v)
 {
     return v - v == 0.0;
+}
+
+/* VCM_K0_ND, the reals of D: for a caller that holds the compiled code but
+ * not this header (a loader sizing the D it passes to _prepare). */
+int vcm_k0_discrete_size(void)
+{
+    return VCM_K0_ND;
 }
 
 /* VCM_K0_OK if the step functions can run with P, else the code of the first
@@ -275,19 +305,19 @@ static double vcm_k0_hold(const double *x)
     return 0.0;
 }
 
-/* theta_hat into its box, a NaN entry to the box centre (its comparisons are false, so a plain
- * clamp would keep it for good); a moved entry's compensation (xc, may be 0) is dropped. An
- * entry inside the box costs two comparisons. */
-static void vcm_k0_clamp(const vcm_k0_params *P, double *x, double *xc)
+/* theta_hat (NTHETA reals) into its box, a NaN entry to the box centre (its comparisons are
+ * false, so a plain clamp would keep it for good); a moved entry's compensation (xc, theta's
+ * part, may be 0) is dropped. An entry inside the box costs two comparisons. */
+static void vcm_k0_clamp(const vcm_k0_params *P, double *theta, double *xc)
 {
     int i;
 
     for (i = 0; i < VCM_K0_NTHETA; ++i) {
-        double *t = &x[8 + i];
+        double *t = &theta[i];
         const double lo = P->theta_min[i], hi = P->theta_max[i];
         if (*t >= lo && *t <= hi) continue;
         *t = *t < lo ? lo : *t > hi ? hi : 0.5 * (lo + hi);
-        if (xc != 0) xc[8 + i] = 0.0;
+        if (xc != 0) xc[i] = 0.0;
     }
 }
 
@@ -366,7 +396,7 @@ static int vcm_k0_finish(const vcm_k0_params *P, double *x, double *xc, const do
             xcn[i] = add - (sum - x[i]); /* what the sum lost */
             xn[i] = sum;
         }
-    vcm_k0_clamp(P, xn, xc != 0 ? xcn : 0);
+    vcm_k0_clamp(P, xn + 8, xc != 0 ? xcn + 8 : 0);
     status = vcm_k0_accept(x, xn, u);
     if (status == VCM_K0_OK && xc != 0)
         for (i = 0; i < VCM_K0_NX; ++i) xc[i] = xcn[i];
@@ -374,29 +404,178 @@ static int vcm_k0_finish(const vcm_k0_params *P, double *x, double *xc, const do
 }
 
 /* One sample: *u = the plant input for the coming interval (at the current x, y); then
- * x advances by D's sample period: the law evaluated once (rhs at x), the linear
- * states (eta, lambda, Psi, u-chain) by D's exact update for y, q and the law held,
- * theta_hat by Euler with its projected rate, then clamped into [theta_min,
- * theta_max] (a NaN entry to the box centre). The firmware's sampling-interrupt
- * entry point. Returns VCM_K0_OK, or VCM_K0_EINPUT (a non-finite y, yr or q, or a
- * D->ts that is non-finite or <= 0) or VCM_K0_ESTATE (the update would make x or u
+ * x advances by D's sample period: the law evaluated once at x (one straight-line
+ * program, no call of rhs), the linear states (eta, lambda, Psi, u-chain) by D's
+ * exact update for y, q and the law held, theta_hat by Euler with T Gamma tau, then
+ * clamped into [theta_min, theta_max] (a NaN entry to the box centre), which gives
+ * what the projected rate would. D must have been through vcm_k0_prepare. The
+ * firmware's sampling-interrupt entry point. Returns VCM_K0_OK, or VCM_K0_EINPUT
+ * (a non-finite y, yr or q, or a D->ts that is non-finite or <= 0) or
+ * VCM_K0_ESTATE (the update would make x or u
  * non-finite): then x is left as it was and *u holds the plant input x's u-chain
  * says (0 when k = 0), and the next good sample continues from there. P is
- * not checked here: call vcm_k0_check_params once before the first step. */
+ * not checked here: call vcm_k0_check_params once before the first step.
+ * One straight-line program of 109 operations, its constants of P from D->c;
+ * every new value is a local until all are known to be finite. */
 int vcm_k0_step(const vcm_k0_params *P, const vcm_k0_discrete *D, double *x, double y,
                 const double *yr, const double *q, double *u)
 {
-    double dx[VCM_K0_NX];
+    double bad;
 
     if (!vcm_k0_inputs_ok(y, yr, q, D->ts)) {
         *u = vcm_k0_hold(x);
         return VCM_K0_EINPUT;
     }
-    vcm_k0_increment_exact(P, D, x, y, yr, q, dx, u);
-    return vcm_k0_finish(P, x, 0, dx, u);
+    const double xn_0 = x[0] + (D->g_eta[0] * y + D->a_eta[0] * x[0] + D->a_eta[1] * x[1] + D->a_eta[2] * x[2] + D->a_eta[3] * x[3]);
+    const double xn_1 = x[1] + (D->g_eta[1] * y + D->a_eta[4] * x[0] + D->a_eta[5] * x[1] + D->a_eta[6] * x[2] + D->a_eta[7] * x[3]);
+    const double xn_2 = x[2] + (D->g_eta[2] * y + D->a_eta[8] * x[0] + D->a_eta[9] * x[1] + D->a_eta[10] * x[2] + D->a_eta[11] * x[3]);
+    const double xn_3 = x[3] + (D->g_eta[3] * y + D->a_eta[12] * x[0] + D->a_eta[13] * x[1] + D->a_eta[14] * x[2] + D->a_eta[15] * x[3]);
+    const double lin_4 = D->a_lam[0] * x[4] + D->a_lam[1] * x[5] + D->a_lam[2] * x[6] + D->a_lam[3] * x[7];
+    const double lin_5 = D->a_lam[4] * x[4] + D->a_lam[5] * x[5] + D->a_lam[6] * x[6] + D->a_lam[7] * x[7];
+    const double lin_6 = D->a_lam[8] * x[4] + D->a_lam[9] * x[5] + D->a_lam[10] * x[6] + D->a_lam[11] * x[7];
+    const double lin_7 = D->a_lam[12] * x[4] + D->a_lam[13] * x[5] + D->a_lam[14] * x[6] + D->a_lam[15] * x[7];
+    (void)q;
+    const double s0 = x[1] - x[0]*P->k_obs[0];
+    const double s1 = -x[2] + x[0]*P->k_obs[1];
+    const double s2 = -s1 - P->k_obs[0]*s0;
+    const double s3 = -x[3] + x[0]*P->k_obs[2];
+    const double s4 = s3 + P->k_obs[1]*s0;
+    const double xi_2 = P->k_obs[1]*(-s4 - P->k_obs[0]*s2) + P->k_obs[2]*s2 + P->k_obs[3]*s0;
+    const double s5 = -y + x[0]*P->k_obs[3];
+    const double omega_0 = -s5 - P->k_obs[1]*s2 - P->k_obs[2]*s0;
+    const double omega_1 = -s4;
+    const double omega_2 = -s1;
+    const double s7 = x[5] - P->k_obs[0]*x[4];
+    const double s8 = -x[7] + P->k_obs[2]*x[4];
+    const double omega_5 = -s8 - P->k_obs[1]*s7;
+    const double s9 = -x[6] + P->k_obs[1]*x[4];
+    const double omega_6 = -s9;
+    const double z_1 = y - yr[0];
+    const double mu_1 = xi_2 - yr[1] + x[1]*x[11] + x[5]*x[15] + omega_0*x[8] + omega_1*x[9] + omega_2*x[10] + omega_5*x[13] + omega_6*x[14];
+    const double s11 = mu_1/x[12];
+    const double phi_1_4 = -s11;
+    const double s12 = (x[1]*x[1]);
+    const double s13 = (omega_0*omega_0);
+    const double s14 = (omega_1*omega_1);
+    const double s15 = (omega_2*omega_2);
+    const double s16 = (phi_1_4*phi_1_4);
+    const double s17 = (omega_5*omega_5);
+    const double s18 = (omega_6*omega_6);
+    const double s19 = (x[5]*x[5]);
+    const double alpha_1 = -s11 - D->c[0]*z_1*(D->c[9] + D->c[1]*s12 + D->c[2]*s13 + D->c[3]*s14 + D->c[4]*s15 + D->c[5]*s16 + D->c[6]*s17 + D->c[7]*s18 + D->c[8]*s19);
+    const double s20 = P->k_obs[3]*x[4];
+    const double u_k = alpha_1 + s20 + P->k_obs[1]*(-s9 - P->k_obs[0]*s7) + P->k_obs[2]*s7;
+    const double tau_0 = omega_0*z_1;
+    const double tau_1 = omega_1*z_1;
+    const double tau_2 = omega_2*z_1;
+    const double tau_3 = x[1]*z_1;
+    const double tau_4 = phi_1_4*z_1;
+    const double tau_5 = omega_5*z_1;
+    const double tau_6 = omega_6*z_1;
+    const double tau_7 = x[5]*z_1;
+    const double out_u = u_k;
+    const double out_dtheta_0 = D->c[10]*tau_0;
+    const double out_dtheta_1 = D->c[11]*tau_1;
+    const double out_dtheta_2 = D->c[12]*tau_2;
+    const double out_dtheta_3 = D->c[13]*tau_3;
+    const double out_dtheta_4 = D->c[14]*tau_4;
+    const double out_dtheta_5 = D->c[15]*tau_5;
+    const double out_dtheta_6 = D->c[16]*tau_6;
+    const double out_dtheta_7 = D->c[17]*tau_7;
+    const double xn_4 = x[4] + (D->g_lam[0] * out_u + lin_4);
+    const double xn_5 = x[5] + (D->g_lam[1] * out_u + lin_5);
+    const double xn_6 = x[6] + (D->g_lam[2] * out_u + lin_6);
+    const double xn_7 = x[7] + (D->g_lam[3] * out_u + lin_7);
+    double th_0 = x[8] + out_dtheta_0;
+    double th_1 = x[9] + out_dtheta_1;
+    double th_2 = x[10] + out_dtheta_2;
+    double th_3 = x[11] + out_dtheta_3;
+    double th_4 = x[12] + out_dtheta_4;
+    double th_5 = x[13] + out_dtheta_5;
+    double th_6 = x[14] + out_dtheta_6;
+    double th_7 = x[15] + out_dtheta_7;
+    /* theta_hat into its box by two selections per entry (no branch); a NaN entry passes both,
+     * and then all go through _clamp, which puts it at the box centre (the rare path) */
+    th_0 = th_0 < P->theta_min[0] ? P->theta_min[0] : th_0;
+    th_0 = th_0 > P->theta_max[0] ? P->theta_max[0] : th_0;
+    th_1 = th_1 < P->theta_min[1] ? P->theta_min[1] : th_1;
+    th_1 = th_1 > P->theta_max[1] ? P->theta_max[1] : th_1;
+    th_2 = th_2 < P->theta_min[2] ? P->theta_min[2] : th_2;
+    th_2 = th_2 > P->theta_max[2] ? P->theta_max[2] : th_2;
+    th_3 = th_3 < P->theta_min[3] ? P->theta_min[3] : th_3;
+    th_3 = th_3 > P->theta_max[3] ? P->theta_max[3] : th_3;
+    th_4 = th_4 < P->theta_min[4] ? P->theta_min[4] : th_4;
+    th_4 = th_4 > P->theta_max[4] ? P->theta_max[4] : th_4;
+    th_5 = th_5 < P->theta_min[5] ? P->theta_min[5] : th_5;
+    th_5 = th_5 > P->theta_max[5] ? P->theta_max[5] : th_5;
+    th_6 = th_6 < P->theta_min[6] ? P->theta_min[6] : th_6;
+    th_6 = th_6 > P->theta_max[6] ? P->theta_max[6] : th_6;
+    th_7 = th_7 < P->theta_min[7] ? P->theta_min[7] : th_7;
+    th_7 = th_7 > P->theta_max[7] ? P->theta_max[7] : th_7;
+    bad = (th_0 - th_0) + (th_1 - th_1) + (th_2 - th_2) + (th_3 - th_3) + (th_4 - th_4) + (th_5 - th_5) + (th_6 - th_6) + (th_7 - th_7);
+    if (!(bad == 0.0)) {
+        double theta[VCM_K0_NTHETA];
+        theta[0] = th_0;
+        theta[1] = th_1;
+        theta[2] = th_2;
+        theta[3] = th_3;
+        theta[4] = th_4;
+        theta[5] = th_5;
+        theta[6] = th_6;
+        theta[7] = th_7;
+        vcm_k0_clamp(P, theta, 0);
+        th_0 = theta[0];
+        th_1 = theta[1];
+        th_2 = theta[2];
+        th_3 = theta[3];
+        th_4 = theta[4];
+        th_5 = theta[5];
+        th_6 = theta[6];
+        th_7 = theta[7];
+    }
+    bad = out_u - out_u; /* +0 while everything is finite (see inputs_ok) */
+    bad += xn_0 - xn_0;
+    bad += xn_1 - xn_1;
+    bad += xn_2 - xn_2;
+    bad += xn_3 - xn_3;
+    bad += xn_4 - xn_4;
+    bad += xn_5 - xn_5;
+    bad += xn_6 - xn_6;
+    bad += xn_7 - xn_7;
+    bad += th_0 - th_0;
+    bad += th_1 - th_1;
+    bad += th_2 - th_2;
+    bad += th_3 - th_3;
+    bad += th_4 - th_4;
+    bad += th_5 - th_5;
+    bad += th_6 - th_6;
+    bad += th_7 - th_7;
+    if (!(bad == 0.0)) {
+        *u = vcm_k0_hold(x);
+        return VCM_K0_ESTATE;
+    }
+    x[0] = xn_0;
+    x[1] = xn_1;
+    x[2] = xn_2;
+    x[3] = xn_3;
+    x[4] = xn_4;
+    x[5] = xn_5;
+    x[6] = xn_6;
+    x[7] = xn_7;
+    x[8] = th_0;
+    x[9] = th_1;
+    x[10] = th_2;
+    x[11] = th_3;
+    x[12] = th_4;
+    x[13] = th_5;
+    x[14] = th_6;
+    x[15] = th_7;
+    *u = out_u;
+    return VCM_K0_OK;
 }
 
-/* _step with compensated (Kahan) summation of the state update: xc holds
+/* _step with compensated (Kahan) summation of the state update, computed
+ * as the former step did (rhs, then D's update; it reads no D->c): xc holds
  * the low-order part x has lost (NX reals, zero before the first sample, owned by
  * the caller). Rounding of x's small update is biased when x moves
  * slowly, so in float it accumulates like a disturbance; with xc it does not. Build

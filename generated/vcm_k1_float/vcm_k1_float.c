@@ -9,7 +9,6 @@
 /* The params struct must be the flat P vector: NP reals, no padding (else this fails to compile). */
 typedef char vcm_k1_float_params_is_flat[sizeof(vcm_k1_float_params) == VCM_K1_FLOAT_NP * sizeof(float) ? 1 : -1];
 typedef char vcm_k1_float_discrete_is_flat[sizeof(vcm_k1_float_discrete) == VCM_K1_FLOAT_ND * sizeof(float) ? 1 : -1];
-
 /* xdot: controller state derivative (theta_hat projected, last u-chain entry u^(k));
  * *u: the plant input now; z: z_1 .. z_N.
  * Straight-line program of 483 operations. */
@@ -183,7 +182,6 @@ void vcm_k1_float_rhs(const vcm_k1_float_params *P, const float *x, float y, con
     z[0] = z_1;
     z[1] = z_2;
 }
-
 /* u^(k), the highest input derivative, as the law gives it (no projection).
  * Straight-line program of 383 operations. */
 float vcm_k1_float_law(const vcm_k1_float_params *P, const float *x, float y, const float *yr,
@@ -317,7 +315,6 @@ float vcm_k1_float_law(const vcm_k1_float_params *P, const float *x, float y, co
     const float u_k = alpha_2 + P->k_obs[2]*s9 + P->k_obs[3]*s7;
     return u_k;
 }
-
 /* x_out: a copy of x with the u-chain set so that z_{rho+1} .. z_N = 0.
  * Straight-line program of 140 operations. */
 void vcm_k1_float_init_chain(const vcm_k1_float_params *P, const float *x, float y, const float *yr,
@@ -369,6 +366,83 @@ void vcm_k1_float_init_chain(const vcm_k1_float_params *P, const float *x, float
     x_out[14] = x[14];
     x_out[15] = x[15];
     x_out[16] = alpha_1 + P->k_obs[1]*(-s5 - P->k_obs[0]*s4) + P->k_obs[2]*s4 + P->k_obs[3]*x[4];
+}
+/* D->c: the constants of P (and D->ts) that _step reads instead of computing
+ * them every sample. Call it once after filling the rest of D (and again whenever P
+ * or D changes); a D it has not prepared makes _step's result meaningless.
+ * Straight-line program of 172 operations. */
+void vcm_k1_float_prepare(const vcm_k1_float_params *P, vcm_k1_float_discrete *D)
+{
+    const float b_low = (P->theta_min[4] > 0 ? P->theta_min[4] : P->theta_max[4]);
+    const float s19 = (P->gamma[3]*P->gamma[3]);
+    const float s20 = (P->gamma[0]*P->gamma[0]);
+    const float s22 = (P->gamma[1]*P->gamma[1]);
+    const float s24 = (P->gamma[2]*P->gamma[2]);
+    const float s26 = (P->gamma[4]*P->gamma[4]);
+    const float s28 = (P->gamma[5]*P->gamma[5]);
+    const float s30 = (P->gamma[6]*P->gamma[6]);
+    const float s32 = (P->gamma[7]*P->gamma[7]);
+    const float s34 = 2*(P->delta*P->delta);
+    const float s35 = (P->w[3]*P->w[3]);
+    const float s36 = 2*s35;
+    const float s37 = (P->w[7]*P->w[7]);
+    const float s38 = 2*s37;
+    const float s39 = (P->w[0]*P->w[0]);
+    const float s40 = 2*s39;
+    const float s41 = (P->w[1]*P->w[1]);
+    const float s42 = 2*s41;
+    const float s43 = (P->w[2]*P->w[2]);
+    const float s44 = 2*s43;
+    const float s45 = (P->w[5]*P->w[5]);
+    const float s46 = 2*s45;
+    const float s47 = (P->w[6]*P->w[6]);
+    const float s48 = 2*s47;
+    const float s49 = (P->w[4]*P->w[4]);
+    const float s50 = 2*s49;
+    const float s51 = 0.25F/P->r[0];
+    const float s53 = (1.0F/b_low);
+    const float s57 = P->k_obs[0]*P->k_obs[1];
+    const float s58 = s57 - P->k_obs[2];
+    const float s59 = (P->k_obs[0]*P->k_obs[0]) - P->k_obs[1];
+    const float s60 = P->k_obs[3] + P->k_obs[1]*s59 - P->k_obs[0]*P->k_obs[2];
+    D->c[0] = P->g[0]*s19 + s36*s51;
+    D->c[1] = P->g[0]*s20 + s40*s51;
+    D->c[2] = P->g[0]*s22 + s42*s51;
+    D->c[3] = P->g[0]*s24 + s44*s51;
+    D->c[4] = P->g[0]*s26 + s50*s51;
+    D->c[5] = P->g[0]*s28 + s46*s51;
+    D->c[6] = P->g[0]*s30 + s48*s51;
+    D->c[7] = P->g[0]*s32 + s38*s51;
+    D->c[8] = P->d[0] + P->f[0] + s34*s51;
+    D->c[9] = s53;
+    D->c[10] = 2*P->g[0]*s26*s53 + 4*s49*s51*s53;
+    D->c[11] = 2*P->g[0]*s30*s53 + 4*s47*s51*s53;
+    D->c[12] = 2*P->g[0]*s28*s53 + 4*s45*s51*s53;
+    D->c[13] = 2*P->g[0]*s24*s53 + 4*s43*s51*s53;
+    D->c[14] = 2*P->g[0]*s22*s53 + 4*s41*s51*s53;
+    D->c[15] = -4*s39*s51*s53 - 2*P->g[0]*s20*s53;
+    D->c[16] = s58;
+    D->c[17] = P->k_obs[1]*(s57 - P->k_obs[2] - P->k_obs[0]*s59) + P->k_obs[2]*s59 - P->k_obs[0]*P->k_obs[3];
+    D->c[18] = s60;
+    D->c[19] = -4*s35*s51*s53 - 2*P->g[0]*s19*s53;
+    D->c[20] = -4*s37*s51*s53 - 2*P->g[0]*s32*s53;
+    D->c[21] = P->g[1]*s20 + 0.25F*s40/P->r[1];
+    D->c[22] = P->g[1]*s22 + 0.25F*s42/P->r[1];
+    D->c[23] = P->g[1]*s24 + 0.25F*s44/P->r[1];
+    D->c[24] = P->g[1]*s19 + 0.25F*s36/P->r[1];
+    D->c[25] = P->g[1]*s26 + 0.25F*s50/P->r[1];
+    D->c[26] = P->g[1]*s28 + 0.25F*s46/P->r[1];
+    D->c[27] = P->g[1]*s30 + 0.25F*s48/P->r[1];
+    D->c[28] = P->g[1]*s32 + 0.25F*s38/P->r[1];
+    D->c[29] = P->d[1] + 0.25F*s34/P->r[1];
+    D->c[30] = P->gamma[0]*D->ts;
+    D->c[31] = P->gamma[1]*D->ts;
+    D->c[32] = P->gamma[2]*D->ts;
+    D->c[33] = P->gamma[3]*D->ts;
+    D->c[34] = P->gamma[4]*D->ts;
+    D->c[35] = P->gamma[5]*D->ts;
+    D->c[36] = P->gamma[6]*D->ts;
+    D->c[37] = P->gamma[7]*D->ts;
 }
 
 /* dx = dt * (k1 + 2 k2 + 2 k3 + k4) / 6, classical RK4 of rhs with y, yr, q held; *u at x. */
@@ -429,6 +503,13 @@ static void vcm_k1_float_increment_exact(const vcm_k1_float_params *P,
 static int vcm_k1_float_finite(float v)
 {
     return v - v == 0.0F;
+}
+
+/* VCM_K1_FLOAT_ND, the reals of D: for a caller that holds the compiled code but
+ * not this header (a loader sizing the D it passes to _prepare). */
+int vcm_k1_float_discrete_size(void)
+{
+    return VCM_K1_FLOAT_ND;
 }
 
 /* VCM_K1_FLOAT_OK if the step functions can run with P, else the code of the first
@@ -498,19 +579,19 @@ static float vcm_k1_float_hold(const float *x)
     return x[16];
 }
 
-/* theta_hat into its box, a NaN entry to the box centre (its comparisons are false, so a plain
- * clamp would keep it for good); a moved entry's compensation (xc, may be 0) is dropped. An
- * entry inside the box costs two comparisons. */
-static void vcm_k1_float_clamp(const vcm_k1_float_params *P, float *x, float *xc)
+/* theta_hat (NTHETA reals) into its box, a NaN entry to the box centre (its comparisons are
+ * false, so a plain clamp would keep it for good); a moved entry's compensation (xc, theta's
+ * part, may be 0) is dropped. An entry inside the box costs two comparisons. */
+static void vcm_k1_float_clamp(const vcm_k1_float_params *P, float *theta, float *xc)
 {
     int i;
 
     for (i = 0; i < VCM_K1_FLOAT_NTHETA; ++i) {
-        float *t = &x[8 + i];
+        float *t = &theta[i];
         const float lo = P->theta_min[i], hi = P->theta_max[i];
         if (*t >= lo && *t <= hi) continue;
         *t = *t < lo ? lo : *t > hi ? hi : 0.5F * (lo + hi);
-        if (xc != 0) xc[8 + i] = 0.0F;
+        if (xc != 0) xc[i] = 0.0F;
     }
 }
 
@@ -592,7 +673,7 @@ static int vcm_k1_float_finish(const vcm_k1_float_params *P, float *x, float *xc
             xcn[i] = add - (sum - x[i]); /* what the sum lost */
             xn[i] = sum;
         }
-    vcm_k1_float_clamp(P, xn, xc != 0 ? xcn : 0);
+    vcm_k1_float_clamp(P, xn + 8, xc != 0 ? xcn + 8 : 0);
     status = vcm_k1_float_accept(x, xn, u);
     if (status == VCM_K1_FLOAT_OK && xc != 0)
         for (i = 0; i < VCM_K1_FLOAT_NX; ++i) xc[i] = xcn[i];
@@ -600,29 +681,234 @@ static int vcm_k1_float_finish(const vcm_k1_float_params *P, float *x, float *xc
 }
 
 /* One sample: *u = the plant input for the coming interval (at the current x, y); then
- * x advances by D's sample period: the law evaluated once (rhs at x), the linear
- * states (eta, lambda, Psi, u-chain) by D's exact update for y, q and the law held,
- * theta_hat by Euler with its projected rate, then clamped into [theta_min,
- * theta_max] (a NaN entry to the box centre). The firmware's sampling-interrupt
- * entry point. Returns VCM_K1_FLOAT_OK, or VCM_K1_FLOAT_EINPUT (a non-finite y, yr or q, or a
- * D->ts that is non-finite or <= 0) or VCM_K1_FLOAT_ESTATE (the update would make x or u
+ * x advances by D's sample period: the law evaluated once at x (one straight-line
+ * program, no call of rhs), the linear states (eta, lambda, Psi, u-chain) by D's
+ * exact update for y, q and the law held, theta_hat by Euler with T Gamma tau, then
+ * clamped into [theta_min, theta_max] (a NaN entry to the box centre), which gives
+ * what the projected rate would. D must have been through vcm_k1_float_prepare. The
+ * firmware's sampling-interrupt entry point. Returns VCM_K1_FLOAT_OK, or VCM_K1_FLOAT_EINPUT
+ * (a non-finite y, yr or q, or a D->ts that is non-finite or <= 0) or
+ * VCM_K1_FLOAT_ESTATE (the update would make x or u
  * non-finite): then x is left as it was and *u holds the plant input x's u-chain
  * says (0 when k = 0), and the next good sample continues from there. P is
- * not checked here: call vcm_k1_float_check_params once before the first step. */
+ * not checked here: call vcm_k1_float_check_params once before the first step.
+ * One straight-line program of 297 operations, its constants of P from D->c;
+ * every new value is a local until all are known to be finite. */
 int vcm_k1_float_step(const vcm_k1_float_params *P, const vcm_k1_float_discrete *D, float *x,
                       float y, const float *yr, const float *q, float *u)
 {
-    float dx[VCM_K1_FLOAT_NX];
+    float bad;
 
     if (!vcm_k1_float_inputs_ok(y, yr, q, D->ts)) {
         *u = vcm_k1_float_hold(x);
         return VCM_K1_FLOAT_EINPUT;
     }
-    vcm_k1_float_increment_exact(P, D, x, y, yr, q, dx, u);
-    return vcm_k1_float_finish(P, x, 0, dx, u);
+    const float xn_0 = x[0] + (D->g_eta[0] * y + D->a_eta[0] * x[0] + D->a_eta[1] * x[1] + D->a_eta[2] * x[2] + D->a_eta[3] * x[3]);
+    const float xn_1 = x[1] + (D->g_eta[1] * y + D->a_eta[4] * x[0] + D->a_eta[5] * x[1] + D->a_eta[6] * x[2] + D->a_eta[7] * x[3]);
+    const float xn_2 = x[2] + (D->g_eta[2] * y + D->a_eta[8] * x[0] + D->a_eta[9] * x[1] + D->a_eta[10] * x[2] + D->a_eta[11] * x[3]);
+    const float xn_3 = x[3] + (D->g_eta[3] * y + D->a_eta[12] * x[0] + D->a_eta[13] * x[1] + D->a_eta[14] * x[2] + D->a_eta[15] * x[3]);
+    const float lin_4 = D->a_lam[0] * x[4] + D->a_lam[1] * x[5] + D->a_lam[2] * x[6] + D->a_lam[3] * x[7] + D->a_lam[4] * x[16];
+    const float lin_5 = D->a_lam[5] * x[4] + D->a_lam[6] * x[5] + D->a_lam[7] * x[6] + D->a_lam[8] * x[7] + D->a_lam[9] * x[16];
+    const float lin_6 = D->a_lam[10] * x[4] + D->a_lam[11] * x[5] + D->a_lam[12] * x[6] + D->a_lam[13] * x[7] + D->a_lam[14] * x[16];
+    const float lin_7 = D->a_lam[15] * x[4] + D->a_lam[16] * x[5] + D->a_lam[17] * x[6] + D->a_lam[18] * x[7] + D->a_lam[19] * x[16];
+    (void)q;
+    const float s0 = x[1] - x[0]*P->k_obs[0];
+    const float s1 = -x[2] + x[0]*P->k_obs[1];
+    const float s2 = -s1 - P->k_obs[0]*s0;
+    const float s3 = -x[3] + x[0]*P->k_obs[2];
+    const float s4 = s3 + P->k_obs[1]*s0;
+    const float xi_2 = P->k_obs[1]*(-s4 - P->k_obs[0]*s2) + P->k_obs[2]*s2 + P->k_obs[3]*s0;
+    const float s5 = -y + x[0]*P->k_obs[3];
+    const float omega_0 = -s5 - P->k_obs[1]*s2 - P->k_obs[2]*s0;
+    const float omega_1 = -s4;
+    const float omega_2 = -s1;
+    const float s7 = x[5] - P->k_obs[0]*x[4];
+    const float s8 = -x[6] + P->k_obs[1]*x[4];
+    const float s9 = -s8 - P->k_obs[0]*s7;
+    const float s10 = -x[16] + P->k_obs[3]*x[4];
+    const float s11 = s10 + P->k_obs[1]*s9 + P->k_obs[2]*s7;
+    const float omega_4 = -s11;
+    const float s12 = -x[7] + P->k_obs[2]*x[4];
+    const float s13 = s12 + P->k_obs[1]*s7;
+    const float omega_5 = -s13;
+    const float omega_6 = -s8;
+    const float s15 = xi_2 + x[1]*x[11] + x[5]*x[15] + omega_0*x[8] + omega_1*x[9] + omega_2*x[10] + omega_5*x[13] + omega_6*x[14];
+    const float t0 = s15 + omega_4*x[12];
+    const float z_1 = y - yr[0];
+    const float mu_1 = s15 - yr[1];
+    const float s16 = (1.0F/x[12]);
+    const float s17 = mu_1*s16;
+    const float phi_1_4 = -s17;
+    const float s18 = (x[1]*x[1]);
+    const float s21 = (omega_0*omega_0);
+    const float s23 = (omega_1*omega_1);
+    const float s25 = (omega_2*omega_2);
+    const float s27 = (phi_1_4*phi_1_4);
+    const float s29 = (omega_5*omega_5);
+    const float s31 = (omega_6*omega_6);
+    const float s33 = (x[5]*x[5]);
+    const float s52 = D->c[8] + D->c[0]*s18 + D->c[1]*s21 + D->c[2]*s23 + D->c[3]*s25 + D->c[4]*s27 + D->c[5]*s29 + D->c[6]*s31 + D->c[7]*s33;
+    const float s54 = D->c[9]*z_1;
+    const float alpha_1 = -s17 - s52*s54;
+    const float z_2 = -alpha_1 - s11;
+    const float t3 = D->c[10]*s17*z_1;
+    const float t4 = -s16 - s16*t3;
+    const float t5 = -D->c[9]*s52;
+    const float t6 = t4*x[14] + D->c[11]*s8*z_1;
+    const float t7 = t4*x[13] + D->c[12]*s13*z_1;
+    const float t8 = t4*x[10] + D->c[13]*s1*z_1;
+    const float t9 = t4*x[9] + D->c[14]*s4*z_1;
+    const float t10 = t4*x[8] + omega_0*D->c[15]*z_1;
+    const float t11 = D->c[16]*t9 + D->c[17]*t4 - P->k_obs[1]*t8 - D->c[18]*t10;
+    const float t12 = D->c[16]*t10 + D->c[18]*t4 + t4*x[11] - P->k_obs[1]*t9 + x[1]*D->c[19]*z_1;
+    const float t13 = t8 - P->k_obs[1]*t10 - D->c[16]*t4;
+    const float t14 = t9 + P->k_obs[1]*t4;
+    const float t15 = D->c[16]*t7 - P->k_obs[1]*t6;
+    const float t16 = t4*x[15] - P->k_obs[1]*t7 + x[5]*D->c[20]*z_1;
+    const float D_2 = t10 + t5;
+    const float dalpha_1_dtheta_0 = omega_0*t4;
+    const float dalpha_1_dtheta_1 = omega_1*t4;
+    const float dalpha_1_dtheta_2 = omega_2*t4;
+    const float dalpha_1_dtheta_3 = x[1]*t4;
+    const float s61 = mu_1*(s16*s16);
+    const float dalpha_1_dtheta_4 = s61 + s61*t3;
+    const float dalpha_1_dtheta_5 = omega_5*t4;
+    const float dalpha_1_dtheta_6 = omega_6*t4;
+    const float dalpha_1_dtheta_7 = x[5]*t4;
+    const float phi_2_0 = -D_2*omega_0;
+    const float phi_2_1 = -D_2*omega_1;
+    const float phi_2_2 = -D_2*omega_2;
+    const float phi_2_3 = -D_2*x[1];
+    const float phi_2_4 = z_1 - D_2*omega_4;
+    const float phi_2_5 = -D_2*omega_5;
+    const float phi_2_6 = -D_2*omega_6;
+    const float phi_2_7 = -D_2*x[5];
+    const float s66 = (phi_2_0*phi_2_0);
+    const float s67 = (phi_2_1*phi_2_1);
+    const float s68 = (phi_2_2*phi_2_2);
+    const float s69 = (phi_2_3*phi_2_3);
+    const float s70 = (phi_2_4*phi_2_4);
+    const float s71 = (phi_2_5*phi_2_5);
+    const float s72 = (phi_2_6*phi_2_6);
+    const float s73 = (phi_2_7*phi_2_7);
+    const float s74 = (D_2*D_2);
+    const float alpha_2 = D_2*t0 + P->k_obs[1]*(-s13 - P->k_obs[0]*s9) + s0*t11 + s7*t15 - s1*t12 - s10*t7 - s12*t6 - s3*t13 - s5*t14 - s8*t16 - t4*yr[2] - x[12]*z_1 - z_2*(P->f[1] + P->kappa[1]*((dalpha_1_dtheta_0*dalpha_1_dtheta_0) + (dalpha_1_dtheta_1*dalpha_1_dtheta_1) + (dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (dalpha_1_dtheta_3*dalpha_1_dtheta_3) + (dalpha_1_dtheta_4*dalpha_1_dtheta_4) + (dalpha_1_dtheta_5*dalpha_1_dtheta_5) + (dalpha_1_dtheta_6*dalpha_1_dtheta_6) + (dalpha_1_dtheta_7*dalpha_1_dtheta_7)) + D->c[21]*s66 + D->c[22]*s67 + D->c[23]*s68 + D->c[24]*s69 + D->c[25]*s70 + D->c[26]*s71 + D->c[27]*s72 + D->c[28]*s73 + D->c[29]*s74) + D->c[9]*s52*yr[1];
+    const float u_k = alpha_2 + P->k_obs[2]*s9 + P->k_obs[3]*s7;
+    const float tau_0 = omega_0*z_1 + phi_2_0*z_2;
+    const float tau_1 = omega_1*z_1 + phi_2_1*z_2;
+    const float tau_2 = omega_2*z_1 + phi_2_2*z_2;
+    const float tau_3 = x[1]*z_1 + phi_2_3*z_2;
+    const float tau_4 = phi_1_4*z_1 + phi_2_4*z_2;
+    const float tau_5 = omega_5*z_1 + phi_2_5*z_2;
+    const float tau_6 = omega_6*z_1 + phi_2_6*z_2;
+    const float tau_7 = x[5]*z_1 + phi_2_7*z_2;
+    const float out_u = x[16];
+    const float out_dtheta_0 = D->c[30]*tau_0;
+    const float out_dtheta_1 = D->c[31]*tau_1;
+    const float out_dtheta_2 = D->c[32]*tau_2;
+    const float out_dtheta_3 = D->c[33]*tau_3;
+    const float out_dtheta_4 = D->c[34]*tau_4;
+    const float out_dtheta_5 = D->c[35]*tau_5;
+    const float out_dtheta_6 = D->c[36]*tau_6;
+    const float out_dtheta_7 = D->c[37]*tau_7;
+    const float out_v = u_k;
+    const float xn_4 = x[4] + (D->g_lam[0] * out_v + lin_4);
+    const float xn_5 = x[5] + (D->g_lam[1] * out_v + lin_5);
+    const float xn_6 = x[6] + (D->g_lam[2] * out_v + lin_6);
+    const float xn_7 = x[7] + (D->g_lam[3] * out_v + lin_7);
+    const float xn_16 = x[16] + (D->g_lam[4] * out_v);
+    float th_0 = x[8] + out_dtheta_0;
+    float th_1 = x[9] + out_dtheta_1;
+    float th_2 = x[10] + out_dtheta_2;
+    float th_3 = x[11] + out_dtheta_3;
+    float th_4 = x[12] + out_dtheta_4;
+    float th_5 = x[13] + out_dtheta_5;
+    float th_6 = x[14] + out_dtheta_6;
+    float th_7 = x[15] + out_dtheta_7;
+    /* theta_hat into its box by two selections per entry (no branch); a NaN entry passes both,
+     * and then all go through _clamp, which puts it at the box centre (the rare path) */
+    th_0 = th_0 < P->theta_min[0] ? P->theta_min[0] : th_0;
+    th_0 = th_0 > P->theta_max[0] ? P->theta_max[0] : th_0;
+    th_1 = th_1 < P->theta_min[1] ? P->theta_min[1] : th_1;
+    th_1 = th_1 > P->theta_max[1] ? P->theta_max[1] : th_1;
+    th_2 = th_2 < P->theta_min[2] ? P->theta_min[2] : th_2;
+    th_2 = th_2 > P->theta_max[2] ? P->theta_max[2] : th_2;
+    th_3 = th_3 < P->theta_min[3] ? P->theta_min[3] : th_3;
+    th_3 = th_3 > P->theta_max[3] ? P->theta_max[3] : th_3;
+    th_4 = th_4 < P->theta_min[4] ? P->theta_min[4] : th_4;
+    th_4 = th_4 > P->theta_max[4] ? P->theta_max[4] : th_4;
+    th_5 = th_5 < P->theta_min[5] ? P->theta_min[5] : th_5;
+    th_5 = th_5 > P->theta_max[5] ? P->theta_max[5] : th_5;
+    th_6 = th_6 < P->theta_min[6] ? P->theta_min[6] : th_6;
+    th_6 = th_6 > P->theta_max[6] ? P->theta_max[6] : th_6;
+    th_7 = th_7 < P->theta_min[7] ? P->theta_min[7] : th_7;
+    th_7 = th_7 > P->theta_max[7] ? P->theta_max[7] : th_7;
+    bad = (th_0 - th_0) + (th_1 - th_1) + (th_2 - th_2) + (th_3 - th_3) + (th_4 - th_4) + (th_5 - th_5) + (th_6 - th_6) + (th_7 - th_7);
+    if (!(bad == 0.0F)) {
+        float theta[VCM_K1_FLOAT_NTHETA];
+        theta[0] = th_0;
+        theta[1] = th_1;
+        theta[2] = th_2;
+        theta[3] = th_3;
+        theta[4] = th_4;
+        theta[5] = th_5;
+        theta[6] = th_6;
+        theta[7] = th_7;
+        vcm_k1_float_clamp(P, theta, 0);
+        th_0 = theta[0];
+        th_1 = theta[1];
+        th_2 = theta[2];
+        th_3 = theta[3];
+        th_4 = theta[4];
+        th_5 = theta[5];
+        th_6 = theta[6];
+        th_7 = theta[7];
+    }
+    bad = out_u - out_u; /* +0 while everything is finite (see inputs_ok) */
+    bad += xn_0 - xn_0;
+    bad += xn_1 - xn_1;
+    bad += xn_2 - xn_2;
+    bad += xn_3 - xn_3;
+    bad += xn_4 - xn_4;
+    bad += xn_5 - xn_5;
+    bad += xn_6 - xn_6;
+    bad += xn_7 - xn_7;
+    bad += xn_16 - xn_16;
+    bad += th_0 - th_0;
+    bad += th_1 - th_1;
+    bad += th_2 - th_2;
+    bad += th_3 - th_3;
+    bad += th_4 - th_4;
+    bad += th_5 - th_5;
+    bad += th_6 - th_6;
+    bad += th_7 - th_7;
+    if (!(bad == 0.0F)) {
+        *u = vcm_k1_float_hold(x);
+        return VCM_K1_FLOAT_ESTATE;
+    }
+    x[0] = xn_0;
+    x[1] = xn_1;
+    x[2] = xn_2;
+    x[3] = xn_3;
+    x[4] = xn_4;
+    x[5] = xn_5;
+    x[6] = xn_6;
+    x[7] = xn_7;
+    x[16] = xn_16;
+    x[8] = th_0;
+    x[9] = th_1;
+    x[10] = th_2;
+    x[11] = th_3;
+    x[12] = th_4;
+    x[13] = th_5;
+    x[14] = th_6;
+    x[15] = th_7;
+    *u = out_u;
+    return VCM_K1_FLOAT_OK;
 }
 
-/* _step with compensated (Kahan) summation of the state update: xc holds
+/* _step with compensated (Kahan) summation of the state update, computed
+ * as the former step did (rhs, then D's update; it reads no D->c): xc holds
  * the low-order part x has lost (NX reals, zero before the first sample, owned by
  * the caller). Rounding of x's small update is biased when x moves
  * slowly, so in float it accumulates like a disturbance; with xc it does not. Build

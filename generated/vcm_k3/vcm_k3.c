@@ -9,7 +9,6 @@
 /* The params struct must be the flat P vector: NP reals, no padding (else this fails to compile). */
 typedef char vcm_k3_params_is_flat[sizeof(vcm_k3_params) == VCM_K3_NP * sizeof(double) ? 1 : -1];
 typedef char vcm_k3_discrete_is_flat[sizeof(vcm_k3_discrete) == VCM_K3_ND * sizeof(double) ? 1 : -1];
-
 /* xdot: controller state derivative (theta_hat projected, last u-chain entry u^(k));
  * *u: the plant input now; z: z_1 .. z_N.
  * Straight-line program of 2503 operations. */
@@ -661,7 +660,6 @@ void vcm_k3_rhs(const vcm_k3_params *P, const double *x, double y, const double 
     z[2] = z_3;
     z[3] = z_4;
 }
-
 /* u^(k), the highest input derivative, as the law gives it (no projection).
  * Straight-line program of 2375 operations. */
 double vcm_k3_law(const vcm_k3_params *P, const double *x, double y, const double *yr,
@@ -1273,7 +1271,6 @@ double vcm_k3_law(const vcm_k3_params *P, const double *x, double y, const doubl
     const double alpha_4 = beta_4 + s211 + P->k_obs[3]*s109 - z_4*(c_4 + P->d[3]*s299 + 0.25*h2_4/P->r[3]);
     return alpha_4;
 }
-
 /* x_out: a copy of x with the u-chain set so that z_{rho+1} .. z_N = 0.
  * Straight-line program of 829 operations. */
 void vcm_k3_init_chain(const vcm_k3_params *P, const double *x, double y, const double *yr,
@@ -1556,6 +1553,217 @@ void vcm_k3_init_chain(const vcm_k3_params *P, const double *x, double y, const 
     x_out[17] = s129;
     x_out[18] = t325 + P->k_obs[3]*s88;
 }
+/* D->c: the constants of P (and D->ts) that _step reads instead of computing
+ * them every sample. Call it once after filling the rest of D (and again whenever P
+ * or D changes); a D it has not prepared makes _step's result meaningless.
+ * Straight-line program of 349 operations. */
+void vcm_k3_prepare(const vcm_k3_params *P, vcm_k3_discrete *D)
+{
+    const double b_low = (P->theta_min[4] > 0 ? P->theta_min[4] : P->theta_max[4]);
+    const double s20 = (P->gamma[3]*P->gamma[3]);
+    const double s21 = (P->gamma[0]*P->gamma[0]);
+    const double s23 = (P->gamma[1]*P->gamma[1]);
+    const double s25 = (P->gamma[2]*P->gamma[2]);
+    const double s27 = (P->gamma[4]*P->gamma[4]);
+    const double s29 = (P->gamma[5]*P->gamma[5]);
+    const double s31 = (P->gamma[6]*P->gamma[6]);
+    const double s33 = (P->gamma[7]*P->gamma[7]);
+    const double s35 = (P->delta*P->delta);
+    const double s36 = 2*s35;
+    const double s37 = (P->w[3]*P->w[3]);
+    const double s38 = 2*s37;
+    const double s39 = (P->w[7]*P->w[7]);
+    const double s40 = 2*s39;
+    const double s41 = (P->w[0]*P->w[0]);
+    const double s42 = 2*s41;
+    const double s43 = (P->w[1]*P->w[1]);
+    const double s44 = 2*s43;
+    const double s45 = (P->w[2]*P->w[2]);
+    const double s46 = 2*s45;
+    const double s47 = (P->w[5]*P->w[5]);
+    const double s48 = 2*s47;
+    const double s49 = (P->w[6]*P->w[6]);
+    const double s50 = 2*s49;
+    const double s51 = (P->w[4]*P->w[4]);
+    const double s52 = 2*s51;
+    const double s53 = 0.25/P->r[0];
+    const double s55 = (1.0/b_low);
+    const double s60 = 2*s27;
+    const double s75 = P->k_obs[0]*P->k_obs[1];
+    const double s76 = s75 - P->k_obs[2];
+    const double s77 = P->k_obs[0]*P->k_obs[2];
+    const double s78 = (P->k_obs[0]*P->k_obs[0]) - P->k_obs[1];
+    const double s79 = P->k_obs[1]*s78;
+    const double s80 = P->k_obs[3] + s79 - s77;
+    const double s81 = -s80;
+    const double s82 = P->k_obs[0]*P->k_obs[3];
+    const double s83 = P->k_obs[2]*s78;
+    const double s84 = s75 - P->k_obs[2] - P->k_obs[0]*s78;
+    const double s85 = s83 - s82 + P->k_obs[1]*s84;
+    const double s88 = -s76;
+    const double s107 = 0.25/P->r[1];
+    const double s114 = 2*s33;
+    const double s131 = 2*P->kappa[1];
+    const double s133 = 2*P->d[1];
+    const double s138 = 2*P->g[0];
+    const double s139 = s138*s20;
+    const double s141 = s138*s21;
+    const double s143 = s138*s23;
+    const double s145 = s138*s25;
+    const double s147 = P->g[0]*s60;
+    const double s149 = s138*s29;
+    const double s151 = s138*s31;
+    const double s153 = P->g[0]*s114;
+    const double s154 = 4*s37;
+    const double s155 = 4*s39;
+    const double s156 = 4*s41;
+    const double s157 = 4*s43;
+    const double s158 = 4*s45;
+    const double s159 = 4*s47;
+    const double s160 = 4*s49;
+    const double s161 = 4*s51;
+    const double s171 = s53*s55;
+    const double s209 = 0.25/P->r[2];
+    const double s248 = 2*P->g[1];
+    D->c[0] = P->g[0]*s20 + s38*s53;
+    D->c[1] = P->g[0]*s21 + s42*s53;
+    D->c[2] = P->g[0]*s23 + s44*s53;
+    D->c[3] = P->g[0]*s25 + s46*s53;
+    D->c[4] = P->g[0]*s27 + s52*s53;
+    D->c[5] = P->g[0]*s29 + s48*s53;
+    D->c[6] = P->g[0]*s31 + s50*s53;
+    D->c[7] = P->g[0]*s33 + s40*s53;
+    D->c[8] = P->d[0] + P->f[0] + s36*s53;
+    D->c[9] = s55;
+    D->c[10] = s53;
+    D->c[11] = s51;
+    D->c[12] = s60;
+    D->c[13] = P->g[0]*s55*s60 + 4*s51*s53*s55;
+    D->c[14] = s49;
+    D->c[15] = s31;
+    D->c[16] = 2*P->g[0]*s31*s55 + 4*s49*s53*s55;
+    D->c[17] = s47;
+    D->c[18] = s29;
+    D->c[19] = 2*P->g[0]*s29*s55 + 4*s47*s53*s55;
+    D->c[20] = s45;
+    D->c[21] = s25;
+    D->c[22] = 2*P->g[0]*s25*s55 + 4*s45*s53*s55;
+    D->c[23] = s43;
+    D->c[24] = s23;
+    D->c[25] = 2*P->g[0]*s23*s55 + 4*s43*s53*s55;
+    D->c[26] = s41;
+    D->c[27] = s21;
+    D->c[28] = -4*s41*s53*s55 - 2*P->g[0]*s21*s55;
+    D->c[29] = s76;
+    D->c[30] = s81;
+    D->c[31] = s85;
+    D->c[32] = s37;
+    D->c[33] = s20;
+    D->c[34] = s80;
+    D->c[35] = -4*s37*s53*s55 - 2*P->g[0]*s20*s55;
+    D->c[36] = s88;
+    D->c[37] = s39;
+    D->c[38] = s33;
+    D->c[39] = -4*s39*s53*s55 - 2*P->g[0]*s33*s55;
+    D->c[40] = P->g[1]*s25 + s107*s46;
+    D->c[41] = P->g[1]*s20 + s107*s38;
+    D->c[42] = P->g[1]*s27 + s107*s52;
+    D->c[43] = P->g[1]*s29 + s107*s48;
+    D->c[44] = P->g[1]*s31 + s107*s50;
+    D->c[45] = P->g[1]*s33 + s107*s40;
+    D->c[46] = P->d[1] + s107*s36;
+    D->c[47] = P->g[1]*s21 + s107*s42;
+    D->c[48] = P->g[1]*s23 + s107*s44;
+    D->c[49] = s107;
+    D->c[50] = s114;
+    D->c[51] = s131;
+    D->c[52] = s133;
+    D->c[53] = -s133 - 4*s107*s35;
+    D->c[54] = -4*s53;
+    D->c[55] = -4*s53*s55;
+    D->c[56] = -s139*s55 - s154*s171;
+    D->c[57] = -s141*s55 - s156*s171;
+    D->c[58] = -s143*s55 - s157*s171;
+    D->c[59] = -s145*s55 - s158*s171;
+    D->c[60] = -s147*s55 - s161*s171;
+    D->c[61] = -s149*s55 - s159*s171;
+    D->c[62] = -s151*s55 - s160*s171;
+    D->c[63] = -s153*s55 - s155*s171;
+    D->c[64] = P->k_obs[1]*s84;
+    D->c[65] = s79;
+    D->c[66] = -s75;
+    D->c[67] = P->g[2]*s21 + s209*s42;
+    D->c[68] = P->g[2]*s23 + s209*s44;
+    D->c[69] = P->g[2]*s25 + s209*s46;
+    D->c[70] = P->g[2]*s20 + s209*s38;
+    D->c[71] = P->g[2]*s27 + s209*s52;
+    D->c[72] = P->g[2]*s29 + s209*s48;
+    D->c[73] = P->g[2]*s31 + s209*s50;
+    D->c[74] = P->g[2]*s33 + s209*s40;
+    D->c[75] = P->d[2] + s209*s36;
+    D->c[76] = s209;
+    D->c[77] = s155;
+    D->c[78] = s160;
+    D->c[79] = s159;
+    D->c[80] = -P->g[2]*s60 - s161*s209;
+    D->c[81] = s154;
+    D->c[82] = s158;
+    D->c[83] = s157;
+    D->c[84] = s156;
+    D->c[85] = -2*P->d[2] - 4*s209*s35;
+    D->c[86] = s139;
+    D->c[87] = s141;
+    D->c[88] = s143;
+    D->c[89] = s145;
+    D->c[90] = s147;
+    D->c[91] = s149;
+    D->c[92] = s151;
+    D->c[93] = s153;
+    D->c[94] = s161;
+    D->c[95] = s171;
+    D->c[96] = s21*s248;
+    D->c[97] = s23*s248;
+    D->c[98] = s248*s25;
+    D->c[99] = s20*s248;
+    D->c[100] = P->g[1]*s60;
+    D->c[101] = s248*s29;
+    D->c[102] = s248*s31;
+    D->c[103] = P->g[1]*s114;
+    D->c[104] = 4*s35;
+    D->c[105] = -s107*s156 - s21*s248;
+    D->c[106] = -s107*s157 - s23*s248;
+    D->c[107] = -s107*s158 - s248*s25;
+    D->c[108] = -s107*s154 - s20*s248;
+    D->c[109] = -P->g[1]*s60 - s107*s161;
+    D->c[110] = -s107*s159 - s248*s29;
+    D->c[111] = -s107*s160 - s248*s31;
+    D->c[112] = -P->g[1]*s114 - s107*s155;
+    D->c[113] = s139*s55 + s154*s171;
+    D->c[114] = s153*s55 + s155*s171;
+    D->c[115] = P->k_obs[2]*s84;
+    D->c[116] = s82 - s83;
+    D->c[117] = s83;
+    D->c[118] = s77 - P->k_obs[3];
+    D->c[119] = -s77;
+    D->c[120] = s75;
+    D->c[121] = P->g[3]*s21 + 0.25*s42/P->r[3];
+    D->c[122] = P->g[3]*s23 + 0.25*s44/P->r[3];
+    D->c[123] = P->g[3]*s25 + 0.25*s46/P->r[3];
+    D->c[124] = P->g[3]*s20 + 0.25*s38/P->r[3];
+    D->c[125] = P->g[3]*s27 + 0.25*s52/P->r[3];
+    D->c[126] = P->g[3]*s29 + 0.25*s48/P->r[3];
+    D->c[127] = P->g[3]*s31 + 0.25*s50/P->r[3];
+    D->c[128] = P->g[3]*s33 + 0.25*s40/P->r[3];
+    D->c[129] = P->d[3] + 0.25*s36/P->r[3];
+    D->c[130] = P->gamma[0]*D->ts;
+    D->c[131] = P->gamma[1]*D->ts;
+    D->c[132] = P->gamma[2]*D->ts;
+    D->c[133] = P->gamma[3]*D->ts;
+    D->c[134] = P->gamma[4]*D->ts;
+    D->c[135] = P->gamma[5]*D->ts;
+    D->c[136] = P->gamma[6]*D->ts;
+    D->c[137] = P->gamma[7]*D->ts;
+}
 
 /* dx = dt * (k1 + 2 k2 + 2 k3 + k4) / 6, classical RK4 of rhs with y, yr, q held; *u at x. */
 static void vcm_k3_increment(const vcm_k3_params *P, const double *x, double y, const double *yr,
@@ -1616,6 +1824,13 @@ static void vcm_k3_increment_exact(const vcm_k3_params *P, const vcm_k3_discrete
 static int vcm_k3_finite(double v)
 {
     return v - v == 0.0;
+}
+
+/* VCM_K3_ND, the reals of D: for a caller that holds the compiled code but
+ * not this header (a loader sizing the D it passes to _prepare). */
+int vcm_k3_discrete_size(void)
+{
+    return VCM_K3_ND;
 }
 
 /* VCM_K3_OK if the step functions can run with P, else the code of the first
@@ -1685,19 +1900,19 @@ static double vcm_k3_hold(const double *x)
     return x[16];
 }
 
-/* theta_hat into its box, a NaN entry to the box centre (its comparisons are false, so a plain
- * clamp would keep it for good); a moved entry's compensation (xc, may be 0) is dropped. An
- * entry inside the box costs two comparisons. */
-static void vcm_k3_clamp(const vcm_k3_params *P, double *x, double *xc)
+/* theta_hat (NTHETA reals) into its box, a NaN entry to the box centre (its comparisons are
+ * false, so a plain clamp would keep it for good); a moved entry's compensation (xc, theta's
+ * part, may be 0) is dropped. An entry inside the box costs two comparisons. */
+static void vcm_k3_clamp(const vcm_k3_params *P, double *theta, double *xc)
 {
     int i;
 
     for (i = 0; i < VCM_K3_NTHETA; ++i) {
-        double *t = &x[8 + i];
+        double *t = &theta[i];
         const double lo = P->theta_min[i], hi = P->theta_max[i];
         if (*t >= lo && *t <= hi) continue;
         *t = *t < lo ? lo : *t > hi ? hi : 0.5 * (lo + hi);
-        if (xc != 0) xc[8 + i] = 0.0;
+        if (xc != 0) xc[i] = 0.0;
     }
 }
 
@@ -1785,7 +2000,7 @@ static int vcm_k3_finish(const vcm_k3_params *P, double *x, double *xc, const do
             xcn[i] = add - (sum - x[i]); /* what the sum lost */
             xn[i] = sum;
         }
-    vcm_k3_clamp(P, xn, xc != 0 ? xcn : 0);
+    vcm_k3_clamp(P, xn + 8, xc != 0 ? xcn + 8 : 0);
     status = vcm_k3_accept(x, xn, u);
     if (status == VCM_K3_OK && xc != 0)
         for (i = 0; i < VCM_K3_NX; ++i) xc[i] = xcn[i];
@@ -1793,29 +2008,680 @@ static int vcm_k3_finish(const vcm_k3_params *P, double *x, double *xc, const do
 }
 
 /* One sample: *u = the plant input for the coming interval (at the current x, y); then
- * x advances by D's sample period: the law evaluated once (rhs at x), the linear
- * states (eta, lambda, Psi, u-chain) by D's exact update for y, q and the law held,
- * theta_hat by Euler with its projected rate, then clamped into [theta_min,
- * theta_max] (a NaN entry to the box centre). The firmware's sampling-interrupt
- * entry point. Returns VCM_K3_OK, or VCM_K3_EINPUT (a non-finite y, yr or q, or a
- * D->ts that is non-finite or <= 0) or VCM_K3_ESTATE (the update would make x or u
+ * x advances by D's sample period: the law evaluated once at x (one straight-line
+ * program, no call of rhs), the linear states (eta, lambda, Psi, u-chain) by D's
+ * exact update for y, q and the law held, theta_hat by Euler with T Gamma tau, then
+ * clamped into [theta_min, theta_max] (a NaN entry to the box centre), which gives
+ * what the projected rate would. D must have been through vcm_k3_prepare. The
+ * firmware's sampling-interrupt entry point. Returns VCM_K3_OK, or VCM_K3_EINPUT
+ * (a non-finite y, yr or q, or a D->ts that is non-finite or <= 0) or
+ * VCM_K3_ESTATE (the update would make x or u
  * non-finite): then x is left as it was and *u holds the plant input x's u-chain
  * says (0 when k = 0), and the next good sample continues from there. P is
- * not checked here: call vcm_k3_check_params once before the first step. */
+ * not checked here: call vcm_k3_check_params once before the first step.
+ * One straight-line program of 2210 operations, its constants of P from D->c;
+ * every new value is a local until all are known to be finite. */
 int vcm_k3_step(const vcm_k3_params *P, const vcm_k3_discrete *D, double *x, double y,
                 const double *yr, const double *q, double *u)
 {
-    double dx[VCM_K3_NX];
+    double bad;
 
     if (!vcm_k3_inputs_ok(y, yr, q, D->ts)) {
         *u = vcm_k3_hold(x);
         return VCM_K3_EINPUT;
     }
-    vcm_k3_increment_exact(P, D, x, y, yr, q, dx, u);
-    return vcm_k3_finish(P, x, 0, dx, u);
+    const double xn_0 = x[0] + (D->g_eta[0] * y + D->a_eta[0] * x[0] + D->a_eta[1] * x[1] + D->a_eta[2] * x[2] + D->a_eta[3] * x[3]);
+    const double xn_1 = x[1] + (D->g_eta[1] * y + D->a_eta[4] * x[0] + D->a_eta[5] * x[1] + D->a_eta[6] * x[2] + D->a_eta[7] * x[3]);
+    const double xn_2 = x[2] + (D->g_eta[2] * y + D->a_eta[8] * x[0] + D->a_eta[9] * x[1] + D->a_eta[10] * x[2] + D->a_eta[11] * x[3]);
+    const double xn_3 = x[3] + (D->g_eta[3] * y + D->a_eta[12] * x[0] + D->a_eta[13] * x[1] + D->a_eta[14] * x[2] + D->a_eta[15] * x[3]);
+    const double lin_4 = D->a_lam[0] * x[4] + D->a_lam[1] * x[5] + D->a_lam[2] * x[6] + D->a_lam[3] * x[7] + D->a_lam[4] * x[16] + D->a_lam[5] * x[17] + D->a_lam[6] * x[18];
+    const double lin_5 = D->a_lam[7] * x[4] + D->a_lam[8] * x[5] + D->a_lam[9] * x[6] + D->a_lam[10] * x[7] + D->a_lam[11] * x[16] + D->a_lam[12] * x[17] + D->a_lam[13] * x[18];
+    const double lin_6 = D->a_lam[14] * x[4] + D->a_lam[15] * x[5] + D->a_lam[16] * x[6] + D->a_lam[17] * x[7] + D->a_lam[18] * x[16] + D->a_lam[19] * x[17] + D->a_lam[20] * x[18];
+    const double lin_7 = D->a_lam[21] * x[4] + D->a_lam[22] * x[5] + D->a_lam[23] * x[6] + D->a_lam[24] * x[7] + D->a_lam[25] * x[16] + D->a_lam[26] * x[17] + D->a_lam[27] * x[18];
+    const double lin_16 = D->a_lam[33] * x[17] + D->a_lam[34] * x[18];
+    const double lin_17 = D->a_lam[41] * x[18];
+    (void)q;
+    const double s0 = x[1] - x[0]*P->k_obs[0];
+    const double s1 = -x[2] + x[0]*P->k_obs[1];
+    const double s2 = -s1 - P->k_obs[0]*s0;
+    const double s3 = -x[3] + x[0]*P->k_obs[2];
+    const double s4 = s3 + P->k_obs[1]*s0;
+    const double xi_2 = P->k_obs[1]*(-s4 - P->k_obs[0]*s2) + P->k_obs[2]*s2 + P->k_obs[3]*s0;
+    const double s5 = -y + x[0]*P->k_obs[3];
+    const double omega_0 = -s5 - P->k_obs[1]*s2 - P->k_obs[2]*s0;
+    const double omega_1 = -s4;
+    const double omega_2 = -s1;
+    const double s7 = x[5] - P->k_obs[0]*x[4];
+    const double s8 = -x[6] + P->k_obs[1]*x[4];
+    const double s9 = -s8 - P->k_obs[0]*s7;
+    const double s10 = -x[16] + P->k_obs[3]*x[4];
+    const double s11 = s10 + P->k_obs[1]*s9 + P->k_obs[2]*s7;
+    const double omega_4 = -s11;
+    const double s12 = -x[7] + P->k_obs[2]*x[4];
+    const double s13 = s12 + P->k_obs[1]*s7;
+    const double omega_5 = -s13;
+    const double omega_6 = -s8;
+    const double s15 = xi_2 + x[1]*x[11] + x[5]*x[15] + omega_0*x[8] + omega_1*x[9] + omega_2*x[10] + omega_5*x[13] + omega_6*x[14];
+    const double t0 = s15 + omega_4*x[12];
+    const double z_1 = y - yr[0];
+    const double s16 = -yr[1];
+    const double mu_1 = s15 + s16;
+    const double s17 = (1.0/x[12]);
+    const double s18 = mu_1*s17;
+    const double phi_1_4 = -s18;
+    const double s19 = (x[1]*x[1]);
+    const double s22 = (omega_0*omega_0);
+    const double s24 = (omega_1*omega_1);
+    const double s26 = (omega_2*omega_2);
+    const double s28 = (phi_1_4*phi_1_4);
+    const double s30 = (omega_5*omega_5);
+    const double s32 = (omega_6*omega_6);
+    const double s34 = (x[5]*x[5]);
+    const double s54 = D->c[8] + D->c[0]*s19 + D->c[1]*s22 + D->c[2]*s24 + D->c[3]*s26 + D->c[4]*s28 + D->c[5]*s30 + D->c[6]*s32 + D->c[7]*s34;
+    const double s56 = D->c[9]*z_1;
+    const double alpha_1 = -s18 - s54*s56;
+    const double z_2 = -alpha_1 - s11;
+    const double s57 = D->c[10]*s56;
+    const double t1 = -s57;
+    const double t2 = -s56;
+    const double s58 = 4*t1;
+    const double s59 = D->c[11]*s58;
+    const double s61 = P->g[0]*t2;
+    const double s62 = D->c[12]*s61;
+    const double t3 = D->c[13]*s18*z_1;
+    const double t4 = -s17 - s17*t3;
+    const double s63 = D->c[9]*s54;
+    const double t5 = -s63;
+    const double s64 = D->c[14]*s58;
+    const double s65 = 2*s61;
+    const double s66 = D->c[15]*s65;
+    const double t6 = t4*x[14] + D->c[16]*s8*z_1;
+    const double s67 = D->c[17]*s58;
+    const double s68 = D->c[18]*s65;
+    const double t7 = t4*x[13] + D->c[19]*s13*z_1;
+    const double s69 = D->c[20]*s58;
+    const double s70 = D->c[21]*s65;
+    const double t8 = t4*x[10] + D->c[22]*s1*z_1;
+    const double s71 = D->c[23]*s58;
+    const double s72 = D->c[24]*s65;
+    const double t9 = t4*x[9] + D->c[25]*s4*z_1;
+    const double s73 = D->c[26]*s58;
+    const double s74 = D->c[27]*s65;
+    const double t10 = t4*x[8] + omega_0*D->c[28]*z_1;
+    const double t11 = D->c[29]*t9 + D->c[30]*t10 + D->c[31]*t4 - P->k_obs[1]*t8;
+    const double s86 = D->c[32]*s58;
+    const double s87 = D->c[33]*s65;
+    const double t12 = D->c[29]*t10 + D->c[34]*t4 + t4*x[11] - P->k_obs[1]*t9 + x[1]*D->c[35]*z_1;
+    const double t13 = t8 + D->c[36]*t4 - P->k_obs[1]*t10;
+    const double t14 = t9 + P->k_obs[1]*t4;
+    const double t15 = D->c[29]*t7 - P->k_obs[1]*t6;
+    const double s89 = D->c[37]*s58;
+    const double s90 = D->c[38]*s65;
+    const double t16 = t4*x[15] - P->k_obs[1]*t7 + x[5]*D->c[39]*z_1;
+    const double D_2 = t10 + t5;
+    const double t18 = -t5;
+    const double t19 = -t4;
+    const double dalpha_1_dtheta_0 = omega_0*t4;
+    const double dalpha_1_dtheta_1 = omega_1*t4;
+    const double dalpha_1_dtheta_2 = omega_2*t4;
+    const double dalpha_1_dtheta_3 = x[1]*t4;
+    const double s91 = (s17*s17);
+    const double s92 = mu_1*s91;
+    const double dalpha_1_dtheta_4 = s92 + s92*t3;
+    const double dalpha_1_dtheta_5 = omega_5*t4;
+    const double dalpha_1_dtheta_6 = omega_6*t4;
+    const double dalpha_1_dtheta_7 = x[5]*t4;
+    const double s93 = -s3;
+    const double s94 = -s5;
+    const double s95 = -s12;
+    const double s96 = -s10;
+    const double beta_2 = D_2*t0 + omega_2*t12 + omega_6*t16 + s0*t11 + s7*t15 + s93*t13 + s94*t14 + s95*t6 + s96*t7 + t18*yr[1] + t19*yr[2];
+    const double phi_2_0 = -D_2*omega_0;
+    const double phi_2_1 = -D_2*omega_1;
+    const double phi_2_2 = -D_2*omega_2;
+    const double phi_2_3 = -D_2*x[1];
+    const double s97 = -z_1;
+    const double phi_2_4 = -s97 - D_2*omega_4;
+    const double phi_2_5 = -D_2*omega_5;
+    const double phi_2_6 = -D_2*omega_6;
+    const double phi_2_7 = -D_2*x[5];
+    const double s98 = (phi_2_0*phi_2_0);
+    const double s99 = (phi_2_1*phi_2_1);
+    const double s100 = (phi_2_2*phi_2_2);
+    const double s101 = (phi_2_3*phi_2_3);
+    const double s102 = (phi_2_4*phi_2_4);
+    const double s103 = (phi_2_5*phi_2_5);
+    const double s104 = (phi_2_6*phi_2_6);
+    const double s105 = (phi_2_7*phi_2_7);
+    const double s106 = (D_2*D_2);
+    const double s108 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_0*dalpha_1_dtheta_0) + (dalpha_1_dtheta_1*dalpha_1_dtheta_1) + (dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (dalpha_1_dtheta_3*dalpha_1_dtheta_3) + (dalpha_1_dtheta_4*dalpha_1_dtheta_4) + (dalpha_1_dtheta_5*dalpha_1_dtheta_5) + (dalpha_1_dtheta_6*dalpha_1_dtheta_6) + (dalpha_1_dtheta_7*dalpha_1_dtheta_7)) + D->c[40]*s100 + D->c[41]*s101 + D->c[42]*s102 + D->c[43]*s103 + D->c[44]*s104 + D->c[45]*s105 + D->c[46]*s106 + D->c[47]*s98 + D->c[48]*s99;
+    const double s109 = -s13 - P->k_obs[0]*s9;
+    const double alpha_2 = beta_2 + P->k_obs[1]*s109 - s108*z_2 - x[12]*z_1;
+    const double z_3 = x[17] - alpha_2 - P->k_obs[2]*s9 - P->k_obs[3]*s7;
+    const double t28 = -D->c[49]*z_2;
+    const double s110 = -z_2;
+    const double t29 = s110;
+    const double s111 = 4*t28;
+    const double s112 = D->c[37]*s111;
+    const double s113 = P->g[1]*t29;
+    const double s115 = D->c[50]*s113;
+    const double t30 = phi_2_7*s112 + phi_2_7*s115;
+    const double s116 = D->c[14]*s111;
+    const double s117 = 2*s113;
+    const double s118 = D->c[15]*s117;
+    const double t31 = phi_2_6*s116 + phi_2_6*s118;
+    const double s119 = D->c[17]*s111;
+    const double s120 = D->c[18]*s117;
+    const double t32 = phi_2_5*s119 + phi_2_5*s120;
+    const double s121 = D->c[11]*s111;
+    const double s122 = D->c[12]*s113;
+    const double t33 = phi_2_4*s121 + phi_2_4*s122;
+    const double s123 = D->c[32]*s111;
+    const double s124 = D->c[33]*s117;
+    const double t34 = phi_2_3*s123 + phi_2_3*s124;
+    const double s125 = D->c[20]*s111;
+    const double s126 = D->c[21]*s117;
+    const double t35 = phi_2_2*s125 + phi_2_2*s126;
+    const double s127 = D->c[23]*s111;
+    const double s128 = D->c[24]*s117;
+    const double t36 = phi_2_1*s127 + phi_2_1*s128;
+    const double s129 = D->c[26]*s111;
+    const double s130 = D->c[27]*s117;
+    const double t37 = phi_2_0*s129 + phi_2_0*s130;
+    const double s132 = D->c[51]*t29;
+    const double t38 = dalpha_1_dtheta_7*s132;
+    const double t39 = dalpha_1_dtheta_6*s132;
+    const double t40 = dalpha_1_dtheta_5*s132;
+    const double t41 = dalpha_1_dtheta_4*s132;
+    const double t42 = dalpha_1_dtheta_3*s132;
+    const double t43 = dalpha_1_dtheta_2*s132;
+    const double t44 = dalpha_1_dtheta_1*s132;
+    const double t45 = dalpha_1_dtheta_0*s132;
+    const double s134 = D->c[52]*z_2;
+    const double t46 = s1*t35 + s11*t33 + s13*t32 + s4*t36 + s8*t31 - x[1]*t34 - x[5]*t30 - omega_0*t37 + D_2*D->c[53]*z_2;
+    const double t47 = t0 + t46;
+    const double t48 = omega_6;
+    const double t49 = s7;
+    const double t50 = s94;
+    const double t51 = s93;
+    const double t52 = omega_2;
+    const double t53 = s0;
+    const double t54 = t47 + D->c[29]*t52 + D->c[30]*t53 - P->k_obs[1]*t51;
+    const double t55 = t50 + D->c[29]*t53 - P->k_obs[1]*t52;
+    const double t56 = t51 - P->k_obs[1]*t53;
+    const double t57 = -s10 + D->c[29]*t49 - P->k_obs[1]*t48;
+    const double t58 = -s12 - P->k_obs[1]*t49;
+    const double t59 = s16 + t47;
+    const double s135 = -yr[2];
+    const double s136 = D->c[34] + x[11];
+    const double t60 = s135 + x[1]*t42 + P->k_obs[1]*t50 + x[5]*t38 + omega_0*t45 + omega_1*t44 + omega_2*t43 + omega_5*t40 + omega_6*t39 + D->c[31]*t53 + D->c[36]*t51 + s136*t52 + t48*x[15] + t54*x[8] + t55*x[9] + t56*x[10] + t57*x[13] + t58*x[14];
+    const double t61 = s92*t41 - s17*t60;
+    const double s137 = x[1]*t52;
+    const double s140 = omega_0*t54;
+    const double s142 = omega_1*t55;
+    const double s144 = omega_2*t56;
+    const double s146 = phi_1_4*t61;
+    const double s148 = omega_5*t57;
+    const double s150 = omega_6*t58;
+    const double s152 = x[5]*t48;
+    const double s162 = -s108;
+    const double t64 = s162;
+    const double t65 = -t64;
+    const double s163 = D->c[9]*t59;
+    const double s164 = s56*t65;
+    const double t67 = -s163 - s164;
+    const double s165 = D->c[54]*s164 + D->c[55]*t59;
+    const double s166 = D->c[11]*s165;
+    const double s167 = P->g[0]*t67;
+    const double s168 = D->c[12]*s167;
+    const double s169 = s59 + s62;
+    const double t68 = phi_1_4*s166 + phi_1_4*s168 + s169*t61;
+    const double s170 = s91 + s91*t3;
+    const double t69 = s170*t41 - s17*t65 - s17*t68;
+    const double t70 = t33 - x[12] + D->c[56]*s137 + D->c[57]*s140 + D->c[58]*s142 + D->c[59]*s144 + D->c[60]*s146 + D->c[61]*s148 + D->c[62]*s150 + D->c[63]*s152 - D->c[9]*s54*t65;
+    const double s172 = D->c[14]*s165;
+    const double s173 = 2*s167;
+    const double s174 = D->c[15]*s173;
+    const double s175 = s64 + s66;
+    const double t71 = D_2*x[14] + omega_6*s172 + omega_6*s174 + s175*t58 + t39*t4 + t69*x[14] - D_2*t31;
+    const double s176 = D->c[17]*s165;
+    const double s177 = D->c[18]*s173;
+    const double s178 = s67 + s68;
+    const double t72 = D_2*x[13] + omega_5*s176 + omega_5*s177 + s178*t57 + t4*t40 + t69*x[13] - D_2*t32;
+    const double t73 = D_2*x[12] - D_2*t33;
+    const double s179 = D->c[20]*s165;
+    const double s180 = D->c[21]*s173;
+    const double s181 = s69 + s70;
+    const double t74 = D_2*x[10] + omega_2*s179 + omega_2*s180 + s181*t56 + t4*t43 + t69*x[10] - D_2*t35;
+    const double s182 = D->c[23]*s165;
+    const double s183 = D->c[24]*s173;
+    const double s184 = s71 + s72;
+    const double t75 = D_2*x[9] + omega_1*s182 + omega_1*s183 + s184*t55 + t4*t44 + t69*x[9] - D_2*t36;
+    const double s185 = D->c[26]*s165;
+    const double s186 = D->c[27]*s173;
+    const double s187 = s73 + s74;
+    const double t76 = D_2*x[8] + omega_0*s185 + omega_0*s186 + s187*t54 + t4*t45 + t69*x[8] - D_2*t37;
+    const double s188 = D_2 + t69;
+    const double t77 = s188;
+    const double s189 = P->k_obs[0]*t11 + P->k_obs[1]*t12 + P->k_obs[2]*t13 + P->k_obs[3]*t14;
+    const double t78 = -s189 + D->c[29]*t75 + D->c[30]*t76 + D->c[31]*t77 - P->k_obs[1]*t74;
+    const double s190 = D->c[32]*s165;
+    const double s191 = D->c[33]*s173;
+    const double s192 = s86 + s87;
+    const double t79 = t11 + D_2*x[11] + x[1]*s190 + x[1]*s191 + D->c[29]*t76 + D->c[34]*t77 + s192*t52 + t4*t42 + t69*x[11] - D_2*t34 - P->k_obs[1]*t75;
+    const double t80 = t12 + t74 + D->c[36]*t77 - P->k_obs[1]*t76;
+    const double t81 = t13 + t75 + P->k_obs[1]*t77;
+    const double s193 = P->k_obs[0]*t15 + P->k_obs[1]*t16 + P->k_obs[2]*t6 + P->k_obs[3]*t7;
+    const double t82 = D->c[64] - s193 + D->c[29]*t72 + D->c[30]*t64 + D->c[30]*t73 - P->k_obs[1]*t71;
+    const double s194 = D->c[37]*s165;
+    const double s195 = D->c[50]*s167;
+    const double s196 = s89 + s90;
+    const double t83 = D->c[65] + t15 + D_2*x[15] + x[5]*s194 + x[5]*s195 + D->c[29]*t64 + D->c[29]*t73 + s196*t48 + t38*t4 + t69*x[15] - D_2*t30 - P->k_obs[1]*t72;
+    const double t84 = D->c[66] + t16 + t71 - P->k_obs[1]*t64 - P->k_obs[1]*t73;
+    const double t85 = P->k_obs[1] + t6 + t72;
+    const double t86 = t64 + t7 + t73;
+    const double D_3 = t14 + t70 + t76;
+    const double t88 = -t70;
+    const double t89 = t18 - t69;
+    const double dalpha_2_dtheta_0 = D_2*omega_0 + omega_0*t69 + t4*t54;
+    const double dalpha_2_dtheta_1 = D_2*omega_1 + omega_1*t69 + t4*t55;
+    const double dalpha_2_dtheta_2 = D_2*omega_2 + omega_2*t69 + t4*t56;
+    const double dalpha_2_dtheta_3 = D_2*x[1] + x[1]*t69 + t4*t52;
+    const double s197 = 2*(s17*s17*s17);
+    const double s198 = mu_1*s197;
+    const double s199 = -s198 - s198*t3;
+    const double dalpha_2_dtheta_4 = s97 + D_2*omega_4 + s170*t60 + s199*t41 + s92*t65 + s92*t68;
+    const double dalpha_2_dtheta_5 = D_2*omega_5 + omega_5*t69 + t4*t57;
+    const double dalpha_2_dtheta_6 = D_2*omega_6 + omega_6*t69 + t4*t58;
+    const double dalpha_2_dtheta_7 = D_2*x[5] + x[5]*t69 + t4*t48;
+    const double beta_3 = D_3*t0 + omega_2*t79 + omega_6*t83 + s0*t78 + s7*t82 + s93*t80 + s94*t81 + s95*t84 + s96*t85 + t19*yr[3] + t86*x[17] + t88*yr[1] + t89*yr[2];
+    const double phi_3_0 = -D_3*omega_0;
+    const double phi_3_1 = -D_3*omega_1;
+    const double phi_3_2 = -D_3*omega_2;
+    const double phi_3_3 = -D_3*x[1];
+    const double phi_3_4 = -D_3*omega_4;
+    const double phi_3_5 = -D_3*omega_5;
+    const double phi_3_6 = -D_3*omega_6;
+    const double phi_3_7 = -D_3*x[5];
+    const double s200 = (phi_3_0*phi_3_0);
+    const double s201 = (phi_3_1*phi_3_1);
+    const double s202 = (phi_3_2*phi_3_2);
+    const double s203 = (phi_3_3*phi_3_3);
+    const double s204 = (phi_3_4*phi_3_4);
+    const double s205 = (phi_3_5*phi_3_5);
+    const double s206 = (phi_3_6*phi_3_6);
+    const double s207 = (phi_3_7*phi_3_7);
+    const double s208 = (D_3*D_3);
+    const double s210 = P->f[2] + P->kappa[2]*((dalpha_2_dtheta_0*dalpha_2_dtheta_0) + (dalpha_2_dtheta_1*dalpha_2_dtheta_1) + (dalpha_2_dtheta_2*dalpha_2_dtheta_2) + (dalpha_2_dtheta_3*dalpha_2_dtheta_3) + (dalpha_2_dtheta_4*dalpha_2_dtheta_4) + (dalpha_2_dtheta_5*dalpha_2_dtheta_5) + (dalpha_2_dtheta_6*dalpha_2_dtheta_6) + (dalpha_2_dtheta_7*dalpha_2_dtheta_7)) + D->c[67]*s200 + D->c[68]*s201 + D->c[69]*s202 + D->c[70]*s203 + D->c[71]*s204 + D->c[72]*s205 + D->c[73]*s206 + D->c[74]*s207 + D->c[75]*s208;
+    const double alpha_3 = beta_3 + s110 + P->k_obs[2]*s109 - s210*z_3;
+    const double z_4 = x[18] - alpha_3 - P->k_obs[3]*s9;
+    const double t98 = -D->c[76]*z_3;
+    const double s211 = -z_3;
+    const double t99 = s211;
+    const double s212 = 2*t99;
+    const double s213 = P->g[2]*s212;
+    const double t100 = D->c[38]*phi_3_7*s213 + D->c[77]*phi_3_7*t98;
+    const double t101 = D->c[15]*phi_3_6*s213 + D->c[78]*phi_3_6*t98;
+    const double t102 = D->c[18]*phi_3_5*s213 + D->c[79]*phi_3_5*t98;
+    const double t103 = D->c[80]*phi_3_4*z_3;
+    const double t104 = D->c[33]*phi_3_3*s213 + D->c[81]*phi_3_3*t98;
+    const double t105 = D->c[21]*phi_3_2*s213 + D->c[82]*phi_3_2*t98;
+    const double t106 = D->c[24]*phi_3_1*s213 + D->c[83]*phi_3_1*t98;
+    const double t107 = D->c[27]*phi_3_0*s213 + D->c[84]*phi_3_0*t98;
+    const double s214 = P->kappa[2]*s212;
+    const double t108 = dalpha_2_dtheta_7*s214;
+    const double t109 = dalpha_2_dtheta_6*s214;
+    const double t110 = dalpha_2_dtheta_5*s214;
+    const double t111 = dalpha_2_dtheta_4*s214;
+    const double t112 = dalpha_2_dtheta_3*s214;
+    const double t113 = dalpha_2_dtheta_2*s214;
+    const double t114 = dalpha_2_dtheta_1*s214;
+    const double t115 = dalpha_2_dtheta_0*s214;
+    const double t116 = s1*t105 + s11*t103 + s13*t102 + s4*t106 + s8*t101 - x[1]*t104 - x[5]*t100 - omega_0*t107 + D_3*D->c[85]*z_3;
+    const double t117 = t0 + t116;
+    const double t118 = s96;
+    const double t119 = s95;
+    const double t120 = omega_6;
+    const double t121 = s7;
+    const double t122 = s94;
+    const double t123 = s93;
+    const double t124 = omega_2;
+    const double t125 = s0;
+    const double t126 = P->k_obs[1]*t122 + D->c[31]*t125 + D->c[34]*t124 + D->c[36]*t123;
+    const double t127 = t117 + D->c[29]*t124 + D->c[30]*t125 - P->k_obs[1]*t123;
+    const double t128 = t122 + D->c[29]*t125 - P->k_obs[1]*t124;
+    const double s215 = P->k_obs[1]*t125;
+    const double t129 = t123 - s215;
+    const double s216 = x[17] + D->c[29]*t120 + D->c[30]*t121 - P->k_obs[1]*t119;
+    const double t130 = s216;
+    const double t131 = t118 + D->c[29]*t121 - P->k_obs[1]*t120;
+    const double s217 = P->k_obs[1]*t121;
+    const double t132 = t119 - s217;
+    const double t133 = s16 + t117;
+    const double s218 = t126 + x[1]*t112 + x[5]*t108 + omega_0*t115 + omega_1*t114 + omega_2*t113 + omega_5*t110 + omega_6*t109 + t120*x[15] + t124*x[11] + t127*x[8] + t128*x[9] + t129*x[10] + t131*x[13] + t132*x[14];
+    const double t134 = s135 + s218;
+    const double s219 = s17*t134;
+    const double t135 = -s219 + s92*t111;
+    const double s220 = x[1]*D->c[86];
+    const double s221 = omega_0*D->c[87];
+    const double s222 = omega_1*D->c[88];
+    const double s223 = omega_2*D->c[89];
+    const double s224 = D->c[90]*phi_1_4;
+    const double s225 = omega_5*D->c[91];
+    const double s226 = omega_6*D->c[92];
+    const double s227 = x[5]*D->c[93];
+    const double t136 = s220*t124 + s221*t127 + s222*t128 + s223*t129 + s224*t135 + s225*t131 + s226*t132 + s227*t120;
+    const double s228 = x[1]*D->c[81];
+    const double s229 = x[5]*D->c[77];
+    const double s230 = omega_0*D->c[84];
+    const double s231 = omega_1*D->c[83];
+    const double s232 = omega_2*D->c[82];
+    const double s233 = omega_5*D->c[79];
+    const double s234 = omega_6*D->c[78];
+    const double s235 = D->c[94]*phi_1_4;
+    const double t137 = s228*t124 + s229*t120 + s230*t127 + s231*t128 + s232*t129 + s233*t131 + s234*t132 + s235*t135;
+    const double t138 = -s219 - s56*t136 - s57*t137 - s63*t133 + mu_1*s91*t111;
+    const double t139 = s216 - t138;
+    const double s236 = D->c[9]*t133;
+    const double t140 = -D->c[10]*s236;
+    const double t141 = -s236;
+    const double t142 = s169*t135 + s224*t141 + s235*t140;
+    const double t143 = s170*t111 - s17*t142;
+    const double s237 = D->c[9]*t136;
+    const double s238 = D->c[95]*t137;
+    const double t144 = -s237 - s238;
+    const double t145 = s175*t132 + s226*t141 + s234*t140 + t109*t4 + t143*x[14];
+    const double t146 = s178*t131 + s225*t141 + s233*t140 + t110*t4 + t143*x[13];
+    const double t147 = s181*t129 + s223*t141 + s232*t140 + t113*t4 + t143*x[10];
+    const double t148 = s184*t128 + s222*t141 + s231*t140 + t114*t4 + t143*x[9];
+    const double t149 = s187*t127 + s221*t141 + s230*t140 + t115*t4 + t143*x[8];
+    const double t150 = D->c[29]*t148 + D->c[30]*t149 + D->c[31]*t143 - P->k_obs[1]*t147;
+    const double t151 = D->c[29]*t149 + s136*t143 + s192*t124 + s220*t141 + s228*t140 + t112*t4 - P->k_obs[1]*t148;
+    const double t152 = t147 + D->c[36]*t143 - P->k_obs[1]*t149;
+    const double t153 = t148 + P->k_obs[1]*t143;
+    const double t154 = D->c[29]*t146 - P->k_obs[1]*t145;
+    const double t155 = s196*t120 + s227*t141 + s229*t140 + t108*t4 + t143*x[15] - P->k_obs[1]*t146;
+    const double t156 = t144 + t149;
+    const double t157 = omega_0*t143 + t127*t4;
+    const double t158 = omega_1*t143 + t128*t4;
+    const double t159 = omega_2*t143 + t129*t4;
+    const double t160 = x[1]*t143 + t124*t4;
+    const double t161 = s170*t134 + s199*t111 + s92*t142;
+    const double t162 = omega_5*t143 + t131*t4;
+    const double t163 = omega_6*t143 + t132*t4;
+    const double t164 = x[5]*t143 + t120*t4;
+    const double t165 = -D_2*t127 - omega_0*t156;
+    const double t166 = -D_2*t128 - omega_1*t156;
+    const double t167 = -D_2*t129 - omega_2*t156;
+    const double t168 = -D_2*t124 - x[1]*t156;
+    const double s239 = -t133;
+    const double t169 = -s239 - D_2*t130 - omega_4*t156;
+    const double t170 = -D_2*t131 - omega_5*t156;
+    const double t171 = -D_2*t132 - omega_6*t156;
+    const double t172 = -D_2*t120 - x[5]*t156;
+    const double s240 = dalpha_1_dtheta_0*D->c[51];
+    const double s241 = dalpha_1_dtheta_1*D->c[51];
+    const double s242 = dalpha_1_dtheta_2*D->c[51];
+    const double s243 = dalpha_1_dtheta_3*D->c[51];
+    const double s244 = dalpha_1_dtheta_4*D->c[51];
+    const double s245 = dalpha_1_dtheta_5*D->c[51];
+    const double s246 = dalpha_1_dtheta_6*D->c[51];
+    const double s247 = dalpha_1_dtheta_7*D->c[51];
+    const double s249 = D->c[96]*phi_2_0;
+    const double s250 = D->c[97]*phi_2_1;
+    const double s251 = D->c[98]*phi_2_2;
+    const double s252 = D->c[99]*phi_2_3;
+    const double s253 = D->c[100]*phi_2_4;
+    const double s254 = D->c[101]*phi_2_5;
+    const double s255 = D->c[102]*phi_2_6;
+    const double s256 = D->c[103]*phi_2_7;
+    const double s257 = D->c[84]*phi_2_0;
+    const double s258 = D->c[83]*phi_2_1;
+    const double s259 = D->c[82]*phi_2_2;
+    const double s260 = D->c[81]*phi_2_3;
+    const double s261 = D->c[94]*phi_2_4;
+    const double s262 = D->c[79]*phi_2_5;
+    const double s263 = D->c[78]*phi_2_6;
+    const double s264 = D->c[77]*phi_2_7;
+    const double t175 = -s210;
+    const double t176 = -t175;
+    const double s265 = t176*z_2;
+    const double t177 = -D->c[49]*s265 - D->c[49]*t139;
+    const double t178 = -s265 - t139;
+    const double t179 = s256*t178 + s264*t177 + t172*(s112 + s115);
+    const double t180 = s255*t178 + s263*t177 + t171*(s116 + s118);
+    const double t181 = s254*t178 + s262*t177 + t170*(s119 + s120);
+    const double t182 = s253*t178 + s261*t177 + t169*(s121 + s122);
+    const double t183 = s252*t178 + s260*t177 + t168*(s123 + s124);
+    const double t184 = s251*t178 + s259*t177 + t167*(s125 + s126);
+    const double t185 = s250*t178 + s258*t177 + t166*(s127 + s128);
+    const double t186 = s249*t178 + s257*t177 + t165*(s129 + s130);
+    const double t187 = s132*t164 + s247*t178;
+    const double t188 = s132*t163 + s246*t178;
+    const double t189 = s132*t162 + s245*t178;
+    const double t190 = s132*t161 + s244*t178;
+    const double t191 = s132*t160 + s243*t178;
+    const double t192 = s132*t159 + s242*t178;
+    const double t193 = s132*t158 + s241*t178;
+    const double t194 = s132*t157 + s240*t178;
+    const double s266 = D_2*D->c[52];
+    const double t195 = t156*(-s134 + D->c[104]*t28) - x[1]*t183 - x[5]*t179 - omega_0*t186 - omega_1*t185 - omega_2*t184 - omega_4*t182 - omega_5*t181 - omega_6*t180 - s265*s266 - s266*t139 - t120*t30 - t124*t34 - t127*t37 - t128*t36 - t129*t35 - t130*t33 - t131*t32 - t132*t31 + D_2*D->c[104]*t177;
+    const double t196 = yr[3] + t176*yr[2];
+    const double t197 = yr[2] + t176*yr[1];
+    const double t198 = s218 + t195 + omega_4*t111 + t0*t176 + t130*x[12];
+    const double t199 = t119 - s217 + omega_6*t176;
+    const double t200 = t120 + s7*t176 - P->k_obs[0]*t121;
+    const double t201 = t117 + s94*t176 - P->k_obs[3]*t125;
+    const double t202 = t122 + s93*t176 - P->k_obs[2]*t125;
+    const double t203 = t123 - s215 + omega_2*t176;
+    const double t204 = t124 + s0*t176 - P->k_obs[0]*t125;
+    const double t205 = t198 + D->c[29]*t203 + D->c[30]*t204 - P->k_obs[1]*t202;
+    const double t206 = t201 + D->c[29]*t204 - P->k_obs[1]*t203;
+    const double t207 = t202 - P->k_obs[1]*t204;
+    const double t208 = x[17] + D->c[29]*t200 + s96*t176 - P->k_obs[1]*t199 - P->k_obs[3]*t121;
+    const double t209 = t118 + s95*t176 - P->k_obs[1]*t200 - P->k_obs[2]*t121;
+    const double t210 = t198 - t197;
+    const double t211 = -t196 + x[1]*t191 + P->k_obs[1]*t201 + x[5]*t187 + omega_0*t194 + omega_1*t193 + omega_2*t192 + omega_5*t189 + omega_6*t188 + D->c[31]*t204 + D->c[36]*t202 + s136*t203 + t108*t48 + t109*t58 + t110*t57 + t112*t52 + t113*t56 + t114*t55 + t115*t54 + t120*t38 + t124*t42 + t127*t45 + t128*t44 + t129*t43 + t131*t40 + t132*t39 + t199*x[15] + t205*x[8] + t206*x[9] + t207*x[10] + t208*x[13] + t209*x[14];
+    const double s267 = s91*t41;
+    const double s268 = s91*t60 - s198*t41;
+    const double t212 = s267*t134 + s268*t111 + s92*t190 - s17*t211;
+    const double s269 = D->c[87]*t54;
+    const double s270 = D->c[88]*t55;
+    const double s271 = D->c[89]*t56;
+    const double s272 = D->c[86]*t52;
+    const double s273 = D->c[90]*t61;
+    const double s274 = D->c[91]*t57;
+    const double s275 = D->c[92]*t58;
+    const double s276 = D->c[93]*t48;
+    const double s277 = D->c[77]*t48;
+    const double s278 = D->c[81]*t52;
+    const double s279 = D->c[84]*t54;
+    const double s280 = D->c[83]*t55;
+    const double s281 = D->c[82]*t56;
+    const double s282 = D->c[79]*t57;
+    const double s283 = D->c[78]*t58;
+    const double s284 = D->c[94]*t61;
+    const double t215 = -1 - s108*t176 + D_2*D->c[53]*t156 + D->c[105]*phi_2_0*t165 + D->c[106]*phi_2_1*t166 + D->c[107]*phi_2_2*t167 + D->c[108]*phi_2_3*t168 + D->c[109]*phi_2_4*t169 + D->c[110]*phi_2_5*t170 + D->c[111]*phi_2_6*t171 + D->c[112]*phi_2_7*t172 - dalpha_1_dtheta_0*D->c[51]*t157 - dalpha_1_dtheta_1*D->c[51]*t158 - dalpha_1_dtheta_2*D->c[51]*t159 - dalpha_1_dtheta_3*D->c[51]*t160 - dalpha_1_dtheta_4*D->c[51]*t161 - dalpha_1_dtheta_5*D->c[51]*t162 - dalpha_1_dtheta_6*D->c[51]*t163 - dalpha_1_dtheta_7*D->c[51]*t164;
+    const double t216 = -t215;
+    const double s285 = D->c[9]*t210;
+    const double s286 = s236*t65;
+    const double s287 = s56*t216;
+    const double t217 = -D->c[10]*s285 - D->c[10]*s286 - D->c[10]*s287;
+    const double t218 = -s285 - s286 - s287;
+    const double t219 = s169*t212 + s224*t218 + s235*t217 + s273*t141 + s284*t140 + t135*(s166 + s168);
+    const double s288 = -s197 - s197*t3;
+    const double s289 = s288*t41 + s91*t65 + s91*t68;
+    const double t220 = s170*t190 + s267*t142 + s289*t111 - s17*t216 - s17*t219;
+    const double t221 = t182 - t111 - t176*x[12] + x[1]*D->c[56]*t203 + x[5]*D->c[63]*t199 + omega_0*D->c[57]*t205 + omega_1*D->c[58]*t206 + omega_2*D->c[59]*t207 + omega_5*D->c[61]*t208 + omega_6*D->c[62]*t209 + D->c[113]*s1*t52 + D->c[114]*s8*t48 + D->c[57]*t127*t54 + D->c[58]*t128*t55 + D->c[59]*t129*t56 + D->c[60]*phi_1_4*t212 + D->c[60]*t135*t61 + D->c[61]*t131*t57 + D->c[62]*t132*t58 + D->c[9]*s54*t215 - D->c[9]*t136*t65 - D->c[95]*t137*t65;
+    const double t222 = D_3 + t156 + D_2*t176;
+    const double t223 = s175*t209 + s188*t109 + s226*t218 + s234*t217 + s275*t141 + s283*t140 + t132*(s172 + s174) + t143*t39 + t188*t4 + t220*x[14] + t222*x[14] - D_2*t180 - D_3*t101 - t156*t31;
+    const double t224 = s178*t208 + s188*t110 + s225*t218 + s233*t217 + s274*t141 + s282*t140 + t131*(s176 + s177) + t143*t40 + t189*t4 + t220*x[13] + t222*x[13] - D_2*t181 - D_3*t102 - t156*t32;
+    const double t225 = D_2*t111 + t222*x[12] - D_2*t182 - D_3*t103 - t156*t33;
+    const double t226 = s181*t207 + s188*t113 + s223*t218 + s232*t217 + s271*t141 + s281*t140 + t129*(s179 + s180) + t143*t43 + t192*t4 + t220*x[10] + t222*x[10] - D_2*t184 - D_3*t105 - t156*t35;
+    const double t227 = s184*t206 + s188*t114 + s222*t218 + s231*t217 + s270*t141 + s280*t140 + t128*(s182 + s183) + t143*t44 + t193*t4 + t220*x[9] + t222*x[9] - D_2*t185 - D_3*t106 - t156*t36;
+    const double t228 = s187*t205 + s188*t115 + s221*t218 + s230*t217 + s269*t141 + s279*t140 + t127*(s185 + s186) + t143*t45 + t194*t4 + t220*x[8] + t222*x[8] - D_2*t186 - D_3*t107 - t156*t37;
+    const double t229 = t220 + t222;
+    const double t230 = D->c[29]*t227 + D->c[30]*t228 + D->c[31]*t229 - P->k_obs[0]*t150 - P->k_obs[0]*t78 - P->k_obs[1]*t151 - P->k_obs[1]*t226 - P->k_obs[1]*t79 - P->k_obs[2]*t152 - P->k_obs[2]*t80 - P->k_obs[3]*t153 - P->k_obs[3]*t81 - s189*t176;
+    const double t231 = t150 + t78 + D->c[29]*t228 + D->c[34]*t229 + s188*t112 + s192*t203 + s220*t218 + s228*t217 + s272*t141 + s278*t140 + t11*t176 + t124*(s190 + s191) + t143*t42 + t191*t4 + t220*x[11] + t222*x[11] - D_2*t183 - D_3*t104 - P->k_obs[1]*t227 - t156*t34;
+    const double t232 = t151 + t226 + t79 + D->c[36]*t229 + t12*t176 - P->k_obs[1]*t228;
+    const double t233 = t152 + t227 + t80 + P->k_obs[1]*t229 + t13*t176;
+    const double t234 = D->c[115] + D->c[116]*t175 + D->c[29]*t224 + D->c[30]*t215 + D->c[30]*t225 + D->c[64]*t176 - P->k_obs[0]*t154 - P->k_obs[0]*t82 - P->k_obs[1]*t155 - P->k_obs[1]*t223 - P->k_obs[1]*t83 - P->k_obs[2]*t145 - P->k_obs[2]*t84 - P->k_obs[3]*t146 - P->k_obs[3]*t85 - s193*t176;
+    const double t235 = D->c[117] + t154 + t82 + D->c[118]*t175 + D->c[29]*t215 + D->c[29]*t225 + D->c[65]*t176 + s188*t108 + s196*t199 + s227*t218 + s229*t217 + s276*t141 + s277*t140 + t120*(s194 + s195) + t143*t38 + t15*t176 + t187*t4 + t220*x[15] + t222*x[15] - D_2*t179 - D_3*t100 - P->k_obs[1]*t224 - t156*t30;
+    const double t236 = D->c[119] + t155 + t223 + t83 + t16*t176 - P->k_obs[1]*t215 - P->k_obs[1]*t225 - P->k_obs[2]*t175 - D->c[120]*t176;
+    const double t237 = P->k_obs[2] + t145 + t224 + t84 + P->k_obs[1]*t176 + t176*t6;
+    const double t238 = t146 + t215 + t225 + t85 + t176*t7;
+    const double t239 = t175 + t86;
+    const double D_4 = t153 + t221 + t228 + t81 + t14*t176;
+    const double t242 = t88 - t144 - t220 + t176*t18;
+    const double t243 = t89 - t143 + t176*t19;
+    const double dalpha_3_dtheta_0 = omega_0*t220 + omega_0*t222 + s188*t127 + t143*t54 + t205*t4;
+    const double dalpha_3_dtheta_1 = omega_1*t220 + omega_1*t222 + s188*t128 + t143*t55 + t206*t4;
+    const double dalpha_3_dtheta_2 = omega_2*t220 + omega_2*t222 + s188*t129 + t143*t56 + t207*t4;
+    const double dalpha_3_dtheta_3 = x[1]*t220 + x[1]*t222 + s188*t124 + t143*t52 + t203*t4;
+    const double s290 = 6*mu_1*(s17*s17*s17*s17);
+    const double dalpha_3_dtheta_4 = s239 + D_2*t130 + omega_4*t222 + s170*t211 + s199*t190 + s268*t142 + s289*t134 + s92*t216 + s92*t219 + t111*(s288*t60 + t41*(s290 + s290*t3) - s198*t65 - s198*t68) - t176*z_1;
+    const double dalpha_3_dtheta_5 = omega_5*t220 + omega_5*t222 + s188*t131 + t143*t57 + t208*t4;
+    const double dalpha_3_dtheta_6 = omega_6*t220 + omega_6*t222 + s188*t132 + t143*t58 + t209*t4;
+    const double dalpha_3_dtheta_7 = x[5]*t220 + x[5]*t222 + s188*t120 + t143*t48 + t199*t4;
+    const double phi_4_0 = -D_4*omega_0;
+    const double phi_4_1 = -D_4*omega_1;
+    const double phi_4_2 = -D_4*omega_2;
+    const double phi_4_3 = -D_4*x[1];
+    const double phi_4_4 = -D_4*omega_4;
+    const double phi_4_5 = -D_4*omega_5;
+    const double phi_4_6 = -D_4*omega_6;
+    const double phi_4_7 = -D_4*x[5];
+    const double s291 = (phi_4_0*phi_4_0);
+    const double s292 = (phi_4_1*phi_4_1);
+    const double s293 = (phi_4_2*phi_4_2);
+    const double s294 = (phi_4_3*phi_4_3);
+    const double s295 = (phi_4_4*phi_4_4);
+    const double s296 = (phi_4_5*phi_4_5);
+    const double s297 = (phi_4_6*phi_4_6);
+    const double s298 = (phi_4_7*phi_4_7);
+    const double s299 = (D_4*D_4);
+    const double alpha_4 = -z_3 + D_4*t0 + P->k_obs[3]*s109 + s0*t230 + s7*t234 + t238*x[17] + t239*x[18] + t242*yr[2] + t243*yr[3] - s1*t231 - s10*t237 - s12*t236 - s3*t232 - s5*t233 - s8*t235 - t221*yr[1] - t4*yr[4] - z_4*(P->f[3] + P->kappa[3]*((dalpha_3_dtheta_0*dalpha_3_dtheta_0) + (dalpha_3_dtheta_1*dalpha_3_dtheta_1) + (dalpha_3_dtheta_2*dalpha_3_dtheta_2) + (dalpha_3_dtheta_3*dalpha_3_dtheta_3) + (dalpha_3_dtheta_4*dalpha_3_dtheta_4) + (dalpha_3_dtheta_5*dalpha_3_dtheta_5) + (dalpha_3_dtheta_6*dalpha_3_dtheta_6) + (dalpha_3_dtheta_7*dalpha_3_dtheta_7)) + D->c[121]*s291 + D->c[122]*s292 + D->c[123]*s293 + D->c[124]*s294 + D->c[125]*s295 + D->c[126]*s296 + D->c[127]*s297 + D->c[128]*s298 + D->c[129]*s299);
+    const double tau_0 = omega_0*z_1 + phi_2_0*z_2 + phi_3_0*z_3 + phi_4_0*z_4;
+    const double tau_1 = omega_1*z_1 + phi_2_1*z_2 + phi_3_1*z_3 + phi_4_1*z_4;
+    const double tau_2 = omega_2*z_1 + phi_2_2*z_2 + phi_3_2*z_3 + phi_4_2*z_4;
+    const double tau_3 = x[1]*z_1 + phi_2_3*z_2 + phi_3_3*z_3 + phi_4_3*z_4;
+    const double tau_4 = phi_1_4*z_1 + phi_2_4*z_2 + phi_3_4*z_3 + phi_4_4*z_4;
+    const double tau_5 = omega_5*z_1 + phi_2_5*z_2 + phi_3_5*z_3 + phi_4_5*z_4;
+    const double tau_6 = omega_6*z_1 + phi_2_6*z_2 + phi_3_6*z_3 + phi_4_6*z_4;
+    const double tau_7 = x[5]*z_1 + phi_2_7*z_2 + phi_3_7*z_3 + phi_4_7*z_4;
+    const double out_u = x[16];
+    const double out_dtheta_0 = D->c[130]*tau_0;
+    const double out_dtheta_1 = D->c[131]*tau_1;
+    const double out_dtheta_2 = D->c[132]*tau_2;
+    const double out_dtheta_3 = D->c[133]*tau_3;
+    const double out_dtheta_4 = D->c[134]*tau_4;
+    const double out_dtheta_5 = D->c[135]*tau_5;
+    const double out_dtheta_6 = D->c[136]*tau_6;
+    const double out_dtheta_7 = D->c[137]*tau_7;
+    const double out_v = alpha_4;
+    const double xn_4 = x[4] + (D->g_lam[0] * out_v + lin_4);
+    const double xn_5 = x[5] + (D->g_lam[1] * out_v + lin_5);
+    const double xn_6 = x[6] + (D->g_lam[2] * out_v + lin_6);
+    const double xn_7 = x[7] + (D->g_lam[3] * out_v + lin_7);
+    const double xn_16 = x[16] + (D->g_lam[4] * out_v + lin_16);
+    const double xn_17 = x[17] + (D->g_lam[5] * out_v + lin_17);
+    const double xn_18 = x[18] + (D->g_lam[6] * out_v);
+    double th_0 = x[8] + out_dtheta_0;
+    double th_1 = x[9] + out_dtheta_1;
+    double th_2 = x[10] + out_dtheta_2;
+    double th_3 = x[11] + out_dtheta_3;
+    double th_4 = x[12] + out_dtheta_4;
+    double th_5 = x[13] + out_dtheta_5;
+    double th_6 = x[14] + out_dtheta_6;
+    double th_7 = x[15] + out_dtheta_7;
+    /* theta_hat into its box by two selections per entry (no branch); a NaN entry passes both,
+     * and then all go through _clamp, which puts it at the box centre (the rare path) */
+    th_0 = th_0 < P->theta_min[0] ? P->theta_min[0] : th_0;
+    th_0 = th_0 > P->theta_max[0] ? P->theta_max[0] : th_0;
+    th_1 = th_1 < P->theta_min[1] ? P->theta_min[1] : th_1;
+    th_1 = th_1 > P->theta_max[1] ? P->theta_max[1] : th_1;
+    th_2 = th_2 < P->theta_min[2] ? P->theta_min[2] : th_2;
+    th_2 = th_2 > P->theta_max[2] ? P->theta_max[2] : th_2;
+    th_3 = th_3 < P->theta_min[3] ? P->theta_min[3] : th_3;
+    th_3 = th_3 > P->theta_max[3] ? P->theta_max[3] : th_3;
+    th_4 = th_4 < P->theta_min[4] ? P->theta_min[4] : th_4;
+    th_4 = th_4 > P->theta_max[4] ? P->theta_max[4] : th_4;
+    th_5 = th_5 < P->theta_min[5] ? P->theta_min[5] : th_5;
+    th_5 = th_5 > P->theta_max[5] ? P->theta_max[5] : th_5;
+    th_6 = th_6 < P->theta_min[6] ? P->theta_min[6] : th_6;
+    th_6 = th_6 > P->theta_max[6] ? P->theta_max[6] : th_6;
+    th_7 = th_7 < P->theta_min[7] ? P->theta_min[7] : th_7;
+    th_7 = th_7 > P->theta_max[7] ? P->theta_max[7] : th_7;
+    bad = (th_0 - th_0) + (th_1 - th_1) + (th_2 - th_2) + (th_3 - th_3) + (th_4 - th_4) + (th_5 - th_5) + (th_6 - th_6) + (th_7 - th_7);
+    if (!(bad == 0.0)) {
+        double theta[VCM_K3_NTHETA];
+        theta[0] = th_0;
+        theta[1] = th_1;
+        theta[2] = th_2;
+        theta[3] = th_3;
+        theta[4] = th_4;
+        theta[5] = th_5;
+        theta[6] = th_6;
+        theta[7] = th_7;
+        vcm_k3_clamp(P, theta, 0);
+        th_0 = theta[0];
+        th_1 = theta[1];
+        th_2 = theta[2];
+        th_3 = theta[3];
+        th_4 = theta[4];
+        th_5 = theta[5];
+        th_6 = theta[6];
+        th_7 = theta[7];
+    }
+    bad = out_u - out_u; /* +0 while everything is finite (see inputs_ok) */
+    bad += xn_0 - xn_0;
+    bad += xn_1 - xn_1;
+    bad += xn_2 - xn_2;
+    bad += xn_3 - xn_3;
+    bad += xn_4 - xn_4;
+    bad += xn_5 - xn_5;
+    bad += xn_6 - xn_6;
+    bad += xn_7 - xn_7;
+    bad += xn_16 - xn_16;
+    bad += xn_17 - xn_17;
+    bad += xn_18 - xn_18;
+    bad += th_0 - th_0;
+    bad += th_1 - th_1;
+    bad += th_2 - th_2;
+    bad += th_3 - th_3;
+    bad += th_4 - th_4;
+    bad += th_5 - th_5;
+    bad += th_6 - th_6;
+    bad += th_7 - th_7;
+    if (!(bad == 0.0)) {
+        *u = vcm_k3_hold(x);
+        return VCM_K3_ESTATE;
+    }
+    x[0] = xn_0;
+    x[1] = xn_1;
+    x[2] = xn_2;
+    x[3] = xn_3;
+    x[4] = xn_4;
+    x[5] = xn_5;
+    x[6] = xn_6;
+    x[7] = xn_7;
+    x[16] = xn_16;
+    x[17] = xn_17;
+    x[18] = xn_18;
+    x[8] = th_0;
+    x[9] = th_1;
+    x[10] = th_2;
+    x[11] = th_3;
+    x[12] = th_4;
+    x[13] = th_5;
+    x[14] = th_6;
+    x[15] = th_7;
+    *u = out_u;
+    return VCM_K3_OK;
 }
 
-/* _step with compensated (Kahan) summation of the state update: xc holds
+/* _step with compensated (Kahan) summation of the state update, computed
+ * as the former step did (rhs, then D's update; it reads no D->c): xc holds
  * the low-order part x has lost (NX reals, zero before the first sample, owned by
  * the caller). Rounding of x's small update is biased when x moves
  * slowly, so in float it accumulates like a disturbance; with xc it does not. Build

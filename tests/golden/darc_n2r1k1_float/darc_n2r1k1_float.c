@@ -9,7 +9,6 @@
 /* The params struct must be the flat P vector: NP reals, no padding (else this fails to compile). */
 typedef char darc_n2r1k1_float_params_is_flat[sizeof(darc_n2r1k1_float_params) == DARC_N2R1K1_FLOAT_NP * sizeof(float) ? 1 : -1];
 typedef char darc_n2r1k1_float_discrete_is_flat[sizeof(darc_n2r1k1_float_discrete) == DARC_N2R1K1_FLOAT_ND * sizeof(float) ? 1 : -1];
-
 /* xdot: controller state derivative (theta_hat projected, last u-chain entry u^(k));
  * *u: the plant input now; z: z_1 .. z_N.
  * Straight-line program of 234 operations. */
@@ -110,7 +109,6 @@ void darc_n2r1k1_float_rhs(const darc_n2r1k1_float_params *P, const float *x, fl
     z[0] = z_1;
     z[1] = z_2;
 }
-
 /* u^(k), the highest input derivative, as the law gives it (no projection).
  * Straight-line program of 186 operations. */
 float darc_n2r1k1_float_law(const darc_n2r1k1_float_params *P, const float *x, float y,
@@ -190,7 +188,6 @@ float darc_n2r1k1_float_law(const darc_n2r1k1_float_params *P, const float *x, f
     const float alpha_2 = beta_2 + P->k_obs[1]*(x[3] - P->k_obs[0]*x[2]) - x[6]*z_1 - z_2*(c_2 + P->d[1]*s36 + 0.25F*h2_2/P->r[1]);
     return alpha_2;
 }
-
 /* x_out: a copy of x with the u-chain set so that z_{rho+1} .. z_N = 0.
  * Straight-line program of 62 operations. */
 void darc_n2r1k1_float_init_chain(const darc_n2r1k1_float_params *P, const float *x, float y,
@@ -220,6 +217,48 @@ void darc_n2r1k1_float_init_chain(const darc_n2r1k1_float_params *P, const float
     x_out[6] = x[6];
     x_out[7] = x[7];
     x_out[8] = alpha_1 + P->k_obs[1]*x[2];
+}
+/* D->c: the constants of P (and D->ts) that _step reads instead of computing
+ * them every sample. Call it once after filling the rest of D (and again whenever P
+ * or D changes); a D it has not prepared makes _step's result meaningless.
+ * Straight-line program of 84 operations. */
+void darc_n2r1k1_float_prepare(const darc_n2r1k1_float_params *P, darc_n2r1k1_float_discrete *D)
+{
+    const float b_low = (P->theta_min[2] > 0 ? P->theta_min[2] : P->theta_max[2]);
+    const float s8 = (P->gamma[1]*P->gamma[1]);
+    const float s9 = (P->gamma[0]*P->gamma[0]);
+    const float s11 = (P->gamma[2]*P->gamma[2]);
+    const float s13 = (P->gamma[3]*P->gamma[3]);
+    const float s15 = 2*(P->delta*P->delta);
+    const float s16 = (P->w[1]*P->w[1]);
+    const float s17 = 2*s16;
+    const float s18 = (P->w[3]*P->w[3]);
+    const float s19 = 2*s18;
+    const float s20 = (P->w[0]*P->w[0]);
+    const float s21 = 2*s20;
+    const float s22 = (P->w[2]*P->w[2]);
+    const float s23 = 2*s22;
+    const float s24 = 0.25F/P->r[0];
+    const float s26 = (1.0F/b_low);
+    D->c[0] = P->g[0]*s9 + s21*s24;
+    D->c[1] = P->g[0]*s11 + s23*s24;
+    D->c[2] = P->g[0]*s13 + s19*s24;
+    D->c[3] = P->g[0]*s8 + s17*s24;
+    D->c[4] = P->d[0] + P->f[0] + s15*s24;
+    D->c[5] = s26;
+    D->c[6] = 2*P->g[0]*s11*s26 + 4*s22*s24*s26;
+    D->c[7] = -4*s20*s24*s26 - 2*P->g[0]*s26*s9;
+    D->c[8] = -4*s16*s24*s26 - 2*P->g[0]*s26*s8;
+    D->c[9] = -4*s18*s24*s26 - 2*P->g[0]*s13*s26;
+    D->c[10] = P->g[1]*s9 + 0.25F*s21/P->r[1];
+    D->c[11] = P->g[1]*s8 + 0.25F*s17/P->r[1];
+    D->c[12] = P->g[1]*s11 + 0.25F*s23/P->r[1];
+    D->c[13] = P->g[1]*s13 + 0.25F*s19/P->r[1];
+    D->c[14] = P->d[1] + 0.25F*s15/P->r[1];
+    D->c[15] = P->gamma[0]*D->ts;
+    D->c[16] = P->gamma[1]*D->ts;
+    D->c[17] = P->gamma[2]*D->ts;
+    D->c[18] = P->gamma[3]*D->ts;
 }
 
 /* dx = dt * (k1 + 2 k2 + 2 k3 + k4) / 6, classical RK4 of rhs with y, yr, q held; *u at x. */
@@ -277,6 +316,13 @@ static void darc_n2r1k1_float_increment_exact(const darc_n2r1k1_float_params *P,
 static int darc_n2r1k1_float_finite(float v)
 {
     return v - v == 0.0F;
+}
+
+/* DARC_N2R1K1_FLOAT_ND, the reals of D: for a caller that holds the compiled code but
+ * not this header (a loader sizing the D it passes to _prepare). */
+int darc_n2r1k1_float_discrete_size(void)
+{
+    return DARC_N2R1K1_FLOAT_ND;
 }
 
 /* DARC_N2R1K1_FLOAT_OK if the step functions can run with P, else the code of the first
@@ -346,19 +392,19 @@ static float darc_n2r1k1_float_hold(const float *x)
     return x[8];
 }
 
-/* theta_hat into its box, a NaN entry to the box centre (its comparisons are false, so a plain
- * clamp would keep it for good); a moved entry's compensation (xc, may be 0) is dropped. An
- * entry inside the box costs two comparisons. */
-static void darc_n2r1k1_float_clamp(const darc_n2r1k1_float_params *P, float *x, float *xc)
+/* theta_hat (NTHETA reals) into its box, a NaN entry to the box centre (its comparisons are
+ * false, so a plain clamp would keep it for good); a moved entry's compensation (xc, theta's
+ * part, may be 0) is dropped. An entry inside the box costs two comparisons. */
+static void darc_n2r1k1_float_clamp(const darc_n2r1k1_float_params *P, float *theta, float *xc)
 {
     int i;
 
     for (i = 0; i < DARC_N2R1K1_FLOAT_NTHETA; ++i) {
-        float *t = &x[4 + i];
+        float *t = &theta[i];
         const float lo = P->theta_min[i], hi = P->theta_max[i];
         if (*t >= lo && *t <= hi) continue;
         *t = *t < lo ? lo : *t > hi ? hi : 0.5F * (lo + hi);
-        if (xc != 0) xc[4 + i] = 0.0F;
+        if (xc != 0) xc[i] = 0.0F;
     }
 }
 
@@ -416,7 +462,7 @@ static int darc_n2r1k1_float_finish(const darc_n2r1k1_float_params *P, float *x,
             xcn[i] = add - (sum - x[i]); /* what the sum lost */
             xn[i] = sum;
         }
-    darc_n2r1k1_float_clamp(P, xn, xc != 0 ? xcn : 0);
+    darc_n2r1k1_float_clamp(P, xn + 4, xc != 0 ? xcn + 4 : 0);
     status = darc_n2r1k1_float_accept(x, xn, u);
     if (status == DARC_N2R1K1_FLOAT_OK && xc != 0)
         for (i = 0; i < DARC_N2R1K1_FLOAT_NX; ++i) xc[i] = xcn[i];
@@ -424,29 +470,147 @@ static int darc_n2r1k1_float_finish(const darc_n2r1k1_float_params *P, float *x,
 }
 
 /* One sample: *u = the plant input for the coming interval (at the current x, y); then
- * x advances by D's sample period: the law evaluated once (rhs at x), the linear
- * states (eta, lambda, Psi, u-chain) by D's exact update for y, q and the law held,
- * theta_hat by Euler with its projected rate, then clamped into [theta_min,
- * theta_max] (a NaN entry to the box centre). The firmware's sampling-interrupt
- * entry point. Returns DARC_N2R1K1_FLOAT_OK, or DARC_N2R1K1_FLOAT_EINPUT (a non-finite y, yr or q, or a
- * D->ts that is non-finite or <= 0) or DARC_N2R1K1_FLOAT_ESTATE (the update would make x or u
+ * x advances by D's sample period: the law evaluated once at x (one straight-line
+ * program, no call of rhs), the linear states (eta, lambda, Psi, u-chain) by D's
+ * exact update for y, q and the law held, theta_hat by Euler with T Gamma tau, then
+ * clamped into [theta_min, theta_max] (a NaN entry to the box centre), which gives
+ * what the projected rate would. D must have been through darc_n2r1k1_float_prepare. The
+ * firmware's sampling-interrupt entry point. Returns DARC_N2R1K1_FLOAT_OK, or DARC_N2R1K1_FLOAT_EINPUT
+ * (a non-finite y, yr or q, or a D->ts that is non-finite or <= 0) or
+ * DARC_N2R1K1_FLOAT_ESTATE (the update would make x or u
  * non-finite): then x is left as it was and *u holds the plant input x's u-chain
  * says (0 when k = 0), and the next good sample continues from there. P is
- * not checked here: call darc_n2r1k1_float_check_params once before the first step. */
+ * not checked here: call darc_n2r1k1_float_check_params once before the first step.
+ * One straight-line program of 141 operations, its constants of P from D->c;
+ * every new value is a local until all are known to be finite. */
 int darc_n2r1k1_float_step(const darc_n2r1k1_float_params *P, const darc_n2r1k1_float_discrete *D,
                            float *x, float y, const float *yr, const float *q, float *u)
 {
-    float dx[DARC_N2R1K1_FLOAT_NX];
+    float bad;
 
     if (!darc_n2r1k1_float_inputs_ok(y, yr, q, D->ts)) {
         *u = darc_n2r1k1_float_hold(x);
         return DARC_N2R1K1_FLOAT_EINPUT;
     }
-    darc_n2r1k1_float_increment_exact(P, D, x, y, yr, q, dx, u);
-    return darc_n2r1k1_float_finish(P, x, 0, dx, u);
+    const float xn_0 = x[0] + (D->g_eta[0] * y + D->a_eta[0] * x[0] + D->a_eta[1] * x[1]);
+    const float xn_1 = x[1] + (D->g_eta[1] * y + D->a_eta[2] * x[0] + D->a_eta[3] * x[1]);
+    const float lin_2 = D->a_lam[0] * x[2] + D->a_lam[1] * x[3] + D->a_lam[2] * x[8];
+    const float lin_3 = D->a_lam[3] * x[2] + D->a_lam[4] * x[3] + D->a_lam[5] * x[8];
+    (void)q;
+    const float s0 = x[1] - x[0]*P->k_obs[0];
+    const float xi_2 = P->k_obs[1]*s0;
+    const float omega_0 = y - x[0]*P->k_obs[1];
+    const float s2 = -x[8] + P->k_obs[1]*x[2];
+    const float omega_2 = -s2;
+    const float s4 = xi_2 + x[1]*x[5] + x[3]*x[7] + omega_0*x[4];
+    const float t0 = s4 + omega_2*x[6];
+    const float z_1 = y - yr[0];
+    const float mu_1 = s4 - yr[1];
+    const float s5 = (1.0F/x[6]);
+    const float s6 = mu_1*s5;
+    const float phi_1_2 = -s6;
+    const float s7 = (x[1]*x[1]);
+    const float s10 = (omega_0*omega_0);
+    const float s12 = (phi_1_2*phi_1_2);
+    const float s14 = (x[3]*x[3]);
+    const float s25 = D->c[4] + D->c[0]*s10 + D->c[1]*s12 + D->c[2]*s14 + D->c[3]*s7;
+    const float s27 = D->c[5]*z_1;
+    const float alpha_1 = -s6 - s25*s27;
+    const float z_2 = -alpha_1 - s2;
+    const float t3 = D->c[6]*s6*z_1;
+    const float t4 = -s5 - s5*t3;
+    const float t5 = -D->c[5]*s25;
+    const float t6 = t4*x[4] + omega_0*D->c[7]*z_1;
+    const float s30 = P->k_obs[1]*t4;
+    const float t7 = -P->k_obs[0]*s30 - P->k_obs[1]*t6;
+    const float t8 = P->k_obs[1]*t4 + t4*x[5] + x[1]*D->c[8]*z_1;
+    const float t9 = t4*x[7] + x[3]*D->c[9]*z_1;
+    const float D_2 = t5 + t6;
+    const float dalpha_1_dtheta_0 = omega_0*t4;
+    const float dalpha_1_dtheta_1 = x[1]*t4;
+    const float s31 = mu_1*(s5*s5);
+    const float dalpha_1_dtheta_2 = s31 + s31*t3;
+    const float dalpha_1_dtheta_3 = x[3]*t4;
+    const float phi_2_0 = -D_2*omega_0;
+    const float phi_2_1 = -D_2*x[1];
+    const float phi_2_2 = z_1 - D_2*omega_2;
+    const float phi_2_3 = -D_2*x[3];
+    const float s32 = (phi_2_0*phi_2_0);
+    const float s33 = (phi_2_1*phi_2_1);
+    const float s34 = (phi_2_2*phi_2_2);
+    const float s35 = (phi_2_3*phi_2_3);
+    const float s36 = (D_2*D_2);
+    const float s37 = x[3] - P->k_obs[0]*x[2];
+    const float alpha_2 = D_2*t0 + P->k_obs[1]*s37 + omega_0*t8 + s0*t7 - s2*t9 - t4*yr[2] - x[6]*z_1 - z_2*(P->f[1] + P->kappa[1]*((dalpha_1_dtheta_0*dalpha_1_dtheta_0) + (dalpha_1_dtheta_1*dalpha_1_dtheta_1) + (dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (dalpha_1_dtheta_3*dalpha_1_dtheta_3)) + D->c[10]*s32 + D->c[11]*s33 + D->c[12]*s34 + D->c[13]*s35 + D->c[14]*s36) + D->c[5]*s25*yr[1];
+    const float tau_0 = omega_0*z_1 + phi_2_0*z_2;
+    const float tau_1 = x[1]*z_1 + phi_2_1*z_2;
+    const float tau_2 = phi_1_2*z_1 + phi_2_2*z_2;
+    const float tau_3 = x[3]*z_1 + phi_2_3*z_2;
+    const float out_u = x[8];
+    const float out_dtheta_0 = D->c[15]*tau_0;
+    const float out_dtheta_1 = D->c[16]*tau_1;
+    const float out_dtheta_2 = D->c[17]*tau_2;
+    const float out_dtheta_3 = D->c[18]*tau_3;
+    const float out_v = alpha_2;
+    const float xn_2 = x[2] + (D->g_lam[0] * out_v + lin_2);
+    const float xn_3 = x[3] + (D->g_lam[1] * out_v + lin_3);
+    const float xn_8 = x[8] + (D->g_lam[2] * out_v);
+    float th_0 = x[4] + out_dtheta_0;
+    float th_1 = x[5] + out_dtheta_1;
+    float th_2 = x[6] + out_dtheta_2;
+    float th_3 = x[7] + out_dtheta_3;
+    /* theta_hat into its box by two selections per entry (no branch); a NaN entry passes both,
+     * and then all go through _clamp, which puts it at the box centre (the rare path) */
+    th_0 = th_0 < P->theta_min[0] ? P->theta_min[0] : th_0;
+    th_0 = th_0 > P->theta_max[0] ? P->theta_max[0] : th_0;
+    th_1 = th_1 < P->theta_min[1] ? P->theta_min[1] : th_1;
+    th_1 = th_1 > P->theta_max[1] ? P->theta_max[1] : th_1;
+    th_2 = th_2 < P->theta_min[2] ? P->theta_min[2] : th_2;
+    th_2 = th_2 > P->theta_max[2] ? P->theta_max[2] : th_2;
+    th_3 = th_3 < P->theta_min[3] ? P->theta_min[3] : th_3;
+    th_3 = th_3 > P->theta_max[3] ? P->theta_max[3] : th_3;
+    bad = (th_0 - th_0) + (th_1 - th_1) + (th_2 - th_2) + (th_3 - th_3);
+    if (!(bad == 0.0F)) {
+        float theta[DARC_N2R1K1_FLOAT_NTHETA];
+        theta[0] = th_0;
+        theta[1] = th_1;
+        theta[2] = th_2;
+        theta[3] = th_3;
+        darc_n2r1k1_float_clamp(P, theta, 0);
+        th_0 = theta[0];
+        th_1 = theta[1];
+        th_2 = theta[2];
+        th_3 = theta[3];
+    }
+    bad = out_u - out_u; /* +0 while everything is finite (see inputs_ok) */
+    bad += xn_0 - xn_0;
+    bad += xn_1 - xn_1;
+    bad += xn_2 - xn_2;
+    bad += xn_3 - xn_3;
+    bad += xn_8 - xn_8;
+    bad += th_0 - th_0;
+    bad += th_1 - th_1;
+    bad += th_2 - th_2;
+    bad += th_3 - th_3;
+    if (!(bad == 0.0F)) {
+        *u = darc_n2r1k1_float_hold(x);
+        return DARC_N2R1K1_FLOAT_ESTATE;
+    }
+    x[0] = xn_0;
+    x[1] = xn_1;
+    x[2] = xn_2;
+    x[3] = xn_3;
+    x[8] = xn_8;
+    x[4] = th_0;
+    x[5] = th_1;
+    x[6] = th_2;
+    x[7] = th_3;
+    *u = out_u;
+    return DARC_N2R1K1_FLOAT_OK;
 }
 
-/* _step with compensated (Kahan) summation of the state update: xc holds
+/* _step with compensated (Kahan) summation of the state update, computed
+ * as the former step did (rhs, then D's update; it reads no D->c): xc holds
  * the low-order part x has lost (NX reals, zero before the first sample, owned by
  * the caller). Rounding of x's small update is biased when x moves
  * slowly, so in float it accumulates like a disturbance; with xc it does not. Build

@@ -9,7 +9,6 @@
 /* The params struct must be the flat P vector: NP reals, no padding (else this fails to compile). */
 typedef char darc_n3r1k1p1l1_params_is_flat[sizeof(darc_n3r1k1p1l1_params) == DARC_N3R1K1P1L1_NP * sizeof(double) ? 1 : -1];
 typedef char darc_n3r1k1p1l1_discrete_is_flat[sizeof(darc_n3r1k1p1l1_discrete) == DARC_N3R1K1P1L1_ND * sizeof(double) ? 1 : -1];
-
 /* xdot: controller state derivative (theta_hat projected, last u-chain entry u^(k));
  * *u: the plant input now; z: z_1 .. z_N.
  * Straight-line program of 405 operations. */
@@ -159,7 +158,6 @@ void darc_n3r1k1p1l1_rhs(const darc_n3r1k1p1l1_params *P, const double *x, doubl
     z[0] = z_1;
     z[1] = z_2;
 }
-
 /* u^(k), the highest input derivative, as the law gives it (no projection).
  * Straight-line program of 314 operations. */
 double darc_n3r1k1p1l1_law(const darc_n3r1k1p1l1_params *P, const double *x, double y,
@@ -272,7 +270,6 @@ double darc_n3r1k1p1l1_law(const darc_n3r1k1p1l1_params *P, const double *x, dou
     const double u_k = alpha_2 + P->k_obs[2]*s4;
     return u_k;
 }
-
 /* x_out: a copy of x with the u-chain set so that z_{rho+1} .. z_N = 0.
  * Straight-line program of 108 operations. */
 void darc_n3r1k1p1l1_init_chain(const darc_n3r1k1p1l1_params *P, const double *x, double y,
@@ -317,6 +314,72 @@ void darc_n3r1k1p1l1_init_chain(const darc_n3r1k1p1l1_params *P, const double *x
     x_out[14] = x[14];
     x_out[15] = x[15];
     x_out[16] = alpha_1 + P->k_obs[1]*(x[4] - P->k_obs[0]*x[3]) + P->k_obs[2]*x[3];
+}
+/* D->c: the constants of P (and D->ts) that _step reads instead of computing
+ * them every sample. Call it once after filling the rest of D (and again whenever P
+ * or D changes); a D it has not prepared makes _step's result meaningless.
+ * Straight-line program of 145 operations. */
+void darc_n3r1k1p1l1_prepare(const darc_n3r1k1p1l1_params *P, darc_n3r1k1p1l1_discrete *D)
+{
+    const double b_low = (P->theta_min[3] > 0 ? P->theta_min[3] : P->theta_max[3]);
+    const double s13 = (P->gamma[2]*P->gamma[2]);
+    const double s14 = (P->gamma[0]*P->gamma[0]);
+    const double s16 = (P->gamma[1]*P->gamma[1]);
+    const double s18 = (P->gamma[3]*P->gamma[3]);
+    const double s20 = (P->gamma[4]*P->gamma[4]);
+    const double s22 = (P->gamma[5]*P->gamma[5]);
+    const double s24 = (P->gamma[6]*P->gamma[6]);
+    const double s26 = 2*(P->delta*P->delta);
+    const double s27 = (P->w[2]*P->w[2]);
+    const double s28 = 2*s27;
+    const double s29 = (P->w[5]*P->w[5]);
+    const double s30 = 2*s29;
+    const double s31 = (P->w[0]*P->w[0]);
+    const double s32 = 2*s31;
+    const double s33 = (P->w[1]*P->w[1]);
+    const double s34 = 2*s33;
+    const double s35 = (P->w[4]*P->w[4]);
+    const double s36 = 2*s35;
+    const double s37 = (P->w[3]*P->w[3]);
+    const double s38 = 2*s37;
+    const double s39 = (P->w[6]*P->w[6]);
+    const double s40 = 2*s39;
+    const double s41 = 0.25/P->r[0];
+    const double s43 = (1.0/b_low);
+    const double s47 = -P->k_obs[2] + P->k_obs[0]*P->k_obs[1];
+    D->c[0] = P->g[0]*s13 + s28*s41;
+    D->c[1] = P->g[0]*s14 + s32*s41;
+    D->c[2] = P->g[0]*s16 + s34*s41;
+    D->c[3] = P->g[0]*s18 + s38*s41;
+    D->c[4] = P->g[0]*s20 + s36*s41;
+    D->c[5] = P->g[0]*s22 + s30*s41;
+    D->c[6] = P->g[0]*s24 + s40*s41;
+    D->c[7] = P->d[0] + P->f[0] + s26*s41;
+    D->c[8] = s43;
+    D->c[9] = 2*P->g[0]*s18*s43 + 4*s37*s41*s43;
+    D->c[10] = 2*P->g[0]*s20*s43 + 4*s35*s41*s43;
+    D->c[11] = 2*P->g[0]*s16*s43 + 4*s33*s41*s43;
+    D->c[12] = -4*s31*s41*s43 - 2*P->g[0]*s14*s43;
+    D->c[13] = s47;
+    D->c[14] = P->k_obs[1]*((P->k_obs[0]*P->k_obs[0]) - P->k_obs[1]) - P->k_obs[0]*P->k_obs[2];
+    D->c[15] = -4*s27*s41*s43 - 2*P->g[0]*s13*s43;
+    D->c[16] = -4*s29*s41*s43 - 2*P->g[0]*s22*s43;
+    D->c[17] = -4*s39*s41*s43 - 2*P->g[0]*s24*s43;
+    D->c[18] = P->g[1]*s14 + 0.25*s32/P->r[1];
+    D->c[19] = P->g[1]*s16 + 0.25*s34/P->r[1];
+    D->c[20] = P->g[1]*s13 + 0.25*s28/P->r[1];
+    D->c[21] = P->g[1]*s18 + 0.25*s38/P->r[1];
+    D->c[22] = P->g[1]*s20 + 0.25*s36/P->r[1];
+    D->c[23] = P->g[1]*s22 + 0.25*s30/P->r[1];
+    D->c[24] = P->g[1]*s24 + 0.25*s40/P->r[1];
+    D->c[25] = P->d[1] + 0.25*s26/P->r[1];
+    D->c[26] = P->gamma[0]*D->ts;
+    D->c[27] = P->gamma[1]*D->ts;
+    D->c[28] = P->gamma[2]*D->ts;
+    D->c[29] = P->gamma[3]*D->ts;
+    D->c[30] = P->gamma[4]*D->ts;
+    D->c[31] = P->gamma[5]*D->ts;
+    D->c[32] = P->gamma[6]*D->ts;
 }
 
 /* dx = dt * (k1 + 2 k2 + 2 k3 + k4) / 6, classical RK4 of rhs with y, yr, q held; *u at x. */
@@ -379,6 +442,13 @@ static void darc_n3r1k1p1l1_increment_exact(const darc_n3r1k1p1l1_params *P,
 static int darc_n3r1k1p1l1_finite(double v)
 {
     return v - v == 0.0;
+}
+
+/* DARC_N3R1K1P1L1_ND, the reals of D: for a caller that holds the compiled code but
+ * not this header (a loader sizing the D it passes to _prepare). */
+int darc_n3r1k1p1l1_discrete_size(void)
+{
+    return DARC_N3R1K1P1L1_ND;
 }
 
 /* DARC_N3R1K1P1L1_OK if the step functions can run with P, else the code of the first
@@ -450,19 +520,19 @@ static double darc_n3r1k1p1l1_hold(const double *x)
     return x[16];
 }
 
-/* theta_hat into its box, a NaN entry to the box centre (its comparisons are false, so a plain
- * clamp would keep it for good); a moved entry's compensation (xc, may be 0) is dropped. An
- * entry inside the box costs two comparisons. */
-static void darc_n3r1k1p1l1_clamp(const darc_n3r1k1p1l1_params *P, double *x, double *xc)
+/* theta_hat (NTHETA reals) into its box, a NaN entry to the box centre (its comparisons are
+ * false, so a plain clamp would keep it for good); a moved entry's compensation (xc, theta's
+ * part, may be 0) is dropped. An entry inside the box costs two comparisons. */
+static void darc_n3r1k1p1l1_clamp(const darc_n3r1k1p1l1_params *P, double *theta, double *xc)
 {
     int i;
 
     for (i = 0; i < DARC_N3R1K1P1L1_NTHETA; ++i) {
-        double *t = &x[9 + i];
+        double *t = &theta[i];
         const double lo = P->theta_min[i], hi = P->theta_max[i];
         if (*t >= lo && *t <= hi) continue;
         *t = *t < lo ? lo : *t > hi ? hi : 0.5 * (lo + hi);
-        if (xc != 0) xc[9 + i] = 0.0;
+        if (xc != 0) xc[i] = 0.0;
     }
 }
 
@@ -544,7 +614,7 @@ static int darc_n3r1k1p1l1_finish(const darc_n3r1k1p1l1_params *P, double *x, do
             xcn[i] = add - (sum - x[i]); /* what the sum lost */
             xn[i] = sum;
         }
-    darc_n3r1k1p1l1_clamp(P, xn, xc != 0 ? xcn : 0);
+    darc_n3r1k1p1l1_clamp(P, xn + 9, xc != 0 ? xcn + 9 : 0);
     status = darc_n3r1k1p1l1_accept(x, xn, u);
     if (status == DARC_N3R1K1P1L1_OK && xc != 0)
         for (i = 0; i < DARC_N3R1K1P1L1_NX; ++i) xc[i] = xcn[i];
@@ -552,29 +622,212 @@ static int darc_n3r1k1p1l1_finish(const darc_n3r1k1p1l1_params *P, double *x, do
 }
 
 /* One sample: *u = the plant input for the coming interval (at the current x, y); then
- * x advances by D's sample period: the law evaluated once (rhs at x), the linear
- * states (eta, lambda, Psi, u-chain) by D's exact update for y, q and the law held,
- * theta_hat by Euler with its projected rate, then clamped into [theta_min,
- * theta_max] (a NaN entry to the box centre). The firmware's sampling-interrupt
- * entry point. Returns DARC_N3R1K1P1L1_OK, or DARC_N3R1K1P1L1_EINPUT (a non-finite y, yr or q, or a
- * D->ts that is non-finite or <= 0) or DARC_N3R1K1P1L1_ESTATE (the update would make x or u
+ * x advances by D's sample period: the law evaluated once at x (one straight-line
+ * program, no call of rhs), the linear states (eta, lambda, Psi, u-chain) by D's
+ * exact update for y, q and the law held, theta_hat by Euler with T Gamma tau, then
+ * clamped into [theta_min, theta_max] (a NaN entry to the box centre), which gives
+ * what the projected rate would. D must have been through darc_n3r1k1p1l1_prepare. The
+ * firmware's sampling-interrupt entry point. Returns DARC_N3R1K1P1L1_OK, or DARC_N3R1K1P1L1_EINPUT
+ * (a non-finite y, yr or q, or a D->ts that is non-finite or <= 0) or
+ * DARC_N3R1K1P1L1_ESTATE (the update would make x or u
  * non-finite): then x is left as it was and *u holds the plant input x's u-chain
  * says (0 when k = 0), and the next good sample continues from there. P is
- * not checked here: call darc_n3r1k1p1l1_check_params once before the first step. */
+ * not checked here: call darc_n3r1k1p1l1_check_params once before the first step.
+ * One straight-line program of 242 operations, its constants of P from D->c;
+ * every new value is a local until all are known to be finite. */
 int darc_n3r1k1p1l1_step(const darc_n3r1k1p1l1_params *P, const darc_n3r1k1p1l1_discrete *D,
                          double *x, double y, const double *yr, const double *q, double *u)
 {
-    double dx[DARC_N3R1K1P1L1_NX];
+    double bad;
 
     if (!darc_n3r1k1p1l1_inputs_ok(y, yr, q, D->ts)) {
         *u = darc_n3r1k1p1l1_hold(x);
         return DARC_N3R1K1P1L1_EINPUT;
     }
-    darc_n3r1k1p1l1_increment_exact(P, D, x, y, yr, q, dx, u);
-    return darc_n3r1k1p1l1_finish(P, x, 0, dx, u);
+    const double xn_0 = x[0] + (D->g_eta[0] * y + D->a_eta[0] * x[0] + D->a_eta[1] * x[1] + D->a_eta[2] * x[2]);
+    const double xn_1 = x[1] + (D->g_eta[1] * y + D->a_eta[3] * x[0] + D->a_eta[4] * x[1] + D->a_eta[5] * x[2]);
+    const double xn_2 = x[2] + (D->g_eta[2] * y + D->a_eta[6] * x[0] + D->a_eta[7] * x[1] + D->a_eta[8] * x[2]);
+    const double xn_6 = x[6] + (D->g_psi[0] * q[0] + D->a_eta[0] * x[6] + D->a_eta[1] * x[7] + D->a_eta[2] * x[8]);
+    const double xn_7 = x[7] + (D->g_psi[1] * q[0] + D->a_eta[3] * x[6] + D->a_eta[4] * x[7] + D->a_eta[5] * x[8]);
+    const double xn_8 = x[8] + (D->g_psi[2] * q[0] + D->a_eta[6] * x[6] + D->a_eta[7] * x[7] + D->a_eta[8] * x[8]);
+    const double lin_3 = D->a_lam[0] * x[3] + D->a_lam[1] * x[4] + D->a_lam[2] * x[5] + D->a_lam[3] * x[16];
+    const double lin_4 = D->a_lam[4] * x[3] + D->a_lam[5] * x[4] + D->a_lam[6] * x[5] + D->a_lam[7] * x[16];
+    const double lin_5 = D->a_lam[8] * x[3] + D->a_lam[9] * x[4] + D->a_lam[10] * x[5] + D->a_lam[11] * x[16];
+    const double s0 = x[1] - x[0]*P->k_obs[0];
+    const double s1 = -x[2] + x[0]*P->k_obs[1];
+    const double xi_2 = P->k_obs[1]*(-s1 - P->k_obs[0]*s0) + P->k_obs[2]*s0;
+    const double s2 = -y + x[0]*P->k_obs[2];
+    const double omega_0 = -s2 - P->k_obs[1]*s0;
+    const double omega_1 = -s1;
+    const double s4 = x[4] - P->k_obs[0]*x[3];
+    const double s5 = -x[16] + P->k_obs[2]*x[3];
+    const double s6 = s5 + P->k_obs[1]*s4;
+    const double omega_3 = -s6;
+    const double s7 = -x[5] + P->k_obs[1]*x[3];
+    const double omega_4 = -s7;
+    const double s9 = xi_2 + x[1]*x[11] + x[4]*x[14] + omega_0*x[9] + omega_1*x[10] + omega_4*x[13] + x[7]*x[15];
+    const double t0 = s9 + omega_3*x[12];
+    const double z_1 = y - yr[0];
+    const double mu_1 = s9 - yr[1];
+    const double s10 = (1.0/x[12]);
+    const double s11 = mu_1*s10;
+    const double phi_1_3 = -s11;
+    const double s12 = (x[1]*x[1]);
+    const double s15 = (omega_0*omega_0);
+    const double s17 = (omega_1*omega_1);
+    const double s19 = (phi_1_3*phi_1_3);
+    const double s21 = (omega_4*omega_4);
+    const double s23 = (x[4]*x[4]);
+    const double s25 = (x[7]*x[7]);
+    const double s42 = D->c[7] + D->c[0]*s12 + D->c[1]*s15 + D->c[2]*s17 + D->c[3]*s19 + D->c[4]*s21 + D->c[5]*s23 + D->c[6]*s25;
+    const double s44 = D->c[8]*z_1;
+    const double alpha_1 = -s11 - s42*s44;
+    const double z_2 = -alpha_1 - s6;
+    const double t3 = D->c[9]*s11*z_1;
+    const double t4 = -s10 - s10*t3;
+    const double t5 = -D->c[8]*s42;
+    const double t6 = t4*x[13] + D->c[10]*s7*z_1;
+    const double t7 = t4*x[10] + D->c[11]*s1*z_1;
+    const double t8 = t4*x[9] + omega_0*D->c[12]*z_1;
+    const double t9 = D->c[13]*t8 + D->c[14]*t4 - P->k_obs[1]*t7;
+    const double t10 = t4*x[11] - P->k_obs[1]*t8 - D->c[13]*t4 + x[1]*D->c[15]*z_1;
+    const double t11 = t7 + P->k_obs[1]*t4;
+    const double t13 = t4*x[14] + x[4]*D->c[16]*z_1;
+    const double t14 = t4*x[15] + D->c[17]*x[7]*z_1;
+    const double D_2 = t5 + t8;
+    const double dalpha_1_dtheta_0 = omega_0*t4;
+    const double dalpha_1_dtheta_1 = omega_1*t4;
+    const double dalpha_1_dtheta_2 = x[1]*t4;
+    const double s48 = mu_1*(s10*s10);
+    const double dalpha_1_dtheta_3 = s48 + s48*t3;
+    const double dalpha_1_dtheta_4 = omega_4*t4;
+    const double dalpha_1_dtheta_5 = x[4]*t4;
+    const double dalpha_1_dtheta_6 = x[7]*t4;
+    const double s51 = x[8] + P->d_lambda[0]*q[0] - P->k_obs[1]*x[6];
+    const double phi_2_0 = -D_2*omega_0;
+    const double phi_2_1 = -D_2*omega_1;
+    const double phi_2_2 = -D_2*x[1];
+    const double phi_2_3 = z_1 - D_2*omega_3;
+    const double phi_2_4 = -D_2*omega_4;
+    const double phi_2_5 = -D_2*x[4];
+    const double phi_2_6 = -D_2*x[7];
+    const double s52 = (phi_2_0*phi_2_0);
+    const double s53 = (phi_2_1*phi_2_1);
+    const double s54 = (phi_2_2*phi_2_2);
+    const double s55 = (phi_2_3*phi_2_3);
+    const double s56 = (phi_2_4*phi_2_4);
+    const double s57 = (phi_2_5*phi_2_5);
+    const double s58 = (phi_2_6*phi_2_6);
+    const double s59 = (D_2*D_2);
+    const double alpha_2 = D_2*t0 + P->k_obs[1]*(-s7 - P->k_obs[0]*s4) + s0*t9 + s51*t14 - s1*t10 - s2*t11 - s5*t6 - s7*t13 - t4*yr[2] - x[12]*z_1 - z_2*(P->f[1] + P->kappa[1]*((dalpha_1_dtheta_0*dalpha_1_dtheta_0) + (dalpha_1_dtheta_1*dalpha_1_dtheta_1) + (dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (dalpha_1_dtheta_3*dalpha_1_dtheta_3) + (dalpha_1_dtheta_4*dalpha_1_dtheta_4) + (dalpha_1_dtheta_5*dalpha_1_dtheta_5) + (dalpha_1_dtheta_6*dalpha_1_dtheta_6)) + D->c[18]*s52 + D->c[19]*s53 + D->c[20]*s54 + D->c[21]*s55 + D->c[22]*s56 + D->c[23]*s57 + D->c[24]*s58 + D->c[25]*s59) + D->c[8]*s42*yr[1] - P->k_obs[1]*s4*t6;
+    const double u_k = alpha_2 + P->k_obs[2]*s4;
+    const double tau_0 = omega_0*z_1 + phi_2_0*z_2;
+    const double tau_1 = omega_1*z_1 + phi_2_1*z_2;
+    const double tau_2 = x[1]*z_1 + phi_2_2*z_2;
+    const double tau_3 = phi_1_3*z_1 + phi_2_3*z_2;
+    const double tau_4 = omega_4*z_1 + phi_2_4*z_2;
+    const double tau_5 = x[4]*z_1 + phi_2_5*z_2;
+    const double tau_6 = phi_2_6*z_2 + x[7]*z_1;
+    const double out_u = x[16];
+    const double out_dtheta_0 = D->c[26]*tau_0;
+    const double out_dtheta_1 = D->c[27]*tau_1;
+    const double out_dtheta_2 = D->c[28]*tau_2;
+    const double out_dtheta_3 = D->c[29]*tau_3;
+    const double out_dtheta_4 = D->c[30]*tau_4;
+    const double out_dtheta_5 = D->c[31]*tau_5;
+    const double out_dtheta_6 = D->c[32]*tau_6;
+    const double out_v = u_k;
+    const double xn_3 = x[3] + (D->g_lam[0] * out_v + lin_3);
+    const double xn_4 = x[4] + (D->g_lam[1] * out_v + lin_4);
+    const double xn_5 = x[5] + (D->g_lam[2] * out_v + lin_5);
+    const double xn_16 = x[16] + (D->g_lam[3] * out_v);
+    double th_0 = x[9] + out_dtheta_0;
+    double th_1 = x[10] + out_dtheta_1;
+    double th_2 = x[11] + out_dtheta_2;
+    double th_3 = x[12] + out_dtheta_3;
+    double th_4 = x[13] + out_dtheta_4;
+    double th_5 = x[14] + out_dtheta_5;
+    double th_6 = x[15] + out_dtheta_6;
+    /* theta_hat into its box by two selections per entry (no branch); a NaN entry passes both,
+     * and then all go through _clamp, which puts it at the box centre (the rare path) */
+    th_0 = th_0 < P->theta_min[0] ? P->theta_min[0] : th_0;
+    th_0 = th_0 > P->theta_max[0] ? P->theta_max[0] : th_0;
+    th_1 = th_1 < P->theta_min[1] ? P->theta_min[1] : th_1;
+    th_1 = th_1 > P->theta_max[1] ? P->theta_max[1] : th_1;
+    th_2 = th_2 < P->theta_min[2] ? P->theta_min[2] : th_2;
+    th_2 = th_2 > P->theta_max[2] ? P->theta_max[2] : th_2;
+    th_3 = th_3 < P->theta_min[3] ? P->theta_min[3] : th_3;
+    th_3 = th_3 > P->theta_max[3] ? P->theta_max[3] : th_3;
+    th_4 = th_4 < P->theta_min[4] ? P->theta_min[4] : th_4;
+    th_4 = th_4 > P->theta_max[4] ? P->theta_max[4] : th_4;
+    th_5 = th_5 < P->theta_min[5] ? P->theta_min[5] : th_5;
+    th_5 = th_5 > P->theta_max[5] ? P->theta_max[5] : th_5;
+    th_6 = th_6 < P->theta_min[6] ? P->theta_min[6] : th_6;
+    th_6 = th_6 > P->theta_max[6] ? P->theta_max[6] : th_6;
+    bad = (th_0 - th_0) + (th_1 - th_1) + (th_2 - th_2) + (th_3 - th_3) + (th_4 - th_4) + (th_5 - th_5) + (th_6 - th_6);
+    if (!(bad == 0.0)) {
+        double theta[DARC_N3R1K1P1L1_NTHETA];
+        theta[0] = th_0;
+        theta[1] = th_1;
+        theta[2] = th_2;
+        theta[3] = th_3;
+        theta[4] = th_4;
+        theta[5] = th_5;
+        theta[6] = th_6;
+        darc_n3r1k1p1l1_clamp(P, theta, 0);
+        th_0 = theta[0];
+        th_1 = theta[1];
+        th_2 = theta[2];
+        th_3 = theta[3];
+        th_4 = theta[4];
+        th_5 = theta[5];
+        th_6 = theta[6];
+    }
+    bad = out_u - out_u; /* +0 while everything is finite (see inputs_ok) */
+    bad += xn_0 - xn_0;
+    bad += xn_1 - xn_1;
+    bad += xn_2 - xn_2;
+    bad += xn_6 - xn_6;
+    bad += xn_7 - xn_7;
+    bad += xn_8 - xn_8;
+    bad += xn_3 - xn_3;
+    bad += xn_4 - xn_4;
+    bad += xn_5 - xn_5;
+    bad += xn_16 - xn_16;
+    bad += th_0 - th_0;
+    bad += th_1 - th_1;
+    bad += th_2 - th_2;
+    bad += th_3 - th_3;
+    bad += th_4 - th_4;
+    bad += th_5 - th_5;
+    bad += th_6 - th_6;
+    if (!(bad == 0.0)) {
+        *u = darc_n3r1k1p1l1_hold(x);
+        return DARC_N3R1K1P1L1_ESTATE;
+    }
+    x[0] = xn_0;
+    x[1] = xn_1;
+    x[2] = xn_2;
+    x[6] = xn_6;
+    x[7] = xn_7;
+    x[8] = xn_8;
+    x[3] = xn_3;
+    x[4] = xn_4;
+    x[5] = xn_5;
+    x[16] = xn_16;
+    x[9] = th_0;
+    x[10] = th_1;
+    x[11] = th_2;
+    x[12] = th_3;
+    x[13] = th_4;
+    x[14] = th_5;
+    x[15] = th_6;
+    *u = out_u;
+    return DARC_N3R1K1P1L1_OK;
 }
 
-/* _step with compensated (Kahan) summation of the state update: xc holds
+/* _step with compensated (Kahan) summation of the state update, computed
+ * as the former step did (rhs, then D's update; it reads no D->c): xc holds
  * the low-order part x has lost (NX reals, zero before the first sample, owned by
  * the caller). Rounding of x's small update is biased when x moves
  * slowly, so in float it accumulates like a disturbance; with xc it does not. Build

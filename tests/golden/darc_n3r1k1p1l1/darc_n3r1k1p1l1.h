@@ -18,7 +18,8 @@ extern "C" {
 #define DARC_N3R1K1P1L1_NQ 1
 #define DARC_N3R1K1P1L1_NSTEPS 2
 #define DARC_N3R1K1P1L1_NTHETA 7
-#define DARC_N3R1K1P1L1_ND 36
+#define DARC_N3R1K1P1L1_ND 69
+#define DARC_N3R1K1P1L1_NC 33
 
 /* Offsets of the parts of the controller state x. */
 #define DARC_N3R1K1P1L1_X_ETA 0
@@ -48,7 +49,7 @@ typedef struct darc_n3r1k1p1l1_params {
 
 /* The discretization D for one sample period (contract.md, "The discretization D"): the flat
  * vector darcgen.discretization computes from k_obs, d_lambda and Ts (the params header of a
- * case holds it as DARC_N3R1K1P1L1_DISCRETE). */
+ * case holds it as DARC_N3R1K1P1L1_DISCRETE), then the block c that darc_n3r1k1p1l1_prepare fills. */
 typedef struct darc_n3r1k1p1l1_discrete {
     double ts; /* D[0:1]: the sample period T the matrices are for (internal time units) */
     double a_eta[9]; /* D[1:10]: expm(A0 T) - I, row-major (eta and every Psi_j) */
@@ -56,6 +57,7 @@ typedef struct darc_n3r1k1p1l1_discrete {
     double g_psi[3]; /* D[13:16]: int_0^T expm(A0 s) ds F (Psi_j's input q_j) */
     double a_lam[16]; /* D[16:32]: expm(M T) - I of [lambda; u-chain], row-major */
     double g_lam[4]; /* D[32:36]: int_0^T expm(M s) ds b of [lambda; u-chain] (input u for k = 0, u^(k) else) */
+    double c[33]; /* D[36:69]: the step's constants of P (and T): filled by _prepare, not by darcgen.discretization */
 } darc_n3r1k1p1l1_discrete;
 
 /* Status codes of darc_n3r1k1p1l1_check_params and the step functions (contract.md). */
@@ -82,25 +84,37 @@ double darc_n3r1k1p1l1_law(const darc_n3r1k1p1l1_params *P, const double *x, dou
 void darc_n3r1k1p1l1_init_chain(const darc_n3r1k1p1l1_params *P, const double *x, double y,
                                 const double *yr, const double *q, double *x_out);
 
+/* D->c: the constants of P (and D->ts) that _step reads instead of computing
+ * them every sample. Call it once after filling the rest of D (and again whenever P
+ * or D changes); a D it has not prepared makes _step's result meaningless. */
+void darc_n3r1k1p1l1_prepare(const darc_n3r1k1p1l1_params *P, darc_n3r1k1p1l1_discrete *D);
+
+/* DARC_N3R1K1P1L1_ND, the reals of D: for a caller that holds the compiled code but
+ * not this header (a loader sizing the D it passes to _prepare). */
+int darc_n3r1k1p1l1_discrete_size(void);
+
 /* DARC_N3R1K1P1L1_OK if the step functions can run with P, else the code of the first
  * rule it breaks, in this order: a non-finite entry (the code of its field), an
  * empty box, a b_m interval through 0, a gain of the wrong sign. */
 int darc_n3r1k1p1l1_check_params(const darc_n3r1k1p1l1_params *P);
 
 /* One sample: *u = the plant input for the coming interval (at the current x, y); then
- * x advances by D's sample period: the law evaluated once (rhs at x), the linear
- * states (eta, lambda, Psi, u-chain) by D's exact update for y, q and the law held,
- * theta_hat by Euler with its projected rate, then clamped into [theta_min,
- * theta_max] (a NaN entry to the box centre). The firmware's sampling-interrupt
- * entry point. Returns DARC_N3R1K1P1L1_OK, or DARC_N3R1K1P1L1_EINPUT (a non-finite y, yr or q, or a
- * D->ts that is non-finite or <= 0) or DARC_N3R1K1P1L1_ESTATE (the update would make x or u
+ * x advances by D's sample period: the law evaluated once at x (one straight-line
+ * program, no call of rhs), the linear states (eta, lambda, Psi, u-chain) by D's
+ * exact update for y, q and the law held, theta_hat by Euler with T Gamma tau, then
+ * clamped into [theta_min, theta_max] (a NaN entry to the box centre), which gives
+ * what the projected rate would. D must have been through darc_n3r1k1p1l1_prepare. The
+ * firmware's sampling-interrupt entry point. Returns DARC_N3R1K1P1L1_OK, or DARC_N3R1K1P1L1_EINPUT
+ * (a non-finite y, yr or q, or a D->ts that is non-finite or <= 0) or
+ * DARC_N3R1K1P1L1_ESTATE (the update would make x or u
  * non-finite): then x is left as it was and *u holds the plant input x's u-chain
  * says (0 when k = 0), and the next good sample continues from there. P is
  * not checked here: call darc_n3r1k1p1l1_check_params once before the first step. */
 int darc_n3r1k1p1l1_step(const darc_n3r1k1p1l1_params *P, const darc_n3r1k1p1l1_discrete *D,
                          double *x, double y, const double *yr, const double *q, double *u);
 
-/* _step with compensated (Kahan) summation of the state update: xc holds
+/* _step with compensated (Kahan) summation of the state update, computed
+ * as the former step did (rhs, then D's update; it reads no D->c): xc holds
  * the low-order part x has lost (NX reals, zero before the first sample, owned by
  * the caller). Rounding of x's small update is biased when x moves
  * slowly, so in float it accumulates like a disturbance; with xc it does not. Build
