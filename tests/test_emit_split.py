@@ -33,7 +33,7 @@ LIMIT = 400
 #: Arithmetic, comparison and logic operators of the emitted C.
 _OPERATOR = re.compile(r"\|\||&&|[<>=!]=|[-+*/?<>]")
 _LITERAL = re.compile(r"\b\d+(\.\d*)?([eE][-+]?\d+)?F?\b")
-_FUNCTION = re.compile(r"^(?:static )?(?:\w+_NOINLINE )?(?:void|double|float) "
+_FUNCTION = re.compile(r"^(?:static )?(?:\w+_NOINLINE )?(?:void|double|float|int) "
                        r"(\w+)\((.*?)\)\n\{\n(.*?)^\}", re.M | re.S)  # fmt: skip
 _CONTRACT = ("rhs", "law", "init_chain")
 
@@ -154,9 +154,12 @@ def test_values_cross_parts_where_they_are_computed_and_used():
                 assert re.match(rf"const \w+ {store.group(1)} = ", lines[j - 1]), line
                 stores += 1
             elif load := re.fullmatch(r"const \w+ (\w+) = w\[\d+\];", line):
-                # the next assignment, or the outputs when the loads precede those
+                # the next assignment, or the outputs when the loads precede those (the fused
+                # step's outputs are locals out_*)
                 rest = [x for x in lines[j + 1:] if not re.search(r"= w\[\d+\];$", x)]
-                end = next((i for i, x in enumerate(rest) if x.startswith("const ")), len(rest))
+                end = next((i for i, x in enumerate(rest)
+                            if x.startswith("const ") and not re.match(r"const \w+ out_", x)),
+                           len(rest))  # fmt: skip
                 user = " ".join(rest[: end + 1])
                 assert re.search(rf"\b{load.group(1)}\b", user), (line, user[:200])
                 loads += 1

@@ -58,8 +58,10 @@ def params_header(model: Model, name: str, float_build: bool) -> str:
             values = [_c_literal(v, float_build) for v in D[sl]]
             discrete.append((key, values[0] if key == "ts" else "{" + ", ".join(values) + "}"))
         # and the step's constants of P, as <name>_prepare computes them: D is ready to use
-        constants = prepared_constants(derive(model.shape), model.P, sim.ts)
-        discrete.append(("c", "{" + ", ".join(_c_literal(v, float_build) for v in constants) + "}"))
+        constants = [_c_literal(v, float_build)
+                     for v in prepared_constants(derive(model.shape), model.P, sim.ts)]
+        if constants:
+            discrete.append(("c", "{" + ", ".join(constants) + "}"))
     return render_template(
         "c99/params.h.jinja",
         discrete=discrete,

@@ -28,7 +28,7 @@ from .printing import (
     leaf_access,
     print_program,
 )
-from .step import CONSTANTS, fused
+from .step import CONSTANTS, FUSED_OPS, fused
 
 #: Where each output of a contract function goes; None: the function returns it.
 TARGETS: dict[str, dict[str, str | None]] = {
@@ -54,11 +54,14 @@ DOCS = {
     "prepare": "D->c: the constants of P (and D->ts) that _step reads instead of computing\n"
             " * them every sample. Call it once after filling the rest of D (and again whenever P\n"
             " * or D changes); a D it has not prepared makes _step's result meaningless.",
+    "prepare_none": "Nothing: this design's _step evaluates rhs and reads D's matrices only\n"
+            " * (D has no block c); kept so that every design has the same API.",
     "discrete_size": "{NAME}_ND, the reals of D: for a caller that holds the compiled code but\n"
             " * not this header (a loader sizing the D it passes to _prepare).",
     "step": "One sample: *u = the plant input for the coming interval (at the current x, y); then\n"
-            " * x advances by D's sample period: the law evaluated once at x (one straight-line\n"
-            " * program, no call of rhs), the linear states (eta, lambda, Psi, u-chain) by D's\n"
+            " * x advances by D's sample period: the law evaluated once at x (as one straight-\n"
+            " * line program of its own when the design has at most {fused} operations, else by\n"
+            " * rhs), the linear states (eta, lambda, Psi, u-chain) by D's\n"
             " * exact update for y, q and the law held, theta_hat by Euler with T Gamma tau, then\n"
             " * clamped into [theta_min, theta_max] (a NaN entry to the box centre), which gives\n"
             " * what the projected rate would. D must have been through {name}_prepare. The\n"
@@ -183,17 +186,18 @@ class Part:
 
 
 def split(program: Program, printed: PrintedProgram, limit: int,
-          inputs: tuple[str, ...] = INPUTS) -> tuple[list[Part], int]:
+          inputs: tuple[str, ...] = INPUTS, after: int = 0) -> tuple[list[Part], int]:
     """``program`` as parts of at most ``limit`` operations each (0: one part), the last of them
-    also computing the outputs, and the number of scratch slots they share; ``inputs`` are the
-    arguments every part receives (of :data:`GROUP_ARGS`' values).
+    also computing the outputs and leaving room for ``after`` operations of the function's
+    own that follow the program, and the number of scratch slots they share; ``inputs`` are
+    the arguments every part receives (of :data:`GROUP_ARGS`' values).
 
     A slot is reused from the part after the last one that loads its value (a part loads a
     value where it first needs it, possibly after its own stores).
     """
     exprs = [a.expr for a in program.assignments]
     outputs = [e for group in program.outputs.values() for e in group]
-    bounds = _bounds([count_ops([e]) for e in exprs], count_ops(outputs), limit)
+    bounds = _bounds([count_ops([e]) for e in exprs], count_ops(outputs) + after, limit)
     defined = {a.symbol: c for c, (start, stop) in enumerate(bounds)
                for a in program.assignments[start:stop]}  # fmt: skip
     reads, groups = [], []
@@ -287,19 +291,28 @@ def render(ctx: EmitContext) -> dict[str, str]:
     s, name = ctx.shape, ctx.name
     real = "float" if ctx.float_build else "double"
     hoisted = fused(ctx.programs["rhs"], s)
-    programs = {**ctx.programs, "prepare": hoisted.prepare, "step": hoisted.step}
+    programs = dict(ctx.programs)
+    if hoisted is not None:
+        programs.update(prepare=hoisted.prepare, step=hoisted.step)
     printer = CPrinter(leaf_access(programs, _spell), ctx.float_build)
     common = [f"const {name}_params *P", "const {T} *x", "{T} y", "const {T} *yr", "const {T} *q"]
     discrete = f"const {name}_discrete *D"
     functions = [_function(ctx, fn, program, printer,
                            [a.format(T=real) for a in common + OUT_ARGS[fn]])
                  for fn, program in ctx.programs.items()]  # fmt: skip
-    nc = len(hoisted.prepare.outputs[CONSTANTS])
-    prepare = _function(ctx, "prepare", hoisted.prepare, printer,
-                        [common[0], f"{name}_discrete *D"], ("P", "D"))  # fmt: skip
-    functions.append(prepare)
-    step_body = _function(ctx, "step", hoisted.step, printer, [],
-                          ("P", "D", "x", "y", "yr", "q"))  # fmt: skip
+    prepare_args = [common[0], f"{name}_discrete *D"]
+    if hoisted is None:  # nothing to prepare: the step evaluates rhs
+        nc, step_body = 0, None
+        functions.append({"name": "prepare", "doc": DOCS["prepare_none"],
+                          "signature": signature("void", f"{name}_prepare", prepare_args),
+                          "parts": [], "body": Part([], ["P", "D"], 0), "outputs": [],
+                          "op_count": 0})  # fmt: skip
+    else:
+        nc = len(hoisted.prepare.outputs[CONSTANTS])
+        functions.append(_function(ctx, "prepare", hoisted.prepare, printer, prepare_args,
+                                   ("P", "D")))  # fmt: skip
+        step_body = _function(ctx, "step", hoisted.step, printer, [],
+                              ("P", "D", "x", "y", "yr", "q"), _finish_ops(s))  # fmt: skip
     NAME = name.upper()
     signals = [a.format(T=real) for a in common[2:]]
     steps = {}
@@ -308,7 +321,8 @@ def render(ctx: EmitContext) -> dict[str, str]:
         args = [common[0], *([discrete] if exact else []), f"{real} *x",
                 *([f"{real} *xc"] if comp else []), *signals,
                 *([] if exact else [f"{real} dt"]), f"{real} *u"]  # fmt: skip
-        steps[key] = {"doc": DOCS[key].format(name=name, NAME=NAME), "exact": exact,
+        steps[key] = {"doc": DOCS[key].format(name=name, NAME=NAME, fused=f"{FUSED_OPS:,}"),
+                      "exact": exact,
                       "signature": signature("int", f"{name}_{key}", args),
                       "dt": "D->ts" if exact else "dt",
                       "increment": f"{name}_increment" + ("_exact" if exact else "")}  # fmt: skip
@@ -339,7 +353,7 @@ def render(ctx: EmitContext) -> dict[str, str]:
         "discrete_fields": [_field(key, sl, {**DISCRETE_DOCS, CONSTANTS: CONSTANTS_DOC}, "D")
                             for key, sl in discrete_fields(s, nc).items()],  # fmt: skip
         "functions": functions,
-        "split": any(fn["parts"] for fn in [*functions, step_body]),
+        "split": any(fn["parts"] for fn in [*functions, *([step_body] if step_body else [])]),
         "step_body": step_body,
         "step_linear": fused_update(s, real),
         "step_states": [t for t, _, _ in linear_update(s, "")],
@@ -366,9 +380,10 @@ def render(ctx: EmitContext) -> dict[str, str]:
 
 
 def _function(ctx: EmitContext, fn: str, program: Program, printer: CPrinter, args: list[str],
-              inputs: tuple[str, ...] = INPUTS) -> dict[str, object]:
+              inputs: tuple[str, ...] = INPUTS, after: int = 0) -> dict[str, object]:
     """What the templates need of one straight-line function ``<name>_<fn>(args)``: its parts
-    (when split), the body and the outputs as ``(target, code)`` (target None: returned)."""
+    (when split, the last with room for ``after`` operations that follow the program), the
+    body and the outputs as ``(target, code)`` (target None: returned)."""
     name, real = ctx.name, "float" if ctx.float_build else "double"
     printed = print_program(program, printer)
     outputs = []
@@ -377,7 +392,7 @@ def _function(ctx: EmitContext, fn: str, program: Program, printer: CPrinter, ar
         outputs += [(None if target is None else target.format(j=j, T=real), code)
                     for j, code in enumerate(codes)]  # fmt: skip
     limit = PART_OPS if 0 < CHUNK_OPS < program.op_count else 0
-    (*parts, body), slots = split(program, printed, limit, inputs)
+    (*parts, body), slots = split(program, printed, limit, inputs, after)
     part_args = [_ARG_DECLS[a].format(name=name, T=real) for a in (*inputs, "w")]
     helpers = [{"name": f"{name}_{fn}_part{i}", "part": part,
                 "signature": signature(f"static {name.upper()}_NOINLINE void",
@@ -431,6 +446,14 @@ def linear_update(s: Shape, held: str) -> list[tuple[int, list[str], list[str]]]
     return rows
 
 
+def _finish_ops(s: Shape) -> int:
+    """Operations of the fused step after its program: the update's products and sums
+    (:func:`fused_update`), theta_hat's increment, two selections and its NaN test, and the
+    finiteness sum (two per state entry and u)."""
+    update = sum(2 * len(late + early) for _, late, early in linear_update(s, ""))
+    return update + 5 * s.ntheta + 2 * (s.nx + 1)
+
+
 def fused_update(s: Shape, real: str) -> tuple[list[str], list[str]]:
     """The linear update of :func:`linear_update` as the fused step's C lines, split into
     those before the law's program and those after it: ``xn_<i>`` = x[i] + dx[i], whole before
@@ -474,7 +497,7 @@ def discrete_fields(s: Shape, nc: int) -> dict[str, slice]:
     """Field -> slice of the C struct D: darcgen.discretization's fields, then the block of
     ``nc`` constants that ``<name>_prepare`` fills (contract.md, "The discretization D")."""
     fields = discrete_slices(s)
-    return {**fields, CONSTANTS: slice(nd(s), nd(s) + nc)}
+    return {**fields, CONSTANTS: slice(nd(s), nd(s) + nc)} if nc else fields
 
 
 def _field(key: str, sl: slice, docs: dict[str, str], vector: str) -> dict[str, str]:

@@ -53,17 +53,28 @@ class Hoisted:
     prepare: Program
 
 
-def fused(rhs: Program, shape: Shape) -> Hoisted:
-    """The fused step of a design from its rhs program: pruned (:func:`step_program`), one
-    division per divisor, coefficients combined, its P-only part split off. The one pipeline
-    behind ``<name>_step`` and ``<name>_prepare`` in C and :func:`prepared_constants`."""
+#: The step is fused when rhs has at most this many operations: the firmware shapes, up to
+#: (4,1,3) (2,503). A bigger design's step evaluates rhs as ``_step_compensated`` does, so that
+#: its file holds one copy of the law: a second one would add about 40 % to what the compilers
+#: must digest for (6,2,4), whose compile time issue 12 bounds.
+FUSED_OPS = 4000
+
+
+def fused(rhs: Program, shape: Shape) -> Hoisted | None:
+    """The fused step of a design from its rhs program (None above :data:`FUSED_OPS`): pruned
+    (:func:`step_program`), one division per divisor, coefficients combined, its P-only part
+    split off. The one pipeline behind ``<name>_step`` and ``<name>_prepare`` in C and
+    :func:`prepared_constants`."""
+    if rhs.op_count > FUSED_OPS:
+        return None
     sl = shape.state_slices
     return hoist(combine(share_reciprocals(step_program(rhs, sl["theta_hat"], sl["u_chain"]))))
 
 
 def prepared_constants(design: Design, P: ArrayLike, ts: float) -> np.ndarray:
     """D's block ``c`` for parameters P and sample period ts, as ``<name>_prepare`` computes
-    it (in double): for a parameter header, whose D firmware then uses as it is.
+    it (in double; empty when the step is not fused): for a parameter header, whose D firmware
+    then uses as it is.
 
     Parameters
     ----------
@@ -74,7 +85,10 @@ def prepared_constants(design: Design, P: ArrayLike, ts: float) -> np.ndarray:
     ts : float
         The sample period D is for.
     """
-    prepare = fused(build_program(design, "rhs"), design.shape).prepare
+    hoisted = fused(build_program(design, "rhs"), design.shape)
+    if hoisted is None:
+        return np.zeros(0)
+    prepare = hoisted.prepare
     line = [(a.symbol, a.expr) for a in prepare.assignments]
     values = prepare.outputs[CONSTANTS]
     f = sympy.lambdify([design.inputs.P, TS], values, modules="numpy",

@@ -404,8 +404,9 @@ static int vcm_k0_finish(const vcm_k0_params *P, double *x, double *xc, const do
 }
 
 /* One sample: *u = the plant input for the coming interval (at the current x, y); then
- * x advances by D's sample period: the law evaluated once at x (one straight-line
- * program, no call of rhs), the linear states (eta, lambda, Psi, u-chain) by D's
+ * x advances by D's sample period: the law evaluated once at x (as one straight-
+ * line program of its own when the design has at most 4,000 operations, else by
+ * rhs), the linear states (eta, lambda, Psi, u-chain) by D's
  * exact update for y, q and the law held, theta_hat by Euler with T Gamma tau, then
  * clamped into [theta_min, theta_max] (a NaN entry to the box centre), which gives
  * what the projected rate would. D must have been through vcm_k0_prepare. The

@@ -1,0 +1,222 @@
+"""The fused ``_step`` (method.md §11): one program of its own, its constants of P prepared in
+D, against the former composition (rhs once, D's update, Euler with the projected rate, clamp,
+accept), which ``_step_compensated`` from xc = 0 still computes."""
+
+from __future__ import annotations
+
+import ctypes
+
+import numpy as np
+import pytest
+import sympy
+from emit_support import (
+    DISTURBED,
+    SHAPES,
+    c_controller,
+    c_files,
+    design,
+    inputs,
+    name_of,
+    relative_error,
+)
+
+from darcgen.build.compiler import FLOAT_FLAGS, STRICT_FLAGS
+from darcgen.build.ctypes_controller import CController
+from darcgen.discretization import nd, step_discretization
+from darcgen.emit import render
+from darcgen.emit import step as fused_step
+from darcgen.emit.core import build_program
+from darcgen.emit.step import CONSTANTS, TS, prepared_constants
+from darcgen.shape import Shape
+
+#: k = 0 and k >= 1, rho > 1, p > 0 (a Psi filter and q).
+ALL = [*SHAPES, DISTURBED]
+ALL_IDS = [s.tag for s in ALL]
+
+
+def compensated(ctl: CController, shape: Shape, x: np.ndarray, y: float, yr: np.ndarray,
+                q: np.ndarray | None, P: np.ndarray, dt: float) -> tuple[int, np.ndarray, float]:
+    """``_step_compensated`` from xc = 0: (status, x after, u), the former ``_step``."""
+    real = ctl._real
+    fn = getattr(ctl.lib, f"{ctl.name}_step_compensated")
+    fn.argtypes = [ctypes.c_void_p] * 4 + [real] + [ctypes.c_void_p] * 3
+    fn.restype = ctypes.c_int
+    pv = np.ascontiguousarray(P, dtype=ctl.dtype)
+    D = np.ascontiguousarray(step_discretization(shape, P, dt), dtype=ctl.dtype)
+    xv, xc, u = np.array(x, dtype=ctl.dtype), np.zeros(shape.nx, dtype=ctl.dtype), real()
+    qv = None if q is None or shape.nq == 0 else np.ascontiguousarray(q, dtype=ctl.dtype)
+    yv = np.ascontiguousarray(yr, dtype=ctl.dtype)
+    status = fn(pv.ctypes.data, D.ctypes.data, xv.ctypes.data, xc.ctypes.data, y, yv.ctypes.data,
+                None if qv is None else qv.ctypes.data, ctypes.byref(u))  # fmt: skip
+    return status, xv, float(u.value)
+
+
+@pytest.mark.parametrize("float_build", [False, True], ids=["double", "float"])
+@pytest.mark.parametrize("shape", ALL, ids=ALL_IDS)
+def test_fused_step_equals_rhs_then_the_update(shape, float_build, cc):
+    """On the conformance states (theta_hat inside its box and on both ends), the fused step
+    and rhs + update + projected Euler + clamp give the same status, and x and u to rounding
+    (double 1e-12, float 1e-4 relative, as C against NumPy); a theta_hat entry the former step
+    puts on a box end (its projection or its clamp) is that end exactly in the fused one."""
+    ctl = c_controller(shape, cc, float_build)
+    P, cases = inputs(shape)
+    tol = 1e-4 if float_build else 1e-12
+    th, ps = shape.state_slices["theta_hat"], shape.param_slices
+    ends = np.r_[P[ps["theta_min"]], P[ps["theta_max"]]].astype(ctl.dtype)
+    on_an_end = 0
+    for c in cases:
+        x_fused, u_fused = ctl.step(c.x, c.y, c.yr, c.q, P, c.dt, method="exact")
+        status, x_old, u_old = compensated(ctl, shape, c.x, c.y, c.yr, c.q, P, c.dt)
+        assert ctl.step_status == status == 0
+        assert relative_error(x_fused, x_old) <= tol
+        assert relative_error([u_fused], [u_old]) <= tol
+        at_end = np.isin(x_old[th], ends)
+        np.testing.assert_array_equal(x_fused[th][at_end], x_old[th][at_end])
+        on_an_end += int(np.sum(at_end))
+        assert not np.allclose(x_fused, c.x)  # a real step
+    assert on_an_end > 0  # the clamp's and the projection's cases were exercised
+
+
+@pytest.mark.parametrize("shape", [Shape(4, 1, 0), Shape(4, 1, 1), DISTURBED],
+                         ids=["n4r1k0", "n4r1k1", DISTURBED.tag])  # fmt: skip
+def test_fused_step_refuses_what_the_former_step_refuses(shape, cc):
+    """Non-finite y, yr or q: EINPUT; a state whose update overflows: ESTATE. Either way x is
+    left as it was and u is the held input, exactly as rhs + update did."""
+    ctl = c_controller(shape, cc)
+    P, cases = inputs(shape)
+    c = cases[1]
+    chain = shape.state_slices["u_chain"]
+    big = c.x.copy()
+    big[shape.state_slices["eta"]] = 1e308  # D's update of eta overflows to inf
+    yr_nan = c.yr.copy()
+    yr_nan[-1] = np.nan
+    samples = [(c.x, np.nan, c.yr, c.q, 5), (c.x, np.inf, c.yr, c.q, 5),
+               (c.x, c.y, yr_nan, c.q, 5), (big, c.y, c.yr, c.q, 6)]  # fmt: skip
+    if shape.nq:
+        q_nan = c.q.copy()
+        q_nan[0] = np.nan
+        samples.append((c.x, c.y, c.yr, q_nan, 5))
+    for x, y, yr, q, code in samples:
+        x_new, u = ctl.step(x, y, yr, q, P, c.dt, method="exact")
+        status, x_old, u_old = compensated(ctl, shape, x, y, yr, q, P, c.dt)
+        assert ctl.step_status == status == code
+        np.testing.assert_array_equal(x_new, x)
+        np.testing.assert_array_equal(x_old, x)
+        assert u == u_old == (x[chain.start] if shape.k else 0.0)
+
+
+@pytest.mark.parametrize("shape", ALL, ids=ALL_IDS)
+def test_prepared_constants_equal_the_c_prepare(shape, cc):
+    """Python evaluates _prepare's program (for a parameter header): the C function's values,
+    to rounding; and _prepare leaves darcgen.discretization's part of D as it was."""
+    ctl = c_controller(shape, cc)
+    P, cases = inputs(shape)
+    D = ctl._discrete(P, cases[0].dt)
+    matrices = step_discretization(shape, P, cases[0].dt)
+    np.testing.assert_array_equal(D[: nd(shape)], matrices)
+    want = prepared_constants(design(shape), P, cases[0].dt)
+    assert len(want) == len(D) - nd(shape) > 0
+    assert relative_error(D[nd(shape):], want) <= 1e-14
+
+
+@pytest.mark.parametrize("shape", [Shape(2, 1, 1), Shape(4, 1, 1), DISTURBED],
+                         ids=["n2r1k1", "n4r1k1", DISTURBED.tag])  # fmt: skip
+def test_hoisting_and_combining_keep_every_output(shape):
+    """The program transformations alone, in exact arithmetic's stead double: the step program
+    (rhs pruned) and the fused one (one division per divisor, coefficients combined, the
+    P-only part computed by prepare and read back as leaves) give the same u, u^(k) and
+    theta_hat increments at random points, to 1e-12."""
+    d = design(shape)
+    rhs = build_program(d, "rhs")
+    sl = shape.state_slices
+    plain = fused_step.step_program(rhs, sl["theta_hat"], sl["u_chain"])
+    hoisted = fused_step.fused(rhs, shape)
+    assert hoisted is not None
+    assert hoisted.step.op_count < plain.op_count  # the constants left the sample
+    inputs_ = d.inputs
+    args = [inputs_.x, inputs_.y, inputs_.yr, inputs_.q, inputs_.P, TS]
+    keys = list(plain.outputs)
+    assert keys == list(hoisted.step.outputs)
+    P, cases = inputs(shape)
+    c_symbols = sorted((s for s, leaf in hoisted.step.leaves.items() if leaf.group == CONSTANTS),
+                       key=lambda s: hoisted.step.leaves[s].index)  # fmt: skip
+    assert len(c_symbols) == len(prepared_constants(d, P, cases[0].dt))
+
+    def evaluate(program, extra_args, extra_values, case):
+        flat = [e for key in keys for e in program.outputs[key]]
+        line = [(a.symbol, a.expr) for a in program.assignments]
+        f = sympy.lambdify(args + extra_args, flat, modules="numpy", cse=lambda _: (line, flat))
+        q = case.q if shape.nq else np.zeros(0)
+        return np.array(f(case.x, case.y, case.yr, q, P, case.dt, *extra_values), dtype=float)
+
+    for case in cases:
+        want = evaluate(plain, [], [], case)
+        got = evaluate(hoisted.step, c_symbols, list(prepared_constants(d, P, case.dt)), case)
+        assert relative_error(got, want) <= 1e-12
+
+
+def test_a_big_design_steps_through_rhs(cc, monkeypatch, tmp_path):
+    """Above FUSED_OPS the step is the former composition (one copy of the law in the file):
+    D has no block c, _prepare does nothing, and _step equals _step_compensated from xc = 0
+    bit for bit."""
+    shape = Shape(2, 1, 1)
+    monkeypatch.setattr(fused_step, "FUSED_OPS", 0)
+    name = "big_n2r1k1"
+    files = render(design(shape), name, "c")
+    assert f"#define {name.upper()}_NC 0\n" in files[f"{name}.h"]
+    assert f"#define {name.upper()}_ND {nd(shape)}\n" in files[f"{name}.h"]
+    assert f"{name}_rhs(" in files[f"{name}.c"].split(f"int {name}_step(")[0]
+    assert len(prepared_constants(design(shape), *inputs(shape)[:1], 0.01)) == 0
+    sources = {f: files[f] for f in (f"{name}.h", f"{name}.c")}
+    ctl = CController.from_sources(sources, shape, name, cc=cc, harness=False,
+                                   flags=(*STRICT_FLAGS, "-O2"))  # fmt: skip
+    P, cases = inputs(shape)
+    for c in cases:
+        x_new, u = ctl.step(c.x, c.y, c.yr, c.q, P, c.dt, method="exact")
+        status, x_old, u_old = compensated(ctl, shape, c.x, c.y, c.yr, c.q, P, c.dt)
+        assert ctl.step_status == status
+        np.testing.assert_array_equal(x_new, x_old)
+        assert u == u_old
+
+
+def test_the_float_files_of_the_fused_step_compile_strictly(cc, tmp_path):
+    """The float pair with its fused step and _prepare under -Werror and -Wdouble-promotion
+    (the contract's strict flags), loaded: its _prepare fills D->c."""
+    shape = Shape(4, 1, 1)
+    ctl = CController.from_sources(c_files(shape, True), shape, name_of(shape, True), cc=cc,
+                                   harness=False, float_build=True,
+                                   flags=(*STRICT_FLAGS, *FLOAT_FLAGS, "-O2"))  # fmt: skip
+    P, cases = inputs(shape)
+    D = ctl._discrete(P, cases[0].dt)
+    assert D.dtype == np.float32 and np.all(np.isfinite(D[nd(shape):]))
+
+
+def test_vcm_sampled_run_moves_less_than_one_percent(tmp_path):
+    """The VCM case sampled at 25 us with the exact step: the Python loop (which calls the fused
+    _step) and the C harness (which runs _step_compensated, the former step) give the same
+    tracking error within 1 %."""
+    from darcgen.cases import CASES_DIR, load
+    from darcgen.pipeline import build_controller
+    from darcgen.simulation.engine import simulate
+
+    text = (CASES_DIR / "vcm_firmware.toml").read_text()
+    text = text.replace('extends = "vcm.toml"', f'extends = "{CASES_DIR / "vcm.toml"}"')
+    text = text.replace("horizon = 0.020", "horizon = 0.004")
+    text = text.replace('mode = "sampled"', 'mode = "sampled"\nstep_method = "exact"')
+    path = tmp_path / "vcm_exact.toml"
+    path.write_text(text)
+    model = load(path).build()
+    sim = model.simulation()
+    ctl = build_controller(model.shape, model.case.name)
+    runs = {engine: simulate(model.truth, ctl, model.P, sim.horizon, sim.step, mode=sim.mode,
+                             step_method="exact",
+                             reference=model.reference().signal(model.shape.nyr),
+                             disturbance=model.basis(),
+                             output_disturbance=model.output_disturbance(), x0=model.x0(),
+                             delay=model.delay + sim.compute_delay, pade_order=sim.pade_order,
+                             engine=engine)
+            for engine in ("python", "c")}  # fmt: skip
+    assert all(r.stable for r in runs.values())
+    for measure in (lambda v: np.max(np.abs(v)), lambda v: np.sqrt(np.mean(v * v))):
+        fused, former = measure(runs["python"].e), measure(runs["c"].e)
+        assert abs(fused - former) <= 0.01 * former
