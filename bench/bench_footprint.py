@@ -53,11 +53,12 @@ def run() -> None:
                       f"{fp.stack:5d} B {used:4d} B {target.clock_hz / 1e6:4.0f} MHz "
                       f"{seconds * 1e6:5.1f} us {seconds / SAMPLE:8.1%}")  # fmt: skip
     print("rk4: one _step_rk4 (4 RK4 stages, the former step), measured; cycles: one _step "
-          "(the exact step: rhs once, the linear states by D, unrolled) run in unicorn on "
+          "(the exact step fused: one program of its own with its constants of P prepared in "
+          "D by _prepare, not counted; the linear states by D, unrolled) run in unicorn on "
           "sample_inputs, priced by the target's cycle model (darcgen/build/footprint.py: M4 "
           "from its TRM, M7 single-issue, no wait states); static: the same model over the "
           "disassembly along the call graph, loops once; rhs, law: one call of each alone, "
-          "measured (the law is the floor of any step: u and the update need it). -O2 "
+          "measured (the law with its constants of P computed every call). -O2 "
           "-ffp-contract=off float build; stack: -fstack-usage frames along the deepest call "
           "chain of _step; used: the stack the emulated _step wrote.")
 
