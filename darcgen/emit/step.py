@@ -10,7 +10,9 @@ the same values every sample, live across the whole program, so a firmware build
 them and spills them. :func:`hoist` moves them out: every assignment over P only, and every
 P-only subexpression of the others (a P-only factor group of a product, a P-only term group
 of a sum, 1/r), becomes a constant the step reads from D's block ``c``, which
-``<name>_prepare`` fills once per (P, T).
+``<name>_prepare`` fills once per (P, T). Before that, :func:`share_reciprocals` leaves one
+division per divisor and :func:`combine` merges the constant coefficients of the program's
+linear combinations, so that fewer, combined constants remain (method.md §11).
 """
 
 from __future__ import annotations
