@@ -15,6 +15,7 @@ from ..design import derive
 from ..discretization import discrete_slices, discretization
 from ..emit import output_files, render
 from ..emit.core import render_template
+from ..emit.step import prepared_constants
 from ..shape import Shape
 from .model import Model
 
@@ -58,6 +59,12 @@ def params_header(model: Model, name: str, float_build: bool) -> str:
         for key, sl in discrete_slices(model.shape).items():
             values = [_c_literal(v, float_build) for v in D[sl]]
             discrete.append((key, values[0] if key == "ts" else "{" + ", ".join(values) + "}"))
+        # and the step's constants of P, as <name>_prepare computes them: D is ready to use
+        constants = [_c_literal(v, float_build)
+                     for v in prepared_constants(derive(model.shape, zero=model.case.zero),
+                                                    model.P, sim.ts)]
+        if constants:
+            discrete.append(("c", "{" + ", ".join(constants) + "}"))
     return render_template(
         "c99/params.h.jinja",
         discrete=discrete,

@@ -9,7 +9,6 @@
 /* The params struct must be the flat P vector: NP reals, no padding (else this fails to compile). */
 typedef char vcm_k3_params_is_flat[sizeof(vcm_k3_params) == VCM_K3_NP * sizeof(double) ? 1 : -1];
 typedef char vcm_k3_discrete_is_flat[sizeof(vcm_k3_discrete) == VCM_K3_ND * sizeof(double) ? 1 : -1];
-
 /* xdot: controller state derivative (theta_hat projected, last u-chain entry u^(k));
  * *u: the plant input now; z: z_1 .. z_N.
  * Straight-line program of 1978 operations. */
@@ -525,7 +524,6 @@ void vcm_k3_rhs(const vcm_k3_params *P, const double *x, double y, const double 
     z[2] = z_3;
     z[3] = z_4;
 }
-
 /* u^(k), the highest input derivative, as the law gives it (no projection).
  * Straight-line program of 1874 operations. */
 double vcm_k3_law(const vcm_k3_params *P, const double *x, double y, const double *yr,
@@ -1000,7 +998,6 @@ double vcm_k3_law(const vcm_k3_params *P, const double *x, double y, const doubl
     const double alpha_4 = beta_4 + s129 + P->k_obs[3]*s78 - sigma_4*z_4;
     return alpha_4;
 }
-
 /* x_out: a copy of x with the u-chain set so that z_{rho+1} .. z_N = 0.
  * Straight-line program of 698 operations. */
 void vcm_k3_init_chain(const vcm_k3_params *P, const double *x, double y, const double *yr,
@@ -1232,6 +1229,142 @@ void vcm_k3_init_chain(const vcm_k3_params *P, const double *x, double y, const 
     x_out[17] = s84;
     x_out[18] = t273 + P->k_obs[3]*s70;
 }
+/* D->c: the constants of P (and D->ts) that _step reads instead of computing
+ * them every sample. Call it once after filling the rest of D (and again whenever P
+ * or D changes); a D it has not prepared makes _step's result meaningless.
+ * Straight-line program of 163 operations. */
+void vcm_k3_prepare(const vcm_k3_params *P, vcm_k3_discrete *D)
+{
+    const double b_low = (P->theta_min[4] > 0 ? P->theta_min[4] : P->theta_max[4]);
+    const double s19 = (P->gamma[0]*P->gamma[0]);
+    const double s20 = (P->w[0]*P->w[0]);
+    const double s21 = 0.5/P->r[0];
+    const double varpi_1_0 = P->g[0]*s19 + s20*s21;
+    const double s22 = (P->gamma[1]*P->gamma[1]);
+    const double s23 = (P->w[1]*P->w[1]);
+    const double varpi_1_1 = P->g[0]*s22 + s21*s23;
+    const double s24 = (P->gamma[2]*P->gamma[2]);
+    const double s25 = (P->w[2]*P->w[2]);
+    const double varpi_1_2 = P->g[0]*s24 + s21*s25;
+    const double s26 = (P->gamma[3]*P->gamma[3]);
+    const double s27 = (P->w[3]*P->w[3]);
+    const double varpi_1_3 = P->g[0]*s26 + s21*s27;
+    const double s28 = (P->gamma[4]*P->gamma[4]);
+    const double s29 = (P->w[4]*P->w[4]);
+    const double varpi_1_4 = P->g[0]*s28 + s21*s29;
+    const double s30 = (P->gamma[5]*P->gamma[5]);
+    const double s31 = (P->w[5]*P->w[5]);
+    const double varpi_1_5 = P->g[0]*s30 + s21*s31;
+    const double s32 = (P->gamma[6]*P->gamma[6]);
+    const double s33 = (P->w[6]*P->w[6]);
+    const double varpi_1_6 = P->g[0]*s32 + s21*s33;
+    const double s34 = (P->gamma[7]*P->gamma[7]);
+    const double s35 = (P->w[7]*P->w[7]);
+    const double varpi_1_7 = P->g[0]*s34 + s21*s35;
+    const double s43 = (P->delta*P->delta);
+    const double s44 = (1.0/b_low);
+    const double s54 = P->k_obs[0]*P->k_obs[1];
+    const double s55 = s54 - P->k_obs[2];
+    const double s56 = P->k_obs[0]*P->k_obs[2];
+    const double s57 = (P->k_obs[0]*P->k_obs[0]) - P->k_obs[1];
+    const double s58 = P->k_obs[1]*s57;
+    const double s59 = P->k_obs[3] + s58 - s56;
+    const double s60 = -s59;
+    const double s61 = P->k_obs[0]*P->k_obs[3];
+    const double s62 = P->k_obs[2]*s57;
+    const double s63 = s54 - P->k_obs[2] - P->k_obs[0]*s57;
+    const double s64 = s62 - s61 + P->k_obs[1]*s63;
+    const double s66 = -s55;
+    const double s75 = 0.5/P->r[1];
+    const double varpi_2_0 = P->g[1]*s19 + s20*s75;
+    const double varpi_2_1 = P->g[1]*s22 + s23*s75;
+    const double varpi_2_2 = P->g[1]*s24 + s25*s75;
+    const double varpi_2_3 = P->g[1]*s26 + s27*s75;
+    const double varpi_2_4 = P->g[1]*s28 + s29*s75;
+    const double varpi_2_5 = P->g[1]*s30 + s31*s75;
+    const double varpi_2_6 = P->g[1]*s32 + s33*s75;
+    const double varpi_2_7 = P->g[1]*s34 + s35*s75;
+    const double s125 = 0.5/P->r[2];
+    const double varpi_3_0 = P->g[2]*s19 + s125*s20;
+    const double varpi_3_1 = P->g[2]*s22 + s125*s23;
+    const double varpi_3_2 = P->g[2]*s24 + s125*s25;
+    const double varpi_3_3 = P->g[2]*s26 + s125*s27;
+    const double varpi_3_4 = P->g[2]*s28 + s125*s29;
+    const double varpi_3_5 = P->g[2]*s30 + s125*s31;
+    const double varpi_3_6 = P->g[2]*s32 + s125*s33;
+    const double varpi_3_7 = P->g[2]*s34 + s125*s35;
+    const double s140 = 2*P->kappa[1];
+    const double s197 = 0.5/P->r[3];
+    const double varpi_4_0 = P->g[3]*s19 + s197*s20;
+    const double varpi_4_1 = P->g[3]*s22 + s197*s23;
+    const double varpi_4_2 = P->g[3]*s24 + s197*s25;
+    const double varpi_4_3 = P->g[3]*s26 + s197*s27;
+    const double varpi_4_4 = P->g[3]*s28 + s197*s29;
+    const double varpi_4_5 = P->g[3]*s30 + s197*s31;
+    const double varpi_4_6 = P->g[3]*s32 + s197*s33;
+    const double varpi_4_7 = P->g[3]*s34 + s197*s35;
+    D->c[0] = varpi_1_3;
+    D->c[1] = varpi_1_7;
+    D->c[2] = varpi_1_0;
+    D->c[3] = varpi_1_1;
+    D->c[4] = varpi_1_2;
+    D->c[5] = varpi_1_5;
+    D->c[6] = varpi_1_6;
+    D->c[7] = varpi_1_4;
+    D->c[8] = P->d[0] + P->f[0] + s21*s43;
+    D->c[9] = s44;
+    D->c[10] = s55;
+    D->c[11] = s60;
+    D->c[12] = s64;
+    D->c[13] = s59;
+    D->c[14] = s66;
+    D->c[15] = varpi_2_3;
+    D->c[16] = varpi_2_7;
+    D->c[17] = varpi_2_0;
+    D->c[18] = varpi_2_1;
+    D->c[19] = varpi_2_2;
+    D->c[20] = varpi_2_5;
+    D->c[21] = varpi_2_6;
+    D->c[22] = P->d[1] + s43*s75;
+    D->c[23] = varpi_2_4;
+    D->c[24] = -2*s44;
+    D->c[25] = P->k_obs[1]*s63;
+    D->c[26] = s58;
+    D->c[27] = -s54;
+    D->c[28] = varpi_3_4;
+    D->c[29] = varpi_3_3;
+    D->c[30] = varpi_3_7;
+    D->c[31] = varpi_3_0;
+    D->c[32] = varpi_3_1;
+    D->c[33] = varpi_3_2;
+    D->c[34] = varpi_3_5;
+    D->c[35] = varpi_3_6;
+    D->c[36] = P->d[2] + s125*s43;
+    D->c[37] = s140;
+    D->c[38] = P->k_obs[2]*s63;
+    D->c[39] = s61 - s62;
+    D->c[40] = s62;
+    D->c[41] = s56 - P->k_obs[3];
+    D->c[42] = -s56;
+    D->c[43] = s54;
+    D->c[44] = varpi_4_4;
+    D->c[45] = varpi_4_3;
+    D->c[46] = varpi_4_7;
+    D->c[47] = varpi_4_0;
+    D->c[48] = varpi_4_1;
+    D->c[49] = varpi_4_2;
+    D->c[50] = varpi_4_5;
+    D->c[51] = varpi_4_6;
+    D->c[52] = P->d[3] + s197*s43;
+    D->c[53] = P->gamma[0]*D->ts;
+    D->c[54] = P->gamma[1]*D->ts;
+    D->c[55] = P->gamma[2]*D->ts;
+    D->c[56] = P->gamma[3]*D->ts;
+    D->c[57] = P->gamma[4]*D->ts;
+    D->c[58] = P->gamma[5]*D->ts;
+    D->c[59] = P->gamma[6]*D->ts;
+    D->c[60] = P->gamma[7]*D->ts;
+}
 
 /* dx = dt * (k1 + 2 k2 + 2 k3 + k4) / 6, classical RK4 of rhs with y, yr, q held; *u at x. */
 static void vcm_k3_increment(const vcm_k3_params *P, const double *x, double y, const double *yr,
@@ -1292,6 +1425,13 @@ static void vcm_k3_increment_exact(const vcm_k3_params *P, const vcm_k3_discrete
 static int vcm_k3_finite(double v)
 {
     return v - v == 0.0;
+}
+
+/* VCM_K3_ND, the reals of D: for a caller that holds the compiled code but
+ * not this header (a loader sizing the D it passes to _prepare). */
+int vcm_k3_discrete_size(void)
+{
+    return VCM_K3_ND;
 }
 
 /* VCM_K3_OK if the step functions can run with P, else the code of the first
@@ -1361,19 +1501,19 @@ static double vcm_k3_hold(const double *x)
     return x[16];
 }
 
-/* theta_hat into its box, a NaN entry to the box centre (its comparisons are false, so a plain
- * clamp would keep it for good); a moved entry's compensation (xc, may be 0) is dropped. An
- * entry inside the box costs two comparisons. */
-static void vcm_k3_clamp(const vcm_k3_params *P, double *x, double *xc)
+/* theta_hat (NTHETA reals) into its box, a NaN entry to the box centre (its comparisons are
+ * false, so a plain clamp would keep it for good); a moved entry's compensation (xc, theta's
+ * part, may be 0) is dropped. An entry inside the box costs two comparisons. */
+static void vcm_k3_clamp(const vcm_k3_params *P, double *theta, double *xc)
 {
     int i;
 
     for (i = 0; i < VCM_K3_NTHETA; ++i) {
-        double *t = &x[8 + i];
+        double *t = &theta[i];
         const double lo = P->theta_min[i], hi = P->theta_max[i];
         if (*t >= lo && *t <= hi) continue;
         *t = *t < lo ? lo : *t > hi ? hi : 0.5 * (lo + hi);
-        if (xc != 0) xc[8 + i] = 0.0;
+        if (xc != 0) xc[i] = 0.0;
     }
 }
 
@@ -1461,7 +1601,7 @@ static int vcm_k3_finish(const vcm_k3_params *P, double *x, double *xc, const do
             xcn[i] = add - (sum - x[i]); /* what the sum lost */
             xn[i] = sum;
         }
-    vcm_k3_clamp(P, xn, xc != 0 ? xcn : 0);
+    vcm_k3_clamp(P, xn + 8, xc != 0 ? xcn + 8 : 0);
     status = vcm_k3_accept(x, xn, u);
     if (status == VCM_K3_OK && xc != 0)
         for (i = 0; i < VCM_K3_NX; ++i) xc[i] = xcn[i];
@@ -1469,29 +1609,557 @@ static int vcm_k3_finish(const vcm_k3_params *P, double *x, double *xc, const do
 }
 
 /* One sample: *u = the plant input for the coming interval (at the current x, y); then
- * x advances by D's sample period: the law evaluated once (rhs at x), the linear
- * states (eta, lambda, Psi, u-chain) by D's exact update for y, q and the law held,
- * theta_hat by Euler with its projected rate, then clamped into [theta_min,
- * theta_max] (a NaN entry to the box centre). The firmware's sampling-interrupt
- * entry point. Returns VCM_K3_OK, or VCM_K3_EINPUT (a non-finite y, yr or q, or a
- * D->ts that is non-finite or <= 0) or VCM_K3_ESTATE (the update would make x or u
+ * x advances by D's sample period: the law evaluated once at x (as one straight-
+ * line program of its own when the design has at most 4,000 operations, else by
+ * rhs), the linear states (eta, lambda, Psi, u-chain) by D's
+ * exact update for y, q and the law held, theta_hat by Euler with T Gamma tau, then
+ * clamped into [theta_min, theta_max] (a NaN entry to the box centre), which gives
+ * what the projected rate would. D must have been through vcm_k3_prepare. The
+ * firmware's sampling-interrupt entry point. Returns VCM_K3_OK, or VCM_K3_EINPUT
+ * (a non-finite y, yr or q, or a D->ts that is non-finite or <= 0) or
+ * VCM_K3_ESTATE (the update would make x or u
  * non-finite): then x is left as it was and *u holds the plant input x's u-chain
  * says (0 when k = 0), and the next good sample continues from there. P is
- * not checked here: call vcm_k3_check_params once before the first step. */
+ * not checked here: call vcm_k3_check_params once before the first step.
+ * One straight-line program of 1758 operations, its constants of P from D->c;
+ * every new value is a local until all are known to be finite. */
 int vcm_k3_step(const vcm_k3_params *P, const vcm_k3_discrete *D, double *x, double y,
                 const double *yr, const double *q, double *u)
 {
-    double dx[VCM_K3_NX];
+    double bad;
 
     if (!vcm_k3_inputs_ok(y, yr, q, D->ts)) {
         *u = vcm_k3_hold(x);
         return VCM_K3_EINPUT;
     }
-    vcm_k3_increment_exact(P, D, x, y, yr, q, dx, u);
-    return vcm_k3_finish(P, x, 0, dx, u);
+    const double xn_0 = x[0] + (D->g_eta[0] * y + D->a_eta[0] * x[0] + D->a_eta[1] * x[1] + D->a_eta[2] * x[2] + D->a_eta[3] * x[3]);
+    const double xn_1 = x[1] + (D->g_eta[1] * y + D->a_eta[4] * x[0] + D->a_eta[5] * x[1] + D->a_eta[6] * x[2] + D->a_eta[7] * x[3]);
+    const double xn_2 = x[2] + (D->g_eta[2] * y + D->a_eta[8] * x[0] + D->a_eta[9] * x[1] + D->a_eta[10] * x[2] + D->a_eta[11] * x[3]);
+    const double xn_3 = x[3] + (D->g_eta[3] * y + D->a_eta[12] * x[0] + D->a_eta[13] * x[1] + D->a_eta[14] * x[2] + D->a_eta[15] * x[3]);
+    const double lin_4 = D->a_lam[0] * x[4] + D->a_lam[1] * x[5] + D->a_lam[2] * x[6] + D->a_lam[3] * x[7] + D->a_lam[4] * x[16] + D->a_lam[5] * x[17] + D->a_lam[6] * x[18];
+    const double lin_5 = D->a_lam[7] * x[4] + D->a_lam[8] * x[5] + D->a_lam[9] * x[6] + D->a_lam[10] * x[7] + D->a_lam[11] * x[16] + D->a_lam[12] * x[17] + D->a_lam[13] * x[18];
+    const double lin_6 = D->a_lam[14] * x[4] + D->a_lam[15] * x[5] + D->a_lam[16] * x[6] + D->a_lam[17] * x[7] + D->a_lam[18] * x[16] + D->a_lam[19] * x[17] + D->a_lam[20] * x[18];
+    const double lin_7 = D->a_lam[21] * x[4] + D->a_lam[22] * x[5] + D->a_lam[23] * x[6] + D->a_lam[24] * x[7] + D->a_lam[25] * x[16] + D->a_lam[26] * x[17] + D->a_lam[27] * x[18];
+    const double lin_16 = D->a_lam[33] * x[17] + D->a_lam[34] * x[18];
+    const double lin_17 = D->a_lam[41] * x[18];
+    (void)q;
+    const double s0 = x[1] - x[0]*P->k_obs[0];
+    const double s1 = -x[2] + x[0]*P->k_obs[1];
+    const double s2 = -s1 - P->k_obs[0]*s0;
+    const double s3 = -x[3] + x[0]*P->k_obs[2];
+    const double s4 = s3 + P->k_obs[1]*s0;
+    const double xi_2 = P->k_obs[1]*(-s4 - P->k_obs[0]*s2) + P->k_obs[2]*s2 + P->k_obs[3]*s0;
+    const double s5 = -y + x[0]*P->k_obs[3];
+    const double omega_0 = -s5 - P->k_obs[1]*s2 - P->k_obs[2]*s0;
+    const double omega_1 = -s4;
+    const double omega_2 = -s1;
+    const double s7 = x[5] - P->k_obs[0]*x[4];
+    const double s8 = -x[6] + P->k_obs[1]*x[4];
+    const double s9 = -s8 - P->k_obs[0]*s7;
+    const double s10 = -x[16] + P->k_obs[3]*x[4];
+    const double s11 = s10 + P->k_obs[1]*s9 + P->k_obs[2]*s7;
+    const double omega_4 = -s11;
+    const double s12 = -x[7] + P->k_obs[2]*x[4];
+    const double s13 = s12 + P->k_obs[1]*s7;
+    const double omega_5 = -s13;
+    const double omega_6 = -s8;
+    const double s15 = xi_2 + x[1]*x[11] + x[5]*x[15] + omega_0*x[8] + omega_1*x[9] + omega_2*x[10] + omega_5*x[13] + omega_6*x[14];
+    const double t0 = s15 + omega_4*x[12];
+    const double z_1 = y - yr[0];
+    const double s16 = -yr[1];
+    const double mu_1 = s15 + s16;
+    const double s17 = (1.0/x[12]);
+    const double s18 = mu_1*s17;
+    const double phi_1_4 = -s18;
+    const double s36 = (x[1]*x[1]);
+    const double s37 = (x[5]*x[5]);
+    const double s38 = (omega_0*omega_0);
+    const double s39 = (omega_1*omega_1);
+    const double s40 = (omega_2*omega_2);
+    const double s41 = (omega_5*omega_5);
+    const double s42 = (omega_6*omega_6);
+    const double sigma_1 = D->c[8] + D->c[0]*s36 + D->c[1]*s37 + D->c[2]*s38 + D->c[3]*s39 + D->c[4]*s40 + D->c[5]*s41 + D->c[6]*s42 + D->c[7]*(phi_1_4*phi_1_4);
+    const double s45 = D->c[9]*z_1;
+    const double alpha_1 = -s18 - s45*sigma_1;
+    const double z_2 = -alpha_1 - s11;
+    const double t1 = -s45;
+    const double s46 = 2*t1;
+    const double s47 = D->c[7]*phi_1_4;
+    const double t2 = s46*s47;
+    const double t3 = -s17 - s17*t2;
+    const double s48 = D->c[9]*sigma_1;
+    const double t4 = -s48;
+    const double s49 = omega_6*D->c[6];
+    const double t5 = s46*s49 + t3*x[14];
+    const double s50 = omega_5*D->c[5];
+    const double t6 = s46*s50 + t3*x[13];
+    const double s51 = omega_2*D->c[4];
+    const double t7 = s46*s51 + t3*x[10];
+    const double s52 = omega_1*D->c[3];
+    const double t8 = s46*s52 + t3*x[9];
+    const double s53 = omega_0*D->c[2];
+    const double t9 = s46*s53 + t3*x[8];
+    const double t10 = D->c[10]*t8 + D->c[11]*t9 + D->c[12]*t3 - P->k_obs[1]*t7;
+    const double s65 = x[1]*D->c[0];
+    const double t11 = D->c[10]*t9 + D->c[13]*t3 + s46*s65 + t3*x[11] - P->k_obs[1]*t8;
+    const double t12 = t7 + D->c[14]*t3 - P->k_obs[1]*t9;
+    const double t13 = t8 + P->k_obs[1]*t3;
+    const double t14 = D->c[10]*t6 - P->k_obs[1]*t5;
+    const double s67 = x[5]*D->c[1];
+    const double t15 = s46*s67 + t3*x[15] - P->k_obs[1]*t6;
+    const double D_2 = t4 + t9;
+    const double t17 = -t4;
+    const double t18 = -t3;
+    const double dalpha_1_dtheta_0 = omega_0*t3;
+    const double dalpha_1_dtheta_1 = omega_1*t3;
+    const double dalpha_1_dtheta_2 = omega_2*t3;
+    const double dalpha_1_dtheta_3 = x[1]*t3;
+    const double s68 = (s17*s17);
+    const double s69 = mu_1*s68;
+    const double dalpha_1_dtheta_4 = s69 + s69*t2;
+    const double dalpha_1_dtheta_5 = omega_5*t3;
+    const double dalpha_1_dtheta_6 = omega_6*t3;
+    const double dalpha_1_dtheta_7 = x[5]*t3;
+    const double s70 = -s3;
+    const double s71 = -s5;
+    const double s72 = -s12;
+    const double s73 = -s10;
+    const double beta_2 = D_2*t0 + omega_2*t11 + omega_6*t15 + s0*t10 + s7*t14 + s70*t12 + s71*t13 + s72*t5 + s73*t6 + t17*yr[1] + t18*yr[2];
+    const double s74 = -z_1;
+    const double phi_2_4 = -s74 - D_2*omega_4;
+    const double s76 = (D_2*D_2);
+    const double s77 = D->c[22] + D->c[15]*s36 + D->c[16]*s37 + D->c[17]*s38 + D->c[18]*s39 + D->c[19]*s40 + D->c[20]*s41 + D->c[21]*s42;
+    const double sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_0*dalpha_1_dtheta_0) + (dalpha_1_dtheta_1*dalpha_1_dtheta_1) + (dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (dalpha_1_dtheta_3*dalpha_1_dtheta_3) + (dalpha_1_dtheta_4*dalpha_1_dtheta_4) + (dalpha_1_dtheta_5*dalpha_1_dtheta_5) + (dalpha_1_dtheta_6*dalpha_1_dtheta_6) + (dalpha_1_dtheta_7*dalpha_1_dtheta_7)) + D->c[23]*(phi_2_4*phi_2_4) + s76*s77;
+    const double s78 = -s13 - P->k_obs[0]*s9;
+    const double alpha_2 = beta_2 + P->k_obs[1]*s78 - sigma_2*z_2 - x[12]*z_1;
+    const double z_3 = x[17] - alpha_2 - P->k_obs[2]*s9 - P->k_obs[3]*s7;
+    const double s79 = -z_2;
+    const double t27 = s79;
+    const double s80 = 2*t27;
+    const double s81 = D->c[23]*phi_2_4;
+    const double t28 = s80*s81;
+    const double s82 = P->kappa[1]*s80;
+    const double t29 = dalpha_1_dtheta_7*s82;
+    const double t30 = dalpha_1_dtheta_6*s82;
+    const double t31 = dalpha_1_dtheta_5*s82;
+    const double t32 = dalpha_1_dtheta_4*s82;
+    const double t33 = dalpha_1_dtheta_3*s82;
+    const double t34 = dalpha_1_dtheta_2*s82;
+    const double t35 = dalpha_1_dtheta_1*s82;
+    const double t36 = dalpha_1_dtheta_0*s82;
+    const double s83 = D_2*s77;
+    const double t37 = s80*s83 - omega_4*t28;
+    const double t38 = t0 + t37;
+    const double t39 = omega_6;
+    const double t40 = s7;
+    const double t41 = s71;
+    const double t42 = s70;
+    const double t43 = omega_2;
+    const double t44 = s0;
+    const double t45 = t38 + D->c[10]*t43 + D->c[11]*t44 - P->k_obs[1]*t42;
+    const double t46 = t41 + D->c[10]*t44 - P->k_obs[1]*t43;
+    const double t47 = t42 - P->k_obs[1]*t44;
+    const double t48 = -s10 + D->c[10]*t40 - P->k_obs[1]*t39;
+    const double t49 = -s12 - P->k_obs[1]*t40;
+    const double t50 = s16 + t38;
+    const double s84 = -yr[2];
+    const double s85 = D->c[13] + x[11];
+    const double t51 = s84 + x[1]*t33 + P->k_obs[1]*t41 + x[5]*t29 + omega_0*t36 + omega_1*t35 + omega_2*t34 + omega_5*t31 + omega_6*t30 + D->c[12]*t44 + D->c[14]*t42 + s85*t43 + t39*x[15] + t45*x[8] + t46*x[9] + t47*x[10] + t48*x[13] + t49*x[14];
+    const double t52 = s69*t32 - s17*t51;
+    const double s86 = 2*s65;
+    const double s87 = 2*s67;
+    const double s88 = 2*s53;
+    const double s89 = 2*s52;
+    const double s90 = 2*s51;
+    const double s91 = 2*s50;
+    const double s92 = 2*s49;
+    const double s93 = 2*s47;
+    const double t53 = s86*t43 + s87*t39 + s88*t45 + s89*t46 + s90*t47 + s91*t48 + s92*t49 + s93*t52;
+    const double t54 = -sigma_2;
+    const double t55 = -t54;
+    const double s94 = D->c[24]*t50 + D->c[24]*t55*z_1;
+    const double s95 = D->c[7]*s46;
+    const double t57 = s47*s94 + s95*t52;
+    const double s96 = s68 + s68*t2;
+    const double t58 = s96*t32 - s17*t55 - s17*t57;
+    const double t59 = t28 - x[12] - D->c[9]*t53 - s48*t55;
+    const double s97 = D->c[6]*s94;
+    const double s98 = D->c[6]*s46;
+    const double s99 = s76*s80;
+    const double s100 = D->c[21]*s99;
+    const double t60 = D_2*x[14] + omega_6*s100 + omega_6*s97 + s98*t49 + t3*t30 + t58*x[14];
+    const double s101 = D->c[5]*s94;
+    const double s102 = D->c[5]*s46;
+    const double s103 = D->c[20]*s99;
+    const double t61 = D_2*x[13] + omega_5*s101 + omega_5*s103 + s102*t48 + t3*t31 + t58*x[13];
+    const double t62 = D_2*x[12] - D_2*t28;
+    const double s104 = D->c[4]*s94;
+    const double s105 = D->c[4]*s46;
+    const double s106 = D->c[19]*s99;
+    const double t63 = D_2*x[10] + omega_2*s104 + omega_2*s106 + s105*t47 + t3*t34 + t58*x[10];
+    const double s107 = D->c[3]*s94;
+    const double s108 = D->c[3]*s46;
+    const double s109 = D->c[18]*s99;
+    const double t64 = D_2*x[9] + omega_1*s107 + omega_1*s109 + s108*t46 + t3*t35 + t58*x[9];
+    const double s110 = D->c[2]*s94;
+    const double s111 = D->c[2]*s46;
+    const double s112 = D->c[17]*s99;
+    const double t65 = D_2*x[8] + omega_0*s110 + omega_0*s112 + s111*t45 + t3*t36 + t58*x[8];
+    const double s113 = D_2 + t58;
+    const double t66 = s113;
+    const double s114 = P->k_obs[0]*t10 + P->k_obs[1]*t11 + P->k_obs[2]*t12 + P->k_obs[3]*t13;
+    const double t67 = -s114 + D->c[10]*t64 + D->c[11]*t65 + D->c[12]*t66 - P->k_obs[1]*t63;
+    const double s115 = D->c[0]*s94;
+    const double s116 = D->c[0]*s46;
+    const double s117 = D->c[15]*s99;
+    const double t68 = t10 + D_2*x[11] + x[1]*s115 + x[1]*s117 + D->c[10]*t65 + D->c[13]*t66 + s116*t43 + t3*t33 + t58*x[11] - P->k_obs[1]*t64;
+    const double t69 = t11 + t63 + D->c[14]*t66 - P->k_obs[1]*t65;
+    const double t70 = t12 + t64 + P->k_obs[1]*t66;
+    const double s118 = P->k_obs[0]*t14 + P->k_obs[1]*t15 + P->k_obs[2]*t5 + P->k_obs[3]*t6;
+    const double t71 = D->c[25] - s118 + D->c[10]*t61 + D->c[11]*t54 + D->c[11]*t62 - P->k_obs[1]*t60;
+    const double s119 = D->c[1]*s94;
+    const double s120 = D->c[1]*s46;
+    const double s121 = D->c[16]*s99;
+    const double t72 = D->c[26] + t14 + D_2*x[15] + x[5]*s119 + x[5]*s121 + D->c[10]*t54 + D->c[10]*t62 + s120*t39 + t29*t3 + t58*x[15] - P->k_obs[1]*t61;
+    const double t73 = D->c[27] + t15 + t60 - P->k_obs[1]*t54 - P->k_obs[1]*t62;
+    const double t74 = P->k_obs[1] + t5 + t61;
+    const double t75 = t54 + t6 + t62;
+    const double D_3 = t13 + t59 + t65;
+    const double t77 = -t59;
+    const double t78 = t17 - t58;
+    const double dalpha_2_dtheta_0 = D_2*omega_0 + omega_0*t58 + t3*t45;
+    const double dalpha_2_dtheta_1 = D_2*omega_1 + omega_1*t58 + t3*t46;
+    const double dalpha_2_dtheta_2 = D_2*omega_2 + omega_2*t58 + t3*t47;
+    const double dalpha_2_dtheta_3 = D_2*x[1] + x[1]*t58 + t3*t43;
+    const double s122 = 2*(s17*s17*s17);
+    const double s123 = mu_1*s122;
+    const double s124 = -s123 - s123*t2;
+    const double dalpha_2_dtheta_4 = s74 + D_2*omega_4 + s124*t32 + s69*t55 + s69*t57 + s96*t51;
+    const double dalpha_2_dtheta_5 = D_2*omega_5 + omega_5*t58 + t3*t48;
+    const double dalpha_2_dtheta_6 = D_2*omega_6 + omega_6*t58 + t3*t49;
+    const double dalpha_2_dtheta_7 = D_2*x[5] + x[5]*t58 + t3*t39;
+    const double beta_3 = D_3*t0 + omega_2*t68 + omega_6*t72 + s0*t67 + s7*t71 + s70*t69 + s71*t70 + s72*t73 + s73*t74 + t18*yr[3] + t75*x[17] + t77*yr[1] + t78*yr[2];
+    const double s126 = (D_3*D_3);
+    const double s127 = (omega_4*omega_4);
+    const double s128 = D->c[36] + D->c[28]*s127 + D->c[29]*s36 + D->c[30]*s37 + D->c[31]*s38 + D->c[32]*s39 + D->c[33]*s40 + D->c[34]*s41 + D->c[35]*s42;
+    const double sigma_3 = P->f[2] + P->kappa[2]*((dalpha_2_dtheta_0*dalpha_2_dtheta_0) + (dalpha_2_dtheta_1*dalpha_2_dtheta_1) + (dalpha_2_dtheta_2*dalpha_2_dtheta_2) + (dalpha_2_dtheta_3*dalpha_2_dtheta_3) + (dalpha_2_dtheta_4*dalpha_2_dtheta_4) + (dalpha_2_dtheta_5*dalpha_2_dtheta_5) + (dalpha_2_dtheta_6*dalpha_2_dtheta_6) + (dalpha_2_dtheta_7*dalpha_2_dtheta_7)) + s126*s128;
+    const double alpha_3 = beta_3 + s79 + P->k_obs[2]*s78 - sigma_3*z_3;
+    const double z_4 = x[18] - alpha_3 - P->k_obs[3]*s9;
+    const double s129 = -z_3;
+    const double t87 = s129;
+    const double s130 = 2*t87;
+    const double s131 = P->kappa[2]*s130;
+    const double t88 = dalpha_2_dtheta_7*s131;
+    const double t89 = dalpha_2_dtheta_6*s131;
+    const double t90 = dalpha_2_dtheta_5*s131;
+    const double t91 = dalpha_2_dtheta_4*s131;
+    const double t92 = dalpha_2_dtheta_3*s131;
+    const double t93 = dalpha_2_dtheta_2*s131;
+    const double t94 = dalpha_2_dtheta_1*s131;
+    const double t95 = dalpha_2_dtheta_0*s131;
+    const double t96 = D_3*s128*s130;
+    const double t97 = t0 + t96;
+    const double t98 = s73;
+    const double t99 = s72;
+    const double t100 = omega_6;
+    const double t101 = s7;
+    const double t102 = s71;
+    const double t103 = s70;
+    const double t104 = omega_2;
+    const double t105 = s0;
+    const double t106 = P->k_obs[1]*t102 + D->c[12]*t105 + D->c[13]*t104 + D->c[14]*t103;
+    const double t107 = t97 + D->c[10]*t104 + D->c[11]*t105 - P->k_obs[1]*t103;
+    const double t108 = t102 + D->c[10]*t105 - P->k_obs[1]*t104;
+    const double s132 = P->k_obs[1]*t105;
+    const double t109 = t103 - s132;
+    const double s133 = x[17] + D->c[10]*t100 + D->c[11]*t101 - P->k_obs[1]*t99;
+    const double t110 = s133;
+    const double t111 = t98 + D->c[10]*t101 - P->k_obs[1]*t100;
+    const double s134 = P->k_obs[1]*t101;
+    const double t112 = t99 - s134;
+    const double t113 = s16 + t97;
+    const double s135 = t106 + x[1]*t92 + x[5]*t88 + omega_0*t95 + omega_1*t94 + omega_2*t93 + omega_5*t90 + omega_6*t89 + t100*x[15] + t104*x[11] + t107*x[8] + t108*x[9] + t109*x[10] + t111*x[13] + t112*x[14];
+    const double t114 = s135 + s84;
+    const double s136 = s17*t114;
+    const double t115 = -s136 + s69*t91;
+    const double t116 = s86*t104 + s87*t100 + s88*t107 + s89*t108 + s90*t109 + s91*t111 + s92*t112 + s93*t115;
+    const double t117 = -s136 - s45*t116 - s48*t113 + mu_1*s68*t91;
+    const double t118 = s133 - t117;
+    const double s137 = D->c[9]*t113;
+    const double t119 = -s137;
+    const double t120 = s93*t119 + s95*t115;
+    const double t121 = s96*t91 - s17*t120;
+    const double s138 = D->c[9]*t116;
+    const double t122 = -s138;
+    const double t123 = s92*t119 + s98*t112 + t121*x[14] + t3*t89;
+    const double t124 = s102*t111 + s91*t119 + t121*x[13] + t3*t90;
+    const double t125 = s105*t109 + s90*t119 + t121*x[10] + t3*t93;
+    const double t126 = s108*t108 + s89*t119 + t121*x[9] + t3*t94;
+    const double t127 = s111*t107 + s88*t119 + t121*x[8] + t3*t95;
+    const double t128 = D->c[10]*t126 + D->c[11]*t127 + D->c[12]*t121 - P->k_obs[1]*t125;
+    const double t129 = D->c[10]*t127 + s116*t104 + s85*t121 + s86*t119 + t3*t92 - P->k_obs[1]*t126;
+    const double t130 = t125 + D->c[14]*t121 - P->k_obs[1]*t127;
+    const double t131 = t126 + P->k_obs[1]*t121;
+    const double t132 = D->c[10]*t124 - P->k_obs[1]*t123;
+    const double t133 = s120*t100 + s87*t119 + t121*x[15] + t3*t88 - P->k_obs[1]*t124;
+    const double t134 = t122 + t127;
+    const double t135 = omega_0*t121 + t107*t3;
+    const double t136 = omega_1*t121 + t108*t3;
+    const double t137 = omega_2*t121 + t109*t3;
+    const double t138 = x[1]*t121 + t104*t3;
+    const double t139 = s124*t91 + s69*t120 + s96*t114;
+    const double t140 = omega_5*t121 + t111*t3;
+    const double t141 = omega_6*t121 + t112*t3;
+    const double t142 = x[5]*t121 + t100*t3;
+    const double s139 = -t113;
+    const double t143 = -s139 - D_2*t110 - omega_4*t134;
+    const double s141 = dalpha_1_dtheta_0*D->c[37];
+    const double s142 = dalpha_1_dtheta_1*D->c[37];
+    const double s143 = dalpha_1_dtheta_2*D->c[37];
+    const double s144 = dalpha_1_dtheta_3*D->c[37];
+    const double s145 = dalpha_1_dtheta_4*D->c[37];
+    const double s146 = dalpha_1_dtheta_5*D->c[37];
+    const double s147 = dalpha_1_dtheta_6*D->c[37];
+    const double s148 = dalpha_1_dtheta_7*D->c[37];
+    const double s149 = 2*s81;
+    const double s150 = 2*t104;
+    const double s151 = x[1]*D->c[15];
+    const double s152 = s151*s76;
+    const double s153 = 2*t100;
+    const double s154 = x[5]*D->c[16];
+    const double s155 = s154*s76;
+    const double s156 = 2*t107;
+    const double s157 = omega_0*D->c[17];
+    const double s158 = s157*s76;
+    const double s159 = 2*t108;
+    const double s160 = omega_1*D->c[18];
+    const double s161 = s160*s76;
+    const double s162 = 2*t109;
+    const double s163 = omega_2*D->c[19];
+    const double s164 = s163*s76;
+    const double s165 = 2*t111;
+    const double s166 = omega_5*D->c[20];
+    const double s167 = s166*s76;
+    const double s168 = 2*t112;
+    const double s169 = omega_6*D->c[21];
+    const double s170 = s169*s76;
+    const double s171 = 2*s83;
+    const double t144 = s141*t135 + s142*t136 + s143*t137 + s144*t138 + s145*t139 + s146*t140 + s147*t141 + s148*t142 + s149*t143 + s150*s152 + s153*s155 + s156*s158 + s159*s161 + s162*s164 + s165*s167 + s168*s170 + s171*t134;
+    const double t145 = -sigma_3;
+    const double t146 = -t145;
+    const double t147 = -t118 - t146*z_2;
+    const double t148 = s149*t147 + D->c[23]*s80*t143;
+    const double t149 = s148*t147 + s82*t142;
+    const double t150 = s147*t147 + s82*t141;
+    const double t151 = s146*t147 + s82*t140;
+    const double t152 = s145*t147 + s82*t139;
+    const double t153 = s144*t147 + s82*t138;
+    const double t154 = s143*t147 + s82*t137;
+    const double t155 = s142*t147 + s82*t136;
+    const double t156 = s141*t147 + s82*t135;
+    const double s172 = 4*D_2*t27;
+    const double s173 = s151*s172;
+    const double s174 = s154*s172;
+    const double s175 = s157*s172;
+    const double s176 = s160*s172;
+    const double s177 = s163*s172;
+    const double s178 = s166*s172;
+    const double s179 = s169*s172;
+    const double t157 = s171*t147 + s173*t104 + s174*t100 + s175*t107 + s176*t108 + s177*t109 + s178*t111 + s179*t112 - omega_4*t148 - t110*t28 + s77*s80*t134;
+    const double t158 = yr[3] + t146*yr[2];
+    const double t159 = yr[2] + t146*yr[1];
+    const double t160 = s135 + t157 + omega_4*t91 + t0*t146 + t110*x[12];
+    const double t161 = t99 - s134 + omega_6*t146;
+    const double t162 = t100 + s7*t146 - P->k_obs[0]*t101;
+    const double t163 = t97 + s71*t146 - P->k_obs[3]*t105;
+    const double t164 = t102 + s70*t146 - P->k_obs[2]*t105;
+    const double t165 = t103 - s132 + omega_2*t146;
+    const double t166 = t104 + s0*t146 - P->k_obs[0]*t105;
+    const double t167 = t160 + D->c[10]*t165 + D->c[11]*t166 - P->k_obs[1]*t164;
+    const double t168 = t163 + D->c[10]*t166 - P->k_obs[1]*t165;
+    const double t169 = t164 - P->k_obs[1]*t166;
+    const double t170 = x[17] + D->c[10]*t162 + s73*t146 - P->k_obs[1]*t161 - P->k_obs[3]*t101;
+    const double t171 = t98 + s72*t146 - P->k_obs[1]*t162 - P->k_obs[2]*t101;
+    const double t172 = t160 - t159;
+    const double t173 = -t158 + x[1]*t153 + P->k_obs[1]*t163 + x[5]*t149 + omega_0*t156 + omega_1*t155 + omega_2*t154 + omega_5*t151 + omega_6*t150 + D->c[12]*t166 + D->c[14]*t164 + s85*t165 + t100*t29 + t104*t33 + t107*t36 + t108*t35 + t109*t34 + t111*t31 + t112*t30 + t161*x[15] + t167*x[8] + t168*x[9] + t169*x[10] + t170*x[13] + t171*x[14] + t39*t88 + t43*t92 + t45*t95 + t46*t94 + t47*t93 + t48*t90 + t49*t89;
+    const double s180 = s68*t32;
+    const double s181 = s68*t51 - s123*t32;
+    const double t174 = s180*t114 + s181*t91 + s69*t152 - s17*t173;
+    const double s182 = D->c[1]*t39;
+    const double s183 = D->c[0]*t43;
+    const double s184 = D->c[2]*t45;
+    const double s185 = D->c[3]*t46;
+    const double s186 = D->c[4]*t47;
+    const double s187 = D->c[5]*t48;
+    const double s188 = D->c[6]*t49;
+    const double s189 = D->c[7]*t115;
+    const double s190 = 2*t52;
+    const double t175 = s150*s183 + s153*s182 + s156*s184 + s159*s185 + s162*s186 + s165*s187 + s168*s188 + s189*s190 + s86*t165 + s87*t161 + s88*t167 + s89*t168 + s90*t169 + s91*t170 + s92*t171 + s93*t174;
+    const double t176 = -1 - t144 - sigma_2*t146;
+    const double t177 = -t176;
+    const double t178 = -D->c[9]*t172 - s137*t55 - s45*t177;
+    const double t179 = s189*s94 + s93*t178 + s95*t174 + D->c[7]*s190*t119;
+    const double s191 = -s122 - s122*t2;
+    const double s192 = s191*t32 + s68*t55 + s68*t57;
+    const double t180 = s180*t120 + s192*t91 + s96*t152 - s17*t177 - s17*t179;
+    const double t181 = t148 - t91 - D->c[9]*t175 - s138*t55 - s48*t177 - t146*x[12];
+    const double t182 = D_3 + t134 + D_2*t146;
+    const double s193 = 2*t119;
+    const double s194 = 2*t147;
+    const double s195 = s126*s130;
+    const double t183 = s113*t89 + s170*s194 + s179*t134 + s188*s193 + s92*t178 + s98*t171 + t112*(s100 + s97) + t121*t30 + t150*t3 + t180*x[14] + t182*x[14] + omega_6*D->c[35]*s195;
+    const double t184 = s102*t170 + s113*t90 + s167*s194 + s178*t134 + s187*s193 + s91*t178 + t111*(s101 + s103) + t121*t31 + t151*t3 + t180*x[13] + t182*x[13] + omega_5*D->c[34]*s195;
+    const double t185 = D_2*t91 + t182*x[12] - D_2*t148 - t134*t28 + omega_4*D->c[28]*s195;
+    const double t186 = s105*t169 + s113*t93 + s164*s194 + s177*t134 + s186*s193 + s90*t178 + t109*(s104 + s106) + t121*t34 + t154*t3 + t180*x[10] + t182*x[10] + omega_2*D->c[33]*s195;
+    const double t187 = s108*t168 + s113*t94 + s161*s194 + s176*t134 + s185*s193 + s89*t178 + t108*(s107 + s109) + t121*t35 + t155*t3 + t180*x[9] + t182*x[9] + omega_1*D->c[32]*s195;
+    const double t188 = s111*t167 + s113*t95 + s158*s194 + s175*t134 + s184*s193 + s88*t178 + t107*(s110 + s112) + t121*t36 + t156*t3 + t180*x[8] + t182*x[8] + omega_0*D->c[31]*s195;
+    const double t189 = t180 + t182;
+    const double t190 = D->c[10]*t187 + D->c[11]*t188 + D->c[12]*t189 - P->k_obs[0]*t128 - P->k_obs[0]*t67 - P->k_obs[1]*t129 - P->k_obs[1]*t186 - P->k_obs[1]*t68 - P->k_obs[2]*t130 - P->k_obs[2]*t69 - P->k_obs[3]*t131 - P->k_obs[3]*t70 - s114*t146;
+    const double t191 = t128 + t67 + D->c[10]*t188 + D->c[13]*t189 + s113*t92 + s116*t165 + s152*s194 + s173*t134 + s183*s193 + s86*t178 + t10*t146 + t104*(s115 + s117) + t121*t33 + t153*t3 + t180*x[11] + t182*x[11] - P->k_obs[1]*t187 + x[1]*D->c[29]*s195;
+    const double t192 = t129 + t186 + t68 + D->c[14]*t189 + t11*t146 - P->k_obs[1]*t188;
+    const double t193 = t130 + t187 + t69 + P->k_obs[1]*t189 + t12*t146;
+    const double t194 = D->c[38] + D->c[10]*t184 + D->c[11]*t176 + D->c[11]*t185 + D->c[25]*t146 + D->c[39]*t145 - P->k_obs[0]*t132 - P->k_obs[0]*t71 - P->k_obs[1]*t133 - P->k_obs[1]*t183 - P->k_obs[1]*t72 - P->k_obs[2]*t123 - P->k_obs[2]*t73 - P->k_obs[3]*t124 - P->k_obs[3]*t74 - s118*t146;
+    const double t195 = D->c[40] + t132 + t71 + D->c[10]*t176 + D->c[10]*t185 + D->c[26]*t146 + D->c[41]*t145 + s113*t88 + s120*t161 + s155*s194 + s174*t134 + s182*s193 + s87*t178 + t100*(s119 + s121) + t121*t29 + t14*t146 + t149*t3 + t180*x[15] + t182*x[15] - P->k_obs[1]*t184 + x[5]*D->c[30]*s195;
+    const double t196 = D->c[42] + t133 + t183 + t72 + t146*t15 - P->k_obs[1]*t176 - P->k_obs[1]*t185 - P->k_obs[2]*t145 - D->c[43]*t146;
+    const double t197 = P->k_obs[2] + t123 + t184 + t73 + P->k_obs[1]*t146 + t146*t5;
+    const double t198 = t124 + t176 + t185 + t74 + t146*t6;
+    const double t199 = t145 + t75;
+    const double D_4 = t131 + t181 + t188 + t70 + t13*t146;
+    const double t202 = t77 - t122 - t180 + t146*t17;
+    const double t203 = t78 - t121 + t146*t18;
+    const double dalpha_3_dtheta_0 = omega_0*t180 + omega_0*t182 + s113*t107 + t121*t45 + t167*t3;
+    const double dalpha_3_dtheta_1 = omega_1*t180 + omega_1*t182 + s113*t108 + t121*t46 + t168*t3;
+    const double dalpha_3_dtheta_2 = omega_2*t180 + omega_2*t182 + s113*t109 + t121*t47 + t169*t3;
+    const double dalpha_3_dtheta_3 = x[1]*t180 + x[1]*t182 + s113*t104 + t121*t43 + t165*t3;
+    const double s196 = 6*mu_1*(s17*s17*s17*s17);
+    const double dalpha_3_dtheta_4 = s139 + D_2*t110 + omega_4*t182 + s124*t152 + s181*t120 + s192*t114 + s69*t177 + s69*t179 + s96*t173 + t91*(s191*t51 + t32*(s196 + s196*t2) - s123*t55 - s123*t57) - t146*z_1;
+    const double dalpha_3_dtheta_5 = omega_5*t180 + omega_5*t182 + s113*t111 + t121*t48 + t170*t3;
+    const double dalpha_3_dtheta_6 = omega_6*t180 + omega_6*t182 + s113*t112 + t121*t49 + t171*t3;
+    const double dalpha_3_dtheta_7 = x[5]*t180 + x[5]*t182 + s113*t100 + t121*t39 + t161*t3;
+    const double sigma_4 = P->f[3] + P->kappa[3]*((dalpha_3_dtheta_0*dalpha_3_dtheta_0) + (dalpha_3_dtheta_1*dalpha_3_dtheta_1) + (dalpha_3_dtheta_2*dalpha_3_dtheta_2) + (dalpha_3_dtheta_3*dalpha_3_dtheta_3) + (dalpha_3_dtheta_4*dalpha_3_dtheta_4) + (dalpha_3_dtheta_5*dalpha_3_dtheta_5) + (dalpha_3_dtheta_6*dalpha_3_dtheta_6) + (dalpha_3_dtheta_7*dalpha_3_dtheta_7)) + (D_4*D_4)*(D->c[52] + D->c[44]*s127 + D->c[45]*s36 + D->c[46]*s37 + D->c[47]*s38 + D->c[48]*s39 + D->c[49]*s40 + D->c[50]*s41 + D->c[51]*s42);
+    const double alpha_4 = -z_3 + D_4*t0 + P->k_obs[3]*s78 + s0*t190 + s7*t194 + t198*x[17] + t199*x[18] + t202*yr[2] + t203*yr[3] - s1*t191 - s10*t197 - s12*t196 - s3*t192 - s5*t193 - s8*t195 - sigma_4*z_4 - t181*yr[1] - t3*yr[4];
+    const double t212 = -D_2*z_2 - D_3*z_3 - D_4*z_4;
+    const double tau_0 = omega_0*t212 + omega_0*z_1;
+    const double tau_1 = omega_1*t212 + omega_1*z_1;
+    const double tau_2 = omega_2*t212 + omega_2*z_1;
+    const double tau_3 = x[1]*t212 + x[1]*z_1;
+    const double tau_4 = omega_4*t212 + phi_1_4*z_1 + z_1*z_2;
+    const double tau_5 = omega_5*t212 + omega_5*z_1;
+    const double tau_6 = omega_6*t212 + omega_6*z_1;
+    const double tau_7 = x[5]*t212 + x[5]*z_1;
+    const double out_u = x[16];
+    const double out_dtheta_0 = D->c[53]*tau_0;
+    const double out_dtheta_1 = D->c[54]*tau_1;
+    const double out_dtheta_2 = D->c[55]*tau_2;
+    const double out_dtheta_3 = D->c[56]*tau_3;
+    const double out_dtheta_4 = D->c[57]*tau_4;
+    const double out_dtheta_5 = D->c[58]*tau_5;
+    const double out_dtheta_6 = D->c[59]*tau_6;
+    const double out_dtheta_7 = D->c[60]*tau_7;
+    const double out_v = alpha_4;
+    const double xn_4 = x[4] + (D->g_lam[0] * out_v + lin_4);
+    const double xn_5 = x[5] + (D->g_lam[1] * out_v + lin_5);
+    const double xn_6 = x[6] + (D->g_lam[2] * out_v + lin_6);
+    const double xn_7 = x[7] + (D->g_lam[3] * out_v + lin_7);
+    const double xn_16 = x[16] + (D->g_lam[4] * out_v + lin_16);
+    const double xn_17 = x[17] + (D->g_lam[5] * out_v + lin_17);
+    const double xn_18 = x[18] + (D->g_lam[6] * out_v);
+    double th_0 = x[8] + out_dtheta_0;
+    double th_1 = x[9] + out_dtheta_1;
+    double th_2 = x[10] + out_dtheta_2;
+    double th_3 = x[11] + out_dtheta_3;
+    double th_4 = x[12] + out_dtheta_4;
+    double th_5 = x[13] + out_dtheta_5;
+    double th_6 = x[14] + out_dtheta_6;
+    double th_7 = x[15] + out_dtheta_7;
+    /* theta_hat into its box by two selections per entry (no branch); a NaN entry passes both,
+     * and then all go through _clamp, which puts it at the box centre (the rare path) */
+    th_0 = th_0 < P->theta_min[0] ? P->theta_min[0] : th_0;
+    th_0 = th_0 > P->theta_max[0] ? P->theta_max[0] : th_0;
+    th_1 = th_1 < P->theta_min[1] ? P->theta_min[1] : th_1;
+    th_1 = th_1 > P->theta_max[1] ? P->theta_max[1] : th_1;
+    th_2 = th_2 < P->theta_min[2] ? P->theta_min[2] : th_2;
+    th_2 = th_2 > P->theta_max[2] ? P->theta_max[2] : th_2;
+    th_3 = th_3 < P->theta_min[3] ? P->theta_min[3] : th_3;
+    th_3 = th_3 > P->theta_max[3] ? P->theta_max[3] : th_3;
+    th_4 = th_4 < P->theta_min[4] ? P->theta_min[4] : th_4;
+    th_4 = th_4 > P->theta_max[4] ? P->theta_max[4] : th_4;
+    th_5 = th_5 < P->theta_min[5] ? P->theta_min[5] : th_5;
+    th_5 = th_5 > P->theta_max[5] ? P->theta_max[5] : th_5;
+    th_6 = th_6 < P->theta_min[6] ? P->theta_min[6] : th_6;
+    th_6 = th_6 > P->theta_max[6] ? P->theta_max[6] : th_6;
+    th_7 = th_7 < P->theta_min[7] ? P->theta_min[7] : th_7;
+    th_7 = th_7 > P->theta_max[7] ? P->theta_max[7] : th_7;
+    bad = (th_0 - th_0) + (th_1 - th_1) + (th_2 - th_2) + (th_3 - th_3) + (th_4 - th_4) + (th_5 - th_5) + (th_6 - th_6) + (th_7 - th_7);
+    if (!(bad == 0.0)) {
+        double theta[VCM_K3_NTHETA];
+        theta[0] = th_0;
+        theta[1] = th_1;
+        theta[2] = th_2;
+        theta[3] = th_3;
+        theta[4] = th_4;
+        theta[5] = th_5;
+        theta[6] = th_6;
+        theta[7] = th_7;
+        vcm_k3_clamp(P, theta, 0);
+        th_0 = theta[0];
+        th_1 = theta[1];
+        th_2 = theta[2];
+        th_3 = theta[3];
+        th_4 = theta[4];
+        th_5 = theta[5];
+        th_6 = theta[6];
+        th_7 = theta[7];
+    }
+    bad = out_u - out_u; /* +0 while everything is finite (see inputs_ok) */
+    bad += xn_0 - xn_0;
+    bad += xn_1 - xn_1;
+    bad += xn_2 - xn_2;
+    bad += xn_3 - xn_3;
+    bad += xn_4 - xn_4;
+    bad += xn_5 - xn_5;
+    bad += xn_6 - xn_6;
+    bad += xn_7 - xn_7;
+    bad += xn_16 - xn_16;
+    bad += xn_17 - xn_17;
+    bad += xn_18 - xn_18;
+    bad += th_0 - th_0;
+    bad += th_1 - th_1;
+    bad += th_2 - th_2;
+    bad += th_3 - th_3;
+    bad += th_4 - th_4;
+    bad += th_5 - th_5;
+    bad += th_6 - th_6;
+    bad += th_7 - th_7;
+    if (!(bad == 0.0)) {
+        *u = vcm_k3_hold(x);
+        return VCM_K3_ESTATE;
+    }
+    x[0] = xn_0;
+    x[1] = xn_1;
+    x[2] = xn_2;
+    x[3] = xn_3;
+    x[4] = xn_4;
+    x[5] = xn_5;
+    x[6] = xn_6;
+    x[7] = xn_7;
+    x[16] = xn_16;
+    x[17] = xn_17;
+    x[18] = xn_18;
+    x[8] = th_0;
+    x[9] = th_1;
+    x[10] = th_2;
+    x[11] = th_3;
+    x[12] = th_4;
+    x[13] = th_5;
+    x[14] = th_6;
+    x[15] = th_7;
+    *u = out_u;
+    return VCM_K3_OK;
 }
 
-/* _step with compensated (Kahan) summation of the state update: xc holds
+/* _step with compensated (Kahan) summation of the state update, computed
+ * as the former step did (rhs, then D's update; it reads no D->c): xc holds
  * the low-order part x has lost (NX reals, zero before the first sample, owned by
  * the caller). Rounding of x's small update is biased when x moves
  * slowly, so in float it accumulates like a disturbance; with xc it does not. Build
