@@ -15,12 +15,16 @@ import importlib.util
 import tempfile
 from pathlib import Path
 
+from darcgen.build.driver import sample_inputs
 from darcgen.build.footprint import TARGETS, find_arm_cc, footprint
 from darcgen.design import derive
 from darcgen.emit import render
 from darcgen.shape import Shape
 
-SHAPES = [Shape(4, 1, 1), Shape(4, 1, 3)]
+#: (shape, gains fixed at 0): the general laws, and (4,1,3) with kappa fixed (method.md §3.6),
+#: the form a tuning without kappa (the VCM's) can ship.
+SHAPES: list[tuple[Shape, tuple[str, ...]]] = [
+    (Shape(4, 1, 1), ()), (Shape(4, 1, 3), ()), (Shape(4, 1, 3), ("kappa",))]
 SAMPLE = 25e-6  # s
 MODULES = ("unicorn", "capstone", "elftools")  # the emulator, the disassembler, the ELF reader
 
@@ -33,20 +37,23 @@ def run() -> None:
     if missing:
         print(f"not installed: {', '.join(missing)}; nothing measured")
         return
-    print(f"{'(n,rho,k)':>10} {'target':>11} {'rk4':>8} {'cycles':>8} {'static':>8} {'rhs':>6} "
-          f"{'law':>6} {'instr':>7} "
+    print(f"{'(n,rho,k)':>10} {'zero':>6} {'target':>11} {'rk4':>8} {'cycles':>8} "
+          f"{'static':>8} {'rhs':>6} {'law':>6} {'instr':>7} "
           f"{'.text':>8} {'stack':>7} {'used':>6} {'clock':>8} {'time':>8} "
           f"{'of 25 us':>9}")  # fmt: skip
     with tempfile.TemporaryDirectory(prefix="bench_footprint-") as tmp:
-        for shape in SHAPES:
+        for shape, zero in SHAPES:
             name = f"b_{shape.tag}_f"
-            files = render(derive(shape), name, "c", float_build=True)
+            files = render(derive(shape, zero=zero), name, "c", float_build=True)
+            P, cases = sample_inputs(shape, 1)
+            for key in zero:
+                P[shape.param_slices[key]] = 0.0
             for target in TARGETS.values():
-                fp = footprint(files, name, shape, target.name,
-                               workdir=Path(tmp) / f"{name}_{target.name}")  # fmt: skip
+                work = Path(tmp) / f"{name}_{'_'.join(zero)}_{target.name}"
+                fp = footprint(files, name, shape, target.name, P=P, case=cases[0], workdir=work)
                 seconds, used = fp.seconds(), fp.calls["step"].stack
-                dims = str((shape.n, shape.rho, shape.k))
-                print(f"{dims:>10} {target.name:>11} {fp.calls['step_rk4'].cycles:8d} "
+                dims, fixed = str((shape.n, shape.rho, shape.k)), ",".join(zero) or "-"
+                print(f"{dims:>10} {fixed:>6} {target.name:>11} {fp.calls['step_rk4'].cycles:8d} "
                       f"{fp.cycles_measured:8d} {fp.cycles_static:8d} "
                       f"{fp.calls['rhs'].cycles:6d} {fp.calls['law'].cycles:6d} "
                       f"{fp.instructions_executed:7d} {fp.text:6d} B "
@@ -60,7 +67,8 @@ def run() -> None:
           "disassembly along the call graph, loops once; rhs, law: one call of each alone, "
           "measured (the law with its constants of P computed every call). -O2 "
           "-ffp-contract=off float build; stack: -fstack-usage frames along the deepest call "
-          "chain of _step; used: the stack the emulated _step wrote.")
+          "chain of _step; used: the stack the emulated _step wrote; zero: the gains the law "
+          "was derived with fixed at 0 (method.md §3.6), run with them at 0.")
 
 
 if __name__ == "__main__":
