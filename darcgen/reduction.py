@@ -703,6 +703,47 @@ def reduce(
     return reduction(sys, order, method, **options).model
 
 
+def without_fast_zeros(sys: Any, limit: float) -> tuple[control.StateSpace, int]:
+    """``sys`` with every zero of modulus above ``limit`` removed, and how many were.
+
+    Each such zero's factor (s - z) becomes -z (a pair's, |z|^2), so the response is unchanged
+    for |s| << |z|: the DC gain, or with integrators the gain of the lowest power of s, stays,
+    and the relative degree grows by one per zero. A sampled loop cannot invert a zero much
+    faster than its bandwidth (D-ARC would: it cancels the design model's zeros); dropping it
+    leaves a model whose high-frequency gain is the plant's response beyond that zero.
+
+    Parameters
+    ----------
+    sys : control.StateSpace or control.TransferFunction
+        SISO, continuous-time, strictly proper or biproper.
+    limit : float
+        > 0, in rad per the model's time unit.
+
+    Raises
+    ------
+    ParameterError
+        ``limit`` is not a positive number.
+    """
+    import control
+
+    if not limit > 0 or not np.isfinite(limit):
+        raise ParameterError(f"the fastest zero kept must be a positive frequency, got {limit!r}")
+    ss = as_statespace(sys, "without_fast_zeros")
+    a, b, c, d = (np.asarray(m, dtype=float) for m in (ss.A, ss.B, ss.C, ss.D))
+    # the invariant zeros and the first nonzero Markov parameter, not ss2tf's coefficients
+    # (whose rounding leaves a tiny leading term, a spurious zero near infinity)
+    zeros = np.asarray(control.zeros(ss), dtype=complex)
+    zeros = zeros[np.isfinite(zeros)]
+    rho = a.shape[0] - zeros.size
+    high = float(d[0, 0]) if rho == 0 else float((c @ np.linalg.matrix_power(a, rho - 1) @ b)[0, 0])
+    fast = np.abs(zeros) > limit
+    if not np.any(fast):
+        return ss, 0
+    num = np.real(high * np.prod(-zeros[fast]) * np.poly(zeros[~fast]))
+    den = np.real(np.poly(np.linalg.eigvals(a)))
+    return control.ss(control.tf(num, den)), int(np.count_nonzero(fast))
+
+
 # -- H-infinity norm ---------------------------------------------------------------------------
 def _sigma_max(a: Array, b: Array, c: Array, d: Array, w: Array) -> Array:
     """Largest singular value of ``G(jw)`` for each frequency in ``w`` (batched solves)."""

@@ -338,6 +338,31 @@ def test_auto_units_pick_well_scaled_ones() -> None:
     assert (model.units.internal_time, model.units.internal_output) == ("ms", "mm")
 
 
+def test_fastest_zero_drops_the_reduced_models_fast_zero() -> None:
+    """The VCM's Hankel model has a real zero at -34.8 /ms beside its pair at 1.49 /ms:
+    [reduction].fastest_zero = 10000 rad/s removes it (rho 1 -> 2) and keeps the DC gain; the
+    error bound grows by the removed part's size."""
+    import control
+
+    text = (CASES_DIR / "vcm.toml").read_text()
+    plain = parse(text, "vcm.toml").build()
+    text = text.replace('method = "hankel"\n', 'method = "hankel"\nfastest_zero = 10000.0\n', 1)
+    fast = parse(text.replace("k = 1\n", "k = 0\n"), "vcm.toml").build(
+        gains=lambda shape, design: {**dict(plain.case.gains), "gamma": [0.0] * shape.ntheta,
+                                     **{key: [0.1] * shape.nsteps
+                                        for key in ("f", "g", "kappa", "d", "r")}})  # fmt: skip
+    assert (plain.shape.rho, fast.shape.rho) == (1, 2) and fast.shape.n == 4
+    assert np.all(np.abs(control.zeros(fast.design)) < 10.0)
+    assert np.max(np.abs(control.zeros(plain.design))) > 30.0
+    dc = [float(np.real(control.evalfr(m.design, 0))) for m in (plain, fast)]
+    assert dc[1] == pytest.approx(dc[0], rel=1e-9)
+    assert fast.reduction_bound > plain.reduction_bound
+    for value, rule in (("-1.0", "must be > 0"), ('"x"', "must be a number")):
+        bad = text.replace("fastest_zero = 10000.0", f"fastest_zero = {value}")
+        with pytest.raises(CaseError, match=rf"\[reduction\]\.fastest_zero: {rule}"):
+            parse(bad, "vcm.toml")
+
+
 def _stage_in(time: str, output: str) -> str:
     """examples/cases/stage.toml with its physical quantities rewritten in other units."""
     t_scale = {"s": 1.0, "ms": 1e3}[time]

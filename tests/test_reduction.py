@@ -29,6 +29,7 @@ from darcgen.reduction import (
     hankel_singular_values,
     hinf_norm,
     reduce,
+    without_fast_zeros,
 )
 from darcgen.study.paper import paper_data
 from darcgen.study.plants import vcm_full_model
@@ -356,3 +357,32 @@ def test_errors(call, rule):
     with pytest.raises(ParameterError) as exc:
         call()
     assert rule in one_line(exc)
+
+
+@pytest.mark.parametrize("integrators", [0, 1])
+def test_without_fast_zeros_keeps_the_low_frequency_response(integrators: int) -> None:
+    """Zeros at -100 and -80 +- 60j leave (limit 20), -1 and -2 +- 3j stay: the relative degree
+    grows by three, and the response for |s| << 20 is the model's (the DC gain, or with an
+    integrator the gain of 1/s) while beyond the dropped zeros the model is the plant over
+    them."""
+    zeros = [-1.0, -100.0, complex(-2, 3), complex(-2, -3), complex(-80, 60), complex(-80, -60)]
+    poles = [-0.5, -3.0, -4.0, -5.0, -6.0, -7.0, -8.0] + [0.0] * integrators
+    g = control.ss(control.zpk(zeros, poles, 2.5))
+    fast, dropped = without_fast_zeros(g, 20.0)
+    assert dropped == 3
+    got = np.sort_complex(np.asarray(control.zeros(fast)))
+    np.testing.assert_allclose(got, np.sort_complex(np.array([zeros[0], *zeros[2:4]])), rtol=1e-8)
+    np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(fast.A)),
+                               np.sort_complex(np.linalg.eigvals(g.A)), atol=1e-8)  # fmt: skip
+    # G' / G = prod (-z) / (s - z) = 1 + s sum 1/z + O(s^2): first order in |s| sum 1/|z|
+    first = sum(1.0 / abs(z) for z in zeros[1:2] + zeros[4:])
+    for s in (1e-4j, 1e-2j, 1.0j):
+        ratio = complex(control.evalfr(fast, s)) / complex(control.evalfr(g, s))
+        assert abs(ratio - 1) <= 1.05 * abs(s) * first
+    s0 = 1e-6j  # the DC gain, or the integrator's gain
+    low = [complex(control.evalfr(m, s0)) * s0**integrators for m in (g, fast)]
+    assert abs(low[1] - low[0]) <= 1e-7 * abs(low[0])
+    assert without_fast_zeros(g, 1e3)[1] == 0  # nothing above the limit: unchanged
+    for bad in (0.0, -1.0, math.inf, math.nan):
+        with pytest.raises(ParameterError, match="positive frequency"):
+            without_fast_zeros(g, bad)

@@ -33,7 +33,7 @@ from ..plant import (
     scale_time,
     theta_true,
 )
-from ..reduction import reduction
+from ..reduction import hinf_norm, reduction, without_fast_zeros
 from ..shape import Shape
 from ..simulation.signals import Basis, LambdaResponse
 from .units import Units
@@ -209,6 +209,7 @@ class Case:
     plant: Plant
     design_model: Plant | None  # [design_model]; None: the design starts from the plant
     reduction: tuple[int, str] | None  # reduces the design model (or the plant without one)
+    fastest_zero: float | None  # [reduction].fastest_zero, rad per file time unit (None: keep all)
     k: int
     sampler_lag: float  # [design].sampler_lag, file time units (0: the design model as is)
     zero: tuple[str, ...]  # [design].zero: gains the written law fixes at 0 (ZERO_GAINS order)
@@ -255,7 +256,7 @@ class Case:
                 source = self._scaled(self.design_model.model(), units)
             _check_finite(self, source, "[design_model]")
             where = "[design_model]"
-        design_sys, where, bound = self._design_model(source, where)
+        design_sys, where, bound = self._design_model(source, where, units.time_factor)
         if self.sampler_lag:
             design_sys = lagged(design_sys, self.sampler_lag * units.time_factor)
             where = "[design].sampler_lag"
@@ -316,10 +317,11 @@ class Case:
         return scale_input(scale_output(scale_time(sys, 1.0 / units.time_factor),
                                         units.output_factor), units.input_factor)  # fmt: skip
 
-    def _design_model(self, source: control.StateSpace, where: str
+    def _design_model(self, source: control.StateSpace, where: str, time_factor: float
                       ) -> tuple[control.StateSpace, str, float | None]:  # fmt: skip
         """The design model (``source``: the plant, or [design_model], named ``where``; or its
-        reduction), the table it comes from, and the reduction's error bound."""
+        reduction, without zeros above [reduction].fastest_zero: ``time_factor`` internal time
+        units per file time unit), the table it comes from, and the reduction's error bound."""
         if self.reduction is None:
             d = float(np.asarray(source.D)[0, 0])
             if d != 0.0:
@@ -343,7 +345,16 @@ class Case:
                                                    f"{d:.4g}; the design model needs relative "
                                                    "degree >= 1 (use 'hankel')")  # fmt: skip
         _check_finite(self, red, "[reduction]")
-        return red, "[reduction]", reduced.bound
+        if self.fastest_zero is None:
+            return red, "[reduction]", reduced.bound
+        import control
+        with np.errstate(all="ignore"), self._rule("[reduction].fastest_zero"):
+            fast, _ = without_fast_zeros(red, self.fastest_zero / time_factor)
+            stable = bool(np.all(np.linalg.eigvals(np.asarray(red.A)).real < 0))
+            # ||G - G_r'|| <= ||G - G_r|| + ||G_r - G_r'|| (no bound through a pole on the axis)
+            bound = reduced.bound + hinf_norm(control.parallel(red, -fast)) if stable else None
+        _check_finite(self, fast, "[reduction].fastest_zero")
+        return fast, "[reduction]", bound
 
     def _box(self, shape: Shape, theta: Array) -> tuple[Array, Array]:
         """The box of the plant's part of theta (-a, b); sigma's box is in [basis]."""

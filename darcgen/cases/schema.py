@@ -35,7 +35,8 @@ Tables and keys (``?`` marks optional keys; defaults in brackets)::
     [reduction]?  order, method? ["hankel"] ("hankel" | "balanced"): the design model is the
                   reduced truth plant, or reduced [design_model] (the Hankel approximation
                   drops the feedthrough; poles on or right of the imaginary axis are kept
-                  exactly)
+                  exactly); fastest_zero? (rad per file time unit: the reduced model's zeros
+                  faster than it are removed, its low-frequency response kept)
     [design]      k (dynamic order, 0 = conventional ARC), p? [0] (disturbance basis size),
                   sampler_lag? [false] (true: Ts / 2 + compute_delay + [plant].delay, or a
                   time constant in file time units: the design model gets 1 / (1 + s tau)),
@@ -140,7 +141,7 @@ _SCHEMA: dict[str, set[str]] = {
     "plant": {"poles", "zeros", "gain", "num", "den", "residues", "omegas", "zetas", "delay"},
     "design_model": {"poles", "zeros", "gain", "num", "den", "residues", "omegas", "zetas",
                      "modes"},  # fmt: skip
-    "reduction": {"order", "method"},
+    "reduction": {"order", "method", "fastest_zero"},
     "design": {"k", "p", "sampler_lag", "zero"},
     "basis": {"q", "t_on", "d", "sigma", "sigma_min", "sigma_max"},
     "box": {"relative", "floor", "theta_min", "theta_max"},
@@ -412,11 +413,13 @@ def parse(text: str, file: str = "<case>", *, stem: str = "darc_case",
     if not p and "basis" in t:
         raise t["basis"].error(None, "only belongs to a design with [design].p > 0")
     plant = _plant(t["plant"])
-    reduction = None
+    reduction, fastest_zero = None, None
     if "reduction" in t:
         red = t["reduction"]
         reduction = (red.integer("order", low=1), red.string("method", ("hankel", "balanced"),
                                                               "hankel"))  # fmt: skip
+        if red.has("fastest_zero"):
+            fastest_zero = red.number("fastest_zero", low=0.0)
     simulation = _simulation(t["simulation"])
     return Case(
         file=file,
@@ -426,6 +429,7 @@ def parse(text: str, file: str = "<case>", *, stem: str = "darc_case",
         plant=plant,
         design_model=_design_model(t["design_model"], plant) if "design_model" in t else None,
         reduction=reduction,
+        fastest_zero=fastest_zero,
         k=k,
         sampler_lag=_sampler_lag(design, plant.delay, simulation),
         zero=_zero(design),
