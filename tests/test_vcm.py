@@ -210,6 +210,9 @@ def test_results_json_schema_and_report(tmp_path, capsys):
     assert base["monte_carlo"]["samples"] == results["monte_carlo_sampled"]["samples"]
     report = (tmp_path / "report.md").read_text()
     assert "## The classical baseline (sampled, same scenario and plants)" in report
+    assert "`darcgen/cases/vcm_sampled.toml`" in report and "shape (4, 2, 1)" in report
+    assert results["sampled_design"]["shape"] == [4, 2, 1]
+    assert {r["shape"][1] for r in results["sampled_runs"] if r["gains"] == "sampled-tuned"} == {2}
     for figure in results["figures"].values():
         assert (tmp_path / figure).stat().st_size > 0 and f"({figure})" in report
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temp files left
@@ -240,7 +243,8 @@ def test_named_gain_sets_are_read_on_first_use():
     from darcgen.study import gains
 
     assert gains.DEFAULT_GAINS is gains.gain_sets()["continuous"]
-    assert gains.SAMPLED_GAINS[1] == gains.case_gains(CASES_DIR / "vcm_sampled.toml")[1]
+    assert gains.ALTERNATIVE_GAINS is gains.gain_sets()["alternative"]
+    assert "sampled" not in gains.gain_sets()  # the sampled design is a case of its own
     assert set(gains.ALTERNATIVE_GAINS) == {1, 2, 3}
     with pytest.raises(AttributeError, match="no attribute 'OTHER_GAINS'"):
         gains.OTHER_GAINS  # noqa: B018

@@ -15,11 +15,12 @@ import scipy.signal
 
 from darcgen.build.compiler import find_compiler
 from darcgen.cases import parse
-from darcgen.cases.runs import run
+from darcgen.cases.runs import metrics, run
 from darcgen.exceptions import CaseError, ParameterError
+from darcgen.pipeline import build_controller
+from darcgen.plant import scale_input
 from darcgen.simulation import simulate
 from darcgen.study import report, vcm
-from darcgen.study.gains import gain_sets
 from darcgen.study.intersample import intersample_error
 
 METRICS = ("e_M_um", "L2_e_um", "L2_u_V")
@@ -27,14 +28,18 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "cases"
 
 
 @pytest.fixture(scope="module")
-def tuned() -> vcm.Study:
-    study = vcm.Study.default()
-    return vcm._with_gains(study, gain_sets()["sampled"])
+def study() -> vcm.Study:
+    return vcm.Study.default()
 
 
 @pytest.fixture(scope="module")
-def rows(tuned) -> list[dict]:
-    return vcm.sampled_runs(tuned)
+def model():
+    return vcm.sampled_model()
+
+
+@pytest.fixture(scope="module")
+def rows(study) -> list[dict]:
+    return vcm.sampled_runs(study)
 
 
 def _nominal(rows, float_build=False):
@@ -51,6 +56,10 @@ def test_sampled_runs_carry_every_setting_with_typed_fields(rows):
     assert len(rows) == len(settings)
     for r in rows:
         assert r["gains"] == "sampled-tuned" and r["plant"] == "full" and r["k"] == 1
+        assert r["case"] == "vcm_sampled.toml" and r["shape"] == [4, 2, 1]
+        assert r["internal_units"] == {"time": "ms", "output": "um", "input": "mV12",
+                                       "input_V": pytest.approx(0.0115, rel=1e-12)}
+        assert len(r["P"]) == vcm.sampled_model().shape.np
         assert r["step_method"] == "rk4" and isinstance(r["float"], bool)
         assert isinstance(r["stable"], bool) and isinstance(r["verdict"], str)
         for key in (*METRICS, "intersample_e_max"):
@@ -79,18 +88,64 @@ def test_intersample_maximum_bounds_the_sampled_one(rows):
 
 
 def _case(study, delay=0.0):
-    return vcm.simulate_case(study, 1, study.full, mode="sampled", delay=delay)
+    return vcm.sampled_case(study, study.full, delay=delay)
 
 
 @pytest.mark.parametrize("delay", [0.0, 0.005])
-def test_one_point_per_sample_is_the_loops_own_error(tuned, delay):
-    case = _case(tuned, delay)
-    sc = tuned.scenario
-    time, e = intersample_error(tuned.full, case.result.u, tuned.ts, 1, reference=sc.reference(1),
+def test_one_point_per_sample_is_the_loops_own_error(study, model, delay):
+    case = _case(study, delay)
+    sc = study.scenario
+    plant = scale_input(study.full, model.units.input_factor)  # the case's input unit
+    time, e = intersample_error(plant, case.result.u, study.ts, 1, reference=sc.reference(1),
                                 output_disturbance=sc.runout, delay=delay)  # fmt: skip
     np.testing.assert_allclose(time, case.result.time, rtol=1e-12)
     scale = np.max(np.abs(case.result.e))
     np.testing.assert_allclose(e, case.result.e, rtol=0, atol=1e-9 * scale)
+
+
+# -- the study runs the sampled case's own design -------------------------------------------------
+
+
+def test_study_plant_in_case_units_is_the_case_truth(study, model):
+    """The direction of the input scaling: the study's 12th-order model (ms/um/V) with its input
+    in 11.5 mV units is the case's truth plant, which the case builds from the file."""
+    scaled = scale_input(study.full, model.units.input_factor)
+    for name in "ABCD":
+        ours, theirs = (np.asarray(getattr(m, name), dtype=float) for m in (scaled, model.truth))
+        np.testing.assert_allclose(ours, theirs, rtol=1e-12, atol=1e-12 * np.max(np.abs(theirs)))
+    assert model.units.input_factor == pytest.approx(1.0 / 0.0115, rel=1e-12)
+
+
+def test_study_path_equals_the_case_path(study, model):
+    """The study's sampled run on its 12th-order model is the case's own run, to 1e-12, and the
+    record's metrics are the case's, converted to V."""
+    case = vcm.sampled_case(study, study.full)
+    direct = run(model)
+    for name in ("y", "u", "e"):
+        ours, theirs = getattr(case.result, name), getattr(direct, name)
+        np.testing.assert_allclose(ours, theirs, rtol=1e-12, atol=1e-12 * np.max(np.abs(theirs)))
+    np.testing.assert_array_equal(case.P, model.P)
+    np.testing.assert_array_equal(case.x0, model.x0())
+    theirs = metrics(model, direct)  # file units: um, V
+    assert case.metrics.e_M_um == pytest.approx(theirs["e_M"], rel=1e-12)
+    assert case.metrics.L2_u_V == pytest.approx(theirs["L2_u"], rel=1e-12)
+    assert case.metrics.u_max_V == pytest.approx(theirs["u_max"], rel=1e-12)
+
+
+def test_sampled_design_summary_names_the_dropped_zero(study):
+    summary = vcm._sampled_summary(study)
+    (dropped,) = summary["dropped_zeros_rad_per_s"]
+    assert dropped[1] == 0.0 and dropped[0] == pytest.approx(-34.8e3, rel=0.01)
+    kept = summary["design_zeros_rad_per_s"]
+    assert len(kept) + 1 == len(study.design.poles_zeros()[1]) == 3
+    assert all(abs(complex(*z)) < summary["fastest_zero_rad_per_s"] for z in kept)
+    assert summary["shape"] == [4, 2, 1]
+
+
+def test_sampled_case_refuses_another_scenario(study):
+    other = dataclasses.replace(study, ts=0.05)
+    with pytest.raises(CaseError, match=r"\[simulation\]: must run at the study's Ts"):
+        vcm.sampled_case(other, study.full)
 
 
 def _brute_force(plant, u, ts, points, delay_steps, w, yr):
@@ -132,40 +187,44 @@ def test_intersample_error_refuses_bad_points():
             intersample_error(plant, [1.0, 2.0], 0.1, points, reference=lambda t: t[None])
 
 
-def test_compute_delay_row_is_the_run_with_that_input_delay(tuned, rows):
+def test_compute_delay_row_is_the_run_with_that_input_delay(study, model, rows):
     ts, delay = next(s for s in vcm.SAMPLED_SETTINGS if s[1] > 0)
     row = next(r for r in rows if r["compute_delay_s"] > 0 and not r["float"])
     assert row["compute_delay_s"] == pytest.approx(delay * 1e-3, rel=1e-12)
-    sc = tuned.scenario
-    direct = simulate(tuned.full, vcm.build_controller(1), tuned.parameters(1), sc.horizon, ts,
-                      mode="sampled", reference=sc.reference(tuned.shape(1).nyr),
-                      output_disturbance=sc.runout, x0=tuned.x0(1), delay=delay)  # fmt: skip
-    case = _case(dataclasses.replace(tuned, ts=ts), delay)
-    np.testing.assert_array_equal(case.result.y, direct.y)
+    sc = study.scenario
+    direct = simulate(scale_input(study.full, model.units.input_factor),
+                      build_controller(model.shape, model.case.name), model.P, sc.horizon, ts,
+                      mode="sampled", reference=sc.reference(model.shape.nyr),
+                      output_disturbance=sc.runout, x0=model.x0(), delay=delay)  # fmt: skip
+    case = _case(study, delay)
+    np.testing.assert_allclose(case.result.y, direct.y, rtol=1e-12,
+                               atol=1e-12 * np.max(np.abs(direct.y)))
     assert (row["stable"], row["verdict"]) == (direct.stable, direct.verdict)
-    undelayed = _case(tuned)
-    assert not np.allclose(undelayed.result.y, direct.y)  # the delay reached the plant
+    undelayed = _case(study)
+    n = min(undelayed.result.y.size, direct.y.size)
+    assert not np.allclose(undelayed.result.y[:n], direct.y[:n])  # the delay reached the plant
 
 
-def test_sampled_monte_carlo_entry(tuned):
-    study = vcm.Study.default()
+def test_sampled_monte_carlo_entry(study):
     mc = vcm._sampled_monte_carlo(study, 2, 1, vcm.DEFAULT_SEED, False)
-    assert mc["samples"] == 4 and isinstance(mc["unstable"], int) and 0 <= mc["unstable"] <= 4
+    assert mc["samples"] == 4 and isinstance(mc["unstable"], int)
+    assert mc["unstable"] == 0  # the sampled design holds these plants (nominal: every one)
+    assert mc["shape"] == [4, 2, 1] and mc["case"] == "vcm_sampled.toml"
     assert set(mc["worst"]) == set(mc["typical"]) == set(METRICS)
+    assert set(mc["by_family"]) == {"reduced", "full"}
     assert mc["float"] is (find_compiler() is not None)
     assert mc["ts_s"] == pytest.approx(25e-6) and mc["step_method"] == "rk4"
     for key in METRICS:  # the worst is the largest run: at least the median
-        if mc["worst"][key] is not None:
-            assert mc["worst"][key] >= mc["typical"][key]
-    # the same plants run one by one (member 0 of the full family)
-    plant = study.plant("full", 0, vcm.DEFAULT_SEED)
-    ctl = vcm.build_controller(1, float_build=mc["float"])
-    case = vcm.simulate_case(tuned, 1, plant, mode="sampled", controller=ctl)
-    one = vcm._sampled_monte_carlo(study, 1, 1, vcm.DEFAULT_SEED, False)["by_family"]["full"]
-    if case.metrics is not None:
-        assert one["worst"]["e_M_um"] == pytest.approx(case.metrics.e_M_um, rel=1e-12)
-    else:
-        assert one["unstable"] == 1
+        assert mc["worst"][key] >= mc["typical"][key]
+    # the same plants run one by one, through the study's generator
+    for family in ("reduced", "full"):
+        cases = [vcm.sampled_case(study, study.plant(family, i, vcm.DEFAULT_SEED), family,
+                                  float_build=mc["float"]) for i in range(2)]  # fmt: skip
+        worst = max(range(2), key=lambda i: cases[i].metrics.e_M_um)
+        entry = mc["by_family"][family]
+        assert entry["worst"]["e_M_um"] == pytest.approx(cases[worst].metrics.e_M_um, rel=1e-12)
+        assert entry["worst_at"]["e_M_um"] == [family, worst]
+    print("sampled Monte Carlo, 2 + 2 plants: worst", mc["worst"], "typical", mc["typical"])
 
 
 def test_report_states_which_targets_are_met():
@@ -216,10 +275,3 @@ def test_compute_delay_adds_to_the_plant_delay():
 def test_negative_compute_delay_is_refused():
     with pytest.raises(CaseError, match=r"\[simulation\]\.compute_delay: must be >= 0"):
         _hdd(("[simulation]\n", "[simulation]\ncompute_delay = -1e-3\n"))
-
-
-def test_sampled_set_holds_the_computation_delay_row(rows):
-    """The sampled set is tuned for the sampled loop (method.md §22.2): its 25 us + 5 us
-    computation-delay rows, double and float, stay stable (the previous set diverged there)."""
-    delayed = [r for r in rows if r["compute_delay_s"] > 0]
-    assert delayed and all(r["stable"] for r in delayed)

@@ -6,7 +6,9 @@ chosen by the procedure in :mod:`darcgen.study.vcm` (module docstring, repeated 
 ``report.md``) and are the ``[gains]`` tables of the shipped case files (:data:`GAIN_CASES`:
 ``vcm.toml`` and the files that extend it), so a gain set is written once and is a case the case
 workflow runs as it is. :func:`gain_sets` reads them on first use (also as
-:data:`DEFAULT_GAINS`, :data:`SAMPLED_GAINS` and :data:`ALTERNATIVE_GAINS`).
+:data:`DEFAULT_GAINS` and :data:`ALTERNATIVE_GAINS`). The sampled-tuned first-order D-ARC has
+a design model, shape and units of its own, so the study runs its case as a whole
+(:func:`darcgen.study.vcm.sampled_case`), not as a gain set of this design.
 """
 
 from __future__ import annotations
@@ -33,7 +35,6 @@ __all__ = [
 #: The case files (in darcgen/cases/) of each gain set, one per dynamic order k ([design].k).
 GAIN_CASES: dict[str, tuple[str, ...]] = {
     "continuous": ("vcm_k0.toml", "vcm.toml", "vcm_k2.toml", "vcm_k3.toml"),
-    "sampled": ("vcm_sampled.toml",),
     "alternative": ("vcm_alternative_k1.toml", "vcm_alternative_k2.toml",
                     "vcm_alternative_k3.toml"),
 }  # fmt: skip
@@ -120,9 +121,7 @@ def case_gains(path: str | Path) -> tuple[int, Gains]:
 @functools.cache
 def gain_sets() -> dict[str, dict[int, Gains]]:
     """The shipped gain sets (read once, on first use): ``"continuous"``, the chosen constants
-    per dynamic order k (0 = conventional ARC) in continuous time; ``"sampled"``, first-order
-    D-ARC tuned by the same procedure for the sampled-data loop (Ts = 25 us, ZOH, the emitted
-    ``_step``; the continuous-time sets lose stability when sampled); ``"alternative"``, the
+    per dynamic order k (0 = conventional ARC) in continuous time; ``"alternative"``, the
     other side of the Lemma-1 trade-off (continuous time: k = 1 searched without the condition,
     k = 2 and k = 3 with it)."""
     return {name: dict(case_gains(CASES_DIR / file) for file in files)
@@ -130,11 +129,9 @@ def gain_sets() -> dict[str, dict[int, Gains]]:
 
 
 #: Module attributes that name one gain set each, read on first access (PEP 562), so importing
-#: this module reads no file: DEFAULT_GAINS (continuous time, the comparison), SAMPLED_GAINS
-#: (first-order D-ARC tuned for the 25 us sampled-data loop), ALTERNATIVE_GAINS (the other side
-#: of the Lemma-1 trade-off).
-_NAMED_SETS = {"DEFAULT_GAINS": "continuous", "SAMPLED_GAINS": "sampled",
-               "ALTERNATIVE_GAINS": "alternative"}  # fmt: skip
+#: this module reads no file: DEFAULT_GAINS (continuous time, the comparison), ALTERNATIVE_GAINS
+#: (the other side of the Lemma-1 trade-off).
+_NAMED_SETS = {"DEFAULT_GAINS": "continuous", "ALTERNATIVE_GAINS": "alternative"}
 
 
 def __getattr__(name: str) -> dict[int, Gains]:

@@ -61,14 +61,16 @@ y, so y = C x + D u(y) is an algebraic loop; the simulator solves it at every RK
 would report a failure to converge as an unstable run. For k >= 1 the input is a controller
 state and there is no loop. The same runs are repeated in sampled data (ZOH at Ts = 25 us,
 the emitted ``_step``, y_j = C x_j + D u_{j-1}, the firmware setting): the continuous-time gains
-lose stability there, and a set tuned for the sampled loop (``gain_sets()["sampled"]`` of
-:mod:`darcgen.study.gains`; method.md section 22.2: CMA-ES around the previous sampled set,
-scored on the sampled loop over the nominal model and family members drawn with their own
-seed, its float C build held within 0.7 % of the double one) reaches 1.6 times the paper's
-e_M, so Table 5 at 25 us needs more than retuned gains of the emulated law. That set is also
-run (:func:`sampled_runs`, double and float C) at 37.88 us and at 25 us with a 5 us
-computation delay (an input delay, method.md section 13.1), each with the largest |e| between
-the samples beside the sampled metrics (:mod:`darcgen.study.intersample`), and over the Monte
+lose stability there. The sampled-tuned first-order D-ARC is a design of its own, the case
+``darcgen/cases/vcm_sampled.toml`` (:data:`SAMPLED_CASE`; method.md section 22.4): D-ARC
+inverts its design model's zeros, and the Hankel model's real zero at -34.8 /ms is a mode a
+25 us loop cannot hold, so its design model drops that zero (relative degree 2, shape
+(4, 2, 1)) and its input is in units of 11.5 mV (b_m near 1). The study runs that case as a
+whole (:func:`sampled_case`: the case's own run, on the study's plants with their input in the
+case's unit) on the reduced plant, on the 12th-order model (:func:`sampled_runs`, double and
+float C) at 25 us, at 37.88 us and at 25 us with a 5 us computation delay (an input delay,
+method.md section 13.1), each with the largest |e| between the samples beside the sampled
+metrics (:mod:`darcgen.study.intersample`), and over the Monte
 Carlo's plants at 25 us in float C (``monte_carlo_sampled``).
 """
 
@@ -90,12 +92,14 @@ from ..analysis.families import box_member, perturb_full, theta_box
 from ..analysis.metrics import TIME_UNIT_S, Metrics, Scenario, tracking_metrics
 from ..analysis.montecarlo import Progress, run_jobs, summarize
 from ..build.compiler import find_compiler
-from ..cases import CASES_DIR, load
+from ..cases import CASES_DIR, Model, load
+from ..cases import runs as case_runs
 from ..cases.baseline import ClassicalLoop, family_of, stored_design
 from ..certificates import certify
 from ..discretization import DEFAULT_METHOD
 from ..emit.output import check_writable, write_tree
 from ..exceptions import CaseError, ParameterError
+from ..plant import scale_input
 from ..shape import Shape
 from ..simulation import Controller, SimulationResult, simulate
 from . import report
@@ -113,6 +117,8 @@ __all__ = [
     "build_controller",
     "monte_carlo",
     "run",
+    "sampled_case",
+    "sampled_model",
     "simulate_case",
 ]
 
@@ -366,6 +372,106 @@ def sampled_fields(study: Study, case: Case, plant: control.StateSpace, *,
             "intersample_e_max": e_max}  # fmt: skip
 
 
+# -- the sampled-data design: a case of its own -------------------------------------------------
+
+#: The sampled-tuned first-order D-ARC (method.md section 22.4): its own design model (the
+#: Hankel model without its real zero at -34.8 /ms, which a 25 us loop cannot invert: shape
+#: (4, 2, 1)), its input unit (11.5 mV) and gains, run through the case machinery.
+SAMPLED_CASE = CASES_DIR / "vcm_sampled.toml"
+
+
+@functools.cache
+def sampled_model() -> Model:
+    """The sampled-tuned design's case, built once per process.
+
+    Raises
+    ------
+    CaseError
+        The case's internal time or output unit is not the study's (ms, um): only its input
+        unit may differ, which :func:`sampled_case` converts.
+    """
+    model = load(SAMPLED_CASE).build()
+    units = model.units
+    if (units.internal_time, units.internal_output) != ("ms", "um"):
+        raise CaseError(f"{model.case.file}: [units]: the VCM study runs in ms and um; set "
+                        "internal_time = \"ms\" and internal_output = \"um\"")  # fmt: skip
+    return model
+
+
+def _in_case_units(model: Model, plant: control.StateSpace) -> control.StateSpace:
+    """A study plant (ms/um/V) with its input in the case's internal unit."""
+    return scale_input(plant, model.units.input_factor)
+
+
+def _check_scenario(model: Model, study: Study) -> None:
+    """Refuse a case that does not run the study's scenario at its Ts and horizon."""
+    sim = model.simulation()
+    if not (math.isclose(sim.ts, study.ts) and math.isclose(sim.horizon, study.scenario.horizon)):
+        raise CaseError(f"{model.case.file}: [simulation]: must run at the study's "
+                        f"Ts = {study.ts} ms and horizon {study.scenario.horizon} ms")  # fmt: skip
+
+
+def sampled_case(study: Study, plant: control.StateSpace, label: str = "full", *,
+                 ts: float | None = None, delay: float = 0.0,
+                 float_build: bool = False) -> Case:  # fmt: skip
+    """The sampled-tuned design (:func:`sampled_model`) on a study plant, sampled.
+
+    The run is :func:`darcgen.cases.runs.run` of the case, on ``plant`` with its input in the
+    case's unit, so the study runs the case's own design, shape and P; the metrics are the
+    study's (:func:`tracking_metrics` of ``study.scenario``, u in V).
+
+    Parameters
+    ----------
+    study : Study
+    plant : control.StateSpace
+        Truth plant, ms/um/V.
+    label : str
+        Plant name for the record.
+    ts : float, optional
+        Sampling period (ms; default the case's).
+    delay : float
+        Computation delay (ms), an input delay of the plant (method.md section 13.1).
+    float_build : bool
+        The float C build (needs a compiler).
+
+    Returns
+    -------
+    Case
+        ``P`` and ``x0`` in the case's internal units (ms, um, 11.5 mV).
+    """
+    model = sampled_model()
+    _check_scenario(model, study)
+    f = model.units.time_factor
+    sim = replace(model.case.simulation, compute_delay=delay / f,
+                  **({} if ts is None else {"ts": ts / f}))  # fmt: skip
+    at = replace(model, case=replace(model.case, simulation=sim))
+    ctl = pipeline.build_controller(model.shape, model.case.name, float_build=float_build)
+    res = case_runs.run(at, _in_case_units(model, plant), ctl=ctl)
+    metrics = (tracking_metrics(res.time, res.e, res.u / model.units.input_factor, study.scenario)
+               if res.stable else None)  # fmt: skip
+    return Case(model.case.k, label, "sampled", at.simulation().ts, model.P, model.x0(), res,
+                metrics)  # fmt: skip
+
+
+def sampled_design() -> dict[str, Any]:
+    """What a sampled-tuned record says of its design: case file, shape and internal units."""
+    model = sampled_model()
+    units = model.units
+    return {"case": SAMPLED_CASE.name, "shape": [model.shape.n, model.shape.rho, model.shape.k],
+            "internal_units": units.internal() | {"input_V": units.size(units.internal_input)}}
+
+
+def _sampled_record(study: Study, plant: control.StateSpace, label: str = "full", *,
+                    ts: float | None = None, delay: float = 0.0,
+                    float_build: bool = False) -> dict[str, Any]:  # fmt: skip
+    """A ``sampled_runs`` record of :func:`sampled_case` (its metrics in um/V, P and x0 in the
+    case's internal units, as ``internal_units`` says)."""
+    case = sampled_case(study, plant, label, ts=ts, delay=delay, float_build=float_build)
+    return (case.record(study.scenario) | {"gains": "sampled-tuned"} | sampled_design()
+            | sampled_fields(study, case, _in_case_units(sampled_model(), plant),
+                             float_build=float_build, delay=delay))  # fmt: skip
+
+
 # -- Monte Carlo --------------------------------------------------------------------------------
 
 
@@ -388,17 +494,30 @@ def _mc_task(
     rows = []
     for index in indices:
         plant = study.plant(family, index, seed)
-        for k in ks:
-            case = simulate_case(study, k, plant, label=family, mode=mode,
-                                 controller=build_controller(k, float_build=float_build))
-            row: dict[str, Any] = {"k": k, "family": family, "index": index,
-                                   "stable": case.result.stable}  # fmt: skip
-            if case.metrics is not None:
-                row.update({key: getattr(case.metrics, key) for key in _RECORD_METRICS})
-            else:
-                row["diverged_at_s"] = _seconds(case.result.diverged_at)
-            rows.append(row)
+        rows += [_row(simulate_case(study, k, plant, label=family, mode=mode,
+                                    controller=build_controller(k, float_build=float_build)),
+                      index) for k in ks]  # fmt: skip
     return rows
+
+
+def _row(case: Case, index: int) -> dict[str, Any]:
+    """A Monte Carlo row: the plant, stability, and the metrics or where the run diverged."""
+    row: dict[str, Any] = {"k": case.k, "family": case.plant, "index": index,
+                           "stable": case.result.stable}  # fmt: skip
+    if case.metrics is not None:
+        row.update({key: getattr(case.metrics, key) for key in _RECORD_METRICS})
+    else:
+        row["diverged_at_s"] = _seconds(case.result.diverged_at)
+    return row
+
+
+def _sampled_task(job: tuple[tuple[tuple[()], float, int], str, tuple[int, ...], int, bool]
+                  ) -> list[dict[str, Any]]:  # fmt: skip
+    """The sampled-tuned design (:func:`sampled_case`) on members ``indices`` of one family."""
+    spec, family, indices, seed, float_build = job
+    study = _worker_study(*spec)
+    return [_row(sampled_case(study, study.plant(family, index, seed), family,
+                              float_build=float_build), index) for index in indices]  # fmt: skip
 
 
 def _summary(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
@@ -409,6 +528,31 @@ def _summary(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
              for key, r in stats.worst_row.items()}  # fmt: skip
     return {"samples": stats.samples, "unstable": stats.samples - stats.stable,
             "typical": stats.median, "worst": stats.worst, "worst_at": where}  # fmt: skip
+
+
+def _families(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """:func:`_summary` over both families, with each family's apart (``by_family``)."""
+    return {**_summary(rows),
+            "by_family": {f: _summary([r for r in rows if r["family"] == f]) for f in _FAMILIES}}
+
+
+def _jobs(samples: int, workers: int | None) -> tuple[int, list[tuple[str, tuple[int, ...]]]]:
+    """The worker count (default: the machine's cores) and the Monte Carlo's jobs: runs of
+    members of each family, about four per worker so that the progress bar moves.
+
+    Raises
+    ------
+    ParameterError
+        ``samples`` or ``workers`` is not a positive integer.
+    """
+    if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
+        raise ParameterError(f"Monte Carlo needs samples >= 1, got {samples!r}")
+    workers = (os.cpu_count() or 1) if workers is None else int(workers)
+    if workers < 1:
+        raise ParameterError(f"workers must be >= 1, got {workers}")
+    chunk = max(1, math.ceil(samples / (4 * workers)))
+    return workers, [(family, tuple(range(i, min(i + chunk, samples))))
+                     for family in _FAMILIES for i in range(0, samples, chunk)]  # fmt: skip
 
 
 def monte_carlo(
@@ -461,16 +605,9 @@ def monte_carlo(
         both families (unstable runs are counted, not averaged), "worst_at" the
         ``[family, index]`` of the plant where each maximum occurs.
     """
-    if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
-        raise ParameterError(f"Monte Carlo needs samples >= 1, got {samples!r}")
+    workers, jobs = _jobs(samples, workers)
     ks = tuple(study.gains if ks is None else ks)
-    workers = (os.cpu_count() or 1) if workers is None else int(workers)
-    if workers < 1:
-        raise ParameterError(f"workers must be >= 1, got {workers}")
     spec = (tuple(sorted(study.gains.items())), study.box, study.scenario.profile_order)
-    chunk = max(1, math.ceil(samples / (4 * workers)))
-    jobs = [(family, tuple(range(i, min(i + chunk, samples))))
-            for family in _FAMILIES for i in range(0, samples, chunk)]  # fmt: skip
     if workers > 1:
         for k in ks:  # compile once here, so the workers only load from the disk cache
             build_controller(k, float_build=float_build)
@@ -480,12 +617,8 @@ def monte_carlo(
                                                        None if progress else False),
                                      weight=lambda task: len(task[3]))
             for row in part]  # fmt: skip
-    controllers = {}
-    for k in ks:
-        mine = [r for r in rows if r["k"] == k]
-        entry = {"k": k, **_summary(mine)}
-        entry["by_family"] = {f: _summary([r for r in mine if r["family"] == f]) for f in _FAMILIES}
-        controllers[CONTROLLERS[k]] = entry
+    controllers = {CONTROLLERS[k]: {"k": k, **_families([r for r in rows if r["k"] == k])}
+                   for k in ks}  # fmt: skip
     return {"samples": samples, "seed": seed, "modal_fraction": study.fraction,
             "box": study.box, "controllers": controllers}  # fmt: skip
 
@@ -516,6 +649,22 @@ def _reduction_summary(study: Study) -> dict[str, Any]:
         "a_ms": dm.a.tolist(),
         "b_ms": dm.b.tolist(),
         "theta_ms": dm.theta.tolist(),
+    }
+
+
+def _sampled_summary(study: Study) -> dict[str, Any]:
+    """results.json's ``sampled_design``: the sampled-tuned case, its shape and units, the Hankel
+    model's zeros it drops ([reduction].fastest_zero) and the zeros and poles it keeps (rad/s)."""
+    import control
+
+    model = sampled_model()
+    limit = model.case.fastest_zero  # rad/s: the case's file time unit is the study's report unit
+    zeros = study.design.poles_zeros()[1]  # rad/s
+    return sampled_design() | {
+        "fastest_zero_rad_per_s": limit,
+        "dropped_zeros_rad_per_s": _roots(z for z in zeros if limit is not None and abs(z) > limit),
+        "design_zeros_rad_per_s": _roots(np.asarray(control.zeros(model.design)) / TIME_UNIT_S),
+        "design_poles_rad_per_s": _roots(np.asarray(control.poles(model.design)) / TIME_UNIT_S),
     }
 
 
@@ -647,18 +796,25 @@ def run(
 
 def _sampled_monte_carlo(study: Study, samples: int, workers: int | None, seed: int,
                          progress: bool) -> dict[str, Any]:  # fmt: skip
-    """The first-order D-ARC with the sampled gains over the Monte Carlo's plants (both
-    families, ``samples`` each) at the case file's Ts, float C build when a compiler exists."""
+    """The sampled-tuned design (:func:`sampled_case`) over the Monte Carlo's plants (both
+    families, ``samples`` each, the study's generators) at the case's Ts, float C build when a
+    compiler exists, in ``workers`` processes."""
     single = find_compiler() is not None
-    tuned = _with_gains(study, {1: gain_sets()["sampled"][1]})
-    mc = monte_carlo(tuned, samples, workers=workers, seed=seed, progress=progress,
-                     title="sampled monte carlo", mode="sampled", float_build=single)  # fmt: skip
-    entry = mc["controllers"][CONTROLLERS[1]]
-    return {"controller": CONTROLLERS[1], "gains": "sampled-tuned",
-            **{key: entry[key] for key in ("samples", "unstable", "worst", "typical",
-                                           "worst_at", "by_family")},
-            "ts_s": study.ts * TIME_UNIT_S, "float": single, "compute_delay_s": 0.0,
-            "step_method": DEFAULT_METHOD, "seed": seed}  # fmt: skip
+    model = sampled_model()
+    workers, jobs = _jobs(samples, workers)
+    if workers > 1:  # compile once here, so the workers only load from the disk cache
+        pipeline.build_controller(model.shape, model.case.name, float_build=single)
+    spec = ((), study.box, study.scenario.profile_order)
+    tasks = [(spec, family, indices, seed, single) for family, indices in jobs]
+    rows = [row for part in run_jobs(_sampled_task, tasks, workers=workers,
+                                     progress=Progress(2 * samples, "sampled monte carlo",
+                                                       None if progress else False),
+                                     weight=lambda task: len(task[2]))
+            for row in part]  # fmt: skip
+    return {"controller": CONTROLLERS[model.case.k], "gains": "sampled-tuned", **sampled_design(),
+            **_families(rows), "ts_s": model.simulation().ts * TIME_UNIT_S, "float": single,
+            "compute_delay_s": 0.0, "step_method": model.simulation().step_method,
+            "seed": seed}  # fmt: skip
 
 
 def _with_gains(study: Study, gains: dict[int, Gains], profile_order: int | None = None) -> Study:
@@ -675,10 +831,9 @@ def _tables(study: Study, seed: int) -> tuple[dict[str, Any], dict[tuple[int, st
     comparison in continuous time and in sampled data, the quintic and the alternatives."""
     runs, cases = comparison(study, seed=seed)
     sampled = comparison(study, "sampled", seed=seed)[0]
-    tuned = _with_gains(study, gain_sets()["sampled"])
-    sampled += [r for r in comparison(tuned, "sampled", "sampled-tuned", seed)[0]
-                if r["plant"] == "reduced"]  # fmt: skip
-    sampled += sampled_runs(tuned)
+    set1 = study.plant("reduced", SET1, seed)
+    sampled.append(_sampled_record(study, set1, "reduced") | {"plant_theta": _plant_theta(set1)})
+    sampled += sampled_runs(study)
     quintic = _with_gains(study, study.gains, profile_order=3)
     variants = [  # the paper's quintic: impulses in y_r^(4), so only for N = k + 1 <= 3
         simulate_case(quintic, k, study.full).record(quintic.scenario) | {"variant": "quintic"}
@@ -715,6 +870,7 @@ def _tables(study: Study, seed: int) -> tuple[dict[str, Any], dict[tuple[int, st
             for k in study.gains
         },
         "runs": runs,
+        "sampled_design": _sampled_summary(study),
         "sampled_runs": sampled,
         "variants": variants,
         "alternative_runs": alternatives,
@@ -725,21 +881,15 @@ def _tables(study: Study, seed: int) -> tuple[dict[str, Any], dict[tuple[int, st
 
 
 def sampled_runs(study: Study) -> list[dict[str, Any]]:
-    """The first-order D-ARC of ``study``'s gains on the 12th-order model at every
+    """The sampled-tuned design (:func:`sampled_case`) on the 12th-order model at every
     :data:`SAMPLED_SETTINGS` (Ts, computation delay): the double build, and beside it the float C
     build (what firmware runs; when a compiler exists) with its difference from the double one
     in % of each metric (``float_vs_double_pct``; None when either run is not stable)."""
     builds = (False, True) if find_compiler() is not None else (False,)
     records = []
     for ts, delay in SAMPLED_SETTINGS:
-        at = replace(study, ts=ts)
-        pair = []
-        for float_build in builds:
-            ctl = build_controller(1, float_build=float_build)
-            case = simulate_case(at, 1, study.full, mode="sampled", delay=delay, controller=ctl)
-            pair.append(case.record(at.scenario) | {"gains": "sampled-tuned"}
-                        | sampled_fields(at, case, study.full, float_build=float_build,
-                                         delay=delay))  # fmt: skip
+        pair = [_sampled_record(study, study.full, ts=ts, delay=delay, float_build=float_build)
+                for float_build in builds]  # fmt: skip
         if len(pair) == 2:
             double, single = pair
             pair[1]["float_vs_double_pct"] = {
@@ -828,10 +978,7 @@ def classical_baseline(study: Study, samples: int, seed: int, *, workers: int | 
     from threadpoolctl import threadpool_limits
 
     model = load(os.fspath(case)).build()
-    sim = model.simulation()
-    if not (math.isclose(sim.ts, study.ts) and math.isclose(sim.horizon, study.scenario.horizon)):
-        raise CaseError(f"{model.case.file}: [simulation]: the baseline must run at the study's "
-                        f"Ts = {study.ts} ms and horizon {study.scenario.horizon} ms")  # fmt: skip
+    _check_scenario(model, study)
     family, x = family_of(model), stored_design(model)
     loop = ClassicalLoop.of(model, family, x)
     sc = study.scenario
@@ -860,10 +1007,8 @@ def classical_baseline(study: Study, samples: int, seed: int, *, workers: int | 
             entry |= {key: values[key] for key in (*_RECORD_METRICS, "u_max_V",
                                                    "settling_time_s")}  # fmt: skip
             entry["intersample_e_max"] = float(np.max(np.abs(e)))
-        workers = (os.cpu_count() or 1) if workers is None else int(workers)
-        chunk = max(1, math.ceil(samples / (4 * workers)))
-        jobs = [(f, tuple(range(i, min(i + chunk, samples))), seed)
-                for f in _FAMILIES for i in range(0, samples, chunk)]  # fmt: skip
+        workers, chunks = _jobs(samples, workers)
+        jobs = [(f, indices, seed) for f, indices in chunks]
         rows = [row for part in run_jobs(
             _baseline_task, jobs, workers=workers, initializer=_load_baseline,
             initargs=(str(case), study.box, sc.profile_order),
