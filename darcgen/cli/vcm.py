@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 from ..cases.schema import MAX_INTEGER, MAX_SAMPLES
 from ..study import vcm
@@ -54,19 +55,20 @@ def run(args: argparse.Namespace) -> int:
                       figures=not args.no_figures, progress=not args.quiet)  # fmt: skip
     print(f"{'controller':<10} {'plant':<8} {'e_M um':>8} {'L2[e] um':>9} {'L2[u] V':>8}")
     for r in results["runs"]:
-        if r["stable"]:
-            values = f"{r['e_M_um']:8.3f} {r['L2_e_um']:9.3f} {r['L2_u_V']:8.2f}"
-        elif r["diverged_at_s"] is None:  # completed, but its envelope grows
-            values = r["message"]
-        else:
-            values = f"diverged at {r['diverged_at_s'] * 1e3:.2f} ms"
-        print(f"{r['controller']:<10} {r['plant']:<8} {values}")
-    mc = results["monte_carlo"]
-    for name in ("typical", "worst"):
-        m = mc[name]
-        print(f"Monte Carlo {mc['controller']} {name:<7} ({mc['samples']} plants, "
-              f"{mc['unstable']} unstable): e_M {m['e_M_um']:.3f} um, L2[e] {m['L2_e_um']:.3f} "
-              f"um, L2[u] {m['L2_u_V']:.2f} V")  # fmt: skip
+        print(f"{r['controller']:<10} {r['plant']:<8} {_values(r)}")
+    for r in results["sampled_runs"]:
+        if r["gains"] == "sampled-tuned" and r["plant"] == "full":
+            print(f"sampled {r['controller']} ({r['shape']}), Ts {r['ts_s'] * 1e6:g} us, delay "
+                  f"{r['compute_delay_s'] * 1e6:g} us, {'float' if r['float'] else 'double'}: "
+                  f"{_values(r)}")  # fmt: skip
+    for title, mc in (("Monte Carlo", results["monte_carlo"]),
+                      ("sampled Monte Carlo", results["monte_carlo_sampled"])):  # fmt: skip
+        for name in ("typical", "worst"):
+            m, any_stable = mc[name], mc["unstable"] < mc["samples"]
+            print(f"{title} {mc['controller']} {name:<7} ({mc['samples']} plants, "
+                  f"{mc['unstable']} unstable)"
+                  + (f": e_M {m['e_M_um']:.3f} um, L2[e] {m['L2_e_um']:.3f} um, L2[u] "
+                     f"{m['L2_u_V']:.2f} V" if any_stable else ""))  # fmt: skip
     base = results["baseline"]
     worst, bmc = base["monte_carlo"]["worst"], base["monte_carlo"]
     print(f"classical baseline, sampled at {base['ts_s'] * 1e6:g} us, full: "
@@ -78,3 +80,11 @@ def run(args: argparse.Namespace) -> int:
     print(f"wrote {Path(args.out) / 'results.json'} in {results['elapsed_s']:.1f} s")
     return 0
 
+
+def _values(r: dict[str, Any]) -> str:
+    """A run's e_M, L2[e], L2[u], or how it ended when it is not stable."""
+    if r["stable"]:
+        return f"{r['e_M_um']:8.3f} {r['L2_e_um']:9.3f} {r['L2_u_V']:8.2f}"
+    if r["diverged_at_s"] is None:  # completed, but its envelope grows
+        return str(r["message"])
+    return f"diverged at {r['diverged_at_s'] * 1e3:.2f} ms"

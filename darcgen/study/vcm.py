@@ -300,8 +300,6 @@ def simulate_case(
     mode: str = "continuous",
     gains: Gains | None = None,
     record_x: bool = False,
-    controller: Controller | None = None,
-    delay: float = 0.0,
 ) -> Case:
     """Run the scenario once: controller ``k`` on ``plant``.
 
@@ -322,10 +320,6 @@ def simulate_case(
         Instead of the study's gains for k.
     record_x : bool
         Keep the controller state trace.
-    controller : Controller, optional
-        Instead of :func:`build_controller` (e.g. the float C build).
-    delay : float
-        Input delay of the plant (ms; a computation delay in sampled mode).
 
     Returns
     -------
@@ -339,7 +333,7 @@ def simulate_case(
     sc = study.scenario
     res = simulate(
         plant,
-        controller or build_controller(k),
+        build_controller(k),
         P,
         sc.horizon,
         dt,
@@ -348,7 +342,6 @@ def simulate_case(
         output_disturbance=sc.runout,
         x0=x0,
         record_x=record_x,
-        delay=delay,
     )
     metrics = tracking_metrics(res.time, res.e, res.u, sc) if res.stable else None
     return Case(k, label, mode, dt, P, x0, res, metrics)
@@ -482,21 +475,19 @@ def _worker_study(gains: tuple[tuple[int, Gains], ...], box: float, profile_orde
 
 def _mc_task(
     task: tuple[tuple[tuple[tuple[int, Gains], ...], float, int], tuple[int, ...], str,
-                tuple[int, ...], int, str, bool],
+                tuple[int, ...], int],
 ) -> list[dict[str, Any]]:
     """Run every controller in ``ks`` on members ``indices`` of one family (a worker's job).
 
     Top level and fed with plain data so that it pickles: the worker rebuilds the study and
     loads its controllers from the disk cache of compiled designs.
     """
-    spec, ks, family, indices, seed, mode, float_build = task
+    spec, ks, family, indices, seed = task
     study = _worker_study(*spec)
     rows = []
     for index in indices:
         plant = study.plant(family, index, seed)
-        rows += [_row(simulate_case(study, k, plant, label=family, mode=mode,
-                                    controller=build_controller(k, float_build=float_build)),
-                      index) for k in ks]  # fmt: skip
+        rows += [_row(simulate_case(study, k, plant, label=family), index) for k in ks]
     return rows
 
 
@@ -564,10 +555,9 @@ def monte_carlo(
     ks: Iterable[int] | None = None,
     progress: bool = True,
     title: str = "monte carlo",
-    mode: str = "continuous",
-    float_build: bool = False,
 ) -> dict[str, Any]:
-    """Every controller on ``samples`` members of each uncertain plant family.
+    """Every controller on ``samples`` members of each uncertain plant family, in continuous
+    time (the sampled-tuned design has its own: :func:`_sampled_monte_carlo`).
 
     Families: "reduced" (the design model's structure, theta uniform in the box) and "full"
     (the 12th-order model, resonance frequencies and dampings perturbed by
@@ -591,10 +581,6 @@ def monte_carlo(
         Draw a progress bar on stderr.
     title : str
         Its label.
-    mode : {"continuous", "sampled"}
-        As in :func:`simulate_case` (sampled: at the case file's Ts, 25 us).
-    float_build : bool
-        Run the float C build (needs a compiler).
 
     Returns
     -------
@@ -610,8 +596,8 @@ def monte_carlo(
     spec = (tuple(sorted(study.gains.items())), study.box, study.scenario.profile_order)
     if workers > 1:
         for k in ks:  # compile once here, so the workers only load from the disk cache
-            build_controller(k, float_build=float_build)
-    tasks = [(spec, ks, family, indices, seed, mode, float_build) for family, indices in jobs]
+            build_controller(k)
+    tasks = [(spec, ks, family, indices, seed) for family, indices in jobs]
     rows = [row for part in run_jobs(_mc_task, tasks, workers=workers,
                                      progress=Progress(2 * samples, title,
                                                        None if progress else False),
