@@ -240,6 +240,11 @@ def test_report_states_which_targets_are_met():
     assert verdicts[1].startswith("met (0.320 um below")
     assert verdicts[2] == "not met: the run is not stable"
     assert verdicts[3].startswith("met")
+    assert verdicts[4] == "met"  # no plant lost
+    mc["unstable"] = 17
+    rows = report._sampled_targets({"paper_results": paper, "sampled_runs": [row],
+                                    "monte_carlo_sampled": mc})  # fmt: skip
+    assert rows[4][1:] == [0, 17, "not met: 17 of 800 plants lost"]
 
 
 # -- [simulation].compute_delay ------------------------------------------------------------------

@@ -272,9 +272,9 @@ def _sampled_nominal(results: dict[str, Any]) -> dict[str, Any]:
 
 
 def _sampled_targets(results: dict[str, Any]) -> list[list[Any]]:
-    """The issue's acceptance targets (the paper's Table 5, Set 1 and worst case) against the
-    sampled first-order D-ARC at the case file's Ts with ZOH and no computation delay (float C
-    when the study ran it) and its sampled Monte Carlo."""
+    """The issue's acceptance targets (the paper's Table 5, Set 1 and worst case, and no plant
+    lost) against the sampled first-order D-ARC at the case file's Ts with ZOH and no
+    computation delay (float C when the study ran it) and its sampled Monte Carlo."""
     paper, mc = results["paper_results"], results["monte_carlo_sampled"]
     nominal = _sampled_nominal(results)
     worst = mc["worst"]
@@ -285,6 +285,9 @@ def _sampled_targets(results: dict[str, Any]) -> list[list[Any]]:
                 worst["e_M_um"], paper["worst"]["e_M_um"]),
         _target(f"worst L2[e], Monte Carlo ({mc['unstable']} of {mc['samples']} unstable)",
                 worst["L2_e_um"], paper["worst"]["L2_e_um"]),
+        ["unstable plants (a count), Monte Carlo", 0, mc["unstable"],
+         "met" if mc["unstable"] == 0 else f"not met: {mc['unstable']} of {mc['samples']} "
+                                           "plants lost"],
     ]  # fmt: skip
 
 
@@ -399,7 +402,8 @@ def markdown(results: dict[str, Any], procedure: str = "") -> str:
         runs=_run_rows(results["runs"]),
         sampled_header=_SAMPLED_HEADER,
         sampled_runs=_sampled_rows(results["sampled_runs"]),
-        target_header=("target (paper, Table 5)", "paper (um)", "sampled D-ARC (um)", "verdict"),
+        target_header=("target (issue 13: paper, Table 5)", "target (um)", "sampled D-ARC (um)",
+                       "verdict"),  # fmt: skip
         sampled_targets=_sampled_targets(results),
         mc_sampled=results["monte_carlo_sampled"],
         baseline=_baseline_section(results),
