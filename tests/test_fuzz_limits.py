@@ -64,8 +64,8 @@ def assert_clean(rc: int, err: str, check: bool = False) -> None:
 class _FakeDesign:
     derive_seconds = 0.0
 
-    def __init__(self, shape: darcgen.Shape) -> None:
-        self.shape = shape
+    def __init__(self, shape: darcgen.Shape, zero: tuple[str, ...] = ()) -> None:
+        self.shape, self.zero = shape, zero
 
     def op_count(self, function: str) -> int:
         return 1

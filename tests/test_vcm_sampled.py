@@ -227,6 +227,12 @@ def test_sampled_monte_carlo_entry(study):
     print("sampled Monte Carlo, 2 + 2 plants: worst", mc["worst"], "typical", mc["typical"])
 
 
+def test_sampled_monte_carlo_does_not_depend_on_the_worker_count(study):
+    serial = vcm._sampled_monte_carlo(study, 2, 1, vcm.DEFAULT_SEED, False)
+    parallel = vcm._sampled_monte_carlo(study, 2, 2, vcm.DEFAULT_SEED, False)
+    assert serial == parallel
+
+
 def test_report_states_which_targets_are_met():
     paper = {"set1": {"e_M_um": 2.41, "L2_e_um": 1.82}, "worst": {"e_M_um": 3.12, "L2_e_um": 2.32}}
     row = {"gains": "sampled-tuned", "plant": "full", "ts_s": 25e-6, "compute_delay_s": 0.0,
