@@ -435,8 +435,8 @@ def sampled_case(study: Study, plant: control.StateSpace, label: str = "full", *
     model = sampled_model()
     _check_scenario(model, study)
     f = model.units.time_factor
-    sim = replace(model.case.simulation, compute_delay=delay / f,
-                  **({} if ts is None else {"ts": ts / f}))  # fmt: skip
+    base = model.case.simulation
+    sim = replace(base, compute_delay=delay / f, ts=base.ts if ts is None else ts / f)
     at = replace(model, case=replace(model.case, simulation=sim))
     ctl = pipeline.build_controller(model.shape, model.case.name, float_build=float_build)
     res = case_runs.run(at, _in_case_units(model, plant), ctl=ctl)
