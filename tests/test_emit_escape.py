@@ -28,7 +28,7 @@ from darcgen import cli
 from darcgen.build.compiler import STRICT_FLAGS
 from darcgen.cases import parse
 from darcgen.cases.design import design_files, params_header
-from darcgen.emit import c99_backend, markdown_backend, numpy_backend, printing
+from darcgen.emit import c99_backend, markdown_backend, numpy_backend, printing, step
 from darcgen.emit.core import build_programs, check_name, cli_command, escape, preamble
 from darcgen.emit.equations import equations
 from darcgen.exceptions import CaseError, EmitError
@@ -121,9 +121,19 @@ def _render(command: str) -> dict[str, str]:
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(emit, "build_programs", lambda _design: _programs())
         mp.setattr(c99_backend, "print_program", _cached_print)
+        mp.setattr(c99_backend, "fused", _cached_fused)
         mp.setattr(numpy_backend, "print_program", _cached_print)
         mp.setattr(markdown_backend, "equations", _equations)
         return emit.render(design(SHAPE), NAME, LANGS, command=command)
+
+
+def _cached_fused(rhs, shape: Shape):
+    return _fused(shape)
+
+
+@functools.cache
+def _fused(shape: Shape):
+    return step.fused(_programs()["rhs"], shape)  # the real one, not the patched name
 
 
 @functools.cache

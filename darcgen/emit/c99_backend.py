@@ -198,7 +198,8 @@ def split(program: Program, printed: PrintedProgram, limit: int,
     """
     exprs = [a.expr for a in program.assignments]
     outputs = [e for group in program.outputs.values() for e in group]
-    bounds = _bounds([count_ops([e]) for e in exprs], count_ops(outputs) + after, limit)
+    bounds = (_bounds([count_ops([e]) for e in exprs], count_ops(outputs) + after, limit)
+              if limit > 0 else [(0, len(exprs))])  # one part: no sizes to count
     defined = {a.symbol: c for c, (start, stop) in enumerate(bounds)
                for a in program.assignments[start:stop]}  # fmt: skip
     reads, groups = [], []
