@@ -180,3 +180,10 @@ def test_harness_text_names_the_design():
     text = harness_source("vcm_k1")
     assert '#include "vcm_k1.h"' in text and "VCM_K1_NX" in text and "@" not in text
     assert "vcm_k1_sim_sampled" in text and "vcm_k1_sim_continuous" in text
+
+
+def test_the_compilers_own_temporaries_go_to_its_working_directory(tmp_path: Path) -> None:
+    """A killed gcc cannot remove its cc*.s: they go where the caller removes them."""
+    proc = compiler._run_compiler(["sh", "-c", 'printf "%s %s %s" "$TMPDIR" "$TMP" "$TEMP"'],
+                                  tmp_path)  # fmt: skip
+    assert proc.stdout.split() == [str(tmp_path)] * 3

@@ -183,12 +183,16 @@ def test_vcm_sigterm_during_a_compile_kills_the_compiler_and_its_temporaries(
         """A build's temporary directory exists and a compiler runs (not a version query)."""
         return bool(set(kids.values()) & COMPILERS) and any(cache.rglob(".build-*"))
 
-    status, err, seen = interrupt(_vcm(out), compiling, signal.SIGTERM,
-                                  env={"DARCGEN_CACHE": str(cache)})  # fmt: skip
+    tmp = tmp_path / "tmp"  # the system temporary directory of the command
+    tmp.mkdir()
+    env = {"DARCGEN_CACHE": str(cache), "TMPDIR": str(tmp)}
+    status, err, seen = interrupt(_vcm(out), compiling, signal.SIGTERM, env=env)
     assert_stopped(status, err, seen, signal.SIGTERM)
     assert set(seen.values()) & COMPILERS
     assert snapshot(out) == before
     assert [p.name for p in cache.rglob(".build-*")] == []
+    # the killed compiler's own temporaries (gcc's cc*.s) were in the build directory
+    assert [p.name for p in tmp.iterdir() if p.name.startswith("cc")] == []
 
 
 @pytest.mark.slow

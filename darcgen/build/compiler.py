@@ -188,10 +188,13 @@ def _run_compiler(cmd: list[str], cwd: Path) -> subprocess.CompletedProcess[str]
 
     The compiler gets a process group of its own, so an interrupt kills it together with the
     processes it starts (cc1, as, ld), not only the driver, and none of them is left writing
-    into a directory that is being removed.
+    into a directory that is being removed. Its own temporaries (gcc's cc*.s) go to ``cwd``
+    too (TMPDIR, and TMP and TEMP for Windows compilers): a killed compiler cannot remove
+    them, the caller's removal of ``cwd`` does.
     """
+    env = {**os.environ, "TMPDIR": str(cwd), "TMP": str(cwd), "TEMP": str(cwd)}
     with subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                          text=True, start_new_session=True) as proc:  # fmt: skip
+                          text=True, start_new_session=True, env=env) as proc:  # fmt: skip
         try:
             out, err = proc.communicate()
         except BaseException:
