@@ -237,11 +237,11 @@ def test_hostile_case_path_stays_in_the_params_header_comment(requires_cc, case_
     model = _model()
     model = dataclasses.replace(model, case=dataclasses.replace(model.case, file=case_file))
     name = model.case.name
-    text = params_header(model, name, False)
+    text = params_header(model, design(model.shape), name, False)
     assert text.isascii()
     first, sep, rest = text.partition("\n")
     assert first.startswith("/* ") and first.endswith(" */") and first.count("*/") == 1
-    assert rest == params_header(_model(), name, False).partition("\n")[2]
+    assert rest == params_header(_model(), design(model.shape), name, False).partition("\n")[2]
     with tempfile.TemporaryDirectory() as tmp:
         (Path(tmp) / f"{name}.h").write_text(_header(name))
         main = f"int main(void) {{ return (int){name.upper()}_PARAMS.delta; }}\n"

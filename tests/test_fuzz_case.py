@@ -11,6 +11,7 @@ paths and the all-or-nothing output. Profiles: "ci" (2000 examples, used when CI
 from __future__ import annotations
 
 import contextlib
+import functools
 import io
 import json
 import math
@@ -121,10 +122,14 @@ def _fake_run(model: Any, plant: Any = None, ctl: Any = None) -> SimulationResul
                             stable=True, diverged_at=None, mode="sampled", dt=1.0)  # fmt: skip
 
 
+_derived = functools.cache(case_design.derive)
+
+
 @pytest.fixture
 def stubbed(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(case_design, "code_files",
-                        lambda shape, name, zero: {f"{name}.py": "# stub\n"})
+                        lambda design, name: {f"{name}.py": "# stub\n"})
+    monkeypatch.setattr(case_design, "derive", _derived)  # each shape derived once
     monkeypatch.setattr(case_runs, "run", _fake_run)
     monkeypatch.setattr(case_runs, "build_controller", lambda shape, name, float_build=False: None)
     monkeypatch.setattr(simulate_command, "response_png", lambda model, res: b"\x89PNG stub")

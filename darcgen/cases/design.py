@@ -8,24 +8,20 @@ the certificates were computed for.
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
 from typing import Any
 
-from ..design import derive
+from ..design import Design, derive
 from ..discretization import discrete_slices, discretization
 from ..emit import output_files, render
 from ..emit.core import render_template
 from ..emit.step import prepared_constants
-from ..shape import Shape
 from .model import Model
 
 __all__ = ["code_files", "design_files", "design_names", "params_header"]
 
 
-def code_files(shape: Shape, name: str, zero: Sequence[str] = ()) -> dict[str, str]:
-    """NumPy, C (double), C (float, ``<name>_float``) and equations of the design of ``shape``
-    (``zero``: the gains its law fixes at 0, ``[design].zero``)."""
-    design = derive(shape, zero=zero)
+def code_files(design: Design, name: str) -> dict[str, str]:
+    """NumPy, C (double), C (float, ``<name>_float``) and equations of ``design``."""
     files = render(design, name, ("numpy", "c", "md"))
     files.update(render(design, f"{name}_float", ("c",), float_build=True))
     return files
@@ -39,7 +35,7 @@ def _c_literal(x: float, float_build: bool) -> str:
     return text + ("F" if float_build else "")
 
 
-def params_header(model: Model, name: str, float_build: bool) -> str:
+def params_header(model: Model, design: Design, name: str, float_build: bool) -> str:
     """``<name>_params.h``: the case's P as a ``static const <name>_params`` initializer.
 
     Designated initializers name every field, so the header stays correct if a reader reorders
@@ -61,8 +57,7 @@ def params_header(model: Model, name: str, float_build: bool) -> str:
             discrete.append((key, values[0] if key == "ts" else "{" + ", ".join(values) + "}"))
         # and the step's constants of P, as <name>_prepare computes them: D is ready to use
         constants = [_c_literal(v, float_build)
-                     for v in prepared_constants(derive(model.shape, zero=model.case.zero),
-                                                    model.P, sim.ts)]
+                     for v in prepared_constants(design, model.P, sim.ts)]
         if constants:
             discrete.append(("c", "{" + ", ".join(constants) + "}"))
     return render_template(
@@ -80,9 +75,10 @@ def params_header(model: Model, name: str, float_build: bool) -> str:
 def design_files(model: Model, report: Any) -> dict[str, str]:
     """Every file of ``darcgen design``: code, parameter headers, JSON and certificates."""
     name = model.case.name
-    files = code_files(model.shape, name, model.case.zero)
-    files[f"{name}_params.h"] = params_header(model, name, False)
-    files[f"{name}_float_params.h"] = params_header(model, f"{name}_float", True)
+    design = derive(model.shape, zero=model.case.zero)  # once: the code and both headers
+    files = code_files(design, name)
+    files[f"{name}_params.h"] = params_header(model, design, name, False)
+    files[f"{name}_float_params.h"] = params_header(model, design, f"{name}_float", True)
     n, m = model.shape.n, model.shape.m
     a, b = model.theta[:n], model.theta[n : n + m + 1]
     record = {

@@ -22,6 +22,7 @@ import scipy.linalg
 
 from darcgen.cases import CASES_DIR, Model, load
 from darcgen.cases.design import params_header
+from darcgen.design import derive
 from darcgen.shape import Shape
 
 NAME = "vcm_k1_float"
@@ -72,8 +73,9 @@ def main() -> None:
     parser.add_argument("--out", type=Path, required=True, help="build directory")
     out = parser.parse_args().out
     case = model()
+    design = derive(case.shape, zero=case.case.zero)
     files = {"vcm_plant.h": plant_header(case),
-             f"{NAME}_params.h": params_header(case, NAME, float_build=True)}  # fmt: skip
+             f"{NAME}_params.h": params_header(case, design, NAME, float_build=True)}  # fmt: skip
     out.mkdir(parents=True, exist_ok=True)
     for name, text in files.items():
         (out / name).write_text(text)
