@@ -159,18 +159,17 @@ def test_source_has_no_heap_globals_recursion_or_library_calls(float_build):
     assert f"{name}_rhs(" in body_of[f"{name}_increment"]
     assert body_of[f"{name}_increment_exact"].count(f"{name}_rhs(") == 1  # the law once
     assert f"{name}_increment_exact(" in body_of[f"{name}_step_compensated"]
-    # the fused step: one program of its own, no rhs and no increment; _clamp on its rare path
+    # the fused step: one program of its own, no rhs, no increment and no _clamp (selections)
     fused = body_of[f"{name}_step"]
-    assert set(re.findall(rf"\b{name}_(\w+)\(", fused)) == {"inputs_ok", "hold", "clamp"}
+    assert set(re.findall(rf"\b{name}_(\w+)\(", fused)) == {"inputs_ok", "hold"}
     assert f"{name}_rhs(" not in body_of[f"{name}_prepare"]
     for step in ("step_rk4", "step_rk4_compensated"):
         assert f"{name}_increment(" in body_of[f"{name}_{step}"]
     # arrays have constant sizes only (no VLA)
     declared = re.findall(r"^ +(?:float|double) ([^=;(]*);", source, flags=re.M)
     dims = {d for decl in declared for d in re.findall(r"\[(\w+)\]", decl)}
-    # (NX and NSTEPS: the exact step's update is unrolled, so it needs no array of its own;
-    # NTHETA: the fused step's theta_hat for _clamp on its rare path)
-    assert dims == {f"{name.upper()}_{key}" for key in ("NX", "NSTEPS", "NTHETA")}
+    # (NX and NSTEPS: the exact step's update is unrolled, so it needs no array of its own)
+    assert dims == {f"{name.upper()}_{key}" for key in ("NX", "NSTEPS")}
 
 
 def test_float_build_has_no_double_anywhere():

@@ -141,9 +141,10 @@ def test_a_refused_sample_equals_a_skipped_one(shape, method, requires_cc):
 
 
 @pytest.mark.parametrize("shape", SHAPES, ids=IDS)
-def test_nan_in_xc_resets_theta_hat_to_the_box_centre(shape, requires_cc):
-    """A NaN that reaches theta_hat through the compensation is put at the box centre (its xc
-    entry zeroed); the other entries step as they would from xc = 0."""
+def test_nan_in_xc_puts_theta_hat_on_theta_max(shape, requires_cc):
+    """A NaN that reaches theta_hat through the compensation is put on theta_max, the rule of
+    every step's clamp (its xc entry zeroed); the other entries step as they would from
+    xc = 0."""
     ctl = c_controller(shape, requires_cc)
     name, code = name_of(shape), codes(shape)
     fn = getattr(ctl.lib, f"{name}_step_compensated")
@@ -158,8 +159,7 @@ def test_nan_in_xc_resets_theta_hat_to_the_box_centre(shape, requires_cc):
     status = fn(P.ctypes.data, D.ctypes.data, x.ctypes.data, xc.ctypes.data, c.y,
                 c.yr.ctypes.data, q, ctypes.byref(u))  # fmt: skip
     assert status == code["OK"]
-    centre = 0.5 * (P[ps["theta_min"].start] + P[ps["theta_max"].start])
-    assert x[th.start] == centre and xc[th.start] == 0.0
+    assert x[th.start] == P[ps["theta_max"].start] and xc[th.start] == 0.0
     x_plain, xc_plain, u_plain = c.x.copy(), np.zeros(shape.nx), ctypes.c_double()
     assert fn(P.ctypes.data, D.ctypes.data, x_plain.ctypes.data, xc_plain.ctypes.data, c.y,
               c.yr.ctypes.data, q, ctypes.byref(u_plain)) == code["OK"]  # fmt: skip

@@ -122,16 +122,14 @@ def test_no_globals_and_the_stack_chain_of_step(shape, target, arm):
     assert fp.data == 0 and fp.bss == 0  # no globals
     assert fp.text > 0
     assert fp.stack_chain[0][0] == f"{name}_step"
-    # the fused step evaluates the law itself: no rhs below it, at most _clamp (its rare path)
-    assert {fn for fn, _ in fp.stack_chain[1:]} <= {f"{name}_clamp"}
+    # the fused step evaluates the law itself and clamps by selections: nothing below it
+    assert len(fp.stack_chain) == 1
     assert all(nbytes > 0 for _, nbytes in fp.stack_chain)
     assert fp.stack < 4096  # the sampling interrupt's stack budget
     # the emulator's deepest stack write: at most the static chain, short of it at most by
-    # a few words of frame padding that nothing writes, and by what only the rare path uses
-    # (the theta_hat array it hands to _clamp, and _clamp's frame)
+    # a few words of frame padding that nothing writes
     used = fp.calls["step"].stack
-    rare = 4 * shape.ntheta + sum(nbytes for _, nbytes in fp.stack_chain[1:])
-    assert fp.stack - 16 - rare <= used <= fp.stack
+    assert fp.stack - 16 <= used <= fp.stack
 
 
 @pytest.mark.parametrize("target", sorted(TARGETS))
@@ -146,8 +144,7 @@ def test_static_estimate_of_straight_line_code_matches_the_measurement(shape, ta
     half the RK4 step. (Its excess over _law is no measure of the update: _law alone computes
     its constants of P each call, the step reads them from D, and the spills of the two
     programs differ.) Its static count adds what a good sample does not
-    run (the rare path of a NaN theta_hat through _clamp, the refusals): within 20 % above
-    the execution."""
+    run (the refusals): within 20 % above the execution."""
     fp = measured(shape, target)
     law, rhs, step, rk4 = (fp.calls[fn] for fn in ("law", "rhs", "step", "step_rk4"))
     assert abs(law.cycles_static - law.cycles) <= 0.01 * law.cycles, law

@@ -105,6 +105,35 @@ def test_fused_step_refuses_what_the_former_step_refuses(shape, cc):
         assert u == u_old == (x[chain.start] if shape.k else 0.0)
 
 
+@pytest.mark.parametrize("shape", [Shape(4, 1, 0), Shape(4, 1, 1)], ids=["n4r1k0", "n4r1k1"])
+def test_a_nan_increment_lands_on_theta_max(shape, cc, monkeypatch):
+    """A NaN theta_hat increment (here: D's constant T Gamma_j made NaN) passes no comparison,
+    so the fused step's two selections put theta_hat_j on theta_max, as _clamp does for the
+    other steps; the sample is accepted and every other value is the one of the plain step."""
+    ctl = c_controller(shape, cc)
+    P, cases = inputs(shape)
+    c, th, ps = cases[1], shape.state_slices["theta_hat"], shape.param_slices
+    x_plain, u_plain = ctl.step(c.x, c.y, c.yr, c.q, P, c.dt, method="exact")
+    plain = ctl._discrete
+    j = int(np.flatnonzero(x_plain[th] != P[ps["theta_max"]])[0])  # an entry off theta_max
+
+    def poisoned(pv: np.ndarray, dt: float) -> np.ndarray:
+        D = plain(pv, dt)
+        gain = D[nd(shape):]
+        hit = gain == dt * P[ps["gamma"]][j]  # T Gamma_j, the increment's constant
+        assert np.sum(hit) == 1
+        gain[hit] = np.nan
+        return D
+
+    monkeypatch.setattr(ctl, "_discrete", poisoned)
+    x_nan, u_nan = ctl.step(c.x, c.y, c.yr, c.q, P, c.dt, method="exact")
+    assert ctl.step_status == 0
+    assert x_nan[th][j] == P[ps["theta_max"]][j] != x_plain[th][j]
+    keep = np.arange(shape.nx) != th.start + j
+    np.testing.assert_array_equal(x_nan[keep], x_plain[keep])
+    assert u_nan == u_plain
+
+
 @pytest.mark.parametrize("shape", ALL, ids=ALL_IDS)
 def test_prepared_constants_equal_the_c_prepare(shape, cc):
     """Python evaluates _prepare's program (for a parameter header): the C function's values,

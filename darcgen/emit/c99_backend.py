@@ -64,7 +64,7 @@ DOCS = {
             " * line program of its own when the design has at most {fused} operations, else by\n"
             " * rhs), the linear states (eta, lambda, Psi, u-chain) by D's\n"
             " * exact update for y, q and the law held, theta_hat by Euler with T Gamma tau, then\n"
-            " * clamped into [theta_min, theta_max] (a NaN entry to the box centre), which gives\n"
+            " * clamped into [theta_min, theta_max] (a NaN entry to theta_max), which gives\n"
             " * what the projected rate would. D must have been through {name}_prepare. The\n"
             " * firmware's sampling-interrupt entry point. Returns {NAME}_OK, or {NAME}_EINPUT\n"
             " * (a non-finite y, yr or q, or a D->ts that is non-finite or <= 0) or\n"

@@ -107,7 +107,7 @@ def step_program(rhs: Program, theta: slice, chain: slice) -> Program:
     the increment: where the projection zeroes a rate (theta_hat_j >= theta_max_j pushed up,
     or <= theta_min_j pushed down), the unprojected increment moves theta_hat_j further out
     and the clamp puts it on the same end, so the clamped result is the same value in every
-    case (NaN and infinite rates included: they reach the centre, or the same end, either
+    case (NaN and infinite rates included: they reach theta_max, or the same end, either
     way). T Gamma_j is then one constant of P and T.
     """
     xdot = rhs.outputs["xdot"]

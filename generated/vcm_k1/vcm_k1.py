@@ -410,7 +410,7 @@ def _column(D, key, ndim):
 
 
 def _finish(x, dx, u, P, good):
-    """(x_next, u) of a sample: x + dx, theta_hat clamped (a NaN entry to the box centre); a
+    """(x_next, u) of a sample: x + dx, theta_hat clamped (a NaN entry to theta_max); a
     refused column (not good, or a non-finite x_next or u) keeps x and holds u."""
     x_next = x + dx
     theta = STATE_SLICES["theta_hat"]
@@ -418,7 +418,7 @@ def _finish(x, dx, u, P, good):
     lo = P[PARAM_SLICES["theta_min"]].reshape(box)
     hi = P[PARAM_SLICES["theta_max"]].reshape(box)
     t = x_next[theta]
-    x_next[theta] = numpy.where(numpy.isnan(t), 0.5 * (lo + hi), numpy.minimum(numpy.maximum(t, lo), hi))
+    x_next[theta] = numpy.where(numpy.isnan(t), hi, numpy.minimum(numpy.maximum(t, lo), hi))
     ok = good & numpy.all(numpy.isfinite(x_next), axis=0) & numpy.isfinite(u)
     chain = STATE_SLICES["u_chain"]
     held = x[chain.start] if chain.stop > chain.start else 0.0
@@ -439,7 +439,7 @@ def step(x, y, yr, q, P, D):
     input for the coming interval (at x, y). With the law evaluated once (rhs at x), eta, Psi
     and [lambda; u-chain] advance by D's exact update for y, q and the law (u for k = 0, u^(k)
     else) held over the sample, theta_hat by Euler with its projected rate over D's ts, then
-    clamped into [theta_min, theta_max], a NaN entry to the box centre. D is the flat
+    clamped into [theta_min, theta_max], a NaN entry to theta_max. D is the flat
     discretization vector (darcgen.discretization; (ND,) or (ND, B)). A sample the C step
     refuses (non-finite y, yr or q, or a non-finite x_next or u) gives x_next = x and the held
     u (u-chain[0], or 0 when k = 0), per batch column. x is not modified.

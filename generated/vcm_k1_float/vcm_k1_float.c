@@ -555,9 +555,10 @@ static float vcm_k1_float_hold(const float *x)
     return x[16];
 }
 
-/* theta_hat (NTHETA reals) into its box, a NaN entry to the box centre (its comparisons are
- * false, so a plain clamp would keep it for good); a moved entry's compensation (xc, theta's
- * part, may be 0) is dropped. An entry inside the box costs two comparisons. */
+/* theta_hat (NTHETA reals) into its box, a NaN entry to theta_max (its comparisons are false,
+ * so a plain clamp would keep it for good; _step's selections put it there too); a moved
+ * entry's compensation (xc, theta's part, may be 0) is dropped. An entry inside the box costs
+ * two comparisons. */
 static void vcm_k1_float_clamp(const vcm_k1_float_params *P, float *theta, float *xc)
 {
     int i;
@@ -566,7 +567,7 @@ static void vcm_k1_float_clamp(const vcm_k1_float_params *P, float *theta, float
         float *t = &theta[i];
         const float lo = P->theta_min[i], hi = P->theta_max[i];
         if (*t >= lo && *t <= hi) continue;
-        *t = *t < lo ? lo : *t > hi ? hi : 0.5F * (lo + hi);
+        *t = *t < lo ? lo : hi; /* above the box, or NaN */
         if (xc != 0) xc[i] = 0.0F;
     }
 }
@@ -661,7 +662,7 @@ static int vcm_k1_float_finish(const vcm_k1_float_params *P, float *x, float *xc
  * line program of its own when the design has at most 4,000 operations, else by
  * rhs), the linear states (eta, lambda, Psi, u-chain) by D's
  * exact update for y, q and the law held, theta_hat by Euler with T Gamma tau, then
- * clamped into [theta_min, theta_max] (a NaN entry to the box centre), which gives
+ * clamped into [theta_min, theta_max] (a NaN entry to theta_max), which gives
  * what the projected rate would. D must have been through vcm_k1_float_prepare. The
  * firmware's sampling-interrupt entry point. Returns VCM_K1_FLOAT_OK, or VCM_K1_FLOAT_EINPUT
  * (a non-finite y, yr or q, or a D->ts that is non-finite or <= 0) or
@@ -789,45 +790,25 @@ int vcm_k1_float_step(const vcm_k1_float_params *P, const vcm_k1_float_discrete 
     float th_5 = x[13] + out_dtheta_5;
     float th_6 = x[14] + out_dtheta_6;
     float th_7 = x[15] + out_dtheta_7;
-    /* theta_hat into its box by two selections per entry (no branch); a NaN entry passes both,
-     * and then all go through _clamp, which puts it at the box centre (the rare path) */
-    th_0 = th_0 < P->theta_min[0] ? P->theta_min[0] : th_0;
-    th_0 = th_0 > P->theta_max[0] ? P->theta_max[0] : th_0;
-    th_1 = th_1 < P->theta_min[1] ? P->theta_min[1] : th_1;
-    th_1 = th_1 > P->theta_max[1] ? P->theta_max[1] : th_1;
-    th_2 = th_2 < P->theta_min[2] ? P->theta_min[2] : th_2;
-    th_2 = th_2 > P->theta_max[2] ? P->theta_max[2] : th_2;
-    th_3 = th_3 < P->theta_min[3] ? P->theta_min[3] : th_3;
-    th_3 = th_3 > P->theta_max[3] ? P->theta_max[3] : th_3;
-    th_4 = th_4 < P->theta_min[4] ? P->theta_min[4] : th_4;
-    th_4 = th_4 > P->theta_max[4] ? P->theta_max[4] : th_4;
-    th_5 = th_5 < P->theta_min[5] ? P->theta_min[5] : th_5;
-    th_5 = th_5 > P->theta_max[5] ? P->theta_max[5] : th_5;
-    th_6 = th_6 < P->theta_min[6] ? P->theta_min[6] : th_6;
-    th_6 = th_6 > P->theta_max[6] ? P->theta_max[6] : th_6;
-    th_7 = th_7 < P->theta_min[7] ? P->theta_min[7] : th_7;
-    th_7 = th_7 > P->theta_max[7] ? P->theta_max[7] : th_7;
-    bad = (th_0 - th_0) + (th_1 - th_1) + (th_2 - th_2) + (th_3 - th_3) + (th_4 - th_4) + (th_5 - th_5) + (th_6 - th_6) + (th_7 - th_7);
-    if (!(bad == 0.0F)) {
-        float theta[VCM_K1_FLOAT_NTHETA];
-        theta[0] = th_0;
-        theta[1] = th_1;
-        theta[2] = th_2;
-        theta[3] = th_3;
-        theta[4] = th_4;
-        theta[5] = th_5;
-        theta[6] = th_6;
-        theta[7] = th_7;
-        vcm_k1_float_clamp(P, theta, 0);
-        th_0 = theta[0];
-        th_1 = theta[1];
-        th_2 = theta[2];
-        th_3 = theta[3];
-        th_4 = theta[4];
-        th_5 = theta[5];
-        th_6 = theta[6];
-        th_7 = theta[7];
-    }
+    /* theta_hat into its box by two selections per entry (no branch): a comparison with NaN is
+     * false, so a NaN entry lands on theta_max (the test below still covers a box that
+     * check_params would refuse) */
+    th_0 = th_0 <= P->theta_max[0] ? th_0 : P->theta_max[0];
+    th_0 = th_0 >= P->theta_min[0] ? th_0 : P->theta_min[0];
+    th_1 = th_1 <= P->theta_max[1] ? th_1 : P->theta_max[1];
+    th_1 = th_1 >= P->theta_min[1] ? th_1 : P->theta_min[1];
+    th_2 = th_2 <= P->theta_max[2] ? th_2 : P->theta_max[2];
+    th_2 = th_2 >= P->theta_min[2] ? th_2 : P->theta_min[2];
+    th_3 = th_3 <= P->theta_max[3] ? th_3 : P->theta_max[3];
+    th_3 = th_3 >= P->theta_min[3] ? th_3 : P->theta_min[3];
+    th_4 = th_4 <= P->theta_max[4] ? th_4 : P->theta_max[4];
+    th_4 = th_4 >= P->theta_min[4] ? th_4 : P->theta_min[4];
+    th_5 = th_5 <= P->theta_max[5] ? th_5 : P->theta_max[5];
+    th_5 = th_5 >= P->theta_min[5] ? th_5 : P->theta_min[5];
+    th_6 = th_6 <= P->theta_max[6] ? th_6 : P->theta_max[6];
+    th_6 = th_6 >= P->theta_min[6] ? th_6 : P->theta_min[6];
+    th_7 = th_7 <= P->theta_max[7] ? th_7 : P->theta_max[7];
+    th_7 = th_7 >= P->theta_min[7] ? th_7 : P->theta_min[7];
     bad = out_u - out_u; /* +0 while everything is finite (see inputs_ok) */
     bad += xn_0 - xn_0;
     bad += xn_1 - xn_1;

@@ -101,7 +101,7 @@ int darc_n2r1k1_check_params(const darc_n2r1k1_params *P);
  * line program of its own when the design has at most 4,000 operations, else by
  * rhs), the linear states (eta, lambda, Psi, u-chain) by D's
  * exact update for y, q and the law held, theta_hat by Euler with T Gamma tau, then
- * clamped into [theta_min, theta_max] (a NaN entry to the box centre), which gives
+ * clamped into [theta_min, theta_max] (a NaN entry to theta_max), which gives
  * what the projected rate would. D must have been through darc_n2r1k1_prepare. The
  * firmware's sampling-interrupt entry point. Returns DARC_N2R1K1_OK, or DARC_N2R1K1_EINPUT
  * (a non-finite y, yr or q, or a D->ts that is non-finite or <= 0) or

@@ -376,9 +376,10 @@ static float darc_n2r1k1_float_hold(const float *x)
     return x[8];
 }
 
-/* theta_hat (NTHETA reals) into its box, a NaN entry to the box centre (its comparisons are
- * false, so a plain clamp would keep it for good); a moved entry's compensation (xc, theta's
- * part, may be 0) is dropped. An entry inside the box costs two comparisons. */
+/* theta_hat (NTHETA reals) into its box, a NaN entry to theta_max (its comparisons are false,
+ * so a plain clamp would keep it for good; _step's selections put it there too); a moved
+ * entry's compensation (xc, theta's part, may be 0) is dropped. An entry inside the box costs
+ * two comparisons. */
 static void darc_n2r1k1_float_clamp(const darc_n2r1k1_float_params *P, float *theta, float *xc)
 {
     int i;
@@ -387,7 +388,7 @@ static void darc_n2r1k1_float_clamp(const darc_n2r1k1_float_params *P, float *th
         float *t = &theta[i];
         const float lo = P->theta_min[i], hi = P->theta_max[i];
         if (*t >= lo && *t <= hi) continue;
-        *t = *t < lo ? lo : *t > hi ? hi : 0.5F * (lo + hi);
+        *t = *t < lo ? lo : hi; /* above the box, or NaN */
         if (xc != 0) xc[i] = 0.0F;
     }
 }
@@ -458,7 +459,7 @@ static int darc_n2r1k1_float_finish(const darc_n2r1k1_float_params *P, float *x,
  * line program of its own when the design has at most 4,000 operations, else by
  * rhs), the linear states (eta, lambda, Psi, u-chain) by D's
  * exact update for y, q and the law held, theta_hat by Euler with T Gamma tau, then
- * clamped into [theta_min, theta_max] (a NaN entry to the box centre), which gives
+ * clamped into [theta_min, theta_max] (a NaN entry to theta_max), which gives
  * what the projected rate would. D must have been through darc_n2r1k1_float_prepare. The
  * firmware's sampling-interrupt entry point. Returns DARC_N2R1K1_FLOAT_OK, or DARC_N2R1K1_FLOAT_EINPUT
  * (a non-finite y, yr or q, or a D->ts that is non-finite or <= 0) or
@@ -539,29 +540,17 @@ int darc_n2r1k1_float_step(const darc_n2r1k1_float_params *P, const darc_n2r1k1_
     float th_1 = x[5] + out_dtheta_1;
     float th_2 = x[6] + out_dtheta_2;
     float th_3 = x[7] + out_dtheta_3;
-    /* theta_hat into its box by two selections per entry (no branch); a NaN entry passes both,
-     * and then all go through _clamp, which puts it at the box centre (the rare path) */
-    th_0 = th_0 < P->theta_min[0] ? P->theta_min[0] : th_0;
-    th_0 = th_0 > P->theta_max[0] ? P->theta_max[0] : th_0;
-    th_1 = th_1 < P->theta_min[1] ? P->theta_min[1] : th_1;
-    th_1 = th_1 > P->theta_max[1] ? P->theta_max[1] : th_1;
-    th_2 = th_2 < P->theta_min[2] ? P->theta_min[2] : th_2;
-    th_2 = th_2 > P->theta_max[2] ? P->theta_max[2] : th_2;
-    th_3 = th_3 < P->theta_min[3] ? P->theta_min[3] : th_3;
-    th_3 = th_3 > P->theta_max[3] ? P->theta_max[3] : th_3;
-    bad = (th_0 - th_0) + (th_1 - th_1) + (th_2 - th_2) + (th_3 - th_3);
-    if (!(bad == 0.0F)) {
-        float theta[DARC_N2R1K1_FLOAT_NTHETA];
-        theta[0] = th_0;
-        theta[1] = th_1;
-        theta[2] = th_2;
-        theta[3] = th_3;
-        darc_n2r1k1_float_clamp(P, theta, 0);
-        th_0 = theta[0];
-        th_1 = theta[1];
-        th_2 = theta[2];
-        th_3 = theta[3];
-    }
+    /* theta_hat into its box by two selections per entry (no branch): a comparison with NaN is
+     * false, so a NaN entry lands on theta_max (the test below still covers a box that
+     * check_params would refuse) */
+    th_0 = th_0 <= P->theta_max[0] ? th_0 : P->theta_max[0];
+    th_0 = th_0 >= P->theta_min[0] ? th_0 : P->theta_min[0];
+    th_1 = th_1 <= P->theta_max[1] ? th_1 : P->theta_max[1];
+    th_1 = th_1 >= P->theta_min[1] ? th_1 : P->theta_min[1];
+    th_2 = th_2 <= P->theta_max[2] ? th_2 : P->theta_max[2];
+    th_2 = th_2 >= P->theta_min[2] ? th_2 : P->theta_min[2];
+    th_3 = th_3 <= P->theta_max[3] ? th_3 : P->theta_max[3];
+    th_3 = th_3 >= P->theta_min[3] ? th_3 : P->theta_min[3];
     bad = out_u - out_u; /* +0 while everything is finite (see inputs_ok) */
     bad += xn_0 - xn_0;
     bad += xn_1 - xn_1;

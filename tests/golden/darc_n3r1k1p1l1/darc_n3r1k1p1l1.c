@@ -498,9 +498,10 @@ static double darc_n3r1k1p1l1_hold(const double *x)
     return x[16];
 }
 
-/* theta_hat (NTHETA reals) into its box, a NaN entry to the box centre (its comparisons are
- * false, so a plain clamp would keep it for good); a moved entry's compensation (xc, theta's
- * part, may be 0) is dropped. An entry inside the box costs two comparisons. */
+/* theta_hat (NTHETA reals) into its box, a NaN entry to theta_max (its comparisons are false,
+ * so a plain clamp would keep it for good; _step's selections put it there too); a moved
+ * entry's compensation (xc, theta's part, may be 0) is dropped. An entry inside the box costs
+ * two comparisons. */
 static void darc_n3r1k1p1l1_clamp(const darc_n3r1k1p1l1_params *P, double *theta, double *xc)
 {
     int i;
@@ -509,7 +510,7 @@ static void darc_n3r1k1p1l1_clamp(const darc_n3r1k1p1l1_params *P, double *theta
         double *t = &theta[i];
         const double lo = P->theta_min[i], hi = P->theta_max[i];
         if (*t >= lo && *t <= hi) continue;
-        *t = *t < lo ? lo : *t > hi ? hi : 0.5 * (lo + hi);
+        *t = *t < lo ? lo : hi; /* above the box, or NaN */
         if (xc != 0) xc[i] = 0.0;
     }
 }
@@ -604,7 +605,7 @@ static int darc_n3r1k1p1l1_finish(const darc_n3r1k1p1l1_params *P, double *x, do
  * line program of its own when the design has at most 4,000 operations, else by
  * rhs), the linear states (eta, lambda, Psi, u-chain) by D's
  * exact update for y, q and the law held, theta_hat by Euler with T Gamma tau, then
- * clamped into [theta_min, theta_max] (a NaN entry to the box centre), which gives
+ * clamped into [theta_min, theta_max] (a NaN entry to theta_max), which gives
  * what the projected rate would. D must have been through darc_n3r1k1p1l1_prepare. The
  * firmware's sampling-interrupt entry point. Returns DARC_N3R1K1P1L1_OK, or DARC_N3R1K1P1L1_EINPUT
  * (a non-finite y, yr or q, or a D->ts that is non-finite or <= 0) or
@@ -716,41 +717,23 @@ int darc_n3r1k1p1l1_step(const darc_n3r1k1p1l1_params *P, const darc_n3r1k1p1l1_
     double th_4 = x[13] + out_dtheta_4;
     double th_5 = x[14] + out_dtheta_5;
     double th_6 = x[15] + out_dtheta_6;
-    /* theta_hat into its box by two selections per entry (no branch); a NaN entry passes both,
-     * and then all go through _clamp, which puts it at the box centre (the rare path) */
-    th_0 = th_0 < P->theta_min[0] ? P->theta_min[0] : th_0;
-    th_0 = th_0 > P->theta_max[0] ? P->theta_max[0] : th_0;
-    th_1 = th_1 < P->theta_min[1] ? P->theta_min[1] : th_1;
-    th_1 = th_1 > P->theta_max[1] ? P->theta_max[1] : th_1;
-    th_2 = th_2 < P->theta_min[2] ? P->theta_min[2] : th_2;
-    th_2 = th_2 > P->theta_max[2] ? P->theta_max[2] : th_2;
-    th_3 = th_3 < P->theta_min[3] ? P->theta_min[3] : th_3;
-    th_3 = th_3 > P->theta_max[3] ? P->theta_max[3] : th_3;
-    th_4 = th_4 < P->theta_min[4] ? P->theta_min[4] : th_4;
-    th_4 = th_4 > P->theta_max[4] ? P->theta_max[4] : th_4;
-    th_5 = th_5 < P->theta_min[5] ? P->theta_min[5] : th_5;
-    th_5 = th_5 > P->theta_max[5] ? P->theta_max[5] : th_5;
-    th_6 = th_6 < P->theta_min[6] ? P->theta_min[6] : th_6;
-    th_6 = th_6 > P->theta_max[6] ? P->theta_max[6] : th_6;
-    bad = (th_0 - th_0) + (th_1 - th_1) + (th_2 - th_2) + (th_3 - th_3) + (th_4 - th_4) + (th_5 - th_5) + (th_6 - th_6);
-    if (!(bad == 0.0)) {
-        double theta[DARC_N3R1K1P1L1_NTHETA];
-        theta[0] = th_0;
-        theta[1] = th_1;
-        theta[2] = th_2;
-        theta[3] = th_3;
-        theta[4] = th_4;
-        theta[5] = th_5;
-        theta[6] = th_6;
-        darc_n3r1k1p1l1_clamp(P, theta, 0);
-        th_0 = theta[0];
-        th_1 = theta[1];
-        th_2 = theta[2];
-        th_3 = theta[3];
-        th_4 = theta[4];
-        th_5 = theta[5];
-        th_6 = theta[6];
-    }
+    /* theta_hat into its box by two selections per entry (no branch): a comparison with NaN is
+     * false, so a NaN entry lands on theta_max (the test below still covers a box that
+     * check_params would refuse) */
+    th_0 = th_0 <= P->theta_max[0] ? th_0 : P->theta_max[0];
+    th_0 = th_0 >= P->theta_min[0] ? th_0 : P->theta_min[0];
+    th_1 = th_1 <= P->theta_max[1] ? th_1 : P->theta_max[1];
+    th_1 = th_1 >= P->theta_min[1] ? th_1 : P->theta_min[1];
+    th_2 = th_2 <= P->theta_max[2] ? th_2 : P->theta_max[2];
+    th_2 = th_2 >= P->theta_min[2] ? th_2 : P->theta_min[2];
+    th_3 = th_3 <= P->theta_max[3] ? th_3 : P->theta_max[3];
+    th_3 = th_3 >= P->theta_min[3] ? th_3 : P->theta_min[3];
+    th_4 = th_4 <= P->theta_max[4] ? th_4 : P->theta_max[4];
+    th_4 = th_4 >= P->theta_min[4] ? th_4 : P->theta_min[4];
+    th_5 = th_5 <= P->theta_max[5] ? th_5 : P->theta_max[5];
+    th_5 = th_5 >= P->theta_min[5] ? th_5 : P->theta_min[5];
+    th_6 = th_6 <= P->theta_max[6] ? th_6 : P->theta_max[6];
+    th_6 = th_6 >= P->theta_min[6] ? th_6 : P->theta_min[6];
     bad = out_u - out_u; /* +0 while everything is finite (see inputs_ok) */
     bad += xn_0 - xn_0;
     bad += xn_1 - xn_1;
