@@ -146,6 +146,8 @@ def test_search_state_is_replaced_each_generation(tmp_path: Path) -> None:
     ("L2_e = 1.0\nseed = 1\n", "[tune].seed: must differ from [simulation].seed = 1"),
     ("", "[tune]: give a weight > 0 to at least one of settling"),
     ("L2_e = 1.0\nobserver = [2.0, 1.0]\n", "[tune].observer: must be [low, high] with low < high"),
+    ("L2_e = 1.0\nscreen = -1\n", "[tune].screen: must be >= 0"),
+    ("L2_e = 1.0\nscreen = 2.5\n", "[tune].screen: must be an integer"),
 ])  # fmt: skip
 def test_tune_table_errors_are_one_line(tmp_path: Path, capsys, edit: str, message: str) -> None:
     text = THIRD.read_text().split("\n[tune]\n")[0] + "[tune]\n" + edit

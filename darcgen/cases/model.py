@@ -169,12 +169,14 @@ class TuneSpec:
     ``weights`` are per metric (darcgen.analysis.tune.WEIGHTS; file units); ``band`` the
     settling band (file output units, 0: 1 % of the move); the tuning family is the nominal
     truth plus ``members`` plants of [simulation]'s family drawn with ``seed`` (not the
-    validation seed); ``bounds`` (name, (low, high)) in internal units override the defaults.
+    validation seed), and every candidate's linearized loop is screened on the first ``screen``
+    of them; ``bounds`` (name, (low, high)) in internal units override the defaults.
     """
 
     weights: tuple[tuple[str, float], ...]
     band: float
     members: int
+    screen: int
     seed: int
     certified: bool
     budget: int

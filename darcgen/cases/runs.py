@@ -28,6 +28,7 @@ from ..analysis.metrics import (
 from ..analysis.montecarlo import Progress, run_jobs, summarize
 from ..pipeline import build_controller
 from ..simulation import Controller, SimulationResult, simulate
+from .linearized import instability
 from .model import Case, Model
 
 if TYPE_CHECKING:
@@ -147,9 +148,11 @@ def _sample(index: int) -> tuple[dict[str, Any], Array | None]:
     stable run, its error binned for the envelope (file units)."""
     model: Model = _WORKER["model"]
     plant = model.plant_sample(index)
-    res = run(model, plant)
+    ctl = build_controller(model.shape, model.case.name)
+    res = run(model, plant, ctl)
     row: dict[str, Any] = {"index": index, "stable": bool(res.stable), "message": res.message,
-           **verdict(res), **metrics(model, res)}  # fmt: skip
+           **verdict(res), **metrics(model, res),
+           "linearized": instability(model, ctl, model.P, plant)}  # fmt: skip
     if _WORKER["float"]:
         row["float"] = float_run(model, row, plant)
     if not res.stable:
@@ -173,12 +176,14 @@ def montecarlo(model: Model, samples: int, jobs: int, float_build: bool = False,
     -------
     rows, summary, envelope
         One row per plant (index, stable, message, verdict, criterion, growth rate, the metrics
-        in file units, and with ``float_build`` the float build's comparison); the summary has
-        the number of stable runs, the count of each verdict, the mean and the worst of each
-        metric over the stable runs, how many of them did not settle ("unsettled": their
-        settling time is None, so it is not in the worst) and, with ``float_build``, the worst
-        relative difference of each metric; the envelope of e (file units) over the stable
-        runs, None without one.
+        in file units, ``linearized``: the distance from instability of the loop linearized at
+        rest, :func:`~darcgen.cases.linearized.instability`, and with ``float_build`` the float
+        build's comparison); the summary has the number of stable runs, the count of each
+        verdict, the mean and the worst of each metric over the stable runs, how many
+        linearized loops are unstable and the largest distance, how many stable runs did not
+        settle ("unsettled": their settling time is None, so it is not in the worst) and, with
+        ``float_build``, the worst relative difference of each metric; the envelope of e (file
+        units) over the stable runs, None without one.
     """
     if model.case.family.kind == "modal":
         model.plant_sample(0)  # a family that does not fit the plant fails before any run
@@ -193,8 +198,11 @@ def montecarlo(model: Model, samples: int, jobs: int, float_build: bool = False,
     traces = [trace for _, trace in results if trace is not None]
     stats = summarize(rows, METRICS)
     verdicts = Counter(r["verdict"] for r in rows)
+    linear = [r["linearized"] for r in rows if r["linearized"] is not None]
     summary: dict[str, Any] = {"stable": stats.stable, "verdicts": dict(sorted(verdicts.items())),
-                               "mean": stats.mean, "worst": stats.worst}  # fmt: skip
+                               "mean": stats.mean, "worst": stats.worst,
+                               "linearized_unstable": sum(1 for d in linear if d >= 0.0),
+                               "linearized_worst": max(linear, default=None)}  # fmt: skip
     if float_build:
         diffs = [r["float"]["relative_difference"] for r in rows if r["stable"]]
         summary["float"] = {"worst_relative_difference": {

@@ -5,11 +5,13 @@ spacing, f, r when the robust terms are on, one adaptation scale for the a- and 
 b-entries of theta, kappa under Lemma 1), mostly in log10, with bounds scaled from the design
 model so the same defaults fit a 10 rad/s motor and a 10 krad/s actuator. Gains enter only
 through P, so the controller is compiled once and every evaluation is a run of the emitted code
-in the case's mode. A candidate is first screened on the nominal truth plant: the spectral
-radius of one linearized sampled period (or the eigenvalues of the linearized continuous loop)
-at rest, adaptation frozen; an unstable one is scored without a simulation. The rest are scored
-by the worst weighted objective over the tuning family (the nominal truth and ``members`` plants
-drawn with the tune seed, never the validation seed).
+in the case's mode. A candidate is first screened on the nominal truth plant and on
+``[tune].screen`` family members: the spectral radius of one linearized sampled period (or the
+eigenvalues of the linearized continuous loop) at rest, adaptation frozen
+(:mod:`~darcgen.cases.linearized`); one unstable on any is scored without a simulation (a
+short run cannot see a mode growing slowly, the screen can: method.md section 22.5). The rest
+are scored by the worst weighted objective over the tuning family (the nominal truth and
+``members`` plants drawn with the tune seed, never the validation seed).
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import dataclasses
 import math
 import os
 import warnings
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -27,11 +29,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..analysis.executor import Executor
-from ..analysis.tune import REJECTED, SearchResult, jacobian, search, seek_measures, worst_case
+from ..analysis.tune import REJECTED, SearchResult, search, seek_measures, worst_case
 from ..pipeline import build_controller
 from ..shape import Shape
 from ..simulation import Controller, SimulationResult
-from ..simulation.engine import plant_matrices, sampled_plant
+from .linearized import instability
 from .model import Case, Model, TuneSpec, parameters
 from .runs import metrics, run
 from .schema import load
@@ -40,8 +42,8 @@ if TYPE_CHECKING:
     import control
 
 __all__ = ["FAST_ERROR_LOOP", "GainSpace", "Tuned", "load_for_tuning", "measures", "parameters_of",
-           "screen", "space_of", "tune", "tuned_case_text", "tuning_family", "tuning_report",
-           "validate"]
+           "screen", "screening_family", "space_of", "tune", "tuned_case_text", "tuning_family",
+           "tuning_report", "validate"]
 
 Array = NDArray[np.float64]
 Row = dict[str, Any]
@@ -177,10 +179,19 @@ def load_for_tuning(source: str | Path | Case) -> Model:
 def tuning_family(model: Model) -> list[control.StateSpace]:
     """The nominal truth plant and ``[tune].members`` plants of the case's family drawn with
     the tune seed (disjoint from the Monte Carlo's, which uses [simulation].seed)."""
-    spec = _spec(model)
-    sim = dataclasses.replace(model.case.simulation, seed=spec.seed)
+    return [model.truth, *_tune_members(model, _spec(model).members)]
+
+
+def screening_family(model: Model) -> list[control.StateSpace]:
+    """The first ``[tune].screen`` plants of the tune seed's family (the simulated members among
+    them): every candidate's linearized loop must be stable on each."""
+    return _tune_members(model, _spec(model).screen)
+
+
+def _tune_members(model: Model, count: int) -> list[control.StateSpace]:
+    sim = dataclasses.replace(model.case.simulation, seed=_spec(model).seed)
     other = dataclasses.replace(model, case=dataclasses.replace(model.case, simulation=sim))
-    return [model.truth, *(other.plant_sample(i) for i in range(spec.members))]
+    return [other.plant_sample(i) for i in range(count)]
 
 
 def measures(model: Model, res: SimulationResult) -> dict[str, float | None]:
@@ -203,50 +214,19 @@ def measures(model: Model, res: SimulationResult) -> dict[str, float | None]:
     return {**values, "settling": settling / f, "overshoot": overshoot}
 
 
-def screen(model: Model, ctl: Controller, P: Array) -> float:
-    """Distance from instability of the case's loop on the nominal truth plant, linearized at
-    rest with adaptation frozen: spectral radius - 1 of one sampled period, or the largest
-    real part of the continuous loop's eigenvalues (< 0: stable). theta_hat is held, so its
-    states (constant when frozen) are left out."""
-    s, sim = model.shape, model.simulation()
-    P = P.copy()
-    P[s.param_slices["gamma"]] = 0.0
-    a, b, c, d = plant_matrices(model.truth)
-    if sim.mode == "sampled":  # the discrete plant the loop runs, the input delay included
-        a, b, c, d, _ = sampled_plant(a, b, c, d, sim.ts, model.delay, np.zeros(a.shape[0]),
-                                      0.0)  # fmt: skip
-    x0, th = model.x0(), s.state_slices["theta_hat"]
-    free = np.setdiff1d(np.arange(s.nx), np.arange(s.nx)[th])
-    yr, q = np.zeros(s.nyr), (np.zeros(s.nq) if s.nq else None)
-    nxp = a.shape[0]
-
-    def state(w: Array) -> Array:
-        x = x0.copy()
-        x[free] = w[nxp:nxp + free.size]
-        return x
-
-    if sim.mode == "sampled":
-
-        def period(w: Array) -> Array:
-            xp, u_prev = w[:nxp], w[-1]
-            x_next, u = ctl.step(state(w), float(c @ xp + d * u_prev), yr, q, P, sim.ts)
-            return np.concatenate([a @ xp + b * float(u), np.asarray(x_next)[free], [u]])
-
-        J = jacobian(period, np.zeros(nxp + free.size + 1))  # noqa: N806
-        return float(np.max(np.abs(np.linalg.eigvals(J)))) - 1.0
-    if s.k == 0 and d != 0.0:
-        return -1.0  # an algebraic loop at rest: left to the simulation
-    i_u = s.state_slices["u_chain"].start if s.k else -1
-
-    def flow(w: Array) -> Array:
-        xp, x = w[:nxp], state(w)
-        y = float(c @ xp + (d * x[i_u] if i_u >= 0 else 0.0))
-        xdot, u, _ = ctl.rhs(x, y, yr, q, P)
-        u = float(x[i_u]) if i_u >= 0 else float(u)
-        return np.concatenate([a @ xp + b * u, np.asarray(xdot)[free]])
-
-    J = jacobian(flow, np.zeros(nxp + free.size))  # noqa: N806
-    return float(np.max(np.linalg.eigvals(J).real))
+def screen(model: Model, ctl: Controller, P: Array,
+           plants: Sequence[control.StateSpace] = ()) -> float:  # fmt: skip
+    """Distance from instability of the case's loop linearized at rest with adaptation frozen
+    (:func:`~darcgen.cases.linearized.instability`; < 0: stable), the worst over the nominal
+    truth plant and ``plants``: a candidate unstable on any of them is rejected unsimulated.
+    A biproper k = 0 loop in continuous time is left to the simulation (-1)."""
+    worst = -math.inf
+    for plant in (None, *plants):
+        distance = instability(model, ctl, P, plant)
+        worst = max(worst, -1.0 if distance is None else distance)
+        if worst >= 0.0:
+            break
+    return worst
 
 
 # -- evaluation (in this process or a worker) ------------------------------------------------
@@ -257,7 +237,8 @@ _WORKER: dict[str, Any] = {}
 def _load_worker(case: Case) -> None:
     model = load_for_tuning(case)
     _WORKER.update(model=model, ctl=build_controller(model.shape, model.case.name),
-                   plants=tuning_family(model), space=space_of(model))  # fmt: skip
+                   plants=tuning_family(model), screened=screening_family(model),
+                   space=space_of(model))  # fmt: skip
 
 
 def space_of(model: Model) -> GainSpace:
@@ -285,7 +266,7 @@ def _score(v: tuple[float, ...]) -> float:
     model: Model = _WORKER["model"]
     ctl, plants, space = _WORKER["ctl"], _WORKER["plants"], _WORKER["space"]
     P = parameters_of(model, space, np.asarray(v))
-    distance = screen(model, ctl, P)
+    distance = screen(model, ctl, P, _WORKER["screened"])
     if not distance < 0.0:
         return REJECTED + min(distance, 1e6)
     trial = dataclasses.replace(model, P=P)

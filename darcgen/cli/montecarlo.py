@@ -51,6 +51,10 @@ def run(options: argparse.Namespace) -> int:
     counts = ", ".join(f"{n} {v}" for v, n in summary["verdicts"].items())
     print(f"  {summary['stable']}/{total} runs stable ({counts}); worst: "
           + common.format_metrics(model, summary["worst"]))  # fmt: skip
+    if summary["linearized_worst"] is not None:
+        measure = "spectral radius - 1" if model.case.simulation.mode == "sampled" else "max Re"
+        print(f"  linearized at rest, adaptation frozen: {summary['linearized_unstable']}/{total} "
+              f"loops unstable (worst {measure} {summary['linearized_worst']:.3g})")
     if summary["unsettled"]:
         print(f"  {summary['unsettled']} stable runs did not settle (not in the worst "
               "settling_time)")  # fmt: skip

@@ -1,0 +1,92 @@
+"""The case's loop linearized at rest: how far from instability it is on one plant.
+
+A tuned D-ARC with small Gamma and no robust terms is nearly linear, so the linearized loop
+says what a simulation of a finite horizon cannot: a mode growing too slowly to show in the
+envelope over 20 ms (method.md section 19) is still a spectral radius above 1. It is
+``darcgen tune``'s screen (on the nominal truth and on ``[tune].screen`` family members) and a
+column of ``darcgen montecarlo`` (every member).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..analysis.tune import jacobian
+from ..simulation import Controller
+from ..simulation.engine import plant_matrices, sampled_plant
+from .model import Model
+
+if TYPE_CHECKING:
+    import control
+
+__all__ = ["instability"]
+
+Array = NDArray[np.float64]
+
+
+def instability(model: Model, ctl: Controller, P: Array,
+                plant: control.StateSpace | None = None) -> float | None:  # fmt: skip
+    """Distance from instability of the case's loop on ``plant`` (default the nominal truth),
+    linearized at rest with adaptation frozen.
+
+    Parameters
+    ----------
+    model : Model
+        The case (mode, Ts, input delay, x0, shape).
+    ctl : Controller
+        The emitted controller; its ``step`` (sampled) or ``rhs`` (continuous) is differentiated.
+    P : ndarray
+        Parameters; Gamma is zeroed, so theta_hat's states (constant) are left out.
+    plant : control.StateSpace, optional
+        Truth plant in internal units.
+
+    Returns
+    -------
+    float or None
+        Sampled mode: spectral radius - 1 of one period (the ZOH plant, its input delay included,
+        and one step of the controller), continuous mode: the largest real part of the loop's
+        eigenvalues; < 0 is stable. None for a biproper k = 0 loop in continuous time, whose
+        algebraic loop at rest is left to the simulation.
+    """
+    s, sim = model.shape, model.simulation()
+    P = P.copy()
+    P[s.param_slices["gamma"]] = 0.0
+    a, b, c, d = plant_matrices(model.truth if plant is None else plant)
+    if sim.mode == "sampled":  # the discrete plant the loop runs, the input delay included
+        a, b, c, d, _ = sampled_plant(a, b, c, d, sim.ts, model.delay, np.zeros(a.shape[0]),
+                                      0.0)  # fmt: skip
+    x0, th = model.x0(), s.state_slices["theta_hat"]
+    free = np.setdiff1d(np.arange(s.nx), np.arange(s.nx)[th])
+    yr, q = np.zeros(s.nyr), (np.zeros(s.nq) if s.nq else None)
+    nxp = a.shape[0]
+
+    def state(w: Array) -> Array:
+        x = x0.copy()
+        x[free] = w[nxp:nxp + free.size]
+        return x
+
+    if sim.mode == "sampled":
+
+        def period(w: Array) -> Array:
+            xp, u_prev = w[:nxp], w[-1]
+            x_next, u = ctl.step(state(w), float(c @ xp + d * u_prev), yr, q, P, sim.ts)
+            return np.concatenate([a @ xp + b * float(u), np.asarray(x_next)[free], [u]])
+
+        J = jacobian(period, np.zeros(nxp + free.size + 1))  # noqa: N806
+        return float(np.max(np.abs(np.linalg.eigvals(J)))) - 1.0
+    if s.k == 0 and d != 0.0:
+        return None
+    i_u = s.state_slices["u_chain"].start if s.k else -1
+
+    def flow(w: Array) -> Array:
+        xp, x = w[:nxp], state(w)
+        y = float(c @ xp + (d * x[i_u] if i_u >= 0 else 0.0))
+        xdot, u, _ = ctl.rhs(x, y, yr, q, P)
+        u = float(x[i_u]) if i_u >= 0 else float(u)
+        return np.concatenate([a @ xp + b * u, np.asarray(xdot)[free]])
+
+    J = jacobian(flow, np.zeros(nxp + free.size))  # noqa: N806
+    return float(np.max(np.linalg.eigvals(J).real))

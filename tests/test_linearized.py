@@ -1,0 +1,102 @@
+"""The loop linearized at rest (darcgen.cases.linearized): on the VCM's sampled D-ARC it predicts
+the growth a 20 ms run does not show, it is tune's screen over ``[tune].screen`` family
+members, and ``darcgen montecarlo`` reports it for every member."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from darcgen.cases import load
+from darcgen.cases.linearized import instability
+from darcgen.cases.runs import run
+from darcgen.cases.tune import load_for_tuning, screen, screening_family, tuning_family
+from darcgen.cli import main
+from darcgen.pipeline import build_controller
+from darcgen.study.vcm import SAMPLED_CASE
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples" / "cases"
+
+#: Members of vcm_sampled.toml's own family (seed 5): 32 and 8 have an unstable linearized loop
+#: that the case's 20 ms run calls stable; 5 and 13 a stable one.
+UNSTABLE, STABLE = (32, 8), (5, 13)
+
+
+@pytest.fixture(scope="module")
+def sampled():
+    model = load(SAMPLED_CASE).build()
+    return model, build_controller(model.shape, model.case.name)
+
+
+def _frozen(model, horizon: float):
+    """The case with adaptation off (the linearization's own assumption) over ``horizon`` s."""
+    P = model.P.copy()
+    P[model.shape.param_slices["gamma"]] = 0.0
+    sim = dataclasses.replace(model.case.simulation, horizon=horizon)
+    return dataclasses.replace(model, P=P, case=dataclasses.replace(model.case, simulation=sim))
+
+
+def test_the_linearized_loop_predicts_the_growth_a_short_run_misses(sampled) -> None:
+    """Spectral radius 1 + d per sample is growth ln(1 + d) / Ts: over 100 ms the run's envelope
+    grows at that rate (to 1 %), while the 20 ms run's verdict is "stable"."""
+    model, ctl = sampled
+    ts, long = model.simulation().ts, _frozen(model, 0.1)
+    for index in UNSTABLE:
+        plant = model.plant_sample(index)
+        d = instability(model, ctl, model.P, plant)
+        assert d is not None and d > 1e-3
+        assert run(model, plant, ctl).verdict == "stable"
+        res = run(long, plant, ctl)
+        assert res.verdict == "growing"
+        assert res.growth_rate == pytest.approx(math.log1p(d) / ts, rel=0.01)
+    for index in STABLE:
+        plant = model.plant_sample(index)
+        d = instability(model, ctl, model.P, plant)
+        assert d is not None and d < -1e-3
+        assert run(long, plant, ctl).verdict == "stable"
+
+
+def test_the_nominal_distance_is_the_truth_plants(sampled) -> None:
+    model, ctl = sampled
+    assert instability(model, ctl, model.P) == instability(model, ctl, model.P, model.truth)
+
+
+def test_the_screen_is_the_worst_over_the_nominal_and_the_screened_members(sampled) -> None:
+    model, ctl = sampled
+    plants = [model.plant_sample(i) for i in (*STABLE, *UNSTABLE)]
+    assert screen(model, ctl, model.P) < 0.0
+    assert screen(model, ctl, model.P, plants[:2]) == max(
+        instability(model, ctl, model.P, p) for p in (model.truth, *plants[:2]))
+    assert screen(model, ctl, model.P, plants) > 0.0
+
+
+def test_screened_members_are_the_tune_seeds(tmp_path: Path) -> None:
+    """``[tune].screen`` members come from the tune seed, the simulated members among them."""
+    case = tmp_path / "screened.toml"
+    case.write_text(f'[case]\nextends = "{EXAMPLES / "tune_motor.toml"}"\nname = "screened"\n\n'
+                    "[tune]\nsettling = 1.0\nmembers = 2\nscreen = 5\nseed = 7\n")  # fmt: skip
+    model = load_for_tuning(case)
+    screened, family = screening_family(model), tuning_family(model)
+    assert len(screened) == 5 and len(family) == 3
+    for mine, theirs in zip(screened[:2], family[1:], strict=True):
+        assert (mine.A == theirs.A).all() and (mine.B == theirs.B).all()
+
+
+def test_montecarlo_reports_the_linearized_loop_of_every_member(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "mc"
+    assert main(["montecarlo", str(SAMPLED_CASE), "--samples", "9", "--jobs", "1",
+                 "--out", str(out)]) == 0  # fmt: skip
+    record = json.loads((out / "vcm_sampled_montecarlo.json").read_text())
+    rows, summary = record["runs"], record["summary"]
+    distances = [r["linearized"] for r in rows]
+    assert all(isinstance(d, float) for d in distances)
+    assert summary["linearized_unstable"] == sum(d >= 0.0 for d in distances) > 0
+    assert summary["linearized_worst"] == max(distances) == pytest.approx(
+        rows[8]["linearized"])  # member 8 is the worst of the first nine
+    assert summary["stable"] == 9  # 20 ms runs: every verdict "stable"
+    text = capsys.readouterr().out
+    assert f"{summary['linearized_unstable']}/9 loops unstable" in text
