@@ -60,9 +60,14 @@ def test_the_linearized_loop_predicts_the_growth_a_short_run_misses(sampled) -> 
         assert run(long, plant, ctl).verdict == "stable"
 
 
-def test_the_nominal_distance_is_the_truth_plants(sampled) -> None:
+def test_the_nominal_distance_is_the_truth_plants_and_decay_moves_the_bound(sampled) -> None:
+    """``decay`` sigma compares the radius with e^{-sigma Ts} instead of 1: the same loop."""
     model, ctl = sampled
-    assert instability(model, ctl, model.P) == instability(model, ctl, model.P, model.truth)
+    d = instability(model, ctl, model.P)
+    assert d == instability(model, ctl, model.P, model.truth)
+    sigma, ts = 0.04, model.simulation().ts
+    assert instability(model, ctl, model.P, decay=sigma) == pytest.approx(
+        d + 1.0 - math.exp(-sigma * ts), abs=1e-12)
 
 
 def test_the_screen_is_the_worst_over_the_nominal_and_the_screened_members(sampled) -> None:

@@ -148,6 +148,7 @@ def test_search_state_is_replaced_each_generation(tmp_path: Path) -> None:
     ("L2_e = 1.0\nobserver = [2.0, 1.0]\n", "[tune].observer: must be [low, high] with low < high"),
     ("L2_e = 1.0\nscreen = -1\n", "[tune].screen: must be >= 0"),
     ("L2_e = 1.0\nscreen = 2.5\n", "[tune].screen: must be an integer"),
+    ("L2_e = 1.0\ndecay = -1.0\n", "[tune].decay: must be >= 0"),
 ])  # fmt: skip
 def test_tune_table_errors_are_one_line(tmp_path: Path, capsys, edit: str, message: str) -> None:
     text = THIRD.read_text().split("\n[tune]\n")[0] + "[tune]\n" + edit
@@ -217,3 +218,21 @@ def test_tune_warns_when_b_m_ties_the_error_loop_above_the_sampling_rate(tmp_pat
     assert len(runs["mA warned"]) == 1 and "b_m Ts = 1.41:" in runs["mA warned"][0]
     assert runs["mA"].rejected == runs["mA"].evaluations > 0
     assert not runs["uA20 warned"] and runs["uA20"].rejected < runs["uA20"].evaluations
+
+
+def test_the_score_screens_with_the_cases_decay(tmp_path: Path) -> None:
+    """``[tune].decay`` reaches the screen: the centre of the space (rejected unsimulated at
+    REJECTED + its distance) is 0.5 farther from e^{-decay Ts} = 0.5 than from 1."""
+    from darcgen.cases import tune as tune_module
+
+    def centre_score(extra: str) -> float:
+        case = tmp_path / "decay.toml"
+        case.write_text(THIRD.read_text() + extra)
+        model = load_for_tuning(case)
+        tune_module._load_worker(model.case)
+        return tune_module._score(tuple(space_of(model).start()))
+
+    plain = centre_score("")
+    assert plain > REJECTED
+    halving = centre_score(f"decay = {math.log(2.0) / 1e-3!r}\n")  # per s, Ts = 1 ms
+    assert halving - plain == pytest.approx(0.5, abs=1e-3)  # REJECTED = 2e12 keeps ~1e-4

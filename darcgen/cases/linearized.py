@@ -9,6 +9,7 @@ column of ``darcgen montecarlo`` (every member).
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -27,10 +28,11 @@ __all__ = ["instability"]
 Array = NDArray[np.float64]
 
 
-def instability(model: Model, ctl: Controller, P: Array,
-                plant: control.StateSpace | None = None) -> float | None:  # fmt: skip
+def instability(model: Model, ctl: Controller, P: Array, plant: control.StateSpace | None = None,
+                decay: float = 0.0) -> float | None:  # fmt: skip
     """Distance from instability of the case's loop on ``plant`` (default the nominal truth),
-    linearized at rest with adaptation frozen.
+    linearized at rest with adaptation frozen, or from a decay rate ``decay`` of its slowest
+    mode.
 
     Parameters
     ----------
@@ -42,14 +44,16 @@ def instability(model: Model, ctl: Controller, P: Array,
         Parameters; Gamma is zeroed, so theta_hat's states (constant) are left out.
     plant : control.StateSpace, optional
         Truth plant in internal units.
+    decay : float
+        sigma >= 0, per internal time unit: the distance is to modes that decay as e^{-sigma t}.
 
     Returns
     -------
     float or None
-        Sampled mode: spectral radius - 1 of one period (the ZOH plant, its input delay included,
-        and one step of the controller), continuous mode: the largest real part of the loop's
-        eigenvalues; < 0 is stable. None for a biproper k = 0 loop in continuous time, whose
-        algebraic loop at rest is left to the simulation.
+        Sampled mode: spectral radius - e^{-sigma Ts} of one period (the ZOH plant, its input
+        delay included, and one step of the controller), continuous mode: the largest real part
+        of the loop's eigenvalues + sigma; < 0: every mode decays faster. None for a biproper
+        k = 0 loop in continuous time, whose algebraic loop at rest is left to the simulation.
     """
     s, sim = model.shape, model.simulation()
     P = P.copy()
@@ -76,7 +80,7 @@ def instability(model: Model, ctl: Controller, P: Array,
             return np.concatenate([a @ xp + b * float(u), np.asarray(x_next)[free], [u]])
 
         J = jacobian(period, np.zeros(nxp + free.size + 1))  # noqa: N806
-        return float(np.max(np.abs(np.linalg.eigvals(J)))) - 1.0
+        return float(np.max(np.abs(np.linalg.eigvals(J)))) - math.exp(-decay * sim.ts)
     if s.k == 0 and d != 0.0:
         return None
     i_u = s.state_slices["u_chain"].start if s.k else -1
@@ -89,4 +93,4 @@ def instability(model: Model, ctl: Controller, P: Array,
         return np.concatenate([a @ xp + b * u, np.asarray(xdot)[free]])
 
     J = jacobian(flow, np.zeros(nxp + free.size))  # noqa: N806
-    return float(np.max(np.linalg.eigvals(J).real))
+    return float(np.max(np.linalg.eigvals(J).real)) + decay

@@ -170,13 +170,15 @@ class TuneSpec:
     settling band (file output units, 0: 1 % of the move); the tuning family is the nominal
     truth plus ``members`` plants of [simulation]'s family drawn with ``seed`` (not the
     validation seed), and every candidate's linearized loop is screened on the first ``screen``
-    of them; ``bounds`` (name, (low, high)) in internal units override the defaults.
+    of them, each of its modes required to decay at least at ``decay`` (per file time unit);
+    ``bounds`` (name, (low, high)) in internal units override the defaults.
     """
 
     weights: tuple[tuple[str, float], ...]
     band: float
     members: int
     screen: int
+    decay: float
     seed: int
     certified: bool
     budget: int

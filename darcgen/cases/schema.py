@@ -156,7 +156,7 @@ _SCHEMA: dict[str, set[str]] = {
     "firmware": {"target", "clock_hz", "budget"},
     "tune": {"settling", "overshoot", "e_M", "L2_e", "L2_u", "band", "members", "seed",
              "certified", "budget", "observer", "spacing", "f", "r", "gamma", "kappa",
-             "validation", "screen"},
+             "validation", "screen", "decay"},
     "baseline": {"feedforward", "w_c", "a", "b", "c"},
 }
 _REQUIRED = ("units", "plant", "design", "box", "gains", "reference", "simulation")
@@ -917,6 +917,7 @@ def _tune(t: _Table, simulation: Simulation) -> TuneSpec:
         band=t.number("band", 0.0, low=0.0, strict=False),
         members=t.integer("members", 8, high=1000),
         screen=t.integer("screen", 0, high=MAX_SAMPLES),
+        decay=t.number("decay", 0.0, low=0.0, strict=False),
         seed=seed,
         certified=certified,
         budget=t.integer("budget", 200, low=1, high=1_000_000),

@@ -215,14 +215,15 @@ def measures(model: Model, res: SimulationResult) -> dict[str, float | None]:
 
 
 def screen(model: Model, ctl: Controller, P: Array,
-           plants: Sequence[control.StateSpace] = ()) -> float:  # fmt: skip
-    """Distance from instability of the case's loop linearized at rest with adaptation frozen
+           plants: Sequence[control.StateSpace] = (), decay: float = 0.0) -> float:  # fmt: skip
+    """Distance from instability (or from the decay rate ``decay``, per internal time unit) of
+    the case's loop linearized at rest with adaptation frozen
     (:func:`~darcgen.cases.linearized.instability`; < 0: stable), the worst over the nominal
     truth plant and ``plants``: a candidate unstable on any of them is rejected unsimulated.
     A biproper k = 0 loop in continuous time is left to the simulation (-1)."""
     worst = -math.inf
     for plant in (None, *plants):
-        distance = instability(model, ctl, P, plant)
+        distance = instability(model, ctl, P, plant, decay)
         worst = max(worst, -1.0 if distance is None else distance)
         if worst >= 0.0:
             break
@@ -266,7 +267,8 @@ def _score(v: tuple[float, ...]) -> float:
     model: Model = _WORKER["model"]
     ctl, plants, space = _WORKER["ctl"], _WORKER["plants"], _WORKER["space"]
     P = parameters_of(model, space, np.asarray(v))
-    distance = screen(model, ctl, P, _WORKER["screened"])
+    spec = _spec(model)
+    distance = screen(model, ctl, P, _WORKER["screened"], spec.decay / model.units.time_factor)
     if not distance < 0.0:
         return REJECTED + min(distance, 1e6)
     trial = dataclasses.replace(model, P=P)
