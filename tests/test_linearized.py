@@ -9,14 +9,17 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from darcgen.analysis.tune import jacobian
 from darcgen.cases import load
 from darcgen.cases.linearized import instability
 from darcgen.cases.runs import run
 from darcgen.cases.tune import load_for_tuning, screen, screening_family, tuning_family
 from darcgen.cli import main
 from darcgen.pipeline import build_controller
+from darcgen.simulation.linear import closed_loop_matrix
 from darcgen.study.vcm import SAMPLED_CASE
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples" / "cases"
@@ -68,6 +71,33 @@ def test_the_nominal_distance_is_the_truth_plants_and_decay_moves_the_bound(samp
     sigma, ts = 0.04, model.simulation().ts
     assert instability(model, ctl, model.P, decay=sigma) == pytest.approx(
         d + 1.0 - math.exp(-sigma * ts), abs=1e-12)
+
+
+def test_the_period_jacobian_is_the_linear_controller_in_the_classical_loop(sampled) -> None:
+    """Two constructions of the same loop: the Jacobian of one period (plant and step together)
+    and the controller's own Jacobian (x, y) -> (x_next, u) closed around the exact ZOH plant by
+    darcgen.simulation.linear, the classical baseline's loop (e = -y at rest)."""
+    model, ctl = sampled
+    s, ts = model.shape, model.simulation().ts
+    P = model.P.copy()
+    P[s.param_slices["gamma"]] = 0.0
+    x0 = model.x0()
+    free = np.setdiff1d(np.arange(s.nx), np.arange(s.nx)[s.state_slices["theta_hat"]])
+    yr = np.zeros(s.nyr)
+
+    def step(w):
+        x = x0.copy()
+        x[free] = w[:-1]
+        x_next, u = ctl.step(x, float(w[-1]), yr, None, P, ts)
+        return np.concatenate([np.asarray(x_next)[free], [float(u)]])
+
+    J = jacobian(step, np.zeros(free.size + 1))  # noqa: N806
+    m = free.size
+    on_e = (J[:m, :m], -J[:m, m:], J[m:, :m], -J[m:, m:])  # u = C(z) e with e = -y
+    for index in (*STABLE, *UNSTABLE):
+        plant = model.plant_sample(index)
+        radius = np.max(np.abs(np.linalg.eigvals(closed_loop_matrix(plant, on_e, ts))))
+        assert instability(model, ctl, model.P, plant) + 1.0 == pytest.approx(radius, abs=1e-8)
 
 
 def test_the_screen_is_the_worst_over_the_nominal_and_the_screened_members(sampled) -> None:

@@ -15,6 +15,7 @@ import scipy.signal
 
 from darcgen.build.compiler import find_compiler
 from darcgen.cases import parse
+from darcgen.cases.linearized import instability
 from darcgen.cases.runs import metrics, run
 from darcgen.exceptions import CaseError, ParameterError
 from darcgen.pipeline import build_controller
@@ -216,6 +217,12 @@ def test_sampled_monte_carlo_entry(study):
     assert mc["ts_s"] == pytest.approx(25e-6) and mc["step_method"] == "rk4"
     for key in METRICS:  # the worst is the largest run: at least the median
         assert mc["worst"][key] >= mc["typical"][key]
+    model = vcm.sampled_model()
+    ctl = build_controller(model.shape, model.case.name)
+    assert mc["linearized_unstable"] == sum(
+        instability(model, ctl, model.P, vcm._in_case_units(
+            model, study.plant(family, i, vcm.DEFAULT_SEED))) >= 0.0
+        for family in ("reduced", "full") for i in range(2))  # fmt: skip
     # the same plants run one by one, through the study's generator
     for family in ("reduced", "full"):
         cases = [vcm.sampled_case(study, study.plant(family, i, vcm.DEFAULT_SEED), family,
@@ -238,7 +245,7 @@ def test_report_states_which_targets_are_met():
     row = {"gains": "sampled-tuned", "plant": "full", "ts_s": 25e-6, "compute_delay_s": 0.0,
            "float": True, "e_M_um": 5.5, "L2_e_um": 1.5}  # fmt: skip
     mc = {"ts_s": 25e-6, "float": True, "samples": 800, "unstable": 0,
-          "worst": {"e_M_um": None, "L2_e_um": 2.0}}  # fmt: skip
+          "linearized_unstable": 0, "worst": {"e_M_um": None, "L2_e_um": 2.0}}  # fmt: skip
     rows = report._sampled_targets({"paper_results": paper, "sampled_runs": [row],
                                     "monte_carlo_sampled": mc})  # fmt: skip
     verdicts = [r[-1] for r in rows]
@@ -246,11 +253,12 @@ def test_report_states_which_targets_are_met():
     assert verdicts[1].startswith("met (0.320 um below")
     assert verdicts[2] == "not met: the run is not stable"
     assert verdicts[3].startswith("met")
-    assert verdicts[4] == "met"  # no plant lost
-    mc["unstable"] = 17
+    assert verdicts[4] == verdicts[5] == "met"  # no plant lost, no linearized loop unstable
+    mc["unstable"], mc["linearized_unstable"] = 17, 198
     rows = report._sampled_targets({"paper_results": paper, "sampled_runs": [row],
                                     "monte_carlo_sampled": mc})  # fmt: skip
     assert rows[4][1:] == [0, 17, "not met: 17 of 800 plants lost"]
+    assert rows[5][1:3] == [0, 198] and rows[5][3].startswith("not met: 198 of 800 loops grow")
 
 
 # -- [simulation].compute_delay ------------------------------------------------------------------

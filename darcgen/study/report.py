@@ -288,6 +288,10 @@ def _sampled_targets(results: dict[str, Any]) -> list[list[Any]]:
         ["unstable plants (a count), Monte Carlo", 0, mc["unstable"],
          "met" if mc["unstable"] == 0 else f"not met: {mc['unstable']} of {mc['samples']} "
                                            "plants lost"],
+        ["unstable linearized loops (a count), Monte Carlo", 0, mc["linearized_unstable"],
+         "met" if mc["linearized_unstable"] == 0 else
+         f"not met: {mc['linearized_unstable']} of {mc['samples']} loops grow, at rest with "
+         "adaptation frozen (too slowly for some to show in 20 ms)"],
     ]  # fmt: skip
 
 

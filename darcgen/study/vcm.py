@@ -71,7 +71,9 @@ case's unit) on the reduced plant, on the 12th-order model (:func:`sampled_runs`
 float C) at 25 us, at 37.88 us and at 25 us with a 5 us computation delay (an input delay,
 method.md section 13.1), each with the largest |e| between the samples beside the sampled
 metrics (:mod:`darcgen.study.intersample`), and over the Monte
-Carlo's plants at 25 us in float C (``monte_carlo_sampled``).
+Carlo's plants at 25 us in float C (``monte_carlo_sampled``), each with the distance from
+instability of its loop linearized at rest (``linearized``; :mod:`darcgen.cases.linearized`),
+which sees the growth too slow for the 20 ms horizon.
 """
 
 from __future__ import annotations
@@ -95,6 +97,7 @@ from ..build.compiler import find_compiler
 from ..cases import CASES_DIR, Model, load
 from ..cases import runs as case_runs
 from ..cases.baseline import ClassicalLoop, family_of, stored_design
+from ..cases.linearized import instability
 from ..certificates import certify
 from ..discretization import DEFAULT_METHOD
 from ..emit.output import check_writable, write_tree
@@ -506,9 +509,15 @@ def _sampled_task(job: tuple[tuple[tuple[()], float, int], str, tuple[int, ...],
                   ) -> list[dict[str, Any]]:  # fmt: skip
     """The sampled-tuned design (:func:`sampled_case`) on members ``indices`` of one family."""
     spec, family, indices, seed, float_build = job
-    study = _worker_study(*spec)
-    return [_row(sampled_case(study, study.plant(family, index, seed), family,
-                              float_build=float_build), index) for index in indices]  # fmt: skip
+    study, model = _worker_study(*spec), sampled_model()
+    ctl = pipeline.build_controller(model.shape, model.case.name)
+    rows = []
+    for index in indices:
+        plant = study.plant(family, index, seed)
+        rows.append(_row(sampled_case(study, plant, family, float_build=float_build), index)
+                    | {"linearized": instability(model, ctl, model.P,
+                                                 _in_case_units(model, plant))})  # fmt: skip
+    return rows
 
 
 def _summary(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
@@ -798,7 +807,8 @@ def _sampled_monte_carlo(study: Study, samples: int, workers: int | None, seed: 
                                      weight=lambda task: len(task[2]))
             for row in part]  # fmt: skip
     return {"controller": CONTROLLERS[model.case.k], "gains": "sampled-tuned", **sampled_design(),
-            **_families(rows), "ts_s": model.simulation().ts * TIME_UNIT_S, "float": single,
+            **_families(rows), "linearized_unstable": sum(r["linearized"] >= 0.0 for r in rows),
+            "ts_s": model.simulation().ts * TIME_UNIT_S, "float": single,
             "compute_delay_s": 0.0, "step_method": model.simulation().step_method,
             "seed": seed}  # fmt: skip
 
