@@ -7,6 +7,7 @@ import dataclasses
 import json
 import math
 import sys
+import tomllib
 import warnings
 from pathlib import Path
 
@@ -236,3 +237,18 @@ def test_the_score_screens_with_the_cases_decay(tmp_path: Path) -> None:
     assert plain > REJECTED
     halving = centre_score(f"decay = {math.log(2.0) / 1e-3!r}\n")  # per s, Ts = 1 ms
     assert halving - plain == pytest.approx(0.5, abs=1e-3)  # REJECTED = 2e12 keeps ~1e-4
+
+
+def test_a_tuned_case_keeps_the_sub_tables_it_copies(tmp_path: Path) -> None:
+    """vcm_sampled_tune.toml's [units.define] (its input unit, 11.5 mV) is copied as a table:
+    the tuned file runs in the same units (it was written as a list, which the loader refuses)."""
+    source = EXAMPLES / "vcm_sampled_tune.toml"
+    out = tmp_path / "o"
+    out.mkdir()
+    shipped = EXAMPLES.parent.parent / "darcgen" / "cases" / "vcm_sampled.toml"
+    gains = tomllib.loads(shipped.read_text())["gains"]
+    (out / "t.toml").write_text(tuned_case_text(source, out, "t", gains))
+    tuned, theirs = load(out / "t.toml").build(), load_for_tuning(source)
+    assert tuned.units.internal_input == "mV12"
+    assert tuned.units.input_factor == pytest.approx(theirs.units.input_factor, rel=1e-15)
+    assert tuned.units.input_factor == pytest.approx(1.0 / 0.0115, rel=1e-12)

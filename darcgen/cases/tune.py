@@ -388,7 +388,7 @@ def tuned_case_text(case_path: str | Path, out: Path, name: str, gains: Mapping[
 
 
 def _toml(value: Any) -> str:
-    """One TOML value of a case file (strings, booleans, numbers and lists of them)."""
+    """One TOML value of a case file (strings, booleans, numbers, lists and tables of them)."""
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, str):
@@ -397,6 +397,8 @@ def _toml(value: Any) -> str:
         return str(value)
     if isinstance(value, float):
         return repr(float(f"{value:.6g}"))
+    if isinstance(value, dict):  # a sub-table ([units.define]) as an inline table
+        return "{ " + ", ".join(f"{k} = {_toml(v)}" for k, v in value.items()) + " }"
     return "[" + ", ".join(_toml(v) for v in value) + "]"
 
 
