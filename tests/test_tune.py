@@ -252,3 +252,15 @@ def test_a_tuned_case_keeps_the_sub_tables_it_copies(tmp_path: Path) -> None:
     assert tuned.units.internal_input == "mV12"
     assert tuned.units.input_factor == pytest.approx(theirs.units.input_factor, rel=1e-15)
     assert tuned.units.input_factor == pytest.approx(1.0 / 0.0115, rel=1e-12)
+
+
+def test_the_report_says_what_the_screen_held(tmp_path: Path) -> None:
+    case = tmp_path / "screened.toml"
+    case.write_text(THIRD.read_text() + "screen = 2\ndecay = 0.5\n")
+    out = tmp_path / "out"
+    assert main(["tune", str(case), "--out", str(out), "--budget", "6", "--jobs", "1"]) == 0
+    record = json.loads((out / "third_order_tune.json").read_text())
+    assert (record["objective"]["screen"], record["objective"]["decay"]) == (2, 0.5)
+    text = " ".join((out / "third_order_tune.md").read_text().split())
+    assert "on the nominal truth and 2 plants of the tuning family, every mode decaying at 0.5 " \
+           "per s at least" in text

@@ -353,11 +353,12 @@ def _warn_fast_error_loop(model: Model) -> None:
 
 
 def tuning_report(model: Model) -> Mapping[str, Any]:
-    """What the tune minimized, for the report: weights, band, family, seeds."""
+    """What the tune minimized, for the report: weights, band, family, screen, seeds."""
     spec = _spec(model)
     return {"weights": {k: w for k, w in spec.weights if w}, "band": spec.band or None,
-            "members": spec.members, "tune_seed": spec.seed,
-            "validation_seed": model.case.simulation.seed, "certified": spec.certified}
+            "members": spec.members, "screen": spec.screen, "decay": spec.decay,
+            "tune_seed": spec.seed, "validation_seed": model.case.simulation.seed,
+            "certified": spec.certified}
 
 
 # -- the tuned case file and its validation ----------------------------------------------------
