@@ -127,6 +127,7 @@ def stubbed(monkeypatch: pytest.MonkeyPatch) -> None:
                         lambda shape, name, zero: {f"{name}.py": "# stub\n"})
     monkeypatch.setattr(case_runs, "run", _fake_run)
     monkeypatch.setattr(case_runs, "build_controller", lambda shape, name, float_build=False: None)
+    monkeypatch.setattr(case_runs, "instability", lambda model, ctl, P, plant: -1.0)
     monkeypatch.setattr(simulate_command, "response_png", lambda model, res: b"\x89PNG stub")
     monkeypatch.setattr(plots, "png", lambda width, height, draw: b"\x89PNG stub")
 
