@@ -7,6 +7,7 @@ import dataclasses
 import json
 import math
 import sys
+import tomllib
 import warnings
 from pathlib import Path
 
@@ -146,6 +147,9 @@ def test_search_state_is_replaced_each_generation(tmp_path: Path) -> None:
     ("L2_e = 1.0\nseed = 1\n", "[tune].seed: must differ from [simulation].seed = 1"),
     ("", "[tune]: give a weight > 0 to at least one of settling"),
     ("L2_e = 1.0\nobserver = [2.0, 1.0]\n", "[tune].observer: must be [low, high] with low < high"),
+    ("L2_e = 1.0\nscreen = -1\n", "[tune].screen: must be >= 0"),
+    ("L2_e = 1.0\nscreen = 2.5\n", "[tune].screen: must be an integer"),
+    ("L2_e = 1.0\ndecay = -1.0\n", "[tune].decay: must be >= 0"),
 ])  # fmt: skip
 def test_tune_table_errors_are_one_line(tmp_path: Path, capsys, edit: str, message: str) -> None:
     text = THIRD.read_text().split("\n[tune]\n")[0] + "[tune]\n" + edit
@@ -215,3 +219,48 @@ def test_tune_warns_when_b_m_ties_the_error_loop_above_the_sampling_rate(tmp_pat
     assert len(runs["mA warned"]) == 1 and "b_m Ts = 1.41:" in runs["mA warned"][0]
     assert runs["mA"].rejected == runs["mA"].evaluations > 0
     assert not runs["uA20 warned"] and runs["uA20"].rejected < runs["uA20"].evaluations
+
+
+def test_the_score_screens_with_the_cases_decay(tmp_path: Path) -> None:
+    """``[tune].decay`` reaches the screen: the centre of the space (rejected unsimulated at
+    REJECTED + its distance) is 0.5 farther from e^{-decay Ts} = 0.5 than from 1."""
+    from darcgen.cases import tune as tune_module
+
+    def centre_score(extra: str) -> float:
+        case = tmp_path / "decay.toml"
+        case.write_text(THIRD.read_text() + extra)
+        model = load_for_tuning(case)
+        tune_module._load_worker(model.case)
+        return tune_module._score(tuple(space_of(model).start()))
+
+    plain = centre_score("")
+    assert plain > REJECTED
+    halving = centre_score(f"decay = {math.log(2.0) / 1e-3!r}\n")  # per s, Ts = 1 ms
+    assert halving - plain == pytest.approx(0.5, abs=1e-3)  # REJECTED = 2e12 keeps ~1e-4
+
+
+def test_a_tuned_case_keeps_the_sub_tables_it_copies(tmp_path: Path) -> None:
+    """vcm_sampled_tune.toml's [units.define] (its input unit, 11.5 mV) is copied as a table:
+    the tuned file runs in the same units (it was written as a list, which the loader refuses)."""
+    source = EXAMPLES / "vcm_sampled_tune.toml"
+    out = tmp_path / "o"
+    out.mkdir()
+    shipped = EXAMPLES.parent.parent / "darcgen" / "cases" / "vcm_sampled.toml"
+    gains = tomllib.loads(shipped.read_text())["gains"]
+    (out / "t.toml").write_text(tuned_case_text(source, out, "t", gains))
+    tuned, theirs = load(out / "t.toml").build(), load_for_tuning(source)
+    assert tuned.units.internal_input == "mV12"
+    assert tuned.units.input_factor == pytest.approx(theirs.units.input_factor, rel=1e-15)
+    assert tuned.units.input_factor == pytest.approx(1.0 / 0.0115, rel=1e-12)
+
+
+def test_the_report_says_what_the_screen_held(tmp_path: Path) -> None:
+    case = tmp_path / "screened.toml"
+    case.write_text(THIRD.read_text() + "screen = 2\ndecay = 0.5\n")
+    out = tmp_path / "out"
+    assert main(["tune", str(case), "--out", str(out), "--budget", "6", "--jobs", "1"]) == 0
+    record = json.loads((out / "third_order_tune.json").read_text())
+    assert (record["objective"]["screen"], record["objective"]["decay"]) == (2, 0.5)
+    text = " ".join((out / "third_order_tune.md").read_text().split())
+    assert "on the nominal truth and 2 plants of the tuning family, every mode decaying at 0.5 " \
+           "per s at least" in text
