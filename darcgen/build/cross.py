@@ -42,10 +42,10 @@ class Footprint:
 
     def chain(self, name: str) -> int:
         """Worst stack depth of a ``<name>_step`` or ``<name>_step_compensated`` call: the
-        fused step's frame and _clamp's (its rare path), or the compensated step's frame, the
-        exact update's (when the compiler did not inline them) and ``<name>_rhs``'s."""
+        fused step's frame (it calls nothing that needs one), or the compensated step's frame,
+        the exact update's (when the compiler did not inline them) and ``<name>_rhs``'s."""
         frame = self.stack.get
-        fused = self.stack[f"{name}_step"] + frame(f"{name}_clamp", 0)
+        fused = self.stack[f"{name}_step"]
         compensated = (frame(f"{name}_step_compensated", 0) + frame(f"{name}_increment_exact", 0)
                        + self.stack[f"{name}_rhs"])  # fmt: skip
         return max(fused, compensated)
