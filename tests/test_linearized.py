@@ -73,11 +73,16 @@ def test_the_nominal_distance_is_the_truth_plants_and_decay_moves_the_bound(samp
         d + 1.0 - math.exp(-sigma * ts), abs=1e-12)
 
 
-def test_the_period_jacobian_is_the_linear_controller_in_the_classical_loop(sampled) -> None:
-    """Two constructions of the same loop: the Jacobian of one period (plant and step together)
-    and the controller's own Jacobian (x, y) -> (x_next, u) closed around the exact ZOH plant by
-    darcgen.simulation.linear, the classical baseline's loop (e = -y at rest)."""
+@pytest.mark.parametrize("method", ["rk4", "exact"])
+def test_the_period_jacobian_is_the_linear_controller_in_the_classical_loop(sampled,
+                                                                           method) -> None:
+    """Two constructions of the same loop: the Jacobian of one period (plant and the case's
+    step method together) and the controller's own Jacobian (x, y) -> (x_next, u) by that
+    method, closed around the exact ZOH plant by darcgen.simulation.linear, the classical
+    baseline's loop (e = -y at rest)."""
     model, ctl = sampled
+    sim = dataclasses.replace(model.case.simulation, step_method=method)
+    model = dataclasses.replace(model, case=dataclasses.replace(model.case, simulation=sim))
     s, ts = model.shape, model.simulation().ts
     P = model.P.copy()
     P[s.param_slices["gamma"]] = 0.0
@@ -88,7 +93,7 @@ def test_the_period_jacobian_is_the_linear_controller_in_the_classical_loop(samp
     def step(w):
         x = x0.copy()
         x[free] = w[:-1]
-        x_next, u = ctl.step(x, float(w[-1]), yr, None, P, ts)
+        x_next, u = ctl.step(x, float(w[-1]), yr, None, P, ts, method=method)
         return np.concatenate([np.asarray(x_next)[free], [float(u)]])
 
     J = jacobian(step, np.zeros(free.size + 1))  # noqa: N806

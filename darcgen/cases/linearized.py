@@ -76,7 +76,8 @@ def instability(model: Model, ctl: Controller, P: Array, plant: control.StateSpa
 
         def period(w: Array) -> Array:
             xp, u_prev = w[:nxp], w[-1]
-            x_next, u = ctl.step(state(w), float(c @ xp + d * u_prev), yr, q, P, sim.ts)
+            x_next, u = ctl.step(state(w), float(c @ xp + d * u_prev), yr, q, P, sim.ts,
+                                 method=sim.step_method)
             return np.concatenate([a @ xp + b * float(u), np.asarray(x_next)[free], [u]])
 
         J = jacobian(period, np.zeros(nxp + free.size + 1))  # noqa: N806
