@@ -140,3 +140,18 @@ def test_montecarlo_reports_the_linearized_loop_of_every_member(tmp_path: Path, 
     assert summary["stable"] == 9  # 20 ms runs: every verdict "stable"
     text = capsys.readouterr().out
     assert f"{summary['linearized_unstable']}/9 loops unstable" in text
+
+
+def test_the_screened_example_holds_the_members_the_shipped_set_loses(sampled) -> None:
+    """examples/cases/vcm_sampled_screened.toml, the shipped design re-tuned with its family
+    screened (method.md section 22.5): the nominal loop and the members whose linearized loop
+    the shipped set loses are stable (the same family: same tables, same seed)."""
+    model = load(EXAMPLES / "vcm_sampled_screened.toml").build()
+    ctl = build_controller(model.shape, model.case.name)
+    shipped, shipped_ctl = sampled
+    assert model.shape == shipped.shape
+    for plant in (None, *(model.plant_sample(i) for i in UNSTABLE)):
+        d = instability(model, ctl, model.P, plant)
+        assert d < 0.0
+        if plant is not None:
+            assert instability(shipped, shipped_ctl, shipped.P, plant) > 0.0
