@@ -16,11 +16,16 @@ from darcgen.exceptions import ParameterError
 
 
 @pytest.fixture(scope="module")
-def cluster():
-    """A local Dask cluster of two single-threaded worker processes (skip without Dask)."""
+def cluster(tmp_path_factory):
+    """A local Dask cluster of two single-threaded worker processes (skip without Dask), its
+    scratch space in pytest's temporary directory (by default /tmp/dask-scratch-space stays)."""
     distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as local:  # fmt: skip
+    import dask  # installed with distributed
+
+    scratch = str(tmp_path_factory.mktemp("dask"))
+    with dask.config.set({"temporary-directory": scratch}), distributed.LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True,
+            dashboard_address=None) as local:  # fmt: skip
         yield local.scheduler_address
 
 
