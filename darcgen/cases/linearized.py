@@ -51,9 +51,10 @@ def instability(model: Model, ctl: Controller, P: Array, plant: control.StateSpa
     -------
     float or None
         Sampled mode: spectral radius - e^{-sigma Ts} of one period (the ZOH plant, its input
-        delay included, and one step of the controller), continuous mode: the largest real part
-        of the loop's eigenvalues + sigma; < 0: every mode decays faster. None for a biproper
-        k = 0 loop in continuous time, whose algebraic loop at rest is left to the simulation.
+        delay included, and one step of the controller by the case's step_method), continuous
+        mode: the largest real part of the loop's eigenvalues + sigma; < 0: every mode decays
+        faster. None for a biproper k = 0 loop in continuous time, whose algebraic loop at rest
+        is left to the simulation.
     """
     s, sim = model.shape, model.simulation()
     P = P.copy()
