@@ -7,6 +7,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -24,14 +25,39 @@ from darcgen.study.vcm import SAMPLED_CASE
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples" / "cases"
 
-#: Members of vcm_sampled.toml's own family (seed 5): 32 and 8 have an unstable linearized loop
-#: that the case's 20 ms run calls stable; 5 and 13 a stable one.
+#: vcm_sampled.toml's design with the gains it had when tuned on the nominal plant alone
+#: (method.md section 22.4), which lose plants of its family: the linearization's test bed.
+NOMINAL_ONLY = """\
+[gains]
+observer_poles = [-5.93252, -9.49861, -13.0647, -16.6308]
+gamma = [4.25203e-09, 9.24296e-08, 1.46864e-08, 3.49379e-08, 1.37788e-08, 9.29551e-10, 6.8185e-08]
+w_scale = 0.0
+delta = 0.0
+f = [33.0791, 2.95934, 2.13123]
+g = [0.0, 0.0, 0.0]
+kappa = [0.0, 0.0, 0.0]
+d = [0.0, 0.0, 0.0]
+r = [1.0, 1.0, 1.0]
+"""
+#: Members of that case's own family (seed 5): 32 and 8 have an unstable linearized loop that
+#: the case's 20 ms run calls stable; 5 and 13 a stable one.
 UNSTABLE, STABLE = (32, 8), (5, 13)
 
 
 @pytest.fixture(scope="module")
-def sampled():
-    model = load(SAMPLED_CASE).build()
+def nominal_only(tmp_path_factory) -> Path:
+    """vcm_sampled.toml with the :data:`NOMINAL_ONLY` gains, as a case file."""
+    text = SAMPLED_CASE.read_text()
+    text = text.replace('extends = "vcm.toml"', f'extends = "{SAMPLED_CASE.parent / "vcm.toml"}"')
+    text = re.sub(r"\[gains\]\n.*?\n\n", lambda _: NOMINAL_ONLY + "\n", text, flags=re.S)
+    path = tmp_path_factory.mktemp("nominal_only") / "vcm_sampled.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.fixture(scope="module")
+def sampled(nominal_only):
+    model = load(nominal_only).build()
     return model, build_controller(model.shape, model.case.name)
 
 
@@ -126,9 +152,10 @@ def test_screened_members_are_the_tune_seeds(tmp_path: Path) -> None:
         assert (mine.A == theirs.A).all() and (mine.B == theirs.B).all()
 
 
-def test_montecarlo_reports_the_linearized_loop_of_every_member(tmp_path: Path, capsys) -> None:
+def test_montecarlo_reports_the_linearized_loop_of_every_member(nominal_only, tmp_path: Path,
+                                                                 capsys) -> None:  # fmt: skip
     out = tmp_path / "mc"
-    assert main(["montecarlo", str(SAMPLED_CASE), "--samples", "9", "--jobs", "1",
+    assert main(["montecarlo", str(nominal_only), "--samples", "9", "--jobs", "1",
                  "--out", str(out)]) == 0  # fmt: skip
     record = json.loads((out / "vcm_sampled_montecarlo.json").read_text())
     rows, summary = record["runs"], record["summary"]
@@ -142,16 +169,14 @@ def test_montecarlo_reports_the_linearized_loop_of_every_member(tmp_path: Path, 
     assert f"{summary['linearized_unstable']}/9 loops unstable" in text
 
 
-def test_the_screened_example_holds_the_members_the_shipped_set_loses(sampled) -> None:
-    """examples/cases/vcm_sampled_screened.toml, the shipped design re-tuned with its family
-    screened (method.md section 22.5): the nominal loop and the members whose linearized loop
-    the shipped set loses are stable (the same family: same tables, same seed)."""
-    model = load(EXAMPLES / "vcm_sampled_screened.toml").build()
+def test_the_shipped_set_holds_the_members_the_nominal_only_set_loses(sampled) -> None:
+    """vcm_sampled.toml's gains, tuned with the family screened (method.md section 22.5): the
+    nominal loop and the members whose linearized loop the nominal-only set loses are stable
+    (the same family: same tables, same seed)."""
+    model = load(SAMPLED_CASE).build()
     ctl = build_controller(model.shape, model.case.name)
-    shipped, shipped_ctl = sampled
-    assert model.shape == shipped.shape
+    old, old_ctl = sampled
     for plant in (None, *(model.plant_sample(i) for i in UNSTABLE)):
-        d = instability(model, ctl, model.P, plant)
-        assert d < 0.0
+        assert instability(model, ctl, model.P, plant) < 0.0
         if plant is not None:
-            assert instability(shipped, shipped_ctl, shipped.P, plant) > 0.0
+            assert instability(old, old_ctl, old.P, plant) > 0.0
