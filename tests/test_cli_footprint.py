@@ -6,10 +6,12 @@ from __future__ import annotations
 
 import importlib.util
 import re
+from dataclasses import replace
 
 import pytest
 from test_case import BASE
 
+from darcgen.build.driver import sample_inputs
 from darcgen.build.footprint import TARGETS, footprint
 from darcgen.cases import load, parse
 from darcgen.cases.schema import CASES_DIR
@@ -24,7 +26,7 @@ from darcgen.shape import Shape
 CASE = BASE.replace("dt = 0.01\n", "dt = 0.01\nts = 1e-4\n")
 assert "ts = 1e-4" in CASE
 
-_MEASURED = re.compile(r"cycles of one _step: (\d+) measured .*?, (\d+) static")
+_MEASURED = re.compile(r"cycles of one _step(?:_rk4)?: (\d+) measured .*?, (\d+) static")
 
 
 @pytest.fixture(scope="module")
@@ -35,9 +37,9 @@ def emulator(requires_arm) -> None:
             pytest.skip(f"{module} is not installed")
 
 
-def _case(tmp_path, firmware: str, name: str = "tiny.toml"):
+def _case(tmp_path, firmware: str, name: str = "tiny.toml", text: str = CASE):
     path = tmp_path / name
-    path.write_text(CASE + firmware)
+    path.write_text(text + firmware)
     return path
 
 
@@ -52,6 +54,28 @@ def test_shape_flags_print_what_the_library_measures(emulator, capsys):
     assert f"stack of _step: {fp.stack} B ({name}_step " in out
     assert _MEASURED.search(out).groups() == (str(fp.cycles_measured), str(fp.cycles_static))
     assert f"{fp.cycles_measured / 400e6 * 1e6:.2f} us per call at 400 MHz" in out
+
+
+@pytest.mark.parametrize(("method", "function"), [("rk4", "_step_rk4"), ("exact", "_step")])
+def test_a_case_measures_the_step_its_simulations_run(emulator, tmp_path, capsys, method,
+                                                      function):  # fmt: skip
+    """The budget judges the C a firmware must call for the case's results: ``_step_rk4`` for
+    step_method "rk4" (the default), ``_step`` for "exact"; the figures are the library's."""
+    text = CASE.replace("ts = 1e-4\n", f"ts = 1e-4\nstep_method = '{method}'\n")
+    assert main(["footprint", str(_case(tmp_path, "[firmware]\nbudget = 1.0\n", text=text))]) == 0
+    out = capsys.readouterr().out
+    model = load(tmp_path / "tiny.toml").build()
+    name = f"{model.case.name}_float"
+    files = render(derive(model.shape), name, "c", float_build=True)
+    sample = sample_inputs(model.shape, 1)[1][0]
+    at_ts = replace(sample, dt=model.simulation().ts)
+    fp = footprint(files, name, model.shape, P=model.P, case=at_ts, method=method)
+    assert fp.function == f"{name}{function}"
+    assert f"cycles of one {function}: {fp.cycles_measured} measured" in out
+    assert f"stack of {function}: {fp.stack} B ({name}{function} " in out
+    assert f"firmware calls {name}{function} (the exact _step: {fp.calls['step'].cycles}" in out
+    assert f"fits: {fp.cycles_measured} cycles" in out
+    assert fp.cycles_measured == fp.calls[function.removeprefix("_")].cycles
 
 
 def test_firmware_table_passes_and_fails_against_its_budget(emulator, tmp_path, capsys):

@@ -54,7 +54,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..discretization import discretization
+from ..discretization import check_method, discretization
 from ..exceptions import CompilerError, DarcgenError
 from ..shape import Shape
 from .compiler import FLOAT_FLAGS, STRICT_FLAGS
@@ -69,6 +69,10 @@ if TYPE_CHECKING:  # unicorn is imported where it runs: darcgen works without it
 COMMON_FLAGS: tuple[str, ...] = (
     *STRICT_FLAGS, *FLOAT_FLAGS, "-O2", "-ffreestanding", "-fstack-usage",
 )  # fmt: skip
+#: The C step of each sampled-step method (discretization.METHODS), as a key of
+#: :attr:`Footprint.calls`: the function a firmware of that method calls every sample.
+STEP_CALLS = {"exact": "step", "rk4": "step_rk4"}
+
 #: Where the linked code starts, and the emulator's data and stack memory.
 CODE_BASE = 0x0001_0000
 DATA_BASE = 0x2000_0000
@@ -237,15 +241,19 @@ class Footprint:
     ----------
     target, flags
         Target name and every compiler flag of the build.
+    function
+        The step the figures below are of: ``<name>_step`` (method "exact") or
+        ``<name>_step_rk4`` ("rk4"), the one a firmware of that method calls every sample.
     text, rodata, data, bss
         Section sizes of the controller's object file in bytes (data and bss are 0: the
         generated C has no globals).
     stack_chain
-        (function, frame bytes from -fstack-usage) along the deepest call chain of ``_step``.
+        (function, frame bytes from -fstack-usage) along the deepest call chain of
+        ``function``.
     cycles_measured, instructions_executed
-        One ``_step`` executed in the emulator.
+        One call of ``function`` executed in the emulator.
     cycles_static
-        The cycle model over the disassembly along the call graph of ``_step``.
+        The cycle model over the disassembly along the call graph of ``function``.
     calls
         ``"step"`` (the exact step, with the discretization of P at the case's dt),
         ``"step_rk4"``, ``"rhs"``, ``"law"`` -> their :class:`Execution`.
@@ -253,6 +261,7 @@ class Footprint:
 
     target: str
     flags: tuple[str, ...]
+    function: str
     text: int
     rodata: int
     data: int
@@ -280,7 +289,7 @@ def find_arm_cc() -> str | None:
 
 def footprint(files: Mapping[str, str], name: str, shape: Shape, target: str = "cortex-m4f", *,
               P: np.ndarray | None = None, case: Case | None = None,
-              workdir: str | Path | None = None) -> Footprint:  # fmt: skip
+              workdir: str | Path | None = None, method: str = "exact") -> Footprint:  # fmt: skip
     """Cross-compile the float pair ``<name>.h/.c`` of ``files``, measure and run it.
 
     Parameters
@@ -299,6 +308,9 @@ def footprint(files: Mapping[str, str], name: str, shape: Shape, target: str = "
     workdir : path, optional
         Where the sources, objects and the ELF are written (default: a temporary directory,
         removed afterwards).
+    method : str
+        The sampled-step method whose C step the summary figures are of (:data:`STEP_CALLS`;
+        every call is executed either way).
 
     Returns
     -------
@@ -310,13 +322,17 @@ def footprint(files: Mapping[str, str], name: str, shape: Shape, target: str = "
         The toolchain is missing or rejected the code.
     EmulatorError
         A call faulted in the emulator.
+    ParameterError
+        ``method`` is not a sampled-step method.
     """
     tgt = _target(target)
+    measured = STEP_CALLS[check_method(method)]
     if P is None or case is None:
         P, (case,) = sample_inputs(shape, 1)
     if workdir is None:
         with tempfile.TemporaryDirectory(prefix="darcgen-footprint-") as tmp:
-            return footprint(files, name, shape, target, P=P, case=case, workdir=tmp)
+            return footprint(files, name, shape, target, P=P, case=case, workdir=tmp,
+                             method=method)
     work = Path(workdir)
     obj = compile_object(files, f"{name}.c", tgt, work)
     image = link(tgt, [obj], f"{name}_step", work)
@@ -331,10 +347,10 @@ def footprint(files: Mapping[str, str], name: str, shape: Shape, target: str = "
         "rhs": execute(image, f"{name}_rhs", [*common, *map(Out, (shape.nx, 1, shape.nsteps))]),
         "law": execute(image, f"{name}_law", list(common), returns_float=True),
     }
-    step = calls["step"]
+    step = calls[measured]
     return Footprint(
-        target=tgt.name, flags=tgt.flags, **section_sizes(obj),
-        stack_chain=stack_chain(image, frames, f"{name}_step"),
+        target=tgt.name, flags=tgt.flags, function=f"{name}_{measured}", **section_sizes(obj),
+        stack_chain=stack_chain(image, frames, f"{name}_{measured}"),
         cycles_measured=step.cycles, instructions_executed=step.instructions,
         cycles_static=step.cycles_static, calls=calls,
     )  # fmt: skip

@@ -1,8 +1,11 @@
-"""``darcgen footprint``: what one ``<name>_step`` of the float C costs on a Cortex-M core.
+"""``darcgen footprint``: what one sample's step of the float C costs on a Cortex-M core.
 
-The design comes from a case file (its P, and its ``[firmware]`` table, which turns the report
-into a pass or a fail) or from the shape flags (well-scaled sample inputs). The float pair is
-cross-compiled and ``_step`` executed in the emulator (:mod:`darcgen.build.footprint`).
+The design comes from a case file (its P, its ``[simulation].step_method``, and its
+``[firmware]`` table, which turns the report into a pass or a fail) or from the shape flags
+(well-scaled sample inputs, the exact ``_step``). The float pair is cross-compiled and the step
+executed in the emulator (:mod:`darcgen.build.footprint`). For a case, the step measured is
+the one its simulations run (``_step_rk4`` for "rk4", ``_step`` for "exact"): the C a firmware
+must call to get the results the case reports.
 """
 
 from __future__ import annotations
@@ -57,9 +60,12 @@ def _run_case(options: argparse.Namespace) -> int:
     if firmware is not None and target != firmware.target:
         firmware = replace(firmware, target=target, clock_hz=TARGETS[target].clock_hz)
     name = f"{model.case.name}_float"
-    fp = _measure(model.shape, name, target, model.P, model.simulation().ts, model.case.zero)
+    sim = model.simulation()
+    fp = _measure(model.shape, name, target, model.P, sim.ts, model.case.zero, sim.step_method)
     clock = firmware.clock_hz if firmware else TARGETS[target].clock_hz
     _print(name, fp, clock)
+    print(f"  the case's [simulation].step_method is {sim.step_method!r}: firmware calls "
+          f"{fp.function} (the exact _step: {fp.calls['step'].cycles} cycles)")
     if firmware is None:
         return 0
     budget = firmware.budget_cycles
@@ -84,24 +90,27 @@ def _check_tools() -> None:
 
 
 def _measure(shape: Shape, name: str, target: str, P: np.ndarray | None,
-             ts: float | None, zero: tuple[str, ...] = ()) -> Footprint:  # fmt: skip
+             ts: float | None, zero: tuple[str, ...] = (),
+             method: str = "exact") -> Footprint:  # fmt: skip
     """The float pair of ``shape`` (its law with the gains ``zero`` fixed at 0) on
-    ``target``: at the case's P and one sample step of Ts (internal units), else at sample
-    inputs with those gains 0."""
+    ``target``, its step of ``method`` summarized: at the case's P and one sample step of Ts
+    (internal units), else at sample inputs with those gains 0."""
     files = render(derive(shape, zero=zero), name, "c", float_build=True)
     sample_P, (case,) = sample_inputs(shape, 1)
     if P is None or ts is None:
         for key in zero:
             sample_P[shape.param_slices[key]] = 0.0
-        return footprint(files, name, shape, target, P=sample_P, case=case)
-    return footprint(files, name, shape, target, P=P, case=replace(case, dt=ts))
+        return footprint(files, name, shape, target, P=sample_P, case=case, method=method)
+    return footprint(files, name, shape, target, P=P, case=replace(case, dt=ts), method=method)
 
 
 def _print(name: str, fp: Footprint, clock_hz: float) -> None:
     chain = " -> ".join(f"{fn} {nbytes} B" for fn, nbytes in fp.stack_chain)
+    step = fp.function.removeprefix(name)
     print(f"{name} on {fp.target} (float build, -O2):")
     print(f"  .text {fp.text} B, .rodata {fp.rodata} B")
-    print(f"  stack of _step: {fp.stack} B ({chain})")
-    print(f"  cycles of one _step: {fp.cycles_measured} measured (emulated, "
-          f"{fp.instructions_executed} instructions), {fp.cycles_static} static")
+    print(f"  stack of {step}: {fp.stack} B ({chain})")
+    print(f"  cycles of one {step}: {fp.cycles_measured} measured (emulated, "
+          f"{fp.instructions_executed} instructions), {fp.cycles_static} static "
+          "(each instruction once)")
     print(f"  {fp.cycles_measured / clock_hz * 1e6:.2f} us per call at {clock_hz / 1e6:g} MHz")
