@@ -78,7 +78,7 @@ def _fake_render(design: Any, name: str, langs: Any, **options: Any) -> dict[str
 def _fake_study(out: Any, samples: int, workers: Any, **options: Any) -> dict[str, Any]:
     summary = {"e_M_um": 0.0, "L2_e_um": 0.0, "L2_u_V": 0.0}
     mc = {"controller": "k1", "samples": samples, "unstable": 0, "typical": summary,
-          "worst": summary}
+          "p90": summary, "worst": summary}
     return {"runs": [], "sampled_runs": [], "elapsed_s": 0.0, "monte_carlo": mc,
             "monte_carlo_sampled": mc,
             "baseline": {"ts_s": 25e-6, "stable": True, **summary,

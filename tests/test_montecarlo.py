@@ -56,14 +56,16 @@ def test_summary_over_stable_rows_with_values():
     assert (s.samples, s.stable) == (5, 4)
     assert s.median == {"e": 3.0, "u": 2.0} and s.mean == {"e": 2.75, "u": 2.0}
     assert s.worst == {"e": 4.0, "u": 3.0}
+    # numpy's linear interpolation: e sorted 1, 2, 4, 4 -> 4; u sorted 1, 2, 3 -> 2.8
+    assert s.p90 == {"e": 4.0, "u": pytest.approx(2.8, rel=1e-12)}
     assert s.worst_row["e"]["index"] == 1  # the first of a tie
     assert s.worst_row["u"]["index"] == 3
 
 
 def test_summary_without_stable_runs_has_no_statistics():
     s = summarize([{"stable": False, "e": 1.0}], ("e",))
-    assert (s.stable, s.median["e"], s.mean["e"], s.worst["e"], s.worst_row["e"]) == (
-        0, None, None, None, None)  # fmt: skip
+    assert (s.stable, s.median["e"], s.mean["e"], s.p90["e"], s.worst["e"], s.worst_row["e"]) == (
+        0, None, None, None, None, None)  # fmt: skip
 
 
 def test_progress_is_silent_when_stderr_is_not_a_terminal(capsys):

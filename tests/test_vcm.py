@@ -190,7 +190,7 @@ def test_results_json_schema_and_report(tmp_path, capsys):
         assert len(run["P"]) == shape.np and len(run["x0"]) == shape.nx
     mc = results["monte_carlo"]
     assert mc["samples"] == 4
-    for name in ("typical", "worst"):
+    for name in ("typical", "p90", "worst"):
         assert set(mc[name]) == {"e_M_um", "L2_e_um", "L2_u_V"}
     assert set(results["certificates"]) == set(vcm.CONTROLLERS.values())
     lemma1 = {

@@ -92,7 +92,8 @@ def test_the_report_holds_the_verdict_against_the_sampled_darc(entry) -> None:
     mc = {"controller": "D-ARC k=1", "ts_s": 25e-6, "float": True, "samples": 6, "unstable": 0,
           "worst": {"e_M_um": 2 * entry["monte_carlo"]["worst"]["e_M_um"], "L2_e_um": 1.0,
                     "L2_u_V": 25.0},
-          "typical": {"e_M_um": 1.0, "L2_e_um": 1.0, "L2_u_V": 25.0}, "by_family": {}}
+          "typical": {"e_M_um": 1.0, "L2_e_um": 1.0, "L2_u_V": 25.0},
+          "p90": {"e_M_um": 1.5, "L2_e_um": 1.0, "L2_u_V": 25.0}, "by_family": {}}
     nominal = {"gains": "sampled-tuned", "plant": "full", "ts_s": 25e-6, "compute_delay_s": 0.0,
                "float": True, "e_M_um": 0.5 * entry["e_M_um"], "L2_e_um": entry["L2_e_um"],
                "L2_u_V": 25.0, "intersample_e_max": 1.0}  # fmt: skip

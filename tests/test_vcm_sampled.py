@@ -215,8 +215,8 @@ def test_sampled_monte_carlo_entry(study):
     assert set(mc["by_family"]) == {"reduced", "full"}
     assert mc["float"] is (find_compiler() is not None)
     assert mc["ts_s"] == pytest.approx(25e-6) and mc["step_method"] == "rk4"
-    for key in METRICS:  # the worst is the largest run: at least the median
-        assert mc["worst"][key] >= mc["typical"][key]
+    for key in METRICS:  # the worst is the largest run: at least the 90th percentile, the median
+        assert mc["worst"][key] >= mc["p90"][key] >= mc["typical"][key]
     model = vcm.sampled_model()
     ctl = build_controller(model.shape, model.case.name)
     assert mc["linearized_unstable"] == sum(

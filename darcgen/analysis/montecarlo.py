@@ -28,8 +28,10 @@ class Summary:
     ----------
     samples, stable : int
         Runs, and how many of them stayed stable.
-    median, mean, worst : dict
-        Metric -> median, mean and maximum (None when no stable run has the metric).
+    median, mean, p90, worst : dict
+        Metric -> median, mean, 90th percentile (numpy's linear interpolation) and maximum
+        (None when no stable run has the metric): the percentile says whether a worst case is
+        a few plants or the whole family.
     worst_row : dict
         Metric -> the row where the maximum occurs (the first one on a tie), or None.
     """
@@ -38,18 +40,21 @@ class Summary:
     stable: int
     median: dict[str, float | None]
     mean: dict[str, float | None]
+    p90: dict[str, float | None]
     worst: dict[str, float | None]
     worst_row: dict[str, Mapping[str, Any] | None]
 
 
 def summarize(rows: Sequence[Mapping[str, Any]], keys: Iterable[str]) -> Summary:
-    """Median, mean and worst of ``keys`` over the rows whose ``"stable"`` is true.
+    """Median, mean, 90th percentile and worst of ``keys`` over the rows whose ``"stable"``
+    is true.
 
     Unstable runs are counted, never averaged: their metrics do not exist.
     """
     stable = [r for r in rows if r["stable"]]
     median: dict[str, float | None] = {}
     mean: dict[str, float | None] = {}
+    p90: dict[str, float | None] = {}
     worst: dict[str, float | None] = {}
     worst_row: dict[str, Mapping[str, Any] | None] = {}
     for key in keys:
@@ -57,7 +62,8 @@ def summarize(rows: Sequence[Mapping[str, Any]], keys: Iterable[str]) -> Summary
         values = [float(r[key]) for r in have]
         median[key] = float(np.median(values)) if values else None
         mean[key] = float(np.mean(values)) if values else None
+        p90[key] = float(np.percentile(values, 90)) if values else None
         row = max(have, key=lambda r: float(r[key])) if have else None  # noqa: B023 - used now
         worst_row[key] = row
         worst[key] = float(row[key]) if row is not None else None
-    return Summary(len(rows), len(stable), median, mean, worst, worst_row)
+    return Summary(len(rows), len(stable), median, mean, p90, worst, worst_row)

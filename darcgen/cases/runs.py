@@ -200,7 +200,7 @@ def montecarlo(model: Model, samples: int, jobs: int, float_build: bool = False,
     verdicts = Counter(r["verdict"] for r in rows)
     linear = [r["linearized"] for r in rows if r["linearized"] is not None]
     summary: dict[str, Any] = {"stable": stats.stable, "verdicts": dict(sorted(verdicts.items())),
-                               "mean": stats.mean, "worst": stats.worst,
+                               "mean": stats.mean, "p90": stats.p90, "worst": stats.worst,
                                "linearized_unstable": sum(1 for d in linear if d >= 0.0),
                                "linearized_worst": max(linear, default=None)}  # fmt: skip
     if float_build:

@@ -63,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
                   f"{_values(r)}")  # fmt: skip
     for title, mc in (("Monte Carlo", results["monte_carlo"]),
                       ("sampled Monte Carlo", results["monte_carlo_sampled"])):  # fmt: skip
-        for name in ("typical", "worst"):
+        for name in ("typical", "p90", "worst"):
             m, any_stable = mc[name], mc["unstable"] < mc["samples"]
             print(f"{title} {mc['controller']} {name:<7} ({mc['samples']} plants, "
                   f"{mc['unstable']} unstable)"

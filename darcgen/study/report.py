@@ -355,12 +355,12 @@ def _mc_rows(controllers: dict[str, Any]) -> list[list[Any]]:
         for family, summary in (("both", entry), *entry["by_family"].items()):
             typical, worst = summary["typical"], summary["worst"]
             rows.append([name, family, summary["unstable"], *(typical[key] for key in _MC_KEYS),
-                         *(worst[key] for key in _MC_KEYS)])  # fmt: skip
+                         summary["p90"]["e_M_um"], *(worst[key] for key in _MC_KEYS)])  # fmt: skip
     return rows
 
 
 _MC_HEADER = ("controller", "family", "unstable", "typ. e_M", "typ. L2[e]", "typ. L2[u]",
-              "worst e_M", "worst L2[e]", "worst L2[u]")  # fmt: skip
+              "p90 e_M", "worst e_M", "worst L2[e]", "worst L2[u]")  # fmt: skip
 _MC_KEYS = ("e_M_um", "L2_e_um", "L2_u_V")
 
 

@@ -521,13 +521,14 @@ def _sampled_task(job: tuple[tuple[tuple[()], float, int], str, tuple[int, ...],
 
 
 def _summary(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """Median ("typical") and per-metric maximum ("worst", with the [family, index] of the plant
-    where it occurs) over the stable rows."""
+    """Median ("typical"), 90th percentile ("p90") and per-metric maximum ("worst", with the
+    [family, index] of the plant where it occurs) over the stable rows."""
     stats = summarize(rows, _RECORD_METRICS)
     where = {key: None if r is None else [r["family"], r["index"]]
              for key, r in stats.worst_row.items()}  # fmt: skip
     return {"samples": stats.samples, "unstable": stats.samples - stats.stable,
-            "typical": stats.median, "worst": stats.worst, "worst_at": where}  # fmt: skip
+            "typical": stats.median, "p90": stats.p90, "worst": stats.worst,
+            "worst_at": where}  # fmt: skip
 
 
 def _families(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
@@ -764,6 +765,7 @@ def run(
         "samples": headline["samples"],
         "samples_per_family": samples,
         "typical": headline["typical"],
+        "p90": headline["p90"],
         "worst": headline["worst"],
         "unstable": headline["unstable"],
         **{key: mc[key] for key in ("seed", "modal_fraction", "box", "controllers")},
