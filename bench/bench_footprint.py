@@ -16,7 +16,7 @@ import tempfile
 from pathlib import Path
 
 from darcgen.build.driver import sample_inputs
-from darcgen.build.footprint import TARGETS, find_arm_cc, footprint
+from darcgen.build.footprint import TARGETS, find_arm_cc, footprint, load_image
 from darcgen.design import derive
 from darcgen.emit import render
 from darcgen.shape import Shape
@@ -38,7 +38,7 @@ def run() -> None:
         print(f"not installed: {', '.join(missing)}; nothing measured")
         return
     print(f"{'(n,rho,k)':>10} {'zero':>6} {'target':>11} {'rk4':>8} {'cycles':>8} "
-          f"{'static':>8} {'rhs':>6} {'law':>6} {'instr':>7} "
+          f"{'static':>8} {'spills':>7} {'rhs':>6} {'law':>6} {'instr':>7} "
           f"{'.text':>8} {'stack':>7} {'used':>6} {'clock':>8} {'time':>8} "
           f"{'of 25 us':>9}")  # fmt: skip
     with tempfile.TemporaryDirectory(prefix="bench_footprint-") as tmp:
@@ -52,9 +52,11 @@ def run() -> None:
                 work = Path(tmp) / f"{name}_{'_'.join(zero)}_{target.name}"
                 fp = footprint(files, name, shape, target.name, P=P, case=cases[0], workdir=work)
                 seconds, used = fp.seconds(), fp.calls["step"].stack
+                spilled = spill_cycles(work / f"{name}_step.{target.name}.elf", target.name,
+                                       f"{name}_step")  # fmt: skip
                 dims, fixed = str((shape.n, shape.rho, shape.k)), ",".join(zero) or "-"
                 print(f"{dims:>10} {fixed:>6} {target.name:>11} {fp.calls['step_rk4'].cycles:8d} "
-                      f"{fp.cycles_measured:8d} {fp.cycles_static:8d} "
+                      f"{fp.cycles_measured:8d} {fp.cycles_static:8d} {spilled:7d} "
                       f"{fp.calls['rhs'].cycles:6d} {fp.calls['law'].cycles:6d} "
                       f"{fp.instructions_executed:7d} {fp.text:6d} B "
                       f"{fp.stack:5d} B {used:4d} B {target.clock_hz / 1e6:4.0f} MHz "
@@ -64,11 +66,19 @@ def run() -> None:
           "D by _prepare, not counted; the linear states by D, unrolled) run in unicorn on "
           "sample_inputs, priced by the target's cycle model (darcgen/build/footprint.py: M4 "
           "from its TRM, M7 single-issue, no wait states); static: the same model over the "
-          "disassembly along the call graph, loops once; rhs, law: one call of each alone, "
-          "measured (the law with its constants of P computed every call). -O2 "
+          "disassembly along the call graph, loops once; spills: of static, _step's FP loads "
+          "and stores through sp (the law's values the registers cannot hold); rhs, law: one "
+          "call of each alone, measured (the law with its constants of P computed every call). -O2 "
           "-ffp-contract=off float build; stack: -fstack-usage frames along the deepest call "
           "chain of _step; used: the stack the emulated _step wrote; zero: the gains the law "
           "was derived with fixed at 0 (method.md §3.6), run with them at 0.")
+
+
+def spill_cycles(elf: Path, target: str, fn: str) -> int:
+    """Static cycles of ``fn``'s FP loads and stores through sp: its spills, which dominate
+    what (4,1,3)'s step costs beyond its arithmetic (method.md §11, "Cost")."""
+    body = load_image(elf, TARGETS[target]).body(fn)
+    return sum(i.cost for i in body if i.cls in ("fp_load", "fp_store") and "[sp" in i.text)
 
 
 if __name__ == "__main__":

@@ -4,6 +4,8 @@ equal to the host build's."""
 from __future__ import annotations
 
 import functools
+import importlib.util
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -174,3 +176,38 @@ def test_a_call_that_never_returns_is_reported(arm, tmp_path):
     image = fpm.link(tgt, [fpm.compile_object(src, "spin.c", tgt, tmp_path)], "spin", tmp_path)
     with pytest.raises(fpm.EmulatorError, match="did not return within 1000 instructions"):
         execute(image, "spin", [Out(1)], limit=1000)
+
+
+#: One spill (a VSTR and a VLDR through sp) beside a load and a store through r0 and the
+#: VPUSH/VPOP of the frame, which bench_footprint's spill count must leave out.
+SPILL_C = r"""
+__asm__(
+    ".syntax unified\n"
+    ".thumb\n"
+    ".global spill\n"
+    ".type spill, %function\n"
+    ".thumb_func\n"
+    "spill:\n"
+    "    vpush {d8}\n"
+    "    vstr s0, [sp, #4]\n"
+    "    vldr s16, [r0]\n"
+    "    vstr s16, [r0, #4]\n"
+    "    vldr s0, [sp, #4]\n"
+    "    vpop {d8}\n"
+    "    bx lr\n"
+    ".size spill, .-spill\n");
+"""
+
+
+@pytest.mark.parametrize("target", sorted(TARGETS))
+def test_bench_counts_the_loads_and_stores_through_sp_as_spills(target, arm, tmp_path):
+    """bench/bench_footprint.py's spills column: the FP loads and stores through sp, priced."""
+    path = Path(__file__).parent.parent / "bench" / "bench_footprint.py"
+    spec = importlib.util.spec_from_file_location("bench_footprint", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    tgt = TARGETS[target]
+    fpm.link(tgt, [fpm.compile_object({"spill.c": SPILL_C}, "spill.c", tgt, tmp_path)], "spill",
+             tmp_path)  # fmt: skip
+    spilled = bench.spill_cycles(tmp_path / f"spill.{target}.elf", target, "spill")
+    assert spilled == tgt.cycles["fp_store"] + tgt.cycles["fp_load"]
