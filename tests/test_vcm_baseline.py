@@ -106,6 +106,7 @@ def test_the_report_holds_the_verdict_against_the_sampled_darc(entry) -> None:
     assert verdict["worst e_M (um), Monte Carlo"][4].startswith("D-ARC falls short by")
     assert "(2.00 x)" in verdict["worst e_M (um), Monte Carlo"][4]
     assert verdict["unstable plants, Monte Carlo"][3:] == ["-", "D-ARC no worse"]  # 0 and 0
+    assert section["short"]  # the Monte Carlo worst case: the report says why
     # a baseline that loses plants has an unbounded worst case: the D-ARC that keeps them wins
     lost = {**entry, "monte_carlo": {**entry["monte_carlo"], "unstable": 2}}
     section = report._baseline_section({"baseline": lost, "monte_carlo_sampled": mc,
@@ -114,6 +115,7 @@ def test_the_report_holds_the_verdict_against_the_sampled_darc(entry) -> None:
     assert verdict["worst e_M (um), Monte Carlo"][4].startswith(
         "D-ARC better: the baseline is unstable on 2 plants, the D-ARC on 0")
     assert verdict["unstable plants, Monte Carlo"][4] == "D-ARC no worse"
+    assert not section["short"]  # no worse nominally, better in the Monte Carlo
     assert [row[0] for row in section["rows"]] == ["D-ARC k=1, sampled-tuned", entry["controller"]]
     assert np.isclose(section["rows"][1][2], entry["e_M_um"])
 

@@ -314,14 +314,25 @@ def _against(name: str, darc: float | None, base: float | None,
 
 def _baseline_section(results: dict[str, Any]) -> dict[str, Any]:
     """The classical baseline beside the sampled first-order D-ARC (same Ts, scenario and
-    Monte Carlo plants): its design, both runs, both Monte Carlo summaries, and the verdict of
-    issue 13 (no worse nominally, better in the Monte Carlo worst case)."""
+    Monte Carlo plants): its design, both runs, both Monte Carlo summaries, the verdict of
+    issue 13 (no worse nominally, better in the Monte Carlo worst case), and ``short``: whether
+    a row of it falls short, which the report then explains."""
     base, mc = results["baseline"], results["monte_carlo_sampled"]
     darc = _sampled_nominal(results)
     darc_name = f"{mc['controller']}, sampled-tuned"
     worst, base_worst = mc["worst"], base["monte_carlo"]["worst"]
     lost = (mc["unstable"], base["monte_carlo"]["unstable"])
     keys = (*_MC_KEYS, "intersample_e_max")
+    verdict = [
+        _against("e_M (um), 12th-order model", darc["e_M_um"], base.get("e_M_um")),
+        _against("L2[e] (um), 12th-order model", darc["L2_e_um"], base.get("L2_e_um")),
+        _against("worst e_M (um), Monte Carlo", worst["e_M_um"], base_worst["e_M_um"],
+                 lost),
+        _against("worst L2[e] (um), Monte Carlo", worst["L2_e_um"], base_worst["L2_e_um"],
+                 lost),
+        _against("unstable plants, Monte Carlo", mc["unstable"],
+                 base["monte_carlo"]["unstable"]),
+    ]  # fmt: skip
     return {
         "base": base,
         "header": ("controller", "Ts (us)", "e_M (um)", "L2[e] (um)", "L2[u] (V)",
@@ -330,16 +341,8 @@ def _baseline_section(results: dict[str, Any]) -> dict[str, Any]:
                  for name, r in ((darc_name, darc), (base["controller"], base))],
         "mc_rows": _mc_rows({darc_name: mc, base["controller"]: base["monte_carlo"]}),
         "verdict_header": ("measure", "sampled D-ARC", "baseline", "ratio", "verdict"),
-        "verdict": [
-            _against("e_M (um), 12th-order model", darc["e_M_um"], base.get("e_M_um")),
-            _against("L2[e] (um), 12th-order model", darc["L2_e_um"], base.get("L2_e_um")),
-            _against("worst e_M (um), Monte Carlo", worst["e_M_um"], base_worst["e_M_um"],
-                     lost),
-            _against("worst L2[e] (um), Monte Carlo", worst["L2_e_um"], base_worst["L2_e_um"],
-                     lost),
-            _against("unstable plants, Monte Carlo", mc["unstable"],
-                     base["monte_carlo"]["unstable"]),
-        ],
+        "verdict": verdict,
+        "short": any(not row[4].startswith(("D-ARC no worse", "D-ARC better")) for row in verdict),
     }  # fmt: skip
 
 
