@@ -18,6 +18,7 @@ from darcgen.build.compiler import find_compiler
 from darcgen.cases import CASES_DIR
 from darcgen.cli import vcm as vcm_command
 from darcgen.exceptions import ParameterError
+from darcgen.study import report as report_module
 from darcgen.study import vcm
 from darcgen.study.gains import gain_sets
 from darcgen.study.paper import paper_data
@@ -211,6 +212,8 @@ def test_results_json_schema_and_report(tmp_path, capsys):
     report = (tmp_path / "report.md").read_text()
     assert "## The classical baseline (sampled, same scenario and plants)" in report
     assert "`darcgen/cases/vcm_sampled.toml`" in report and "shape (4, 2, 1)" in report
+    short = report_module._baseline_section(results)["short"]  # a paragraph of its own says why
+    assert ("\n\nWhy the sampled D-ARC falls short where it does" in report) is short
     assert results["sampled_design"]["shape"] == [4, 2, 1]
     assert {r["shape"][1] for r in results["sampled_runs"] if r["gains"] == "sampled-tuned"} == {2}
     for figure in results["figures"].values():
