@@ -112,6 +112,15 @@ def test_a_missing_tool_is_one_error_line(missing, needs, monkeypatch, capsys):
     assert err.count("\n") == 1 and err.startswith(f"error: {needs}")
 
 
+def test_a_case_without_a_sample_is_one_error_line(monkeypatch, capsys, tmp_path):
+    monkeypatch.setattr(cli_footprint, "_check_tools", lambda: None)
+    path = _case(tmp_path, "", text=CASE.replace("ts = 1e-4\n", ""))
+    assert main(["footprint", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert err.startswith("error: tiny.toml: [simulation].ts: footprint measures one sample")
+
+
 def test_neither_or_both_of_case_and_shape_is_a_usage_error(monkeypatch, capsys, tmp_path):
     monkeypatch.setattr(cli_footprint, "_check_tools", lambda: None)
     assert main(["footprint"]) == 2

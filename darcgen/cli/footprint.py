@@ -61,6 +61,9 @@ def _run_case(options: argparse.Namespace) -> int:
         firmware = replace(firmware, target=target, clock_hz=TARGETS[target].clock_hz)
     name = f"{model.case.name}_float"
     sim = model.simulation()
+    if sim.ts <= 0:  # a continuous-time case: no sample for a firmware step to fill
+        raise model.case.error("[simulation].ts", "footprint measures one sample of the "
+                               "firmware's step: give its sampling period ts")
     fp = _measure(model.shape, name, target, model.P, sim.ts, model.case.zero, sim.step_method)
     clock = firmware.clock_hz if firmware else TARGETS[target].clock_hz
     _print(name, fp, clock)
