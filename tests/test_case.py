@@ -494,6 +494,21 @@ def test_params_header_compiles_and_round_trips(requires_cc: str, tmp_path: Path
     assert [float(v) for v in out.split()] == model.P.tolist()
 
 
+@pytest.mark.parametrize(("gain", "expected"), [
+    ("5e38", "darc_case_float_params.h: theta_min holds 4e+38, out of the range of float"),
+    ("5e-320", "darc_case_params.h: DARC_CASE_DISCRETE.c holds inf, out of the range of double"),
+])  # fmt: skip
+def test_params_header_refuses_a_value_its_type_cannot_hold(gain: str, expected: str) -> None:
+    """A header the compiler would reject (4e38F overflows float; prepare's 1 / b_m^2 of a b_m
+    of 4e-320 is inf, and `inf` is no C literal) is one error line, not a written file."""
+    from darcgen.cases.design import design_files
+
+    text = case_text({"gain = 5.0": f"gain = {gain}", "dt = 0.01": "dt = 0.01\nts = 0.01"})
+    model = parse(text, "t.toml").build()
+    with pytest.raises(CaseError, match=re.escape(f"t.toml: [units]: {expected}; choose")):
+        design_files(model, model.report())
+
+
 def test_vcm_case_reproduces_the_study() -> None:
     """The shipped case file and `darcgen vcm` are two paths to the same first-order D-ARC run
     on the 12th-order plant: the same metrics."""

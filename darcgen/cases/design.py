@@ -8,7 +8,10 @@ the certificates were computed for.
 from __future__ import annotations
 
 import json
+import math
 from typing import Any
+
+import numpy as np
 
 from ..design import Design, derive
 from ..discretization import discrete_slices, discretization
@@ -28,7 +31,15 @@ def code_files(design: Design, name: str) -> dict[str, str]:
 
 
 def _c_literal(x: float, float_build: bool) -> str:
-    """A C literal that round-trips: %.17g for double, %.9g with an F suffix for float."""
+    """A C literal that round-trips: %.17g for double, %.9g with an F suffix for float.
+
+    Raises ValueError for a value the build's type cannot hold (non-finite, or a float that
+    would overflow or round to zero): the compiler would reject the header, or firmware would
+    run on inf or 0 where P has a number.
+    """
+    held = float(np.float32(x)) if float_build else float(x)
+    if not math.isfinite(held) or (held == 0.0) != (x == 0.0):
+        raise ValueError(f"{x:.4g}, out of the range of {'float' if float_build else 'double'}")
     text = format(float(x), ".9g" if float_build else ".17g")
     if not any(c in text for c in ".en"):
         text += ".0"
@@ -44,20 +55,28 @@ def params_header(model: Model, design: Design, name: str, float_build: bool) ->
     and, for a case with a sampling period ts, the discretization ``<NAME>_DISCRETE`` that
     ``<name>_step`` takes (computed here, since firmware has no matrix exponential).
     """
+    def literals(key: str, values: Any) -> list[str]:
+        try:
+            return [_c_literal(v, float_build) for v in values]
+        except ValueError as exc:
+            raise model.case.error("[units]", f"{name}_params.h: {key} holds {exc}; choose "
+                                   "internal units in which the design model's coefficients "
+                                   "are nearer 1 (docs/method.md section 7)") from None
+
     fields = []
     for key, sl in model.shape.param_slices.items():
-        values = [_c_literal(v, float_build) for v in model.P[sl]]
+        values = literals(key, model.P[sl])
         fields.append((key, values[0] if key == "delta" else "{" + ", ".join(values) + "}"))
     sim = model.simulation()
     discrete = []
     if sim.ts > 0:  # the exact step's matrices for the case's sampling period
         D = discretization(model.shape, model.P, sim.ts)
         for key, sl in discrete_slices(model.shape).items():
-            values = [_c_literal(v, float_build) for v in D[sl]]
+            values = literals(f"{name.upper()}_DISCRETE.{key}", D[sl])
             discrete.append((key, values[0] if key == "ts" else "{" + ", ".join(values) + "}"))
         # and the step's constants of P, as <name>_prepare computes them: D is ready to use
-        constants = [_c_literal(v, float_build)
-                     for v in prepared_constants(design, model.P, sim.ts)]
+        constants = literals(f"{name.upper()}_DISCRETE.c",
+                             prepared_constants(design, model.P, sim.ts))
         if constants:
             discrete.append(("c", "{" + ", ".join(constants) + "}"))
     return render_template(
@@ -68,7 +87,7 @@ def params_header(model: Model, design: Design, name: str, float_build: bool) ->
         NAME=name.upper(),
         units=model.units.internal(),
         fields=fields,
-        theta=", ".join(_c_literal(v, float_build) for v in model.theta),
+        theta=", ".join(literals(f"{name.upper()}_THETA_HAT0", model.theta)),
     )
 
 
