@@ -171,3 +171,24 @@ def test_montecarlo_listed_family_refuses_more_samples(tmp_path: Path, capsys) -
     assert main(["montecarlo", str(tmp_path / "t.toml"), "--samples", "3"]) == 2
     err = capsys.readouterr().err
     assert err == "error: --samples must be in 1..2 (the family lists 2 members), got 3\n"
+
+
+def test_montecarlo_without_a_settling_window_counts_no_run_unsettled(tmp_path: Path,
+                                                                      capsys) -> None:  # fmt: skip
+    """A disturbance from t = 1.5 s, before the 2 s move is over: no settling time can be
+    measured, so no run is reported as one that did not settle."""
+    text = case_text(append=LISTED + "\n[disturbance]\nt_on = 1.5\nconstant = 0.001\n")
+    (tmp_path / "t.toml").write_text(text)
+    out = tmp_path / "mc"
+    assert main(["montecarlo", str(tmp_path / "t.toml"), "--jobs", "1", "--out", str(out)]) == 0
+    assert "did not settle" not in capsys.readouterr().out
+    record = json.loads((out / "t_montecarlo.json").read_text())
+    assert [r["stable"] for r in record["runs"]] == [True, True]
+    assert [r["settling_time"] for r in record["runs"]] == [None, None]
+    assert record["summary"]["unsettled"] == 0
+    # the same runs with a window, a band too narrow to settle in: both counted
+    text = case_text(append=LISTED + "\n[metrics]\nsettle_band = 1e-9\n")
+    (tmp_path / "t.toml").write_text(text)
+    assert main(["montecarlo", str(tmp_path / "t.toml"), "--jobs", "1", "--out", str(out)]) == 0
+    assert "2 stable runs did not settle" in capsys.readouterr().out
+

@@ -34,7 +34,7 @@ from .model import Case, Model
 if TYPE_CHECKING:
     import control
 
-__all__ = ["METRICS", "compare", "metrics", "montecarlo", "run", "verdict"]
+__all__ = ["METRICS", "compare", "metrics", "montecarlo", "run", "settling_window", "verdict"]
 
 #: Metrics reported per run, with the unit each is measured in ("output", "input", "time" or
 #: None). settling_time: after the reference's end, to [metrics].settle_band (default 2 % of
@@ -111,6 +111,14 @@ def metrics(model: Model, res: SimulationResult) -> dict[str, float | None]:
     return {k: None if v is None else _finite(v / scale[METRICS[k]]) for k, v in values.items()}
 
 
+def settling_window(model: Model) -> bool:
+    """Whether the case's runs have a settling window: the reference's move is over before the
+    horizon and before a disturbance switches on. Without one no settling time is measured, so
+    a run without one has not failed to settle."""
+    stop = min(model.simulation().horizon, (model.disturbance() or _NO_RUNOUT).t_on)
+    return model.reference().settled_at < stop
+
+
 def _finite(x: float | None) -> float | None:
     return None if x is None or not math.isfinite(x) else float(x)
 
@@ -181,7 +189,8 @@ def montecarlo(model: Model, samples: int, jobs: int, float_build: bool = False,
         build's comparison); the summary has the number of stable runs, the count of each
         verdict, the mean and the worst of each metric over the stable runs, how many
         linearized loops are unstable and the largest distance, how many stable runs did not
-        settle ("unsettled": their settling time is None, so it is not in the worst) and, with
+        settle ("unsettled": their settling time is None, so it is not in the worst; 0 without a
+        :func:`settling_window`) and, with
         ``float_build``, the worst relative difference of each metric; the envelope of e (file
         units) over the stable runs, None without one.
     """
@@ -209,5 +218,5 @@ def montecarlo(model: Model, samples: int, jobs: int, float_build: bool = False,
             k: max((abs(d[k]) for d in diffs if d[k] is not None), default=None)
             for k in METRICS}}  # fmt: skip
     unsettled = sum(1 for r in rows if r["stable"] and r["settling_time"] is None)
-    summary["unsettled"] = unsettled
+    summary["unsettled"] = unsettled if settling_window(model) else 0
     return rows, summary, envelope(traces) if traces else None
