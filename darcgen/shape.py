@@ -98,7 +98,7 @@ class Shape:
                 f"shape (n, rho, k, p, l) = {tuple(self.as_dict().values())} is predicted to cost "
                 f"{cost.ops:.2g} law operations, {cost.seconds:.0f} s and {cost.c_bytes / 1e6:.1f}"
                 f" MB of C, over the limits MAX_SECONDS = {MAX_SECONDS:.0f} s or MAX_C_BYTES = "
-                f"{MAX_C_BYTES / 1e6:.0f} MB; lower k (or n), or add --force"
+                f"{MAX_C_BYTES / 1e6:.0f} MB; lower {'k (or n)' if self.k else 'n'}, or add --force"
             )
         return cost
 

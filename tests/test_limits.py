@@ -220,9 +220,11 @@ def test_cost_estimate_predicts_a_fresh_derivation(shape):
 
 def test_cost_limit_refuses_unless_forced():
     big = Shape(10, 1, 9)
-    with pytest.raises(ShapeError, match="MAX_SECONDS = 120 s or MAX_C_BYTES = 16 MB"):
+    with pytest.raises(ShapeError, match=r"MAX_SECONDS = 120 s or MAX_C_BYTES = 16 MB; lower k "):
         big.check_cost()
     assert big.check_cost(force=True) == big.cost()
+    with pytest.raises(ShapeError, match=r"MB; lower n, or add --force$"):
+        Shape(10, 10, 0).check_cost()  # k = 0 already: only n can go down
     default = Shape(4, 1, 3).check_cost()  # the study's full-order design passes
     assert default.seconds < MAX_SECONDS and default.c_bytes < MAX_C_BYTES
 
