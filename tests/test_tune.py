@@ -162,6 +162,28 @@ def test_tune_table_errors_are_one_line(tmp_path: Path, capsys, edit: str, messa
     assert not out.exists()
 
 
+@pytest.mark.parametrize("command", ["tune", "baseline"])
+@pytest.mark.parametrize(("edit", "message"), [
+    (None, "[tune]: table is required"),
+    ("k = 0", "[design].k: dynamic order k must be in 0..n - rho = 0, got k = 5"),
+])  # fmt: skip
+def test_a_case_refused_when_built_writes_nothing(tmp_path: Path, capsys, command: str,
+                                                  edit: str | None, message: str) -> None:
+    """Errors found when the case is built (no [tune], a k out of range) came after the
+    output directory was made: the refused run left it behind, empty."""
+    if edit is None:  # a case with gains, but nothing to tune on
+        text = (EXAMPLES / "third_order.toml").read_text()
+    else:
+        text = THIRD.read_text().replace(edit, "k = 5")
+    case = tmp_path / "bad.toml"
+    case.write_text(text)
+    out = tmp_path / "out"
+    assert main([command, str(case), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0], err
+    assert not out.exists()
+
+
 def test_a_case_without_gains_or_tune_is_refused(tmp_path: Path, capsys) -> None:
     case = tmp_path / "bare.toml"
     case.write_text(THIRD.read_text().split("\n[tune]\n")[0])

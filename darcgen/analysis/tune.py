@@ -184,7 +184,9 @@ def _note(result: SearchResult) -> str:
 
 
 def _replace(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically (a reader sees the old file or the new one)."""
+    """Write ``data`` to ``path`` atomically (a reader sees the old file or the new one), in a
+    directory made if need be."""
+    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_bytes(data)
     os.replace(tmp, path)

@@ -63,7 +63,8 @@ def run(options: argparse.Namespace) -> int:
 
 
 def prepare(out: Path, state: Path, owned: Sequence[str], resume: bool) -> None:
-    """Make ``out`` for a search's state; refuse foreign files and a resume without state."""
+    """Check ``out`` for a search's state: refuse foreign files and a resume without state.
+    The search makes ``out`` with its first state, so a case it refuses leaves nothing."""
     if resume and not state.is_file():
         raise UsageError(f"--resume: no search state {state} (run without --resume first)")
     if out.exists():
@@ -73,7 +74,6 @@ def prepare(out: Path, state: Path, owned: Sequence[str], resume: bool) -> None:
         if foreign:
             raise OutputError(f"{out} holds files darcgen did not write ({', '.join(foreign)}); "
                               "choose an empty or darcgen-generated directory")  # fmt: skip
-    out.mkdir(parents=True, exist_ok=True)
 
 
 def output_names(name: str, kind: str) -> list[str]:
