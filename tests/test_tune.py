@@ -164,7 +164,7 @@ def test_tune_table_errors_are_one_line(tmp_path: Path, capsys, edit: str, messa
 
 @pytest.mark.parametrize("command", ["tune", "baseline"])
 @pytest.mark.parametrize(("edit", "message"), [
-    (None, "[tune]: table is required"),
+    (None, "[tune]: table is required by darcgen tune and darcgen baseline"),
     ("k = 0", "[design].k: dynamic order k must be in 0..n - rho = 0, got k = 5"),
 ])  # fmt: skip
 def test_a_case_refused_when_built_writes_nothing(tmp_path: Path, capsys, command: str,

@@ -148,11 +148,15 @@ class GainSpace:
         return 0.5 * (self.lower + self.upper)
 
 
+#: The rule of a case without [tune], which both darcgen tune and darcgen baseline search on.
+TUNE_REQUIRED = ("table is required by darcgen tune and darcgen baseline (the objective, the "
+                 "tuning family and the budget)")
+
+
 def _spec(model: Model) -> TuneSpec:
     spec = model.case.tune
     if spec is None:
-        raise model.case.error("[tune]", "table is required by darcgen tune (the objective, "
-                                         "the tuning family and the budget)")  # fmt: skip
+        raise model.case.error("[tune]", TUNE_REQUIRED)
     return spec
 
 
@@ -169,8 +173,7 @@ def load_for_tuning(source: str | Path | Case) -> Model:
     own ``[gains]``, if any, are not used)."""
     case = source if isinstance(source, Case) else load(source)
     if case.tune is None:
-        raise case.error("[tune]", "table is required by darcgen tune (the objective, the "
-                                   "tuning family and the budget)")  # fmt: skip
+        raise case.error("[tune]", TUNE_REQUIRED)
     s = case.simulation
     ts = s.ts * case.units.resolved(case.plant.model(), case.reference.height).time_factor
     return case.build(gains=_starting(case.tune, ts if s.mode == "sampled" else 0.0))
