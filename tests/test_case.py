@@ -509,6 +509,77 @@ def test_params_header_refuses_a_value_its_type_cannot_hold(gain: str, expected:
         design_files(model, model.report())
 
 
+#: A 10th-order modal plant near 1 rad/s sampled at 1e-4 s: the ts^10 / 10! entries of its
+#: discretization (about 3e-47) are below float's least denormal.
+TENTH_ORDER = """\
+[units]
+time = "s"
+output = "um"
+input = "V"
+
+[plant]
+residues = [1.0e4, 2.0e3, 1.5e3, 1.0e3, 5.0e2]
+omegas = [1.0, 1.5, 2.0, 2.5, 3.0]
+zetas = [0.5, 0.05, 0.04, 0.03, 0.02]
+
+[design]
+k = 0
+
+[box]
+relative = 0.05
+
+[gains]
+observer_poles = [-5.0, -5.5, -6.0, -6.5, -7.0, -7.5, -8.0, -8.5, -9.0, -9.5]
+gamma = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+         0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+w_scale = 0.0
+delta = 0.0
+f = [1.0, 1.0]
+g = [0.0, 0.0]
+kappa = [0.0, 0.0]
+d = [0.0, 0.0]
+r = [1.0, 1.0]
+
+[reference]
+kind = "septic"
+height = 10.0
+time = 0.5
+
+[simulation]
+horizon = 1.0
+dt = 1e-4
+ts = 1e-4
+"""
+
+
+def test_float_params_header_writes_an_underflowing_discretization_entry_as_zero(
+        requires_cc: str, tmp_path: Path) -> None:  # fmt: skip
+    """2.75e-47F is an error under -Werror (gcc: truncated to zero; clang: too small for float):
+    an entry of D that float cannot hold is the 0 it would hold."""
+    from darcgen.build.compiler import FLOAT_FLAGS, STRICT_FLAGS
+    from darcgen.cases.design import params_header
+    from darcgen.design import derive
+    from darcgen.discretization import discretization
+    from darcgen.emit import render
+
+    model = parse(TENTH_ORDER, "t.toml").build()
+    D = discretization(model.shape, model.P, model.simulation().ts)
+    assert np.any((D != 0) & (D.astype(np.float32) == 0))  # the case has such entries
+    design = derive(model.shape)
+    files = render(design, "darc_case_float", ("c",), float_build=True)
+    files["darc_case_float_params.h"] = params_header(model, design, "darc_case_float", True)
+    for name, text in files.items():
+        (tmp_path / name).write_text(text)
+    literals = [float(v) for v in re.findall(r"([-+0-9.e]+)F\b", files["darc_case_float_params.h"])]
+    assert 0.0 in literals and all(v == 0 or abs(v) >= 1.4e-45 for v in literals)
+    main = tmp_path / "main.c"
+    main.write_text('#include "darc_case_float_params.h"\n'
+                    "int main(void) { return darc_case_float_check_params(&DARC_CASE_FLOAT_PARAMS)"
+                    " + (int)DARC_CASE_FLOAT_DISCRETE.ts; }\n")  # fmt: skip
+    subprocess.run([requires_cc, *STRICT_FLAGS, *FLOAT_FLAGS, "-c", "-o", str(tmp_path / "m.o"),
+                    str(main)], check=True, cwd=tmp_path)  # fmt: skip
+
+
 def test_vcm_case_reproduces_the_study() -> None:
     """The shipped case file and `darcgen vcm` are two paths to the same first-order D-ARC run
     on the 12th-order plant: the same metrics."""

@@ -30,17 +30,18 @@ def code_files(design: Design, name: str) -> dict[str, str]:
     return files
 
 
-def _c_literal(x: float, float_build: bool) -> str:
+def _c_literal(x: float, float_build: bool, negligible: bool = False) -> str:
     """A C literal that round-trips: %.17g for double, %.9g with an F suffix for float.
 
     Raises ValueError for a value the build's type cannot hold (non-finite, or a float that
-    would overflow or round to zero): the compiler would reject the header, or firmware would
-    run on inf or 0 where P has a number.
+    would overflow, or round to zero unless ``negligible``: an entry of D, written as the 0
+    the float holds): the compiler would reject the header, or firmware would run on inf or 0
+    where P has a number.
     """
     held = float(np.float32(x)) if float_build else float(x)
-    if not math.isfinite(held) or (held == 0.0) != (x == 0.0):
+    if not math.isfinite(held) or (held == 0.0 and x != 0.0 and not negligible):
         raise ValueError(f"{x:.4g}, out of the range of {'float' if float_build else 'double'}")
-    text = format(float(x), ".9g" if float_build else ".17g")
+    text = format(float(x) if held != 0.0 or x == 0.0 else 0.0, ".9g" if float_build else ".17g")
     if not any(c in text for c in ".en"):
         text += ".0"
     return text + ("F" if float_build else "")
@@ -55,9 +56,9 @@ def params_header(model: Model, design: Design, name: str, float_build: bool) ->
     and, for a case with a sampling period ts, the discretization ``<NAME>_DISCRETE`` that
     ``<name>_step`` takes (computed here, since firmware has no matrix exponential).
     """
-    def literals(key: str, values: Any) -> list[str]:
+    def literals(key: str, values: Any, negligible: bool = False) -> list[str]:
         try:
-            return [_c_literal(v, float_build) for v in values]
+            return [_c_literal(v, float_build, negligible) for v in values]
         except ValueError as exc:
             raise model.case.error("[units]", f"{name}_params.h: {key} holds {exc}; choose "
                                    "internal units in which the design model's coefficients "
@@ -72,11 +73,11 @@ def params_header(model: Model, design: Design, name: str, float_build: bool) ->
     if sim.ts > 0:  # the exact step's matrices for the case's sampling period
         D = discretization(model.shape, model.P, sim.ts)
         for key, sl in discrete_slices(model.shape).items():
-            values = literals(f"{name.upper()}_DISCRETE.{key}", D[sl])
+            values = literals(f"{name.upper()}_DISCRETE.{key}", D[sl], negligible=True)
             discrete.append((key, values[0] if key == "ts" else "{" + ", ".join(values) + "}"))
         # and the step's constants of P, as <name>_prepare computes them: D is ready to use
         constants = literals(f"{name.upper()}_DISCRETE.c",
-                             prepared_constants(design, model.P, sim.ts))
+                             prepared_constants(design, model.P, sim.ts), negligible=True)
         if constants:
             discrete.append(("c", "{" + ", ".join(constants) + "}"))
     return render_template(
