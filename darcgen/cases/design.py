@@ -38,7 +38,8 @@ def _c_literal(x: float, float_build: bool, negligible: bool = False) -> str:
     the float holds): the compiler would reject the header, or firmware would run on inf or 0
     where P has a number.
     """
-    held = float(np.float32(x)) if float_build else float(x)
+    with np.errstate(over="ignore"):  # an overflow is the inf refused here
+        held = float(np.float32(x)) if float_build else float(x)
     if not math.isfinite(held) or (held == 0.0 and x != 0.0 and not negligible):
         raise ValueError(f"{x:.4g}, out of the range of {'float' if float_build else 'double'}")
     text = format(float(x) if held != 0.0 or x == 0.0 else 0.0, ".9g" if float_build else ".17g")
