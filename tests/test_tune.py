@@ -184,6 +184,19 @@ def test_a_case_refused_when_built_writes_nothing(tmp_path: Path, capsys, comman
     assert not out.exists()
 
 
+@pytest.mark.parametrize("command", ["tune", "baseline"])
+def test_a_zero_budget_is_refused_not_replaced_by_the_cases(tmp_path: Path, capsys,
+                                                            command: str) -> None:  # fmt: skip
+    """--budget 0 was read as "not given" and ran [tune].budget's search."""
+    case = tmp_path / "small.toml"
+    case.write_text(THIRD.read_text().replace("budget = 120", "budget = 1\nvalidation = 1"))
+    out = tmp_path / "out"
+    assert main([command, str(case), "--budget", "0", "--jobs", "1", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["error: budget must be >= 1, got 0"]
+    assert not out.exists()
+
+
 def test_a_case_without_gains_or_tune_is_refused(tmp_path: Path, capsys) -> None:
     case = tmp_path / "bare.toml"
     case.write_text(THIRD.read_text().split("\n[tune]\n")[0])

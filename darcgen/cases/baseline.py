@@ -171,7 +171,8 @@ def baseline(case_path: str | Path | Case, state: Path, *, budget: int | None = 
     family = family_of(model)
     with Executor(jobs, _load_worker, (model.case,), scheduler) as executor:
         result = search(lambda cands: executor.map(_score, [tuple(c) for c in cands]),
-                        family.lower, family.upper, budget or model.case.tune.budget, seed,
+                        family.lower, family.upper,
+                        model.case.tune.budget if budget is None else budget, seed,
                         state, resume=resume, progress=progress)  # fmt: skip
     assert result.best_x is not None
     return Classical(model, family, result.best_x, result)

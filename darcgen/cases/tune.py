@@ -328,8 +328,9 @@ def tune(case_path: str | Path, state: Path, *, budget: int | None = None, seed:
     build_controller(model.shape, model.case.name)  # compiled once, into the shared cache
     with Executor(jobs, _load_worker, (model.case,), scheduler) as executor:
         result = search(lambda cands: executor.map(_score, [tuple(c) for c in cands]),
-                        space.lower, space.upper, budget or spec.budget, seed, state,
-                        resume=resume, start=space.start(), progress=progress)  # fmt: skip
+                        space.lower, space.upper, spec.budget if budget is None else budget,
+                        seed, state, resume=resume, start=space.start(),
+                        progress=progress)  # fmt: skip
     assert result.best_x is not None
     best = dataclasses.replace(model, P=parameters_of(model, space, result.best_x))
     sl = model.shape.param_slices
