@@ -20,6 +20,7 @@ from darcgen.exceptions import ShapeError
 from darcgen.shape import Shape
 
 SMALL = ["--order", "2", "--rel-degree", "1"]
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "cases"
 
 
 def _files(path: Path) -> list[str]:
@@ -59,6 +60,23 @@ def test_defaults_dynamic_order_name_and_out(tmp_path, monkeypatch):
     assert "(n, rho, k, p, l) = (3, 1, 2, 0, 0)" in header
     assert ("darcgen --order 3 --rel-degree 1 --dynamic-order 2 --lang numpy,c,md "
             "--name darc_n3r1k2\n") in header  # fmt: skip
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--name", ""], "error: name '' must be a C identifier"),
+    (["--out", ""], "error: argument --out: must not be empty"),
+    (["design", "CASE", "--out", ""], "error: argument --out: must not be empty"),
+    (["tune", "CASE", "--out", ""], "error: argument --out: must not be empty"),
+])  # fmt: skip
+def test_an_empty_name_or_out_is_refused_not_the_default(tmp_path, monkeypatch, capsys, args,
+                                                        message):  # fmt: skip
+    """An empty --name or --out (an unset shell variable) was read as absent: the files went
+    to ./generated/ under the default name."""
+    monkeypatch.chdir(tmp_path)
+    argv = [a.replace("CASE", str(EXAMPLES / "third_order.toml")) for a in args]
+    assert cli.main(argv if argv[0] in ("design", "tune") else [*SMALL, *argv]) == 2
+    assert _error(capsys).startswith(message)
+    assert not (tmp_path / "generated").exists()
 
 
 def test_float_lang_and_name(tmp_path):

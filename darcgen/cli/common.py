@@ -12,7 +12,7 @@ from ..analysis.executor import require_cluster
 from ..cases import Model, load
 from ..cases.runs import METRICS
 from ..exceptions import UsageError
-from .shape_flags import add_force_flag
+from .shape_flags import add_force_flag, directory
 
 
 def bounded(low: int, high: int | None = None) -> Callable[[str], int]:
@@ -39,7 +39,8 @@ def add_case_flags(parser: argparse.ArgumentParser, samples: bool = False,
     """CASE, --out and --force (every case command derives its design); --float for the
     commands that run, --samples/--jobs for the Monte Carlo."""
     parser.add_argument("case", metavar="CASE", help="case file (TOML; see darcgen.cases)")
-    parser.add_argument("--out", metavar="DIR", help="output directory, replaced as a whole")
+    parser.add_argument("--out", type=directory, metavar="DIR",
+                        help="output directory, replaced as a whole")
     add_force_flag(parser)
     if float_check:
         parser.add_argument("--float", dest="float_build", action="store_true",

@@ -11,7 +11,7 @@ from ..design import derive
 from ..emit import BACKENDS, FUNCTIONS, check_name, cli_command, output_files, parse_langs, render
 from ..emit.output import stale_files, write_tree
 from ..shape import Shape
-from .shape_flags import add_shape_flags, shape_from, zero_from
+from .shape_flags import add_shape_flags, directory, shape_from, zero_from
 
 
 def default_name(shape: Shape, float_build: bool) -> str:
@@ -30,7 +30,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     out.add_argument("--name", metavar="NAME",
                      help="C identifier: module name, C prefix and file stem "
                           "(default darc_<tag>, e.g. darc_n4r1k3; _float appended with --float)")
-    out.add_argument("--out", metavar="DIR",
+    out.add_argument("--out", type=directory, metavar="DIR",
                      help="output directory, replaced as a whole (default ./generated/NAME)")
     out.add_argument("--check", action="store_true",
                      help="write nothing; exit 1 and name each file in --out that differs "
@@ -41,7 +41,8 @@ def run(options: argparse.Namespace) -> int:
     start = time.perf_counter()
     shape = shape_from(options)
     langs = parse_langs(options.lang)
-    name = check_name(options.name or default_name(shape, options.float))
+    name = check_name(default_name(shape, options.float) if options.name is None
+                      else options.name)  # fmt: skip
     out = Path(options.out) if options.out else Path("generated") / name
     zero = zero_from(options)
     design = derive(shape, zero=zero)

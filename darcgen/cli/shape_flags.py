@@ -44,6 +44,14 @@ def add_force_flag(parser: argparse.ArgumentParser | argparse._ArgumentGroup) ->
                              f"or {MAX_C_BYTES / 1e6:.0f} MB of C")  # fmt: skip
 
 
+def directory(text: str) -> str:
+    """An argparse ``type`` for --out: an empty one (an unset shell variable) is an error, not
+    the default directory."""
+    if not text:
+        raise argparse.ArgumentTypeError("must not be empty (leave --out out for the default)")
+    return text
+
+
 def shape_from(options: argparse.Namespace) -> Shape:
     """The Shape the flags ask for (a ShapeError says which rule or cost limit they break)."""
     n, rho = options.order, options.rel_degree

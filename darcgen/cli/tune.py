@@ -25,6 +25,7 @@ from ..emit.output import write_tree
 from ..exceptions import OutputError, UsageError
 from ..simulation import SimulationResult
 from . import common
+from .shape_flags import directory
 from .simulate import in_file_units, response_png
 
 #: Columns of the validation table: what the objective can weight, then u_max.
@@ -183,7 +184,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def add_search_flags(parser: argparse.ArgumentParser) -> None:
     """CASE, --out, --seed, --budget, --resume, --jobs, --scheduler (tune and baseline)."""
     parser.add_argument("case", metavar="CASE", help="case file (TOML) with a [tune] table")
-    parser.add_argument("--out", metavar="DIR", help="output directory (holds the search state)")
+    parser.add_argument("--out", type=directory, metavar="DIR",
+                        help="output directory (holds the search state)")
     parser.add_argument("--seed", type=int, default=0, help="the optimizer's seed (default 0)")
     parser.add_argument("--budget", type=int, metavar="N",
                         help="candidate evaluations (default [tune].budget)")
