@@ -509,47 +509,15 @@ def test_params_header_refuses_a_value_its_type_cannot_hold(gain: str, expected:
         design_files(model, model.report())
 
 
-#: A 10th-order modal plant near 1 rad/s sampled at 1e-4 s: the ts^10 / 10! entries of its
-#: discretization (about 3e-47) are below float's least denormal.
-TENTH_ORDER = """\
-[units]
-time = "s"
-output = "um"
-input = "V"
-
-[plant]
-residues = [1.0e4, 2.0e3, 1.5e3, 1.0e3, 5.0e2]
-omegas = [1.0, 1.5, 2.0, 2.5, 3.0]
-zetas = [0.5, 0.05, 0.04, 0.03, 0.02]
-
-[design]
-k = 0
-
-[box]
-relative = 0.05
-
-[gains]
-observer_poles = [-5.0, -5.5, -6.0, -6.5, -7.0, -7.5, -8.0, -8.5, -9.0, -9.5]
-gamma = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-         0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
-w_scale = 0.0
-delta = 0.0
-f = [1.0, 1.0]
-g = [0.0, 0.0]
-kappa = [0.0, 0.0]
-d = [0.0, 0.0]
-r = [1.0, 1.0]
-
-[reference]
-kind = "septic"
-height = 10.0
-time = 0.5
-
-[simulation]
-horizon = 1.0
-dt = 1e-4
-ts = 1e-4
-"""
+#: BASE with a 10th-order modal plant near 1 rad/s, sampled at 1e-4 s: the ts^10 / 10! entries
+#: of its discretization (about 3e-47) are below float's least denormal.
+TENTH_ORDER = case_text({
+    "poles = [[-1.0, 2.0]]\ngain = 5.0": "residues = [1.0e4, 2.0e3, 1.5e3, 1.0e3, 5.0e2]\n"
+    "omegas = [1.0, 1.5, 2.0, 2.5, 3.0]\nzetas = [0.5, 0.05, 0.04, 0.03, 0.02]",
+    "observer_poles = [-4.0, -5.0]": f"observer_poles = {[-5.0 - 0.5 * i for i in range(10)]}",
+    "gamma = [0.01, 0.01, 0.01]": f"gamma = {[0.0] * 19}",
+    "dt = 0.01": "dt = 0.01\nts = 1e-4",
+})  # fmt: skip
 
 
 def test_float_params_header_writes_an_underflowing_discretization_entry_as_zero(
