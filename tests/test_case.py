@@ -494,6 +494,60 @@ def test_params_header_compiles_and_round_trips(requires_cc: str, tmp_path: Path
     assert [float(v) for v in out.split()] == model.P.tolist()
 
 
+@pytest.mark.parametrize(("gain", "expected"), [
+    ("5e38", "darc_case_float_params.h: theta_min holds 4e+38, out of the range of float"),
+    ("5e-320", "darc_case_params.h: DARC_CASE_DISCRETE.c holds inf, out of the range of double"),
+])  # fmt: skip
+def test_params_header_refuses_a_value_its_type_cannot_hold(gain: str, expected: str) -> None:
+    """A header the compiler would reject (4e38F overflows float; prepare's 1 / b_m^2 of a b_m
+    of 4e-320 is inf, and `inf` is no C literal) is one error line, not a written file."""
+    from darcgen.cases.design import design_files
+
+    text = case_text({"gain = 5.0": f"gain = {gain}", "dt = 0.01": "dt = 0.01\nts = 0.01"})
+    model = parse(text, "t.toml").build()
+    with pytest.raises(CaseError, match=re.escape(f"t.toml: [units]: {expected}; choose")):
+        design_files(model, model.report())
+
+
+#: BASE with a 10th-order modal plant near 1 rad/s, sampled at 1e-4 s: the ts^10 / 10! entries
+#: of its discretization (about 3e-47) are below float's least denormal.
+TENTH_ORDER = case_text({
+    "poles = [[-1.0, 2.0]]\ngain = 5.0": "residues = [1.0e4, 2.0e3, 1.5e3, 1.0e3, 5.0e2]\n"
+    "omegas = [1.0, 1.5, 2.0, 2.5, 3.0]\nzetas = [0.5, 0.05, 0.04, 0.03, 0.02]",
+    "observer_poles = [-4.0, -5.0]": f"observer_poles = {[-5.0 - 0.5 * i for i in range(10)]}",
+    "gamma = [0.01, 0.01, 0.01]": f"gamma = {[0.0] * 19}",
+    "dt = 0.01": "dt = 0.01\nts = 1e-4",
+})  # fmt: skip
+
+
+def test_float_params_header_writes_an_underflowing_discretization_entry_as_zero(
+        requires_cc: str, tmp_path: Path) -> None:  # fmt: skip
+    """2.75e-47F is an error under -Werror (gcc: truncated to zero; clang: too small for float):
+    an entry of D that float cannot hold is the 0 it would hold."""
+    from darcgen.build.compiler import FLOAT_FLAGS, STRICT_FLAGS
+    from darcgen.cases.design import params_header
+    from darcgen.design import derive
+    from darcgen.discretization import discretization
+    from darcgen.emit import render
+
+    model = parse(TENTH_ORDER, "t.toml").build()
+    D = discretization(model.shape, model.P, model.simulation().ts)
+    assert np.any((D != 0) & (D.astype(np.float32) == 0))  # the case has such entries
+    design = derive(model.shape)
+    files = render(design, "darc_case_float", ("c",), float_build=True)
+    files["darc_case_float_params.h"] = params_header(model, design, "darc_case_float", True)
+    for name, text in files.items():
+        (tmp_path / name).write_text(text)
+    literals = [float(v) for v in re.findall(r"([-+0-9.e]+)F\b", files["darc_case_float_params.h"])]
+    assert 0.0 in literals and all(v == 0 or abs(v) >= 1.4e-45 for v in literals)
+    main = tmp_path / "main.c"
+    main.write_text('#include "darc_case_float_params.h"\n'
+                    "int main(void) { return darc_case_float_check_params(&DARC_CASE_FLOAT_PARAMS)"
+                    " + (int)DARC_CASE_FLOAT_DISCRETE.ts; }\n")  # fmt: skip
+    subprocess.run([requires_cc, *STRICT_FLAGS, *FLOAT_FLAGS, "-c", "-o", str(tmp_path / "m.o"),
+                    str(main)], check=True, cwd=tmp_path)  # fmt: skip
+
+
 def test_vcm_case_reproduces_the_study() -> None:
     """The shipped case file and `darcgen vcm` are two paths to the same first-order D-ARC run
     on the 12th-order plant: the same metrics."""

@@ -148,11 +148,15 @@ class GainSpace:
         return 0.5 * (self.lower + self.upper)
 
 
+#: The rule of a case without [tune], which both darcgen tune and darcgen baseline search on.
+TUNE_REQUIRED = ("table is required by darcgen tune and darcgen baseline (the objective, the "
+                 "tuning family and the budget)")
+
+
 def _spec(model: Model) -> TuneSpec:
     spec = model.case.tune
     if spec is None:
-        raise model.case.error("[tune]", "table is required by darcgen tune (the objective, "
-                                         "the tuning family and the budget)")  # fmt: skip
+        raise model.case.error("[tune]", TUNE_REQUIRED)
     return spec
 
 
@@ -169,8 +173,7 @@ def load_for_tuning(source: str | Path | Case) -> Model:
     own ``[gains]``, if any, are not used)."""
     case = source if isinstance(source, Case) else load(source)
     if case.tune is None:
-        raise case.error("[tune]", "table is required by darcgen tune (the objective, the "
-                                   "tuning family and the budget)")  # fmt: skip
+        raise case.error("[tune]", TUNE_REQUIRED)
     s = case.simulation
     ts = s.ts * case.units.resolved(case.plant.model(), case.reference.height).time_factor
     return case.build(gains=_starting(case.tune, ts if s.mode == "sampled" else 0.0))
@@ -325,8 +328,9 @@ def tune(case_path: str | Path, state: Path, *, budget: int | None = None, seed:
     build_controller(model.shape, model.case.name)  # compiled once, into the shared cache
     with Executor(jobs, _load_worker, (model.case,), scheduler) as executor:
         result = search(lambda cands: executor.map(_score, [tuple(c) for c in cands]),
-                        space.lower, space.upper, budget or spec.budget, seed, state,
-                        resume=resume, start=space.start(), progress=progress)  # fmt: skip
+                        space.lower, space.upper, spec.budget if budget is None else budget,
+                        seed, state, resume=resume, start=space.start(),
+                        progress=progress)  # fmt: skip
     assert result.best_x is not None
     best = dataclasses.replace(model, P=parameters_of(model, space, result.best_x))
     sl = model.shape.param_slices
