@@ -77,8 +77,9 @@ def params_header(model: Model, design: Design, name: str, float_build: bool) ->
             values = literals(f"{name.upper()}_DISCRETE.{key}", D[sl], negligible=True)
             discrete.append((key, values[0] if key == "ts" else "{" + ", ".join(values) + "}"))
         # and the step's constants of P, as <name>_prepare computes them: D is ready to use
-        constants = literals(f"{name.upper()}_DISCRETE.c",
-                             prepared_constants(design, model.P, sim.ts), negligible=True)
+        with np.errstate(over="ignore", invalid="ignore"):  # a non-finite one is refused below
+            prepared = prepared_constants(design, model.P, sim.ts)
+        constants = literals(f"{name.upper()}_DISCRETE.c", prepared, negligible=True)
         if constants:
             discrete.append(("c", "{" + ", ".join(constants) + "}"))
     return render_template(
