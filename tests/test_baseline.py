@@ -93,13 +93,16 @@ def test_an_unstable_design_diverges_and_its_loop_matrix_says_so() -> None:
     assert radius > 1.0 and not res.stable
 
 
-def test_baseline_reports_both_designs_on_the_same_plants(tmp_path: Path) -> None:
+def test_baseline_reports_both_designs_on_the_same_plants(tmp_path: Path, capsys) -> None:
     out = tmp_path / "tuned"
     case = EXAMPLES / "tune_third_order.toml"
     assert main(["tune", str(case), "--out", str(out), "--budget", "18", "--jobs", "1"]) == 0
     report = tmp_path / "baseline"
     tuned = str(out / "third_order_tuned.toml")
+    capsys.readouterr()
     assert main(["baseline", tuned, "--out", str(report), "--budget", "16", "--jobs", "1"]) == 0
+    written = sorted(p.name for p in report.iterdir())  # what "wrote" lists: every file
+    assert f"  wrote {report}: {', '.join(written)}\n" in capsys.readouterr().out
     record = json.loads((report / "third_order_baseline.json").read_text())
     plants = [row["plant"] for row in record["validation"]["table"]]
     assert plants == ["D-ARC, nominal", "D-ARC, Monte Carlo median", "D-ARC, Monte Carlo worst",

@@ -112,8 +112,11 @@ def test_tune_reaches_a_stable_sampled_design_without_gains_given(tmp_path: Path
     assert trace == sorted(trace, reverse=True) and record["search"]["best"] == trace[-1]
     for name in ("third_order_tune.md", "third_order_trace.png", "third_order_response.png"):
         assert (out / name).stat().st_size > 0
+    seen = capsys.readouterr()
+    written = sorted(p.name for p in out.iterdir())  # what "wrote" lists: every file, no other
+    assert f"  wrote {out}: {', '.join(written)}\n" in seen.out
+    assert "tune [" in seen.err
     assert main(["simulate", str(tuned), "--out", str(tmp_path / "sim")]) == 0
-    assert "tune [" in capsys.readouterr().err
 
 
 def test_resume_continues_to_the_uninterrupted_result(tmp_path: Path) -> None:

@@ -81,7 +81,7 @@ def run(options: argparse.Namespace) -> int:
         for c in versus:
             print(f"  D-ARC against classical, {c['measure']}: {_percent(c['nominal'])} nominal, "
                   f"{_percent(c['worst'])} Monte Carlo worst")
-    print(f"  wrote {out}: {name}_baseline.md, {name}_baseline.json, {written}")
+    print(f"  wrote {out}: {', '.join(sorted(report))}")
     return 0 if nominal["stable"] else 1
 
 

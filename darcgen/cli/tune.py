@@ -59,7 +59,7 @@ def run(options: argparse.Namespace) -> int:
     common.describe(validated)
     print(f"  {tuned.result.evaluations} candidates, best objective "
           f"{tuned.result.best_value:.6g}; nominal: {format_row(validated, nominal)}")
-    print(f"  wrote {out}: {case_file.name}, {name}_tune.md, {name}_tune.json")
+    print(f"  wrote {out}: {', '.join(sorted(report))}")
     return 0 if nominal["stable"] else 1
 
 
