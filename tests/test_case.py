@@ -585,6 +585,27 @@ def test_extends_replaces_whole_tables(tmp_path: Path) -> None:
     assert case.gains == parse(BASE, "base.toml").gains
 
 
+def test_a_rule_an_inherited_table_breaks_names_the_file_that_holds_it(tmp_path: Path) -> None:
+    """At parse time the message names the base (where the table is written); at build time
+    the child, with a note that the table is the base's and how to replace it."""
+    (tmp_path / "base.toml").write_text(BASE.replace("dt = 0.01\n", "dt = -0.01\n"))
+    child = tmp_path / "child.toml"
+    child.write_text('[case]\nextends = "base.toml"\n')
+    with pytest.raises(CaseError, match=r"^base.toml \(extended by child.toml\): \[simulation\]"
+                                        r".dt: must be > 0"):  # fmt: skip
+        load(child)
+    (tmp_path / "base.toml").write_text(BASE.replace("gamma = [0.01, 0.01, 0.01]",
+                                                     "gamma = [0.01, 0.01]"))  # fmt: skip
+    with pytest.raises(CaseError) as caught:
+        load(child).build()
+    assert str(caught.value) == (
+        "child.toml: [gains].gamma: must have n_theta = 3 entries, got 2 ([gains] is base.toml's,"
+        " which this file extends: give a [gains] table here to replace it)")
+    child.write_text('[case]\nextends = "base.toml"\n\n' + BASE[BASE.index("[gains]"):
+                                                            BASE.index("[reference]")])
+    load(child).build()  # its own [gains]: the base's is not read
+
+
 @pytest.mark.parametrize(
     ("extends", "expected"),
     [

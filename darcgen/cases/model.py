@@ -229,8 +229,16 @@ class Case:
     settle_band: float | None = None  # [metrics].settle_band, file output units
     tune: TuneSpec | None = None
     baseline: BaselineSpec = BaselineSpec()
+    inherited: tuple[str, ...] = ()  # tables that come from the file [case].extends names
+    base: str = ""  # that file, as [case].extends gives it
 
     def error(self, where: str, rule: str) -> CaseError:
+        """The one-line error of a rule at ``where`` ("[table].key"); a table the file
+        inherits is named as its base's, since that is where it is written."""
+        table = where[1:].split("]", 1)[0] if where.startswith("[") else ""
+        if table in self.inherited:
+            return CaseError(f"{self.file}: {where}: {rule} ([{table}] is {self.base}'s, which "
+                             f"this file extends: give a [{table}] table here to replace it)")
         return CaseError(f"{self.file}: {where}: {rule}")
 
     def build(self, gains: Callable[[Shape, control.StateSpace], Mapping[str, Any]] | None = None

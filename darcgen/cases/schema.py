@@ -385,12 +385,17 @@ def parse(text: str, file: str = "<case>", *, stem: str = "darc_case",
 
     The checks that need no model are done here; :meth:`Case.build` does the rest.
     """
-    data = _extended(_toml(text, file), file, directory)
+    own = _toml(text, file)
+    data = _extended(own, file, directory)
     _no_unknown(file, "", data, set(_SCHEMA))
     for name in _REQUIRED:
         if name not in data and not (name == "gains" and "tune" in data):
             raise CaseError(f"{file}: [{name}]: table is required")
-    t = {name: _Table(file, name, value) for name, value in data.items()}
+    inherited = tuple(sorted(set(data) - set(own)))
+    base = own["case"]["extends"] if inherited else ""
+    # a rule an inherited table breaks is reported in the file that holds the table
+    t = {name: _Table(f"{base} (extended by {file})" if name in inherited else file, name, value)
+         for name, value in data.items()}  # fmt: skip
     head = t.get("case") or _Table(file, "case", {})
     name = head.get("name", stem)
     if not isinstance(name, str):
@@ -445,6 +450,8 @@ def parse(text: str, file: str = "<case>", *, stem: str = "darc_case",
         settle_band=t["metrics"].number("settle_band", low=0.0) if "metrics" in t else None,
         tune=_tune(t["tune"], simulation) if "tune" in t else None,
         baseline=_baseline(t["baseline"]) if "baseline" in t else BaselineSpec(),
+        inherited=inherited,
+        base=base,
     )
 
 
