@@ -509,6 +509,30 @@ def test_params_header_refuses_a_value_its_type_cannot_hold(gain: str, expected:
         design_files(model, model.report())
 
 
+def test_a_float_run_refuses_a_p_float_cannot_hold(tmp_path: Path, capsys) -> None:
+    """simulate --float and montecarlo --float would run another controller (inf where P has
+    5e38): one error line, the same rule as the float header's, before anything runs."""
+    from darcgen.cases import runs
+    from darcgen.cli.main import main
+
+    text = case_text({"gain = 5.0": "gain = 5e38"})
+    model = parse(text, "t.toml").build()
+    rule = re.escape("t.toml: [units]: the float build: theta_min holds 4e+38, out of the "
+                     "range of float; choose internal units")  # fmt: skip
+    with pytest.raises(CaseError, match=rule):
+        runs.float_run(model, {})
+    with pytest.raises(CaseError, match=rule):
+        runs.montecarlo(model, 2, 1, float_build=True)
+    path = tmp_path / "t.toml"
+    path.write_text(text)
+    out = tmp_path / "sim"
+    assert main(["simulate", str(path), "--float", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "the float build: theta_min holds" in err
+    assert not out.exists()
+    parse(case_text({}), "t.toml").build().check_float_range()  # BASE's numbers: held
+
+
 #: BASE with a 10th-order modal plant near 1 rad/s, sampled at 1e-4 s: the ts^10 / 10! entries
 #: of its discretization (about 3e-47) are below float's least denormal.
 TENTH_ORDER = case_text({

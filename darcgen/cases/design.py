@@ -8,7 +8,6 @@ the certificates were computed for.
 from __future__ import annotations
 
 import json
-import math
 from typing import Any
 
 import numpy as np
@@ -18,7 +17,7 @@ from ..discretization import discrete_slices, discretization
 from ..emit import output_files, render
 from ..emit.core import render_template
 from ..emit.step import prepared_constants
-from .model import Model
+from .model import UNIT_FIX, Model, held, out_of_range
 
 __all__ = ["code_files", "design_files", "design_names", "params_header"]
 
@@ -38,11 +37,10 @@ def _c_literal(x: float, float_build: bool, negligible: bool = False) -> str:
     the float holds): the compiler would reject the header, or firmware would run on inf or 0
     where P has a number.
     """
-    with np.errstate(over="ignore"):  # an overflow is the inf refused here
-        held = float(np.float32(x)) if float_build else float(x)
-    if not math.isfinite(held) or (held == 0.0 and x != 0.0 and not negligible):
+    if out_of_range(x, float_build, negligible):
         raise ValueError(f"{x:.4g}, out of the range of {'float' if float_build else 'double'}")
-    text = format(float(x) if held != 0.0 or x == 0.0 else 0.0, ".9g" if float_build else ".17g")
+    value = float(x) if held(x, float_build) != 0.0 or x == 0.0 else 0.0
+    text = format(value, ".9g" if float_build else ".17g")
     if not any(c in text for c in ".en"):
         text += ".0"
     return text + ("F" if float_build else "")
@@ -61,9 +59,8 @@ def params_header(model: Model, design: Design, name: str, float_build: bool) ->
         try:
             return [_c_literal(v, float_build, negligible) for v in values]
         except ValueError as exc:
-            raise model.case.error("[units]", f"{name}_params.h: {key} holds {exc}; choose "
-                                   "internal units in which the design model's coefficients "
-                                   "are nearer 1 (docs/method.md section 7)") from None
+            raise model.case.error("[units]", f"{name}_params.h: {key} holds {exc}; "
+                                   + UNIT_FIX) from None
 
     fields = []
     for key, sl in model.shape.param_slices.items():

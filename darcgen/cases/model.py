@@ -442,6 +442,23 @@ class Model:
     P: Array
     reduction_bound: float | None = None
 
+    def check_float_range(self) -> None:
+        """Refuse a P or theta_hat start the float build cannot hold (a value that overflows
+        float or rounds to 0): its runs would be of another controller than the case's.
+
+        Raises
+        ------
+        CaseError
+            The first such entry, with the unit fix.
+        """
+        named = [*((key, self.P[sl]) for key, sl in self.shape.param_slices.items()),
+                 ("theta", self.theta)]  # fmt: skip
+        for key, values in named:
+            bad = [v for v in values if out_of_range(v, True)]
+            if bad:
+                raise self.case.error("[units]", f"the float build: {key} holds {bad[0]:.4g}, "
+                                      "out of the range of float; " + UNIT_FIX)
+
     def report(self) -> Any:
         """The certificates of method.md section 4 (:func:`~darcgen.certificates.certify`)."""
         return certify(self.shape, self.P)
@@ -518,6 +535,25 @@ class Model:
         sl = self.shape.param_slices
         return fam.loop_scaled(box_member(self.P[sl["theta_min"]], self.P[sl["theta_max"]],
                                           self.shape.n, self.shape.m, rng), rng)  # fmt: skip
+
+
+#: What to do about a value the float build cannot hold (method.md §7).
+UNIT_FIX = ("choose internal units in which the design model's coefficients are nearer 1 "
+            "(docs/method.md section 7)")
+
+
+def held(x: float, float_build: bool) -> float:
+    """x as the build's real type holds it: inf where a float overflows, 0 where it
+    underflows."""
+    with np.errstate(over="ignore", under="ignore"):
+        return float(np.float32(x)) if float_build else float(x)
+
+
+def out_of_range(x: float, float_build: bool, negligible: bool = False) -> bool:
+    """Whether the build's real type loses x: not finite, or rounded to 0 unless
+    ``negligible`` (a value whose 0 is what the arithmetic would give anyway)."""
+    h = held(x, float_build)
+    return not math.isfinite(h) or (h == 0.0 and x != 0.0 and not negligible)
 
 
 def parameters(shape: Shape, lo: ArrayLike, hi: ArrayLike, gains: Mapping[str, Any],

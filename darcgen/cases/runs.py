@@ -128,7 +128,13 @@ def float_run(model: Model, double: Mapping[str, float | None],
     """The same run through the float C build, and each metric's relative difference.
 
     Firmware runs the float build; a loop that amplifies rounding shows it here.
+
+    Raises
+    ------
+    CaseError
+        P or theta_hat's start holds a value float cannot (:meth:`Model.check_float_range`).
     """
+    model.check_float_range()
     single_ctl = build_controller(model.shape, model.case.name, float_build=True)
     return compare(double, metrics(model, run(model, plant, ctl=single_ctl)))
 
@@ -196,6 +202,8 @@ def montecarlo(model: Model, samples: int, jobs: int, float_build: bool = False,
     """
     if model.case.family.kind == "modal":
         model.plant_sample(0)  # a family that does not fit the plant fails before any run
+    if float_build:
+        model.check_float_range()  # so does a P the float build cannot hold
     if jobs > 1 or scheduler is not None:
         build_controller(model.shape, model.case.name)  # compile once, into the shared cache
         if float_build:
