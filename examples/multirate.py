@@ -54,13 +54,13 @@ def _at_rate(model: Any, m: int) -> Any:
 def family(members: int) -> None:
     """M = 1 and 2 on the first ``members`` plants of each Monte Carlo family (seed 5)."""
     study, model = vcm.Study.default(), vcm.sampled_model()
+    ctl = build_controller(model.shape, model.case.name)
     for m in (1, 2):
         e_m: dict[str, list[float]] = {"full": [], "reduced": []}
         lost = 0
         for name in e_m:
             for index in range(members):
                 plant = vcm._in_case_units(model, study.plant(name, index, vcm.DEFAULT_SEED))
-                ctl = build_controller(model.shape, model.case.name)
                 res = runs.run(_at_rate(model, m), plant, ctl=Multirate(ctl, m))
                 value = runs.metrics(model, res)["e_M"]
                 lost += value is None

@@ -295,19 +295,23 @@ def _sampled_targets(results: dict[str, Any]) -> list[list[Any]]:
     ]  # fmt: skip
 
 
+#: How a verdict row of :func:`_against` begins when the D-ARC meets it.
+_MET = ("D-ARC no worse", "D-ARC better")
+
+
 def _against(name: str, darc: float | None, base: float | None,
              lost: tuple[int, int] = (0, 0)) -> list[Any]:  # fmt: skip
     """One row of the D-ARC-vs-baseline verdict: lower is better. ``lost``: the plants each
     loses in a Monte Carlo, whose worst case is then unbounded (the maxima cover the stable
     runs only)."""
     if lost[0] < lost[1]:
-        return [name, darc, base, "-", f"D-ARC better: the baseline is unstable on {lost[1]} "
+        return [name, darc, base, "-", f"{_MET[1]}: the baseline is unstable on {lost[1]} "
                                        f"plants, the D-ARC on {lost[0]} (the maxima are over "
                                        "the stable runs)"]  # fmt: skip
     if darc is None or base is None:
         return [name, darc, base, "-", "no verdict: a run is not stable"]
     ratio = f"{darc / base:.3g}" if base else "-"
-    verdict = ("D-ARC no worse" if darc <= base else f"D-ARC falls short by {_num(darc - base)}"
+    verdict = (_MET[0] if darc <= base else f"D-ARC falls short by {_num(darc - base)}"
                + (f" ({darc / base:.2f} x)" if base else ""))  # fmt: skip
     return [name, darc, base, ratio, verdict]
 
@@ -342,7 +346,7 @@ def _baseline_section(results: dict[str, Any]) -> dict[str, Any]:
         "mc_rows": _mc_rows({darc_name: mc, base["controller"]: base["monte_carlo"]}),
         "verdict_header": ("measure", "sampled D-ARC", "baseline", "ratio", "verdict"),
         "verdict": verdict,
-        "short": any(not row[4].startswith(("D-ARC no worse", "D-ARC better")) for row in verdict),
+        "short": any(not row[4].startswith(_MET) for row in verdict),
     }  # fmt: skip
 
 
