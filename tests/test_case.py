@@ -572,6 +572,37 @@ def test_float_params_header_writes_an_underflowing_discretization_entry_as_zero
                     str(main)], check=True, cwd=tmp_path)  # fmt: skip
 
 
+def test_multirate_steps_the_controller_at_ts_over_m() -> None:
+    """[simulation].multirate = 4 at Ts = 0.04: the exact step's matrices in the params header
+    are those of a case sampled at 0.01 (the controller's step), and the run updates the input
+    at 0.01 while the controller reads y at 0.04 only (so the runs differ)."""
+    from darcgen.cases import runs
+    from darcgen.cases.design import params_header
+    from darcgen.design import derive
+
+    models = [parse(case_text({"dt = 0.01": f"dt = 0.01\n{ts}"}), "t.toml").build()
+              for ts in ("ts = 0.04\nmultirate = 4", "ts = 0.01")]  # fmt: skip
+    sims = [m.simulation() for m in models]
+    assert (sims[0].multirate, sims[0].update, sims[1].update) == (4, 0.01, 0.01)
+    headers = [params_header(m, derive(m.shape), "darc_case", False) for m in models]
+    assert headers[0] == headers[1] and ".ts = 0.01," in headers[0]
+    four, one = (runs.run(m) for m in models)
+    assert four.dt == one.dt == 0.01 and four.time.size == one.time.size == 501
+    assert four.stable and not np.allclose(four.u, one.u)
+
+
+@pytest.mark.parametrize(("value", "sampled", "expected"), [
+    ("2", False, "[simulation].multirate: needs mode = 'sampled' (it divides the sample's input "
+                 "updates): set [simulation].ts or remove multirate"),
+    ("0", True, "[simulation].multirate: must be >= 1, got number 0"),
+    ("17", True, "[simulation].multirate: must be <= 16, got number 17"),
+    ("1.5", True, "[simulation].multirate: must be an integer, got"),
+])  # fmt: skip
+def test_multirate_rules(value: str, sampled: bool, expected: str) -> None:
+    ts = "ts = 0.04\n" if sampled else ""
+    assert expected in error_of(case_text({"dt = 0.01": f"dt = 0.01\n{ts}multirate = {value}"}))
+
+
 def test_vcm_case_reproduces_the_study() -> None:
     """The shipped case file and `darcgen vcm` are two paths to the same first-order D-ARC run
     on the 12th-order plant: the same metrics."""

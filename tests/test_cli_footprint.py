@@ -95,6 +95,22 @@ def test_firmware_table_passes_and_fails_against_its_budget(emulator, tmp_path, 
                                  "(0.1% of Ts = 100 us at 100 MHz, cortex-m4f)")  # fmt: skip
 
 
+def test_multirate_measures_the_step_at_ts_over_m_against_its_share(emulator, tmp_path,
+                                                                   capsys):  # fmt: skip
+    """multirate = 2: the step measured is the one at Ts / 2, and the budget of the sample
+    is shared by its two steps."""
+    text = CASE.replace("ts = 1e-4\n", "ts = 1e-4\nmultirate = 2\nstep_method = 'exact'\n")
+    assert main(["footprint", str(_case(tmp_path, "[firmware]\nbudget = 1.0\n", text=text))]) == 0
+    out = capsys.readouterr().out
+    model = load(tmp_path / "tiny.toml").build()
+    name = f"{model.case.name}_float"
+    files = render(derive(model.shape), name, "c", float_build=True)
+    half = replace(sample_inputs(model.shape, 1)[1][0], dt=model.simulation().ts / 2)
+    fp = footprint(files, name, model.shape, P=model.P, case=half, method="exact")
+    assert (f"fits: {fp.cycles_measured} cycles <= budget 8400 cycles (100% of Ts = 100 us, "
+            "shared by 2 steps at 168 MHz, cortex-m4f)") in out  # fmt: skip
+
+
 @pytest.mark.parametrize(("missing", "needs"), [
     ("arm-none-eabi-gcc", "footprint needs arm-none-eabi-gcc: install it"),
     ("unicorn", "footprint needs unicorn: pip install unicorn"),
@@ -134,6 +150,9 @@ def test_firmware_table_is_validated():
     assert (fw.target, fw.clock_hz, fw.budget) == ("cortex-m4f", TARGETS["cortex-m4f"].clock_hz,
                                                    0.5)  # fmt: skip
     assert fw.budget_cycles == pytest.approx(0.5 * 1e-4 * 168e6, rel=1e-12)
+    shared = parse(CASE.replace("ts = 1e-4\n", "ts = 1e-4\nmultirate = 4\n")
+                   + "[firmware]\nbudget = 0.5\n", "t.toml").firmware  # fmt: skip
+    assert shared.budget_cycles == pytest.approx(fw.budget_cycles / 4, rel=1e-12)
     assert parse(CASE, "t.toml").firmware is None
     for table, rule in [
         ("budget = 1.5", r"\[firmware\].budget: is the fraction of a sample .* must be <= 1"),

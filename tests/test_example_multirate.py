@@ -1,16 +1,16 @@
-"""examples/multirate.py's wrapper is what it says: with M = 1 it is the controller itself, and
-with M = 2 the call between two samples sees the sample's y and yr, whatever it is given."""
+"""examples/multirate.py measures what it says: its M = 1 row is the case's own run, and its
+rows at M > 1 are the case with [simulation].multirate = M, which on the VCM's sampled design
+buys nominal accuracy (method.md section 22.6)."""
 
 from __future__ import annotations
 
 import importlib.util
 from pathlib import Path
 
-import numpy as np
+import pytest
 
-from darcgen.build.driver import sample_inputs
-from darcgen.pipeline import build_controller
-from darcgen.shape import Shape
+from darcgen.cases import load, runs
+from darcgen.cases.schema import CASES_DIR
 
 EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "multirate.py"
 
@@ -22,21 +22,13 @@ def _example():
     return module
 
 
-def test_multirate_holds_the_measurement_between_samples():
-    multirate = _example().Multirate
-    shape = Shape(3, 1, 1)
-    ctl = build_controller(shape, "ex_multirate", prefer="numpy")
-    P, (c,) = sample_inputs(shape, 1)
-    y2, yr2 = c.y + 0.5, np.asarray(c.yr) + 0.25
-    once = multirate(ctl, 1)
-    for y, yr in ((c.y, c.yr), (y2, yr2)):  # M = 1: every call is a sample
-        got, want = once.step(c.x, y, yr, c.q, P, c.dt), ctl.step(c.x, y, yr, c.q, P, c.dt)
-        np.testing.assert_array_equal(got[0], want[0])
-        assert got[1] == want[1]
-    twice = multirate(ctl, 2)
-    first = twice.step(c.x, c.y, c.yr, c.q, P, c.dt)
-    between = twice.step(first[0], y2, yr2, c.q, P, c.dt)  # not a sample: c.y, c.yr held
-    np.testing.assert_array_equal(between[0], ctl.step(first[0], c.y, c.yr, c.q, P, c.dt)[0])
-    assert not np.array_equal(between[0], ctl.step(first[0], y2, yr2, c.q, P, c.dt)[0])
-    sample = twice.step(between[0], y2, yr2, c.q, P, c.dt)  # the next sample reads y2
-    np.testing.assert_array_equal(sample[0], ctl.step(between[0], y2, yr2, c.q, P, c.dt)[0])
+def test_the_example_rows_are_the_case_at_each_input_rate():
+    example = _example()
+    model = load(CASES_DIR / "vcm_sampled.toml").build()
+    assert model.simulation().multirate == 1
+    one, two = example.table(model, (1, 2))
+    assert one["e_M"] == pytest.approx(runs.metrics(model, runs.run(model))["e_M"], rel=1e-12)
+    assert example.at_rate(model, 2).simulation().update == pytest.approx(
+        model.simulation().ts / 2, rel=1e-12)
+    assert one["verdict"] == two["verdict"] == "stable"
+    assert two["e_M"] < 0.9 * one["e_M"] and two["L2_e"] < one["L2_e"]

@@ -89,6 +89,23 @@ def test_the_linearized_loop_predicts_the_growth_a_short_run_misses(sampled) -> 
         assert run(long, plant, ctl).verdict == "stable"
 
 
+def test_the_multirate_period_predicts_the_growth_of_the_multirate_run(sampled) -> None:
+    """With [simulation].multirate = 2 the period is y read once and two steps at Ts / 2: on a
+    member whose loop gain is raised by 10 %, its radius 1 + d is the frozen 300 ms run's growth
+    ln(1 + d) / Ts (to 1 %), a prediction the single-rate period misses by far."""
+    model, ctl = sampled
+    sim = dataclasses.replace(model.case.simulation, multirate=2)
+    twice = dataclasses.replace(model, case=dataclasses.replace(model.case, simulation=sim))
+    plant, ts = model.plant_sample(UNSTABLE[0]) * 1.1, model.simulation().ts
+    d = instability(twice, ctl, model.P, plant)
+    assert d is not None and d > 1e-3
+    res = run(_frozen(twice, 0.3), plant, ctl)
+    assert res.verdict == "growing" and res.dt == pytest.approx(ts / 2)
+    assert res.growth_rate == pytest.approx(math.log1p(d) / ts, rel=0.01)
+    single = instability(model, ctl, model.P, plant)
+    assert abs(math.log1p(single) / math.log1p(d) - 1.0) > 0.5
+
+
 def test_the_nominal_distance_is_the_truth_plants_and_decay_moves_the_bound(sampled) -> None:
     """``decay`` sigma compares the radius with e^{-sigma Ts} instead of 1: the same loop."""
     model, ctl = sampled

@@ -156,6 +156,44 @@ def test_sampled_measurement_timing_biproper(form, request):
     np.testing.assert_allclose(res.u, us, rtol=1e-12, atol=1e-14)
 
 
+@pytest.mark.parametrize("form", ["numpy", "c"])
+def test_multirate_reads_the_sample_and_updates_the_input_m_times(form, request):
+    """multirate = 3: the plant holds u for Ts / 3 and the controller steps at Ts / 3 on
+    (y, y_r) read at the samples j Ts only; y is recorded at every update. Checked against a
+    hand recursion of the static fake law, with a feedthrough and an output disturbance."""
+    ctl = _numpy(S0) if form == "numpy" else request.getfixturevalue("c_controllers")[S0]
+    P = fake.params(S0)
+    sys = control.ss([[-1.0]], [[2.0]], [[1.0]], [[0.4]])
+    ts, m, samples, u_prev = 0.03, 3, 20, 0.25
+
+    def ref(t):
+        t = np.asarray(t, dtype=float)
+        return np.array([1.0 + np.sin(3 * t), 3 * np.cos(3 * t)][: S0.nyr])
+
+    res = simulate(sys, ctl, P, samples * ts, ts, mode="sampled", reference=ref, multirate=m,
+                   output_disturbance=lambda t: 0.05 * np.sin(7 * t), u_prev=u_prev)  # fmt: skip
+    ps = S0.param_slices
+    f, g, ko = P[ps["f"]][0], P[ps["g"]][0], P[ps["k_obs"]][0]
+    h = ts / m
+    ad, bd = np.exp(-h), 2.0 * (1.0 - np.exp(-h))
+    zk = -ko * h
+    rk4 = 1 + zk + zk**2 / 2 + zk**3 / 6 + zk**4 / 24
+    xp, eta, ys, us = 0.0, 0.0, [], []
+    for j in range(samples * m + 1):
+        y = xp + 0.4 * u_prev + 0.05 * np.sin(7 * j * h)
+        if j % m == 0:
+            y_s, yr_s = y, 1.0 + np.sin(3 * j * h)
+        u = -f * (y_s - yr_s) - g * eta
+        ys.append(y)
+        us.append(u)
+        eta = rk4 * eta + (rk4 - 1) / (-ko) * y_s
+        xp, u_prev = ad * xp + bd * u, u
+    assert res.dt == pytest.approx(h) and res.time.size == samples * m + 1
+    np.testing.assert_allclose(res.y, ys, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(res.u, us, rtol=1e-12, atol=1e-14)
+    assert not np.allclose(us[1::m], us[:-1:m])  # the input moves between the samples
+
+
 # -- agreement of the two forms and the two engines ---------------------------------------------
 
 
@@ -177,17 +215,23 @@ def _rich_inputs(shape):
 
 
 @pytest.mark.parametrize("shape", [S0, S1, SP], ids=lambda s: s.tag)
-@pytest.mark.parametrize("mode", ["continuous", "sampled"])
+@pytest.mark.parametrize("mode", ["continuous", "sampled", "multirate"])
 def test_c_and_numpy_controllers_give_the_same_trajectory(c_controllers, shape, mode):
     # biproper: for k = 0 the continuous loop solver is exercised; |f D| < 1 keeps the sampled
     # loop u_j = -f D u_{j-1} + ... of a static law stable
     sys = control.ss(PLANT2.A, PLANT2.B, PLANT2.C, [[0.2]])
     kw = _rich_inputs(shape)
     P = kw.pop("P")
+    if mode == "multirate":  # 2 input updates per sample of 4e-3: the same 751 records
+        kw.update(mode="sampled", multirate=2)
+        dt = 4e-3
+    else:
+        kw.update(mode=mode)
+        dt = 2e-3
     runs = [
-        simulate(sys, _numpy(shape), P, 1.5, 2e-3, mode=mode, **kw),
-        simulate(sys, c_controllers[shape], P, 1.5, 2e-3, mode=mode, engine="c", **kw),
-        simulate(sys, c_controllers[shape], P, 1.5, 2e-3, mode=mode, engine="python", **kw),
+        simulate(sys, _numpy(shape), P, 1.5, dt, **kw),
+        simulate(sys, c_controllers[shape], P, 1.5, dt, engine="c", **kw),
+        simulate(sys, c_controllers[shape], P, 1.5, dt, engine="python", **kw),
     ]
     assert [r.engine for r in runs] == ["python", "c", "python"]
     ref = runs[0]
@@ -312,6 +356,11 @@ def test_invalid_inputs_raise_parameter_errors():
         simulate(PLANT1, ctl, P, 0.01, 1e-3, reference=lambda t: [1.0])
     with pytest.raises(ParameterError, match="engine='c'"):
         simulate(PLANT1, ctl, P, 1.0, 1e-3, engine="c")
+    for bad in (0, 1.5, "2"):
+        with pytest.raises(ParameterError, match="multirate must be an integer >= 1"):
+            simulate(PLANT1, ctl, P, 1.0, 1e-3, multirate=bad)
+    with pytest.raises(ParameterError, match="multirate > 1 needs mode='sampled'"):
+        simulate(PLANT1, ctl, P, 1.0, 1e-3, mode="continuous", multirate=2)
 
 
 def test_numpy_controller_checks_module_and_broadcasts():

@@ -201,7 +201,8 @@ def test_results_json_schema_and_report(tmp_path, capsys):
     assert all(r["stable"] for r in results["runs"])
     tuned = {r["float"]: r for r in results["sampled_runs"]
              if r["gains"] == "sampled-tuned" and r["plant"] == "full"
-             and math.isclose(r["ts_s"], 25e-6) and r["compute_delay_s"] == 0.0}  # fmt: skip
+             and math.isclose(r["ts_s"], 25e-6) and r["compute_delay_s"] == 0.0
+             and r["multirate"] == 1}  # fmt: skip
     if find_compiler() is not None:  # the firmware's float build: within 1 % of double
         single, double = tuned[True], tuned[False]
         for key in ("e_M_um", "L2_e_um", "L2_u_V"):

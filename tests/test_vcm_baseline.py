@@ -89,14 +89,15 @@ def test_a_baseline_at_another_rate_is_refused(study, tmp_path) -> None:
 def test_the_report_holds_the_verdict_against_the_sampled_darc(entry) -> None:
     """The verdict rows compare the sampled D-ARC's nominal and Monte Carlo numbers with the
     baseline's, by ratio, and say which way each one goes."""
-    mc = {"controller": "D-ARC k=1", "ts_s": 25e-6, "float": True, "samples": 6, "unstable": 0,
+    mc = {"controller": "D-ARC k=1", "ts_s": 25e-6, "multirate": 1, "float": True, "samples": 6,
+          "unstable": 0,
           "worst": {"e_M_um": 2 * entry["monte_carlo"]["worst"]["e_M_um"], "L2_e_um": 1.0,
                     "L2_u_V": 25.0},
           "typical": {"e_M_um": 1.0, "L2_e_um": 1.0, "L2_u_V": 25.0},
           "p90": {"e_M_um": 1.5, "L2_e_um": 1.0, "L2_u_V": 25.0}, "by_family": {}}
-    nominal = {"gains": "sampled-tuned", "plant": "full", "ts_s": 25e-6, "compute_delay_s": 0.0,
-               "float": True, "e_M_um": 0.5 * entry["e_M_um"], "L2_e_um": entry["L2_e_um"],
-               "L2_u_V": 25.0, "intersample_e_max": 1.0}  # fmt: skip
+    nominal = {"gains": "sampled-tuned", "plant": "full", "ts_s": 25e-6, "multirate": 1,
+               "compute_delay_s": 0.0, "float": True, "e_M_um": 0.5 * entry["e_M_um"],
+               "L2_e_um": entry["L2_e_um"], "L2_u_V": 25.0, "intersample_e_max": 1.0}  # fmt: skip
     section = report._baseline_section({"baseline": entry, "monte_carlo_sampled": mc,
                                         "sampled_runs": [nominal]})  # fmt: skip
     verdict = {row[0]: row for row in section["verdict"]}

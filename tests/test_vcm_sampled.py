@@ -43,17 +43,17 @@ def rows(study) -> list[dict]:
     return vcm.sampled_runs(study)
 
 
-def _nominal(rows, float_build=False):
+def _nominal(rows, float_build=False, multirate=1):
     return next(r for r in rows if math.isclose(r["ts_s"], 25e-6) and r["compute_delay_s"] == 0
-                and r["float"] is float_build)  # fmt: skip
+                and r["multirate"] == multirate and r["float"] is float_build)  # fmt: skip
 
 
 def test_sampled_runs_carry_every_setting_with_typed_fields(rows):
     builds = (False, True) if find_compiler() is not None else (False,)
-    settings = {(round(r["ts_s"] * 1e8), round(r["compute_delay_s"] * 1e8), r["float"])
-                for r in rows}  # fmt: skip
-    assert settings == {(round(ts * 1e5), round(delay * 1e5), f)
-                        for ts, delay in vcm.SAMPLED_SETTINGS for f in builds}  # fmt: skip
+    settings = {(round(r["ts_s"] * 1e8), round(r["compute_delay_s"] * 1e8), r["multirate"],
+                 r["float"]) for r in rows}  # fmt: skip
+    assert settings == {(round(ts * 1e5), round(delay * 1e5), m, f)
+                        for ts, delay, m in vcm.SAMPLED_SETTINGS for f in builds}  # fmt: skip
     assert len(rows) == len(settings)
     for r in rows:
         assert r["gains"] == "sampled-tuned" and r["plant"] == "full" and r["k"] == 1
@@ -189,7 +189,7 @@ def test_intersample_error_refuses_bad_points():
 
 
 def test_compute_delay_row_is_the_run_with_that_input_delay(study, model, rows):
-    ts, delay = next(s for s in vcm.SAMPLED_SETTINGS if s[1] > 0)
+    ts, delay, _ = next(s for s in vcm.SAMPLED_SETTINGS if s[1] > 0)
     row = next(r for r in rows if r["compute_delay_s"] > 0 and not r["float"])
     assert row["compute_delay_s"] == pytest.approx(delay * 1e-3, rel=1e-12)
     sc = study.scenario
@@ -206,6 +206,23 @@ def test_compute_delay_row_is_the_run_with_that_input_delay(study, model, rows):
     assert not np.allclose(undelayed.result.y[:n], direct.y[:n])  # the delay reached the plant
 
 
+def test_multirate_row_is_the_case_run_with_two_inputs_per_sample(study, model, rows):
+    """The row with 2 inputs per sample is the case's run with [simulation].multirate = 2:
+    the same y to 1e-12, recorded every Ts / 2 (its intersample points per update); it is
+    the nominal row's loop with the input updated twice as often, and more accurate."""
+    row = _nominal(rows, multirate=2)
+    sim = dataclasses.replace(model.case.simulation, multirate=2)
+    direct = run(dataclasses.replace(model, case=dataclasses.replace(model.case, simulation=sim)))
+    case = vcm.sampled_case(study, study.full, multirate=2)
+    np.testing.assert_allclose(case.result.y, direct.y, rtol=1e-12,
+                               atol=1e-12 * np.max(np.abs(direct.y)))  # fmt: skip
+    assert case.dt == pytest.approx(study.ts / 2) and direct.dt == pytest.approx(study.ts / 2)
+    assert row["ts_s"] == pytest.approx(25e-6, rel=1e-12) and row["dt"] == case.dt
+    assert row["e_M_um"] == pytest.approx(metrics(model, direct)["e_M"], rel=1e-12)
+    assert row["stable"] and row["e_M_um"] < _nominal(rows)["e_M_um"]
+    assert row["intersample_e_max"] >= row["e_M_um"] * (1 - 1e-12)
+
+
 def test_sampled_monte_carlo_entry(study):
     mc = vcm._sampled_monte_carlo(study, 2, 1, vcm.DEFAULT_SEED, False)
     assert mc["samples"] == 4 and isinstance(mc["unstable"], int)
@@ -215,6 +232,7 @@ def test_sampled_monte_carlo_entry(study):
     assert set(mc["by_family"]) == {"reduced", "full"}
     assert mc["float"] is (find_compiler() is not None)
     assert mc["ts_s"] == pytest.approx(25e-6) and mc["step_method"] == "rk4"
+    assert mc["multirate"] == vcm.sampled_model().simulation().multirate
     for key in METRICS:  # the worst is the largest run: at least the 90th percentile, the median
         assert mc["worst"][key] >= mc["p90"][key] >= mc["typical"][key]
     model = vcm.sampled_model()
@@ -242,9 +260,9 @@ def test_sampled_monte_carlo_does_not_depend_on_the_worker_count(study):
 
 def test_report_states_which_targets_are_met():
     paper = {"set1": {"e_M_um": 2.41, "L2_e_um": 1.82}, "worst": {"e_M_um": 3.12, "L2_e_um": 2.32}}
-    row = {"gains": "sampled-tuned", "plant": "full", "ts_s": 25e-6, "compute_delay_s": 0.0,
-           "float": True, "e_M_um": 5.5, "L2_e_um": 1.5}  # fmt: skip
-    mc = {"ts_s": 25e-6, "float": True, "samples": 800, "unstable": 0,
+    row = {"gains": "sampled-tuned", "plant": "full", "ts_s": 25e-6, "multirate": 1,
+           "compute_delay_s": 0.0, "float": True, "e_M_um": 5.5, "L2_e_um": 1.5}  # fmt: skip
+    mc = {"ts_s": 25e-6, "multirate": 1, "float": True, "samples": 800, "unstable": 0,
           "linearized_unstable": 0, "worst": {"e_M_um": None, "L2_e_um": 2.0}}  # fmt: skip
     rows = report._sampled_targets({"paper_results": paper, "sampled_runs": [row],
                                     "monte_carlo_sampled": mc})  # fmt: skip

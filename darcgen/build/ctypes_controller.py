@@ -95,6 +95,10 @@ class HarnessInput:
     method
         Sampled mode: the controller's step, ``"exact"`` (``<name>_step``, the exact update of
         the linear states, method.md §11) or ``"rk4"`` (``<name>_step_rk4``).
+    hold
+        Sampled mode: the controller reads y, yr and q at every ``hold``-th step (the sample)
+        and holds them over the steps between (multirate output: ``hold`` input updates per
+        measurement, method.md §13.3); 1 reads them at every step.
     """
 
     mode: str
@@ -116,6 +120,7 @@ class HarnessInput:
     record_x: bool = False
     maxit: int = 50
     method: str = DEFAULT_METHOD
+    hold: int = 1
 
     @property
     def npts(self) -> int:
@@ -409,7 +414,8 @@ class CController:
     def run_harness(self, spec: HarnessInput) -> HarnessRun:
         """Run a whole closed loop in C (one call); the fast path of :mod:`darcgen.simulation`.
 
-        Sampled mode: ``y_j = C xp_j + D u_{j-1} + w_j``; ``<name>_step_compensated`` (with the
+        Sampled mode: ``y_j = C xp_j + D u_{j-1} + w_j``, read by the controller at every
+        ``spec.hold``-th step and held in between; ``<name>_step_compensated`` (with the
         discretization of P at dt) or ``<name>_step_rk4_compensated`` (``spec.method``) gives
         ``u_j`` and advances x; ``xp_{j+1} = Ad xp_j + Bd u_j``.  Continuous mode: RK4 of plant and
         controller jointly, theta_hat clamped after each step.  See :class:`HarnessInput`.
@@ -448,7 +454,7 @@ class CController:
                 n, spec.steps, rec, sl["theta_hat"].start, s.ntheta,
                 sl["u_chain"].start if s.k else -1, int(spec.record_x),
                 psl["theta_min"].start, psl["theta_max"].start, spec.maxit,
-                int(spec.method == "rk4"),
+                int(spec.method == "rk4"), spec.hold,
             ],
             dtype=np.dtype(ctypes.c_long),
         )  # fmt: skip

@@ -68,14 +68,14 @@ def params_header(model: Model, design: Design, name: str, float_build: bool) ->
         fields.append((key, values[0] if key == "delta" else "{" + ", ".join(values) + "}"))
     sim = model.simulation()
     discrete = []
-    if sim.ts > 0:  # the exact step's matrices for the case's sampling period
-        D = discretization(model.shape, model.P, sim.ts)
+    if sim.ts > 0:  # the exact step's matrices for the case's step, Ts / multirate
+        D = discretization(model.shape, model.P, sim.update)
         for key, sl in discrete_slices(model.shape).items():
             values = literals(f"{name.upper()}_DISCRETE.{key}", D[sl], negligible=True)
             discrete.append((key, values[0] if key == "ts" else "{" + ", ".join(values) + "}"))
         # and the step's constants of P, as <name>_prepare computes them: D is ready to use
         with np.errstate(over="ignore", invalid="ignore"):  # a non-finite one is refused below
-            prepared = prepared_constants(design, model.P, sim.ts)
+            prepared = prepared_constants(design, model.P, sim.update)
         constants = literals(f"{name.upper()}_DISCRETE.c", prepared, negligible=True)
         if constants:
             discrete.append(("c", "{" + ", ".join(constants) + "}"))

@@ -51,7 +51,8 @@ def instability(model: Model, ctl: Controller, P: Array, plant: control.StateSpa
     -------
     float or None
         Sampled mode: spectral radius - e^{-sigma Ts} of one period (the ZOH plant, its input
-        delay included, and one step of the controller by the case's step_method), continuous
+        delay included, and one step of the controller by the case's step_method; with
+        [simulation].multirate M, M steps at Ts / M on the y of the sample), continuous
         mode: the largest real part of the loop's eigenvalues + sigma; < 0: every mode decays
         faster. None for a biproper k = 0 loop in continuous time, whose algebraic loop at rest
         is left to the simulation.
@@ -61,8 +62,8 @@ def instability(model: Model, ctl: Controller, P: Array, plant: control.StateSpa
     P[s.param_slices["gamma"]] = 0.0
     a, b, c, d = plant_matrices(model.truth if plant is None else plant)
     if sim.mode == "sampled":  # the discrete plant the loop runs, the input delay included
-        a, b, c, d, _ = sampled_plant(a, b, c, d, sim.ts, model.delay, np.zeros(a.shape[0]),
-                                      0.0)  # fmt: skip
+        a, b, c, d, _ = sampled_plant(a, b, c, d, sim.update, model.delay,
+                                      np.zeros(a.shape[0]), 0.0)  # fmt: skip
     x0, th = model.x0(), s.state_slices["theta_hat"]
     free = np.setdiff1d(np.arange(s.nx), np.arange(s.nx)[th])
     yr, q = np.zeros(s.nyr), (np.zeros(s.nq) if s.nq else None)
@@ -76,10 +77,14 @@ def instability(model: Model, ctl: Controller, P: Array, plant: control.StateSpa
     if sim.mode == "sampled":
 
         def period(w: Array) -> Array:
-            xp, u_prev = w[:nxp], w[-1]
-            x_next, u = ctl.step(state(w), float(c @ xp + d * u_prev), yr, q, P, sim.ts,
-                                 method=sim.step_method)
-            return np.concatenate([a @ xp + b * float(u), np.asarray(x_next)[free], [u]])
+            """One sample: y read once, then ``multirate`` steps of controller and plant."""
+            xp, x, u = w[:nxp], state(w), w[-1]
+            y = float(c @ xp + d * u)
+            for _ in range(sim.multirate):
+                x, u = ctl.step(x, y, yr, q, P, sim.update, method=sim.step_method)
+                x, u = np.asarray(x), float(u)
+                xp = a @ xp + b * u
+            return np.concatenate([xp, x[free], [u]])
 
         J = jacobian(period, np.zeros(nxp + free.size + 1))  # noqa: N806
         return float(np.max(np.abs(np.linalg.eigvals(J)))) - math.exp(-decay * sim.ts)

@@ -139,27 +139,36 @@ class Simulation:
     pade_order: int = 3
     step_method: str = DEFAULT_METHOD
     compute_delay: float = 0.0
+    multirate: int = 1
 
     @property
     def step(self) -> float:
         """The simulator's step: the sampling period in sampled mode, else the RK4 step."""
         return self.ts if self.mode == "sampled" else self.dt
 
+    @property
+    def update(self) -> float:
+        """The controller's step in sampled mode, Ts / multirate: the period its exact step's
+        matrices and its firmware interrupt are for (0 without a sampling period)."""
+        return self.ts / self.multirate
+
 
 @dataclass(frozen=True)
 class Firmware:
     """Where the controller runs (``[firmware]``): the core, its clock, and the fraction of
-    each sample (of [simulation].ts) the controller's ``_step`` may take."""
+    each sample (of [simulation].ts) the controller's steps may take: ``multirate`` of them
+    per sample ([simulation].multirate)."""
 
     target: str
     clock_hz: float
     budget: float
     ts_seconds: float
+    multirate: int = 1
 
     @property
     def budget_cycles(self) -> float:
-        """Cycles one ``_step`` may take: budget * Ts * clock."""
-        return self.budget * self.ts_seconds * self.clock_hz
+        """Cycles one ``_step`` may take: budget * Ts * clock / multirate."""
+        return self.budget * self.ts_seconds * self.clock_hz / self.multirate
 
 
 @dataclass(frozen=True)
@@ -513,7 +522,7 @@ class Model:
         s, f = self.case.simulation, self.units.time_factor
         return Simulation(s.horizon * f, s.dt * f, s.ts * f, s.mode, s.samples, s.seed,
                           s.fraction, s.pade_order, s.step_method,
-                          s.compute_delay * f)  # fmt: skip
+                          s.compute_delay * f, s.multirate)  # fmt: skip
 
     @property
     def delay(self) -> float:

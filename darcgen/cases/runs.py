@@ -74,6 +74,7 @@ def run(model: Model, plant: control.StateSpace | None = None,
         x0=model.x0(),
         delay=model.delay + sim.compute_delay,
         pade_order=sim.pade_order,
+        multirate=sim.multirate,
     )
 
 

@@ -63,14 +63,16 @@ Tables and keys (``?`` marks optional keys; defaults in brackets)::
                   family? ["box"] ("box" | "modal"), fraction? [0.1] (shorthands of [family]),
                   pade_order? [3] (continuous runs of a delayed plant), compute_delay? [0]
                   (the step's computation lag: an input delay added to [plant].delay, file
-                  time units)
+                  time units), multirate? [1] (sampled: input updates per sample, 1..16; the
+                  step runs at ts / multirate on y held from the sample, method.md §13.3)
     [family]?     kind ("box" | "modal"); modal: frequency?, damping?, gain? ([lo, hi] or one
                   [lo, hi] per mode: relative changes; damping a factor), loop_gain? (x or
                   [lo, hi], both kinds), or listed [[family.member]] tables (exact)
     [metrics]?    settle_band? [2 % of the reference height] (file output units)
     [firmware]?   target? ["cortex-m4f"] ("cortex-m4f" | "cortex-m7"), clock_hz? [the target's
-                  typical clock], budget (fraction of [simulation].ts one _step may take, in
-                  (0, 1]): what ``darcgen footprint CASE`` checks
+                  typical clock], budget (fraction of [simulation].ts the steps of one
+                  sample may take, in (0, 1]: with multirate M, M steps share it): what
+                  ``darcgen footprint CASE`` checks
 
 Units. Everything that describes the physical world (plant, reference, disturbance, simulation
 times, the basis' frequencies and t_on) is written in the file's units and converted; everything
@@ -150,7 +152,7 @@ _SCHEMA: dict[str, set[str]] = {
     "reference": {"kind", "height", "time", "at", "prefilter_order", "bandwidth"},
     "disturbance": {"t_on", "constant", "cos_terms", "sin_terms"},
     "simulation": {"horizon", "dt", "ts", "mode", "step_method", "samples", "seed", "family",
-                   "fraction", "pade_order", "compute_delay"},  # fmt: skip
+                   "fraction", "pade_order", "compute_delay", "multirate"},  # fmt: skip
     "family": {"kind", "frequency", "damping", "gain", "loop_gain", "member"},
     "metrics": {"settle_band"},
     "firmware": {"target", "clock_hz", "budget"},
@@ -182,6 +184,9 @@ MAX_SAMPLES = 100_000
 #: Order of the Pade approximant of a delay in continuous runs: beyond it the approximant's
 #: coefficients span more decades than double precision resolves.
 MAX_PADE_ORDER = 10
+#: Input updates per sample ([simulation].multirate): HDD servos use 2 to 4; each costs one
+#: controller step per sample.
+MAX_MULTIRATE = 16
 
 
 # -- reading TOML tables with precise messages ---------------------------------------------------
@@ -772,7 +777,11 @@ def _simulation(t: _Table) -> Simulation:
     mode = t.string("mode", ("sampled", "continuous"), "sampled" if ts else "continuous")
     if mode == "sampled" and not ts:
         raise t.error("ts", "is required with mode = 'sampled'")
-    for key, step in (("dt", dt), ("ts", ts)):
+    multirate = t.integer("multirate", 1, low=1, high=MAX_MULTIRATE)
+    if multirate > 1 and mode != "sampled":
+        raise t.error("multirate", "needs mode = 'sampled' (it divides the sample's input "
+                                   "updates): set [simulation].ts or remove multirate")  # fmt: skip
+    for key, step in (("dt", dt), ("ts", ts / multirate)):
         if step and horizon / step > MAX_STEPS:
             raise t.error(key, f"gives {horizon / step:.3g} steps over the horizon; at most "
                                f"MAX_STEPS = {MAX_STEPS:.0e}")  # fmt: skip
@@ -784,6 +793,7 @@ def _simulation(t: _Table) -> Simulation:
         fraction=t.number("fraction", 0.1, low=0.0, strict=False, high=1.0),
         pade_order=t.integer("pade_order", 3, low=1, high=MAX_PADE_ORDER),
         compute_delay=t.number("compute_delay", 0.0, low=0.0, strict=False),
+        multirate=multirate,
     )  # fmt: skip
 
 
@@ -797,7 +807,8 @@ def _firmware(t: _Table, simulation: Simulation, units: Units) -> Firmware:
                                 f"got {budget:g}")  # fmt: skip
     return Firmware(target=target, clock_hz=t.number("clock_hz", TARGETS[target].clock_hz,
                                                      low=0.0),
-                    budget=budget, ts_seconds=simulation.ts * units.size(units.time))  # fmt: skip
+                    budget=budget, ts_seconds=simulation.ts * units.size(units.time),
+                    multirate=simulation.multirate)  # fmt: skip
 
 
 def _baseline(t: _Table) -> BaselineSpec:

@@ -64,7 +64,8 @@ def _run_case(options: argparse.Namespace) -> int:
     if sim.ts <= 0:  # a continuous-time case: no sample for a firmware step to fill
         raise model.case.error("[simulation].ts", "footprint measures one sample of the "
                                "firmware's step: give its sampling period ts")
-    fp = _measure(model.shape, name, target, model.P, sim.ts, model.case.zero, sim.step_method)
+    fp = _measure(model.shape, name, target, model.P, sim.update, model.case.zero,
+                  sim.step_method)  # fmt: skip
     clock = firmware.clock_hz if firmware else TARGETS[target].clock_hz
     _print(name, fp, clock)
     print(f"  the case's [simulation].step_method is {sim.step_method!r}: firmware calls "
@@ -72,7 +73,8 @@ def _run_case(options: argparse.Namespace) -> int:
     if firmware is None:
         return 0
     budget = firmware.budget_cycles
-    why = (f"{firmware.budget * 100:g}% of Ts = {firmware.ts_seconds * 1e6:g} us at "
+    shared = f", shared by {firmware.multirate} steps" if firmware.multirate > 1 else ""
+    why = (f"{firmware.budget * 100:g}% of Ts = {firmware.ts_seconds * 1e6:g} us{shared} at "
            f"{clock / 1e6:g} MHz, {target}")
     if fp.cycles_measured > budget:
         print(f"does not fit: {fp.cycles_measured} cycles > budget {budget:.0f} cycles ({why})")

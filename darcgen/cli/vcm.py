@@ -58,9 +58,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"{r['controller']:<10} {r['plant']:<8} {_values(r)}")
     for r in results["sampled_runs"]:
         if r["gains"] == "sampled-tuned" and r["plant"] == "full":
-            print(f"sampled {r['controller']} ({r['shape']}), Ts {r['ts_s'] * 1e6:g} us, delay "
-                  f"{r['compute_delay_s'] * 1e6:g} us, {'float' if r['float'] else 'double'}: "
-                  f"{_values(r)}")  # fmt: skip
+            inputs = f", {r['multirate']} inputs per sample" if r["multirate"] > 1 else ""
+            print(f"sampled {r['controller']} ({r['shape']}), Ts {r['ts_s'] * 1e6:g} us{inputs}, "
+                  f"delay {r['compute_delay_s'] * 1e6:g} us, "
+                  f"{'float' if r['float'] else 'double'}: {_values(r)}")  # fmt: skip
     for title, mc in (("Monte Carlo", results["monte_carlo"]),
                       ("sampled Monte Carlo", results["monte_carlo_sampled"])):  # fmt: skip
         for name in ("typical", "p90", "worst"):

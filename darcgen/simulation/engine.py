@@ -72,7 +72,8 @@ class SimulationResult:
     time : (T,)
         Recorded instants (every ``record_every``-th step; truncated at a divergence).
     y : (T,)
-        Measured output, the value the controller saw: ``C x + D u + w``.
+        Measured output ``C x + D u + w``: the value the controller saw (with multirate M,
+        the controller reads every M-th and holds it).
     u : (T,)
         Plant input (sampled mode: the value held over the following interval).
     yr : (T,)
@@ -91,7 +92,8 @@ class SimulationResult:
     diverged_at : float or None
         Time at which the run stopped, None when it completed.
     mode, dt, engine : str, float, str
-        ``"continuous"``/``"sampled"``, RK4 step or sampling period, ``"c"``/``"python"``.
+        ``"continuous"``/``"sampled"``, RK4 step or the input's update period (the sampling
+        period, divided by the multirate factor), ``"c"``/``"python"``.
     message : str
         Why the run stopped, or ``"completed"``, or how a growing run grew.
     verdict, criterion, growth_rate : str, str, float
@@ -362,16 +364,19 @@ def _run_python(ctl: Controller, spec: HarnessInput) -> HarnessRun:
 
     status, j = STATUS_OK, 0
     if spec.mode == "sampled":
-        u_prev = spec.u_prev
+        u_prev, y_s, j_s = spec.u_prev, 0.0, 0
         for j in range(spec.steps + 1):
             if not state_ok(x, xp):
                 status = STATUS_DIVERGED
                 break
             y = float(c @ xp + d * u_prev + w[j])
-            _, u, z = ctl.rhs(x, y, yr[:, j], q_at(j), P)
+            if j % spec.hold == 0:  # the sample: what the controller reads until the next
+                y_s, j_s = y, j
+            _, u, z = ctl.rhs(x, y_s, yr[:, j_s], q_at(j_s), P)
             x_next = x
             if j < spec.steps:
-                x_next, u = ctl.step(x, y, yr[:, j], q_at(j), P, spec.dt, method=spec.method)
+                x_next, u = ctl.step(x, y_s, yr[:, j_s], q_at(j_s), P, spec.dt,
+                                     method=spec.method)  # fmt: skip
             u = float(u)
             if not accepted(j, y, u, z, x):
                 status = STATUS_DIVERGED
@@ -471,6 +476,7 @@ def simulate(
     delay: float = 0.0,
     pade_order: int = 3,
     step_method: str = DEFAULT_METHOD,
+    multirate: int = 1,
 ) -> SimulationResult:
     r"""Simulate the closed loop of a SISO plant and a generated controller.
 
@@ -545,6 +551,14 @@ def simulate(
         approximant's states (continuous).
     pade_order
         Order of the continuous-mode Pade approximant.
+    step_method
+        Sampled mode: the controller's step, ``"rk4"`` or ``"exact"`` (method.md section 11).
+    multirate
+        Sampled mode: M >= 1 input updates per sample (method.md section 13.3). The controller
+        steps at Ts / M and the plant holds each input for Ts / M; y, y_r and q are read at
+        the sample instants j Ts only and held over the M steps. The result is recorded at
+        every update instant (its ``dt`` is Ts / M), its ``y`` the output there, so the
+        metrics see the output between the samples too.
 
     Returns
     -------
@@ -575,6 +589,12 @@ def simulate(
         raise ParameterError(f"record_every must be >= 1, got {record_every}")
     if not (np.isfinite(delay) and delay >= 0):
         raise ParameterError(f"need delay >= 0, got {delay}")
+    if not (isinstance(multirate, (int, np.integer)) and multirate >= 1):
+        raise ParameterError(f"multirate must be an integer >= 1, got {multirate!r}")
+    if multirate > 1 and mode != "sampled":
+        raise ParameterError("multirate > 1 needs mode='sampled': a continuous run has no "
+                             "samples to hold")  # fmt: skip
+    dt = dt / int(multirate)  # the controller's step and the plant's hold
     s = controller.shape
     a, b, c, d = plant_matrices(sys)
     n = a.shape[0]
@@ -638,7 +658,7 @@ def simulate(
         mode=mode, P=P, x0=x_start, xp0=xp0, a=a, b=b, c=c, d=d, dt=float(dt), steps=steps,
         yr=yr, q=q, w=w, u_prev=float(u_prev), max_abs=float(max_abs),
         record_every=int(record_every), record_x=bool(record_x), maxit=int(maxit),
-        method=step_method,
+        method=step_method, hold=int(multirate),
     )  # fmt: skip
     if status != STATUS_OK:
         run = HarnessRun(status, 0, np.zeros(0), np.zeros(0), np.zeros((s.nsteps, 0)),

@@ -240,13 +240,15 @@ def _sampled_rows(runs: Sequence[dict[str, Any]]) -> list[list[Any]]:
         pct = r.get("float_vs_double_pct") or {}
         diff = ("-" if not pct or None in pct.values()
                 else " / ".join(f"{pct[key]:+.2f}" for key in _MC_KEYS))  # fmt: skip
-        rows.append([*row[:3], _num(r["ts_s"] * 1e6), _num(r["compute_delay_s"] * 1e6),
-                     "float C" if r["float"] else "double", r["step_method"], *row[3:7],
+        rows.append([*row[:3], _num(r["ts_s"] * 1e6), r["multirate"],
+                     _num(r["compute_delay_s"] * 1e6), "float C" if r["float"] else "double",
+                     r["step_method"], *row[3:7],
                      r["intersample_e_max"], diff])  # fmt: skip
     return rows
 
 
-_SAMPLED_HEADER = ("controller", "gains", "plant", "Ts (us)", "delay (us)", "build", "step",
+_SAMPLED_HEADER = ("controller", "gains", "plant", "Ts (us)", "inputs per sample",
+                   "delay (us)", "build", "step",
                    "outcome", "e_M (um)", "L2[e] (um)", "L2[u] (V)", "max |e| between samples (um)",
                    "float vs double (%: e_M / L2[e] / L2[u])")  # fmt: skip
 
@@ -267,8 +269,8 @@ def _sampled_nominal(results: dict[str, Any]) -> dict[str, Any]:
     mc = results["monte_carlo_sampled"]
     return next(r for r in results["sampled_runs"]
                 if r["gains"] == "sampled-tuned" and r["plant"] == "full"
-                and math.isclose(r["ts_s"], mc["ts_s"]) and r["compute_delay_s"] == 0.0
-                and r["float"] == mc["float"])  # fmt: skip
+                and math.isclose(r["ts_s"], mc["ts_s"]) and r["multirate"] == mc["multirate"]
+                and r["compute_delay_s"] == 0.0 and r["float"] == mc["float"])  # fmt: skip
 
 
 def _sampled_targets(results: dict[str, Any]) -> list[list[Any]]:

@@ -135,10 +135,11 @@ SET1 = 0
 _FAMILIES = ("reduced", "full")
 _RECORD_METRICS = ("e_M_um", "L2_e_um", "L2_u_V")
 #: The sampled rows of the first-order D-ARC with the sampled gains on the 12th-order model:
-#: (Ts, computation delay) in ms. 25 us is an HDD servo's rate, 37.88 us the slower 26.4 kHz
-#: one, and 5 us the computation lag of an interrupt that applies u_j 5 us after reading y_j,
-#: simulated as that input delay (method.md section 13.1).
-SAMPLED_SETTINGS = ((0.025, 0.0), (0.03788, 0.0), (0.025, 0.005))
+#: (Ts, computation delay) in ms and the input updates per sample. 25 us is an HDD servo's
+#: rate, 37.88 us the slower 26.4 kHz one, 5 us the computation lag of an interrupt that
+#: applies u_j 5 us after reading y_j, simulated as that input delay (method.md section 13.1),
+#: and 2 updates per sample the HDD practice of multirate output (section 13.3).
+SAMPLED_SETTINGS = ((0.025, 0.0, 1), (0.03788, 0.0, 1), (0.025, 0.005, 1), (0.025, 0.0, 2))
 #: Points per sample at which the error between the samples is evaluated (method.md 13.2).
 INTERSAMPLE_POINTS = 10
 _RESULTS, _REPORT = "results.json", "report.md"
@@ -351,11 +352,12 @@ def simulate_case(
 
 
 def sampled_fields(study: Study, case: Case, plant: control.StateSpace, *,
-                   float_build: bool = False, delay: float = 0.0) -> dict[str, Any]:  # fmt: skip
-    """What a sampled record adds to :meth:`Case.record`: its Ts, build, computation delay and
-    step method, and the largest |e| between the samples (:func:`intersample_error` at
-    :data:`INTERSAMPLE_POINTS` per sample; None for a run that is not stable, whose numbers
-    only say where the horizon ended)."""
+                   float_build: bool = False, delay: float = 0.0,
+                   multirate: int = 1) -> dict[str, Any]:  # fmt: skip
+    """What a sampled record adds to :meth:`Case.record`: its Ts, input updates per sample
+    (``case.dt`` is Ts / multirate), build, computation delay and step method, and the largest
+    |e| between the updates (:func:`intersample_error` at :data:`INTERSAMPLE_POINTS` per update;
+    None for a run that is not stable, whose numbers only say where the horizon ended)."""
     res, sc = case.result, study.scenario
     e_max = None
     if res.stable:
@@ -363,9 +365,9 @@ def sampled_fields(study: Study, case: Case, plant: control.StateSpace, *,
                               reference=sc.reference(1), output_disturbance=sc.runout,
                               delay=delay)[1]  # fmt: skip
         e_max = float(np.max(np.abs(e)))
-    return {"ts_s": case.dt * TIME_UNIT_S, "float": float_build,
-            "compute_delay_s": delay * TIME_UNIT_S, "step_method": DEFAULT_METHOD,
-            "intersample_e_max": e_max}  # fmt: skip
+    return {"ts_s": case.dt * multirate * TIME_UNIT_S, "multirate": multirate,
+            "float": float_build, "compute_delay_s": delay * TIME_UNIT_S,
+            "step_method": DEFAULT_METHOD, "intersample_e_max": e_max}  # fmt: skip
 
 
 # -- the sampled-data design: a case of its own -------------------------------------------------
@@ -408,7 +410,7 @@ def _check_scenario(model: Model, study: Study) -> None:
 
 
 def sampled_case(study: Study, plant: control.StateSpace, label: str = "full", *,
-                 ts: float | None = None, delay: float = 0.0,
+                 ts: float | None = None, delay: float = 0.0, multirate: int | None = None,
                  float_build: bool = False) -> Case:  # fmt: skip
     """The sampled-tuned design (:func:`sampled_model`) on a study plant, sampled.
 
@@ -427,26 +429,30 @@ def sampled_case(study: Study, plant: control.StateSpace, label: str = "full", *
         Sampling period (ms; default the case's).
     delay : float
         Computation delay (ms), an input delay of the plant (method.md section 13.1).
+    multirate : int, optional
+        Input updates per sample (default the case's; method.md section 13.3).
     float_build : bool
         The float C build (needs a compiler).
 
     Returns
     -------
     Case
-        ``P`` and ``x0`` in the case's internal units (ms, um, 11.5 mV).
+        ``P`` and ``x0`` in the case's internal units (ms, um, 11.5 mV); ``dt`` the step of
+        its records, Ts / multirate.
     """
     model = sampled_model()
     _check_scenario(model, study)
     f = model.units.time_factor
     base = model.case.simulation
-    sim = replace(base, compute_delay=delay / f, ts=base.ts if ts is None else ts / f)
+    sim = replace(base, compute_delay=delay / f, ts=base.ts if ts is None else ts / f,
+                  multirate=base.multirate if multirate is None else multirate)
     at = replace(model, case=replace(model.case, simulation=sim))
     ctl = pipeline.build_controller(model.shape, model.case.name, float_build=float_build)
     res = case_runs.run(at, _in_case_units(model, plant), ctl=ctl)
     metrics = (tracking_metrics(res.time, res.e, res.u / model.units.input_factor, study.scenario)
                if res.stable else None)  # fmt: skip
-    return Case(model.case.k, label, "sampled", at.simulation().ts, model.P, model.x0(), res,
-                metrics)  # fmt: skip
+    return Case(model.case.k, label, "sampled", at.simulation().update, model.P, model.x0(),
+                res, metrics)  # fmt: skip
 
 
 def sampled_design() -> dict[str, Any]:
@@ -458,14 +464,17 @@ def sampled_design() -> dict[str, Any]:
 
 
 def _sampled_record(study: Study, plant: control.StateSpace, label: str = "full", *,
-                    ts: float | None = None, delay: float = 0.0,
+                    ts: float | None = None, delay: float = 0.0, multirate: int | None = None,
                     float_build: bool = False) -> dict[str, Any]:  # fmt: skip
     """A ``sampled_runs`` record of :func:`sampled_case` (its metrics in um/V, P and x0 in the
     case's internal units, as ``internal_units`` says)."""
-    case = sampled_case(study, plant, label, ts=ts, delay=delay, float_build=float_build)
+    model = sampled_model()
+    multirate = model.simulation().multirate if multirate is None else multirate
+    case = sampled_case(study, plant, label, ts=ts, delay=delay, multirate=multirate,
+                        float_build=float_build)  # fmt: skip
     return (case.record(study.scenario) | {"gains": "sampled-tuned"} | sampled_design()
-            | sampled_fields(study, case, _in_case_units(sampled_model(), plant),
-                             float_build=float_build, delay=delay))  # fmt: skip
+            | sampled_fields(study, case, _in_case_units(model, plant), float_build=float_build,
+                             delay=delay, multirate=multirate))  # fmt: skip
 
 
 # -- Monte Carlo --------------------------------------------------------------------------------
@@ -810,9 +819,9 @@ def _sampled_monte_carlo(study: Study, samples: int, workers: int | None, seed: 
             for row in part]  # fmt: skip
     return {"controller": CONTROLLERS[model.case.k], "gains": "sampled-tuned", **sampled_design(),
             **_families(rows), "linearized_unstable": sum(r["linearized"] >= 0.0 for r in rows),
-            "ts_s": model.simulation().ts * TIME_UNIT_S, "float": single,
-            "compute_delay_s": 0.0, "step_method": model.simulation().step_method,
-            "seed": seed}  # fmt: skip
+            "ts_s": model.simulation().ts * TIME_UNIT_S, "multirate": model.simulation().multirate,
+            "float": single, "compute_delay_s": 0.0,
+            "step_method": model.simulation().step_method, "seed": seed}  # fmt: skip
 
 
 def _with_gains(study: Study, gains: dict[int, Gains], profile_order: int | None = None) -> Study:
@@ -880,13 +889,15 @@ def _tables(study: Study, seed: int) -> tuple[dict[str, Any], dict[tuple[int, st
 
 def sampled_runs(study: Study) -> list[dict[str, Any]]:
     """The sampled-tuned design (:func:`sampled_case`) on the 12th-order model at every
-    :data:`SAMPLED_SETTINGS` (Ts, computation delay): the double build, and beside it the float C
-    build (what firmware runs; when a compiler exists) with its difference from the double one
-    in % of each metric (``float_vs_double_pct``; None when either run is not stable)."""
+    :data:`SAMPLED_SETTINGS` (Ts, computation delay, input updates per sample): the double
+    build, and beside it the float C build (what firmware runs; when a compiler exists) with
+    its difference from the double one in % of each metric (``float_vs_double_pct``; None when
+    either run is not stable)."""
     builds = (False, True) if find_compiler() is not None else (False,)
     records = []
-    for ts, delay in SAMPLED_SETTINGS:
-        pair = [_sampled_record(study, study.full, ts=ts, delay=delay, float_build=float_build)
+    for ts, delay, multirate in SAMPLED_SETTINGS:
+        pair = [_sampled_record(study, study.full, ts=ts, delay=delay, multirate=multirate,
+                                float_build=float_build)
                 for float_build in builds]  # fmt: skip
         if len(pair) == 2:
             double, single = pair
