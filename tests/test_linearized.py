@@ -10,11 +10,13 @@ import math
 import re
 from pathlib import Path
 
+import control
 import numpy as np
 import pytest
+from test_case import case_text
 
 from darcgen.analysis.tune import jacobian
-from darcgen.cases import load
+from darcgen.cases import load, parse
 from darcgen.cases.linearized import instability
 from darcgen.cases.runs import run
 from darcgen.cases.tune import load_for_tuning, screen, screening_family, tuning_family
@@ -104,6 +106,35 @@ def test_the_multirate_period_predicts_the_growth_of_the_multirate_run(sampled) 
     assert res.growth_rate == pytest.approx(math.log1p(d) / ts, rel=0.01)
     single = instability(model, ctl, model.P, plant)
     assert abs(math.log1p(single) / math.log1p(d) - 1.0) > 0.5
+
+
+def test_the_period_sees_the_computation_delay_the_run_sees(sampled) -> None:
+    """[simulation].compute_delay is an input delay of the run (added to [plant].delay): the
+    linearized period holds it too, the same loop as that delay written as the plant's."""
+    model, ctl = sampled
+    lag = 0.2 * model.case.simulation.ts  # file units, a fifth of a sample
+    sim = dataclasses.replace(model.case.simulation, compute_delay=lag)
+    computed = dataclasses.replace(model, case=dataclasses.replace(model.case, simulation=sim))
+    plant = dataclasses.replace(model.case.plant, delay=lag)
+    delayed = dataclasses.replace(model, case=dataclasses.replace(model.case, plant=plant))
+    d, d_plant = (instability(m, ctl, model.P) for m in (computed, delayed))
+    assert d == pytest.approx(d_plant, abs=1e-12)
+    assert abs(d - instability(model, ctl, model.P)) > 1e-5
+
+
+def test_the_continuous_loop_sees_the_delay_behind_the_runs_pade_approximant() -> None:
+    """A continuous run puts a delayed plant behind the Pade approximant of
+    [simulation].pade_order; its linearized loop is that of the undelayed case on the plant
+    with the approximant in series, built here by python-control."""
+    model = parse(case_text({"gain = 5.0": "gain = 5.0\ndelay = 0.05"}), "t.toml").build()
+    ctl = build_controller(model.shape, model.case.name)
+    num, den = control.pade(model.delay, model.simulation().pade_order)
+    behind = control.ss(control.series(control.tf(num, den), model.truth))
+    plant = dataclasses.replace(model.case.plant, delay=0.0)
+    undelayed = dataclasses.replace(model, case=dataclasses.replace(model.case, plant=plant))
+    d = instability(model, ctl, model.P)
+    assert d == pytest.approx(instability(undelayed, ctl, model.P, behind), rel=1e-6)
+    assert abs(d - instability(undelayed, ctl, model.P)) > 1e-3
 
 
 def test_the_nominal_distance_is_the_truth_plants_and_decay_moves_the_bound(sampled) -> None:

@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 
 from ..analysis.tune import jacobian
 from ..simulation import Controller
-from ..simulation.engine import plant_matrices, sampled_plant
+from ..simulation.engine import pade_plant, plant_matrices, sampled_plant
 from .model import Model
 
 if TYPE_CHECKING:
@@ -53,7 +53,8 @@ def instability(model: Model, ctl: Controller, P: Array, plant: control.StateSpa
         Sampled mode: spectral radius - e^{-sigma Ts} of one period (the ZOH plant, its input
         delay included, and one step of the controller by the case's step_method; with
         [simulation].multirate M, M steps at Ts / M on the y of the sample), continuous
-        mode: the largest real part of the loop's eigenvalues + sigma; < 0: every mode decays
+        mode: the largest real part of the loop's eigenvalues + sigma (an input delay behind
+        the run's Pade approximant of [simulation].pade_order); < 0: every mode decays
         faster. None for a biproper k = 0 loop in continuous time, whose algebraic loop at rest
         is left to the simulation.
     """
@@ -61,9 +62,11 @@ def instability(model: Model, ctl: Controller, P: Array, plant: control.StateSpa
     P = P.copy()
     P[s.param_slices["gamma"]] = 0.0
     a, b, c, d = plant_matrices(model.truth if plant is None else plant)
-    if sim.mode == "sampled":  # the discrete plant the loop runs, the input delay included
-        a, b, c, d, _ = sampled_plant(a, b, c, d, sim.update, model.delay,
-                                      np.zeros(a.shape[0]), 0.0)  # fmt: skip
+    delay = model.delay + sim.compute_delay  # the plant the loop runs, its input delay included
+    if sim.mode == "sampled":
+        a, b, c, d, _ = sampled_plant(a, b, c, d, sim.update, delay, np.zeros(a.shape[0]), 0.0)
+    elif delay:  # behind the run's Pade approximant
+        a, b, c, d, _ = pade_plant(a, b, c, d, delay, sim.pade_order, sim.dt, np.zeros(a.shape[0]))
     x0, th = model.x0(), s.state_slices["theta_hat"]
     free = np.setdiff1d(np.arange(s.nx), np.arange(s.nx)[th])
     yr, q = np.zeros(s.nyr), (np.zeros(s.nq) if s.nq else None)

@@ -259,8 +259,8 @@ def sampled_plant(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: float, ts: flo
     return ad, bd, c_aug, 0.0, np.concatenate([xp0, np.full(r, u_prev)])
 
 
-def _pade_plant(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: float, delay: float,
-                order: int, dt: float, xp0: np.ndarray) -> _Loop:  # fmt: skip
+def pade_plant(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: float, delay: float,
+               order: int, dt: float, xp0: np.ndarray) -> _Loop:  # fmt: skip
     """The plant behind a Pade approximant of ``e^{-s delay}`` of ``order`` (continuous mode).
 
     The approximant's states come after the plant's and start at rest. RK4 at ``dt`` must
@@ -620,7 +620,7 @@ def simulate(
     if mode == "sampled":
         a, b, c, d, xp0 = sampled_plant(a, b, c, d, dt, delay, xp0, u_prev)
     elif delay:
-        a, b, c, d, xp0 = _pade_plant(a, b, c, d, delay, pade_order, dt, xp0)
+        a, b, c, d, xp0 = pade_plant(a, b, c, d, delay, pade_order, dt, xp0)
 
     grid = np.arange(steps + 1) * dt if mode == "sampled" else np.arange(2 * steps + 1) * dt / 2
     yr = sample(reference, grid, s.nyr, "reference")
