@@ -21,11 +21,11 @@ def add_shape_flags(parser: argparse.ArgumentParser, required: bool = True) -> N
     group.add_argument("--dynamic-order", type=int, metavar="K",
                        help="dynamic order k: 0 = conventional ARC, n - rho = full D-ARC "
                             "(default n - rho)")
-    group.add_argument("--disturbance-basis", type=int, default=0, metavar="P",
+    group.add_argument("--disturbance-basis", type=int, metavar="P",
                        help="number p of known disturbance basis signals q (default 0)")
-    group.add_argument("--disturbance-degree", type=int, default=0, metavar="L",
+    group.add_argument("--disturbance-degree", type=int, metavar="L",
                        help="degree l of D(s), 0 <= l <= n - 2 (only with p > 0; default 0)")
-    group.add_argument("--zero", default="", metavar="GAINS",
+    group.add_argument("--zero", metavar="GAINS",
                        help=f"comma-separated gains fixed at 0 in the law, among "
                             f"{', '.join(ZERO_GAINS)}: their terms drop out of the program "
                             "(a shorter law; P must hold them at 0)")
@@ -34,7 +34,7 @@ def add_shape_flags(parser: argparse.ArgumentParser, required: bool = True) -> N
 
 def zero_from(options: argparse.Namespace) -> tuple[str, ...]:
     """The gains --zero fixes at 0 (a ParameterError names one it cannot)."""
-    return check_zero(name.strip() for name in options.zero.split(",") if name.strip())
+    return check_zero(name.strip() for name in (options.zero or "").split(",") if name.strip())
 
 
 def add_force_flag(parser: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
@@ -56,6 +56,25 @@ def shape_from(options: argparse.Namespace) -> Shape:
     """The Shape the flags ask for (a ShapeError says which rule or cost limit they break)."""
     n, rho = options.order, options.rel_degree
     k = n - rho if options.dynamic_order is None else options.dynamic_order
-    shape = Shape(n, rho, k, options.disturbance_basis, options.disturbance_degree)
+    shape = Shape(n, rho, k, options.disturbance_basis or 0, options.disturbance_degree or 0)
     shape.check_cost(options.force)
     return shape
+
+
+def contradictions(options: argparse.Namespace, shape: Shape, zero: tuple[str, ...]) -> list[str]:
+    """The shape flags given that disagree with a case's design (``shape``, its gains ``zero``
+    fixed at 0), each as ``--flag value (the case: name = value)``; flags left out agree.
+
+    The flags have no default (None when left out): that is what tells given from not given.
+    """
+    given = {"--order": options.order, "--rel-degree": options.rel_degree,
+             "--dynamic-order": options.dynamic_order,
+             "--disturbance-basis": options.disturbance_basis,
+             "--disturbance-degree": options.disturbance_degree}  # fmt: skip
+    out = [f"{flag} {value} (the case: {name} = {case_value})"
+           for (flag, value), (name, case_value) in zip(given.items(), shape.as_dict().items(),
+                                                        strict=True)
+           if value is not None and value != case_value]  # fmt: skip
+    if options.zero is not None and set(zero_from(options)) != set(zero):
+        out.append(f"--zero {options.zero!r} (the case: zero = [{', '.join(zero)}])")
+    return out
