@@ -25,9 +25,11 @@ from ..certificates import certify, validate
 from ..discretization import DEFAULT_METHOD
 from ..exceptions import CaseError, DarcgenError
 from ..plant import (
+    COMMON_ROOT_RTOL,
     canonical_coefficients,
     from_zpk,
     modal_sum,
+    nearest_common_root,
     scale_input,
     scale_output,
     scale_time,
@@ -86,6 +88,18 @@ class Plant:
         if num.size == 0 or den.size == 0:
             raise CaseError("num and den must have a nonzero coefficient")
         return from_zpk(np.roots(num), np.roots(den), num[0] / den[0])
+
+    def polynomials(self) -> tuple[Array, Array]:
+        """Numerator and denominator as written (highest power first), before the realization
+        cancels what coincides: a modal sum's are its (minimal) realization's."""
+        v = dict(self.values)
+        if self.form == "zpk":
+            gain = float(cast(float, v["gain"]))
+            return gain * np.real(np.poly(v["zeros"])), np.real(np.poly(v["poles"]))
+        if self.form == "tf":
+            return np.asarray(v["num"], float), np.asarray(v["den"], float)
+        a, b = canonical_coefficients(self.model())
+        return b, np.concatenate([[1.0], a])
 
 
 @dataclass(frozen=True)
@@ -252,8 +266,9 @@ class Case:
         ------
         CaseError
             Any rule that needs the models: improper, unreduceable or biproper design models,
-            a non-minimum-phase design model, impossible orders, a box without the nominal
-            model or with 0 in the b_m interval, gain lists of the wrong length.
+            a non-minimum-phase design model or one whose numerator and denominator share a
+            root, impossible orders, a box without the nominal model or with 0 in the b_m
+            interval, gain lists of the wrong length.
         """
         with np.errstate(all="ignore"), self._rule("[plant]"):
             truth_file = self.plant.model()
@@ -268,6 +283,8 @@ class Case:
                 source = self._scaled(self.design_model.model(), units)
             _check_finite(self, source, "[design_model]")
             where = "[design_model]"
+        if self.reduction is None:
+            self._check_minimal(self.design_model or self.plant, where, units.time)
         design_sys, where, bound = self._design_model(source, where, units.time_factor)
         if self.sampler_lag:
             design_sys = lagged(design_sys, self.sampler_lag * units.time_factor)
@@ -322,6 +339,22 @@ class Case:
             raise self.error(where, str(exc)) from None
         except (DarcgenError, ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
             raise self.error(where, str(exc) or type(exc).__name__) from None
+
+    def _check_minimal(self, plant: Plant, where: str, time: str) -> None:
+        """Refuse a design model (``plant``, written at ``where``) whose numerator and
+        denominator share a root: its theta is not identifiable (darcgen.plant.coprime). The
+        truth plant of a case with a [design_model] or a [reduction] may (it is only simulated);
+        a reduction drops such a pair (its Hankel singular value is near 0)."""
+        with np.errstate(all="ignore"), self._rule(where):
+            common = nearest_common_root(*plant.polynomials())
+        if common is not None and common.shared:
+            fix = ("a [design_model] without it, or a [reduction]" if where == "[plant]"
+                   else "a [reduction]")  # fmt: skip
+            raise self.error(where, f"numerator and denominator share the root "
+                             f"{_complex(common.root)} rad/{time} (within a relative "
+                             f"{COMMON_ROOT_RTOL:g} of their coefficients), so the design "
+                             f"model is not minimal and the K-filters cannot identify its "
+                             f"coefficients: cancel the root, or give {fix}")  # fmt: skip
 
     @staticmethod
     def _scaled(sys: control.StateSpace, units: Units) -> control.StateSpace:
