@@ -34,7 +34,8 @@ from .model import Case, Model
 if TYPE_CHECKING:
     import control
 
-__all__ = ["METRICS", "compare", "metrics", "montecarlo", "run", "settling_window", "verdict"]
+__all__ = ["METRICS", "RESOLUTION", "below_resolution", "compare", "metric_scales", "metrics",
+           "montecarlo", "run", "settling_window", "verdict"]
 
 #: Metrics reported per run, with the unit each is measured in ("output", "input", "time" or
 #: None). settling_time: after the reference's end, to [metrics].settle_band (default 2 % of
@@ -45,6 +46,13 @@ METRICS = {"e_M": "output", "L2_e": "output", "L2_u": "input", "e_F": "output",
 
 #: The settling band without [metrics].settle_band, as a fraction of the move (2 % settling).
 SETTLE_FRACTION = 0.02
+
+#: A double run's metric below this fraction of its scale (:func:`metric_scales`) has no
+#: relative float difference, only the absolute one: float resolves 6e-8 of a value, and the
+#: float builds' final errors settle at 1e-5 .. 4e-5 of the move (third_order.toml, stage.toml),
+#: so a percentage of a smaller double value measures that floor (or the double run's
+#: rounding: e_F at 1e-13 of the move gave +7e10 %), not the design.
+RESOLUTION = 1e-4
 
 #: Bins of the Monte Carlo error envelope (each run is reduced to their extremes).
 ENVELOPE_BINS = 500
@@ -125,7 +133,7 @@ def _finite(x: float | None) -> float | None:
 
 def float_run(model: Model, double: Mapping[str, float | None],
               plant: control.StateSpace | None = None) -> dict[str, Any]:  # fmt: skip
-    """The same run through the float C build, and each metric's relative difference.
+    """The same run through the float C build, and each metric's difference (:func:`compare`).
 
     Firmware runs the float build; a loop that amplifies rounding shows it here.
 
@@ -136,14 +144,45 @@ def float_run(model: Model, double: Mapping[str, float | None],
     """
     model.check_float_range()
     single_ctl = build_controller(model.shape, model.case.name, float_build=True)
-    return compare(double, metrics(model, run(model, plant, ctl=single_ctl)))
+    return compare(model, double, metrics(model, run(model, plant, ctl=single_ctl)))
 
 
-def compare(double: Mapping[str, Any], single: Mapping[str, float | None]) -> dict[str, Any]:
-    """The float run's metrics and their relative differences to the double run's."""
-    diff = {k: None if single[k] is None or not double[k] else single[k] / double[k] - 1.0
-            for k in METRICS}  # fmt: skip
-    return {"metrics": dict(single), "relative_difference": diff}
+def metric_scales(model: Model, double: Mapping[str, Any]) -> dict[str, float]:
+    """Each metric's own scale in file units, against which its size is judged: the move
+    (reference height) for the output metrics, the double run's u_max for the input metrics,
+    the horizon for the settling time, 1 for the ratios (overshoot is a fraction of the move)."""
+    u_max = double["u_max"]
+    by_unit = {"output": abs(model.case.reference.height), "time": model.case.simulation.horizon,
+               "input": 0.0 if u_max is None else abs(u_max), None: 1.0}  # fmt: skip
+    return {k: by_unit[unit] for k, unit in METRICS.items()}
+
+
+def compare(model: Model, double: Mapping[str, Any],
+            single: Mapping[str, float | None]) -> dict[str, Any]:  # fmt: skip
+    """The float run's metrics and their differences to the double run's.
+
+    Returns
+    -------
+    dict
+        ``metrics`` (the float run's), ``absolute_difference`` (float - double, file units;
+        None where either is missing), ``relative_difference`` (float / double - 1, only where
+        the double value is at least ``resolution``, else None: a percentage of a value at
+        rounding level says nothing) and ``resolution`` (:data:`RESOLUTION` times the metric's
+        scale, :func:`metric_scales`).
+    """
+    resolution = {k: RESOLUTION * scale for k, scale in metric_scales(model, double).items()}
+    absolute = {k: None if single[k] is None or double[k] is None else single[k] - double[k]
+                for k in METRICS}  # fmt: skip
+    relative = {k: None if absolute[k] is None or not 0.0 < resolution[k] <= abs(double[k])
+                else single[k] / double[k] - 1.0 for k in METRICS}  # fmt: skip
+    return {"metrics": dict(single), "relative_difference": relative,
+            "absolute_difference": absolute, "resolution": resolution}  # fmt: skip
+
+
+def below_resolution(compared: Mapping[str, Any]) -> dict[str, float | None]:
+    """The absolute differences of :func:`compare`'s result where it has no relative one."""
+    rel, absolute = compared["relative_difference"], compared["absolute_difference"]
+    return {k: absolute[k] if rel[k] is None else None for k in METRICS}
 
 
 # -- Monte Carlo ---------------------------------------------------------------------------------
@@ -192,12 +231,13 @@ def montecarlo(model: Model, samples: int, jobs: int, float_build: bool = False,
         One row per plant (index, stable, message, verdict, criterion, growth rate, the metrics
         in file units, ``linearized``: the distance from instability of the loop linearized at
         rest, :func:`~darcgen.cases.linearized.instability`, and with ``float_build`` the float
-        build's comparison); the summary has the number of stable runs, the count of each
-        verdict, the mean and the worst of each metric over the stable runs, how many
-        linearized loops are unstable and the largest distance, how many stable runs did not
-        settle ("unsettled": their settling time is None, so it is not in the worst; 0 without a
-        :func:`settling_window`) and, with
-        ``float_build``, the worst relative difference of each metric; the envelope of e (file
+        build's comparison, :func:`compare`); the summary has the number of stable runs, the
+        count of each verdict, the mean and the worst of each metric over the stable runs, how
+        many linearized loops are unstable and the largest distance, how many stable runs did
+        not settle ("unsettled": their settling time is None, so it is not in the worst; 0
+        without a :func:`settling_window`) and, with ``float_build``, each metric's worst
+        relative difference (over the stable runs that have one) and worst absolute difference
+        (over those whose double value is below the resolution); the envelope of e (file
         units) over the stable runs, None without one.
     """
     if model.case.family.kind == "modal":
@@ -221,10 +261,16 @@ def montecarlo(model: Model, samples: int, jobs: int, float_build: bool = False,
                                "linearized_unstable": sum(1 for d in linear if d >= 0.0),
                                "linearized_worst": max(linear, default=None)}  # fmt: skip
     if float_build:
-        diffs = [r["float"]["relative_difference"] for r in rows if r["stable"]]
-        summary["float"] = {"worst_relative_difference": {
-            k: max((abs(d[k]) for d in diffs if d[k] is not None), default=None)
-            for k in METRICS}}  # fmt: skip
+        compared = [r["float"] for r in rows if r["stable"]]
+        summary["float"] = {
+            "worst_relative_difference": _worst([c["relative_difference"] for c in compared]),
+            "worst_absolute_difference": _worst([below_resolution(c) for c in compared])}
     unsettled = sum(1 for r in rows if r["stable"] and r["settling_time"] is None)
     summary["unsettled"] = unsettled if settling_window(model) else 0
     return rows, summary, envelope(traces) if traces else None
+
+
+def _worst(diffs: list[Mapping[str, float | None]]) -> dict[str, float | None]:
+    """Each metric's largest magnitude over ``diffs`` (None where none has one)."""
+    values = {k: [abs(v) for v in (d[k] for d in diffs) if v is not None] for k in METRICS}
+    return {k: max(v, default=None) for k, v in values.items()}

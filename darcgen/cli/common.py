@@ -10,7 +10,7 @@ from pathlib import Path
 
 from ..analysis.executor import require_cluster
 from ..cases import Model, load
-from ..cases.runs import METRICS
+from ..cases.runs import METRICS, RESOLUTION
 from ..exceptions import UsageError
 from .shape_flags import add_force_flag, directory
 
@@ -89,19 +89,37 @@ def file_units(model: Model) -> dict[str, str]:
     return {"time": u.time, "output": u.output, "input": u.input}
 
 
+def _unit(model: Model, key: str) -> str:
+    """The file unit metric ``key`` is reported in ("" for a ratio)."""
+    return {"output": model.units.output, "input": model.units.input,
+            "time": model.units.time, None: ""}[METRICS[key]]  # fmt: skip
+
+
 def format_metrics(model: Model, values: Mapping[str, float | None]) -> str:
     """``e_M = 1.234 um, ...`` in the file's units (``-`` for a missing value)."""
-    unit = {"output": model.units.output, "input": model.units.input,
-            "time": model.units.time, None: ""}  # fmt: skip
-    return ", ".join(f"{k} = {'-' if v is None else f'{v:.4g}'} {unit[METRICS[k]]}".rstrip()
+    return ", ".join(f"{k} = {'-' if v is None else f'{v:.4g}'} {_unit(model, k)}".rstrip()
                      for k, v in values.items())  # fmt: skip
 
 
-def format_differences(values: Mapping[str, float | None], signed: bool) -> str:
-    """Relative differences as percentages (``signed``: with their sign; else magnitudes)."""
-    spec = "+.3f" if signed else ".3f"
-    return ", ".join(f"{k} {'-' if v is None else format(100 * v, spec) + ' %'}"
-                     for k, v in values.items())  # fmt: skip
+def format_differences(model: Model, relative: Mapping[str, float | None],
+                       absolute: Mapping[str, float | None], signed: bool) -> str:  # fmt: skip
+    """Float-vs-double differences: a percentage where ``relative`` has one, the difference in
+    file units where ``absolute`` has one (a double value below the resolution, darcgen.cases.
+    runs.compare), both for a Monte Carlo's worst; ``signed``: with their sign, else
+    magnitudes; ``-`` for neither."""
+    sign = "+" if signed else ""
+
+    def one(key: str) -> str:
+        rel, ab = relative[key], absolute[key]
+        parts = [] if rel is None else [f"{100 * rel:{sign}.3f} %"]
+        parts += [] if ab is None else [f"{ab:{sign}.3g} {_unit(model, key)}".rstrip()]
+        return " / ".join(parts) or "-"
+
+    text = ", ".join(f"{k} {one(k)}" for k in relative)
+    if any(v is not None for v in absolute.values()):
+        text += (f" (a difference in file units: the double value is below {RESOLUTION:.0e} "
+                 "of its scale, the move, u_max or the horizon)")  # fmt: skip
+    return text
 
 
 def describe(model: Model) -> None:

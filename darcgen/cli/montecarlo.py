@@ -59,9 +59,10 @@ def run(options: argparse.Namespace) -> int:
         print(f"  {summary['unsettled']} stable runs did not settle (not in the worst "
               "settling_time)")  # fmt: skip
     if float_build:
-        worst = summary["float"]["worst_relative_difference"]
+        worst = summary["float"]
         print("  float vs double, worst over the runs both builds finished: "
-              + common.format_differences(worst, signed=False))  # fmt: skip
+              + common.format_differences(model, worst["worst_relative_difference"],
+                                          worst["worst_absolute_difference"], signed=False))
     print(f"  wrote {out}: {', '.join(files)}")
     return 0
 

@@ -74,9 +74,11 @@ def run(options: argparse.Namespace) -> int:
     print(f"  verdict: {res.verdict} ({res.criterion})")
     print("  " + common.format_metrics(model, values))
     if options.float_build:
-        single, diff = record["float"]["metrics"], record["float"]["relative_difference"]
-        print("  float C build: " + common.format_metrics(model, single))
-        print("  float vs double: " + common.format_differences(diff, signed=True))
+        compared = record["float"]
+        print("  float C build: " + common.format_metrics(model, compared["metrics"]))
+        print("  float vs double: " + common.format_differences(
+            model, compared["relative_difference"], runs.below_resolution(compared),
+            signed=True))  # fmt: skip
     print(f"  wrote {out}: {', '.join(files)}")
     return 0 if res.stable else 1
 
