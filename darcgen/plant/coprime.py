@@ -1,12 +1,13 @@
 """Whether a transfer function's numerator and denominator share a root: a non-minimal model.
 
-A design model whose B(s) and A(s) share a root is not minimal, and its coefficients
-theta = (-a, b) are not identifiable: the K-filters' regressor is the filtered (u, y) mapped by
-the Sylvester matrix of A and B, which is singular exactly when they share a root (and near
-singular when they nearly do). The test here is local to each root, a root of one polynomial
-put into the other (its relative backward error), so it depends neither on how widely the
-roots are spread nor on how a multiple root scatters when computed from coefficients: the
-pair is found from the side that computes it accurately.
+A design model whose B(s) and A(s) share a root is not minimal, and its coefficients theta =
+(-a, b) are not identifiable: a combination (p, q) of the K-filters' regressor entries is the
+input filtered by p(s) A(s) - q(s) B(s), a linear map of (p, q) whose matrix is the Sylvester
+matrix of A and B; it is singular, and the entries dependent whatever the input, exactly when A
+and B share a root (near singular when they nearly do). The test here is local to each root, a
+root of one polynomial put into the other (its relative backward error), so it depends neither
+on how widely the roots are spread nor on how a multiple root scatters when computed from
+coefficients: the pair is found from the side that computes it accurately.
 """
 
 from __future__ import annotations
