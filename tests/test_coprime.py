@@ -119,3 +119,17 @@ def test_the_test_is_local_to_the_root() -> None:
     apart = nearest_common_root(np.poly([-1.5]), den)
     assert apart is not None and apart.error > 1e3 * COMMON_ROOT_RTOL
     assert nearest_common_root([2.0], den) is None
+
+
+def test_a_reduction_of_a_plant_with_a_near_pair_is_designed() -> None:
+    """The pair 1e-7 apart is kept by the realization (order 3) and dropped by the reduction:
+    the design model is the minimal one, not refused."""
+    near = "zeros = [-2.0000002]\npoles = [-1.0, -2.0, -3.0]\ngain = 1.0\n"
+    with pytest.raises(Exception, match="share the root -2 "):
+        parse(third(near), "t.toml").build()
+    reduced = case_text({"poles = [[-1.0, 2.0]]\ngain = 5.0\n": near, "k = 0": "k = 1",
+                         "gamma = [0.01, 0.01, 0.01]": "gamma = [0.01, 0.01, 0.01, 0.01]"},
+                        "\n[reduction]\norder = 2\n")  # fmt: skip
+    model = parse(reduced, "t.toml").build()
+    assert model.truth.nstates == 3 and model.shape.n == 2
+    assert model.reduction_bound is not None and model.reduction_bound < 1e-6
