@@ -11,7 +11,7 @@ from darcgen.cases import load
 from darcgen.exceptions import ParameterError
 from darcgen.pipeline import build_controller
 from darcgen.simulation import simulate
-from darcgen.simulation.engine import _pade_plant, plant_matrices
+from darcgen.simulation.engine import pade_plant, plant_matrices
 
 CASE = "examples/cases/stage.toml"
 
@@ -85,7 +85,7 @@ def test_pade_approximates_the_delay():
     is ~(w tau)^7 / 100800 there), and the plant behind it is the series connection."""
     tau, order = 0.4, 3
     a, b, c = np.array([[0.0]]), np.array([1.0]), np.array([1.0])  # an integrator
-    aa, ba, ca, da, xp0 = _pade_plant(a, b, c, 0.0, tau, order, 0.01, np.zeros(1))
+    aa, ba, ca, da, xp0 = pade_plant(a, b, c, 0.0, tau, order, 0.01, np.zeros(1))
     assert xp0.shape == (1 + order,) and da == 0.0
     for w in np.linspace(0.05, 0.5 / tau, 7):
         s = 1j * w
@@ -95,4 +95,4 @@ def test_pade_approximates_the_delay():
 
 def test_pade_step_too_long():
     with pytest.raises(ParameterError, match="RK4 needs dt <="):
-        _pade_plant(np.zeros((1, 1)), np.ones(1), np.ones(1), 0.0, 1e-3, 3, 1e-3, np.zeros(1))
+        pade_plant(np.zeros((1, 1)), np.ones(1), np.ones(1), 0.0, 1e-3, 3, 1e-3, np.zeros(1))
