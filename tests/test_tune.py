@@ -292,6 +292,25 @@ def test_a_tuned_case_keeps_the_sub_tables_it_copies(tmp_path: Path) -> None:
     assert tuned.units.input_factor == pytest.approx(1.0 / 0.0115, rel=1e-12)
 
 
+def test_the_multirate_tuning_case_is_the_sampled_one_at_two_inputs_per_sample(
+        tmp_path: Path) -> None:  # fmt: skip
+    """vcm_multirate_tune.toml is vcm_sampled_tune.toml with [simulation].multirate = 2 (the
+    same design, start and search), and the file tune writes runs at the rate it was tuned at."""
+    one, two = (load_for_tuning(EXAMPLES / name)
+                for name in ("vcm_sampled_tune.toml", "vcm_multirate_tune.toml"))  # fmt: skip
+    assert (one.simulation().multirate, two.simulation().multirate) == (1, 2)
+    assert dataclasses.replace(two.case.simulation, multirate=1) == one.case.simulation
+    assert two.shape == one.shape and two.case.tune == one.case.tune
+    np.testing.assert_array_equal(two.P, one.P)
+    out = tmp_path / "o"
+    out.mkdir()
+    shipped = EXAMPLES.parent.parent / "darcgen" / "cases" / "vcm_sampled.toml"
+    gains = tomllib.loads(shipped.read_text())["gains"]
+    source = EXAMPLES / "vcm_multirate_tune.toml"
+    (out / "t.toml").write_text(tuned_case_text(source, out, "t", gains))
+    assert load(out / "t.toml").build().simulation().multirate == 2
+
+
 def test_the_report_says_what_the_screen_held(tmp_path: Path) -> None:
     case = tmp_path / "screened.toml"
     case.write_text(THIRD.read_text() + "screen = 2\ndecay = 0.5\n")
