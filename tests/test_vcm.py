@@ -215,6 +215,10 @@ def test_results_json_schema_and_report(tmp_path, capsys):
     assert "`darcgen/cases/vcm_sampled.toml`" in report and "shape (4, 2, 1)" in report
     short = report_module._baseline_section(results)["short"]  # a paragraph of its own says why
     assert ("\n\nWhy the sampled D-ARC falls short where it does" in report) is short
+    two = report_module._multirate_row(results)  # the multirate row, in the study's build
+    assert two["multirate"] == 2 and two["float"] == results["monte_carlo_sampled"]["float"]
+    said = f"takes the nominal e_M to {report_module._num(two['e_M_um'])} um at 2 steps"
+    assert (said in report) is short
     assert results["sampled_design"]["shape"] == [4, 2, 1]
     assert {r["shape"][1] for r in results["sampled_runs"] if r["gains"] == "sampled-tuned"} == {2}
     for figure in results["figures"].values():
