@@ -137,6 +137,42 @@ def test_the_continuous_loop_sees_the_delay_behind_the_runs_pade_approximant() -
     assert abs(d - instability(undelayed, ctl, model.P)) > 1e-3
 
 
+class _FrozenAt:
+    """A model whose controller starts (and, with Gamma zeroed, stays) at theta_hat ``x0``."""
+
+    def __init__(self, model, x0) -> None:
+        self._model, self._x0 = model, x0
+
+    def __getattr__(self, name):
+        return getattr(self._model, name)
+
+    def x0(self):
+        return self._x0
+
+
+def test_the_shipped_set_does_not_adapt_the_estimate_whose_drift_loses_plants() -> None:
+    """method.md §22.6: on member 97 of vcm_sampled.toml's family the loop frozen with b_2 at
+    the low end of its box is unstable, with b_2 at its centre stable; so the shipped set does
+    not adapt b_2, and over 50 ms that member's run holds, where with b_2 adapted (the Gamma
+    entry the set had) theta_hat drifts there under the runout and the run diverges."""
+    model = load(SAMPLED_CASE).build()
+    s, sl = model.shape, model.shape.param_slices
+    i_b2 = s.theta_names().index("b_2")
+    assert model.P[sl["gamma"]][i_b2] == 0.0
+    ctl = build_controller(s, model.case.name)
+    plant = model.plant_sample(97)
+    low = model.x0().copy()
+    low[s.state_slices["theta_hat"].start + i_b2] = model.P[sl["theta_min"]][i_b2]
+    assert instability(model, ctl, model.P, plant) < 0.0
+    assert instability(_FrozenAt(model, low), ctl, model.P, plant) > 1e-3
+    adapted = model.P.copy()
+    adapted[sl["gamma"].start + i_b2] = 1.37246e-08
+    sim = dataclasses.replace(model.case.simulation, horizon=0.05)
+    long = dataclasses.replace(model, case=dataclasses.replace(model.case, simulation=sim))
+    assert run(long, plant, ctl).verdict == "stable"
+    assert run(dataclasses.replace(long, P=adapted), plant, ctl).verdict == "diverged"
+
+
 def test_the_nominal_distance_is_the_truth_plants_and_decay_moves_the_bound(sampled) -> None:
     """``decay`` sigma compares the radius with e^{-sigma Ts} instead of 1: the same loop."""
     model, ctl = sampled
