@@ -17,8 +17,8 @@ from test_case import case_text
 
 from darcgen.analysis.tune import jacobian
 from darcgen.cases import load, parse
-from darcgen.cases.linearized import instability
-from darcgen.cases.runs import run
+from darcgen.cases.linearized import box_ends, instability
+from darcgen.cases.runs import montecarlo, run
 from darcgen.cases.tune import load_for_tuning, screen, screening_family, tuning_family
 from darcgen.cli import main
 from darcgen.pipeline import build_controller
@@ -137,17 +137,12 @@ def test_the_continuous_loop_sees_the_delay_behind_the_runs_pade_approximant() -
     assert abs(d - instability(undelayed, ctl, model.P)) > 1e-3
 
 
-class _FrozenAt:
-    """A model whose controller starts (and, with Gamma zeroed, stays) at theta_hat ``x0``."""
-
-    def __init__(self, model, x0) -> None:
-        self._model, self._x0 = model, x0
-
-    def __getattr__(self, name):
-        return getattr(self._model, name)
-
-    def x0(self):
-        return self._x0
+def _with_b2_adapted(model):
+    """vcm_sampled.toml's set with b_2 adapted again (the Gamma entry it had, method.md 22.6)."""
+    sl, i_b2 = model.shape.param_slices, model.shape.theta_names().index("b_2")
+    P = model.P.copy()
+    P[sl["gamma"].start + i_b2] = 1.37246e-08
+    return dataclasses.replace(model, P=P), i_b2
 
 
 def test_the_shipped_set_does_not_adapt_the_estimate_whose_drift_loses_plants() -> None:
@@ -156,21 +151,74 @@ def test_the_shipped_set_does_not_adapt_the_estimate_whose_drift_loses_plants() 
     not adapt b_2, and over 50 ms that member's run holds, where with b_2 adapted (the Gamma
     entry the set had) theta_hat drifts there under the runout and the run diverges."""
     model = load(SAMPLED_CASE).build()
+    adapted, i_b2 = _with_b2_adapted(model)
     s, sl = model.shape, model.shape.param_slices
-    i_b2 = s.theta_names().index("b_2")
     assert model.P[sl["gamma"]][i_b2] == 0.0
     ctl = build_controller(s, model.case.name)
     plant = model.plant_sample(97)
-    low = model.x0().copy()
-    low[s.state_slices["theta_hat"].start + i_b2] = model.P[sl["theta_min"]][i_b2]
+    low = model.x0()[s.state_slices["theta_hat"]]
+    low[i_b2] = model.P[sl["theta_min"]][i_b2]
     assert instability(model, ctl, model.P, plant) < 0.0
-    assert instability(_FrozenAt(model, low), ctl, model.P, plant) > 1e-3
-    adapted = model.P.copy()
-    adapted[sl["gamma"].start + i_b2] = 1.37246e-08
+    assert instability(model, ctl, model.P, plant, theta_hat=low) > 1e-3
     sim = dataclasses.replace(model.case.simulation, horizon=0.05)
     long = dataclasses.replace(model, case=dataclasses.replace(model.case, simulation=sim))
     assert run(long, plant, ctl).verdict == "stable"
-    assert run(dataclasses.replace(long, P=adapted), plant, ctl).verdict == "diverged"
+    assert run(dataclasses.replace(long, P=adapted.P), plant, ctl).verdict == "diverged"
+
+
+def test_box_ends_is_the_worst_estimate_at_an_end_of_its_box() -> None:
+    """box_ends is the largest instability over each adapted entry at theta_min and theta_max
+    (the others at the start), named; it finds b_2 low on member 97 with b_2 adapted, nothing
+    unstable with the shipped set (b_2 is not an adapted entry then), and None when nothing
+    is adapted."""
+    model = load(SAMPLED_CASE).build()
+    adapted, i_b2 = _with_b2_adapted(model)
+    s, sl = model.shape, model.shape.param_slices
+    ctl = build_controller(s, model.case.name)
+    plant = model.plant_sample(97)
+    distance, where = box_ends(adapted, ctl, adapted.P, plant)
+    start = model.x0()[s.state_slices["theta_hat"]]
+    by_hand = {}
+    for j, name in enumerate(s.theta_names()):
+        for end, key in (("low", "theta_min"), ("high", "theta_max")):
+            theta_hat = start.copy()
+            theta_hat[j] = adapted.P[sl[key]][j]
+            by_hand[f"{name} {end}"] = instability(adapted, ctl, adapted.P, plant,
+                                                   theta_hat=theta_hat)  # fmt: skip
+    assert where == "b_2 low" == max(by_hand, key=by_hand.get)
+    assert distance == by_hand["b_2 low"] > 1e-3
+    shipped = box_ends(model, ctl, model.P, plant)
+    assert shipped[0] < 0.0 and not shipped[1].startswith("b_2")
+    frozen = model.P.copy()
+    frozen[sl["gamma"]] = 0.0
+    assert box_ends(model, ctl, frozen, plant) is None
+
+
+def test_montecarlo_box_ends_counts_the_loops_an_estimate_s_end_loses(tmp_path, capsys) -> None:
+    """``darcgen montecarlo --box-ends``: each row's linearized_box is box_ends of its plant,
+    and the summary counts the unstable ones by estimate and end."""
+    model = load(SAMPLED_CASE).build()
+    text = SAMPLED_CASE.read_text().replace(
+        'extends = "vcm.toml"', f'extends = "{SAMPLED_CASE.parent / "vcm.toml"}"')
+    shipped = "3.48003e-08, 0.0, 9.25888e-10"
+    assert shipped in text
+    (tmp_path / "adapted.toml").write_text(text.replace(shipped, "3.48003e-08, 1.37246e-08, "
+                                                                 "9.25888e-10"))  # fmt: skip
+    adapted = load(tmp_path / "adapted.toml").build()  # b_2 adapted: its Gamma entry back
+    np.testing.assert_array_equal(adapted.P, _with_b2_adapted(model)[0].P)
+    rows, summary, _ = montecarlo(adapted, 4, 1, box=True)
+    ctl = build_controller(model.shape, model.case.name)
+    for row in rows:
+        d, at = box_ends(adapted, ctl, adapted.P, adapted.plant_sample(row["index"]))
+        assert row["linearized_box"] == {"distance": d, "at": at}
+    unstable = [r for r in rows if r["linearized_box"]["distance"] >= 0.0]
+    assert unstable and summary["linearized_box_unstable"] == len(unstable)
+    assert summary["linearized_box_at"] == {"b_2 low": len(unstable)}
+    assert "linearized_box" not in montecarlo(model, 1, 1)[0][0]
+    assert main(["montecarlo", str(SAMPLED_CASE), "--samples", "2", "--jobs", "1",
+                 "--box-ends", "--out", str(tmp_path / "o")]) == 0
+    assert "with one adapted estimate at an end of its box: 0/2 loops unstable\n" in (
+        capsys.readouterr().out)
 
 
 def test_the_nominal_distance_is_the_truth_plants_and_decay_moves_the_bound(sampled) -> None:

@@ -4,7 +4,9 @@ A tuned D-ARC with small Gamma and no robust terms is nearly linear, so the line
 says what a simulation of a finite horizon cannot: a mode growing too slowly to show in the
 envelope over 20 ms (method.md section 19) is still a spectral radius above 1. It is
 ``darcgen tune``'s screen (on the nominal truth and on ``[tune].screen`` family members) and a
-column of ``darcgen montecarlo`` (every member).
+column of ``darcgen montecarlo`` (every member). Frozen at the start, it cannot see where
+adaptation may take theta_hat: :func:`box_ends` freezes each adapted estimate at each end of
+its projection box in turn (``darcgen montecarlo --box-ends``, method.md section 22.6).
 """
 
 from __future__ import annotations
@@ -23,13 +25,13 @@ from .model import Model
 if TYPE_CHECKING:
     import control
 
-__all__ = ["instability"]
+__all__ = ["box_ends", "instability"]
 
 Array = NDArray[np.float64]
 
 
 def instability(model: Model, ctl: Controller, P: Array, plant: control.StateSpace | None = None,
-                decay: float = 0.0) -> float | None:  # fmt: skip
+                decay: float = 0.0, theta_hat: Array | None = None) -> float | None:  # fmt: skip
     """Distance from instability of the case's loop on ``plant`` (default the nominal truth),
     linearized at rest with adaptation frozen, or from a decay rate ``decay`` of its slowest
     mode.
@@ -46,6 +48,8 @@ def instability(model: Model, ctl: Controller, P: Array, plant: control.StateSpa
         Truth plant in internal units.
     decay : float
         sigma >= 0, per internal time unit: the distance is to modes that decay as e^{-sigma t}.
+    theta_hat : ndarray, optional
+        Where the estimate is frozen (default the case's start, ``model.x0()``).
 
     Returns
     -------
@@ -68,6 +72,8 @@ def instability(model: Model, ctl: Controller, P: Array, plant: control.StateSpa
     elif delay:  # behind the run's Pade approximant
         a, b, c, d, _ = pade_plant(a, b, c, d, delay, sim.pade_order, sim.dt, np.zeros(a.shape[0]))
     x0, th = model.x0(), s.state_slices["theta_hat"]
+    if theta_hat is not None:
+        x0[th] = theta_hat
     free = np.setdiff1d(np.arange(s.nx), np.arange(s.nx)[th])
     yr, q = np.zeros(s.nyr), (np.zeros(s.nq) if s.nq else None)
     nxp = a.shape[0]
@@ -104,3 +110,36 @@ def instability(model: Model, ctl: Controller, P: Array, plant: control.StateSpa
 
     J = jacobian(flow, np.zeros(nxp + free.size))  # noqa: N806
     return float(np.max(np.linalg.eigvals(J).real)) + decay
+
+
+def box_ends(model: Model, ctl: Controller, P: Array,
+             plant: control.StateSpace | None = None) -> tuple[float, str] | None:  # fmt: skip
+    """The least stable of the loops with one adapted estimate frozen at an end of its box.
+
+    Projection keeps theta_hat in its box, not the loop stable: a disturbance that excites the
+    regressors can drift an estimate to where the frozen loop is unstable (the VCM's b_2 at the
+    low end, method.md section 22.6). Each entry with a nonzero Gamma is set to its theta_min
+    and to its theta_max, the others at the start, and the loop linearized there.
+
+    Returns
+    -------
+    (distance, where) or None
+        The largest :func:`instability` over those loops and which it is (e.g. ``"b_2 low"``);
+        None when no entry is adapted or the loop is not judged (:func:`instability`'s None).
+    """
+    s = model.shape
+    sl, start = s.param_slices, model.x0()[s.state_slices["theta_hat"]]
+    ends = {"low": P[sl["theta_min"]], "high": P[sl["theta_max"]]}
+    worst: tuple[float, str] | None = None
+    for j, name in enumerate(s.theta_names()):
+        if P[sl["gamma"]][j] == 0.0:
+            continue
+        for end, bound in ends.items():
+            theta_hat = start.copy()
+            theta_hat[j] = bound[j]
+            d = instability(model, ctl, P, plant, theta_hat=theta_hat)
+            if d is None:
+                return None
+            if worst is None or d > worst[0]:
+                worst = (d, f"{name} {end}")
+    return worst

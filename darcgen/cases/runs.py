@@ -28,7 +28,7 @@ from ..analysis.metrics import (
 from ..analysis.montecarlo import Progress, run_jobs, summarize
 from ..pipeline import build_controller
 from ..simulation import Controller, SimulationResult, simulate
-from .linearized import instability
+from .linearized import box_ends, instability
 from .model import Case, Model
 
 if TYPE_CHECKING:
@@ -191,9 +191,10 @@ def below_resolution(compared: Mapping[str, Any]) -> dict[str, float | None]:
 _WORKER: dict[str, Any] = {}
 
 
-def _load_worker(case: Case, float_build: bool) -> None:
+def _load_worker(case: Case, float_build: bool, box: bool = False) -> None:
     _WORKER["model"] = case.build()
     _WORKER["float"] = float_build
+    _WORKER["box"] = box
 
 
 def _sample(index: int) -> tuple[dict[str, Any], Array | None]:
@@ -207,6 +208,9 @@ def _sample(index: int) -> tuple[dict[str, Any], Array | None]:
     row: dict[str, Any] = {"index": index, "stable": bool(res.stable), "message": res.message,
            **verdict(res), **metrics(model, res),
            "linearized": instability(model, ctl, model.P, plant)}  # fmt: skip
+    if _WORKER.get("box"):
+        ends = box_ends(model, ctl, model.P, plant)
+        row["linearized_box"] = None if ends is None else {"distance": ends[0], "at": ends[1]}
     if _WORKER["float"]:
         row["float"] = float_run(model, row, plant)
     if not res.stable:
@@ -216,7 +220,7 @@ def _sample(index: int) -> tuple[dict[str, Any], Array | None]:
 
 
 def montecarlo(model: Model, samples: int, jobs: int, float_build: bool = False,
-               scheduler: str | None = None
+               scheduler: str | None = None, box: bool = False
                ) -> tuple[list[dict[str, Any]], dict[str, Any], Envelope | None]:  # fmt: skip
     """The runs on ``samples`` members of the case's plant family, and their summary.
 
@@ -224,7 +228,9 @@ def montecarlo(model: Model, samples: int, jobs: int, float_build: bool = False,
     parsed it (python-control models do not pickle), so an edit of the case file during the run
     cannot reach them; the controllers are compiled here first, into the shared cache. With
     ``scheduler`` (a Dask address) the runs go to that cluster instead
-    (:class:`~darcgen.analysis.executor.Executor`).
+    (:class:`~darcgen.analysis.executor.Executor`). With ``box`` each member's loop is also
+    linearized with each adapted estimate at each end of its box
+    (:func:`~darcgen.cases.linearized.box_ends`: 2 linearizations more per adapted entry).
 
     Returns
     -------
@@ -239,7 +245,10 @@ def montecarlo(model: Model, samples: int, jobs: int, float_build: bool = False,
         without a :func:`settling_window`) and, with ``float_build``, each metric's worst
         relative difference (over the stable runs that have one) and worst absolute difference
         (over those whose double value is below the resolution); the envelope of e (file
-        units) over the stable runs, None without one.
+        units) over the stable runs, None without one. With ``box`` each row has
+        ``linearized_box`` (the distance and which estimate at which end, or None) and the
+        summary ``linearized_box_unstable`` (a count) and ``linearized_box_at`` (how many of
+        those each estimate's end makes unstable).
     """
     if model.case.family.kind == "modal":
         model.plant_sample(0)  # a family that does not fit the plant fails before any run
@@ -250,7 +259,7 @@ def montecarlo(model: Model, samples: int, jobs: int, float_build: bool = False,
         if float_build:
             build_controller(model.shape, model.case.name, float_build=True)
     results = run_jobs(_sample, range(samples), workers=jobs, initializer=_load_worker,
-                       initargs=(model.case, float_build),
+                       initargs=(model.case, float_build, box),
                        progress=Progress(samples, "montecarlo"), scheduler=scheduler)  # fmt: skip
     rows = [row for row, _ in results]
     traces = [trace for _, trace in results if trace is not None]
@@ -266,6 +275,11 @@ def montecarlo(model: Model, samples: int, jobs: int, float_build: bool = False,
         summary["float"] = {
             "worst_relative_difference": _worst([c["relative_difference"] for c in compared]),
             "worst_absolute_difference": _worst([below_resolution(c) for c in compared])}
+    if box:
+        unstable = [r["linearized_box"] for r in rows
+                    if r["linearized_box"] is not None and r["linearized_box"]["distance"] >= 0.0]
+        summary["linearized_box_unstable"] = len(unstable)
+        summary["linearized_box_at"] = dict(Counter(u["at"] for u in unstable).most_common())
     unsettled = sum(1 for r in rows if r["stable"] and r["settling_time"] is None)
     summary["unsettled"] = unsettled if settling_window(model) else 0
     return rows, summary, envelope(traces) if traces else None

@@ -31,7 +31,8 @@ def run(options: argparse.Namespace) -> int:
     owned = [f"{name}_montecarlo{s}" for s in
              (".json", "_histograms.png", "_envelope.npz", "_envelope.png")]  # fmt: skip
     check_writable(out, owned)  # before the runs, which may take long
-    rows, summary, env = montecarlo(model, total, jobs, float_build, options.scheduler)
+    rows, summary, env = montecarlo(model, total, jobs, float_build, options.scheduler,
+                                    box=options.box_ends)  # fmt: skip
     record = {"case": model.case.file, "family": model.case.family.kind,
               "samples": total, "seed": model.case.simulation.seed,
               "units": common.file_units(model), "summary": summary, "runs": rows}  # fmt: skip
@@ -55,6 +56,11 @@ def run(options: argparse.Namespace) -> int:
         measure = "spectral radius - 1" if model.case.simulation.mode == "sampled" else "max Re"
         print(f"  linearized at rest, adaptation frozen: {summary['linearized_unstable']}/{total} "
               f"loops unstable (worst {measure} {summary['linearized_worst']:.3g})")
+    if options.box_ends:
+        where = ", ".join(f"{at}: {n}" for at, n in summary["linearized_box_at"].items())
+        print(f"  with one adapted estimate at an end of its box: "
+              f"{summary['linearized_box_unstable']}/{total} loops unstable"
+              + (f" ({where})" if where else ""))  # fmt: skip
     if summary["unsettled"]:
         print(f"  {summary['unsettled']} stable runs did not settle (not in the worst "
               "settling_time)")  # fmt: skip
@@ -69,3 +75,7 @@ def run(options: argparse.Namespace) -> int:
 
 def configure(parser: argparse.ArgumentParser) -> None:
     common.add_case_flags(parser, samples=True, float_check=True)
+    parser.add_argument("--box-ends", action="store_true",
+                        help="also linearize each loop with each adapted estimate at each end "
+                             "of its box, where adaptation may drift it (2 linearizations more "
+                             "per adapted estimate and plant)")  # fmt: skip
