@@ -191,7 +191,7 @@ def below_resolution(compared: Mapping[str, Any]) -> dict[str, float | None]:
 _WORKER: dict[str, Any] = {}
 
 
-def _load_worker(case: Case, float_build: bool, box: bool = False) -> None:
+def _load_worker(case: Case, float_build: bool, box: bool) -> None:
     _WORKER["model"] = case.build()
     _WORKER["float"] = float_build
     _WORKER["box"] = box
@@ -208,7 +208,7 @@ def _sample(index: int) -> tuple[dict[str, Any], Array | None]:
     row: dict[str, Any] = {"index": index, "stable": bool(res.stable), "message": res.message,
            **verdict(res), **metrics(model, res),
            "linearized": instability(model, ctl, model.P, plant)}  # fmt: skip
-    if _WORKER.get("box"):
+    if _WORKER["box"]:
         ends = box_ends(model, ctl, model.P, plant)
         row["linearized_box"] = None if ends is None else {"distance": ends[0], "at": ends[1]}
     if _WORKER["float"]:

@@ -40,8 +40,6 @@ def run(options: argparse.Namespace) -> int:
     _check_tools()
     if options.case is not None:
         return _run_case(options)
-    if options.order is None or options.rel_degree is None:
-        raise UsageError("give a case file or --order and --rel-degree (the design shape)")
     shape = shape_from(options)
     target = options.target or "cortex-m4f"
     fp = _measure(shape, f"darc_{shape.tag}_float", target, None, None, zero_from(options))

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 
 from ..certificates import ZERO_GAINS, check_zero
+from ..exceptions import UsageError
 from ..shape import MAX_C_BYTES, MAX_SECONDS, Shape
 
 
@@ -53,8 +54,11 @@ def directory(text: str) -> str:
 
 
 def shape_from(options: argparse.Namespace) -> Shape:
-    """The Shape the flags ask for (a ShapeError says which rule or cost limit they break)."""
+    """The Shape the flags ask for (a ShapeError says which rule or cost limit they break; a
+    UsageError that --order or --rel-degree is missing, where a case file could stand instead)."""
     n, rho = options.order, options.rel_degree
+    if n is None or rho is None:
+        raise UsageError("give a case file or --order and --rel-degree (the design shape)")
     k = n - rho if options.dynamic_order is None else options.dynamic_order
     shape = Shape(n, rho, k, options.disturbance_basis or 0, options.disturbance_degree or 0)
     shape.check_cost(options.force)

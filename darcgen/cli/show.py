@@ -51,8 +51,6 @@ def _design(options: argparse.Namespace) -> tuple[Shape, tuple[str, ...]]:
     """The shape and the gains fixed at 0: the case file's (shape flags given beside it must
     agree with it), else the shape flags'."""
     if options.case is None:
-        if options.order is None or options.rel_degree is None:
-            raise UsageError("give a case file or --order and --rel-degree (the design shape)")
         return shape_from(options), zero_from(options)
     from .common import load_model  # the flag form does not load the case workflow
 

@@ -263,24 +263,28 @@ def _target(name: str, value: float | None, target: float) -> list[Any]:
             f"not met: {_num(value - target)} um above ({value / target:.2f} x the target)"]
 
 
+def _tuned_rows(results: dict[str, Any]) -> list[dict[str, Any]]:
+    """The sampled-tuned design's rows on the 12th-order model in the sampled Monte Carlo's
+    build (float C or double)."""
+    mc = results["monte_carlo_sampled"]
+    return [r for r in results["sampled_runs"] if r["gains"] == "sampled-tuned"
+            and r["plant"] == "full" and r["float"] == mc["float"]]  # fmt: skip
+
+
 def _sampled_nominal(results: dict[str, Any]) -> dict[str, Any]:
     """The sampled-tuned first-order D-ARC on the 12th-order model at the sampled Monte Carlo's
-    Ts and build, no computation delay: the row the targets and the baseline are held to."""
+    Ts, input rate and build, no computation delay: the row the targets and the baseline are
+    held to."""
     mc = results["monte_carlo_sampled"]
-    return next(r for r in results["sampled_runs"]
-                if r["gains"] == "sampled-tuned" and r["plant"] == "full"
-                and math.isclose(r["ts_s"], mc["ts_s"]) and r["multirate"] == mc["multirate"]
-                and r["compute_delay_s"] == 0.0 and r["float"] == mc["float"])  # fmt: skip
+    return next(r for r in _tuned_rows(results)
+                if math.isclose(r["ts_s"], mc["ts_s"]) and r["multirate"] == mc["multirate"]
+                and r["compute_delay_s"] == 0.0)  # fmt: skip
 
 
 def _multirate_row(results: dict[str, Any]) -> dict[str, Any] | None:
     """The sampled-tuned design's stable run with more than one input per sample on the
     12th-order model, in the sampled Monte Carlo's build (None without one)."""
-    mc = results["monte_carlo_sampled"]
-    return next((r for r in results["sampled_runs"]
-                 if r["gains"] == "sampled-tuned" and r["plant"] == "full"
-                 and r["multirate"] > 1 and r["float"] == mc["float"] and r["stable"]),
-                None)  # fmt: skip
+    return next((r for r in _tuned_rows(results) if r["multirate"] > 1 and r["stable"]), None)
 
 
 def _sampled_targets(results: dict[str, Any]) -> list[list[Any]]:
