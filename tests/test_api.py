@@ -46,42 +46,30 @@ def test_unknown_name_is_an_attribute_error():
         darcgen.derivee  # noqa: B018
 
 
-#: Libraries darcgen builds on, imported first so that only darcgen's own work is timed.
-_LIBRARIES = ("numpy", "scipy.linalg", "scipy.integrate", "sympy", "jinja2", "control",
-              "threadpoolctl")  # fmt: skip
-
-_TIMED = """
-import importlib, json, sys, time
-for lib in {libraries!r}:
-    importlib.import_module(lib)
-start = time.perf_counter()
+_LOADED = """
+import json, sys
 import darcgen
 {work}
-seconds = time.perf_counter() - start
-print(json.dumps([seconds, sorted(m for m in sys.modules if m.startswith("darcgen"))]))
+print(json.dumps(sorted(m for m in sys.modules if m.startswith("darcgen"))))
 """
 
 
-def _own_import_seconds(work: str) -> tuple[float, set[str]]:
-    """Wall time of ``import darcgen`` and ``work`` after the libraries are loaded, and the
-    darcgen modules then loaded."""
-    code = _TIMED.format(libraries=_LIBRARIES, work=work)
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True, timeout=300).stdout  # fmt: skip
-    seconds, loaded = json.loads(out)
-    return seconds, set(loaded)
+def _loaded_after(work: str) -> set[str]:
+    """The darcgen modules a fresh interpreter holds after ``import darcgen`` and ``work``
+    (how long that takes is bench/bench_import.py's figure, not a test's)."""
+    out = subprocess.run([sys.executable, "-c", _LOADED.format(work=work)], capture_output=True,
+                         text=True, check=True, timeout=300).stdout  # fmt: skip
+    return set(json.loads(out))
 
 
-def test_import_is_cheap_and_lazy():
-    seconds, loaded = _own_import_seconds("")
-    assert loaded == {"darcgen", "darcgen._version"}
-    assert seconds < 0.2
+def test_import_is_lazy():
+    assert _loaded_after("") == {"darcgen", "darcgen._version"}
 
 
-def test_whole_api_imports_within_a_second_of_own_work():
-    seconds, loaded = _own_import_seconds("for name in darcgen.__all__: getattr(darcgen, name)")
+def test_whole_api_loads_the_pipeline_it_names():
+    loaded = _loaded_after("for name in darcgen.__all__: getattr(darcgen, name)")
     assert {"darcgen.design", "darcgen.simulation", "darcgen.cases"} <= loaded
-    assert seconds < 1.0
+    assert not any(m.startswith("darcgen.cli") for m in loaded)  # the API needs no CLI
 
 
 def readme_example() -> str:
