@@ -272,6 +272,22 @@ def test_the_screen_is_the_worst_over_the_nominal_and_the_screened_members(sampl
     assert screen(model, ctl, model.P, plants) > 0.0
 
 
+def test_the_screen_with_box_ends_rejects_the_drift_the_plain_screen_passes() -> None:
+    """``[tune].box_ends``: with b_2 adapted (the set method.md 22.6 mended), the plain screen
+    passes the nominal truth and the tuning family's first two screened plants, and the screen
+    with the box ends does not: b_2 at the low end of its box loses the second plant, whose
+    box_ends it returns. With the shipped set (b_2 not adapted) both pass."""
+    model = load(SAMPLED_CASE).build()
+    adapted, _ = _with_b2_adapted(model)
+    ctl = build_controller(model.shape, model.case.name)
+    plants = screening_family(load_for_tuning(EXAMPLES / "vcm_sampled_tune.toml"))[:2]
+    assert screen(adapted, ctl, adapted.P, plants) < 0.0
+    distance, where = box_ends(adapted, ctl, adapted.P, plants[1])
+    assert where == "b_2 low" and distance > 1e-3
+    assert screen(adapted, ctl, adapted.P, plants, ends=True) == distance
+    assert screen(model, ctl, model.P, plants, ends=True) < 0.0
+
+
 def test_screened_members_are_the_tune_seeds(tmp_path: Path) -> None:
     """``[tune].screen`` members come from the tune seed, the simulated members among them."""
     case = tmp_path / "screened.toml"

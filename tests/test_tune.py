@@ -153,6 +153,8 @@ def test_search_state_is_replaced_each_generation(tmp_path: Path) -> None:
     ("L2_e = 1.0\nscreen = -1\n", "[tune].screen: must be >= 0"),
     ("L2_e = 1.0\nscreen = 2.5\n", "[tune].screen: must be an integer"),
     ("L2_e = 1.0\ndecay = -1.0\n", "[tune].decay: must be >= 0"),
+    ("L2_e = 1.0\nbox_ends = 1\n", "[tune].box_ends: must be true or false, got number 1"),
+    ("L2_e = 1.0\ncertified = \"yes\"\n", "[tune].certified: must be true or false"),
 ])  # fmt: skip
 def test_tune_table_errors_are_one_line(tmp_path: Path, capsys, edit: str, message: str) -> None:
     text = THIRD.read_text().split("\n[tune]\n")[0] + "[tune]\n" + edit
@@ -311,13 +313,24 @@ def test_the_multirate_tuning_case_is_the_sampled_one_at_two_inputs_per_sample(
     assert load(out / "t.toml").build().simulation().multirate == 2
 
 
-def test_the_report_says_what_the_screen_held(tmp_path: Path) -> None:
+@pytest.mark.parametrize("ends", [False, True])
+def test_the_report_says_what_the_screen_held(tmp_path: Path, monkeypatch, ends: bool) -> None:
+    """The screen's settings reach the record and the report, and ``box_ends`` the screen: each
+    candidate the plain screen passes on a plant has its box ends checked there."""
+    from darcgen.cases import tune as tune_module
+
+    checked: list[bool] = []
+    monkeypatch.setattr(tune_module, "box_ends", lambda *a: checked.append(True))
     case = tmp_path / "screened.toml"
-    case.write_text(THIRD.read_text() + "screen = 2\ndecay = 0.5\n")
+    flag = str(ends).lower()
+    case.write_text(THIRD.read_text() + f"screen = 2\ndecay = 0.5\nbox_ends = {flag}\n")
     out = tmp_path / "out"
     assert main(["tune", str(case), "--out", str(out), "--budget", "6", "--jobs", "1"]) == 0
     record = json.loads((out / "third_order_tune.json").read_text())
-    assert (record["objective"]["screen"], record["objective"]["decay"]) == (2, 0.5)
+    objective = record["objective"]
+    assert (objective["screen"], objective["decay"], objective["box_ends"]) == (2, 0.5, ends)
+    assert bool(checked) == ends
     text = " ".join((out / "third_order_tune.md").read_text().split())
     assert "on the nominal truth and 2 plants of the tuning family, every mode decaying at 0.5 " \
            "per s at least" in text
+    assert ("with each adapted estimate at each end of its box" in text) == ends

@@ -193,7 +193,9 @@ class TuneSpec:
     settling band (file output units, 0: 1 % of the move); the tuning family is the nominal
     truth plus ``members`` plants of [simulation]'s family drawn with ``seed`` (not the
     validation seed), and every candidate's linearized loop is screened on the first ``screen``
-    of them, each of its modes required to decay at least at ``decay`` (per file time unit);
+    of them, each of its modes required to decay at least at ``decay`` (per file time unit),
+    and with ``box_ends`` each of those loops with each adapted estimate frozen at each end of
+    its box is required stable (projection keeps theta_hat in the box, not at its start);
     ``bounds`` (name, (low, high)) in internal units override the defaults.
     """
 
@@ -204,6 +206,7 @@ class TuneSpec:
     decay: float
     seed: int
     certified: bool
+    box_ends: bool
     budget: int
     bounds: tuple[tuple[str, tuple[float, float]], ...]
     validation: int

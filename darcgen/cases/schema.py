@@ -158,7 +158,7 @@ _SCHEMA: dict[str, set[str]] = {
     "firmware": {"target", "clock_hz", "budget"},
     "tune": {"settling", "overshoot", "e_M", "L2_e", "L2_u", "band", "members", "seed",
              "certified", "budget", "observer", "spacing", "f", "r", "gamma", "kappa",
-             "validation", "screen", "decay"},
+             "validation", "screen", "decay", "box_ends"},
     "baseline": {"feedforward", "w_c", "a", "b", "c"},
 }
 _REQUIRED = ("units", "plant", "design", "box", "gains", "reference", "simulation")
@@ -239,6 +239,12 @@ class _Table:
         if high is not None and x >= high:
             raise self.error(key, f"must be < {high:g}, got {x:g}")
         return x
+
+    def boolean(self, key: str, default: bool) -> bool:
+        value = self.get(key, default)
+        if not isinstance(value, bool):
+            raise self.error(key, f"must be true or false, got {_kind(value)}")
+        return value
 
     def integer(self, key: str, default: Any = _MISSING, *, low: int = 0,
                 high: int = MAX_INTEGER) -> int:  # fmt: skip
@@ -813,9 +819,7 @@ def _firmware(t: _Table, simulation: Simulation, units: Units) -> Firmware:
 
 def _baseline(t: _Table) -> BaselineSpec:
     """[baseline]: the feedforward switch and, all four or none, a classical design's numbers."""
-    feedforward = t.get("feedforward", True)
-    if not isinstance(feedforward, bool):
-        raise t.error("feedforward", f"must be true or false, got {_kind(feedforward)}")
+    feedforward = t.boolean("feedforward", True)
     given = [key for key in BaselineSpec.KEYS if t.has(key)]
     if given and len(given) < len(BaselineSpec.KEYS):
         missing = ", ".join(k for k in BaselineSpec.KEYS if k not in given)
@@ -920,9 +924,6 @@ def _tune(t: _Table, simulation: Simulation) -> TuneSpec:
     if seed == simulation.seed:
         raise t.error("seed", f"must differ from [simulation].seed = {seed}: the tuning family "
                               "must be disjoint from the Monte Carlo that validates it")
-    certified = t.get("certified", False)
-    if not isinstance(certified, bool):
-        raise t.error("certified", f"must be true or false, got {_kind(certified)}")
     bounds: list[tuple[str, tuple[float, float]]] = []
     for key in TUNE_BOUNDS:
         if t.has(key):
@@ -937,7 +938,8 @@ def _tune(t: _Table, simulation: Simulation) -> TuneSpec:
         screen=t.integer("screen", 0, high=MAX_SAMPLES),
         decay=t.number("decay", 0.0, low=0.0, strict=False),
         seed=seed,
-        certified=certified,
+        certified=t.boolean("certified", False),
+        box_ends=t.boolean("box_ends", False),
         budget=t.integer("budget", 200, low=1, high=1_000_000),
         bounds=tuple(bounds),
         validation=t.integer("validation", min(simulation.samples, 20), low=1,

@@ -8,10 +8,11 @@ through P, so the controller is compiled once and every evaluation is a run of t
 in the case's mode. A candidate is first screened on the nominal truth plant and on
 ``[tune].screen`` family members: the spectral radius of one linearized sampled period (or the
 eigenvalues of the linearized continuous loop) at rest, adaptation frozen
-(:mod:`~darcgen.cases.linearized`); one unstable on any is scored without a simulation (a
-short run cannot see a mode growing slowly, the screen can: method.md section 22.5). The rest
-are scored by the worst weighted objective over the tuning family (the nominal truth and
-``members`` plants drawn with the tune seed, never the validation seed).
+(:mod:`~darcgen.cases.linearized`), and with ``[tune].box_ends`` also with each adapted
+estimate at each end of its box on each of them; one unstable on any is scored without a
+simulation (a short run cannot see a mode growing slowly, the screen can: method.md section
+22.5). The rest are scored by the worst weighted objective over the tuning family (the
+nominal truth and ``members`` plants drawn with the tune seed, never the validation seed).
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ from ..analysis.tune import REJECTED, SearchResult, search, seek_measures, worst
 from ..pipeline import build_controller
 from ..shape import Shape
 from ..simulation import Controller, SimulationResult
-from .linearized import instability
+from .linearized import box_ends, instability
 from .model import Case, Model, TuneSpec, parameters
 from .runs import metrics, run
 from .schema import load
@@ -218,16 +219,22 @@ def measures(model: Model, res: SimulationResult) -> dict[str, float | None]:
 
 
 def screen(model: Model, ctl: Controller, P: Array,
-           plants: Sequence[control.StateSpace] = (), decay: float = 0.0) -> float:  # fmt: skip
+           plants: Sequence[control.StateSpace] = (), decay: float = 0.0,
+           ends: bool = False) -> float:  # fmt: skip
     """Distance from instability (or from the decay rate ``decay``, per internal time unit) of
     the case's loop linearized at rest with adaptation frozen
     (:func:`~darcgen.cases.linearized.instability`; < 0: stable), the worst over the nominal
     truth plant and ``plants``: a candidate unstable on any of them is rejected unsimulated.
-    A biproper k = 0 loop in continuous time is left to the simulation (-1)."""
+    With ``ends``, also each plant's loops with an adapted estimate at an end of its box
+    (:func:`~darcgen.cases.linearized.box_ends`), required stable only: an estimate drifts
+    there under a disturbance, it does not start there. A biproper k = 0 loop in continuous
+    time is left to the simulation (-1)."""
     worst = -math.inf
     for plant in (None, *plants):
         distance = instability(model, ctl, P, plant, decay)
         worst = max(worst, -1.0 if distance is None else distance)
+        at_ends = box_ends(model, ctl, P, plant) if ends and worst < 0.0 else None
+        worst = worst if at_ends is None else max(worst, at_ends[0])
         if worst >= 0.0:
             break
     return worst
@@ -271,7 +278,8 @@ def _score(v: tuple[float, ...]) -> float:
     ctl, plants, space = _WORKER["ctl"], _WORKER["plants"], _WORKER["space"]
     P = parameters_of(model, space, np.asarray(v))
     spec = _spec(model)
-    distance = screen(model, ctl, P, _WORKER["screened"], spec.decay / model.units.time_factor)
+    distance = screen(model, ctl, P, _WORKER["screened"], spec.decay / model.units.time_factor,
+                      spec.box_ends)  # fmt: skip
     if not distance < 0.0:
         return REJECTED + min(distance, 1e6)
     trial = dataclasses.replace(model, P=P)
@@ -361,8 +369,8 @@ def tuning_report(model: Model) -> Mapping[str, Any]:
     spec = _spec(model)
     return {"weights": {k: w for k, w in spec.weights if w}, "band": spec.band or None,
             "members": spec.members, "screen": spec.screen, "decay": spec.decay,
-            "tune_seed": spec.seed, "validation_seed": model.case.simulation.seed,
-            "certified": spec.certified}
+            "box_ends": spec.box_ends, "tune_seed": spec.seed,
+            "validation_seed": model.case.simulation.seed, "certified": spec.certified}
 
 
 # -- the tuned case file and its validation ----------------------------------------------------
