@@ -1,0 +1,91 @@
+"""How fast the VCM's sampled D-ARC may adapt (docs/method.md section 22.7): the shipped set
+with the a-entries of Gamma scaled, on the study's two Monte Carlo families.
+
+The reduced family (the design model's structure, theta uniform in the +-10 % box) is a
+parametric error that faster adaptation corrects; the full family (the 12th-order model, its
+resonances perturbed) has dynamics no theta of the design model matches, and there faster
+adaptation drifts the estimates into a loop that grows. The run is
+darcgen/cases/vcm_sampled.toml (double C, the case's `_step_rk4`) on each plant, its input in the
+case's unit, metrics at the samples as the study's.
+
+    python examples/adaptation_rate.py                 # 40 plants per family, about a minute
+    python examples/adaptation_rate.py --members 400 --scales 1 1.5 2 --horizon 0.1
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+
+import numpy as np
+
+from darcgen.cases import Model, runs
+from darcgen.pipeline import build_controller
+from darcgen.study import vcm
+
+FAMILIES = ("nominal", "reduced", "full")
+
+
+def scaled(model: Model, scale: float) -> Model:
+    """The case with Gamma's entries for the a-coefficients (the -a_i of theta) times ``scale``."""
+    P = model.P.copy()  # noqa: N806
+    gamma = model.shape.param_slices["gamma"]
+    for j, name in enumerate(model.shape.theta_names()):
+        if name.startswith("-a"):
+            P[gamma.start + j] *= scale
+    return dataclasses.replace(model, P=P)
+
+
+def e_m(model: Model, members: int, scale: float,
+        horizon: float | None = None) -> dict[str, list[float | None]]:  # fmt: skip
+    """e_M (um) per family at ``scale``: the nominal truth, then ``members`` plants of each
+    Monte Carlo family (the study's seed); None for a run not judged stable (diverged, or
+    growing: method.md section 19). ``horizon`` (s) replaces the scenario's 20 ms."""
+    study, trial = vcm.Study.default(), scaled(model, scale)
+    if horizon is not None:
+        sim = dataclasses.replace(trial.case.simulation, horizon=horizon)
+        trial = dataclasses.replace(trial, case=dataclasses.replace(trial.case, simulation=sim))
+    ctl = build_controller(model.shape, model.case.name)
+    out: dict[str, list[float | None]] = {}
+    for family in FAMILIES:
+        plants = ([study.full] if family == "nominal" else
+                  [study.plant(family, i, vcm.DEFAULT_SEED) for i in range(members)])  # fmt: skip
+        out[family] = []
+        for plant in plants:
+            res = runs.run(trial, vcm._in_case_units(model, plant), ctl=ctl)
+            out[family].append(runs.metrics(model, res)["e_M"] if res.stable else None)
+    return out
+
+
+def summary(values: list[float | None]) -> str:
+    """"median / p90 / worst (lost)" of a family's e_M (lost: not judged stable)."""
+    kept = [v for v in values if v is not None]
+    lost = len(values) - len(kept)
+    if not kept:
+        return f"all {lost} lost"
+    figures = f"{np.median(kept):.2f} / {np.percentile(kept, 90):.2f} / {max(kept):.2f}"
+    return figures + (f" ({lost} lost)" if lost else "")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--members", type=int, default=40, metavar="N",
+                        help="plants per Monte Carlo family (default 40)")
+    parser.add_argument("--scales", type=float, nargs="+", default=[1.0, 3.0, 10.0],
+                        help="factors of the a-entries of Gamma (default 1 3 10)")
+    parser.add_argument("--horizon", type=float, metavar="S",
+                        help="run length in s (default the scenario's 0.020)")
+    options = parser.parse_args()
+    model = vcm.sampled_model()
+    print(f"e_M um on the nominal truth, and median / p90 / worst over {options.members} plants "
+          f"per family, {options.horizon or model.case.simulation.horizon:g} s runs")
+    print(f"{'Gamma_a x':>9} {'nominal':>8}  {'reduced family':<28} {'full family':<28}")
+    for scale in options.scales:
+        values = e_m(model, options.members, scale, options.horizon)
+        nominal = values["nominal"][0]
+        print(f"{scale:>9g} {'lost' if nominal is None else f'{nominal:.3f}':>8}  "
+              f"{summary(values['reduced']):<28} {summary(values['full']):<28}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
