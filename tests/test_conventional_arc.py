@@ -7,13 +7,11 @@ evaluated through its emitted NumPy module.
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
 import sympy as sp
 from emit_support import module
+from scripts import load_script
 
 from darcgen.shape import Shape
 
@@ -113,11 +111,7 @@ def test_k0_law_equals_conventional_arc(n: int, rho: int) -> None:
 
 def _naive():
     """bench/naive.py: the law derived on expanded SymPy trees (method.md §6's baseline)."""
-    path = Path(__file__).parent.parent / "bench" / "naive.py"
-    spec = importlib.util.spec_from_file_location("naive", path)
-    naive = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(naive)
-    return naive
+    return load_script("bench/naive.py")
 
 
 @pytest.mark.parametrize("dims", [(2, 1, 1), (3, 1, 1)],

@@ -6,23 +6,17 @@ reduced-family plant's parametric error and loses accuracy on the 12th-order tru
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
-from pathlib import Path
 
 import numpy as np
 import pytest
+from scripts import load_script
 
 from darcgen.cases import runs
 from darcgen.study import vcm
 
-EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "adaptation_rate.py"
-
 
 def _example():
-    spec = importlib.util.spec_from_file_location("adaptation_rate", EXAMPLE)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("examples/adaptation_rate.py")
 
 
 def test_the_scaling_touches_only_gamma_a():

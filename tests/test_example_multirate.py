@@ -4,22 +4,15 @@ buys nominal accuracy (method.md section 22.6)."""
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import pytest
+from scripts import load_script
 
 from darcgen.cases import load, runs
 from darcgen.cases.schema import CASES_DIR
 
-EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "multirate.py"
-
 
 def _example():
-    spec = importlib.util.spec_from_file_location("multirate", EXAMPLE)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("examples/multirate.py")
 
 
 def test_the_example_rows_are_the_case_at_each_input_rate():

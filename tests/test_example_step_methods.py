@@ -4,25 +4,18 @@ stages gives theta_hat + Ts times its rate at x (the exact step's Euler)."""
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
+from scripts import load_script
 
 from darcgen.build.driver import sample_inputs
 from darcgen.pipeline import build_controller
 from darcgen.shape import Shape
 
-EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "step_methods.py"
-
 
 @pytest.fixture(scope="module")
 def example():
-    spec = importlib.util.spec_from_file_location("step_methods", EXAMPLE)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("examples/step_methods.py")
 
 
 @pytest.fixture(scope="module")

@@ -4,12 +4,11 @@ equal to the host build's."""
 from __future__ import annotations
 
 import functools
-import importlib.util
-from pathlib import Path
 
 import numpy as np
 import pytest
 from emit_support import DISTURBED, c_controller, c_files, inputs, name_of
+from scripts import load_script
 
 from darcgen.exceptions import CompilerError, DarcgenError
 from darcgen.shape import Shape
@@ -202,10 +201,7 @@ __asm__(
 @pytest.mark.parametrize("target", sorted(TARGETS))
 def test_bench_counts_the_loads_and_stores_through_sp_as_spills(target, arm, tmp_path):
     """bench/bench_footprint.py's spills column: the FP loads and stores through sp, priced."""
-    path = Path(__file__).parent.parent / "bench" / "bench_footprint.py"
-    spec = importlib.util.spec_from_file_location("bench_footprint", path)
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
+    bench = load_script("bench/bench_footprint.py")
     tgt = TARGETS[target]
     fpm.link(tgt, [fpm.compile_object({"spill.c": SPILL_C}, "spill.c", tgt, tmp_path)], "spill",
              tmp_path)  # fmt: skip
