@@ -179,3 +179,46 @@ def test_design_with_fixed_gains_writes_the_short_law(tmp_path: Path, capsys) ->
     assert main(["design", write(tmp_path, unknown, "u.toml"), "--out", str(tmp_path / "u")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "[design].zero" in err[0] and "gamma" in err[0]
+
+
+# -- the sampled loop's [simulation] keys on the command line ------------------------------------
+
+SAMPLED = case_text({"dt = 0.01": "dt = 0.01\nts = 0.02"})
+
+
+def test_simulation_flags_run_the_case_as_if_the_file_had_the_keys(tmp_path: Path) -> None:
+    """--ts --multirate --compute-delay --step-method give the run of the file with those keys
+    written in, and the record names the flags beside the file."""
+    flags = ["--ts", "0.04", "--multirate", "2", "--compute-delay", "0.005", "--step-method",
+             "exact"]  # fmt: skip
+    edited = case_text({"dt = 0.01": "dt = 0.01\nts = 0.04\nmultirate = 2\ncompute_delay = 0.005"
+                                     '\nstep_method = "exact"'})  # fmt: skip
+    records = []
+    for i, (text, extra) in enumerate(((SAMPLED, flags), (edited, []), (SAMPLED, []))):
+        (tmp_path / str(i)).mkdir()
+        out = tmp_path / str(i) / "out"
+        assert main(["simulate", write(tmp_path / str(i), text), "--out", str(out), *extra]) == 0
+        records.append(json.loads((out / "t_simulation.json").read_text()))
+    flagged, written, plain = records
+    assert flagged["metrics"] == written["metrics"] != plain["metrics"]
+    assert flagged["case"] == "t.toml (with --ts 0.04 --compute-delay 0.005 --multirate 2 " \
+                              "--step-method exact)" and written["case"] == "t.toml"
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--multirate", "17"], "t.toml (with --multirate 17): [simulation].multirate: must be <= 16"),
+    (["--step-method", "euler"], "[simulation].step_method: unknown value 'euler'"),
+    (["--ts", "nan"], "t.toml (with --ts nan): [simulation].ts: must be finite"),
+    (["--ts", "abc"], "argument --ts: invalid float value: 'abc'"),
+])  # fmt: skip
+def test_a_bad_simulation_flag_is_one_error_line(tmp_path: Path, capsys, args, message) -> None:
+    out = tmp_path / "out"
+    assert main(["simulate", write(tmp_path, SAMPLED), "--out", str(out), *args]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and message in err[0]
+    assert not out.exists()
+
+
+def test_multirate_on_a_continuous_case_names_the_rule(tmp_path: Path, capsys) -> None:
+    assert main(["design", write(tmp_path, BASE), "--multirate", "2"]) == 2
+    assert "[simulation].multirate: needs mode = 'sampled'" in capsys.readouterr().err

@@ -183,3 +183,21 @@ def test_zero_flag_measures_the_short_law(emulator, capsys):
     name = f"darc_{shape.tag}_float"
     full = footprint(render(derive(shape), name, "c", float_build=True), name, shape)
     assert int(_MEASURED.search(out).group(1)) < full.cycles_measured
+
+
+def test_simulation_flags_measure_the_case_as_if_the_file_had_them(emulator, tmp_path, capsys):
+    """``footprint CASE --multirate 2 --step-method exact`` prints what the case with those keys
+    written in prints; beside the shape flags they are one error line (no case to change)."""
+    written = CASE.replace("ts = 1e-4\n", "ts = 1e-4\nmultirate = 2\nstep_method = 'exact'\n")
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    table = "[firmware]\nbudget = 1.0\n"
+    assert main(["footprint", str(_case(tmp_path / "a", table, text=written))]) == 0
+    expected = capsys.readouterr().out
+    flagged = ["--multirate", "2", "--step-method", "exact"]
+    assert main(["footprint", str(_case(tmp_path / "b", table)), *flagged]) == 0
+    assert capsys.readouterr().out == expected
+    assert main(["footprint", "--order", "2", "--rel-degree", "1", "--ts", "1e-5"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["error: --ts belongs to a case's sampled loop: give the case file whose loop "
+                   "it changes"]

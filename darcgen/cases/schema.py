@@ -348,8 +348,19 @@ def _no_unknown(file: str, where: str, data: Mapping[str, Any], known: set[str])
 # -- parsing -------------------------------------------------------------------------------------
 
 
-def load(path: str | Path) -> Case:
+def load(path: str | Path, overrides: Mapping[str, Mapping[str, Any]] | None = None,
+         via: str = "") -> Case:  # fmt: skip
     """Read and validate a case file.
+
+    Parameters
+    ----------
+    path : str or Path
+    overrides : mapping of table name to {key: value}, optional
+        Keys that replace the file's (as if it had them), checked by the same rules: the
+        command line's [simulation] flags.
+    via : str
+        What gave the overrides (e.g. ``"--multirate 2"``), added to the file's name in every
+        message and record, so that neither is mistaken for the file's own.
 
     Raises
     ------
@@ -357,7 +368,9 @@ def load(path: str | Path) -> Case:
         The file cannot be read, is not TOML (the message has the line), or breaks a rule.
     """
     path = Path(path)
-    return parse(_read(path, path.name), path.name, stem=path.stem, directory=path.parent)
+    file = f"{path.name} (with {via})" if via else path.name
+    return parse(_read(path, path.name), file, stem=path.stem, directory=path.parent,
+                 overrides=overrides)  # fmt: skip
 
 
 def _read(path: Path, where: str) -> str:
@@ -390,14 +403,18 @@ def _read(path: Path, where: str) -> str:
 
 
 def parse(text: str, file: str = "<case>", *, stem: str = "darc_case",
-          directory: Path | None = None) -> Case:  # fmt: skip
+          directory: Path | None = None,
+          overrides: Mapping[str, Mapping[str, Any]] | None = None) -> Case:  # fmt: skip
     """Parse and validate the text of a case file (``file`` names it in messages; ``directory``
-    is where ``[case].extends`` is looked up).
+    is where ``[case].extends`` is looked up; ``overrides`` as :func:`load`'s).
 
     The checks that need no model are done here; :meth:`Case.build` does the rest.
     """
     own = _toml(text, file)
     data = _extended(own, file, directory)
+    for table, keys in (overrides or {}).items():
+        if isinstance(data.get(table), dict):  # else the file's own rule for it refuses it
+            data = {**data, table: {**data[table], **keys}}
     _no_unknown(file, "", data, set(_SCHEMA))
     for name in _REQUIRED:
         if name not in data and not (name == "gains" and "tune" in data):

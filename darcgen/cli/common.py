@@ -13,6 +13,7 @@ from ..cases import Model, load
 from ..cases.runs import METRICS, RESOLUTION
 from ..exceptions import UsageError
 from .shape_flags import add_force_flag, directory
+from .simulation_flags import SIMULATION_FLAGS, add_simulation_flags, simulation_overrides
 
 
 def bounded(low: int, high: int | None = None) -> Callable[[str], int]:
@@ -36,12 +37,14 @@ def bounded(low: int, high: int | None = None) -> Callable[[str], int]:
 
 def add_case_flags(parser: argparse.ArgumentParser, samples: bool = False,
                    float_check: bool = False) -> None:  # fmt: skip
-    """CASE, --out and --force (every case command derives its design); --float for the
-    commands that run, --samples/--jobs for the Monte Carlo."""
+    """CASE, --out and --force (every case command derives its design), the sampled loop's
+    [simulation] flags; --float for the commands that run, --samples/--jobs for the Monte
+    Carlo."""
     parser.add_argument("case", metavar="CASE", help="case file (TOML; see darcgen.cases)")
     parser.add_argument("--out", type=directory, metavar="DIR",
                         help="output directory, replaced as a whole")
     add_force_flag(parser)
+    add_simulation_flags(parser)
     if float_check:
         parser.add_argument("--float", dest="float_build", action="store_true",
                             help="also run the float C build (needs a C compiler) and compare")
@@ -71,9 +74,12 @@ def jobs(options: argparse.Namespace) -> int:
 
 
 def load_model(options: argparse.Namespace) -> Model:
-    """The case file's model, its design shape refused before any derivation when its predicted
-    cost exceeds the limits and --force is not given (Shape.check_cost)."""
-    model = load(options.case).build()
+    """The case file's model with the command line's [simulation] keys, its design shape refused
+    before any derivation when its predicted cost exceeds the limits and --force is not given
+    (Shape.check_cost)."""
+    given = simulation_overrides(options)
+    via = " ".join(f"{SIMULATION_FLAGS[key][0]} {value}" for key, value in given.items())
+    model = load(options.case, {"simulation": given} if given else None, via).build()
     model.shape.check_cost(options.force)
     return model
 

@@ -23,6 +23,7 @@ from ..emit import render
 from ..exceptions import CompilerError, UsageError
 from ..shape import Shape
 from .shape_flags import add_shape_flags, shape_from, zero_from
+from .simulation_flags import SIMULATION_FLAGS, add_simulation_flags, simulation_overrides
 
 #: Python modules the measurement needs, and the package that provides each.
 MODULES = {"unicorn": "unicorn", "capstone": "capstone", "elftools": "pyelftools"}
@@ -34,12 +35,17 @@ def configure(parser: argparse.ArgumentParser) -> None:
     add_shape_flags(parser, required=False)
     parser.add_argument("--target", choices=list(TARGETS),
                         help="core (default [firmware].target, else cortex-m4f)")  # fmt: skip
+    add_simulation_flags(parser)
 
 
 def run(options: argparse.Namespace) -> int:
     _check_tools()
     if options.case is not None:
         return _run_case(options)
+    given = simulation_overrides(options)
+    if given:
+        raise UsageError(f"{SIMULATION_FLAGS[next(iter(given))][0]} belongs to a case's sampled "
+                         "loop: give the case file whose loop it changes")
     shape = shape_from(options)
     target = options.target or "cortex-m4f"
     fp = _measure(shape, f"darc_{shape.tag}_float", target, None, None, zero_from(options))
