@@ -222,3 +222,8 @@ def test_a_bad_simulation_flag_is_one_error_line(tmp_path: Path, capsys, args, m
 def test_multirate_on_a_continuous_case_names_the_rule(tmp_path: Path, capsys) -> None:
     assert main(["design", write(tmp_path, BASE), "--multirate", "2"]) == 2
     assert "[simulation].multirate: needs mode = 'sampled'" in capsys.readouterr().err
+    continuous = write(tmp_path, SAMPLED.replace("ts = 0.02", "ts = 0.02\nmode = 'continuous'"))
+    assert main(["simulate", continuous, "--out", str(tmp_path / "c")]) == 0
+    assert json.loads((tmp_path / "c" / "t_simulation.json").read_text())["mode"] == "continuous"
+    assert main(["simulate", continuous, "--out", str(tmp_path / "s"), "--mode", "sampled"]) == 0
+    assert json.loads((tmp_path / "s" / "t_simulation.json").read_text())["mode"] == "sampled"

@@ -13,6 +13,7 @@ __all__ = ["SIMULATION_FLAGS", "add_simulation_flags", "simulation_overrides"]
 #: The sampled loop's [simulation] keys a case command takes from the command line too
 #: (docs/method.md section 13): flag, value type, help.
 SIMULATION_FLAGS = {
+    "mode": ("--mode", str, "sampled or continuous ([simulation].mode)"),
     "ts": ("--ts", float, "sampling period, file time unit (sampled mode: [simulation].ts)"),
     "compute_delay": ("--compute-delay", float,
                       "computation delay, file time unit ([simulation].compute_delay)"),
@@ -23,8 +24,8 @@ SIMULATION_FLAGS = {
 
 
 def add_simulation_flags(parser: argparse.ArgumentParser) -> None:
-    """--ts, --compute-delay, --multirate, --step-method: each replaces the case's key, checked
-    by the case file's own rules (darcgen.cases.load's overrides)."""
+    """--mode, --ts, --compute-delay, --multirate, --step-method: each replaces the case's key,
+    checked by the case file's own rules (darcgen.cases.load's overrides)."""
     group = parser.add_argument_group("sampled loop (replace the case's [simulation] keys)")
     for key, (flag, kind, text) in SIMULATION_FLAGS.items():
         group.add_argument(flag, dest=key, type=kind, metavar=key.upper(), help=text)
