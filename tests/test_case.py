@@ -206,6 +206,14 @@ RULES = [
         "[plant]: the design model is not minimum phase (zero at 2 rad/s)",
     ),
     (
+        "non-minimum-phase zero in file units, with the fix",
+        {"gain = 5.0": "gain = 5.0\nzeros = [2.0]",
+         'input = "V"': 'input = "V"\ninternal_time = "ms"'},
+        "",
+        "[plant]: the design model is not minimum phase (zero at 2 rad/s); the truth plant may be, "
+        "the design model must not: give a minimum-phase [design_model], or a [reduction]",
+    ),
+    (
         "biproper design model",
         {"gain = 5.0": "gain = 5.0\nzeros = [-2.0, -3.0]"},
         "",

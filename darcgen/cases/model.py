@@ -309,10 +309,10 @@ class Case:
         n, m = a.size, b.size - 1
         zeros = np.roots(b) if m else np.zeros(0)
         if np.any(zeros.real >= 0):
-            worst = zeros[np.argmax(zeros.real)]
+            worst = zeros[np.argmax(zeros.real)] * units.time_factor  # rad per file time unit
             raise self.error(where, f"the design model is not minimum phase (zero at "
-                             f"{_complex(worst)} rad/{units.internal_time}); the truth plant may "
-                             "be, the design model must not (reduce it)")
+                             f"{_complex(worst)} rad/{units.time}); the truth plant may be, the "
+                             f"design model must not: {_MINIMUM_PHASE_FIX.get(where, '')}")
         p, l = (0, 0) if self.basis is None else (len(self.basis.q), len(self.basis.d) - 1)  # noqa: E741
         if p and not l <= n - 2:
             raise self.error("[basis].d", f"D(s) has degree {l}; the design model (n = {n}) "
@@ -678,6 +678,15 @@ def lagged(sys: control.StateSpace, tau: float) -> control.StateSpace:
     a_lag = np.block([[a, b], [np.zeros((1, n)), np.full((1, 1), -1.0 / tau)]])
     b_lag = np.vstack([np.zeros((n, 1)), np.full((1, 1), 1.0 / tau)])
     return control.ss(a_lag, b_lag, np.hstack([c, d]), np.zeros((1, 1)))
+
+
+#: How to get a minimum-phase design model, by where the zero came from.
+_MINIMUM_PHASE_FIX = {
+    "[plant]": "give a minimum-phase [design_model], or a [reduction] that drops the zero",
+    "[design_model]": "write it without the zero, or give a [reduction] that drops it",
+    "[reduction]": "choose another [reduction].order or method, or give a minimum-phase "
+                   "[design_model] to reduce",
+}
 
 
 def _complex(z: complex) -> str:
