@@ -338,6 +338,18 @@ def test_units_convert_every_time_and_length() -> None:
     assert model.reference().time == pytest.approx(5.0)
 
 
+def test_a_process_plant_is_written_in_degc_and_percent() -> None:
+    """A temperature loop's output in degC (a difference: the size of K) and a valve's input in
+    %: 0.5 degC written as a 500 mK internal output, an input of 2 % as 0.02 of the range."""
+    text = case_text({'output = "um"': 'output = "degC"\ninternal_output = "mK"',
+                      'input = "V"': 'input = "%"'})
+    units = parse(text, "t.toml").build().units
+    assert (units.output_factor, units.input_factor) == (pytest.approx(1e3), 1.0)
+    assert (units.quantity("degC"), units.quantity("%")) == ("temperature", "ratio")
+    with pytest.raises(CaseError, match=r"'mK' measures temperature, but output 'um' measures"):
+        parse(case_text({'input = "V"': 'input = "V"\ninternal_output = "mK"'}), "t.toml")
+
+
 def test_auto_units_pick_well_scaled_ones() -> None:
     text = (CASES_DIR / "vcm.toml").read_text()
     text = text.replace('internal_time = "ms"', 'internal_time = "auto"')

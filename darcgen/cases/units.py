@@ -17,7 +17,9 @@ if TYPE_CHECKING:
 
 __all__ = ["AUTO", "UNITS", "Units", "family"]
 
-#: unit name -> (quantity, size in the SI unit of that quantity).
+#: unit name -> (quantity, size in the SI unit of that quantity). A linear plant's y and u are
+#: deviations from an operating point, so degC is a temperature difference (the size of K) and
+#: % a fraction of a range (a valve's opening, a heater's duty).
 UNITS: dict[str, tuple[str, float]] = {
     "s": ("time", 1.0), "ms": ("time", 1e-3), "us": ("time", 1e-6), "ns": ("time", 1e-9),
     "m": ("length", 1.0), "mm": ("length", 1e-3), "um": ("length", 1e-6),
@@ -27,6 +29,8 @@ UNITS: dict[str, tuple[str, float]] = {
     "V": ("voltage", 1.0), "mV": ("voltage", 1e-3),
     "A": ("current", 1.0), "mA": ("current", 1e-3),
     "N": ("force", 1.0), "mN": ("force", 1e-3),
+    "K": ("temperature", 1.0), "mK": ("temperature", 1e-3), "degC": ("temperature", 1.0),
+    "%": ("ratio", 1e-2),
 }  # fmt: skip
 #: An internal unit chosen by :meth:`Units.resolved`.
 AUTO = "auto"
