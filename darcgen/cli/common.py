@@ -127,8 +127,11 @@ def describe(model: Model) -> None:
     u, s = model.units, model.shape
     reduced = ", designed on [design_model]" if model.case.design_model else ""
     lag = model.case.sampler_lag
-    reduced += (f", reduced to order {s.n - bool(lag)} (error bound {model.reduction_bound:.4g} "
-                f"{u.output}/{u.input})" if model.reduction_bound is not None else "")  # fmt: skip
+    bound = model.reduction_bound
+    reduced += (f", reduced to order {s.n - bool(lag)} (" + (
+        f"error bound {bound:.4g} {u.output}/{u.input})" if bound is not None else
+        "no error bound: [reduction].fastest_zero removed a zero of a part on the axis)")
+        if model.case.reduction is not None else "")  # fmt: skip
     reduced += f", behind the sampler lag tau = {lag:.4g} {u.time}" if lag else ""
     print(f"{model.case.name}: plant of order {model.truth.nstates}{reduced}; shape (n, rho, k) "
           f"= ({s.n}, {s.rho}, {s.k}), N = {s.nsteps}, NP = {s.np}; internal units "
