@@ -334,3 +334,17 @@ def test_the_report_says_what_the_screen_held(tmp_path: Path, monkeypatch, ends:
     assert "on the nominal truth and 2 plants of the tuning family, every mode decaying at 0.5 " \
            "per s at least" in text
     assert ("with each adapted estimate at each end of its box" in text) == ends
+
+
+def test_a_search_without_a_stable_candidate_says_what_to_do(tmp_path: Path, capsys) -> None:
+    """Observer poles far beyond 1 / Ts: no candidate holds the loop. The command exits 1 and
+    says so, and how to go on; it printed only 'best objective 1e+12' and a row of dashes."""
+    case = tmp_path / "fast.toml"
+    case.write_text(THIRD.read_text().replace(
+        "budget = 120", "budget = 1\nvalidation = 1\nobserver = [5000.0, 6000.0]"))
+    out = tmp_path / "out"
+    assert main(["tune", str(case), "--jobs", "1", "--out", str(out)]) == 1
+    printed = capsys.readouterr().out
+    assert (f"the gains found do not hold the nominal loop (no stable candidate yet): continue "
+            f"the search with --resume --out {out} and a larger --budget") in printed
+    assert (out / "third_order_tuned.toml").is_file()  # kept: the search can be resumed

@@ -23,6 +23,7 @@ from ..emit.output import write_tree
 from . import common
 from .tune import (
     add_search_flags,
+    finish,
     format_row,
     output_names,
     prepare,
@@ -82,7 +83,7 @@ def run(options: argparse.Namespace) -> int:
             print(f"  D-ARC against classical, {c['measure']}: {_percent(c['nominal'])} nominal, "
                   f"{_percent(c['worst'])} Monte Carlo worst")
     print(f"  wrote {out}: {', '.join(sorted(report))}")
-    return 0 if nominal["stable"] else 1
+    return finish(nominal, out, "classical design")
 
 
 def _percent(excess: float | None) -> str:

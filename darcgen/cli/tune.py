@@ -60,7 +60,18 @@ def run(options: argparse.Namespace) -> int:
     print(f"  {tuned.result.evaluations} candidates, best objective "
           f"{tuned.result.best_value:.6g}; nominal: {format_row(validated, nominal)}")
     print(f"  wrote {out}: {', '.join(sorted(report))}")
-    return 0 if nominal["stable"] else 1
+    return finish(nominal, out, "gains")
+
+
+def finish(nominal: Mapping[str, Any], out: Path, what: str) -> int:
+    """Exit status 0, or 1 with a line saying what to do when the design found does not hold
+    the nominal loop (the files are written all the same: the search can be resumed)."""
+    if nominal["stable"]:
+        return 0
+    print(f"  the {what} found do not hold the nominal loop (no stable candidate yet): "
+          f"continue the search with --resume --out {out} and a larger --budget, or widen "
+          "[tune]'s bounds (docs/gains.md)")
+    return 1
 
 
 def prepare(out: Path, state: Path, owned: Sequence[str], resume: bool) -> None:
