@@ -22,6 +22,7 @@ from darcgen.cases.baseline import (
     comparison,
     family_of,
     feedforward_samples,
+    resolutions,
     stored_design,
     with_feedforward,
 )
@@ -270,3 +271,18 @@ def test_the_comparison_is_d_arcs_excess_over_the_classical_design() -> None:
                       {"settling": 2.0, "e_M": 1.0}, {"settling": 5.0})  # fmt: skip
     assert rows[0]["nominal"] == pytest.approx(0.5) and rows[0]["worst"] == pytest.approx(-0.2)
     assert rows[1]["nominal"] is None and rows[1]["worst"] is None  # a run without the value
+
+
+def test_the_comparison_takes_no_fraction_of_a_classical_value_at_rounding_level() -> None:
+    """A classical overshoot of 1e-7 (a step's rounding) against D-ARC's 0 printed -100 %;
+    below 1e-4 of the measure's scale (1 for the overshoot, the horizon for settling, the move
+    for the errors) there is no excess, as in the float comparison."""
+    model = load_for_tuning(EXAMPLES / "tune_third_order.toml")
+    floor = resolutions(model, {"u_max": 2.0}, ["overshoot", "settling", "e_M", "L2_u"])
+    assert floor == pytest.approx({"overshoot": 1e-4, "settling": 1.5e-4, "e_M": 1e-4,
+                                   "L2_u": 2e-4})  # fmt: skip
+    rows = comparison(["overshoot", "e_M"], {"overshoot": 0.0, "e_M": 0.2},
+                      {"overshoot": 0.05, "e_M": 0.3}, {"overshoot": 9.958e-8, "e_M": 0.1},
+                      {"overshoot": 0.04, "e_M": 0.2}, floor)  # fmt: skip
+    assert rows[0]["nominal"] is None and rows[0]["worst"] == pytest.approx(0.25)
+    assert rows[1]["nominal"] == pytest.approx(1.0) and rows[1]["worst"] == pytest.approx(0.5)

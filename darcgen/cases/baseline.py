@@ -25,6 +25,7 @@ from ..analysis.tune import REJECTED, SearchResult, search, worst_case
 from ..simulation import SimulationResult
 from ..simulation.linear import closed_loop_matrix, simulate_linear
 from .model import BaselineSpec, Case, Model
+from .runs import RESOLUTION, metric_scales
 from .tune import load_for_tuning, measures, tuned_case_text, tuning_family
 
 if TYPE_CHECKING:
@@ -205,19 +206,31 @@ def validate_classical(case_path: str | Path | Case, x: Array, samples: int, job
 
 
 def comparison(measures: Sequence[str], darc: Mapping[str, Any], darc_worst: Mapping[str, Any],
-               classical: Mapping[str, Any],
-               classical_worst: Mapping[str, Any]) -> list[dict[str, Any]]:  # fmt: skip
+               classical: Mapping[str, Any], classical_worst: Mapping[str, Any],
+               resolution: Mapping[str, float] | None = None) -> list[dict[str, Any]]:  # fmt: skip
     """D-ARC against the classical design on each objective measure, nominal and Monte Carlo
     worst: both values and D-ARC's excess over the classical one as a fraction (> 0: D-ARC is
-    that much larger, i.e. slower or less accurate; None where either run has no value), so the
-    report says by how much the one falls behind the other rather than leaving it to the table.
+    that much larger, i.e. slower or less accurate; None where either run has no value, or the
+    classical value is below the measure's ``resolution``, :func:`resolutions`: a fraction of a
+    value at rounding level, an overshoot of 1e-7, says nothing), so the report says by how
+    much the one falls behind the other rather than leaving it to the table.
     """
 
-    def excess(a: Any, b: Any) -> float | None:
-        return None if a is None or b is None or b == 0 else float(a) / float(b) - 1.0
+    def excess(a: Any, b: Any, m: str) -> float | None:
+        small = b is not None and abs(b) < (resolution or {}).get(m, 0.0)
+        return None if a is None or b is None or b == 0 or small else float(a) / float(b) - 1.0
 
     return [{"measure": m, "darc": darc.get(m), "classical": classical.get(m),
-             "nominal": excess(darc.get(m), classical.get(m)),
+             "nominal": excess(darc.get(m), classical.get(m), m),
              "darc_worst": darc_worst.get(m), "classical_worst": classical_worst.get(m),
-             "worst": excess(darc_worst.get(m), classical_worst.get(m))}
+             "worst": excess(darc_worst.get(m), classical_worst.get(m), m)}
             for m in measures]  # fmt: skip
+
+
+def resolutions(model: Model, classical: Mapping[str, Any],
+                measures: Sequence[str]) -> dict[str, float]:  # fmt: skip
+    """The least classical value of each objective measure that :func:`comparison` takes a
+    fraction of: the float comparison's :data:`~darcgen.cases.runs.RESOLUTION` of the measure's
+    scale (the move, the classical run's u_max, the horizon, 1 for the overshoot)."""
+    scales = metric_scales(model, classical)
+    return {m: RESOLUTION * scales["settling_time" if m == "settling" else m] for m in measures}

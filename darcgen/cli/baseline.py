@@ -15,6 +15,7 @@ from ..cases.baseline import (
     baseline_case_text,
     classical_run,
     comparison,
+    resolutions,
     validate_classical,
     with_feedforward,
 )
@@ -57,8 +58,9 @@ def run(options: argparse.Namespace) -> int:
         darc, darc_rows = validate(options.case, spec.validation, jobs, options.scheduler)
         ours = [row_of("D-ARC, nominal", darc), *summary_rows("D-ARC", darc_rows)]
         table = [*ours, *classical]
-        versus = comparison(list(tuning_report(model)["weights"]), ours[0], ours[2],
-                            classical[0], classical[2])  # fmt: skip
+        weights = list(tuning_report(model)["weights"])
+        versus = comparison(weights, ours[0], ours[2], classical[0], classical[2],
+                            resolutions(model, nominal, weights))  # fmt: skip
     design = found.family.describe(found.x, model.truth) | {
         "feedforward": model.case.baseline.feedforward}
     title = "classical PID-lead + notches + low-pass" + (
