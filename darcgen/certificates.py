@@ -162,8 +162,8 @@ def _robust(shape: Shape, parts: dict[str, np.ndarray]) -> Check:
     detail = (
         "W_j >= sqrt(n_theta) (theta_max_j - theta_min_j) for all j"
         if not short
-        else f"W_j too small for j = {short}: need {[float(need[j]) for j in short]}, "
-        f"have {[float(have[j]) for j in short]}"
+        else f"W_j too small for j = {short}: need [{', '.join(f'{need[j]:.4g}' for j in short)}]"
+        f", have [{', '.join(f'{have[j]:.4g}' for j in short)}]"
     )
     return Check("robust condition", not short, detail,
                  {"w": have.tolist(), "required": need.tolist()})

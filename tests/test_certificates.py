@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import re
 
 import numpy as np
 import pytest
@@ -69,6 +70,14 @@ def test_paper_gains_violate_lemma_1() -> None:
     assert not report["robust condition"].certified  # W = 1 is far below the box widths
     ok = certify(shape, _vcm_like_params(shape, g=np.full(2, 5e-4), w=np.full(8, 1e3)))
     assert ok["Lemma-1 condition"].certified and ok["robust condition"].certified
+
+
+def test_robust_condition_prints_four_digits() -> None:
+    """The widths' products with sqrt(n_theta) printed as 1.7599999999999998."""
+    shape = Shape(4, 1, 1)
+    detail = certify(shape, _vcm_like_params(shape))["robust condition"].detail
+    assert detail.startswith("W_j too small for j = [1, 3, 4, 5, 6, 7]: need [1.793, 1.103, ")
+    assert not re.search(r"\d\.\d{4,}", detail), detail
 
 
 def test_minimum_phase_and_observer() -> None:
