@@ -473,6 +473,37 @@ def test_example_case_builds() -> None:
     assert model.shape.tag == "n4r2k1p1l0"
 
 
+def _low_frequency_gain(sys, integrators: int) -> float:
+    """lim s^integrators G(s) as s -> 0, from the transfer function's lowest coefficients."""
+    import control
+
+    tf = control.ss2tf(sys)
+    num, den = np.ravel(tf.num[0][0]), np.ravel(tf.den[0][0])
+    return float(num[-1] / den[-1 - integrators])
+
+
+@pytest.mark.parametrize(("file", "tag", "gain"), [
+    ("process_heater.toml", "n3r3k0", (0, 0.8)),       # degC per % of valve
+    ("flex_axis.toml", "n4r2k1", (2, 5.0)),            # 5e3 mm/s^2/A = 5 um/ms^2/A
+    ("rotary_table.toml", "n3r3k0p2l0", (1, 1.0)),         # 1000 deg/s/V = 1 deg/ms/V
+])  # fmt: skip
+def test_bring_your_own_plant_examples_design(tmp_path: Path, file: str, tag: str,
+                                              gain: tuple[int, float]) -> None:  # fmt: skip
+    """The three examples written from a user's side (a minutes-slow process in degC and %, a
+    flexible axis through a reduction, a table with a matched disturbance and a delay) build
+    and design; the design model keeps the plant's low-frequency gain in internal units
+    (through the reduction and fastest_zero for the axis), and its files are the design's."""
+    from darcgen.cases.design import design_files, design_names
+
+    model = load(EXAMPLES / file).build()
+    assert model.shape.tag == tag
+    integrators, expected = gain
+    assert _low_frequency_gain(model.design, integrators) == pytest.approx(expected, rel=1e-6)
+    assert _low_frequency_gain(model.truth, integrators) == pytest.approx(expected, rel=1e-6)
+    files = design_files(model, model.report())
+    assert sorted(files) == sorted(design_names(model.case.name))
+
+
 # -- float firmware ------------------------------------------------------------------------------
 
 
