@@ -181,61 +181,14 @@ def test_design_with_fixed_gains_writes_the_short_law(tmp_path: Path, capsys) ->
     assert len(err) == 1 and "[design].zero" in err[0] and "gamma" in err[0]
 
 
-#: A rigid body and two belt modes (6th order) designed on its order-4 Hankel model without
-#: its fast zero: the removed part has a double integrator, so the reduction has no bound.
-RIGID_REDUCED = """\
-[units]
-time = "s"
-output = "mm"
-input = "A"
-internal_time = "ms"
-internal_output = "um"
-
-[plant]
-residues = [5.0e3, -1.5e3, 4.0e2]
-omegas = [0.0, 219.9, 754.0]
-zetas = [0.0, 0.015, 0.01]
-
-[reduction]
-order = 4
-fastest_zero = 2000.0
-
-[design]
-k = 1
-
-[box]
-relative = 0.1
-floor = 0.001
-
-[gains]
-observer_poles = [-0.84, -0.87, -0.9, -0.93]
-gamma = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
-w_scale = 0.0
-delta = 0.0
-f = [0.008, 0.045, 0.67]
-g = [0.0, 0.0, 0.0]
-kappa = [0.0, 0.0, 0.0]
-d = [0.0, 0.0, 0.0]
-r = [1.0, 1.0, 1.0]
-
-[reference]
-kind = "septic"
-height = 10.0
-time = 0.15
-
-[simulation]
-horizon = 0.3
-dt = 2e-5
-"""
-
-
 def test_summary_names_a_reduction_without_an_error_bound(capsys) -> None:
-    """Through a rigid body fastest_zero's removed part has no H-infinity norm: the summary
-    still says the design model is a reduction (it read as the plant designed unreduced)."""
-    from darcgen.cases import parse
+    """flex_axis.toml: through its rigid body fastest_zero's removed part has no H-infinity
+    norm; the summary still says the design model is a reduction (it read as the plant
+    designed unreduced)."""
+    from darcgen.cases import load
     from darcgen.cli.common import describe
 
-    model = parse(RIGID_REDUCED, "t.toml").build()
+    model = load(EXAMPLES / "flex_axis.toml").build()
     assert model.reduction_bound is None and model.shape.n == 4
     describe(model)
     assert ("plant of order 6, reduced to order 4 (no error bound: [reduction].fastest_zero "
