@@ -206,6 +206,14 @@ RULES = [
         "[plant]: the design model is not minimum phase (zero at 2 rad/s)",
     ),
     (
+        "non-minimum-phase zero in file units, with the fix",
+        {"gain = 5.0": "gain = 5.0\nzeros = [2.0]",
+         'input = "V"': 'input = "V"\ninternal_time = "ms"'},
+        "",
+        "[plant]: the design model is not minimum phase (zero at 2 rad/s); the truth plant may be, "
+        "the design model must not: give a minimum-phase [design_model], or a [reduction]",
+    ),
+    (
         "biproper design model",
         {"gain = 5.0": "gain = 5.0\nzeros = [-2.0, -3.0]"},
         "",
@@ -330,6 +338,18 @@ def test_units_convert_every_time_and_length() -> None:
     assert model.reference().time == pytest.approx(5.0)
 
 
+def test_a_process_plant_is_written_in_degc_and_percent() -> None:
+    """A temperature loop's output in degC (a difference: the size of K) and a valve's input in
+    %: 0.5 degC written as a 500 mK internal output, an input of 2 % as 0.02 of the range."""
+    text = case_text({'output = "um"': 'output = "degC"\ninternal_output = "mK"',
+                      'input = "V"': 'input = "%"'})
+    units = parse(text, "t.toml").build().units
+    assert (units.output_factor, units.input_factor) == (pytest.approx(1e3), 1.0)
+    assert (units.quantity("degC"), units.quantity("%")) == ("temperature", "ratio")
+    with pytest.raises(CaseError, match=r"'mK' measures temperature, but output 'um' measures"):
+        parse(case_text({'input = "V"': 'input = "V"\ninternal_output = "mK"'}), "t.toml")
+
+
 def test_auto_units_pick_well_scaled_ones() -> None:
     text = (CASES_DIR / "vcm.toml").read_text()
     text = text.replace('internal_time = "ms"', 'internal_time = "auto"')
@@ -451,6 +471,37 @@ def test_study_gain_sets_are_shipped_cases(table: str, file: str) -> None:
 def test_example_case_builds() -> None:
     model = load(EXAMPLES / "stage.toml").build()
     assert model.shape.tag == "n4r2k1p1l0"
+
+
+def _low_frequency_gain(sys, integrators: int) -> float:
+    """lim s^integrators G(s) as s -> 0, from the transfer function's lowest coefficients."""
+    import control
+
+    tf = control.ss2tf(sys)
+    num, den = np.ravel(tf.num[0][0]), np.ravel(tf.den[0][0])
+    return float(num[-1] / den[-1 - integrators])
+
+
+@pytest.mark.parametrize(("file", "tag", "gain"), [
+    ("process_heater.toml", "n3r3k0", (0, 0.8)),       # degC per % of valve
+    ("flex_axis.toml", "n4r2k1", (2, 5.0)),            # 5e3 mm/s^2/A = 5 um/ms^2/A
+    ("rotary_table.toml", "n3r3k0p2l0", (1, 1.0)),         # 1000 deg/s/V = 1 deg/ms/V
+])  # fmt: skip
+def test_bring_your_own_plant_examples_design(tmp_path: Path, file: str, tag: str,
+                                              gain: tuple[int, float]) -> None:  # fmt: skip
+    """The three examples written from a user's side (a minutes-slow process in degC and %, a
+    flexible axis through a reduction, a table with a matched disturbance and a delay) build
+    and design; the design model keeps the plant's low-frequency gain in internal units
+    (through the reduction and fastest_zero for the axis), and its files are the design's."""
+    from darcgen.cases.design import design_files, design_names
+
+    model = load(EXAMPLES / file).build()
+    assert model.shape.tag == tag
+    integrators, expected = gain
+    assert _low_frequency_gain(model.design, integrators) == pytest.approx(expected, rel=1e-6)
+    assert _low_frequency_gain(model.truth, integrators) == pytest.approx(expected, rel=1e-6)
+    files = design_files(model, model.report())
+    assert sorted(files) == sorted(design_names(model.case.name))
 
 
 # -- float firmware ------------------------------------------------------------------------------

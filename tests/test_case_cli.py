@@ -181,6 +181,20 @@ def test_design_with_fixed_gains_writes_the_short_law(tmp_path: Path, capsys) ->
     assert len(err) == 1 and "[design].zero" in err[0] and "gamma" in err[0]
 
 
+def test_summary_names_a_reduction_without_an_error_bound(capsys) -> None:
+    """flex_axis.toml: through its rigid body fastest_zero's removed part has no H-infinity
+    norm; the summary still says the design model is a reduction (it read as the plant
+    designed unreduced)."""
+    from darcgen.cases import load
+    from darcgen.cli.common import describe
+
+    model = load(EXAMPLES / "flex_axis.toml").build()
+    assert model.reduction_bound is None and model.shape.n == 4
+    describe(model)
+    assert ("plant of order 6, reduced to order 4 (no error bound: [reduction].fastest_zero "
+            "removed a zero of a part on the axis); shape") in capsys.readouterr().out
+
+
 # -- the sampled loop's [simulation] keys on the command line ------------------------------------
 
 SAMPLED = case_text({"dt = 0.01": "dt = 0.01\nts = 0.02"})

@@ -15,6 +15,7 @@ from ..cases.baseline import (
     baseline_case_text,
     classical_run,
     comparison,
+    resolutions,
     validate_classical,
     with_feedforward,
 )
@@ -23,6 +24,7 @@ from ..emit.output import write_tree
 from . import common
 from .tune import (
     add_search_flags,
+    finish,
     format_row,
     output_names,
     prepare,
@@ -56,8 +58,9 @@ def run(options: argparse.Namespace) -> int:
         darc, darc_rows = validate(options.case, spec.validation, jobs, options.scheduler)
         ours = [row_of("D-ARC, nominal", darc), *summary_rows("D-ARC", darc_rows)]
         table = [*ours, *classical]
-        versus = comparison(list(tuning_report(model)["weights"]), ours[0], ours[2],
-                            classical[0], classical[2])  # fmt: skip
+        weights = list(tuning_report(model)["weights"])
+        versus = comparison(weights, ours[0], ours[2], classical[0], classical[2],
+                            resolutions(model, nominal, weights))  # fmt: skip
     design = found.family.describe(found.x, model.truth) | {
         "feedforward": model.case.baseline.feedforward}
     title = "classical PID-lead + notches + low-pass" + (
@@ -82,7 +85,7 @@ def run(options: argparse.Namespace) -> int:
             print(f"  D-ARC against classical, {c['measure']}: {_percent(c['nominal'])} nominal, "
                   f"{_percent(c['worst'])} Monte Carlo worst")
     print(f"  wrote {out}: {', '.join(sorted(report))}")
-    return 0 if nominal["stable"] else 1
+    return finish(nominal, out, "classical design")
 
 
 def _percent(excess: float | None) -> str:
