@@ -258,6 +258,18 @@ RULES = [
     ),
     ("time unit", {'time = "s"': 'time = "um"'}, "", "[units].time: 'um' is not a time unit"),
     (
+        "unknown unit, with the way to define one",
+        {'input = "V"': 'input = "Vv"'},
+        "",
+        "[units].input: unknown unit 'Vv' (did you mean 'V'?); use one of s, ms,",
+    ),
+    (
+        "unknown internal unit",
+        {'input = "V"': 'input = "V"\ninternal_input = "kV"'},
+        "",
+        'or define it in [units.define] as a number times one of them (e.g. track = "0.254 um")',
+    ),
+    (
         "sampled needs ts",
         {"dt = 0.01": 'dt = 0.01\nmode = "sampled"'},
         "",

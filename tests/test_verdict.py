@@ -122,7 +122,7 @@ def test_defect_is_growing_before_max_abs_and_simulate_exits_1(tmp_path: Path, c
     record = json.loads((out / "defect_simulation.json").read_text())
     assert record["verdict"] == "growing" and record["criterion"] == CRITERION
     assert not record["stable"] and record["growth_rate"] == pytest.approx(res.growth_rate)
-    assert "verdict: growing" in capsys.readouterr().out
+    assert f"verdict: growing (criterion: {CRITERION})" in capsys.readouterr().out
 
 
 def test_the_same_loop_without_the_damping_is_stable_and_with_more_it_diverges(

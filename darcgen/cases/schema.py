@@ -535,6 +535,12 @@ def _extended(data: dict[str, Any], file: str, directory: Path | None) -> dict[s
 def _units(t: _Table) -> Units:
     defined = _defined(t)
     table = {**UNITS, **defined}
+    for key in ("time", "output", "input", "internal_time", "internal_output", "internal_input"):
+        value = t.get(key, AUTO if key.startswith("internal") else _MISSING)
+        if isinstance(value, str) and value not in table and value != AUTO:
+            raise t.error(key, f"unknown unit {value!r}{_suggest(value, table)}; use one of "
+                               f"{', '.join(table)}, or define it in [units.define] as a number "
+                               'times one of them (e.g. track = "0.254 um")')  # fmt: skip
     time, output, inp = (t.string(key, table) for key in ("time", "output", "input"))
     if table[time][0] != "time":
         raise t.error("time", f"{time!r} is not a time unit; use one of "

@@ -71,7 +71,7 @@ def run(options: argparse.Namespace) -> int:
     write_tree(files, out, owned)
     common.describe(model)
     print(f"  {res.mode} run on the truth plant: {res.message}")
-    print(f"  verdict: {res.verdict} ({res.criterion})")
+    print(f"  verdict: {res.verdict} (criterion: {res.criterion})")  # the rule, not a finding
     print("  " + common.format_metrics(model, values))
     if options.float_build:
         compared = record["float"]
