@@ -107,6 +107,29 @@ def test_simulate_float_compares_the_float_build(requires_cc: str, tmp_path: Pat
     assert "float vs double: e_M " in capsys.readouterr().out
 
 
+def test_a_continuous_float_run_is_compensated(requires_cc: str, tmp_path: Path) -> None:
+    """The C loop of continuous mode adds each RK4 increment by compensated summation (method.md
+    section 12), as the sampled loop's step does: on the QA pass's process plant run continuous
+    for 6,000 steps, the float build's final error stays at 5e-6 of the 5 degC move (2.2e-4,
+    1.1e-3 degC, with x += dx plain)."""
+    text = (EXAMPLES / "process_heater.toml").read_text()
+    edits = {"ts = ": None, "observer_poles = ": "observer_poles = [-3.0, -3.5, -4.0]",
+             "f = ": "f = [1.0, 1.0, 1.0]", "gamma = ": "gamma = [0.0, 0.0, 0.0, 0.0]",
+             "horizon = 40.0": "horizon = 60.0", "dt = 0.005": "dt = 0.01"}  # fmt: skip
+    lines = []
+    for line in text.splitlines():
+        hit = next((k for k in edits if line.startswith(k)), None)
+        if hit is None or edits[hit] is not None:
+            lines.append(line if hit is None else edits[hit])
+    out = tmp_path / "out"
+    case = write(tmp_path, "\n".join(lines) + "\n", "process_heater.toml")
+    assert main(["simulate", case, "--float", "--out", str(out)]) == 0
+    record = json.loads((out / "process_heater_simulation.json").read_text())
+    assert record["mode"] == "continuous"
+    assert record["metrics"]["e_F"] < 1e-10  # double: rounding level either way
+    assert record["float"]["metrics"]["e_F"] < 2e-5 * 5.0
+
+
 def test_montecarlo_serial_equals_parallel(tmp_path: Path) -> None:
     case = write(tmp_path, case_text(append=""), "t.toml")
     runs = []
