@@ -43,8 +43,7 @@ def e_m(model: Model, members: int, scale: float,
     growing: method.md section 19). ``horizon`` (s) replaces the scenario's 20 ms."""
     study, trial = vcm.Study.default(), scaled(model, scale)
     if horizon is not None:
-        sim = dataclasses.replace(trial.case.simulation, horizon=horizon)
-        trial = dataclasses.replace(trial, case=dataclasses.replace(trial.case, simulation=sim))
+        trial = trial.with_simulation(horizon=horizon)
     ctl = build_controller(model.shape, model.case.name)
     out: dict[str, list[float | None]] = {}
     for family in FAMILIES:

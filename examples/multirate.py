@@ -15,7 +15,6 @@ per sample.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 
 import numpy as np
 
@@ -27,8 +26,7 @@ from darcgen.study import vcm
 
 def at_rate(model: Model, m: int) -> Model:
     """The case with ``[simulation].multirate = m``."""
-    sim = dataclasses.replace(model.case.simulation, multirate=m)
-    return dataclasses.replace(model, case=dataclasses.replace(model.case, simulation=sim))
+    return model.with_simulation(multirate=m)
 
 
 def family(members: int) -> None:

@@ -5,8 +5,6 @@ reduced-family plant's parametric error and loses accuracy on the 12th-order tru
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 from scripts import load_script
@@ -43,8 +41,7 @@ def test_the_horizon_reaches_the_runs():
     example, model = _example(), vcm.sampled_model()
     short = example.e_m(model, 0, 1.0, horizon=0.0005)  # inside the seek, before the 20 ms max
     assert short["reduced"] == short["full"] == []
-    sim = dataclasses.replace(model.case.simulation, horizon=0.0005)
-    trial = dataclasses.replace(model, case=dataclasses.replace(model.case, simulation=sim))
+    trial = model.with_simulation(horizon=0.0005)
     expected = runs.metrics(model, runs.run(trial))["e_M"]
     assert short["nominal"][0] == pytest.approx(expected, rel=1e-12)
     assert expected < 0.9 * runs.metrics(model, runs.run(model))["e_M"]

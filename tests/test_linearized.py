@@ -67,8 +67,7 @@ def _frozen(model, horizon: float):
     """The case with adaptation off (the linearization's own assumption) over ``horizon`` s."""
     P = model.P.copy()
     P[model.shape.param_slices["gamma"]] = 0.0
-    sim = dataclasses.replace(model.case.simulation, horizon=horizon)
-    return dataclasses.replace(model, P=P, case=dataclasses.replace(model.case, simulation=sim))
+    return dataclasses.replace(model.with_simulation(horizon=horizon), P=P)
 
 
 def test_the_linearized_loop_predicts_the_growth_a_short_run_misses(sampled) -> None:
@@ -96,8 +95,7 @@ def test_the_multirate_period_predicts_the_growth_of_the_multirate_run(sampled) 
     member whose loop gain is raised by 10 %, its radius 1 + d is the frozen 300 ms run's growth
     ln(1 + d) / Ts (to 1 %), a prediction the single-rate period misses by far."""
     model, ctl = sampled
-    sim = dataclasses.replace(model.case.simulation, multirate=2)
-    twice = dataclasses.replace(model, case=dataclasses.replace(model.case, simulation=sim))
+    twice = model.with_simulation(multirate=2)
     plant, ts = model.plant_sample(UNSTABLE[0]) * 1.1, model.simulation().ts
     d = instability(twice, ctl, model.P, plant)
     assert d is not None and d > 1e-3
@@ -113,8 +111,7 @@ def test_the_period_sees_the_computation_delay_the_run_sees(sampled) -> None:
     linearized period holds it too, the same loop as that delay written as the plant's."""
     model, ctl = sampled
     lag = 0.2 * model.case.simulation.ts  # file units, a fifth of a sample
-    sim = dataclasses.replace(model.case.simulation, compute_delay=lag)
-    computed = dataclasses.replace(model, case=dataclasses.replace(model.case, simulation=sim))
+    computed = model.with_simulation(compute_delay=lag)
     plant = dataclasses.replace(model.case.plant, delay=lag)
     delayed = dataclasses.replace(model, case=dataclasses.replace(model.case, plant=plant))
     d, d_plant = (instability(m, ctl, model.P) for m in (computed, delayed))
@@ -160,8 +157,7 @@ def test_the_shipped_set_does_not_adapt_the_estimate_whose_drift_loses_plants() 
     low[i_b2] = model.P[sl["theta_min"]][i_b2]
     assert instability(model, ctl, model.P, plant) < 0.0
     assert instability(model, ctl, model.P, plant, theta_hat=low) > 1e-3
-    sim = dataclasses.replace(model.case.simulation, horizon=0.05)
-    long = dataclasses.replace(model, case=dataclasses.replace(model.case, simulation=sim))
+    long = model.with_simulation(horizon=0.05)
     assert run(long, plant, ctl).verdict == "stable"
     assert run(dataclasses.replace(long, P=adapted.P), plant, ctl).verdict == "diverged"
 
@@ -239,8 +235,7 @@ def test_the_period_jacobian_is_the_linear_controller_in_the_classical_loop(samp
     method, closed around the exact ZOH plant by darcgen.simulation.linear, the classical
     baseline's loop (e = -y at rest)."""
     model, ctl = sampled
-    sim = dataclasses.replace(model.case.simulation, step_method=method)
-    model = dataclasses.replace(model, case=dataclasses.replace(model.case, simulation=sim))
+    model = model.with_simulation(step_method=method)
     s, ts = model.shape, model.simulation().ts
     P = model.P.copy()
     P[s.param_slices["gamma"]] = 0.0

@@ -211,8 +211,7 @@ def test_multirate_row_is_the_case_run_with_two_inputs_per_sample(study, model, 
     the same y to 1e-12, recorded every Ts / 2 (its intersample points per update); it is
     the nominal row's loop with the input updated twice as often, and more accurate."""
     row = _nominal(rows, multirate=2)
-    sim = dataclasses.replace(model.case.simulation, multirate=2)
-    direct = run(dataclasses.replace(model, case=dataclasses.replace(model.case, simulation=sim)))
+    direct = run(model.with_simulation(multirate=2))
     case = vcm.sampled_case(study, study.full, multirate=2)
     np.testing.assert_allclose(case.result.y, direct.y, rtol=1e-12,
                                atol=1e-12 * np.max(np.abs(direct.y)))  # fmt: skip

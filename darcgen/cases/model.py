@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any, ClassVar, cast
 
 import numpy as np
@@ -553,6 +553,12 @@ class Model:
         if runout is None:
             return response
         return lambda t: runout(t) + response(t)
+    def with_simulation(self, **changes: Any) -> Model:
+        """This model with ``[simulation]`` keys replaced (file units), the design and P kept:
+        one lever tried on the same controller (another seed, horizon, Ts, input rate)."""
+        sim = replace(self.case.simulation, **changes)
+        return replace(self, case=replace(self.case, simulation=sim))
+
     def simulation(self) -> Simulation:
         """Simulation times in internal units."""
         s, f = self.case.simulation, self.units.time_factor

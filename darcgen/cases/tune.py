@@ -193,8 +193,7 @@ def screening_family(model: Model) -> list[control.StateSpace]:
 
 
 def _tune_members(model: Model, count: int) -> list[control.StateSpace]:
-    sim = dataclasses.replace(model.case.simulation, seed=_spec(model).seed)
-    other = dataclasses.replace(model, case=dataclasses.replace(model.case, simulation=sim))
+    other = model.with_simulation(seed=_spec(model).seed)
     return [other.plant_sample(i) for i in range(count)]
 
 

@@ -444,9 +444,8 @@ def sampled_case(study: Study, plant: control.StateSpace, label: str = "full", *
     _check_scenario(model, study)
     f = model.units.time_factor
     base = model.case.simulation
-    sim = replace(base, compute_delay=delay / f, ts=base.ts if ts is None else ts / f,
-                  multirate=base.multirate if multirate is None else multirate)
-    at = replace(model, case=replace(model.case, simulation=sim))
+    at = model.with_simulation(compute_delay=delay / f, ts=base.ts if ts is None else ts / f,
+                               multirate=base.multirate if multirate is None else multirate)
     ctl = pipeline.build_controller(model.shape, model.case.name, float_build=float_build)
     res = case_runs.run(at, _in_case_units(model, plant), ctl=ctl)
     metrics = (tracking_metrics(res.time, res.e, res.u / model.units.input_factor, study.scenario)
