@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import pickle
 import sys
 import tomllib
 import warnings
@@ -348,3 +349,54 @@ def test_a_search_without_a_stable_candidate_says_what_to_do(tmp_path: Path, cap
     assert (f"the gains found do not hold the nominal loop (no stable candidate yet): continue "
             f"the search with --resume --out {out} and a larger --budget") in printed
     assert (out / "third_order_tuned.toml").is_file()  # kept: the search can be resumed
+
+
+@pytest.mark.parametrize("command", ["tune", "baseline"])
+def test_simulation_flags_search_and_write_what_the_file_with_those_keys_would(
+        tmp_path: Path, command: str) -> None:  # fmt: skip
+    """tune and baseline take --ts/--multirate like the case commands: the search and the case
+    file it writes equal those of the file with the keys written in, and differ without them."""
+    edited = tmp_path / "edited" / THIRD.name
+    edited.parent.mkdir()
+    text = THIRD.read_text()
+    assert "ts = 1e-3\n" in text
+    edited.write_text(text.replace("ts = 1e-3\n", "ts = 5e-4\nmultirate = 2\n"))
+    kind = "tune" if command == "tune" else "baseline"
+    written = "third_order_tuned.toml" if command == "tune" else "third_order_baseline.toml"
+    runs = {"flags": ([str(THIRD), "--ts", "0.0005", "--multirate", "2"]),
+            "file": [str(edited)], "plain": [str(THIRD)]}
+    records, cases = {}, {}
+    for label, args in runs.items():
+        out = tmp_path / label
+        assert main([command, *args, "--out", str(out), "--budget", "6", "--jobs", "1"]) in (0, 1)
+        records[label] = json.loads((out / f"third_order_{kind}.json").read_text())
+        cases[label] = load(out / written)
+    assert records["flags"]["search"] == records["file"]["search"]
+    assert records["flags"]["validation"] == records["file"]["validation"]
+    assert records["flags"]["search"] != records["plain"]["search"]
+    assert records["flags"]["case"].endswith("tune_third_order.toml (with --ts 0.0005 "
+                                             "--multirate 2)")  # fmt: skip
+    sim = cases["flags"].simulation
+    assert (sim.ts, sim.multirate) == (cases["file"].simulation.ts, 2)
+    assert sim == cases["file"].simulation and cases["plain"].simulation.multirate == 1
+
+
+def test_a_resume_of_another_objective_is_refused_and_changes_nothing(tmp_path: Path,
+                                                                     capsys) -> None:  # fmt: skip
+    """The state names the case (flags included) and the box it was started on: resuming it
+    with other flags is one error line, and the state is left as it was."""
+    out = tmp_path / "out"
+    assert main(["tune", str(THIRD), "--out", str(out), "--budget", "6", "--jobs", "1"]) in (0, 1)
+    state = out / "third_order_tune_state.pkl"
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    capsys.readouterr()
+    assert main(["tune", str(THIRD), "--out", str(out), "--budget", "12", "--jobs", "1",
+                 "--resume", "--multirate", "2"]) == 2  # fmt: skip
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"error: cannot resume from {state}: it holds "
+                                               "a search of another objective")  # fmt: skip
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    state.write_bytes(pickle.dumps(("not", "a", "state")))
+    assert main(["tune", str(THIRD), "--out", str(out), "--budget", "12", "--jobs", "1",
+                 "--resume"]) == 2  # fmt: skip
+    assert "not a search state of this darcgen" in capsys.readouterr().err

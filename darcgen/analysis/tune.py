@@ -121,7 +121,8 @@ class SearchResult:
 
 def search(evaluate: Callable[[list[Array]], Sequence[float]], lower: ArrayLike,
            upper: ArrayLike, budget: int, seed: int, state: Path, resume: bool = False,
-           start: ArrayLike | None = None, progress: bool = True) -> SearchResult:  # fmt: skip
+           start: ArrayLike | None = None, progress: bool = True,
+           key: str = "") -> SearchResult:  # fmt: skip
     """Minimize ``evaluate`` (a batch: candidates -> scores) over the box [lower, upper] by
     CMA-ES, for ``budget`` candidate evaluations.
 
@@ -129,12 +130,15 @@ def search(evaluate: Callable[[list[Array]], Sequence[float]], lower: ArrayLike,
     coordinate; ``start`` (default the box's centre) is its mean. After every generation the
     optimizer, NumPy's global generator (which cma draws from) and the result are written to
     ``state`` (replaced atomically), so ``resume=True`` continues a stopped run to the result an
-    uninterrupted one with the same seed reaches.
+    uninterrupted one with the same seed reaches. The state carries ``key`` (what defines the
+    objective, e.g. the case's digest) and the box: a resume is refused unless both match, so a
+    search is never continued on an objective it did not start on.
 
     Raises
     ------
     ParameterError
-        An empty box, a budget < 1, or ``resume`` without a readable state file.
+        An empty box, a budget < 1, or ``resume`` without a readable state file of this
+        ``key`` and box.
     """
     import cma
 
@@ -145,11 +149,23 @@ def search(evaluate: Callable[[list[Array]], Sequence[float]], lower: ArrayLike,
         raise ParameterError(f"search box needs lower < upper entry by entry, got {lo}, {hi}")
     if budget < 1:
         raise ParameterError(f"budget must be >= 1, got {budget}")
+    identity = (key, lo.tolist(), hi.tolist())
     if resume:
         try:
-            es, rng_state, result = pickle.loads(state.read_bytes())
+            stored = pickle.loads(state.read_bytes())
         except (OSError, pickle.UnpicklingError, ValueError, EOFError) as exc:
             raise ParameterError(f"cannot resume from {state}: {exc}") from None
+        if not (isinstance(stored, tuple) and len(stored) == 4
+                and isinstance(stored[3], SearchResult)):  # fmt: skip
+            raise ParameterError(f"cannot resume from {state}: not a search state of this "
+                                 "darcgen; run without --resume into an empty --out")
+        written, es, rng_state, result = stored
+        if written != identity:
+            raise ParameterError(f"cannot resume from {state}: it holds a search of another "
+                                 "objective (the case, its [simulation] flags or the gain "
+                                 "bounds changed since it started); resume with the case and "
+                                 "flags it started with, or run without --resume into an "
+                                 "empty --out")  # fmt: skip
         np.random.set_state(rng_state)
     else:
         x0 = 0.5 * np.ones(lo.size) if start is None else (np.asarray(start) - lo) / (hi - lo)
@@ -171,7 +187,7 @@ def search(evaluate: Callable[[list[Array]], Sequence[float]], lower: ArrayLike,
             result.evaluations += len(candidates)
             result.rejected += sum(v >= REJECTED for v in scores)
             result.trace.append((result.evaluations, result.best_value))
-            _replace(state, pickle.dumps((es, np.random.get_state(), result)))
+            _replace(state, pickle.dumps((identity, es, np.random.get_state(), result)))
             bar.advance(min(len(candidates), budget - bar.done), _note(result))
     except BaseException:
         bar.cut()

@@ -26,7 +26,7 @@ from ..simulation import SimulationResult
 from ..simulation.linear import closed_loop_matrix, simulate_linear
 from .model import BaselineSpec, Case, Model
 from .runs import RESOLUTION, metric_scales
-from .tune import load_for_tuning, measures, tuned_case_text, tuning_family
+from .tune import load_for_tuning, measures, search_key, tuned_case_text, tuning_family
 
 if TYPE_CHECKING:
     import control
@@ -153,13 +153,15 @@ def stored_design(model: Model) -> Array:
     return np.log10(np.asarray(model.case.baseline.design))
 
 
-def baseline_case_text(case_path: str | Path, out: Path, name: str, found: Classical) -> str:
+def baseline_case_text(case_path: str | Path, out: Path, name: str, found: Classical,
+                       simulation: Mapping[str, Any] | None = None) -> str:  # fmt: skip
     """A case file in ``out`` that extends the case with the tuned design as ``[baseline]``
-    (what the VCM study reads, so it does not tune)."""
+    (what the VCM study reads, so it does not tune); ``simulation`` as
+    :func:`~darcgen.cases.tune.tuned_case_text`'s."""
     design = dict(zip(BaselineSpec.KEYS, (10.0 ** float(c) for c in found.x), strict=True))
     return tuned_case_text(case_path, out, name,
                            {"feedforward": found.model.case.baseline.feedforward, **design},
-                           "baseline")  # fmt: skip
+                           "baseline", simulation)  # fmt: skip
 
 
 def baseline(case_path: str | Path | Case, state: Path, *, budget: int | None = None, seed: int = 0,
@@ -174,7 +176,8 @@ def baseline(case_path: str | Path | Case, state: Path, *, budget: int | None = 
         result = search(lambda cands: executor.map(_score, [tuple(c) for c in cands]),
                         family.lower, family.upper,
                         model.case.tune.budget if budget is None else budget, seed,
-                        state, resume=resume, progress=progress)  # fmt: skip
+                        state, resume=resume, progress=progress,
+                        key=search_key(model.case))  # fmt: skip
     assert result.best_x is not None
     return Classical(model, family, result.best_x, result)
 

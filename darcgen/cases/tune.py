@@ -296,7 +296,18 @@ class Tuned:
     result: SearchResult
 
 
-def tune(case_path: str | Path, state: Path, *, budget: int | None = None, seed: int = 0,
+def search_key(case: Case) -> str:
+    """The digest of what a tuning search's objective depends on: the case as parsed (its
+    [simulation] flags included), without the gains it replaces and the labels that do not
+    change a number. A resumed search must have the key it was started with."""
+    import hashlib
+    import pickle
+
+    kept = dataclasses.replace(case, file="", description="", gains=(), inherited=(), base="")
+    return hashlib.sha256(pickle.dumps(kept)).hexdigest()
+
+
+def tune(case_path: str | Path | Case, state: Path, *, budget: int | None = None, seed: int = 0,
          resume: bool = False, jobs: int = 1, scheduler: str | None = None,
          progress: bool = True) -> Tuned:  # fmt: skip
     """Search the case's gain space by CMA-ES (:func:`darcgen.analysis.tune.search`).
@@ -304,7 +315,8 @@ def tune(case_path: str | Path, state: Path, *, budget: int | None = None, seed:
     Parameters
     ----------
     case_path
-        A case file with a ``[tune]`` table (its ``[gains]``, if any, are ignored).
+        A case file with a ``[tune]`` table (its ``[gains]``, if any, are ignored), or such a
+        case as loaded (:func:`darcgen.cases.load`, e.g. with [simulation] overrides).
     state
         The search's state file (replaced after every generation).
     budget
@@ -337,7 +349,7 @@ def tune(case_path: str | Path, state: Path, *, budget: int | None = None, seed:
         result = search(lambda cands: executor.map(_score, [tuple(c) for c in cands]),
                         space.lower, space.upper, spec.budget if budget is None else budget,
                         seed, state, resume=resume, start=space.start(),
-                        progress=progress)  # fmt: skip
+                        progress=progress, key=search_key(model.case))  # fmt: skip
     assert result.best_x is not None
     best = dataclasses.replace(model, P=parameters_of(model, space, result.best_x))
     sl = model.shape.param_slices
@@ -376,25 +388,33 @@ def tuning_report(model: Model) -> Mapping[str, Any]:
 
 
 def tuned_case_text(case_path: str | Path, out: Path, name: str, gains: Mapping[str, Any],
-                    table: str = "gains") -> str:  # fmt: skip
+                    table: str = "gains",
+                    simulation: Mapping[str, Any] | None = None) -> str:  # fmt: skip
     """A case file in ``out`` that extends the tuned case with ``gains`` as ``[table]`` (6
     significant digits; the validation runs this file, so it scores what is written). A tuned
     case that extends another itself (one level only) has its own tables copied, on top of the
-    same base."""
+    same base. ``simulation``: the [simulation] keys the search ran with in place of the file's
+    (the command line's flags), written into the file's [simulation] table, which replaces the
+    one it extends."""
     import tomllib
 
     source = Path(case_path)
     data = tomllib.loads(source.read_text())
     head = data.get("case", {})
-    own = {k: v for k, v in data.items() if k not in ("case", table)}
     base = source if "extends" not in head else source.parent / head["extends"]
+    own = {k: v for k, v in data.items() if k not in ("case", table)} if "extends" in head else {}
+    if simulation:
+        below = tomllib.loads(base.read_text()) if "extends" in head else {}
+        own["simulation"] = {**data.get("simulation", below.get("simulation", {})), **simulation}
+    via = " (with " + ", ".join(f"{k} = {_toml(v)}" for k, v in simulation.items()) + ")" \
+        if simulation else ""
     lines = [f"# Written by darcgen: the [{table}] it found for the case this file extends.",
              "[case]", f"extends = {_toml(os.path.relpath(base.resolve(), out.resolve()))}",
              f"name = {_toml(name)}",
-             f"description = {_toml(f'[{table}] tuned by darcgen for ' + source.name)}", ""]
-    if "extends" in head:
-        for other, values in own.items():
-            lines += [f"[{other}]", *(f"{k} = {_toml(v)}" for k, v in values.items()), ""]
+             f"description = {_toml(f'[{table}] tuned by darcgen for ' + source.name + via)}",
+             ""]  # fmt: skip
+    for other, values in own.items():
+        lines += [f"[{other}]", *(f"{k} = {_toml(v)}" for k, v in values.items()), ""]
     lines += [f"[{table}]", *(f"{k} = {_toml(v)}" for k, v in gains.items()), ""]
     return "\n".join(lines)
 
@@ -425,11 +445,11 @@ def _validation_sample(index: int) -> dict[str, Any]:
     return {"index": index, "stable": bool(res.stable), **measures(model, res)}
 
 
-def validate(case_path: str | Path, samples: int, jobs: int = 1,
+def validate(case_path: str | Path | Case, samples: int, jobs: int = 1,
              scheduler: str | None = None) -> tuple[Row, list[Row]]:  # fmt: skip
-    """The tuned case's nominal run on the truth plant and its runs on ``samples`` members of
-    the validation family, with :func:`measures` (file units)."""
-    model = load(case_path).build()
+    """The tuned case's (a file, or as loaded) nominal run on the truth plant and its runs on
+    ``samples`` members of the validation family, with :func:`measures` (file units)."""
+    model = (case_path if isinstance(case_path, Case) else load(case_path)).build()
     res = run(model)
     nominal = {"stable": bool(res.stable), **measures(model, res)}
     with Executor(jobs, _load_validation, (model.case,), scheduler) as executor:

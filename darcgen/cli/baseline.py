@@ -9,7 +9,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..cases import load
 from ..cases.baseline import (
     baseline,
     baseline_case_text,
@@ -22,6 +21,7 @@ from ..cases.baseline import (
 from ..cases.tune import tuning_report, validate
 from ..emit.output import write_tree
 from . import common
+from .simulation_flags import simulation_overrides
 from .tune import (
     add_search_flags,
     finish,
@@ -36,7 +36,7 @@ from .tune import (
 
 def run(options: argparse.Namespace) -> int:
     jobs = common.jobs(options)
-    case = load(options.case)
+    case = common.load_case(options)
     if options.no_feedforward:
         case = with_feedforward(case, False)
     name = case.name.removesuffix("_tuned")
@@ -55,7 +55,8 @@ def run(options: argparse.Namespace) -> int:
     table, versus = classical, []
     darc = None
     if case.gains:  # the case's own D-ARC design, on the same plants
-        darc, darc_rows = validate(options.case, spec.validation, jobs, options.scheduler)
+        darc, darc_rows = validate(common.load_case(options), spec.validation, jobs,
+                                   options.scheduler)  # fmt: skip
         ours = [row_of("D-ARC, nominal", darc), *summary_rows("D-ARC", darc_rows)]
         table = [*ours, *classical]
         weights = list(tuning_report(model)["weights"])
@@ -66,11 +67,12 @@ def run(options: argparse.Namespace) -> int:
     title = "classical PID-lead + notches + low-pass" + (
         " + reference feedforward" if model.case.baseline.feedforward else "")
     report = report_files(model, "baseline", title,
-                          options.case, found.result, options.seed, table, rows,
+                          common.case_label(options), found.result, options.seed, table, rows,
                           classical_run(model, found.family, found.x),
                           extra={"classical": design, "comparison": versus},
                           comparison=versus)  # fmt: skip
-    report[written] = baseline_case_text(options.case, out, f"{name}_baseline", found)
+    report[written] = baseline_case_text(options.case, out, f"{name}_baseline", found,
+                                         simulation_overrides(options))  # fmt: skip
     report[state.name] = state.read_bytes()
     write_tree(report, out, files)
     common.describe(model)

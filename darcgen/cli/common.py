@@ -9,7 +9,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 
 from ..analysis.executor import require_cluster
-from ..cases import Model, load
+from ..cases import Case, Model, load
 from ..cases.runs import METRICS, RESOLUTION
 from ..exceptions import UsageError
 from .shape_flags import add_force_flag, directory
@@ -73,13 +73,28 @@ def jobs(options: argparse.Namespace) -> int:
     return count
 
 
+def load_case(options: argparse.Namespace) -> Case:
+    """The case file with the command line's [simulation] keys (its name in messages and
+    records then says which flags gave them)."""
+    given = simulation_overrides(options)
+    return load(options.case, {"simulation": given} if given else None, _via(given))
+
+
+def case_label(options: argparse.Namespace) -> str:
+    """CASE as given, with the [simulation] flags that replaced its keys, for a report."""
+    via = _via(simulation_overrides(options))
+    return f"{options.case} (with {via})" if via else options.case
+
+
+def _via(given: Mapping[str, object]) -> str:
+    return " ".join(f"{SIMULATION_FLAGS[key][0]} {value}" for key, value in given.items())
+
+
 def load_model(options: argparse.Namespace) -> Model:
     """The case file's model with the command line's [simulation] keys, its design shape refused
     before any derivation when its predicted cost exceeds the limits and --force is not given
     (Shape.check_cost)."""
-    given = simulation_overrides(options)
-    via = " ".join(f"{SIMULATION_FLAGS[key][0]} {value}" for key, value in given.items())
-    model = load(options.case, {"simulation": given} if given else None, via).build()
+    model = load_case(options).build()
     model.shape.check_cost(options.force)
     return model
 

@@ -27,6 +27,7 @@ from ..simulation import SimulationResult
 from . import common
 from .shape_flags import directory
 from .simulate import in_file_units, response_png
+from .simulation_flags import add_simulation_flags, simulation_overrides
 
 #: Columns of the validation table: what the objective can weight, then u_max.
 COLUMNS = (*WEIGHTS, "u_max")
@@ -34,23 +35,25 @@ COLUMNS = (*WEIGHTS, "u_max")
 
 def run(options: argparse.Namespace) -> int:
     jobs = common.jobs(options)
-    case = load(options.case)
+    case = common.load_case(options)
     name = case.name
     out = Path(options.out) if options.out else Path("generated") / f"{name}_tune"
     state = out / f"{name}_tune_state.pkl"
     files = output_names(name, "tune") + [state.name, f"{name}_tuned.toml"]
     prepare(out, state, files, options.resume)
-    tuned = tune(options.case, state, budget=options.budget, seed=options.seed,
+    tuned = tune(case, state, budget=options.budget, seed=options.seed,
                  resume=options.resume, jobs=jobs, scheduler=options.scheduler)  # fmt: skip
     case_file = out / f"{name}_tuned.toml"
-    text = tuned_case_text(options.case, out, f"{name}_tuned", tuned.gains)
+    text = tuned_case_text(options.case, out, f"{name}_tuned", tuned.gains,
+                           simulation=simulation_overrides(options))  # fmt: skip
     case_file.write_text(text)
     validated = load(case_file).build()
     spec = validated.case.tune
     assert spec is not None
     nominal, rows = validate(case_file, spec.validation, jobs, options.scheduler)
     table = [row_of("D-ARC, nominal", nominal), *summary_rows("D-ARC", rows)]
-    report = report_files(validated, "tune", "D-ARC gains from darcgen tune", options.case,
+    report = report_files(validated, "tune", "D-ARC gains from darcgen tune",
+                          common.case_label(options),
                           tuned.result, options.seed, table, rows, runs.run(validated),
                           gains=text.split("[gains]\n", 1)[1].strip())  # fmt: skip
     report[state.name] = state.read_bytes()
@@ -193,7 +196,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def add_search_flags(parser: argparse.ArgumentParser) -> None:
-    """CASE, --out, --seed, --budget, --resume, --jobs, --scheduler (tune and baseline)."""
+    """CASE, --out, --seed, --budget, --resume, --jobs, --scheduler and the sampled loop's
+    [simulation] flags (tune and baseline: the case file they write has those keys)."""
     parser.add_argument("case", metavar="CASE", help="case file (TOML) with a [tune] table")
     parser.add_argument("--out", type=directory, metavar="DIR",
                         help="output directory (holds the search state)")
@@ -203,3 +207,4 @@ def add_search_flags(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--resume", action="store_true",
                         help="continue the search whose state is in the output directory")
     common.add_executor_flags(parser)
+    add_simulation_flags(parser)
