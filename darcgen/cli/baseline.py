@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 from ..cases.baseline import (
     baseline,
@@ -62,7 +63,7 @@ def run(options: argparse.Namespace) -> int:
         weights = list(tuning_report(model)["weights"])
         versus = comparison(weights, ours[0], ours[2], classical[0], classical[2],
                             resolutions(model, nominal, weights))  # fmt: skip
-    design = found.family.describe(found.x, model.truth) | {
+    design: dict[str, Any] = found.family.describe(found.x, model.truth) | {
         "feedforward": model.case.baseline.feedforward}
     title = "classical PID-lead + notches + low-pass" + (
         " + reference feedforward" if model.case.baseline.feedforward else "")
