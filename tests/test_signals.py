@@ -150,6 +150,31 @@ def test_an_edit_of_the_case_file_during_a_run_does_not_reach_the_workers(tmp_pa
     assert edited != serial  # the edit would have changed the results
 
 
+# -- tune ---------------------------------------------------------------------------------------
+
+
+THIRD = Path(__file__).resolve().parent.parent / "examples" / "cases" / "tune_third_order.toml"
+
+
+def test_tune_interrupted_stops_its_workers_and_leaves_a_state_that_resumes(
+        tmp_path: Path) -> None:  # fmt: skip
+    """Ctrl-C during a tune of two workers: no worker left, no temporary, and the state of the
+    last whole generation, which --resume continues (the search's promise)."""
+    out = tmp_path / "t3"
+    state = out / "third_order_tune_state.pkl"
+
+    def searching(kids: dict[int, str], elapsed: float) -> bool:
+        return workers_up(kids, elapsed) and state.is_file()
+
+    status, err, seen = interrupt(["tune", str(THIRD), "--out", str(out), "--jobs", "2",
+                                   "--budget", "100000"], searching, signal.SIGINT, group=True)
+    assert_stopped(status, err, seen, signal.SIGINT)
+    assert sorted(os.listdir(out)) == [state.name]  # the state alone: no report, no .tmp
+    assert main(["tune", str(THIRD), "--out", str(out), "--jobs", "1", "--budget", "1",
+                 "--resume"]) in (0, 1)  # fmt: skip
+    assert (out / "third_order_tuned.toml").is_file()
+
+
 # -- vcm ----------------------------------------------------------------------------------------
 
 
