@@ -11,6 +11,7 @@ from __future__ import annotations
 import ast
 import dataclasses
 import functools
+import importlib.util
 import os
 import subprocess
 import sys
@@ -74,13 +75,38 @@ def _no_marker():
 @settings(max_examples=300, deadline=None)
 @given(text=HOSTILE, lang=st.sampled_from(["c", "python", "markdown"]))
 def test_escape_is_printable_ascii_and_round_trips(text, lang):
-    """The escapes are Python's and C's own: decoding them gives the text back."""
+    """The escapes are Python's and C's own: decoding them gives the text back (in Python a
+    lone surrogate's or a tab's escape text, which a docstring keeps on every Python)."""
     safe = escape(text, lang)
     assert all(" " <= c <= "~" for c in safe), safe
-    assert safe.encode("ascii").decode("unicode_escape") == text
+    assert safe.encode("ascii").decode("unicode_escape") == (
+        _spelled_for_python(text) if lang == "python" else text)
     assert not safe.endswith("\\")
     forbidden = {"c": ["/*", "*/", "??"], "python": ['"'], "markdown": ["<", ">", "`", "&"]}
     assert not [s for s in forbidden[lang] if s in safe], safe
+
+
+def _spelled_for_python(text: str) -> str:
+    """``text`` with each lone surrogate and tab as the characters of its escape."""
+    return "".join("\\x09" if c == "\t" else f"\\u{ord(c):04x}" if 0xD800 <= ord(c) <= 0xDFFF
+                   else c for c in text)  # fmt: skip
+
+
+def test_a_numpy_module_of_an_undecodable_out_path_imports(tmp_path: Path) -> None:
+    """An --out with a byte that is not UTF-8 (a surrogate once decoded, as os.fsdecode does):
+    the module's docstring spells it, and the file imports from disk (Python 3.13 refuses to
+    compile a docstring holding the surrogate)."""
+    out = os.fsdecode(b"gen/\xff-x")
+    assert "\udcff" in out
+    source = _render(cli_command(SHAPE, NAME, LANGS, out=out))[f"{NAME}.py"]
+    assert "\\x5cudcff-x" in source
+    path = tmp_path / f"{NAME}.py"
+    path.write_text(source, encoding="ascii")
+    spec = importlib.util.spec_from_file_location("hostile_out", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert "--out 'gen/\\udcff-x'" in module.__doc__
 
 
 def test_escape_leaves_ordinary_commands_alone():
@@ -176,7 +202,8 @@ def test_hostile_out_stays_in_the_numpy_docstring(out):
     tree = ast.parse(source)
     docstring = ast.get_docstring(tree, clean=False)
     assert docstring is not None
-    assert docstring.startswith("\n".join(preamble(design(SHAPE), NAME, command)) + "\n\n")
+    head = "\n".join(preamble(design(SHAPE), NAME, _spelled_for_python(command)))
+    assert docstring.startswith(head + "\n\n")
     assert ast.dump(ast.Module(tree.body[1:], [])) == _benign_code()
     namespace: dict = {"__name__": "hostile"}
     exec(compile(tree, f"{NAME}.py", "exec"), namespace)  # importing it runs nothing else

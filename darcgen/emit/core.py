@@ -303,16 +303,22 @@ def escape(text: str, lang: str) -> str:
 
     Each unsafe character becomes ``\\xNN`` (``\\uNNNN``, ``\\UNNNNNNNN`` beyond Latin-1),
     the escape of Python and C, so the text still reads as what it was; in Python the
-    docstring's value is ``text`` itself. No backslash is left bare, so none ends a line.
+    docstring's value is ``text`` itself, except for what Python 3.13's compiler would refuse
+    or change there: a lone surrogate (what an undecodable byte of a path becomes,
+    U+DC80..U+DCFF; the module would not import) and a tab (expanded to spaces). Those are
+    spelled ``\\x5cuNNNN`` and ``\\x5cx09``, so the docstring holds the characters of their
+    escape, on every Python. No backslash is left bare, so none ends a line.
     """
-    return _UNSAFE[lang].sub(lambda m: _escaped(m.group()), text)
+    return _UNSAFE[lang].sub(lambda m: _escaped(m.group(), lang), text)
 
 
-def _escaped(char: str) -> str:
+def _escaped(char: str, lang: str) -> str:
     code = ord(char)
+    spelled = "\\x5c" if lang == "python" and (code == 0x09 or 0xD800 <= code <= 0xDFFF) \
+        else "\\"  # fmt: skip
     if code < 0x100:
-        return f"\\x{code:02x}"
-    return f"\\u{code:04x}" if code < 0x10000 else f"\\U{code:08x}"
+        return f"{spelled}x{code:02x}"
+    return f"{spelled}u{code:04x}" if code < 0x10000 else f"\\U{code:08x}"
 
 
 def preamble(design: Design, name: str, command: str) -> list[str]:
