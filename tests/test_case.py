@@ -498,13 +498,16 @@ def _low_frequency_gain(sys, integrators: int) -> float:
     ("process_heater.toml", "n3r3k0", (0, 0.8)),       # degC per % of valve
     ("flex_axis.toml", "n4r2k1", (2, 5.0)),            # 5e3 mm/s^2/A = 5 um/ms^2/A
     ("rotary_table.toml", "n3r3k0p2l0", (1, 1.0)),         # 1000 deg/s/V = 1 deg/ms/V
+    ("maglev.toml", "n2r2k0", (0, -24525.0 / 44.29**2 / 1e3)),  # mm/mA: an unstable pole
+    ("thermal_block.toml", "n1r1k0", (0, 0.6)),        # degC per % of duty, first order
 ])  # fmt: skip
 def test_bring_your_own_plant_examples_design(tmp_path: Path, file: str, tag: str,
                                               gain: tuple[int, float]) -> None:  # fmt: skip
-    """The three examples written from a user's side (a minutes-slow process in degC and %, a
-    flexible axis through a reduction, a table with a matched disturbance and a delay) build
-    and design; the design model keeps the plant's low-frequency gain in internal units
-    (through the reduction and fastest_zero for the axis), and its files are the design's."""
+    """The examples written from a user's side (a minutes-slow process in degC and %, a
+    flexible axis through a reduction, a table with a matched disturbance and a delay, an
+    open-loop unstable maglev, a first-order heated block) build and design; the design model
+    keeps the plant's low-frequency gain in internal units (through the reduction and
+    fastest_zero for the axis), and its files are the design's."""
     from darcgen.cases.design import design_files, design_names
 
     model = load(EXAMPLES / file).build()
