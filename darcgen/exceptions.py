@@ -3,6 +3,7 @@
 All of them live here, so any stage can raise or catch them without importing a later one.
 
 The CLI turns a DarcgenError into one ``error: ...`` line and exit code 2; anything else is a bug.
+A DarcgenWarning (not refused, but the user should know) becomes one ``warning: ...`` line.
 """
 
 
@@ -48,3 +49,9 @@ class UsageError(DarcgenError, ValueError):
 
 class EmitError(DarcgenError, ValueError):
     """A request the emitters cannot honour (a bad name, an unknown language, ...)."""
+
+
+class DarcgenWarning(UserWarning):
+    """Something darcgen does not refuse but a run may not survive (a sampled loop b_m ties
+    above the sampling rate): one ``warning: ...`` line on the command line, not Python's
+    ``file:line: UserWarning`` with a source line the user never wrote."""

@@ -264,3 +264,22 @@ def test_multirate_on_a_continuous_case_names_the_rule(tmp_path: Path, capsys) -
     assert json.loads((tmp_path / "c" / "t_simulation.json").read_text())["mode"] == "continuous"
     assert main(["simulate", continuous, "--out", str(tmp_path / "s"), "--mode", "sampled"]) == 0
     assert json.loads((tmp_path / "s" / "t_simulation.json").read_text())["mode"] == "sampled"
+
+
+def test_a_sampled_loop_b_m_ties_above_the_rate_is_one_warning_line(tmp_path: Path,
+                                                                    capsys) -> None:  # fmt: skip
+    """The maglev example written with its current in A has b_0 = 24525 /s^2: b_m Ts = 24.5 at
+    1 kHz, the error loop 24 times the sampling rate. Its run diverges in 7 samples, and
+    simulate and design say why in one ``warning:`` line (only tune did, as a Python
+    ``file:line: UserWarning``); in the shipped mA (b_m Ts = 0.025) there is no warning."""
+    text = (EXAMPLES / "maglev.toml").read_text()
+    in_amperes = write(tmp_path, text.replace('internal_input = "mA"', ""), "maglev.toml")
+    assert main(["simulate", in_amperes, "--out", str(tmp_path / "a")]) == 1
+    err = capsys.readouterr().err.splitlines()
+    assert err == [err[0]] and err[0].startswith("warning: maglev.toml: b_m = 2.452e+04 in "
+                                                 "internal units")  # fmt: skip
+    assert "b_m Ts = 24.5: the sampled loop may have no stable gains" in err[0]
+    assert main(["design", in_amperes, "--out", str(tmp_path / "d")]) == 0
+    assert capsys.readouterr().err.startswith("warning: maglev.toml: b_m = 2.452e+04")
+    assert main(["simulate", str(EXAMPLES / "maglev.toml"), "--out", str(tmp_path / "ma")]) == 0
+    assert capsys.readouterr().err == ""

@@ -8,6 +8,7 @@ rows do not depend on the worker count.
 from __future__ import annotations
 
 import math
+import warnings
 from collections import Counter
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
@@ -26,6 +27,7 @@ from ..analysis.metrics import (
     tracking_metrics,
 )
 from ..analysis.montecarlo import Progress, run_jobs, summarize
+from ..exceptions import DarcgenWarning
 from ..pipeline import build_controller
 from ..simulation import Controller, SimulationResult, simulate
 from .linearized import box_ends, instability
@@ -34,8 +36,9 @@ from .model import Case, Model
 if TYPE_CHECKING:
     import control
 
-__all__ = ["METRICS", "RESOLUTION", "below_resolution", "compare", "metric_scales", "metrics",
-           "montecarlo", "run", "settling_window", "verdict"]
+__all__ = ["FAST_ERROR_LOOP", "METRICS", "RESOLUTION", "below_resolution", "compare",
+           "metric_scales", "metrics", "montecarlo", "run", "settling_window", "verdict",
+           "warn_fast_error_loop"]
 
 #: Metrics reported per run, with the unit each is measured in ("output", "input", "time" or
 #: None). settling_time: after the reference's end, to [metrics].settle_band (default 2 % of
@@ -53,6 +56,10 @@ SETTLE_FRACTION = 0.02
 #: so a percentage of a smaller double value measures that floor (or the double run's
 #: rounding: e_F at 1e-13 of the move gave +7e10 %), not the design.
 RESOLUTION = 1e-4
+
+#: |b_m| Ts above which a sampled case is warned about: the motor and third-order examples tune
+#: at 1.0, the HDD rigid body written in mA (1.41) has no stable gains.
+FAST_ERROR_LOOP = 1.2
 
 #: Bins of the Monte Carlo error envelope (each run is reduced to their extremes).
 ENVELOPE_BINS = 500
@@ -289,3 +296,19 @@ def _worst(diffs: list[Mapping[str, float | None]]) -> dict[str, float | None]:
     """Each metric's largest magnitude over ``diffs`` (None where none has one)."""
     values = {k: [abs(v) for v in (d[k] for d in diffs) if v is not None] for k in METRICS}
     return {k: max(v, default=None) for k, v in values.items()}
+
+
+def warn_fast_error_loop(model: Model) -> None:
+    """Warn when a sampled design of N >= 2 steps has |b_m| Ts > :data:`FAST_ERROR_LOOP`: z_1 and
+    z_2 are coupled by +-b_m (gains.md section 2), so the error loop's poles multiply to at least
+    b_m^2 whatever the gains, and b_m is set by the internal units alone. tune warns before its
+    search, and design, simulate and montecarlo too, where such a case otherwise only diverges
+    (a maglev written in A: b_m Ts = 24.5, diverged in 7 samples)."""
+    sim, b_m = model.simulation(), float(model.theta[model.shape.n])
+    if sim.mode == "sampled" and model.shape.nsteps >= 2 and abs(b_m) * sim.ts > FAST_ERROR_LOOP:
+        warnings.warn(f"{model.case.file}: b_m = {b_m:.4g} in internal units ties the error loop "
+                      f"to at least |b_m|, and b_m Ts = {abs(b_m) * sim.ts:.3g}: the sampled "
+                      "loop may have no stable gains; choose internal units with a smaller b_m "
+                      f"(b_m Ts below {FAST_ERROR_LOOP}: [units].internal_input or "
+                      "internal_output, docs/gains.md section 3)", DarcgenWarning,
+                      stacklevel=2)  # fmt: skip

@@ -20,7 +20,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,14 +35,14 @@ from ..shape import Shape
 from ..simulation import Controller, SimulationResult
 from .linearized import box_ends, instability
 from .model import Case, Model, TuneSpec, parameters
-from .runs import metrics, run
+from .runs import metrics, run, warn_fast_error_loop
 from .schema import load
 
 if TYPE_CHECKING:
     import control
 
-__all__ = ["FAST_ERROR_LOOP", "GainSpace", "Tuned", "load_for_tuning", "measures", "parameters_of",
-           "screen", "screening_family", "space_of", "tune", "tuned_case_text", "tuning_family",
+__all__ = ["GainSpace", "Tuned", "load_for_tuning", "measures", "parameters_of", "screen",
+           "screening_family", "space_of", "tune", "tuned_case_text", "tuning_family",
            "tuning_report", "validate"]
 
 Array = NDArray[np.float64]
@@ -331,7 +330,7 @@ def tune(case_path: str | Path, state: Path, *, budget: int | None = None, seed:
             raise model.case.error("[tune].certified", f"{failed[0]} does not hold for this "
                                    "box whatever the gains; narrow [box] or set certified = "
                                    "false")  # fmt: skip
-    _warn_fast_error_loop(model)
+    warn_fast_error_loop(model)
     build_controller(model.shape, model.case.name)  # compiled once, into the shared cache
     with Executor(jobs, _load_worker, (model.case,), scheduler) as executor:
         result = search(lambda cands: executor.map(_score, [tuple(c) for c in cands]),
@@ -343,24 +342,6 @@ def tune(case_path: str | Path, state: Path, *, budget: int | None = None, seed:
     sl = model.shape.param_slices
     width = model.P[sl["theta_max"]] - model.P[sl["theta_min"]]
     return Tuned(best, space.gains(result.best_x, width, model.shape.n), space, result)
-
-
-#: |b_m| Ts above which tune warns: the motor and third-order examples tune at 1.0, the HDD
-#: rigid body written in mA (1.41) has no stable gains.
-FAST_ERROR_LOOP = 1.2
-
-
-def _warn_fast_error_loop(model: Model) -> None:
-    """Warn when |b_m| Ts > :data:`FAST_ERROR_LOOP`: z_1 and z_2 are coupled by +-b_m (gains.md
-    section 2), so for N = 2 the error loop's poles multiply to at least b_m^2 whatever the
-    gains, and b_m is set by the internal units alone."""
-    sim, b_m = model.simulation(), float(model.theta[model.shape.n])
-    if sim.mode == "sampled" and abs(b_m) * sim.ts > FAST_ERROR_LOOP:
-        warnings.warn(f"{model.case.file}: b_m = {b_m:.4g} in internal units ties the error loop "
-                      f"to at least |b_m|, and b_m Ts = {abs(b_m) * sim.ts:.3g}: the sampled "
-                      "loop may have no stable gains; choose internal units with a smaller b_m "
-                      "([units].internal_input or internal_output, docs/gains.md section 3)",
-                      stacklevel=2)  # fmt: skip
 
 
 def tuning_report(model: Model) -> Mapping[str, Any]:

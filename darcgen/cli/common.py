@@ -10,7 +10,7 @@ from pathlib import Path
 
 from ..analysis.executor import require_cluster
 from ..cases import Model, load
-from ..cases.runs import METRICS, RESOLUTION
+from ..cases.runs import METRICS, RESOLUTION, warn_fast_error_loop
 from ..exceptions import UsageError
 from .shape_flags import add_force_flag, directory
 from .simulation_flags import SIMULATION_FLAGS, add_simulation_flags, simulation_overrides
@@ -76,11 +76,13 @@ def jobs(options: argparse.Namespace) -> int:
 def load_model(options: argparse.Namespace) -> Model:
     """The case file's model with the command line's [simulation] keys, its design shape refused
     before any derivation when its predicted cost exceeds the limits and --force is not given
-    (Shape.check_cost)."""
+    (Shape.check_cost); a sampled loop that b_m ties above the sampling rate is warned about
+    (runs.warn_fast_error_loop)."""
     given = simulation_overrides(options)
     via = " ".join(f"{SIMULATION_FLAGS[key][0]} {value}" for key, value in given.items())
     model = load(options.case, {"simulation": given} if given else None, via).build()
     model.shape.check_cost(options.force)
+    warn_fast_error_loop(model)
     return model
 
 

@@ -32,7 +32,7 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 from .._version import __version__
-from ..exceptions import DarcgenError, UsageError
+from ..exceptions import DarcgenError, DarcgenWarning, UsageError
 
 DEFAULT_COMMAND = "generate"
 #: Exit status when standard output is closed early: 128 + SIGPIPE, as the shell reports it.
@@ -141,7 +141,10 @@ def _main(args: list[str]) -> int:
             finally:
                 sys.stdout.flush()  # a closed pipe shows here, not at interpreter exit
         for w in caught or []:  # the run succeeded: its warnings are news
-            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+            if issubclass(w.category, DarcgenWarning):
+                print(f"warning: {_one_line(str(w.message))}", file=sys.stderr)
+            else:
+                warnings.showwarning(w.message, w.category, w.filename, w.lineno)
         return status
     except BrokenPipeError:
         if debug:
