@@ -293,6 +293,9 @@ RULES = [
      "[basis].d: must list D(s)'s coefficients, highest power first, the first nonzero"),
     ("D degree", BASIS_EDITS, BASIS_TABLE.replace("d = [0.5]", "d = [1.0, 0.5]"),
      "[basis].d: D(s) has degree 1; the design model (n = 2) allows degree <= n - 2 = 0"),
+    ("no basis at n = 1", {**BASIS_EDITS, "poles = [[-1.0, 2.0]]": "poles = [-1.0]"},
+     BASIS_TABLE, "[design].p: a first-order design model (n = 1) takes no disturbance basis "
+     "(D(s) needs degree <= n - 2, method.md section 1); set p = 0 and remove [basis]"),
     ("sigma in its box", BASIS_EDITS, BASIS_TABLE.replace("sigma = [0.4,", "sigma = [1.4,"),
      "[basis].sigma[0]: the box must contain the truth: 1.4 is outside [-1, 1]"),
     ("sigma box order", BASIS_EDITS,

@@ -314,6 +314,11 @@ class Case:
                              f"{_complex(worst)} rad/{units.time}); the truth plant may be, the "
                              f"design model must not: {_MINIMUM_PHASE_FIX.get(where, '')}")
         p, l = (0, 0) if self.basis is None else (len(self.basis.q), len(self.basis.d) - 1)  # noqa: E741
+        if p and n < 2:  # no D(s) has degree <= n - 2 < 0: say so, not "allows degree <= -1"
+            raise self.error("[design].p", "a first-order design model (n = 1) takes no "
+                             "disturbance basis (D(s) needs degree <= n - 2, method.md section "
+                             "1); set p = 0 and remove [basis]: [gains].delta bounds a load in "
+                             "the y' channel")  # fmt: skip
         if p and not l <= n - 2:
             raise self.error("[basis].d", f"D(s) has degree {l}; the design model (n = {n}) "
                                           f"allows degree <= n - 2 = {n - 2}")  # fmt: skip
