@@ -365,6 +365,61 @@ def test_a_process_plant_is_written_in_degc_and_percent() -> None:
         parse(case_text({'input = "V"': 'input = "V"\ninternal_output = "mK"'}), "t.toml")
 
 
+SPEED_LOOP = """\
+[units]
+time = "s"
+output = "rpm"
+input = "V"
+internal_time = "ms"
+internal_output = "rad/s"
+
+[plant]
+poles = [-20.0]
+gain = 7640.0
+
+[design]
+k = 0
+
+[box]
+relative = 0.2
+
+[gains]
+observer_poles = [-0.1]
+gamma = [0.0, 0.0]
+w_scale = 0.0
+delta = 0.0
+f = [0.1]
+g = [0.0]
+kappa = [0.0]
+d = [0.0]
+r = [1.0]
+
+[reference]
+kind = "step"
+height = 1000.0
+prefilter_order = 1
+bandwidth = 50.0
+
+[simulation]
+horizon = 0.5
+dt = 1e-4
+"""
+
+
+def test_a_speed_loop_is_written_in_rpm() -> None:
+    """A motor's speed loop, y in rpm (a speed: 'rad/s' and 'rpm' were unknown units, 'did you
+    mean rad?'), designed in rad/s and ms: b_0 = 7640 rpm/(V s) is 0.8 rad/s per V per ms,
+    the speed's unit kept whatever the internal time unit; a family of its own."""
+    model = parse(SPEED_LOOP, "t.toml").build()
+    assert model.shape.tag == "n1r1k0"
+    np.testing.assert_allclose(model.theta, [-0.02, 7640.0 * math.pi / 30.0 / 1e3], rtol=1e-12)
+    assert model.units.quantity("rpm") == model.units.quantity("rad/s") == "angular velocity"
+    with pytest.raises(CaseError, match=r"'mm/s' measures velocity, but output 'rpm' measures "
+                                        r"angular velocity"):  # fmt: skip
+        parse(SPEED_LOOP.replace('internal_output = "rad/s"', 'internal_output = "mm/s"'),
+              "t.toml")
+
+
 def test_auto_units_pick_well_scaled_ones() -> None:
     text = (CASES_DIR / "vcm.toml").read_text()
     text = text.replace('internal_time = "ms"', 'internal_time = "auto"')

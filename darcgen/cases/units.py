@@ -19,7 +19,9 @@ __all__ = ["AUTO", "UNITS", "Units", "family"]
 
 #: unit name -> (quantity, size in the SI unit of that quantity). A linear plant's y and u are
 #: deviations from an operating point, so degC is a temperature difference (the size of K) and
-#: % a fraction of a range (a valve's opening, a heater's duty).
+#: % a fraction of a range (a valve's opening, a heater's duty). A speed (a motor's speed loop,
+#: a conveyor) is a quantity of its own: its unit does not follow the internal time unit, the
+#: plant's coefficients do.
 UNITS: dict[str, tuple[str, float]] = {
     "s": ("time", 1.0), "ms": ("time", 1e-3), "us": ("time", 1e-6), "ns": ("time", 1e-9),
     "m": ("length", 1.0), "mm": ("length", 1e-3), "um": ("length", 1e-6),
@@ -31,6 +33,9 @@ UNITS: dict[str, tuple[str, float]] = {
     "N": ("force", 1.0), "mN": ("force", 1e-3),
     "K": ("temperature", 1.0), "mK": ("temperature", 1e-3), "degC": ("temperature", 1.0),
     "%": ("ratio", 1e-2),
+    "rad/s": ("angular velocity", 1.0), "deg/s": ("angular velocity", math.pi / 180.0),
+    "rpm": ("angular velocity", math.pi / 30.0),
+    "m/s": ("velocity", 1.0), "mm/s": ("velocity", 1e-3), "um/s": ("velocity", 1e-6),
 }  # fmt: skip
 #: An internal unit chosen by :meth:`Units.resolved`.
 AUTO = "auto"
