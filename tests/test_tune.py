@@ -348,3 +348,28 @@ def test_a_search_without_a_stable_candidate_says_what_to_do(tmp_path: Path, cap
     assert (f"the gains found do not hold the nominal loop (no stable candidate yet): continue "
             f"the search with --resume --out {out} and a larger --budget") in printed
     assert (out / "third_order_tuned.toml").is_file()  # kept: the search can be resumed
+
+
+def test_a_run_that_does_not_settle_is_reported_so_not_as_its_score() -> None:
+    """A run not settled by the end of its window scores the whole window (plus half a step), a
+    penalty the objective needs; the validation table printed it as a settling time past the
+    horizon (the QA pass's maglev: 'Monte Carlo worst | 0.5005' s of a 0.5 s run, and an
+    excess of +189 % over the classical design). measures says it did not settle, and the
+    rows print that and how many runs."""
+    from darcgen.cases.tune import measures
+    from darcgen.cli.tune import cell, format_row, row_of, summary_rows
+
+    model = load(EXAMPLES / "maglev.toml").build()
+    ctl = build_controller(model.shape, model.case.name)
+    cut = model.with_simulation(horizon=0.25)  # the nominal run settles at 0.284 s
+    settled, unsettled = ({"stable": True, **measures(m, run(m, m.truth, ctl))}
+                          for m in (model, cut))  # fmt: skip
+    assert settled["settled"] and 0.2 < settled["settling"] < 0.5
+    assert unsettled["settled"] is False and unsettled["settling"] == pytest.approx(0.2505)
+    assert cell(row_of("D-ARC, nominal", unsettled), "settling") == "not settled"
+    assert "settling = not settled, overshoot = " in format_row(cut, unsettled)
+    early = {**unsettled, "settling": 0.2, "settled": True, "e_M": 0.1}  # one window for all
+    median, worst = summary_rows("D-ARC", [early, early, unsettled])
+    assert cell(median, "settling") == "0.2" and median.get("unsettled") is None
+    assert cell(worst, "settling") == "not settled (1 run)" and worst["settling"] is None
+    assert cell(worst, "e_M") == f"{max(0.1, unsettled['e_M']):.4g}"

@@ -196,14 +196,16 @@ def _tune_members(model: Model, count: int) -> list[control.StateSpace]:
     return [other.plant_sample(i) for i in range(count)]
 
 
-def measures(model: Model, res: SimulationResult) -> dict[str, float | None]:
+def measures(model: Model, res: SimulationResult) -> dict[str, float | bool | None]:
     """The run's metrics (:func:`~darcgen.cases.runs.metrics`, file units) with the seek's
     settling time (file time units, from the start of the move until y stays within
     [tune].band, default 1 % of the move, of the target) and overshoot (a fraction of the
-    move); None for all of a run not stable."""
-    values: dict[str, float | None] = dict(metrics(model, res))
+    move); None for all of a run not stable. ``settled`` says whether the settling time is
+    one: a run that does not settle scores the whole window (the objective's penalty, longer
+    than any run's settling), which a report must not print as a time."""
+    values: dict[str, float | bool | None] = dict(metrics(model, res))
     if not res.stable:
-        return {**values, "settling": None, "overshoot": None}
+        return {**values, "settling": None, "overshoot": None, "settled": None}
     ref, sim, f = model.reference(), model.simulation(), model.units.time_factor
     spec = model.case.tune
     band = (spec.band * model.units.output_factor if spec is not None and spec.band
@@ -211,9 +213,10 @@ def measures(model: Model, res: SimulationResult) -> dict[str, float | None]:
     disturbance = model.disturbance()
     window = min(sim.horizon, disturbance.t_on) if disturbance is not None else sim.horizon
     start = ref.at if ref.kind == "step" else 0.0
-    settling, overshoot = seek_measures(res.time, res.y, ref.height, start,
-                                        window + 0.5 * res.dt, band)  # fmt: skip
-    return {**values, "settling": settling / f, "overshoot": overshoot}
+    end = window + 0.5 * res.dt
+    settling, overshoot = seek_measures(res.time, res.y, ref.height, start, end, band)
+    return {**values, "settling": settling / f, "overshoot": overshoot,
+            "settled": settling < end - start}  # fmt: skip
 
 
 def screen(model: Model, ctl: Controller, P: Array,

@@ -7,7 +7,9 @@ design as ``[baseline]``, which the VCM study reads."""
 from __future__ import annotations
 
 import argparse
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 from ..cases import load
 from ..cases.baseline import (
@@ -59,8 +61,12 @@ def run(options: argparse.Namespace) -> int:
         ours = [row_of("D-ARC, nominal", darc), *summary_rows("D-ARC", darc_rows)]
         table = [*ours, *classical]
         weights = list(tuning_report(model)["weights"])
-        versus = comparison(weights, ours[0], ours[2], classical[0], classical[2],
-                            resolutions(model, nominal, weights))  # fmt: skip
+        sources = {"darc": ours[0], "darc_worst": ours[2], "classical": classical[0],
+                   "classical_worst": classical[2]}  # fmt: skip
+        versus = [{**c, "unsettled": [k for k, row in sources.items()
+                                      if c["measure"] == "settling" and row.get("unsettled")]}
+                  for c in comparison(weights, ours[0], ours[2], classical[0], classical[2],
+                                      resolutions(model, nominal, weights))]  # fmt: skip
     design = found.family.describe(found.x, model.truth) | {
         "feedforward": model.case.baseline.feedforward}
     title = "classical PID-lead + notches + low-pass" + (
@@ -82,14 +88,21 @@ def run(options: argparse.Namespace) -> int:
     if darc is not None:
         print(f"  D-ARC, nominal:     {format_row(model, darc)}")
         for c in versus:
-            print(f"  D-ARC against classical, {c['measure']}: {_percent(c['nominal'])} nominal, "
-                  f"{_percent(c['worst'])} Monte Carlo worst")
+            print(f"  D-ARC against classical, {c['measure']}: "
+                  f"{_percent(c, 'nominal', ('darc', 'classical'))} nominal, "
+                  f"{_percent(c, 'worst', ('darc_worst', 'classical_worst'))} Monte Carlo worst")
     print(f"  wrote {out}: {', '.join(sorted(report))}")
     return finish(nominal, out, "classical design")
 
 
-def _percent(excess: float | None) -> str:
-    return "-" if excess is None else f"{100.0 * excess:+.1f} %"
+def _percent(c: Mapping[str, Any], key: str, sides: tuple[str, str]) -> str:
+    """D-ARC's excess ``c[key]`` as a percentage; "-" without one, and then which design did not
+    settle, if one did not."""
+    if c[key] is not None:
+        return f"{100.0 * c[key]:+.1f} %"
+    names = [name for name, side in zip(("D-ARC", "classical"), sides, strict=True)
+             if side in c["unsettled"]]  # fmt: skip
+    return f"- ({' and '.join(names)} not settled)" if names else "-"
 
 
 def configure(parser: argparse.ArgumentParser) -> None:

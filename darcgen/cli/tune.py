@@ -95,22 +95,52 @@ def output_names(name: str, kind: str) -> list[str]:
 
 
 def row_of(label: str, values: Mapping[str, Any]) -> dict[str, Any]:
-    return {"plant": label, "stable": values.get("stable", True),
-            **{k: values.get(k) for k in COLUMNS}}  # fmt: skip
+    row = {"plant": label, "stable": values.get("stable", True),
+           **{k: values.get(k) for k in COLUMNS}}  # fmt: skip
+    return _unsettled(row, [values["settling"]] if values.get("settled") is False else [])
 
 
 def summary_rows(label: str, rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
     """Median and worst of the validation runs (over the stable ones; the count says how many)."""
     stats = summarize(rows, COLUMNS)
     stable = f"{stats.stable}/{stats.samples}"
-    return [{"plant": f"{label}, Monte Carlo median", "stable": stable, **stats.median},
-            {"plant": f"{label}, Monte Carlo worst", "stable": stable, **stats.worst}]
+    scores = [r["settling"] for r in rows if r["stable"] and r.get("settled") is False]
+    return [_unsettled({"plant": f"{label}, Monte Carlo median", "stable": stable,
+                        **stats.median}, scores),
+            _unsettled({"plant": f"{label}, Monte Carlo worst", "stable": stable,
+                        **stats.worst}, scores)]  # fmt: skip
 
 
-def format_row(model: Model, row: Mapping[str, Any]) -> str:
+def _unsettled(row: dict[str, Any], scores: Sequence[float]) -> dict[str, Any]:
+    """``row`` with a settling value that is the objective's score of a run that did not settle
+    (``scores``: the window, longer than any settling time) as None, and ``unsettled``: how many
+    runs did not; it printed as a time past the horizon (0.5005 s of a 0.5 s run)."""
+    value = row.get("settling")
+    if scores and value is not None and value >= min(scores):
+        return {**row, "settling": None, "unsettled": len(scores)}
+    return row
+
+
+def cell(row: Mapping[str, Any], key: str) -> str:
+    """One value of a table row: a number, ``-`` (none: the run was not stable), or "not
+    settled" (with how many runs for a Monte Carlo row)."""
+    count = row.get("unsettled") if key == "settling" else None
+    if count:
+        runs = f" ({count} run{'s' if count > 1 else ''})"
+        return "not settled" + (runs if "Monte Carlo" in str(row["plant"]) else "")
+    return _number(row.get(key))
+
+
+def format_row(model: Model, values: Mapping[str, Any]) -> str:
     unit = {"settling": model.units.time, "overshoot": "", "e_M": model.units.output,
             "L2_e": model.units.output, "L2_u": model.units.input, "u_max": model.units.input}
-    return ", ".join(f"{k} = {_number(row.get(k))} {unit[k]}".rstrip() for k in COLUMNS)
+    row = row_of("", values)
+
+    def one(key: str) -> str:
+        text = cell(row, key)
+        return text if text == "not settled" else f"{text} {unit[key]}".rstrip()
+
+    return ", ".join(f"{k} = {one(k)}" for k in COLUMNS)
 
 
 def _number(v: Any) -> str:
@@ -130,7 +160,7 @@ def report_files(model: Model, kind: str, title: str, case: str, result: SearchR
     objective = tuning_report(model)
     sim = model.case.simulation
     columns = ["plant", "stable", *(f"{k} [{_unit(model, k)}]" for k in COLUMNS)]
-    cells = [[str(r["plant"]), str(r["stable"]), *(_number(r.get(k)) for k in COLUMNS)]
+    cells = [[str(r["plant"]), str(r["stable"]), *(cell(r, k) for k in COLUMNS)]
              for r in table]  # fmt: skip
     text = render_template(
         "report/tune.md.jinja", name=name, title=title, case=case, mode=sim.mode,
@@ -140,8 +170,8 @@ def report_files(model: Model, kind: str, title: str, case: str, result: SearchR
         samples=len(rows), evaluations=result.evaluations, rejected=result.rejected,
         seed=seed, best=result.best_value, columns=columns, table=cells, gains=gains,
         comparison=[{**c, "unit": _unit(model, c["measure"]),
-                     **{k: _number(c[k]) for k in ("darc", "classical", "darc_worst",
-                                                   "classical_worst")},
+                     **{k: "not settled" if k in c.get("unsettled", ()) else _number(c[k])
+                        for k in ("darc", "classical", "darc_worst", "classical_worst")},
                      **{k: "-" if c[k] is None else f"{100.0 * c[k]:+.1f} %"
                         for k in ("nominal", "worst")}} for c in comparison],
         stable=[r["stable"] for r in table if str(r["plant"]).endswith("worst")],
