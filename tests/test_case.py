@@ -105,7 +105,13 @@ RULES = [
         "unknown table",
         {},
         "[reduce]\norder = 1\n",
-        "reduce: unknown key (did you mean 'reduction'?)",
+        "t.toml: [reduce]: unknown table (did you mean [reduction]?)",
+    ),
+    (
+        "unknown table, far from every name",
+        {},
+        "[empty]\n",
+        "t.toml: [empty]: unknown table (the tables are [case], [units], [plant],",
     ),
     ("missing table", {"[design]\nk = 0\n": ""}, "", "[design]: table is required"),
     ("missing key", {"gain = 5.0\n": ""}, "", "[plant].gain: is required"),
@@ -278,7 +284,7 @@ RULES = [
     ("step longer than horizon", {"dt = 0.01": "dt = 7.0"}, "", "[simulation].dt: must be < 5"),
     ("C name", {}, '[case]\nname = "9lives"\n', "[case].name:"),
     ("TOML syntax error with line", {"k = 0": "k = = 0"}, "", "TOML syntax error: "),
-    ("a key that is not one line", {}, '["x\\ny"]\n', "t.toml: 'x\\ny': unknown key"),
+    ("a table that is not one line", {}, '["x\\ny"]\n', "t.toml: ['x\\ny']: unknown table"),
     # the disturbance basis
     ("p needs a basis", {"k = 0": "k = 0\np = 1"}, "", "[design].p: p = 1 basis functions need a "
                                                        "[basis] table"),

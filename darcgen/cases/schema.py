@@ -339,9 +339,17 @@ def _suggest(word: str, choices: Any) -> str:
 
 
 def _no_unknown(file: str, where: str, data: Mapping[str, Any], known: set[str]) -> None:
+    """Refuse the first key of ``data`` not in ``known``; at the top level (``where`` empty) a
+    table is named as one, ``[reduce]: unknown table (did you mean [reduction]?)``, not as the
+    key ``reduce``."""
     for key in data:
         if key not in known:
             shown = key if key.isprintable() and key.strip() == key and key else repr(key)
+            if not where and isinstance(data[key], dict):
+                close = difflib.get_close_matches(key, sorted(known), n=1)
+                hint = (f"did you mean [{close[0]}]?" if close else
+                        "the tables are " + ", ".join(f"[{t}]" for t in _SCHEMA))  # fmt: skip
+                raise CaseError(f"{file}: [{shown}]: unknown table ({hint})")
             raise CaseError(f"{file}: {where}{shown}: unknown key{_suggest(key, sorted(known))}")
 
 
