@@ -27,3 +27,18 @@ def test_a_name_with_a_directory_part_is_refused_and_nothing_is_written(tmp_path
     with pytest.raises(OutputError, match="plain name"):
         output.write_tree({"ok.txt": "x", fname: "y"}, out)
     assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("below", ["run", "run/deeper"])
+def test_an_out_below_a_file_names_the_file(tmp_path, below):
+    """``--out notes.txt/run``: the nearest existing ancestor is a file, and the message says
+    so and what to do (it said 'cannot write to .../run: File exists', or 'Not a directory'
+    one level deeper), for write_tree as for check_writable, and the file is left alone."""
+    notes = tmp_path / "notes.txt"
+    notes.write_text("mine\n")
+    for write in (lambda: output.write_tree({"a.txt": "x"}, notes / below),
+                  lambda: output.check_writable(notes / below, ["a.txt"])):  # fmt: skip
+        with pytest.raises(OutputError, match=f"{notes} is not a writable directory; choose "
+                                              "another --out"):  # fmt: skip
+            write()
+    assert notes.read_text() == "mine\n" and sorted(os.listdir(tmp_path)) == ["notes.txt"]

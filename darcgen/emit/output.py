@@ -72,6 +72,7 @@ def write_tree(files: Mapping[str, str | bytes], out: str | os.PathLike[str],
             raise OutputError(f"cannot write {fname!r}: a file name must be a plain name (no "
                               "directory part, '.', '..' or NUL); pass the directory as out")
     target = Path(os.path.realpath(out)) if os.path.islink(out) else Path(out).absolute()
+    _writable_ancestor(out, target)
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
         with _locked(target), held_signals():
@@ -93,6 +94,12 @@ def check_writable(out: str | os.PathLike[str], owned: Iterable[str]) -> None:
     """
     target = Path(os.path.realpath(out))
     _refuse_foreign(target, set(owned))
+    _writable_ancestor(out, target)
+
+
+def _writable_ancestor(out: str | os.PathLike[str], target: Path) -> None:
+    """Refuse a ``target`` whose nearest existing ancestor is no writable directory (a file:
+    ``--out notes.txt/run`` failed in mkdir as 'cannot write to notes.txt/run: File exists')."""
     parent = target.parent
     while not parent.exists():
         parent = parent.parent
