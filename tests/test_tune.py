@@ -373,3 +373,20 @@ def test_a_run_that_does_not_settle_is_reported_so_not_as_its_score() -> None:
     assert cell(median, "settling") == "0.2" and median.get("unsettled") is None
     assert cell(worst, "settling") == "not settled (1 run)" and worst["settling"] is None
     assert cell(worst, "e_M") == f"{max(0.1, unsettled['e_M']):.4g}"
+
+
+def test_the_reports_case_path_cannot_break_its_markdown(tmp_path: Path) -> None:
+    """The case path reaches the report as the user typed it, inside a code span: a backtick
+    in it ended the span (``Case `odd `q` é.toml` ``); it goes through md_comment as every
+    other user string of a template does, so the line is one span of printable ASCII."""
+    from darcgen.emit.core import escape
+
+    case = tmp_path / "odd `q` é.toml"
+    text = (EXAMPLES / "thermal_block.toml").read_text().replace("budget = 40", "budget = 1\n"
+                                                                  "validation = 1")  # fmt: skip
+    case.write_text(text)
+    out = tmp_path / "out"
+    assert main(["tune", str(case), "--out", str(out), "--jobs", "1"]) == 0
+    line = (out / "thermal_block_tune.md").read_text().splitlines()[2]
+    assert line == f"Case `{escape(str(case), 'markdown')}`, sampled runs at Ts = 1.0 s."
+    assert line.count("`") == 2 and line.isascii()
