@@ -286,3 +286,17 @@ def test_the_comparison_takes_no_fraction_of_a_classical_value_at_rounding_level
                       {"overshoot": 0.04, "e_M": 0.2}, floor)  # fmt: skip
     assert rows[0]["nominal"] is None and rows[0]["worst"] == pytest.approx(0.25)
     assert rows[1]["nominal"] == pytest.approx(1.0) and rows[1]["worst"] == pytest.approx(0.5)
+
+
+def test_baseline_says_why_the_cases_d_arc_loses_every_plant(tmp_path: Path, capsys) -> None:
+    """The maglev with its current in A (b_m Ts = 24.5): the classical design holds it, D-ARC
+    loses every plant, and baseline says why in the warning line that design, simulate,
+    montecarlo and tune print (it printed D-ARC's row of dashes alone)."""
+    text = (EXAMPLES / "maglev.toml").read_text().replace('internal_input = "mA"', "")
+    case = tmp_path / "maglev.toml"
+    case.write_text(text.replace("budget = 48", "budget = 1\nvalidation = 2"))
+    out = tmp_path / "out"
+    main(["baseline", str(case), "--out", str(out), "--jobs", "1"])
+    captured = capsys.readouterr()
+    assert "D-ARC, nominal:     settling = - s" in captured.out
+    assert captured.err.startswith("warning: maglev.toml: b_m = 2.452e+04 in internal units")

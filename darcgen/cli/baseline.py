@@ -21,6 +21,7 @@ from ..cases.baseline import (
     validate_classical,
     with_feedforward,
 )
+from ..cases.runs import warn_fast_error_loop
 from ..cases.tune import tuning_report, validate
 from ..emit.output import write_tree
 from . import common
@@ -57,6 +58,7 @@ def run(options: argparse.Namespace) -> int:
     table, versus = classical, []
     darc = None
     if case.gains:  # the case's own D-ARC design, on the same plants
+        warn_fast_error_loop(model)  # why D-ARC may lose every plant where the classical holds
         darc, darc_rows = validate(options.case, spec.validation, jobs, options.scheduler)
         ours = [row_of("D-ARC, nominal", darc), *summary_rows("D-ARC", darc_rows)]
         table = [*ours, *classical]
