@@ -168,6 +168,11 @@ def test_check_flag(tmp_path, capsys):
     (["--order", "four", "--rel-degree", "1"], "argument --order: invalid int value: 'four'"),
     ([*SMALL, "--frobnicate"], "unrecognized arguments: --frobnicate"),
     (["show", *SMALL, "--step", "3"], "--step must be in 1..N = 2, got 3"),
+    # a first word that is no subcommand said "required: --order, --rel-degree"
+    (["simulat", "case.toml"], "'simulat' is not a subcommand (did you mean 'simulate'?); the "
+                               "subcommands are show, vcm, design, simulate,"),
+    (["case.toml"], "'case.toml' is not a subcommand; a case file goes after a subcommand, e.g. "
+                    "darcgen simulate case.toml"),
 ])  # fmt: skip
 def test_errors_are_one_line_exit_2_and_write_nothing(argv, message, tmp_path, capsys):
     out = tmp_path / "o"

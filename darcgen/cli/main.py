@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import difflib
 import importlib
 import os
 import signal
@@ -130,13 +131,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _main(args: list[str]) -> int:
-    name = args[0] if args and args[0] in COMMANDS else DEFAULT_COMMAND
-    if args and args[0] == name:
-        args = args[1:]
     debug = "--debug" in args
     try:
         with warnings.catch_warnings(record=not debug) as caught:
             try:
+                name, args = _subcommand(args)
                 status = _run(name, args)
             finally:
                 sys.stdout.flush()  # a closed pipe shows here, not at interpreter exit
@@ -157,6 +156,24 @@ def _main(args: list[str]) -> int:
         message = str(exc) if isinstance(exc, DarcgenError) else f"{exc.strerror}: {exc.filename}"
         print(f"error: {_one_line(message)}", file=sys.stderr)
         return 2
+
+
+def _subcommand(args: list[str]) -> tuple[str, list[str]]:
+    """The subcommand ``args`` start with and the rest, or :data:`DEFAULT_COMMAND` and all of
+    them when they start with a flag. Any other first word is a mistake (generate takes no
+    positional argument): ``darcgen simulat case.toml`` or ``darcgen case.toml`` said
+    'the following arguments are required: --order, --rel-degree'."""
+    if args and args[0] in COMMANDS:
+        return args[0], args[1:]
+    if args and not args[0].startswith("-"):
+        word, others = args[0], [n for n in COMMANDS if n != DEFAULT_COMMAND]
+        close = difflib.get_close_matches(word, others, n=1)
+        hint = (f"a case file goes after a subcommand, e.g. darcgen simulate {word}"
+                if word.endswith(".toml") else f"the subcommands are {', '.join(others)}; "
+                "without one, darcgen generates from --order and --rel-degree")  # fmt: skip
+        raise UsageError(f"{word!r} is not a subcommand"
+                         + (f" (did you mean {close[0]!r}?)" if close else "") + f"; {hint}")
+    return DEFAULT_COMMAND, args
 
 
 def _run(name: str, args: list[str]) -> int:
