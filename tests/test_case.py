@@ -796,6 +796,10 @@ def test_a_rule_an_inherited_table_breaks_names_the_file_that_holds_it(tmp_path:
     [
         ('"missing.toml"', "child.toml: [case].extends: cannot read"),
         ('"chain.toml"', "[case].extends: chain.toml extends another file itself"),
+        # it said "child.toml extends another file itself"
+        ('"child.toml"', "child.toml: [case].extends: child.toml extends itself; name the case "
+                         "file it builds on"),
+        ('"./sub/../child.toml"', "[case].extends: ./sub/../child.toml extends itself"),
         ("3", "[case].extends: must be a file name, got number 3"),
         ('"bad.toml"', "bad.toml: TOML syntax error"),
     ],
@@ -803,6 +807,7 @@ def test_a_rule_an_inherited_table_breaks_names_the_file_that_holds_it(tmp_path:
 def test_extends_errors(tmp_path: Path, extends: str, expected: str) -> None:
     (tmp_path / "chain.toml").write_text('[case]\nextends = "other.toml"\n')
     (tmp_path / "bad.toml").write_text("[units\n")
+    (tmp_path / "sub").mkdir()
     child = tmp_path / "child.toml"
     child.write_text(f"[case]\nextends = {extends}\n")
     with pytest.raises(CaseError) as info:

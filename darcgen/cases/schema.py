@@ -534,6 +534,10 @@ def _extended(data: dict[str, Any], file: str, directory: Path | None) -> dict[s
         raise CaseError(f"{where}: needs the case to be read from a file (darcgen.cases.load)")
     parent = _toml(_read(directory / base, where), base)
     if isinstance(parent.get("case"), dict) and "extends" in parent["case"]:
+        further = parent["case"]["extends"]
+        if isinstance(further, str) and (directory / base).resolve() == (
+                (directory / base).parent / further).resolve():  # self.toml extends self.toml
+            raise CaseError(f"{where}: {base} extends itself; name the case file it builds on")
         raise CaseError(f"{where}: {base} extends another file itself; extend its base instead")
     merged = {**parent, **data}
     merged["case"] = {k: v for k, v in head.items() if k != "extends"}
