@@ -51,6 +51,7 @@ __all__ = [
     "additive_split",
     "balanced_realization",
     "balanced_truncation",
+    "growing_split",
     "hankel_norm",
     "hankel_norm_approx",
     "hankel_singular_values",
@@ -601,6 +602,26 @@ def additive_split(sys: Any) -> tuple[control.StateSpace, control.StateSpace]:
     a, b, c = (a * scale[None, :]) / scale[:, None], b / scale[:, None], c * scale[None, :]
     (a_u, b_u, c_u), (a_s, b_s, c_s) = _split(a, b, c, lambda re, im: re >= limit)
     return control.ss(a_u, b_u, c_u, np.zeros_like(d)), control.ss(a_s, b_s, c_s, d)
+
+
+def growing_split(unstable: control.StateSpace,
+                  scale: float) -> tuple[control.StateSpace, control.StateSpace]:  # fmt: skip
+    """``G_u = G_0 + G_r`` of :func:`additive_split`'s ``G_u``: the poles on the imaginary axis
+    (real part within ``SPLIT_RTOL * scale`` of it: a rigid body, an integrator) and those right
+    of it (a magnetic levitation's unstable pole), so that a plant family can move the latter and
+    keep the former. ``scale`` is the whole plant's spectral radius: a double integrator's
+    eigenvalues scatter by about ``sqrt(eps)`` of it, not of ``G_u``'s own, which may be that
+    scatter alone. Either part may have zero states; both are strictly proper."""
+    import control
+
+    a, b, c = (np.asarray(m, dtype=float) for m in (unstable.A, unstable.B, unstable.C))
+    limit = SPLIT_RTOL * scale
+    d = np.zeros((c.shape[0], b.shape[1]))
+    if a.shape[0] == 0 or np.all(np.linalg.eigvals(a).real <= limit):  # G_u as it is
+        return unstable, control.ss(np.zeros((0, 0)), np.zeros((0, b.shape[1])),
+                                    np.zeros((c.shape[0], 0)), d)  # fmt: skip
+    (a0, b0, c0), (ar, br, cr) = _split(a, b, c, lambda re, im: re <= limit)
+    return control.ss(a0, b0, c0, d), control.ss(ar, br, cr, d)
 
 
 def reduction(sys: Any, order: int, method: str = "hankel", **options: Any) -> Reduction:

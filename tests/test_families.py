@@ -61,6 +61,32 @@ def test_unperturbed_member_is_the_plant():
                                    rtol=1e-11)  # fmt: skip
 
 
+#: An integrator, an unstable pole at +2 and a stable one at -3 rad/s: 3 / (s (s - 2) (s + 3)).
+GROWING = control.ss(control.tf([3.0], [1.0, 1.0, -6.0, 0.0]))
+
+
+def test_an_unstable_pole_is_a_mode_the_family_moves():
+    """A pole right of the axis (a magnetic levitation's) is a mode of its own, after the axis
+    part and before the stable ones, and the frequency factor moves it as it moves a stable
+    pole, keeping its residue; it was part of mode 0 with the integrator, 'natural frequency
+    0', so no family member moved the maglev's +44.3 rad/s."""
+    form = modal_form(GROWING)
+    assert form.count == 3 and form.describe() == "a rigid-body part and 1 unstable mode and " \
+                                                  "1 real pole"  # fmt: skip
+    w = np.logspace(-1, 2, 40)
+    np.testing.assert_allclose(control.frequency_response(form.perturbed(1.0, 1.0, 1.0),
+                                                          w).complex,
+                               control.frequency_response(GROWING, w).complex, rtol=1e-11)
+    moved = form.perturbed([1.0, 1.5, 1.0], 1.0, [1.0, 2.0, 1.0])
+    np.testing.assert_allclose(np.sort(np.linalg.eigvals(moved.A).real), [-3.0, 0.0, 3.0],
+                               atol=1e-9)  # fmt: skip
+    again = modal_form(moved)  # stored mirrored: the pole -p, the residue -R
+    np.testing.assert_allclose(-again.growing, [3.0], rtol=1e-12)
+    np.testing.assert_allclose(-again.growing_residues, [0.6], rtol=1e-10)  # 3 / (2 5), doubled
+    integrator = 1j * control.frequency_response(again.rigid, [1.0]).complex.ravel()[0]
+    assert integrator == pytest.approx(-0.5, rel=1e-10)  # 3 / ((0 - 2) (0 + 3)), kept
+
+
 RANGES = Family("modal", frequency=((1.0, 1.0), (0.98, 1.025), (0.9, 1.1), (0.95, 1.05)),
                 damping=((0.5, 2.0),), gain=((-1.0, 1.2),))  # fmt: skip
 

@@ -2,12 +2,14 @@
 
 * "box": the design model's structure with theta uniform in the parameter box
   (:func:`box_member`; the box of relative half-width r is :func:`theta_box`).
-* "modal": the truth plant written as its modes (:func:`modal_form`): the part with poles on or
-  right of the imaginary axis (a rigid body, an integrator; "mode 0", natural frequency 0) and
-  each stable complex pair or real pole, by natural frequency. A member scales every mode's
+* "modal": the truth plant written as its modes (:func:`modal_form`): the part with poles on
+  the imaginary axis (a rigid body, an integrator; "mode 0", natural frequency 0), then each
+  pole or pair right of it (an unstable mode, e.g. a magnetic levitation's), then each stable
+  complex pair or real pole, each group by natural frequency. A member scales every mode's
   natural frequency, damping ratio and modal gain by its own factor, and the whole plant by a
   loop-gain factor (:meth:`ModalForm.perturbed`). A rigid body keeps its double integrator
-  (0 times any factor is 0); only its gain changes.
+  (0 times any factor is 0); only its gain changes. An unstable mode moves as a stable one does,
+  mirrored: its pole p (right of the axis) to p times the frequency factor.
 
 A :class:`Family` holds the factors: ranges sampled uniformly and independently (one range for
 every mode, or one per mode), or listed members reproduced exactly (no sampling). Frequency
@@ -18,7 +20,7 @@ gain by about 11 %, so the family varies the gain as well as the resonances.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -26,7 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..exceptions import ParameterError
 from ..plant import observer_form
-from ..reduction import additive_split
+from ..reduction import additive_split, growing_split
 
 if TYPE_CHECKING:
     import control
@@ -72,33 +74,41 @@ def box_member(lo: ArrayLike, hi: ArrayLike, n: int, m: int,
 
 @dataclass(frozen=True)
 class ModalForm:
-    """``G = d + G_u + sum_i G_i``: a plant as its modes.
+    """``G = d + G_0 + G_r + sum_i G_i``: a plant as its modes.
 
     Attributes
     ----------
     rigid : control.StateSpace or None
-        ``G_u``, the poles on or right of the imaginary axis (mode 0 when present).
+        ``G_0``, the poles on the imaginary axis (mode 0 when present).
     poles, residues : ndarray of complex
         The stable modes by natural frequency: the upper pole of a pair, or a real pole, and
         its residue.
     d : float
         The feedthrough.
+    growing, growing_residues : ndarray of complex
+        The modes right of the axis (``G_r``), mirrored (s -> -s, so stable and written as
+        ``poles`` are), by natural frequency; they come after mode 0 and before ``poles``.
     """
 
     rigid: control.StateSpace | None
     poles: NDArray[np.complex128]
     residues: NDArray[np.complex128]
     d: float
+    growing: NDArray[np.complex128] = field(default_factory=lambda: np.zeros(0, complex))
+    growing_residues: NDArray[np.complex128] = field(
+        default_factory=lambda: np.zeros(0, complex))
 
     @property
     def count(self) -> int:
         """The number of modes (the rigid part counts one)."""
-        return self.poles.size + (self.rigid is not None)
+        return self.poles.size + self.growing.size + (self.rigid is not None)
 
     def describe(self) -> str:
         """``"a rigid-body part and 3 resonances"``: how the modes are counted, for messages."""
         pairs = int(np.sum(self.poles.imag > 0))
         parts = ["a rigid-body part"] if self.rigid is not None else []
+        growing = self.growing.size
+        parts += [f"{growing} unstable mode{'s' * (growing != 1)}"] if growing else []
         parts += [f"{pairs} resonance{'s' * (pairs != 1)}"] if pairs else []
         reals = self.poles.size - pairs
         parts += [f"{reals} real pole{'s' * (reals != 1)}"] if reals else []
@@ -124,12 +134,12 @@ class ModalForm:
         if np.any(f <= 0) or np.any(z <= 0):
             raise ParameterError("frequency and damping factors must be positive")
         first = int(self.rigid is not None)
-        p, r = self.poles, self.residues * g[first:]
-        omega = np.abs(p) * f[first:]
-        pair = p.imag > 0
-        zeta = np.where(pair, np.minimum(-p.real / np.abs(p) * z[first:], ZETA_MAX), 1.0)
-        moved = np.where(pair, -zeta * omega + 1j * omega * np.sqrt(1.0 - zeta**2), -omega)
-        a, b, c = _modal_blocks(moved, r)
+        stable = first + self.growing.size
+        a, b, c = _moved(self.poles, self.residues, f[stable:], z[stable:], g[stable:])
+        if self.growing.size:  # mirrored back: (-A, B, -C) realizes H(-s)
+            ag, bg, cg = _moved(self.growing, self.growing_residues, f[first:stable],
+                                z[first:stable], g[first:stable])  # fmt: skip
+            a, b, c = _block_diag(-ag, a), np.vstack([bg, b]), np.hstack([-cg, c])
         if self.rigid is not None:
             u = self.rigid
             a = _block_diag(np.asarray(u.A, float), a)
@@ -138,6 +148,17 @@ class ModalForm:
         if loop_gain != 1.0:
             c = loop_gain * c
         return control.ss(a, b, c, [[loop_gain * self.d]])
+
+
+def _moved(p: NDArray[np.complex128], r: NDArray[np.complex128], f: Array, z: Array,
+           g: Array) -> tuple[Array, Array, Array]:  # fmt: skip
+    """The modal blocks of the stable modes ``p`` (residues ``r``) with their natural frequency,
+    damping (capped at :data:`ZETA_MAX`) and gain scaled by ``f``, ``z``, ``g``."""
+    omega = np.abs(p) * f
+    pair = p.imag > 0
+    zeta = np.where(pair, np.minimum(-p.real / np.abs(p) * z, ZETA_MAX), 1.0)
+    moved = np.where(pair, -zeta * omega + 1j * omega * np.sqrt(1.0 - zeta**2), -omega)
+    return _modal_blocks(moved, r * g)
 
 
 def _per_mode(name: str, value: ArrayLike, form: ModalForm) -> Array:
@@ -164,22 +185,34 @@ def modal_form(sys: control.StateSpace) -> ModalForm:
     ParameterError
         Repeated stable poles (no diagonal modal form), or a model that is not SISO.
     """
+    import control
+
     if sys.ninputs != 1 or sys.noutputs != 1:
         raise ParameterError("a modal family needs a SISO plant")
     unstable, stable = additive_split(sys)
-    a, b, c = (np.asarray(m, dtype=float) for m in (stable.A, stable.B, stable.C))
+    scale = float(np.max(np.abs(np.linalg.eigvals(np.asarray(sys.A, float))), initial=0.0))
+    axis, growing = growing_split(unstable, scale)
+    poles, residues = _modes(stable)
+    mirrored = _modes(control.ss(-np.asarray(growing.A), growing.B, -np.asarray(growing.C), 0.0))
+    return ModalForm(axis if axis.nstates else None, poles, residues,
+                     float(np.asarray(sys.D)[0, 0]), *mirrored)  # fmt: skip
+
+
+def _modes(sys: control.StateSpace) -> tuple[NDArray[np.complex128], NDArray[np.complex128]]:
+    """The poles (the upper of a pair; a real pole once) and residues of a plant with distinct
+    stable poles, by natural frequency; a ParameterError for a repeated pole."""
+    a, b, c = (np.asarray(m, dtype=float) for m in (sys.A, sys.B, sys.C))
     lam, vec = np.linalg.eig(a)
     if lam.size and np.linalg.cond(vec) > _EIGVEC_COND_MAX:
-        raise ParameterError("a modal family needs distinct stable poles; the plant has a "
-                             "repeated one")  # fmt: skip
+        raise ParameterError("a modal family needs distinct poles off the imaginary axis; the "
+                             "plant has a repeated one")  # fmt: skip
     residues = (c @ vec)[0] * np.linalg.solve(vec, b)[:, 0] if lam.size else lam
     keep = lam.imag >= 0  # a pair by its upper pole; a real pole once
     poles, residues = lam[keep], residues[keep]
     poles = np.where(poles.imag > 0, poles, poles.real + 0j)
     residues = np.where(poles.imag > 0, residues, residues.real + 0j)
     order = np.argsort(np.abs(poles), kind="stable")
-    return ModalForm(unstable if unstable.nstates else None, poles[order], residues[order],
-                     float(np.asarray(sys.D)[0, 0]))  # fmt: skip
+    return poles[order], residues[order]
 
 
 def _modal_blocks(poles: NDArray[np.complex128],
