@@ -300,3 +300,6 @@ def test_baseline_says_why_the_cases_d_arc_loses_every_plant(tmp_path: Path, cap
     captured = capsys.readouterr()
     assert "D-ARC, nominal:     settling = - s" in captured.out
     assert captured.err.startswith("warning: maglev.toml: b_m = 2.452e+04 in internal units")
+    text = " ".join((out / "maglev_baseline.md").read_text().split())
+    assert ('An excess of "-" is none: a design without the value (not stable, not settled), '
+            "or a classical value below 1e-04 of the measure's scale") in text  # it was unsaid
