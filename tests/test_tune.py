@@ -390,3 +390,27 @@ def test_the_reports_case_path_cannot_break_its_markdown(tmp_path: Path) -> None
     line = (out / "thermal_block_tune.md").read_text().splitlines()[2]
     assert line == f"Case `{escape(str(case), 'markdown')}`, sampled runs at Ts = 1.0 s."
     assert line.count("`") == 2 and line.isascii()
+
+
+def test_a_tune_stopped_in_its_validation_leaves_no_tuned_case(tmp_path: Path,
+                                                               monkeypatch) -> None:  # fmt: skip
+    """The tuned case file is validated as parsed and written with the report, in one
+    transaction: Ctrl-C during the validation (after the search) left maglev_tuned.toml in
+    --out beside the search state, a case file without its report. The state stays (for
+    --resume), and a resumed run writes the whole set."""
+    from darcgen.cli import tune as tune_cli
+
+    def stopped(*args: object, **kwargs: object) -> None:
+        raise KeyboardInterrupt
+
+    case = tmp_path / "thermal_block.toml"
+    case.write_text((EXAMPLES / "thermal_block.toml").read_text().replace(
+        "budget = 40", "budget = 1\nvalidation = 1"))  # fmt: skip
+    out = tmp_path / "out"
+    monkeypatch.setattr(tune_cli, "validate", stopped)
+    with pytest.raises(KeyboardInterrupt):
+        main(["tune", str(case), "--out", str(out), "--jobs", "1"])
+    assert sorted(p.name for p in out.iterdir()) == ["thermal_block_tune_state.pkl"]
+    monkeypatch.undo()
+    assert main(["tune", str(case), "--out", str(out), "--jobs", "1", "--resume"]) == 0
+    assert {"thermal_block_tuned.toml", "thermal_block_tune.md"} <= {p.name for p in out.iterdir()}

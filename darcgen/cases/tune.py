@@ -409,11 +409,12 @@ def _validation_sample(index: int) -> dict[str, Any]:
     return {"index": index, "stable": bool(res.stable), **measures(model, res)}
 
 
-def validate(case_path: str | Path, samples: int, jobs: int = 1,
+def validate(source: str | Path | Case, samples: int, jobs: int = 1,
              scheduler: str | None = None) -> tuple[Row, list[Row]]:  # fmt: skip
-    """The tuned case's nominal run on the truth plant and its runs on ``samples`` members of
-    the validation family, with :func:`measures` (file units)."""
-    model = load(case_path).build()
+    """The tuned case's (a file, or as parsed: tune validates the case file it is about to
+    write) nominal run on the truth plant and its runs on ``samples`` members of the
+    validation family, with :func:`measures` (file units)."""
+    model = (source if isinstance(source, Case) else load(source)).build()
     res = run(model)
     nominal = {"stable": bool(res.stable), **measures(model, res)}
     with Executor(jobs, _load_validation, (model.case,), scheduler) as executor:

@@ -18,7 +18,7 @@ from typing import Any
 
 from ..analysis.montecarlo import summarize
 from ..analysis.tune import REJECTED, WEIGHTS, SearchResult
-from ..cases import Model, load, runs
+from ..cases import Model, load, parse, runs
 from ..cases.tune import tune, tuned_case_text, tuning_report, validate
 from ..emit.core import render_template
 from ..emit.output import write_tree
@@ -44,11 +44,12 @@ def run(options: argparse.Namespace) -> int:
                  resume=options.resume, jobs=jobs, scheduler=options.scheduler)  # fmt: skip
     case_file = out / f"{name}_tuned.toml"
     text = tuned_case_text(options.case, out, f"{name}_tuned", tuned.gains)
-    case_file.write_text(text)
-    validated = load(case_file).build()
+    # validated as parsed, written with the report: a stop in the validation left the tuned
+    # case in --out without its report
+    validated = parse(text, case_file.name, stem=case_file.stem, directory=out).build()
     spec = validated.case.tune
     assert spec is not None
-    nominal, rows = validate(case_file, spec.validation, jobs, options.scheduler)
+    nominal, rows = validate(validated.case, spec.validation, jobs, options.scheduler)
     table = [row_of("D-ARC, nominal", nominal), *summary_rows("D-ARC", rows)]
     report = report_files(validated, "tune", "D-ARC gains from darcgen tune", options.case,
                           tuned.result, options.seed, table, rows, runs.run(validated),
