@@ -98,7 +98,8 @@ def output_names(name: str, kind: str) -> list[str]:
 def row_of(label: str, values: Mapping[str, Any]) -> dict[str, Any]:
     row = {"plant": label, "stable": values.get("stable", True),
            **{k: values.get(k) for k in COLUMNS}}  # fmt: skip
-    return _unsettled(row, [values["settling"]] if values.get("settled") is False else [])
+    return _unsettled(row, [values["settling"]] if values.get("settled") is False else [],
+                      counted=False)  # fmt: skip
 
 
 def summary_rows(label: str, rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
@@ -107,18 +108,19 @@ def summary_rows(label: str, rows: Sequence[Mapping[str, Any]]) -> list[dict[str
     stable = f"{stats.stable}/{stats.samples}"
     scores = [r["settling"] for r in rows if r["stable"] and r.get("settled") is False]
     return [_unsettled({"plant": f"{label}, Monte Carlo median", "stable": stable,
-                        **stats.median}, scores),
+                        **stats.median}, scores, counted=True),
             _unsettled({"plant": f"{label}, Monte Carlo worst", "stable": stable,
-                        **stats.worst}, scores)]  # fmt: skip
+                        **stats.worst}, scores, counted=True)]  # fmt: skip
 
 
-def _unsettled(row: dict[str, Any], scores: Sequence[float]) -> dict[str, Any]:
+def _unsettled(row: dict[str, Any], scores: Sequence[float], counted: bool) -> dict[str, Any]:
     """``row`` with a settling value that is the objective's score of a run that did not settle
     (``scores``: the window, longer than any settling time) as None, and ``unsettled``: how many
-    runs did not; it printed as a time past the horizon (0.5005 s of a 0.5 s run)."""
+    runs did not (``counted``, a Monte Carlo row) or True; it printed as a time past the horizon
+    (0.5005 s of a 0.5 s run)."""
     value = row.get("settling")
     if scores and value is not None and value >= min(scores):
-        return {**row, "settling": None, "unsettled": len(scores)}
+        return {**row, "settling": None, "unsettled": len(scores) if counted else True}
     return row
 
 
@@ -126,9 +128,10 @@ def cell(row: Mapping[str, Any], key: str) -> str:
     """One value of a table row: a number, ``-`` (none: the run was not stable), or "not
     settled" (with how many runs for a Monte Carlo row)."""
     count = row.get("unsettled") if key == "settling" else None
+    if count is True:
+        return "not settled"
     if count:
-        runs = f" ({count} run{'s' if count > 1 else ''})"
-        return "not settled" + (runs if "Monte Carlo" in str(row["plant"]) else "")
+        return f"not settled ({count} run{'s' if count > 1 else ''})"
     return _number(row.get(key))
 
 
