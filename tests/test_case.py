@@ -105,7 +105,13 @@ RULES = [
         "unknown table",
         {},
         "[reduce]\norder = 1\n",
-        "reduce: unknown key (did you mean 'reduction'?)",
+        "t.toml: [reduce]: unknown table (did you mean [reduction]?)",
+    ),
+    (
+        "unknown table, far from every name",
+        {},
+        "[empty]\n",
+        "t.toml: [empty]: unknown table (the tables are [case], [units], [plant],",
     ),
     ("missing table", {"[design]\nk = 0\n": ""}, "", "[design]: table is required"),
     ("missing key", {"gain = 5.0\n": ""}, "", "[plant].gain: is required"),
@@ -278,7 +284,7 @@ RULES = [
     ("step longer than horizon", {"dt = 0.01": "dt = 7.0"}, "", "[simulation].dt: must be < 5"),
     ("C name", {}, '[case]\nname = "9lives"\n', "[case].name:"),
     ("TOML syntax error with line", {"k = 0": "k = = 0"}, "", "TOML syntax error: "),
-    ("a key that is not one line", {}, '["x\\ny"]\n', "t.toml: 'x\\ny': unknown key"),
+    ("a table that is not one line", {}, '["x\\ny"]\n', "t.toml: ['x\\ny']: unknown table"),
     # the disturbance basis
     ("p needs a basis", {"k = 0": "k = 0\np = 1"}, "", "[design].p: p = 1 basis functions need a "
                                                        "[basis] table"),
@@ -293,6 +299,9 @@ RULES = [
      "[basis].d: must list D(s)'s coefficients, highest power first, the first nonzero"),
     ("D degree", BASIS_EDITS, BASIS_TABLE.replace("d = [0.5]", "d = [1.0, 0.5]"),
      "[basis].d: D(s) has degree 1; the design model (n = 2) allows degree <= n - 2 = 0"),
+    ("no basis at n = 1", {**BASIS_EDITS, "poles = [[-1.0, 2.0]]": "poles = [-1.0]"},
+     BASIS_TABLE, "[design].p: a first-order design model (n = 1) takes no disturbance basis "
+     "(D(s) needs degree <= n - 2, method.md section 1); set p = 0 and remove [basis]"),
     ("sigma in its box", BASIS_EDITS, BASIS_TABLE.replace("sigma = [0.4,", "sigma = [1.4,"),
      "[basis].sigma[0]: the box must contain the truth: 1.4 is outside [-1, 1]"),
     ("sigma box order", BASIS_EDITS,
@@ -360,6 +369,61 @@ def test_a_process_plant_is_written_in_degc_and_percent() -> None:
     assert (units.quantity("degC"), units.quantity("%")) == ("temperature", "ratio")
     with pytest.raises(CaseError, match=r"'mK' measures temperature, but output 'um' measures"):
         parse(case_text({'input = "V"': 'input = "V"\ninternal_output = "mK"'}), "t.toml")
+
+
+SPEED_LOOP = """\
+[units]
+time = "s"
+output = "rpm"
+input = "V"
+internal_time = "ms"
+internal_output = "rad/s"
+
+[plant]
+poles = [-20.0]
+gain = 7640.0
+
+[design]
+k = 0
+
+[box]
+relative = 0.2
+
+[gains]
+observer_poles = [-0.1]
+gamma = [0.0, 0.0]
+w_scale = 0.0
+delta = 0.0
+f = [0.1]
+g = [0.0]
+kappa = [0.0]
+d = [0.0]
+r = [1.0]
+
+[reference]
+kind = "step"
+height = 1000.0
+prefilter_order = 1
+bandwidth = 50.0
+
+[simulation]
+horizon = 0.5
+dt = 1e-4
+"""
+
+
+def test_a_speed_loop_is_written_in_rpm() -> None:
+    """A motor's speed loop, y in rpm (a speed: 'rad/s' and 'rpm' were unknown units, 'did you
+    mean rad?'), designed in rad/s and ms: b_0 = 7640 rpm/(V s) is 0.8 rad/s per V per ms,
+    the speed's unit kept whatever the internal time unit; a family of its own."""
+    model = parse(SPEED_LOOP, "t.toml").build()
+    assert model.shape.tag == "n1r1k0"
+    np.testing.assert_allclose(model.theta, [-0.02, 7640.0 * math.pi / 30.0 / 1e3], rtol=1e-12)
+    assert model.units.quantity("rpm") == model.units.quantity("rad/s") == "angular velocity"
+    with pytest.raises(CaseError, match=r"'mm/s' measures velocity, but output 'rpm' measures "
+                                        r"angular velocity"):  # fmt: skip
+        parse(SPEED_LOOP.replace('internal_output = "rad/s"', 'internal_output = "mm/s"'),
+              "t.toml")
 
 
 def test_auto_units_pick_well_scaled_ones() -> None:
@@ -498,13 +562,16 @@ def _low_frequency_gain(sys, integrators: int) -> float:
     ("process_heater.toml", "n3r3k0", (0, 0.8)),       # degC per % of valve
     ("flex_axis.toml", "n4r2k1", (2, 5.0)),            # 5e3 mm/s^2/A = 5 um/ms^2/A
     ("rotary_table.toml", "n3r3k0p2l0", (1, 1.0)),         # 1000 deg/s/V = 1 deg/ms/V
+    ("maglev.toml", "n2r2k0", (0, -24525.0 / 44.29**2 / 1e3)),  # mm/mA: an unstable pole
+    ("thermal_block.toml", "n1r1k0", (0, 0.6)),        # degC per % of duty, first order
 ])  # fmt: skip
 def test_bring_your_own_plant_examples_design(tmp_path: Path, file: str, tag: str,
                                               gain: tuple[int, float]) -> None:  # fmt: skip
-    """The three examples written from a user's side (a minutes-slow process in degC and %, a
-    flexible axis through a reduction, a table with a matched disturbance and a delay) build
-    and design; the design model keeps the plant's low-frequency gain in internal units
-    (through the reduction and fastest_zero for the axis), and its files are the design's."""
+    """The examples written from a user's side (a minutes-slow process in degC and %, a
+    flexible axis through a reduction, a table with a matched disturbance and a delay, an
+    open-loop unstable maglev, a first-order heated block) build and design; the design model
+    keeps the plant's low-frequency gain in internal units (through the reduction and
+    fastest_zero for the axis), and its files are the design's."""
     from darcgen.cases.design import design_files, design_names
 
     model = load(EXAMPLES / file).build()
@@ -729,6 +796,10 @@ def test_a_rule_an_inherited_table_breaks_names_the_file_that_holds_it(tmp_path:
     [
         ('"missing.toml"', "child.toml: [case].extends: cannot read"),
         ('"chain.toml"', "[case].extends: chain.toml extends another file itself"),
+        # it said "child.toml extends another file itself"
+        ('"child.toml"', "child.toml: [case].extends: child.toml extends itself; name the case "
+                         "file it builds on"),
+        ('"./sub/../child.toml"', "[case].extends: ./sub/../child.toml extends itself"),
         ("3", "[case].extends: must be a file name, got number 3"),
         ('"bad.toml"', "bad.toml: TOML syntax error"),
     ],
@@ -736,6 +807,7 @@ def test_a_rule_an_inherited_table_breaks_names_the_file_that_holds_it(tmp_path:
 def test_extends_errors(tmp_path: Path, extends: str, expected: str) -> None:
     (tmp_path / "chain.toml").write_text('[case]\nextends = "other.toml"\n')
     (tmp_path / "bad.toml").write_text("[units\n")
+    (tmp_path / "sub").mkdir()
     child = tmp_path / "child.toml"
     child.write_text(f"[case]\nextends = {extends}\n")
     with pytest.raises(CaseError) as info:

@@ -400,3 +400,69 @@ def test_a_resume_of_another_objective_is_refused_and_changes_nothing(tmp_path: 
     assert main(["tune", str(THIRD), "--out", str(out), "--budget", "12", "--jobs", "1",
                  "--resume"]) == 2  # fmt: skip
     assert "not a search state of this darcgen" in capsys.readouterr().err
+
+
+def test_a_run_that_does_not_settle_is_reported_so_not_as_its_score() -> None:
+    """A run not settled by the end of its window scores the whole window (plus half a step), a
+    penalty the objective needs; the validation table printed it as a settling time past the
+    horizon (the QA pass's maglev: 'Monte Carlo worst | 0.5005' s of a 0.5 s run, and an
+    excess of +189 % over the classical design). measures says it did not settle, and the
+    rows print that and how many runs."""
+    from darcgen.cases.tune import measures
+    from darcgen.cli.tune import cell, format_row, row_of, summary_rows
+
+    model = load(EXAMPLES / "maglev.toml").build()
+    ctl = build_controller(model.shape, model.case.name)
+    cut = model.with_simulation(horizon=0.25)  # the nominal run settles at 0.284 s
+    settled, unsettled = ({"stable": True, **measures(m, run(m, m.truth, ctl))}
+                          for m in (model, cut))  # fmt: skip
+    assert settled["settled"] and 0.2 < settled["settling"] < 0.5
+    assert unsettled["settled"] is False and unsettled["settling"] == pytest.approx(0.2505)
+    assert cell(row_of("D-ARC, nominal", unsettled), "settling") == "not settled"
+    assert "settling = not settled, overshoot = " in format_row(cut, unsettled)
+    early = {**unsettled, "settling": 0.2, "settled": True, "e_M": 0.1}  # one window for all
+    median, worst = summary_rows("D-ARC", [early, early, unsettled])
+    assert cell(median, "settling") == "0.2" and median.get("unsettled") is None
+    assert cell(worst, "settling") == "not settled (1 run)" and worst["settling"] is None
+    assert cell(worst, "e_M") == f"{max(0.1, unsettled['e_M']):.4g}"
+
+
+def test_the_reports_case_path_cannot_break_its_markdown(tmp_path: Path) -> None:
+    """The case path reaches the report as the user typed it, inside a code span: a backtick
+    in it ended the span (``Case `odd `q` é.toml` ``); it goes through md_comment as every
+    other user string of a template does, so the line is one span of printable ASCII."""
+    from darcgen.emit.core import escape
+
+    case = tmp_path / "odd `q` é.toml"
+    text = (EXAMPLES / "thermal_block.toml").read_text().replace("budget = 40", "budget = 1\n"
+                                                                  "validation = 1")  # fmt: skip
+    case.write_text(text)
+    out = tmp_path / "out"
+    assert main(["tune", str(case), "--out", str(out), "--jobs", "1"]) == 0
+    line = (out / "thermal_block_tune.md").read_text().splitlines()[2]
+    assert line == f"Case `{escape(str(case), 'markdown')}`, sampled runs at Ts = 1.0 s."
+    assert line.count("`") == 2 and line.isascii()
+
+
+def test_a_tune_stopped_in_its_validation_leaves_no_tuned_case(tmp_path: Path,
+                                                               monkeypatch) -> None:  # fmt: skip
+    """The tuned case file is validated as parsed and written with the report, in one
+    transaction: Ctrl-C during the validation (after the search) left maglev_tuned.toml in
+    --out beside the search state, a case file without its report. The state stays (for
+    --resume), and a resumed run writes the whole set."""
+    from darcgen.cli import tune as tune_cli
+
+    def stopped(*args: object, **kwargs: object) -> None:
+        raise KeyboardInterrupt
+
+    case = tmp_path / "thermal_block.toml"
+    case.write_text((EXAMPLES / "thermal_block.toml").read_text().replace(
+        "budget = 40", "budget = 1\nvalidation = 1"))  # fmt: skip
+    out = tmp_path / "out"
+    monkeypatch.setattr(tune_cli, "validate", stopped)
+    with pytest.raises(KeyboardInterrupt):
+        main(["tune", str(case), "--out", str(out), "--jobs", "1"])
+    assert sorted(p.name for p in out.iterdir()) == ["thermal_block_tune_state.pkl"]
+    monkeypatch.undo()
+    assert main(["tune", str(case), "--out", str(out), "--jobs", "1", "--resume"]) == 0
+    assert {"thermal_block_tuned.toml", "thermal_block_tune.md"} <= {p.name for p in out.iterdir()}

@@ -20,7 +20,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,14 +35,14 @@ from ..shape import Shape
 from ..simulation import Controller, SimulationResult
 from .linearized import box_ends, instability
 from .model import Case, Model, TuneSpec, parameters
-from .runs import metrics, run
+from .runs import metrics, run, warn_fast_error_loop
 from .schema import load
 
 if TYPE_CHECKING:
     import control
 
-__all__ = ["FAST_ERROR_LOOP", "GainSpace", "Tuned", "load_for_tuning", "measures", "parameters_of",
-           "screen", "screening_family", "space_of", "tune", "tuned_case_text", "tuning_family",
+__all__ = ["GainSpace", "Tuned", "load_for_tuning", "measures", "parameters_of", "screen",
+           "screening_family", "space_of", "tune", "tuned_case_text", "tuning_family",
            "tuning_report", "validate"]
 
 Array = NDArray[np.float64]
@@ -197,14 +196,16 @@ def _tune_members(model: Model, count: int) -> list[control.StateSpace]:
     return [other.plant_sample(i) for i in range(count)]
 
 
-def measures(model: Model, res: SimulationResult) -> dict[str, float | None]:
+def measures(model: Model, res: SimulationResult) -> dict[str, float | bool | None]:
     """The run's metrics (:func:`~darcgen.cases.runs.metrics`, file units) with the seek's
     settling time (file time units, from the start of the move until y stays within
     [tune].band, default 1 % of the move, of the target) and overshoot (a fraction of the
-    move); None for all of a run not stable."""
-    values: dict[str, float | None] = dict(metrics(model, res))
+    move); None for all of a run not stable. ``settled`` says whether the settling time is
+    one: a run that does not settle scores the whole window (the objective's penalty, longer
+    than any run's settling), which a report must not print as a time."""
+    values: dict[str, float | bool | None] = dict(metrics(model, res))
     if not res.stable:
-        return {**values, "settling": None, "overshoot": None}
+        return {**values, "settling": None, "overshoot": None, "settled": None}
     ref, sim, f = model.reference(), model.simulation(), model.units.time_factor
     spec = model.case.tune
     band = (spec.band * model.units.output_factor if spec is not None and spec.band
@@ -212,9 +213,10 @@ def measures(model: Model, res: SimulationResult) -> dict[str, float | None]:
     disturbance = model.disturbance()
     window = min(sim.horizon, disturbance.t_on) if disturbance is not None else sim.horizon
     start = ref.at if ref.kind == "step" else 0.0
-    settling, overshoot = seek_measures(res.time, res.y, ref.height, start,
-                                        window + 0.5 * res.dt, band)  # fmt: skip
-    return {**values, "settling": settling / f, "overshoot": overshoot}
+    end = window + 0.5 * res.dt
+    settling, overshoot = seek_measures(res.time, res.y, ref.height, start, end, band)
+    return {**values, "settling": settling / f, "overshoot": overshoot,
+            "settled": settling < end - start}  # fmt: skip
 
 
 def screen(model: Model, ctl: Controller, P: Array,
@@ -343,7 +345,7 @@ def tune(case_path: str | Path | Case, state: Path, *, budget: int | None = None
             raise model.case.error("[tune].certified", f"{failed[0]} does not hold for this "
                                    "box whatever the gains; narrow [box] or set certified = "
                                    "false")  # fmt: skip
-    _warn_fast_error_loop(model)
+    warn_fast_error_loop(model)
     build_controller(model.shape, model.case.name)  # compiled once, into the shared cache
     with Executor(jobs, _load_worker, (model.case,), scheduler) as executor:
         result = search(lambda cands: executor.map(_score, [tuple(c) for c in cands]),
@@ -355,24 +357,6 @@ def tune(case_path: str | Path | Case, state: Path, *, budget: int | None = None
     sl = model.shape.param_slices
     width = model.P[sl["theta_max"]] - model.P[sl["theta_min"]]
     return Tuned(best, space.gains(result.best_x, width, model.shape.n), space, result)
-
-
-#: |b_m| Ts above which tune warns: the motor and third-order examples tune at 1.0, the HDD
-#: rigid body written in mA (1.41) has no stable gains.
-FAST_ERROR_LOOP = 1.2
-
-
-def _warn_fast_error_loop(model: Model) -> None:
-    """Warn when |b_m| Ts > :data:`FAST_ERROR_LOOP`: z_1 and z_2 are coupled by +-b_m (gains.md
-    section 2), so for N = 2 the error loop's poles multiply to at least b_m^2 whatever the
-    gains, and b_m is set by the internal units alone."""
-    sim, b_m = model.simulation(), float(model.theta[model.shape.n])
-    if sim.mode == "sampled" and abs(b_m) * sim.ts > FAST_ERROR_LOOP:
-        warnings.warn(f"{model.case.file}: b_m = {b_m:.4g} in internal units ties the error loop "
-                      f"to at least |b_m|, and b_m Ts = {abs(b_m) * sim.ts:.3g}: the sampled "
-                      "loop may have no stable gains; choose internal units with a smaller b_m "
-                      "([units].internal_input or internal_output, docs/gains.md section 3)",
-                      stacklevel=2)  # fmt: skip
 
 
 def tuning_report(model: Model) -> Mapping[str, Any]:
@@ -445,11 +429,12 @@ def _validation_sample(index: int) -> dict[str, Any]:
     return {"index": index, "stable": bool(res.stable), **measures(model, res)}
 
 
-def validate(case_path: str | Path | Case, samples: int, jobs: int = 1,
+def validate(source: str | Path | Case, samples: int, jobs: int = 1,
              scheduler: str | None = None) -> tuple[Row, list[Row]]:  # fmt: skip
-    """The tuned case's (a file, or as loaded) nominal run on the truth plant and its runs on
-    ``samples`` members of the validation family, with :func:`measures` (file units)."""
-    model = (case_path if isinstance(case_path, Case) else load(case_path)).build()
+    """The tuned case's (a file, or as parsed: tune validates the case file it is about to
+    write) nominal run on the truth plant and its runs on ``samples`` members of the
+    validation family, with :func:`measures` (file units)."""
+    model = (source if isinstance(source, Case) else load(source)).build()
     res = run(model)
     nominal = {"stable": bool(res.stable), **measures(model, res)}
     with Executor(jobs, _load_validation, (model.case,), scheduler) as executor:
