@@ -2,15 +2,21 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import math
+import warnings
 from pathlib import Path
 
+import control
 import pytest
 from test_case import BASE, BASIS_EDITS, BASIS_TABLE, EXAMPLES, case_text
 
+from darcgen.cases import load
 from darcgen.cases.design import design_names
-from darcgen.cases.runs import metrics, run
+from darcgen.cases.runs import metrics, rk4_growth, run, warn_rk4_limit
 from darcgen.cli import main
+from darcgen.exceptions import DarcgenWarning
 from darcgen.pipeline import build_controller
 
 
@@ -264,6 +270,50 @@ def test_multirate_on_a_continuous_case_names_the_rule(tmp_path: Path, capsys) -
     assert json.loads((tmp_path / "c" / "t_simulation.json").read_text())["mode"] == "continuous"
     assert main(["simulate", continuous, "--out", str(tmp_path / "s"), "--mode", "sampled"]) == 0
     assert json.loads((tmp_path / "s" / "t_simulation.json").read_text())["mode"] == "sampled"
+
+
+def test_an_observer_pole_outside_rk4s_region_is_one_warning_line_and_true(
+        tmp_path: Path, capsys) -> None:  # fmt: skip
+    """The maglev's observer poles moved to -3000 and -3400 rad/s at Ts = 1 ms: |p| Ts = 3.4 is
+    beyond RK4's stability limit (2.785 on the real axis), so the K-filters of _step_rk4 grow by
+    |R| = 2.4 per sample whatever the law does. simulate says so in one warning line, and the
+    run does diverge. Not warned: the exact step (it advances the filters exactly; these gains
+    need not hold there), and poles just inside the region (|p| Ts = 2.7)."""
+    text = (EXAMPLES / "maglev.toml").read_text()
+    assert "observer_poles = [-336.645, -389.618]" in text
+    fast = write(tmp_path, text.replace("observer_poles = [-336.645, -389.618]",
+                                        "observer_poles = [-3000.0, -3400.0]"), "maglev.toml")
+    assert main(["simulate", fast, "--out", str(tmp_path / "rk4")]) == 1  # diverged
+    err = capsys.readouterr().err.splitlines()
+    assert err == [err[0]] and err[0].startswith("warning: maglev.toml: observer pole -3400 "
+                                                 "rad/s is outside RK4's stability region at "
+                                                 "h = Ts / multirate = 0.001 s (|p| h = 3.4, "
+                                                 "growth 2.4 per step)")  # fmt: skip
+    assert 'below |p| = 2.78 / h = 2780 rad/s, or use step_method = "exact"' in err[0]
+    main(["simulate", fast, "--out", str(tmp_path / "exact"), "--step-method", "exact"])
+    assert "warning" not in capsys.readouterr().err
+    inside = write(tmp_path, text.replace("observer_poles = [-336.645, -389.618]",
+                                          "observer_poles = [-2600.0, -2700.0]"), "inside.toml")
+    main(["simulate", inside, "--out", str(tmp_path / "inside")])
+    assert "warning" not in capsys.readouterr().err
+
+
+def test_rk4_growth_and_a_truth_pole_outside_its_region_in_continuous_mode() -> None:
+    """|R(z)| is RK4's amplification (1 at z = 0, e^z to fourth order, 1 at z = -2.7853); in
+    continuous mode the truth plant's poles are stepped at dt too, and one too fast for dt is
+    named with the fix (a smaller dt)."""
+    assert rk4_growth(0.0) == 1.0 and rk4_growth(-0.01) == pytest.approx(math.exp(-0.01), rel=1e-10)
+    assert rk4_growth(-2.78) < 1.0 < rk4_growth(-2.79)
+    model = load(EXAMPLES / "maglev.toml").build().with_simulation(mode="continuous", dt=1e-3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        warn_rk4_limit(model)  # observer |p| dt = 0.39, truth 0.044: inside
+    fast = dataclasses.replace(model, truth=control.ss(model.truth)
+                               * control.ss(control.tf([1e4], [1.0, 1e4])))  # fmt: skip
+    with pytest.warns(DarcgenWarning, match=r"truth plant pole -1e\+04 rad/s is outside "
+                      r"RK4's stability region at h = dt = 0\.001 s .*make \[simulation\]\.dt "
+                      "smaller"):  # fmt: skip
+        warn_rk4_limit(fast)
 
 
 def test_a_sampled_loop_b_m_ties_above_the_rate_is_one_warning_line(tmp_path: Path,

@@ -38,7 +38,7 @@ if TYPE_CHECKING:
 
 __all__ = ["FAST_ERROR_LOOP", "METRICS", "RESOLUTION", "below_resolution", "compare",
            "metric_scales", "metrics", "montecarlo", "run", "settling_window", "verdict",
-           "warn_fast_error_loop"]
+           "rk4_growth", "warn_fast_error_loop", "warn_limits", "warn_rk4_limit"]
 
 #: Metrics reported per run, with the unit each is measured in ("output", "input", "time" or
 #: None). settling_time: after the reference's end, to [metrics].settle_band (default 2 % of
@@ -296,6 +296,55 @@ def _worst(diffs: list[Mapping[str, float | None]]) -> dict[str, float | None]:
     """Each metric's largest magnitude over ``diffs`` (None where none has one)."""
     values = {k: [abs(v) for v in (d[k] for d in diffs) if v is not None] for k in METRICS}
     return {k: max(v, default=None) for k, v in values.items()}
+
+
+def warn_limits(model: Model, *, gains: bool = True) -> None:
+    """The warnings of a loop that cannot run, whatever the gains (:func:`warn_fast_error_loop`)
+    and, with ``gains`` (the case's own, not a search's), with them (:func:`warn_rk4_limit`):
+    such a case otherwise only diverges."""
+    warn_fast_error_loop(model)
+    if gains:
+        warn_rk4_limit(model)
+
+
+def rk4_growth(z: complex) -> float:
+    """|R(z)| of the classical RK4 step for y' = lambda y, z = lambda h: a mode with |R| > 1
+    grows by that factor per step (on the negative real axis, for |z| > 2.785)."""
+    return abs(1.0 + z + z**2 / 2.0 + z**3 / 6.0 + z**4 / 24.0)
+
+
+def warn_rk4_limit(model: Model) -> None:
+    """Warn when a stable mode the RK4 step integrates lies outside its stability region: the
+    K-filters' observer poles (the roots of s^n + k_obs), stepped by ``_step_rk4`` at Ts /
+    multirate in sampled mode, and in continuous mode also the truth plant's poles, stepped
+    with the controller at dt. Such a filter grows by |R(p h)| > 1 per step whatever the law
+    does (the exact step has no such limit: it advances the filters exactly)."""
+    sim, f = model.simulation(), model.units.time_factor
+    if sim.mode == "sampled" and sim.step_method != "rk4":
+        return
+    h = sim.update if sim.mode == "sampled" else sim.dt
+    k_obs = model.P[model.shape.param_slices["k_obs"]]
+    modes = [("observer pole", complex(p)) for p in np.roots([1.0, *k_obs])]
+    if sim.mode == "continuous":
+        modes += [("truth plant pole", complex(p))
+                  for p in np.linalg.eigvals(np.asarray(model.truth.A, dtype=float))]  # fmt: skip
+    outside = [(what, p) for what, p in modes if p.real < 0 and rk4_growth(p * h) > 1.0]
+    if not outside:
+        return
+    what, p = max(outside, key=lambda m: abs(m[1]))
+    step = "Ts / multirate" if sim.mode == "sampled" else "dt"
+    fix = (f"move the observer poles below |p| = 2.78 / h = {2.78 * f / h:.4g} "
+           f"rad/{model.units.time}, or use step_method = \"exact\""
+           if what == "observer pole" else "make [simulation].dt smaller")  # fmt: skip
+    warnings.warn(f"{model.case.file}: {what} {_complex(p * f)} rad/{model.units.time} is "
+                  f"outside RK4's stability region at h = {step} = {h / f:.4g} "
+                  f"{model.units.time} (|p| h = {abs(p) * h:.3g}, growth "
+                  f"{rk4_growth(p * h):.3g} per step): the run diverges whatever the gains; "
+                  f"{fix}", DarcgenWarning, stacklevel=2)  # fmt: skip
+
+
+def _complex(p: complex) -> str:
+    return f"{p.real:.4g}" if abs(p.imag) <= 1e-12 * abs(p) else f"{p.real:.4g}{p.imag:+.4g}j"
 
 
 def warn_fast_error_loop(model: Model) -> None:

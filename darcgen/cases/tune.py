@@ -35,7 +35,7 @@ from ..shape import Shape
 from ..simulation import Controller, SimulationResult
 from .linearized import box_ends, instability
 from .model import Case, Model, TuneSpec, parameters
-from .runs import metrics, run, warn_fast_error_loop
+from .runs import metrics, run, warn_limits
 from .schema import load
 
 if TYPE_CHECKING:
@@ -345,7 +345,7 @@ def tune(case_path: str | Path | Case, state: Path, *, budget: int | None = None
             raise model.case.error("[tune].certified", f"{failed[0]} does not hold for this "
                                    "box whatever the gains; narrow [box] or set certified = "
                                    "false")  # fmt: skip
-    warn_fast_error_loop(model)
+    warn_limits(model, gains=False)  # its gains are the search's
     build_controller(model.shape, model.case.name)  # compiled once, into the shared cache
     with Executor(jobs, _load_worker, (model.case,), scheduler) as executor:
         result = search(lambda cands: executor.map(_score, [tuple(c) for c in cands]),

@@ -20,7 +20,7 @@ from ..cases.baseline import (
     validate_classical,
     with_feedforward,
 )
-from ..cases.runs import warn_fast_error_loop
+from ..cases.runs import warn_limits
 from ..cases.tune import tuning_report, validate
 from ..emit.output import write_tree
 from . import common
@@ -58,9 +58,9 @@ def run(options: argparse.Namespace) -> int:
     table, versus = classical, []
     darc = None
     if case.gains:  # the case's own D-ARC design, on the same plants
-        warn_fast_error_loop(model)  # why D-ARC may lose every plant where the classical holds
-        darc, darc_rows = validate(common.load_case(options), spec.validation, jobs,
-                                   options.scheduler)  # fmt: skip
+        ours_case = common.load_case(options)
+        warn_limits(ours_case.build())  # why D-ARC may lose every plant the classical holds
+        darc, darc_rows = validate(ours_case, spec.validation, jobs, options.scheduler)
         ours = [row_of("D-ARC, nominal", darc), *summary_rows("D-ARC", darc_rows)]
         table = [*ours, *classical]
         weights = list(tuning_report(model)["weights"])

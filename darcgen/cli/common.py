@@ -10,7 +10,7 @@ from pathlib import Path
 
 from ..analysis.executor import require_cluster
 from ..cases import Case, Model, load
-from ..cases.runs import METRICS, RESOLUTION, warn_fast_error_loop
+from ..cases.runs import METRICS, RESOLUTION, warn_limits
 from ..exceptions import UsageError
 from .shape_flags import add_force_flag, directory
 from .simulation_flags import SIMULATION_FLAGS, add_simulation_flags, simulation_overrides
@@ -93,11 +93,11 @@ def _via(given: Mapping[str, object]) -> str:
 def load_model(options: argparse.Namespace) -> Model:
     """The case file's model with the command line's [simulation] keys, its design shape refused
     before any derivation when its predicted cost exceeds the limits and --force is not given
-    (Shape.check_cost); a sampled loop that b_m ties above the sampling rate is warned about
-    (runs.warn_fast_error_loop)."""
+    (Shape.check_cost); a sampled loop that b_m ties above the sampling rate, and a mode outside
+    RK4's stability region, are warned about (runs.warn_limits)."""
     model = load_case(options).build()
     model.shape.check_cost(options.force)
-    warn_fast_error_loop(model)
+    warn_limits(model)
     return model
 
 
