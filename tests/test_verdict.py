@@ -145,11 +145,14 @@ def test_shipped_cases_are_stable(path: Path) -> None:
 def test_montecarlo_rows_and_summary_carry_the_verdict(tmp_path: Path, capsys) -> None:
     path = case(tmp_path, "0.2")
     out = tmp_path / "mc"
-    assert main(["montecarlo", str(path), "--samples", "2", "--jobs", "1",
-                 "--out", str(out)]) == 0  # fmt: skip
+    status = main(["montecarlo", str(path), "--samples", "2", "--jobs", "1", "--out", str(out)])
+    printed = capsys.readouterr().out
     record = json.loads((out / "defect_montecarlo.json").read_text())
+    lost = 2 - record["summary"]["stable"]
+    assert lost == 1 and status == 1  # one member grows: exit 1, as simulate exits
+    assert "  1 of 2 runs not stable: exit status 1" in printed
     rows = record["runs"]
     assert all(r["criterion"] == CRITERION for r in rows)
     counts = record["summary"]["verdicts"]
     assert sum(counts.values()) == 2 and record["summary"]["stable"] == counts.get("stable", 0)
-    assert f"({', '.join(f'{n} {v}' for v, n in counts.items())})" in capsys.readouterr().out
+    assert f"({', '.join(f'{n} {v}' for v, n in counts.items())})" in printed

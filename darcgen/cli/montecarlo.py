@@ -1,5 +1,6 @@
 """``darcgen montecarlo CASE``: the case's run on ``samples`` plants of its family, in parallel:
-the rows and summary (JSON), the error envelope (NPZ and a plot) and the metrics' histograms."""
+the rows and summary (JSON), the error envelope (NPZ and a plot) and the metrics' histograms.
+Exit status 1 when a run is not stable (the files are written all the same), as simulate's."""
 
 from __future__ import annotations
 
@@ -70,7 +71,10 @@ def run(options: argparse.Namespace) -> int:
               + common.format_differences(model, worst["worst_relative_difference"],
                                           worst["worst_absolute_difference"], signed=False))
     print(f"  wrote {out}: {', '.join(files)}")
-    return 0
+    lost = total - summary["stable"]
+    if lost:  # as simulate exits 1 on a run not stable, so a script can gate on the family
+        print(f"  {lost} of {total} runs not stable: exit status 1")
+    return 1 if lost else 0
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
