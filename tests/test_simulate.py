@@ -361,6 +361,11 @@ def test_invalid_inputs_raise_parameter_errors():
             simulate(PLANT1, ctl, P, 1.0, 1e-3, multirate=bad)
     with pytest.raises(ParameterError, match="multirate > 1 needs mode='sampled'"):
         simulate(PLANT1, ctl, P, 1.0, 1e-3, mode="continuous", multirate=2)
+    for value in (np.nan, np.inf):  # a NaN gain ran and came back "diverged" (a QA pass)
+        bad_p = P.copy()
+        bad_p[S0.param_slices["f"].start] = value
+        with pytest.raises(ParameterError, match="P has a non-finite entry in f; every "):
+            simulate(PLANT1, ctl, bad_p, 1.0, 1e-3)
 
 
 def test_numpy_controller_checks_module_and_broadcasts():

@@ -568,7 +568,9 @@ def simulate(
     Raises
     ------
     ParameterError
-        Invalid plant, sizes, mode, engine or step.
+        Invalid plant, sizes, mode, engine or step, or a non-finite entry of P (the sign
+        rules of :func:`darcgen.certificates.validate` are the case loader's and
+        ``<name>_check_params``'s; a test may run a P that breaks them on purpose).
 
     Examples
     --------
@@ -606,6 +608,10 @@ def simulate(
     P = np.asarray(P, dtype=float).reshape(-1)
     if P.shape != (s.np,):
         raise ParameterError(f"P has {P.size} entries; shape {s.tag} needs NP = {s.np}")
+    if not np.all(np.isfinite(P)):  # the caller's error, not a run that diverged
+        bad = [name for name, sl in s.param_slices.items() if not np.all(np.isfinite(P[sl]))]
+        raise ParameterError(f"P has a non-finite entry in {', '.join(bad)}; every parameter "
+                             "must be a finite number")  # fmt: skip
     th = s.state_slices["theta_hat"]
     if x0 is None:
         psl = s.param_slices
