@@ -172,6 +172,18 @@ def test_source_has_no_heap_globals_recursion_or_library_calls(float_build):
     assert dims == {f"{name.upper()}_{key}" for key in ("NX", "NSTEPS")}
 
 
+@pytest.mark.parametrize("float_build", [False, True], ids=["double", "float"])
+def test_five_steps_need_no_math_library(float_build, cc):
+    """N = 5 steps take 1/b_hat_m^5: printed as a product, not pow()/powf(), so the C includes
+    only its own header and links bare-metal (the footprint's -nostdlib link failed on powf)."""
+    shape = Shape(5, 5, 0)
+    name = name_of(shape, float_build)
+    source = c_files(shape, float_build)[f"{name}.c"]
+    assert re.findall(r"#include .*", source) == [f'#include "{name}.h"']
+    assert not re.search(r"\bpowf?\(", source)
+    compare_with_numpy(shape, c_controller(shape, cc, float_build), 1e-4 if float_build else 1e-12)
+
+
 def test_float_build_has_no_double_anywhere():
     shape = Shape(4, 1, 3)
     name = name_of(shape, True)

@@ -114,7 +114,11 @@ def test_c_printer_literals_powers_and_choices(float_build):
     assert printer.doprint(1 / a) == f"(1.0{f}/x[0])"
     assert printer.doprint(sympy.Rational(1, 4)) == f"0.25{f}"
     assert printer.doprint(sympy.sqrt(a)) == ("sqrtf(x[0])" if float_build else "sqrt(x[0])")
-    assert printer.doprint(a**7) == ("powf(x[0], 7)" if float_build else "pow(x[0], 7)")
+    # every integer power is a product (N = 5 steps take 1/b_hat_m^5): no libm for firmware
+    assert printer.doprint(a**7) == "(" + "*".join(["x[0]"] * 7) + ")"
+    assert printer.doprint(a**-5) == f"(1.0{f}/(" + "*".join(["x[0]"] * 5) + "))"
+    assert printer.doprint(a**sympy.Rational(3, 2)) == ("powf(x[0], 1.5F)" if float_build
+                                                        else "pow(x[0], 1.5)")
     choice = sympy.Piecewise((a, a > 0), (b, True))
     assert printer.doprint(choice) == "(x[0] > 0 ? x[0] : b)"
 

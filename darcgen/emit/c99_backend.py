@@ -22,10 +22,10 @@ from ..shape import Shape
 from ..symbolic import count_ops
 from .core import PARAM_DOCS, Backend, EmitContext, Leaf, Program, render_template
 from .printing import (
-    MAX_PRODUCT_POWER,
     PrintedProgram,
     ProgramPrinterMixin,
     choices,
+    is_product_power,
     leaf_access,
     print_program,
 )
@@ -165,7 +165,7 @@ def _calls_math(node: sympy.Basic) -> bool:
     if isinstance(node, sympy.Piecewise):
         return False
     if isinstance(node, sympy.Pow):
-        return not (node.exp.is_Integer and abs(int(node.exp)) <= MAX_PRODUCT_POWER)
+        return not is_product_power(node)
     return isinstance(node, sympy.Function)
 
 

@@ -1,5 +1,5 @@
 """What the code printers of all backends share: leaves as array accesses, literals of the
-build's type, small powers as products, and printed programs.
+build's type, integer powers as products, and printed programs.
 
 The printers are SymPy's own (``C99CodePrinter``, ``NumPyPrinter``, strict); this mixin
 overrides only what every target needs the same way.
@@ -17,8 +17,12 @@ from sympy.printing.precedence import PRECEDENCE
 
 from .core import Leaf, Program
 
-#: Integer powers up to this are printed as products (x*x*x), not as pow() calls.
-MAX_PRODUCT_POWER = 4
+
+def is_product_power(expr: sympy.Pow) -> bool:
+    """Whether ``expr`` is printed as a product (x*x*x, 1.0/(x*x*x*x*x)): every integer power
+    is, so that the law stays pure arithmetic for firmware without a math library (N = 5
+    steps take 1/b_hat_m^5, which pow() would have called libm for)."""
+    return bool(expr.exp.is_Integer) and int(expr.exp) != 0
 
 
 if TYPE_CHECKING:  # the mixin is always combined with a SymPy code printer
@@ -29,7 +33,7 @@ else:
 
 class ProgramPrinterMixin(_PrinterBase):
     """Mixin for a SymPy code printer: leaves as array accesses, exact constants via
-    :meth:`literal`, small integer powers as products.
+    :meth:`literal`, integer powers as products.
 
     The printer class provides :meth:`literal` (how an exact constant is written) and receives
     the leaf spellings as ``leaf_access`` (symbol -> text, e.g. ``x[3]`` or ``P->k_obs[0]``).
@@ -62,7 +66,7 @@ class ProgramPrinterMixin(_PrinterBase):
         """x**2 as (x*x), 1/x**2 as (1.0/(x*x)): parenthesised, because the stock Mul printer
         would not wrap a Pow as a factor or denominator."""
         exp = expr.exp
-        if exp.is_Integer and 1 <= abs(int(exp)) <= MAX_PRODUCT_POWER:
+        if is_product_power(expr):
             base = self.parenthesize(expr.base, PRECEDENCE["Mul"], strict=True)
             product = "*".join([base] * abs(int(exp)))
             if exp < 0:
