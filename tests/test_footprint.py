@@ -4,6 +4,7 @@ equal to the host build's."""
 from __future__ import annotations
 
 import functools
+import types
 
 import numpy as np
 import pytest
@@ -156,6 +157,17 @@ def test_static_estimate_of_straight_line_code_matches_the_measurement(shape, ta
     assert fp.cycles_measured < rhs.cycles
     assert fp.cycles_measured < 0.5 * rk4.cycles
     assert fp.cycles_measured <= fp.cycles_static <= 1.2 * fp.cycles_measured
+
+
+def test_stack_chain_finds_the_frames_of_gcc_clones():
+    """gcc's -fstack-usage names f.constprop.0.isra.0 (a chunked rhs part, the (5, 2, 3) law)
+    f.constprop.isra, and f.isra.0 f.isra: both found ('no -fstack-usage entry' before)."""
+    callees = {"c_step": [("c_rhs_part1.constprop.0.isra.0", False), ("c_hold.isra.0", True)],
+               "c_rhs_part1.constprop.0.isra.0": [], "c_hold.isra.0": []}  # fmt: skip
+    image = types.SimpleNamespace(calls=callees.__getitem__)
+    frames = {"c_step": 100, "c_rhs_part1.constprop.isra": 40, "c_hold.isra": 8}
+    assert fpm.stack_chain(image, frames, "c_step") == (
+        ("c_step", 100), ("c_rhs_part1.constprop.0.isra.0", 40))  # fmt: skip
 
 
 def test_unknown_target_is_rejected(tmp_path):

@@ -43,6 +43,7 @@ by the loops' repeated rounds.
 
 from __future__ import annotations
 
+import re
 import shutil
 import struct
 import tempfile
@@ -600,8 +601,9 @@ def stack_chain(image: Image, frames: Mapping[str, int], fn: str) -> tuple[tuple
     DarcgenError
         A function on the graph has no -fstack-usage entry.
     """
-    # gcc's report names a clone ``f.isra`` whose symbol is ``f.isra.0``
-    frame = frames.get(fn, frames.get(fn.rstrip("0123456789").removesuffix(".")))
+    # gcc's report names a clone without its symbol's numbers: ``f.isra`` for ``f.isra.0``,
+    # ``f.constprop.isra`` for ``f.constprop.0.isra.0`` (a part of a chunked design's rhs)
+    frame = frames.get(fn, frames.get(re.sub(r"\.\d+", "", fn)))
     if frame is None:
         raise DarcgenError(f"no -fstack-usage entry for {fn}")
     best: tuple[tuple[str, int], ...] = ((fn, frame),)
