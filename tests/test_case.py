@@ -242,6 +242,23 @@ RULES = [
         "with N = 4",
     ),
     (
+        "septic too rough for N = 5: a step, not septic again",
+        {
+            "poles = [[-1.0, 2.0]]": "poles = [[-1.0, 2.0], [-2.0, 3.0], -4.0]",
+            'kind = "min_jerk"': 'kind = "septic"',
+            "observer_poles = [-4.0, -5.0]": "observer_poles = [-4.0, -5.0, -6.0, -7.0, -8.0]",
+            "gamma = [0.01, 0.01, 0.01]": "gamma = [0.01, 0.01, 0.01, 0.01, 0.01, 0.01]",
+            "f = [1.0, 2.0]": "f = [1.0, 2.0, 3.0, 4.0, 5.0]",
+            "g = [0.0, 0.0]": "g = [0.0, 0.0, 0.0, 0.0, 0.0]",
+            "kappa = [0.0, 0.0]": "kappa = [0.0, 0.0, 0.0, 0.0, 0.0]",
+            "d = [0.0, 0.0]": "d = [0.0, 0.0, 0.0, 0.0, 0.0]",
+            "r = [10.0, 10.0]": "r = [1.0, 1.0, 1.0, 1.0, 1.0]",
+        },
+        "",
+        "[reference].kind: septic keeps only y_r .. y_r^(4) bounded; the law needs y_r^(N) "
+        "with N = 5 (use a step with prefilter_order >= 5)",
+    ),
+    (
         "prefilter order",
         {
             'kind = "min_jerk"': 'kind = "step"',

@@ -327,10 +327,13 @@ class Case:
         ref = self.reference
         if ref.bounded_order < shape.nsteps:
             key = "prefilter_order" if ref.kind == "step" else "kind"
+            # septic only where it is smooth enough and not the kind already (N = 5 took
+            # 'septic keeps only ... (use septic, ...)')
+            septic = ref.kind != "septic" and _REFERENCE_ORDER["septic"] >= shape.nsteps
             raise self.error(f"[reference].{key}", f"{ref.kind} keeps only y_r .. "
                              f"y_r^({ref.bounded_order}) bounded; the law needs y_r^(N) with "
-                             f"N = {shape.nsteps} (use septic, or a step with prefilter_order "
-                             f">= {shape.nsteps})")  # fmt: skip
+                             f"N = {shape.nsteps} (use {'septic, or ' if septic else ''}a step "
+                             f"with prefilter_order >= {shape.nsteps})")  # fmt: skip
         theta = theta_true(a, b)
         lo, hi = self._box(shape, theta)
         if self.basis is not None:  # sigma: its own box, theta_hat starting at the centre
