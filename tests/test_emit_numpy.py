@@ -93,6 +93,31 @@ def test_scalar_calls_return_arrays():
     assert x_init is not c.x
 
 
+def test_arguments_of_another_size_are_refused_by_name():
+    """The programs index the first axis only: a P one entry too long (another design's), an x
+    batched on the leading axis or a q of None ran, or failed as 'NoneType' object is not
+    subscriptable; each is one ValueError naming the argument and its size."""
+    shape = DISTURBED
+    mod = module(shape)
+    P, cases = inputs(shape)
+    c = cases[0]
+    D = discretization(shape, P, c.dt)
+    args = {"x": c.x, "y": c.y, "yr": c.yr, "q": c.q, "P": P}
+    bad = {"P": np.append(P, 1.0), "x": np.tile(c.x, (3, 1)), "yr": c.yr[:-1], "q": None}
+    calls = {"rhs": {}, "law": {}, "init_chain": {}, "step": {"D": D}, "step_rk4": {"dt": c.dt}}
+    for what, value in bad.items():
+        size = {"P": shape.np, "x": shape.nx, "yr": shape.nyr, "q": shape.nq}[what]
+        for fn, extra in calls.items():
+            with pytest.raises(ValueError, match=rf"^{what} has shape .*; expected \({size},\)"):
+                getattr(mod, fn)(**{**args, what: value}, **extra)
+    with pytest.raises(ValueError, match=rf"^D has shape \({D.size + 1},\); expected"):
+        mod.step(**args, D=np.append(D, 0.0))
+    # a list, a batch on the trailing axis and no q at NQ = 0 still run
+    mod.rhs(list(c.x), c.y, list(c.yr), list(c.q), list(P))
+    P0, cases0 = inputs(Shape(4, 1, 0))
+    module(Shape(4, 1, 0)).rhs(cases0[0].x, cases0[0].y, cases0[0].yr, None, P0)
+
+
 def test_init_chain_zeroes_the_dynamic_errors():
     shape = Shape(4, 1, 3)
     mod = module(shape)

@@ -49,6 +49,16 @@ DISCRETE_SLICES = {
 }
 
 
+def _check(x, yr, q, P, D=None):
+    """Refuse an argument whose first axis is not its size: the programs index that axis only,
+    so an x, yr, q or P of another design ran on the wrong entries without a word."""
+    sized = [("x", x, NX), ("yr", yr, NYR), ("P", P, NP)] + [("q", q, NQ)] * (NQ > 0)
+    for what, value, size in sized + [("D", D, ND)] * (D is not None):
+        if numpy.shape(value)[:1] != (size,):
+            raise ValueError(f"{what} has shape {numpy.shape(value)}; expected ({size},) or "
+                             f"({size}, ...), a batch on the trailing axes")
+
+
 def _stack(*values):
     """The outputs broadcast against each other and stacked (a batch axis may enter through any
     input, and some outputs are plain numbers)."""
@@ -61,6 +71,7 @@ def rhs(x, y, yr, q, P):
 
     Straight-line program of 224 operations.
     """
+    _check(x, yr, q, P)
     s0 = x[1] - x[0]*P[0]
     s1 = -x[2] + x[0]*P[1]
     s2 = -s1 - P[0]*s0
@@ -138,6 +149,7 @@ def law(x, y, yr, q, P):
 
     Straight-line program of 138 operations.
     """
+    _check(x, yr, q, P)
     s0 = x[1] - x[0]*P[0]
     s1 = -x[2] + x[0]*P[1]
     s2 = -s1 - P[0]*s0
@@ -178,6 +190,7 @@ def init_chain(x, y, yr, q, P):
 
     Straight-line program of 0 operations.
     """
+    _check(x, yr, q, P)
     out = _stack(
         x[0],
         x[1],
@@ -246,6 +259,7 @@ def step(x, y, yr, q, P, D):
     refuses (non-finite y, yr or q, or a non-finite x_next or u) gives x_next = x and the held
     u (u-chain[0], or 0 when k = 0), per batch column. x is not modified.
     """
+    _check(x, yr, q, P, D)
     x, P, D = (numpy.asarray(v, dtype=float) for v in (x, P, D))
     ts = D[DISCRETE_SLICES["ts"]][0]
     good = _inputs_ok(y, yr, q, ts)
@@ -272,6 +286,7 @@ def step_rk4(x, y, yr, q, P, dt):
     clamp of ``step`` around one classical RK4 step of rhs over dt with y, yr, q held (four
     rhs evaluations; the former step, for comparison). x is not modified.
     """
+    _check(x, yr, q, P)
     x, P = numpy.asarray(x, dtype=float), numpy.asarray(P, dtype=float)
     good = _inputs_ok(y, yr, q, dt)
     with numpy.errstate(all="ignore"):  # a refused sample's arithmetic may overflow; it is dropped

@@ -51,6 +51,16 @@ DISCRETE_SLICES = {
 }
 
 
+def _check(x, yr, q, P, D=None):
+    """Refuse an argument whose first axis is not its size: the programs index that axis only,
+    so an x, yr, q or P of another design ran on the wrong entries without a word."""
+    sized = [("x", x, NX), ("yr", yr, NYR), ("P", P, NP)] + [("q", q, NQ)] * (NQ > 0)
+    for what, value, size in sized + [("D", D, ND)] * (D is not None):
+        if numpy.shape(value)[:1] != (size,):
+            raise ValueError(f"{what} has shape {numpy.shape(value)}; expected ({size},) or "
+                             f"({size}, ...), a batch on the trailing axes")
+
+
 def _stack(*values):
     """The outputs broadcast against each other and stacked (a batch axis may enter through any
     input, and some outputs are plain numbers)."""
@@ -63,6 +73,7 @@ def rhs(x, y, yr, q, P):
 
     Straight-line program of 369 operations.
     """
+    _check(x, yr, q, P)
     s0 = x[1] - x[0]*P[0]
     s1 = -x[2] + x[0]*P[1]
     xi_2 = P[1]*(-s1 - P[0]*s0) + P[2]*s0
@@ -204,6 +215,7 @@ def law(x, y, yr, q, P):
 
     Straight-line program of 274 operations.
     """
+    _check(x, yr, q, P)
     s0 = x[1] - x[0]*P[0]
     s1 = -x[2] + x[0]*P[1]
     xi_2 = P[1]*(-s1 - P[0]*s0) + P[2]*s0
@@ -308,6 +320,7 @@ def init_chain(x, y, yr, q, P):
 
     Straight-line program of 106 operations.
     """
+    _check(x, yr, q, P)
     s0 = x[1] - x[0]*P[0]
     s1 = -x[2] + x[0]*P[1]
     xi_2 = P[1]*(-s1 - P[0]*s0) + P[2]*s0
@@ -398,6 +411,7 @@ def step(x, y, yr, q, P, D):
     refuses (non-finite y, yr or q, or a non-finite x_next or u) gives x_next = x and the held
     u (u-chain[0], or 0 when k = 0), per batch column. x is not modified.
     """
+    _check(x, yr, q, P, D)
     x, P, D = (numpy.asarray(v, dtype=float) for v in (x, P, D))
     ts = D[DISCRETE_SLICES["ts"]][0]
     good = _inputs_ok(y, yr, q, ts)
@@ -424,6 +438,7 @@ def step_rk4(x, y, yr, q, P, dt):
     clamp of ``step`` around one classical RK4 step of rhs over dt with y, yr, q held (four
     rhs evaluations; the former step, for comparison). x is not modified.
     """
+    _check(x, yr, q, P)
     x, P = numpy.asarray(x, dtype=float), numpy.asarray(P, dtype=float)
     good = _inputs_ok(y, yr, q, dt)
     with numpy.errstate(all="ignore"):  # a refused sample's arithmetic may overflow; it is dropped
