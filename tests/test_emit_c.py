@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import re
+import subprocess
 
 import numpy as np
 import pytest
@@ -22,6 +23,7 @@ from emit_support import (
     sanitized_driver,
 )
 
+from darcgen.build.compiler import STRICT_FLAGS
 from darcgen.build.ctypes_controller import CController
 from darcgen.build.driver import (
     run_cases,
@@ -152,7 +154,7 @@ def test_source_has_no_heap_globals_recursion_or_library_calls(float_build):
     calls = re.findall(r"\b(\w+)\(", source)
     functions = ("rhs", "law", "init_chain", "check_params", "prepare", "discrete_size", "step",
                  "step_compensated", "step_rk4", "step_rk4_compensated", *helpers)
-    allowed = {f"{name}_{fn}" for fn in functions} | {"sizeof"}
+    allowed = {f"{name}_{fn}" for fn in functions} | {"sizeof", "defined"}  # (#if defined)
     assert set(calls) <= allowed  # pure arithmetic: no math library, no other functions
     body_of = dict(re.findall(r"\n\w[^\n]* (\w+)\([^{]*\{\n(.*?)\n\}", source, flags=re.S))
     assert all(fn not in body for fn, body in body_of.items())  # no recursion
@@ -182,6 +184,23 @@ def test_five_steps_need_no_math_library(float_build, cc):
     assert re.findall(r"#include .*", source) == [f'#include "{name}.h"']
     assert not re.search(r"\bpowf?\(", source)
     compare_with_numpy(shape, c_controller(shape, cc, float_build), 1e-4 if float_build else 1e-12)
+
+
+@pytest.mark.parametrize("flag", ["-ffast-math", "-Ofast", "-ffinite-math-only"])
+def test_a_fast_math_build_is_refused(flag, cc, tmp_path):
+    """-ffast-math folded the guards' v - v == 0 and the compensated sums away: the C took a
+    NaN y, check_params passed a NaN gain. The .c now refuses to compile so; it compiles
+    without the flag."""
+    shape = Shape(2, 1, 1)
+    name = name_of(shape)
+    for file, text in c_files(shape).items():
+        (tmp_path / file).write_text(text)
+    def compile_with(*flags: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([cc, *STRICT_FLAGS, *flags, "-fsyntax-only", f"{name}.c"],
+                              cwd=tmp_path, capture_output=True, text=True)  # fmt: skip
+    assert compile_with().returncode == 0
+    refused = compile_with(flag)
+    assert refused.returncode != 0 and "needs IEEE arithmetic" in refused.stderr
 
 
 def test_float_build_has_no_double_anywhere():

@@ -83,7 +83,7 @@ DOCS = {
             " * the low-order part x has lost (NX reals, zero before the first sample, owned by\n"
             " * the caller). Rounding of x's small update is biased when x moves\n"
             " * slowly, so in float it accumulates like a disturbance; with xc it does not. Build\n"
-            " * without -ffast-math (it would optimise the compensation away).",
+            " * without -ffast-math (it would optimise the compensation away; the .c refuses it).",
 }  # fmt: skip
 
 #: What D's block of prepared constants holds.

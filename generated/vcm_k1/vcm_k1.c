@@ -6,6 +6,14 @@
 
 #include "vcm_k1.h"
 
+/* The guards test finiteness by v - v == 0 and the compensated steps keep what a sum lost by
+ * add - (sum - x): -ffast-math, -Ofast, -ffinite-math-only or -fassociative-math fold both
+ * away (a NaN y is then taken, check_params passes a NaN gain), so such a build is refused. */
+#if defined(__FAST_MATH__) || defined(__ASSOCIATIVE_MATH__) || \
+    (defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__)
+#error "vcm_k1.c needs IEEE arithmetic: build it without -ffast-math, -Ofast, -ffinite-math-only and -fassociative-math"
+#endif
+
 /* The params struct must be the flat P vector: NP reals, no padding (else this fails to compile). */
 typedef char vcm_k1_params_is_flat[sizeof(vcm_k1_params) == VCM_K1_NP * sizeof(double) ? 1 : -1];
 typedef char vcm_k1_discrete_is_flat[sizeof(vcm_k1_discrete) == VCM_K1_ND * sizeof(double) ? 1 : -1];
@@ -856,7 +864,7 @@ int vcm_k1_step(const vcm_k1_params *P, const vcm_k1_discrete *D, double *x, dou
  * the low-order part x has lost (NX reals, zero before the first sample, owned by
  * the caller). Rounding of x's small update is biased when x moves
  * slowly, so in float it accumulates like a disturbance; with xc it does not. Build
- * without -ffast-math (it would optimise the compensation away). */
+ * without -ffast-math (it would optimise the compensation away; the .c refuses it). */
 int vcm_k1_step_compensated(const vcm_k1_params *P, const vcm_k1_discrete *D, double *x, double *xc,
                             double y, const double *yr, const double *q, double *u)
 {

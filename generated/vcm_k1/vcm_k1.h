@@ -117,7 +117,7 @@ int vcm_k1_step(const vcm_k1_params *P, const vcm_k1_discrete *D, double *x, dou
  * the low-order part x has lost (NX reals, zero before the first sample, owned by
  * the caller). Rounding of x's small update is biased when x moves
  * slowly, so in float it accumulates like a disturbance; with xc it does not. Build
- * without -ffast-math (it would optimise the compensation away). */
+ * without -ffast-math (it would optimise the compensation away; the .c refuses it). */
 #define VCM_K1_HAS_STEP_COMPENSATED 1
 int vcm_k1_step_compensated(const vcm_k1_params *P, const vcm_k1_discrete *D, double *x, double *xc,
                             double y, const double *yr, const double *q, double *u);

@@ -117,7 +117,7 @@ int darc_n2r1k1_step(const darc_n2r1k1_params *P, const darc_n2r1k1_discrete *D,
  * the low-order part x has lost (NX reals, zero before the first sample, owned by
  * the caller). Rounding of x's small update is biased when x moves
  * slowly, so in float it accumulates like a disturbance; with xc it does not. Build
- * without -ffast-math (it would optimise the compensation away). */
+ * without -ffast-math (it would optimise the compensation away; the .c refuses it). */
 #define DARC_N2R1K1_HAS_STEP_COMPENSATED 1
 int darc_n2r1k1_step_compensated(const darc_n2r1k1_params *P, const darc_n2r1k1_discrete *D,
                                  double *x, double *xc, double y, const double *yr, const double *q,

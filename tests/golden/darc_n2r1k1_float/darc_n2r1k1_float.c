@@ -6,6 +6,14 @@
 
 #include "darc_n2r1k1_float.h"
 
+/* The guards test finiteness by v - v == 0 and the compensated steps keep what a sum lost by
+ * add - (sum - x): -ffast-math, -Ofast, -ffinite-math-only or -fassociative-math fold both
+ * away (a NaN y is then taken, check_params passes a NaN gain), so such a build is refused. */
+#if defined(__FAST_MATH__) || defined(__ASSOCIATIVE_MATH__) || \
+    (defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__)
+#error "darc_n2r1k1_float.c needs IEEE arithmetic: build it without -ffast-math, -Ofast, -ffinite-math-only and -fassociative-math"
+#endif
+
 /* The params struct must be the flat P vector: NP reals, no padding (else this fails to compile). */
 typedef char darc_n2r1k1_float_params_is_flat[sizeof(darc_n2r1k1_float_params) == DARC_N2R1K1_FLOAT_NP * sizeof(float) ? 1 : -1];
 typedef char darc_n2r1k1_float_discrete_is_flat[sizeof(darc_n2r1k1_float_discrete) == DARC_N2R1K1_FLOAT_ND * sizeof(float) ? 1 : -1];
@@ -583,7 +591,7 @@ int darc_n2r1k1_float_step(const darc_n2r1k1_float_params *P, const darc_n2r1k1_
  * the low-order part x has lost (NX reals, zero before the first sample, owned by
  * the caller). Rounding of x's small update is biased when x moves
  * slowly, so in float it accumulates like a disturbance; with xc it does not. Build
- * without -ffast-math (it would optimise the compensation away). */
+ * without -ffast-math (it would optimise the compensation away; the .c refuses it). */
 int darc_n2r1k1_float_step_compensated(const darc_n2r1k1_float_params *P,
                                        const darc_n2r1k1_float_discrete *D, float *x, float *xc,
                                        float y, const float *yr, const float *q, float *u)

@@ -117,7 +117,7 @@ int darc_n2r1k1_float_step(const darc_n2r1k1_float_params *P, const darc_n2r1k1_
  * the low-order part x has lost (NX reals, zero before the first sample, owned by
  * the caller). Rounding of x's small update is biased when x moves
  * slowly, so in float it accumulates like a disturbance; with xc it does not. Build
- * without -ffast-math (it would optimise the compensation away). */
+ * without -ffast-math (it would optimise the compensation away; the .c refuses it). */
 #define DARC_N2R1K1_FLOAT_HAS_STEP_COMPENSATED 1
 int darc_n2r1k1_float_step_compensated(const darc_n2r1k1_float_params *P,
                                        const darc_n2r1k1_float_discrete *D, float *x, float *xc,

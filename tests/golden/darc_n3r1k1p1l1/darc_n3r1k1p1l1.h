@@ -119,7 +119,7 @@ int darc_n3r1k1p1l1_step(const darc_n3r1k1p1l1_params *P, const darc_n3r1k1p1l1_
  * the low-order part x has lost (NX reals, zero before the first sample, owned by
  * the caller). Rounding of x's small update is biased when x moves
  * slowly, so in float it accumulates like a disturbance; with xc it does not. Build
- * without -ffast-math (it would optimise the compensation away). */
+ * without -ffast-math (it would optimise the compensation away; the .c refuses it). */
 #define DARC_N3R1K1P1L1_HAS_STEP_COMPENSATED 1
 int darc_n3r1k1p1l1_step_compensated(const darc_n3r1k1p1l1_params *P,
                                      const darc_n3r1k1p1l1_discrete *D, double *x, double *xc,
