@@ -140,6 +140,27 @@ def test_a_refused_sample_equals_a_skipped_one(shape, method, requires_cc):
             np.testing.assert_array_equal(a, b)
 
 
+@pytest.mark.parametrize("float_build", [False, True], ids=["double", "float"])
+@pytest.mark.parametrize("shape", [s for s in SHAPES if s.k], ids=[s.tag for s in SHAPES if s.k])
+def test_a_nan_chain_holds_zero_not_nan(shape, float_build, requires_cc):
+    """init_chain of a NaN first measurement gives a NaN u-chain, which every step refuses: the
+    held u was that NaN, for the actuator, sample after sample; it is 0 (the C steps and the
+    NumPy module's)."""
+    ctl, mod = c_controller(shape, requires_cc, float_build), module(shape)
+    code = codes(shape, float_build)
+    P, cases = inputs(shape)
+    c = cases[0]
+    x = ctl.init_chain(c.x, np.nan, c.yr, c.q, P)
+    assert np.isnan(x[shape.state_slices["u_chain"].start])
+    for method in METHODS:
+        x_next, u, status = _step(ctl, shape, x, c.y, c.yr, c.q, P, c.dt, method)
+        assert status == code["ESTATE"] and u == 0.0, (method, u)
+        np.testing.assert_array_equal(x_next, x)
+    _, u_exact = mod.step(x, c.y, c.yr, c.q, P, discretization(shape, P, c.dt))
+    _, u_rk4 = mod.step_rk4(x, c.y, c.yr, c.q, P, c.dt)
+    assert u_exact == 0.0 and u_rk4 == 0.0
+
+
 @pytest.mark.parametrize("shape", SHAPES, ids=IDS)
 def test_nan_in_xc_puts_theta_hat_on_theta_max(shape, requires_cc):
     """A NaN that reaches theta_hat through the compensation is put on theta_max, the rule of

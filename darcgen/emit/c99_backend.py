@@ -70,8 +70,9 @@ DOCS = {
             " * (a non-finite y, yr or q, or a D->ts that is non-finite or <= 0) or\n"
             " * {NAME}_ESTATE (the update would make x or u\n"
             " * non-finite): then x is left as it was and *u holds the plant input x's u-chain\n"
-            " * says (0 when k = 0), and the next good sample continues from there. P is\n"
-            " * not checked here: call {name}_check_params once before the first step.",
+            " * says (0 when k = 0 or it is not finite), and the next good sample continues\n"
+            " * from there. P is not checked here: call {name}_check_params once before the\n"
+            " * first step.",
     "step_rk4": "_step's guards and clamp around the former update: x advances by dt, one\n"
             " * classical RK4 step of rhs (four evaluations) with y, yr, q held; for comparison.",
     "step_rk4_compensated": "_step_rk4 with _step_compensated's summation of the update.",

@@ -237,6 +237,7 @@ def _finish(x, dx, u, P, good):
     ok = good & numpy.all(numpy.isfinite(x_next), axis=0) & numpy.isfinite(u)
     chain = STATE_SLICES["u_chain"]
     held = x[chain.start] if chain.stop > chain.start else 0.0
+    held = numpy.where(numpy.isfinite(held), held, 0.0)  # a NaN chain (init_chain of a NaN y)
     return numpy.where(ok, x_next, x), numpy.where(ok, u, held)[()]
 
 
@@ -257,7 +258,7 @@ def step(x, y, yr, q, P, D):
     clamped into [theta_min, theta_max], a NaN entry to theta_max. D is the flat
     discretization vector (darcgen.discretization; (ND,) or (ND, B)). A sample the C step
     refuses (non-finite y, yr or q, or a non-finite x_next or u) gives x_next = x and the held
-    u (u-chain[0], or 0 when k = 0), per batch column. x is not modified.
+    u (u-chain[0], or 0 when k = 0 or it is not finite), per batch column. x is not modified.
     """
     _check(x, yr, q, P, D)
     x, P, D = (numpy.asarray(v, dtype=float) for v in (x, P, D))

@@ -107,8 +107,9 @@ int vcm_k3_check_params(const vcm_k3_params *P);
  * (a non-finite y, yr or q, or a D->ts that is non-finite or <= 0) or
  * VCM_K3_ESTATE (the update would make x or u
  * non-finite): then x is left as it was and *u holds the plant input x's u-chain
- * says (0 when k = 0), and the next good sample continues from there. P is
- * not checked here: call vcm_k3_check_params once before the first step. */
+ * says (0 when k = 0 or it is not finite), and the next good sample continues
+ * from there. P is not checked here: call vcm_k3_check_params once before the
+ * first step. */
 int vcm_k3_step(const vcm_k3_params *P, const vcm_k3_discrete *D, double *x, double y,
                 const double *yr, const double *q, double *u);
 

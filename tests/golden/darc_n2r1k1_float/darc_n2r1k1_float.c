@@ -378,10 +378,13 @@ static int darc_n2r1k1_float_inputs_ok(float y, const float *yr, const float *q,
     return bad == 0.0F && dt > 0.0F;
 }
 
-/* The plant input a rejected sample holds: the one x's u-chain says (k = 0: none, so 0). */
+/* The plant input a rejected sample holds: the one x's u-chain says (k = 0: none, so 0), or 0
+ * when that is not finite (init_chain of a NaN first y gives such a chain, which every step
+ * refuses): no NaN reaches the actuator. */
 static float darc_n2r1k1_float_hold(const float *x)
 {
-    return x[8];
+    const float u = x[8];
+    return u - u == 0.0F ? u : 0.0F;
 }
 
 /* theta_hat (NTHETA reals) into its box, a NaN entry to theta_max (its comparisons are false,
@@ -473,8 +476,9 @@ static int darc_n2r1k1_float_finish(const darc_n2r1k1_float_params *P, float *x,
  * (a non-finite y, yr or q, or a D->ts that is non-finite or <= 0) or
  * DARC_N2R1K1_FLOAT_ESTATE (the update would make x or u
  * non-finite): then x is left as it was and *u holds the plant input x's u-chain
- * says (0 when k = 0), and the next good sample continues from there. P is
- * not checked here: call darc_n2r1k1_float_check_params once before the first step.
+ * says (0 when k = 0 or it is not finite), and the next good sample continues
+ * from there. P is not checked here: call darc_n2r1k1_float_check_params once before the
+ * first step.
  * One straight-line program of 137 operations, its constants of P from D->c;
  * every new value is a local until all are known to be finite. */
 int darc_n2r1k1_float_step(const darc_n2r1k1_float_params *P, const darc_n2r1k1_float_discrete *D,

@@ -500,10 +500,13 @@ static int darc_n3r1k1p1l1_inputs_ok(double y, const double *yr, const double *q
     return bad == 0.0 && dt > 0.0;
 }
 
-/* The plant input a rejected sample holds: the one x's u-chain says (k = 0: none, so 0). */
+/* The plant input a rejected sample holds: the one x's u-chain says (k = 0: none, so 0), or 0
+ * when that is not finite (init_chain of a NaN first y gives such a chain, which every step
+ * refuses): no NaN reaches the actuator. */
 static double darc_n3r1k1p1l1_hold(const double *x)
 {
-    return x[16];
+    const double u = x[16];
+    return u - u == 0.0 ? u : 0.0;
 }
 
 /* theta_hat (NTHETA reals) into its box, a NaN entry to theta_max (its comparisons are false,
@@ -619,8 +622,9 @@ static int darc_n3r1k1p1l1_finish(const darc_n3r1k1p1l1_params *P, double *x, do
  * (a non-finite y, yr or q, or a D->ts that is non-finite or <= 0) or
  * DARC_N3R1K1P1L1_ESTATE (the update would make x or u
  * non-finite): then x is left as it was and *u holds the plant input x's u-chain
- * says (0 when k = 0), and the next good sample continues from there. P is
- * not checked here: call darc_n3r1k1p1l1_check_params once before the first step.
+ * says (0 when k = 0 or it is not finite), and the next good sample continues
+ * from there. P is not checked here: call darc_n3r1k1p1l1_check_params once before the
+ * first step.
  * One straight-line program of 230 operations, its constants of P from D->c;
  * every new value is a local until all are known to be finite. */
 int darc_n3r1k1p1l1_step(const darc_n3r1k1p1l1_params *P, const darc_n3r1k1p1l1_discrete *D,

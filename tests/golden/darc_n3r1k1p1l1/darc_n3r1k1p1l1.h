@@ -109,8 +109,9 @@ int darc_n3r1k1p1l1_check_params(const darc_n3r1k1p1l1_params *P);
  * (a non-finite y, yr or q, or a D->ts that is non-finite or <= 0) or
  * DARC_N3R1K1P1L1_ESTATE (the update would make x or u
  * non-finite): then x is left as it was and *u holds the plant input x's u-chain
- * says (0 when k = 0), and the next good sample continues from there. P is
- * not checked here: call darc_n3r1k1p1l1_check_params once before the first step. */
+ * says (0 when k = 0 or it is not finite), and the next good sample continues
+ * from there. P is not checked here: call darc_n3r1k1p1l1_check_params once before the
+ * first step. */
 int darc_n3r1k1p1l1_step(const darc_n3r1k1p1l1_params *P, const darc_n3r1k1p1l1_discrete *D,
                          double *x, double y, const double *yr, const double *q, double *u);
 
