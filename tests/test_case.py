@@ -732,7 +732,14 @@ def test_multirate_steps_the_controller_at_ts_over_m() -> None:
     sims = [m.simulation() for m in models]
     assert (sims[0].multirate, sims[0].update, sims[1].update) == (4, 0.01, 0.01)
     headers = [params_header(m, derive(m.shape), "darc_case", False) for m in models]
-    assert headers[0] == headers[1] and ".ts = 0.01," in headers[0]
+    assert ".ts = 0.01," in headers[0] and ".ts = 0.01," in headers[1]
+    # how often to step is the header's too: the two were the same header, and firmware that
+    # stepped the multirate case once per Ts with it ran its controller at a quarter the speed
+    assert "#define DARC_CASE_MULTIRATE 4\n" in headers[0]
+    assert "#define DARC_CASE_MULTIRATE 1\n" in headers[1]
+    assert "Ts = 0.04 s, then call darc_case_step_rk4 DARC_CASE_MULTIRATE times" in headers[0]
+    drop = re.compile(r"/\* The case's loop.*\n#define DARC_CASE_MULTIRATE \d\n")
+    assert drop.sub("", headers[0]) == drop.sub("", headers[1])
     four, one = (runs.run(m) for m in models)
     assert four.dt == one.dt == 0.01 and four.time.size == one.time.size == 501
     assert four.stable and not np.allclose(four.u, one.u)

@@ -67,8 +67,12 @@ def params_header(model: Model, design: Design, name: str, float_build: bool) ->
         values = literals(key, model.P[sl])
         fields.append((key, values[0] if key == "delta" else "{" + ", ".join(values) + "}"))
     sim = model.simulation()
-    discrete = []
+    discrete, loop = [], {}
     if sim.ts > 0:  # the exact step's matrices for the case's step, Ts / multirate
+        # and how often to call it: a multirate case stepped once per Ts diverged
+        step = {"rk4": "step_rk4", "exact": "step"}[sim.step_method]
+        loop = {"ts": f"{sim.ts:.6g}", "multirate": sim.multirate,
+                "step": step + ("_compensated" if float_build else "")}
         D = discretization(model.shape, model.P, sim.update)
         for key, sl in discrete_slices(model.shape).items():
             values = literals(f"{name.upper()}_DISCRETE.{key}", D[sl], negligible=True)
@@ -82,6 +86,7 @@ def params_header(model: Model, design: Design, name: str, float_build: bool) ->
     return render_template(
         "c99/params.h.jinja",
         discrete=discrete,
+        loop=loop,
         case_file=model.case.file,
         name=name,
         NAME=name.upper(),
