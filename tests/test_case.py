@@ -242,6 +242,23 @@ RULES = [
         "with N = 4",
     ),
     (
+        "septic too rough for N = 5: a step, not septic again",
+        {
+            "poles = [[-1.0, 2.0]]": "poles = [[-1.0, 2.0], [-2.0, 3.0], -4.0]",
+            'kind = "min_jerk"': 'kind = "septic"',
+            "observer_poles = [-4.0, -5.0]": "observer_poles = [-4.0, -5.0, -6.0, -7.0, -8.0]",
+            "gamma = [0.01, 0.01, 0.01]": "gamma = [0.01, 0.01, 0.01, 0.01, 0.01, 0.01]",
+            "f = [1.0, 2.0]": "f = [1.0, 2.0, 3.0, 4.0, 5.0]",
+            "g = [0.0, 0.0]": "g = [0.0, 0.0, 0.0, 0.0, 0.0]",
+            "kappa = [0.0, 0.0]": "kappa = [0.0, 0.0, 0.0, 0.0, 0.0]",
+            "d = [0.0, 0.0]": "d = [0.0, 0.0, 0.0, 0.0, 0.0]",
+            "r = [10.0, 10.0]": "r = [1.0, 1.0, 1.0, 1.0, 1.0]",
+        },
+        "",
+        "[reference].kind: septic keeps only y_r .. y_r^(4) bounded; the law needs y_r^(N) "
+        "with N = 5 (use a step with prefilter_order >= 5)",
+    ),
+    (
         "prefilter order",
         {
             'kind = "min_jerk"': 'kind = "step"',
@@ -715,7 +732,14 @@ def test_multirate_steps_the_controller_at_ts_over_m() -> None:
     sims = [m.simulation() for m in models]
     assert (sims[0].multirate, sims[0].update, sims[1].update) == (4, 0.01, 0.01)
     headers = [params_header(m, derive(m.shape), "darc_case", False) for m in models]
-    assert headers[0] == headers[1] and ".ts = 0.01," in headers[0]
+    assert ".ts = 0.01," in headers[0] and ".ts = 0.01," in headers[1]
+    # how often to step is the header's too: the two were the same header, and firmware that
+    # stepped the multirate case once per Ts with it ran its controller at a quarter the speed
+    assert "#define DARC_CASE_MULTIRATE 4\n" in headers[0]
+    assert "#define DARC_CASE_MULTIRATE 1\n" in headers[1]
+    assert "Ts = 0.04 s, then call darc_case_step_rk4 DARC_CASE_MULTIRATE times" in headers[0]
+    drop = re.compile(r"/\* The case's loop.*\n#define DARC_CASE_MULTIRATE \d\n")
+    assert drop.sub("", headers[0]) == drop.sub("", headers[1])
     four, one = (runs.run(m) for m in models)
     assert four.dt == one.dt == 0.01 and four.time.size == one.time.size == 501
     assert four.stable and not np.allclose(four.u, one.u)

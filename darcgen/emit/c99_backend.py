@@ -22,10 +22,10 @@ from ..shape import Shape
 from ..symbolic import count_ops
 from .core import PARAM_DOCS, Backend, EmitContext, Leaf, Program, render_template
 from .printing import (
-    MAX_PRODUCT_POWER,
     PrintedProgram,
     ProgramPrinterMixin,
     choices,
+    is_product_power,
     leaf_access,
     print_program,
 )
@@ -70,8 +70,9 @@ DOCS = {
             " * (a non-finite y, yr or q, or a D->ts that is non-finite or <= 0) or\n"
             " * {NAME}_ESTATE (the update would make x or u\n"
             " * non-finite): then x is left as it was and *u holds the plant input x's u-chain\n"
-            " * says (0 when k = 0), and the next good sample continues from there. P is\n"
-            " * not checked here: call {name}_check_params once before the first step.",
+            " * says (0 when k = 0 or it is not finite), and the next good sample continues\n"
+            " * from there. P is not checked here: call {name}_check_params once before the\n"
+            " * first step.",
     "step_rk4": "_step's guards and clamp around the former update: x advances by dt, one\n"
             " * classical RK4 step of rhs (four evaluations) with y, yr, q held; for comparison.",
     "step_rk4_compensated": "_step_rk4 with _step_compensated's summation of the update.",
@@ -83,7 +84,7 @@ DOCS = {
             " * the low-order part x has lost (NX reals, zero before the first sample, owned by\n"
             " * the caller). Rounding of x's small update is biased when x moves\n"
             " * slowly, so in float it accumulates like a disturbance; with xc it does not. Build\n"
-            " * without -ffast-math (it would optimise the compensation away).",
+            " * without -ffast-math (it would optimise the compensation away; the .c refuses it).",
 }  # fmt: skip
 
 #: What D's block of prepared constants holds.
@@ -165,7 +166,7 @@ def _calls_math(node: sympy.Basic) -> bool:
     if isinstance(node, sympy.Piecewise):
         return False
     if isinstance(node, sympy.Pow):
-        return not (node.exp.is_Integer and abs(int(node.exp)) <= MAX_PRODUCT_POWER)
+        return not is_product_power(node)
     return isinstance(node, sympy.Function)
 
 

@@ -6,6 +6,14 @@
 
 #include "darc_n2r1k1_float.h"
 
+/* The guards test finiteness by v - v == 0 and the compensated steps keep what a sum lost by
+ * add - (sum - x): -ffast-math, -Ofast, -ffinite-math-only or -fassociative-math fold both
+ * away (a NaN y is then taken, check_params passes a NaN gain), so such a build is refused. */
+#if defined(__FAST_MATH__) || defined(__ASSOCIATIVE_MATH__) || \
+    (defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__)
+#error "darc_n2r1k1_float.c needs IEEE arithmetic: build it without -ffast-math, -Ofast, -ffinite-math-only and -fassociative-math"
+#endif
+
 /* The params struct must be the flat P vector: NP reals, no padding (else this fails to compile). */
 typedef char darc_n2r1k1_float_params_is_flat[sizeof(darc_n2r1k1_float_params) == DARC_N2R1K1_FLOAT_NP * sizeof(float) ? 1 : -1];
 typedef char darc_n2r1k1_float_discrete_is_flat[sizeof(darc_n2r1k1_float_discrete) == DARC_N2R1K1_FLOAT_ND * sizeof(float) ? 1 : -1];
@@ -370,10 +378,13 @@ static int darc_n2r1k1_float_inputs_ok(float y, const float *yr, const float *q,
     return bad == 0.0F && dt > 0.0F;
 }
 
-/* The plant input a rejected sample holds: the one x's u-chain says (k = 0: none, so 0). */
+/* The plant input a rejected sample holds: the one x's u-chain says (k = 0: none, so 0), or 0
+ * when that is not finite (init_chain of a NaN first y gives such a chain, which every step
+ * refuses): no NaN reaches the actuator. */
 static float darc_n2r1k1_float_hold(const float *x)
 {
-    return x[8];
+    const float u = x[8];
+    return u - u == 0.0F ? u : 0.0F;
 }
 
 /* theta_hat (NTHETA reals) into its box, a NaN entry to theta_max (its comparisons are false,
@@ -465,8 +476,9 @@ static int darc_n2r1k1_float_finish(const darc_n2r1k1_float_params *P, float *x,
  * (a non-finite y, yr or q, or a D->ts that is non-finite or <= 0) or
  * DARC_N2R1K1_FLOAT_ESTATE (the update would make x or u
  * non-finite): then x is left as it was and *u holds the plant input x's u-chain
- * says (0 when k = 0), and the next good sample continues from there. P is
- * not checked here: call darc_n2r1k1_float_check_params once before the first step.
+ * says (0 when k = 0 or it is not finite), and the next good sample continues
+ * from there. P is not checked here: call darc_n2r1k1_float_check_params once before the
+ * first step.
  * One straight-line program of 137 operations, its constants of P from D->c;
  * every new value is a local until all are known to be finite. */
 int darc_n2r1k1_float_step(const darc_n2r1k1_float_params *P, const darc_n2r1k1_float_discrete *D,
@@ -583,7 +595,7 @@ int darc_n2r1k1_float_step(const darc_n2r1k1_float_params *P, const darc_n2r1k1_
  * the low-order part x has lost (NX reals, zero before the first sample, owned by
  * the caller). Rounding of x's small update is biased when x moves
  * slowly, so in float it accumulates like a disturbance; with xc it does not. Build
- * without -ffast-math (it would optimise the compensation away). */
+ * without -ffast-math (it would optimise the compensation away; the .c refuses it). */
 int darc_n2r1k1_float_step_compensated(const darc_n2r1k1_float_params *P,
                                        const darc_n2r1k1_float_discrete *D, float *x, float *xc,
                                        float y, const float *yr, const float *q, float *u)

@@ -6,6 +6,14 @@
 
 #include "darc_n3r1k1p1l1.h"
 
+/* The guards test finiteness by v - v == 0 and the compensated steps keep what a sum lost by
+ * add - (sum - x): -ffast-math, -Ofast, -ffinite-math-only or -fassociative-math fold both
+ * away (a NaN y is then taken, check_params passes a NaN gain), so such a build is refused. */
+#if defined(__FAST_MATH__) || defined(__ASSOCIATIVE_MATH__) || \
+    (defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__)
+#error "darc_n3r1k1p1l1.c needs IEEE arithmetic: build it without -ffast-math, -Ofast, -ffinite-math-only and -fassociative-math"
+#endif
+
 /* The params struct must be the flat P vector: NP reals, no padding (else this fails to compile). */
 typedef char darc_n3r1k1p1l1_params_is_flat[sizeof(darc_n3r1k1p1l1_params) == DARC_N3R1K1P1L1_NP * sizeof(double) ? 1 : -1];
 typedef char darc_n3r1k1p1l1_discrete_is_flat[sizeof(darc_n3r1k1p1l1_discrete) == DARC_N3R1K1P1L1_ND * sizeof(double) ? 1 : -1];
@@ -492,10 +500,13 @@ static int darc_n3r1k1p1l1_inputs_ok(double y, const double *yr, const double *q
     return bad == 0.0 && dt > 0.0;
 }
 
-/* The plant input a rejected sample holds: the one x's u-chain says (k = 0: none, so 0). */
+/* The plant input a rejected sample holds: the one x's u-chain says (k = 0: none, so 0), or 0
+ * when that is not finite (init_chain of a NaN first y gives such a chain, which every step
+ * refuses): no NaN reaches the actuator. */
 static double darc_n3r1k1p1l1_hold(const double *x)
 {
-    return x[16];
+    const double u = x[16];
+    return u - u == 0.0 ? u : 0.0;
 }
 
 /* theta_hat (NTHETA reals) into its box, a NaN entry to theta_max (its comparisons are false,
@@ -611,8 +622,9 @@ static int darc_n3r1k1p1l1_finish(const darc_n3r1k1p1l1_params *P, double *x, do
  * (a non-finite y, yr or q, or a D->ts that is non-finite or <= 0) or
  * DARC_N3R1K1P1L1_ESTATE (the update would make x or u
  * non-finite): then x is left as it was and *u holds the plant input x's u-chain
- * says (0 when k = 0), and the next good sample continues from there. P is
- * not checked here: call darc_n3r1k1p1l1_check_params once before the first step.
+ * says (0 when k = 0 or it is not finite), and the next good sample continues
+ * from there. P is not checked here: call darc_n3r1k1p1l1_check_params once before the
+ * first step.
  * One straight-line program of 230 operations, its constants of P from D->c;
  * every new value is a local until all are known to be finite. */
 int darc_n3r1k1p1l1_step(const darc_n3r1k1p1l1_params *P, const darc_n3r1k1p1l1_discrete *D,
@@ -782,7 +794,7 @@ int darc_n3r1k1p1l1_step(const darc_n3r1k1p1l1_params *P, const darc_n3r1k1p1l1_
  * the low-order part x has lost (NX reals, zero before the first sample, owned by
  * the caller). Rounding of x's small update is biased when x moves
  * slowly, so in float it accumulates like a disturbance; with xc it does not. Build
- * without -ffast-math (it would optimise the compensation away). */
+ * without -ffast-math (it would optimise the compensation away; the .c refuses it). */
 int darc_n3r1k1p1l1_step_compensated(const darc_n3r1k1p1l1_params *P,
                                      const darc_n3r1k1p1l1_discrete *D, double *x, double *xc,
                                      double y, const double *yr, const double *q, double *u)
