@@ -37,9 +37,9 @@ def run() -> None:
     if missing:
         print(f"not installed: {', '.join(missing)}; nothing measured")
         return
-    print(f"{'(n,rho,k)':>10} {'zero':>6} {'target':>11} {'rk4':>8} {'cycles':>8} "
-          f"{'static':>8} {'spills':>7} {'rhs':>6} {'law':>6} {'instr':>7} "
-          f"{'.text':>8} {'stack':>7} {'used':>6} {'clock':>8} {'time':>8} "
+    print(f"{'(n,rho,k)':>10} {'zero':>6} {'target':>11} {'rk4':>8} {'rk4 comp':>8} "
+          f"{'cycles':>8} {'comp':>6} {'static':>8} {'spills':>7} {'rhs':>6} {'law':>6} "
+          f"{'instr':>7} {'.text':>8} {'stack':>7} {'used':>6} {'clock':>8} {'time':>8} "
           f"{'of 25 us':>9}")  # fmt: skip
     with tempfile.TemporaryDirectory(prefix="bench_footprint-") as tmp:
         for shape, zero in SHAPES:
@@ -55,13 +55,20 @@ def run() -> None:
                 spilled = spill_cycles(work / f"{name}_step.{target.name}.elf", target.name,
                                        f"{name}_step")  # fmt: skip
                 dims, fixed = str((shape.n, shape.rho, shape.k)), ",".join(zero) or "-"
+                comp, rk4_comp = (fp.calls[key].cycles for key in
+                                  ("step_compensated", "step_rk4_compensated"))  # fmt: skip
                 print(f"{dims:>10} {fixed:>6} {target.name:>11} {fp.calls['step_rk4'].cycles:8d} "
-                      f"{fp.cycles_measured:8d} {fp.cycles_static:8d} {spilled:7d} "
+                      f"{rk4_comp:8d} {fp.cycles_measured:8d} {comp:6d} "
+                      f"{fp.cycles_static:8d} {spilled:7d} "
                       f"{fp.calls['rhs'].cycles:6d} {fp.calls['law'].cycles:6d} "
                       f"{fp.instructions_executed:7d} {fp.text:6d} B "
                       f"{fp.stack:5d} B {used:4d} B {target.clock_hz / 1e6:4.0f} MHz "
                       f"{seconds * 1e6:5.1f} us {seconds / SAMPLE:8.1%}")  # fmt: skip
-    print("rk4: one _step_rk4 (4 RK4 stages, the former step), measured; cycles: one _step "
+    print("rk4: one _step_rk4 (4 RK4 stages, the former step), measured; rk4 comp, comp: "
+          "_step_rk4_compensated and _step_compensated measured (the update summed by Kahan's "
+          "method from xc = 0: what contract.md tells float firmware to call, and what "
+          "darcgen footprint CASE budgets; the exact one evaluates rhs, as _step did before it "
+          "was fused); cycles: one _step "
           "(the exact step fused: one program of its own with its constants of P prepared in "
           "D by _prepare, not counted; the linear states by D, unrolled) run in unicorn on "
           "sample_inputs, priced by the target's cycle model (darcgen/build/footprint.py: M4 "

@@ -26,7 +26,8 @@ from darcgen.shape import Shape
 CASE = BASE.replace("dt = 0.01\n", "dt = 0.01\nts = 1e-4\n")
 assert "ts = 1e-4" in CASE
 
-_MEASURED = re.compile(r"cycles of one _step(?:_rk4)?: (\d+) measured .*?, (\d+) static")
+_MEASURED = re.compile(r"cycles of one _step(?:_rk4)?(?:_compensated)?: (\d+) measured .*?, "
+                       r"(\d+) static")
 
 
 @pytest.fixture(scope="module")
@@ -56,11 +57,14 @@ def test_shape_flags_print_what_the_library_measures(emulator, capsys):
     assert f"{fp.cycles_measured / 400e6 * 1e6:.2f} us per call at 400 MHz" in out
 
 
-@pytest.mark.parametrize(("method", "function"), [("rk4", "_step_rk4"), ("exact", "_step")])
+@pytest.mark.parametrize(("method", "function"), [("rk4", "_step_rk4_compensated"),
+                                                   ("exact", "_step_compensated")])
 def test_a_case_measures_the_step_its_simulations_run(emulator, tmp_path, capsys, method,
                                                       function):  # fmt: skip
-    """The budget judges the C a firmware must call for the case's results: ``_step_rk4`` for
-    step_method "rk4" (the default), ``_step`` for "exact"; the figures are the library's."""
+    """The budget judges the C a float firmware must call for the case's results, the
+    compensated step its simulations run: ``_step_rk4_compensated`` for step_method "rk4"
+    (the default), ``_step_compensated`` for "exact"; the figures are the library's, and the
+    plain steps' are printed beside them."""
     text = CASE.replace("ts = 1e-4\n", f"ts = 1e-4\nstep_method = '{method}'\n")
     assert main(["footprint", str(_case(tmp_path, "[firmware]\nbudget = 1.0\n", text=text))]) == 0
     out = capsys.readouterr().out
@@ -69,11 +73,15 @@ def test_a_case_measures_the_step_its_simulations_run(emulator, tmp_path, capsys
     files = render(derive(model.shape), name, "c", float_build=True)
     sample = sample_inputs(model.shape, 1)[1][0]
     at_ts = replace(sample, dt=model.simulation().ts)
-    fp = footprint(files, name, model.shape, P=model.P, case=at_ts, method=method)
+    fp = footprint(files, name, model.shape, P=model.P, case=at_ts, method=method,
+                   compensated=True)  # fmt: skip
     assert fp.function == f"{name}{function}"
     assert f"cycles of one {function}: {fp.cycles_measured} measured" in out
     assert f"stack of {function}: {fp.stack} B ({name}{function} " in out
-    assert f"firmware calls {name}{function} (the exact _step: {fp.calls['step'].cycles}" in out
+    assert f"float firmware calls {name}{function}, the compensated step" in out
+    assert (f"every step, cycles measured: _step {fp.calls['step'].cycles}, _step_compensated "
+            f"{fp.calls['step_compensated'].cycles}, _step_rk4 "
+            f"{fp.calls['step_rk4'].cycles}, ") in out  # fmt: skip
     assert f"fits: {fp.cycles_measured} cycles" in out
     assert fp.cycles_measured == fp.calls[function.removeprefix("_")].cycles
 
@@ -106,7 +114,8 @@ def test_multirate_measures_the_step_at_ts_over_m_against_its_share(emulator, tm
     name = f"{model.case.name}_float"
     files = render(derive(model.shape), name, "c", float_build=True)
     half = replace(sample_inputs(model.shape, 1)[1][0], dt=model.simulation().ts / 2)
-    fp = footprint(files, name, model.shape, P=model.P, case=half, method="exact")
+    fp = footprint(files, name, model.shape, P=model.P, case=half, method="exact",
+                   compensated=True)  # fmt: skip
     assert (f"fits: {fp.cycles_measured} cycles <= budget 8400 cycles (100% of Ts = 100 us, "
             "shared by 2 steps at 168 MHz, cortex-m4f)") in out  # fmt: skip
 

@@ -114,6 +114,17 @@ def test_emulated_calls_equal_the_host_float_build(shape, target, arm, requires_
     np.testing.assert_array_equal(rhs_z, z)
     assert fp.calls["law"].outputs[-1] == law
     assert not np.allclose(x_next, case.x)  # a real step, not a copy
+    # the compensated steps (what float firmware calls) from xc = 0: the same u and x up to
+    # float rounding (contract.md), and more cycles than the plain steps
+    _, _, comp_x, comp_xc, *_, comp_u = fp.calls["step_compensated"].outputs
+    np.testing.assert_allclose(comp_x, x_next, rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(comp_u, [u_step], rtol=1e-4, atol=1e-6)
+    _, rk4c_x, rk4c_xc, *_, rk4c_u = fp.calls["step_rk4_compensated"].outputs
+    np.testing.assert_allclose(rk4c_x, x_rk4, rtol=1e-4, atol=1e-6)
+    np.testing.assert_array_equal(rk4c_u, [u_rk4])  # u is read before the update
+    assert np.all(np.isfinite(comp_xc)) and np.all(np.isfinite(rk4c_xc))
+    assert fp.calls["step_compensated"].cycles > fp.calls["step"].cycles
+    assert fp.calls["step_rk4_compensated"].cycles > fp.calls["step_rk4"].cycles
 
 
 @pytest.mark.parametrize("target", sorted(TARGETS))

@@ -71,8 +71,10 @@ COMMON_FLAGS: tuple[str, ...] = (
     *STRICT_FLAGS, *FLOAT_FLAGS, "-O2", "-ffreestanding", "-fstack-usage",
 )  # fmt: skip
 #: The C step of each sampled-step method (discretization.METHODS), as a key of
-#: :attr:`Footprint.calls`: the function a firmware of that method calls every sample.
+#: :attr:`Footprint.calls`; with ``_compensated`` appended, the step a float firmware calls
+#: (contract.md: the compensated sum of method.md section 12, which the simulations run).
 STEP_CALLS = {"exact": "step", "rk4": "step_rk4"}
+COMPENSATED = "_compensated"
 
 #: Where the linked code starts, and the emulator's data and stack memory.
 CODE_BASE = 0x0001_0000
@@ -244,7 +246,8 @@ class Footprint:
         Target name and every compiler flag of the build.
     function
         The step the figures below are of: ``<name>_step`` (method "exact") or
-        ``<name>_step_rk4`` ("rk4"), the one a firmware of that method calls every sample.
+        ``<name>_step_rk4`` ("rk4"), or with ``compensated`` their ``_compensated`` forms,
+        the ones a float firmware of that method calls every sample.
     text, rodata, data, bss
         Section sizes of the controller's object file in bytes (data and bss are 0: the
         generated C has no globals).
@@ -257,7 +260,8 @@ class Footprint:
         The cycle model over the disassembly along the call graph of ``function``.
     calls
         ``"step"`` (the exact step, with the discretization of P at the case's dt),
-        ``"step_rk4"``, ``"rhs"``, ``"law"`` -> their :class:`Execution`.
+        ``"step_compensated"``, ``"step_rk4"``, ``"step_rk4_compensated"`` (from xc = 0),
+        ``"rhs"``, ``"law"`` -> their :class:`Execution`.
     """
 
     target: str
@@ -290,7 +294,8 @@ def find_arm_cc() -> str | None:
 
 def footprint(files: Mapping[str, str], name: str, shape: Shape, target: str = "cortex-m4f", *,
               P: np.ndarray | None = None, case: Case | None = None,
-              workdir: str | Path | None = None, method: str = "exact") -> Footprint:  # fmt: skip
+              workdir: str | Path | None = None, method: str = "exact",
+              compensated: bool = False) -> Footprint:  # fmt: skip
     """Cross-compile the float pair ``<name>.h/.c`` of ``files``, measure and run it.
 
     Parameters
@@ -312,6 +317,8 @@ def footprint(files: Mapping[str, str], name: str, shape: Shape, target: str = "
     method : str
         The sampled-step method whose C step the summary figures are of (:data:`STEP_CALLS`;
         every call is executed either way).
+    compensated : bool
+        The summary figures are of that step's compensated form (what float firmware calls).
 
     Returns
     -------
@@ -327,13 +334,13 @@ def footprint(files: Mapping[str, str], name: str, shape: Shape, target: str = "
         ``method`` is not a sampled-step method.
     """
     tgt = _target(target)
-    measured = STEP_CALLS[check_method(method)]
+    measured = STEP_CALLS[check_method(method)] + (COMPENSATED if compensated else "")
     if P is None or case is None:
         P, (case,) = sample_inputs(shape, 1)
     if workdir is None:
         with tempfile.TemporaryDirectory(prefix="darcgen-footprint-") as tmp:
             return footprint(files, name, shape, target, P=P, case=case, workdir=tmp,
-                             method=method)
+                             method=method, compensated=compensated)
     work = Path(workdir)
     obj = compile_object(files, f"{name}.c", tgt, work)
     image = link(tgt, [obj], f"{name}_step", work)
@@ -342,9 +349,15 @@ def footprint(files: Mapping[str, str], name: str, shape: Shape, target: str = "
     q = np.asarray(case.q, np.float32) if shape.nq else None
     common = (p, x, float(case.y), yr, q)
     D = prepared(image, name, p, discretization(shape, P, float(case.dt)))
+    xc = np.zeros(shape.nx, np.float32)  # the compensation, zeroed before the first sample
     calls = {
         "step": execute(image, f"{name}_step", [p, D, *common[1:], Out(1)]),
+        "step_compensated": execute(image, f"{name}_step_compensated",
+                                    [p, D, common[1], xc, *common[2:], Out(1)]),
         "step_rk4": execute(image, f"{name}_step_rk4", [*common, float(case.dt), Out(1)]),
+        "step_rk4_compensated": execute(image, f"{name}_step_rk4_compensated",
+                                        [p, common[1], xc, *common[2:], float(case.dt),
+                                         Out(1)]),  # fmt: skip
         "rhs": execute(image, f"{name}_rhs", [*common, *map(Out, (shape.nx, 1, shape.nsteps))]),
         "law": execute(image, f"{name}_law", list(common), returns_float=True),
     }

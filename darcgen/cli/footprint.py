@@ -4,8 +4,10 @@ The design comes from a case file (its P, its ``[simulation].step_method``, and 
 ``[firmware]`` table, which turns the report into a pass or a fail) or from the shape flags
 (well-scaled sample inputs, the exact ``_step``). The float pair is cross-compiled and the step
 executed in the emulator (:mod:`darcgen.build.footprint`). For a case, the step measured is
-the one its simulations run (``_step_rk4`` for "rk4", ``_step`` for "exact"): the C a firmware
-must call to get the results the case reports.
+the one its simulations run (``_step_rk4_compensated`` for "rk4", ``_step_compensated`` for
+"exact": the compensated sums of method.md section 12, which contract.md tells float firmware
+to call): the C a firmware must call to get the results the case reports. The plain steps'
+cycles are printed beside it.
 """
 
 from __future__ import annotations
@@ -69,11 +71,11 @@ def _run_case(options: argparse.Namespace) -> int:
         raise model.case.error("[simulation].ts", "footprint measures one sample of the "
                                "firmware's step: give its sampling period ts")
     fp = _measure(model.shape, name, target, model.P, sim.update, model.case.zero,
-                  sim.step_method)  # fmt: skip
+                  sim.step_method, compensated=True)  # fmt: skip
     clock = firmware.clock_hz if firmware else TARGETS[target].clock_hz
     _print(name, fp, clock)
-    print(f"  the case's [simulation].step_method is {sim.step_method!r}: firmware calls "
-          f"{fp.function} (the exact _step: {fp.calls['step'].cycles} cycles)")
+    print(f"  the case's [simulation].step_method is {sim.step_method!r}: float firmware calls "
+          f"{fp.function}, the compensated step its simulations run (contract.md)")
     if firmware is None:
         return 0
     budget = firmware.budget_cycles
@@ -99,18 +101,21 @@ def _check_tools() -> None:
 
 
 def _measure(shape: Shape, name: str, target: str, P: np.ndarray | None,
-             ts: float | None, zero: tuple[str, ...] = (),
-             method: str = "exact") -> Footprint:  # fmt: skip
+             ts: float | None, zero: tuple[str, ...] = (), method: str = "exact",
+             compensated: bool = False) -> Footprint:  # fmt: skip
     """The float pair of ``shape`` (its law with the gains ``zero`` fixed at 0) on
-    ``target``, its step of ``method`` summarized: at the case's P and one sample step of Ts
-    (internal units), else at sample inputs with those gains 0."""
+    ``target``, its step of ``method`` (``compensated``: its compensated form) summarized: at
+    the case's P and one sample step of Ts (internal units), else at sample inputs with those
+    gains 0."""
     files = render(derive(shape, zero=zero), name, "c", float_build=True)
     sample_P, (case,) = sample_inputs(shape, 1)
     if P is None or ts is None:
         for key in zero:
             sample_P[shape.param_slices[key]] = 0.0
-        return footprint(files, name, shape, target, P=sample_P, case=case, method=method)
-    return footprint(files, name, shape, target, P=P, case=replace(case, dt=ts), method=method)
+        return footprint(files, name, shape, target, P=sample_P, case=case, method=method,
+                         compensated=compensated)  # fmt: skip
+    return footprint(files, name, shape, target, P=P, case=replace(case, dt=ts), method=method,
+                     compensated=compensated)  # fmt: skip
 
 
 def _print(name: str, fp: Footprint, clock_hz: float) -> None:
@@ -123,3 +128,7 @@ def _print(name: str, fp: Footprint, clock_hz: float) -> None:
           f"{fp.instructions_executed} instructions), {fp.cycles_static} static "
           "(each instruction once)")
     print(f"  {fp.cycles_measured / clock_hz * 1e6:.2f} us per call at {clock_hz / 1e6:g} MHz")
+    others = ", ".join(f"_{key} {fp.calls[key].cycles}" for key in
+                       ("step", "step_compensated", "step_rk4", "step_rk4_compensated"))
+    print(f"  every step, cycles measured: {others} (the _compensated ones sum the update by "
+          "Kahan's method, contract.md)")
