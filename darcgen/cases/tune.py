@@ -18,8 +18,10 @@ nominal truth and ``members`` plants drawn with the tune seed, never the validat
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import math
 import os
+import pickle
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -302,9 +304,6 @@ def search_key(case: Case) -> str:
     """The digest of what a tuning search's objective depends on: the case as parsed (its
     [simulation] flags included), without the gains it replaces and the labels that do not
     change a number. A resumed search must have the key it was started with."""
-    import hashlib
-    import pickle
-
     kept = dataclasses.replace(case, file="", description="", gains=(), inherited=(), base="")
     return hashlib.sha256(pickle.dumps(kept)).hexdigest()
 
@@ -429,12 +428,15 @@ def _validation_sample(index: int) -> dict[str, Any]:
     return {"index": index, "stable": bool(res.stable), **measures(model, res)}
 
 
-def validate(source: str | Path | Case, samples: int, jobs: int = 1,
+def validate(source: str | Path | Case | Model, samples: int, jobs: int = 1,
              scheduler: str | None = None) -> tuple[Row, list[Row]]:  # fmt: skip
-    """The tuned case's (a file, or as parsed: tune validates the case file it is about to
-    write) nominal run on the truth plant and its runs on ``samples`` members of the
+    """The tuned case's (a file, as parsed, or built: tune validates the case file it is about
+    to write) nominal run on the truth plant and its runs on ``samples`` members of the
     validation family, with :func:`measures` (file units)."""
-    model = (source if isinstance(source, Case) else load(source)).build()
+    if isinstance(source, Model):
+        model = source
+    else:
+        model = (source if isinstance(source, Case) else load(source)).build()
     res = run(model)
     nominal = {"stable": bool(res.stable), **measures(model, res)}
     with Executor(jobs, _load_validation, (model.case,), scheduler) as executor:

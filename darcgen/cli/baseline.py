@@ -58,9 +58,9 @@ def run(options: argparse.Namespace) -> int:
     table, versus = classical, []
     darc = None
     if case.gains:  # the case's own D-ARC design, on the same plants
-        ours_case = common.load_case(options)
-        warn_limits(ours_case.build())  # why D-ARC may lose every plant the classical holds
-        darc, darc_rows = validate(ours_case, spec.validation, jobs, options.scheduler)
+        ours_model = case.build()  # its [baseline] is the classical design's, not D-ARC's
+        warn_limits(ours_model)  # why D-ARC may lose every plant the classical holds
+        darc, darc_rows = validate(ours_model, spec.validation, jobs, options.scheduler)
         ours = [row_of("D-ARC, nominal", darc), *summary_rows("D-ARC", darc_rows)]
         table = [*ours, *classical]
         weights = list(tuning_report(model)["weights"])

@@ -51,7 +51,7 @@ def run(options: argparse.Namespace) -> int:
     validated = parse(text, case_file.name, stem=case_file.stem, directory=out).build()
     spec = validated.case.tune
     assert spec is not None
-    nominal, rows = validate(validated.case, spec.validation, jobs, options.scheduler)
+    nominal, rows = validate(validated, spec.validation, jobs, options.scheduler)
     table = [row_of("D-ARC, nominal", nominal), *summary_rows("D-ARC", rows)]
     report = report_files(validated, "tune", "D-ARC gains from darcgen tune",
                           common.case_label(options),
