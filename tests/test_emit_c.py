@@ -65,8 +65,8 @@ def test_sanitized_driver_runs_clean(shape, float_build, requires_cc, tmp_path):
     for c, got in zip(cases, results, strict=True):
         for key, want in reference(shape, c, P).items():
             assert relative_error(got[key], want) <= tol, key
-        # one compensated step from xc = 0 (rhs, then the update: the former _step) and the
-        # fused _step: the same status, u and x up to rounding; xc is what x's sum lost
+        # one compensated step from xc = 0 and the plain _step: the same status, u and x up to
+        # rounding; xc is what x's sum lost
         assert got["step_compensated_status"][0] == got["step_status"][0]
         assert relative_error(got["step_compensated_u"], got["step_u"]) <= tol
         x_c, xc = got["step_compensated_x"], got["step_compensated_xc"]
@@ -143,7 +143,7 @@ def test_source_has_no_heap_globals_recursion_or_library_calls(float_build):
     assert re.findall(r"#include .*", source) == [f'#include "{name}.h"']
     assert not re.search(r"\b(malloc|calloc|realloc|free|extern)\b", source)
     # "static" only for the file-local helpers of the step functions (no static data)
-    helpers = {"increment": "void", "increment_exact": "void", "finite": "int",
+    helpers = {"increment": "void", "finite": "int",
                "inputs_ok": "int", "hold": "double" if not float_build else "float",
                "clamp": "void", "accept": "int", "finish": "int"}  # fmt: skip
     statics = re.findall(r"\bstatic\b.*", source)
@@ -159,11 +159,10 @@ def test_source_has_no_heap_globals_recursion_or_library_calls(float_build):
     body_of = dict(re.findall(r"\n\w[^\n]* (\w+)\([^{]*\{\n(.*?)\n\}", source, flags=re.S))
     assert all(fn not in body for fn, body in body_of.items())  # no recursion
     assert f"{name}_rhs(" in body_of[f"{name}_increment"]
-    assert body_of[f"{name}_increment_exact"].count(f"{name}_rhs(") == 1  # the law once
-    assert f"{name}_increment_exact(" in body_of[f"{name}_step_compensated"]
-    # the fused step: one program of its own, no rhs, no increment and no _clamp (selections)
-    fused = body_of[f"{name}_step"]
-    assert set(re.findall(rf"\b{name}_(\w+)\(", fused)) == {"inputs_ok", "hold"}
+    # the fused steps: one program of their own, no rhs, no increment and no _clamp (selections)
+    for step in ("step", "step_compensated"):
+        fused = body_of[f"{name}_{step}"]
+        assert set(re.findall(rf"\b{name}_(\w+)\(", fused)) == {"inputs_ok", "hold"}
     assert f"{name}_rhs(" not in body_of[f"{name}_prepare"]
     for step in ("step_rk4", "step_rk4_compensated"):
         assert f"{name}_increment(" in body_of[f"{name}_{step}"]

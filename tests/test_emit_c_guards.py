@@ -176,7 +176,7 @@ def test_nan_in_xc_puts_theta_hat_on_theta_max(shape, requires_cc):
     q = c.q.ctypes.data if shape.nq else None
     x, xc, u = c.x.copy(), np.zeros(shape.nx), ctypes.c_double()
     xc[th.start] = np.nan
-    D = discretization(shape, P, c.dt)
+    D = ctl._discrete(P, c.dt)  # with the block c that _prepare fills
     status = fn(P.ctypes.data, D.ctypes.data, x.ctypes.data, xc.ctypes.data, c.y,
                 c.yr.ctypes.data, q, ctypes.byref(u))  # fmt: skip
     assert status == code["OK"]
@@ -222,7 +222,7 @@ def test_sanitized_driver_with_bad_samples_and_bad_p(shape, float_build, require
         for c, got in zip(batch, results, strict=True):
             assert got["check_params"][0] == code[want]
             x0 = c.x.astype(np.float32 if float_build else float)
-            # the fused step refuses exactly what rhs + update (step_compensated) refuses
+            # the plain step refuses exactly what the compensated one refuses
             assert got["step_status"][0] == got["step_compensated_status"][0]
             for step in ("step", "step_compensated", "step_rk4"):
                 status = int(got[f"{step}_status"][0])

@@ -118,7 +118,7 @@ def test_split_driver_runs_clean_under_sanitizers(requires_cc, tmp_path):
 def test_no_emitted_function_exceeds_the_part_size():
     """Counted in the C text: no function has more operators than LIMIT plus a tenth for what
     printing adds (x**3 is one operation, x*x*x two operators; 1 % over a whole program), and
-    the split adds or drops none."""
+    the split adds or drops none (a part shared by the two fused steps counted for each)."""
     program = build_programs(design(SHAPE))
     biggest = max(count_ops([a.expr]) for p in program.values() for a in p.assignments)
     assert biggest < LIMIT  # so that every part can keep to LIMIT
@@ -129,7 +129,10 @@ def test_no_emitted_function_exceeds_the_part_size():
     assert 1 <= widen < 1.05
     for fn, body in split.items():
         assert operators(body) <= 1.1 * LIMIT, fn
-    assert sum(map(operators, split.values())) == sum(map(operators, unsplit.values()))
+    # a part counts once per function that calls it (the fused steps share theirs)
+    callers = {fn: sum(f"{fn}(" in body for body in split.values()) for fn in split}
+    assert sum(operators(body) * (callers[fn] if "_part" in fn else 1)
+               for fn, body in split.items()) == sum(map(operators, unsplit.values()))  # fmt: skip
 
 
 def test_an_unsplit_program_has_no_parts():

@@ -1,10 +1,12 @@
-"""The fused ``_step`` (method.md §11): one program of its own, its constants of P prepared in
-D, against the former composition (rhs once, D's update, Euler with the projected rate, clamp,
-accept), which ``_step_compensated`` from xc = 0 still computes."""
+"""The fused ``_step`` and ``_step_compensated`` (method.md §11, §12): one program of their own,
+their constants of P prepared in D, against the former composition (rhs once, D's update, Euler
+with the projected rate, clamp, accept), which the same design emitted unfused computes."""
 
 from __future__ import annotations
 
 import ctypes
+from functools import cache
+from unittest import mock
 
 import numpy as np
 import pytest
@@ -34,21 +36,35 @@ ALL = [*SHAPES, DISTURBED]
 ALL_IDS = [s.tag for s in ALL]
 
 
+@cache
+def former(shape: Shape, cc: str, float_build: bool = False) -> CController:
+    """The design emitted unfused (as above FUSED_OPS): its steps are the former composition."""
+    name = f"former_{name_of(shape, float_build)}"
+    with mock.patch.object(fused_step, "FUSED_OPS", 0):
+        files = render(design(shape), name, "c", float_build=float_build)
+    flags = (*STRICT_FLAGS, "-O2", *(FLOAT_FLAGS if float_build else ()))
+    return CController.from_sources({f: files[f] for f in (f"{name}.h", f"{name}.c")}, shape,
+                                    name, cc=cc, flags=flags, float_build=float_build,
+                                    harness=False)  # fmt: skip
+
+
 def compensated(ctl: CController, shape: Shape, x: np.ndarray, y: float, yr: np.ndarray,
-                q: np.ndarray | None, P: np.ndarray, dt: float) -> tuple[int, np.ndarray, float]:
-    """``_step_compensated`` from xc = 0: (status, x after, u), the former ``_step``."""
+                q: np.ndarray | None, P: np.ndarray, dt: float, xc: np.ndarray | None = None
+                ) -> tuple[int, np.ndarray, float, np.ndarray]:  # fmt: skip
+    """``ctl``'s ``_step_compensated`` from xc (default 0): (status, x after, u, xc after)."""
     real = ctl._real
     fn = getattr(ctl.lib, f"{ctl.name}_step_compensated")
     fn.argtypes = [ctypes.c_void_p] * 4 + [real] + [ctypes.c_void_p] * 3
     fn.restype = ctypes.c_int
     pv = np.ascontiguousarray(P, dtype=ctl.dtype)
-    D = np.ascontiguousarray(step_discretization(shape, P, dt), dtype=ctl.dtype)
-    xv, xc, u = np.array(x, dtype=ctl.dtype), np.zeros(shape.nx, dtype=ctl.dtype), real()
+    D = ctl._discrete(pv, dt)  # as CController.step: from P in the build's real type
+    xv, u = np.array(x, dtype=ctl.dtype), real()
+    xc = np.zeros(shape.nx, dtype=ctl.dtype) if xc is None else np.array(xc, dtype=ctl.dtype)
     qv = None if q is None or shape.nq == 0 else np.ascontiguousarray(q, dtype=ctl.dtype)
     yv = np.ascontiguousarray(yr, dtype=ctl.dtype)
     status = fn(pv.ctypes.data, D.ctypes.data, xv.ctypes.data, xc.ctypes.data, y, yv.ctypes.data,
                 None if qv is None else qv.ctypes.data, ctypes.byref(u))  # fmt: skip
-    return status, xv, float(u.value)
+    return status, xv, float(u.value), xc
 
 
 @pytest.mark.parametrize("float_build", [False, True], ids=["double", "float"])
@@ -64,9 +80,10 @@ def test_fused_step_equals_rhs_then_the_update(shape, float_build, cc):
     th, ps = shape.state_slices["theta_hat"], shape.param_slices
     ends = np.r_[P[ps["theta_min"]], P[ps["theta_max"]]].astype(ctl.dtype)
     on_an_end = 0
+    old = former(shape, cc, float_build)
     for c in cases:
         x_fused, u_fused = ctl.step(c.x, c.y, c.yr, c.q, P, c.dt, method="exact")
-        status, x_old, u_old = compensated(ctl, shape, c.x, c.y, c.yr, c.q, P, c.dt)
+        status, x_old, u_old, _ = compensated(old, shape, c.x, c.y, c.yr, c.q, P, c.dt)
         assert ctl.step_status == status == 0
         assert relative_error(x_fused, x_old) <= tol
         assert relative_error([u_fused], [u_old]) <= tol
@@ -77,11 +94,81 @@ def test_fused_step_equals_rhs_then_the_update(shape, float_build, cc):
     assert on_an_end > 0  # the clamp's and the projection's cases were exercised
 
 
+@pytest.mark.parametrize("float_build", [False, True], ids=["double", "float"])
+@pytest.mark.parametrize("shape", ALL, ids=ALL_IDS)
+def test_fused_compensated_step_from_zero_is_the_plain_one(shape, float_build, cc):
+    """From xc = 0 the compensated sum adds dx + 0 = dx, so the fused _step_compensated gives
+    the fused _step's x and u bit for bit; its xc is what each sum lost (within an ulp of x),
+    zero where the selections put theta_hat on an end."""
+    ctl = c_controller(shape, cc, float_build)
+    P, cases = inputs(shape)
+    th, ps = shape.state_slices["theta_hat"], shape.param_slices
+    eps = float(np.finfo(ctl.dtype).eps)
+    for c in cases:
+        x_plain, u_plain = ctl.step(c.x, c.y, c.yr, c.q, P, c.dt, method="exact")
+        status, x_comp, u_comp, xc = compensated(ctl, shape, c.x, c.y, c.yr, c.q, P, c.dt)
+        assert ctl.step_status == status == 0
+        np.testing.assert_array_equal(x_comp, x_plain)
+        assert u_comp == u_plain
+        assert np.all(np.abs(xc) <= eps * np.abs(x_comp))
+        ends = np.isin(x_comp[th], np.r_[P[ps["theta_min"]], P[ps["theta_max"]]])
+        assert np.all(xc[th][ends] == 0.0)
+
+
+@pytest.mark.parametrize("float_build", [False, True], ids=["double", "float"])
+@pytest.mark.parametrize("shape", ALL, ids=ALL_IDS)
+def test_fused_compensated_run_equals_the_former(shape, float_build, cc):
+    """Forty samples carrying xc: the fused _step_compensated and the former one (rhs, D's
+    update, the compensated sum in _finish) keep x, u and x + xc together to rounding (double
+    1e-12, float 1e-4 relative); with xc carried, x + xc is the state (the compensation kept)."""
+    ctl, old = c_controller(shape, cc, float_build), former(shape, cc, float_build)
+    P, cases = inputs(shape)
+    c = cases[1]
+    tol = 1e-4 if float_build else 1e-12
+    runs = []
+    for lib in (ctl, old):
+        x, xc, us = c.x, np.zeros(shape.nx), []
+        for _ in range(40):
+            status, x, u, xc = compensated(lib, shape, x, c.y, c.yr, c.q, P, c.dt, xc)
+            assert status == 0
+            us.append(u)
+        runs.append((x, xc, np.array(us)))
+    (x_new, xc_new, u_new), (x_old, xc_old, u_old) = runs
+    assert relative_error(x_new, x_old) <= tol
+    assert relative_error(u_new, u_old) <= tol
+    total = [x.astype(float) + xc.astype(float) for x, xc in ((x_new, xc_new), (x_old, xc_old))]
+    assert relative_error(*total) <= tol
+    assert np.any(xc_new != 0.0) and not np.allclose(x_new, c.x)  # a real run, xc in use
+
+
+@pytest.mark.parametrize("shape", ALL, ids=ALL_IDS)
+def test_fused_compensated_float_step_keeps_what_the_plain_sum_loses(shape, cc):
+    """Why float firmware calls it (method.md §12): 200 samples at a thousandth of the case's
+    period, each increment a few ulps of x. Against the double step, the float fused
+    _step_compensated's x + xc stays within 5 % of the plain float _step's error (measured:
+    0.3 % to 1.7 % over these shapes); a step that dropped xc would be the plain one."""
+    single, double = c_controller(shape, cc, True), c_controller(shape, cc)
+    P, cases = inputs(shape)
+    c = cases[1]
+    dt = c.dt * 1e-3
+    x_d, x_p = c.x.copy(), c.x.astype(np.float32)
+    x_c, xc = x_p.copy(), np.zeros(shape.nx, dtype=np.float32)
+    for _ in range(200):
+        x_d, _ = double.step(x_d, c.y, c.yr, c.q, P, dt, method="exact")
+        x_p, _ = single.step(x_p, c.y, c.yr, c.q, P, dt, method="exact")
+        status, x_c, _, xc = compensated(single, shape, x_c, c.y, c.yr, c.q, P, dt, xc)
+        assert status == single.step_status == 0
+    plain = np.max(np.abs(x_p - x_d))
+    assert np.max(np.abs(x_c.astype(float) + xc - x_d)) <= 0.05 * plain
+    assert plain > 1e2 * float(np.finfo(np.float32).eps) * np.max(np.abs(x_d - c.x))
+
+
 @pytest.mark.parametrize("shape", [Shape(4, 1, 0), Shape(4, 1, 1), DISTURBED],
                          ids=["n4r1k0", "n4r1k1", DISTURBED.tag])  # fmt: skip
 def test_fused_step_refuses_what_the_former_step_refuses(shape, cc):
     """Non-finite y, yr or q: EINPUT; a state whose update overflows: ESTATE. Either way x is
-    left as it was and u is the held input, exactly as rhs + update did."""
+    left as it was and u is the held input, exactly as rhs + update did; the fused compensated
+    step refuses them too, with xc left as it was."""
     ctl = c_controller(shape, cc)
     P, cases = inputs(shape)
     c = cases[1]
@@ -96,12 +183,17 @@ def test_fused_step_refuses_what_the_former_step_refuses(shape, cc):
         q_nan = c.q.copy()
         q_nan[0] = np.nan
         samples.append((c.x, c.y, c.yr, q_nan, 5))
+    old = former(shape, cc)
     for x, y, yr, q, code in samples:
         x_new, u = ctl.step(x, y, yr, q, P, c.dt, method="exact")
-        status, x_old, u_old = compensated(ctl, shape, x, y, yr, q, P, c.dt)
-        assert ctl.step_status == status == code
+        status, x_old, u_old, _ = compensated(old, shape, x, y, yr, q, P, c.dt)
+        status_c, x_c, u_c, xc = compensated(ctl, shape, x, y, yr, q, P, c.dt, np.ones(shape.nx))
+        assert ctl.step_status == status == status_c == code
         np.testing.assert_array_equal(x_new, x)
         np.testing.assert_array_equal(x_old, x)
+        np.testing.assert_array_equal(x_c, x)
+        np.testing.assert_array_equal(xc, 1.0)  # a refused sample leaves xc alone too
+        assert u_c == u
         assert u == u_old == (x[chain.start] if shape.k else 0.0)
 
 
@@ -202,7 +294,7 @@ def test_a_big_design_steps_through_rhs(cc, monkeypatch, tmp_path):
     P, cases = inputs(shape)
     for c in cases:
         x_new, u = ctl.step(c.x, c.y, c.yr, c.q, P, c.dt, method="exact")
-        status, x_old, u_old = compensated(ctl, shape, c.x, c.y, c.yr, c.q, P, c.dt)
+        status, x_old, u_old, _ = compensated(ctl, shape, c.x, c.y, c.yr, c.q, P, c.dt)
         assert ctl.step_status == status
         np.testing.assert_array_equal(x_new, x_old)
         assert u == u_old
@@ -220,10 +312,9 @@ def test_the_float_files_of_the_fused_step_compile_strictly(cc, tmp_path):
     assert D.dtype == np.float32 and np.all(np.isfinite(D[nd(shape):]))
 
 
-def test_vcm_sampled_run_moves_less_than_one_percent(tmp_path):
-    """The VCM case sampled at 25 us with the exact step: the Python loop (which calls the fused
-    _step) and the C harness (which runs _step_compensated, the former step) give the same
-    tracking error within 1 %."""
+def test_vcm_sampled_run_moves_less_than_one_percent(tmp_path, cc):
+    """The VCM case sampled at 25 us with the exact step: the loop run on the fused _step and
+    on the former one (the design emitted unfused) give the same tracking error within 1 %."""
     from darcgen.cases import CASES_DIR, load
     from darcgen.pipeline import build_controller
     from darcgen.simulation.engine import simulate
@@ -236,16 +327,16 @@ def test_vcm_sampled_run_moves_less_than_one_percent(tmp_path):
     path.write_text(text)
     model = load(path).build()
     sim = model.simulation()
-    ctl = build_controller(model.shape, model.case.name)
-    runs = {engine: simulate(model.truth, ctl, model.P, sim.horizon, sim.step, mode=sim.mode,
-                             step_method="exact",
-                             reference=model.reference().signal(model.shape.nyr),
-                             disturbance=model.basis(),
-                             output_disturbance=model.output_disturbance(), x0=model.x0(),
-                             delay=model.delay + sim.compute_delay, pade_order=sim.pade_order,
-                             engine=engine)
-            for engine in ("python", "c")}  # fmt: skip
+    controllers = {"fused": build_controller(model.shape, model.case.name),
+                   "former": former(model.shape, cc)}  # fmt: skip
+    runs = {key: simulate(model.truth, ctl, model.P, sim.horizon, sim.step, mode=sim.mode,
+                          step_method="exact", reference=model.reference().signal(model.shape.nyr),
+                          disturbance=model.basis(),
+                          output_disturbance=model.output_disturbance(), x0=model.x0(),
+                          delay=model.delay + sim.compute_delay, pade_order=sim.pade_order,
+                          engine="python")
+            for key, ctl in controllers.items()}  # fmt: skip
     assert all(r.stable for r in runs.values())
     for measure in (lambda v: np.max(np.abs(v)), lambda v: np.sqrt(np.mean(v * v))):
-        fused, former = measure(runs["python"].e), measure(runs["c"].e)
-        assert abs(fused - former) <= 0.01 * former
+        fused, former_ = measure(runs["fused"].e), measure(runs["former"].e)
+        assert abs(fused - former_) <= 0.01 * former_

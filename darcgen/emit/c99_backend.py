@@ -55,7 +55,7 @@ DOCS = {
     "prepare": "D->c: the constants of P (and D->ts) that _step reads instead of computing\n"
             " * them every sample. Call it once after filling the rest of D (and again whenever P\n"
             " * or D changes); a D it has not prepared makes _step's result meaningless.",
-    "prepare_none": "Nothing: this design's _step evaluates rhs and reads D's matrices only\n"
+    "prepare_none": "Nothing: this design's steps evaluate rhs and read D's matrices only\n"
             " * (D has no block c); kept so that every design has the same API.",
     "discrete_size": "{NAME}_ND, the reals of D: for a caller that holds the compiled code but\n"
             " * not this header (a loader sizing the D it passes to _prepare).",
@@ -80,7 +80,7 @@ DOCS = {
             " * rule it breaks, in this order: a non-finite entry (the code of its field), an\n"
             " * empty box, a b_m interval through 0, a gain of the wrong sign.",
     "step_compensated": "_step with compensated (Kahan) summation of the state update, computed\n"
-            " * as the former step did (rhs, then D's update; it reads no D->c): xc holds\n"
+            " * as _step computes it (the same program, D through {name}_prepare): xc holds\n"
             " * the low-order part x has lost (NX reals, zero before the first sample, owned by\n"
             " * the caller). Rounding of x's small update is biased when x moves\n"
             " * slowly, so in float it accumulates like a disturbance; with xc it does not. Build\n"
@@ -359,6 +359,7 @@ def render(ctx: EmitContext) -> dict[str, str]:
         "split": any(fn["parts"] for fn in [*functions, *([step_body] if step_body else [])]),
         "step_body": step_body,
         "step_linear": fused_update(s, real),
+        "step_linear_compensated": fused_update(s, real, compensated=True),
         "step_states": [t for t, _, _ in linear_update(s, "")],
         "step_increments": [f"out_dtheta_{j}" for j in range(s.ntheta)],
         **steps,
@@ -451,29 +452,37 @@ def linear_update(s: Shape, held: str) -> list[tuple[int, list[str], list[str]]]
 
 
 def _finish_ops(s: Shape) -> int:
-    """Operations of the fused step after its program: the update's products and sums
-    (:func:`fused_update`), theta_hat's increment, two selections and its NaN test, and the
-    finiteness sum (two per state entry and u)."""
+    """Operations of the fused steps after their program, the compensated one's (the larger):
+    the update's products and sums (:func:`fused_update`), theta_hat's increment, two
+    selections and its NaN test, the finiteness sum (two per state entry and u), and Kahan's
+    three per entry (dx + xc, then what the sum lost) with theta_hat's test of its selections."""
     update = sum(2 * len(late + early) for _, late, early in linear_update(s, ""))
-    return update + 5 * s.ntheta + 2 * (s.nx + 1)
+    return update + 5 * s.ntheta + 2 * (s.nx + 1) + 3 * s.nx + s.ntheta
 
 
-def fused_update(s: Shape, real: str) -> tuple[list[str], list[str]]:
+def fused_update(s: Shape, real: str, compensated: bool = False) -> tuple[list[str], list[str]]:
     """The linear update of :func:`linear_update` as the fused step's C lines, split into
     those before the law's program and those after it: ``xn_<i>`` = x[i] + dx[i], whole before
     the law when dx[i] does not read the law's output, else its rest summed first (``lin_<i>``)
     and the law's term added after. Left to the end, every row would start only when the
-    registers are full of the law's values, and gcc reloads its x and D entries."""
+    registers are full of the law's values, and gcc reloads its x and D entries.
+    ``compensated``: the lines end at ``dx_<i>``, which the template's Kahan sum adds to x."""
     before, after = [], []
+
+    def line(target: int, terms: list[str]) -> str:
+        if compensated:
+            return f"const {real} dx_{target} = {' + '.join(terms)};"
+        return f"const {real} xn_{target} = x[{target}] + ({' + '.join(terms)});"
+
     for target, late, early in linear_update(s, "out_v" if s.k else "out_u"):
         if not late:
-            before.append(f"const {real} xn_{target} = x[{target}] + ({' + '.join(early)});")
+            before.append(line(target, early))
             continue
         rest = []
         if early:
             before.append(f"const {real} lin_{target} = {' + '.join(early)};")
             rest = [f"lin_{target}"]
-        after.append(f"const {real} xn_{target} = x[{target}] + ({' + '.join(late + rest)});")
+        after.append(line(target, late + rest))
     return before, after
 
 

@@ -219,27 +219,6 @@ static void vcm_k0_increment(const vcm_k0_params *P, const double *x, double y, 
     for (i = 0; i < VCM_K0_NX; ++i) dx[i] = h6 * (acc[i] + k[i]);
 }
 
-/* dx = D's exact update of the linear states for y, q and the law held over the sample (u for
- * k = 0, u^(k) for k >= 1), theta_hat by dt times its projected rate; one rhs, *u at x. */
-static void vcm_k0_increment_exact(const vcm_k0_params *P, const vcm_k0_discrete *D,
-                                   const double *x, double y, const double *yr, const double *q,
-                                   double *restrict dx, double *u)
-{
-    double xdot[VCM_K0_NX], z[VCM_K0_NSTEPS];
-    int i;
-
-    vcm_k0_rhs(P, x, y, yr, q, xdot, u, z);
-    for (i = 0; i < VCM_K0_NTHETA; ++i)
-        dx[VCM_K0_X_THETA_HAT + i] = D->ts * xdot[VCM_K0_X_THETA_HAT + i];
-    dx[0] = D->g_eta[0] * y + D->a_eta[0] * x[0] + D->a_eta[1] * x[1] + D->a_eta[2] * x[2] + D->a_eta[3] * x[3];
-    dx[1] = D->g_eta[1] * y + D->a_eta[4] * x[0] + D->a_eta[5] * x[1] + D->a_eta[6] * x[2] + D->a_eta[7] * x[3];
-    dx[2] = D->g_eta[2] * y + D->a_eta[8] * x[0] + D->a_eta[9] * x[1] + D->a_eta[10] * x[2] + D->a_eta[11] * x[3];
-    dx[3] = D->g_eta[3] * y + D->a_eta[12] * x[0] + D->a_eta[13] * x[1] + D->a_eta[14] * x[2] + D->a_eta[15] * x[3];
-    dx[4] = D->g_lam[0] * *u + D->a_lam[0] * x[4] + D->a_lam[1] * x[5] + D->a_lam[2] * x[6] + D->a_lam[3] * x[7];
-    dx[5] = D->g_lam[1] * *u + D->a_lam[4] * x[4] + D->a_lam[5] * x[5] + D->a_lam[6] * x[6] + D->a_lam[7] * x[7];
-    dx[6] = D->g_lam[2] * *u + D->a_lam[8] * x[4] + D->a_lam[9] * x[5] + D->a_lam[10] * x[6] + D->a_lam[11] * x[7];
-    dx[7] = D->g_lam[3] * *u + D->a_lam[12] * x[4] + D->a_lam[13] * x[5] + D->a_lam[14] * x[6] + D->a_lam[15] * x[7];
-}
 
 /* Whether v is a number (not NaN, not +-inf) without <math.h>: only then is v - v zero. */
 static int vcm_k0_finite(double v)
@@ -570,22 +549,182 @@ int vcm_k0_step(const vcm_k0_params *P, const vcm_k0_discrete *D, double *x, dou
 }
 
 /* _step with compensated (Kahan) summation of the state update, computed
- * as the former step did (rhs, then D's update; it reads no D->c): xc holds
+ * as _step computes it (the same program, D through vcm_k0_prepare): xc holds
  * the low-order part x has lost (NX reals, zero before the first sample, owned by
  * the caller). Rounding of x's small update is biased when x moves
  * slowly, so in float it accumulates like a disturbance; with xc it does not. Build
- * without -ffast-math (it would optimise the compensation away; the .c refuses it). */
+ * without -ffast-math (it would optimise the compensation away; the .c refuses it).
+ * One straight-line program of 109 operations, its constants of P from D->c;
+ * every new value is a local until all are known to be finite. */
 int vcm_k0_step_compensated(const vcm_k0_params *P, const vcm_k0_discrete *D, double *x, double *xc,
                             double y, const double *yr, const double *q, double *u)
 {
-    double dx[VCM_K0_NX];
+    double bad;
 
     if (!vcm_k0_inputs_ok(y, yr, q, D->ts)) {
         *u = vcm_k0_hold(x);
         return VCM_K0_EINPUT;
     }
-    vcm_k0_increment_exact(P, D, x, y, yr, q, dx, u);
-    return vcm_k0_finish(P, x, xc, dx, u);
+    const double dx_0 = D->g_eta[0] * y + D->a_eta[0] * x[0] + D->a_eta[1] * x[1] + D->a_eta[2] * x[2] + D->a_eta[3] * x[3];
+    const double dx_1 = D->g_eta[1] * y + D->a_eta[4] * x[0] + D->a_eta[5] * x[1] + D->a_eta[6] * x[2] + D->a_eta[7] * x[3];
+    const double dx_2 = D->g_eta[2] * y + D->a_eta[8] * x[0] + D->a_eta[9] * x[1] + D->a_eta[10] * x[2] + D->a_eta[11] * x[3];
+    const double dx_3 = D->g_eta[3] * y + D->a_eta[12] * x[0] + D->a_eta[13] * x[1] + D->a_eta[14] * x[2] + D->a_eta[15] * x[3];
+    const double lin_4 = D->a_lam[0] * x[4] + D->a_lam[1] * x[5] + D->a_lam[2] * x[6] + D->a_lam[3] * x[7];
+    const double lin_5 = D->a_lam[4] * x[4] + D->a_lam[5] * x[5] + D->a_lam[6] * x[6] + D->a_lam[7] * x[7];
+    const double lin_6 = D->a_lam[8] * x[4] + D->a_lam[9] * x[5] + D->a_lam[10] * x[6] + D->a_lam[11] * x[7];
+    const double lin_7 = D->a_lam[12] * x[4] + D->a_lam[13] * x[5] + D->a_lam[14] * x[6] + D->a_lam[15] * x[7];
+    (void)q;
+    const double s0 = x[1] - x[0]*P->k_obs[0];
+    const double s1 = -x[2] + x[0]*P->k_obs[1];
+    const double s2 = -s1 - P->k_obs[0]*s0;
+    const double s3 = -x[3] + x[0]*P->k_obs[2];
+    const double s4 = s3 + P->k_obs[1]*s0;
+    const double xi_2 = P->k_obs[1]*(-s4 - P->k_obs[0]*s2) + P->k_obs[2]*s2 + P->k_obs[3]*s0;
+    const double s5 = -y + x[0]*P->k_obs[3];
+    const double omega_0 = -s5 - P->k_obs[1]*s2 - P->k_obs[2]*s0;
+    const double omega_1 = -s4;
+    const double omega_2 = -s1;
+    const double s7 = x[5] - P->k_obs[0]*x[4];
+    const double s8 = -x[7] + P->k_obs[2]*x[4];
+    const double omega_5 = -s8 - P->k_obs[1]*s7;
+    const double s9 = -x[6] + P->k_obs[1]*x[4];
+    const double omega_6 = -s9;
+    const double z_1 = y - yr[0];
+    const double mu_1 = xi_2 - yr[1] + x[1]*x[11] + x[5]*x[15] + omega_0*x[8] + omega_1*x[9] + omega_2*x[10] + omega_5*x[13] + omega_6*x[14];
+    const double s11 = mu_1/x[12];
+    const double phi_1_4 = -s11;
+    const double sigma_1 = D->c[8] + D->c[0]*(omega_0*omega_0) + D->c[1]*(omega_1*omega_1) + D->c[2]*(omega_2*omega_2) + D->c[3]*(x[1]*x[1]) + D->c[4]*(phi_1_4*phi_1_4) + D->c[5]*(omega_5*omega_5) + D->c[6]*(omega_6*omega_6) + D->c[7]*(x[5]*x[5]);
+    const double alpha_1 = -s11 - D->c[9]*sigma_1*z_1;
+    const double s13 = P->k_obs[3]*x[4];
+    const double u_k = alpha_1 + s13 + P->k_obs[1]*(-s9 - P->k_obs[0]*s7) + P->k_obs[2]*s7;
+    const double tau_0 = omega_0*z_1;
+    const double tau_1 = omega_1*z_1;
+    const double tau_2 = omega_2*z_1;
+    const double tau_3 = x[1]*z_1;
+    const double tau_4 = phi_1_4*z_1;
+    const double tau_5 = omega_5*z_1;
+    const double tau_6 = omega_6*z_1;
+    const double tau_7 = x[5]*z_1;
+    const double out_u = u_k;
+    const double out_dtheta_0 = D->c[10]*tau_0;
+    const double out_dtheta_1 = D->c[11]*tau_1;
+    const double out_dtheta_2 = D->c[12]*tau_2;
+    const double out_dtheta_3 = D->c[13]*tau_3;
+    const double out_dtheta_4 = D->c[14]*tau_4;
+    const double out_dtheta_5 = D->c[15]*tau_5;
+    const double out_dtheta_6 = D->c[16]*tau_6;
+    const double out_dtheta_7 = D->c[17]*tau_7;
+    const double dx_4 = D->g_lam[0] * out_u + lin_4;
+    const double dx_5 = D->g_lam[1] * out_u + lin_5;
+    const double dx_6 = D->g_lam[2] * out_u + lin_6;
+    const double dx_7 = D->g_lam[3] * out_u + lin_7;
+    /* Kahan: x + (dx + xc), what the sum lost kept for xc once the step is accepted */
+    const double ad_0 = dx_0 + xc[0], xn_0 = x[0] + ad_0;
+    const double ad_1 = dx_1 + xc[1], xn_1 = x[1] + ad_1;
+    const double ad_2 = dx_2 + xc[2], xn_2 = x[2] + ad_2;
+    const double ad_3 = dx_3 + xc[3], xn_3 = x[3] + ad_3;
+    const double ad_4 = dx_4 + xc[4], xn_4 = x[4] + ad_4;
+    const double ad_5 = dx_5 + xc[5], xn_5 = x[5] + ad_5;
+    const double ad_6 = dx_6 + xc[6], xn_6 = x[6] + ad_6;
+    const double ad_7 = dx_7 + xc[7], xn_7 = x[7] + ad_7;
+    const double ad_th_0 = out_dtheta_0 + xc[8], sum_th_0 = x[8] + ad_th_0;
+    double th_0 = sum_th_0;
+    const double ad_th_1 = out_dtheta_1 + xc[9], sum_th_1 = x[9] + ad_th_1;
+    double th_1 = sum_th_1;
+    const double ad_th_2 = out_dtheta_2 + xc[10], sum_th_2 = x[10] + ad_th_2;
+    double th_2 = sum_th_2;
+    const double ad_th_3 = out_dtheta_3 + xc[11], sum_th_3 = x[11] + ad_th_3;
+    double th_3 = sum_th_3;
+    const double ad_th_4 = out_dtheta_4 + xc[12], sum_th_4 = x[12] + ad_th_4;
+    double th_4 = sum_th_4;
+    const double ad_th_5 = out_dtheta_5 + xc[13], sum_th_5 = x[13] + ad_th_5;
+    double th_5 = sum_th_5;
+    const double ad_th_6 = out_dtheta_6 + xc[14], sum_th_6 = x[14] + ad_th_6;
+    double th_6 = sum_th_6;
+    const double ad_th_7 = out_dtheta_7 + xc[15], sum_th_7 = x[15] + ad_th_7;
+    double th_7 = sum_th_7;
+    /* theta_hat into its box by two selections per entry (no branch): a comparison with NaN is
+     * false, so a NaN entry lands on theta_max (the test below still covers a box that
+     * check_params would refuse) */
+    th_0 = th_0 <= P->theta_max[0] ? th_0 : P->theta_max[0];
+    th_0 = th_0 >= P->theta_min[0] ? th_0 : P->theta_min[0];
+    th_1 = th_1 <= P->theta_max[1] ? th_1 : P->theta_max[1];
+    th_1 = th_1 >= P->theta_min[1] ? th_1 : P->theta_min[1];
+    th_2 = th_2 <= P->theta_max[2] ? th_2 : P->theta_max[2];
+    th_2 = th_2 >= P->theta_min[2] ? th_2 : P->theta_min[2];
+    th_3 = th_3 <= P->theta_max[3] ? th_3 : P->theta_max[3];
+    th_3 = th_3 >= P->theta_min[3] ? th_3 : P->theta_min[3];
+    th_4 = th_4 <= P->theta_max[4] ? th_4 : P->theta_max[4];
+    th_4 = th_4 >= P->theta_min[4] ? th_4 : P->theta_min[4];
+    th_5 = th_5 <= P->theta_max[5] ? th_5 : P->theta_max[5];
+    th_5 = th_5 >= P->theta_min[5] ? th_5 : P->theta_min[5];
+    th_6 = th_6 <= P->theta_max[6] ? th_6 : P->theta_max[6];
+    th_6 = th_6 >= P->theta_min[6] ? th_6 : P->theta_min[6];
+    th_7 = th_7 <= P->theta_max[7] ? th_7 : P->theta_max[7];
+    th_7 = th_7 >= P->theta_min[7] ? th_7 : P->theta_min[7];
+    bad = out_u - out_u; /* +0 while everything is finite (see inputs_ok) */
+    bad += xn_0 - xn_0;
+    bad += xn_1 - xn_1;
+    bad += xn_2 - xn_2;
+    bad += xn_3 - xn_3;
+    bad += xn_4 - xn_4;
+    bad += xn_5 - xn_5;
+    bad += xn_6 - xn_6;
+    bad += xn_7 - xn_7;
+    bad += th_0 - th_0;
+    bad += th_1 - th_1;
+    bad += th_2 - th_2;
+    bad += th_3 - th_3;
+    bad += th_4 - th_4;
+    bad += th_5 - th_5;
+    bad += th_6 - th_6;
+    bad += th_7 - th_7;
+    if (!(bad == 0.0)) {
+        *u = vcm_k0_hold(x);
+        return VCM_K0_ESTATE;
+    }
+    xc[0] = ad_0 - (xn_0 - x[0]);
+    x[0] = xn_0;
+    xc[1] = ad_1 - (xn_1 - x[1]);
+    x[1] = xn_1;
+    xc[2] = ad_2 - (xn_2 - x[2]);
+    x[2] = xn_2;
+    xc[3] = ad_3 - (xn_3 - x[3]);
+    x[3] = xn_3;
+    xc[4] = ad_4 - (xn_4 - x[4]);
+    x[4] = xn_4;
+    xc[5] = ad_5 - (xn_5 - x[5]);
+    x[5] = xn_5;
+    xc[6] = ad_6 - (xn_6 - x[6]);
+    x[6] = xn_6;
+    xc[7] = ad_7 - (xn_7 - x[7]);
+    x[7] = xn_7;
+    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
+    xc[8] = th_0 == sum_th_0 ? ad_th_0 - (sum_th_0 - x[8]) : 0.0;
+    x[8] = th_0;
+    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
+    xc[9] = th_1 == sum_th_1 ? ad_th_1 - (sum_th_1 - x[9]) : 0.0;
+    x[9] = th_1;
+    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
+    xc[10] = th_2 == sum_th_2 ? ad_th_2 - (sum_th_2 - x[10]) : 0.0;
+    x[10] = th_2;
+    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
+    xc[11] = th_3 == sum_th_3 ? ad_th_3 - (sum_th_3 - x[11]) : 0.0;
+    x[11] = th_3;
+    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
+    xc[12] = th_4 == sum_th_4 ? ad_th_4 - (sum_th_4 - x[12]) : 0.0;
+    x[12] = th_4;
+    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
+    xc[13] = th_5 == sum_th_5 ? ad_th_5 - (sum_th_5 - x[13]) : 0.0;
+    x[13] = th_5;
+    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
+    xc[14] = th_6 == sum_th_6 ? ad_th_6 - (sum_th_6 - x[14]) : 0.0;
+    x[14] = th_6;
+    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
+    xc[15] = th_7 == sum_th_7 ? ad_th_7 - (sum_th_7 - x[15]) : 0.0;
+    x[15] = th_7;
+    *u = out_u;
+    return VCM_K0_OK;
 }
 
 /* _step's guards and clamp around the former update: x advances by dt, one

@@ -457,31 +457,6 @@ static void vcm_k1_float_increment(const vcm_k1_float_params *P, const float *x,
     for (i = 0; i < VCM_K1_FLOAT_NX; ++i) dx[i] = h6 * (acc[i] + k[i]);
 }
 
-/* dx = D's exact update of the linear states for y, q and the law held over the sample (u for
- * k = 0, u^(k) for k >= 1), theta_hat by dt times its projected rate; one rhs, *u at x. */
-static void vcm_k1_float_increment_exact(const vcm_k1_float_params *P,
-                                         const vcm_k1_float_discrete *D, const float *x, float y,
-                                         const float *yr, const float *q, float *restrict dx,
-                                         float *u)
-{
-    float xdot[VCM_K1_FLOAT_NX], z[VCM_K1_FLOAT_NSTEPS];
-    float v;
-    int i;
-
-    vcm_k1_float_rhs(P, x, y, yr, q, xdot, u, z);
-    v = xdot[16];
-    for (i = 0; i < VCM_K1_FLOAT_NTHETA; ++i)
-        dx[VCM_K1_FLOAT_X_THETA_HAT + i] = D->ts * xdot[VCM_K1_FLOAT_X_THETA_HAT + i];
-    dx[0] = D->g_eta[0] * y + D->a_eta[0] * x[0] + D->a_eta[1] * x[1] + D->a_eta[2] * x[2] + D->a_eta[3] * x[3];
-    dx[1] = D->g_eta[1] * y + D->a_eta[4] * x[0] + D->a_eta[5] * x[1] + D->a_eta[6] * x[2] + D->a_eta[7] * x[3];
-    dx[2] = D->g_eta[2] * y + D->a_eta[8] * x[0] + D->a_eta[9] * x[1] + D->a_eta[10] * x[2] + D->a_eta[11] * x[3];
-    dx[3] = D->g_eta[3] * y + D->a_eta[12] * x[0] + D->a_eta[13] * x[1] + D->a_eta[14] * x[2] + D->a_eta[15] * x[3];
-    dx[4] = D->g_lam[0] * v + D->a_lam[0] * x[4] + D->a_lam[1] * x[5] + D->a_lam[2] * x[6] + D->a_lam[3] * x[7] + D->a_lam[4] * x[16];
-    dx[5] = D->g_lam[1] * v + D->a_lam[5] * x[4] + D->a_lam[6] * x[5] + D->a_lam[7] * x[6] + D->a_lam[8] * x[7] + D->a_lam[9] * x[16];
-    dx[6] = D->g_lam[2] * v + D->a_lam[10] * x[4] + D->a_lam[11] * x[5] + D->a_lam[12] * x[6] + D->a_lam[13] * x[7] + D->a_lam[14] * x[16];
-    dx[7] = D->g_lam[3] * v + D->a_lam[15] * x[4] + D->a_lam[16] * x[5] + D->a_lam[17] * x[6] + D->a_lam[18] * x[7] + D->a_lam[19] * x[16];
-    dx[16] = D->g_lam[4] * v;
-}
 
 /* Whether v is a number (not NaN, not +-inf) without <math.h>: only then is v - v zero. */
 static int vcm_k1_float_finite(float v)
@@ -865,23 +840,235 @@ int vcm_k1_float_step(const vcm_k1_float_params *P, const vcm_k1_float_discrete 
 }
 
 /* _step with compensated (Kahan) summation of the state update, computed
- * as the former step did (rhs, then D's update; it reads no D->c): xc holds
+ * as _step computes it (the same program, D through vcm_k1_float_prepare): xc holds
  * the low-order part x has lost (NX reals, zero before the first sample, owned by
  * the caller). Rounding of x's small update is biased when x moves
  * slowly, so in float it accumulates like a disturbance; with xc it does not. Build
- * without -ffast-math (it would optimise the compensation away; the .c refuses it). */
+ * without -ffast-math (it would optimise the compensation away; the .c refuses it).
+ * One straight-line program of 282 operations, its constants of P from D->c;
+ * every new value is a local until all are known to be finite. */
 int vcm_k1_float_step_compensated(const vcm_k1_float_params *P, const vcm_k1_float_discrete *D,
                                   float *x, float *xc, float y, const float *yr, const float *q,
                                   float *u)
 {
-    float dx[VCM_K1_FLOAT_NX];
+    float bad;
 
     if (!vcm_k1_float_inputs_ok(y, yr, q, D->ts)) {
         *u = vcm_k1_float_hold(x);
         return VCM_K1_FLOAT_EINPUT;
     }
-    vcm_k1_float_increment_exact(P, D, x, y, yr, q, dx, u);
-    return vcm_k1_float_finish(P, x, xc, dx, u);
+    const float dx_0 = D->g_eta[0] * y + D->a_eta[0] * x[0] + D->a_eta[1] * x[1] + D->a_eta[2] * x[2] + D->a_eta[3] * x[3];
+    const float dx_1 = D->g_eta[1] * y + D->a_eta[4] * x[0] + D->a_eta[5] * x[1] + D->a_eta[6] * x[2] + D->a_eta[7] * x[3];
+    const float dx_2 = D->g_eta[2] * y + D->a_eta[8] * x[0] + D->a_eta[9] * x[1] + D->a_eta[10] * x[2] + D->a_eta[11] * x[3];
+    const float dx_3 = D->g_eta[3] * y + D->a_eta[12] * x[0] + D->a_eta[13] * x[1] + D->a_eta[14] * x[2] + D->a_eta[15] * x[3];
+    const float lin_4 = D->a_lam[0] * x[4] + D->a_lam[1] * x[5] + D->a_lam[2] * x[6] + D->a_lam[3] * x[7] + D->a_lam[4] * x[16];
+    const float lin_5 = D->a_lam[5] * x[4] + D->a_lam[6] * x[5] + D->a_lam[7] * x[6] + D->a_lam[8] * x[7] + D->a_lam[9] * x[16];
+    const float lin_6 = D->a_lam[10] * x[4] + D->a_lam[11] * x[5] + D->a_lam[12] * x[6] + D->a_lam[13] * x[7] + D->a_lam[14] * x[16];
+    const float lin_7 = D->a_lam[15] * x[4] + D->a_lam[16] * x[5] + D->a_lam[17] * x[6] + D->a_lam[18] * x[7] + D->a_lam[19] * x[16];
+    (void)q;
+    const float s0 = x[1] - x[0]*P->k_obs[0];
+    const float s1 = -x[2] + x[0]*P->k_obs[1];
+    const float s2 = -s1 - P->k_obs[0]*s0;
+    const float s3 = -x[3] + x[0]*P->k_obs[2];
+    const float s4 = s3 + P->k_obs[1]*s0;
+    const float xi_2 = P->k_obs[1]*(-s4 - P->k_obs[0]*s2) + P->k_obs[2]*s2 + P->k_obs[3]*s0;
+    const float s5 = -y + x[0]*P->k_obs[3];
+    const float omega_0 = -s5 - P->k_obs[1]*s2 - P->k_obs[2]*s0;
+    const float omega_1 = -s4;
+    const float omega_2 = -s1;
+    const float s7 = x[5] - P->k_obs[0]*x[4];
+    const float s8 = -x[6] + P->k_obs[1]*x[4];
+    const float s9 = -s8 - P->k_obs[0]*s7;
+    const float s10 = -x[16] + P->k_obs[3]*x[4];
+    const float s11 = s10 + P->k_obs[1]*s9 + P->k_obs[2]*s7;
+    const float omega_4 = -s11;
+    const float s12 = -x[7] + P->k_obs[2]*x[4];
+    const float s13 = s12 + P->k_obs[1]*s7;
+    const float omega_5 = -s13;
+    const float omega_6 = -s8;
+    const float s15 = xi_2 + x[1]*x[11] + x[5]*x[15] + omega_0*x[8] + omega_1*x[9] + omega_2*x[10] + omega_5*x[13] + omega_6*x[14];
+    const float t0 = s15 + omega_4*x[12];
+    const float z_1 = y - yr[0];
+    const float mu_1 = s15 - yr[1];
+    const float s16 = (1.0F/x[12]);
+    const float s17 = mu_1*s16;
+    const float phi_1_4 = -s17;
+    const float s35 = (x[1]*x[1]);
+    const float s36 = (x[5]*x[5]);
+    const float s37 = (omega_0*omega_0);
+    const float s38 = (omega_1*omega_1);
+    const float s39 = (omega_2*omega_2);
+    const float s40 = (omega_5*omega_5);
+    const float s41 = (omega_6*omega_6);
+    const float sigma_1 = D->c[8] + D->c[0]*s35 + D->c[1]*s36 + D->c[2]*s37 + D->c[3]*s38 + D->c[4]*s39 + D->c[5]*s40 + D->c[6]*s41 + D->c[7]*(phi_1_4*phi_1_4);
+    const float s44 = D->c[9]*z_1;
+    const float alpha_1 = -s17 - s44*sigma_1;
+    const float z_2 = -alpha_1 - s11;
+    const float t1 = -s44;
+    const float s45 = 2*t1;
+    const float t2 = D->c[7]*phi_1_4*s45;
+    const float t3 = -s16 - s16*t2;
+    const float t4 = -D->c[9]*sigma_1;
+    const float t5 = t3*x[14] + omega_6*D->c[6]*s45;
+    const float t6 = t3*x[13] + omega_5*D->c[5]*s45;
+    const float t7 = t3*x[10] + omega_2*D->c[4]*s45;
+    const float t8 = t3*x[9] + omega_1*D->c[3]*s45;
+    const float t9 = t3*x[8] + omega_0*D->c[2]*s45;
+    const float t10 = D->c[10]*t8 + D->c[11]*t3 - P->k_obs[1]*t7 - D->c[12]*t9;
+    const float t11 = D->c[10]*t9 + D->c[12]*t3 + t3*x[11] - P->k_obs[1]*t8 + x[1]*D->c[0]*s45;
+    const float t12 = t7 - P->k_obs[1]*t9 - D->c[10]*t3;
+    const float t13 = t8 + P->k_obs[1]*t3;
+    const float t14 = D->c[10]*t6 - P->k_obs[1]*t5;
+    const float t15 = t3*x[15] - P->k_obs[1]*t6 + x[5]*D->c[1]*s45;
+    const float D_2 = t4 + t9;
+    const float dalpha_1_dtheta_0 = omega_0*t3;
+    const float dalpha_1_dtheta_1 = omega_1*t3;
+    const float dalpha_1_dtheta_2 = omega_2*t3;
+    const float dalpha_1_dtheta_3 = x[1]*t3;
+    const float s50 = mu_1*(s16*s16);
+    const float dalpha_1_dtheta_4 = s50 + s50*t2;
+    const float dalpha_1_dtheta_5 = omega_5*t3;
+    const float dalpha_1_dtheta_6 = omega_6*t3;
+    const float dalpha_1_dtheta_7 = x[5]*t3;
+    const float phi_2_4 = z_1 - D_2*omega_4;
+    const float sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_0*dalpha_1_dtheta_0) + (dalpha_1_dtheta_1*dalpha_1_dtheta_1) + (dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (dalpha_1_dtheta_3*dalpha_1_dtheta_3) + (dalpha_1_dtheta_4*dalpha_1_dtheta_4) + (dalpha_1_dtheta_5*dalpha_1_dtheta_5) + (dalpha_1_dtheta_6*dalpha_1_dtheta_6) + (dalpha_1_dtheta_7*dalpha_1_dtheta_7)) + D->c[13]*(phi_2_4*phi_2_4) + (D_2*D_2)*(D->c[21] + D->c[14]*s35 + D->c[15]*s36 + D->c[16]*s37 + D->c[17]*s38 + D->c[18]*s39 + D->c[19]*s40 + D->c[20]*s41);
+    const float alpha_2 = D_2*t0 + P->k_obs[1]*(-s13 - P->k_obs[0]*s9) + s0*t10 + s7*t14 - s1*t11 - s10*t6 - s12*t5 - s3*t12 - s5*t13 - s8*t15 - sigma_2*z_2 - t3*yr[2] - x[12]*z_1 + D->c[9]*sigma_1*yr[1];
+    const float u_k = alpha_2 + P->k_obs[2]*s9 + P->k_obs[3]*s7;
+    const float t27 = -D_2*z_2;
+    const float tau_0 = omega_0*t27 + omega_0*z_1;
+    const float tau_1 = omega_1*t27 + omega_1*z_1;
+    const float tau_2 = omega_2*t27 + omega_2*z_1;
+    const float tau_3 = x[1]*t27 + x[1]*z_1;
+    const float tau_4 = omega_4*t27 + phi_1_4*z_1 + z_1*z_2;
+    const float tau_5 = omega_5*t27 + omega_5*z_1;
+    const float tau_6 = omega_6*t27 + omega_6*z_1;
+    const float tau_7 = x[5]*t27 + x[5]*z_1;
+    const float out_u = x[16];
+    const float out_dtheta_0 = D->c[22]*tau_0;
+    const float out_dtheta_1 = D->c[23]*tau_1;
+    const float out_dtheta_2 = D->c[24]*tau_2;
+    const float out_dtheta_3 = D->c[25]*tau_3;
+    const float out_dtheta_4 = D->c[26]*tau_4;
+    const float out_dtheta_5 = D->c[27]*tau_5;
+    const float out_dtheta_6 = D->c[28]*tau_6;
+    const float out_dtheta_7 = D->c[29]*tau_7;
+    const float out_v = u_k;
+    const float dx_4 = D->g_lam[0] * out_v + lin_4;
+    const float dx_5 = D->g_lam[1] * out_v + lin_5;
+    const float dx_6 = D->g_lam[2] * out_v + lin_6;
+    const float dx_7 = D->g_lam[3] * out_v + lin_7;
+    const float dx_16 = D->g_lam[4] * out_v;
+    /* Kahan: x + (dx + xc), what the sum lost kept for xc once the step is accepted */
+    const float ad_0 = dx_0 + xc[0], xn_0 = x[0] + ad_0;
+    const float ad_1 = dx_1 + xc[1], xn_1 = x[1] + ad_1;
+    const float ad_2 = dx_2 + xc[2], xn_2 = x[2] + ad_2;
+    const float ad_3 = dx_3 + xc[3], xn_3 = x[3] + ad_3;
+    const float ad_4 = dx_4 + xc[4], xn_4 = x[4] + ad_4;
+    const float ad_5 = dx_5 + xc[5], xn_5 = x[5] + ad_5;
+    const float ad_6 = dx_6 + xc[6], xn_6 = x[6] + ad_6;
+    const float ad_7 = dx_7 + xc[7], xn_7 = x[7] + ad_7;
+    const float ad_16 = dx_16 + xc[16], xn_16 = x[16] + ad_16;
+    const float ad_th_0 = out_dtheta_0 + xc[8], sum_th_0 = x[8] + ad_th_0;
+    float th_0 = sum_th_0;
+    const float ad_th_1 = out_dtheta_1 + xc[9], sum_th_1 = x[9] + ad_th_1;
+    float th_1 = sum_th_1;
+    const float ad_th_2 = out_dtheta_2 + xc[10], sum_th_2 = x[10] + ad_th_2;
+    float th_2 = sum_th_2;
+    const float ad_th_3 = out_dtheta_3 + xc[11], sum_th_3 = x[11] + ad_th_3;
+    float th_3 = sum_th_3;
+    const float ad_th_4 = out_dtheta_4 + xc[12], sum_th_4 = x[12] + ad_th_4;
+    float th_4 = sum_th_4;
+    const float ad_th_5 = out_dtheta_5 + xc[13], sum_th_5 = x[13] + ad_th_5;
+    float th_5 = sum_th_5;
+    const float ad_th_6 = out_dtheta_6 + xc[14], sum_th_6 = x[14] + ad_th_6;
+    float th_6 = sum_th_6;
+    const float ad_th_7 = out_dtheta_7 + xc[15], sum_th_7 = x[15] + ad_th_7;
+    float th_7 = sum_th_7;
+    /* theta_hat into its box by two selections per entry (no branch): a comparison with NaN is
+     * false, so a NaN entry lands on theta_max (the test below still covers a box that
+     * check_params would refuse) */
+    th_0 = th_0 <= P->theta_max[0] ? th_0 : P->theta_max[0];
+    th_0 = th_0 >= P->theta_min[0] ? th_0 : P->theta_min[0];
+    th_1 = th_1 <= P->theta_max[1] ? th_1 : P->theta_max[1];
+    th_1 = th_1 >= P->theta_min[1] ? th_1 : P->theta_min[1];
+    th_2 = th_2 <= P->theta_max[2] ? th_2 : P->theta_max[2];
+    th_2 = th_2 >= P->theta_min[2] ? th_2 : P->theta_min[2];
+    th_3 = th_3 <= P->theta_max[3] ? th_3 : P->theta_max[3];
+    th_3 = th_3 >= P->theta_min[3] ? th_3 : P->theta_min[3];
+    th_4 = th_4 <= P->theta_max[4] ? th_4 : P->theta_max[4];
+    th_4 = th_4 >= P->theta_min[4] ? th_4 : P->theta_min[4];
+    th_5 = th_5 <= P->theta_max[5] ? th_5 : P->theta_max[5];
+    th_5 = th_5 >= P->theta_min[5] ? th_5 : P->theta_min[5];
+    th_6 = th_6 <= P->theta_max[6] ? th_6 : P->theta_max[6];
+    th_6 = th_6 >= P->theta_min[6] ? th_6 : P->theta_min[6];
+    th_7 = th_7 <= P->theta_max[7] ? th_7 : P->theta_max[7];
+    th_7 = th_7 >= P->theta_min[7] ? th_7 : P->theta_min[7];
+    bad = out_u - out_u; /* +0 while everything is finite (see inputs_ok) */
+    bad += xn_0 - xn_0;
+    bad += xn_1 - xn_1;
+    bad += xn_2 - xn_2;
+    bad += xn_3 - xn_3;
+    bad += xn_4 - xn_4;
+    bad += xn_5 - xn_5;
+    bad += xn_6 - xn_6;
+    bad += xn_7 - xn_7;
+    bad += xn_16 - xn_16;
+    bad += th_0 - th_0;
+    bad += th_1 - th_1;
+    bad += th_2 - th_2;
+    bad += th_3 - th_3;
+    bad += th_4 - th_4;
+    bad += th_5 - th_5;
+    bad += th_6 - th_6;
+    bad += th_7 - th_7;
+    if (!(bad == 0.0F)) {
+        *u = vcm_k1_float_hold(x);
+        return VCM_K1_FLOAT_ESTATE;
+    }
+    xc[0] = ad_0 - (xn_0 - x[0]);
+    x[0] = xn_0;
+    xc[1] = ad_1 - (xn_1 - x[1]);
+    x[1] = xn_1;
+    xc[2] = ad_2 - (xn_2 - x[2]);
+    x[2] = xn_2;
+    xc[3] = ad_3 - (xn_3 - x[3]);
+    x[3] = xn_3;
+    xc[4] = ad_4 - (xn_4 - x[4]);
+    x[4] = xn_4;
+    xc[5] = ad_5 - (xn_5 - x[5]);
+    x[5] = xn_5;
+    xc[6] = ad_6 - (xn_6 - x[6]);
+    x[6] = xn_6;
+    xc[7] = ad_7 - (xn_7 - x[7]);
+    x[7] = xn_7;
+    xc[16] = ad_16 - (xn_16 - x[16]);
+    x[16] = xn_16;
+    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
+    xc[8] = th_0 == sum_th_0 ? ad_th_0 - (sum_th_0 - x[8]) : 0.0F;
+    x[8] = th_0;
+    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
+    xc[9] = th_1 == sum_th_1 ? ad_th_1 - (sum_th_1 - x[9]) : 0.0F;
+    x[9] = th_1;
+    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
+    xc[10] = th_2 == sum_th_2 ? ad_th_2 - (sum_th_2 - x[10]) : 0.0F;
+    x[10] = th_2;
+    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
+    xc[11] = th_3 == sum_th_3 ? ad_th_3 - (sum_th_3 - x[11]) : 0.0F;
+    x[11] = th_3;
+    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
+    xc[12] = th_4 == sum_th_4 ? ad_th_4 - (sum_th_4 - x[12]) : 0.0F;
+    x[12] = th_4;
+    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
+    xc[13] = th_5 == sum_th_5 ? ad_th_5 - (sum_th_5 - x[13]) : 0.0F;
+    x[13] = th_5;
+    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
+    xc[14] = th_6 == sum_th_6 ? ad_th_6 - (sum_th_6 - x[14]) : 0.0F;
+    x[14] = th_6;
+    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
+    xc[15] = th_7 == sum_th_7 ? ad_th_7 - (sum_th_7 - x[15]) : 0.0F;
+    x[15] = th_7;
+    *u = out_u;
+    return VCM_K1_FLOAT_OK;
 }
 
 /* _step's guards and clamp around the former update: x advances by dt, one

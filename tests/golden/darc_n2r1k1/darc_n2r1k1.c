@@ -282,26 +282,6 @@ static void darc_n2r1k1_increment(const darc_n2r1k1_params *P, const double *x, 
     for (i = 0; i < DARC_N2R1K1_NX; ++i) dx[i] = h6 * (acc[i] + k[i]);
 }
 
-/* dx = D's exact update of the linear states for y, q and the law held over the sample (u for
- * k = 0, u^(k) for k >= 1), theta_hat by dt times its projected rate; one rhs, *u at x. */
-static void darc_n2r1k1_increment_exact(const darc_n2r1k1_params *P, const darc_n2r1k1_discrete *D,
-                                        const double *x, double y, const double *yr,
-                                        const double *q, double *restrict dx, double *u)
-{
-    double xdot[DARC_N2R1K1_NX], z[DARC_N2R1K1_NSTEPS];
-    double v;
-    int i;
-
-    darc_n2r1k1_rhs(P, x, y, yr, q, xdot, u, z);
-    v = xdot[8];
-    for (i = 0; i < DARC_N2R1K1_NTHETA; ++i)
-        dx[DARC_N2R1K1_X_THETA_HAT + i] = D->ts * xdot[DARC_N2R1K1_X_THETA_HAT + i];
-    dx[0] = D->g_eta[0] * y + D->a_eta[0] * x[0] + D->a_eta[1] * x[1];
-    dx[1] = D->g_eta[1] * y + D->a_eta[2] * x[0] + D->a_eta[3] * x[1];
-    dx[2] = D->g_lam[0] * v + D->a_lam[0] * x[2] + D->a_lam[1] * x[3] + D->a_lam[2] * x[8];
-    dx[3] = D->g_lam[1] * v + D->a_lam[3] * x[2] + D->a_lam[4] * x[3] + D->a_lam[5] * x[8];
-    dx[8] = D->g_lam[2] * v;
-}
 
 /* Whether v is a number (not NaN, not +-inf) without <math.h>: only then is v - v zero. */
 static int darc_n2r1k1_finite(double v)
@@ -590,23 +570,144 @@ int darc_n2r1k1_step(const darc_n2r1k1_params *P, const darc_n2r1k1_discrete *D,
 }
 
 /* _step with compensated (Kahan) summation of the state update, computed
- * as the former step did (rhs, then D's update; it reads no D->c): xc holds
+ * as _step computes it (the same program, D through darc_n2r1k1_prepare): xc holds
  * the low-order part x has lost (NX reals, zero before the first sample, owned by
  * the caller). Rounding of x's small update is biased when x moves
  * slowly, so in float it accumulates like a disturbance; with xc it does not. Build
- * without -ffast-math (it would optimise the compensation away; the .c refuses it). */
+ * without -ffast-math (it would optimise the compensation away; the .c refuses it).
+ * One straight-line program of 137 operations, its constants of P from D->c;
+ * every new value is a local until all are known to be finite. */
 int darc_n2r1k1_step_compensated(const darc_n2r1k1_params *P, const darc_n2r1k1_discrete *D,
                                  double *x, double *xc, double y, const double *yr, const double *q,
                                  double *u)
 {
-    double dx[DARC_N2R1K1_NX];
+    double bad;
 
     if (!darc_n2r1k1_inputs_ok(y, yr, q, D->ts)) {
         *u = darc_n2r1k1_hold(x);
         return DARC_N2R1K1_EINPUT;
     }
-    darc_n2r1k1_increment_exact(P, D, x, y, yr, q, dx, u);
-    return darc_n2r1k1_finish(P, x, xc, dx, u);
+    const double dx_0 = D->g_eta[0] * y + D->a_eta[0] * x[0] + D->a_eta[1] * x[1];
+    const double dx_1 = D->g_eta[1] * y + D->a_eta[2] * x[0] + D->a_eta[3] * x[1];
+    const double lin_2 = D->a_lam[0] * x[2] + D->a_lam[1] * x[3] + D->a_lam[2] * x[8];
+    const double lin_3 = D->a_lam[3] * x[2] + D->a_lam[4] * x[3] + D->a_lam[5] * x[8];
+    (void)q;
+    const double s0 = x[1] - x[0]*P->k_obs[0];
+    const double xi_2 = P->k_obs[1]*s0;
+    const double omega_0 = y - x[0]*P->k_obs[1];
+    const double s2 = -x[8] + P->k_obs[1]*x[2];
+    const double omega_2 = -s2;
+    const double s4 = xi_2 + x[1]*x[5] + x[3]*x[7] + omega_0*x[4];
+    const double t0 = s4 + omega_2*x[6];
+    const double z_1 = y - yr[0];
+    const double mu_1 = s4 - yr[1];
+    const double s5 = (1.0/x[6]);
+    const double s6 = mu_1*s5;
+    const double phi_1_2 = -s6;
+    const double s16 = (x[1]*x[1]);
+    const double s17 = (x[3]*x[3]);
+    const double s18 = (omega_0*omega_0);
+    const double sigma_1 = D->c[4] + D->c[0]*s16 + D->c[1]*s17 + D->c[2]*s18 + D->c[3]*(phi_1_2*phi_1_2);
+    const double s21 = D->c[5]*z_1;
+    const double alpha_1 = -s6 - s21*sigma_1;
+    const double z_2 = -alpha_1 - s2;
+    const double t1 = -s21;
+    const double s22 = 2*t1;
+    const double t2 = D->c[3]*phi_1_2*s22;
+    const double t3 = -s5 - s5*t2;
+    const double t4 = -D->c[5]*sigma_1;
+    const double t5 = t3*x[4] + omega_0*D->c[2]*s22;
+    const double s23 = P->k_obs[1]*t3;
+    const double t6 = -P->k_obs[0]*s23 - P->k_obs[1]*t5;
+    const double t7 = s23 + t3*x[5] + x[1]*D->c[0]*s22;
+    const double t8 = t3*x[7] + x[3]*D->c[1]*s22;
+    const double D_2 = t4 + t5;
+    const double dalpha_1_dtheta_0 = omega_0*t3;
+    const double dalpha_1_dtheta_1 = x[1]*t3;
+    const double s24 = mu_1*(s5*s5);
+    const double dalpha_1_dtheta_2 = s24 + s24*t2;
+    const double dalpha_1_dtheta_3 = x[3]*t3;
+    const double phi_2_2 = z_1 - D_2*omega_2;
+    const double sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_0*dalpha_1_dtheta_0) + (dalpha_1_dtheta_1*dalpha_1_dtheta_1) + (dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (dalpha_1_dtheta_3*dalpha_1_dtheta_3)) + D->c[6]*(phi_2_2*phi_2_2) + (D_2*D_2)*(D->c[10] + D->c[7]*s16 + D->c[8]*s17 + D->c[9]*s18);
+    const double s26 = x[3] - P->k_obs[0]*x[2];
+    const double alpha_2 = D_2*t0 + P->k_obs[1]*s26 + omega_0*t7 + s0*t6 - s2*t8 - sigma_2*z_2 - t3*yr[2] - x[6]*z_1 + D->c[5]*sigma_1*yr[1];
+    const double t16 = -D_2*z_2;
+    const double tau_0 = omega_0*t16 + omega_0*z_1;
+    const double tau_1 = x[1]*t16 + x[1]*z_1;
+    const double tau_2 = omega_2*t16 + phi_1_2*z_1 + z_1*z_2;
+    const double tau_3 = x[3]*t16 + x[3]*z_1;
+    const double out_u = x[8];
+    const double out_dtheta_0 = D->c[11]*tau_0;
+    const double out_dtheta_1 = D->c[12]*tau_1;
+    const double out_dtheta_2 = D->c[13]*tau_2;
+    const double out_dtheta_3 = D->c[14]*tau_3;
+    const double out_v = alpha_2;
+    const double dx_2 = D->g_lam[0] * out_v + lin_2;
+    const double dx_3 = D->g_lam[1] * out_v + lin_3;
+    const double dx_8 = D->g_lam[2] * out_v;
+    /* Kahan: x + (dx + xc), what the sum lost kept for xc once the step is accepted */
+    const double ad_0 = dx_0 + xc[0], xn_0 = x[0] + ad_0;
+    const double ad_1 = dx_1 + xc[1], xn_1 = x[1] + ad_1;
+    const double ad_2 = dx_2 + xc[2], xn_2 = x[2] + ad_2;
+    const double ad_3 = dx_3 + xc[3], xn_3 = x[3] + ad_3;
+    const double ad_8 = dx_8 + xc[8], xn_8 = x[8] + ad_8;
+    const double ad_th_0 = out_dtheta_0 + xc[4], sum_th_0 = x[4] + ad_th_0;
+    double th_0 = sum_th_0;
+    const double ad_th_1 = out_dtheta_1 + xc[5], sum_th_1 = x[5] + ad_th_1;
+    double th_1 = sum_th_1;
+    const double ad_th_2 = out_dtheta_2 + xc[6], sum_th_2 = x[6] + ad_th_2;
+    double th_2 = sum_th_2;
+    const double ad_th_3 = out_dtheta_3 + xc[7], sum_th_3 = x[7] + ad_th_3;
+    double th_3 = sum_th_3;
+    /* theta_hat into its box by two selections per entry (no branch): a comparison with NaN is
+     * false, so a NaN entry lands on theta_max (the test below still covers a box that
+     * check_params would refuse) */
+    th_0 = th_0 <= P->theta_max[0] ? th_0 : P->theta_max[0];
+    th_0 = th_0 >= P->theta_min[0] ? th_0 : P->theta_min[0];
+    th_1 = th_1 <= P->theta_max[1] ? th_1 : P->theta_max[1];
+    th_1 = th_1 >= P->theta_min[1] ? th_1 : P->theta_min[1];
+    th_2 = th_2 <= P->theta_max[2] ? th_2 : P->theta_max[2];
+    th_2 = th_2 >= P->theta_min[2] ? th_2 : P->theta_min[2];
+    th_3 = th_3 <= P->theta_max[3] ? th_3 : P->theta_max[3];
+    th_3 = th_3 >= P->theta_min[3] ? th_3 : P->theta_min[3];
+    bad = out_u - out_u; /* +0 while everything is finite (see inputs_ok) */
+    bad += xn_0 - xn_0;
+    bad += xn_1 - xn_1;
+    bad += xn_2 - xn_2;
+    bad += xn_3 - xn_3;
+    bad += xn_8 - xn_8;
+    bad += th_0 - th_0;
+    bad += th_1 - th_1;
+    bad += th_2 - th_2;
+    bad += th_3 - th_3;
+    if (!(bad == 0.0)) {
+        *u = darc_n2r1k1_hold(x);
+        return DARC_N2R1K1_ESTATE;
+    }
+    xc[0] = ad_0 - (xn_0 - x[0]);
+    x[0] = xn_0;
+    xc[1] = ad_1 - (xn_1 - x[1]);
+    x[1] = xn_1;
+    xc[2] = ad_2 - (xn_2 - x[2]);
+    x[2] = xn_2;
+    xc[3] = ad_3 - (xn_3 - x[3]);
+    x[3] = xn_3;
+    xc[8] = ad_8 - (xn_8 - x[8]);
+    x[8] = xn_8;
+    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
+    xc[4] = th_0 == sum_th_0 ? ad_th_0 - (sum_th_0 - x[4]) : 0.0;
+    x[4] = th_0;
+    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
+    xc[5] = th_1 == sum_th_1 ? ad_th_1 - (sum_th_1 - x[5]) : 0.0;
+    x[5] = th_1;
+    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
+    xc[6] = th_2 == sum_th_2 ? ad_th_2 - (sum_th_2 - x[6]) : 0.0;
+    x[6] = th_2;
+    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
+    xc[7] = th_3 == sum_th_3 ? ad_th_3 - (sum_th_3 - x[7]) : 0.0;
+    x[7] = th_3;
+    *u = out_u;
+    return DARC_N2R1K1_OK;
 }
 
 /* _step's guards and clamp around the former update: x advances by dt, one

@@ -282,27 +282,6 @@ static void darc_n2r1k1_float_increment(const darc_n2r1k1_float_params *P, const
     for (i = 0; i < DARC_N2R1K1_FLOAT_NX; ++i) dx[i] = h6 * (acc[i] + k[i]);
 }
 
-/* dx = D's exact update of the linear states for y, q and the law held over the sample (u for
- * k = 0, u^(k) for k >= 1), theta_hat by dt times its projected rate; one rhs, *u at x. */
-static void darc_n2r1k1_float_increment_exact(const darc_n2r1k1_float_params *P,
-                                              const darc_n2r1k1_float_discrete *D, const float *x,
-                                              float y, const float *yr, const float *q,
-                                              float *restrict dx, float *u)
-{
-    float xdot[DARC_N2R1K1_FLOAT_NX], z[DARC_N2R1K1_FLOAT_NSTEPS];
-    float v;
-    int i;
-
-    darc_n2r1k1_float_rhs(P, x, y, yr, q, xdot, u, z);
-    v = xdot[8];
-    for (i = 0; i < DARC_N2R1K1_FLOAT_NTHETA; ++i)
-        dx[DARC_N2R1K1_FLOAT_X_THETA_HAT + i] = D->ts * xdot[DARC_N2R1K1_FLOAT_X_THETA_HAT + i];
-    dx[0] = D->g_eta[0] * y + D->a_eta[0] * x[0] + D->a_eta[1] * x[1];
-    dx[1] = D->g_eta[1] * y + D->a_eta[2] * x[0] + D->a_eta[3] * x[1];
-    dx[2] = D->g_lam[0] * v + D->a_lam[0] * x[2] + D->a_lam[1] * x[3] + D->a_lam[2] * x[8];
-    dx[3] = D->g_lam[1] * v + D->a_lam[3] * x[2] + D->a_lam[4] * x[3] + D->a_lam[5] * x[8];
-    dx[8] = D->g_lam[2] * v;
-}
 
 /* Whether v is a number (not NaN, not +-inf) without <math.h>: only then is v - v zero. */
 static int darc_n2r1k1_float_finite(float v)
@@ -591,23 +570,144 @@ int darc_n2r1k1_float_step(const darc_n2r1k1_float_params *P, const darc_n2r1k1_
 }
 
 /* _step with compensated (Kahan) summation of the state update, computed
- * as the former step did (rhs, then D's update; it reads no D->c): xc holds
+ * as _step computes it (the same program, D through darc_n2r1k1_float_prepare): xc holds
  * the low-order part x has lost (NX reals, zero before the first sample, owned by
  * the caller). Rounding of x's small update is biased when x moves
  * slowly, so in float it accumulates like a disturbance; with xc it does not. Build
- * without -ffast-math (it would optimise the compensation away; the .c refuses it). */
+ * without -ffast-math (it would optimise the compensation away; the .c refuses it).
+ * One straight-line program of 137 operations, its constants of P from D->c;
+ * every new value is a local until all are known to be finite. */
 int darc_n2r1k1_float_step_compensated(const darc_n2r1k1_float_params *P,
                                        const darc_n2r1k1_float_discrete *D, float *x, float *xc,
                                        float y, const float *yr, const float *q, float *u)
 {
-    float dx[DARC_N2R1K1_FLOAT_NX];
+    float bad;
 
     if (!darc_n2r1k1_float_inputs_ok(y, yr, q, D->ts)) {
         *u = darc_n2r1k1_float_hold(x);
         return DARC_N2R1K1_FLOAT_EINPUT;
     }
-    darc_n2r1k1_float_increment_exact(P, D, x, y, yr, q, dx, u);
-    return darc_n2r1k1_float_finish(P, x, xc, dx, u);
+    const float dx_0 = D->g_eta[0] * y + D->a_eta[0] * x[0] + D->a_eta[1] * x[1];
+    const float dx_1 = D->g_eta[1] * y + D->a_eta[2] * x[0] + D->a_eta[3] * x[1];
+    const float lin_2 = D->a_lam[0] * x[2] + D->a_lam[1] * x[3] + D->a_lam[2] * x[8];
+    const float lin_3 = D->a_lam[3] * x[2] + D->a_lam[4] * x[3] + D->a_lam[5] * x[8];
+    (void)q;
+    const float s0 = x[1] - x[0]*P->k_obs[0];
+    const float xi_2 = P->k_obs[1]*s0;
+    const float omega_0 = y - x[0]*P->k_obs[1];
+    const float s2 = -x[8] + P->k_obs[1]*x[2];
+    const float omega_2 = -s2;
+    const float s4 = xi_2 + x[1]*x[5] + x[3]*x[7] + omega_0*x[4];
+    const float t0 = s4 + omega_2*x[6];
+    const float z_1 = y - yr[0];
+    const float mu_1 = s4 - yr[1];
+    const float s5 = (1.0F/x[6]);
+    const float s6 = mu_1*s5;
+    const float phi_1_2 = -s6;
+    const float s16 = (x[1]*x[1]);
+    const float s17 = (x[3]*x[3]);
+    const float s18 = (omega_0*omega_0);
+    const float sigma_1 = D->c[4] + D->c[0]*s16 + D->c[1]*s17 + D->c[2]*s18 + D->c[3]*(phi_1_2*phi_1_2);
+    const float s21 = D->c[5]*z_1;
+    const float alpha_1 = -s6 - s21*sigma_1;
+    const float z_2 = -alpha_1 - s2;
+    const float t1 = -s21;
+    const float s22 = 2*t1;
+    const float t2 = D->c[3]*phi_1_2*s22;
+    const float t3 = -s5 - s5*t2;
+    const float t4 = -D->c[5]*sigma_1;
+    const float t5 = t3*x[4] + omega_0*D->c[2]*s22;
+    const float s23 = P->k_obs[1]*t3;
+    const float t6 = -P->k_obs[0]*s23 - P->k_obs[1]*t5;
+    const float t7 = s23 + t3*x[5] + x[1]*D->c[0]*s22;
+    const float t8 = t3*x[7] + x[3]*D->c[1]*s22;
+    const float D_2 = t4 + t5;
+    const float dalpha_1_dtheta_0 = omega_0*t3;
+    const float dalpha_1_dtheta_1 = x[1]*t3;
+    const float s24 = mu_1*(s5*s5);
+    const float dalpha_1_dtheta_2 = s24 + s24*t2;
+    const float dalpha_1_dtheta_3 = x[3]*t3;
+    const float phi_2_2 = z_1 - D_2*omega_2;
+    const float sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_0*dalpha_1_dtheta_0) + (dalpha_1_dtheta_1*dalpha_1_dtheta_1) + (dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (dalpha_1_dtheta_3*dalpha_1_dtheta_3)) + D->c[6]*(phi_2_2*phi_2_2) + (D_2*D_2)*(D->c[10] + D->c[7]*s16 + D->c[8]*s17 + D->c[9]*s18);
+    const float s26 = x[3] - P->k_obs[0]*x[2];
+    const float alpha_2 = D_2*t0 + P->k_obs[1]*s26 + omega_0*t7 + s0*t6 - s2*t8 - sigma_2*z_2 - t3*yr[2] - x[6]*z_1 + D->c[5]*sigma_1*yr[1];
+    const float t16 = -D_2*z_2;
+    const float tau_0 = omega_0*t16 + omega_0*z_1;
+    const float tau_1 = x[1]*t16 + x[1]*z_1;
+    const float tau_2 = omega_2*t16 + phi_1_2*z_1 + z_1*z_2;
+    const float tau_3 = x[3]*t16 + x[3]*z_1;
+    const float out_u = x[8];
+    const float out_dtheta_0 = D->c[11]*tau_0;
+    const float out_dtheta_1 = D->c[12]*tau_1;
+    const float out_dtheta_2 = D->c[13]*tau_2;
+    const float out_dtheta_3 = D->c[14]*tau_3;
+    const float out_v = alpha_2;
+    const float dx_2 = D->g_lam[0] * out_v + lin_2;
+    const float dx_3 = D->g_lam[1] * out_v + lin_3;
+    const float dx_8 = D->g_lam[2] * out_v;
+    /* Kahan: x + (dx + xc), what the sum lost kept for xc once the step is accepted */
+    const float ad_0 = dx_0 + xc[0], xn_0 = x[0] + ad_0;
+    const float ad_1 = dx_1 + xc[1], xn_1 = x[1] + ad_1;
+    const float ad_2 = dx_2 + xc[2], xn_2 = x[2] + ad_2;
+    const float ad_3 = dx_3 + xc[3], xn_3 = x[3] + ad_3;
+    const float ad_8 = dx_8 + xc[8], xn_8 = x[8] + ad_8;
+    const float ad_th_0 = out_dtheta_0 + xc[4], sum_th_0 = x[4] + ad_th_0;
+    float th_0 = sum_th_0;
+    const float ad_th_1 = out_dtheta_1 + xc[5], sum_th_1 = x[5] + ad_th_1;
+    float th_1 = sum_th_1;
+    const float ad_th_2 = out_dtheta_2 + xc[6], sum_th_2 = x[6] + ad_th_2;
+    float th_2 = sum_th_2;
+    const float ad_th_3 = out_dtheta_3 + xc[7], sum_th_3 = x[7] + ad_th_3;
+    float th_3 = sum_th_3;
+    /* theta_hat into its box by two selections per entry (no branch): a comparison with NaN is
+     * false, so a NaN entry lands on theta_max (the test below still covers a box that
+     * check_params would refuse) */
+    th_0 = th_0 <= P->theta_max[0] ? th_0 : P->theta_max[0];
+    th_0 = th_0 >= P->theta_min[0] ? th_0 : P->theta_min[0];
+    th_1 = th_1 <= P->theta_max[1] ? th_1 : P->theta_max[1];
+    th_1 = th_1 >= P->theta_min[1] ? th_1 : P->theta_min[1];
+    th_2 = th_2 <= P->theta_max[2] ? th_2 : P->theta_max[2];
+    th_2 = th_2 >= P->theta_min[2] ? th_2 : P->theta_min[2];
+    th_3 = th_3 <= P->theta_max[3] ? th_3 : P->theta_max[3];
+    th_3 = th_3 >= P->theta_min[3] ? th_3 : P->theta_min[3];
+    bad = out_u - out_u; /* +0 while everything is finite (see inputs_ok) */
+    bad += xn_0 - xn_0;
+    bad += xn_1 - xn_1;
+    bad += xn_2 - xn_2;
+    bad += xn_3 - xn_3;
+    bad += xn_8 - xn_8;
+    bad += th_0 - th_0;
+    bad += th_1 - th_1;
+    bad += th_2 - th_2;
+    bad += th_3 - th_3;
+    if (!(bad == 0.0F)) {
+        *u = darc_n2r1k1_float_hold(x);
+        return DARC_N2R1K1_FLOAT_ESTATE;
+    }
+    xc[0] = ad_0 - (xn_0 - x[0]);
+    x[0] = xn_0;
+    xc[1] = ad_1 - (xn_1 - x[1]);
+    x[1] = xn_1;
+    xc[2] = ad_2 - (xn_2 - x[2]);
+    x[2] = xn_2;
+    xc[3] = ad_3 - (xn_3 - x[3]);
+    x[3] = xn_3;
+    xc[8] = ad_8 - (xn_8 - x[8]);
+    x[8] = xn_8;
+    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
+    xc[4] = th_0 == sum_th_0 ? ad_th_0 - (sum_th_0 - x[4]) : 0.0F;
+    x[4] = th_0;
+    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
+    xc[5] = th_1 == sum_th_1 ? ad_th_1 - (sum_th_1 - x[5]) : 0.0F;
+    x[5] = th_1;
+    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
+    xc[6] = th_2 == sum_th_2 ? ad_th_2 - (sum_th_2 - x[6]) : 0.0F;
+    x[6] = th_2;
+    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
+    xc[7] = th_3 == sum_th_3 ? ad_th_3 - (sum_th_3 - x[7]) : 0.0F;
+    x[7] = th_3;
+    *u = out_u;
+    return DARC_N2R1K1_FLOAT_OK;
 }
 
 /* _step's guards and clamp around the former update: x advances by dt, one

@@ -397,32 +397,6 @@ static void darc_n3r1k1p1l1_increment(const darc_n3r1k1p1l1_params *P, const dou
     for (i = 0; i < DARC_N3R1K1P1L1_NX; ++i) dx[i] = h6 * (acc[i] + k[i]);
 }
 
-/* dx = D's exact update of the linear states for y, q and the law held over the sample (u for
- * k = 0, u^(k) for k >= 1), theta_hat by dt times its projected rate; one rhs, *u at x. */
-static void darc_n3r1k1p1l1_increment_exact(const darc_n3r1k1p1l1_params *P,
-                                            const darc_n3r1k1p1l1_discrete *D, const double *x,
-                                            double y, const double *yr, const double *q,
-                                            double *restrict dx, double *u)
-{
-    double xdot[DARC_N3R1K1P1L1_NX], z[DARC_N3R1K1P1L1_NSTEPS];
-    double v;
-    int i;
-
-    darc_n3r1k1p1l1_rhs(P, x, y, yr, q, xdot, u, z);
-    v = xdot[16];
-    for (i = 0; i < DARC_N3R1K1P1L1_NTHETA; ++i)
-        dx[DARC_N3R1K1P1L1_X_THETA_HAT + i] = D->ts * xdot[DARC_N3R1K1P1L1_X_THETA_HAT + i];
-    dx[0] = D->g_eta[0] * y + D->a_eta[0] * x[0] + D->a_eta[1] * x[1] + D->a_eta[2] * x[2];
-    dx[1] = D->g_eta[1] * y + D->a_eta[3] * x[0] + D->a_eta[4] * x[1] + D->a_eta[5] * x[2];
-    dx[2] = D->g_eta[2] * y + D->a_eta[6] * x[0] + D->a_eta[7] * x[1] + D->a_eta[8] * x[2];
-    dx[6] = D->g_psi[0] * q[0] + D->a_eta[0] * x[6] + D->a_eta[1] * x[7] + D->a_eta[2] * x[8];
-    dx[7] = D->g_psi[1] * q[0] + D->a_eta[3] * x[6] + D->a_eta[4] * x[7] + D->a_eta[5] * x[8];
-    dx[8] = D->g_psi[2] * q[0] + D->a_eta[6] * x[6] + D->a_eta[7] * x[7] + D->a_eta[8] * x[8];
-    dx[3] = D->g_lam[0] * v + D->a_lam[0] * x[3] + D->a_lam[1] * x[4] + D->a_lam[2] * x[5] + D->a_lam[3] * x[16];
-    dx[4] = D->g_lam[1] * v + D->a_lam[4] * x[3] + D->a_lam[5] * x[4] + D->a_lam[6] * x[5] + D->a_lam[7] * x[16];
-    dx[5] = D->g_lam[2] * v + D->a_lam[8] * x[3] + D->a_lam[9] * x[4] + D->a_lam[10] * x[5] + D->a_lam[11] * x[16];
-    dx[16] = D->g_lam[3] * v;
-}
 
 /* Whether v is a number (not NaN, not +-inf) without <math.h>: only then is v - v zero. */
 static int darc_n3r1k1p1l1_finite(double v)
@@ -790,23 +764,216 @@ int darc_n3r1k1p1l1_step(const darc_n3r1k1p1l1_params *P, const darc_n3r1k1p1l1_
 }
 
 /* _step with compensated (Kahan) summation of the state update, computed
- * as the former step did (rhs, then D's update; it reads no D->c): xc holds
+ * as _step computes it (the same program, D through darc_n3r1k1p1l1_prepare): xc holds
  * the low-order part x has lost (NX reals, zero before the first sample, owned by
  * the caller). Rounding of x's small update is biased when x moves
  * slowly, so in float it accumulates like a disturbance; with xc it does not. Build
- * without -ffast-math (it would optimise the compensation away; the .c refuses it). */
+ * without -ffast-math (it would optimise the compensation away; the .c refuses it).
+ * One straight-line program of 230 operations, its constants of P from D->c;
+ * every new value is a local until all are known to be finite. */
 int darc_n3r1k1p1l1_step_compensated(const darc_n3r1k1p1l1_params *P,
                                      const darc_n3r1k1p1l1_discrete *D, double *x, double *xc,
                                      double y, const double *yr, const double *q, double *u)
 {
-    double dx[DARC_N3R1K1P1L1_NX];
+    double bad;
 
     if (!darc_n3r1k1p1l1_inputs_ok(y, yr, q, D->ts)) {
         *u = darc_n3r1k1p1l1_hold(x);
         return DARC_N3R1K1P1L1_EINPUT;
     }
-    darc_n3r1k1p1l1_increment_exact(P, D, x, y, yr, q, dx, u);
-    return darc_n3r1k1p1l1_finish(P, x, xc, dx, u);
+    const double dx_0 = D->g_eta[0] * y + D->a_eta[0] * x[0] + D->a_eta[1] * x[1] + D->a_eta[2] * x[2];
+    const double dx_1 = D->g_eta[1] * y + D->a_eta[3] * x[0] + D->a_eta[4] * x[1] + D->a_eta[5] * x[2];
+    const double dx_2 = D->g_eta[2] * y + D->a_eta[6] * x[0] + D->a_eta[7] * x[1] + D->a_eta[8] * x[2];
+    const double dx_6 = D->g_psi[0] * q[0] + D->a_eta[0] * x[6] + D->a_eta[1] * x[7] + D->a_eta[2] * x[8];
+    const double dx_7 = D->g_psi[1] * q[0] + D->a_eta[3] * x[6] + D->a_eta[4] * x[7] + D->a_eta[5] * x[8];
+    const double dx_8 = D->g_psi[2] * q[0] + D->a_eta[6] * x[6] + D->a_eta[7] * x[7] + D->a_eta[8] * x[8];
+    const double lin_3 = D->a_lam[0] * x[3] + D->a_lam[1] * x[4] + D->a_lam[2] * x[5] + D->a_lam[3] * x[16];
+    const double lin_4 = D->a_lam[4] * x[3] + D->a_lam[5] * x[4] + D->a_lam[6] * x[5] + D->a_lam[7] * x[16];
+    const double lin_5 = D->a_lam[8] * x[3] + D->a_lam[9] * x[4] + D->a_lam[10] * x[5] + D->a_lam[11] * x[16];
+    const double s0 = x[1] - x[0]*P->k_obs[0];
+    const double s1 = -x[2] + x[0]*P->k_obs[1];
+    const double xi_2 = P->k_obs[1]*(-s1 - P->k_obs[0]*s0) + P->k_obs[2]*s0;
+    const double s2 = -y + x[0]*P->k_obs[2];
+    const double omega_0 = -s2 - P->k_obs[1]*s0;
+    const double omega_1 = -s1;
+    const double s4 = x[4] - P->k_obs[0]*x[3];
+    const double s5 = -x[16] + P->k_obs[2]*x[3];
+    const double s6 = s5 + P->k_obs[1]*s4;
+    const double omega_3 = -s6;
+    const double s7 = -x[5] + P->k_obs[1]*x[3];
+    const double omega_4 = -s7;
+    const double s9 = xi_2 + x[1]*x[11] + x[4]*x[14] + omega_0*x[9] + omega_1*x[10] + omega_4*x[13] + x[7]*x[15];
+    const double t0 = s9 + omega_3*x[12];
+    const double z_1 = y - yr[0];
+    const double mu_1 = s9 - yr[1];
+    const double s10 = (1.0/x[12]);
+    const double s11 = mu_1*s10;
+    const double phi_1_3 = -s11;
+    const double s27 = (x[1]*x[1]);
+    const double s28 = (x[4]*x[4]);
+    const double s29 = (omega_0*omega_0);
+    const double s30 = (omega_1*omega_1);
+    const double s31 = (omega_4*omega_4);
+    const double s32 = (x[7]*x[7]);
+    const double sigma_1 = D->c[7] + D->c[0]*s27 + D->c[1]*s28 + D->c[2]*s29 + D->c[3]*s30 + D->c[4]*s31 + D->c[5]*s32 + D->c[6]*(phi_1_3*phi_1_3);
+    const double s35 = D->c[8]*z_1;
+    const double alpha_1 = -s11 - s35*sigma_1;
+    const double z_2 = -alpha_1 - s6;
+    const double t1 = -s35;
+    const double s36 = 2*t1;
+    const double t2 = D->c[6]*phi_1_3*s36;
+    const double t3 = -s10 - s10*t2;
+    const double t4 = -D->c[8]*sigma_1;
+    const double t5 = t3*x[13] + omega_4*D->c[4]*s36;
+    const double t6 = t3*x[10] + omega_1*D->c[3]*s36;
+    const double t7 = t3*x[9] + omega_0*D->c[2]*s36;
+    const double t8 = D->c[10]*t3 + D->c[9]*t7 - P->k_obs[1]*t6;
+    const double t9 = t3*x[11] - P->k_obs[1]*t7 - D->c[9]*t3 + x[1]*D->c[0]*s36;
+    const double t10 = t6 + P->k_obs[1]*t3;
+    const double t12 = t3*x[14] + x[4]*D->c[1]*s36;
+    const double t13 = t3*x[15] + D->c[5]*x[7]*s36;
+    const double D_2 = t4 + t7;
+    const double dalpha_1_dtheta_0 = omega_0*t3;
+    const double dalpha_1_dtheta_1 = omega_1*t3;
+    const double dalpha_1_dtheta_2 = x[1]*t3;
+    const double s38 = mu_1*(s10*s10);
+    const double dalpha_1_dtheta_3 = s38 + s38*t2;
+    const double dalpha_1_dtheta_4 = omega_4*t3;
+    const double dalpha_1_dtheta_5 = x[4]*t3;
+    const double dalpha_1_dtheta_6 = x[7]*t3;
+    const double s41 = x[8] + P->d_lambda[0]*q[0] - P->k_obs[1]*x[6];
+    const double phi_2_3 = z_1 - D_2*omega_3;
+    const double sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_0*dalpha_1_dtheta_0) + (dalpha_1_dtheta_1*dalpha_1_dtheta_1) + (dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (dalpha_1_dtheta_3*dalpha_1_dtheta_3) + (dalpha_1_dtheta_4*dalpha_1_dtheta_4) + (dalpha_1_dtheta_5*dalpha_1_dtheta_5) + (dalpha_1_dtheta_6*dalpha_1_dtheta_6)) + D->c[11]*(phi_2_3*phi_2_3) + (D_2*D_2)*(D->c[18] + D->c[12]*s27 + D->c[13]*s28 + D->c[14]*s29 + D->c[15]*s30 + D->c[16]*s31 + D->c[17]*s32);
+    const double alpha_2 = D_2*t0 + P->k_obs[1]*(-s7 - P->k_obs[0]*s4) + s0*t8 + s41*t13 - s1*t9 - s2*t10 - s5*t5 - s7*t12 - sigma_2*z_2 - t3*yr[2] - x[12]*z_1 + D->c[8]*sigma_1*yr[1] - P->k_obs[1]*s4*t5;
+    const double u_k = alpha_2 + P->k_obs[2]*s4;
+    const double t24 = -D_2*z_2;
+    const double tau_0 = omega_0*t24 + omega_0*z_1;
+    const double tau_1 = omega_1*t24 + omega_1*z_1;
+    const double tau_2 = x[1]*t24 + x[1]*z_1;
+    const double tau_3 = omega_3*t24 + phi_1_3*z_1 + z_1*z_2;
+    const double tau_4 = omega_4*t24 + omega_4*z_1;
+    const double tau_5 = x[4]*t24 + x[4]*z_1;
+    const double tau_6 = x[7]*t24 + x[7]*z_1;
+    const double out_u = x[16];
+    const double out_dtheta_0 = D->c[19]*tau_0;
+    const double out_dtheta_1 = D->c[20]*tau_1;
+    const double out_dtheta_2 = D->c[21]*tau_2;
+    const double out_dtheta_3 = D->c[22]*tau_3;
+    const double out_dtheta_4 = D->c[23]*tau_4;
+    const double out_dtheta_5 = D->c[24]*tau_5;
+    const double out_dtheta_6 = D->c[25]*tau_6;
+    const double out_v = u_k;
+    const double dx_3 = D->g_lam[0] * out_v + lin_3;
+    const double dx_4 = D->g_lam[1] * out_v + lin_4;
+    const double dx_5 = D->g_lam[2] * out_v + lin_5;
+    const double dx_16 = D->g_lam[3] * out_v;
+    /* Kahan: x + (dx + xc), what the sum lost kept for xc once the step is accepted */
+    const double ad_0 = dx_0 + xc[0], xn_0 = x[0] + ad_0;
+    const double ad_1 = dx_1 + xc[1], xn_1 = x[1] + ad_1;
+    const double ad_2 = dx_2 + xc[2], xn_2 = x[2] + ad_2;
+    const double ad_6 = dx_6 + xc[6], xn_6 = x[6] + ad_6;
+    const double ad_7 = dx_7 + xc[7], xn_7 = x[7] + ad_7;
+    const double ad_8 = dx_8 + xc[8], xn_8 = x[8] + ad_8;
+    const double ad_3 = dx_3 + xc[3], xn_3 = x[3] + ad_3;
+    const double ad_4 = dx_4 + xc[4], xn_4 = x[4] + ad_4;
+    const double ad_5 = dx_5 + xc[5], xn_5 = x[5] + ad_5;
+    const double ad_16 = dx_16 + xc[16], xn_16 = x[16] + ad_16;
+    const double ad_th_0 = out_dtheta_0 + xc[9], sum_th_0 = x[9] + ad_th_0;
+    double th_0 = sum_th_0;
+    const double ad_th_1 = out_dtheta_1 + xc[10], sum_th_1 = x[10] + ad_th_1;
+    double th_1 = sum_th_1;
+    const double ad_th_2 = out_dtheta_2 + xc[11], sum_th_2 = x[11] + ad_th_2;
+    double th_2 = sum_th_2;
+    const double ad_th_3 = out_dtheta_3 + xc[12], sum_th_3 = x[12] + ad_th_3;
+    double th_3 = sum_th_3;
+    const double ad_th_4 = out_dtheta_4 + xc[13], sum_th_4 = x[13] + ad_th_4;
+    double th_4 = sum_th_4;
+    const double ad_th_5 = out_dtheta_5 + xc[14], sum_th_5 = x[14] + ad_th_5;
+    double th_5 = sum_th_5;
+    const double ad_th_6 = out_dtheta_6 + xc[15], sum_th_6 = x[15] + ad_th_6;
+    double th_6 = sum_th_6;
+    /* theta_hat into its box by two selections per entry (no branch): a comparison with NaN is
+     * false, so a NaN entry lands on theta_max (the test below still covers a box that
+     * check_params would refuse) */
+    th_0 = th_0 <= P->theta_max[0] ? th_0 : P->theta_max[0];
+    th_0 = th_0 >= P->theta_min[0] ? th_0 : P->theta_min[0];
+    th_1 = th_1 <= P->theta_max[1] ? th_1 : P->theta_max[1];
+    th_1 = th_1 >= P->theta_min[1] ? th_1 : P->theta_min[1];
+    th_2 = th_2 <= P->theta_max[2] ? th_2 : P->theta_max[2];
+    th_2 = th_2 >= P->theta_min[2] ? th_2 : P->theta_min[2];
+    th_3 = th_3 <= P->theta_max[3] ? th_3 : P->theta_max[3];
+    th_3 = th_3 >= P->theta_min[3] ? th_3 : P->theta_min[3];
+    th_4 = th_4 <= P->theta_max[4] ? th_4 : P->theta_max[4];
+    th_4 = th_4 >= P->theta_min[4] ? th_4 : P->theta_min[4];
+    th_5 = th_5 <= P->theta_max[5] ? th_5 : P->theta_max[5];
+    th_5 = th_5 >= P->theta_min[5] ? th_5 : P->theta_min[5];
+    th_6 = th_6 <= P->theta_max[6] ? th_6 : P->theta_max[6];
+    th_6 = th_6 >= P->theta_min[6] ? th_6 : P->theta_min[6];
+    bad = out_u - out_u; /* +0 while everything is finite (see inputs_ok) */
+    bad += xn_0 - xn_0;
+    bad += xn_1 - xn_1;
+    bad += xn_2 - xn_2;
+    bad += xn_6 - xn_6;
+    bad += xn_7 - xn_7;
+    bad += xn_8 - xn_8;
+    bad += xn_3 - xn_3;
+    bad += xn_4 - xn_4;
+    bad += xn_5 - xn_5;
+    bad += xn_16 - xn_16;
+    bad += th_0 - th_0;
+    bad += th_1 - th_1;
+    bad += th_2 - th_2;
+    bad += th_3 - th_3;
+    bad += th_4 - th_4;
+    bad += th_5 - th_5;
+    bad += th_6 - th_6;
+    if (!(bad == 0.0)) {
+        *u = darc_n3r1k1p1l1_hold(x);
+        return DARC_N3R1K1P1L1_ESTATE;
+    }
+    xc[0] = ad_0 - (xn_0 - x[0]);
+    x[0] = xn_0;
+    xc[1] = ad_1 - (xn_1 - x[1]);
+    x[1] = xn_1;
+    xc[2] = ad_2 - (xn_2 - x[2]);
+    x[2] = xn_2;
+    xc[6] = ad_6 - (xn_6 - x[6]);
+    x[6] = xn_6;
+    xc[7] = ad_7 - (xn_7 - x[7]);
+    x[7] = xn_7;
+    xc[8] = ad_8 - (xn_8 - x[8]);
+    x[8] = xn_8;
+    xc[3] = ad_3 - (xn_3 - x[3]);
+    x[3] = xn_3;
+    xc[4] = ad_4 - (xn_4 - x[4]);
+    x[4] = xn_4;
+    xc[5] = ad_5 - (xn_5 - x[5]);
+    x[5] = xn_5;
+    xc[16] = ad_16 - (xn_16 - x[16]);
+    x[16] = xn_16;
+    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
+    xc[9] = th_0 == sum_th_0 ? ad_th_0 - (sum_th_0 - x[9]) : 0.0;
+    x[9] = th_0;
+    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
+    xc[10] = th_1 == sum_th_1 ? ad_th_1 - (sum_th_1 - x[10]) : 0.0;
+    x[10] = th_1;
+    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
+    xc[11] = th_2 == sum_th_2 ? ad_th_2 - (sum_th_2 - x[11]) : 0.0;
+    x[11] = th_2;
+    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
+    xc[12] = th_3 == sum_th_3 ? ad_th_3 - (sum_th_3 - x[12]) : 0.0;
+    x[12] = th_3;
+    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
+    xc[13] = th_4 == sum_th_4 ? ad_th_4 - (sum_th_4 - x[13]) : 0.0;
+    x[13] = th_4;
+    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
+    xc[14] = th_5 == sum_th_5 ? ad_th_5 - (sum_th_5 - x[14]) : 0.0;
+    x[14] = th_5;
+    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
+    xc[15] = th_6 == sum_th_6 ? ad_th_6 - (sum_th_6 - x[15]) : 0.0;
+    x[15] = th_6;
+    *u = out_u;
+    return DARC_N3R1K1P1L1_OK;
 }
 
 /* _step's guards and clamp around the former update: x advances by dt, one

@@ -116,7 +116,7 @@ int darc_n3r1k1p1l1_step(const darc_n3r1k1p1l1_params *P, const darc_n3r1k1p1l1_
                          double *x, double y, const double *yr, const double *q, double *u);
 
 /* _step with compensated (Kahan) summation of the state update, computed
- * as the former step did (rhs, then D's update; it reads no D->c): xc holds
+ * as _step computes it (the same program, D through darc_n3r1k1p1l1_prepare): xc holds
  * the low-order part x has lost (NX reals, zero before the first sample, owned by
  * the caller). Rounding of x's small update is biased when x moves
  * slowly, so in float it accumulates like a disturbance; with xc it does not. Build
