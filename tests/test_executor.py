@@ -85,3 +85,28 @@ def _blas_threads(_: int) -> int:
 def test_every_job_runs_with_one_blas_thread_here_or_in_a_worker(workers: int) -> None:
     # small matrices: BLAS threads only cost, and on a loaded machine they cost a lot
     assert run_jobs(_blas_threads, [0, 1, 2], workers=workers) == [1, 1, 1]
+
+
+@pytest.mark.parametrize("method", ["fork", "forkserver", "spawn"])
+def test_the_local_pool_gives_the_serial_numbers_under_every_start_method(
+        method: str, tmp_path: Path) -> None:  # fmt: skip
+    """The pool takes the interpreter's default start method: fork up to Python 3.13 on Linux,
+    forkserver from 3.14, spawn on macOS. Under each (set before darcgen runs, in a process of
+    its own), a Monte Carlo on two workers gives the serial run's records."""
+    import subprocess
+
+    case = tmp_path / "t.toml"
+    case.write_text(case_text(append=""))
+    runs = []
+    for jobs, start in (("1", None), ("2", method)):
+        out = tmp_path / f"{jobs}{start}"
+        argv = ["montecarlo", str(case), "--samples", "3", "--jobs", jobs, "--out", str(out)]
+        code = ("import multiprocessing, sys\n"
+                f"if {start!r}: multiprocessing.set_start_method({start!r}, force=True)\n"
+                "from darcgen.cli import main\n"
+                f"sys.exit(main({argv!r}))\n")  # fmt: skip
+        proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                              timeout=300)  # fmt: skip
+        assert proc.returncode == 0, proc.stderr
+        runs.append(json.loads((out / "t_montecarlo.json").read_text())["runs"])
+    assert runs[0] == runs[1] and len(runs[0]) == 3

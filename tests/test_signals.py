@@ -137,6 +137,37 @@ def test_montecarlo_interrupted_stops_its_workers_and_keeps_the_old_set(
     assert sorted(os.listdir(tmp_path)) == ["mc", "t.toml"]  # no staging, lock or old set
 
 
+def _fork_server_starting(kids: dict[int, str], elapsed: float) -> bool:
+    """The pool's fork server has been started (its interpreter is still starting up)."""
+    for pid in kids:
+        try:
+            if b"multiprocessing.forkserver" in Path(f"/proc/{pid}/cmdline").read_bytes():
+                return True
+        except OSError:
+            continue
+    return False
+
+
+@pytest.mark.parametrize("trial", range(3))
+def test_ctrl_c_while_the_fork_server_starts_is_one_error_line(tmp_path: Path, trial: int) -> None:
+    """Python 3.14's default start method on Linux, forkserver (set here by a sitecustomize on
+    PYTHONPATH, which also slows every new interpreter's start-up): a Ctrl-C sent to the group
+    as the fork server starts met that new interpreter without the parent's handlers, and it
+    printed a KeyboardInterrupt traceback (in 2 of these 3 trials before the pool started its
+    processes with the signals blocked). Now: one error line, no process left."""
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "sitecustomize.py").write_text(
+        "import multiprocessing\nmultiprocessing.set_start_method('forkserver', force=True)\n")
+    path = os.pathsep.join([str(site), *filter(None, [os.environ.get("PYTHONPATH")])])
+    case, out, before = _old_montecarlo_set(tmp_path)
+    status, err, seen = interrupt(["montecarlo", case, "--samples", "100000", "--jobs", "2",
+                                   "--out", str(out)], _fork_server_starting, signal.SIGINT,
+                                  group=True, env={"PYTHONPATH": path})  # fmt: skip
+    assert_stopped(status, err, seen, signal.SIGINT)
+    assert snapshot(out) == before
+
+
 def test_an_edit_of_the_case_file_during_a_run_does_not_reach_the_workers(tmp_path: Path) -> None:
     """The workers build the model the parent parsed, not whatever the file says later."""
     path = tmp_path / "t.toml"

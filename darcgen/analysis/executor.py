@@ -14,11 +14,12 @@ Dask is imported only when a scheduler address is given.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import multiprocessing
 import signal
 import sys
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import Any, TypeVar
 
 from ..emit.output import held_signals
@@ -84,15 +85,50 @@ def _one_blas_thread() -> None:
         _LIMITS.append(threadpool_limits(limits=1))
 
 
+@contextlib.contextmanager
+def _blocked_in_children(method: str) -> Iterator[None]:
+    """SIGINT and SIGTERM blocked while the pool starts, for the processes it starts.
+
+    A signal mask survives fork and exec, Python handlers do not: under forkserver (Python
+    3.14's default on Linux) and spawn the pool starts new interpreters (the fork server, the
+    resource tracker, spawn's workers), which a Ctrl-C sent to the terminal's process group
+    during their start-up met with a KeyboardInterrupt traceback on stderr. Started blocked, they
+    leave stopping to the parent; a worker unblocks SIGTERM in :func:`_start_worker`. Here a
+    signal stays pending until the mask is restored, then reaches the handler ``held_signals``
+    set. The resource tracker is started first: its start unblocks both signals when done
+    (CPython 3.11 to 3.13), so they are blocked again for the fork server and the workers.
+    """
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, _STOPPING)
+    try:
+        if method != "fork":
+            from multiprocessing import resource_tracker
+
+            resource_tracker.ensure_running()
+            signal.pthread_sigmask(signal.SIG_BLOCK, _STOPPING)
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
+#: The signals that stop a command (the command line turns them into exceptions).
+_STOPPING = (signal.SIGINT, signal.SIGTERM)
+
+
 def _start_worker(initializer: Callable[..., None] | None, initargs: tuple[Any, ...]) -> None:
     """Set up a local worker: the parent alone handles Ctrl-C, and the parent's SIGTERM handler
-    (it may have one) is not inherited, so ``terminate`` stops the worker at once.
+    (it may have one) is not inherited, nor is the mask the pool started with, so ``terminate``
+    stops the worker at once.
 
     An error is kept for the worker's jobs to raise: a pool whose initializer fails would start
     replacement workers for ever.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOPPING)
     try:
         _one_blas_thread()
         if initializer is not None:
@@ -158,9 +194,10 @@ class Executor:
                 raise ParameterError(f"cannot reach the Dask scheduler {scheduler}: "
                                      f"{exc}") from None  # fmt: skip
         elif workers > 1:  # started with SIGINT and SIGTERM held: no worker left unstopped
-            with held_signals():
-                self._pool = multiprocessing.get_context().Pool(
-                    workers, initializer=_start_worker, initargs=(initializer, initargs))
+            context = multiprocessing.get_context()
+            with held_signals(), _blocked_in_children(context.get_start_method()):
+                self._pool = context.Pool(workers, initializer=_start_worker,
+                                          initargs=(initializer, initargs))  # fmt: skip
         elif initializer is not None:
             initializer(*initargs)
 
