@@ -1,7 +1,8 @@
 """Step benchmark (issue 12): host ns per call of the C ``<name>_step`` (the exact step: the law
 once, the linear states by the discretization D) against ``<name>_step_rk4`` (four rhs
-evaluations), double and float, -O2, timed by the standalone driver
-(:func:`darcgen.build.driver.time_calls`; median of its rounds) on ``sample_inputs``.
+evaluations), and of ``<name>_step_compensated`` (what float firmware calls: the exact step
+with the update summed by Kahan's method); double and float, -O2, timed by the standalone
+driver (:func:`darcgen.build.driver.time_calls`; median of its rounds) on ``sample_inputs``.
 """
 
 from __future__ import annotations
@@ -26,7 +27,8 @@ def run() -> None:
     if cc is None:
         print("no C compiler; nothing measured")
         return
-    print(f"{'(n,rho,k)':>10} {'real':>7} {'rk4 ns':>9} {'exact ns':>9} {'rk4/exact':>10}")
+    print(f"{'(n,rho,k)':>10} {'real':>7} {'rk4 ns':>9} {'exact ns':>9} {'rk4/exact':>10} "
+          f"{'comp ns':>8}")  # fmt: skip
     with tempfile.TemporaryDirectory(prefix="bench_step-") as tmp:
         for shape in SHAPES:
             design = derive(shape)
@@ -37,11 +39,12 @@ def run() -> None:
                 exe = build_driver(files, name, Path(tmp) / name, cc, flags, float_build)
                 P, cases = sample_inputs(shape, 16, 0)
                 ns = {fn: statistics.median(time_calls(exe, shape, P, cases, CALLS, fn))
-                      for fn in ("step_rk4", "step")}  # fmt: skip
+                      for fn in ("step_rk4", "step", "step_compensated")}  # fmt: skip
                 dims = str((shape.n, shape.rho, shape.k))
                 print(f"{dims:>10} {'float' if float_build else 'double':>7} "
                       f"{ns['step_rk4']:9.0f} {ns['step']:9.0f} "
-                      f"{ns['step_rk4'] / ns['step']:9.2f}x")  # fmt: skip
+                      f"{ns['step_rk4'] / ns['step']:9.2f}x "
+                      f"{ns['step_compensated']:8.0f}")  # fmt: skip
 
 
 if __name__ == "__main__":

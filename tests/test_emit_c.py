@@ -25,10 +25,9 @@ from emit_support import (
 
 from darcgen.build.compiler import STRICT_FLAGS
 from darcgen.build.ctypes_controller import CController
-from darcgen.build.driver import (
-    run_cases,
-)
+from darcgen.build.driver import TIMED, run_cases, time_calls
 from darcgen.discretization import discrete_slices, nd
+from darcgen.exceptions import DriverError
 from darcgen.shape import Shape
 
 ALL = [*SHAPES, DISTURBED]
@@ -219,3 +218,16 @@ def test_unused_parameters_are_voided_not_warned():
     for arg in ("P", "y", "yr", "q"):  # k = 0: init_chain is a copy of x
         assert f"(void){arg};" in init
     assert "(void)x;" not in init
+
+
+def test_the_driver_times_every_step_it_names(requires_cc, tmp_path):
+    """``make bench``'s timing mode (bench_step): each function of TIMED runs under the sanitizers
+    and gives one positive figure per round; another name is one DriverError."""
+    shape = Shape(2, 1, 1)
+    exe = sanitized_driver(c_files(shape), name_of(shape), tmp_path, requires_cc)
+    P, cases = inputs(shape)
+    for fn in TIMED:
+        ns = time_calls(exe, shape, P, cases, 50, fn)
+        assert len(ns) > 0 and all(t > 0 for t in ns), fn
+    with pytest.raises(DriverError, match="step_compensated"):
+        time_calls(exe, shape, P, cases, 50, "init_chain")

@@ -148,7 +148,7 @@ def run_cases(exe: Path, shape: Shape, P: np.ndarray, cases: Sequence[Case],
 
 
 #: What the driver's timing mode can call.
-TIMED = ("rhs", "step", "step_rk4")
+TIMED = ("rhs", "step", "step_rk4", "step_compensated")
 
 
 def time_calls(exe: Path, shape: Shape, P: np.ndarray, cases: Sequence[Case], repeats: int,
