@@ -2645,51 +2645,35 @@ int vcm_k3_step_compensated(const vcm_k3_params *P, const vcm_k3_discrete *D, do
         *u = vcm_k3_hold(x);
         return VCM_K3_ESTATE;
     }
-    xc[0] = ad_0 - (xn_0 - x[0]);
-    x[0] = xn_0;
-    xc[1] = ad_1 - (xn_1 - x[1]);
-    x[1] = xn_1;
-    xc[2] = ad_2 - (xn_2 - x[2]);
-    x[2] = xn_2;
-    xc[3] = ad_3 - (xn_3 - x[3]);
-    x[3] = xn_3;
-    xc[4] = ad_4 - (xn_4 - x[4]);
-    x[4] = xn_4;
-    xc[5] = ad_5 - (xn_5 - x[5]);
-    x[5] = xn_5;
-    xc[6] = ad_6 - (xn_6 - x[6]);
-    x[6] = xn_6;
-    xc[7] = ad_7 - (xn_7 - x[7]);
-    x[7] = xn_7;
-    xc[16] = ad_16 - (xn_16 - x[16]);
-    x[16] = xn_16;
-    xc[17] = ad_17 - (xn_17 - x[17]);
-    x[17] = xn_17;
-    xc[18] = ad_18 - (xn_18 - x[18]);
-    x[18] = xn_18;
-    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
-    xc[8] = th_0 == sum_th_0 ? ad_th_0 - (sum_th_0 - x[8]) : 0.0;
+    /* each sum again from x (not yet written) and dx + xc, so that only dx + xc was kept live;
+     * a theta_hat entry the selections moved (outside the box, or NaN) drops its compensation,
+     * as in _clamp */
+    { const double xs = x[0] + ad_0; xc[0] = ad_0 - (xs - x[0]); x[0] = xs; }
+    { const double xs = x[1] + ad_1; xc[1] = ad_1 - (xs - x[1]); x[1] = xs; }
+    { const double xs = x[2] + ad_2; xc[2] = ad_2 - (xs - x[2]); x[2] = xs; }
+    { const double xs = x[3] + ad_3; xc[3] = ad_3 - (xs - x[3]); x[3] = xs; }
+    { const double xs = x[4] + ad_4; xc[4] = ad_4 - (xs - x[4]); x[4] = xs; }
+    { const double xs = x[5] + ad_5; xc[5] = ad_5 - (xs - x[5]); x[5] = xs; }
+    { const double xs = x[6] + ad_6; xc[6] = ad_6 - (xs - x[6]); x[6] = xs; }
+    { const double xs = x[7] + ad_7; xc[7] = ad_7 - (xs - x[7]); x[7] = xs; }
+    { const double xs = x[16] + ad_16; xc[16] = ad_16 - (xs - x[16]); x[16] = xs; }
+    { const double xs = x[17] + ad_17; xc[17] = ad_17 - (xs - x[17]); x[17] = xs; }
+    { const double xs = x[18] + ad_18; xc[18] = ad_18 - (xs - x[18]); x[18] = xs; }
+    { const double xs = x[8] + ad_th_0; xc[8] = th_0 == xs ? ad_th_0 - (xs - x[8]) : 0.0; }
     x[8] = th_0;
-    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
-    xc[9] = th_1 == sum_th_1 ? ad_th_1 - (sum_th_1 - x[9]) : 0.0;
+    { const double xs = x[9] + ad_th_1; xc[9] = th_1 == xs ? ad_th_1 - (xs - x[9]) : 0.0; }
     x[9] = th_1;
-    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
-    xc[10] = th_2 == sum_th_2 ? ad_th_2 - (sum_th_2 - x[10]) : 0.0;
+    { const double xs = x[10] + ad_th_2; xc[10] = th_2 == xs ? ad_th_2 - (xs - x[10]) : 0.0; }
     x[10] = th_2;
-    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
-    xc[11] = th_3 == sum_th_3 ? ad_th_3 - (sum_th_3 - x[11]) : 0.0;
+    { const double xs = x[11] + ad_th_3; xc[11] = th_3 == xs ? ad_th_3 - (xs - x[11]) : 0.0; }
     x[11] = th_3;
-    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
-    xc[12] = th_4 == sum_th_4 ? ad_th_4 - (sum_th_4 - x[12]) : 0.0;
+    { const double xs = x[12] + ad_th_4; xc[12] = th_4 == xs ? ad_th_4 - (xs - x[12]) : 0.0; }
     x[12] = th_4;
-    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
-    xc[13] = th_5 == sum_th_5 ? ad_th_5 - (sum_th_5 - x[13]) : 0.0;
+    { const double xs = x[13] + ad_th_5; xc[13] = th_5 == xs ? ad_th_5 - (xs - x[13]) : 0.0; }
     x[13] = th_5;
-    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
-    xc[14] = th_6 == sum_th_6 ? ad_th_6 - (sum_th_6 - x[14]) : 0.0;
+    { const double xs = x[14] + ad_th_6; xc[14] = th_6 == xs ? ad_th_6 - (xs - x[14]) : 0.0; }
     x[14] = th_6;
-    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
-    xc[15] = th_7 == sum_th_7 ? ad_th_7 - (sum_th_7 - x[15]) : 0.0;
+    { const double xs = x[15] + ad_th_7; xc[15] = th_7 == xs ? ad_th_7 - (xs - x[15]) : 0.0; }
     x[15] = th_7;
     *u = out_u;
     return VCM_K3_OK;

@@ -684,27 +684,21 @@ int darc_n2r1k1_float_step_compensated(const darc_n2r1k1_float_params *P,
         *u = darc_n2r1k1_float_hold(x);
         return DARC_N2R1K1_FLOAT_ESTATE;
     }
-    xc[0] = ad_0 - (xn_0 - x[0]);
-    x[0] = xn_0;
-    xc[1] = ad_1 - (xn_1 - x[1]);
-    x[1] = xn_1;
-    xc[2] = ad_2 - (xn_2 - x[2]);
-    x[2] = xn_2;
-    xc[3] = ad_3 - (xn_3 - x[3]);
-    x[3] = xn_3;
-    xc[8] = ad_8 - (xn_8 - x[8]);
-    x[8] = xn_8;
-    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
-    xc[4] = th_0 == sum_th_0 ? ad_th_0 - (sum_th_0 - x[4]) : 0.0F;
+    /* each sum again from x (not yet written) and dx + xc, so that only dx + xc was kept live;
+     * a theta_hat entry the selections moved (outside the box, or NaN) drops its compensation,
+     * as in _clamp */
+    { const float xs = x[0] + ad_0; xc[0] = ad_0 - (xs - x[0]); x[0] = xs; }
+    { const float xs = x[1] + ad_1; xc[1] = ad_1 - (xs - x[1]); x[1] = xs; }
+    { const float xs = x[2] + ad_2; xc[2] = ad_2 - (xs - x[2]); x[2] = xs; }
+    { const float xs = x[3] + ad_3; xc[3] = ad_3 - (xs - x[3]); x[3] = xs; }
+    { const float xs = x[8] + ad_8; xc[8] = ad_8 - (xs - x[8]); x[8] = xs; }
+    { const float xs = x[4] + ad_th_0; xc[4] = th_0 == xs ? ad_th_0 - (xs - x[4]) : 0.0F; }
     x[4] = th_0;
-    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
-    xc[5] = th_1 == sum_th_1 ? ad_th_1 - (sum_th_1 - x[5]) : 0.0F;
+    { const float xs = x[5] + ad_th_1; xc[5] = th_1 == xs ? ad_th_1 - (xs - x[5]) : 0.0F; }
     x[5] = th_1;
-    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
-    xc[6] = th_2 == sum_th_2 ? ad_th_2 - (sum_th_2 - x[6]) : 0.0F;
+    { const float xs = x[6] + ad_th_2; xc[6] = th_2 == xs ? ad_th_2 - (xs - x[6]) : 0.0F; }
     x[6] = th_2;
-    /* an entry the selections moved (outside the box, or NaN) drops its compensation, as in _clamp */
-    xc[7] = th_3 == sum_th_3 ? ad_th_3 - (sum_th_3 - x[7]) : 0.0F;
+    { const float xs = x[7] + ad_th_3; xc[7] = th_3 == xs ? ad_th_3 - (xs - x[7]) : 0.0F; }
     x[7] = th_3;
     *u = out_u;
     return DARC_N2R1K1_FLOAT_OK;
