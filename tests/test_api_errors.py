@@ -17,6 +17,9 @@ from darcgen import ArgumentError, DarcgenError, FileError, Shape
 OK = Shape(2, 1, 0)
 P = np.ones(OK.np)
 PLANT = control.tf([1.0], [1.0, 3.0, 2.0])
+IMPROPER = control.tf([1.0, 2.0, 3.0], [1.0, 1.0])  # control.ss: a bare ValueError
+MIMO = control.tf([[[1.0], [1.0]], [[1.0], [2.0]]],  # 2 x 2: ControlMIMONotImplemented
+                  [[[1.0, 1.0], [1.0, 2.0]], [[1.0, 3.0], [1.0, 4.0]]])
 
 
 @pytest.fixture(scope="module")
@@ -68,6 +71,10 @@ BAD_CALLS = {
     "simulate(.., '1', 0.1)": lambda d, c: darcgen.simulate(PLANT, c, P, "1", 0.1),
     "simulate(plant, 'ctl', ..)": lambda d, c: darcgen.simulate(PLANT, "ctl", P, 1.0, 0.1),
     "simulate(.., True, 0.1)": lambda d, c: darcgen.simulate(PLANT, c, P, True, 0.1),
+    "simulate(improper tf, ..)": lambda d, c: darcgen.simulate(IMPROPER, c, P, 1.0, 0.1),
+    "simulate(2x2 tf, ..)": lambda d, c: darcgen.simulate(MIMO, c, P, 1.0, 0.1),
+    "reduce(improper tf, 1)": lambda d, c: darcgen.reduce(IMPROPER, 1),
+    "reduce(2x2 tf, 1)": lambda d, c: darcgen.reduce(MIMO, 1),
 }  # fmt: skip
 
 

@@ -38,13 +38,24 @@ def as_statespace(sys: Any, what: str) -> control.StateSpace:
     """
     import control
 
-    if isinstance(sys, control.TransferFunction):
-        sys = control.ss(sys)
-    if not isinstance(sys, control.StateSpace):
+    if not isinstance(sys, (control.StateSpace, control.TransferFunction)):
         raise ParameterError(
             f"{what} needs a control.StateSpace or control.TransferFunction, "
             f"got {type(sys).__name__}"
         )
+    if isinstance(sys, control.TransferFunction):
+        # before control.ss, which raises its own errors for these: ControlMIMONotImplemented
+        # (without slycot) and a bare ValueError for a non-proper transfer function
+        if sys.ninputs != 1 or sys.noutputs != 1:
+            raise ParameterError(f"{what} needs a SISO transfer function, got {sys.ninputs} "
+                                 f"inputs and {sys.noutputs} outputs")  # fmt: skip
+        num, den = (np.trim_zeros(np.atleast_1d(np.asarray(c[0][0], dtype=float)), "f")
+                    for c in (sys.num, sys.den))  # fmt: skip
+        if num.size > den.size:
+            raise ParameterError(f"{what} needs a proper model; the transfer function's "
+                                 f"numerator has degree {num.size - 1}, its denominator "
+                                 f"{den.size - 1}")  # fmt: skip
+        sys = control.ss(sys)
     if not control.isctime(sys):
         raise ParameterError(f"{what} needs a continuous-time model, got dt = {sys.dt}")
     return sys

@@ -44,7 +44,7 @@ from ..build.ctypes_controller import (
 )
 from ..discretization import DEFAULT_METHOD, check_method
 from ..exceptions import ParameterError
-from ..plant import from_zpk
+from ..plant import as_statespace, from_zpk
 from .controllers import Controller
 from .signals import Signal, sample
 from .verdict import Verdict, envelope_verdict, stopped_verdict
@@ -163,18 +163,11 @@ class SimulationResult:
 
 def plant_matrices(sys: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """(A, B, C, D) of a continuous-time SISO python-control model, B and C as 1-D arrays."""
-    import control
-
-    if not isinstance(sys, control.StateSpace):
-        if not isinstance(sys, control.LTI):
-            raise ParameterError(f"plant must be a python-control LTI system, got {type(sys)}")
-        sys = control.ss(sys)
+    sys = as_statespace(sys, "plant")
     if sys.ninputs != 1 or sys.noutputs != 1:
         raise ParameterError(
             f"plant has {sys.ninputs} inputs and {sys.noutputs} outputs; expected a SISO system"
         )
-    if not sys.isctime():
-        raise ParameterError(f"plant must be continuous-time (dt = 0), got dt = {sys.dt}")
     a = np.asarray(sys.A, dtype=float)
     b = np.asarray(sys.B, dtype=float).reshape(-1)
     c = np.asarray(sys.C, dtype=float).reshape(-1)
