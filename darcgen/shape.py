@@ -6,6 +6,7 @@ emitters, the simulator and the case files cannot disagree about an index.
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass
 
 from .exceptions import ShapeError
@@ -65,8 +66,11 @@ class Shape:
     def __post_init__(self) -> None:
         for name in ("n", "rho", "k", "p", "l"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral):
                 raise ShapeError(f"{name} must be an integer, got {value!r}")
+            # a NumPy integer (an order read off an array's size) is stored as the int it is,
+            # so the shape hashes, compares and prints (tags, JSON) as Shape(4, 1, 1) does
+            object.__setattr__(self, name, int(value))
         n, rho, k, p, l = self.n, self.rho, self.k, self.p, self.l  # noqa: E741
         if not 1 <= n <= MAX_ORDER:
             raise ShapeError(f"order n must be in 1..{MAX_ORDER}, got n = {n}")

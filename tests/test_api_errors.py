@@ -111,3 +111,13 @@ def test_good_calls_pass_the_checks(tmp_path, design):
     ctl = darcgen.build_controller(model.shape, "api_good", prefer="numpy")
     result = darcgen.simulate(model.truth, ctl, list(model.P), 1, 1e-3)  # int and list pass
     assert result.time[-1] == pytest.approx(1.0)
+
+
+def test_shape_takes_numpy_integers():
+    """An order read off an array (np.int64) is an integer: it was refused as 'n must be an
+    integer, got np.int64(4)'; stored as int, the shape equals and hashes as the plain one."""
+    shape = Shape(np.int64(4), np.int32(1), k=np.uint8(1))
+    assert shape == Shape(4, 1, 1) and hash(shape) == hash(Shape(4, 1, 1))
+    assert all(type(v) is int for v in shape.as_dict().values())
+    with pytest.raises(darcgen.ShapeError, match="must be an integer"):
+        Shape(np.float64(4.0), 1)
