@@ -220,6 +220,14 @@ RULES = [
         "the design model must not: give a minimum-phase [design_model], or a [reduction]",
     ),
     (
+        "non-minimum-phase reduction, with fastest_zero as the fix",  # the QA pass's conveyor
+        {"poles = [[-1.0, 2.0]]\ngain = 5.0": "poles = [-0.6667, -3.333, -25.0]\ngain = 1.111"},
+        "[reduction]\norder = 2\n",
+        "[reduction]: the design model is not minimum phase (zero at 29 rad/s); the truth plant "
+        "may be, the design model must not: give [reduction].fastest_zero below 29 rad/s (the "
+        "zeros above it removed, the DC gain kept), or choose another [reduction].order or method",
+    ),
+    (
         "biproper design model",
         {"gain = 5.0": "gain = 5.0\nzeros = [-2.0, -3.0]"},
         "",

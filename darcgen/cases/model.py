@@ -310,9 +310,14 @@ class Case:
         zeros = np.roots(b) if m else np.zeros(0)
         if np.any(zeros.real >= 0):
             worst = zeros[np.argmax(zeros.real)] * units.time_factor  # rad per file time unit
+            fix = _MINIMUM_PHASE_FIX.get(where, "")
+            if where == "[reduction]":  # a reduction's zero past the loop's bandwidth, often
+                slowest = np.min(np.abs(zeros[zeros.real >= 0])) * units.time_factor
+                fix = (f"give [reduction].fastest_zero below {slowest:.4g} rad/{units.time} "
+                       f"(the zeros above it removed, the DC gain kept), {fix}")
             raise self.error(where, f"the design model is not minimum phase (zero at "
                              f"{_complex(worst)} rad/{units.time}); the truth plant may be, the "
-                             f"design model must not: {_MINIMUM_PHASE_FIX.get(where, '')}")
+                             f"design model must not: {fix}")
         p, l = (0, 0) if self.basis is None else (len(self.basis.q), len(self.basis.d) - 1)  # noqa: E741
         if p and n < 2:  # no D(s) has degree <= n - 2 < 0: say so, not "allows degree <= -1"
             raise self.error("[design].p", "a first-order design model (n = 1) takes no "
@@ -698,7 +703,7 @@ def lagged(sys: control.StateSpace, tau: float) -> control.StateSpace:
 _MINIMUM_PHASE_FIX = {
     "[plant]": "give a minimum-phase [design_model], or a [reduction] that drops the zero",
     "[design_model]": "write it without the zero, or give a [reduction] that drops it",
-    "[reduction]": "choose another [reduction].order or method, or give a minimum-phase "
+    "[reduction]": "or choose another [reduction].order or method, or give a minimum-phase "
                    "[design_model] to reduce",
 }
 
