@@ -333,3 +333,11 @@ def test_a_sampled_loop_b_m_ties_above_the_rate_is_one_warning_line(tmp_path: Pa
     assert capsys.readouterr().err.startswith("warning: maglev.toml: b_m = 2.452e+04")
     assert main(["simulate", str(EXAMPLES / "maglev.toml"), "--out", str(tmp_path / "ma")]) == 0
     assert capsys.readouterr().err == ""
+
+
+def test_summary_line_names_each_internal_unit(tmp_path: Path, capsys) -> None:
+    """A speed loop's output unit holds a '/': the summary line said 'internal units s/m/s/V',
+    which does not say which unit is which (the QA pass's conveyor in m/s and %)."""
+    text = case_text({'output = "um"': 'output = "m/s"'})
+    assert main(["design", write(tmp_path, text), "--out", str(tmp_path / "out")]) == 0
+    assert "; internal units time s, output m/s, input V\n" in capsys.readouterr().out

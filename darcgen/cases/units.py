@@ -85,6 +85,11 @@ class Units:
         return {"time": self.internal_time, "output": self.internal_output,
                 "input": self.internal_input}  # fmt: skip
 
+    def internal_text(self) -> str:
+        """``time ms, output um, input V``, as the params header names them: a unit may hold a
+        "/" itself (m/s, rpm's rad/s), so "s/m/s/%" would not say which is which."""
+        return ", ".join(f"{k} {v}" for k, v in self.internal().items())
+
     def resolved(self, truth_file: control.StateSpace, height: float) -> Units:
         """"auto" internal units replaced by the SI-decade units that scale the case well: the
         time unit that puts the plant's poles near 1 rad/unit, the output unit that puts the

@@ -158,4 +158,4 @@ def describe(model: Model) -> None:
     reduced += f", behind the sampler lag tau = {lag:.4g} {u.time}" if lag else ""
     print(f"{model.case.name}: plant of order {model.truth.nstates}{reduced}; shape (n, rho, k) "
           f"= ({s.n}, {s.rho}, {s.k}), N = {s.nsteps}, NP = {s.np}; internal units "
-          f"{u.internal_time}/{u.internal_output}/{u.internal_input}")  # fmt: skip
+          f"{u.internal_text()}")  # fmt: skip

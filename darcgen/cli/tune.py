@@ -182,7 +182,7 @@ def report_files(model: Model, kind: str, title: str, case: str, result: SearchR
                      **{k: "-" if c[k] is None else f"{100.0 * c[k]:+.1f} %"
                         for k in ("nominal", "worst")}} for c in comparison],
         stable=[r["stable"] for r in table if str(r["plant"]).endswith("worst")],
-        internal=f"{u.internal_time}/{u.internal_output}/{u.internal_input}",
+        internal=u.internal_text(),
         resolution=f"{runs.RESOLUTION:.0e}",
     )  # fmt: skip
     record = {"case": case, "units": common.file_units(model), "objective": objective,
