@@ -228,6 +228,14 @@ RULES = [
         "zeros above it removed, the DC gain kept), or choose another [reduction].order or method",
     ),
     (
+        "a delay as long as the horizon",  # the run was 'stable' with u never reaching the plant
+        {"gain = 5.0": "gain = 5.0\ndelay = 4.0", "dt = 0.01": "dt = 0.01\ncompute_delay = 1.0"},
+        "",
+        "[simulation].horizon: must be longer than the input's delay ([plant].delay + "
+        "[simulation].compute_delay = 5 s), or the truth plant sees no input within the run; "
+        "got 5 s",
+    ),
+    (
         "biproper design model",
         {"gain = 5.0": "gain = 5.0\nzeros = [-2.0, -3.0]"},
         "",

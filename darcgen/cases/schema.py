@@ -462,6 +462,13 @@ def parse(text: str, file: str = "<case>", *, stem: str = "darc_case",
         if red.has("fastest_zero"):
             fastest_zero = red.number("fastest_zero", low=0.0)
     simulation = _simulation(t["simulation"])
+    lag = plant.delay + simulation.compute_delay
+    if lag >= simulation.horizon:  # a run of the open loop: it only shows the move's error
+        raise t["simulation"].error("horizon", f"must be longer than the input's delay "
+                                    f"([plant].delay + [simulation].compute_delay = {lag:g} "
+                                    f"{units.time}), or the truth plant sees no input within "
+                                    f"the run; got {simulation.horizon:g} "
+                                    f"{units.time}")  # fmt: skip
     return Case(
         file=file,
         name=name,
