@@ -88,3 +88,12 @@ def test_case_step_out_of_range_and_no_design(tmp_path: Path, capsys) -> None:
     assert "give a case file or --order and --rel-degree" in _error(capsys, ["show"])
     assert "give a case file or --order and --rel-degree" in _error(capsys, ["show", "--order",
                                                                              "2"])  # fmt: skip
+
+
+def test_tune_case_without_gains_shows_its_design(capsys) -> None:
+    """show needs the shape, not the gains: a [tune] case without [gains] (what darcgen tune
+    starts from) was refused as '[gains]: table is required'."""
+    case = str(Path(__file__).parents[1] / "examples" / "cases" / "tune_third_order.toml")
+    text = _printed(capsys, ["show", case, "--step", "1"])
+    assert text == _printed(capsys, ["show", "--order", "3", "--rel-degree", "3",
+                                     "--dynamic-order", "0", "--step", "1"])  # fmt: skip

@@ -90,14 +90,20 @@ def _via(given: Mapping[str, object]) -> str:
     return " ".join(f"{SIMULATION_FLAGS[key][0]} {value}" for key, value in given.items())
 
 
-def load_model(options: argparse.Namespace) -> Model:
+def load_model(options: argparse.Namespace, *, shape_only: bool = False) -> Model:
     """The case file's model with the command line's [simulation] keys, its design shape refused
     before any derivation when its predicted cost exceeds the limits and --force is not given
     (Shape.check_cost); a sampled loop that b_m ties above the sampling rate, and a mode outside
-    RK4's stability region, are warned about (runs.warn_limits)."""
-    model = load_case(options).build()
+    RK4's stability region, are warned about (runs.warn_limits). ``shape_only`` (a command that
+    needs the design, not its gains): a [tune] case without [gains] is built on the tuner's
+    starting gains, of which nothing is warned."""
+    from ..cases.tune import load_for_tuning  # the tuner's modules only when asked for
+
+    case = load_case(options)
+    tuning = shape_only and not case.gains and case.tune is not None
+    model = load_for_tuning(case) if tuning else case.build()
     model.shape.check_cost(options.force)
-    warn_limits(model)
+    warn_limits(model, gains=not tuning)
     return model
 
 

@@ -54,7 +54,7 @@ def _design(options: argparse.Namespace) -> tuple[Shape, tuple[str, ...]]:
         return shape_from(options), zero_from(options)
     from .common import load_model  # the flag form does not load the case workflow
 
-    model = load_model(options)
+    model = load_model(options, shape_only=True)  # a [tune] case has its design too
     wrong = contradictions(options, model.shape, model.case.zero)
     if wrong:
         raise UsageError(f"{options.case}: the shape flags contradict the case's design: "
