@@ -29,6 +29,7 @@ from darcgen.cases.baseline import (
 from darcgen.cases.schema import parse
 from darcgen.cases.tune import load_for_tuning, measures
 from darcgen.cli import main
+from darcgen.cli.tune import excess_text
 from darcgen.exceptions import CaseError, ParameterError
 from darcgen.simulation.linear import closed_loop_matrix, simulate_linear
 
@@ -286,6 +287,24 @@ def test_the_comparison_takes_no_fraction_of_a_classical_value_at_rounding_level
                       {"overshoot": 0.04, "e_M": 0.2}, floor)  # fmt: skip
     assert rows[0]["nominal"] is None and rows[0]["worst"] == pytest.approx(0.25)
     assert rows[1]["nominal"] == pytest.approx(1.0) and rows[1]["worst"] == pytest.approx(0.5)
+    # D-ARC's excess in the measure's unit instead, where the classical value is that small
+    assert rows[0]["nominal_difference"] == pytest.approx(-9.958e-8)
+    assert rows[0]["worst_difference"] is None and rows[1]["nominal_difference"] is None
+
+
+def test_an_accurate_classical_design_gets_a_difference_not_a_dash() -> None:
+    """A two-mass drive's classical L2_e of 4.96e-5 rad on a 1 rad move (below 1e-4 of it)
+    against D-ARC's 1.29e-4: the report printed the excess as '-', as for a run without the
+    value, so D-ARC being 2.6 times behind did not show (the QA pass); it is the difference in
+    the measure's unit now, and '-' stays for a missing value."""
+    rows = comparison(["L2_e", "overshoot", "e_M"], {"L2_e": 1.294e-4, "overshoot": 0.05,
+                      "e_M": None}, {"L2_e": 7.4e-4, "overshoot": 0.0, "e_M": None},
+                      {"L2_e": 4.963e-5, "overshoot": 0.0, "e_M": 1.0},
+                      {"L2_e": 5.17e-5, "overshoot": 0.0, "e_M": 1.0},
+                      {"L2_e": 1e-4, "overshoot": 1e-4, "e_M": 1e-4})  # fmt: skip
+    texts = [[excess_text(c, k, unit) for k in ("nominal", "worst")]
+             for c, unit in zip(rows, ["rad", "1", "rad"], strict=True)]  # fmt: skip
+    assert texts == [["+7.98e-05 rad", "+0.000688 rad"], ["+0.05", "+0"], ["-", "-"]]
 
 
 def test_baseline_says_why_the_cases_d_arc_loses_every_plant(tmp_path: Path, capsys) -> None:
@@ -301,5 +320,5 @@ def test_baseline_says_why_the_cases_d_arc_loses_every_plant(tmp_path: Path, cap
     assert "D-ARC, nominal:     settling = - s" in captured.out
     assert captured.err.startswith("warning: maglev.toml: b_m = 2.452e+04 in internal units")
     text = " ".join((out / "maglev_baseline.md").read_text().split())
-    assert ('An excess of "-" is none: a design without the value (not stable, not settled), '
-            "or a classical value below 1e-04 of the measure's scale") in text  # it was unsaid
+    assert ('An excess of "-" is none: a design without the value (not stable, not settled). '
+            "Where the classical value is 0 or below 1e-04 of the measure's scale") in text

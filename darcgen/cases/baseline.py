@@ -214,20 +214,33 @@ def comparison(measures: Sequence[str], darc: Mapping[str, Any], darc_worst: Map
     """D-ARC against the classical design on each objective measure, nominal and Monte Carlo
     worst: both values and D-ARC's excess over the classical one as a fraction (> 0: D-ARC is
     that much larger, i.e. slower or less accurate; None where either run has no value, or the
-    classical value is below the measure's ``resolution``, :func:`resolutions`: a fraction of a
-    value at rounding level, an overshoot of 1e-7, says nothing), so the report says by how
-    much the one falls behind the other rather than leaving it to the table.
+    classical value is 0 or below the measure's ``resolution``, :func:`resolutions`: a fraction
+    of a value at rounding level, an overshoot of 1e-7, says nothing), so the report says by
+    how much the one falls behind the other rather than leaving it to the table. Where only
+    the classical value's size refuses the fraction, ``nominal_difference`` and
+    ``worst_difference`` give D-ARC's excess in the measure's file unit instead (an L2_e of
+    5e-5 rad on a 1 rad move is a servo's accuracy, not rounding: D-ARC's 1.3e-4 is behind).
     """
 
-    def excess(a: Any, b: Any, m: str) -> float | None:
-        small = b is not None and abs(b) < (resolution or {}).get(m, 0.0)
-        return None if a is None or b is None or b == 0 or small else float(a) / float(b) - 1.0
+    def small(b: Any, m: str) -> bool:
+        return b is not None and (b == 0 or abs(b) < (resolution or {}).get(m, 0.0))
 
-    return [{"measure": m, "darc": darc.get(m), "classical": classical.get(m),
-             "nominal": excess(darc.get(m), classical.get(m), m),
-             "darc_worst": darc_worst.get(m), "classical_worst": classical_worst.get(m),
-             "worst": excess(darc_worst.get(m), classical_worst.get(m), m)}
-            for m in measures]  # fmt: skip
+    def excess(a: Any, b: Any, m: str) -> float | None:
+        return None if a is None or b is None or small(b, m) else float(a) / float(b) - 1.0
+
+    def difference(a: Any, b: Any, m: str) -> float | None:
+        return float(a) - float(b) if a is not None and small(b, m) else None
+
+    rows = []
+    for m in measures:
+        pairs = {"nominal": (darc.get(m), classical.get(m)),
+                 "worst": (darc_worst.get(m), classical_worst.get(m))}  # fmt: skip
+        rows.append({"measure": m, "darc": darc.get(m), "classical": classical.get(m),
+                     "darc_worst": darc_worst.get(m), "classical_worst": classical_worst.get(m),
+                     **{k: excess(a, b, m) for k, (a, b) in pairs.items()},
+                     **{f"{k}_difference": difference(a, b, m)
+                        for k, (a, b) in pairs.items()}})  # fmt: skip
+    return rows
 
 
 def resolutions(model: Model, classical: Mapping[str, Any],

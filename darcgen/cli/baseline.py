@@ -27,8 +27,10 @@ from . import common
 from .simulation_flags import simulation_overrides
 from .tune import (
     add_search_flags,
+    excess_text,
     finish,
     format_row,
+    measure_unit,
     output_names,
     prepare,
     report_files,
@@ -92,18 +94,21 @@ def run(options: argparse.Namespace) -> int:
     if darc is not None:
         print(f"  D-ARC, nominal:     {format_row(model, darc)}")
         for c in versus:
+            unit = measure_unit(model, c["measure"])
             print(f"  D-ARC against classical, {c['measure']}: "
-                  f"{_percent(c, 'nominal', ('darc', 'classical'))} nominal, "
-                  f"{_percent(c, 'worst', ('darc_worst', 'classical_worst'))} Monte Carlo worst")
+                  f"{_percent(c, 'nominal', ('darc', 'classical'), unit)} nominal, "
+                  f"{_percent(c, 'worst', ('darc_worst', 'classical_worst'), unit)} "
+                  "Monte Carlo worst")
     print(f"  wrote {out}: {', '.join(sorted(report))}")
     return finish(nominal, out, "classical design")
 
 
-def _percent(c: Mapping[str, Any], key: str, sides: tuple[str, str]) -> str:
-    """D-ARC's excess ``c[key]`` as a percentage; "-" without one, and then which design did not
-    settle, if one did not."""
-    if c[key] is not None:
-        return f"{100.0 * c[key]:+.1f} %"
+def _percent(c: Mapping[str, Any], key: str, sides: tuple[str, str], unit: str) -> str:
+    """D-ARC's excess ``c[key]`` as a percentage or a difference in ``unit`` (excess_text); "-"
+    without one, and then which design did not settle, if one did not."""
+    text = excess_text(c, key, unit)
+    if text != "-":
+        return text
     names = [name for name, side in zip(("D-ARC", "classical"), sides, strict=True)
              if side in c["unsettled"]]  # fmt: skip
     return f"- ({' and '.join(names)} not settled)" if names else "-"

@@ -150,6 +150,16 @@ def format_row(model: Model, values: Mapping[str, Any]) -> str:
     return ", ".join(f"{k} = {one(k)}" for k in COLUMNS)
 
 
+def excess_text(c: Mapping[str, Any], key: str, unit: str) -> str:
+    """D-ARC's excess ``c[key]`` over the classical design (darcgen.cases.baseline.comparison)
+    as a percentage, or as the difference in the measure's file ``unit`` where the classical
+    value is too small to take a fraction of; ``-`` for neither (a run without the value)."""
+    if c[key] is not None:
+        return f"{100.0 * c[key]:+.1f} %"
+    difference = c.get(f"{key}_difference")
+    return "-" if difference is None else f"{difference:+.3g} {unit.strip('1')}".rstrip()
+
+
 def _number(v: Any) -> str:
     return "-" if v is None else f"{v:.4g}"
 
@@ -166,7 +176,7 @@ def report_files(model: Model, kind: str, title: str, case: str, result: SearchR
     name, u = model.case.name.removesuffix("_tuned"), model.units
     objective = tuning_report(model)
     sim = model.case.simulation
-    columns = ["plant", "stable", *(f"{k} [{_unit(model, k)}]" for k in COLUMNS)]
+    columns = ["plant", "stable", *(f"{k} [{measure_unit(model, k)}]" for k in COLUMNS)]
     cells = [[str(r["plant"]), str(r["stable"]), *(cell(r, k) for k in COLUMNS)]
              for r in table]  # fmt: skip
     text = render_template(
@@ -176,10 +186,10 @@ def report_files(model: Model, kind: str, title: str, case: str, result: SearchR
         band=_number(objective["band"] or 0.01 * abs(model.case.reference.height)),
         samples=len(rows), evaluations=result.evaluations, rejected=result.rejected,
         seed=seed, best=result.best_value, columns=columns, table=cells, gains=gains,
-        comparison=[{**c, "unit": _unit(model, c["measure"]),
+        comparison=[{**c, "unit": measure_unit(model, c["measure"]),
                      **{k: "not settled" if k in c.get("unsettled", ()) else _number(c[k])
                         for k in ("darc", "classical", "darc_worst", "classical_worst")},
-                     **{k: "-" if c[k] is None else f"{100.0 * c[k]:+.1f} %"
+                     **{k: excess_text(c, k, measure_unit(model, c["measure"]))
                         for k in ("nominal", "worst")}} for c in comparison],
         stable=[r["stable"] for r in table if str(r["plant"]).endswith("worst")],
         internal=u.internal_text(),
@@ -197,7 +207,8 @@ def report_files(model: Model, kind: str, title: str, case: str, result: SearchR
                                                  in_file_units(model, response))}  # fmt: skip
 
 
-def _unit(model: Model, key: str) -> str:
+def measure_unit(model: Model, key: str) -> str:
+    """The file unit of objective measure ``key`` ("1" for the overshoot, a fraction)."""
     u = model.units
     return {"settling": u.time, "overshoot": "1", "L2_u": u.input, "u_max": u.input}.get(key,
                                                                                      u.output)
