@@ -893,6 +893,22 @@ def test_sampler_lag_design_model_is_plant_times_lag(lag: str) -> None:
     assert min(np.linalg.eigvals(lagged.design.A).real) == pytest.approx(-1.0 / tau, rel=1e-12)
 
 
+def test_sampler_lag_leaves_the_truths_load_as_it_is() -> None:
+    """The truth's response to the basis' load, D(s)/A(s) Lambda, is the same with and without
+    the sampler lag: a conveyor's load (sigma = -10 % through d = 0.04) reached y as -0.068 m/s
+    by 1 s after its onset without the lag and -0.014 m/s with sampler_lag = true, A(s) having
+    taken the lag's pole (the QA pass), though the lag changes the design model alone."""
+    plain = parse(case_text(BASIS_EDITS, BASIS_TABLE), "t.toml").build()
+    edits = {**LAG_EDITS, **BASIS_EDITS, "k = 0": "k = 0\np = 2\nsampler_lag = 0.05",
+             "gamma = [0.01, 0.01, 0.01]": "gamma = [0.01, 0.01, 0.01, 0.01, 1.0, 1.0]"}
+    lagged = parse(case_text(edits, BASIS_TABLE), "t.toml").build()
+    t = np.linspace(0.0, 5.0, 11)
+    load, lagged_load = plain.output_disturbance(), lagged.output_disturbance()
+    assert load is not None and lagged_load is not None
+    assert np.max(np.abs(load(t))) > 0.05
+    np.testing.assert_allclose(lagged_load(t), load(t), rtol=1e-9, atol=1e-12)
+
+
 @pytest.mark.parametrize(("value", "append", "expected"), [
     ("true", "", "[design].sampler_lag: = true is the hold's lag Ts / 2 and needs the sampling "
                  "period: set [simulation].ts"),

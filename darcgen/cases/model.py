@@ -298,7 +298,10 @@ class Case:
         if self.reduction is None:
             self._check_minimal(self.design_model or self.plant, where, units.time)
         design_sys, where, bound = self._design_model(source, where, units.time_factor)
+        load_a = None  # the A(s) of the truth's load response, without the sampler's lag
         if self.sampler_lag:
+            with np.errstate(all="ignore"), self._rule(where):
+                load_a = canonical_coefficients(design_sys)[0]
             design_sys = lagged(design_sys, self.sampler_lag * units.time_factor)
             where = "[design].sampler_lag"
         with np.errstate(all="ignore"), self._rule(where):
@@ -349,7 +352,7 @@ class Case:
         with self._rule("[gains]"):
             validate(shape, P, self.zero)
         bound = None if bound is None else bound * units.input_factor / units.output_factor
-        return Model(self, units, truth, design_sys, shape, theta, P, bound)
+        return Model(self, units, truth, design_sys, shape, theta, P, bound, load_a)
 
     # -- build steps ---------------------------------------------------------------------------
 
@@ -489,6 +492,10 @@ class Model:
     reduction_bound : float or None
         With a reduction: the bound on ``||G_s - G_s,r||_inf`` of its stable part (which is
         also ``||G - G_r||_inf``'s), in file output per file input units (method.md §16).
+    load_a : ndarray or None
+        With [design].sampler_lag: the design model's a before the lag, which the truth's load
+        response D(s)/A(s) Lambda is filtered by (a load does not pass the sampler, and the
+        truth is the same with or without the lag); None: the design model's.
     """
 
     case: Case
@@ -499,6 +506,7 @@ class Model:
     theta: Array
     P: Array
     reduction_bound: float | None = None
+    load_a: Array | None = None
 
     def check_float_range(self) -> None:
         """Refuse a P or theta_hat start the float build cannot hold (a value that overflows
@@ -556,13 +564,15 @@ class Model:
 
     def output_disturbance(self) -> Callable[[ArrayLike], Array] | None:
         """What the plant adds to its measured output: the runout and, with a basis, the
-        response ``D(s)/A(s) Lambda`` with the design model's A (see darcgen.simulation.signals)."""
+        response ``D(s)/A(s) Lambda`` with the design model's A, without [design].sampler_lag's
+        factor (``load_a``; see darcgen.simulation.signals)."""
         runout, basis = self.disturbance(), self.basis()
         if basis is None:
             return runout
         n, spec = self.shape.n, self.case.basis
         assert spec is not None
-        response = LambdaResponse(tuple(-self.theta[:n]), spec.d, spec.sigma, basis)
+        a = -self.theta[:n] if self.load_a is None else self.load_a
+        response = LambdaResponse(tuple(a), spec.d, spec.sigma, basis)
         if runout is None:
             return response
         return lambda t: runout(t) + response(t)
