@@ -597,20 +597,25 @@ def _low_frequency_gain(sys, integrators: int) -> float:
     ("rotary_table.toml", "n3r3k0p2l0", (1, 1.0)),         # 1000 deg/s/V = 1 deg/ms/V
     ("maglev.toml", "n2r2k0", (0, -24525.0 / 44.29**2 / 1e3)),  # mm/mA: an unstable pole
     ("thermal_block.toml", "n1r1k0", (0, 0.6)),        # degC per % of duty, first order
+    # m/s per % of drive; the Hankel model of a stable plant keeps its DC gain only to within
+    # the error bound (4.3e-4, 2 %): 0.2 % here
+    ("conveyor.toml", "n3r3k0p1l0", (0, 1.111 / (0.6667 * 3.333 * 25.0), 3e-3)),
 ])  # fmt: skip
 def test_bring_your_own_plant_examples_design(tmp_path: Path, file: str, tag: str,
-                                              gain: tuple[int, float]) -> None:  # fmt: skip
+                                              gain: tuple[float, ...]) -> None:  # fmt: skip
     """The examples written from a user's side (a minutes-slow process in degC and %, a
     flexible axis through a reduction, a table with a matched disturbance and a delay, an
-    open-loop unstable maglev, a first-order heated block) build and design; the design model
+    open-loop unstable maglev, a first-order heated block, a conveyor with dead time, a load
+    and a reduction behind the sampler lag) build and design; the design model
     keeps the plant's low-frequency gain in internal units (through the reduction and
     fastest_zero for the axis), and its files are the design's."""
     from darcgen.cases.design import design_files, design_names
 
     model = load(EXAMPLES / file).build()
     assert model.shape.tag == tag
-    integrators, expected = gain
-    assert _low_frequency_gain(model.design, integrators) == pytest.approx(expected, rel=1e-6)
+    integrators, expected, *reduced = gain
+    assert _low_frequency_gain(model.design, integrators) == pytest.approx(
+        expected, rel=reduced[0] if reduced else 1e-6)
     assert _low_frequency_gain(model.truth, integrators) == pytest.approx(expected, rel=1e-6)
     files = design_files(model, model.report())
     assert sorted(files) == sorted(design_names(model.case.name))
