@@ -383,8 +383,9 @@ def test_simulation_flags_search_and_write_what_the_file_with_those_keys_would(
 
 def test_a_resume_of_another_objective_is_refused_and_changes_nothing(tmp_path: Path,
                                                                      capsys) -> None:  # fmt: skip
-    """The state names the case (flags included) and the box it was started on: resuming it
-    with other flags is one error line, and the state is left as it was."""
+    """The state names the case (flags included), the box and the seed it was started on:
+    resuming it with other flags or another --seed is one error line, and the state is left as
+    it was."""
     out = tmp_path / "out"
     assert main(["tune", str(THIRD), "--out", str(out), "--budget", "6", "--jobs", "1"]) in (0, 1)
     state = out / "third_order_tune_state.pkl"
@@ -395,6 +396,14 @@ def test_a_resume_of_another_objective_is_refused_and_changes_nothing(tmp_path: 
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(f"error: cannot resume from {state}: it holds "
                                                "a search of another objective")  # fmt: skip
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    # another --seed: the seed-0 search went on and its report said seed 3 (the QA pass)
+    assert main(["tune", str(THIRD), "--out", str(out), "--budget", "12", "--jobs", "1",
+                 "--resume", "--seed", "3"]) == 2  # fmt: skip
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"error: cannot resume from {state}: it holds the search of --seed 0, not "
+                   "of --seed 3; resume with the seed it started with, or run without --resume "
+                   "into an empty --out"]
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
     state.write_bytes(pickle.dumps(("not", "a", "state")))
     assert main(["tune", str(THIRD), "--out", str(out), "--budget", "12", "--jobs", "1",

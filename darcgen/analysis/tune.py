@@ -131,8 +131,9 @@ def search(evaluate: Callable[[list[Array]], Sequence[float]], lower: ArrayLike,
     optimizer, NumPy's global generator (which cma draws from) and the result are written to
     ``state`` (replaced atomically), so ``resume=True`` continues a stopped run to the result an
     uninterrupted one with the same seed reaches. The state carries ``key`` (what defines the
-    objective, e.g. the case's digest) and the box: a resume is refused unless both match, so a
-    search is never continued on an objective it did not start on.
+    objective, e.g. the case's digest), the box and the seed: a resume is refused unless all
+    match, so a search is never continued on an objective it did not start on, nor reported
+    under a seed it did not run with.
 
     Raises
     ------
@@ -149,7 +150,7 @@ def search(evaluate: Callable[[list[Array]], Sequence[float]], lower: ArrayLike,
         raise ParameterError(f"search box needs lower < upper entry by entry, got {lo}, {hi}")
     if budget < 1:
         raise ParameterError(f"budget must be >= 1, got {budget}")
-    identity = (key, lo.tolist(), hi.tolist())
+    identity = (key, lo.tolist(), hi.tolist(), int(seed))
     if resume:
         try:
             stored = pickle.loads(state.read_bytes())
@@ -160,6 +161,11 @@ def search(evaluate: Callable[[list[Array]], Sequence[float]], lower: ArrayLike,
             raise ParameterError(f"cannot resume from {state}: not a search state of this "
                                  "darcgen; run without --resume into an empty --out")
         written, es, rng_state, result = stored
+        if written[:3] == identity[:3] and written[3:] != identity[3:]:  # the state is a seed's
+            raise ParameterError(f"cannot resume from {state}: it holds the search of --seed "
+                                 f"{written[3] if len(written) > 3 else '?'}, not of --seed "
+                                 f"{seed}; resume with the seed it started with, or run "
+                                 "without --resume into an empty --out")  # fmt: skip
         if written != identity:
             raise ParameterError(f"cannot resume from {state}: it holds a search of another "
                                  "objective (the case, its [simulation] flags or the gain "
