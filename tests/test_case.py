@@ -228,6 +228,21 @@ RULES = [
         "zeros above it removed, the DC gain kept), or choose another [reduction].order or method",
     ),
     (
+        "a runout above the Nyquist frequency of dt",  # a 2000 Hz runout at 10 ms: 7.6e10
+        {"dt = 0.01": "dt = 0.01\n\n[disturbance]\nt_on = 1.0\nsin_terms = [[0.1, 60.0]]"},
+        "",
+        "[disturbance].sin_terms[0]: 60 cycles/s is at or above the Nyquist frequency "
+        "1 / (2 dt) = 50 cycles/s of the continuous run, whose samples see it as 40 cycles/s: "
+        "lower it, or make [simulation].dt smaller",
+    ),
+    (
+        "a basis function above the Nyquist frequency of ts",
+        {**BASIS_EDITS, "dt = 0.01": "dt = 0.01\nts = 0.1"},
+        BASIS_TABLE.replace('["sin", 0.3]', '["sin", 10.0]'),
+        "[basis].q[1]: 10 cycles/s is at or above the Nyquist frequency 1 / (2 ts) = 5 "
+        "cycles/s of the sampled run, whose samples see it as 0 cycles/s",
+    ),
+    (
         "a delay as long as the horizon",  # the run was 'stable' with u never reaching the plant
         {"gain = 5.0": "gain = 5.0\ndelay = 4.0", "dt = 0.01": "dt = 0.01\ncompute_delay = 1.0"},
         "",

@@ -462,6 +462,15 @@ def parse(text: str, file: str = "<case>", *, stem: str = "darc_case",
         if red.has("fastest_zero"):
             fastest_zero = red.number("fastest_zero", low=0.0)
     simulation = _simulation(t["simulation"])
+    basis = _basis(t["basis"], p) if p else None
+    disturbance = _disturbance(t["disturbance"]) if "disturbance" in t else None
+    if basis is not None:
+        for j, (_, cycles) in enumerate(basis.q):
+            _resolved(t["basis"], f"q[{j}]", cycles, simulation, units.time)
+    if disturbance is not None:
+        for key in ("cos_terms", "sin_terms"):
+            for j, (_, cycles) in enumerate(getattr(disturbance, key)):
+                _resolved(t["disturbance"], f"{key}[{j}]", cycles, simulation, units.time)
     lag = plant.delay + simulation.compute_delay
     if lag >= simulation.horizon:  # a run of the open loop: it only shows the move's error
         raise t["simulation"].error("horizon", f"must be longer than the input's delay "
@@ -481,12 +490,12 @@ def parse(text: str, file: str = "<case>", *, stem: str = "darc_case",
         k=k,
         sampler_lag=_sampler_lag(design, plant.delay, simulation),
         zero=_zero(design),
-        basis=_basis(t["basis"], p) if p else None,
+        basis=basis,
         box=_box(t["box"]),
         box_floor=t["box"].number("floor", 0.0, low=0.0, strict=False),
         gains=_gains(t["gains"]) if "gains" in t else (),
         reference=reference,
-        disturbance=_disturbance(t["disturbance"]) if "disturbance" in t else None,
+        disturbance=disturbance,
         simulation=simulation,
         firmware=_firmware(t["firmware"], simulation, units) if "firmware" in t else None,
         family=_family(t.get("family"), t["simulation"]),
@@ -496,6 +505,23 @@ def parse(text: str, file: str = "<case>", *, stem: str = "darc_case",
         inherited=inherited,
         base=base,
     )
+
+
+def _resolved(t: _Table, key: str, cycles: float, simulation: Simulation, time: str) -> None:
+    """Refuse a frequency the run's grid cannot resolve: at or above half the sampling rate of
+    a sampled run (1 / ts: the controller reads y and q there) or of a continuous one's RK4 step
+    (1 / dt). Its samples would see an alias (a multiple of the rate as a constant), and the
+    metrics measure that: a 2000 Hz runout at ts = 10 ms gave a runout attenuation of 7.6e10."""
+    what = "ts" if simulation.mode == "sampled" else "dt"
+    step = simulation.ts if what == "ts" else simulation.dt
+    if cycles < 0.5 / step:
+        return
+    alias = abs(cycles - round(cycles * step) / step)
+    raise t.error(key, f"{cycles:g} cycles/{time} is at or above the Nyquist frequency "
+                       f"1 / (2 {what}) = {0.5 / step:g} cycles/{time} of the "
+                       f"{simulation.mode} run, whose samples see it as {alias:g} "
+                       f"cycles/{time}: lower it, or make [simulation].{what} "
+                       f"smaller")  # fmt: skip
 
 
 def _toml(text: str, file: str) -> dict[str, Any]:
