@@ -482,8 +482,8 @@ def simulate(
     Parameters
     ----------
     sys
-        The plant: a continuous-time SISO python-control system (StateSpace, or anything
-        :func:`control.ss` converts).  Biproper plants (D != 0) are allowed.
+        The plant: a continuous-time SISO python-control StateSpace or (proper)
+        TransferFunction.  Biproper plants (D != 0) are allowed.
     controller
         A :class:`~darcgen.simulation.controllers.Controller` (a NumpyController or a
         CController, e.g. from :func:`darcgen.pipeline.build_controller`).
