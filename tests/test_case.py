@@ -243,6 +243,14 @@ RULES = [
         "cycles/s of the sampled run, whose samples see it as 0 cycles/s",
     ),
     (
+        "a delay in the design model",  # a dead-time plant's user tried it: 'unknown key'
+        {"gain = 5.0": "gain = 5.0\n\n[design_model]\npoles = [[-1.0, 2.0]]\ngain = 5.0\n"
+                       "delay = 0.1"},
+        "",
+        "[design_model].delay: unknown key (the design model has no delay: [plant].delay is the "
+        "truth's, and [design].sampler_lag = true designs on it as a lag",
+    ),
+    (
         "a delay as long as the horizon",  # the run was 'stable' with u never reaching the plant
         {"gain = 5.0": "gain = 5.0\ndelay = 4.0", "dt = 0.01": "dt = 0.01\ncompute_delay = 1.0"},
         "",

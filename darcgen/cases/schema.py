@@ -350,7 +350,16 @@ def _no_unknown(file: str, where: str, data: Mapping[str, Any], known: set[str])
                 hint = (f"did you mean [{close[0]}]?" if close else
                         "the tables are " + ", ".join(f"[{t}]" for t in _SCHEMA))  # fmt: skip
                 raise CaseError(f"{file}: [{shown}]: unknown table ({hint})")
-            raise CaseError(f"{file}: {where}{shown}: unknown key{_suggest(key, sorted(known))}")
+            hint = _UNKNOWN_KEY_HINTS.get(f"{where}{key}") or _suggest(key, sorted(known))
+            raise CaseError(f"{file}: {where}{shown}: unknown key{hint}")
+
+
+#: Why a key a user may well try is not there, and what does its work instead.
+_UNKNOWN_KEY_HINTS = {
+    "[design_model].delay": " (the design model has no delay: [plant].delay is the truth's, "
+                            "and [design].sampler_lag = true designs on it as a lag "
+                            "1 / (1 + s tau), tau = Ts / 2 + the delays)",
+}
 
 
 # -- parsing -------------------------------------------------------------------------------------
