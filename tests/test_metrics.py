@@ -191,4 +191,7 @@ def test_montecarlo_without_a_settling_window_counts_no_run_unsettled(tmp_path: 
     (tmp_path / "t.toml").write_text(text)
     assert main(["montecarlo", str(tmp_path / "t.toml"), "--jobs", "1", "--out", str(out)]) == 0
     assert "2 stable runs did not settle" in capsys.readouterr().out
+    assert main(["montecarlo", str(tmp_path / "t.toml"), "--jobs", "1", "--out", str(out),
+                 "--samples", "1"]) == 0  # fmt: skip
+    assert "  1 stable run did not settle (not in" in capsys.readouterr().out  # not "1 ... runs"
 

@@ -63,8 +63,9 @@ def run(options: argparse.Namespace) -> int:
               f"{summary['linearized_box_unstable']}/{total} loops unstable"
               + (f" ({where})" if where else ""))  # fmt: skip
     if summary["unsettled"]:
-        print(f"  {summary['unsettled']} stable runs did not settle (not in the worst "
-              "settling_time)")  # fmt: skip
+        count = summary["unsettled"]
+        print(f"  {count} stable run{'s' if count > 1 else ''} did not settle (not in the "
+              "worst settling_time)")  # fmt: skip
     if float_build:
         worst = summary["float"]
         print("  float vs double, worst over the runs both builds finished: "
