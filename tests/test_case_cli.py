@@ -341,3 +341,22 @@ def test_summary_line_names_each_internal_unit(tmp_path: Path, capsys) -> None:
     text = case_text({'output = "um"': 'output = "m/s"'})
     assert main(["design", write(tmp_path, text), "--out", str(tmp_path / "out")]) == 0
     assert "; internal units time s, output m/s, input V\n" in capsys.readouterr().out
+
+
+def test_simulate_says_why_a_stable_run_has_no_settling_time(tmp_path: Path, capsys) -> None:
+    """'settling_time = - s' was all simulate printed, for a run that left the band and for a
+    case that measures none (the QA pass's conveyor: its step's move ended at 10.5 s, after
+    the ripple's onset at 8 s); a line says which."""
+    cases = {"late": "\n[disturbance]\nt_on = 1.5\nconstant = 0.001\n",
+             "narrow": "\n[metrics]\nsettle_band = 1e-12\n"}
+    said = {}
+    for label, append in cases.items():
+        path = write(tmp_path, case_text(append=append))
+        assert main(["simulate", path, "--out", str(tmp_path / label)]) == 0
+        said[label] = [line for line in capsys.readouterr().out.splitlines()
+                       if line.startswith("  settling_time -")]  # fmt: skip
+    assert said == {
+        "late": ["  settling_time -: not measured, the move ends at 2 s, after the [disturbance] "
+                 "switches on or the run ends (1.5 s)"],
+        "narrow": ["  settling_time -: |e| did not stay within the settling band after the "
+                   "move's end at 2 s ([metrics].settle_band)"]}

@@ -38,7 +38,7 @@ if TYPE_CHECKING:
 
 __all__ = ["FAST_ERROR_LOOP", "METRICS", "RESOLUTION", "below_resolution", "compare",
            "metric_scales", "metrics", "montecarlo", "run", "settling_window", "verdict",
-           "rk4_growth", "warn_fast_error_loop", "warn_limits", "warn_rk4_limit"]
+           "rk4_growth", "settling_stop", "warn_fast_error_loop", "warn_limits", "warn_rk4_limit"]
 
 #: Metrics reported per run, with the unit each is measured in ("output", "input", "time" or
 #: None). settling_time: after the reference's end, to [metrics].settle_band (default 2 % of
@@ -131,8 +131,13 @@ def settling_window(model: Model) -> bool:
     """Whether the case's runs have a settling window: the reference's move is over before the
     horizon and before a disturbance switches on. Without one no settling time is measured, so
     a run without one has not failed to settle."""
-    stop = min(model.simulation().horizon, (model.disturbance() or _NO_RUNOUT).t_on)
-    return model.reference().settled_at < stop
+    return model.reference().settled_at < settling_stop(model)
+
+
+def settling_stop(model: Model) -> float:
+    """Where a settling window closes (internal time): a disturbance's switch-on, or the
+    horizon."""
+    return min(model.simulation().horizon, (model.disturbance() or _NO_RUNOUT).t_on)
 
 
 def _finite(x: float | None) -> float | None:

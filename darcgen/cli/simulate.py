@@ -51,6 +51,19 @@ def _timeseries_npz(shown: SimulationResult) -> bytes:
     return buf.getvalue()
 
 
+def _no_settling_time(model: Model) -> str:
+    """Why a stable run's settling_time is "-": it left the band after the move, or the case
+    gives it no window (the move ends after a disturbance switches on, or after the horizon)."""
+    u, f = model.units, model.units.time_factor
+    end = model.reference().settled_at / f
+    if runs.settling_window(model):
+        return (f"settling_time -: |e| did not stay within the settling band after the move's "
+                f"end at {end:.4g} {u.time} ([metrics].settle_band)")
+    stop = runs.settling_stop(model) / f
+    return (f"settling_time -: not measured, the move ends at {end:.4g} {u.time}, after the "
+            f"[disturbance] switches on or the run ends ({stop:.4g} {u.time})")
+
+
 def run(options: argparse.Namespace) -> int:
     model = common.load_model(options)
     name = model.case.name
@@ -73,6 +86,8 @@ def run(options: argparse.Namespace) -> int:
     print(f"  {res.mode} run on the truth plant: {res.message}")
     print(f"  verdict: {res.verdict} (criterion: {res.criterion})")  # the rule, not a finding
     print("  " + common.format_metrics(model, values))
+    if res.stable and values["settling_time"] is None:
+        print("  " + _no_settling_time(model))
     if options.float_build:
         compared = record["float"]
         print("  float C build: " + common.format_metrics(model, compared["metrics"]))
