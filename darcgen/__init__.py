@@ -194,8 +194,12 @@ def _mismatch(value: Any, allowed: _Allowed) -> str:
             bad = []
         if not bad:
             return ""
-    expected = " or ".join(_name(cls) for cls, _, _ in allowed)
-    return f"must be {expected} (with items of the annotated types), got {_describe(value)}"
+    names = list(dict.fromkeys(_name(cls) for cls, _, _ in allowed))
+    if any(name.startswith("_") for name in names):  # numpy.typing.ArrayLike's own protocols
+        names = ["array_like (an ndarray, a number or a list of numbers)",
+                 *(["None"] if "None" in names else [])]  # fmt: skip
+    return (f"must be {' or '.join(names)} (with items of the annotated types), got "
+            f"{_describe(value)}")
 
 
 def _fits(value: Any, classes: tuple[type, ...] | None) -> bool:

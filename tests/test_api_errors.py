@@ -73,6 +73,9 @@ BAD_CALLS = {
     "simulate(.., True, 0.1)": lambda d, c: darcgen.simulate(PLANT, c, P, True, 0.1),
     "simulate(improper tf, ..)": lambda d, c: darcgen.simulate(IMPROPER, c, P, 1.0, 0.1),
     "simulate(2x2 tf, ..)": lambda d, c: darcgen.simulate(MIMO, c, P, 1.0, 0.1),
+    "simulate(.., P='abc', ..)": lambda d, c: darcgen.simulate(PLANT, c, "abc", 1.0, 0.1),
+    "simulate(.., x0=[[1], [2, 3]])": lambda d, c: darcgen.simulate(PLANT, c, P, 1.0, 0.1,
+                                                                    x0=[[1.0], [2.0, 3.0]]),
     "reduce(improper tf, 1)": lambda d, c: darcgen.reduce(IMPROPER, 1),
     "reduce(2x2 tf, 1)": lambda d, c: darcgen.reduce(MIMO, 1),
 }  # fmt: skip
@@ -85,7 +88,7 @@ def test_bad_call_raises_a_darcgen_error(design, controller, label):
     assert str(info.value)  # a message, not a bare class
 
 
-def test_argument_error_names_function_parameter_and_type():
+def test_argument_error_names_function_parameter_and_type(controller):
     with pytest.raises(ArgumentError, match=r"derive\(\): shape must be Shape .*got str 'x'"):
         darcgen.derive("x")
     with pytest.raises(TypeError):  # still the builtin a caller may already catch
@@ -94,6 +97,12 @@ def test_argument_error_names_function_parameter_and_type():
         darcgen.render(darcgen.derive(OK), "x", [1])
     with pytest.raises(ArgumentError, match="unexpected keyword argument 'bogus'"):
         darcgen.derive(shape=OK, bogus=1)
+    # an ArrayLike parameter is named as one, not as NumPy's private protocols (it said
+    # 'must be _Buffer or _SupportsArray or _NestedSequence or complex or bytes or str or ...')
+    with pytest.raises(ArgumentError) as info:
+        darcgen.simulate(PLANT, controller, None, 1.0, 0.1)
+    assert str(info.value).startswith("simulate(): P must be array_like (an ndarray, a number "
+                                      "or a list of numbers) (with items")
 
 
 def test_file_error_keeps_errno_and_file_name():
