@@ -937,6 +937,22 @@ def test_sampler_lag_leaves_the_truths_load_as_it_is() -> None:
     np.testing.assert_allclose(lagged_load(t), load(t), rtol=1e-9, atol=1e-12)
 
 
+def test_a_box_family_of_a_lagged_design_is_refused() -> None:
+    """A box family's members have the design model's structure, so with [design].sampler_lag
+    each held the lag on top of the truth's delay (the QA pass's conveyor: a 0.305 s lag and
+    its 0.3 s dead time in every Monte Carlo and tuning plant); a modal family perturbs the
+    truth and is drawn."""
+    lagged = parse(case_text({**LAG_EDITS, "k = 0": "k = 0\nsampler_lag = 0.05"}),
+                   "t.toml").build()  # fmt: skip
+    with pytest.raises(CaseError, match=r"t.toml: \[design\].sampler_lag: the box family draws "
+                                        "plants of the design model's structure"):
+        lagged.plant_sample(0)
+    edits = {**LAG_EDITS, "k = 0": "k = 0\nsampler_lag = 0.05",
+             "dt = 0.01": 'dt = 0.01\nfamily = "modal"'}
+    modal = parse(case_text(edits), "t.toml").build()
+    assert modal.plant_sample(0).nstates == 2  # the truth's order, no lag
+
+
 @pytest.mark.parametrize(("value", "append", "expected"), [
     ("true", "", "[design].sampler_lag: = true is the hold's lag Ts / 2 and needs the sampling "
                  "period: set [simulation].ts"),

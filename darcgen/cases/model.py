@@ -599,17 +599,26 @@ class Model:
 
         "box": the design model's structure with theta uniform in the box (observer form);
         "modal": the truth plant's modes perturbed (:mod:`~darcgen.analysis.families`); both
-        times the family's loop-gain factor.
+        times the family's loop-gain factor. A box family of a design on [design].sampler_lag
+        is refused (:data:`BOX_WITH_LAG`).
         """
         fam = self.case.family
         rng = np.random.default_rng([self.case.simulation.seed, index])
         if fam.kind == "modal":
             with self.case._rule("[family]"):
                 return fam.modal_member(modal_form(self.truth), index, rng)
+        if self.case.sampler_lag:
+            raise self.case.error("[design].sampler_lag", BOX_WITH_LAG)
         sl = self.shape.param_slices
         return fam.loop_scaled(box_member(self.P[sl["theta_min"]], self.P[sl["theta_max"]],
                                           self.shape.n, self.shape.m, rng), rng)  # fmt: skip
 
+
+#: Why a box family does not go with a sampler lag, and what does.
+BOX_WITH_LAG = ("the box family draws plants of the design model's structure, and the sampler "
+                "lag is part of the design model, not of the truth: each member would hold the "
+                "lag on top of the truth's own delay; use [simulation].family = \"modal\" (or "
+                "a [family] of kind \"modal\"), whose members perturb the truth")
 
 #: What to do about a value the float build cannot hold (method.md §7).
 UNIT_FIX = ("choose internal units in which the design model's coefficients are nearer 1 "

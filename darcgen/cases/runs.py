@@ -262,8 +262,8 @@ def montecarlo(model: Model, samples: int, jobs: int, float_build: bool = False,
         summary ``linearized_box_unstable`` (a count) and ``linearized_box_at`` (how many of
         those each estimate's end makes unstable).
     """
-    if model.case.family.kind == "modal":
-        model.plant_sample(0)  # a family that does not fit the plant fails before any run
+    if model.case.family.kind == "modal" or model.case.sampler_lag:
+        model.plant_sample(0)  # a family that does not fit the case fails before any run
     if float_build:
         model.check_float_range()  # so does a P the float build cannot hold
     if jobs > 1 or scheduler is not None:
