@@ -251,6 +251,14 @@ RULES = [
         "truth's, and [design].sampler_lag = true designs on it as a lag",
     ),
     (
+        "a step after the horizon",  # y_r = 0 over the whole run, and no word of it
+        {'kind = "min_jerk"\nheight = 1.0\ntime = 2.0':
+         'kind = "step"\nheight = 1.0\nat = 6.0\nprefilter_order = 2\nbandwidth = 5.0'},
+        "",
+        "[reference].at: the step must come before the end of the run ([simulation].horizon = "
+        "5 s); got 6 s",
+    ),
+    (
         "a delay as long as the horizon",  # the run was 'stable' with u never reaching the plant
         {"gain = 5.0": "gain = 5.0\ndelay = 4.0", "dt = 0.01": "dt = 0.01\ncompute_delay = 1.0"},
         "",

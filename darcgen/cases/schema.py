@@ -480,6 +480,10 @@ def parse(text: str, file: str = "<case>", *, stem: str = "darc_case",
         for key in ("cos_terms", "sin_terms"):
             for j, (_, cycles) in enumerate(getattr(disturbance, key)):
                 _resolved(t["disturbance"], f"{key}[{j}]", cycles, simulation, units.time)
+    if reference.kind == "step" and reference.at >= simulation.horizon:  # y_r = 0 throughout
+        raise t["reference"].error("at", f"the step must come before the end of the run "
+                                   f"([simulation].horizon = {simulation.horizon:g} "
+                                   f"{units.time}); got {reference.at:g} {units.time}")  # fmt: skip
     lag = plant.delay + simulation.compute_delay
     if lag >= simulation.horizon:  # a run of the open loop: it only shows the move's error
         raise t["simulation"].error("horizon", f"must be longer than the input's delay "
