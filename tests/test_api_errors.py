@@ -17,6 +17,9 @@ from darcgen import ArgumentError, DarcgenError, FileError, Shape
 OK = Shape(2, 1, 0)
 P = np.ones(OK.np)
 PLANT = control.tf([1.0], [1.0, 3.0, 2.0])
+IMPROPER = control.tf([1.0, 2.0, 3.0], [1.0, 1.0])  # control.ss: a bare ValueError
+MIMO = control.tf([[[1.0], [1.0]], [[1.0], [2.0]]],  # 2 x 2: ControlMIMONotImplemented
+                  [[[1.0, 1.0], [1.0, 2.0]], [[1.0, 3.0], [1.0, 4.0]]])
 
 
 @pytest.fixture(scope="module")
@@ -68,6 +71,13 @@ BAD_CALLS = {
     "simulate(.., '1', 0.1)": lambda d, c: darcgen.simulate(PLANT, c, P, "1", 0.1),
     "simulate(plant, 'ctl', ..)": lambda d, c: darcgen.simulate(PLANT, "ctl", P, 1.0, 0.1),
     "simulate(.., True, 0.1)": lambda d, c: darcgen.simulate(PLANT, c, P, True, 0.1),
+    "simulate(improper tf, ..)": lambda d, c: darcgen.simulate(IMPROPER, c, P, 1.0, 0.1),
+    "simulate(2x2 tf, ..)": lambda d, c: darcgen.simulate(MIMO, c, P, 1.0, 0.1),
+    "simulate(.., P='abc', ..)": lambda d, c: darcgen.simulate(PLANT, c, "abc", 1.0, 0.1),
+    "simulate(.., x0=[[1], [2, 3]])": lambda d, c: darcgen.simulate(PLANT, c, P, 1.0, 0.1,
+                                                                    x0=[[1.0], [2.0, 3.0]]),
+    "reduce(improper tf, 1)": lambda d, c: darcgen.reduce(IMPROPER, 1),
+    "reduce(2x2 tf, 1)": lambda d, c: darcgen.reduce(MIMO, 1),
 }  # fmt: skip
 
 
@@ -78,7 +88,7 @@ def test_bad_call_raises_a_darcgen_error(design, controller, label):
     assert str(info.value)  # a message, not a bare class
 
 
-def test_argument_error_names_function_parameter_and_type():
+def test_argument_error_names_function_parameter_and_type(controller):
     with pytest.raises(ArgumentError, match=r"derive\(\): shape must be Shape .*got str 'x'"):
         darcgen.derive("x")
     with pytest.raises(TypeError):  # still the builtin a caller may already catch
@@ -87,6 +97,12 @@ def test_argument_error_names_function_parameter_and_type():
         darcgen.render(darcgen.derive(OK), "x", [1])
     with pytest.raises(ArgumentError, match="unexpected keyword argument 'bogus'"):
         darcgen.derive(shape=OK, bogus=1)
+    # an ArrayLike parameter is named as one, not as NumPy's private protocols (it said
+    # 'must be _Buffer or _SupportsArray or _NestedSequence or complex or bytes or str or ...')
+    with pytest.raises(ArgumentError) as info:
+        darcgen.simulate(PLANT, controller, None, 1.0, 0.1)
+    assert str(info.value).startswith("simulate(): P must be array_like (an ndarray, a number "
+                                      "or a list of numbers) (with items")
 
 
 def test_file_error_keeps_errno_and_file_name():
@@ -104,3 +120,13 @@ def test_good_calls_pass_the_checks(tmp_path, design):
     ctl = darcgen.build_controller(model.shape, "api_good", prefer="numpy")
     result = darcgen.simulate(model.truth, ctl, list(model.P), 1, 1e-3)  # int and list pass
     assert result.time[-1] == pytest.approx(1.0)
+
+
+def test_shape_takes_numpy_integers():
+    """An order read off an array (np.int64) is an integer: it was refused as 'n must be an
+    integer, got np.int64(4)'; stored as int, the shape equals and hashes as the plain one."""
+    shape = Shape(np.int64(4), np.int32(1), k=np.uint8(1))
+    assert shape == Shape(4, 1, 1) and hash(shape) == hash(Shape(4, 1, 1))
+    assert all(type(v) is int for v in shape.as_dict().values())
+    with pytest.raises(darcgen.ShapeError, match="must be an integer"):
+        Shape(np.float64(4.0), 1)

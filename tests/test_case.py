@@ -220,6 +220,53 @@ RULES = [
         "the design model must not: give a minimum-phase [design_model], or a [reduction]",
     ),
     (
+        "non-minimum-phase reduction, with fastest_zero as the fix",  # the QA pass's conveyor
+        {"poles = [[-1.0, 2.0]]\ngain = 5.0": "poles = [-0.6667, -3.333, -25.0]\ngain = 1.111"},
+        "[reduction]\norder = 2\n",
+        "[reduction]: the design model is not minimum phase (zero at 29 rad/s); the truth plant "
+        "may be, the design model must not: give [reduction].fastest_zero below 29 rad/s (the "
+        "zeros above it removed, the DC gain kept), or choose another [reduction].order or method",
+    ),
+    (
+        "a runout above the Nyquist frequency of dt",  # a 2000 Hz runout at 10 ms: 7.6e10
+        {"dt = 0.01": "dt = 0.01\n\n[disturbance]\nt_on = 1.0\nsin_terms = [[0.1, 60.0]]"},
+        "",
+        "[disturbance].sin_terms[0]: 60 cycles/s is at or above the Nyquist frequency "
+        "1 / (2 dt) = 50 cycles/s of the continuous run, whose samples see it as 40 cycles/s: "
+        "lower it, or make [simulation].dt smaller",
+    ),
+    (
+        "a basis function above the Nyquist frequency of ts",
+        {**BASIS_EDITS, "dt = 0.01": "dt = 0.01\nts = 0.1"},
+        BASIS_TABLE.replace('["sin", 0.3]', '["sin", 10.0]'),
+        "[basis].q[1]: 10 cycles/s is at or above the Nyquist frequency 1 / (2 ts) = 5 "
+        "cycles/s of the sampled run, whose samples see it as 0 cycles/s",
+    ),
+    (
+        "a delay in the design model",  # a dead-time plant's user tried it: 'unknown key'
+        {"gain = 5.0": "gain = 5.0\n\n[design_model]\npoles = [[-1.0, 2.0]]\ngain = 5.0\n"
+                       "delay = 0.1"},
+        "",
+        "[design_model].delay: unknown key (the design model has no delay: [plant].delay is the "
+        "truth's, and [design].sampler_lag = true designs on it as a lag",
+    ),
+    (
+        "a step after the horizon",  # y_r = 0 over the whole run, and no word of it
+        {'kind = "min_jerk"\nheight = 1.0\ntime = 2.0':
+         'kind = "step"\nheight = 1.0\nat = 6.0\nprefilter_order = 2\nbandwidth = 5.0'},
+        "",
+        "[reference].at: the step must come before the end of the run ([simulation].horizon = "
+        "5 s); got 6 s",
+    ),
+    (
+        "a delay as long as the horizon",  # the run was 'stable' with u never reaching the plant
+        {"gain = 5.0": "gain = 5.0\ndelay = 4.0", "dt = 0.01": "dt = 0.01\ncompute_delay = 1.0"},
+        "",
+        "[simulation].horizon: must be longer than the input's delay ([plant].delay + "
+        "[simulation].compute_delay = 5 s), or the truth plant sees no input within the run; "
+        "got 5 s",
+    ),
+    (
         "biproper design model",
         {"gain = 5.0": "gain = 5.0\nzeros = [-2.0, -3.0]"},
         "",
@@ -581,20 +628,25 @@ def _low_frequency_gain(sys, integrators: int) -> float:
     ("rotary_table.toml", "n3r3k0p2l0", (1, 1.0)),         # 1000 deg/s/V = 1 deg/ms/V
     ("maglev.toml", "n2r2k0", (0, -24525.0 / 44.29**2 / 1e3)),  # mm/mA: an unstable pole
     ("thermal_block.toml", "n1r1k0", (0, 0.6)),        # degC per % of duty, first order
+    # m/s per % of drive; the Hankel model of a stable plant keeps its DC gain only to within
+    # the error bound (4.3e-4, 2 %): 0.2 % here
+    ("conveyor.toml", "n3r3k0p1l0", (0, 1.111 / (0.6667 * 3.333 * 25.0), 3e-3)),
 ])  # fmt: skip
 def test_bring_your_own_plant_examples_design(tmp_path: Path, file: str, tag: str,
-                                              gain: tuple[int, float]) -> None:  # fmt: skip
+                                              gain: tuple[float, ...]) -> None:  # fmt: skip
     """The examples written from a user's side (a minutes-slow process in degC and %, a
     flexible axis through a reduction, a table with a matched disturbance and a delay, an
-    open-loop unstable maglev, a first-order heated block) build and design; the design model
+    open-loop unstable maglev, a first-order heated block, a conveyor with dead time, a load
+    and a reduction behind the sampler lag) build and design; the design model
     keeps the plant's low-frequency gain in internal units (through the reduction and
     fastest_zero for the axis), and its files are the design's."""
     from darcgen.cases.design import design_files, design_names
 
     model = load(EXAMPLES / file).build()
     assert model.shape.tag == tag
-    integrators, expected = gain
-    assert _low_frequency_gain(model.design, integrators) == pytest.approx(expected, rel=1e-6)
+    integrators, expected, *reduced = gain
+    assert _low_frequency_gain(model.design, integrators) == pytest.approx(
+        expected, rel=reduced[0] if reduced else 1e-6)
     assert _low_frequency_gain(model.truth, integrators) == pytest.approx(expected, rel=1e-6)
     files = design_files(model, model.report())
     assert sorted(files) == sorted(design_names(model.case.name))
@@ -875,6 +927,38 @@ def test_sampler_lag_design_model_is_plant_times_lag(lag: str) -> None:
     np.testing.assert_allclose(_response(lagged.design, w),
                                _response(plain.design, w) / (1.0 + 1j * w * tau), rtol=1e-12)
     assert min(np.linalg.eigvals(lagged.design.A).real) == pytest.approx(-1.0 / tau, rel=1e-12)
+
+
+def test_sampler_lag_leaves_the_truths_load_as_it_is() -> None:
+    """The truth's response to the basis' load, D(s)/A(s) Lambda, is the same with and without
+    the sampler lag: a conveyor's load (sigma = -10 % through d = 0.04) reached y as -0.068 m/s
+    by 1 s after its onset without the lag and -0.014 m/s with sampler_lag = true, A(s) having
+    taken the lag's pole (the QA pass), though the lag changes the design model alone."""
+    plain = parse(case_text(BASIS_EDITS, BASIS_TABLE), "t.toml").build()
+    edits = {**LAG_EDITS, **BASIS_EDITS, "k = 0": "k = 0\np = 2\nsampler_lag = 0.05",
+             "gamma = [0.01, 0.01, 0.01]": "gamma = [0.01, 0.01, 0.01, 0.01, 1.0, 1.0]"}
+    lagged = parse(case_text(edits, BASIS_TABLE), "t.toml").build()
+    t = np.linspace(0.0, 5.0, 11)
+    load, lagged_load = plain.output_disturbance(), lagged.output_disturbance()
+    assert load is not None and lagged_load is not None
+    assert np.max(np.abs(load(t))) > 0.05
+    np.testing.assert_allclose(lagged_load(t), load(t), rtol=1e-9, atol=1e-12)
+
+
+def test_a_box_family_of_a_lagged_design_is_refused() -> None:
+    """A box family's members have the design model's structure, so with [design].sampler_lag
+    each held the lag on top of the truth's delay (the QA pass's conveyor: a 0.305 s lag and
+    its 0.3 s dead time in every Monte Carlo and tuning plant); a modal family perturbs the
+    truth and is drawn."""
+    lagged = parse(case_text({**LAG_EDITS, "k = 0": "k = 0\nsampler_lag = 0.05"}),
+                   "t.toml").build()  # fmt: skip
+    with pytest.raises(CaseError, match=r"t.toml: \[design\].sampler_lag: the box family draws "
+                                        "plants of the design model's structure"):
+        lagged.plant_sample(0)
+    edits = {**LAG_EDITS, "k = 0": "k = 0\nsampler_lag = 0.05",
+             "dt = 0.01": 'dt = 0.01\nfamily = "modal"'}
+    modal = parse(case_text(edits), "t.toml").build()
+    assert modal.plant_sample(0).nstates == 2  # the truth's order, no lag
 
 
 @pytest.mark.parametrize(("value", "append", "expected"), [

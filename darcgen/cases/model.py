@@ -298,7 +298,10 @@ class Case:
         if self.reduction is None:
             self._check_minimal(self.design_model or self.plant, where, units.time)
         design_sys, where, bound = self._design_model(source, where, units.time_factor)
+        load_a = None  # the A(s) of the truth's load response, without the sampler's lag
         if self.sampler_lag:
+            with np.errstate(all="ignore"), self._rule(where):
+                load_a = canonical_coefficients(design_sys)[0]
             design_sys = lagged(design_sys, self.sampler_lag * units.time_factor)
             where = "[design].sampler_lag"
         with np.errstate(all="ignore"), self._rule(where):
@@ -310,9 +313,14 @@ class Case:
         zeros = np.roots(b) if m else np.zeros(0)
         if np.any(zeros.real >= 0):
             worst = zeros[np.argmax(zeros.real)] * units.time_factor  # rad per file time unit
+            fix = _MINIMUM_PHASE_FIX.get(where, "")
+            if where == "[reduction]":  # a reduction's zero past the loop's bandwidth, often
+                slowest = np.min(np.abs(zeros[zeros.real >= 0])) * units.time_factor
+                fix = (f"give [reduction].fastest_zero below {slowest:.4g} rad/{units.time} "
+                       f"(the zeros above it removed, the DC gain kept), {fix}")
             raise self.error(where, f"the design model is not minimum phase (zero at "
                              f"{_complex(worst)} rad/{units.time}); the truth plant may be, the "
-                             f"design model must not: {_MINIMUM_PHASE_FIX.get(where, '')}")
+                             f"design model must not: {fix}")
         p, l = (0, 0) if self.basis is None else (len(self.basis.q), len(self.basis.d) - 1)  # noqa: E741
         if p and n < 2:  # no D(s) has degree <= n - 2 < 0: say so, not "allows degree <= -1"
             raise self.error("[design].p", "a first-order design model (n = 1) takes no "
@@ -344,7 +352,7 @@ class Case:
         with self._rule("[gains]"):
             validate(shape, P, self.zero)
         bound = None if bound is None else bound * units.input_factor / units.output_factor
-        return Model(self, units, truth, design_sys, shape, theta, P, bound)
+        return Model(self, units, truth, design_sys, shape, theta, P, bound, load_a)
 
     # -- build steps ---------------------------------------------------------------------------
 
@@ -484,6 +492,10 @@ class Model:
     reduction_bound : float or None
         With a reduction: the bound on ``||G_s - G_s,r||_inf`` of its stable part (which is
         also ``||G - G_r||_inf``'s), in file output per file input units (method.md §16).
+    load_a : ndarray or None
+        With [design].sampler_lag: the design model's a before the lag, which the truth's load
+        response D(s)/A(s) Lambda is filtered by (a load does not pass the sampler, and the
+        truth is the same with or without the lag); None: the design model's.
     """
 
     case: Case
@@ -494,6 +506,7 @@ class Model:
     theta: Array
     P: Array
     reduction_bound: float | None = None
+    load_a: Array | None = None
 
     def check_float_range(self) -> None:
         """Refuse a P or theta_hat start the float build cannot hold (a value that overflows
@@ -551,13 +564,15 @@ class Model:
 
     def output_disturbance(self) -> Callable[[ArrayLike], Array] | None:
         """What the plant adds to its measured output: the runout and, with a basis, the
-        response ``D(s)/A(s) Lambda`` with the design model's A (see darcgen.simulation.signals)."""
+        response ``D(s)/A(s) Lambda`` with the design model's A, without [design].sampler_lag's
+        factor (``load_a``; see darcgen.simulation.signals)."""
         runout, basis = self.disturbance(), self.basis()
         if basis is None:
             return runout
         n, spec = self.shape.n, self.case.basis
         assert spec is not None
-        response = LambdaResponse(tuple(-self.theta[:n]), spec.d, spec.sigma, basis)
+        a = -self.theta[:n] if self.load_a is None else self.load_a
+        response = LambdaResponse(tuple(a), spec.d, spec.sigma, basis)
         if runout is None:
             return response
         return lambda t: runout(t) + response(t)
@@ -584,17 +599,26 @@ class Model:
 
         "box": the design model's structure with theta uniform in the box (observer form);
         "modal": the truth plant's modes perturbed (:mod:`~darcgen.analysis.families`); both
-        times the family's loop-gain factor.
+        times the family's loop-gain factor. A box family of a design on [design].sampler_lag
+        is refused (:data:`BOX_WITH_LAG`).
         """
         fam = self.case.family
         rng = np.random.default_rng([self.case.simulation.seed, index])
         if fam.kind == "modal":
             with self.case._rule("[family]"):
                 return fam.modal_member(modal_form(self.truth), index, rng)
+        if self.case.sampler_lag:
+            raise self.case.error("[design].sampler_lag", BOX_WITH_LAG)
         sl = self.shape.param_slices
         return fam.loop_scaled(box_member(self.P[sl["theta_min"]], self.P[sl["theta_max"]],
                                           self.shape.n, self.shape.m, rng), rng)  # fmt: skip
 
+
+#: Why a box family does not go with a sampler lag, and what does.
+BOX_WITH_LAG = ("the box family draws plants of the design model's structure, and the sampler "
+                "lag is part of the design model, not of the truth: each member would hold the "
+                "lag on top of the truth's own delay; use [simulation].family = \"modal\" (or "
+                "a [family] of kind \"modal\"), whose members perturb the truth")
 
 #: What to do about a value the float build cannot hold (method.md §7).
 UNIT_FIX = ("choose internal units in which the design model's coefficients are nearer 1 "
@@ -698,7 +722,7 @@ def lagged(sys: control.StateSpace, tau: float) -> control.StateSpace:
 _MINIMUM_PHASE_FIX = {
     "[plant]": "give a minimum-phase [design_model], or a [reduction] that drops the zero",
     "[design_model]": "write it without the zero, or give a [reduction] that drops it",
-    "[reduction]": "choose another [reduction].order or method, or give a minimum-phase "
+    "[reduction]": "or choose another [reduction].order or method, or give a minimum-phase "
                    "[design_model] to reduce",
 }
 

@@ -44,7 +44,7 @@ from ..build.ctypes_controller import (
 )
 from ..discretization import DEFAULT_METHOD, check_method
 from ..exceptions import ParameterError
-from ..plant import from_zpk
+from ..plant import as_statespace, from_zpk
 from .controllers import Controller
 from .signals import Signal, sample
 from .verdict import Verdict, envelope_verdict, stopped_verdict
@@ -163,23 +163,26 @@ class SimulationResult:
 
 def plant_matrices(sys: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """(A, B, C, D) of a continuous-time SISO python-control model, B and C as 1-D arrays."""
-    import control
-
-    if not isinstance(sys, control.StateSpace):
-        if not isinstance(sys, control.LTI):
-            raise ParameterError(f"plant must be a python-control LTI system, got {type(sys)}")
-        sys = control.ss(sys)
+    sys = as_statespace(sys, "plant")
     if sys.ninputs != 1 or sys.noutputs != 1:
         raise ParameterError(
             f"plant has {sys.ninputs} inputs and {sys.noutputs} outputs; expected a SISO system"
         )
-    if not sys.isctime():
-        raise ParameterError(f"plant must be continuous-time (dt = 0), got dt = {sys.dt}")
     a = np.asarray(sys.A, dtype=float)
     b = np.asarray(sys.B, dtype=float).reshape(-1)
     c = np.asarray(sys.C, dtype=float).reshape(-1)
     d = float(np.asarray(sys.D, dtype=float).reshape(()))
     return a, b, c, d
+
+
+def _vector(value: ArrayLike, name: str) -> np.ndarray:
+    """``value`` as a flat float array (a copy), or a ParameterError naming it: NumPy's own
+    ValueError for "abc" or a ragged list is no darcgen error."""
+    try:
+        return np.array(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(f"{name} must be numbers (an array or a list), got "
+                             f"{type(value).__name__}: {exc}") from None
 
 
 def _zoh(a: np.ndarray, b: np.ndarray, ts: float,
@@ -489,8 +492,8 @@ def simulate(
     Parameters
     ----------
     sys
-        The plant: a continuous-time SISO python-control system (StateSpace, or anything
-        :func:`control.ss` converts).  Biproper plants (D != 0) are allowed.
+        The plant: a continuous-time SISO python-control StateSpace or (proper)
+        TransferFunction.  Biproper plants (D != 0) are allowed.
     controller
         A :class:`~darcgen.simulation.controllers.Controller` (a NumpyController or a
         CController, e.g. from :func:`darcgen.pipeline.build_controller`).
@@ -605,7 +608,7 @@ def simulate(
                              f"{MAX_STEPS:.0e}")  # fmt: skip
     steps = int(round(t_final / dt))
 
-    P = np.asarray(P, dtype=float).reshape(-1)
+    P = _vector(P, "P")
     if P.shape != (s.np,):
         raise ParameterError(f"P has {P.size} entries; shape {s.tag} needs NP = {s.np}")
     if not np.all(np.isfinite(P)):  # the caller's error, not a run that diverged
@@ -617,10 +620,10 @@ def simulate(
         psl = s.param_slices
         x0 = np.zeros(s.nx)
         x0[th] = 0.5 * (P[psl["theta_min"]] + P[psl["theta_max"]])
-    x_start: np.ndarray = np.array(x0, dtype=float).reshape(-1)
+    x_start: np.ndarray = _vector(x0, "x0")
     if x_start.shape != (s.nx,):
         raise ParameterError(f"x0 has {x_start.size} entries; shape {s.tag} needs NX = {s.nx}")
-    xp0 = np.zeros(n) if xp0 is None else np.array(xp0, dtype=float).reshape(-1)
+    xp0 = np.zeros(n) if xp0 is None else _vector(xp0, "xp0")
     if xp0.shape != (n,):
         raise ParameterError(f"xp0 has {xp0.size} entries; the plant has order {n}")
     if mode == "sampled":
