@@ -9,6 +9,9 @@ The public Python API, the same pipeline the ``darcgen`` command runs::
     >>> ctl = darcgen.build_controller(design.shape, "vcm")        # compiled C (or NumPy)
     >>> model = darcgen.load_case("my_plant.toml").build()          # a case file's numbers
     >>> res = darcgen.simulate(model.truth, ctl, model.P, 0.02, 1e-5)
+    >>> rows, summary, _ = darcgen.montecarlo(model, samples=20, jobs=2)  # its plant family
+    >>> tuned = darcgen.tune("my_plant.toml", Path("state.pkl"), budget=200)  # its [tune]
+    >>> P = darcgen.gain_parameters(shape, theta_min, theta_max, gains)  # P, no case file
 
 Every name is imported on first use (PEP 562), so ``import darcgen`` costs almost nothing and a
 user who only derives never loads the simulator or python-control. Errors raised on purpose are
@@ -44,7 +47,10 @@ _API: dict[str, tuple[str, str]] = {
     "load_controller": ("darcgen.pipeline", "load_controller"),
     "simulate": ("darcgen.simulation", "simulate"),
     "SimulationResult": ("darcgen.simulation", "SimulationResult"),
+    "gain_parameters": ("darcgen.cases.model", "gain_parameters"),
     "load_case": ("darcgen.cases", "load"),
+    "montecarlo": ("darcgen.cases.runs", "montecarlo"),
+    "tune": ("darcgen.cases.tune", "tune"),
     "DarcgenError": ("darcgen.exceptions", "DarcgenError"),
     "ArgumentError": ("darcgen.exceptions", "ArgumentError"),
     "ShapeError": ("darcgen.exceptions", "ShapeError"),
@@ -58,13 +64,16 @@ _API: dict[str, tuple[str, str]] = {
 
 __all__ = [  # the keys of _API (a test holds them equal), written out for tools that read it
     "__version__", "Shape", "reduce", "derive", "Design", "certify", "render", "write",
-    "build_controller", "load_controller", "simulate", "SimulationResult", "load_case",
-    "DarcgenError", "ArgumentError", "ShapeError", "ParameterError", "CaseError", "FileError",
-    "OutputError", "CompilerError", "EmitError",
+    "build_controller", "load_controller", "simulate", "SimulationResult", "gain_parameters",
+    "load_case", "montecarlo", "tune", "DarcgenError", "ArgumentError", "ShapeError",
+    "ParameterError", "CaseError", "FileError", "OutputError", "CompilerError", "EmitError",
 ]  # fmt: skip
 
 if TYPE_CHECKING:  # what type checkers and IDEs see; the same objects as __getattr__ returns
     from .cases import load as load_case
+    from .cases.model import gain_parameters
+    from .cases.runs import montecarlo
+    from .cases.tune import tune
     from .certificates import certify
     from .design import Design, derive
     from .emit import render
@@ -160,9 +169,11 @@ def _classes(annotation: Any, function: Callable[..., Any]) -> _Allowed:
 
 
 def _flat(hint: Any) -> tuple[type, ...] | None:
-    """The plain classes of an item annotation (None when it has anything else)."""
+    """The plain classes of an item annotation (None when it has anything else, or is Any:
+    a class since Python 3.11, which isinstance refuses)."""
     members = typing.get_args(hint) if _is_union(hint) else (hint,)
-    if all(isinstance(m, type) and not typing.get_args(m) for m in members):
+    if all(isinstance(m, type) and not typing.get_args(m) and m is not typing.Any
+           for m in members):  # fmt: skip
         return tuple(members)
     return None
 

@@ -23,7 +23,7 @@ from ..analysis.families import Family, box_member, modal_form, theta_box
 from ..analysis.references import RestToRest, prefiltered_step
 from ..certificates import certify, validate
 from ..discretization import DEFAULT_METHOD
-from ..exceptions import CaseError, DarcgenError
+from ..exceptions import CaseError, DarcgenError, ParameterError
 from ..plant import (
     COMMON_ROOT_RTOL,
     canonical_coefficients,
@@ -689,6 +689,65 @@ def parameters(shape: Shape, lo: ArrayLike, hi: ArrayLike, gains: Mapping[str, A
     P = np.zeros(shape.np)
     for key, sl in shape.param_slices.items():
         P[sl] = values[key]
+    return P
+
+
+#: The keys of a gains mapping: each of these, or one of a pair (``k_obs`` or
+#: ``observer_poles``, ``w`` or ``w_scale``).
+GAIN_KEYS = ("delta", "gamma", "f", "g", "kappa", "d", "r")
+GAIN_PAIRS = (("observer_poles", "k_obs"), ("w_scale", "w"))
+
+
+def gain_parameters(shape: Shape, theta_min: ArrayLike, theta_max: ArrayLike,
+                    gains: Mapping[str, Any], d_lambda: Sequence[float] | None = None
+                    ) -> Array:  # fmt: skip
+    """P (contract.md layout) from named gains, for a design without a case file.
+
+    The keys and their meaning are those of a case file's ``[gains]`` (docs/case-format.md,
+    :func:`parameters`), the values in the units the controller runs in; P is then checked
+    as the case loader checks it (:func:`darcgen.certificates.validate`).
+
+    Parameters
+    ----------
+    shape : Shape
+        The design's shape.
+    theta_min, theta_max : array_like
+        The box of the unknown parameters, n_theta entries each (``shape.theta_names()``).
+    gains : mapping
+        ``observer_poles`` (or ``k_obs``), ``w_scale`` (or ``w``), ``delta``, ``gamma`` and the
+        per-step ``f``, ``g``, ``kappa``, ``d``, ``r``.
+    d_lambda : sequence of float, optional
+        D(s)'s coefficients, highest power first: required with a disturbance basis (p > 0),
+        refused without one.
+
+    Raises
+    ------
+    ParameterError
+        A key missing, unknown or given twice (both of a pair), an entry count that does not
+        fit the shape, or a value the law cannot run with.
+    """
+    pairs = {key for pair in GAIN_PAIRS for key in pair}
+    unknown = sorted(set(gains) - set(GAIN_KEYS) - pairs)
+    if unknown:
+        raise ParameterError(f"gains: unknown key {unknown[0]!r}; the keys are "
+                             f"{', '.join(g for pair in GAIN_PAIRS for g in pair)}, "
+                             f"{', '.join(GAIN_KEYS)}")  # fmt: skip
+    for first, second in GAIN_PAIRS:
+        if (first in gains) == (second in gains):
+            raise ParameterError(f"gains: give one of {first!r} and {second!r}")
+    missing = [key for key in GAIN_KEYS if key not in gains]
+    if missing:
+        raise ParameterError(f"gains: {missing[0]!r} is missing")
+    for name, box in (("theta_min", theta_min), ("theta_max", theta_max)):
+        if np.size(box) != shape.ntheta:
+            raise ParameterError(f"{name} must have n_theta = {shape.ntheta} entries "
+                                 f"({', '.join(shape.theta_names())}), got {np.size(box)}")
+    if (d_lambda is None) != (shape.p == 0):
+        raise ParameterError("d_lambda: D(s)'s coefficients are required with a disturbance "
+                             "basis (p > 0) and refused without one")  # fmt: skip
+    P = parameters(shape, theta_min, theta_max, gains,
+                   lambda key, rule: ParameterError(f"gains[{key!r}] {rule}"), d_lambda)
+    validate(shape, P)
     return P
 
 

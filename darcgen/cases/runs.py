@@ -27,7 +27,7 @@ from ..analysis.metrics import (
     tracking_metrics,
 )
 from ..analysis.montecarlo import Progress, run_jobs, summarize
-from ..exceptions import DarcgenWarning
+from ..exceptions import DarcgenWarning, ParameterError
 from ..pipeline import build_controller
 from ..simulation import Controller, SimulationResult, simulate
 from .linearized import box_ends, instability
@@ -262,6 +262,8 @@ def montecarlo(model: Model, samples: int, jobs: int, float_build: bool = False,
         summary ``linearized_box_unstable`` (a count) and ``linearized_box_at`` (how many of
         those each estimate's end makes unstable).
     """
+    if samples < 1:
+        raise ParameterError(f"samples must be >= 1, got {samples}")
     if model.case.family.kind == "modal" or model.case.sampler_lag:
         model.plant_sample(0)  # a family that does not fit the case fails before any run
     if float_build:
