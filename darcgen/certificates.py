@@ -13,6 +13,7 @@ from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .exceptions import ParameterError
 from .shape import Shape
@@ -52,9 +53,19 @@ class Report:
         return "\n".join(lines)
 
 
-def split(shape: Shape, P: np.ndarray) -> dict[str, np.ndarray]:
+def vector(value: ArrayLike, name: str) -> np.ndarray:
+    """``value`` as a flat float array (a copy), or a ParameterError naming it: NumPy's own
+    ValueError for "abc" or a ragged list is no darcgen error."""
+    try:
+        return np.array(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(f"{name} must be numbers (an array or a list), got "
+                             f"{type(value).__name__}: {exc}") from None
+
+
+def split(shape: Shape, P: ArrayLike) -> dict[str, np.ndarray]:
     """The named parts of P (contract.md order)."""
-    P = np.asarray(P, dtype=float)
+    P = np.asarray(P, dtype=float) if isinstance(P, np.ndarray) else vector(P, "P")
     if P.shape != (shape.np,):
         raise ParameterError(f"parameter vector has shape {P.shape}; expected ({shape.np},)")
     return {name: P[sl] for name, sl in shape.param_slices.items()}
@@ -142,8 +153,10 @@ def max_real_part(poly: np.ndarray) -> float:
     return float(np.max(np.roots(poly).real))
 
 
-def certify(shape: Shape, P: np.ndarray) -> Report:
-    """Evaluate every certificate of method.md §4 for the numeric parameters P."""
+def certify(shape: Shape, P: ArrayLike) -> Report:
+    """Evaluate every certificate of method.md §4 for the numeric parameters P (array_like, as
+    simulate takes it)."""
+    P = vector(P, "P")
     validate(shape, P)
     parts = split(shape, P)
     return Report([

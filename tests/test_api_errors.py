@@ -76,6 +76,8 @@ BAD_CALLS = {
     "simulate(.., P='abc', ..)": lambda d, c: darcgen.simulate(PLANT, c, "abc", 1.0, 0.1),
     "simulate(.., x0=[[1], [2, 3]])": lambda d, c: darcgen.simulate(PLANT, c, P, 1.0, 0.1,
                                                                     x0=[[1.0], [2.0, 3.0]]),
+    "certify(.., P='abc')": lambda d, c: darcgen.certify(OK, "abc"),
+    "certify(.., P=[[1], [2, 3]])": lambda d, c: darcgen.certify(OK, [[1.0], [2.0, 3.0]]),
     "reduce(improper tf, 1)": lambda d, c: darcgen.reduce(IMPROPER, 1),
     "reduce(2x2 tf, 1)": lambda d, c: darcgen.reduce(MIMO, 1),
 }  # fmt: skip
@@ -130,3 +132,14 @@ def test_shape_takes_numpy_integers():
     assert all(type(v) is int for v in shape.as_dict().values())
     with pytest.raises(darcgen.ShapeError, match="must be an integer"):
         Shape(np.float64(4.0), 1)
+
+
+def test_certify_takes_p_as_simulate_does():
+    """P as a list of numbers (array_like, as simulate takes it) gives the array's report."""
+    from darcgen.cases import CASES_DIR
+
+    model = darcgen.load_case(CASES_DIR / "vcm.toml").build()
+    plain = darcgen.certify(model.shape, model.P)
+    listed = darcgen.certify(model.shape, [float(v) for v in model.P])
+    assert [c.certified for c in listed.checks] == [c.certified for c in plain.checks]
+    assert [c.detail for c in listed.checks] == [c.detail for c in plain.checks]

@@ -42,6 +42,7 @@ from ..build.ctypes_controller import (
     HarnessInput,
     HarnessRun,
 )
+from ..certificates import vector
 from ..discretization import DEFAULT_METHOD, check_method
 from ..exceptions import ParameterError
 from ..plant import as_statespace, from_zpk
@@ -173,16 +174,6 @@ def plant_matrices(sys: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]
     c = np.asarray(sys.C, dtype=float).reshape(-1)
     d = float(np.asarray(sys.D, dtype=float).reshape(()))
     return a, b, c, d
-
-
-def _vector(value: ArrayLike, name: str) -> np.ndarray:
-    """``value`` as a flat float array (a copy), or a ParameterError naming it: NumPy's own
-    ValueError for "abc" or a ragged list is no darcgen error."""
-    try:
-        return np.array(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError) as exc:
-        raise ParameterError(f"{name} must be numbers (an array or a list), got "
-                             f"{type(value).__name__}: {exc}") from None
 
 
 def _zoh(a: np.ndarray, b: np.ndarray, ts: float,
@@ -608,7 +599,7 @@ def simulate(
                              f"{MAX_STEPS:.0e}")  # fmt: skip
     steps = int(round(t_final / dt))
 
-    P = _vector(P, "P")
+    P = vector(P, "P")
     if P.shape != (s.np,):
         raise ParameterError(f"P has {P.size} entries; shape {s.tag} needs NP = {s.np}")
     if not np.all(np.isfinite(P)):  # the caller's error, not a run that diverged
@@ -620,10 +611,10 @@ def simulate(
         psl = s.param_slices
         x0 = np.zeros(s.nx)
         x0[th] = 0.5 * (P[psl["theta_min"]] + P[psl["theta_max"]])
-    x_start: np.ndarray = _vector(x0, "x0")
+    x_start: np.ndarray = vector(x0, "x0")
     if x_start.shape != (s.nx,):
         raise ParameterError(f"x0 has {x_start.size} entries; shape {s.tag} needs NX = {s.nx}")
-    xp0 = np.zeros(n) if xp0 is None else _vector(xp0, "xp0")
+    xp0 = np.zeros(n) if xp0 is None else vector(xp0, "xp0")
     if xp0.shape != (n,):
         raise ParameterError(f"xp0 has {xp0.size} entries; the plant has order {n}")
     if mode == "sampled":
