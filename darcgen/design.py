@@ -15,6 +15,7 @@ every partial that beta_i contracts with the known time derivatives.
 from __future__ import annotations
 
 import time
+from collections import Counter
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -35,6 +36,31 @@ def _dot(a: Sequence[sympy.Expr], b: Sequence[sympy.Expr]) -> sympy.Expr:
 
 def _squared_norm(a: Sequence[sympy.Expr]) -> sympy.Expr:
     return sympy.Add(*(x * x for x in a))
+
+
+def _factored_norm(prog: Program, a: Sequence[sympy.Symbol]) -> sympy.Expr:
+    """||a||^2 with the symbol factor that most entries' definitions share taken out:
+    f^2 sum (a_j / f)^2 over those, plus the other entries' squares (exact algebra).
+
+    The kappa_i term's gradient of alpha_1 in theta_hat is omega_j t for every a-entry (t
+    from 1 / b_hat_m): written so, the next steps' chain rule differentiates one t^2 and the
+    regressor's squares, which sigma_1 already has, instead of seven products; (4,1,3)'s fused
+    step takes 204 fewer Cortex-M4F cycles (method.md §3.2.1). Used when at least three entries
+    share the factor."""
+
+    def definition(x: sympy.Expr) -> sympy.Expr:
+        while isinstance(x, sympy.Symbol) and prog.is_bound(x):
+            x = prog.definition(x)
+        return x
+
+    defs = [definition(x) for x in a]
+    count = Counter(f for d in defs if d.is_Mul for f in set(d.args) if f.is_Symbol)
+    if not count or count.most_common(1)[0][1] < 3:
+        return _squared_norm(a)
+    f = count.most_common(1)[0][0]
+    inner = [d / f for d in defs if d.is_Mul and f in d.args]
+    rest = [x for x, d in zip(a, defs, strict=True) if not (d.is_Mul and f in d.args)]
+    return f * f * _squared_norm(inner) + _squared_norm(rest)
 
 
 def _weighted_norm(weights: Sequence[sympy.Expr], a: Sequence[sympy.Expr]) -> sympy.Expr:
@@ -420,7 +446,7 @@ class _Builder:
                 # phi_ij = -D_i omega_j but for phi_2's b_m entry, so D_i^2 factors out of the rest
                 own = [j for j in range(s.ntheta) if not (i == 2 and j == ib)]
                 (sigma_i,) = self._name(step, "sigma", f"sigma_{i}", rf"\sigma_{{{i}}}", [
-                    f_i + kappa_i * _squared_norm(grad_theta)
+                    f_i + kappa_i * _factored_norm(self.prog, grad_theta)
                     + (d_i + delta * delta / (2 * r_i)
                        + _weighted_norm([varpi[j] for j in own], [self.omega[j] for j in own]))
                     * D_i * D_i

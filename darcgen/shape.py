@@ -18,9 +18,11 @@ MAX_BASIS = 32
 
 # The cost of a generation, fitted by least squares (log scale, 16 shapes n <= 7, N <= 6,
 # p <= 8; worst relative error 13 %) to law operations = OPS_SCALE * OPS_PER_STEP^N * n^OPS_N *
-# (1 + p)^OPS_P: (4,1,3) 2,375, (6,2,4) 23,326 (24,375 predicted). Seconds and bytes of C are
-# proportional to the law's operations, at the rates of (10,1,9): 818 s, a 60 MB .c file.
-OPS_SCALE, OPS_PER_STEP, OPS_N, OPS_P = 12.5, 2.575, 1.06, 0.25
+# (1 + p)^OPS_P, then OPS_SCALE refitted (2026-12-24: the geometric mean over 9 shapes, worst
+# 21 %) to the law as sigma_i and the factored kappa norm left it (method.md §3.2.1): (4,1,3)
+# 1,784 (1,873 predicted), (6,2,4) 17,910 (19,087). Seconds and bytes of C are proportional to
+# the law's operations, at the rates of (10,1,9) (818 s, a 60 MB .c file, measured before).
+OPS_SCALE, OPS_PER_STEP, OPS_N, OPS_P = 9.8, 2.575, 1.06, 0.25
 
 
 def _law_ops(n: int, nsteps: int, p: int) -> float:

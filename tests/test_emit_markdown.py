@@ -103,7 +103,9 @@ def test_design_exposes_law_program_and_expressions():
     alpha_2 = d.expression("alpha_2")
     assert {"beta_2", "z_2", "sigma_2"} <= {s.name for s in alpha_2.free_symbols}
     sigma_2 = {s.name for s in d.expression("sigma_2").free_symbols}
-    assert {"D_2", "varpi_2_0", "dalpha_1_dtheta_0"} <= sigma_2
+    assert {"D_2", "varpi_2_0"} <= sigma_2
+    # kappa_2's norm: the b_m entry of the gradient by name, the a-entries' common factor out
+    assert "dalpha_1_dtheta_2" in sigma_2 and "dalpha_1_dtheta_0" not in sigma_2
     order = [s.name for s, _ in d.assignments]
     assert order.index("z_1") < order.index("alpha_1") < order.index("D_2") < order.index("alpha_2")
     bound = dict(d.assignments)

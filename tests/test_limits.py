@@ -201,9 +201,11 @@ def test_warnings_before_an_error_are_dropped_after_a_success_shown(monkeypatch)
 # -- the cost estimate -------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("shape, law_ops", [((4, 1, 3), 2375), ((6, 2, 4), 23326)])
-def test_cost_estimate_matches_the_calibration_shapes(shape, law_ops):
-    assert Shape(*shape).cost().ops == pytest.approx(law_ops, rel=0.15)
+@pytest.mark.parametrize("shape", [(4, 1, 3), (6, 2, 4)])
+def test_cost_estimate_matches_the_calibration_shapes(shape):
+    """The shapes shape.py's comment quotes: within 15 % of their derivation's law."""
+    s = Shape(*shape)
+    assert s.cost().ops == pytest.approx(derive(s).op_count("law"), rel=0.15)
 
 
 def test_cost_estimate_matches_the_order_10_generation():

@@ -116,7 +116,7 @@ WIDTH = 100
 #: A program of more operations than this is split into parts of :data:`PART_OPS` run one
 #: after the other (0: none is; bench/bench_emit.py sets 0 to measure the unsplit file): gcc -O2
 #: takes time superlinear in a function's size. 4,000 keeps the firmware shapes up to (4,1,3)
-#: (1,978 operations) one function each, without the loads and stores of a scratch array.
+#: (1,888 operations) one function each, without the loads and stores of a scratch array.
 CHUNK_OPS = 4000
 
 #: Operations per part of a split program at most (one assignment bigger than this stays

@@ -56,7 +56,7 @@ class Hoisted:
 
 
 #: The step is fused when rhs has at most this many operations: the firmware shapes, up to
-#: (4,1,3) (1,978); ``_step_compensated`` is then fused too. A bigger design's steps evaluate
+#: (4,1,3) (1,888); ``_step_compensated`` is then fused too. A bigger design's steps evaluate
 #: rhs, so that its file holds one copy of the law: a second one would add about 40 % to what
 #: the compilers must digest for (6,2,4), whose compile time issue 12 bounds.
 FUSED_OPS = 4000

@@ -19,7 +19,7 @@ typedef char vcm_k1_params_is_flat[sizeof(vcm_k1_params) == VCM_K1_NP * sizeof(d
 typedef char vcm_k1_discrete_is_flat[sizeof(vcm_k1_discrete) == VCM_K1_ND * sizeof(double) ? 1 : -1];
 /* xdot: controller state derivative (theta_hat projected, last u-chain entry u^(k));
  * *u: the plant input now; z: z_1 .. z_N.
- * Straight-line program of 442 operations. */
+ * Straight-line program of 430 operations. */
 void vcm_k1_rhs(const vcm_k1_params *P, const double *x, double y, const double *yr,
                 const double *q, double *xdot, double *u, double *z)
 {
@@ -113,15 +113,8 @@ void vcm_k1_rhs(const vcm_k1_params *P, const double *x, double y, const double 
     const double D_2 = t4 + t9;
     const double t17 = -t4;
     const double t18 = -t3;
-    const double dalpha_1_dtheta_0 = omega_0*t3;
-    const double dalpha_1_dtheta_1 = omega_1*t3;
-    const double dalpha_1_dtheta_2 = omega_2*t3;
-    const double dalpha_1_dtheta_3 = x[1]*t3;
     const double s50 = mu_1/(x[12]*x[12]);
     const double dalpha_1_dtheta_4 = s50 + s50*t2;
-    const double dalpha_1_dtheta_5 = omega_5*t3;
-    const double dalpha_1_dtheta_6 = omega_6*t3;
-    const double dalpha_1_dtheta_7 = x[5]*t3;
     const double s51 = -s3;
     const double s52 = -s5;
     const double s53 = -s12;
@@ -137,7 +130,7 @@ void vcm_k1_rhs(const vcm_k1_params *P, const double *x, double y, const double 
     const double varpi_2_5 = P->g[1]*s29 + s30*s55;
     const double varpi_2_6 = P->g[1]*s31 + s32*s55;
     const double varpi_2_7 = P->g[1]*s33 + s34*s55;
-    const double sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_0*dalpha_1_dtheta_0) + (dalpha_1_dtheta_1*dalpha_1_dtheta_1) + (dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (dalpha_1_dtheta_3*dalpha_1_dtheta_3) + (dalpha_1_dtheta_4*dalpha_1_dtheta_4) + (dalpha_1_dtheta_5*dalpha_1_dtheta_5) + (dalpha_1_dtheta_6*dalpha_1_dtheta_6) + (dalpha_1_dtheta_7*dalpha_1_dtheta_7)) + varpi_2_4*(phi_2_4*phi_2_4) + (D_2*D_2)*(P->d[1] + s35*varpi_2_3 + s36*varpi_2_7 + s37*varpi_2_0 + s38*varpi_2_1 + s39*varpi_2_2 + s40*varpi_2_5 + s41*varpi_2_6 + s42*s55);
+    const double sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_4*dalpha_1_dtheta_4) + (t3*t3)*(s35 + s36 + s37 + s38 + s39 + s40 + s41)) + varpi_2_4*(phi_2_4*phi_2_4) + (D_2*D_2)*(P->d[1] + s35*varpi_2_3 + s36*varpi_2_7 + s37*varpi_2_0 + s38*varpi_2_1 + s39*varpi_2_2 + s40*varpi_2_5 + s41*varpi_2_6 + s42*s55);
     const double alpha_2 = beta_2 + P->k_obs[1]*(-s13 - P->k_obs[0]*s9) - sigma_2*z_2 - x[12]*z_1;
     const double u_k = alpha_2 + P->k_obs[2]*s9 + P->k_obs[3]*s7;
     const double t27 = -D_2*z_2;
@@ -179,7 +172,7 @@ void vcm_k1_rhs(const vcm_k1_params *P, const double *x, double y, const double 
     z[1] = z_2;
 }
 /* u^(k), the highest input derivative, as the law gives it (no projection).
- * Straight-line program of 338 operations. */
+ * Straight-line program of 326 operations. */
 double vcm_k1_law(const vcm_k1_params *P, const double *x, double y, const double *yr,
                   const double *q)
 {
@@ -273,15 +266,8 @@ double vcm_k1_law(const vcm_k1_params *P, const double *x, double y, const doubl
     const double D_2 = t4 + t9;
     const double t17 = -t4;
     const double t18 = -t3;
-    const double dalpha_1_dtheta_0 = omega_0*t3;
-    const double dalpha_1_dtheta_1 = omega_1*t3;
-    const double dalpha_1_dtheta_2 = omega_2*t3;
-    const double dalpha_1_dtheta_3 = x[1]*t3;
     const double s50 = mu_1/(x[12]*x[12]);
     const double dalpha_1_dtheta_4 = s50 + s50*t2;
-    const double dalpha_1_dtheta_5 = omega_5*t3;
-    const double dalpha_1_dtheta_6 = omega_6*t3;
-    const double dalpha_1_dtheta_7 = x[5]*t3;
     const double beta_2 = D_2*t0 + omega_2*t11 + omega_6*t15 + s0*t10 + s7*t14 + t17*yr[1] + t18*yr[2] - s10*t6 - s12*t5 - s3*t12 - s5*t13;
     const double phi_2_4 = z_1 - D_2*omega_4;
     const double s51 = 0.5/P->r[1];
@@ -293,7 +279,7 @@ double vcm_k1_law(const vcm_k1_params *P, const double *x, double y, const doubl
     const double varpi_2_5 = P->g[1]*s29 + s30*s51;
     const double varpi_2_6 = P->g[1]*s31 + s32*s51;
     const double varpi_2_7 = P->g[1]*s33 + s34*s51;
-    const double sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_0*dalpha_1_dtheta_0) + (dalpha_1_dtheta_1*dalpha_1_dtheta_1) + (dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (dalpha_1_dtheta_3*dalpha_1_dtheta_3) + (dalpha_1_dtheta_4*dalpha_1_dtheta_4) + (dalpha_1_dtheta_5*dalpha_1_dtheta_5) + (dalpha_1_dtheta_6*dalpha_1_dtheta_6) + (dalpha_1_dtheta_7*dalpha_1_dtheta_7)) + varpi_2_4*(phi_2_4*phi_2_4) + (D_2*D_2)*(P->d[1] + s35*varpi_2_3 + s36*varpi_2_7 + s37*varpi_2_0 + s38*varpi_2_1 + s39*varpi_2_2 + s40*varpi_2_5 + s41*varpi_2_6 + s42*s51);
+    const double sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_4*dalpha_1_dtheta_4) + (t3*t3)*(s35 + s36 + s37 + s38 + s39 + s40 + s41)) + varpi_2_4*(phi_2_4*phi_2_4) + (D_2*D_2)*(P->d[1] + s35*varpi_2_3 + s36*varpi_2_7 + s37*varpi_2_0 + s38*varpi_2_1 + s39*varpi_2_2 + s40*varpi_2_5 + s41*varpi_2_6 + s42*s51);
     const double alpha_2 = beta_2 + P->k_obs[1]*(-s13 - P->k_obs[0]*s9) - sigma_2*z_2 - x[12]*z_1;
     const double u_k = alpha_2 + P->k_obs[2]*s9 + P->k_obs[3]*s7;
     return u_k;
@@ -657,7 +643,7 @@ static int vcm_k1_finish(const vcm_k1_params *P, double *x, double *xc, const do
  * says (0 when k = 0 or it is not finite), and the next good sample continues
  * from there. P is not checked here: call vcm_k1_check_params once before the
  * first step.
- * One straight-line program of 282 operations, its constants of P from D->c;
+ * One straight-line program of 270 operations, its constants of P from D->c;
  * every new value is a local until all are known to be finite. */
 int vcm_k1_step(const vcm_k1_params *P, const vcm_k1_discrete *D, double *x, double y,
                 const double *yr, const double *q, double *u)
@@ -732,17 +718,10 @@ int vcm_k1_step(const vcm_k1_params *P, const vcm_k1_discrete *D, double *x, dou
     const double t14 = D->c[10]*t6 - P->k_obs[1]*t5;
     const double t15 = t3*x[15] - P->k_obs[1]*t6 + x[5]*D->c[1]*s45;
     const double D_2 = t4 + t9;
-    const double dalpha_1_dtheta_0 = omega_0*t3;
-    const double dalpha_1_dtheta_1 = omega_1*t3;
-    const double dalpha_1_dtheta_2 = omega_2*t3;
-    const double dalpha_1_dtheta_3 = x[1]*t3;
     const double s50 = mu_1*(s16*s16);
     const double dalpha_1_dtheta_4 = s50 + s50*t2;
-    const double dalpha_1_dtheta_5 = omega_5*t3;
-    const double dalpha_1_dtheta_6 = omega_6*t3;
-    const double dalpha_1_dtheta_7 = x[5]*t3;
     const double phi_2_4 = z_1 - D_2*omega_4;
-    const double sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_0*dalpha_1_dtheta_0) + (dalpha_1_dtheta_1*dalpha_1_dtheta_1) + (dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (dalpha_1_dtheta_3*dalpha_1_dtheta_3) + (dalpha_1_dtheta_4*dalpha_1_dtheta_4) + (dalpha_1_dtheta_5*dalpha_1_dtheta_5) + (dalpha_1_dtheta_6*dalpha_1_dtheta_6) + (dalpha_1_dtheta_7*dalpha_1_dtheta_7)) + D->c[13]*(phi_2_4*phi_2_4) + (D_2*D_2)*(D->c[21] + D->c[14]*s35 + D->c[15]*s36 + D->c[16]*s37 + D->c[17]*s38 + D->c[18]*s39 + D->c[19]*s40 + D->c[20]*s41);
+    const double sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_4*dalpha_1_dtheta_4) + (t3*t3)*(s35 + s36 + s37 + s38 + s39 + s40 + s41)) + D->c[13]*(phi_2_4*phi_2_4) + (D_2*D_2)*(D->c[21] + D->c[14]*s35 + D->c[15]*s36 + D->c[16]*s37 + D->c[17]*s38 + D->c[18]*s39 + D->c[19]*s40 + D->c[20]*s41);
     const double alpha_2 = D_2*t0 + P->k_obs[1]*(-s13 - P->k_obs[0]*s9) + s0*t10 + s7*t14 - s1*t11 - s10*t6 - s12*t5 - s3*t12 - s5*t13 - s8*t15 - sigma_2*z_2 - t3*yr[2] - x[12]*z_1 + D->c[9]*sigma_1*yr[1];
     const double u_k = alpha_2 + P->k_obs[2]*s9 + P->k_obs[3]*s7;
     const double t27 = -D_2*z_2;
@@ -845,7 +824,7 @@ int vcm_k1_step(const vcm_k1_params *P, const vcm_k1_discrete *D, double *x, dou
  * the caller). Rounding of x's small update is biased when x moves
  * slowly, so in float it accumulates like a disturbance; with xc it does not. Build
  * without -ffast-math (it would optimise the compensation away; the .c refuses it).
- * One straight-line program of 282 operations, its constants of P from D->c;
+ * One straight-line program of 270 operations, its constants of P from D->c;
  * every new value is a local until all are known to be finite. */
 int vcm_k1_step_compensated(const vcm_k1_params *P, const vcm_k1_discrete *D, double *x, double *xc,
                             double y, const double *yr, const double *q, double *u)
@@ -920,17 +899,10 @@ int vcm_k1_step_compensated(const vcm_k1_params *P, const vcm_k1_discrete *D, do
     const double t14 = D->c[10]*t6 - P->k_obs[1]*t5;
     const double t15 = t3*x[15] - P->k_obs[1]*t6 + x[5]*D->c[1]*s45;
     const double D_2 = t4 + t9;
-    const double dalpha_1_dtheta_0 = omega_0*t3;
-    const double dalpha_1_dtheta_1 = omega_1*t3;
-    const double dalpha_1_dtheta_2 = omega_2*t3;
-    const double dalpha_1_dtheta_3 = x[1]*t3;
     const double s50 = mu_1*(s16*s16);
     const double dalpha_1_dtheta_4 = s50 + s50*t2;
-    const double dalpha_1_dtheta_5 = omega_5*t3;
-    const double dalpha_1_dtheta_6 = omega_6*t3;
-    const double dalpha_1_dtheta_7 = x[5]*t3;
     const double phi_2_4 = z_1 - D_2*omega_4;
-    const double sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_0*dalpha_1_dtheta_0) + (dalpha_1_dtheta_1*dalpha_1_dtheta_1) + (dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (dalpha_1_dtheta_3*dalpha_1_dtheta_3) + (dalpha_1_dtheta_4*dalpha_1_dtheta_4) + (dalpha_1_dtheta_5*dalpha_1_dtheta_5) + (dalpha_1_dtheta_6*dalpha_1_dtheta_6) + (dalpha_1_dtheta_7*dalpha_1_dtheta_7)) + D->c[13]*(phi_2_4*phi_2_4) + (D_2*D_2)*(D->c[21] + D->c[14]*s35 + D->c[15]*s36 + D->c[16]*s37 + D->c[17]*s38 + D->c[18]*s39 + D->c[19]*s40 + D->c[20]*s41);
+    const double sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_4*dalpha_1_dtheta_4) + (t3*t3)*(s35 + s36 + s37 + s38 + s39 + s40 + s41)) + D->c[13]*(phi_2_4*phi_2_4) + (D_2*D_2)*(D->c[21] + D->c[14]*s35 + D->c[15]*s36 + D->c[16]*s37 + D->c[17]*s38 + D->c[18]*s39 + D->c[19]*s40 + D->c[20]*s41);
     const double alpha_2 = D_2*t0 + P->k_obs[1]*(-s13 - P->k_obs[0]*s9) + s0*t10 + s7*t14 - s1*t11 - s10*t6 - s12*t5 - s3*t12 - s5*t13 - s8*t15 - sigma_2*z_2 - t3*yr[2] - x[12]*z_1 + D->c[9]*sigma_1*yr[1];
     const double u_k = alpha_2 + P->k_obs[2]*s9 + P->k_obs[3]*s7;
     const double t27 = -D_2*z_2;

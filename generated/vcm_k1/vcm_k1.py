@@ -69,7 +69,7 @@ def rhs(x, y, yr, q, P):
     """(xdot, u, z): controller state derivative (projection applied to theta_hat, last
     u-chain entry = u^(k)), the plant input at this instant, the error variables z_1..z_N.
 
-    Straight-line program of 442 operations.
+    Straight-line program of 430 operations.
     """
     _check(x, yr, q, P)
     s0 = x[1] - x[0]*P[0]
@@ -161,15 +161,8 @@ def rhs(x, y, yr, q, P):
     D_2 = t4 + t9
     t17 = -t4
     t18 = -t3
-    dalpha_1_dtheta_0 = omega_0*t3
-    dalpha_1_dtheta_1 = omega_1*t3
-    dalpha_1_dtheta_2 = omega_2*t3
-    dalpha_1_dtheta_3 = x[1]*t3
     s50 = mu_1/(x[12]*x[12])
     dalpha_1_dtheta_4 = s50 + s50*t2
-    dalpha_1_dtheta_5 = omega_5*t3
-    dalpha_1_dtheta_6 = omega_6*t3
-    dalpha_1_dtheta_7 = x[5]*t3
     s51 = -s3
     s52 = -s5
     s53 = -s12
@@ -185,7 +178,7 @@ def rhs(x, y, yr, q, P):
     varpi_2_5 = P[40]*s29 + s30*s55
     varpi_2_6 = P[40]*s31 + s32*s55
     varpi_2_7 = P[40]*s33 + s34*s55
-    sigma_2 = P[38] + P[42]*((dalpha_1_dtheta_0*dalpha_1_dtheta_0) + (dalpha_1_dtheta_1*dalpha_1_dtheta_1) + (dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (dalpha_1_dtheta_3*dalpha_1_dtheta_3) + (dalpha_1_dtheta_4*dalpha_1_dtheta_4) + (dalpha_1_dtheta_5*dalpha_1_dtheta_5) + (dalpha_1_dtheta_6*dalpha_1_dtheta_6) + (dalpha_1_dtheta_7*dalpha_1_dtheta_7)) + varpi_2_4*(phi_2_4*phi_2_4) + (D_2*D_2)*(P[44] + s35*varpi_2_3 + s36*varpi_2_7 + s37*varpi_2_0 + s38*varpi_2_1 + s39*varpi_2_2 + s40*varpi_2_5 + s41*varpi_2_6 + s42*s55)
+    sigma_2 = P[38] + P[42]*((dalpha_1_dtheta_4*dalpha_1_dtheta_4) + (t3*t3)*(s35 + s36 + s37 + s38 + s39 + s40 + s41)) + varpi_2_4*(phi_2_4*phi_2_4) + (D_2*D_2)*(P[44] + s35*varpi_2_3 + s36*varpi_2_7 + s37*varpi_2_0 + s38*varpi_2_1 + s39*varpi_2_2 + s40*varpi_2_5 + s41*varpi_2_6 + s42*s55)
     alpha_2 = beta_2 + P[1]*(-s13 - P[0]*s9) - sigma_2*z_2 - x[12]*z_1
     u_k = alpha_2 + P[2]*s9 + P[3]*s7
     t27 = -D_2*z_2
@@ -233,7 +226,7 @@ def rhs(x, y, yr, q, P):
 def law(x, y, yr, q, P):
     """u^(k), the highest input derivative, as the law gives it (no projection).
 
-    Straight-line program of 338 operations.
+    Straight-line program of 326 operations.
     """
     _check(x, yr, q, P)
     s0 = x[1] - x[0]*P[0]
@@ -325,15 +318,8 @@ def law(x, y, yr, q, P):
     D_2 = t4 + t9
     t17 = -t4
     t18 = -t3
-    dalpha_1_dtheta_0 = omega_0*t3
-    dalpha_1_dtheta_1 = omega_1*t3
-    dalpha_1_dtheta_2 = omega_2*t3
-    dalpha_1_dtheta_3 = x[1]*t3
     s50 = mu_1/(x[12]*x[12])
     dalpha_1_dtheta_4 = s50 + s50*t2
-    dalpha_1_dtheta_5 = omega_5*t3
-    dalpha_1_dtheta_6 = omega_6*t3
-    dalpha_1_dtheta_7 = x[5]*t3
     beta_2 = D_2*t0 + omega_2*t11 + omega_6*t15 + s0*t10 + s7*t14 + t17*yr[1] + t18*yr[2] - s10*t6 - s12*t5 - s3*t12 - s5*t13
     phi_2_4 = z_1 - D_2*omega_4
     s51 = 0.5/P[46]
@@ -345,7 +331,7 @@ def law(x, y, yr, q, P):
     varpi_2_5 = P[40]*s29 + s30*s51
     varpi_2_6 = P[40]*s31 + s32*s51
     varpi_2_7 = P[40]*s33 + s34*s51
-    sigma_2 = P[38] + P[42]*((dalpha_1_dtheta_0*dalpha_1_dtheta_0) + (dalpha_1_dtheta_1*dalpha_1_dtheta_1) + (dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (dalpha_1_dtheta_3*dalpha_1_dtheta_3) + (dalpha_1_dtheta_4*dalpha_1_dtheta_4) + (dalpha_1_dtheta_5*dalpha_1_dtheta_5) + (dalpha_1_dtheta_6*dalpha_1_dtheta_6) + (dalpha_1_dtheta_7*dalpha_1_dtheta_7)) + varpi_2_4*(phi_2_4*phi_2_4) + (D_2*D_2)*(P[44] + s35*varpi_2_3 + s36*varpi_2_7 + s37*varpi_2_0 + s38*varpi_2_1 + s39*varpi_2_2 + s40*varpi_2_5 + s41*varpi_2_6 + s42*s51)
+    sigma_2 = P[38] + P[42]*((dalpha_1_dtheta_4*dalpha_1_dtheta_4) + (t3*t3)*(s35 + s36 + s37 + s38 + s39 + s40 + s41)) + varpi_2_4*(phi_2_4*phi_2_4) + (D_2*D_2)*(P[44] + s35*varpi_2_3 + s36*varpi_2_7 + s37*varpi_2_0 + s38*varpi_2_1 + s39*varpi_2_2 + s40*varpi_2_5 + s41*varpi_2_6 + s42*s51)
     alpha_2 = beta_2 + P[1]*(-s13 - P[0]*s9) - sigma_2*z_2 - x[12]*z_1
     u_k = alpha_2 + P[2]*s9 + P[3]*s7
     out = _stack(

@@ -19,7 +19,7 @@ typedef char darc_n2r1k1_params_is_flat[sizeof(darc_n2r1k1_params) == DARC_N2R1K
 typedef char darc_n2r1k1_discrete_is_flat[sizeof(darc_n2r1k1_discrete) == DARC_N2R1K1_ND * sizeof(double) ? 1 : -1];
 /* xdot: controller state derivative (theta_hat projected, last u-chain entry u^(k));
  * *u: the plant input now; z: z_1 .. z_N.
- * Straight-line program of 213 operations. */
+ * Straight-line program of 209 operations. */
 void darc_n2r1k1_rhs(const darc_n2r1k1_params *P, const double *x, double y, const double *yr,
                      const double *q, double *xdot, double *u, double *z)
 {
@@ -72,11 +72,8 @@ void darc_n2r1k1_rhs(const darc_n2r1k1_params *P, const double *x, double y, con
     const double D_2 = t4 + t5;
     const double t10 = -t4;
     const double t11 = -t3;
-    const double dalpha_1_dtheta_0 = omega_0*t3;
-    const double dalpha_1_dtheta_1 = x[1]*t3;
     const double s24 = mu_1/(x[6]*x[6]);
     const double dalpha_1_dtheta_2 = s24 + s24*t2;
-    const double dalpha_1_dtheta_3 = x[3]*t3;
     const double beta_2 = D_2*t0 + omega_0*t7 + omega_2*t8 + s0*t6 + t10*yr[1] + t11*yr[2];
     const double phi_2_2 = z_1 - D_2*omega_2;
     const double s25 = 0.5/P->r[1];
@@ -84,7 +81,7 @@ void darc_n2r1k1_rhs(const darc_n2r1k1_params *P, const double *x, double y, con
     const double varpi_2_1 = P->g[1]*s10 + s11*s25;
     const double varpi_2_2 = P->g[1]*s12 + s13*s25;
     const double varpi_2_3 = P->g[1]*s14 + s15*s25;
-    const double sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_0*dalpha_1_dtheta_0) + (dalpha_1_dtheta_1*dalpha_1_dtheta_1) + (dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (dalpha_1_dtheta_3*dalpha_1_dtheta_3)) + varpi_2_2*(phi_2_2*phi_2_2) + (D_2*D_2)*(P->d[1] + s16*varpi_2_1 + s17*varpi_2_3 + s18*varpi_2_0 + s19*s25);
+    const double sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (t3*t3)*(s16 + s17 + s18)) + varpi_2_2*(phi_2_2*phi_2_2) + (D_2*D_2)*(P->d[1] + s16*varpi_2_1 + s17*varpi_2_3 + s18*varpi_2_0 + s19*s25);
     const double s26 = x[3] - P->k_obs[0]*x[2];
     const double alpha_2 = beta_2 + P->k_obs[1]*s26 - sigma_2*z_2 - x[6]*z_1;
     const double t16 = -D_2*z_2;
@@ -110,7 +107,7 @@ void darc_n2r1k1_rhs(const darc_n2r1k1_params *P, const double *x, double y, con
     z[1] = z_2;
 }
 /* u^(k), the highest input derivative, as the law gives it (no projection).
- * Straight-line program of 161 operations. */
+ * Straight-line program of 157 operations. */
 double darc_n2r1k1_law(const darc_n2r1k1_params *P, const double *x, double y, const double *yr,
                        const double *q)
 {
@@ -163,11 +160,8 @@ double darc_n2r1k1_law(const darc_n2r1k1_params *P, const double *x, double y, c
     const double D_2 = t4 + t5;
     const double t10 = -t4;
     const double t11 = -t3;
-    const double dalpha_1_dtheta_0 = omega_0*t3;
-    const double dalpha_1_dtheta_1 = x[1]*t3;
     const double s24 = mu_1/(x[6]*x[6]);
     const double dalpha_1_dtheta_2 = s24 + s24*t2;
-    const double dalpha_1_dtheta_3 = x[3]*t3;
     const double beta_2 = D_2*t0 + omega_0*t7 + omega_2*t8 + s0*t6 + t10*yr[1] + t11*yr[2];
     const double phi_2_2 = z_1 - D_2*omega_2;
     const double s25 = 0.5/P->r[1];
@@ -175,7 +169,7 @@ double darc_n2r1k1_law(const darc_n2r1k1_params *P, const double *x, double y, c
     const double varpi_2_1 = P->g[1]*s10 + s11*s25;
     const double varpi_2_2 = P->g[1]*s12 + s13*s25;
     const double varpi_2_3 = P->g[1]*s14 + s15*s25;
-    const double sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_0*dalpha_1_dtheta_0) + (dalpha_1_dtheta_1*dalpha_1_dtheta_1) + (dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (dalpha_1_dtheta_3*dalpha_1_dtheta_3)) + varpi_2_2*(phi_2_2*phi_2_2) + (D_2*D_2)*(P->d[1] + s16*varpi_2_1 + s17*varpi_2_3 + s18*varpi_2_0 + s19*s25);
+    const double sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (t3*t3)*(s16 + s17 + s18)) + varpi_2_2*(phi_2_2*phi_2_2) + (D_2*D_2)*(P->d[1] + s16*varpi_2_1 + s17*varpi_2_3 + s18*varpi_2_0 + s19*s25);
     const double alpha_2 = beta_2 + P->k_obs[1]*(x[3] - P->k_obs[0]*x[2]) - sigma_2*z_2 - x[6]*z_1;
     return alpha_2;
 }
@@ -458,7 +452,7 @@ static int darc_n2r1k1_finish(const darc_n2r1k1_params *P, double *x, double *xc
  * says (0 when k = 0 or it is not finite), and the next good sample continues
  * from there. P is not checked here: call darc_n2r1k1_check_params once before the
  * first step.
- * One straight-line program of 137 operations, its constants of P from D->c;
+ * One straight-line program of 133 operations, its constants of P from D->c;
  * every new value is a local until all are known to be finite. */
 int darc_n2r1k1_step(const darc_n2r1k1_params *P, const darc_n2r1k1_discrete *D, double *x,
                      double y, const double *yr, const double *q, double *u)
@@ -504,13 +498,10 @@ int darc_n2r1k1_step(const darc_n2r1k1_params *P, const darc_n2r1k1_discrete *D,
     const double t7 = s23 + t3*x[5] + x[1]*D->c[0]*s22;
     const double t8 = t3*x[7] + x[3]*D->c[1]*s22;
     const double D_2 = t4 + t5;
-    const double dalpha_1_dtheta_0 = omega_0*t3;
-    const double dalpha_1_dtheta_1 = x[1]*t3;
     const double s24 = mu_1*(s5*s5);
     const double dalpha_1_dtheta_2 = s24 + s24*t2;
-    const double dalpha_1_dtheta_3 = x[3]*t3;
     const double phi_2_2 = z_1 - D_2*omega_2;
-    const double sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_0*dalpha_1_dtheta_0) + (dalpha_1_dtheta_1*dalpha_1_dtheta_1) + (dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (dalpha_1_dtheta_3*dalpha_1_dtheta_3)) + D->c[6]*(phi_2_2*phi_2_2) + (D_2*D_2)*(D->c[10] + D->c[7]*s16 + D->c[8]*s17 + D->c[9]*s18);
+    const double sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (t3*t3)*(s16 + s17 + s18)) + D->c[6]*(phi_2_2*phi_2_2) + (D_2*D_2)*(D->c[10] + D->c[7]*s16 + D->c[8]*s17 + D->c[9]*s18);
     const double s26 = x[3] - P->k_obs[0]*x[2];
     const double alpha_2 = D_2*t0 + P->k_obs[1]*s26 + omega_0*t7 + s0*t6 - s2*t8 - sigma_2*z_2 - t3*yr[2] - x[6]*z_1 + D->c[5]*sigma_1*yr[1];
     const double t16 = -D_2*z_2;
@@ -575,7 +566,7 @@ int darc_n2r1k1_step(const darc_n2r1k1_params *P, const darc_n2r1k1_discrete *D,
  * the caller). Rounding of x's small update is biased when x moves
  * slowly, so in float it accumulates like a disturbance; with xc it does not. Build
  * without -ffast-math (it would optimise the compensation away; the .c refuses it).
- * One straight-line program of 137 operations, its constants of P from D->c;
+ * One straight-line program of 133 operations, its constants of P from D->c;
  * every new value is a local until all are known to be finite. */
 int darc_n2r1k1_step_compensated(const darc_n2r1k1_params *P, const darc_n2r1k1_discrete *D,
                                  double *x, double *xc, double y, const double *yr, const double *q,
@@ -622,13 +613,10 @@ int darc_n2r1k1_step_compensated(const darc_n2r1k1_params *P, const darc_n2r1k1_
     const double t7 = s23 + t3*x[5] + x[1]*D->c[0]*s22;
     const double t8 = t3*x[7] + x[3]*D->c[1]*s22;
     const double D_2 = t4 + t5;
-    const double dalpha_1_dtheta_0 = omega_0*t3;
-    const double dalpha_1_dtheta_1 = x[1]*t3;
     const double s24 = mu_1*(s5*s5);
     const double dalpha_1_dtheta_2 = s24 + s24*t2;
-    const double dalpha_1_dtheta_3 = x[3]*t3;
     const double phi_2_2 = z_1 - D_2*omega_2;
-    const double sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_0*dalpha_1_dtheta_0) + (dalpha_1_dtheta_1*dalpha_1_dtheta_1) + (dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (dalpha_1_dtheta_3*dalpha_1_dtheta_3)) + D->c[6]*(phi_2_2*phi_2_2) + (D_2*D_2)*(D->c[10] + D->c[7]*s16 + D->c[8]*s17 + D->c[9]*s18);
+    const double sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (t3*t3)*(s16 + s17 + s18)) + D->c[6]*(phi_2_2*phi_2_2) + (D_2*D_2)*(D->c[10] + D->c[7]*s16 + D->c[8]*s17 + D->c[9]*s18);
     const double s26 = x[3] - P->k_obs[0]*x[2];
     const double alpha_2 = D_2*t0 + P->k_obs[1]*s26 + omega_0*t7 + s0*t6 - s2*t8 - sigma_2*z_2 - t3*yr[2] - x[6]*z_1 + D->c[5]*sigma_1*yr[1];
     const double t16 = -D_2*z_2;

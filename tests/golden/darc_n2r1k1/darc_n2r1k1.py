@@ -69,7 +69,7 @@ def rhs(x, y, yr, q, P):
     """(xdot, u, z): controller state derivative (projection applied to theta_hat, last
     u-chain entry = u^(k)), the plant input at this instant, the error variables z_1..z_N.
 
-    Straight-line program of 213 operations.
+    Straight-line program of 209 operations.
     """
     _check(x, yr, q, P)
     s0 = x[1] - x[0]*P[0]
@@ -120,11 +120,8 @@ def rhs(x, y, yr, q, P):
     D_2 = t4 + t5
     t10 = -t4
     t11 = -t3
-    dalpha_1_dtheta_0 = omega_0*t3
-    dalpha_1_dtheta_1 = x[1]*t3
     s24 = mu_1/(x[6]*x[6])
     dalpha_1_dtheta_2 = s24 + s24*t2
-    dalpha_1_dtheta_3 = x[3]*t3
     beta_2 = D_2*t0 + omega_0*t7 + omega_2*t8 + s0*t6 + t10*yr[1] + t11*yr[2]
     phi_2_2 = z_1 - D_2*omega_2
     s25 = 0.5/P[28]
@@ -132,7 +129,7 @@ def rhs(x, y, yr, q, P):
     varpi_2_1 = P[22]*s10 + s11*s25
     varpi_2_2 = P[22]*s12 + s13*s25
     varpi_2_3 = P[22]*s14 + s15*s25
-    sigma_2 = P[20] + P[24]*((dalpha_1_dtheta_0*dalpha_1_dtheta_0) + (dalpha_1_dtheta_1*dalpha_1_dtheta_1) + (dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (dalpha_1_dtheta_3*dalpha_1_dtheta_3)) + varpi_2_2*(phi_2_2*phi_2_2) + (D_2*D_2)*(P[26] + s16*varpi_2_1 + s17*varpi_2_3 + s18*varpi_2_0 + s19*s25)
+    sigma_2 = P[20] + P[24]*((dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (t3*t3)*(s16 + s17 + s18)) + varpi_2_2*(phi_2_2*phi_2_2) + (D_2*D_2)*(P[26] + s16*varpi_2_1 + s17*varpi_2_3 + s18*varpi_2_0 + s19*s25)
     s26 = x[3] - P[0]*x[2]
     alpha_2 = beta_2 + P[1]*s26 - sigma_2*z_2 - x[6]*z_1
     t16 = -D_2*z_2
@@ -164,7 +161,7 @@ def rhs(x, y, yr, q, P):
 def law(x, y, yr, q, P):
     """u^(k), the highest input derivative, as the law gives it (no projection).
 
-    Straight-line program of 161 operations.
+    Straight-line program of 157 operations.
     """
     _check(x, yr, q, P)
     s0 = x[1] - x[0]*P[0]
@@ -215,11 +212,8 @@ def law(x, y, yr, q, P):
     D_2 = t4 + t5
     t10 = -t4
     t11 = -t3
-    dalpha_1_dtheta_0 = omega_0*t3
-    dalpha_1_dtheta_1 = x[1]*t3
     s24 = mu_1/(x[6]*x[6])
     dalpha_1_dtheta_2 = s24 + s24*t2
-    dalpha_1_dtheta_3 = x[3]*t3
     beta_2 = D_2*t0 + omega_0*t7 + omega_2*t8 + s0*t6 + t10*yr[1] + t11*yr[2]
     phi_2_2 = z_1 - D_2*omega_2
     s25 = 0.5/P[28]
@@ -227,7 +221,7 @@ def law(x, y, yr, q, P):
     varpi_2_1 = P[22]*s10 + s11*s25
     varpi_2_2 = P[22]*s12 + s13*s25
     varpi_2_3 = P[22]*s14 + s15*s25
-    sigma_2 = P[20] + P[24]*((dalpha_1_dtheta_0*dalpha_1_dtheta_0) + (dalpha_1_dtheta_1*dalpha_1_dtheta_1) + (dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (dalpha_1_dtheta_3*dalpha_1_dtheta_3)) + varpi_2_2*(phi_2_2*phi_2_2) + (D_2*D_2)*(P[26] + s16*varpi_2_1 + s17*varpi_2_3 + s18*varpi_2_0 + s19*s25)
+    sigma_2 = P[20] + P[24]*((dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (t3*t3)*(s16 + s17 + s18)) + varpi_2_2*(phi_2_2*phi_2_2) + (D_2*D_2)*(P[26] + s16*varpi_2_1 + s17*varpi_2_3 + s18*varpi_2_0 + s19*s25)
     alpha_2 = beta_2 + P[1]*(x[3] - P[0]*x[2]) - sigma_2*z_2 - x[6]*z_1
     out = _stack(
         alpha_2,

@@ -19,7 +19,7 @@ typedef char darc_n3r1k1p1l1_params_is_flat[sizeof(darc_n3r1k1p1l1_params) == DA
 typedef char darc_n3r1k1p1l1_discrete_is_flat[sizeof(darc_n3r1k1p1l1_discrete) == DARC_N3R1K1P1L1_ND * sizeof(double) ? 1 : -1];
 /* xdot: controller state derivative (theta_hat projected, last u-chain entry u^(k));
  * *u: the plant input now; z: z_1 .. z_N.
- * Straight-line program of 369 operations. */
+ * Straight-line program of 359 operations. */
 void darc_n3r1k1p1l1_rhs(const darc_n3r1k1p1l1_params *P, const double *x, double y,
                          const double *yr, const double *q, double *xdot, double *u, double *z)
 {
@@ -95,14 +95,8 @@ void darc_n3r1k1p1l1_rhs(const darc_n3r1k1p1l1_params *P, const double *x, doubl
     const double D_2 = t4 + t7;
     const double t15 = -t4;
     const double t16 = -t3;
-    const double dalpha_1_dtheta_0 = omega_0*t3;
-    const double dalpha_1_dtheta_1 = omega_1*t3;
-    const double dalpha_1_dtheta_2 = x[1]*t3;
     const double s38 = mu_1/(x[12]*x[12]);
     const double dalpha_1_dtheta_3 = s38 + s38*t2;
-    const double dalpha_1_dtheta_4 = omega_4*t3;
-    const double dalpha_1_dtheta_5 = x[4]*t3;
-    const double dalpha_1_dtheta_6 = x[7]*t3;
     const double s39 = -s2;
     const double s40 = -s5;
     const double s41 = x[8] + P->d_lambda[0]*q[0] - P->k_obs[1]*x[6];
@@ -116,7 +110,7 @@ void darc_n3r1k1p1l1_rhs(const darc_n3r1k1p1l1_params *P, const double *x, doubl
     const double varpi_2_4 = P->g[1]*s21 + s22*s42;
     const double varpi_2_5 = P->g[1]*s23 + s24*s42;
     const double varpi_2_6 = P->g[1]*s25 + s26*s42;
-    const double sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_0*dalpha_1_dtheta_0) + (dalpha_1_dtheta_1*dalpha_1_dtheta_1) + (dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (dalpha_1_dtheta_3*dalpha_1_dtheta_3) + (dalpha_1_dtheta_4*dalpha_1_dtheta_4) + (dalpha_1_dtheta_5*dalpha_1_dtheta_5) + (dalpha_1_dtheta_6*dalpha_1_dtheta_6)) + varpi_2_3*(phi_2_3*phi_2_3) + (D_2*D_2)*(P->d[1] + s27*varpi_2_2 + s28*varpi_2_5 + s29*varpi_2_0 + s30*varpi_2_1 + s31*varpi_2_4 + s32*varpi_2_6 + s33*s42);
+    const double sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_3*dalpha_1_dtheta_3) + (t3*t3)*(s27 + s28 + s29 + s30 + s31 + s32)) + varpi_2_3*(phi_2_3*phi_2_3) + (D_2*D_2)*(P->d[1] + s27*varpi_2_2 + s28*varpi_2_5 + s29*varpi_2_0 + s30*varpi_2_1 + s31*varpi_2_4 + s32*varpi_2_6 + s33*s42);
     const double alpha_2 = beta_2 + P->k_obs[1]*(-s7 - P->k_obs[0]*s4) - sigma_2*z_2 - x[12]*z_1;
     const double u_k = alpha_2 + P->k_obs[2]*s4;
     const double t24 = -D_2*z_2;
@@ -156,7 +150,7 @@ void darc_n3r1k1p1l1_rhs(const darc_n3r1k1p1l1_params *P, const double *x, doubl
     z[1] = z_2;
 }
 /* u^(k), the highest input derivative, as the law gives it (no projection).
- * Straight-line program of 274 operations. */
+ * Straight-line program of 264 operations. */
 double darc_n3r1k1p1l1_law(const darc_n3r1k1p1l1_params *P, const double *x, double y,
                            const double *yr, const double *q)
 {
@@ -232,14 +226,8 @@ double darc_n3r1k1p1l1_law(const darc_n3r1k1p1l1_params *P, const double *x, dou
     const double D_2 = t4 + t7;
     const double t15 = -t4;
     const double t16 = -t3;
-    const double dalpha_1_dtheta_0 = omega_0*t3;
-    const double dalpha_1_dtheta_1 = omega_1*t3;
-    const double dalpha_1_dtheta_2 = x[1]*t3;
     const double s38 = mu_1/(x[12]*x[12]);
     const double dalpha_1_dtheta_3 = s38 + s38*t2;
-    const double dalpha_1_dtheta_4 = omega_4*t3;
-    const double dalpha_1_dtheta_5 = x[4]*t3;
-    const double dalpha_1_dtheta_6 = x[7]*t3;
     const double beta_2 = D_2*t0 + omega_1*t9 + omega_4*t12 + s0*t8 + s4*t11 + t13*(x[8] + P->d_lambda[0]*q[0] - P->k_obs[1]*x[6]) + t15*yr[1] + t16*yr[2] - s2*t10 - s5*t5;
     const double phi_2_3 = z_1 - D_2*omega_3;
     const double s39 = 0.5/P->r[1];
@@ -250,7 +238,7 @@ double darc_n3r1k1p1l1_law(const darc_n3r1k1p1l1_params *P, const double *x, dou
     const double varpi_2_4 = P->g[1]*s21 + s22*s39;
     const double varpi_2_5 = P->g[1]*s23 + s24*s39;
     const double varpi_2_6 = P->g[1]*s25 + s26*s39;
-    const double sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_0*dalpha_1_dtheta_0) + (dalpha_1_dtheta_1*dalpha_1_dtheta_1) + (dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (dalpha_1_dtheta_3*dalpha_1_dtheta_3) + (dalpha_1_dtheta_4*dalpha_1_dtheta_4) + (dalpha_1_dtheta_5*dalpha_1_dtheta_5) + (dalpha_1_dtheta_6*dalpha_1_dtheta_6)) + varpi_2_3*(phi_2_3*phi_2_3) + (D_2*D_2)*(P->d[1] + s27*varpi_2_2 + s28*varpi_2_5 + s29*varpi_2_0 + s30*varpi_2_1 + s31*varpi_2_4 + s32*varpi_2_6 + s33*s39);
+    const double sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_3*dalpha_1_dtheta_3) + (t3*t3)*(s27 + s28 + s29 + s30 + s31 + s32)) + varpi_2_3*(phi_2_3*phi_2_3) + (D_2*D_2)*(P->d[1] + s27*varpi_2_2 + s28*varpi_2_5 + s29*varpi_2_0 + s30*varpi_2_1 + s31*varpi_2_4 + s32*varpi_2_6 + s33*s39);
     const double alpha_2 = beta_2 + P->k_obs[1]*(-s7 - P->k_obs[0]*s4) - sigma_2*z_2 - x[12]*z_1;
     const double u_k = alpha_2 + P->k_obs[2]*s4;
     return u_k;
@@ -599,7 +587,7 @@ static int darc_n3r1k1p1l1_finish(const darc_n3r1k1p1l1_params *P, double *x, do
  * says (0 when k = 0 or it is not finite), and the next good sample continues
  * from there. P is not checked here: call darc_n3r1k1p1l1_check_params once before the
  * first step.
- * One straight-line program of 230 operations, its constants of P from D->c;
+ * One straight-line program of 220 operations, its constants of P from D->c;
  * every new value is a local until all are known to be finite. */
 int darc_n3r1k1p1l1_step(const darc_n3r1k1p1l1_params *P, const darc_n3r1k1p1l1_discrete *D,
                          double *x, double y, const double *yr, const double *q, double *u)
@@ -662,17 +650,11 @@ int darc_n3r1k1p1l1_step(const darc_n3r1k1p1l1_params *P, const darc_n3r1k1p1l1_
     const double t12 = t3*x[14] + x[4]*D->c[1]*s36;
     const double t13 = t3*x[15] + D->c[5]*x[7]*s36;
     const double D_2 = t4 + t7;
-    const double dalpha_1_dtheta_0 = omega_0*t3;
-    const double dalpha_1_dtheta_1 = omega_1*t3;
-    const double dalpha_1_dtheta_2 = x[1]*t3;
     const double s38 = mu_1*(s10*s10);
     const double dalpha_1_dtheta_3 = s38 + s38*t2;
-    const double dalpha_1_dtheta_4 = omega_4*t3;
-    const double dalpha_1_dtheta_5 = x[4]*t3;
-    const double dalpha_1_dtheta_6 = x[7]*t3;
     const double s41 = x[8] + P->d_lambda[0]*q[0] - P->k_obs[1]*x[6];
     const double phi_2_3 = z_1 - D_2*omega_3;
-    const double sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_0*dalpha_1_dtheta_0) + (dalpha_1_dtheta_1*dalpha_1_dtheta_1) + (dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (dalpha_1_dtheta_3*dalpha_1_dtheta_3) + (dalpha_1_dtheta_4*dalpha_1_dtheta_4) + (dalpha_1_dtheta_5*dalpha_1_dtheta_5) + (dalpha_1_dtheta_6*dalpha_1_dtheta_6)) + D->c[11]*(phi_2_3*phi_2_3) + (D_2*D_2)*(D->c[18] + D->c[12]*s27 + D->c[13]*s28 + D->c[14]*s29 + D->c[15]*s30 + D->c[16]*s31 + D->c[17]*s32);
+    const double sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_3*dalpha_1_dtheta_3) + (t3*t3)*(s27 + s28 + s29 + s30 + s31 + s32)) + D->c[11]*(phi_2_3*phi_2_3) + (D_2*D_2)*(D->c[18] + D->c[12]*s27 + D->c[13]*s28 + D->c[14]*s29 + D->c[15]*s30 + D->c[16]*s31 + D->c[17]*s32);
     const double alpha_2 = D_2*t0 + P->k_obs[1]*(-s7 - P->k_obs[0]*s4) + s0*t8 + s41*t13 - s1*t9 - s2*t10 - s5*t5 - s7*t12 - sigma_2*z_2 - t3*yr[2] - x[12]*z_1 + D->c[8]*sigma_1*yr[1] - P->k_obs[1]*s4*t5;
     const double u_k = alpha_2 + P->k_obs[2]*s4;
     const double t24 = -D_2*z_2;
@@ -769,7 +751,7 @@ int darc_n3r1k1p1l1_step(const darc_n3r1k1p1l1_params *P, const darc_n3r1k1p1l1_
  * the caller). Rounding of x's small update is biased when x moves
  * slowly, so in float it accumulates like a disturbance; with xc it does not. Build
  * without -ffast-math (it would optimise the compensation away; the .c refuses it).
- * One straight-line program of 230 operations, its constants of P from D->c;
+ * One straight-line program of 220 operations, its constants of P from D->c;
  * every new value is a local until all are known to be finite. */
 int darc_n3r1k1p1l1_step_compensated(const darc_n3r1k1p1l1_params *P,
                                      const darc_n3r1k1p1l1_discrete *D, double *x, double *xc,
@@ -833,17 +815,11 @@ int darc_n3r1k1p1l1_step_compensated(const darc_n3r1k1p1l1_params *P,
     const double t12 = t3*x[14] + x[4]*D->c[1]*s36;
     const double t13 = t3*x[15] + D->c[5]*x[7]*s36;
     const double D_2 = t4 + t7;
-    const double dalpha_1_dtheta_0 = omega_0*t3;
-    const double dalpha_1_dtheta_1 = omega_1*t3;
-    const double dalpha_1_dtheta_2 = x[1]*t3;
     const double s38 = mu_1*(s10*s10);
     const double dalpha_1_dtheta_3 = s38 + s38*t2;
-    const double dalpha_1_dtheta_4 = omega_4*t3;
-    const double dalpha_1_dtheta_5 = x[4]*t3;
-    const double dalpha_1_dtheta_6 = x[7]*t3;
     const double s41 = x[8] + P->d_lambda[0]*q[0] - P->k_obs[1]*x[6];
     const double phi_2_3 = z_1 - D_2*omega_3;
-    const double sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_0*dalpha_1_dtheta_0) + (dalpha_1_dtheta_1*dalpha_1_dtheta_1) + (dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (dalpha_1_dtheta_3*dalpha_1_dtheta_3) + (dalpha_1_dtheta_4*dalpha_1_dtheta_4) + (dalpha_1_dtheta_5*dalpha_1_dtheta_5) + (dalpha_1_dtheta_6*dalpha_1_dtheta_6)) + D->c[11]*(phi_2_3*phi_2_3) + (D_2*D_2)*(D->c[18] + D->c[12]*s27 + D->c[13]*s28 + D->c[14]*s29 + D->c[15]*s30 + D->c[16]*s31 + D->c[17]*s32);
+    const double sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_3*dalpha_1_dtheta_3) + (t3*t3)*(s27 + s28 + s29 + s30 + s31 + s32)) + D->c[11]*(phi_2_3*phi_2_3) + (D_2*D_2)*(D->c[18] + D->c[12]*s27 + D->c[13]*s28 + D->c[14]*s29 + D->c[15]*s30 + D->c[16]*s31 + D->c[17]*s32);
     const double alpha_2 = D_2*t0 + P->k_obs[1]*(-s7 - P->k_obs[0]*s4) + s0*t8 + s41*t13 - s1*t9 - s2*t10 - s5*t5 - s7*t12 - sigma_2*z_2 - t3*yr[2] - x[12]*z_1 + D->c[8]*sigma_1*yr[1] - P->k_obs[1]*s4*t5;
     const double u_k = alpha_2 + P->k_obs[2]*s4;
     const double t24 = -D_2*z_2;

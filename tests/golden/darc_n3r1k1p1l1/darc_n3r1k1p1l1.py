@@ -71,7 +71,7 @@ def rhs(x, y, yr, q, P):
     """(xdot, u, z): controller state derivative (projection applied to theta_hat, last
     u-chain entry = u^(k)), the plant input at this instant, the error variables z_1..z_N.
 
-    Straight-line program of 369 operations.
+    Straight-line program of 359 operations.
     """
     _check(x, yr, q, P)
     s0 = x[1] - x[0]*P[0]
@@ -146,14 +146,8 @@ def rhs(x, y, yr, q, P):
     D_2 = t4 + t7
     t15 = -t4
     t16 = -t3
-    dalpha_1_dtheta_0 = omega_0*t3
-    dalpha_1_dtheta_1 = omega_1*t3
-    dalpha_1_dtheta_2 = x[1]*t3
     s38 = mu_1/(x[12]*x[12])
     dalpha_1_dtheta_3 = s38 + s38*t2
-    dalpha_1_dtheta_4 = omega_4*t3
-    dalpha_1_dtheta_5 = x[4]*t3
-    dalpha_1_dtheta_6 = x[7]*t3
     s39 = -s2
     s40 = -s5
     s41 = x[8] + P[42]*q[0] - P[1]*x[6]
@@ -167,7 +161,7 @@ def rhs(x, y, yr, q, P):
     varpi_2_4 = P[35]*s21 + s22*s42
     varpi_2_5 = P[35]*s23 + s24*s42
     varpi_2_6 = P[35]*s25 + s26*s42
-    sigma_2 = P[33] + P[37]*((dalpha_1_dtheta_0*dalpha_1_dtheta_0) + (dalpha_1_dtheta_1*dalpha_1_dtheta_1) + (dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (dalpha_1_dtheta_3*dalpha_1_dtheta_3) + (dalpha_1_dtheta_4*dalpha_1_dtheta_4) + (dalpha_1_dtheta_5*dalpha_1_dtheta_5) + (dalpha_1_dtheta_6*dalpha_1_dtheta_6)) + varpi_2_3*(phi_2_3*phi_2_3) + (D_2*D_2)*(P[39] + s27*varpi_2_2 + s28*varpi_2_5 + s29*varpi_2_0 + s30*varpi_2_1 + s31*varpi_2_4 + s32*varpi_2_6 + s33*s42)
+    sigma_2 = P[33] + P[37]*((dalpha_1_dtheta_3*dalpha_1_dtheta_3) + (t3*t3)*(s27 + s28 + s29 + s30 + s31 + s32)) + varpi_2_3*(phi_2_3*phi_2_3) + (D_2*D_2)*(P[39] + s27*varpi_2_2 + s28*varpi_2_5 + s29*varpi_2_0 + s30*varpi_2_1 + s31*varpi_2_4 + s32*varpi_2_6 + s33*s42)
     alpha_2 = beta_2 + P[1]*(-s7 - P[0]*s4) - sigma_2*z_2 - x[12]*z_1
     u_k = alpha_2 + P[2]*s4
     t24 = -D_2*z_2
@@ -213,7 +207,7 @@ def rhs(x, y, yr, q, P):
 def law(x, y, yr, q, P):
     """u^(k), the highest input derivative, as the law gives it (no projection).
 
-    Straight-line program of 274 operations.
+    Straight-line program of 264 operations.
     """
     _check(x, yr, q, P)
     s0 = x[1] - x[0]*P[0]
@@ -288,14 +282,8 @@ def law(x, y, yr, q, P):
     D_2 = t4 + t7
     t15 = -t4
     t16 = -t3
-    dalpha_1_dtheta_0 = omega_0*t3
-    dalpha_1_dtheta_1 = omega_1*t3
-    dalpha_1_dtheta_2 = x[1]*t3
     s38 = mu_1/(x[12]*x[12])
     dalpha_1_dtheta_3 = s38 + s38*t2
-    dalpha_1_dtheta_4 = omega_4*t3
-    dalpha_1_dtheta_5 = x[4]*t3
-    dalpha_1_dtheta_6 = x[7]*t3
     beta_2 = D_2*t0 + omega_1*t9 + omega_4*t12 + s0*t8 + s4*t11 + t13*(x[8] + P[42]*q[0] - P[1]*x[6]) + t15*yr[1] + t16*yr[2] - s2*t10 - s5*t5
     phi_2_3 = z_1 - D_2*omega_3
     s39 = 0.5/P[41]
@@ -306,7 +294,7 @@ def law(x, y, yr, q, P):
     varpi_2_4 = P[35]*s21 + s22*s39
     varpi_2_5 = P[35]*s23 + s24*s39
     varpi_2_6 = P[35]*s25 + s26*s39
-    sigma_2 = P[33] + P[37]*((dalpha_1_dtheta_0*dalpha_1_dtheta_0) + (dalpha_1_dtheta_1*dalpha_1_dtheta_1) + (dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (dalpha_1_dtheta_3*dalpha_1_dtheta_3) + (dalpha_1_dtheta_4*dalpha_1_dtheta_4) + (dalpha_1_dtheta_5*dalpha_1_dtheta_5) + (dalpha_1_dtheta_6*dalpha_1_dtheta_6)) + varpi_2_3*(phi_2_3*phi_2_3) + (D_2*D_2)*(P[39] + s27*varpi_2_2 + s28*varpi_2_5 + s29*varpi_2_0 + s30*varpi_2_1 + s31*varpi_2_4 + s32*varpi_2_6 + s33*s39)
+    sigma_2 = P[33] + P[37]*((dalpha_1_dtheta_3*dalpha_1_dtheta_3) + (t3*t3)*(s27 + s28 + s29 + s30 + s31 + s32)) + varpi_2_3*(phi_2_3*phi_2_3) + (D_2*D_2)*(P[39] + s27*varpi_2_2 + s28*varpi_2_5 + s29*varpi_2_0 + s30*varpi_2_1 + s31*varpi_2_4 + s32*varpi_2_6 + s33*s39)
     alpha_2 = beta_2 + P[1]*(-s7 - P[0]*s4) - sigma_2*z_2 - x[12]*z_1
     u_k = alpha_2 + P[2]*s4
     out = _stack(
