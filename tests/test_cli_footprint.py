@@ -154,6 +154,15 @@ def test_neither_or_both_of_case_and_shape_is_a_usage_error(monkeypatch, capsys,
     assert "not both" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("flag", ["--dynamic-order", "--disturbance-basis", "--disturbance-degree"])
+def test_every_shape_flag_beside_a_case_is_a_usage_error(flag, monkeypatch, capsys, tmp_path):
+    """The case fixes its design: --dynamic-order 0 beside a k = 1 case measured the case's
+    k = 1 step without a word."""
+    monkeypatch.setattr(cli_footprint, "_check_tools", lambda: None)
+    assert main(["footprint", str(_case(tmp_path, "")), flag, "0"]) == 2
+    assert f"not both ({flag})" in capsys.readouterr().err
+
+
 def test_firmware_table_is_validated():
     fw = parse(CASE + "[firmware]\nbudget = 0.5\n", "t.toml").firmware
     assert (fw.target, fw.clock_hz, fw.budget) == ("cortex-m4f", TARGETS["cortex-m4f"].clock_hz,

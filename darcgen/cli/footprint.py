@@ -24,7 +24,7 @@ from ..design import derive
 from ..emit import render
 from ..exceptions import CompilerError, UsageError
 from ..shape import Shape
-from .shape_flags import add_shape_flags, shape_from, zero_from
+from .shape_flags import add_shape_flags, given_shape_flags, shape_from, zero_from
 from .simulation_flags import SIMULATION_FLAGS, add_simulation_flags, simulation_overrides
 
 #: Python modules the measurement needs, and the package that provides each.
@@ -58,8 +58,9 @@ def run(options: argparse.Namespace) -> int:
 def _run_case(options: argparse.Namespace) -> int:
     from .common import load_model
 
-    if options.order is not None or options.rel_degree is not None or options.zero:
-        raise UsageError("give a case file or the shape flags, not both")
+    given = given_shape_flags(options)
+    if given:  # the case fixes its design; a flag beside it was measured as if left out
+        raise UsageError(f"give a case file or the shape flags, not both ({', '.join(given)})")
     model = load_model(options)
     firmware = model.case.firmware
     target = options.target or (firmware.target if firmware else "cortex-m4f")

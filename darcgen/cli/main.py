@@ -70,7 +70,8 @@ COMMANDS: dict[str, Command] = {
                         "darcgen.cli.simulate"),
     "montecarlo": Command("Monte Carlo runs of a case file over its plant family.",
                           "darcgen.cli.montecarlo"),
-    "footprint": Command("Cycles, code size and stack of the float _step on a Cortex-M core.",
+    "footprint": Command("Cycles, code size and stack of one float step (a case's own) on a "
+                         "Cortex-M core.",
                          "darcgen.cli.footprint"),
     "tune": Command("Find D-ARC gains for a case file ([tune]): a tuned case and a report.",
                     "darcgen.cli.tune"),

@@ -65,16 +65,26 @@ def shape_from(options: argparse.Namespace) -> Shape:
     return shape
 
 
+def _shape_values(options: argparse.Namespace) -> dict[str, int | None]:
+    """Each shape flag with its value, None when left out (the flags have no default: that is
+    what tells given from not given), in the order of Shape.as_dict."""
+    return {"--order": options.order, "--rel-degree": options.rel_degree,
+            "--dynamic-order": options.dynamic_order,
+            "--disturbance-basis": options.disturbance_basis,
+            "--disturbance-degree": options.disturbance_degree}  # fmt: skip
+
+
+def given_shape_flags(options: argparse.Namespace) -> list[str]:
+    """The shape flags on the command line, --zero among them (a command that takes a case or
+    the flags, not both, names them)."""
+    flags = [flag for flag, value in _shape_values(options).items() if value is not None]
+    return flags + (["--zero"] if options.zero is not None else [])
+
+
 def contradictions(options: argparse.Namespace, shape: Shape, zero: tuple[str, ...]) -> list[str]:
     """The shape flags given that disagree with a case's design (``shape``, its gains ``zero``
-    fixed at 0), each as ``--flag value (the case: name = value)``; flags left out agree.
-
-    The flags have no default (None when left out): that is what tells given from not given.
-    """
-    given = {"--order": options.order, "--rel-degree": options.rel_degree,
-             "--dynamic-order": options.dynamic_order,
-             "--disturbance-basis": options.disturbance_basis,
-             "--disturbance-degree": options.disturbance_degree}  # fmt: skip
+    fixed at 0), each as ``--flag value (the case: name = value)``; flags left out agree."""
+    given = _shape_values(options)
     out = [f"{flag} {value} (the case: {name} = {case_value})"
            for (flag, value), (name, case_value) in zip(given.items(), shape.as_dict().items(),
                                                         strict=True)
