@@ -61,6 +61,19 @@ def test_design_with_a_basis_writes_d_lambda_and_q(requires_cc: str, tmp_path: P
     assert len(record["design_model"]["b"]) == 1 and record["shape"]["p"] == 2
 
 
+def test_without_out_each_case_command_writes_where_its_help_says(tmp_path: Path, monkeypatch,
+                                                                  capsys) -> None:  # fmt: skip
+    """--help named no default (the docs pass: the files appeared under ./generated/)."""
+    case = write(tmp_path, BASE)
+    monkeypatch.chdir(tmp_path)
+    for command in ("design", "simulate"):
+        assert main([command, "--help"]) == 0
+        text = " ".join(capsys.readouterr().out.split())  # argparse wraps the help
+        named = text.split("replaced as a whole (default ")[1].split(")")[0]
+        assert main([command, case]) == 0
+        assert Path(named.replace("<case name>", "t")).is_dir(), (command, named)
+
+
 def test_invalid_case_writes_nothing(tmp_path: Path, capsys) -> None:
     out = tmp_path / "out"
     case = write(tmp_path, case_text({"r = [10.0, 10.0]": "r = [10.0, 10.0, 10.0]"}))

@@ -115,7 +115,7 @@ def _percent(c: Mapping[str, Any], key: str, sides: tuple[str, str], unit: str) 
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    add_search_flags(parser)
+    add_search_flags(parser, "./generated/<case name without _tuned>_baseline")
     parser.add_argument("--no-feedforward", action="store_true",
                         help="the feedback alone: no reference feedforward (the design model's "
                              "inverse); overrides [baseline].feedforward")

@@ -35,14 +35,16 @@ def bounded(low: int, high: int | None = None) -> Callable[[str], int]:
 # -- case-file commands ------------------------------------------------------------------------
 
 
-def add_case_flags(parser: argparse.ArgumentParser, samples: bool = False,
+def add_case_flags(parser: argparse.ArgumentParser, suffix: str, samples: bool = False,
                    float_check: bool = False) -> None:  # fmt: skip
-    """CASE, --out and --force (every case command derives its design), the sampled loop's
-    [simulation] flags; --float for the commands that run, --samples/--jobs for the Monte
-    Carlo."""
+    """CASE, --out (default ./generated/<case name><suffix>, :func:`out_dir`) and --force
+    (every case command derives its design), the sampled loop's [simulation] flags; --float
+    for the commands that run, --samples/--jobs for the Monte Carlo."""
     parser.add_argument("case", metavar="CASE", help="case file (TOML; see darcgen.cases)")
     parser.add_argument("--out", type=directory, metavar="DIR",
-                        help="output directory, replaced as a whole")
+                        help=f"output directory, replaced as a whole (default "
+                             f"./generated/<case name>{suffix})")  # fmt: skip
+    parser.set_defaults(out_suffix=suffix)
     add_force_flag(parser)
     add_simulation_flags(parser)
     if float_check:
@@ -107,9 +109,12 @@ def load_model(options: argparse.Namespace, *, shape_only: bool = False) -> Mode
     return model
 
 
-def out_dir(options: argparse.Namespace, model: Model, suffix: str) -> Path:
-    """--out, or ./generated/<case name><suffix>."""
-    return Path(options.out) if options.out else Path("generated") / f"{model.case.name}{suffix}"
+def out_dir(options: argparse.Namespace, model: Model) -> Path:
+    """--out, or ./generated/<case name><suffix> (the suffix add_case_flags gave, which its
+    --help names)."""
+    if options.out:
+        return Path(options.out)
+    return Path("generated") / f"{model.case.name}{options.out_suffix}"
 
 
 def file_units(model: Model) -> dict[str, str]:

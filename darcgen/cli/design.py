@@ -14,14 +14,14 @@ from .common import add_case_flags, describe, load_model, out_dir
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    add_case_flags(parser)
+    add_case_flags(parser, "")
 
 
 def run(options: argparse.Namespace) -> int:
     model = load_model(options)
     report = model.report()
     files = design_files(model, report)
-    out = out_dir(options, model, "")
+    out = out_dir(options, model)
     write_tree(files, out, design_names(model.case.name))
     describe(model)
     print(report)

@@ -28,7 +28,7 @@ def run(options: argparse.Namespace) -> int:
     jobs = common.jobs(options)
     float_build = bool(options.float_build)
     name, u = model.case.name, model.units
-    out = common.out_dir(options, model, "_montecarlo")
+    out = common.out_dir(options, model)
     owned = [f"{name}_montecarlo{s}" for s in
              (".json", "_histograms.png", "_envelope.npz", "_envelope.png")]  # fmt: skip
     check_writable(out, owned)  # before the runs, which may take long
@@ -79,7 +79,7 @@ def run(options: argparse.Namespace) -> int:
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    common.add_case_flags(parser, samples=True, float_check=True)
+    common.add_case_flags(parser, "_montecarlo", samples=True, float_check=True)
     parser.add_argument("--box-ends", action="store_true",
                         help="also linearize each loop with each adapted estimate at each end "
                              "of its box, where adaptation may drift it (2 linearizations more "

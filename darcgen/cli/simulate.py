@@ -67,7 +67,7 @@ def _no_settling_time(model: Model) -> str:
 def run(options: argparse.Namespace) -> int:
     model = common.load_model(options)
     name = model.case.name
-    out = common.out_dir(options, model, "_simulation")
+    out = common.out_dir(options, model)
     owned = [f"{name}_simulation.json", f"{name}_simulation.png", f"{name}_simulation.npz"]
     check_writable(out, owned)  # before the run
     res = runs.run(model)
@@ -99,4 +99,4 @@ def run(options: argparse.Namespace) -> int:
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    common.add_case_flags(parser, float_check=True)
+    common.add_case_flags(parser, "_simulation", float_check=True)

@@ -238,15 +238,16 @@ def _trace_png(result: SearchResult, title: str) -> bytes:
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    add_search_flags(parser)
+    add_search_flags(parser, "./generated/<case name>_tune")
 
 
-def add_search_flags(parser: argparse.ArgumentParser) -> None:
-    """CASE, --out, --seed, --budget, --resume, --jobs, --scheduler and the sampled loop's
-    [simulation] flags (tune and baseline: the case file they write has those keys)."""
+def add_search_flags(parser: argparse.ArgumentParser, default_out: str) -> None:
+    """CASE, --out (its ``default_out`` named in --help), --seed, --budget, --resume, --jobs,
+    --scheduler and the sampled loop's [simulation] flags (tune and baseline: the case file
+    they write has those keys)."""
     parser.add_argument("case", metavar="CASE", help="case file (TOML) with a [tune] table")
     parser.add_argument("--out", type=directory, metavar="DIR",
-                        help="output directory (holds the search state)")
+                        help=f"output directory (holds the search state; default {default_out})")
     parser.add_argument("--seed", type=int, default=0, help="the optimizer's seed (default 0)")
     parser.add_argument("--budget", type=int, metavar="N",
                         help="candidate evaluations (default [tune].budget)")
