@@ -87,7 +87,7 @@ def test_readme_example_runs(tmp_path, monkeypatch, requires_cc):
     out = subprocess.run([sys.executable, "-c", code], check=True, timeout=600, cwd=tmp_path,
                          capture_output=True, text=True).stdout  # fmt: skip
     assert "alpha_2" in out and "completed max |e|" in out  # the law printed, the run stable
-    assert sorted(p.name for p in (tmp_path / "out" / "vcm_k1").iterdir()) == [
+    assert sorted(p.name for p in (tmp_path / "out" / "api_k1").iterdir()) == [
         "vcm_k1.c", "vcm_k1.h", "vcm_k1.py"]
 
 
