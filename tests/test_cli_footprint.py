@@ -122,7 +122,7 @@ def test_multirate_measures_the_step_at_ts_over_m_against_its_share(emulator, tm
 
 @pytest.mark.parametrize(("missing", "needs"), [
     ("arm-none-eabi-gcc", "footprint needs arm-none-eabi-gcc: install it"),
-    ("unicorn", "footprint needs unicorn: pip install unicorn"),
+    ("unicorn", "footprint needs unicorn: pip install 'darcgen[firmware]'"),
 ])  # fmt: skip
 def test_a_missing_tool_is_one_error_line(missing, needs, monkeypatch, capsys):
     if missing == "unicorn":

@@ -96,9 +96,9 @@ def _check_tools() -> None:
         raise CompilerError("footprint needs arm-none-eabi-gcc: install it (Debian: apt-get "
                          "install gcc-arm-none-eabi)")  # fmt: skip
     missing = [pkg for module, pkg in MODULES.items() if importlib.util.find_spec(module) is None]
-    if missing:
+    if missing:  # the extra's bounds: capstone 6 renames the constants the cycle model uses
         raise CompilerError(f"footprint needs {', '.join(missing)}: "
-                            f"pip install {' '.join(missing)}")
+                            "pip install 'darcgen[firmware]'")
 
 
 def _measure(shape: Shape, name: str, target: str, P: np.ndarray | None,
