@@ -194,7 +194,7 @@ def test_unwritable_out(tmp_path, capsys):
 def test_out_with_foreign_files_is_refused_untouched(tmp_path, capsys):
     (tmp_path / "notes.txt").write_text("mine")
     assert cli.main([*SMALL, "--out", str(tmp_path)]) == 2
-    assert "holds files darcgen did not write (notes.txt)" in _error(capsys)
+    assert "holds files this write does not replace (notes.txt;" in _error(capsys)
     assert _files(tmp_path) == ["notes.txt"]
 
 

@@ -231,11 +231,21 @@ def test_concurrent_writers_leave_one_complete_set_and_no_litter(tmp_path: Path)
     assert seen and all(a == b for a, b in seen)
 
 
+def test_another_designs_files_are_refused_as_such(tmp_path: Path) -> None:
+    """darcgen wrote them, for another name: the refusal said 'files darcgen did not write'
+    (README's CLI example, then its Python example, on one directory; the docs pass)."""
+    output.write_tree({"vcm.py": "x = 1\n"}, tmp_path / "out")
+    with pytest.raises(OutputError) as refused:
+        output.write_tree({"vcm_k1.py": "x = 2\n"}, tmp_path / "out")
+    assert "darcgen did not write" not in str(refused.value)
+    assert "holds files this write does not replace (vcm.py;" in str(refused.value)
+
+
 def test_check_writable_refuses_before_any_work(tmp_path: Path) -> None:
     busy = tmp_path / "busy"
     busy.mkdir()
     (busy / "notes.txt").write_text("mine")
-    with pytest.raises(OutputError, match=r"holds files darcgen did not write \(notes.txt\)"):
+    with pytest.raises(OutputError, match=r"holds files this write does not replace \(notes.txt;"):
         output.check_writable(busy, OWNED)
     (tmp_path / "file").write_text("x")
     with pytest.raises(OutputError, match="is not a directory"):

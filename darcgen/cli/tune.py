@@ -21,7 +21,7 @@ from ..analysis.tune import REJECTED, WEIGHTS, SearchResult
 from ..cases import Model, parse, runs
 from ..cases.tune import tune, tuned_case_text, tuning_report, validate
 from ..emit.core import render_template
-from ..emit.output import write_tree
+from ..emit.output import foreign_files, write_tree
 from ..exceptions import OutputError, UsageError
 from ..simulation import SimulationResult
 from . import common
@@ -88,8 +88,7 @@ def prepare(out: Path, state: Path, owned: Sequence[str], resume: bool) -> None:
             raise OutputError(f"{out} is a file; choose a directory")
         foreign = sorted(p.name for p in out.iterdir() if p.name not in owned)
         if foreign:
-            raise OutputError(f"{out} holds files darcgen did not write ({', '.join(foreign)}); "
-                              "choose an empty or darcgen-generated directory")  # fmt: skip
+            raise foreign_files(out, foreign)
 
 
 def output_names(name: str, kind: str) -> list[str]:

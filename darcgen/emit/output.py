@@ -218,10 +218,15 @@ def _refuse_foreign(target: Path, owned: set[str]) -> None:
         raise OutputError(f"{target} exists and is not a directory")
     foreign = sorted(set(os.listdir(target)) - owned - _DISPOSABLE)
     if foreign:
-        raise OutputError(
-            f"{target} holds files darcgen did not write ({', '.join(foreign)}); "
-            "choose an empty or darcgen-generated directory"
-        )
+        raise foreign_files(target, foreign)
+
+
+def foreign_files(target: Path, foreign: Iterable[str]) -> OutputError:
+    """The refusal of a ``target`` holding ``foreign`` files: someone's, or darcgen's for
+    another design name or command (so not 'files darcgen did not write')."""
+    return OutputError(f"{target} holds files this write does not replace ({', '.join(foreign)}; "
+                       "not this command's files for this name): choose an empty directory "
+                       "or one this command wrote")  # fmt: skip
 
 
 def _swap(staging: Path, target: Path) -> None:
