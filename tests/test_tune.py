@@ -28,6 +28,7 @@ from darcgen.cases.tune import (
     tuning_family,
 )
 from darcgen.cli import main
+from darcgen.exceptions import ParameterError
 from darcgen.pipeline import build_controller
 from darcgen.simulation import simulate
 
@@ -201,6 +202,25 @@ def test_a_zero_budget_is_refused_not_replaced_by_the_cases(tmp_path: Path, caps
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["error: budget must be >= 1, got 0"]
     assert not out.exists()
+
+
+@pytest.mark.parametrize("command", ["tune", "baseline"])
+@pytest.mark.parametrize("seed", ["-1", "-2", str(2**32 - 1)])
+def test_a_seed_cma_cannot_take_is_one_error_line(tmp_path: Path, capsys, command: str,
+                                                  seed: str) -> None:  # fmt: skip
+    """--seed -1 ran a search seeded from the clock (cma takes seed + 1 = 0 as 'time'), so its
+    'seed -1' and --resume promised a repeatable search it was not; -2 and 2**32 - 1 were
+    NumPy's ValueError traceback."""
+    out = tmp_path / "out"
+    assert main([command, str(THIRD), "--seed", seed, "--budget", "1", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"error: argument --seed: must be an integer in 0..{2**32 - 2}, got {seed}"]
+    assert not out.exists()
+
+
+def test_search_refuses_a_seed_cma_cannot_take(tmp_path: Path) -> None:
+    with pytest.raises(ParameterError, match=r"seed must be in 0\.\.4294967294, got -1"):
+        search(lambda c: [0.0] * len(c), [0.0], [1.0], 1, -1, tmp_path / "state.pkl")
 
 
 def test_a_case_without_gains_or_tune_is_refused(tmp_path: Path, capsys) -> None:

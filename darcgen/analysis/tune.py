@@ -41,6 +41,10 @@ WEIGHTS = ("settling", "overshoot", "e_M", "L2_e", "L2_u")
 REJECTED = 2e12
 UNSTABLE = 1e12
 
+#: Largest optimizer seed: cma seeds NumPy's legacy generator with seed + 1, which takes
+#: 1 .. 2**32 - 1 (0 is cma's 'time', a search no seed repeats).
+MAX_SEED = 2**32 - 2
+
 
 def seek_measures(time: ArrayLike, y: ArrayLike, height: float, start: float, window_end: float,
                   band: float) -> tuple[float, float]:  # fmt: skip
@@ -138,8 +142,8 @@ def search(evaluate: Callable[[list[Array]], Sequence[float]], lower: ArrayLike,
     Raises
     ------
     ParameterError
-        An empty box, a budget < 1, or ``resume`` without a readable state file of this
-        ``key`` and box.
+        An empty box, a budget < 1, a seed outside 0..MAX_SEED, or ``resume`` without a
+        readable state file of this ``key`` and box.
     """
     import cma
 
@@ -150,6 +154,8 @@ def search(evaluate: Callable[[list[Array]], Sequence[float]], lower: ArrayLike,
         raise ParameterError(f"search box needs lower < upper entry by entry, got {lo}, {hi}")
     if budget < 1:
         raise ParameterError(f"budget must be >= 1, got {budget}")
+    if not 0 <= seed <= MAX_SEED:
+        raise ParameterError(f"seed must be in 0..{MAX_SEED}, got {seed}")
     identity = (key, lo.tolist(), hi.tolist(), int(seed))
     if resume:
         try:
