@@ -122,7 +122,7 @@ def test_multirate_measures_the_step_at_ts_over_m_against_its_share(emulator, tm
 
 @pytest.mark.parametrize(("missing", "needs"), [
     ("arm-none-eabi-gcc", "footprint needs arm-none-eabi-gcc: install it"),
-    ("unicorn", "footprint needs unicorn: pip install unicorn"),
+    ("unicorn", "footprint needs unicorn: pip install 'darcgen[firmware]'"),
 ])  # fmt: skip
 def test_a_missing_tool_is_one_error_line(missing, needs, monkeypatch, capsys):
     if missing == "unicorn":
@@ -152,6 +152,15 @@ def test_neither_or_both_of_case_and_shape_is_a_usage_error(monkeypatch, capsys,
     assert "give a case file or --order and --rel-degree" in capsys.readouterr().err
     assert main(["footprint", str(_case(tmp_path, "")), "--order", "2", "--rel-degree", "2"]) == 2
     assert "not both" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("flag", ["--dynamic-order", "--disturbance-basis", "--disturbance-degree"])
+def test_every_shape_flag_beside_a_case_is_a_usage_error(flag, monkeypatch, capsys, tmp_path):
+    """The case fixes its design: --dynamic-order 0 beside a k = 1 case measured the case's
+    k = 1 step without a word."""
+    monkeypatch.setattr(cli_footprint, "_check_tools", lambda: None)
+    assert main(["footprint", str(_case(tmp_path, "")), flag, "0"]) == 2
+    assert f"not both ({flag})" in capsys.readouterr().err
 
 
 def test_firmware_table_is_validated():

@@ -17,11 +17,11 @@ from pathlib import Path
 from typing import Any
 
 from ..analysis.montecarlo import summarize
-from ..analysis.tune import REJECTED, WEIGHTS, SearchResult
+from ..analysis.tune import MAX_SEED, REJECTED, WEIGHTS, SearchResult
 from ..cases import Model, parse, runs
 from ..cases.tune import tune, tuned_case_text, tuning_report, validate
 from ..emit.core import render_template
-from ..emit.output import write_tree
+from ..emit.output import foreign_files, write_tree
 from ..exceptions import OutputError, UsageError
 from ..simulation import SimulationResult
 from . import common
@@ -88,8 +88,7 @@ def prepare(out: Path, state: Path, owned: Sequence[str], resume: bool) -> None:
             raise OutputError(f"{out} is a file; choose a directory")
         foreign = sorted(p.name for p in out.iterdir() if p.name not in owned)
         if foreign:
-            raise OutputError(f"{out} holds files darcgen did not write ({', '.join(foreign)}); "
-                              "choose an empty or darcgen-generated directory")  # fmt: skip
+            raise foreign_files(out, foreign)
 
 
 def output_names(name: str, kind: str) -> list[str]:
@@ -238,16 +237,18 @@ def _trace_png(result: SearchResult, title: str) -> bytes:
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    add_search_flags(parser)
+    add_search_flags(parser, "./generated/<case name>_tune")
 
 
-def add_search_flags(parser: argparse.ArgumentParser) -> None:
-    """CASE, --out, --seed, --budget, --resume, --jobs, --scheduler and the sampled loop's
-    [simulation] flags (tune and baseline: the case file they write has those keys)."""
+def add_search_flags(parser: argparse.ArgumentParser, default_out: str) -> None:
+    """CASE, --out (its ``default_out`` named in --help), --seed, --budget, --resume, --jobs,
+    --scheduler and the sampled loop's [simulation] flags (tune and baseline: the case file
+    they write has those keys)."""
     parser.add_argument("case", metavar="CASE", help="case file (TOML) with a [tune] table")
     parser.add_argument("--out", type=directory, metavar="DIR",
-                        help="output directory (holds the search state)")
-    parser.add_argument("--seed", type=int, default=0, help="the optimizer's seed (default 0)")
+                        help=f"output directory (holds the search state; default {default_out})")
+    parser.add_argument("--seed", type=common.bounded(0, MAX_SEED), default=0,
+                        help="the optimizer's seed (default 0)")
     parser.add_argument("--budget", type=int, metavar="N",
                         help="candidate evaluations (default [tune].budget)")
     parser.add_argument("--resume", action="store_true",
