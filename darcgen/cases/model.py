@@ -44,7 +44,7 @@ if TYPE_CHECKING:
     import control
 
 __all__ = ["BaselineSpec", "BasisSpec", "Case", "Model", "Plant", "Reference", "Simulation",
-           "TuneSpec", "lagged", "parameters"]
+           "TuneSpec", "complex_text", "gain_parameters", "lagged", "parameters"]
 
 Array = NDArray[np.float64]
 
@@ -319,8 +319,8 @@ class Case:
                 fix = (f"give [reduction].fastest_zero below {slowest:.4g} rad/{units.time} "
                        f"(the zeros above it removed, the DC gain kept), {fix}")
             raise self.error(where, f"the design model is not minimum phase (zero at "
-                             f"{_complex(worst)} rad/{units.time}); the truth plant may be, the "
-                             f"design model must not: {fix}")
+                             f"{complex_text(worst)} rad/{units.time}); the truth plant may be, "
+                             f"the design model must not: {fix}")
         p, l = (0, 0) if self.basis is None else (len(self.basis.q), len(self.basis.d) - 1)  # noqa: E741
         if p and n < 2:  # no D(s) has degree <= n - 2 < 0: say so, not "allows degree <= -1"
             raise self.error("[design].p", "a first-order design model (n = 1) takes no "
@@ -379,7 +379,7 @@ class Case:
             fix = ("a [design_model] without it, or a [reduction]" if where == "[plant]"
                    else "a [reduction]")  # fmt: skip
             raise self.error(where, f"numerator and denominator share the root "
-                             f"{_complex(common.root)} rad/{time} (within a relative "
+                             f"{complex_text(common.root)} rad/{time} (within a relative "
                              f"{COMMON_ROOT_RTOL:g} of their coefficients), so the design "
                              f"model is not minimal and the K-filters cannot identify its "
                              f"coefficients: cancel the root, or give {fix}")  # fmt: skip
@@ -786,9 +786,10 @@ _MINIMUM_PHASE_FIX = {
 }
 
 
-def _complex(z: complex) -> str:
+def complex_text(z: complex) -> str:
+    """A pole or zero for a message: its real part alone when it is real to rounding."""
     z = complex(z)
-    return f"{z.real:.4g}" if z.imag == 0 else f"{z.real:.4g}{z.imag:+.4g}j"
+    return f"{z.real:.4g}" if abs(z.imag) <= 1e-12 * abs(z) else f"{z.real:.4g}{z.imag:+.4g}j"
 
 
 def _check_finite(case: Case, sys: control.StateSpace, where: str) -> None:

@@ -31,7 +31,7 @@ from ..exceptions import DarcgenWarning, ParameterError
 from ..pipeline import build_controller
 from ..simulation import Controller, SimulationResult, simulate
 from .linearized import box_ends, instability
-from .model import Case, Model
+from .model import Case, Model, complex_text
 
 if TYPE_CHECKING:
     import control
@@ -343,15 +343,11 @@ def warn_rk4_limit(model: Model) -> None:
     fix = (f"move the observer poles below |p| = 2.78 / h = {2.78 * f / h:.4g} "
            f"rad/{model.units.time}, or use step_method = \"exact\""
            if what == "observer pole" else "make [simulation].dt smaller")  # fmt: skip
-    warnings.warn(f"{model.case.file}: {what} {_complex(p * f)} rad/{model.units.time} is "
+    warnings.warn(f"{model.case.file}: {what} {complex_text(p * f)} rad/{model.units.time} is "
                   f"outside RK4's stability region at h = {step} = {h / f:.4g} "
                   f"{model.units.time} (|p| h = {abs(p) * h:.3g}, growth "
                   f"{rk4_growth(p * h):.3g} per step): the run diverges whatever the gains; "
                   f"{fix}", DarcgenWarning, stacklevel=2)  # fmt: skip
-
-
-def _complex(p: complex) -> str:
-    return f"{p.real:.4g}" if abs(p.imag) <= 1e-12 * abs(p) else f"{p.real:.4g}{p.imag:+.4g}j"
 
 
 def warn_fast_error_loop(model: Model) -> None:

@@ -40,8 +40,9 @@ from ..exceptions import OutputError
 
 #: Left behind when a generated NumPy module is imported from its directory; safe to drop.
 _DISPOSABLE = frozenset({"__pycache__"})
-#: The signals a transaction holds until it is done.
-_HELD = (signal.SIGINT, signal.SIGTERM)
+#: The signals that stop a command: a transaction holds them until it is done, a process pool
+#: starts its processes with them blocked.
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 #: renameat2(2): swap two paths atomically (Linux >= 3.15).
 _AT_FDCWD, _RENAME_EXCHANGE = -100, 2
 
@@ -173,7 +174,8 @@ def held_signals() -> Iterator[None]:
         yield
         return
     caught: list[int] = []
-    previous = {s: signal.signal(s, lambda signum, frame: caught.append(signum)) for s in _HELD}
+    previous = {s: signal.signal(s, lambda signum, frame: caught.append(signum))
+                for s in STOP_SIGNALS}  # fmt: skip
     try:
         yield
     finally:
