@@ -276,6 +276,42 @@ def test_hoisting_and_combining_keep_every_output(shape):
         assert relative_error(got, want) <= 1e-12
 
 
+def test_factor_sums_takes_the_most_shared_factor_out_first():
+    """a x + a y + b x z + 3: a is in two terms, x too; a goes first (met first), then x stays
+    in one term only. The result is the same polynomial with one multiplication fewer."""
+    a, b, x, y, z = sympy.symbols("a b x y z")
+    e = a * x + a * y + b * x * z + 3
+    got = fused_step._factored(e)
+    assert sympy.expand(got - e) == 0
+    assert sympy.count_ops(got) == sympy.count_ops(e) - 1
+    assert any(m.is_Mul and any(t.is_Add for t in m.args) for m in got.args)
+    assert fused_step._factored(sympy.Integer(2) * (x + y)) == 2 * x + 2 * y  # nothing shared
+
+
+@pytest.mark.parametrize("shape", [Shape(4, 1, 1), DISTURBED], ids=["n4r1k1", DISTURBED.tag])
+def test_factor_sums_is_exact_and_shorter(shape):
+    """Each assignment and output of the fused step equals, expanded, the one before the
+    common factors were taken out (exact algebra, checked symbolically), and the program
+    has fewer operations."""
+    rhs = build_program(design(shape), "rhs")
+    with mock.patch.object(fused_step, "factor_sums", lambda program: program):
+        plain = fused_step.fused(rhs, shape)
+    factored = fused_step.fused(rhs, shape)
+    assert plain is not None and factored is not None
+    assert factored.step.op_count < plain.step.op_count
+    pairs = list(zip(plain.step.assignments, factored.step.assignments, strict=True))
+    assert all(p.symbol == f.symbol for p, f in pairs)
+    exprs = [(p.expr, f.expr) for p, f in pairs]
+    exprs += [(p, f) for key in plain.step.outputs
+              for p, f in zip(plain.step.outputs[key], factored.step.outputs[key], strict=True)]
+    for before, after in exprs:
+        if isinstance(before, sympy.Piecewise):  # arm by arm, the same conditions
+            assert [c for _, c in before.args] == [c for _, c in after.args]
+            exprs += [(b, a) for (b, _), (a, _) in zip(before.args, after.args, strict=True)]
+            continue
+        assert sympy.expand(before - after) == 0, (before, after)
+
+
 def test_a_big_design_steps_through_rhs(cc, monkeypatch, tmp_path):
     """Above FUSED_OPS the step is the former composition (one copy of the law in the file):
     D has no block c, _prepare does nothing, and _step equals _step_compensated from xc = 0

@@ -12,11 +12,13 @@ P-only subexpression of the others (a P-only factor group of a product, a P-only
 of a sum, 1/r), becomes a constant the step reads from D's block ``c``, which
 ``<name>_prepare`` fills once per (P, T). Before that, :func:`share_reciprocals` leaves one
 division per divisor and :func:`combine` merges the constant coefficients of the program's
-linear combinations, so that fewer, combined constants remain (method.md §11).
+linear combinations, so that fewer, combined constants remain; after it, :func:`factor_sums`
+takes the common factors out of the step's sums (method.md §11).
 """
 
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
@@ -65,12 +67,13 @@ FUSED_OPS = 4000
 def fused(rhs: Program, shape: Shape) -> Hoisted | None:
     """The fused step of a design from its rhs program (None above :data:`FUSED_OPS`): pruned
     (:func:`step_program`), one division per divisor, coefficients combined, its P-only part
-    split off. The one pipeline behind ``<name>_step`` and ``<name>_prepare`` in C and
-    :func:`prepared_constants`."""
+    split off, common factors taken out of its sums. The one pipeline behind ``<name>_step``
+    and ``<name>_prepare`` in C and :func:`prepared_constants`."""
     if rhs.op_count > FUSED_OPS:
         return None
     sl = shape.state_slices
-    return hoist(combine(share_reciprocals(step_program(rhs, sl["theta_hat"], sl["u_chain"]))))
+    hoisted = hoist(combine(share_reciprocals(step_program(rhs, sl["theta_hat"], sl["u_chain"]))))
+    return Hoisted(factor_sums(hoisted.step), hoisted.prepare)
 
 
 def prepared_constants(design: Design, P: ArrayLike, ts: float) -> np.ndarray:
@@ -350,6 +353,64 @@ def _add(out: Form, form: Form) -> None:
 
 def _build(form: Form) -> sympy.Expr:
     return sympy.Add(*(coef * mono for mono, coef in form.items()))
+
+
+# -- common factors out of sums ----------------------------------------------------------------
+
+
+def factor_sums(program: Program) -> Program:
+    """``program`` with each sum's common symbol factors taken out: ``f a + f b + c`` ->
+    ``f (a + b) + c``, the factor shared by most terms first, then again inside and among the
+    rest.
+
+    The chain rule leaves many such sums (an adjoint times each of several forward values, a
+    constant of P times several products). Each factor taken out saves a multiplication per
+    extra term and, on a register-starved FPU, the reads that kept the factor live: (4,1,3)'s
+    step lost 83 of its 1,661 operations and 273 Cortex-M4F cycles (method.md §11). Exact
+    algebra; only the rounding changes. Ties go to the factor met first in SymPy's canonical
+    argument order, so the program is the same in every process.
+    """
+    assignments = [Assignment(a.symbol, _factored(a.expr), a.kind) for a in program.assignments]
+    outputs = {key: [_factored(e) for e in group] for key, group in program.outputs.items()}
+    exprs = [a.expr for a in assignments] + [e for group in outputs.values() for e in group]
+    return Program(program.function, assignments, outputs, program.leaves, count_ops(exprs))
+
+
+def _factored(e: sympy.Basic) -> sympy.Basic:
+    if e.is_Atom:
+        return e
+    args = [_factored(a) for a in e.args]
+    if not e.is_Add:
+        return e.func(*args)
+    rest, out = args, []
+    while True:
+        counts = Counter(f for t in rest for f in dict.fromkeys(_symbol_factors(t)))
+        if not counts or counts.most_common(1)[0][1] < 2:
+            break
+        f = counts.most_common(1)[0][0]
+        shared = [t for t in rest if f in _symbol_factors(t)]
+        rest = [t for t in rest if f not in _symbol_factors(t)]
+        inner = _factored(sympy.Add(*(_cofactor(t, f) for t in shared), evaluate=False))
+        out.append(sympy.Mul(f, inner, evaluate=False))
+    terms = out + rest
+    return sympy.Add(*terms, evaluate=False) if len(terms) > 1 else terms[0]
+
+
+def _symbol_factors(term: sympy.Basic) -> list[sympy.Basic]:
+    """The symbols a term is a product of (the term itself when it is one)."""
+    if term.is_Symbol:
+        return [term]
+    return [a for a in term.args if a.is_Symbol] if term.is_Mul else []
+
+
+def _cofactor(term: sympy.Basic, factor: sympy.Basic) -> sympy.Basic:
+    """``term / factor`` for a factor of :func:`_symbol_factors`, unevaluated (an evaluated
+    product would distribute a number over a sum)."""
+    if term == factor:
+        return sympy.Integer(1)
+    args = list(term.args)
+    args.remove(factor)
+    return sympy.Mul(*args, evaluate=False) if len(args) > 1 else args[0]
 
 
 def share_reciprocals(program: Program) -> Program:

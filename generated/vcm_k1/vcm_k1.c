@@ -643,7 +643,7 @@ static int vcm_k1_finish(const vcm_k1_params *P, double *x, double *xc, const do
  * says (0 when k = 0 or it is not finite), and the next good sample continues
  * from there. P is not checked here: call vcm_k1_check_params once before the
  * first step.
- * One straight-line program of 270 operations, its constants of P from D->c;
+ * One straight-line program of 260 operations, its constants of P from D->c;
  * every new value is a local until all are known to be finite. */
 int vcm_k1_step(const vcm_k1_params *P, const vcm_k1_discrete *D, double *x, double y,
                 const double *yr, const double *q, double *u)
@@ -704,7 +704,7 @@ int vcm_k1_step(const vcm_k1_params *P, const vcm_k1_discrete *D, double *x, dou
     const double t1 = -s44;
     const double s45 = 2*t1;
     const double t2 = D->c[7]*phi_1_4*s45;
-    const double t3 = -s16 - s16*t2;
+    const double t3 = s16*(-1 - t2);
     const double t4 = -D->c[9]*sigma_1;
     const double t5 = t3*x[14] + omega_6*D->c[6]*s45;
     const double t6 = t3*x[13] + omega_5*D->c[5]*s45;
@@ -712,27 +712,27 @@ int vcm_k1_step(const vcm_k1_params *P, const vcm_k1_discrete *D, double *x, dou
     const double t8 = t3*x[9] + omega_1*D->c[3]*s45;
     const double t9 = t3*x[8] + omega_0*D->c[2]*s45;
     const double t10 = D->c[10]*t8 + D->c[11]*t3 - P->k_obs[1]*t7 - D->c[12]*t9;
-    const double t11 = D->c[10]*t9 + D->c[12]*t3 + t3*x[11] - P->k_obs[1]*t8 + x[1]*D->c[0]*s45;
+    const double t11 = t3*(D->c[12] + x[11]) + D->c[10]*t9 - P->k_obs[1]*t8 + x[1]*D->c[0]*s45;
     const double t12 = t7 - P->k_obs[1]*t9 - D->c[10]*t3;
     const double t13 = t8 + P->k_obs[1]*t3;
     const double t14 = D->c[10]*t6 - P->k_obs[1]*t5;
     const double t15 = t3*x[15] - P->k_obs[1]*t6 + x[5]*D->c[1]*s45;
     const double D_2 = t4 + t9;
     const double s50 = mu_1*(s16*s16);
-    const double dalpha_1_dtheta_4 = s50 + s50*t2;
+    const double dalpha_1_dtheta_4 = s50*(1 + t2);
     const double phi_2_4 = z_1 - D_2*omega_4;
     const double sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_4*dalpha_1_dtheta_4) + (t3*t3)*(s35 + s36 + s37 + s38 + s39 + s40 + s41)) + D->c[13]*(phi_2_4*phi_2_4) + (D_2*D_2)*(D->c[21] + D->c[14]*s35 + D->c[15]*s36 + D->c[16]*s37 + D->c[17]*s38 + D->c[18]*s39 + D->c[19]*s40 + D->c[20]*s41);
     const double alpha_2 = D_2*t0 + P->k_obs[1]*(-s13 - P->k_obs[0]*s9) + s0*t10 + s7*t14 - s1*t11 - s10*t6 - s12*t5 - s3*t12 - s5*t13 - s8*t15 - sigma_2*z_2 - t3*yr[2] - x[12]*z_1 + D->c[9]*sigma_1*yr[1];
     const double u_k = alpha_2 + P->k_obs[2]*s9 + P->k_obs[3]*s7;
     const double t27 = -D_2*z_2;
-    const double tau_0 = omega_0*t27 + omega_0*z_1;
-    const double tau_1 = omega_1*t27 + omega_1*z_1;
-    const double tau_2 = omega_2*t27 + omega_2*z_1;
-    const double tau_3 = x[1]*t27 + x[1]*z_1;
-    const double tau_4 = omega_4*t27 + phi_1_4*z_1 + z_1*z_2;
-    const double tau_5 = omega_5*t27 + omega_5*z_1;
-    const double tau_6 = omega_6*t27 + omega_6*z_1;
-    const double tau_7 = x[5]*t27 + x[5]*z_1;
+    const double tau_0 = omega_0*(t27 + z_1);
+    const double tau_1 = omega_1*(t27 + z_1);
+    const double tau_2 = omega_2*(t27 + z_1);
+    const double tau_3 = x[1]*(t27 + z_1);
+    const double tau_4 = z_1*(phi_1_4 + z_2) + omega_4*t27;
+    const double tau_5 = omega_5*(t27 + z_1);
+    const double tau_6 = omega_6*(t27 + z_1);
+    const double tau_7 = x[5]*(t27 + z_1);
     const double out_u = x[16];
     const double out_dtheta_0 = D->c[22]*tau_0;
     const double out_dtheta_1 = D->c[23]*tau_1;
@@ -824,7 +824,7 @@ int vcm_k1_step(const vcm_k1_params *P, const vcm_k1_discrete *D, double *x, dou
  * the caller). Rounding of x's small update is biased when x moves
  * slowly, so in float it accumulates like a disturbance; with xc it does not. Build
  * without -ffast-math (it would optimise the compensation away; the .c refuses it).
- * One straight-line program of 270 operations, its constants of P from D->c;
+ * One straight-line program of 260 operations, its constants of P from D->c;
  * every new value is a local until all are known to be finite. */
 int vcm_k1_step_compensated(const vcm_k1_params *P, const vcm_k1_discrete *D, double *x, double *xc,
                             double y, const double *yr, const double *q, double *u)
@@ -885,7 +885,7 @@ int vcm_k1_step_compensated(const vcm_k1_params *P, const vcm_k1_discrete *D, do
     const double t1 = -s44;
     const double s45 = 2*t1;
     const double t2 = D->c[7]*phi_1_4*s45;
-    const double t3 = -s16 - s16*t2;
+    const double t3 = s16*(-1 - t2);
     const double t4 = -D->c[9]*sigma_1;
     const double t5 = t3*x[14] + omega_6*D->c[6]*s45;
     const double t6 = t3*x[13] + omega_5*D->c[5]*s45;
@@ -893,27 +893,27 @@ int vcm_k1_step_compensated(const vcm_k1_params *P, const vcm_k1_discrete *D, do
     const double t8 = t3*x[9] + omega_1*D->c[3]*s45;
     const double t9 = t3*x[8] + omega_0*D->c[2]*s45;
     const double t10 = D->c[10]*t8 + D->c[11]*t3 - P->k_obs[1]*t7 - D->c[12]*t9;
-    const double t11 = D->c[10]*t9 + D->c[12]*t3 + t3*x[11] - P->k_obs[1]*t8 + x[1]*D->c[0]*s45;
+    const double t11 = t3*(D->c[12] + x[11]) + D->c[10]*t9 - P->k_obs[1]*t8 + x[1]*D->c[0]*s45;
     const double t12 = t7 - P->k_obs[1]*t9 - D->c[10]*t3;
     const double t13 = t8 + P->k_obs[1]*t3;
     const double t14 = D->c[10]*t6 - P->k_obs[1]*t5;
     const double t15 = t3*x[15] - P->k_obs[1]*t6 + x[5]*D->c[1]*s45;
     const double D_2 = t4 + t9;
     const double s50 = mu_1*(s16*s16);
-    const double dalpha_1_dtheta_4 = s50 + s50*t2;
+    const double dalpha_1_dtheta_4 = s50*(1 + t2);
     const double phi_2_4 = z_1 - D_2*omega_4;
     const double sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_4*dalpha_1_dtheta_4) + (t3*t3)*(s35 + s36 + s37 + s38 + s39 + s40 + s41)) + D->c[13]*(phi_2_4*phi_2_4) + (D_2*D_2)*(D->c[21] + D->c[14]*s35 + D->c[15]*s36 + D->c[16]*s37 + D->c[17]*s38 + D->c[18]*s39 + D->c[19]*s40 + D->c[20]*s41);
     const double alpha_2 = D_2*t0 + P->k_obs[1]*(-s13 - P->k_obs[0]*s9) + s0*t10 + s7*t14 - s1*t11 - s10*t6 - s12*t5 - s3*t12 - s5*t13 - s8*t15 - sigma_2*z_2 - t3*yr[2] - x[12]*z_1 + D->c[9]*sigma_1*yr[1];
     const double u_k = alpha_2 + P->k_obs[2]*s9 + P->k_obs[3]*s7;
     const double t27 = -D_2*z_2;
-    const double tau_0 = omega_0*t27 + omega_0*z_1;
-    const double tau_1 = omega_1*t27 + omega_1*z_1;
-    const double tau_2 = omega_2*t27 + omega_2*z_1;
-    const double tau_3 = x[1]*t27 + x[1]*z_1;
-    const double tau_4 = omega_4*t27 + phi_1_4*z_1 + z_1*z_2;
-    const double tau_5 = omega_5*t27 + omega_5*z_1;
-    const double tau_6 = omega_6*t27 + omega_6*z_1;
-    const double tau_7 = x[5]*t27 + x[5]*z_1;
+    const double tau_0 = omega_0*(t27 + z_1);
+    const double tau_1 = omega_1*(t27 + z_1);
+    const double tau_2 = omega_2*(t27 + z_1);
+    const double tau_3 = x[1]*(t27 + z_1);
+    const double tau_4 = z_1*(phi_1_4 + z_2) + omega_4*t27;
+    const double tau_5 = omega_5*(t27 + z_1);
+    const double tau_6 = omega_6*(t27 + z_1);
+    const double tau_7 = x[5]*(t27 + z_1);
     const double out_u = x[16];
     const double out_dtheta_0 = D->c[22]*tau_0;
     const double out_dtheta_1 = D->c[23]*tau_1;

@@ -452,7 +452,7 @@ static int darc_n2r1k1_float_finish(const darc_n2r1k1_float_params *P, float *x,
  * says (0 when k = 0 or it is not finite), and the next good sample continues
  * from there. P is not checked here: call darc_n2r1k1_float_check_params once before the
  * first step.
- * One straight-line program of 133 operations, its constants of P from D->c;
+ * One straight-line program of 128 operations, its constants of P from D->c;
  * every new value is a local until all are known to be finite. */
 int darc_n2r1k1_float_step(const darc_n2r1k1_float_params *P, const darc_n2r1k1_float_discrete *D,
                            float *x, float y, const float *yr, const float *q, float *u)
@@ -490,7 +490,7 @@ int darc_n2r1k1_float_step(const darc_n2r1k1_float_params *P, const darc_n2r1k1_
     const float t1 = -s21;
     const float s22 = 2*t1;
     const float t2 = D->c[3]*phi_1_2*s22;
-    const float t3 = -s5 - s5*t2;
+    const float t3 = s5*(-1 - t2);
     const float t4 = -D->c[5]*sigma_1;
     const float t5 = t3*x[4] + omega_0*D->c[2]*s22;
     const float s23 = P->k_obs[1]*t3;
@@ -499,16 +499,16 @@ int darc_n2r1k1_float_step(const darc_n2r1k1_float_params *P, const darc_n2r1k1_
     const float t8 = t3*x[7] + x[3]*D->c[1]*s22;
     const float D_2 = t4 + t5;
     const float s24 = mu_1*(s5*s5);
-    const float dalpha_1_dtheta_2 = s24 + s24*t2;
+    const float dalpha_1_dtheta_2 = s24*(1 + t2);
     const float phi_2_2 = z_1 - D_2*omega_2;
     const float sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (t3*t3)*(s16 + s17 + s18)) + D->c[6]*(phi_2_2*phi_2_2) + (D_2*D_2)*(D->c[10] + D->c[7]*s16 + D->c[8]*s17 + D->c[9]*s18);
     const float s26 = x[3] - P->k_obs[0]*x[2];
     const float alpha_2 = D_2*t0 + P->k_obs[1]*s26 + omega_0*t7 + s0*t6 - s2*t8 - sigma_2*z_2 - t3*yr[2] - x[6]*z_1 + D->c[5]*sigma_1*yr[1];
     const float t16 = -D_2*z_2;
-    const float tau_0 = omega_0*t16 + omega_0*z_1;
-    const float tau_1 = x[1]*t16 + x[1]*z_1;
-    const float tau_2 = omega_2*t16 + phi_1_2*z_1 + z_1*z_2;
-    const float tau_3 = x[3]*t16 + x[3]*z_1;
+    const float tau_0 = omega_0*(t16 + z_1);
+    const float tau_1 = x[1]*(t16 + z_1);
+    const float tau_2 = z_1*(phi_1_2 + z_2) + omega_2*t16;
+    const float tau_3 = x[3]*(t16 + z_1);
     const float out_u = x[8];
     const float out_dtheta_0 = D->c[11]*tau_0;
     const float out_dtheta_1 = D->c[12]*tau_1;
@@ -566,7 +566,7 @@ int darc_n2r1k1_float_step(const darc_n2r1k1_float_params *P, const darc_n2r1k1_
  * the caller). Rounding of x's small update is biased when x moves
  * slowly, so in float it accumulates like a disturbance; with xc it does not. Build
  * without -ffast-math (it would optimise the compensation away; the .c refuses it).
- * One straight-line program of 133 operations, its constants of P from D->c;
+ * One straight-line program of 128 operations, its constants of P from D->c;
  * every new value is a local until all are known to be finite. */
 int darc_n2r1k1_float_step_compensated(const darc_n2r1k1_float_params *P,
                                        const darc_n2r1k1_float_discrete *D, float *x, float *xc,
@@ -605,7 +605,7 @@ int darc_n2r1k1_float_step_compensated(const darc_n2r1k1_float_params *P,
     const float t1 = -s21;
     const float s22 = 2*t1;
     const float t2 = D->c[3]*phi_1_2*s22;
-    const float t3 = -s5 - s5*t2;
+    const float t3 = s5*(-1 - t2);
     const float t4 = -D->c[5]*sigma_1;
     const float t5 = t3*x[4] + omega_0*D->c[2]*s22;
     const float s23 = P->k_obs[1]*t3;
@@ -614,16 +614,16 @@ int darc_n2r1k1_float_step_compensated(const darc_n2r1k1_float_params *P,
     const float t8 = t3*x[7] + x[3]*D->c[1]*s22;
     const float D_2 = t4 + t5;
     const float s24 = mu_1*(s5*s5);
-    const float dalpha_1_dtheta_2 = s24 + s24*t2;
+    const float dalpha_1_dtheta_2 = s24*(1 + t2);
     const float phi_2_2 = z_1 - D_2*omega_2;
     const float sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_2*dalpha_1_dtheta_2) + (t3*t3)*(s16 + s17 + s18)) + D->c[6]*(phi_2_2*phi_2_2) + (D_2*D_2)*(D->c[10] + D->c[7]*s16 + D->c[8]*s17 + D->c[9]*s18);
     const float s26 = x[3] - P->k_obs[0]*x[2];
     const float alpha_2 = D_2*t0 + P->k_obs[1]*s26 + omega_0*t7 + s0*t6 - s2*t8 - sigma_2*z_2 - t3*yr[2] - x[6]*z_1 + D->c[5]*sigma_1*yr[1];
     const float t16 = -D_2*z_2;
-    const float tau_0 = omega_0*t16 + omega_0*z_1;
-    const float tau_1 = x[1]*t16 + x[1]*z_1;
-    const float tau_2 = omega_2*t16 + phi_1_2*z_1 + z_1*z_2;
-    const float tau_3 = x[3]*t16 + x[3]*z_1;
+    const float tau_0 = omega_0*(t16 + z_1);
+    const float tau_1 = x[1]*(t16 + z_1);
+    const float tau_2 = z_1*(phi_1_2 + z_2) + omega_2*t16;
+    const float tau_3 = x[3]*(t16 + z_1);
     const float out_u = x[8];
     const float out_dtheta_0 = D->c[11]*tau_0;
     const float out_dtheta_1 = D->c[12]*tau_1;

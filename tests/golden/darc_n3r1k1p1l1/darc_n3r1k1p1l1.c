@@ -587,7 +587,7 @@ static int darc_n3r1k1p1l1_finish(const darc_n3r1k1p1l1_params *P, double *x, do
  * says (0 when k = 0 or it is not finite), and the next good sample continues
  * from there. P is not checked here: call darc_n3r1k1p1l1_check_params once before the
  * first step.
- * One straight-line program of 220 operations, its constants of P from D->c;
+ * One straight-line program of 210 operations, its constants of P from D->c;
  * every new value is a local until all are known to be finite. */
 int darc_n3r1k1p1l1_step(const darc_n3r1k1p1l1_params *P, const darc_n3r1k1p1l1_discrete *D,
                          double *x, double y, const double *yr, const double *q, double *u)
@@ -639,32 +639,32 @@ int darc_n3r1k1p1l1_step(const darc_n3r1k1p1l1_params *P, const darc_n3r1k1p1l1_
     const double t1 = -s35;
     const double s36 = 2*t1;
     const double t2 = D->c[6]*phi_1_3*s36;
-    const double t3 = -s10 - s10*t2;
+    const double t3 = s10*(-1 - t2);
     const double t4 = -D->c[8]*sigma_1;
     const double t5 = t3*x[13] + omega_4*D->c[4]*s36;
     const double t6 = t3*x[10] + omega_1*D->c[3]*s36;
     const double t7 = t3*x[9] + omega_0*D->c[2]*s36;
     const double t8 = D->c[10]*t3 + D->c[9]*t7 - P->k_obs[1]*t6;
-    const double t9 = t3*x[11] - P->k_obs[1]*t7 - D->c[9]*t3 + x[1]*D->c[0]*s36;
+    const double t9 = t3*(x[11] - D->c[9]) - P->k_obs[1]*t7 + x[1]*D->c[0]*s36;
     const double t10 = t6 + P->k_obs[1]*t3;
     const double t12 = t3*x[14] + x[4]*D->c[1]*s36;
     const double t13 = t3*x[15] + D->c[5]*x[7]*s36;
     const double D_2 = t4 + t7;
     const double s38 = mu_1*(s10*s10);
-    const double dalpha_1_dtheta_3 = s38 + s38*t2;
+    const double dalpha_1_dtheta_3 = s38*(1 + t2);
     const double s41 = x[8] + P->d_lambda[0]*q[0] - P->k_obs[1]*x[6];
     const double phi_2_3 = z_1 - D_2*omega_3;
     const double sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_3*dalpha_1_dtheta_3) + (t3*t3)*(s27 + s28 + s29 + s30 + s31 + s32)) + D->c[11]*(phi_2_3*phi_2_3) + (D_2*D_2)*(D->c[18] + D->c[12]*s27 + D->c[13]*s28 + D->c[14]*s29 + D->c[15]*s30 + D->c[16]*s31 + D->c[17]*s32);
-    const double alpha_2 = D_2*t0 + P->k_obs[1]*(-s7 - P->k_obs[0]*s4) + s0*t8 + s41*t13 - s1*t9 - s2*t10 - s5*t5 - s7*t12 - sigma_2*z_2 - t3*yr[2] - x[12]*z_1 + D->c[8]*sigma_1*yr[1] - P->k_obs[1]*s4*t5;
+    const double alpha_2 = P->k_obs[1]*((-s7 - P->k_obs[0]*s4) - s4*t5) + D_2*t0 + s0*t8 + s41*t13 - s1*t9 - s2*t10 - s5*t5 - s7*t12 - sigma_2*z_2 - t3*yr[2] - x[12]*z_1 + D->c[8]*sigma_1*yr[1];
     const double u_k = alpha_2 + P->k_obs[2]*s4;
     const double t24 = -D_2*z_2;
-    const double tau_0 = omega_0*t24 + omega_0*z_1;
-    const double tau_1 = omega_1*t24 + omega_1*z_1;
-    const double tau_2 = x[1]*t24 + x[1]*z_1;
-    const double tau_3 = omega_3*t24 + phi_1_3*z_1 + z_1*z_2;
-    const double tau_4 = omega_4*t24 + omega_4*z_1;
-    const double tau_5 = x[4]*t24 + x[4]*z_1;
-    const double tau_6 = x[7]*t24 + x[7]*z_1;
+    const double tau_0 = omega_0*(t24 + z_1);
+    const double tau_1 = omega_1*(t24 + z_1);
+    const double tau_2 = x[1]*(t24 + z_1);
+    const double tau_3 = z_1*(phi_1_3 + z_2) + omega_3*t24;
+    const double tau_4 = omega_4*(t24 + z_1);
+    const double tau_5 = x[4]*(t24 + z_1);
+    const double tau_6 = x[7]*(t24 + z_1);
     const double out_u = x[16];
     const double out_dtheta_0 = D->c[19]*tau_0;
     const double out_dtheta_1 = D->c[20]*tau_1;
@@ -751,7 +751,7 @@ int darc_n3r1k1p1l1_step(const darc_n3r1k1p1l1_params *P, const darc_n3r1k1p1l1_
  * the caller). Rounding of x's small update is biased when x moves
  * slowly, so in float it accumulates like a disturbance; with xc it does not. Build
  * without -ffast-math (it would optimise the compensation away; the .c refuses it).
- * One straight-line program of 220 operations, its constants of P from D->c;
+ * One straight-line program of 210 operations, its constants of P from D->c;
  * every new value is a local until all are known to be finite. */
 int darc_n3r1k1p1l1_step_compensated(const darc_n3r1k1p1l1_params *P,
                                      const darc_n3r1k1p1l1_discrete *D, double *x, double *xc,
@@ -804,32 +804,32 @@ int darc_n3r1k1p1l1_step_compensated(const darc_n3r1k1p1l1_params *P,
     const double t1 = -s35;
     const double s36 = 2*t1;
     const double t2 = D->c[6]*phi_1_3*s36;
-    const double t3 = -s10 - s10*t2;
+    const double t3 = s10*(-1 - t2);
     const double t4 = -D->c[8]*sigma_1;
     const double t5 = t3*x[13] + omega_4*D->c[4]*s36;
     const double t6 = t3*x[10] + omega_1*D->c[3]*s36;
     const double t7 = t3*x[9] + omega_0*D->c[2]*s36;
     const double t8 = D->c[10]*t3 + D->c[9]*t7 - P->k_obs[1]*t6;
-    const double t9 = t3*x[11] - P->k_obs[1]*t7 - D->c[9]*t3 + x[1]*D->c[0]*s36;
+    const double t9 = t3*(x[11] - D->c[9]) - P->k_obs[1]*t7 + x[1]*D->c[0]*s36;
     const double t10 = t6 + P->k_obs[1]*t3;
     const double t12 = t3*x[14] + x[4]*D->c[1]*s36;
     const double t13 = t3*x[15] + D->c[5]*x[7]*s36;
     const double D_2 = t4 + t7;
     const double s38 = mu_1*(s10*s10);
-    const double dalpha_1_dtheta_3 = s38 + s38*t2;
+    const double dalpha_1_dtheta_3 = s38*(1 + t2);
     const double s41 = x[8] + P->d_lambda[0]*q[0] - P->k_obs[1]*x[6];
     const double phi_2_3 = z_1 - D_2*omega_3;
     const double sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_3*dalpha_1_dtheta_3) + (t3*t3)*(s27 + s28 + s29 + s30 + s31 + s32)) + D->c[11]*(phi_2_3*phi_2_3) + (D_2*D_2)*(D->c[18] + D->c[12]*s27 + D->c[13]*s28 + D->c[14]*s29 + D->c[15]*s30 + D->c[16]*s31 + D->c[17]*s32);
-    const double alpha_2 = D_2*t0 + P->k_obs[1]*(-s7 - P->k_obs[0]*s4) + s0*t8 + s41*t13 - s1*t9 - s2*t10 - s5*t5 - s7*t12 - sigma_2*z_2 - t3*yr[2] - x[12]*z_1 + D->c[8]*sigma_1*yr[1] - P->k_obs[1]*s4*t5;
+    const double alpha_2 = P->k_obs[1]*((-s7 - P->k_obs[0]*s4) - s4*t5) + D_2*t0 + s0*t8 + s41*t13 - s1*t9 - s2*t10 - s5*t5 - s7*t12 - sigma_2*z_2 - t3*yr[2] - x[12]*z_1 + D->c[8]*sigma_1*yr[1];
     const double u_k = alpha_2 + P->k_obs[2]*s4;
     const double t24 = -D_2*z_2;
-    const double tau_0 = omega_0*t24 + omega_0*z_1;
-    const double tau_1 = omega_1*t24 + omega_1*z_1;
-    const double tau_2 = x[1]*t24 + x[1]*z_1;
-    const double tau_3 = omega_3*t24 + phi_1_3*z_1 + z_1*z_2;
-    const double tau_4 = omega_4*t24 + omega_4*z_1;
-    const double tau_5 = x[4]*t24 + x[4]*z_1;
-    const double tau_6 = x[7]*t24 + x[7]*z_1;
+    const double tau_0 = omega_0*(t24 + z_1);
+    const double tau_1 = omega_1*(t24 + z_1);
+    const double tau_2 = x[1]*(t24 + z_1);
+    const double tau_3 = z_1*(phi_1_3 + z_2) + omega_3*t24;
+    const double tau_4 = omega_4*(t24 + z_1);
+    const double tau_5 = x[4]*(t24 + z_1);
+    const double tau_6 = x[7]*(t24 + z_1);
     const double out_u = x[16];
     const double out_dtheta_0 = D->c[19]*tau_0;
     const double out_dtheta_1 = D->c[20]*tau_1;
