@@ -4,8 +4,6 @@
   (``darcgen.build.driver``, -O2, median of its rounds): the controller's cost per RK4 stage;
 * ns per call of the NumPy module's ``rhs`` on one plant, and per plant in a batch of 1000
   (the broadcast path Monte-Carlo runs use), with the batch's gain over scalar calls;
-* Cortex-M4F footprint of the float C: .text and the stack of a ``<name>_step`` call
-  (``-fstack-usage``), when arm-none-eabi-gcc is installed;
 * CPU seconds of ``cc -O2 -c`` on the (6,2,4) file unsplit (``CHUNK_OPS = 0``) and split into
   parts of ``PART_OPS`` operations, in the same run: what the split buys the compiler.
 
@@ -30,7 +28,6 @@ from darcgen.build.compiler import (
     run_compiler,
     write_sources,
 )
-from darcgen.build.cross import cross_compile, find_arm
 from darcgen.build.driver import build_driver, sample_inputs, time_calls
 from darcgen.design import derive
 from darcgen.emit import build_programs, c99_backend, render
@@ -84,10 +81,9 @@ def _c_ns(files: dict[str, str], name: str, float_build: bool, shape: Shape, P, 
 
 def run() -> None:
     cc = find_compiler()
-    arm = find_arm()
-    print("== emitted code: cost per rhs call, and the float C on a Cortex-M4F ==")
+    print("== emitted code: cost per rhs call (bench_footprint: the float C on Cortex-M) ==")
     print(f"{'(n,rho,k)':>10} {'rhs ops':>8} {'C double':>9} {'C float':>9} "
-          f"{'NumPy 1':>9} {'NumPy/plant':>12} {'gain':>6} {'M4 .text':>9} {'M4 stack':>9}")
+          f"{'NumPy 1':>9} {'NumPy/plant':>12} {'gain':>6}")
     with tempfile.TemporaryDirectory(prefix="bench_emit-") as tmp:
         work = Path(tmp)
         for shape in SHAPES:
@@ -105,19 +101,13 @@ def run() -> None:
                 c_double = f"{_c_ns(files, name, False, shape, P, cases, cc, work):.0f} ns"
                 single = _c_ns(float_files, f"{name}_f", True, shape, P, cases, cc, work)
                 c_float = f"{single:.0f} ns"
-            if arm is None:
-                text = stack = "no arm-gcc"
-            else:
-                fp = cross_compile(float_files, f"{name}_f", work / f"{name}_arm")
-                text, stack = f"{fp.text} B", f"{fp.chain(f'{name}_f')} B"
             dims = str((shape.n, shape.rho, shape.k))
             print(f"{dims:>10} "
                   f"{program.op_count:8d} {c_double:>9} "
                   f"{c_float:>9} {scalar / 1e3:7.1f} us {per_plant:9.0f} ns "
-                  f"{scalar / per_plant:5.0f}x {text:>9} {stack:>9}")
+                  f"{scalar / per_plant:5.0f}x")
     print(f"C: {cc or '-'} -O2, {C_CALLS} calls per round, median of 7 rounds. NumPy: best of 3, "
-          f"batch B = {BATCH}, gain = scalar / per plant. M4: -O2 float build, stack = frames of "
-          "<name>_step + <name>_rhs (-fstack-usage).")
+          f"batch B = {BATCH}, gain = scalar / per plant.")
 
     if cc is not None:
         compile_split(cc)

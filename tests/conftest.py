@@ -42,14 +42,14 @@ def requires_clang() -> str:
 
 
 @pytest.fixture(scope="session")
-def requires_arm() -> tuple[str, str]:
-    """(arm-none-eabi-gcc, arm-none-eabi-size), or skip the test."""
-    from darcgen.build.cross import find_arm
+def requires_arm() -> str:
+    """arm-none-eabi-gcc, or skip the test."""
+    from darcgen.build.footprint import find_arm_cc
 
-    tools = find_arm()
-    if tools is None:
-        pytest.skip("arm-none-eabi-gcc/-size not installed (Debian: gcc-arm-none-eabi)")
-    return tools
+    cc = find_arm_cc()
+    if cc is None:
+        pytest.skip("arm-none-eabi-gcc not installed (Debian: gcc-arm-none-eabi)")
+    return cc
 
 
 @pytest.fixture(scope="session", autouse=True)

@@ -181,6 +181,30 @@ def test_stack_chain_finds_the_frames_of_gcc_clones():
         ("c_step", 100), ("c_rhs_part1.constprop.0.isra.0", 40))  # fmt: skip
 
 
+def test_parse_stack_usage():
+    su = "c.c:12:6:ctl_rhs\t184\tstatic\nc.c:90:6:ctl_step\t296\tstatic\n\n"
+    assert fpm.parse_stack_usage(su) == {"ctl_rhs": 184, "ctl_step": 296}
+
+
+@pytest.mark.parametrize("shape", [Shape(4, 1, 1), Shape(4, 1, 3)], ids=["n4r1k1", "n4r1k3"])
+def test_the_object_holds_the_contract_and_its_static_helpers(shape, arm, tmp_path):
+    """The cross-compiled float object defines every contract function, nothing but static
+    helpers besides (which gcc may inline), no globals, and fits a small part's flash."""
+    name = name_of(shape, float_build=True)
+    obj = fpm.compile_object(c_files(shape, float_build=True), f"{name}.c",
+                             TARGETS["cortex-m4f"], tmp_path)  # fmt: skip
+    frames = fpm.parse_stack_usage(obj.with_suffix(".su").read_text())
+    api = {f"{name}_{fn}" for fn in ("rhs", "law", "init_chain", "check_params", "prepare",
+                                     "discrete_size", "step", "step_compensated", "step_rk4",
+                                     "step_rk4_compensated")}  # fmt: skip
+    helpers = {f"{name}_{fn}" for fn in ("increment", "increment_exact", "clamp", "finite",
+                                         "inputs_ok", "hold", "accept", "finish")}  # fmt: skip
+    assert api <= set(frames) <= api | helpers
+    sizes = fpm.section_sizes(obj)
+    assert sizes["data"] == 0 and sizes["bss"] == 0
+    assert 0 < sizes["text"] < 64 * 1024
+
+
 def test_unknown_target_is_rejected(tmp_path):
     with pytest.raises(DarcgenError, match="unknown target 'cortex-m0'; expected one of"):
         footprint({}, "x", Shape(2, 1, 1), "cortex-m0", workdir=tmp_path)

@@ -35,7 +35,6 @@ from pathlib import Path
 from ..exceptions import CompilerError
 
 __all__ = [
-    "ARM_FLAGS",
     "DEFAULT_FLAGS",
     "FLOAT_FLAGS",
     "SANITIZE_FLAGS",
@@ -75,12 +74,6 @@ FLOAT_FLAGS: tuple[str, ...] = ("-Wdouble-promotion",)
 SANITIZE_FLAGS: tuple[str, ...] = (
     "-O1", "-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
     "-fno-omit-frame-pointer",
-)  # fmt: skip
-#: The Cortex-M4F cross build of a float design (single-precision FPU, stack usage per function).
-ARM_FLAGS: tuple[str, ...] = (
-    "-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-O2",
-    "-fstack-usage", "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror",
-    "-Wdouble-promotion",
 )  # fmt: skip
 
 #: Macro defined for a float build (``float_build=True``).  Generated code and the harness

@@ -46,6 +46,7 @@ from __future__ import annotations
 import re
 import shutil
 import struct
+import subprocess
 import tempfile
 from collections import Counter
 from collections.abc import Mapping, Sequence
@@ -59,12 +60,13 @@ from ..discretization import check_method, discretization
 from ..exceptions import CompilerError, DarcgenError
 from ..shape import Shape
 from .compiler import FLOAT_FLAGS, STRICT_FLAGS
-from .cross import ARM_CC, _run, parse_stack_usage
 from .driver import Case, sample_inputs
 
 if TYPE_CHECKING:  # unicorn is imported where it runs: darcgen works without it
     from unicorn import Uc
 
+#: The cross compiler (Debian: gcc-arm-none-eabi).
+ARM_CC = "arm-none-eabi-gcc"
 #: Flags of every target build besides its CPU flags: the C backend's strict set (which keeps
 #: -ffp-contract=off), the float build's, and what a bare-metal link and the stack report need.
 COMMON_FLAGS: tuple[str, ...] = (
@@ -285,6 +287,24 @@ class Footprint:
     def seconds(self, clock_hz: float | None = None) -> float:
         """Time of one measured ``_step`` at ``clock_hz`` (default: the target's clock)."""
         return self.cycles_measured / (clock_hz or TARGETS[self.target].clock_hz)
+
+
+def parse_stack_usage(su: str) -> dict[str, int]:
+    """``file.c:12:6:fn<TAB>bytes<TAB>static`` lines of ``-fstack-usage`` -> {fn: bytes}."""
+    out = {}
+    for line in su.splitlines():
+        if line.strip():
+            where, nbytes, _kind = line.split("\t")
+            out[where.rsplit(":", 1)[1]] = int(nbytes)
+    return out
+
+
+def _run(cmd: list[str], cwd: Path) -> str:
+    proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        head = "\n".join(proc.stderr.splitlines()[:5])
+        raise CompilerError(f"{' '.join(cmd)} failed:\n{head}")
+    return proc.stdout
 
 
 def find_arm_cc() -> str | None:

@@ -1,4 +1,5 @@
-"""The float C on its target (Cortex-M4F cross-compile) and the firmware example on the host."""
+"""The firmware example (examples/firmware) on the host: the float VCM controller in its own loop
+gives the numbers of darcgen's sampled run."""
 
 from __future__ import annotations
 
@@ -8,45 +9,9 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import pytest
-from emit_support import c_files, name_of
-
-from darcgen.build import cross
-from darcgen.build.cross import cross_compile, parse_stack_usage
-from darcgen.exceptions import CompilerError
-from darcgen.shape import Shape
 
 REPO = Path(__file__).resolve().parent.parent
 FIRMWARE = REPO / "examples" / "firmware"
-
-
-def test_parse_stack_usage():
-    su = "c.c:12:6:ctl_rhs\t184\tstatic\nc.c:90:6:ctl_step\t296\tstatic\n\n"
-    assert parse_stack_usage(su) == {"ctl_rhs": 184, "ctl_step": 296}
-
-
-def test_cross_compile_needs_the_toolchain(monkeypatch, tmp_path):
-    monkeypatch.setattr(cross, "find_arm", lambda: None)
-    with pytest.raises(CompilerError, match="arm-none-eabi-gcc"):
-        cross_compile({}, "x", tmp_path)
-
-
-@pytest.mark.parametrize("shape", [Shape(4, 1, 1), Shape(4, 1, 3)], ids=["n4r1k1", "n4r1k3"])
-def test_float_build_cross_compiles_for_cortex_m4(shape, requires_arm, tmp_path, record_property):
-    name = name_of(shape, float_build=True)
-    fp = cross_compile(c_files(shape, float_build=True), name, tmp_path)
-    record_property("text", fp.text)
-    record_property("stack", fp.chain(name))
-    assert fp.data == 0 and fp.bss == 0  # no globals
-    api = {f"{name}_{fn}" for fn in ("rhs", "law", "init_chain", "check_params", "prepare",
-                                     "discrete_size", "step", "step_compensated", "step_rk4",
-                                     "step_rk4_compensated")}  # fmt: skip
-    helpers = {f"{name}_{fn}" for fn in ("increment", "increment_exact", "clamp", "finite",
-                                         "inputs_ok", "hold", "accept",
-                                         "finish")}  # static, may be inlined  # fmt: skip
-    assert api <= set(fp.stack) <= api | helpers
-    assert 0 < fp.text < 64 * 1024
-    assert fp.chain(name) < 4096  # the sampling interrupt's stack budget
 
 
 def test_firmware_example_tracks_the_seek(requires_cc, tmp_path):
