@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from darcgen.analysis.tune import REJECTED, search, seek_measures, weighted
+from darcgen.analysis.tune import MAX_BUDGET, REJECTED, search, seek_measures, weighted
 from darcgen.cases import load, parse
 from darcgen.cases.runs import run
 from darcgen.cases.tune import (
@@ -194,13 +194,14 @@ def test_a_case_refused_when_built_writes_nothing(tmp_path: Path, capsys, comman
 @pytest.mark.parametrize("command", ["tune", "baseline"])
 def test_a_zero_budget_is_refused_not_replaced_by_the_cases(tmp_path: Path, capsys,
                                                             command: str) -> None:  # fmt: skip
-    """--budget 0 was read as "not given" and ran [tune].budget's search."""
+    """--budget 0 was read as "not given" and ran [tune].budget's search; the refusal names
+    the flag and its range."""
     case = tmp_path / "small.toml"
     case.write_text(THIRD.read_text().replace("budget = 120", "budget = 1\nvalidation = 1"))
     out = tmp_path / "out"
     assert main([command, str(case), "--budget", "0", "--jobs", "1", "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err == ["error: budget must be >= 1, got 0"]
+    assert err == ["error: argument --budget: must be an integer in 1..1000000, got 0"]
     assert not out.exists()
 
 
@@ -221,6 +222,13 @@ def test_a_seed_cma_cannot_take_is_one_error_line(tmp_path: Path, capsys, comman
 def test_search_refuses_a_seed_cma_cannot_take(tmp_path: Path) -> None:
     with pytest.raises(ParameterError, match=r"seed must be in 0\.\.4294967294, got -1"):
         search(lambda c: [0.0] * len(c), [0.0], [1.0], 1, -1, tmp_path / "state.pkl")
+
+
+@pytest.mark.parametrize("budget", [0, MAX_BUDGET + 1])
+def test_search_refuses_a_budget_outside_its_range(tmp_path: Path, budget: int) -> None:
+    with pytest.raises(ParameterError, match=rf"budget must be in 1\.\.{MAX_BUDGET}, got {budget}"):
+        search(lambda c: [0.0] * len(c), [0.0], [1.0], budget, 0, tmp_path / "state.pkl")
+    assert not (tmp_path / "state.pkl").exists()
 
 
 def test_a_case_without_gains_or_tune_is_refused(tmp_path: Path, capsys) -> None:

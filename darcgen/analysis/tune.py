@@ -44,6 +44,9 @@ UNSTABLE = 1e12
 #: Largest optimizer seed: cma seeds NumPy's legacy generator with seed + 1, which takes
 #: 1 .. 2**32 - 1 (0 is cma's 'time', a search no seed repeats).
 MAX_SEED = 2**32 - 2
+#: Most candidate evaluations of one search ([tune].budget, --budget): a million runs is
+#: days of CPU for any case; a larger number is a typo.
+MAX_BUDGET = 1_000_000
 
 
 def seek_measures(time: ArrayLike, y: ArrayLike, height: float, start: float, window_end: float,
@@ -152,8 +155,8 @@ def search(evaluate: Callable[[list[Array]], Sequence[float]], lower: ArrayLike,
     lo, hi = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
     if lo.shape != hi.shape or lo.ndim != 1 or not np.all(lo < hi):
         raise ParameterError(f"search box needs lower < upper entry by entry, got {lo}, {hi}")
-    if budget < 1:
-        raise ParameterError(f"budget must be >= 1, got {budget}")
+    if not 1 <= budget <= MAX_BUDGET:
+        raise ParameterError(f"budget must be in 1..{MAX_BUDGET}, got {budget}")
     if not 0 <= seed <= MAX_SEED:
         raise ParameterError(f"seed must be in 0..{MAX_SEED}, got {seed}")
     identity = (key, lo.tolist(), hi.tolist(), int(seed))

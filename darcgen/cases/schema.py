@@ -112,7 +112,7 @@ import numpy as np
 from ..analysis.disturbances import Runout
 from ..analysis.families import Family, Member
 from ..analysis.references import MAX_PREFILTER_ORDER
-from ..analysis.tune import WEIGHTS
+from ..analysis.tune import MAX_BUDGET, WEIGHTS
 from ..build.footprint import TARGETS
 from ..certificates import check_zero
 from ..discretization import DEFAULT_METHOD, METHODS
@@ -1021,7 +1021,7 @@ def _tune(t: _Table, simulation: Simulation) -> TuneSpec:
         seed=seed,
         certified=t.boolean("certified", False),
         box_ends=t.boolean("box_ends", False),
-        budget=t.integer("budget", 200, low=1, high=1_000_000),
+        budget=t.integer("budget", 200, low=1, high=MAX_BUDGET),
         bounds=tuple(bounds),
         validation=t.integer("validation", min(simulation.samples, 20), low=1,
                              high=MAX_SAMPLES),

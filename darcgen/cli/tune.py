@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from ..analysis.montecarlo import summarize
-from ..analysis.tune import MAX_SEED, REJECTED, WEIGHTS, SearchResult
+from ..analysis.tune import MAX_BUDGET, MAX_SEED, REJECTED, WEIGHTS, SearchResult
 from ..cases import Model, parse, runs
 from ..cases.tune import tune, tuned_case_text, tuning_report, validate
 from ..emit.core import render_template
@@ -249,7 +249,7 @@ def add_search_flags(parser: argparse.ArgumentParser, default_out: str) -> None:
                         help=f"output directory (holds the search state; default {default_out})")
     parser.add_argument("--seed", type=common.bounded(0, MAX_SEED), default=0,
                         help="the optimizer's seed (default 0)")
-    parser.add_argument("--budget", type=int, metavar="N",
+    parser.add_argument("--budget", type=common.bounded(1, MAX_BUDGET), metavar="N",
                         help="candidate evaluations (default [tune].budget)")
     parser.add_argument("--resume", action="store_true",
                         help="continue the search whose state is in the output directory")
