@@ -39,6 +39,22 @@ def test_design_writes_code_parameters_and_certificates(tmp_path: Path, capsys) 
     assert "static const t_float_params T_FLOAT_PARAMS" in (out / "t_float_params.h").read_text()
 
 
+@pytest.mark.parametrize(("case", "units"), [
+    ("maglev.toml", "zeros and poles in rad/s, b_m in mm/(mA s^2)"),
+    ("../../darcgen/cases/vcm.toml", "zeros and poles in rad/ms, b_m in um/(V ms)"),
+])  # fmt: skip
+def test_the_certificates_say_their_units(tmp_path: Path, capsys, case: str, units: str) -> None:
+    """The certificates' numbers are in the case's internal units (P's): printed and in the
+    file, a last line says which (b_m per internal time to the relative degree)."""
+    out = tmp_path / "out"
+    assert main(["design", str(EXAMPLES / case), "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    line = f"(internal units: {units}, gains as in [gains])"
+    assert line in printed.splitlines()
+    (certificates,) = out.glob("*_certificates.txt")
+    assert certificates.read_text().splitlines()[-1] == line
+
+
 def test_design_with_a_basis_writes_d_lambda_and_q(requires_cc: str, tmp_path: Path) -> None:
     """The params header carries D(s) (d_lambda) and compiles against the emitted header; the
     JSON says which q(t) firmware must feed, and b excludes sigma."""

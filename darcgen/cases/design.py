@@ -125,8 +125,17 @@ def design_files(model: Model, report: Any) -> dict[str, str]:
         record["basis"] = {"t_on": basis.t_on, "q": [
             {"kind": kind, "omega": omega} for kind, omega in basis.terms]}  # fmt: skip
     files[f"{name}_params.json"] = json.dumps(record, indent=2, default=float) + "\n"
-    files[f"{name}_certificates.txt"] = str(report) + "\n"
+    files[f"{name}_certificates.txt"] = certificate_text(model, report) + "\n"
     return files
+
+
+def certificate_text(model: Model, report: Any) -> str:
+    """The certificates' lines and the units their numbers are in: the checks run on P, which
+    is in the case's internal units, so a zero at -0.1 is -0.1 rad/ms, not rad/s."""
+    u, rho = model.units, model.shape.rho
+    per_time = u.internal_time if rho == 1 else f"{u.internal_time}^{rho}"
+    return (f"{report}\n(internal units: zeros and poles in rad/{u.internal_time}, b_m in "
+            f"{u.internal_output}/({u.internal_input} {per_time}), gains as in [gains])")
 
 
 def design_names(name: str) -> list[str]:

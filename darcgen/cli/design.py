@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import argparse
 
-from ..cases.design import design_files, design_names
+from ..cases.design import certificate_text, design_files, design_names
 from ..emit.output import write_tree
 from .common import add_case_flags, describe, load_model, out_dir
 
@@ -24,7 +24,7 @@ def run(options: argparse.Namespace) -> int:
     out = out_dir(options, model)
     write_tree(files, out, design_names(model.case.name))
     describe(model)
-    print(report)
+    print(certificate_text(model, report))
     print(f"  wrote {out}: {', '.join(files)}")
     return 0
 
