@@ -290,20 +290,25 @@ def test_factor_sums_takes_the_most_shared_factor_out_first():
 
 @pytest.mark.parametrize("shape", [Shape(4, 1, 1), DISTURBED], ids=["n4r1k1", DISTURBED.tag])
 def test_factor_sums_is_exact_and_shorter(shape):
-    """Each assignment and output of the fused step equals, expanded, the one before the
-    common factors were taken out (exact algebra, checked symbolically), and the program
-    has fewer operations."""
+    """Each assignment and output of the step program, its common factors taken out, equals
+    the one before, expanded (exact algebra, checked symbolically), and the program has fewer
+    operations; so has the fused step it goes into."""
     rhs = build_program(design(shape), "rhs")
-    with mock.patch.object(fused_step, "factor_sums", lambda program: program):
-        plain = fused_step.fused(rhs, shape)
-    factored = fused_step.fused(rhs, shape)
-    assert plain is not None and factored is not None
-    assert factored.step.op_count < plain.step.op_count
-    pairs = list(zip(plain.step.assignments, factored.step.assignments, strict=True))
+    sl = shape.state_slices
+    program = fused_step.combine(fused_step.share_reciprocals(
+        fused_step.step_program(rhs, sl["theta_hat"], sl["u_chain"])))  # fmt: skip
+    factored = fused_step.factor_sums(program)
+    assert factored.op_count < program.op_count
+    with mock.patch.object(fused_step, "factor_sums", lambda p: p):
+        without = fused_step.fused(rhs, shape)
+    with_factors = fused_step.fused(rhs, shape)
+    assert without is not None and with_factors is not None
+    assert with_factors.step.op_count < without.step.op_count
+    pairs = list(zip(program.assignments, factored.assignments, strict=True))
     assert all(p.symbol == f.symbol for p, f in pairs)
     exprs = [(p.expr, f.expr) for p, f in pairs]
-    exprs += [(p, f) for key in plain.step.outputs
-              for p, f in zip(plain.step.outputs[key], factored.step.outputs[key], strict=True)]
+    exprs += [(p, f) for key in program.outputs
+              for p, f in zip(program.outputs[key], factored.outputs[key], strict=True)]
     for before, after in exprs:
         if isinstance(before, sympy.Piecewise):  # arm by arm, the same conditions
             assert [c for _, c in before.args] == [c for _, c in after.args]

@@ -12,8 +12,8 @@ P-only subexpression of the others (a P-only factor group of a product, a P-only
 of a sum, 1/r), becomes a constant the step reads from D's block ``c``, which
 ``<name>_prepare`` fills once per (P, T). Before that, :func:`share_reciprocals` leaves one
 division per divisor and :func:`combine` merges the constant coefficients of the program's
-linear combinations, so that fewer, combined constants remain; after it, :func:`factor_sums`
-takes the common factors out of the step's sums (method.md §11).
+linear combinations, so that fewer, combined constants remain, and :func:`factor_sums` takes
+the common factors out of the program's sums (method.md §11).
 """
 
 from __future__ import annotations
@@ -66,14 +66,15 @@ FUSED_OPS = 4000
 
 def fused(rhs: Program, shape: Shape) -> Hoisted | None:
     """The fused step of a design from its rhs program (None above :data:`FUSED_OPS`): pruned
-    (:func:`step_program`), one division per divisor, coefficients combined, its P-only part
-    split off, common factors taken out of its sums. The one pipeline behind ``<name>_step``
-    and ``<name>_prepare`` in C and :func:`prepared_constants`."""
+    (:func:`step_program`), one division per divisor, coefficients combined, common factors
+    taken out of its sums, its P-only part split off (last, so that a sum of constants a
+    factor left behind is one constant too). The one pipeline behind ``<name>_step`` and
+    ``<name>_prepare`` in C and :func:`prepared_constants`."""
     if rhs.op_count > FUSED_OPS:
         return None
     sl = shape.state_slices
-    hoisted = hoist(combine(share_reciprocals(step_program(rhs, sl["theta_hat"], sl["u_chain"]))))
-    return Hoisted(factor_sums(hoisted.step), hoisted.prepare)
+    step = step_program(rhs, sl["theta_hat"], sl["u_chain"])
+    return hoist(factor_sums(combine(share_reciprocals(step))))
 
 
 def prepared_constants(design: Design, P: ArrayLike, ts: float) -> np.ndarray:
@@ -366,8 +367,8 @@ def factor_sums(program: Program) -> Program:
     The chain rule leaves many such sums (an adjoint times each of several forward values, a
     constant of P times several products). Each factor taken out saves a multiplication per
     extra term and, on a register-starved FPU, the reads that kept the factor live: (4,1,3)'s
-    step lost 83 of its 1,661 operations and 273 Cortex-M4F cycles (method.md §11). Exact
-    algebra; only the rounding changes. Ties go to the factor met first in SymPy's canonical
+    step went from 4,418 to 4,078 Cortex-M4F cycles (method.md §11). Exact algebra; only the
+    rounding changes. Ties go to the factor met first in SymPy's canonical
     argument order, so the program is the same in every process.
     """
     assignments = [Assignment(a.symbol, _factored(a.expr), a.kind) for a in program.assignments]

@@ -712,7 +712,7 @@ int vcm_k1_step(const vcm_k1_params *P, const vcm_k1_discrete *D, double *x, dou
     const double t8 = t3*x[9] + omega_1*D->c[3]*s45;
     const double t9 = t3*x[8] + omega_0*D->c[2]*s45;
     const double t10 = D->c[10]*t8 + D->c[11]*t3 - P->k_obs[1]*t7 - D->c[12]*t9;
-    const double t11 = t3*(D->c[12] + x[11]) + D->c[10]*t9 - P->k_obs[1]*t8 + x[1]*D->c[0]*s45;
+    const double t11 = D->c[10]*t9 + t3*(D->c[12] + x[11]) - P->k_obs[1]*t8 + x[1]*D->c[0]*s45;
     const double t12 = t7 - P->k_obs[1]*t9 - D->c[10]*t3;
     const double t13 = t8 + P->k_obs[1]*t3;
     const double t14 = D->c[10]*t6 - P->k_obs[1]*t5;
@@ -729,7 +729,7 @@ int vcm_k1_step(const vcm_k1_params *P, const vcm_k1_discrete *D, double *x, dou
     const double tau_1 = omega_1*(t27 + z_1);
     const double tau_2 = omega_2*(t27 + z_1);
     const double tau_3 = x[1]*(t27 + z_1);
-    const double tau_4 = z_1*(phi_1_4 + z_2) + omega_4*t27;
+    const double tau_4 = omega_4*t27 + z_1*(phi_1_4 + z_2);
     const double tau_5 = omega_5*(t27 + z_1);
     const double tau_6 = omega_6*(t27 + z_1);
     const double tau_7 = x[5]*(t27 + z_1);
@@ -893,7 +893,7 @@ int vcm_k1_step_compensated(const vcm_k1_params *P, const vcm_k1_discrete *D, do
     const double t8 = t3*x[9] + omega_1*D->c[3]*s45;
     const double t9 = t3*x[8] + omega_0*D->c[2]*s45;
     const double t10 = D->c[10]*t8 + D->c[11]*t3 - P->k_obs[1]*t7 - D->c[12]*t9;
-    const double t11 = t3*(D->c[12] + x[11]) + D->c[10]*t9 - P->k_obs[1]*t8 + x[1]*D->c[0]*s45;
+    const double t11 = D->c[10]*t9 + t3*(D->c[12] + x[11]) - P->k_obs[1]*t8 + x[1]*D->c[0]*s45;
     const double t12 = t7 - P->k_obs[1]*t9 - D->c[10]*t3;
     const double t13 = t8 + P->k_obs[1]*t3;
     const double t14 = D->c[10]*t6 - P->k_obs[1]*t5;
@@ -910,7 +910,7 @@ int vcm_k1_step_compensated(const vcm_k1_params *P, const vcm_k1_discrete *D, do
     const double tau_1 = omega_1*(t27 + z_1);
     const double tau_2 = omega_2*(t27 + z_1);
     const double tau_3 = x[1]*(t27 + z_1);
-    const double tau_4 = z_1*(phi_1_4 + z_2) + omega_4*t27;
+    const double tau_4 = omega_4*t27 + z_1*(phi_1_4 + z_2);
     const double tau_5 = omega_5*(t27 + z_1);
     const double tau_6 = omega_6*(t27 + z_1);
     const double tau_7 = x[5]*(t27 + z_1);

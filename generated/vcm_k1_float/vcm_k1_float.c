@@ -712,7 +712,7 @@ int vcm_k1_float_step(const vcm_k1_float_params *P, const vcm_k1_float_discrete 
     const float t8 = t3*x[9] + omega_1*D->c[3]*s45;
     const float t9 = t3*x[8] + omega_0*D->c[2]*s45;
     const float t10 = D->c[10]*t8 + D->c[11]*t3 - P->k_obs[1]*t7 - D->c[12]*t9;
-    const float t11 = t3*(D->c[12] + x[11]) + D->c[10]*t9 - P->k_obs[1]*t8 + x[1]*D->c[0]*s45;
+    const float t11 = D->c[10]*t9 + t3*(D->c[12] + x[11]) - P->k_obs[1]*t8 + x[1]*D->c[0]*s45;
     const float t12 = t7 - P->k_obs[1]*t9 - D->c[10]*t3;
     const float t13 = t8 + P->k_obs[1]*t3;
     const float t14 = D->c[10]*t6 - P->k_obs[1]*t5;
@@ -729,7 +729,7 @@ int vcm_k1_float_step(const vcm_k1_float_params *P, const vcm_k1_float_discrete 
     const float tau_1 = omega_1*(t27 + z_1);
     const float tau_2 = omega_2*(t27 + z_1);
     const float tau_3 = x[1]*(t27 + z_1);
-    const float tau_4 = z_1*(phi_1_4 + z_2) + omega_4*t27;
+    const float tau_4 = omega_4*t27 + z_1*(phi_1_4 + z_2);
     const float tau_5 = omega_5*(t27 + z_1);
     const float tau_6 = omega_6*(t27 + z_1);
     const float tau_7 = x[5]*(t27 + z_1);
@@ -894,7 +894,7 @@ int vcm_k1_float_step_compensated(const vcm_k1_float_params *P, const vcm_k1_flo
     const float t8 = t3*x[9] + omega_1*D->c[3]*s45;
     const float t9 = t3*x[8] + omega_0*D->c[2]*s45;
     const float t10 = D->c[10]*t8 + D->c[11]*t3 - P->k_obs[1]*t7 - D->c[12]*t9;
-    const float t11 = t3*(D->c[12] + x[11]) + D->c[10]*t9 - P->k_obs[1]*t8 + x[1]*D->c[0]*s45;
+    const float t11 = D->c[10]*t9 + t3*(D->c[12] + x[11]) - P->k_obs[1]*t8 + x[1]*D->c[0]*s45;
     const float t12 = t7 - P->k_obs[1]*t9 - D->c[10]*t3;
     const float t13 = t8 + P->k_obs[1]*t3;
     const float t14 = D->c[10]*t6 - P->k_obs[1]*t5;
@@ -911,7 +911,7 @@ int vcm_k1_float_step_compensated(const vcm_k1_float_params *P, const vcm_k1_flo
     const float tau_1 = omega_1*(t27 + z_1);
     const float tau_2 = omega_2*(t27 + z_1);
     const float tau_3 = x[1]*(t27 + z_1);
-    const float tau_4 = z_1*(phi_1_4 + z_2) + omega_4*t27;
+    const float tau_4 = omega_4*t27 + z_1*(phi_1_4 + z_2);
     const float tau_5 = omega_5*(t27 + z_1);
     const float tau_6 = omega_6*(t27 + z_1);
     const float tau_7 = x[5]*(t27 + z_1);

@@ -18,8 +18,8 @@ extern "C" {
 #define VCM_K3_NQ 0
 #define VCM_K3_NSTEPS 4
 #define VCM_K3_NTHETA 8
-#define VCM_K3_ND 145
-#define VCM_K3_NC 68
+#define VCM_K3_ND 142
+#define VCM_K3_NC 65
 
 /* Offsets of the parts of the controller state x. */
 #define VCM_K3_X_ETA 0
@@ -55,7 +55,7 @@ typedef struct vcm_k3_discrete {
     double g_eta[4]; /* D[17:21]: int_0^T expm(A0 s) ds e_n (eta's input y) */
     double a_lam[49]; /* D[21:70]: expm(M T) - I of [lambda; u-chain], row-major */
     double g_lam[7]; /* D[70:77]: int_0^T expm(M s) ds b of [lambda; u-chain] (input u for k = 0, u^(k) else) */
-    double c[68]; /* D[77:145]: the step's constants of P (and T): filled by _prepare, not by darcgen.discretization */
+    double c[65]; /* D[77:142]: the step's constants of P (and T): filled by _prepare, not by darcgen.discretization */
 } vcm_k3_discrete;
 
 /* Status codes of vcm_k3_check_params and the step functions (contract.md). */

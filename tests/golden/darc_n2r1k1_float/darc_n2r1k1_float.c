@@ -507,7 +507,7 @@ int darc_n2r1k1_float_step(const darc_n2r1k1_float_params *P, const darc_n2r1k1_
     const float t16 = -D_2*z_2;
     const float tau_0 = omega_0*(t16 + z_1);
     const float tau_1 = x[1]*(t16 + z_1);
-    const float tau_2 = z_1*(phi_1_2 + z_2) + omega_2*t16;
+    const float tau_2 = omega_2*t16 + z_1*(phi_1_2 + z_2);
     const float tau_3 = x[3]*(t16 + z_1);
     const float out_u = x[8];
     const float out_dtheta_0 = D->c[11]*tau_0;
@@ -622,7 +622,7 @@ int darc_n2r1k1_float_step_compensated(const darc_n2r1k1_float_params *P,
     const float t16 = -D_2*z_2;
     const float tau_0 = omega_0*(t16 + z_1);
     const float tau_1 = x[1]*(t16 + z_1);
-    const float tau_2 = z_1*(phi_1_2 + z_2) + omega_2*t16;
+    const float tau_2 = omega_2*t16 + z_1*(phi_1_2 + z_2);
     const float tau_3 = x[3]*(t16 + z_1);
     const float out_u = x[8];
     const float out_dtheta_0 = D->c[11]*tau_0;

@@ -291,7 +291,7 @@ void darc_n3r1k1p1l1_init_chain(const darc_n3r1k1p1l1_params *P, const double *x
 /* D->c: the constants of P (and D->ts) that _step reads instead of computing
  * them every sample. Call it once after filling the rest of D (and again whenever P
  * or D changes); a D it has not prepared makes _step's result meaningless.
- * Straight-line program of 81 operations. */
+ * Straight-line program of 82 operations. */
 void darc_n3r1k1p1l1_prepare(const darc_n3r1k1p1l1_params *P, darc_n3r1k1p1l1_discrete *D)
 {
     const double b_low = (P->theta_min[3] > 0 ? P->theta_min[3] : P->theta_max[3]);
@@ -339,21 +339,22 @@ void darc_n3r1k1p1l1_prepare(const darc_n3r1k1p1l1_params *P, darc_n3r1k1p1l1_di
     D->c[8] = s34;
     D->c[9] = s37;
     D->c[10] = P->k_obs[1]*((P->k_obs[0]*P->k_obs[0]) - P->k_obs[1]) - P->k_obs[0]*P->k_obs[2];
-    D->c[11] = varpi_2_3;
-    D->c[12] = varpi_2_2;
-    D->c[13] = varpi_2_5;
-    D->c[14] = varpi_2_0;
-    D->c[15] = varpi_2_1;
-    D->c[16] = varpi_2_4;
-    D->c[17] = varpi_2_6;
-    D->c[18] = P->d[1] + s33*s42;
-    D->c[19] = P->gamma[0]*D->ts;
-    D->c[20] = P->gamma[1]*D->ts;
-    D->c[21] = P->gamma[2]*D->ts;
-    D->c[22] = P->gamma[3]*D->ts;
-    D->c[23] = P->gamma[4]*D->ts;
-    D->c[24] = P->gamma[5]*D->ts;
-    D->c[25] = P->gamma[6]*D->ts;
+    D->c[11] = -s37;
+    D->c[12] = varpi_2_3;
+    D->c[13] = varpi_2_2;
+    D->c[14] = varpi_2_5;
+    D->c[15] = varpi_2_0;
+    D->c[16] = varpi_2_1;
+    D->c[17] = varpi_2_4;
+    D->c[18] = varpi_2_6;
+    D->c[19] = P->d[1] + s33*s42;
+    D->c[20] = P->gamma[0]*D->ts;
+    D->c[21] = P->gamma[1]*D->ts;
+    D->c[22] = P->gamma[2]*D->ts;
+    D->c[23] = P->gamma[3]*D->ts;
+    D->c[24] = P->gamma[4]*D->ts;
+    D->c[25] = P->gamma[5]*D->ts;
+    D->c[26] = P->gamma[6]*D->ts;
 }
 
 /* dx = dt * (k1 + 2 k2 + 2 k3 + k4) / 6, classical RK4 of rhs with y, yr, q held; *u at x. */
@@ -645,7 +646,7 @@ int darc_n3r1k1p1l1_step(const darc_n3r1k1p1l1_params *P, const darc_n3r1k1p1l1_
     const double t6 = t3*x[10] + omega_1*D->c[3]*s36;
     const double t7 = t3*x[9] + omega_0*D->c[2]*s36;
     const double t8 = D->c[10]*t3 + D->c[9]*t7 - P->k_obs[1]*t6;
-    const double t9 = t3*(x[11] - D->c[9]) - P->k_obs[1]*t7 + x[1]*D->c[0]*s36;
+    const double t9 = t3*(D->c[11] + x[11]) - P->k_obs[1]*t7 + x[1]*D->c[0]*s36;
     const double t10 = t6 + P->k_obs[1]*t3;
     const double t12 = t3*x[14] + x[4]*D->c[1]*s36;
     const double t13 = t3*x[15] + D->c[5]*x[7]*s36;
@@ -654,25 +655,25 @@ int darc_n3r1k1p1l1_step(const darc_n3r1k1p1l1_params *P, const darc_n3r1k1p1l1_
     const double dalpha_1_dtheta_3 = s38*(1 + t2);
     const double s41 = x[8] + P->d_lambda[0]*q[0] - P->k_obs[1]*x[6];
     const double phi_2_3 = z_1 - D_2*omega_3;
-    const double sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_3*dalpha_1_dtheta_3) + (t3*t3)*(s27 + s28 + s29 + s30 + s31 + s32)) + D->c[11]*(phi_2_3*phi_2_3) + (D_2*D_2)*(D->c[18] + D->c[12]*s27 + D->c[13]*s28 + D->c[14]*s29 + D->c[15]*s30 + D->c[16]*s31 + D->c[17]*s32);
-    const double alpha_2 = P->k_obs[1]*((-s7 - P->k_obs[0]*s4) - s4*t5) + D_2*t0 + s0*t8 + s41*t13 - s1*t9 - s2*t10 - s5*t5 - s7*t12 - sigma_2*z_2 - t3*yr[2] - x[12]*z_1 + D->c[8]*sigma_1*yr[1];
+    const double sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_3*dalpha_1_dtheta_3) + (t3*t3)*(s27 + s28 + s29 + s30 + s31 + s32)) + D->c[12]*(phi_2_3*phi_2_3) + (D_2*D_2)*(D->c[19] + D->c[13]*s27 + D->c[14]*s28 + D->c[15]*s29 + D->c[16]*s30 + D->c[17]*s31 + D->c[18]*s32);
+    const double alpha_2 = D_2*t0 + P->k_obs[1]*(-s7 - P->k_obs[0]*s4 - s4*t5) + s0*t8 + s41*t13 - s1*t9 - s2*t10 - s5*t5 - s7*t12 - sigma_2*z_2 - t3*yr[2] - x[12]*z_1 + D->c[8]*sigma_1*yr[1];
     const double u_k = alpha_2 + P->k_obs[2]*s4;
     const double t24 = -D_2*z_2;
     const double tau_0 = omega_0*(t24 + z_1);
     const double tau_1 = omega_1*(t24 + z_1);
     const double tau_2 = x[1]*(t24 + z_1);
-    const double tau_3 = z_1*(phi_1_3 + z_2) + omega_3*t24;
+    const double tau_3 = omega_3*t24 + z_1*(phi_1_3 + z_2);
     const double tau_4 = omega_4*(t24 + z_1);
     const double tau_5 = x[4]*(t24 + z_1);
     const double tau_6 = x[7]*(t24 + z_1);
     const double out_u = x[16];
-    const double out_dtheta_0 = D->c[19]*tau_0;
-    const double out_dtheta_1 = D->c[20]*tau_1;
-    const double out_dtheta_2 = D->c[21]*tau_2;
-    const double out_dtheta_3 = D->c[22]*tau_3;
-    const double out_dtheta_4 = D->c[23]*tau_4;
-    const double out_dtheta_5 = D->c[24]*tau_5;
-    const double out_dtheta_6 = D->c[25]*tau_6;
+    const double out_dtheta_0 = D->c[20]*tau_0;
+    const double out_dtheta_1 = D->c[21]*tau_1;
+    const double out_dtheta_2 = D->c[22]*tau_2;
+    const double out_dtheta_3 = D->c[23]*tau_3;
+    const double out_dtheta_4 = D->c[24]*tau_4;
+    const double out_dtheta_5 = D->c[25]*tau_5;
+    const double out_dtheta_6 = D->c[26]*tau_6;
     const double out_v = u_k;
     const double xn_3 = x[3] + (D->g_lam[0] * out_v + lin_3);
     const double xn_4 = x[4] + (D->g_lam[1] * out_v + lin_4);
@@ -810,7 +811,7 @@ int darc_n3r1k1p1l1_step_compensated(const darc_n3r1k1p1l1_params *P,
     const double t6 = t3*x[10] + omega_1*D->c[3]*s36;
     const double t7 = t3*x[9] + omega_0*D->c[2]*s36;
     const double t8 = D->c[10]*t3 + D->c[9]*t7 - P->k_obs[1]*t6;
-    const double t9 = t3*(x[11] - D->c[9]) - P->k_obs[1]*t7 + x[1]*D->c[0]*s36;
+    const double t9 = t3*(D->c[11] + x[11]) - P->k_obs[1]*t7 + x[1]*D->c[0]*s36;
     const double t10 = t6 + P->k_obs[1]*t3;
     const double t12 = t3*x[14] + x[4]*D->c[1]*s36;
     const double t13 = t3*x[15] + D->c[5]*x[7]*s36;
@@ -819,25 +820,25 @@ int darc_n3r1k1p1l1_step_compensated(const darc_n3r1k1p1l1_params *P,
     const double dalpha_1_dtheta_3 = s38*(1 + t2);
     const double s41 = x[8] + P->d_lambda[0]*q[0] - P->k_obs[1]*x[6];
     const double phi_2_3 = z_1 - D_2*omega_3;
-    const double sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_3*dalpha_1_dtheta_3) + (t3*t3)*(s27 + s28 + s29 + s30 + s31 + s32)) + D->c[11]*(phi_2_3*phi_2_3) + (D_2*D_2)*(D->c[18] + D->c[12]*s27 + D->c[13]*s28 + D->c[14]*s29 + D->c[15]*s30 + D->c[16]*s31 + D->c[17]*s32);
-    const double alpha_2 = P->k_obs[1]*((-s7 - P->k_obs[0]*s4) - s4*t5) + D_2*t0 + s0*t8 + s41*t13 - s1*t9 - s2*t10 - s5*t5 - s7*t12 - sigma_2*z_2 - t3*yr[2] - x[12]*z_1 + D->c[8]*sigma_1*yr[1];
+    const double sigma_2 = P->f[1] + P->kappa[1]*((dalpha_1_dtheta_3*dalpha_1_dtheta_3) + (t3*t3)*(s27 + s28 + s29 + s30 + s31 + s32)) + D->c[12]*(phi_2_3*phi_2_3) + (D_2*D_2)*(D->c[19] + D->c[13]*s27 + D->c[14]*s28 + D->c[15]*s29 + D->c[16]*s30 + D->c[17]*s31 + D->c[18]*s32);
+    const double alpha_2 = D_2*t0 + P->k_obs[1]*(-s7 - P->k_obs[0]*s4 - s4*t5) + s0*t8 + s41*t13 - s1*t9 - s2*t10 - s5*t5 - s7*t12 - sigma_2*z_2 - t3*yr[2] - x[12]*z_1 + D->c[8]*sigma_1*yr[1];
     const double u_k = alpha_2 + P->k_obs[2]*s4;
     const double t24 = -D_2*z_2;
     const double tau_0 = omega_0*(t24 + z_1);
     const double tau_1 = omega_1*(t24 + z_1);
     const double tau_2 = x[1]*(t24 + z_1);
-    const double tau_3 = z_1*(phi_1_3 + z_2) + omega_3*t24;
+    const double tau_3 = omega_3*t24 + z_1*(phi_1_3 + z_2);
     const double tau_4 = omega_4*(t24 + z_1);
     const double tau_5 = x[4]*(t24 + z_1);
     const double tau_6 = x[7]*(t24 + z_1);
     const double out_u = x[16];
-    const double out_dtheta_0 = D->c[19]*tau_0;
-    const double out_dtheta_1 = D->c[20]*tau_1;
-    const double out_dtheta_2 = D->c[21]*tau_2;
-    const double out_dtheta_3 = D->c[22]*tau_3;
-    const double out_dtheta_4 = D->c[23]*tau_4;
-    const double out_dtheta_5 = D->c[24]*tau_5;
-    const double out_dtheta_6 = D->c[25]*tau_6;
+    const double out_dtheta_0 = D->c[20]*tau_0;
+    const double out_dtheta_1 = D->c[21]*tau_1;
+    const double out_dtheta_2 = D->c[22]*tau_2;
+    const double out_dtheta_3 = D->c[23]*tau_3;
+    const double out_dtheta_4 = D->c[24]*tau_4;
+    const double out_dtheta_5 = D->c[25]*tau_5;
+    const double out_dtheta_6 = D->c[26]*tau_6;
     const double out_v = u_k;
     const double dx_3 = D->g_lam[0] * out_v + lin_3;
     const double dx_4 = D->g_lam[1] * out_v + lin_4;

@@ -18,8 +18,8 @@ extern "C" {
 #define DARC_N3R1K1P1L1_NQ 1
 #define DARC_N3R1K1P1L1_NSTEPS 2
 #define DARC_N3R1K1P1L1_NTHETA 7
-#define DARC_N3R1K1P1L1_ND 62
-#define DARC_N3R1K1P1L1_NC 26
+#define DARC_N3R1K1P1L1_ND 63
+#define DARC_N3R1K1P1L1_NC 27
 
 /* Offsets of the parts of the controller state x. */
 #define DARC_N3R1K1P1L1_X_ETA 0
@@ -57,7 +57,7 @@ typedef struct darc_n3r1k1p1l1_discrete {
     double g_psi[3]; /* D[13:16]: int_0^T expm(A0 s) ds F (Psi_j's input q_j) */
     double a_lam[16]; /* D[16:32]: expm(M T) - I of [lambda; u-chain], row-major */
     double g_lam[4]; /* D[32:36]: int_0^T expm(M s) ds b of [lambda; u-chain] (input u for k = 0, u^(k) else) */
-    double c[26]; /* D[36:62]: the step's constants of P (and T): filled by _prepare, not by darcgen.discretization */
+    double c[27]; /* D[36:63]: the step's constants of P (and T): filled by _prepare, not by darcgen.discretization */
 } darc_n3r1k1p1l1_discrete;
 
 /* Status codes of darc_n3r1k1p1l1_check_params and the step functions (contract.md). */
