@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from ..certificates import Report
 from ..design import Design, derive
 from ..discretization import discrete_slices, discretization
 from ..emit import output_files, render
@@ -96,7 +97,7 @@ def params_header(model: Model, design: Design, name: str, float_build: bool) ->
     )
 
 
-def design_files(model: Model, report: Any) -> dict[str, str]:
+def design_files(model: Model, report: Report) -> dict[str, str]:
     """Every file of ``darcgen design``: code, parameter headers, JSON and certificates."""
     name = model.case.name
     design = derive(model.shape, zero=model.case.zero)  # once: the code and both headers
@@ -129,7 +130,7 @@ def design_files(model: Model, report: Any) -> dict[str, str]:
     return files
 
 
-def certificate_text(model: Model, report: Any) -> str:
+def certificate_text(model: Model, report: Report) -> str:
     """The certificates' lines and the units their numbers are in: the checks run on P, which
     is in the case's internal units, so a zero at -0.1 is -0.1 rad/ms, not rad/s."""
     u, rho = model.units, model.shape.rho
