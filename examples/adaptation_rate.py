@@ -10,12 +10,16 @@ case's unit, metrics at the samples as the study's.
 
     python examples/adaptation_rate.py                 # 40 plants per family, about a minute
     python examples/adaptation_rate.py --members 400 --scales 1 1.5 2 --horizon 0.1
+    python examples/adaptation_rate.py --entries=-a_1 --scales 1 10   # one entry of Gamma
+    python examples/adaptation_rate.py --scales 1 --damping 0 5e-4 3e-7 --seed 99
+        # [gains].d replaced: the nonlinear damping d_i D_i^2 of sigma_i (method.md 22.8)
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -26,29 +30,41 @@ from darcgen.study import vcm
 FAMILIES = ("nominal", "reduced", "full")
 
 
-def scaled(model: Model, scale: float) -> Model:
-    """The case with Gamma's entries for the a-coefficients (the -a_i of theta) times ``scale``."""
+def scaled(model: Model, scale: float, entries: Sequence[str] | None = None,
+           damping: Sequence[float] | None = None) -> Model:  # fmt: skip
+    """The case with Gamma's entries for ``entries`` (theta names; default the a-coefficients,
+    the -a_i of theta) times ``scale``, and [gains].d replaced by ``damping`` when given."""
     P = model.P.copy()  # noqa: N806
-    gamma = model.shape.param_slices["gamma"]
-    for j, name in enumerate(model.shape.theta_names()):
-        if name.startswith("-a"):
-            P[gamma.start + j] *= scale
+    names, slices = model.shape.theta_names(), model.shape.param_slices
+    unknown = set(entries or ()) - set(names)
+    if unknown:
+        raise ValueError(f"no theta entry {sorted(unknown)}; choose among {names}")
+    for j, name in enumerate(names):
+        if (name in entries) if entries else name.startswith("-a"):
+            P[slices["gamma"].start + j] *= scale
+    if damping is not None:
+        if len(damping) != model.shape.nsteps:
+            raise ValueError(f"--damping needs {model.shape.nsteps} values (one d_i per step), "
+                             f"got {len(damping)}")
+        P[slices["d"]] = damping
     return dataclasses.replace(model, P=P)
 
 
-def e_m(model: Model, members: int, scale: float,
-        horizon: float | None = None) -> dict[str, list[float | None]]:  # fmt: skip
-    """e_M (um) per family at ``scale``: the nominal truth, then ``members`` plants of each
-    Monte Carlo family (the study's seed); None for a run not judged stable (diverged, or
-    growing: method.md section 19). ``horizon`` (s) replaces the scenario's 20 ms."""
-    study, trial = vcm.Study.default(), scaled(model, scale)
+def e_m(model: Model, members: int, scale: float, horizon: float | None = None,
+        entries: Sequence[str] | None = None, damping: Sequence[float] | None = None,
+        seed: int = vcm.DEFAULT_SEED) -> dict[str, list[float | None]]:  # fmt: skip
+    """e_M (um) per family at ``scale`` (:func:`scaled`): the nominal truth, then ``members``
+    plants of each Monte Carlo family (default the study's seed); None for a run not judged
+    stable (diverged, or growing: method.md section 19). ``horizon`` (s) replaces the
+    scenario's 20 ms."""
+    study, trial = vcm.Study.default(), scaled(model, scale, entries, damping)
     if horizon is not None:
         trial = trial.with_simulation(horizon=horizon)
     ctl = build_controller(model.shape, model.case.name)
     out: dict[str, list[float | None]] = {}
     for family in FAMILIES:
         plants = ([study.full] if family == "nominal" else
-                  [study.plant(family, i, vcm.DEFAULT_SEED) for i in range(members)])  # fmt: skip
+                  [study.plant(family, i, seed) for i in range(members)])  # fmt: skip
         out[family] = []
         for plant in plants:
             res = runs.run(trial, vcm._in_case_units(model, plant), ctl=ctl)
@@ -71,16 +87,30 @@ def main() -> None:
     parser.add_argument("--members", type=int, default=40, metavar="N",
                         help="plants per Monte Carlo family (default 40)")
     parser.add_argument("--scales", type=float, nargs="+", default=[1.0, 3.0, 10.0],
-                        help="factors of the a-entries of Gamma (default 1 3 10)")
+                        help="factors of the Gamma entries (default 1 3 10)")
+    parser.add_argument("--entries", nargs="+", metavar="NAME",
+                        help="theta entries whose Gamma entry is scaled (default the -a_i)")
+    parser.add_argument("--damping", type=float, nargs="+", metavar="D",
+                        help="[gains].d, one per step (default the case's)")
+    parser.add_argument("--seed", type=int, default=vcm.DEFAULT_SEED,
+                        help=f"seed of the families (default the study's, {vcm.DEFAULT_SEED})")
     parser.add_argument("--horizon", type=float, metavar="S",
                         help="run length in s (default the scenario's 0.020)")
     options = parser.parse_args()
     model = vcm.sampled_model()
+    try:  # refuse unknown entries and a wrong count before any run
+        scaled(model, 1.0, options.entries, options.damping)
+    except ValueError as err:
+        parser.error(str(err))
     print(f"e_M um on the nominal truth, and median / p90 / worst over {options.members} plants "
-          f"per family, {options.horizon or model.case.simulation.horizon:g} s runs")
-    print(f"{'Gamma_a x':>9} {'nominal':>8}  {'reduced family':<28} {'full family':<28}")
+          f"per family (seed {options.seed}), "
+          f"{options.horizon or model.case.simulation.horizon:g} s runs; Gamma entries scaled: "
+          f"{' '.join(options.entries) if options.entries else 'the -a_i'}"
+          + (f"; d = {options.damping}" if options.damping else ""))
+    print(f"{'Gamma x':>9} {'nominal':>8}  {'reduced family':<28} {'full family':<28}")
     for scale in options.scales:
-        values = e_m(model, options.members, scale, options.horizon)
+        values = e_m(model, options.members, scale, options.horizon, options.entries,
+                     options.damping, options.seed)  # fmt: skip
         nominal = values["nominal"][0]
         print(f"{scale:>9g} {'lost' if nominal is None else f'{nominal:.3f}':>8}  "
               f"{summary(values['reduced']):<28} {summary(values['full']):<28}", flush=True)

@@ -29,11 +29,13 @@ def test_the_scaling_touches_only_gamma_a():
 
 
 def test_faster_a_adaptation_helps_the_reduced_family_and_hurts_the_truth():
+    """Over ten reduced-family plants the median e_M falls (a single plant may not: the
+    shipped set already adapts -a_1 ten times faster than the search's, method.md 22.8)."""
     example, model = _example(), vcm.sampled_model()
-    slow, fast = (example.e_m(model, 1, scale) for scale in (1.0, 10.0))
+    slow, fast = (example.e_m(model, 10, scale) for scale in (1.0, 10.0))
     assert slow["nominal"][0] == pytest.approx(runs.metrics(model, runs.run(model))["e_M"],
                                                rel=1e-12)  # fmt: skip
-    assert fast["reduced"][0] < 0.8 * slow["reduced"][0]
+    assert np.median(fast["reduced"]) < 0.8 * np.median(slow["reduced"])
     assert fast["nominal"][0] > 2.0 * slow["nominal"][0]
 
 
@@ -45,3 +47,32 @@ def test_the_horizon_reaches_the_runs():
     expected = runs.metrics(model, runs.run(trial))["e_M"]
     assert short["nominal"][0] == pytest.approx(expected, rel=1e-12)
     assert expected < 0.9 * runs.metrics(model, runs.run(model))["e_M"]
+
+
+def test_named_entries_and_the_damping_touch_only_themselves():
+    example, model = _example(), vcm.sampled_model()
+    s = model.shape
+    gamma, d = s.param_slices["gamma"], s.param_slices["d"]
+    j = s.theta_names().index("-a_1")
+    P = example.scaled(model, 10.0, ["-a_1"], [0.0, 5e-4, 3e-7]).P  # noqa: N806
+    want = model.P.copy()
+    want[gamma.start + j] *= 10.0
+    want[d] = [0.0, 5e-4, 3e-7]
+    np.testing.assert_array_equal(P, want)
+    with pytest.raises(ValueError, match="no theta entry"):
+        example.scaled(model, 1.0, ["a_9"])
+    with pytest.raises(ValueError, match="needs 3 values"):
+        example.scaled(model, 1.0, damping=[1.0])
+
+
+def test_the_damping_and_the_seed_reach_the_runs():
+    """d_2 D_2^2 + d_3 D_3^2 in sigma_2, sigma_3 (method.md section 22.8) moves the nominal
+    run; another seed draws other plants."""
+    example, model = _example(), vcm.sampled_model()
+    plain = example.e_m(model, 1, 1.0)
+    undamped = example.e_m(model, 0, 1.0, damping=[0.0, 0.0, 0.0])
+    damped = example.e_m(model, 0, 1.0, damping=[0.0, 5e-4, 3e-7])
+    assert damped["nominal"][0] < 0.97 * undamped["nominal"][0]
+    other = example.e_m(model, 1, 1.0, seed=99)
+    assert other["nominal"] == plain["nominal"]
+    assert other["reduced"] != plain["reduced"] and other["full"] != plain["full"]
