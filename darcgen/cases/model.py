@@ -692,10 +692,10 @@ def parameters(shape: Shape, lo: ArrayLike, hi: ArrayLike, gains: Mapping[str, A
     return P
 
 
-#: The keys of a gains mapping: each of these, or one of a pair (``k_obs`` or
-#: ``observer_poles``, ``w`` or ``w_scale``).
+#: The keys of a gains mapping (a case's [gains], :func:`gain_parameters`): each of these, and
+#: exactly one of each pair.
 GAIN_KEYS = ("delta", "gamma", "f", "g", "kappa", "d", "r")
-GAIN_PAIRS = (("observer_poles", "k_obs"), ("w_scale", "w"))
+GAIN_PAIRS = (("observer_poles", "k_obs"), ("w", "w_scale"))
 
 
 def gain_parameters(shape: Shape, theta_min: ArrayLike, theta_max: ArrayLike,

@@ -120,6 +120,8 @@ from ..emit.core import check_name
 from ..exceptions import CaseError, DarcgenError, ParameterError
 from ..simulation.engine import MAX_STEPS
 from .model import (
+    GAIN_KEYS,
+    GAIN_PAIRS,
     BaselineSpec,
     BasisSpec,
     Case,
@@ -147,8 +149,7 @@ _SCHEMA: dict[str, set[str]] = {
     "design": {"k", "p", "sampler_lag", "zero"},
     "basis": {"q", "t_on", "d", "sigma", "sigma_min", "sigma_max"},
     "box": {"relative", "floor", "theta_min", "theta_max"},
-    "gains": {"observer_poles", "k_obs", "gamma", "w", "w_scale", "delta", "f", "g", "kappa",
-              "d", "r"},  # fmt: skip
+    "gains": {*GAIN_KEYS, *(key for pair in GAIN_PAIRS for key in pair)},
     "reference": {"kind", "height", "time", "at", "prefilter_order", "bandwidth"},
     "disturbance": {"t_on", "constant", "cos_terms", "sin_terms"},
     "simulation": {"horizon", "dt", "ts", "mode", "step_method", "samples", "seed", "family",
@@ -806,7 +807,7 @@ def _box(t: _Table) -> tuple[float, ...]:
 
 def _gains(t: _Table) -> tuple[tuple[str, tuple[complex, ...] | tuple[float, ...] | float], ...]:
     out: dict[str, tuple[complex, ...] | tuple[float, ...] | float] = {}
-    for one, other in (("observer_poles", "k_obs"), ("w", "w_scale")):
+    for one, other in GAIN_PAIRS:
         if t.has(one) == t.has(other):
             raise t.error(one, f"give exactly one of {one} and {other}")
     if t.has("observer_poles"):
