@@ -216,6 +216,16 @@ def test_footprint_needs_the_toolchain(monkeypatch, tmp_path):
         footprint({}, "x", Shape(2, 1, 1), workdir=tmp_path)
 
 
+def test_a_library_call_fails_the_bare_metal_link(arm, tmp_path):
+    """The link has no C library: code that needs one (here sinf) is refused, naming the link,
+    not measured."""
+    tgt = TARGETS["cortex-m4f"]
+    src = {"lib.c": "float sinf(float);\nfloat f(float x) { return sinf(x); }\n"}
+    obj = fpm.compile_object(src, "lib.c", tgt, tmp_path)
+    with pytest.raises(CompilerError, match="rejected the link of f: .*sinf"):
+        fpm.link(tgt, [obj], "f", tmp_path)
+
+
 def test_a_call_that_never_returns_is_reported(arm, tmp_path):
     tgt = TARGETS["cortex-m4f"]
     src = {"spin.c": "void spin(volatile float *p) { for (;;) *p += 1.0F; }\n"}

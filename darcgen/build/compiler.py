@@ -161,9 +161,11 @@ def read_sources(sources: Mapping[str, str] | Iterable[str | os.PathLike[str]]) 
 
 
 def _first_error_line(stderr: str) -> str:
+    """The first line that says what failed: a compiler's error, or the linker's undefined
+    symbol (which precedes collect2's bare "ld returned 1 exit status")."""
     lines = [ln.strip() for ln in stderr.splitlines() if ln.strip()]
     for ln in lines:
-        if "error" in ln.lower():
+        if "error" in ln.lower() or "undefined reference" in ln:
             return ln
     return lines[0] if lines else "(no diagnostic output)"
 

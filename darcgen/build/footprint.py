@@ -44,9 +44,9 @@ by the loops' repeated rounds.
 from __future__ import annotations
 
 import re
+import shlex
 import shutil
 import struct
-import subprocess
 import tempfile
 from collections import Counter
 from collections.abc import Mapping, Sequence
@@ -59,7 +59,7 @@ import numpy as np
 from ..discretization import check_method, discretization
 from ..exceptions import CompilerError, DarcgenError
 from ..shape import Shape
-from .compiler import FLOAT_FLAGS, STRICT_FLAGS
+from .compiler import FLOAT_FLAGS, STRICT_FLAGS, run_compiler, write_sources
 from .driver import Case, sample_inputs
 
 if TYPE_CHECKING:  # unicorn is imported where it runs: darcgen works without it
@@ -299,14 +299,6 @@ def parse_stack_usage(su: str) -> dict[str, int]:
     return out
 
 
-def _run(cmd: list[str], cwd: Path) -> str:
-    proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, check=False)
-    if proc.returncode != 0:
-        head = "\n".join(proc.stderr.splitlines()[:5])
-        raise CompilerError(f"{' '.join(cmd)} failed:\n{head}")
-    return proc.stdout
-
-
 def find_arm_cc() -> str | None:
     """Path of arm-none-eabi-gcc, or None."""
     return shutil.which(ARM_CC)
@@ -409,11 +401,9 @@ def compile_object(files: Mapping[str, str], source: str, target: Target, work: 
     cc = find_arm_cc()
     if cc is None:
         raise CompilerError(f"{ARM_CC} is needed (Debian: gcc-arm-none-eabi)")
-    work.mkdir(parents=True, exist_ok=True)
-    for fname, text in files.items():
-        (work / fname).write_text(text)
+    write_sources(files, work)
     obj = work / f"{Path(source).stem}.{target.name}.o"
-    _run([cc, *target.flags, "-c", source, "-o", obj.name], work)
+    run_compiler(shlex.quote(cc), [*target.flags, "-c", source, "-o", obj.name], work, source)
     return obj
 
 
@@ -426,9 +416,10 @@ def link(target: Target, objects: Sequence[Path], entry: str, work: Path) -> Ima
         The link failed (e.g. the code calls a library function).
     """
     elf = work / f"{entry}.{target.name}.elf"
-    _run([str(find_arm_cc()), *target.cpu_flags, "-nostdlib", "-ffreestanding",
-          f"-Wl,-Ttext={CODE_BASE:#x}", f"-Wl,-e,{entry}", "-o", elf.name,
-          *(o.name for o in objects), "-lgcc"], work)  # fmt: skip
+    run_compiler(shlex.quote(str(find_arm_cc())),
+                 [*target.cpu_flags, "-nostdlib", "-ffreestanding", f"-Wl,-Ttext={CODE_BASE:#x}",
+                  f"-Wl,-e,{entry}", "-o", elf.name, *(o.name for o in objects), "-lgcc"],
+                 work, f"the link of {entry}")  # fmt: skip
     return load_image(elf, target)
 
 
