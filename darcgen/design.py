@@ -54,10 +54,11 @@ def _factored_norm(prog: Program, a: Sequence[sympy.Symbol]) -> sympy.Expr:
         return x
 
     defs = [definition(x) for x in a]
-    count = Counter(f for d in defs if d.is_Mul for f in set(d.args) if f.is_Symbol)
-    if not count or count.most_common(1)[0][1] < 3:
+    best = Counter(f for d in defs if d.is_Mul for f in dict.fromkeys(d.args)
+                   if f.is_Symbol).most_common(1)  # dict: SymPy's order, not a hash
+    if not best or best[0][1] < 3:
         return _squared_norm(a)
-    f = count.most_common(1)[0][0]
+    f = best[0][0]
     inner = [d / f for d in defs if d.is_Mul and f in d.args]
     rest = [x for x, d in zip(a, defs, strict=True) if not (d.is_Mul and f in d.args)]
     return f * f * _squared_norm(inner) + _squared_norm(rest)

@@ -385,12 +385,14 @@ def _factored(e: sympy.Basic) -> sympy.Basic:
         return e.func(*args)
     rest, out = args, []
     while True:
-        counts = Counter(f for t in rest for f in dict.fromkeys(_symbol_factors(t)))
-        if not counts or counts.most_common(1)[0][1] < 2:
+        factors = [_symbol_factors(t) for t in rest]
+        counts = Counter(f for fs in factors for f in dict.fromkeys(fs))
+        best = counts.most_common(1)
+        if not best or best[0][1] < 2:
             break
-        f = counts.most_common(1)[0][0]
-        shared = [t for t in rest if f in _symbol_factors(t)]
-        rest = [t for t in rest if f not in _symbol_factors(t)]
+        f = best[0][0]
+        shared = [t for t, fs in zip(rest, factors, strict=True) if f in fs]
+        rest = [t for t, fs in zip(rest, factors, strict=True) if f not in fs]
         inner = _factored(sympy.Add(*(_cofactor(t, f) for t in shared), evaluate=False))
         out.append(sympy.Mul(f, inner, evaluate=False))
     terms = out + rest
