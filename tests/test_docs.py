@@ -126,38 +126,25 @@ def test_section_pattern_reads_ranges_and_subsections():
 # -- (3): case-file keys -------------------------------------------------------------------------
 
 
-def _strings(node: ast.expr) -> set[str] | None:
-    """The strings of a literal set/list/tuple (or set(...)/frozenset(...) of one), else None."""
-    if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and len(node.args) == 1:
-        if node.func.id in ("set", "frozenset"):
-            node = node.args[0]
-    if not isinstance(node, ast.Set | ast.List | ast.Tuple):
-        return None
-    values = {e.value for e in node.elts if isinstance(e, ast.Constant)}
-    if len(values) != len(node.elts) or not all(isinstance(v, str) for v in values):
-        return None
-    return values
-
-
 def code_schema() -> dict[str, set[str]]:
-    """{table: accepted keys}, read from the one dict literal in darcgen/ that maps the case
-    file's table names ("plant", "gains", "simulation", ...) to their sets of keys."""
+    """{table: accepted keys}: the loader's own schema (darcgen.cases.schema) as it runs, some of
+    its sets built from shared constants ([gains] from cases.model.GAIN_KEYS, which
+    gain_parameters reads too); and it is the one dict in darcgen/ that maps the case file's
+    table names ("plant", "gains", "simulation", ...) to keys."""
+    from darcgen.cases.schema import _SCHEMA
+
     found = []
     for path in sorted(PACKAGE.rglob("*.py")):
         for node in ast.walk(ast.parse(path.read_text("utf-8"))):
-            if not isinstance(node, ast.Dict) or None in node.keys:
-                continue
-            keys = [k.value for k in node.keys if isinstance(k, ast.Constant)]
-            if len(keys) != len(node.keys) or not {"plant", "gains", "simulation"} <= set(keys):
-                continue
-            values = [_strings(v) for v in node.values]
-            if all(v is not None for v in values):
-                found.append((path, dict(zip(keys, values, strict=True))))
-    assert len(found) == 1, (
+            if isinstance(node, ast.Dict) and None not in node.keys:
+                keys = {k.value for k in node.keys if isinstance(k, ast.Constant)}
+                if {"plant", "gains", "simulation"} <= keys:
+                    found.append(path)
+    assert found == [PACKAGE / "cases" / "schema.py"], (
         "expected exactly one case schema (a dict of table name -> set of keys) in darcgen/, "
-        f"found {[str(p.relative_to(ROOT)) for p, _ in found]}"
+        f"found {[str(p.relative_to(ROOT)) for p in found]}"
     )
-    return found[0][1]
+    return {table: set(keys) for table, keys in _SCHEMA.items()}
 
 
 def doc_schema() -> dict[str, set[str]]:
