@@ -68,13 +68,17 @@ _NO_RUNOUT = Runout(math.inf, 0.0, (), ())
 Array = NDArray[np.float64]
 
 
-def run(model: Model, plant: control.StateSpace | None = None,
-        ctl: Controller | None = None) -> SimulationResult:  # fmt: skip
+def run(model: Model, plant: control.StateSpace | None = None, ctl: Controller | None = None,
+        theta_start: Array | None = None) -> SimulationResult:  # fmt: skip
     """The case's closed-loop run (internal units) on ``plant`` (default the truth plant) behind
     the case's input delay (``[plant].delay`` plus ``[simulation].compute_delay``), with
-    ``ctl`` (default the case's emitted controller, :func:`darcgen.pipeline.build_controller`)."""
+    ``ctl`` (default the case's emitted controller, :func:`darcgen.pipeline.build_controller`)
+    and theta_hat starting at ``theta_start`` (default the design model's theta)."""
     sim = model.simulation()
     ctl = ctl or build_controller(model.shape, model.case.name)
+    x0 = model.x0()
+    if theta_start is not None:
+        x0[model.shape.state_slices["theta_hat"]] = theta_start
     return simulate(
         model.truth if plant is None else plant,
         ctl,
@@ -86,11 +90,25 @@ def run(model: Model, plant: control.StateSpace | None = None,
         reference=model.reference().signal(model.shape.nyr),
         disturbance=model.basis(),
         output_disturbance=model.output_disturbance(),
-        x0=model.x0(),
+        x0=x0,
         delay=model.delay + sim.compute_delay,
         pade_order=sim.pade_order,
         multirate=sim.multirate,
     )
+
+
+def seeks(model: Model, plant: control.StateSpace | None, ctl: Controller, count: int,
+          first: SimulationResult | None = None) -> list[SimulationResult]:  # fmt: skip
+    """The scenario ``count`` times on ``plant``, each run from rest with theta_hat where the
+    run before it ended (method.md section 22.9): firmware keeps its estimates from one seek
+    to the next. Stops after a run not judged stable. ``first`` is the first run when the
+    caller has it already."""
+    if count < 1:
+        raise ParameterError(f"seeks must be >= 1, got {count}")
+    done = [first if first is not None else run(model, plant, ctl)]
+    while len(done) < count and done[-1].stable:
+        done.append(run(model, plant, ctl, theta_start=done[-1].theta_hat[:, -1]))
+    return done
 
 
 def verdict(res: SimulationResult) -> dict[str, Any]:
@@ -203,10 +221,11 @@ def below_resolution(compared: Mapping[str, Any]) -> dict[str, float | None]:
 _WORKER: dict[str, Any] = {}
 
 
-def _load_worker(case: Case, float_build: bool, box: bool) -> None:
+def _load_worker(case: Case, float_build: bool, box: bool, count: int = 1) -> None:
     _WORKER["model"] = case.build()
     _WORKER["float"] = float_build
     _WORKER["box"] = box
+    _WORKER["seeks"] = count
 
 
 def _sample(index: int) -> tuple[dict[str, Any], Array | None]:
@@ -225,6 +244,9 @@ def _sample(index: int) -> tuple[dict[str, Any], Array | None]:
         row["linearized_box"] = None if ends is None else {"distance": ends[0], "at": ends[1]}
     if _WORKER["float"]:
         row["float"] = float_run(model, row, plant)
+    if _WORKER["seeks"] > 1:
+        later = seeks(model, plant, ctl, _WORKER["seeks"], first=res)[1:]
+        row["seeks"] = [{"stable": bool(r.stable), **metrics(model, r)} for r in later]
     if not res.stable:
         return row, None
     return row, binned(res.time / model.units.time_factor, res.e / model.units.output_factor,
@@ -232,7 +254,7 @@ def _sample(index: int) -> tuple[dict[str, Any], Array | None]:
 
 
 def montecarlo(model: Model, samples: int, jobs: int, float_build: bool = False,
-               scheduler: str | None = None, box: bool = False
+               scheduler: str | None = None, box: bool = False, count: int = 1
                ) -> tuple[list[dict[str, Any]], dict[str, Any], Envelope | None]:  # fmt: skip
     """The runs on ``samples`` members of the case's plant family, and their summary.
 
@@ -243,6 +265,8 @@ def montecarlo(model: Model, samples: int, jobs: int, float_build: bool = False,
     (:class:`~darcgen.analysis.executor.Executor`). With ``box`` each member's loop is also
     linearized with each adapted estimate at each end of its box
     (:func:`~darcgen.cases.linearized.box_ends`: 2 linearizations more per adapted entry).
+    With ``count`` > 1 each member runs the scenario ``count`` times, the estimates kept from
+    one seek to the next (:func:`seeks`).
 
     Returns
     -------
@@ -260,10 +284,14 @@ def montecarlo(model: Model, samples: int, jobs: int, float_build: bool = False,
         units) over the stable runs, None without one. With ``box`` each row has
         ``linearized_box`` (the distance and which estimate at which end, or None) and the
         summary ``linearized_box_unstable`` (a count) and ``linearized_box_at`` (how many of
-        those each estimate's end makes unstable).
+        those each estimate's end makes unstable). With ``count`` > 1 each row has ``seeks``
+        (stable and the metrics of seeks 2..count; a seek after one not stable is missing) and
+        the summary ``seeks``: per seek from the second, the stable count, median and worst.
     """
     if samples < 1:
         raise ParameterError(f"samples must be >= 1, got {samples}")
+    if count < 1:
+        raise ParameterError(f"seeks must be >= 1, got {count}")
     if model.case.family.kind == "modal" or model.case.sampler_lag:
         model.plant_sample(0)  # a family that does not fit the case fails before any run
     if float_build:
@@ -273,7 +301,7 @@ def montecarlo(model: Model, samples: int, jobs: int, float_build: bool = False,
         if float_build:
             build_controller(model.shape, model.case.name, float_build=True)
     results = run_jobs(_sample, range(samples), workers=jobs, initializer=_load_worker,
-                       initargs=(model.case, float_build, box),
+                       initargs=(model.case, float_build, box, count),
                        progress=Progress(samples, "montecarlo"), scheduler=scheduler)  # fmt: skip
     rows = [row for row, _ in results]
     traces = [trace for _, trace in results if trace is not None]
@@ -294,9 +322,19 @@ def montecarlo(model: Model, samples: int, jobs: int, float_build: bool = False,
                     if r["linearized_box"] is not None and r["linearized_box"]["distance"] >= 0.0]
         summary["linearized_box_unstable"] = len(unstable)
         summary["linearized_box_at"] = dict(Counter(u["at"] for u in unstable).most_common())
+    if count > 1:
+        summary["seeks"] = [_seek_summary(rows, i) for i in range(count - 1)]
     unsettled = sum(1 for r in rows if r["stable"] and r["settling_time"] is None)
     summary["unsettled"] = unsettled if settling_window(model) else 0
     return rows, summary, envelope(traces) if traces else None
+
+
+def _seek_summary(rows: list[dict[str, Any]], i: int) -> dict[str, Any]:
+    """The summary of seek i + 2 over the rows (a member lost before it counts as not stable)."""
+    later = [r["seeks"][i] if len(r.get("seeks", ())) > i else {"stable": False} for r in rows]
+    stats = summarize(later, METRICS)
+    return {"seek": i + 2, "stable": stats.stable, "median": stats.median, "p90": stats.p90,
+            "worst": stats.worst}  # fmt: skip
 
 
 def _worst(diffs: list[Mapping[str, float | None]]) -> dict[str, float | None]:

@@ -15,6 +15,9 @@ from ..emit.output import check_writable, write_tree
 from ..exceptions import UsageError
 from . import common, plots
 
+#: Most seeks per plant: each is a whole run of the scenario.
+MAX_SEEKS = 100
+
 
 def run(options: argparse.Namespace) -> int:
     model = common.load_model(options)
@@ -33,7 +36,7 @@ def run(options: argparse.Namespace) -> int:
              (".json", "_histograms.png", "_envelope.npz", "_envelope.png")]  # fmt: skip
     check_writable(out, owned)  # before the runs, which may take long
     rows, summary, env = montecarlo(model, total, jobs, float_build, options.scheduler,
-                                    box=options.box_ends)  # fmt: skip
+                                    box=options.box_ends, count=options.seeks)  # fmt: skip
     record = {"case": model.case.file, "family": model.case.family.kind,
               "samples": total, "seed": model.case.simulation.seed,
               "units": common.file_units(model), "summary": summary, "runs": rows}  # fmt: skip
@@ -62,6 +65,11 @@ def run(options: argparse.Namespace) -> int:
         print(f"  with one adapted estimate at an end of its box: "
               f"{summary['linearized_box_unstable']}/{total} loops unstable"
               + (f" ({where})" if where else ""))  # fmt: skip
+    for seek in summary.get("seeks", ()):
+        print(f"  seek {seek['seek']}, estimates kept from seek {seek['seek'] - 1}: "
+              f"{seek['stable']}/{total} runs stable"
+              + ("; worst: " + common.format_metrics(model, seek["worst"]) if seek["stable"]
+                 else ""))  # fmt: skip
     if summary["unsettled"]:
         count = summary["unsettled"]
         print(f"  {count} stable run{'s' if count > 1 else ''} did not settle (not in the "
@@ -72,7 +80,7 @@ def run(options: argparse.Namespace) -> int:
               + common.format_differences(model, worst["worst_relative_difference"],
                                           worst["worst_absolute_difference"], signed=False))
     print(f"  wrote {out}: {', '.join(files)}")
-    lost = total - summary["stable"]
+    lost = total - min([summary["stable"]] + [s["stable"] for s in summary.get("seeks", ())])
     if lost:  # as simulate exits 1 on a run not stable, so a script can gate on the family
         print(f"  {lost} of {total} runs not stable: exit status 1")
     return 1 if lost else 0
@@ -84,3 +92,6 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="also linearize each loop with each adapted estimate at each end "
                              "of its box, where adaptation may drift it (2 linearizations more "
                              "per adapted estimate and plant)")  # fmt: skip
+    parser.add_argument("--seeks", type=common.bounded(1, MAX_SEEKS), default=1, metavar="N",
+                        help="run the scenario N times on each plant, each from rest with the "
+                             "estimates the seek before it ended with (default 1)")  # fmt: skip
