@@ -80,7 +80,7 @@ def _fake_study(out: Any, samples: int, workers: Any, **options: Any) -> dict[st
     mc = {"controller": "k1", "samples": samples, "unstable": 0, "typical": summary,
           "p90": summary, "worst": summary}
     return {"runs": [], "sampled_runs": [], "elapsed_s": 0.0, "monte_carlo": mc,
-            "monte_carlo_sampled": mc,
+            "monte_carlo_sampled": mc | {"seeks": []},
             "baseline": {"ts_s": 25e-6, "stable": True, **summary,
                          "monte_carlo": {"samples": 2 * samples, "unstable": 0,
                                          "worst": summary}}}  # fmt: skip

@@ -1,5 +1,5 @@
-"""Seeks with the estimates kept (docs/method.md section 22.9): ``darcgen.cases.runs.seeks``
-and ``darcgen montecarlo --seeks``."""
+"""Seeks with the estimates kept (docs/method.md section 22.9): ``darcgen.cases.runs.seeks``,
+``darcgen montecarlo --seeks`` and the VCM study's later seeks in ``monte_carlo_sampled``."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ from darcgen.cases.runs import montecarlo, run, seeks
 from darcgen.cli import main
 from darcgen.exceptions import ParameterError
 from darcgen.pipeline import build_controller
+from darcgen.study import vcm
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples" / "cases"
 MAGLEV = EXAMPLES / "maglev.toml"  # box family, every estimate adapted
@@ -79,3 +80,14 @@ def test_montecarlo_cli_seeks(tmp_path, capsys) -> None:
     assert err == ["error: argument --seeks: must be an integer in 1..100, got 0"]
     assert not (tmp_path / "x").exists()
 
+
+def test_the_study_counts_a_member_lost_before_a_seek_as_unstable_there() -> None:
+    rows = [{"family": "reduced", "index": 0, "stable": True,
+             "seeks": [{"stable": True, "e_M_um": 1.0, "L2_e_um": 0.5, "L2_u_V": 2.0}]},
+            {"family": "full", "index": 0, "stable": True,
+             "seeks": [{"stable": False}]}]  # fmt: skip
+    later = vcm._seek_summaries(rows)
+    assert [s["seek"] for s in later] == list(range(2, vcm.SEEKS + 1))
+    assert later[0]["unstable"] == 1 and later[0]["worst"]["e_M_um"] == 1.0
+    assert later[0]["by_family"]["full"]["unstable"] == 1
+    assert all(s["unstable"] == 2 for s in later[1:])  # nobody ran seek 3: both count lost

@@ -210,6 +210,9 @@ def test_results_json_schema_and_report(tmp_path, capsys):
     base = results["baseline"]  # the classical row, on the same plants as the sampled D-ARC
     assert base["stable"] and base["feedforward"] and base["monte_carlo"]["samples"] == 4
     assert base["monte_carlo"]["samples"] == results["monte_carlo_sampled"]["samples"]
+    later = results["monte_carlo_sampled"]["seeks"]  # the same plants, estimates kept
+    assert [s["seek"] for s in later] == list(range(2, vcm.SEEKS + 1))
+    assert all(s["samples"] == base["monte_carlo"]["samples"] for s in later)
     report = (tmp_path / "report.md").read_text()
     assert "## The classical baseline (sampled, same scenario and plants)" in report
     assert "`darcgen/cases/vcm_sampled.toml`" in report and "shape (4, 2, 1)" in report

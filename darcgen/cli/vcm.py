@@ -70,6 +70,14 @@ def run(args: argparse.Namespace) -> int:
                   f"{mc['unstable']} unstable)"
                   + (f": e_M {m['e_M_um']:.3f} um, L2[e] {m['L2_e_um']:.3f} um, L2[u] "
                      f"{m['L2_u_V']:.2f} V" if any_stable else ""))  # fmt: skip
+    for seek in results["monte_carlo_sampled"]["seeks"]:
+        m, by = seek["worst"], seek["by_family"]
+        print(f"sampled Monte Carlo seek {seek['seek']}, estimates kept from seek "
+              f"{seek['seek'] - 1}: worst ({seek['unstable']} unstable)"
+              + (f": e_M {m['e_M_um']:.3f} um ("
+                 + ", ".join(f"{f} {_um(by[f]['worst']['e_M_um'])}" for f in by)
+                 + f"), L2[e] {m['L2_e_um']:.3f} um"
+                 if seek["unstable"] < seek["samples"] else ""))  # fmt: skip
     base = results["baseline"]
     worst, bmc = base["monte_carlo"]["worst"], base["monte_carlo"]
     print(f"classical baseline, sampled at {base['ts_s'] * 1e6:g} us, full: "
@@ -89,3 +97,8 @@ def _values(r: dict[str, Any]) -> str:
     if r["diverged_at_s"] is None:  # completed, but its envelope grows
         return str(r["message"])
     return f"diverged at {r['diverged_at_s'] * 1e3:.2f} ms"
+
+
+def _um(value: float | None) -> str:
+    """A length in um, or "-" where no run of the family was stable."""
+    return "-" if value is None else f"{value:.3f}"

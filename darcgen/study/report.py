@@ -382,6 +382,12 @@ def _mc_rows(controllers: dict[str, Any]) -> list[list[Any]]:
     return rows
 
 
+def _sampled_seeks(mc: dict[str, Any]) -> dict[str, Any]:
+    """The sampled Monte Carlo's summaries by name: the scenario's seek, then each later one."""
+    name = f"{mc['controller']}, sampled-tuned"
+    return {name: mc} | {f"{name}, seek {s['seek']}": s for s in mc.get("seeks", ())}
+
+
 _MC_HEADER = ("controller", "family", "unstable", "typ. e_M", "typ. L2[e]", "typ. L2[u]",
               "p90 e_M", "worst e_M", "worst L2[e]", "worst L2[u]")  # fmt: skip
 _MC_KEYS = ("e_M_um", "L2_e_um", "L2_u_V")
@@ -435,8 +441,7 @@ def markdown(results: dict[str, Any], procedure: str = "") -> str:
         mc_sampled=results["monte_carlo_sampled"],
         multirate=_multirate_row(results),
         baseline=_baseline_section(results),
-        mc_sampled_rows=_mc_rows({f"{results['monte_carlo_sampled']['controller']}, sampled-tuned":
-                                  results["monte_carlo_sampled"]}),
+        mc_sampled_rows=_mc_rows(_sampled_seeks(results["monte_carlo_sampled"])),
         variants=_run_rows(results["variants"]),
         mc_header=_MC_HEADER,
         mc_rows=_mc_rows(mc["controllers"]),

@@ -139,6 +139,9 @@ _RECORD_METRICS = ("e_M_um", "L2_e_um", "L2_u_V")
 #: rate, 37.88 us the slower 26.4 kHz one, 5 us the computation lag of an interrupt that
 #: applies u_j 5 us after reading y_j, simulated as that input delay (method.md section 13.1),
 #: and 2 updates per sample the HDD practice of multirate output (section 13.3).
+#: Seeks per plant in the sampled Monte Carlo: each from rest, theta_hat kept from the one
+#: before (method.md section 22.9); the first is the scenario's run.
+SEEKS = 4
 SAMPLED_SETTINGS = ((0.025, 0.0, 1), (0.03788, 0.0, 1), (0.025, 0.005, 1), (0.025, 0.0, 2))
 #: Points per sample at which the error between the samples is evaluated (method.md 13.2).
 INTERSAMPLE_POINTS = 10
@@ -519,13 +522,33 @@ def _sampled_task(job: tuple[tuple[tuple[()], float, int], str, tuple[int, ...],
     spec, family, indices, seed, float_build = job
     study, model = _worker_study(*spec), sampled_model()
     ctl = pipeline.build_controller(model.shape, model.case.name)
+    run_ctl = pipeline.build_controller(model.shape, model.case.name, float_build=float_build)
     rows = []
     for index in indices:
         plant = study.plant(family, index, seed)
-        rows.append(_row(sampled_case(study, plant, family, float_build=float_build), index)
-                    | {"linearized": instability(model, ctl, model.P,
-                                                 _in_case_units(model, plant))})  # fmt: skip
+        case, truth = sampled_case(study, plant, family, float_build=float_build), \
+            _in_case_units(model, plant)
+        later = case_runs.seeks(model, truth, run_ctl, SEEKS, first=case.result)[1:]
+        rows.append(_row(case, index)
+                    | {"linearized": instability(model, ctl, model.P, truth),
+                       "seeks": [_seek_row(study, model, res) for res in later]})  # fmt: skip
     return rows
+
+
+def _seek_row(study: Study, model: Model, res: SimulationResult) -> dict[str, Any]:
+    """A later seek's stability and metrics (um, V), as :func:`_row` has the first's."""
+    if not res.stable:
+        return {"stable": False}
+    m = tracking_metrics(res.time, res.e, res.u / model.units.input_factor, study.scenario)
+    return {"stable": True} | {key: getattr(m, key) for key in _RECORD_METRICS}
+
+
+def _seek_summaries(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """:func:`_families` of each later seek (a member lost before it counts as unstable)."""
+    return [{"seek": i + 2, **_families([
+        {"family": r["family"], "index": r["index"]}
+        | (r["seeks"][i] if len(r["seeks"]) > i else {"stable": False}) for r in rows])}
+        for i in range(SEEKS - 1)]  # fmt: skip
 
 
 def _summary(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
@@ -820,7 +843,8 @@ def _sampled_monte_carlo(study: Study, samples: int, workers: int | None, seed: 
             **_families(rows), "linearized_unstable": sum(r["linearized"] >= 0.0 for r in rows),
             "ts_s": model.simulation().ts * TIME_UNIT_S, "multirate": model.simulation().multirate,
             "float": single, "compute_delay_s": 0.0,
-            "step_method": model.simulation().step_method, "seed": seed}  # fmt: skip
+            "step_method": model.simulation().step_method, "seed": seed,
+            "seeks": _seek_summaries(rows)}  # fmt: skip
 
 
 def _with_gains(study: Study, gains: dict[int, Gains], profile_order: int | None = None) -> Study:
