@@ -13,6 +13,9 @@ case's unit, metrics at the samples as the study's.
     python examples/adaptation_rate.py --entries=-a_1 --scales 1 10   # one entry of Gamma
     python examples/adaptation_rate.py --scales 1 --damping 0 5e-4 3e-7 --seed 99
         # [gains].d replaced: the nonlinear damping d_i D_i^2 of sigma_i (method.md 22.8)
+    python examples/adaptation_rate.py --members 400 --scales 1 0 --start truth
+        # theta_hat starting at each reduced member's own theta (method.md 22.9): what the
+        # loop does once the parametric error is gone
 """
 
 from __future__ import annotations
@@ -21,10 +24,13 @@ import argparse
 import dataclasses
 from collections.abc import Sequence
 
+import control
 import numpy as np
 
 from darcgen.cases import Model, runs
 from darcgen.pipeline import build_controller
+from darcgen.plant.canonical import canonical_coefficients, theta_true
+from darcgen.reduction import without_fast_zeros
 from darcgen.study import vcm
 
 FAMILIES = ("nominal", "reduced", "full")
@@ -50,13 +56,26 @@ def scaled(model: Model, scale: float, entries: Sequence[str] | None = None,
     return dataclasses.replace(model, P=P)
 
 
+def member_theta(model: Model, plant: control.StateSpace) -> np.ndarray:
+    """A reduced-family member's own theta (internal units) in the design model's structure:
+    its zeros above [reduction].fastest_zero replaced as the design model's are, clipped into
+    the box (a member drawn at its edge may fall a rounding outside)."""
+    fast, _ = without_fast_zeros(plant, model.case.fastest_zero / model.units.time_factor)
+    sl = model.shape.param_slices
+    theta = theta_true(*canonical_coefficients(fast))
+    return np.clip(theta, model.P[sl["theta_min"]], model.P[sl["theta_max"]])
+
+
 def e_m(model: Model, members: int, scale: float, horizon: float | None = None,
         entries: Sequence[str] | None = None, damping: Sequence[float] | None = None,
-        seed: int = vcm.DEFAULT_SEED) -> dict[str, list[float | None]]:  # fmt: skip
+        seed: int = vcm.DEFAULT_SEED, start: str = "design"
+        ) -> dict[str, list[float | None]]:  # fmt: skip
     """e_M (um) per family at ``scale`` (:func:`scaled`): the nominal truth, then ``members``
     plants of each Monte Carlo family (default the study's seed); None for a run not judged
     stable (diverged, or growing: method.md section 19). ``horizon`` (s) replaces the
-    scenario's 20 ms."""
+    scenario's 20 ms. ``start`` "truth" starts theta_hat of each reduced-family run at the
+    member's own theta (:func:`member_theta`; the others have none, and start at the design
+    model's, as with "design")."""
     study, trial = vcm.Study.default(), scaled(model, scale, entries, damping)
     if horizon is not None:
         trial = trial.with_simulation(horizon=horizon)
@@ -67,7 +86,9 @@ def e_m(model: Model, members: int, scale: float, horizon: float | None = None,
                   [study.plant(family, i, seed) for i in range(members)])  # fmt: skip
         out[family] = []
         for plant in plants:
-            res = runs.run(trial, vcm._in_case_units(model, plant), ctl=ctl)
+            truth = vcm._in_case_units(model, plant)
+            known = member_theta(model, truth) if start == "truth" and family == "reduced" else None
+            res = runs.run(trial, truth, ctl=ctl, theta_start=known)
             out[family].append(runs.metrics(model, res)["e_M"] if res.stable else None)
     return out
 
@@ -94,6 +115,9 @@ def main() -> None:
                         help="[gains].d, one per step (default the case's)")
     parser.add_argument("--seed", type=int, default=vcm.DEFAULT_SEED,
                         help=f"seed of the families (default the study's, {vcm.DEFAULT_SEED})")
+    parser.add_argument("--start", choices=("design", "truth"), default="design",
+                        help="theta_hat's start on the reduced family: the design model's "
+                             "theta (default) or each member's own")
     parser.add_argument("--horizon", type=float, metavar="S",
                         help="run length in s (default the scenario's 0.020)")
     options = parser.parse_args()
@@ -106,11 +130,12 @@ def main() -> None:
           f"per family (seed {options.seed}), "
           f"{options.horizon or model.case.simulation.horizon:g} s runs; Gamma entries scaled: "
           f"{' '.join(options.entries) if options.entries else 'the -a_i'}"
-          + (f"; d = {options.damping}" if options.damping else ""))
+          + (f"; d = {options.damping}" if options.damping else "")
+          + ("; reduced members start at their own theta" if options.start == "truth" else ""))
     print(f"{'Gamma x':>9} {'nominal':>8}  {'reduced family':<28} {'full family':<28}")
     for scale in options.scales:
         values = e_m(model, options.members, scale, options.horizon, options.entries,
-                     options.damping, options.seed)  # fmt: skip
+                     options.damping, options.seed, options.start)  # fmt: skip
         nominal = values["nominal"][0]
         print(f"{scale:>9g} {'lost' if nominal is None else f'{nominal:.3f}':>8}  "
               f"{summary(values['reduced']):<28} {summary(values['full']):<28}", flush=True)

@@ -76,3 +76,16 @@ def test_the_damping_and_the_seed_reach_the_runs():
     other = example.e_m(model, 1, 1.0, seed=99)
     assert other["nominal"] == plain["nominal"]
     assert other["reduced"] != plain["reduced"] and other["full"] != plain["full"]
+
+
+def test_a_member_s_own_theta_is_its_parametric_error_removed():
+    """--start truth (method.md section 22.9): the design model as a member has the design
+    model's theta; a reduced member's start removes most of its first seek's error."""
+    example, model = _example(), vcm.sampled_model()
+    study = vcm.Study.default()
+    design_as_member = vcm._in_case_units(model, study.design.sys)
+    np.testing.assert_allclose(example.member_theta(model, design_as_member), model.theta,
+                               rtol=1e-9)  # fmt: skip
+    shipped, known = (example.e_m(model, 6, 1.0, start=start) for start in ("design", "truth"))
+    assert known["nominal"] == shipped["nominal"] and known["full"] == shipped["full"]
+    assert max(known["reduced"]) < 0.7 * max(shipped["reduced"])
