@@ -1,5 +1,6 @@
-"""Seeks with the estimates kept (docs/method.md section 22.9): ``darcgen.cases.runs.seeks``,
-``darcgen montecarlo --seeks`` and the VCM study's later seeks in ``monte_carlo_sampled``."""
+"""Seeks with the estimates kept (docs/method.md section 22.9):
+``darcgen.cases.runs.repeated_seeks``, ``darcgen montecarlo --seeks`` and the VCM study's later
+seeks in ``monte_carlo_sampled``."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import numpy as np
 import pytest
 
 from darcgen.cases import load
-from darcgen.cases.runs import montecarlo, run, seeks
+from darcgen.cases.runs import montecarlo, repeated_seeks, run
 from darcgen.cli import main
 from darcgen.exceptions import ParameterError
 from darcgen.pipeline import build_controller
@@ -29,7 +30,7 @@ def maglev():
 def test_a_later_seek_is_a_run_from_the_estimates_the_one_before_ended_with(maglev) -> None:
     model, ctl = maglev
     plant = model.plant_sample(3)
-    done = seeks(model, plant, ctl, 3)
+    done = repeated_seeks(model, plant, ctl, 3)
     assert len(done) == 3 and all(r.stable for r in done)
     np.testing.assert_array_equal(done[0].e, run(model, plant, ctl).e)  # the first is the run
     th = model.shape.state_slices["theta_hat"]
@@ -39,16 +40,16 @@ def test_a_later_seek_is_a_run_from_the_estimates_the_one_before_ended_with(magl
         np.testing.assert_array_equal(after.e, again.e)
         assert not np.array_equal(after.e, before.e)  # the estimates moved, so did the run
     np.testing.assert_array_equal(done[0].theta_hat[:, 0], model.x0()[th])  # x0 untouched
-    assert seeks(model, plant, ctl, 1, first=done[0]) == [done[0]]
+    assert repeated_seeks(model, plant, ctl, 1, first=done[0]) == [done[0]]
     with pytest.raises(ParameterError, match="seeks must be >= 1, got 0"):
-        seeks(model, plant, ctl, 0)
+        repeated_seeks(model, plant, ctl, 0)
 
 
 def test_without_adaptation_every_seek_repeats_the_first() -> None:
     model = load(DC_MOTOR).build()
     assert not np.any(model.P[model.shape.param_slices["gamma"]])
-    first, second = seeks(model, model.plant_sample(0),
-                          build_controller(model.shape, model.case.name), 2)  # fmt: skip
+    first, second = repeated_seeks(model, model.plant_sample(0),
+                                   build_controller(model.shape, model.case.name), 2)  # fmt: skip
     np.testing.assert_array_equal(first.e, second.e)
 
 
@@ -56,7 +57,7 @@ def test_montecarlo_seeks_report_each_later_seek_and_adaptation_pays(maglev) -> 
     """On maglev's parametric family (not a case tuned for this) the kept estimates lower the
     family's median and worst e_M from the first seek to the third."""
     model, _ = maglev
-    rows, summary, _ = montecarlo(model, 8, 1, count=3)
+    rows, summary, _ = montecarlo(model, 8, 1, seeks=3)
     assert [s["seek"] for s in summary["seeks"]] == [2, 3]
     assert all(len(r["seeks"]) == 2 for r in rows)
     third = [r["seeks"][1]["e_M"] for r in rows]
@@ -67,7 +68,7 @@ def test_montecarlo_seeks_report_each_later_seek_and_adaptation_pays(maglev) -> 
     plain_rows, plain, _ = montecarlo(model, 1, 1)
     assert "seeks" not in plain and "seeks" not in plain_rows[0]
     with pytest.raises(ParameterError, match="seeks must be >= 1"):
-        montecarlo(model, 1, 1, count=0)
+        montecarlo(model, 1, 1, seeks=0)
 
 
 def test_montecarlo_cli_seeks(tmp_path, capsys) -> None:

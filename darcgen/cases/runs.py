@@ -97,8 +97,8 @@ def run(model: Model, plant: control.StateSpace | None = None, ctl: Controller |
     )
 
 
-def seeks(model: Model, plant: control.StateSpace | None, ctl: Controller, count: int,
-          first: SimulationResult | None = None) -> list[SimulationResult]:  # fmt: skip
+def repeated_seeks(model: Model, plant: control.StateSpace | None, ctl: Controller, count: int,
+                   first: SimulationResult | None = None) -> list[SimulationResult]:  # fmt: skip
     """The scenario ``count`` times on ``plant``, each run from rest with theta_hat where the
     run before it ended (method.md section 22.9): firmware keeps its estimates from one seek
     to the next. Stops after a run not judged stable. ``first`` is the first run when the
@@ -221,11 +221,11 @@ def below_resolution(compared: Mapping[str, Any]) -> dict[str, float | None]:
 _WORKER: dict[str, Any] = {}
 
 
-def _load_worker(case: Case, float_build: bool, box: bool, count: int = 1) -> None:
+def _load_worker(case: Case, float_build: bool, box: bool, seeks: int = 1) -> None:
     _WORKER["model"] = case.build()
     _WORKER["float"] = float_build
     _WORKER["box"] = box
-    _WORKER["seeks"] = count
+    _WORKER["seeks"] = seeks
 
 
 def _sample(index: int) -> tuple[dict[str, Any], Array | None]:
@@ -245,7 +245,7 @@ def _sample(index: int) -> tuple[dict[str, Any], Array | None]:
     if _WORKER["float"]:
         row["float"] = float_run(model, row, plant)
     if _WORKER["seeks"] > 1:
-        later = seeks(model, plant, ctl, _WORKER["seeks"], first=res)[1:]
+        later = repeated_seeks(model, plant, ctl, _WORKER["seeks"], first=res)[1:]
         row["seeks"] = [{"stable": bool(r.stable), **metrics(model, r)} for r in later]
     if not res.stable:
         return row, None
@@ -254,7 +254,7 @@ def _sample(index: int) -> tuple[dict[str, Any], Array | None]:
 
 
 def montecarlo(model: Model, samples: int, jobs: int, float_build: bool = False,
-               scheduler: str | None = None, box: bool = False, count: int = 1
+               scheduler: str | None = None, box: bool = False, seeks: int = 1
                ) -> tuple[list[dict[str, Any]], dict[str, Any], Envelope | None]:  # fmt: skip
     """The runs on ``samples`` members of the case's plant family, and their summary.
 
@@ -265,8 +265,8 @@ def montecarlo(model: Model, samples: int, jobs: int, float_build: bool = False,
     (:class:`~darcgen.analysis.executor.Executor`). With ``box`` each member's loop is also
     linearized with each adapted estimate at each end of its box
     (:func:`~darcgen.cases.linearized.box_ends`: 2 linearizations more per adapted entry).
-    With ``count`` > 1 each member runs the scenario ``count`` times, the estimates kept from
-    one seek to the next (:func:`seeks`).
+    With ``seeks`` > 1 each member runs the scenario that many times, the estimates kept from
+    one seek to the next (:func:`repeated_seeks`).
 
     Returns
     -------
@@ -284,14 +284,14 @@ def montecarlo(model: Model, samples: int, jobs: int, float_build: bool = False,
         units) over the stable runs, None without one. With ``box`` each row has
         ``linearized_box`` (the distance and which estimate at which end, or None) and the
         summary ``linearized_box_unstable`` (a count) and ``linearized_box_at`` (how many of
-        those each estimate's end makes unstable). With ``count`` > 1 each row has ``seeks``
-        (stable and the metrics of seeks 2..count; a seek after one not stable is missing) and
+        those each estimate's end makes unstable). With ``seeks`` > 1 each row has ``seeks``
+        (stable and the metrics of seeks 2, 3, ...; a seek after one not stable is missing) and
         the summary ``seeks``: per seek from the second, the stable count, median and worst.
     """
     if samples < 1:
         raise ParameterError(f"samples must be >= 1, got {samples}")
-    if count < 1:
-        raise ParameterError(f"seeks must be >= 1, got {count}")
+    if seeks < 1:
+        raise ParameterError(f"seeks must be >= 1, got {seeks}")
     if model.case.family.kind == "modal" or model.case.sampler_lag:
         model.plant_sample(0)  # a family that does not fit the case fails before any run
     if float_build:
@@ -301,7 +301,7 @@ def montecarlo(model: Model, samples: int, jobs: int, float_build: bool = False,
         if float_build:
             build_controller(model.shape, model.case.name, float_build=True)
     results = run_jobs(_sample, range(samples), workers=jobs, initializer=_load_worker,
-                       initargs=(model.case, float_build, box, count),
+                       initargs=(model.case, float_build, box, seeks),
                        progress=Progress(samples, "montecarlo"), scheduler=scheduler)  # fmt: skip
     rows = [row for row, _ in results]
     traces = [trace for _, trace in results if trace is not None]
@@ -322,8 +322,8 @@ def montecarlo(model: Model, samples: int, jobs: int, float_build: bool = False,
                     if r["linearized_box"] is not None and r["linearized_box"]["distance"] >= 0.0]
         summary["linearized_box_unstable"] = len(unstable)
         summary["linearized_box_at"] = dict(Counter(u["at"] for u in unstable).most_common())
-    if count > 1:
-        summary["seeks"] = [_seek_summary(rows, i) for i in range(count - 1)]
+    if seeks > 1:
+        summary["seeks"] = [_seek_summary(rows, i) for i in range(seeks - 1)]
     unsettled = sum(1 for r in rows if r["stable"] and r["settling_time"] is None)
     summary["unsettled"] = unsettled if settling_window(model) else 0
     return rows, summary, envelope(traces) if traces else None

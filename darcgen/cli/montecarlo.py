@@ -36,7 +36,7 @@ def run(options: argparse.Namespace) -> int:
              (".json", "_histograms.png", "_envelope.npz", "_envelope.png")]  # fmt: skip
     check_writable(out, owned)  # before the runs, which may take long
     rows, summary, env = montecarlo(model, total, jobs, float_build, options.scheduler,
-                                    box=options.box_ends, count=options.seeks)  # fmt: skip
+                                    box=options.box_ends, seeks=options.seeks)  # fmt: skip
     record = {"case": model.case.file, "family": model.case.family.kind,
               "samples": total, "seed": model.case.simulation.seed,
               "units": common.file_units(model), "summary": summary, "runs": rows}  # fmt: skip

@@ -528,7 +528,8 @@ def _sampled_task(job: tuple[tuple[tuple[()], float, int], str, tuple[int, ...],
         plant = study.plant(family, index, seed)
         case, truth = sampled_case(study, plant, family, float_build=float_build), \
             _in_case_units(model, plant)
-        later = case_runs.seeks(model, truth, run_ctl, SEEKS, first=case.result)[1:]
+        later = case_runs.repeated_seeks(model, truth, run_ctl, SEEKS,
+                                          first=case.result)[1:]
         rows.append(_row(case, index)
                     | {"linearized": instability(model, ctl, model.P, truth),
                        "seeks": [_seek_row(study, model, res) for res in later]})  # fmt: skip
