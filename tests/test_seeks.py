@@ -92,3 +92,22 @@ def test_the_study_counts_a_member_lost_before_a_seek_as_unstable_there() -> Non
     assert later[0]["unstable"] == 1 and later[0]["worst"]["e_M_um"] == 1.0
     assert later[0]["by_family"]["full"]["unstable"] == 1
     assert all(s["unstable"] == 2 for s in later[1:])  # nobody ran seek 3: both count lost
+
+
+def test_a_plant_lost_in_a_later_seek_fails_the_command(tmp_path, capsys, monkeypatch) -> None:
+    """Exit status 1 when a member is lost in any seek, not only the first, as simulate's."""
+    from darcgen.cli import montecarlo as command
+
+    real = command.montecarlo
+
+    def lose_one(*args, **kwargs):
+        rows, summary, env = real(*args, **kwargs)
+        summary["seeks"][-1]["stable"] -= 1
+        return rows, summary, env
+
+    monkeypatch.setattr(command, "montecarlo", lose_one)
+    assert main(["montecarlo", str(MAGLEV), "--samples", "2", "--jobs", "1", "--seeks", "3",
+                 "--out", str(tmp_path / "o")]) == 1  # fmt: skip
+    out = capsys.readouterr().out
+    assert "seek 3, estimates kept from seek 2: 1/2 runs stable" in out
+    assert "  1 of 2 plants lost a seek: exit status 1" in out

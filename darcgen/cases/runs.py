@@ -329,10 +329,16 @@ def montecarlo(model: Model, samples: int, jobs: int, float_build: bool = False,
     return rows, summary, envelope(traces) if traces else None
 
 
+def later_seek(row: Mapping[str, Any], i: int) -> dict[str, Any]:
+    """A Monte Carlo row's seek i + 2 (its ``seeks`` entry i); a member lost before that seek
+    ran it not stable."""
+    done = row.get("seeks", ())
+    return dict(done[i]) if len(done) > i else {"stable": False}
+
+
 def _seek_summary(rows: list[dict[str, Any]], i: int) -> dict[str, Any]:
-    """The summary of seek i + 2 over the rows (a member lost before it counts as not stable)."""
-    later = [r["seeks"][i] if len(r.get("seeks", ())) > i else {"stable": False} for r in rows]
-    stats = summarize(later, METRICS)
+    """The summary of seek i + 2 over the rows."""
+    stats = summarize([later_seek(r, i) for r in rows], METRICS)
     return {"seek": i + 2, "stable": stats.stable, "median": stats.median, "p90": stats.p90,
             "worst": stats.worst}  # fmt: skip
 

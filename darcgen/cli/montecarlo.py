@@ -82,7 +82,8 @@ def run(options: argparse.Namespace) -> int:
     print(f"  wrote {out}: {', '.join(files)}")
     lost = total - min([summary["stable"]] + [s["stable"] for s in summary.get("seeks", ())])
     if lost:  # as simulate exits 1 on a run not stable, so a script can gate on the family
-        print(f"  {lost} of {total} runs not stable: exit status 1")
+        what = "runs not stable" if options.seeks == 1 else "plants lost a seek"
+        print(f"  {lost} of {total} {what}: exit status 1")
     return 1 if lost else 0
 
 

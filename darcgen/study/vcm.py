@@ -139,10 +139,10 @@ _RECORD_METRICS = ("e_M_um", "L2_e_um", "L2_u_V")
 #: rate, 37.88 us the slower 26.4 kHz one, 5 us the computation lag of an interrupt that
 #: applies u_j 5 us after reading y_j, simulated as that input delay (method.md section 13.1),
 #: and 2 updates per sample the HDD practice of multirate output (section 13.3).
+SAMPLED_SETTINGS = ((0.025, 0.0, 1), (0.03788, 0.0, 1), (0.025, 0.005, 1), (0.025, 0.0, 2))
 #: Seeks per plant in the sampled Monte Carlo: each from rest, theta_hat kept from the one
 #: before (method.md section 22.9); the first is the scenario's run.
 SEEKS = 4
-SAMPLED_SETTINGS = ((0.025, 0.0, 1), (0.03788, 0.0, 1), (0.025, 0.005, 1), (0.025, 0.0, 2))
 #: Points per sample at which the error between the samples is evaluated (method.md 13.2).
 INTERSAMPLE_POINTS = 10
 _RESULTS, _REPORT = "results.json", "report.md"
@@ -526,10 +526,9 @@ def _sampled_task(job: tuple[tuple[tuple[()], float, int], str, tuple[int, ...],
     rows = []
     for index in indices:
         plant = study.plant(family, index, seed)
-        case, truth = sampled_case(study, plant, family, float_build=float_build), \
-            _in_case_units(model, plant)
-        later = case_runs.repeated_seeks(model, truth, run_ctl, SEEKS,
-                                          first=case.result)[1:]
+        case = sampled_case(study, plant, family, float_build=float_build)
+        truth = _in_case_units(model, plant)
+        later = case_runs.repeated_seeks(model, truth, run_ctl, SEEKS, first=case.result)[1:]
         rows.append(_row(case, index)
                     | {"linearized": instability(model, ctl, model.P, truth),
                        "seeks": [_seek_row(study, model, res) for res in later]})  # fmt: skip
@@ -546,10 +545,9 @@ def _seek_row(study: Study, model: Model, res: SimulationResult) -> dict[str, An
 
 def _seek_summaries(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     """:func:`_families` of each later seek (a member lost before it counts as unstable)."""
-    return [{"seek": i + 2, **_families([
-        {"family": r["family"], "index": r["index"]}
-        | (r["seeks"][i] if len(r["seeks"]) > i else {"stable": False}) for r in rows])}
-        for i in range(SEEKS - 1)]  # fmt: skip
+    return [{"seek": i + 2, **_families([{"family": r["family"], "index": r["index"]}
+                                         | case_runs.later_seek(r, i) for r in rows])}
+            for i in range(SEEKS - 1)]  # fmt: skip
 
 
 def _summary(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
