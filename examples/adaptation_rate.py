@@ -24,13 +24,10 @@ import argparse
 import dataclasses
 from collections.abc import Sequence
 
-import control
 import numpy as np
 
 from darcgen.cases import Model, runs
 from darcgen.pipeline import build_controller
-from darcgen.plant.canonical import canonical_coefficients, theta_true
-from darcgen.reduction import without_fast_zeros
 from darcgen.study import vcm
 
 FAMILIES = ("nominal", "reduced", "full")
@@ -56,16 +53,6 @@ def scaled(model: Model, scale: float, entries: Sequence[str] | None = None,
     return dataclasses.replace(model, P=P)
 
 
-def member_theta(model: Model, plant: control.StateSpace) -> np.ndarray:
-    """A reduced-family member's own theta (internal units) in the design model's structure:
-    its zeros above [reduction].fastest_zero replaced as the design model's are, clipped into
-    the box (a member drawn at its edge may fall a rounding outside)."""
-    fast, _ = without_fast_zeros(plant, model.case.fastest_zero / model.units.time_factor)
-    sl = model.shape.param_slices
-    theta = theta_true(*canonical_coefficients(fast))
-    return np.clip(theta, model.P[sl["theta_min"]], model.P[sl["theta_max"]])
-
-
 def e_m(model: Model, members: int, scale: float, horizon: float | None = None,
         entries: Sequence[str] | None = None, damping: Sequence[float] | None = None,
         seed: int = vcm.DEFAULT_SEED, start: str = "design"
@@ -74,8 +61,8 @@ def e_m(model: Model, members: int, scale: float, horizon: float | None = None,
     plants of each Monte Carlo family (default the study's seed); None for a run not judged
     stable (diverged, or growing: method.md section 19). ``horizon`` (s) replaces the
     scenario's 20 ms. ``start`` "truth" starts theta_hat of each reduced-family run at the
-    member's own theta (:func:`member_theta`; the others have none, and start at the design
-    model's, as with "design")."""
+    member's own theta (:meth:`Model.structure_theta`; the others have none, and start at the
+    design model's, as with "design")."""
     study, trial = vcm.Study.default(), scaled(model, scale, entries, damping)
     if horizon is not None:
         trial = trial.with_simulation(horizon=horizon)
@@ -87,7 +74,8 @@ def e_m(model: Model, members: int, scale: float, horizon: float | None = None,
         out[family] = []
         for plant in plants:
             truth = vcm._in_case_units(model, plant)
-            known = member_theta(model, truth) if start == "truth" and family == "reduced" else None
+            known = (model.structure_theta(truth) if start == "truth" and family == "reduced"
+                     else None)  # fmt: skip
             res = runs.run(trial, truth, ctl=ctl, theta_start=known)
             out[family].append(runs.metrics(model, res)["e_M"] if res.stable else None)
     return out

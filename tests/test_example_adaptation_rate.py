@@ -84,7 +84,7 @@ def test_a_member_s_own_theta_is_its_parametric_error_removed():
     example, model = _example(), vcm.sampled_model()
     study = vcm.Study.default()
     design_as_member = vcm._in_case_units(model, study.design.sys)
-    np.testing.assert_allclose(example.member_theta(model, design_as_member), model.theta,
+    np.testing.assert_allclose(model.structure_theta(design_as_member), model.theta,
                                rtol=1e-9)  # fmt: skip
     shipped, known = (example.e_m(model, 6, 1.0, start=start) for start in ("design", "truth"))
     assert known["nominal"] == shipped["nominal"] and known["full"] == shipped["full"]

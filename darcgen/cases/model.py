@@ -529,6 +529,30 @@ class Model:
         """The certificates of method.md section 4 (:func:`~darcgen.certificates.certify`)."""
         return certify(self.shape, self.P)
 
+    def structure_theta(self, plant: Any) -> Array:
+        """theta of ``plant`` (internal units, the design model's order) in the design model's
+        structure: its zeros above [reduction].fastest_zero replaced as the design model's are
+        (method.md section 16.1), clipped into the box, where a plant drawn at the box's edge
+        may fall a rounding outside; sigma (a disturbance basis) as at the start. The start
+        that knows the plant (method.md section 22.9).
+
+        Raises
+        ------
+        ParameterError
+            ``plant`` has another order or relative degree than the design model.
+        """
+        sys = plant
+        if self.case.fastest_zero is not None:
+            sys, _ = without_fast_zeros(sys, self.case.fastest_zero / self.units.time_factor)
+        theta = theta_true(*canonical_coefficients(sys))
+        s = self.shape
+        if theta.size != 2 * s.n - s.rho + 1:
+            raise ParameterError(f"the plant has {theta.size} coefficients in the design "
+                                 f"model's structure, which has {2 * s.n - s.rho + 1}")
+        theta = np.concatenate([theta, self.theta[theta.size:]])  # sigma: as at the start
+        sl = s.param_slices
+        return np.clip(theta, self.P[sl["theta_min"]], self.P[sl["theta_max"]])
+
     def x0(self) -> Array:
         """Controller state at t = 0: filters at rest, theta_hat at the design model's theta."""
         x0 = np.zeros(self.shape.nx)
