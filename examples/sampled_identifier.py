@@ -1,0 +1,159 @@
+"""A least-squares identifier of the sampled plant beside the VCM's sampled D-ARC (docs/method.md
+section 22.9): a prototype around the emitted step, not part of the emitted controller.
+
+The gradient adaptation corrects the reduced family's parametric error too slowly for the first
+seek. This controller is the case's, with theta_hat overwritten from a batch least-squares fit
+of the plant's ZOH model, y_j = -a_1 y_{j-1} - ... - a_n y_{j-n} + b_1 u_{j-1} + ... +
+b_n u_{j-n}, exact at the samples for a plant of the design model's order, mapped back to
+continuous time (the matrix logarithm of the discrete realization) and into the design model's
+structure (:meth:`darcgen.cases.Model.structure_theta`). The fit is used only where that map
+exists (no discrete pole real and <= 0), and only inside a window of the seek, before the
+runout, which the ARX model does not hold, biases it. The run is
+darcgen/cases/vcm_sampled.toml (double C, the case's own step) on the study's plants.
+
+    python examples/sampled_identifier.py                       # 40 plants per family
+    python examples/sampled_identifier.py --members 400         # about 10 minutes
+    python examples/sampled_identifier.py --members 40 --window 1 10 --gamma zero
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+import control
+import numpy as np
+import scipy.linalg
+
+from darcgen.cases import Model, runs
+from darcgen.exceptions import ParameterError
+from darcgen.pipeline import build_controller
+from darcgen.simulation import Controller, SimulationResult, simulate
+from darcgen.study import vcm
+
+FAMILIES = ("nominal", "reduced", "full")
+
+
+def continuous_theta(model: Model, a: np.ndarray, b: np.ndarray) -> np.ndarray | None:
+    """theta of the ZOH model with denominator [1, a_1..a_n] and numerator [b_1..b_n] (powers
+    of 1/z) at the case's Ts, in the design model's structure; None where no real continuous
+    model samples to it (a discrete pole real and <= 0) or the structure does not fit."""
+    ts, n = model.simulation().ts, a.size
+    sampled = control.ss(control.tf(np.r_[0.0, b], np.r_[1.0, a], ts))
+    ad, bd = np.asarray(sampled.A), np.asarray(sampled.B)
+    poles = np.linalg.eigvals(ad)
+    if np.any((np.abs(poles.imag) < 1e-12) & (poles.real <= 0.0)):
+        return None
+    with np.errstate(all="ignore"):
+        log = scipy.linalg.logm(ad)
+    if not np.all(np.isfinite(log)) or np.max(np.abs(np.imag(log))) > 1e-9:
+        return None
+    ac = np.real(log) / ts
+    bc = np.linalg.solve(ad - np.eye(n), ac @ bd)  # ZOH: B_d = A_c^-1 (A_d - I) B_c
+    fit = control.ss(ac, bc, np.asarray(sampled.C), 0.0)
+    # rounding leaves a first Markov parameter near zero: a spurious zero near infinity, which
+    # would count as a fast zero; so the model is rebuilt from its poles and its finite zeros
+    zeros = np.asarray(control.zeros(fit), dtype=complex)
+    zeros = zeros[np.abs(zeros) < 1e6 / ts]
+    num, den = np.real(np.poly(zeros)), np.real(np.poly(np.linalg.eigvals(ac)))
+    s0 = 1.0 / ts  # the gain is matched at a real point away from the poles
+    gain = complex(fit(s0)) / (np.polyval(num, s0) / np.polyval(den, s0))
+    try:
+        return model.structure_theta(control.tf(gain.real * num, den))
+    except (ParameterError, np.linalg.LinAlgError, ValueError):
+        return None
+
+
+class Identified:
+    """The case's controller (the contract's interface) with theta_hat set, every ``every``
+    samples whose time is inside ``window`` (internal units), from the fit of all samples so
+    far (:func:`continuous_theta`); one instance per run, since it keeps the samples."""
+
+    def __init__(self, model: Model, ctl: Controller, window: tuple[float, float],
+                 every: int) -> None:  # fmt: skip
+        self.model, self.ctl, self.window, self.every = model, ctl, window, every
+        self.shape, self.dtype = ctl.shape, getattr(ctl, "dtype", np.float64)
+        self.y: list[float] = []
+        self.u: list[float] = []
+        self.theta: np.ndarray | None = None
+        self.used = 0  # fits that gave a theta
+
+    def rhs(self, *args: Any) -> Any:
+        return self.ctl.rhs(*args)
+
+    def law(self, *args: Any) -> Any:
+        return self.ctl.law(*args)
+
+    def init_chain(self, *args: Any) -> Any:
+        return self.ctl.init_chain(*args)
+
+    def step(self, x: Any, y: float, yr: Any, q: Any, P: Any, dt: float,  # noqa: N803
+             **options: Any) -> tuple[np.ndarray, float]:  # fmt: skip
+        n, j = self.shape.n, len(self.y)
+        self.y.append(float(y))
+        t = j * self.model.simulation().ts
+        if self.window[0] <= t <= self.window[1] and j % self.every == 0 and j >= 3 * n:
+            rows = [np.r_[[-self.y[i - k] for k in range(1, n + 1)],
+                          [self.u[i - k] for k in range(1, n + 1)]] for i in range(n, j + 1)]
+            w = np.linalg.lstsq(np.array(rows), np.array(self.y[n:]), rcond=None)[0]
+            theta = continuous_theta(self.model, w[:n], w[n:])
+            if theta is not None:
+                self.theta, self.used = theta, self.used + 1
+        x = np.array(x, dtype=float)
+        if self.theta is not None:
+            x[self.shape.state_slices["theta_hat"]] = self.theta
+        x_next, u = self.ctl.step(x, y, yr, q, P, dt, **options)
+        self.u.append(float(u))
+        return x_next, u
+
+
+def run(model: Model, plant: control.StateSpace, window: tuple[float, float] = (0.5, 5.0),
+        every: int = 4, gamma: str = "kept") -> tuple[SimulationResult, int]:  # fmt: skip
+    """The case's run on ``plant`` (internal units) with the identifier; ``gamma`` "zero" turns
+    the gradient adaptation off. Returns the run and how many fits gave a theta."""
+    P = model.P.copy()  # noqa: N806
+    if gamma == "zero":
+        P[model.shape.param_slices["gamma"]] = 0.0
+    sim = model.simulation()
+    ctl = Identified(model, build_controller(model.shape, model.case.name), window, every)
+    res = simulate(plant, ctl, P, sim.horizon, sim.step, mode=sim.mode,
+                   step_method=sim.step_method, reference=model.reference().signal(
+                       model.shape.nyr), disturbance=model.basis(),
+                   output_disturbance=model.output_disturbance(), x0=model.x0(),
+                   delay=model.delay + sim.compute_delay, pade_order=sim.pade_order,
+                   multirate=sim.multirate)  # fmt: skip
+    return res, ctl.used
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--members", type=int, default=40, metavar="N",
+                        help="plants per Monte Carlo family (default 40)")
+    parser.add_argument("--window", type=float, nargs=2, default=[0.5, 5.0],
+                        metavar=("FROM", "TO"), help="fit inside this time window, ms "
+                        "(default 0.5 5: inside the seek, before the runout)")  # fmt: skip
+    parser.add_argument("--every", type=int, default=4, help="samples between fits (default 4)")
+    parser.add_argument("--gamma", choices=("kept", "zero"), default="kept",
+                        help="the gradient adaptation beside the fit (default kept)")
+    options = parser.parse_args()
+    model, study = vcm.sampled_model(), vcm.Study.default()
+    print(f"e_M um as median / p90 / worst (lost), fits used; window {options.window} ms, "
+          f"every {options.every} samples, Gamma {options.gamma}")
+    for family in FAMILIES:
+        plants = ([study.full] if family == "nominal" else
+                  [study.plant(family, i, vcm.DEFAULT_SEED) for i in range(options.members)])
+        values, used = [], 0
+        for plant in plants:
+            res, fits = run(model, vcm._in_case_units(model, plant), tuple(options.window),
+                            options.every, options.gamma)  # fmt: skip
+            values.append(runs.metrics(model, res)["e_M"] if res.stable else None)
+            used += fits > 0
+        kept = [v for v in values if v is not None]
+        figures = (f"{np.median(kept):.2f} / {np.percentile(kept, 90):.2f} / {max(kept):.2f}"
+                   if kept else "-")  # fmt: skip
+        print(f"{family:>8}: {figures} ({len(values) - len(kept)} lost); a fit used on "
+              f"{used} of {len(plants)}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
