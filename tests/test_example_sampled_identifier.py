@@ -45,5 +45,8 @@ def test_the_fit_removes_most_of_a_member_s_parametric_error(setting) -> None:
 
 def test_structure_theta_refuses_another_order(setting) -> None:
     _, model, study = setting
-    with pytest.raises(ParameterError, match="coefficients in the design model's structure"):
-        model.structure_theta(control.tf([1.0], [1.0, 2.0, 1.0]))  # order 2
+    with pytest.raises(ParameterError, match=r"order 2 and relative degree 2 in the design "
+                                             r"model's structure, which has \(4, 2\)"):
+        model.structure_theta(control.tf([1.0], [1.0, 2.0, 1.0]))
+    with pytest.raises(ParameterError, match="order 5 and relative degree 4"):  # 7 coefficients
+        model.structure_theta(control.tf([1.0, 1.0], [1.0, 5.0, 10.0, 10.0, 5.0, 1.0]))

@@ -541,14 +541,17 @@ class Model:
         ParameterError
             ``plant`` has another order or relative degree than the design model.
         """
-        sys = plant
+        system = plant
         if self.case.fastest_zero is not None:
-            sys, _ = without_fast_zeros(sys, self.case.fastest_zero / self.units.time_factor)
-        theta = theta_true(*canonical_coefficients(sys))
+            system, _ = without_fast_zeros(system,
+                                           self.case.fastest_zero / self.units.time_factor)
+        a, b = canonical_coefficients(system)
         s = self.shape
-        if theta.size != 2 * s.n - s.rho + 1:
-            raise ParameterError(f"the plant has {theta.size} coefficients in the design "
-                                 f"model's structure, which has {2 * s.n - s.rho + 1}")
+        if (a.size, a.size - b.size + 1) != (s.n, s.rho):
+            raise ParameterError(f"the plant has order {a.size} and relative degree "
+                                 f"{a.size - b.size + 1} in the design model's structure, "
+                                 f"which has ({s.n}, {s.rho})")
+        theta = theta_true(a, b)
         theta = np.concatenate([theta, self.theta[theta.size:]])  # sigma: as at the start
         sl = s.param_slices
         return np.clip(theta, self.P[sl["theta_min"]], self.P[sl["theta_max"]])
