@@ -19,6 +19,7 @@ darcgen/cases/vcm_sampled.toml (double C, the case's own step) on the study's pl
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from typing import Any
 
 import control
@@ -28,7 +29,7 @@ import scipy.linalg
 from darcgen.cases import Model, runs
 from darcgen.exceptions import ParameterError
 from darcgen.pipeline import build_controller
-from darcgen.simulation import Controller, SimulationResult, simulate
+from darcgen.simulation import Controller, SimulationResult
 from darcgen.study import vcm
 
 FAMILIES = ("nominal", "reduced", "full")
@@ -75,6 +76,7 @@ class Identified:
         self.shape, self.dtype = ctl.shape, getattr(ctl, "dtype", np.float64)
         self.y: list[float] = []
         self.u: list[float] = []
+        self.rows: list[np.ndarray] = []
         self.theta: np.ndarray | None = None
         self.used = 0  # fits that gave a theta
 
@@ -91,11 +93,12 @@ class Identified:
              **options: Any) -> tuple[np.ndarray, float]:  # fmt: skip
         n, j = self.shape.n, len(self.y)
         self.y.append(float(y))
+        if j >= n:  # the regression row of sample j: n past outputs and inputs
+            self.rows.append(np.r_[[-self.y[j - k] for k in range(1, n + 1)],
+                                   [self.u[j - k] for k in range(1, n + 1)]])
         t = j * self.model.simulation().ts
         if self.window[0] <= t <= self.window[1] and j % self.every == 0 and j >= 3 * n:
-            rows = [np.r_[[-self.y[i - k] for k in range(1, n + 1)],
-                          [self.u[i - k] for k in range(1, n + 1)]] for i in range(n, j + 1)]
-            w = np.linalg.lstsq(np.array(rows), np.array(self.y[n:]), rcond=None)[0]
+            w = np.linalg.lstsq(np.array(self.rows), np.array(self.y[n:]), rcond=None)[0]
             theta = continuous_theta(self.model, w[:n], w[n:])
             if theta is not None:
                 self.theta, self.used = theta, self.used + 1
@@ -111,18 +114,12 @@ def run(model: Model, plant: control.StateSpace, window: tuple[float, float] = (
         every: int = 4, gamma: str = "kept") -> tuple[SimulationResult, int]:  # fmt: skip
     """The case's run on ``plant`` (internal units) with the identifier; ``gamma`` "zero" turns
     the gradient adaptation off. Returns the run and how many fits gave a theta."""
-    P = model.P.copy()  # noqa: N806
     if gamma == "zero":
+        P = model.P.copy()  # noqa: N806
         P[model.shape.param_slices["gamma"]] = 0.0
-    sim = model.simulation()
+        model = dataclasses.replace(model, P=P)
     ctl = Identified(model, build_controller(model.shape, model.case.name), window, every)
-    res = simulate(plant, ctl, P, sim.horizon, sim.step, mode=sim.mode,
-                   step_method=sim.step_method, reference=model.reference().signal(
-                       model.shape.nyr), disturbance=model.basis(),
-                   output_disturbance=model.output_disturbance(), x0=model.x0(),
-                   delay=model.delay + sim.compute_delay, pade_order=sim.pade_order,
-                   multirate=sim.multirate)  # fmt: skip
-    return res, ctl.used
+    return runs.run(model, plant, ctl=ctl), ctl.used
 
 
 def main() -> None:
