@@ -451,10 +451,17 @@ def sampled_case(study: Study, plant: control.StateSpace, label: str = "full", *
                                multirate=base.multirate if multirate is None else multirate)
     ctl = pipeline.build_controller(model.shape, model.case.name, float_build=float_build)
     res = case_runs.run(at, _in_case_units(model, plant), ctl=ctl)
-    metrics = (tracking_metrics(res.time, res.e, res.u / model.units.input_factor, study.scenario)
-               if res.stable else None)  # fmt: skip
+    metrics = _sampled_metrics(study, model, res)
     return Case(model.case.k, label, "sampled", at.simulation().update, model.P, model.x0(),
                 res, metrics)  # fmt: skip
+
+
+def _sampled_metrics(study: Study, model: Model, res: SimulationResult) -> Metrics | None:
+    """The study's metrics of a run of the sampled case (its input converted to V), None for a
+    run not stable."""
+    if not res.stable:
+        return None
+    return tracking_metrics(res.time, res.e, res.u / model.units.input_factor, study.scenario)
 
 
 def sampled_design() -> dict[str, Any]:
@@ -537,9 +544,9 @@ def _sampled_task(job: tuple[tuple[tuple[()], float, int], str, tuple[int, ...],
 
 def _seek_row(study: Study, model: Model, res: SimulationResult) -> dict[str, Any]:
     """A later seek's stability and metrics (um, V), as :func:`_row` has the first's."""
-    if not res.stable:
+    m = _sampled_metrics(study, model, res)
+    if m is None:
         return {"stable": False}
-    m = tracking_metrics(res.time, res.e, res.u / model.units.input_factor, study.scenario)
     return {"stable": True} | {key: getattr(m, key) for key in _RECORD_METRICS}
 
 
