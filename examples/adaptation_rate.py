@@ -16,6 +16,10 @@ case's unit, metrics at the samples as the study's.
     python examples/adaptation_rate.py --members 400 --scales 1 0 --start truth
         # theta_hat starting at each reduced member's own theta (method.md 22.9): what the
         # loop does once the parametric error is gone
+    python examples/adaptation_rate.py --case out/vcm_multirate_tune/vcm_multirate_tune_tuned.toml \
+        --members 400 --entries b_2 --scales 1 0
+        # another case file on the same plants (here the set darcgen tune writes for two
+        # inputs per sample, with and without b_2's adaptation: method.md 22.10)
 """
 
 from __future__ import annotations
@@ -23,10 +27,12 @@ from __future__ import annotations
 import argparse
 import dataclasses
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
 from darcgen.cases import Model, runs
+from darcgen.exceptions import CaseError
 from darcgen.pipeline import build_controller
 from darcgen.study import vcm
 
@@ -108,14 +114,17 @@ def main() -> None:
                              "theta (default) or each member's own")
     parser.add_argument("--horizon", type=float, metavar="S",
                         help="run length in s (default the scenario's 0.020)")
+    parser.add_argument("--case", type=Path, default=vcm.SAMPLED_CASE, metavar="FILE",
+                        help="case file whose design is run (default the study's, "
+                             "darcgen/cases/vcm_sampled.toml)")
     options = parser.parse_args()
-    model = vcm.sampled_model()
-    try:  # refuse unknown entries and a wrong count before any run
+    try:  # refuse a bad case file, unknown entries and a wrong count before any run
+        model = vcm.sampled_model(options.case.resolve())
         scaled(model, 1.0, options.entries, options.damping)
-    except ValueError as err:
+    except (CaseError, ValueError) as err:
         parser.error(str(err))
-    print(f"e_M um on the nominal truth, and median / p90 / worst over {options.members} plants "
-          f"per family (seed {options.seed}), "
+    print(f"{model.case.name}: e_M um on the nominal truth, and median / p90 / worst over "
+          f"{options.members} plants per family (seed {options.seed}), "
           f"{options.horizon or model.case.simulation.horizon:g} s runs; Gamma entries scaled: "
           f"{' '.join(options.entries) if options.entries else 'the -a_i'}"
           + (f"; d = {options.damping}" if options.damping else "")

@@ -89,3 +89,25 @@ def test_a_member_s_own_theta_is_its_parametric_error_removed():
     shipped, known = (example.e_m(model, 6, 1.0, start=start) for start in ("design", "truth"))
     assert known["nominal"] == shipped["nominal"] and known["full"] == shipped["full"]
     assert max(known["reduced"]) < 0.7 * max(shipped["reduced"])
+
+
+def test_another_case_file_runs_on_the_same_plants(tmp_path, monkeypatch, capsys):
+    """--case (method.md section 22.10): another case file's design runs on the study's plants
+    (here the shipped one without its damping, which moves the nominal run); a file that does
+    not load is one error line, exit 2, before any run."""
+    example = _example()
+    text = vcm.SAMPLED_CASE.read_text().replace(
+        'extends = "vcm.toml"', f'extends = "{vcm.SAMPLED_CASE.parent / "vcm.toml"}"')
+    assert "d = [0.0, 1e-4, 0.0]" in text
+    other = tmp_path / "undamped.toml"
+    other.write_text(text.replace("d = [0.0, 1e-4, 0.0]", "d = [0.0, 0.0, 0.0]"))
+    model = vcm.sampled_model(other)
+    got = example.e_m(model, 0, 1.0)["nominal"][0]
+    assert got == pytest.approx(runs.metrics(model, runs.run(model))["e_M"], rel=1e-12)
+    assert got != example.e_m(vcm.sampled_model(), 0, 1.0)["nominal"][0]
+    monkeypatch.setattr("sys.argv", ["adaptation_rate.py", "--case", str(tmp_path / "no.toml")])
+    with pytest.raises(SystemExit) as stop:
+        example.main()
+    assert stop.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "error:" in err[-1] and "no.toml" in err[-1]

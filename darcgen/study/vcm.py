@@ -85,6 +85,7 @@ import os
 import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -382,8 +383,9 @@ SAMPLED_CASE = CASES_DIR / "vcm_sampled.toml"
 
 
 @functools.cache
-def sampled_model() -> Model:
-    """The sampled-tuned design's case, built once per process.
+def sampled_model(path: Path = SAMPLED_CASE) -> Model:
+    """The sampled-tuned design's case (or another case file to run on the study's plants, such
+    as a set ``darcgen tune`` wrote), built once per process and path.
 
     Raises
     ------
@@ -391,7 +393,7 @@ def sampled_model() -> Model:
         The case's internal time or output unit is not the study's (ms, um): only its input
         unit may differ, which :func:`sampled_case` converts.
     """
-    model = load(SAMPLED_CASE).build()
+    model = load(path).build()
     units = model.units
     if (units.internal_time, units.internal_output) != ("ms", "um"):
         raise CaseError(f"{model.case.file}: [units]: the VCM study runs in ms and um; set "
