@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from darcgen.analysis.tune import MAX_BUDGET, REJECTED, search, seek_measures, weighted
-from darcgen.cases import load, parse
+from darcgen.cases import Model, load, parse
 from darcgen.cases.runs import run
 from darcgen.cases.tune import (
     load_for_tuning,
@@ -503,3 +503,25 @@ def test_a_tune_stopped_in_its_validation_leaves_no_tuned_case(tmp_path: Path,
     monkeypatch.undo()
     assert main(["tune", str(case), "--out", str(out), "--jobs", "1", "--resume"]) == 0
     assert {"thermal_block_tuned.toml", "thermal_block_tune.md"} <= {p.name for p in out.iterdir()}
+
+
+def test_the_order6_tuning_case_is_the_sampled_one_with_a_larger_design_model() -> None:
+    """vcm_order6_tune.toml is vcm_sampled_tune.toml with [reduction].order = 6 (method.md
+    section 22.10): the same units, scenario and search, and a design model of shape (6, 2, 1)
+    that keeps the truth's third slow pair: its gain is within 1 % of the truth's up to
+    1.4 rad/ms, where the order-4 model's is more than 5 % off."""
+    four, six = (load_for_tuning(EXAMPLES / name)
+                 for name in ("vcm_sampled_tune.toml", "vcm_order6_tune.toml"))  # fmt: skip
+    assert (four.shape.n, four.shape.rho, four.shape.k) == (4, 2, 1)
+    assert (six.shape.n, six.shape.rho, six.shape.k) == (6, 2, 1)
+    assert six.case.simulation == four.case.simulation and six.case.tune == four.case.tune
+    assert six.units == four.units
+    assert (four.case.reduction, six.case.reduction) == ((4, "hankel"), (6, "hankel"))
+    assert six.case.fastest_zero == four.case.fastest_zero
+
+    def gain_error(model: Model) -> float:
+        s = 1j * np.linspace(0.2, 1.4, 25)
+        ratio = model.design(s) / model.truth(s)
+        return float(np.max(np.abs(np.abs(ratio) - 1.0)))
+
+    assert gain_error(six) < 0.01 and gain_error(four) > 0.05
