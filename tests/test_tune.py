@@ -17,7 +17,7 @@ import pytest
 
 from darcgen.analysis.tune import MAX_BUDGET, REJECTED, search, seek_measures, weighted
 from darcgen.cases import Model, load, parse
-from darcgen.cases.runs import run
+from darcgen.cases.runs import metrics, run
 from darcgen.cases.tune import (
     load_for_tuning,
     parameters_of,
@@ -525,3 +525,34 @@ def test_the_order6_tuning_case_is_the_sampled_one_with_a_larger_design_model() 
         return float(np.max(np.abs(np.abs(ratio) - 1.0)))
 
     assert gain_error(six) < 0.01 and gain_error(four) > 0.05
+
+
+def test_the_multirate_set_is_the_tuned_one_without_b2_and_beats_one_input_per_sample():
+    """examples/cases/vcm_multirate.toml (method.md section 22.10) runs vcm_multirate_tune.toml's
+    design at two inputs per sample, with b_2 not adapted as the shipped single-rate set; on the
+    nominal truth and the first full-family members of the study it is more accurate than the
+    shipped set at one input per sample."""
+    from darcgen.study import vcm
+
+    tuning, shipped = load_for_tuning(EXAMPLES / "vcm_multirate_tune.toml"), vcm.sampled_model()
+    multirate = vcm.sampled_model(EXAMPLES / "vcm_multirate.toml")
+    assert multirate.shape == tuning.shape and multirate.units == tuning.units
+    assert multirate.simulation() == tuning.simulation()
+    assert multirate.simulation().multirate == 2 and shipped.simulation().multirate == 1
+    gamma = multirate.shape.param_slices["gamma"]
+    b_2 = multirate.shape.theta_names().index("b_2")
+    assert multirate.P[gamma][b_2] == shipped.P[gamma][b_2] == 0.0
+    study = vcm.Study.default()
+    plants = [study.full] + [study.plant("full", i, vcm.DEFAULT_SEED) for i in range(6)]
+
+    def e_m(model: Model) -> list[float]:
+        ctl = build_controller(model.shape, model.case.name)
+        out = []
+        for plant in plants:
+            res = run(model, vcm._in_case_units(model, plant), ctl=ctl)
+            assert res.stable
+            out.append(metrics(model, res)["e_M"])
+        return out
+
+    fast, slow = e_m(multirate), e_m(shipped)
+    assert fast[0] < 0.7 * slow[0] and max(fast) < 0.8 * max(slow)
