@@ -529,12 +529,13 @@ class Model:
         """The certificates of method.md section 4 (:func:`~darcgen.certificates.certify`)."""
         return certify(self.shape, self.P)
 
-    def structure_theta(self, plant: Any) -> Array:
+    def structure_theta(self, plant: Any, clip: bool = True) -> Array:
         """theta of ``plant`` (internal units, the design model's order) in the design model's
         structure: its zeros above [reduction].fastest_zero replaced as the design model's are
-        (method.md section 16.1), clipped into the box, where a plant drawn at the box's edge
-        may fall a rounding outside; sigma (a disturbance basis) as at the start. The start
-        that knows the plant (method.md section 22.9).
+        (method.md section 16.1), clipped into the box (unless ``clip`` is False: how far
+        outside it a fitted model lies is a test of the fit), where a plant drawn at the box's
+        edge may fall a rounding outside; sigma (a disturbance basis) as at the start. The
+        start that knows the plant (method.md section 22.9).
 
         Raises
         ------
@@ -554,7 +555,7 @@ class Model:
         theta = theta_true(a, b)
         theta = np.concatenate([theta, self.theta[theta.size:]])  # sigma: as at the start
         sl = s.param_slices
-        return np.clip(theta, self.P[sl["theta_min"]], self.P[sl["theta_max"]])
+        return np.clip(theta, self.P[sl["theta_min"]], self.P[sl["theta_max"]]) if clip else theta
 
     def x0(self) -> Array:
         """Controller state at t = 0: filters at rest, theta_hat at the design model's theta."""
