@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, cast
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..analysis.disturbances import Runout
+from ..analysis.disturbances import MeasurementNoise, Runout
 from ..analysis.families import Family, box_member, modal_form, theta_box
 from ..analysis.references import RestToRest, prefiltered_step
 from ..certificates import certify, validate
@@ -154,6 +154,7 @@ class Simulation:
     step_method: str = DEFAULT_METHOD
     compute_delay: float = 0.0
     multirate: int = 1
+    noise: float = 0.0  # RMS of the measurement noise, one value per sample (output units)
 
     @property
     def step(self) -> float:
@@ -591,19 +592,24 @@ class Model:
                      spec.t_on * f)  # fmt: skip
 
     def output_disturbance(self) -> Callable[[ArrayLike], Array] | None:
-        """What the plant adds to its measured output: the runout and, with a basis, the
-        response ``D(s)/A(s) Lambda`` with the design model's A, without [design].sampler_lag's
-        factor (``load_a``; see darcgen.simulation.signals)."""
-        runout, basis = self.disturbance(), self.basis()
-        if basis is None:
-            return runout
-        n, spec = self.shape.n, self.case.basis
-        assert spec is not None
-        a = -self.theta[:n] if self.load_a is None else self.load_a
-        response = LambdaResponse(tuple(a), spec.d, spec.sigma, basis)
-        if runout is None:
-            return response
-        return lambda t: runout(t) + response(t)
+        """What the plant adds to its measured output: the runout, with a basis the response
+        ``D(s)/A(s) Lambda`` with the design model's A, without [design].sampler_lag's factor
+        (``load_a``; see darcgen.simulation.signals), and [simulation].noise."""
+        sim, basis = self.simulation(), self.basis()
+        terms: list[Callable[[ArrayLike], Array]] = []
+        runout = self.disturbance()
+        if runout is not None:
+            terms.append(runout)
+        if basis is not None:
+            n, spec = self.shape.n, self.case.basis
+            assert spec is not None
+            a = -self.theta[:n] if self.load_a is None else self.load_a
+            terms.append(LambdaResponse(tuple(a), spec.d, spec.sigma, basis))
+        if sim.noise:
+            terms.append(MeasurementNoise(sim.noise, sim.ts, sim.horizon, sim.seed))
+        if len(terms) < 2:
+            return terms[0] if terms else None
+        return lambda t: sum((w(t) for w in terms[1:]), terms[0](t))
     def with_simulation(self, **changes: Any) -> Model:
         """This model with ``[simulation]`` keys replaced (file units), the design and P kept:
         one lever tried on the same controller (another seed, horizon, Ts, input rate)."""
@@ -615,7 +621,8 @@ class Model:
         s, f = self.case.simulation, self.units.time_factor
         return Simulation(s.horizon * f, s.dt * f, s.ts * f, s.mode, s.samples, s.seed,
                           s.fraction, s.pade_order, s.step_method,
-                          s.compute_delay * f, s.multirate)  # fmt: skip
+                          s.compute_delay * f, s.multirate,
+                          s.noise * self.units.output_factor)  # fmt: skip
 
     @property
     def delay(self) -> float:

@@ -64,7 +64,9 @@ Tables and keys (``?`` marks optional keys; defaults in brackets)::
                   pade_order? [3] (continuous runs of a delayed plant), compute_delay? [0]
                   (the step's computation lag: an input delay added to [plant].delay, file
                   time units), multirate? [1] (sampled: input updates per sample, 1..16; the
-                  step runs at ts / multirate on y held from the sample, method.md §13.3)
+                  step runs at ts / multirate on y held from the sample, method.md §13.3),
+                  noise? [0] (sampled: RMS of white measurement noise, one value per sample,
+                  file output units, drawn from seed's own stream)
     [family]?     kind ("box" | "modal"); modal: frequency?, damping?, gain? ([lo, hi] or one
                   [lo, hi] per mode: relative changes; damping a factor), loop_gain? (x or
                   [lo, hi], both kinds), or listed [[family.member]] tables (exact)
@@ -153,7 +155,7 @@ _SCHEMA: dict[str, set[str]] = {
     "reference": {"kind", "height", "time", "at", "prefilter_order", "bandwidth"},
     "disturbance": {"t_on", "constant", "cos_terms", "sin_terms"},
     "simulation": {"horizon", "dt", "ts", "mode", "step_method", "samples", "seed", "family",
-                   "fraction", "pade_order", "compute_delay", "multirate"},  # fmt: skip
+                   "fraction", "pade_order", "compute_delay", "multirate", "noise"},  # fmt: skip
     "family": {"kind", "frequency", "damping", "gain", "loop_gain", "member"},
     "metrics": {"settle_band"},
     "firmware": {"target", "clock_hz", "budget"},
@@ -869,6 +871,10 @@ def _simulation(t: _Table) -> Simulation:
     if multirate > 1 and mode != "sampled":
         raise t.error("multirate", "needs mode = 'sampled' (it divides the sample's input "
                                    "updates): set [simulation].ts or remove multirate")  # fmt: skip
+    noise = t.number("noise", 0.0, low=0.0, strict=False)
+    if noise and mode != "sampled":
+        raise t.error("noise", "needs mode = 'sampled' (one value per sample the controller "
+                               "reads): set [simulation].ts or remove noise")  # fmt: skip
     for key, step in (("dt", dt), ("ts", ts / multirate)):
         if step and horizon / step > MAX_STEPS:
             raise t.error(key, f"gives {horizon / step:.3g} steps over the horizon; at most "
@@ -882,6 +888,7 @@ def _simulation(t: _Table) -> Simulation:
         pade_order=t.integer("pade_order", 3, low=1, high=MAX_PADE_ORDER),
         compute_delay=t.number("compute_delay", 0.0, low=0.0, strict=False),
         multirate=multirate,
+        noise=noise,
     )  # fmt: skip
 
 
