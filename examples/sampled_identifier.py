@@ -20,6 +20,8 @@ the single-rate ZOH model's. The run is darcgen/cases/vcm_sampled.toml, or ``--c
     python examples/sampled_identifier.py --members 40 --window 1 10 --gamma zero
     python examples/sampled_identifier.py --case examples/cases/vcm_multirate.toml \
         --members 400 --box-margin 0.5     # two inputs per sample (method.md 22.10)
+    python examples/sampled_identifier.py --case examples/cases/vcm_multirate.toml \
+        --box-margin 0.5 --noise 0.001     # 1 nm of measurement noise (method.md 13.4)
 """
 
 from __future__ import annotations
@@ -161,18 +163,23 @@ def main() -> None:
     parser.add_argument("--box-margin", type=float, metavar="X",
                         help="use a fit only if its theta is in the box widened by X box "
                              "widths on each side (default: no such test)")
+    parser.add_argument("--noise", type=float, default=0.0, metavar="UM",
+                        help="RMS of the measurement noise, um per sample ([simulation].noise, "
+                             "method.md 13.4; default 0)")
     parser.add_argument("--case", type=Path, default=vcm.SAMPLED_CASE, metavar="FILE",
                         help="case file whose design is run (default the study's, "
                              "darcgen/cases/vcm_sampled.toml)")
     options = parser.parse_args()
     try:
-        model = vcm.sampled_model(options.case.resolve())
+        model = vcm.sampled_model(options.case.resolve()).with_simulation(noise=options.noise)
+        model.simulation()  # the noise's sign and mode checked before any run
     except CaseError as err:
         parser.error(str(err))
     study = vcm.Study.default()
     print(f"{model.case.name}: e_M um as median / p90 / worst (lost), worst L2[e] um, fits used; "
           f"window {options.window} ms, every {options.every} samples, Gamma {options.gamma}"
-          + ("" if options.box_margin is None else f", box margin {options.box_margin:g}"))
+          + ("" if options.box_margin is None else f", box margin {options.box_margin:g}")
+          + (f", noise {options.noise:g} um" if options.noise else ""))
     for family in FAMILIES:
         plants = ([study.full] if family == "nominal" else
                   [study.plant(family, i, vcm.DEFAULT_SEED) for i in range(options.members)])

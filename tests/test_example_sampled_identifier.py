@@ -99,3 +99,13 @@ def test_the_box_test_refuses_the_fits_of_12th_order_plants(setting, multirate) 
     mapped = [p for p in plants if example.run(multirate, p)[1] > 0]
     assert mapped
     assert all(example.run(multirate, p, margin=0.5)[1] == 0 for p in mapped)
+
+
+def test_a_nanometre_of_measurement_noise_leaves_no_fit_to_use(setting, multirate) -> None:
+    """The fit's exactness is the samples' (method.md section 22.10): with 1 nm RMS of noise
+    on y ([simulation].noise) the member's fits are refused where the noiseless run's are
+    used."""
+    example, _, study = setting
+    plant = _member(multirate, study, 389)
+    assert example.run(multirate, plant, margin=0.5)[1] > 0
+    assert example.run(multirate.with_simulation(noise=0.001), plant, margin=0.5)[1] == 0
