@@ -172,8 +172,8 @@ def main() -> None:
     options = parser.parse_args()
     try:
         model = vcm.sampled_model(options.case.resolve()).with_simulation(noise=options.noise)
-        model.simulation()  # the noise's sign and mode checked before any run
-    except CaseError as err:
+        model.output_disturbance()  # a bad noise level is refused before any run
+    except (CaseError, ParameterError) as err:
         parser.error(str(err))
     study = vcm.Study.default()
     print(f"{model.case.name}: e_M um as median / p90 / worst (lost), worst L2[e] um, fits used; "

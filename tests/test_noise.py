@@ -12,6 +12,7 @@ from test_case import case_text, error_of
 
 from darcgen.analysis.disturbances import MeasurementNoise
 from darcgen.cases import parse, runs
+from darcgen.exceptions import ParameterError
 
 SAMPLED = {"dt = 0.01": "dt = 0.01\nts = 0.05"}
 
@@ -56,3 +57,9 @@ def test_noise_needs_a_sample_and_a_nonnegative_rms() -> None:
             error_of(case_text({"[simulation]": "[simulation]\nnoise = 0.1"})))  # fmt: skip
     assert "[simulation].noise" in error_of(
         case_text({**SAMPLED, "[simulation]": "[simulation]\nnoise = -1.0"}))
+
+
+@pytest.mark.parametrize(("rms", "ts"), [(-0.1, 0.05), (float("nan"), 0.05), (0.1, 0.0)])
+def test_a_bad_noise_level_is_refused_through_the_api_too(rms: float, ts: float) -> None:
+    with pytest.raises(ParameterError, match="measurement noise"):
+        MeasurementNoise(rms, ts, 1.0, seed=0)

@@ -3,10 +3,13 @@ noise."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from ..exceptions import ParameterError
 
 __all__ = ["MeasurementNoise", "Runout"]
 
@@ -58,6 +61,10 @@ class MeasurementNoise:
     values: Array = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
+        for name, value in (("rms", self.rms), ("ts", self.ts), ("horizon", self.horizon)):
+            if not (math.isfinite(value) and value >= 0.0) or (name != "rms" and value == 0.0):
+                raise ParameterError(f"measurement noise: {name} must be a finite number "
+                                     f"{'>= 0' if name == 'rms' else '> 0'}, got {value!r}")
         count = int(np.ceil(self.horizon / self.ts)) + 2
         rng = np.random.default_rng([self.seed, NOISE_STREAM])
         object.__setattr__(self, "values", self.rms * rng.standard_normal(count))

@@ -610,6 +610,7 @@ class Model:
         if len(terms) < 2:
             return terms[0] if terms else None
         return lambda t: sum((w(t) for w in terms[1:]), terms[0](t))
+
     def with_simulation(self, **changes: Any) -> Model:
         """This model with ``[simulation]`` keys replaced (file units), the design and P kept:
         one lever tried on the same controller (another seed, horizon, Ts, input rate)."""
