@@ -77,7 +77,8 @@ def continuous_theta(model: Model, a: np.ndarray, b: np.ndarray,
         return None
     sl = model.shape.param_slices
     lo, hi = model.P[sl["theta_min"]], model.P[sl["theta_max"]]
-    if margin is not None and np.any(np.abs(theta - (lo + hi) / 2) > (0.5 + margin) * (hi - lo)):
+    if margin is not None and not np.all((lo - margin * (hi - lo) <= theta)
+                                         & (theta <= hi + margin * (hi - lo))):  # fmt: skip
         return None
     return np.clip(theta, lo, hi)
 
@@ -91,7 +92,8 @@ class Identified:
     def __init__(self, model: Model, ctl: Controller, window: tuple[float, float],
                  every: int, margin: float | None = None) -> None:  # fmt: skip
         self.model, self.ctl, self.window, self.every = model, ctl, window, every
-        self.margin, self.rate = margin, model.simulation().multirate
+        sim = model.simulation()
+        self.margin, self.rate, self.ts = margin, sim.multirate, sim.ts
         self.shape, self.dtype = ctl.shape, getattr(ctl, "dtype", np.float64)
         self.y: list[float] = []
         self.u: list[float] = []
@@ -126,7 +128,7 @@ class Identified:
         if j >= n:  # sample j's regression row: n past outputs, the inputs of n past samples
             self.rows.append(np.r_[[-self.y[j - k] for k in range(1, n + 1)],
                                    self.u[m * (j - n):m * j][::-1]])
-        t = j * self.model.simulation().ts
+        t = j * self.ts
         if self.window[0] <= t <= self.window[1] and j % self.every == 0 and j >= 3 * n * m:
             w = np.linalg.lstsq(np.array(self.rows), np.array(self.y[n:]), rcond=None)[0]
             b = w[n:].reshape(n, m).sum(axis=1)  # the single-rate ZOH model's b_1..b_n

@@ -7,7 +7,7 @@ from __future__ import annotations
 import control
 import numpy as np
 import pytest
-from scripts import load_script
+from scripts import ROOT, load_script
 
 from darcgen.cases import runs
 from darcgen.exceptions import ParameterError
@@ -54,8 +54,7 @@ def test_structure_theta_refuses_another_order(setting) -> None:
 
 @pytest.fixture(scope="module")
 def multirate():
-    return vcm.sampled_model(vcm.SAMPLED_CASE.parents[2] / "examples" / "cases"
-                             / "vcm_multirate.toml")  # fmt: skip
+    return vcm.sampled_model(ROOT / "examples" / "cases" / "vcm_multirate.toml")
 
 
 def test_structure_theta_clips_only_when_asked(setting) -> None:

@@ -61,10 +61,13 @@ class MeasurementNoise:
     values: Array = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        for name, value in (("rms", self.rms), ("ts", self.ts), ("horizon", self.horizon)):
-            if not (math.isfinite(value) and value >= 0.0) or (name != "rms" and value == 0.0):
-                raise ParameterError(f"measurement noise: {name} must be a finite number "
-                                     f"{'>= 0' if name == 'rms' else '> 0'}, got {value!r}")
+        if not (math.isfinite(self.rms) and self.rms >= 0.0):
+            raise ParameterError(f"measurement noise: rms must be a finite number >= 0, got "
+                                 f"{self.rms!r}")  # fmt: skip
+        for name, value in (("ts", self.ts), ("horizon", self.horizon)):
+            if not (math.isfinite(value) and value > 0.0):
+                raise ParameterError(f"measurement noise: {name} must be a finite number > 0, "
+                                     f"got {value!r}")  # fmt: skip
         count = int(np.ceil(self.horizon / self.ts)) + 2
         rng = np.random.default_rng([self.seed, NOISE_STREAM])
         object.__setattr__(self, "values", self.rms * rng.standard_normal(count))
