@@ -724,8 +724,10 @@ def reduce(
     return reduction(sys, order, method, **options).model
 
 
-def without_fast_zeros(sys: Any, limit: float) -> tuple[control.StateSpace, int]:
-    """``sys`` with every zero of modulus above ``limit`` removed, and how many were.
+def without_fast_zeros(sys: Any, limit: float
+                       ) -> tuple[control.StateSpace, NDArray[np.complex128]]:  # fmt: skip
+    """``sys`` with every zero of modulus above ``limit`` removed, and those zeros (complex;
+    the output-error identifier puts real ones back as factors 1 - s / z, method.md §23).
 
     Each such zero's factor (s - z) becomes -z (a pair's, |z|^2), so the response is unchanged
     for |s| << |z|: the DC gain, or with integrators the gain of the lowest power of s, stays,
@@ -759,10 +761,10 @@ def without_fast_zeros(sys: Any, limit: float) -> tuple[control.StateSpace, int]
     high = float(d[0, 0]) if rho == 0 else float((c @ np.linalg.matrix_power(a, rho - 1) @ b)[0, 0])
     fast = np.abs(zeros) > limit
     if not np.any(fast):
-        return ss, 0
+        return ss, zeros[fast]
     num = np.real(high * np.prod(-zeros[fast]) * np.poly(zeros[~fast]))
     den = np.real(np.poly(np.linalg.eigvals(a)))
-    return control.ss(control.tf(num, den)), int(np.count_nonzero(fast))
+    return control.ss(control.tf(num, den)), zeros[fast]
 
 
 # -- H-infinity norm ---------------------------------------------------------------------------

@@ -369,7 +369,7 @@ def test_without_fast_zeros_keeps_the_low_frequency_response(integrators: int) -
     poles = [-0.5, -3.0, -4.0, -5.0, -6.0, -7.0, -8.0] + [0.0] * integrators
     g = control.ss(control.zpk(zeros, poles, 2.5))
     fast, dropped = without_fast_zeros(g, 20.0)
-    assert dropped == 3
+    np.testing.assert_allclose(np.poly(dropped), np.poly([zeros[1], *zeros[4:]]), rtol=1e-8)
     got = np.sort_complex(np.asarray(control.zeros(fast)))
     np.testing.assert_allclose(got, np.sort_complex(np.array([zeros[0], *zeros[2:4]])), rtol=1e-8)
     np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(fast.A)),
@@ -382,7 +382,7 @@ def test_without_fast_zeros_keeps_the_low_frequency_response(integrators: int) -
     s0 = 1e-6j  # the DC gain, or the integrator's gain
     low = [complex(control.evalfr(m, s0)) * s0**integrators for m in (g, fast)]
     assert abs(low[1] - low[0]) <= 1e-7 * abs(low[0])
-    assert without_fast_zeros(g, 1e3)[1] == 0  # nothing above the limit: unchanged
+    assert without_fast_zeros(g, 1e3)[1].size == 0  # nothing above the limit: unchanged
     for bad in (0.0, -1.0, math.inf, math.nan):
         with pytest.raises(ParameterError, match="positive frequency"):
             without_fast_zeros(g, bad)
