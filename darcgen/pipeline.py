@@ -16,13 +16,15 @@ from collections.abc import Iterable, Mapping
 
 from .build.compiler import find_compiler
 from .build.ctypes_controller import CController
+from .build.identifier import CIdentifier, NumpyIdentifier
 from .build.numpy_controller import NumpyController, load_module, module_from_text
 from .design import derive
 from .emit import render
+from .emit.identify import identify_files
 from .exceptions import CompilerError, ParameterError, ShapeError
 from .shape import Shape
 
-__all__ = ["build_controller", "load_controller"]
+__all__ = ["build_controller", "build_identifier", "load_controller"]
 
 log = logging.getLogger(__name__)
 
@@ -41,6 +43,7 @@ def load_controller(
     cc: str | None = None,
     float_build: bool = False,
     cache: str | os.PathLike[str] | None = None,
+    identify: Mapping[str, str] | None = None,
 ) -> Runnable:
     """Load a design's controller, compiled C when possible, NumPy otherwise.
 
@@ -92,18 +95,21 @@ def load_controller(
             return npc
         raise CompilerError("no C compiler found (set CC or install gcc/clang) and no NumPy module")
     return CController.from_sources(
-        c_sources, shape, name, cc=compiler, float_build=float_build, cache=cache
+        c_sources, shape, name, cc=compiler, float_build=float_build, cache=cache,
+        identify=identify,
     )
 
 
 @functools.cache
 def build_controller(shape: Shape, name: str, *, float_build: bool = False,
-               prefer: str = "c") -> Runnable:  # fmt: skip
+                     prefer: str = "c", identify: int | None = None) -> Runnable:  # fmt: skip
     """Derive ``shape``, render it as ``name`` and load it (:func:`load_controller`).
 
     The double build comes with its NumPy module (the fallback without a compiler, or the
     choice with ``prefer="numpy"``); the float build is C only, named ``<name>_float``, and
-    needs a compiler. Cached per process.
+    needs a compiler. With ``identify`` (the zeros the design's reduction removed), the C
+    library links the output-error identifier for them and its harness runs it (method.md
+    §23). Cached per process.
 
     Raises
     ------
@@ -111,10 +117,32 @@ def build_controller(shape: Shape, name: str, *, float_build: bool = False,
         The compiler rejects the emitted C (a bug, never hidden by a fallback), or a float
         build without a compiler.
     """
+    stem = f"{name}_float" if float_build else name
+    fit = None if identify is None else identify_files(shape, identify, stem)
     if float_build:
-        files = render(derive(shape), f"{name}_float", ("c",), float_build=True)
-        return load_controller(c_sources=files, shape=shape, float_build=True)
+        files = render(derive(shape), stem, ("c",), float_build=True)
+        return load_controller(c_sources=files, shape=shape, float_build=True, identify=fit)
     files = render(derive(shape), name, ("numpy", "c"))
     module = module_from_text(name, files[f"{name}.py"])
     sources = {f: text for f, text in files.items() if f.endswith((".c", ".h"))}
-    return load_controller(numpy_module=module, c_sources=sources, prefer=prefer)
+    return load_controller(numpy_module=module, c_sources=sources, prefer=prefer, identify=fit)
+
+
+@functools.cache
+def build_identifier(shape: Shape, removed: int, name: str, *,
+                     prefer: str = "c") -> CIdentifier | NumpyIdentifier:  # fmt: skip
+    """Render the output-error identifier of a design of ``shape`` whose reduction removed
+    ``removed`` zeros (method.md §23) and load it: compiled C when a compiler exists and
+    ``prefer`` is "c", else its NumPy module. Cached per process.
+
+    Raises
+    ------
+    CompilerError
+        The compiler rejects the emitted C (a bug, never hidden by a fallback).
+    """
+    if prefer not in ("c", "numpy"):
+        raise ParameterError(f"prefer must be 'c' or 'numpy', got {prefer!r}")
+    files = identify_files(shape, removed, name)
+    if prefer == "c" and find_compiler() is not None:
+        return CIdentifier.from_files(files, name)
+    return NumpyIdentifier.from_files(files, name)

@@ -29,6 +29,7 @@ STAGES: dict[str, int] = {
     "darcgen.plant": 1,
     "darcgen.reduction": 1,
     "darcgen.discretization": 1,
+    "darcgen.identification": 1,
     "darcgen.certificates": 2,
     "darcgen.symbolic": 3,
     "darcgen.design": 3,

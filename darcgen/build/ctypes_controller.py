@@ -24,6 +24,7 @@ from ..emit.core import render_template
 from ..exceptions import CompilerError, ParameterError, ShapeError
 from ..shape import Shape
 from .compiler import DEFAULT_FLAGS, compile_shared, load_shared, read_sources
+from .identifier import IdentifierRun
 
 __all__ = [
     "CController",
@@ -33,8 +34,9 @@ __all__ = [
 ]
 
 
-def harness_source(name: str) -> str:
-    """C text of the closed-loop harness for the controller ``<name>.h``.
+def harness_source(name: str, identify: bool = False) -> str:
+    """C text of the closed-loop harness for the controller ``<name>.h`` (with ``identify``,
+    calling ``<name>_identify`` in sampled runs, method.md §23).
 
     Compiled together with the controller, it adds ``<name>_sim_sampled``,
     ``<name>_sim_continuous`` and ``<name>_harness_info``; :class:`CController` uses them as a
@@ -43,7 +45,8 @@ def harness_source(name: str) -> str:
     ``__typeof__`` (a GNU extension that gcc and clang accept in ``-std=c99 -pedantic``; the
     harness is a host-side tool, never firmware).
     """
-    return render_template("c99/harness.c.jinja", name=name, NAME=name.upper())
+    return render_template("c99/harness.c.jinja", name=name, NAME=name.upper(),
+                           identify=identify)
 
 
 # -- ctypes wrapper ---------------------------------------------------------------------------
@@ -99,6 +102,9 @@ class HarnessInput:
         Sampled mode: the controller reads y, yr and q at every ``hold``-th step (the sample)
         and holds them over the steps between (multirate output: ``hold`` input updates per
         measurement, method.md §13.3); 1 reads them at every step.
+    identifier
+        Sampled mode: the output-error identifier and when it fits (method.md §23): the
+        harness runs it when the library links ``<name>_identify``, the Python loop otherwise.
     """
 
     mode: str
@@ -121,6 +127,7 @@ class HarnessInput:
     maxit: int = 50
     method: str = DEFAULT_METHOD
     hold: int = 1
+    identifier: IdentifierRun | None = None
 
     @property
     def npts(self) -> int:
@@ -145,6 +152,7 @@ class HarnessRun:
     x: np.ndarray | None
     x_final: np.ndarray
     xp_final: np.ndarray
+    fits: int = 0  # identifier fits used (method.md §23)
 
     @property
     def message(self) -> str:
@@ -231,10 +239,12 @@ class CController:
                     f"{real_size} bytes"
                 )
             float_build = real_size == 4
-            for mode, nargs in (("sampled", 17), ("continuous", 16)):
+            for mode, nargs in (("sampled", 21), ("continuous", 16)):
                 fn = getattr(self.lib, f"{name}_sim_{mode}")
                 fn.argtypes, fn.restype = [_P] * nargs, ctypes.c_int
                 self._sim[mode] = fn
+        #: Whether ``<name>_identify`` is linked in, so the harness runs the identifier.
+        self.has_identifier = hasattr(self.lib, f"{name}_identify") and bool(self._sim)
         self.dtype = np.dtype(np.float32 if float_build else np.float64)
         real = ctypes.c_float if float_build else ctypes.c_double
         self._real = real
@@ -263,6 +273,7 @@ class CController:
         float_build: bool = False,
         harness: bool = True,
         cache: str | os.PathLike[str] | None = None,
+        identify: Mapping[str, str] | None = None,
     ) -> CController:
         """Compile (or fetch from the cache) a controller, plus the harness, and load it.
 
@@ -278,6 +289,9 @@ class CController:
             As for :func:`.compiler.compile_shared`.
         harness
             Link in :func:`harness_source` (needed for the fast closed-loop runs).
+        identify
+            ``<name>_identify.h/.c`` (:func:`darcgen.emit.identify.identify_files`): linked in,
+            with a harness that runs it (method.md §23).
 
         Raises
         ------
@@ -291,8 +305,10 @@ class CController:
             if len(headers) != 1:
                 raise CompilerError(f"cannot infer the design name from sources {sorted(files)}")
             name = headers[0][:-2]
+        if identify is not None:
+            files.update({f: t for f, t in identify.items() if f.endswith((".c", ".h"))})
         if harness:
-            files[f"{name}_harness.c"] = harness_source(name)
+            files[f"{name}_harness.c"] = harness_source(name, identify is not None)
         path = compile_shared(files, name, cc=cc, flags=flags, float_build=float_build, cache=cache)
         return cls(load_shared(path), shape, name, float_build=float_build)
 
@@ -304,6 +320,25 @@ class CController:
     def has_harness(self) -> bool:
         """True when the closed-loop harness is linked in (see :meth:`run_harness`)."""
         return bool(self._sim)
+
+    def _identifier_arrays(
+        self, spec: HarnessInput
+    ) -> tuple[np.ndarray | None, np.ndarray, np.ndarray | None]:
+        """The sampled harness's identifier constants, options and work (none running: zero
+        options)."""
+        ident = spec.identifier
+        opt = np.zeros(6, dtype=np.dtype(ctypes.c_long))
+        if ident is None:
+            return None, opt, None
+        if not self.has_identifier:
+            raise ParameterError(f"{self.name}: the library has no {self.name}_identify; build "
+                                 "the controller with the case's identifier")  # fmt: skip
+        opt[:] = [1, ident.first, ident.last, ident.every, ident.least, ident.iterations]
+        const = np.ascontiguousarray(ident.constants, dtype=np.float64)
+        work = np.concatenate([np.zeros(spec.steps // spec.hold + 1 + spec.steps + 1),
+                               np.asarray(ident.start, dtype=np.float64),
+                               np.zeros(self._shape.n + self._shape.m + 1)])  # fmt: skip
+        return const, opt, work
 
     # -- argument conversion ---------------------------------------------------------------------
     def _vec(self, a: ArrayLike, size: int, what: str) -> np.ndarray:
@@ -468,14 +503,20 @@ class CController:
         work = np.zeros(5 * max(n, 1))
         check_method(spec.method)
         head = [pv.ctypes.data]
+        tail: list[int | None] = []
+        fits = np.zeros(1, dtype=np.dtype(ctypes.c_long))
         if spec.mode == "sampled":
             dv = self._discrete(pv.astype(float), spec.dt)
             head.append(dv.ctypes.data)
+            const, opt, id_work = self._identifier_arrays(spec)
+            tail = [_ptr(const), opt.ctypes.data, _ptr(id_work), fits.ctypes.data]
+        elif spec.identifier is not None:
+            raise ParameterError("an identifier needs a sampled run")
         self._sim[spec.mode](
             *head, x.ctypes.data, xp.ctypes.data, plant.ctypes.data, iopt.ctypes.data,
             dopt.ctypes.data, yr.ctypes.data, _ptr(q), w.ctypes.data, y_o.ctypes.data,
             u_o.ctypes.data, z_o.ctypes.data, th_o.ctypes.data, _ptr(x_o), info.ctypes.data,
-            work.ctypes.data,
+            work.ctypes.data, *tail,
         )  # fmt: skip
         status, k, j = (int(v) for v in info)
         return HarnessRun(
@@ -486,6 +527,7 @@ class CController:
             z=z_o[:k].T,
             theta_hat=th_o[:k].T,
             x=None if x_o is None else x_o[:k].T,
+            fits=int(fits[0]),
             x_final=x,
             xp_final=xp,
         )

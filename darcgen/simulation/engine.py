@@ -42,9 +42,11 @@ from ..build.ctypes_controller import (
     HarnessInput,
     HarnessRun,
 )
+from ..build.identifier import IdentifierRun
 from ..certificates import vector
 from ..discretization import DEFAULT_METHOD, check_method
 from ..exceptions import ParameterError
+from ..identification import is_due
 from ..plant import as_statespace, from_zpk
 from .controllers import Controller
 from .signals import Signal, sample
@@ -102,6 +104,8 @@ class SimulationResult:
         the fitted growth rate of the envelope (per time unit, NaN for a stopped run).
     x_final, xp_final : ndarray
         Controller and plant states at the last step reached.
+    fits : int
+        With an identifier: the fits it used (method.md §23).
     """
 
     time: np.ndarray
@@ -123,6 +127,7 @@ class SimulationResult:
     growth_rate: float = float("nan")
     x_final: np.ndarray | None = None
     xp_final: np.ndarray | None = None
+    fits: int = 0
 
     def plot(self, ax: Any = None) -> Any:
         """Plot y with y_r, e and u against time (matplotlib, imported only here).
@@ -356,7 +361,11 @@ def _run_python(ctl: Controller, spec: HarnessInput) -> HarnessRun:
     def q_at(i: int) -> np.ndarray | None:
         return None if q is None else q[:, i]
 
-    status, j = STATUS_OK, 0
+    status, j, fits = STATUS_OK, 0, 0
+    ident = spec.identifier
+    samples: list[float] = []  # the identifier's record: y at the samples, u at every step
+    inputs: list[float] = []
+    phi = None if ident is None else ident.start
     if spec.mode == "sampled":
         u_prev, y_s, j_s = spec.u_prev, 0.0, 0
         for j in range(spec.steps + 1):
@@ -366,12 +375,23 @@ def _run_python(ctl: Controller, spec: HarnessInput) -> HarnessRun:
             y = float(c @ xp + d * u_prev + w[j])
             if j % spec.hold == 0:  # the sample: what the controller reads until the next
                 y_s, j_s = y, j
+                if ident is not None:
+                    samples.append(y)
+                    if is_due(j // spec.hold, ident.first, ident.last, ident.every,
+                              ident.least):  # fmt: skip
+                        _, phi, theta, _ = ident.fit(ident.constants, samples, inputs,
+                                                     spec.hold, ident.iterations, phi)  # fmt: skip
+                        if theta is not None:
+                            x = x.copy()
+                            x[th.start:th.start + theta.size] = theta
+                            fits += 1
             _, u, z = ctl.rhs(x, y_s, yr[:, j_s], q_at(j_s), P)
             x_next = x
             if j < spec.steps:
                 x_next, u = ctl.step(x, y_s, yr[:, j_s], q_at(j_s), P, spec.dt,
                                      method=spec.method)  # fmt: skip
             u = float(u)
+            inputs.append(u)
             if not accepted(j, y, u, z, x):
                 status = STATUS_DIVERGED
                 break
@@ -442,6 +462,7 @@ def _run_python(ctl: Controller, spec: HarnessInput) -> HarnessRun:
         x=stack("x", s.nx) if spec.record_x else None,
         x_final=x,
         xp_final=xp,
+        fits=fits,
     )
 
 
@@ -471,6 +492,7 @@ def simulate(
     pade_order: int = 3,
     step_method: str = DEFAULT_METHOD,
     multirate: int = 1,
+    identifier: IdentifierRun | None = None,
 ) -> SimulationResult:
     r"""Simulate the closed loop of a SISO plant and a generated controller.
 
@@ -553,6 +575,11 @@ def simulate(
         the sample instants j Ts only and held over the M steps. The result is recorded at
         every update instant (its ``dt`` is Ts / M), its ``y`` the output there, so the
         metrics see the output between the samples too.
+    identifier
+        Sampled mode: the output-error identifier (method.md §23): at the samples it is due
+        it fits the samples and inputs so far, and a fit it uses replaces theta_hat's -a and
+        b. The C harness runs it when the controller was built with it
+        (``CController.has_identifier``), else the Python loop.
 
     Returns
     -------
@@ -590,6 +617,8 @@ def simulate(
     if multirate > 1 and mode != "sampled":
         raise ParameterError("multirate > 1 needs mode='sampled': a continuous run has no "
                              "samples to hold")  # fmt: skip
+    if identifier is not None and mode != "sampled":
+        raise ParameterError("an identifier needs mode='sampled': it fits the samples")
     dt = dt / int(multirate)  # the controller's step and the plant's hold
     s = controller.shape
     a, b, c, d = plant_matrices(sys)
@@ -627,9 +656,11 @@ def simulate(
     q = sample(disturbance, grid, s.nq, "disturbance")
     w = sample(output_disturbance, grid, None, "output_disturbance")
 
-    use_c = isinstance(controller, CController) and controller.has_harness
+    use_c = isinstance(controller, CController) and controller.has_harness and (
+        identifier is None or controller.has_identifier)
     if engine == "c" and not use_c:
-        raise ParameterError("engine='c' needs a CController compiled with the harness")
+        raise ParameterError("engine='c' needs a CController compiled with the harness (and, "
+                             "with an identifier, with it)")  # fmt: skip
     if engine == "python":
         use_c = False
     tag = "c" if use_c else "python"
@@ -658,7 +689,7 @@ def simulate(
         mode=mode, P=P, x0=x_start, xp0=xp0, a=a, b=b, c=c, d=d, dt=float(dt), steps=steps,
         yr=yr, q=q, w=w, u_prev=float(u_prev), max_abs=float(max_abs),
         record_every=int(record_every), record_x=bool(record_x), maxit=int(maxit),
-        method=step_method, hold=int(multirate),
+        method=step_method, hold=int(multirate), identifier=identifier,
     )  # fmt: skip
     if status != STATUS_OK:
         run = HarnessRun(status, 0, np.zeros(0), np.zeros(0), np.zeros((s.nsteps, 0)),
@@ -705,4 +736,5 @@ def _result(run: HarnessRun, spec: HarnessInput, yr: np.ndarray, engine: str) ->
         growth_rate=judged.growth_rate,
         x_final=run.x_final,
         xp_final=run.xp_final,
+        fits=run.fits,
     )
