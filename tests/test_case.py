@@ -649,7 +649,7 @@ def test_bring_your_own_plant_examples_design(tmp_path: Path, file: str, tag: st
         expected, rel=reduced[0] if reduced else 1e-6)
     assert _low_frequency_gain(model.truth, integrators) == pytest.approx(expected, rel=1e-6)
     files = design_files(model, model.report())
-    assert sorted(files) == sorted(design_names(model.case.name))
+    assert sorted(files) == sorted(design_names(model.case.name, identifier=False))
 
 
 # -- float firmware ------------------------------------------------------------------------------

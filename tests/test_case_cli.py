@@ -32,7 +32,7 @@ def test_design_writes_code_parameters_and_certificates(tmp_path: Path, capsys) 
     printed = capsys.readouterr().out
     assert "A0 Hurwitz" in printed and "minimum phase over box" in printed
     names = sorted(p.name for p in out.iterdir())
-    assert names == sorted(design_names("t"))
+    assert names == sorted(design_names("t", identifier=False))
     record = json.loads((out / "t_params.json").read_text())
     assert record["shape"]["n"] == 2 and record["units"]["time"] == "s"
     assert "static const t_params T_PARAMS" in (out / "t_params.h").read_text()

@@ -131,7 +131,8 @@ def stubbed(monkeypatch: pytest.MonkeyPatch) -> None:
                         lambda design, name: {f"{name}.py": "# stub\n"})
     monkeypatch.setattr(case_design, "derive", _derived)  # each shape derived once
     monkeypatch.setattr(case_runs, "run", _fake_run)
-    monkeypatch.setattr(case_runs, "build_controller", lambda shape, name, float_build=False: None)
+    monkeypatch.setattr(case_runs, "build_controller",
+                        lambda shape, name, float_build=False, identify=None: None)
     monkeypatch.setattr(case_runs, "instability", lambda model, ctl, P, plant: -1.0)
     monkeypatch.setattr(simulate_command, "response_png", lambda model, res: b"\x89PNG stub")
     monkeypatch.setattr(plots, "png", lambda width, height, draw: b"\x89PNG stub")

@@ -17,7 +17,9 @@ from ..design import Design, derive
 from ..discretization import discrete_slices, discretization
 from ..emit import output_files, render
 from ..emit.core import render_template
+from ..emit.identify import identify_files
 from ..emit.step import prepared_constants
+from ..identification import identifier_slices
 from .model import UNIT_FIX, Model, held, out_of_range
 
 __all__ = ["code_files", "design_files", "design_names", "params_header"]
@@ -97,6 +99,23 @@ def params_header(model: Model, design: Design, name: str, float_build: bool) ->
     )
 
 
+def identifier_header(model: Model, name: str) -> str:
+    """``<name>_identify_params.h``: the case's identifier constants as a ``static const
+    <name>_identifier`` and when to call it (method.md §23)."""
+    settings = model.identifier()
+    assert settings is not None
+    fields = []
+    for key, sl in identifier_slices(model.shape, settings.removed).items():
+        values = [_c_literal(v, False) for v in settings.constants[sl]]
+        scalar = sl.stop - sl.start == 1  # the arrays have >= 2 entries
+        fields.append((key, values[0] if scalar else "{" + ", ".join(values) + "}"))
+    return render_template("c99/identify_params.h.jinja", case_file=model.case.file, name=name,
+                           NAME=name.upper(), units=model.units.internal(), fields=fields,
+                           first=settings.first, last=settings.last, every=settings.every,
+                           least=settings.least, rate=settings.rate,
+                           iterations=settings.iterations)  # fmt: skip
+
+
 def design_files(model: Model, report: Report) -> dict[str, str]:
     """Every file of ``darcgen design``: code, parameter headers, JSON and certificates."""
     name = model.case.name
@@ -125,6 +144,14 @@ def design_files(model: Model, report: Report) -> dict[str, str]:
     if basis is not None:  # what firmware must feed as q: q_j(t) in internal time units
         record["basis"] = {"t_on": basis.t_on, "q": [
             {"kind": kind, "omega": omega} for kind, omega in basis.terms]}  # fmt: skip
+    settings = model.identifier()
+    if settings is not None:  # the fit's code and constants, for firmware's background task
+        files.update(identify_files(model.shape, settings.removed, name))
+        files[f"{name}_identify_params.h"] = identifier_header(model, name)
+        record["identifier"] = {"constants": settings.constants.tolist(),
+                                "first": settings.first, "last": settings.last,
+                                "every": settings.every, "least": settings.least,
+                                "iterations": settings.iterations, "rate": settings.rate}
     files[f"{name}_params.json"] = json.dumps(record, indent=2, default=float) + "\n"
     files[f"{name}_certificates.txt"] = certificate_text(model, report) + "\n"
     return files
@@ -139,8 +166,11 @@ def certificate_text(model: Model, report: Report) -> str:
             f"{u.internal_output}/({u.internal_input} {per_time}), gains as in [gains])")
 
 
-def design_names(name: str) -> list[str]:
-    """Every file name ``darcgen design`` may write for case ``name`` (the ones it owns)."""
+def design_names(name: str, identifier: bool = True) -> list[str]:
+    """Every file name ``darcgen design`` may write for case ``name`` (the ones it owns, so a
+    rerun replaces them); without ``identifier``, those of a case without [identifier]."""
     code = output_files(name, ("numpy", "c", "md")) + output_files(f"{name}_float", ("c",))
-    extra = ("_params.h", "_float_params.h", "_params.json", "_certificates.txt")
+    extra = ["_params.h", "_float_params.h", "_params.json", "_certificates.txt"]
+    if identifier:
+        extra += ["_identify.h", "_identify.c", "_identify.py", "_identify_params.h"]
     return code + [name + suffix for suffix in extra]

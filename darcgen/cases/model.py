@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any, ClassVar, cast
 
 import numpy as np
@@ -24,6 +24,7 @@ from ..analysis.references import RestToRest, prefiltered_step
 from ..certificates import certify, validate
 from ..discretization import DEFAULT_METHOD
 from ..exceptions import CaseError, DarcgenError, ParameterError
+from ..identification import identifier_vector
 from ..plant import (
     COMMON_ROOT_RTOL,
     canonical_coefficients,
@@ -47,6 +48,7 @@ __all__ = ["BaselineSpec", "BasisSpec", "Case", "Model", "Plant", "Reference", "
            "TuneSpec", "complex_text", "gain_parameters", "lagged", "parameters"]
 
 Array = NDArray[np.float64]
+Zeros = NDArray[np.complex128]
 
 #: Highest derivative order of y_r that each reference kind keeps bounded.
 _REFERENCE_ORDER = {"min_jerk": 3, "septic": 4}
@@ -169,6 +171,34 @@ class Simulation:
 
 
 @dataclass(frozen=True)
+class IdentifierSpec:
+    """``[identifier]`` in the file's units: the output-error fit of method.md §23."""
+
+    noise: float  # the measurement noise's RMS the fit assumes (file output units)
+    accept: float
+    margin: float
+    window: tuple[float, float]  # fits between these times (file time units)
+    every: int  # samples between fits
+    iterations: int  # Gauss-Newton steps per fit
+
+
+@dataclass(frozen=True)
+class Identifier:
+    """The fit's settings in internal units and samples: the constants I of
+    :func:`darcgen.identification.identifier_vector`, the samples it fits at
+    (:func:`darcgen.identification.is_due`) and how many input values each sample holds."""
+
+    constants: Array
+    first: int
+    last: int
+    every: int
+    least: int
+    iterations: int
+    rate: int
+    removed: int
+
+
+@dataclass(frozen=True)
 class Firmware:
     """Where the controller runs (``[firmware]``): the core, its clock, and the fraction of
     each sample (of [simulation].ts) the controller's steps may take: ``multirate`` of them
@@ -256,6 +286,7 @@ class Case:
     settle_band: float | None = None  # [metrics].settle_band, file output units
     tune: TuneSpec | None = None
     baseline: BaselineSpec = BaselineSpec()
+    identifier: IdentifierSpec | None = None
     inherited: tuple[str, ...] = ()  # tables that come from the file [case].extends names
     base: str = ""  # that file, as [case].extends gives it
 
@@ -298,7 +329,8 @@ class Case:
             where = "[design_model]"
         if self.reduction is None:
             self._check_minimal(self.design_model or self.plant, where, units.time)
-        design_sys, where, bound = self._design_model(source, where, units.time_factor)
+        design_sys, where, bound, removed = self._design_model(source, where,
+                                                               units.time_factor)
         load_a = None  # the A(s) of the truth's load response, without the sampler's lag
         if self.sampler_lag:
             with np.errstate(all="ignore"), self._rule(where):
@@ -353,9 +385,27 @@ class Case:
         with self._rule("[gains]"):
             validate(shape, P, self.zero)
         bound = None if bound is None else bound * units.input_factor / units.output_factor
-        return Model(self, units, truth, design_sys, shape, theta, P, bound, load_a)
+        if self.identifier is not None:
+            self._check_identifier(shape, removed)
+        return Model(self, units, truth, design_sys, shape, theta, P, bound, load_a, removed)
 
     # -- build steps ---------------------------------------------------------------------------
+
+    def _check_identifier(self, shape: Shape, removed: Zeros) -> None:
+        """The output-error fit's model, B(s) prod (1 - s / z) / A(s), must be one it can hold:
+        real negative removed zeros and a numerator below degree n (method.md §23)."""
+        if np.any(removed.imag != 0.0) or np.any(removed.real >= 0.0):
+            raise self.error("[identifier]", f"the fit puts the zeros [reduction].fastest_zero "
+                                             f"removed back as lags 1 - s/z, so they must be "
+                                             f"real and negative, got "
+                                             f"{', '.join(map(complex_text, removed))}: lower "
+                                             f"fastest_zero below them or remove [identifier]")
+        if shape.m + removed.size > shape.n - 1:
+            raise self.error("[identifier]", f"the design model's numerator (degree {shape.m}) "
+                                             f"with the {removed.size} removed zeros put back "
+                                             f"has degree >= n = {shape.n}; raise "
+                                             f"[reduction].fastest_zero or remove "
+                                             f"[identifier]")  # fmt: skip
 
     @contextmanager
     def _rule(self, where: str) -> Iterator[None]:
@@ -392,10 +442,11 @@ class Case:
                                         units.output_factor), units.input_factor)  # fmt: skip
 
     def _design_model(self, source: control.StateSpace, where: str, time_factor: float
-                      ) -> tuple[control.StateSpace, str, float | None]:  # fmt: skip
+                      ) -> tuple[control.StateSpace, str, float | None, Zeros]:  # fmt: skip
         """The design model (``source``: the plant, or [design_model], named ``where``; or its
         reduction, without zeros above [reduction].fastest_zero: ``time_factor`` internal time
-        units per file time unit), the table it comes from, and the reduction's error bound."""
+        units per file time unit), the table it comes from, the reduction's error bound, and
+        the zeros removed (internal units; complex)."""
         if self.reduction is None:
             d = float(np.asarray(source.D)[0, 0])
             if d != 0.0:
@@ -403,7 +454,7 @@ class Case:
                 raise self.error(where, f"{what} is biproper (feedthrough D = {d:.4g}) and "
                                         "there is no [reduction]: the design model needs "
                                         "relative degree >= 1")  # fmt: skip
-            return source, where, None
+            return source, where, None, np.zeros(0, dtype=complex)
         order, method = self.reduction
         if not 1 <= order < source.nstates:
             raise self.error("[reduction].order", f"must be in 1..{source.nstates - 1} "
@@ -420,15 +471,15 @@ class Case:
                                                    "degree >= 1 (use 'hankel')")  # fmt: skip
         _check_finite(self, red, "[reduction]")
         if self.fastest_zero is None:
-            return red, "[reduction]", reduced.bound
+            return red, "[reduction]", reduced.bound, np.zeros(0, dtype=complex)
         import control
         with np.errstate(all="ignore"), self._rule("[reduction].fastest_zero"):
-            fast, _ = without_fast_zeros(red, self.fastest_zero / time_factor)
+            fast, removed = without_fast_zeros(red, self.fastest_zero / time_factor)
             stable = bool(np.all(np.linalg.eigvals(np.asarray(red.A)).real < 0))
             # ||G - G_r'|| <= ||G - G_r|| + ||G_r - G_r'|| (no bound through a pole on the axis)
             bound = reduced.bound + hinf_norm(control.parallel(red, -fast)) if stable else None
         _check_finite(self, fast, "[reduction].fastest_zero")
-        return fast, "[reduction]", bound
+        return fast, "[reduction]", bound, removed
 
     def _box(self, shape: Shape, theta: Array) -> tuple[Array, Array]:
         """The box of the plant's part of theta (-a, b); sigma's box is in [basis]."""
@@ -497,6 +548,9 @@ class Model:
         With [design].sampler_lag: the design model's a before the lag, which the truth's load
         response D(s)/A(s) Lambda is filtered by (a load does not pass the sampler, and the
         truth is the same with or without the lag); None: the design model's.
+    removed_zeros : ndarray
+        The zeros [reduction].fastest_zero removed from the design model (internal units,
+        complex; empty without): the output-error identifier puts them back (method.md §23).
     """
 
     case: Case
@@ -508,6 +562,7 @@ class Model:
     P: Array
     reduction_bound: float | None = None
     load_a: Array | None = None
+    removed_zeros: Zeros = field(default_factory=lambda: np.zeros(0, dtype=complex))
 
     def check_float_range(self) -> None:
         """Refuse a P or theta_hat start the float build cannot hold (a value that overflows
@@ -610,6 +665,22 @@ class Model:
         if len(terms) < 2:
             return terms[0] if terms else None
         return lambda t: sum((w(t) for w in terms[1:]), terms[0](t))
+
+    def identifier(self) -> Identifier | None:
+        """[identifier] in internal units and samples (None without the table): its constants
+        for this P, the first and last sample of its window, and its least record (3 n M
+        samples, the prototype's: fewer leave the fit to the prior alone)."""
+        spec, sim = self.case.identifier, self.simulation()
+        if spec is None:
+            return None
+        f, rate = self.units.time_factor, sim.multirate
+        constants = identifier_vector(self.shape, self.P, self.removed_zeros.real,
+                                      spec.noise * self.units.output_factor, spec.accept,
+                                      spec.margin, sim.update)  # fmt: skip
+        first = math.ceil(spec.window[0] * f / sim.ts - 1e-9)  # the samples inside the window
+        last = math.floor(spec.window[1] * f / sim.ts + 1e-9)
+        return Identifier(constants, first, last, spec.every, 3 * self.shape.n * rate,
+                          spec.iterations, rate, self.removed_zeros.size)
 
     def with_simulation(self, **changes: Any) -> Model:
         """This model with ``[simulation]`` keys replaced (file units), the design and P kept:

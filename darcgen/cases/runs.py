@@ -27,8 +27,10 @@ from ..analysis.metrics import (
     tracking_metrics,
 )
 from ..analysis.montecarlo import Progress, run_jobs, summarize
+from ..build.identifier import IdentifierRun
 from ..exceptions import DarcgenWarning, ParameterError
-from ..pipeline import build_controller
+from ..identification import identifier_slices
+from ..pipeline import build_controller, build_identifier
 from ..simulation import Controller, SimulationResult, simulate
 from .linearized import box_ends, instability
 from .model import Case, Model, complex_text
@@ -37,8 +39,9 @@ if TYPE_CHECKING:
     import control
 
 __all__ = ["FAST_ERROR_LOOP", "METRICS", "RESOLUTION", "below_resolution", "compare",
-           "metric_scales", "metrics", "montecarlo", "run", "settling_window", "verdict",
-           "rk4_growth", "settling_stop", "warn_fast_error_loop", "warn_limits", "warn_rk4_limit"]
+           "controller", "identifier_run", "metric_scales", "metrics", "montecarlo", "run",
+           "settling_window", "verdict", "rk4_growth", "settling_stop", "warn_fast_error_loop",
+           "warn_limits", "warn_rk4_limit"]
 
 #: Metrics reported per run, with the unit each is measured in ("output", "input", "time" or
 #: None). settling_time: after the reference's end, to [metrics].settle_band (default 2 % of
@@ -75,7 +78,7 @@ def run(model: Model, plant: control.StateSpace | None = None, ctl: Controller |
     ``ctl`` (default the case's emitted controller, :func:`darcgen.pipeline.build_controller`)
     and theta_hat starting at ``theta_start`` (default the design model's theta)."""
     sim = model.simulation()
-    ctl = ctl or build_controller(model.shape, model.case.name)
+    ctl = ctl or controller(model)
     x0 = model.x0()
     if theta_start is not None:
         x0[model.shape.state_slices["theta_hat"]] = theta_start
@@ -94,7 +97,28 @@ def run(model: Model, plant: control.StateSpace | None = None, ctl: Controller |
         delay=model.delay + sim.compute_delay,
         pade_order=sim.pade_order,
         multirate=sim.multirate,
+        identifier=identifier_run(model),
     )
+
+
+def controller(model: Model, float_build: bool = False) -> Controller:
+    """The case's emitted controller (:func:`darcgen.pipeline.build_controller`), with its
+    [identifier] linked in when it has one, so that the C harness runs both."""
+    removed = None if model.case.identifier is None else model.removed_zeros.size
+    return build_controller(model.shape, model.case.name, float_build=float_build,
+                            identify=removed)  # fmt: skip
+
+
+def identifier_run(model: Model) -> IdentifierRun | None:
+    """The case's [identifier] as the simulator takes it (None without one): the emitted
+    ``<name>_identify`` (C when a compiler exists), phi starting at the prior's mean."""
+    settings = model.identifier()
+    if settings is None:
+        return None
+    fit = build_identifier(model.shape, settings.removed, model.case.name)
+    mean = settings.constants[identifier_slices(model.shape, settings.removed)["mean"]]
+    return IdentifierRun(fit.fit, settings.constants, mean, settings.first, settings.last,
+                         settings.every, settings.least, settings.iterations)  # fmt: skip
 
 
 def repeated_seeks(model: Model, plant: control.StateSpace | None, ctl: Controller, count: int,
@@ -174,7 +198,7 @@ def float_run(model: Model, double: Mapping[str, float | None],
         P or theta_hat's start holds a value float cannot (:meth:`Model.check_float_range`).
     """
     model.check_float_range()
-    single_ctl = build_controller(model.shape, model.case.name, float_build=True)
+    single_ctl = controller(model, float_build=True)
     return compare(model, double, metrics(model, run(model, plant, ctl=single_ctl)))
 
 
@@ -234,7 +258,7 @@ def _sample(index: int) -> tuple[dict[str, Any], Array | None]:
     stable run, its error binned for the envelope (file units)."""
     model: Model = _WORKER["model"]
     plant = model.plant_sample(index)
-    ctl = build_controller(model.shape, model.case.name)
+    ctl = controller(model)
     res = run(model, plant, ctl)
     row: dict[str, Any] = {"index": index, "stable": bool(res.stable), "message": res.message,
            **verdict(res), **metrics(model, res),
@@ -297,9 +321,9 @@ def montecarlo(model: Model, samples: int, jobs: int, float_build: bool = False,
     if float_build:
         model.check_float_range()  # so does a P the float build cannot hold
     if jobs > 1 or scheduler is not None:
-        build_controller(model.shape, model.case.name)  # compile once, into the shared cache
+        controller(model)  # compile once, into the shared cache
         if float_build:
-            build_controller(model.shape, model.case.name, float_build=True)
+            controller(model, float_build=True)
     results = run_jobs(_sample, range(samples), workers=jobs, initializer=_load_worker,
                        initargs=(model.case, float_build, box, seeks),
                        progress=Progress(samples, "montecarlo"), scheduler=scheduler)  # fmt: skip

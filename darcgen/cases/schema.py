@@ -70,6 +70,12 @@ Tables and keys (``?`` marks optional keys; defaults in brackets)::
     [family]?     kind ("box" | "modal"); modal: frequency?, damping?, gain? ([lo, hi] or one
                   [lo, hi] per mode: relative changes; damping a factor), loop_gain? (x or
                   [lo, hi], both kinds), or listed [[family.member]] tables (exact)
+    [identifier]? sampled only: the output-error fit of theta to the samples (method.md §23);
+                  noise (RMS of the measurement noise it assumes, file output units, > 0),
+                  accept? [1.5] (a fit is used if its residual RMS is <= accept * noise),
+                  margin? [0.5] (and if it lies in the box widened by margin box widths),
+                  window (fits between [from, to], file time units), every? [8] (samples
+                  between fits), iterations? [2] (Gauss-Newton steps per fit)
     [metrics]?    settle_band? [2 % of the reference height] (file output units)
     [firmware]?   target? ["cortex-m4f"] ("cortex-m4f" | "cortex-m7"), clock_hz? [the target's
                   typical clock], budget (fraction of [simulation].ts the steps of one
@@ -128,6 +134,7 @@ from .model import (
     BasisSpec,
     Case,
     Firmware,
+    IdentifierSpec,
     Plant,
     Reference,
     Simulation,
@@ -163,12 +170,16 @@ _SCHEMA: dict[str, set[str]] = {
              "certified", "budget", "observer", "spacing", "f", "r", "gamma", "kappa",
              "validation", "screen", "decay", "box_ends"},
     "baseline": {"feedforward", "w_c", "a", "b", "c"},
+    "identifier": {"noise", "accept", "margin", "window", "every", "iterations"},
 }
 _REQUIRED = ("units", "plant", "design", "box", "gains", "reference", "simulation")
 _PLANT_FORMS = (("poles", "gain"), ("num", "den"), ("residues", "omegas", "zetas"))
 _MISSING = object()
 
 # -- limits, checked before any work (each message names the limit) ------------------------------
+
+#: Gauss-Newton steps of one identifier fit: each is a pass over every sample so far.
+MAX_ITERATIONS = 20
 
 #: Bytes read from a case file: a case is a page of text, and a bound stops /dev/zero.
 MAX_CASE_BYTES = 1 << 20
@@ -518,6 +529,7 @@ def parse(text: str, file: str = "<case>", *, stem: str = "darc_case",
         settle_band=t["metrics"].number("settle_band", low=0.0) if "metrics" in t else None,
         tune=_tune(t["tune"], simulation) if "tune" in t else None,
         baseline=_baseline(t["baseline"]) if "baseline" in t else BaselineSpec(),
+        identifier=_identifier(t["identifier"], simulation) if "identifier" in t else None,
         inherited=inherited,
         base=base,
     )
@@ -904,6 +916,28 @@ def _firmware(t: _Table, simulation: Simulation, units: Units) -> Firmware:
                                                      low=0.0),
                     budget=budget, ts_seconds=simulation.ts * units.size(units.time),
                     multirate=simulation.multirate)  # fmt: skip
+
+
+def _identifier(t: _Table, simulation: Simulation) -> IdentifierSpec:
+    """[identifier]: the output-error fit's settings (file units), checked against the run."""
+    if simulation.mode != "sampled":
+        raise t.error(None, "fits the samples a sampled run takes: set [simulation].ts and "
+                            "mode = 'sampled', or remove [identifier]")  # fmt: skip
+    window = t.numbers("window", 2, "[from, to]", low=0.0, strict=False)
+    if not window[0] < window[1] <= simulation.horizon:
+        raise t.error("window", f"must be [from, to] with from < to <= [simulation].horizon = "
+                                f"{simulation.horizon:g}, got {list(window)}")  # fmt: skip
+    if window[1] < simulation.ts:
+        raise t.error("window", f"ends before the first sample after t = 0 (ts = "
+                                f"{simulation.ts:g}): no fit would run")  # fmt: skip
+    return IdentifierSpec(
+        noise=t.number("noise", low=0.0),
+        accept=t.number("accept", 1.5, low=1.0),
+        margin=t.number("margin", 0.5, low=0.0, strict=False),
+        window=(window[0], window[1]),
+        every=t.integer("every", 8, low=1),
+        iterations=t.integer("iterations", 2, low=1, high=MAX_ITERATIONS),
+    )
 
 
 def _baseline(t: _Table) -> BaselineSpec:

@@ -32,12 +32,11 @@ from numpy.typing import NDArray
 
 from ..analysis.executor import Executor
 from ..analysis.tune import REJECTED, SearchResult, search, seek_measures, worst_case
-from ..pipeline import build_controller
 from ..shape import Shape
 from ..simulation import Controller, SimulationResult
 from .linearized import box_ends, instability
 from .model import Case, Model, TuneSpec, parameters
-from .runs import metrics, run, warn_limits
+from .runs import controller, metrics, run, warn_limits
 from .schema import load
 
 if TYPE_CHECKING:
@@ -250,7 +249,7 @@ _WORKER: dict[str, Any] = {}
 
 def _load_worker(case: Case) -> None:
     model = load_for_tuning(case)
-    _WORKER.update(model=model, ctl=build_controller(model.shape, model.case.name),
+    _WORKER.update(model=model, ctl=controller(model),
                    plants=tuning_family(model), screened=screening_family(model),
                    space=space_of(model))  # fmt: skip
 
@@ -345,7 +344,7 @@ def tune(case_path: str | Path | Case, state: Path, *, budget: int | None = None
                                    "box whatever the gains; narrow [box] or set certified = "
                                    "false")  # fmt: skip
     warn_limits(model, gains=False)  # its gains are the search's
-    build_controller(model.shape, model.case.name)  # compiled once, into the shared cache
+    controller(model)  # compiled once, into the shared cache
     with Executor(jobs, _load_worker, (model.case,), scheduler) as executor:
         result = search(lambda cands: executor.map(_score, [tuple(c) for c in cands]),
                         space.lower, space.upper, spec.budget if budget is None else budget,
