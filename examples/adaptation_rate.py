@@ -33,7 +33,6 @@ import numpy as np
 
 from darcgen.cases import Model, runs
 from darcgen.exceptions import CaseError
-from darcgen.pipeline import build_controller
 from darcgen.study import vcm
 
 FAMILIES = ("nominal", "reduced", "full")
@@ -72,7 +71,7 @@ def e_m(model: Model, members: int, scale: float, horizon: float | None = None,
     study, trial = vcm.Study.default(), scaled(model, scale, entries, damping)
     if horizon is not None:
         trial = trial.with_simulation(horizon=horizon)
-    ctl = build_controller(model.shape, model.case.name)
+    ctl = runs.controller(model)
     out: dict[str, list[float | None]] = {}
     for family in FAMILIES:
         plants = ([study.full] if family == "nominal" else
@@ -114,8 +113,8 @@ def main() -> None:
                              "theta (default) or each member's own")
     parser.add_argument("--horizon", type=float, metavar="S",
                         help="run length in s (default the scenario's 0.020)")
-    parser.add_argument("--case", type=Path, default=vcm.SAMPLED_CASE, metavar="FILE",
-                        help="case file whose design is run (default the study's, "
+    parser.add_argument("--case", type=Path, default=vcm.SINGLE_RATE_CASE, metavar="FILE",
+                        help="case file whose design is run (default the single-rate set, "
                              "darcgen/cases/vcm_sampled.toml)")
     options = parser.parse_args()
     try:  # refuse a bad case file, unknown entries and a wrong count before any run

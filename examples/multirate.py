@@ -31,7 +31,7 @@ def at_rate(model: Model, m: int) -> Model:
 
 def family(members: int) -> None:
     """M = 1 and 2 on the first ``members`` plants of each Monte Carlo family (seed 5)."""
-    study, model = vcm.Study.default(), vcm.sampled_model()
+    study, model = vcm.Study.default(), vcm.sampled_model(vcm.SINGLE_RATE_CASE)
     ctl = build_controller(model.shape, model.case.name)
     for m in (1, 2):
         e_m: dict[str, list[float]] = {"full": [], "reduced": []}

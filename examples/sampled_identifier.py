@@ -168,8 +168,8 @@ def main() -> None:
     parser.add_argument("--noise", type=float, default=0.0, metavar="UM",
                         help="RMS of the measurement noise, um per sample ([simulation].noise, "
                              "method.md 13.4; default 0)")
-    parser.add_argument("--case", type=Path, default=vcm.SAMPLED_CASE, metavar="FILE",
-                        help="case file whose design is run (default the study's, "
+    parser.add_argument("--case", type=Path, default=vcm.SINGLE_RATE_CASE, metavar="FILE",
+                        help="case file whose design is run (default the single-rate set, "
                              "darcgen/cases/vcm_sampled.toml)")
     options = parser.parse_args()
     try:

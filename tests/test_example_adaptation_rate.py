@@ -18,7 +18,7 @@ def _example():
 
 
 def test_the_scaling_touches_only_gamma_a():
-    example, model = _example(), vcm.sampled_model()
+    example, model = _example(), vcm.sampled_model(vcm.SINGLE_RATE_CASE)
     s, gamma = model.shape, model.shape.param_slices["gamma"]
     P = example.scaled(model, 10.0).P  # noqa: N806
     is_a = np.array([name.startswith("-a") for name in s.theta_names()])
@@ -31,7 +31,7 @@ def test_the_scaling_touches_only_gamma_a():
 def test_faster_a_adaptation_helps_the_reduced_family_and_hurts_the_truth():
     """Over ten reduced-family plants the median e_M falls (a single plant may not: the
     shipped set already adapts -a_1 ten times faster than the search's, method.md 22.8)."""
-    example, model = _example(), vcm.sampled_model()
+    example, model = _example(), vcm.sampled_model(vcm.SINGLE_RATE_CASE)
     slow, fast = (example.e_m(model, 10, scale) for scale in (1.0, 10.0))
     assert slow["nominal"][0] == pytest.approx(runs.metrics(model, runs.run(model))["e_M"],
                                                rel=1e-12)  # fmt: skip
@@ -40,7 +40,7 @@ def test_faster_a_adaptation_helps_the_reduced_family_and_hurts_the_truth():
 
 
 def test_the_horizon_reaches_the_runs():
-    example, model = _example(), vcm.sampled_model()
+    example, model = _example(), vcm.sampled_model(vcm.SINGLE_RATE_CASE)
     short = example.e_m(model, 0, 1.0, horizon=0.0005)  # inside the seek, before the 20 ms max
     assert short["reduced"] == short["full"] == []
     trial = model.with_simulation(horizon=0.0005)
@@ -50,7 +50,7 @@ def test_the_horizon_reaches_the_runs():
 
 
 def test_named_entries_and_the_damping_touch_only_themselves():
-    example, model = _example(), vcm.sampled_model()
+    example, model = _example(), vcm.sampled_model(vcm.SINGLE_RATE_CASE)
     s = model.shape
     gamma, d = s.param_slices["gamma"], s.param_slices["d"]
     j = s.theta_names().index("-a_1")
@@ -68,7 +68,7 @@ def test_named_entries_and_the_damping_touch_only_themselves():
 def test_the_damping_and_the_seed_reach_the_runs():
     """d_2 D_2^2 + d_3 D_3^2 in sigma_2, sigma_3 (method.md section 22.8) moves the nominal
     run; another seed draws other plants."""
-    example, model = _example(), vcm.sampled_model()
+    example, model = _example(), vcm.sampled_model(vcm.SINGLE_RATE_CASE)
     plain = example.e_m(model, 1, 1.0)
     undamped = example.e_m(model, 0, 1.0, damping=[0.0, 0.0, 0.0])
     damped = example.e_m(model, 0, 1.0, damping=[0.0, 5e-4, 3e-7])
@@ -81,7 +81,7 @@ def test_the_damping_and_the_seed_reach_the_runs():
 def test_a_member_s_own_theta_is_its_parametric_error_removed():
     """--start truth (method.md section 22.9): the design model as a member has the design
     model's theta; a reduced member's start removes most of its first seek's error."""
-    example, model = _example(), vcm.sampled_model()
+    example, model = _example(), vcm.sampled_model(vcm.SINGLE_RATE_CASE)
     study = vcm.Study.default()
     design_as_member = vcm._in_case_units(model, study.design.sys)
     np.testing.assert_allclose(model.structure_theta(design_as_member), model.theta,
@@ -96,15 +96,15 @@ def test_another_case_file_runs_on_the_same_plants(tmp_path, monkeypatch, capsys
     (here the shipped one without its damping, which moves the nominal run); a file that does
     not load is one error line, exit 2, before any run."""
     example = _example()
-    text = vcm.SAMPLED_CASE.read_text().replace(
-        'extends = "vcm.toml"', f'extends = "{vcm.SAMPLED_CASE.parent / "vcm.toml"}"')
+    text = vcm.SINGLE_RATE_CASE.read_text().replace(
+        'extends = "vcm.toml"', f'extends = "{vcm.SINGLE_RATE_CASE.parent / "vcm.toml"}"')
     assert "d = [0.0, 1e-4, 0.0]" in text
     other = tmp_path / "undamped.toml"
     other.write_text(text.replace("d = [0.0, 1e-4, 0.0]", "d = [0.0, 0.0, 0.0]"))
     model = vcm.sampled_model(other)
     got = example.e_m(model, 0, 1.0)["nominal"][0]
     assert got == pytest.approx(runs.metrics(model, runs.run(model))["e_M"], rel=1e-12)
-    assert got != example.e_m(vcm.sampled_model(), 0, 1.0)["nominal"][0]
+    assert got != example.e_m(vcm.sampled_model(vcm.SINGLE_RATE_CASE), 0, 1.0)["nominal"][0]
     monkeypatch.setattr("sys.argv", ["adaptation_rate.py", "--case", str(tmp_path / "no.toml")])
     with pytest.raises(SystemExit) as stop:
         example.main()

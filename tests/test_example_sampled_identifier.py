@@ -16,7 +16,8 @@ from darcgen.study import vcm
 
 @pytest.fixture(scope="module")
 def setting():
-    return load_script("examples/sampled_identifier.py"), vcm.sampled_model(), vcm.Study.default()
+    model = vcm.sampled_model(vcm.SINGLE_RATE_CASE)
+    return load_script("examples/sampled_identifier.py"), model, vcm.Study.default()
 
 
 def _member(model, study, index):

@@ -23,7 +23,7 @@ from darcgen.cases.tune import load_for_tuning, screen, screening_family, tuning
 from darcgen.cli import main
 from darcgen.pipeline import build_controller
 from darcgen.simulation.linear import closed_loop_matrix
-from darcgen.study.vcm import SAMPLED_CASE
+from darcgen.study.vcm import SINGLE_RATE_CASE
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples" / "cases"
 
@@ -49,8 +49,9 @@ UNSTABLE, STABLE = (32, 8), (5, 13)
 @pytest.fixture(scope="module")
 def nominal_only(tmp_path_factory) -> Path:
     """vcm_sampled.toml with the :data:`NOMINAL_ONLY` gains, as a case file."""
-    text = SAMPLED_CASE.read_text()
-    text = text.replace('extends = "vcm.toml"', f'extends = "{SAMPLED_CASE.parent / "vcm.toml"}"')
+    text = SINGLE_RATE_CASE.read_text()
+    base = SINGLE_RATE_CASE.parent / "vcm.toml"
+    text = text.replace('extends = "vcm.toml"', f'extends = "{base}"')
     text = re.sub(r"\[gains\]\n.*?\n\n", lambda _: NOMINAL_ONLY + "\n", text, flags=re.S)
     path = tmp_path_factory.mktemp("nominal_only") / "vcm_sampled.toml"
     path.write_text(text)
@@ -147,7 +148,7 @@ def test_the_shipped_set_does_not_adapt_the_estimate_whose_drift_loses_plants() 
     the low end of its box is unstable, with b_2 at its centre stable; so the shipped set does
     not adapt b_2, and over 50 ms that member's run holds, where with b_2 adapted (the Gamma
     entry the set had) theta_hat drifts there under the runout and the run diverges."""
-    model = load(SAMPLED_CASE).build()
+    model = load(SINGLE_RATE_CASE).build()
     adapted, i_b2 = _with_b2_adapted(model)
     s, sl = model.shape, model.shape.param_slices
     assert model.P[sl["gamma"]][i_b2] == 0.0
@@ -167,7 +168,7 @@ def test_box_ends_is_the_worst_estimate_at_an_end_of_its_box() -> None:
     (the others at the start), named; it finds b_2 low on member 97 with b_2 adapted, nothing
     unstable with the shipped set (b_2 is not an adapted entry then), and None when nothing
     is adapted."""
-    model = load(SAMPLED_CASE).build()
+    model = load(SINGLE_RATE_CASE).build()
     adapted, i_b2 = _with_b2_adapted(model)
     s, sl = model.shape, model.shape.param_slices
     ctl = build_controller(s, model.case.name)
@@ -193,9 +194,9 @@ def test_box_ends_is_the_worst_estimate_at_an_end_of_its_box() -> None:
 def test_montecarlo_box_ends_counts_the_loops_an_estimate_s_end_loses(tmp_path, capsys) -> None:
     """``darcgen montecarlo --box-ends``: each row's linearized_box is box_ends of its plant,
     and the summary counts the unstable ones by estimate and end."""
-    model = load(SAMPLED_CASE).build()
-    text = SAMPLED_CASE.read_text().replace(
-        'extends = "vcm.toml"', f'extends = "{SAMPLED_CASE.parent / "vcm.toml"}"')
+    model = load(SINGLE_RATE_CASE).build()
+    text = SINGLE_RATE_CASE.read_text().replace(
+        'extends = "vcm.toml"', f'extends = "{SINGLE_RATE_CASE.parent / "vcm.toml"}"')
     shipped = "3.48003e-08, 0.0, 9.25888e-10"
     assert shipped in text
     (tmp_path / "adapted.toml").write_text(text.replace(shipped, "3.48003e-08, 1.37246e-08, "
@@ -211,7 +212,7 @@ def test_montecarlo_box_ends_counts_the_loops_an_estimate_s_end_loses(tmp_path, 
     assert unstable and summary["linearized_box_unstable"] == len(unstable)
     assert summary["linearized_box_at"] == {"b_2 low": len(unstable)}
     assert "linearized_box" not in montecarlo(model, 1, 1)[0][0]
-    assert main(["montecarlo", str(SAMPLED_CASE), "--samples", "2", "--jobs", "1",
+    assert main(["montecarlo", str(SINGLE_RATE_CASE), "--samples", "2", "--jobs", "1",
                  "--box-ends", "--out", str(tmp_path / "o")]) == 0
     assert "with one adapted estimate at an end of its box: 0/2 loops unstable\n" in (
         capsys.readouterr().out)
@@ -272,7 +273,7 @@ def test_the_screen_with_box_ends_rejects_the_drift_the_plain_screen_passes() ->
     passes the nominal truth and the tuning family's first two screened plants, and the screen
     with the box ends does not: b_2 at the low end of its box loses the second plant, whose
     box_ends it returns. With the shipped set (b_2 not adapted) both pass."""
-    model = load(SAMPLED_CASE).build()
+    model = load(SINGLE_RATE_CASE).build()
     adapted, _ = _with_b2_adapted(model)
     ctl = build_controller(model.shape, model.case.name)
     plants = screening_family(load_for_tuning(EXAMPLES / "vcm_sampled_tune.toml"))[:2]
@@ -316,7 +317,7 @@ def test_the_shipped_set_holds_the_members_the_nominal_only_set_loses(sampled) -
     """vcm_sampled.toml's gains, tuned with the family screened (method.md section 22.5): the
     nominal loop and the members whose linearized loop the nominal-only set loses are stable
     (the same family: same tables, same seed)."""
-    model = load(SAMPLED_CASE).build()
+    model = load(SINGLE_RATE_CASE).build()
     ctl = build_controller(model.shape, model.case.name)
     old, old_ctl = sampled
     for plant in (None, *(model.plant_sample(i) for i in UNSTABLE)):

@@ -534,7 +534,8 @@ def test_the_multirate_set_is_the_tuned_one_without_b2_and_beats_one_input_per_s
     shipped set at one input per sample."""
     from darcgen.study import vcm
 
-    tuning, shipped = load_for_tuning(EXAMPLES / "vcm_multirate_tune.toml"), vcm.sampled_model()
+    tuning = load_for_tuning(EXAMPLES / "vcm_multirate_tune.toml")
+    shipped = vcm.sampled_model(vcm.SINGLE_RATE_CASE)
     multirate = vcm.sampled_model(EXAMPLES / "vcm_multirate.toml")
     assert multirate.shape == tuning.shape and multirate.units == tuning.units
     assert multirate.simulation() == tuning.simulation()

@@ -202,7 +202,7 @@ def test_results_json_schema_and_report(tmp_path, capsys):
     tuned = {r["float"]: r for r in results["sampled_runs"]
              if r["gains"] == "sampled-tuned" and r["plant"] == "full"
              and math.isclose(r["ts_s"], 25e-6) and r["compute_delay_s"] == 0.0
-             and r["multirate"] == 1}  # fmt: skip
+             and r["multirate"] == results["monte_carlo_sampled"]["multirate"]}  # fmt: skip
     if find_compiler() is not None:  # the firmware's float build: within 1 % of double
         single, double = tuned[True], tuned[False]
         for key in ("e_M_um", "L2_e_um", "L2_u_V"):
@@ -215,13 +215,15 @@ def test_results_json_schema_and_report(tmp_path, capsys):
     assert all(s["samples"] == base["monte_carlo"]["samples"] for s in later)
     report = (tmp_path / "report.md").read_text()
     assert "## The classical baseline (sampled, same scenario and plants)" in report
-    assert "`darcgen/cases/vcm_sampled.toml`" in report and "shape (4, 2, 1)" in report
+    assert "`darcgen/cases/vcm_identified.toml`" in report and "shape (4, 2, 1)" in report
     short = report_module._baseline_section(results)["short"]  # a paragraph of its own says why
     assert ("\n\nWhy the sampled D-ARC falls short where it does" in report) is short
-    two = report_module._multirate_row(results)  # the multirate row, in the study's build
-    assert two["multirate"] == 2 and two["float"] == results["monte_carlo_sampled"]["float"]
-    said = f"takes the nominal e_M to {report_module._num(two['e_M_um'])} um at 2 steps"
+    mc = results["monte_carlo_sampled"]  # the identifier's fits, counted per family
+    assert set(mc["identified"]) == {"reduced", "full"}
+    said = f"fits used on {mc['identified']['reduced']} of its {mc['samples'] // 2} plants"
     assert (said in report) is short
+    spec = vcm.sampled_model().case.identifier
+    assert results["sampled_design"]["identifier"]["every"] == spec.every
     assert results["sampled_design"]["shape"] == [4, 2, 1]
     assert {r["shape"][1] for r in results["sampled_runs"] if r["gains"] == "sampled-tuned"} == {2}
     for figure in results["figures"].values():

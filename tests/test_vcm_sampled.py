@@ -15,6 +15,7 @@ import scipy.signal
 
 from darcgen.build.compiler import find_compiler
 from darcgen.cases import parse
+from darcgen.cases import runs as case_runs
 from darcgen.cases.linearized import instability
 from darcgen.cases.runs import metrics, run
 from darcgen.exceptions import CaseError, ParameterError
@@ -43,7 +44,9 @@ def rows(study) -> list[dict]:
     return vcm.sampled_runs(study)
 
 
-def _nominal(rows, float_build=False, multirate=1):
+def _nominal(rows, float_build=False, multirate=None):
+    """The 25 us row without delay, at the case's input rate unless ``multirate`` is given."""
+    multirate = multirate or vcm.sampled_model().simulation().multirate
     return next(r for r in rows if math.isclose(r["ts_s"], 25e-6) and r["compute_delay_s"] == 0
                 and r["multirate"] == multirate and r["float"] is float_build)  # fmt: skip
 
@@ -52,12 +55,13 @@ def test_sampled_runs_carry_every_setting_with_typed_fields(rows):
     builds = (False, True) if find_compiler() is not None else (False,)
     settings = {(round(r["ts_s"] * 1e8), round(r["compute_delay_s"] * 1e8), r["multirate"],
                  r["float"]) for r in rows}  # fmt: skip
-    assert settings == {(round(ts * 1e5), round(delay * 1e5), m, f)
+    own = vcm.sampled_model().simulation().multirate
+    assert settings == {(round(ts * 1e5), round(delay * 1e5), m or own, f)
                         for ts, delay, m in vcm.SAMPLED_SETTINGS for f in builds}  # fmt: skip
     assert len(rows) == len(settings)
     for r in rows:
         assert r["gains"] == "sampled-tuned" and r["plant"] == "full" and r["k"] == 1
-        assert r["case"] == "vcm_sampled.toml" and r["shape"] == [4, 2, 1]
+        assert r["case"] == "vcm_identified.toml" and r["shape"] == [4, 2, 1]
         assert r["internal_units"] == {"time": "ms", "output": "um", "input": "mV12",
                                        "input_V": pytest.approx(0.0115, rel=1e-12)}
         assert len(r["P"]) == vcm.sampled_model().shape.np
@@ -81,11 +85,13 @@ def test_float_row_gives_its_difference_from_the_double_row(rows):
 
 
 def test_intersample_maximum_bounds_the_sampled_one(rows):
-    for r in rows:
-        if r["stable"]:
-            assert r["intersample_e_max"] >= r["e_M_um"] * (1 - 1e-12)
-    nominal = _nominal(rows)
-    assert nominal["intersample_e_max"] > nominal["e_M_um"]  # the plant moves between samples
+    """To 1e-9: the between-samples response is the plant's exact ZOH on a grid 10 times finer,
+    whose 16,000 steps of a 20 ms run at two inputs per sample round differently from the
+    run's own (measured 7e-11). Every stable row has one."""
+    stable = [r for r in rows if r["stable"]]
+    assert stable and all(isinstance(r["intersample_e_max"], float) for r in stable)
+    for r in stable:
+        assert r["intersample_e_max"] >= r["e_M_um"] * (1 - 1e-9)
 
 
 def _case(study, delay=0.0):
@@ -97,7 +103,7 @@ def test_one_point_per_sample_is_the_loops_own_error(study, model, delay):
     case = _case(study, delay)
     sc = study.scenario
     plant = scale_input(study.full, model.units.input_factor)  # the case's input unit
-    time, e = intersample_error(plant, case.result.u, study.ts, 1, reference=sc.reference(1),
+    time, e = intersample_error(plant, case.result.u, case.dt, 1, reference=sc.reference(1),
                                 output_disturbance=sc.runout, delay=delay)  # fmt: skip
     np.testing.assert_allclose(time, case.result.time, rtol=1e-12)
     scale = np.max(np.abs(case.result.e))
@@ -192,11 +198,12 @@ def test_compute_delay_row_is_the_run_with_that_input_delay(study, model, rows):
     ts, delay, _ = next(s for s in vcm.SAMPLED_SETTINGS if s[1] > 0)
     row = next(r for r in rows if r["compute_delay_s"] > 0 and not r["float"])
     assert row["compute_delay_s"] == pytest.approx(delay * 1e-3, rel=1e-12)
-    sc = study.scenario
+    sc, sim = study.scenario, model.simulation()
     direct = simulate(scale_input(study.full, model.units.input_factor),
-                      build_controller(model.shape, model.case.name), model.P, sc.horizon, ts,
-                      mode="sampled", reference=sc.reference(model.shape.nyr),
-                      output_disturbance=sc.runout, x0=model.x0(), delay=delay)  # fmt: skip
+                      case_runs.controller(model), model.P, sc.horizon, ts, mode="sampled",
+                      reference=sc.reference(model.shape.nyr), output_disturbance=sc.runout,
+                      x0=model.x0(), delay=delay, multirate=sim.multirate,
+                      identifier=case_runs.identifier_run(model))  # fmt: skip
     case = _case(study, delay)
     np.testing.assert_allclose(case.result.y, direct.y, rtol=1e-12,
                                atol=1e-12 * np.max(np.abs(direct.y)))
@@ -206,27 +213,27 @@ def test_compute_delay_row_is_the_run_with_that_input_delay(study, model, rows):
     assert not np.allclose(undelayed.result.y[:n], direct.y[:n])  # the delay reached the plant
 
 
-def test_multirate_row_is_the_case_run_with_two_inputs_per_sample(study, model, rows):
-    """The row with 2 inputs per sample is the case's run with [simulation].multirate = 2:
-    the same y to 1e-12, recorded every Ts / 2 (its intersample points per update); it is
-    the nominal row's loop with the input updated twice as often, and more accurate."""
-    row = _nominal(rows, multirate=2)
-    direct = run(model.with_simulation(multirate=2))
-    case = vcm.sampled_case(study, study.full, multirate=2)
-    np.testing.assert_allclose(case.result.y, direct.y, rtol=1e-12,
-                               atol=1e-12 * np.max(np.abs(direct.y)))  # fmt: skip
-    assert case.dt == pytest.approx(study.ts / 2) and direct.dt == pytest.approx(study.ts / 2)
+def test_single_rate_row_is_the_case_run_with_one_input_per_sample(study, model, rows):
+    """The row with one input per sample is the case's run with [simulation].multirate = 1:
+    the same y to 1e-12, recorded every Ts; the gains were tuned for two updates per sample,
+    and with one the loop is lost (method.md §23), so the row says so by its verdict."""
+    row = _nominal(rows, multirate=1)
+    direct = run(model.with_simulation(multirate=1))
+    case = vcm.sampled_case(study, study.full, multirate=1)
+    n = min(case.result.y.size, direct.y.size)
+    np.testing.assert_allclose(case.result.y[:n], direct.y[:n], rtol=1e-12,
+                               atol=1e-12 * np.max(np.abs(direct.y[:n])))  # fmt: skip
+    assert case.dt == pytest.approx(study.ts) and direct.dt == pytest.approx(study.ts)
     assert row["ts_s"] == pytest.approx(25e-6, rel=1e-12) and row["dt"] == case.dt
-    assert row["e_M_um"] == pytest.approx(metrics(model, direct)["e_M"], rel=1e-12)
-    assert row["stable"] and row["e_M_um"] < _nominal(rows)["e_M_um"]
-    assert row["intersample_e_max"] >= row["e_M_um"] * (1 - 1e-12)
+    assert (row["stable"], row["verdict"]) == (direct.stable, direct.verdict)
+    assert not row["stable"] and _nominal(rows)["stable"]
 
 
 def test_sampled_monte_carlo_entry(study):
     mc = vcm._sampled_monte_carlo(study, 2, 1, vcm.DEFAULT_SEED, False)
     assert mc["samples"] == 4 and isinstance(mc["unstable"], int)
     assert mc["unstable"] == 0  # the sampled design holds these plants (nominal: every one)
-    assert mc["shape"] == [4, 2, 1] and mc["case"] == "vcm_sampled.toml"
+    assert mc["shape"] == [4, 2, 1] and mc["case"] == "vcm_identified.toml"
     assert set(mc["worst"]) == set(mc["typical"]) == set(METRICS)
     assert set(mc["by_family"]) == {"reduced", "full"}
     assert mc["float"] is (find_compiler() is not None)

@@ -281,12 +281,6 @@ def _sampled_nominal(results: dict[str, Any]) -> dict[str, Any]:
                 and r["compute_delay_s"] == 0.0)  # fmt: skip
 
 
-def _multirate_row(results: dict[str, Any]) -> dict[str, Any] | None:
-    """The sampled-tuned design's stable run with more than one input per sample on the
-    12th-order model, in the sampled Monte Carlo's build (None without one)."""
-    return next((r for r in _tuned_rows(results) if r["multirate"] > 1 and r["stable"]), None)
-
-
 def _sampled_targets(results: dict[str, Any]) -> list[list[Any]]:
     """The issue's acceptance targets (the paper's Table 5, Set 1 and worst case, and no plant
     lost) against the sampled first-order D-ARC at the case file's Ts with ZOH and no
@@ -439,7 +433,6 @@ def markdown(results: dict[str, Any], procedure: str = "") -> str:
                        "verdict"),  # fmt: skip
         sampled_targets=_sampled_targets(results),
         mc_sampled=results["monte_carlo_sampled"],
-        multirate=_multirate_row(results),
         baseline=_baseline_section(results),
         mc_sampled_rows=_mc_rows(_sampled_seeks(results["monte_carlo_sampled"])),
         variants=_run_rows(results["variants"]),

@@ -136,11 +136,13 @@ SET1 = 0
 _FAMILIES = ("reduced", "full")
 _RECORD_METRICS = ("e_M_um", "L2_e_um", "L2_u_V")
 #: The sampled rows of the first-order D-ARC with the sampled gains on the 12th-order model:
-#: (Ts, computation delay) in ms and the input updates per sample. 25 us is an HDD servo's
-#: rate, 37.88 us the slower 26.4 kHz one, 5 us the computation lag of an interrupt that
-#: applies u_j 5 us after reading y_j, simulated as that input delay (method.md section 13.1),
-#: and 2 updates per sample the HDD practice of multirate output (section 13.3).
-SAMPLED_SETTINGS = ((0.025, 0.0, 1), (0.03788, 0.0, 1), (0.025, 0.005, 1), (0.025, 0.0, 2))
+#: (Ts, computation delay) in ms and the input updates per sample (None: the case's own, two).
+#: 25 us is an HDD servo's rate, 37.88 us the slower 26.4 kHz one, 5 us the computation lag of
+#: an interrupt that applies u_j 5 us after reading y_j, simulated as that input delay
+#: (method.md section 13.1), and one update per sample the same gains without the multirate
+#: output (section 13.3) that they were tuned for.
+SAMPLED_SETTINGS: tuple[tuple[float, float, int | None], ...] = (
+    (0.025, 0.0, None), (0.03788, 0.0, None), (0.025, 0.005, None), (0.025, 0.0, 1))
 #: Seeks per plant in the sampled Monte Carlo: each from rest, theta_hat kept from the one
 #: before (method.md section 22.9); the first is the scenario's run.
 SEEKS = 4
@@ -371,15 +373,20 @@ def sampled_fields(study: Study, case: Case, plant: control.StateSpace, *,
         e_max = float(np.max(np.abs(e)))
     return {"ts_s": case.dt * multirate * TIME_UNIT_S, "multirate": multirate,
             "float": float_build, "compute_delay_s": delay * TIME_UNIT_S,
-            "step_method": DEFAULT_METHOD, "intersample_e_max": e_max}  # fmt: skip
+            "step_method": DEFAULT_METHOD, "intersample_e_max": e_max,
+            "identifier_fits": res.fits}  # fmt: skip
 
 
 # -- the sampled-data design: a case of its own -------------------------------------------------
 
-#: The sampled-tuned first-order D-ARC (method.md section 22.4): its own design model (the
-#: Hankel model without its real zero at -34.8 /ms, which a 25 us loop cannot invert: shape
-#: (4, 2, 1)), its input unit (11.5 mV) and gains, run through the case machinery.
-SAMPLED_CASE = CASES_DIR / "vcm_sampled.toml"
+#: The sampled-tuned first-order D-ARC (method.md sections 22.4 and 23): its own design model
+#: (the Hankel model without its real zero at -34.8 /ms, which a 25 us loop cannot invert:
+#: shape (4, 2, 1)), its input unit (11.5 mV), two input updates per sample, gains tuned for
+#: them, and the output-error identifier, run through the case machinery.
+SAMPLED_CASE = CASES_DIR / "vcm_identified.toml"
+#: The single-rate set before it (method.md section 22.8), gradient adaptation only: the case
+#: the examples of sections 22.7 to 22.10 measure their levers on.
+SINGLE_RATE_CASE = CASES_DIR / "vcm_sampled.toml"
 
 
 @functools.cache
@@ -451,7 +458,7 @@ def sampled_case(study: Study, plant: control.StateSpace, label: str = "full", *
     base = model.case.simulation
     at = model.with_simulation(compute_delay=delay / f, ts=base.ts if ts is None else ts / f,
                                multirate=base.multirate if multirate is None else multirate)
-    ctl = pipeline.build_controller(model.shape, model.case.name, float_build=float_build)
+    ctl = case_runs.controller(model, float_build=float_build)
     res = case_runs.run(at, _in_case_units(model, plant), ctl=ctl)
     metrics = _sampled_metrics(study, model, res)
     return Case(model.case.k, label, "sampled", at.simulation().update, model.P, model.x0(),
@@ -469,9 +476,14 @@ def _sampled_metrics(study: Study, model: Model, res: SimulationResult) -> Metri
 def sampled_design() -> dict[str, Any]:
     """What a sampled-tuned record says of its design: case file, shape and internal units."""
     model = sampled_model()
-    units = model.units
+    units, spec = model.units, model.case.identifier
     return {"case": SAMPLED_CASE.name, "shape": [model.shape.n, model.shape.rho, model.shape.k],
-            "internal_units": units.internal() | {"input_V": units.size(units.internal_input)}}
+            "internal_units": units.internal() | {"input_V": units.size(units.internal_input)},
+            "identifier": None if spec is None else {
+                "noise_um": spec.noise * units.output_factor, "accept": spec.accept,
+                "margin": spec.margin, "every": spec.every,
+                "window_s": [w * units.time_factor * TIME_UNIT_S for w in spec.window],
+                "iterations": spec.iterations}}  # fmt: skip
 
 
 def _sampled_record(study: Study, plant: control.StateSpace, label: str = "full", *,
@@ -530,8 +542,8 @@ def _sampled_task(job: tuple[tuple[tuple[()], float, int], str, tuple[int, ...],
     """The sampled-tuned design (:func:`sampled_case`) on members ``indices`` of one family."""
     spec, family, indices, seed, float_build = job
     study, model = _worker_study(*spec), sampled_model()
-    ctl = pipeline.build_controller(model.shape, model.case.name)
-    run_ctl = pipeline.build_controller(model.shape, model.case.name, float_build=float_build)
+    ctl = case_runs.controller(model)
+    run_ctl = case_runs.controller(model, float_build=float_build)
     rows = []
     for index in indices:
         plant = study.plant(family, index, seed)
@@ -540,6 +552,7 @@ def _sampled_task(job: tuple[tuple[tuple[()], float, int], str, tuple[int, ...],
         later = case_runs.repeated_seeks(model, truth, run_ctl, SEEKS, first=case.result)[1:]
         rows.append(_row(case, index)
                     | {"linearized": instability(model, ctl, model.P, truth),
+                       "fits": case.result.fits,
                        "seeks": [_seek_row(study, model, res) for res in later]})  # fmt: skip
     return rows
 
@@ -839,7 +852,7 @@ def _sampled_monte_carlo(study: Study, samples: int, workers: int | None, seed: 
     model = sampled_model()
     workers, jobs = _jobs(samples, workers)
     if workers > 1:  # compile once here, so the workers only load from the disk cache
-        pipeline.build_controller(model.shape, model.case.name, float_build=single)
+        case_runs.controller(model, float_build=single)
     spec = ((), study.box, study.scenario.profile_order)
     tasks = [(spec, family, indices, seed, single) for family, indices in jobs]
     rows = [row for part in run_jobs(_sampled_task, tasks, workers=workers,
@@ -852,6 +865,8 @@ def _sampled_monte_carlo(study: Study, samples: int, workers: int | None, seed: 
             "ts_s": model.simulation().ts * TIME_UNIT_S, "multirate": model.simulation().multirate,
             "float": single, "compute_delay_s": 0.0,
             "step_method": model.simulation().step_method, "seed": seed,
+            "identified": {family: sum(r["fits"] > 0 for r in rows if r["family"] == family)
+                           for family in _FAMILIES},
             "seeks": _seek_summaries(rows)}  # fmt: skip
 
 
