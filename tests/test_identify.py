@@ -370,3 +370,20 @@ def test_design_writes_the_identifier_and_its_constants(model, tmp_path, require
     assert lines[-2].split() == [str(settings.first), str(settings.last), str(settings.rate)]
     record = json.loads((out / f"{name}_params.json").read_text())
     assert record["identifier"]["every"] == settings.every
+
+
+def test_simulate_and_montecarlo_say_what_the_identifier_did(tmp_path, capsys, requires_cc):
+    """The CLI reports the fits used: per run (``identifier_fits``) and per Monte Carlo (plants
+    with a fit used); on the case's own family, the 12th-order truth perturbed, none is."""
+    from darcgen.cli import main
+
+    assert main(["simulate", str(CASE), "--out", str(tmp_path / "s")]) == 0
+    assert "identifier: 0 fits used" in capsys.readouterr().out
+    record = json.loads((tmp_path / "s" / "vcm_identified_simulation.json").read_text())
+    assert record["identifier_fits"] == 0
+    assert main(["montecarlo", str(CASE), "--samples", "2", "--jobs", "1",
+                 "--out", str(tmp_path / "m")]) == 0  # fmt: skip
+    assert "identifier: a fit used on 0/2 plants" in capsys.readouterr().out
+    record = json.loads((tmp_path / "m" / "vcm_identified_montecarlo.json").read_text())
+    assert record["summary"]["identified"] == 0
+    assert [r["identifier_fits"] for r in record["runs"]] == [0, 0]

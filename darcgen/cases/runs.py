@@ -263,6 +263,8 @@ def _sample(index: int) -> tuple[dict[str, Any], Array | None]:
     row: dict[str, Any] = {"index": index, "stable": bool(res.stable), "message": res.message,
            **verdict(res), **metrics(model, res),
            "linearized": instability(model, ctl, model.P, plant)}  # fmt: skip
+    if model.case.identifier is not None:
+        row["identifier_fits"] = res.fits
     if _WORKER["box"]:
         ends = box_ends(model, ctl, model.P, plant)
         row["linearized_box"] = None if ends is None else {"distance": ends[0], "at": ends[1]}
@@ -348,6 +350,8 @@ def montecarlo(model: Model, samples: int, jobs: int, float_build: bool = False,
         summary["linearized_box_at"] = dict(Counter(u["at"] for u in unstable).most_common())
     if seeks > 1:
         summary["seeks"] = [_seek_summary(rows, i) for i in range(seeks - 1)]
+    if model.case.identifier is not None:  # plants on which the identifier used a fit
+        summary["identified"] = sum(1 for r in rows if r["identifier_fits"] > 0)
     unsettled = sum(1 for r in rows if r["stable"] and r["settling_time"] is None)
     summary["unsettled"] = unsettled if settling_window(model) else 0
     return rows, summary, envelope(traces) if traces else None

@@ -65,6 +65,8 @@ def run(options: argparse.Namespace) -> int:
         print(f"  with one adapted estimate at an end of its box: "
               f"{summary['linearized_box_unstable']}/{total} loops unstable"
               + (f" ({where})" if where else ""))  # fmt: skip
+    if "identified" in summary:
+        print(f"  identifier: a fit used on {summary['identified']}/{total} plants")
     for seek in summary.get("seeks", ()):
         print(f"  seek {seek['seek']}, estimates kept from seek {seek['seek'] - 1}: "
               f"{seek['stable']}/{total} runs stable"

@@ -75,6 +75,8 @@ def run(options: argparse.Namespace) -> int:
     record: dict[str, Any] = {"case": model.case.file, "mode": res.mode, "stable": bool(res.stable),
               "message": res.message, **runs.verdict(res), "units": common.file_units(model),
               "metrics": values}  # fmt: skip
+    if model.case.identifier is not None:  # what the output-error identifier did
+        record["identifier_fits"] = res.fits
     if options.float_build:
         record["float"] = runs.float_run(model, values)
     shown = in_file_units(model, res)
@@ -85,6 +87,10 @@ def run(options: argparse.Namespace) -> int:
     common.describe(model)
     print(f"  {res.mode} run on the truth plant: {res.message}")
     print(f"  verdict: {res.verdict} (criterion: {res.criterion})")  # the rule, not a finding
+    if model.case.identifier is not None:
+        print(f"  identifier: {res.fits} fits used (method.md §23: a fit is used when it "
+              "explains the samples to [identifier].accept times the noise and lies in the "
+              "widened box)")  # fmt: skip
     print("  " + common.format_metrics(model, values))
     if res.stable and values["settling_time"] is None:
         print("  " + _no_settling_time(model))
