@@ -155,8 +155,8 @@ def test_bad_input_is_refused_and_a_non_finite_pass_resets_phi(numpy_fit, files,
         status, phi, theta, _ = fit.fit(I, y * 1e300, u * 1e300, RATE, 2, mean + 1e-3)
         assert (status, theta) == (3, None)  # the squares overflow: back to the prior
         np.testing.assert_array_equal(phi, mean)
-    with pytest.raises(ValueError, match="u has"):
-        c_fit.fit(I, y, u[:10], RATE, 2, mean)
+    for fit in (numpy_fit, c_fit):  # fewer inputs than the samples need (the C would overread)
+        assert fit.fit(I, y, u[:10], RATE, 2, mean)[0] == 2
 
 
 def test_c_equals_numpy(numpy_fit, files, cc, tmp_path):

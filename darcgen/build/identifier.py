@@ -88,9 +88,8 @@ class CIdentifier:
         if constants.shape != (self.ni,) or phi_out.shape != (self.nphi,):
             raise ValueError(f"I has shape {constants.shape} and phi {phi_out.shape}; expected "
                              f"({self.ni},) and ({self.nphi},)")  # fmt: skip
-        if ys.size and us.size < (ys.size - 1) * rate:
-            raise ValueError(f"u has {us.size} values; {ys.size} samples at rate {rate} need "
-                             f"{(ys.size - 1) * rate}")  # fmt: skip
+        if ys.size and us.size < (ys.size - 1) * rate:  # the C would read past u: refused
+            return 2, phi_out, None, None  # as the NumPy module does (EINPUT)
         theta, mean_square = np.zeros(self.nab), np.zeros(1)
         status = int(self._fit(constants.ctypes.data, ys.ctypes.data, us.ctypes.data, ys.size,
                                int(rate), int(iterations), phi_out.ctypes.data,
