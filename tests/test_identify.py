@@ -270,6 +270,10 @@ def test_the_identifier_table_is_checked_with_one_line_each():
         with pytest.raises(CaseError, match=r"\[identifier\]") as err:
             parse(f"{head}[identifier]\n{table}\n", "x.toml", directory=CASE.parent)
         assert rule in str(err.value) and "\n" not in str(err.value)
+    late = parse(f"{head}[identifier]\nnoise = 0.001\nwindow = [0.0001, 0.0004]\nevery = 40\n",
+                 "x.toml", directory=CASE.parent)  # fmt: skip
+    with pytest.raises(CaseError, match=r"\[identifier\]\.window: no sample in it is due"):
+        late.build()  # samples 4 to 16, fits at multiples of 40 from the 24th sample on
     continuous = head.replace('mode = "sampled"', 'mode = "continuous"').replace(
         "multirate = 2\n", "")
     with pytest.raises(CaseError, match=r"\[identifier\]: fits the samples"):

@@ -932,7 +932,7 @@ def _identifier(t: _Table, simulation: Simulation) -> IdentifierSpec:
                                 f"{simulation.ts:g}): no fit would run")  # fmt: skip
     return IdentifierSpec(
         noise=t.number("noise", low=0.0),
-        accept=t.number("accept", 1.5, low=1.0),
+        accept=t.number("accept", 1.5, low=1.0, strict=False),
         margin=t.number("margin", 0.5, low=0.0, strict=False),
         window=(window[0], window[1]),
         every=t.integer("every", 8, low=1),
