@@ -16,8 +16,8 @@ from numpy.typing import ArrayLike
 from .exceptions import ParameterError
 from .shape import Shape
 
-__all__ = ["IDENTIFIER_DOCS", "identifier_slices", "identifier_vector", "is_due", "ni",
-           "unknowns"]
+__all__ = ["IDENTIFIER_DOCS", "first_due", "identifier_slices", "identifier_vector", "is_due",
+           "ni", "unknowns"]
 
 #: What each field of I holds, in order (``<name>_identifier``'s fields).
 IDENTIFIER_DOCS = {
@@ -95,3 +95,10 @@ def is_due(sample: int, first: int, last: int, every: int, least: int) -> bool:
     """Whether the identifier fits at sample ``sample``: inside [first, last], on the grid of
     ``every`` samples from 0, and with at least ``least`` samples recorded."""
     return first <= sample <= last and sample % every == 0 and sample + 1 >= least
+
+
+def first_due(first: int, last: int, every: int, least: int) -> int | None:
+    """The first sample :func:`is_due` admits, or None when the window admits none."""
+    start = max(first, least - 1)
+    sample = -(-start // every) * every
+    return sample if is_due(sample, first, last, every, least) else None

@@ -19,7 +19,7 @@ from darcgen.cases import runs
 from darcgen.cases.schema import load, parse
 from darcgen.emit.identify import identify_files
 from darcgen.exceptions import CaseError, ParameterError
-from darcgen.identification import identifier_slices, identifier_vector, is_due
+from darcgen.identification import first_due, identifier_slices, identifier_vector, is_due
 from darcgen.shape import Shape
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -239,6 +239,8 @@ def test_it_cross_compiles_for_cortex_m(files, requires_arm, tmp_path):
 def test_it_fits_at_the_samples_the_window_and_the_grid_admit():
     due = [j for j in range(100) if is_due(j, 20, 60, 8, 24)]
     assert due == [24, 32, 40, 48, 56]
+    assert first_due(20, 60, 8, 24) == 24 and first_due(25, 60, 8, 1) == 32
+    assert first_due(4, 16, 40, 24) is None and first_due(41, 79, 40, 1) is None
 
 
 def test_the_constants_refuse_what_the_fit_cannot_hold():

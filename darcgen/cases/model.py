@@ -24,7 +24,7 @@ from ..analysis.references import RestToRest, prefiltered_step
 from ..certificates import certify, validate
 from ..discretization import DEFAULT_METHOD
 from ..exceptions import CaseError, DarcgenError, ParameterError
-from ..identification import identifier_vector, is_due
+from ..identification import first_due, identifier_vector
 from ..plant import (
     COMMON_ROOT_RTOL,
     canonical_coefficients,
@@ -196,14 +196,6 @@ class Identifier:
     iterations: int
     rate: int
     removed: int
-
-
-def first_due(settings: Identifier) -> int | None:
-    """The first sample at which the identifier fits (:func:`is_due`), or None."""
-    start = max(settings.first, settings.least - 1)
-    sample = -(-start // settings.every) * settings.every
-    due = is_due(sample, settings.first, settings.last, settings.every, settings.least)
-    return sample if due else None
 
 
 @dataclass(frozen=True)
@@ -397,7 +389,8 @@ class Case:
             self._check_identifier(shape, removed)
         model = Model(self, units, truth, design_sys, shape, theta, P, bound, load_a, removed)
         settings = model.identifier()
-        if settings is not None and first_due(settings) is None:
+        if settings is not None and first_due(settings.first, settings.last, settings.every,
+                                              settings.least) is None:  # fmt: skip
             raise self.error("[identifier].window", f"no sample in it is due: the fits run at "
                              f"multiples of every = {settings.every} samples, from the "
                              f"{settings.least}th sample on (3 n M), and the window holds "
