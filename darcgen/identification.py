@@ -16,8 +16,11 @@ from numpy.typing import ArrayLike
 from .exceptions import ParameterError
 from .shape import Shape
 
-__all__ = ["IDENTIFIER_DOCS", "first_due", "identifier_slices", "identifier_vector", "is_due",
-           "ni", "unknowns"]
+__all__ = ["ARRAYS", "EINPUT", "ESTATE", "IDENTIFIER_DOCS", "REJECTED", "USED", "first_due",
+           "identifier_slices", "identifier_vector", "is_due", "ni", "unknowns"]
+
+#: Status codes of ``<name>_identify`` (C and NumPy; darcgen.emit.identify documents them).
+USED, REJECTED, EINPUT, ESTATE = 0, 1, 2, 3
 
 #: What each field of I holds, in order (``<name>_identifier``'s fields).
 IDENTIFIER_DOCS = {
@@ -31,6 +34,9 @@ IDENTIFIER_DOCS = {
     "h": "the input's hold: Ts / multirate (internal time units)",
 }
 
+#: The fields of I that are arrays (the others are one number each).
+ARRAYS = ("mean", "sd", "lo", "hi")
+
 
 def unknowns(shape: Shape, removed: int) -> tuple[int, int]:
     """(NAB, NPHI): theta's -a and b entries, and those plus one w per removed zero."""
@@ -41,7 +47,7 @@ def unknowns(shape: Shape, removed: int) -> tuple[int, int]:
 def identifier_slices(shape: Shape, removed: int) -> dict[str, slice]:
     """Field -> slice of the flat I vector."""
     nab, nphi = unknowns(shape, removed)
-    sizes = {"mean": nphi, "sd": nphi, "lo": nab, "hi": nab}
+    sizes = dict(zip(ARRAYS, (nphi, nphi, nab, nab), strict=True))
     out, start = {}, 0
     for key in IDENTIFIER_DOCS:
         size = sizes.get(key, 1)
@@ -68,11 +74,13 @@ def identifier_vector(shape: Shape, P: ArrayLike, zeros: ArrayLike, sigma: float
     """
     z = np.asarray(zeros, dtype=complex).reshape(-1)
     if np.any(z.imag != 0.0) or np.any(~(z.real < 0.0)):
-        raise ParameterError(f"the identifier puts back real negative removed zeros only, got "
-                             f"{z.tolist()}")  # fmt: skip
+        raise ParameterError(f"the identifier puts back real negative removed zeros only (each "
+                             f"as a lag 1 - s/z), got {z.tolist()}: keep such zeros in the "
+                             f"design model or go without the identifier")  # fmt: skip
     if shape.m + z.size > shape.n - 1:
         raise ParameterError(f"B(s) of degree {shape.m} with {z.size} zeros put back exceeds "
-                             f"degree n - 1 = {shape.n - 1}")  # fmt: skip
+                             f"degree n - 1 = {shape.n - 1}: remove fewer zeros or go without "
+                             f"the identifier")  # fmt: skip
     for what, value, least in (("sigma", sigma, 0.0), ("accept", accept, 0.0),
                                ("margin", margin, None), ("h", h, 0.0)):  # fmt: skip
         if not (np.isfinite(value) and (value >= 0.0 if least is None else value > least)):

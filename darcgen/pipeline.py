@@ -144,5 +144,5 @@ def build_identifier(shape: Shape, removed: int, name: str, *,
         raise ParameterError(f"prefer must be 'c' or 'numpy', got {prefer!r}")
     files = identify_files(shape, removed, name)
     if prefer == "c" and find_compiler() is not None:
-        return CIdentifier.from_files(files, name)
+        return CIdentifier.from_files(files, name, shape, removed)
     return NumpyIdentifier.from_files(files, name)

@@ -140,7 +140,7 @@ def test_a_residual_above_the_noise_or_a_fit_outside_the_box_is_not_used(numpy_f
 
 
 def test_bad_input_is_refused_and_a_non_finite_pass_resets_phi(numpy_fit, files, requires_cc):
-    c_fit = CIdentifier.from_files(files, NAME)
+    c_fit = CIdentifier.from_files(files, NAME, SHAPE, 1)
     y, u = samples(TRUTH, count=40)
     I = constants()  # noqa: E741
     mean = I[identifier_slices(SHAPE, 1)["mean"]]
@@ -170,7 +170,7 @@ def test_c_equals_numpy(numpy_fit, files, cc, tmp_path):
 
     sources = {f: files[f] for f in (f"{NAME}_identify.h", f"{NAME}_identify.c")}
     lib = load_shared(compile_shared(sources, f"{NAME}_identify", cc=cc, cache=tmp_path))
-    c_fit = CIdentifier(lib, NAME, 7, 8, numpy_fit.module.NI)
+    c_fit = CIdentifier(lib, NAME, SHAPE, 1)
     y, u = samples(TRUTH, seed=4)
     sl = identifier_slices(SHAPE, 1)
     for sigma in (1e-3, 1e-6):

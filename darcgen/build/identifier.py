@@ -14,6 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from ..identification import EINPUT, REJECTED, USED, ni, unknowns
+from ..shape import Shape
 from .compiler import compile_shared, load_shared
 from .numpy_controller import module_from_text
 
@@ -64,20 +66,20 @@ class NumpyIdentifier:
 class CIdentifier:
     """``<name>_identify.c``, compiled (double always) and bound."""
 
-    def __init__(self, library: ctypes.CDLL, name: str, nab: int, nphi: int,
-                 ni: int) -> None:  # fmt: skip
-        self.lib, self.nab, self.nphi, self.ni = library, nab, nphi, ni
+    def __init__(self, library: ctypes.CDLL, name: str, shape: Shape, removed: int) -> None:
+        self.lib = library
+        (self.nab, self.nphi), self.ni = unknowns(shape, removed), ni(shape, removed)
         self._fit = getattr(library, f"{name}_identify")
         self._fit.argtypes = [_P, _P, _P, ctypes.c_long, ctypes.c_int, ctypes.c_int, _P, _P, _P]
         self._fit.restype = ctypes.c_int
 
     @classmethod
-    def from_files(cls, files: Mapping[str, str], name: str) -> CIdentifier:
-        """Compile the C pair of ``files`` (cached) and load it; sizes from the NumPy module."""
-        module = module_from_text(f"{name}_identify", files[f"{name}_identify.py"])
+    def from_files(cls, files: Mapping[str, str], name: str, shape: Shape,
+                   removed: int) -> CIdentifier:  # fmt: skip
+        """Compile the C pair of ``files`` (for ``shape`` and ``removed`` zeros; cached) and
+        load it."""
         sources = {f: files[f] for f in (f"{name}_identify.h", f"{name}_identify.c")}
-        library = load_shared(compile_shared(sources, f"{name}_identify"))
-        return cls(library, name, int(module.NAB), int(module.NPHI), int(module.NI))
+        return cls(load_shared(compile_shared(sources, f"{name}_identify")), name, shape, removed)
 
     def fit(self, I: ArrayLike, y: ArrayLike, u: ArrayLike, rate: int,  # noqa: E741, N803
             iterations: int, phi: ArrayLike) -> Fit:  # fmt: skip
@@ -89,10 +91,10 @@ class CIdentifier:
             raise ValueError(f"I has shape {constants.shape} and phi {phi_out.shape}; expected "
                              f"({self.ni},) and ({self.nphi},)")  # fmt: skip
         if ys.size and us.size < (ys.size - 1) * rate:  # the C would read past u: refused
-            return 2, phi_out, None, None  # as the NumPy module does (EINPUT)
+            return EINPUT, phi_out, None, None  # as the NumPy module does
         theta, mean_square = np.zeros(self.nab), np.zeros(1)
         status = int(self._fit(constants.ctypes.data, ys.ctypes.data, us.ctypes.data, ys.size,
                                int(rate), int(iterations), phi_out.ctypes.data,
                                theta.ctypes.data, mean_square.ctypes.data))  # fmt: skip
-        return (status, phi_out, theta if status == 0 else None,
-                float(mean_square[0]) if status in (0, 1) else None)  # fmt: skip
+        return (status, phi_out, theta if status == USED else None,
+                float(mean_square[0]) if status in (USED, REJECTED) else None)  # fmt: skip

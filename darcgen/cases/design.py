@@ -19,7 +19,7 @@ from ..emit import output_files, render
 from ..emit.core import render_template
 from ..emit.identify import identify_files
 from ..emit.step import prepared_constants
-from ..identification import identifier_slices
+from ..identification import ARRAYS, identifier_slices
 from .model import UNIT_FIX, Model, held, out_of_range
 
 __all__ = ["code_files", "design_files", "design_names", "params_header"]
@@ -107,8 +107,7 @@ def identifier_header(model: Model, name: str) -> str:
     fields = []
     for key, sl in identifier_slices(model.shape, settings.removed).items():
         values = [_c_literal(v, False) for v in settings.constants[sl]]
-        scalar = sl.stop - sl.start == 1  # the arrays have >= 2 entries
-        fields.append((key, values[0] if scalar else "{" + ", ".join(values) + "}"))
+        fields.append((key, "{" + ", ".join(values) + "}" if key in ARRAYS else values[0]))
     return render_template("c99/identify_params.h.jinja", case_file=model.case.file, name=name,
                            NAME=name.upper(), units=model.units.internal(), fields=fields,
                            first=settings.first, last=settings.last, every=settings.every,

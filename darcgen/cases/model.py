@@ -385,10 +385,9 @@ class Case:
         with self._rule("[gains]"):
             validate(shape, P, self.zero)
         bound = None if bound is None else bound * units.input_factor / units.output_factor
-        if self.identifier is not None:
-            self._check_identifier(shape, removed)
         model = Model(self, units, truth, design_sys, shape, theta, P, bound, load_a, removed)
-        settings = model.identifier()
+        with self._rule("[identifier]"):  # the fit's model must hold the removed zeros
+            settings = model.identifier()
         if settings is not None and first_due(settings.first, settings.last, settings.every,
                                               settings.least) is None:  # fmt: skip
             raise self.error("[identifier].window", f"no sample in it is due: the fits run at "
@@ -399,22 +398,6 @@ class Case:
         return model
 
     # -- build steps ---------------------------------------------------------------------------
-
-    def _check_identifier(self, shape: Shape, removed: Zeros) -> None:
-        """The output-error fit's model, B(s) prod (1 - s / z) / A(s), must be one it can hold:
-        real negative removed zeros and a numerator below degree n (method.md §23)."""
-        if np.any(removed.imag != 0.0) or np.any(removed.real >= 0.0):
-            raise self.error("[identifier]", f"the fit puts the zeros [reduction].fastest_zero "
-                                             f"removed back as lags 1 - s/z, so they must be "
-                                             f"real and negative, got "
-                                             f"{', '.join(map(complex_text, removed))}: lower "
-                                             f"fastest_zero below them or remove [identifier]")
-        if shape.m + removed.size > shape.n - 1:
-            raise self.error("[identifier]", f"the design model's numerator (degree {shape.m}) "
-                                             f"with the {removed.size} removed zeros put back "
-                                             f"has degree >= n = {shape.n}; raise "
-                                             f"[reduction].fastest_zero or remove "
-                                             f"[identifier]")  # fmt: skip
 
     @contextmanager
     def _rule(self, where: str) -> Iterator[None]:
@@ -683,7 +666,7 @@ class Model:
         if spec is None:
             return None
         f, rate = self.units.time_factor, sim.multirate
-        constants = identifier_vector(self.shape, self.P, self.removed_zeros.real,
+        constants = identifier_vector(self.shape, self.P, self.removed_zeros,
                                       spec.noise * self.units.output_factor, spec.accept,
                                       spec.margin, sim.update)  # fmt: skip
         first = math.ceil(spec.window[0] * f / sim.ts - 1e-9)  # the samples inside the window

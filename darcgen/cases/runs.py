@@ -27,7 +27,8 @@ from ..analysis.metrics import (
     tracking_metrics,
 )
 from ..analysis.montecarlo import Progress, run_jobs, summarize
-from ..build.identifier import IdentifierRun
+from ..build.ctypes_controller import CController
+from ..build.identifier import CIdentifier, IdentifierRun, NumpyIdentifier
 from ..exceptions import DarcgenWarning, ParameterError
 from ..identification import identifier_slices
 from ..pipeline import build_controller, build_identifier
@@ -97,7 +98,7 @@ def run(model: Model, plant: control.StateSpace | None = None, ctl: Controller |
         delay=model.delay + sim.compute_delay,
         pade_order=sim.pade_order,
         multirate=sim.multirate,
-        identifier=identifier_run(model),
+        identifier=identifier_run(model, ctl),
     )
 
 
@@ -109,13 +110,18 @@ def controller(model: Model, float_build: bool = False) -> Controller:
                             identify=removed)  # fmt: skip
 
 
-def identifier_run(model: Model) -> IdentifierRun | None:
+def identifier_run(model: Model, ctl: Controller | None = None) -> IdentifierRun | None:
     """The case's [identifier] as the simulator takes it (None without one): the emitted
-    ``<name>_identify`` (C when a compiler exists), phi starting at the prior's mean."""
+    ``<name>_identify``, phi starting at the prior's mean. Its fit is the one ``ctl``'s library
+    links (:func:`controller`), else its own build (C when a compiler exists)."""
     settings = model.identifier()
     if settings is None:
         return None
-    fit = build_identifier(model.shape, settings.removed, model.case.name)
+    fit: CIdentifier | NumpyIdentifier
+    if isinstance(ctl, CController) and ctl.has_identifier:
+        fit = CIdentifier(ctl.lib, ctl.name, model.shape, settings.removed)
+    else:
+        fit = build_identifier(model.shape, settings.removed, model.case.name)
     mean = settings.constants[identifier_slices(model.shape, settings.removed)["mean"]]
     return IdentifierRun(fit.fit, settings.constants, mean, settings.first, settings.last,
                          settings.every, settings.least, settings.iterations)  # fmt: skip
